@@ -1,0 +1,74 @@
+"""Names on the graph and in the gain directory: the one home of the padding rule.
+
+Segment i (1-based) of an N-segment arm is labelled ``segment_NN`` with NN
+zero-padded to ``max(2, digits of N)``. Nodes live in the namespace ``/arm``;
+topics are relative to it.
+"""
+
+from __future__ import annotations
+
+from sim.errors import ParameterError
+
+__all__ = ["NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment_node_fqn",
+           "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC",
+           "RESET_SERVICE", "KICK_SERVICE", "parse_segment_label"]
+
+NAMESPACE = "/arm"
+SIMULATOR_NODE = "beam_simulator"
+MARKER_TOPIC = "beam_marker"          # relative: /arm/beam_marker
+RESET_SERVICE = "beam_simulator/reset"  # std_srvs/Trigger, relative: /arm/beam_simulator/reset
+KICK_SERVICE = "beam_simulator/kick"    # std_srvs/Trigger
+
+
+def _check(i: int, n: int):
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ParameterError("n_segments", n, "must be an integer >= 1")
+    if isinstance(i, bool) or not isinstance(i, int) or not 1 <= i <= n:
+        raise ParameterError("segment_index", i, f"must be an integer in [1, {n}]")
+
+
+def pad_width(n: int) -> int:
+    """Digits used for segment numbers of an n-segment arm: ``max(2, len(str(n)))``."""
+    return max(2, len(str(int(n))))
+
+
+def segment_label(i: int, n: int) -> str:
+    """``segment_NN``: the node name, the topic prefix and the gain file stem."""
+    _check(i, n)
+    return f"segment_{i:0{pad_width(n)}d}"
+
+
+def parse_segment_label(label: str, n: int) -> int:
+    """Inverse of :func:`segment_label`; raises ParameterError when the label is not canonical for n."""
+    try:
+        i = int(label.removeprefix("segment_"))
+    except (ValueError, AttributeError):
+        raise ParameterError("segment", label, "not a segment label") from None
+    if not label.startswith("segment_") or segment_label(i, n) != label:
+        raise ParameterError("segment", label, f"not a canonical segment label for N={n}")
+    return i
+
+
+def segment_node_fqn(i: int, n: int) -> str:
+    """Fully qualified node name, e.g. ``/arm/segment_07``: the key in the gain YAML."""
+    return f"{NAMESPACE}/{segment_label(i, n)}"
+
+
+def sensor_topic(i: int, n: int) -> str:
+    """Relative topic of segment i's local sensor (simulator -> segment)."""
+    return f"{segment_label(i, n)}/sensor"
+
+
+def state_topic(i: int, n: int) -> str:
+    """Relative topic of segment i's state (segment -> neighbours)."""
+    return f"{segment_label(i, n)}/state"
+
+
+def command_topic(i: int, n: int) -> str:
+    """Relative topic of segment i's command u_i (segment -> simulator)."""
+    return f"{segment_label(i, n)}/command"
+
+
+def gain_file_name(i: int, n: int) -> str:
+    """``segment_NN.yaml``."""
+    return f"{segment_label(i, n)}.yaml"

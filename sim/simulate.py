@@ -1,0 +1,206 @@
+"""Exact zero-order-hold simulation of the beam, open loop and with u = K x.
+
+The closed loop is the sampled-data loop a segment node runs: the state is
+sampled at t_k = k dt, ``u_k = K x_k`` is held over [t_k, t_k+1), and the beam
+evolves exactly in between (matrix exponential of the augmented system).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+
+from sim.beam import node_positions, state_space
+from sim.errors import ParameterError
+from sim.params import ModelSpec
+
+__all__ = ["zoh", "paper_initial_condition", "simulate", "Trajectory", "tip_settling_time",
+           "SETTLING_FRACTION", "DEFAULT_DT", "DEFAULT_T"]
+
+#: Control period of the node graph and of every sampled check, s (100 Hz).
+DEFAULT_DT = 0.01
+#: Simulated horizon of the paper's figures, s.
+DEFAULT_T = 20.0
+#: Tip settling band: fraction of |w_tip(0)|.
+SETTLING_FRACTION = 0.05
+
+
+def _check_dt(dt):
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) or not np.isfinite(dt) or dt <= 0:
+        raise ParameterError("dt", dt, "control period must be a finite number > 0 (s)")
+    return float(dt)
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt: float):
+    """Exact zero-order-hold discretisation.
+
+    ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, m)
+    dt : float
+        Sample period, s.
+
+    Returns
+    -------
+    Ad : ndarray, shape (n, n)
+    Bd : ndarray, shape (n, m)
+    """
+    dt = _check_dt(dt)
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = scipy.linalg.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def paper_initial_condition(spec: ModelSpec) -> np.ndarray:
+    """Initial state of eq. (14): ``w(x_j, 0) = sin(3 pi x_j / (2 L))``, zero velocity.
+
+    Returns
+    -------
+    ndarray, shape (2N,)
+        [w (m); w_dot (m/s)].
+    """
+    x = node_positions(spec)
+    w = np.sin(1.5 * np.pi * x / spec.params.L)
+    return np.concatenate([w, np.zeros(spec.n)])
+
+
+@dataclass
+class Trajectory:
+    """A sampled trajectory.
+
+    Attributes
+    ----------
+    t : ndarray, shape (K+1,)
+        Sample times, s.
+    x : ndarray, shape (K+1, 2N)
+        States [w (m); w_dot (m/s)] at t.
+    u : ndarray, shape (K+1, N)
+        Inputs (m/s^2) held from t_k; the last row repeats K x_K for completeness.
+    spec : ModelSpec
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    spec: ModelSpec
+
+    @property
+    def w_tip(self) -> np.ndarray:
+        return self.x[:, self.spec.n - 1]
+
+    def settling_time(self) -> float:
+        return tip_settling_time(self.t, self.w_tip)
+
+    def save_npz(self, path):
+        _atomic(path, lambda f: np.savez(f, t=self.t, x=self.x, u=self.u,
+                                         model=np.array(self.spec.canonical())))
+
+    def save_csv(self, path):
+        n = self.spec.n
+        header = (["t"] + [f"w_{j}" for j in range(1, n + 1)] + [f"v_{j}" for j in range(1, n + 1)]
+                  + [f"u_{j}" for j in range(1, n + 1)])
+
+        def write(f):
+            import io
+            s = io.StringIO()
+            wr = csv.writer(s)
+            wr.writerow(header)
+            for k in range(len(self.t)):
+                wr.writerow([repr(float(v)) for v in np.concatenate([[self.t[k]], self.x[k], self.u[k]])])
+            f.write(s.getvalue().encode())
+        _atomic(path, write)
+
+
+def _atomic(path, writer):
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            writer(f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def simulate(spec: ModelSpec, K: np.ndarray | None = None, dt: float = DEFAULT_DT,
+             T: float = DEFAULT_T, x0: np.ndarray | None = None) -> Trajectory:
+    """Simulate the beam under the sampled state feedback ``u_k = K x_k`` (open loop if K is None).
+
+    Parameters
+    ----------
+    spec : ModelSpec
+    K : ndarray, shape (N, 2N), optional
+        Gain, u in m/s^2 per (m, m/s).
+    dt : float
+        Control (sample) period, s.
+    T : float
+        Horizon, s; ``round(T/dt)`` steps are taken.
+    x0 : ndarray, shape (2N,), optional
+        Initial state; default eq. (14).
+
+    Returns
+    -------
+    Trajectory
+    """
+    dt = _check_dt(dt)
+    if not np.isfinite(T) or T <= 0:
+        raise ParameterError("T", T, "horizon must be a finite number > 0 (s)")
+    n = spec.n
+    A, B, _, _ = state_space(spec)
+    Ad, Bd = zoh(A, B, dt)
+    if K is None:
+        K = np.zeros((n, 2 * n))
+    K = np.asarray(K, dtype=float)
+    if K.shape != (n, 2 * n):
+        raise ParameterError("K", K.shape, f"gain must have shape ({n}, {2 * n})")
+    x = paper_initial_condition(spec) if x0 is None else np.asarray(x0, dtype=float).copy()
+    if x.shape != (2 * n,):
+        raise ParameterError("x0", x.shape, f"initial state must have shape ({2 * n},)")
+    steps = int(round(T / dt))
+    Acl = Ad + Bd @ K
+    X = np.empty((steps + 1, 2 * n))
+    X[0] = x
+    for k in range(steps):
+        X[k + 1] = Acl @ X[k]
+    U = X @ K.T
+    t = dt * np.arange(steps + 1)
+    return Trajectory(t=t, x=X, u=U, spec=spec)
+
+
+def tip_settling_time(t: np.ndarray, w_tip: np.ndarray, fraction: float = SETTLING_FRACTION) -> float:
+    """The project's one definition of the tip settling time, s.
+
+    The last time in [t_0, t_end] at which ``|w_tip(t)| >= fraction * |w_tip(t_0)|``
+    (0.0 if that happens only at t_0; t_end if the tip never settles within the
+    horizon, i.e. it is still outside the band at the last sample).
+
+    Parameters
+    ----------
+    t : ndarray, shape (K,)
+        Sample times, s.
+    w_tip : ndarray, shape (K,)
+        Tip displacement, m.
+    fraction : float
+        Band as a fraction of the initial tip displacement.
+    """
+    t = np.asarray(t, dtype=float)
+    w = np.abs(np.asarray(w_tip, dtype=float))
+    if t.shape != w.shape or t.ndim != 1 or t.size == 0:
+        raise ParameterError("w_tip", w.shape, "must be 1-D and match t")
+    band = fraction * w[0]
+    outside = np.nonzero(w >= band)[0]
+    return float(t[outside[-1]] - t[0]) if outside.size else 0.0

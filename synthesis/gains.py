@@ -1,0 +1,355 @@
+"""The gain file format: the one module that reads, validates and writes it.
+
+A gain directory holds
+
+* ``K.npz`` -- array ``K``, shape (N, 2N): the source of truth;
+* ``segment_NN.yaml`` -- one ROS 2 parameter file per segment (node key
+  ``/arm/segment_NN``), the segment's row band of K1 and K2;
+* ``report.json`` -- the synthesis report (see ``docs/ARCHITECTURE.md``);
+* figures (PNG).
+
+It is written atomically: a sibling temporary directory is filled and renamed
+into place, so a reader never sees a partial set. numpy and yaml only (no scipy,
+no cvxpy): the segment nodes validate their parameters with
+:func:`segment_from_params`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from arm.names import gain_file_name, pad_width, segment_label, segment_node_fqn, NAMESPACE
+from sim.errors import GainFileError, StructureError
+from sim.params import BC_CHOICES
+from synthesis.structure import check_gain, from_row_bands, row_band
+
+__all__ = ["FORMAT_VERSION", "SegmentGains", "segment_from_params", "read_segment_file",
+           "segment_yaml", "write_gain_dir", "read_gain_dir", "GainSet", "PARAM_DESCRIPTIONS"]
+
+FORMAT_VERSION = 1
+
+#: Parameter names and descriptions, in file order; the segment node declares exactly these.
+PARAM_DESCRIPTIONS = {
+    "format_version": "gain file format version (integer)",
+    "segment_index": "1-based index i of this segment",
+    "n_segments": "number of segments N of the arm",
+    "k_w": "row i of K1 at columns [i-1, i, i+1], u per m of displacement (1/s^2); 0.0 where there is no neighbour",
+    "k_v": "row i of K2 at columns [i-1, i, i+1], u per m/s of velocity (1/s); 0.0 where there is no neighbour",
+    "control_rate_hz": "control rate the gains were checked at, Hz",
+    "bc": "boundary-condition variant of the model: paper | clamped",
+    "method": "synthesis method that produced the gains",
+    "gamma_objective": "certified H-infinity norm of the objective the method used",
+    "gamma_paper_plant": "certified H-infinity norm of the paper's plant (8) with this K",
+    "model_hash": "sha256 of the canonical model serialisation (parameters, N, bc, damping)",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class SegmentGains:
+    """One segment's parameters, validated. See :data:`PARAM_DESCRIPTIONS` for fields and units."""
+
+    segment_index: int
+    n_segments: int
+    k_w: tuple
+    k_v: tuple
+    control_rate_hz: float
+    bc: str
+    method: str
+    gamma_objective: float
+    gamma_paper_plant: float
+    model_hash: str
+    format_version: int = FORMAT_VERSION
+
+    @property
+    def label(self) -> str:
+        return segment_label(self.segment_index, self.n_segments)
+
+    def to_params(self) -> dict:
+        """Mapping in :data:`PARAM_DESCRIPTIONS` order, plain Python types."""
+        d = dataclasses.asdict(self)
+        d["k_w"] = [float(v) for v in self.k_w]
+        d["k_v"] = [float(v) for v in self.k_v]
+        return {k: d[k] for k in PARAM_DESCRIPTIONS}
+
+
+def _err(source, entry, reason):
+    return GainFileError(source, entry, reason)
+
+
+def _int(p, key, source):
+    v = p.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+        raise _err(source, key, f"{v!r} is not an integer")
+    return int(v)
+
+
+def _float(p, key, source, *, allow_inf=False, positive=False):
+    v = p.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+        raise _err(source, key, f"{v!r} is not a number")
+    v = float(v)
+    if math.isnan(v) or (math.isinf(v) and not allow_inf):
+        raise _err(source, key, f"{v!r} is not finite")
+    if positive and not v > 0:
+        raise _err(source, key, f"{v!r} must be > 0")
+    return v
+
+
+def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None = None,
+                        index: int | None = None) -> SegmentGains:
+    """Validate one segment's parameters (as in the YAML or as ROS parameters).
+
+    Parameters
+    ----------
+    p : dict
+        Parameter name -> value.
+    source : str
+        What to name in errors (file path or node name).
+    n, index : int, optional
+        Expected N and segment index.
+
+    Raises
+    ------
+    GainFileError
+        Naming ``source`` and the first bad entry.
+    """
+    if not isinstance(p, dict):
+        raise _err(source, "ros__parameters", "is not a mapping")
+    missing = [k for k in PARAM_DESCRIPTIONS if k not in p]
+    if missing:
+        raise _err(source, missing[0], "missing")
+    unknown = [k for k in p if k not in PARAM_DESCRIPTIONS and k != "use_sim_time"]
+    if unknown:
+        raise _err(source, unknown[0], "unknown parameter")
+    fv = _int(p, "format_version", source)
+    if fv != FORMAT_VERSION:
+        raise _err(source, "format_version", f"{fv} is not supported (this reader: {FORMAT_VERSION})")
+    nn = _int(p, "n_segments", source)
+    if nn < 4:
+        raise _err(source, "n_segments", f"{nn} must be >= 4")
+    if n is not None and nn != n:
+        raise _err(source, "n_segments", f"{nn} does not match N={n}")
+    i = _int(p, "segment_index", source)
+    if not 1 <= i <= nn:
+        raise _err(source, "segment_index", f"{i} is outside [1, {nn}]")
+    if index is not None and i != index:
+        raise _err(source, "segment_index", f"{i} does not match the expected segment {index}")
+    bands = {}
+    for key in ("k_w", "k_v"):
+        v = p[key]
+        if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != 3:
+            raise _err(source, key, f"{v!r} must be a list of 3 numbers [left, self, right]")
+        vals = []
+        for s, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
+                raise _err(source, f"{key}[{s}]", f"{x!r} is not a number")
+            if not math.isfinite(float(x)):
+                raise _err(source, f"{key}[{s}]", f"{x!r} is not finite")
+            vals.append(float(x))
+        if i == 1 and vals[0] != 0.0:
+            raise _err(source, f"{key}[0]", f"{vals[0]!r}: segment 1 has no left neighbour, must be 0.0")
+        if i == nn and vals[2] != 0.0:
+            raise _err(source, f"{key}[2]", f"{vals[2]!r}: segment {nn} has no right neighbour, must be 0.0")
+        bands[key] = tuple(vals)
+    rate = _float(p, "control_rate_hz", source, positive=True)
+    bc = p["bc"]
+    if bc not in BC_CHOICES:
+        raise _err(source, "bc", f"{bc!r} is not one of {', '.join(BC_CHOICES)}")
+    method = p["method"]
+    if not isinstance(method, str) or not method:
+        raise _err(source, "method", f"{method!r} is not a non-empty string")
+    g_obj = _float(p, "gamma_objective", source, allow_inf=True)
+    g_pap = _float(p, "gamma_paper_plant", source, allow_inf=True)
+    h = p["model_hash"]
+    if not isinstance(h, str) or not h.startswith("sha256:") or len(h) != 71:
+        raise _err(source, "model_hash", f"{h!r} is not 'sha256:' followed by 64 hex digits")
+    return SegmentGains(i, nn, bands["k_w"], bands["k_v"], rate, bc, method, g_obj, g_pap, h, fv)
+
+
+def segment_yaml(seg: SegmentGains) -> str:
+    """The ROS 2 parameter file text of one segment (``/arm/segment_NN: ros__parameters:``)."""
+    doc = {segment_node_fqn(seg.segment_index, seg.n_segments): {"ros__parameters": seg.to_params()}}
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=1000)
+
+
+def read_segment_file(path, *, n: int | None = None, index: int | None = None) -> SegmentGains:
+    """Read and validate ``segment_NN.yaml``; the node key must match the file name."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise _err(path, "", f"cannot read: {str(e).splitlines()[0]}") from None
+    if not isinstance(doc, dict) or len(doc) != 1:
+        raise _err(path, "", "must hold exactly one node key '/arm/segment_NN'")
+    key, body = next(iter(doc.items()))
+    if not isinstance(body, dict) or "ros__parameters" not in body:
+        raise _err(path, str(key), "missing 'ros__parameters'")
+    seg = segment_from_params(body["ros__parameters"], str(path), n=n, index=index)
+    want = segment_node_fqn(seg.segment_index, seg.n_segments)
+    if key != want:
+        raise _err(path, str(key), f"node key does not match segment_index (expected {want!r})")
+    if path.name != gain_file_name(seg.segment_index, seg.n_segments):
+        raise _err(path, "", f"file name does not match the node key {want!r}")
+    return seg
+
+
+@dataclasses.dataclass
+class GainSet:
+    """A gain directory, read and cross-checked (YAMLs equal the bands of K.npz)."""
+
+    path: Path
+    K: np.ndarray
+    segments: list
+    report: dict
+
+    @property
+    def n(self) -> int:
+        return self.K.shape[0]
+
+    @property
+    def rate_hz(self) -> float:
+        return self.segments[0].control_rate_hz
+
+    @property
+    def model_hash(self) -> str:
+        return self.segments[0].model_hash
+
+
+def _npz_bytes(K):
+    b = io.BytesIO()
+    np.savez(b, K=K)
+    return b.getvalue()
+
+
+def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: str,
+                   gamma_objective: float, gamma_paper_plant: float, report: dict,
+                   files: dict | None = None) -> Path:
+    """Write a complete gain directory atomically.
+
+    Parameters
+    ----------
+    out : path
+        Target directory; replaced as a whole if it exists.
+    K : ndarray, shape (N, 2N)
+        Gain in S.
+    report : dict
+        Written as ``report.json`` (must be JSON-serialisable; inf/nan as in Python's json).
+    files : dict, optional
+        Extra file name -> bytes (figures).
+
+    Returns
+    -------
+    Path of the directory.
+    """
+    K = check_gain(K)
+    n = K.shape[0]
+    out = Path(out)
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise _err(out, "", f"parent directory {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise _err(out, "", f"parent directory {str(parent)!r} is not writable")
+    segs = []
+    for i in range(1, n + 1):
+        k_w, k_v = row_band(K, i)
+        p = dict(format_version=FORMAT_VERSION, segment_index=i, n_segments=n,
+                 k_w=[float(v) for v in k_w], k_v=[float(v) for v in k_v],
+                 control_rate_hz=float(rate_hz), bc=bc, method=method,
+                 gamma_objective=float(gamma_objective), gamma_paper_plant=float(gamma_paper_plant),
+                 model_hash=model_hash)
+        segs.append(segment_from_params(p, f"segment {i}"))
+    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.tmp-"))
+    try:
+        for seg in segs:
+            (tmp / gain_file_name(seg.segment_index, n)).write_text(segment_yaml(seg))
+        (tmp / "K.npz").write_bytes(_npz_bytes(K))
+        (tmp / "report.json").write_text(json.dumps(report, indent=2, sort_keys=False, default=_json_default) + "\n")
+        for name, data in (files or {}).items():
+            (tmp / name).write_bytes(data)
+        if out.exists():
+            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.old-"))
+            os.rmdir(old)
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
+                  rate_hz: float | None = None, bc: str | None = None) -> GainSet:
+    """Read a gain directory and verify every YAML against ``K.npz`` bit-exactly.
+
+    Raises
+    ------
+    GainFileError
+        Naming the first file and entry that is wrong.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise _err(path, "", "is not a gain directory")
+    kfile = path / "K.npz"
+    try:
+        with np.load(kfile) as z:
+            K = np.array(z["K"], dtype=float)
+    except (OSError, KeyError, ValueError) as e:
+        raise _err(kfile, "K", f"cannot read: {e}") from None
+    try:
+        K = check_gain(K, n)
+    except StructureError as e:
+        raise _err(kfile, "K", str(e)) from None
+    N = K.shape[0]
+    try:
+        report = json.loads((path / "report.json").read_text())
+    except (OSError, ValueError) as e:
+        raise _err(path / "report.json", "", f"cannot read: {e}") from None
+    expected = {gain_file_name(i, N) for i in range(1, N + 1)}
+    present = {p.name for p in path.glob("segment_*.yaml")}
+    for extra in sorted(present - expected):
+        raise _err(path / extra, "", f"unexpected gain file for N={N}")
+    segs = []
+    for i in range(1, N + 1):
+        f = path / gain_file_name(i, N)
+        if not f.exists():
+            raise _err(f, "", "missing")
+        seg = read_segment_file(f, n=N, index=i)
+        k_w, k_v = row_band(K, i)
+        for key, want, got in (("k_w", k_w, seg.k_w), ("k_v", k_v, seg.k_v)):
+            for s in range(3):
+                if float(want[s]) != float(got[s]):
+                    raise _err(f, f"{key}[{s}]", f"{got[s]!r} differs from K.npz ({float(want[s])!r})")
+        if model_hash is not None and seg.model_hash != model_hash:
+            raise _err(f, "model_hash", f"{seg.model_hash} differs from the model's {model_hash}")
+        if rate_hz is not None and seg.control_rate_hz != float(rate_hz):
+            raise _err(f, "control_rate_hz", f"{seg.control_rate_hz!r} differs from {float(rate_hz)!r}")
+        if bc is not None and seg.bc != bc:
+            raise _err(f, "bc", f"{seg.bc!r} differs from {bc!r}")
+        if segs:
+            first = segs[0]
+            for key in ("model_hash", "control_rate_hz", "bc", "method", "gamma_objective", "gamma_paper_plant"):
+                if getattr(seg, key) != getattr(first, key):
+                    raise _err(f, key, f"{getattr(seg, key)!r} differs from segment 1's {getattr(first, key)!r}")
+        segs.append(seg)
+    return GainSet(path=path, K=K, segments=segs, report=report)
