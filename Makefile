@@ -18,8 +18,10 @@ $(STAMP): pyproject.toml Makefile $(PKG_SRC)
 	@if [ -f $(PKG)/setup.py ]; then $(BIN)/python -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps ./$(PKG); fi
 	@touch $@
 
+# The 40-segment arm with the shipped gains, 20 s of sim time in lockstep; prints the summary.
 demo: $(STAMP)
-	$(BIN)/python -m sim validate --out out/validation
+	rm -rf out/demo
+	$(BIN)/python scripts/spawn.py --n 40 --duration 20 --mode lockstep --out out/demo
 
 validate: $(STAMP)
 	$(BIN)/python -m sim validate --out out/validation

@@ -29,7 +29,7 @@ import numpy as np
 
 from sim.params import ModelSpec
 
-__all__ = ["stencil", "mass_weights", "stiffness", "state_space", "energy",
+__all__ = ["stencil", "mass_weights", "curvature_factor", "stiffness", "state_space", "energy",
            "node_positions", "natural_frequencies"]
 
 
@@ -72,6 +72,38 @@ def mass_weights(n: int, bc: str = "paper") -> np.ndarray:
     if bc == "clamped":
         m[-1] = 0.5
     return m
+
+
+def curvature_factor(n: int, bc: str = "paper"):
+    """Factor ``M A_h = G' diag(c) G`` into second differences: the discrete strain energy.
+
+    Row j of G (j = 0..N) is the second difference ``w_j+1 - 2 w_j + w_j-1`` at node j
+    with the ghost points of ``bc`` substituted, so ``1/2 (b^2/h^4) w' M A_h w =
+    1/2 (b^2/h^4) sum_j c_j kappa_j^2`` is a quadrature of ``1/2 int b^2 w_xx^2``.
+    ``clamped``: trapezoidal weights (``c_0 = c_N = 1/2``; ``kappa_0 = 2 w_1``,
+    ``kappa_N = 0``). ``paper``: ``kappa_0 = 0`` (pinned), ``c_N = 1`` (the
+    sliding tip mirrors the last cell about x = L + h/2).
+
+    Returns
+    -------
+    G : ndarray, shape (n + 1, n)
+    c : ndarray, shape (n + 1,)
+    """
+    ModelSpec(n=n, bc=bc)
+    G = np.zeros((n + 1, n))
+    for j in range(1, n):                  # interior nodes 1..N-1: w_0 = 0 handled by omission
+        G[j, j - 1] = -2.0
+        if j >= 2:
+            G[j, j - 2] = 1.0
+        G[j, j] = 1.0
+    c = np.ones(n + 1)
+    c[0] = 0.5
+    if bc == "paper":
+        G[n, n - 2:] = [1.0, -1.0]         # w_N+1 = w_N
+    else:
+        G[0, 0] = 2.0                      # w_-1 = w_1, w_0 = 0
+        c[n] = 0.5                         # kappa_N = 0 (w_N+1 = 2w_N - w_N-1)
+    return G, c
 
 
 def stiffness(spec: ModelSpec) -> np.ndarray:
@@ -146,10 +178,15 @@ def node_positions(spec: ModelSpec) -> np.ndarray:
 
 
 def natural_frequencies(spec: ModelSpec) -> np.ndarray:
-    """Undamped natural frequencies omega_k of the discrete model, rad/s, ascending, shape (N,)."""
+    """Undamped natural frequencies omega_k of the discrete model, rad/s, ascending, shape (N,).
+
+    Computed as ``(b/h^2)`` times the singular values of ``diag(c)^1/2 G M^-1/2``
+    (:func:`curvature_factor`) rather than as square roots of eigenvalues of the
+    stiffness: the relative error of the lowest frequency is then ``eps sqrt(cond)``
+    instead of ``eps cond`` (cond ~ N^4 ~ 1e9 at N = 160).
+    """
+    G, c = curvature_factor(spec.n, spec.bc)
     m = mass_weights(spec.n, spec.bc)
-    s = np.sqrt(m)
-    Kst = stiffness(spec)
-    S = (s[:, None] * Kst) / s[None, :]
-    lam = np.linalg.eigvalsh(0.5 * (S + S.T))
-    return np.sqrt(np.clip(lam, 0.0, None))
+    F = np.sqrt(c)[:, None] * G / np.sqrt(m)[None, :]
+    sv = np.linalg.svd(F, compute_uv=False)
+    return np.sort(spec.params.b / spec.h ** 2 * sv)

@@ -12,7 +12,19 @@ import sys
 from sim.errors import SoftArmError
 from sim.params import BC_CHOICES, DAMPING_MODELS, BeamParams, ModelSpec
 
-__all__ = ["add_model_arguments", "spec_from_args", "run_main"]
+__all__ = ["ArgumentParser", "add_model_arguments", "spec_from_args", "run_main"]
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An ``argparse.ArgumentParser`` whose usage errors are one line on stderr, exit status 2.
+
+    (The stock parser prints the whole usage block first.) Sub-parsers made by
+    ``add_subparsers`` inherit the class.
+    """
+
+    def error(self, message):
+        self.exit(2, f"error: {self.prog}: {message}\n")
+
 
 _FIELDS = (("E", "Young's modulus, Pa"), ("rho", "density, kg/m^3"), ("D", "diameter, m"),
            ("L", "length, m"), ("A_c", "cross-section area, m^2"), ("I", "area moment of inertia, m^4"))
@@ -52,6 +64,9 @@ def run_main(fn, argv=None) -> int:
         return 2
     except FileNotFoundError as e:
         print(f"error: {e.filename}: no such file", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -10,7 +10,7 @@ exit status 2.
 __all__ = [
     "SoftArmError", "ParameterError", "ModelMismatchError", "StructureError",
     "GainFileError", "SolverError", "InfeasibleError", "MemoryBudgetError",
-    "UnstableLoopError", "UnstableLoopWarning", "ModelWarning",
+    "UnstableLoopError", "UnstableLoopWarning", "ModelWarning", "MessageError",
 ]
 
 
@@ -69,3 +69,13 @@ class UnstableLoopWarning(UserWarning):
 
 class ModelWarning(UserWarning):
     """A model assumption is violated (e.g. L < 20 D for Euler-Bernoulli theory)."""
+
+
+class MessageError(SoftArmError, ValueError):
+    """A message on the graph is malformed; ``reason`` is a short category (``name``, ``length``,
+    ``nonfinite``, ``stamp``) used to count drops, ``detail`` says what was wrong."""
+
+    def __init__(self, reason, detail):
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}")

@@ -26,6 +26,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import numbers
 import warnings
 from pathlib import Path
 
@@ -74,7 +75,7 @@ class BeamParams:
     def __post_init__(self):
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
                 raise ParameterError(f.name, v, "must be a real number")
             if not math.isfinite(v) or v <= 0:
                 raise ParameterError(f.name, v, "must be finite and > 0")
@@ -113,7 +114,10 @@ class BeamParams:
         """Load from a YAML file holding a mapping of SI values (missing keys: Table I)."""
         import yaml
         text = Path(path).read_text()
-        d = yaml.safe_load(text) or {}
+        try:
+            d = yaml.safe_load(text) or {}
+        except yaml.YAMLError as e:
+            raise ParameterError("params_yaml", str(path), f"not valid YAML ({e.__class__.__name__})") from None
         if isinstance(d, dict) and "beam" in d and isinstance(d["beam"], dict):
             d = d["beam"]
         return cls.from_dict(d)
@@ -146,15 +150,16 @@ class ModelSpec:
     def __post_init__(self):
         if not isinstance(self.params, BeamParams):
             raise ParameterError("params", self.params, "must be a BeamParams")
-        if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 4:
+        if isinstance(self.n, bool) or not isinstance(self.n, numbers.Integral) or self.n < 4:
             raise ParameterError("n", self.n, "number of segments must be an integer >= 4")
+        object.__setattr__(self, "n", int(self.n))
         if self.bc not in BC_CHOICES:
             raise ParameterError("bc", self.bc, f"unknown boundary condition (choose from {', '.join(BC_CHOICES)})")
         if self.damping_model not in DAMPING_MODELS:
             raise ParameterError("damping_model", self.damping_model,
                                  f"unknown damping model (choose from {', '.join(DAMPING_MODELS)})")
         d = self.damping
-        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
+        if isinstance(d, bool) or not isinstance(d, numbers.Real) or not math.isfinite(d) or d < 0:
             raise ParameterError("damping", d, "must be a finite number >= 0")
         object.__setattr__(self, "damping", float(d))
 

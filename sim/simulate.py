@@ -17,11 +17,11 @@ import numpy as np
 import scipy.linalg
 
 from sim.beam import node_positions, state_space
-from sim.errors import ParameterError
+from sim.errors import ParameterError, SolverError
 from sim.params import ModelSpec
 
-__all__ = ["zoh", "paper_initial_condition", "simulate", "Trajectory", "tip_settling_time",
-           "SETTLING_FRACTION", "DEFAULT_DT", "DEFAULT_T"]
+__all__ = ["zoh", "paper_initial_condition", "simulate", "simulate_ivp", "max_relative_difference",
+           "Trajectory", "tip_settling_time", "SETTLING_FRACTION", "DEFAULT_DT", "DEFAULT_T"]
 
 #: Control period of the node graph and of every sampled check, s (100 Hz).
 DEFAULT_DT = 0.01
@@ -136,6 +136,33 @@ def _atomic(path, writer):
         raise
 
 
+def _check_T(T):
+    if isinstance(T, bool) or not isinstance(T, (int, float, np.floating)) or not np.isfinite(T) or T <= 0:
+        raise ParameterError("T", T, "horizon must be a finite number > 0 (s)")
+    return float(T)
+
+
+def _prepare(spec, K, dt, T, x0):
+    dt, T = _check_dt(dt), _check_T(T)
+    n = spec.n
+    if K is None:
+        K = np.zeros((n, 2 * n))
+    K = np.asarray(K, dtype=float)
+    if K.shape != (n, 2 * n):
+        raise ParameterError("K", K.shape, f"gain must have shape ({n}, {2 * n})")
+    if not np.all(np.isfinite(K)):
+        raise ParameterError("K", "non-finite entries", "gain must be finite")
+    x = paper_initial_condition(spec) if x0 is None else np.asarray(x0, dtype=float).copy()
+    if x.shape != (2 * n,):
+        raise ParameterError("x0", x.shape, f"initial state must have shape ({2 * n},)")
+    if not np.all(np.isfinite(x)):
+        raise ParameterError("x0", "non-finite entries", "initial state must be finite")
+    steps = int(round(T / dt))
+    if steps < 1:
+        raise ParameterError("T", T, f"horizon must be at least one control period dt={dt} s")
+    return K, x, dt, steps
+
+
 def simulate(spec: ModelSpec, K: np.ndarray | None = None, dt: float = DEFAULT_DT,
              T: float = DEFAULT_T, x0: np.ndarray | None = None) -> Trajectory:
     """Simulate the beam under the sampled state feedback ``u_k = K x_k`` (open loop if K is None).
@@ -156,21 +183,10 @@ def simulate(spec: ModelSpec, K: np.ndarray | None = None, dt: float = DEFAULT_D
     -------
     Trajectory
     """
-    dt = _check_dt(dt)
-    if not np.isfinite(T) or T <= 0:
-        raise ParameterError("T", T, "horizon must be a finite number > 0 (s)")
+    K, x, dt, steps = _prepare(spec, K, dt, T, x0)
     n = spec.n
     A, B, _, _ = state_space(spec)
     Ad, Bd = zoh(A, B, dt)
-    if K is None:
-        K = np.zeros((n, 2 * n))
-    K = np.asarray(K, dtype=float)
-    if K.shape != (n, 2 * n):
-        raise ParameterError("K", K.shape, f"gain must have shape ({n}, {2 * n})")
-    x = paper_initial_condition(spec) if x0 is None else np.asarray(x0, dtype=float).copy()
-    if x.shape != (2 * n,):
-        raise ParameterError("x0", x.shape, f"initial state must have shape ({2 * n},)")
-    steps = int(round(T / dt))
     Acl = Ad + Bd @ K
     X = np.empty((steps + 1, 2 * n))
     X[0] = x
@@ -179,6 +195,64 @@ def simulate(spec: ModelSpec, K: np.ndarray | None = None, dt: float = DEFAULT_D
     U = X @ K.T
     t = dt * np.arange(steps + 1)
     return Trajectory(t=t, x=X, u=U, spec=spec)
+
+
+def simulate_ivp(spec: ModelSpec, K: np.ndarray | None = None, dt: float = DEFAULT_DT,
+                 T: float = DEFAULT_T, x0: np.ndarray | None = None, rtol: float = 1e-12,
+                 atol: float = 1e-14, method: str = "DOP853") -> Trajectory:
+    """The same sampled-data loop as :func:`simulate`, integrated by ``scipy.integrate.solve_ivp``.
+
+    An independent check of the exact ZOH discretisation: each hold interval
+    ``[t_k, t_k+1)`` is integrated from ``x_k`` with ``u_k = K x_k`` fixed (restarting
+    the integrator at the input's jumps); open loop is one call with output at the
+    sample times. Arguments as :func:`simulate`; ``rtol``, ``atol`` (m, m/s) and
+    ``method`` go to solve_ivp.
+
+    Returns
+    -------
+    Trajectory
+    """
+    import scipy.integrate
+
+    K, x, dt, steps = _prepare(spec, K, dt, T, x0)
+    n = spec.n
+    A, B, _, _ = state_space(spec)
+    t = dt * np.arange(steps + 1)
+    opts = dict(method=method, rtol=rtol, atol=atol)
+    if method in ("Radau", "BDF", "LSODA"):
+        opts["jac"] = A
+    if not np.any(K):
+        sol = scipy.integrate.solve_ivp(lambda _t, y: A @ y, (0.0, t[-1]), x, t_eval=t, **opts)
+        if not sol.success:
+            raise SolverError(f"solve_ivp failed: {sol.message}")
+        X = sol.y.T.copy()
+    else:
+        X = np.empty((steps + 1, 2 * n))
+        X[0] = x
+        for k in range(steps):
+            Bu = B @ (K @ X[k])
+            sol = scipy.integrate.solve_ivp(lambda _t, y: A @ y + Bu, (t[k], t[k + 1]), X[k], **opts)
+            if not sol.success:
+                raise SolverError(f"solve_ivp failed on [{t[k]}, {t[k + 1]}]: {sol.message}")
+            X[k + 1] = sol.y[:, -1]
+    return Trajectory(t=t, x=X, u=X @ K.T, spec=spec)
+
+
+def max_relative_difference(a: Trajectory, b: Trajectory) -> float:
+    """``max_k |x_a(t_k) - x_b(t_k)|_inf / max_k |x_b(t_k)|_inf`` per half of the state.
+
+    Displacements (m) and velocities (m/s) are compared separately, each relative
+    to its own peak, and the larger ratio is returned (dimensionless).
+    """
+    if a.x.shape != b.x.shape or not np.allclose(a.t, b.t, rtol=0, atol=1e-12):
+        raise ParameterError("trajectory", a.x.shape, f"does not match {b.x.shape} on the same times")
+    n = a.spec.n
+    out = 0.0
+    for sl in (slice(0, n), slice(n, 2 * n)):
+        scale = np.max(np.abs(b.x[:, sl]))
+        if scale > 0:
+            out = max(out, float(np.max(np.abs(a.x[:, sl] - b.x[:, sl])) / scale))
+    return out
 
 
 def tip_settling_time(t: np.ndarray, w_tip: np.ndarray, fraction: float = SETTLING_FRACTION) -> float:

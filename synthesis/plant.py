@@ -27,7 +27,7 @@ import numpy as np
 from sim.beam import state_space
 from sim.params import ModelSpec
 
-__all__ = ["RegulatorPlant", "paper_plant"]
+__all__ = ["RegulatorPlant", "paper_plant", "Weights", "weighted_plant"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,3 +82,85 @@ def paper_plant(spec: ModelSpec, drop_zero_columns: bool = True) -> RegulatorPla
     D11[:nx, :n] = D
     D12 = np.vstack([D, np.eye(n)])
     return RegulatorPlant(A=A, B1=B1, B2=B.copy(), C1=C1, D11=D11, D12=D12, spec=spec, name="paper")
+
+
+@dataclasses.dataclass(frozen=True)
+class Weights:
+    """Weights of the regulated output ``z = [wx w; wv w_dot; wu u]`` (+ ``D w`` if ``feedthrough``).
+
+    Attributes
+    ----------
+    wx : float
+        Weight on the displacements w (1/m).
+    wv : float
+        Weight on the velocities w_dot (s/m).
+    wu : float
+        Weight on the efforts u (s^2/m).
+    feedthrough : bool
+        Keep the paper's ``D w`` term in z (then ``gamma >= wv``); without it gamma
+        measures how much the loop amplifies an acceleration disturbance.
+    """
+
+    wx: float = 1.0
+    wv: float = 1.0
+    wu: float = 1.0
+    feedthrough: bool = False
+
+    def __post_init__(self):
+        import math
+        from sim.errors import ParameterError
+        for f in ("wx", "wv", "wu"):
+            v = getattr(self, f)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ParameterError(f"weights.{f}", v, "must be a finite number >= 0")
+            object.__setattr__(self, f, float(v))
+        if self.wx == 0 and self.wv == 0:
+            from sim.errors import ParameterError as PE
+            raise PE("weights", self.spec_string(), "wx and wv cannot both be 0 (nothing is regulated)")
+
+    def spec_string(self) -> str:
+        """The ``--weights`` syntax, e.g. ``x=1,v=1,u=1`` (``,D`` with the feedthrough)."""
+        s = f"x={self.wx!r},v={self.wv!r},u={self.wu!r}"
+        return s + (",D" if self.feedthrough else "")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def parse(cls, text: str) -> "Weights":
+        """Parse ``x=1,v=0.5,u=0.1[,D]`` (missing keys keep their defaults)."""
+        from sim.errors import ParameterError
+        kw = {}
+        for part in [p.strip() for p in str(text).split(",") if p.strip()]:
+            if part in ("D", "feedthrough"):
+                kw["feedthrough"] = True
+                continue
+            key, sep, val = part.partition("=")
+            key = {"x": "wx", "v": "wv", "u": "wu"}.get(key.strip())
+            if not sep or key is None:
+                raise ParameterError("weights", text, f"bad item {part!r} (expected x=.., v=.., u=.. and optional D)")
+            try:
+                kw[key] = float(val)
+            except ValueError:
+                raise ParameterError("weights", text, f"{val!r} is not a number") from None
+        return cls(**kw)
+
+
+def weighted_plant(spec: ModelSpec, weights: Weights | None = None) -> RegulatorPlant:
+    """Regulator plant with weighted outputs ``z = [wx w (+ D w); wv w_dot; wu u]``.
+
+    The disturbance enters like the control, as an acceleration at every node
+    (``B1 = B``, shape (2N, N)); ``z`` has 3N rows (displacements, velocities, efforts).
+    """
+    weights = Weights() if weights is None else weights
+    A, B, C, D = state_space(spec)
+    n = spec.n
+    nx = 2 * n
+    Wx = np.concatenate([np.full(n, weights.wx), np.full(n, weights.wv)])
+    C1 = np.vstack([Wx[:, None] * C, np.zeros((n, nx))])
+    D12 = np.vstack([np.zeros((nx, n)), weights.wu * np.eye(n)])
+    D11 = np.zeros((3 * n, n))
+    if weights.feedthrough:
+        D11[:nx] = Wx[:, None] * D
+        D12[:nx] = Wx[:, None] * D
+    return RegulatorPlant(A=A, B1=B.copy(), B2=B.copy(), C1=C1, D11=D11, D12=D12, spec=spec, name="weighted")

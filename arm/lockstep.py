@@ -1,0 +1,221 @@
+"""Lockstep bookkeeping of the node graph: which step each side is at, what it holds, what it drops.
+
+Two small state machines, pure Python (the nodes feed them messages and the time):
+
+* :class:`SegmentSteps` -- a segment's view: its own sensor for the current step k, its
+  neighbours' states for k and, one step ahead, for k+1 (a neighbour can be a step ahead of our
+  own sensor); older or further-ahead data is dropped and counted. A neighbour silent past the
+  segment's timeout is declared dead: its terms leave the row until it speaks again.
+* :class:`CommandSteps` -- the simulator's view: the N commands for step k; past the command
+  timeout a silent segment is declared dead (zero command, reported) and no longer waited for
+  until it announces itself again. In real-time mode a command that is late (not there at the
+  tick) is replaced by the segment's last one while that is younger than the timeout.
+
+Times are seconds on a monotonic wall clock (never sim time: sim time stops while lockstep waits).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+__all__ = ["SegmentSteps", "CommandSteps", "StepOutcome"]
+
+
+class SegmentSteps:
+    """Buffers of one segment.
+
+    Parameters
+    ----------
+    neighbours : tuple of int
+        1-based indices of the neighbours (one or two).
+    """
+
+    def __init__(self, neighbours):
+        self.neighbours = tuple(neighbours)
+        self.current = None          # step of the newest own sensor
+        self.sensor = None           # (w, v) at the current step
+        self.sensor_time = None      # wall time the current sensor arrived
+        self.done = False            # command for the current step sent
+        self._nb = {j: {} for j in self.neighbours}   # j -> {step: (w, v)}
+        self.dead = set()
+        self.drops = Counter()       # reason -> count
+        self.deaths = Counter()      # neighbour -> times declared dead
+        self.revivals = Counter()
+
+    def on_sensor(self, step: int, w: float, v: float, now: float) -> bool:
+        """Own sensor for ``step``; True if it starts a new step (then publish the state)."""
+        if self.current is not None and step <= self.current:
+            self.drops["duplicate" if step == self.current else "stale"] += 1
+            return False
+        self.current = step
+        self.sensor = (w, v)
+        self.sensor_time = now
+        self.done = False
+        for buf in self._nb.values():
+            for s in [s for s in buf if s < step]:
+                del buf[s]
+        return True
+
+    def on_neighbour(self, j: int, step: int, w: float, v: float) -> bool:
+        """Neighbour j's state for ``step``; True if kept."""
+        if j not in self._nb:
+            self.drops["name"] += 1
+            return False
+        buf = self._nb[j]
+        if self.current is None:
+            # Not started (or just respawned mid-run): keep the two newest steps.
+            buf[step] = (w, v)
+            for s in sorted(buf)[:-2]:
+                del buf[s]
+            self._revive(j)
+            return True
+        if step < self.current or (step == self.current and self.done):
+            self.drops["stale"] += 1
+            return False
+        if step > self.current + 1:
+            self.drops["future"] += 1
+            return False
+        if step in buf:
+            self.drops["duplicate"] += 1
+            return False
+        buf[step] = (w, v)
+        self._revive(j)
+        return True
+
+    def _revive(self, j):
+        if j in self.dead:
+            self.dead.discard(j)
+            self.revivals[j] += 1
+
+    def waiting_for(self) -> tuple:
+        """Live neighbours whose state for the current step has not arrived."""
+        if self.current is None or self.done:
+            return ()
+        return tuple(j for j in self.neighbours if j not in self.dead and self.current not in self._nb[j])
+
+    def ready(self) -> bool:
+        """The command for the current step can be computed now."""
+        return self.current is not None and not self.done and not self.waiting_for()
+
+    def expire(self, now: float, timeout: float) -> tuple:
+        """Declare dead the neighbours still missing ``timeout`` s after the current sensor."""
+        if self.current is None or self.done or now - self.sensor_time < timeout:
+            return ()
+        late = self.waiting_for()
+        for j in late:
+            self.dead.add(j)
+            self.deaths[j] += 1
+        return late
+
+    def inputs(self):
+        """(own (w, v), {neighbour: (w, v) or None}) for the current step."""
+        return self.sensor, {j: self._nb[j].get(self.current) for j in self.neighbours}
+
+    def complete(self):
+        """The command for the current step was sent."""
+        self.done = True
+
+
+class StepOutcome:
+    """What :meth:`CommandSteps.resolve` decided for one step.
+
+    Attributes
+    ----------
+    u : list of float, length N
+        Commands applied over [t_k, t_k+1), m/s^2.
+    late : tuple of int
+        Segments whose last command was reused (real-time mode).
+    missing : tuple of int
+        Segments given zero (dead or past the timeout).
+    """
+
+    __slots__ = ("u", "late", "missing")
+
+    def __init__(self, u, late, missing):
+        self.u, self.late, self.missing = u, late, missing
+
+
+class CommandSteps:
+    """The simulator's collection of commands.
+
+    Parameters
+    ----------
+    n : int
+        Number of segments.
+    """
+
+    def __init__(self, n: int):
+        self.n = n
+        self.step = None
+        self.got = {}                # i -> u for the current step
+        self.last = {}               # i -> (u, wall time received) of the newest command
+        self.dead = set()
+        self.ready = set()           # segments that sent the handshake
+        self.drops = Counter()
+        self.late = Counter()        # i -> periods with a reused command
+        self.missing = Counter()     # i -> periods with zero command
+        self.deaths = Counter()
+        self.step_started = None
+
+    def on_ready(self, i: int):
+        """Segment i announced that its subscriptions and publications have matched."""
+        self.ready.add(i)
+
+    def begin(self, step: int, now: float):
+        """The sensors for ``step`` were published; collect its commands."""
+        self.step = step
+        self.got = {}
+        self.step_started = now
+
+    def on_command(self, i: int, step: int, u: float, now: float) -> bool:
+        """Command of segment i for ``step``; True if kept."""
+        if self.step is None or step < self.step:
+            self.drops["stale"] += 1
+            return False
+        if step > self.step:
+            self.drops["future"] += 1
+            return False
+        if i in self.got:
+            self.drops["duplicate"] += 1
+            return False
+        self.got[i] = u
+        self.last[i] = (u, now)
+        self.dead.discard(i)
+        return True
+
+    def revive(self, i: int):
+        """Wait for segment i again from the next step on (it announced itself after a restart)."""
+        self.dead.discard(i)
+
+    def waiting_for(self) -> tuple:
+        """Live segments whose command for the current step is missing."""
+        return tuple(i for i in range(1, self.n + 1) if i not in self.got and i not in self.dead)
+
+    def complete(self) -> bool:
+        return not self.waiting_for()
+
+    def resolve(self, now: float, timeout: float, *, reuse_last: bool) -> StepOutcome:
+        """Decide the N commands of the current step.
+
+        Lockstep (``reuse_last=False``): called when complete, or past the timeout; segments still
+        missing get zero and are declared dead. Real-time (``reuse_last=True``): called at the
+        tick; a missing command is replaced by the last one if that arrived less than ``timeout``
+        s ago (late), otherwise zero (missing; declared dead).
+        """
+        u, late, missing = [0.0] * self.n, [], []
+        for i in range(1, self.n + 1):
+            if i in self.got:
+                u[i - 1] = self.got[i]
+                continue
+            last = self.last.get(i)
+            if reuse_last and i not in self.dead and last is not None and now - last[1] < timeout:
+                u[i - 1] = last[0]
+                late.append(i)
+                self.late[i] += 1
+                continue
+            missing.append(i)
+            self.missing[i] += 1
+            if i not in self.dead:
+                self.dead.add(i)
+                self.deaths[i] += 1
+        return StepOutcome(u, tuple(late), tuple(missing))

@@ -1,0 +1,145 @@
+"""Validation of the messages on the graph (sensor, state, command), ROS-free.
+
+Every topic carries a ``sensor_msgs/JointState`` with ``name = ["segment_NN"]`` and
+``header.stamp`` = t_k = k * dt_ns (integer nanoseconds), so the step index is exact:
+
+=========  ===========================  =========================
+kind       required arrays (length 1)   must be empty
+=========  ===========================  =========================
+sensor     position (m), velocity (m/s)  effort
+state      position (m), velocity (m/s)  effort
+command    effort (u, m/s^2)            position, velocity
+=========  ===========================  =========================
+
+A command with ``header.frame_id == READY_FRAME`` and all arrays empty is the start handshake:
+the segment's subscriptions and publications have all matched.
+
+The node adapters pass plain Python sequences and integers; this module raises
+:class:`sim.errors.MessageError` with a short ``reason`` the nodes count drops by. Stale and
+far-future stamps are judged by the lockstep bookkeeping (:mod:`arm.lockstep`), which knows the
+current step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from arm.names import parse_segment_label
+from sim.errors import MessageError, ParameterError
+
+__all__ = ["Reading", "parse", "is_ready", "stamp_to_ns", "step_of", "stamp_of_step", "dt_ns_of_rate",
+           "READY_FRAME", "KINDS", "DROP_REASONS"]
+
+READY_FRAME = "ready"
+KINDS = ("sensor", "state", "command")
+#: Every reason a message can be dropped for (malformed here, or by the lockstep bookkeeping).
+DROP_REASONS = ("name", "length", "nonfinite", "stamp", "stale", "future", "duplicate")
+
+_REQUIRED = {"sensor": ("position", "velocity"), "state": ("position", "velocity"), "command": ("effort",)}
+
+
+@dataclass(frozen=True)
+class Reading:
+    """A validated message.
+
+    Attributes
+    ----------
+    segment : int
+        1-based segment index named in the message.
+    step : int
+        k such that the stamp is t_k = k dt.
+    w : float or None
+        Displacement, m (sensor, state).
+    v : float or None
+        Velocity, m/s (sensor, state).
+    u : float or None
+        Command, m/s^2 (command).
+    """
+
+    segment: int
+    step: int
+    w: float | None = None
+    v: float | None = None
+    u: float | None = None
+
+
+def dt_ns_of_rate(rate_hz: float) -> int:
+    """Control period in integer nanoseconds, ``round(1e9 / rate_hz)``."""
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise ParameterError("control_rate_hz", rate_hz, "must be a finite number > 0 (Hz)")
+    return int(round(1e9 / rate_hz))
+
+
+def stamp_to_ns(sec: int, nanosec: int) -> int:
+    """builtin_interfaces/Time as integer nanoseconds."""
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+def stamp_of_step(k: int, dt_ns: int) -> tuple:
+    """(sec, nanosec) of t_k = k dt_ns."""
+    return divmod(int(k) * int(dt_ns), 1_000_000_000)
+
+
+def step_of(stamp_ns: int, dt_ns: int) -> int:
+    """Step index of a stamp; raises MessageError if the stamp is not on the step grid."""
+    if stamp_ns < 0:
+        raise MessageError("stamp", f"{stamp_ns} ns is negative")
+    k, r = divmod(stamp_ns, dt_ns)
+    if r:
+        raise MessageError("stamp", f"{stamp_ns} ns is not a multiple of dt = {dt_ns} ns")
+    return k
+
+
+def is_ready(kind: str, frame_id: str, position, velocity, effort) -> bool:
+    """True for the start handshake (a command with frame_id ``ready`` and empty arrays)."""
+    return kind == "command" and frame_id == READY_FRAME and not position and not velocity and not effort
+
+
+def parse(kind: str, names, position, velocity, effort, stamp_ns: int, *, n: int, dt_ns: int,
+          expected: int | None = None) -> Reading:
+    """Validate one message of ``kind`` and return its content.
+
+    Parameters
+    ----------
+    kind : {"sensor", "state", "command"}
+    names, position, velocity, effort : sequences
+        The JointState arrays.
+    stamp_ns : int
+        ``header.stamp`` in nanoseconds.
+    n : int
+        Number of segments (for the label check).
+    dt_ns : int
+        Control period, ns.
+    expected : int, optional
+        The segment the topic belongs to; a message naming another one is dropped.
+
+    Raises
+    ------
+    MessageError
+        ``reason`` in ``name``, ``length``, ``nonfinite``, ``stamp``.
+    """
+    if kind not in _REQUIRED:
+        raise ParameterError("kind", kind, f"must be one of {', '.join(KINDS)}")
+    if len(names) != 1:
+        raise MessageError("length", f"name has {len(names)} entries, expected 1")
+    try:
+        seg = parse_segment_label(names[0], n)
+    except ParameterError:
+        raise MessageError("name", f"{names[0]!r} is not a segment label of this {n}-segment arm") from None
+    if expected is not None and seg != expected:
+        raise MessageError("name", f"{names[0]!r} on the topic of segment {expected}")
+    arrays = {"position": position, "velocity": velocity, "effort": effort}
+    vals = {}
+    for field, arr in arrays.items():
+        if field in _REQUIRED[kind]:
+            if len(arr) != 1:
+                raise MessageError("length", f"{field} has {len(arr)} entries, expected 1")
+            x = float(arr[0])
+            if not math.isfinite(x):
+                raise MessageError("nonfinite", f"{field} = {x!r}")
+            vals[field] = x
+        elif len(arr):
+            raise MessageError("length", f"{field} has {len(arr)} entries, expected none on a {kind}")
+    k = step_of(stamp_ns, dt_ns)
+    return Reading(seg, k, vals.get("position"), vals.get("velocity"), vals.get("effort"))

@@ -1,0 +1,24 @@
+"""The QoS of every topic of the graph, chosen on purpose (see the table in docs/ARCHITECTURE.md).
+
+* sensor, state, command: RELIABLE + VOLATILE, KEEP_LAST 10. Lockstep waits for every message of a
+  step, so a lost sample would stall the arm until a timeout: reliable delivery is required. Only
+  the current step (plus one of look-ahead) is ever useful, so history is short and nothing is
+  replayed to late joiners (volatile): a restarted segment must start from the next sensor, not
+  from stale data. Writers publish only after they have matched their expected readers (the
+  start handshake), which is what makes volatile safe at start-up.
+* /clock: RELIABLE + VOLATILE, KEEP_LAST 1 -- only the newest time matters; reliable writers also
+  serve rclpy's best-effort /clock subscription (use_sim_time).
+* beam marker: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- RViz or Foxglove started later still
+  gets the current shape.
+"""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = ["STEP_QOS", "CLOCK_QOS", "MARKER_QOS"]
+
+STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)

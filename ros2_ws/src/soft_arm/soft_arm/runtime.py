@@ -1,0 +1,66 @@
+"""Process plumbing shared by the node executables: BLAS pinning, executor loop, clean exit.
+
+Imported first by every node module: numpy's BLAS must be limited to one thread before numpy
+loads (41 processes with default threading thrash a 2-core machine).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import json  # noqa: E402
+import tempfile  # noqa: E402
+import threading  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+__all__ = ["make_executor", "write_json_atomic", "exit_soon", "stamp_ns"]
+
+
+def make_executor(kind: str, context=None):
+    """An executor driven by :func:`spin_once` loops.
+
+    ``events`` is rclpy.experimental.EventsExecutor (about 3x cheaper per message here; in this
+    wheel its ``spin()`` runs no callbacks, but ``spin_once()`` does); ``single`` is the
+    SingleThreadedExecutor.
+    """
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f"executor={kind!r}: expected 'events' or 'single'")
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def write_json_atomic(path, data) -> None:
+    """Write JSON via a sibling temp file and rename (never half-written)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=1, sort_keys=True)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def exit_soon(code: int, grace_s: float = 3.0) -> None:
+    """Arm a watchdog that ends the process with ``code`` if teardown hangs.
+
+    With the EventsExecutor, node and context teardown occasionally hung on Ctrl-C (3 of ~30
+    processes in a prototype); the results are written before teardown starts, so cutting it
+    short loses nothing.
+    """
+    t = threading.Timer(grace_s, os._exit, args=(code,))
+    t.daemon = True
+    t.start()

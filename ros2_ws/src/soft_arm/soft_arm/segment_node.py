@@ -1,0 +1,287 @@
+"""Segment node: senses itself, listens to its two neighbours, applies its row of K.
+
+One executable, started once per segment with its own name and gain file::
+
+    segment_node --ros-args -r __node:=segment_07 -r __ns:=/arm \\
+        --params-file gains/segment_07.yaml -p u_max:=50.0
+
+or hosting several segments in one process (``--segments 1-40``, one params file per segment).
+
+Topics (relative to /arm): subscribes ``segment_NN/sensor`` (own) and the neighbours'
+``segment_MM/state``; publishes ``segment_NN/state`` and ``segment_NN/command``, all
+sensor_msgs/JointState stamped with the sim time t_k of their step (``arm.messages``). The gains
+are read-only parameters validated by ``synthesis.gains.segment_from_params``; a bad set is
+refused with one error line and exit status 2. Imports neither scipy nor cvxpy.
+"""
+
+from __future__ import annotations
+
+from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import os  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections import Counter  # noqa: E402
+
+import rclpy  # noqa: E402
+import rclpy.executors  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from arm.control_law import SegmentLaw  # noqa: E402
+from arm.lockstep import SegmentSteps  # noqa: E402
+from arm.messages import READY_FRAME, dt_ns_of_rate, parse, stamp_of_step  # noqa: E402
+from arm.names import NAMESPACE, command_topic, segment_label, segment_node_fqn, sensor_topic, state_topic  # noqa: E402
+from sim.errors import GainFileError, MessageError, SoftArmError  # noqa: E402
+from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
+
+from soft_arm.qos import STEP_QOS  # noqa: E402
+from soft_arm.runtime import exit_soon, make_executor, stamp_ns, write_json_atomic  # noqa: E402
+
+__all__ = ["SegmentNode", "main"]
+
+#: Node-local parameters (not part of the gain file), with defaults.
+LOCAL_PARAMS = {
+    "u_max": (math.inf, "actuator limit |u_i| <= u_max, m/s^2 (inf: none)"),
+    "neighbour_timeout_s": (0.2, "wall time a neighbour may stay silent within a step before its terms are dropped, s"),
+    "stats_file": ("", "JSON file the counters are written to at exit ('' for none)"),
+    "log_throttle_s": (5.0, "minimum interval between repeated warnings of one kind, s"),
+    "ready_resend_s": (1.0, "interval of the start handshake until the first sensor arrives, s"),
+}
+
+
+class SegmentNode(Node):
+    """One segment of the arm.
+
+    Parameters
+    ----------
+    name : str or None
+        Node name; None keeps the executable's (``-r __node:=segment_NN`` remaps it).
+    context : rclpy.Context, optional
+    """
+
+    def __init__(self, name: str | None = None, *, context=None):
+        super().__init__(name or "segment", namespace=NAMESPACE, context=context)
+        fqn = self.get_fully_qualified_name()
+        ro = {k: ParameterDescriptor(description=d, read_only=True, dynamic_typing=True)
+              for k, d in PARAM_DESCRIPTIONS.items()}
+        values = {}
+        for k in PARAM_DESCRIPTIONS:
+            v = self.declare_parameter(k, None, ro[k]).value
+            if v is not None:
+                values[k] = list(v) if not isinstance(v, (str, int, float, bool)) else v
+        self.gains = segment_from_params(values, fqn)
+        want = segment_node_fqn(self.gains.segment_index, self.gains.n_segments)
+        if fqn != want:
+            raise GainFileError(fqn, "segment_index",
+                                f"{self.gains.segment_index} belongs to node {want!r}, not {fqn!r}")
+        for k, (default, desc) in LOCAL_PARAMS.items():
+            self.declare_parameter(k, default, ParameterDescriptor(description=desc, read_only=True))
+        p = {k: self.get_parameter(k).value for k in LOCAL_PARAMS}
+        g = self.gains
+        self.index, self.n = g.segment_index, g.n_segments
+        self.label = segment_label(self.index, self.n)
+        self.dt_ns = dt_ns_of_rate(g.control_rate_hz)
+        self.law = SegmentLaw(g.k_w, g.k_v, self.index, self.n, float(p["u_max"]))
+        self.nb_timeout = float(p["neighbour_timeout_s"])
+        self.stats_file = str(p["stats_file"])
+        self.throttle = float(p["log_throttle_s"])
+        self.ready_resend = float(p["ready_resend_s"])
+        self.steps = SegmentSteps(self.law.neighbours())
+        self.malformed = Counter()
+        self.saturated = 0
+        self.commands = 0
+        self.max_abs_u = 0.0
+        self.terms_dropped = 0
+        self._ready_sent_at = None
+        self._last_log = {}
+
+        self.pub_state = self.create_publisher(JointState, state_topic(self.index, self.n), STEP_QOS)
+        self.pub_cmd = self.create_publisher(JointState, command_topic(self.index, self.n), STEP_QOS)
+        self.sub_sensor = self.create_subscription(JointState, sensor_topic(self.index, self.n),
+                                                   self._on_sensor, STEP_QOS)
+        self.sub_nb = {}
+        for j in self.law.neighbours():
+            self.sub_nb[j] = self.create_subscription(
+                JointState, state_topic(j, self.n), lambda m, j=j: self._on_neighbour(j, m), STEP_QOS)
+        # Pre-built messages: only the numbers and the stamp change from step to step.
+        self._state = JointState()
+        self._state.name = [self.label]
+        self._cmd = JointState()
+        self._cmd.name = [self.label]
+
+    # -- handshake ------------------------------------------------------------------------
+    def matched(self) -> bool:
+        """Own subscriptions see their publishers and own publishers see their readers."""
+        return (self.sub_sensor.get_publisher_count() >= 1
+                and all(s.get_publisher_count() >= 1 for s in self.sub_nb.values())
+                and self.pub_state.get_subscription_count() >= len(self.sub_nb)
+                and self.pub_cmd.get_subscription_count() >= 1)
+
+    def poll(self, now: float) -> None:
+        """Handshake until the first sensor; neighbour timeouts afterwards. Called from the spin loop."""
+        if self.steps.current is None:
+            if (self._ready_sent_at is None or now - self._ready_sent_at >= self.ready_resend) and self.matched():
+                m = JointState()
+                m.header.frame_id = READY_FRAME
+                m.name = [self.label]
+                self.pub_cmd.publish(m)
+                if self._ready_sent_at is None:
+                    self.get_logger().info("ready: subscriptions and publications matched")
+                self._ready_sent_at = now
+            return
+        late = self.steps.expire(now, self.nb_timeout)
+        if late:
+            self._warn("silent", f"neighbour(s) {list(late)} silent for > {self.nb_timeout} s at step "
+                       f"{self.steps.current}: dropping their terms until they speak again")
+            self._try_command()
+
+    # -- callbacks --------------------------------------------------------------------------
+    def _warn(self, kind: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_log.get(kind, -math.inf) >= self.throttle:
+            self._last_log[kind] = now
+            self.get_logger().warning(text)
+
+    def _drop(self, topic: str, e: MessageError) -> None:
+        self.malformed[e.reason] += 1
+        self._warn("malformed", f"dropped malformed message on {topic}: {e.detail} "
+                   f"(malformed so far: {dict(self.malformed)})")
+
+    def _on_sensor(self, msg: JointState) -> None:
+        try:
+            r = parse("sensor", msg.name, msg.position, msg.velocity, msg.effort, stamp_ns(msg.header.stamp),
+                      n=self.n, dt_ns=self.dt_ns, expected=self.index)
+        except MessageError as e:
+            self._drop("sensor", e)
+            return
+        if not self.steps.on_sensor(r.step, r.w, r.v, time.monotonic()):
+            self._warn("order", f"dropped sensor for step {r.step} (current {self.steps.current})")
+            return
+        s = self._state
+        s.header.stamp.sec, s.header.stamp.nanosec = stamp_of_step(r.step, self.dt_ns)
+        s.position = [r.w]
+        s.velocity = [r.v]
+        self.pub_state.publish(s)
+        self._try_command()
+
+    def _on_neighbour(self, j: int, msg: JointState) -> None:
+        try:
+            r = parse("state", msg.name, msg.position, msg.velocity, msg.effort, stamp_ns(msg.header.stamp),
+                      n=self.n, dt_ns=self.dt_ns, expected=j)
+        except MessageError as e:
+            self._drop(f"segment {j} state", e)
+            return
+        if not self.steps.on_neighbour(j, r.step, r.w, r.v):
+            self._warn("order", f"dropped state of segment {j} for step {r.step} (current {self.steps.current})")
+            return
+        self._try_command()
+
+    def _try_command(self) -> None:
+        st = self.steps
+        if not st.ready():
+            return
+        (w, v), nb = st.inputs()
+        c = self.law.command(w, v, nb.get(self.index - 1), nb.get(self.index + 1))
+        m = self._cmd
+        m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(st.current, self.dt_ns)
+        m.effort = [c.u]
+        self.pub_cmd.publish(m)
+        st.complete()
+        self.commands += 1
+        self.max_abs_u = max(self.max_abs_u, abs(c.u))
+        if c.dropped:
+            self.terms_dropped += 1
+        if c.saturated:
+            self.saturated += 1
+            self._warn("saturated", f"|u| = {abs(c.u_raw):.3g} m/s^2 > u_max = {self.law.u_max:g}: saturated "
+                       f"({self.saturated} steps so far)")
+
+    # -- results ----------------------------------------------------------------------------
+    def stats(self) -> dict:
+        st = self.steps
+        return {
+            "segment": self.index, "n": self.n, "pid": os.getpid(), "commands": self.commands,
+            "last_step": st.current, "saturated": self.saturated, "max_abs_u": self.max_abs_u,
+            "malformed": dict(self.malformed), "dropped": dict(st.drops),
+            "neighbour_deaths": {str(k): v for k, v in st.deaths.items()},
+            "neighbour_revivals": {str(k): v for k, v in st.revivals.items()},
+            "steps_with_dropped_terms": self.terms_dropped,
+        }
+
+    def write_stats(self) -> None:
+        if self.stats_file:
+            write_json_atomic(self.stats_file, self.stats())
+
+
+def _parse_segments(text: str):
+    """``"3"``, ``"1-40"`` or ``"1,2,5-7"`` -> sorted list of ints."""
+    out = set()
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        lo, hi = int(a), int(b or a)
+        out.update(range(lo, hi + 1))
+    return sorted(out)
+
+
+def main(argv=None) -> int:
+    """Entry point of ``segment_node``; exit status 2 on refused parameters."""
+    argv = sys.argv if argv is None else argv
+    from rclpy.utilities import remove_ros_args
+    ap = argparse.ArgumentParser(prog="segment_node", description=__doc__.splitlines()[0])
+    ap.add_argument("--segments", default=None,
+                    help="host these segments in one process, e.g. 1-40 (node names segment_NN; "
+                         "--n is then required); default: one node named by -r __node:=segment_NN")
+    ap.add_argument("--n", type=int, default=None, help="number of segments N (with --segments)")
+    ap.add_argument("--executor", default="events", choices=("events", "single"))
+    args = ap.parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    nodes = []
+    rc = 0
+    try:
+        try:
+            if args.segments:
+                if args.n is None:
+                    print("error: --segments needs --n", file=sys.stderr)
+                    rc = 2
+                    return rc
+                for i in _parse_segments(args.segments):
+                    nodes.append(SegmentNode(segment_label(i, args.n)))
+            else:
+                nodes.append(SegmentNode())
+        except SoftArmError as e:
+            print(f"error: {e}", file=sys.stderr)
+            rc = 2
+            return rc
+        ex = make_executor(args.executor)
+        for nd in nodes:
+            ex.add_node(nd)
+        last_poll = 0.0
+        try:
+            while rclpy.ok():
+                ex.spin_once(timeout_sec=0.02)
+                now = time.monotonic()
+                if now - last_poll >= 0.01:
+                    last_poll = now
+                    for nd in nodes:
+                        nd.poll(now)
+        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+            pass
+        return rc
+    finally:
+        for nd in nodes:
+            try:
+                nd.write_stats()
+            except OSError as e:
+                print(f"error: cannot write stats: {e}", file=sys.stderr)
+        exit_soon(rc)
+        for nd in nodes:
+            nd.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

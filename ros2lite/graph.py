@@ -1,0 +1,254 @@
+"""The CLI's own node on the graph, and graph queries that wait for discovery.
+
+DDS discovery is asynchronous: a fresh participant sees the other processes' nodes, topics
+and services arrive over its first seconds, in bursts (see LIST_MIN_S). ros2cli's direct node
+spins a fixed 0.5 s and can list a partial graph; here every graph query waits until the
+snapshot (node names, topic names and types, service names and types) has stopped changing and
+every endpoint belongs to a known node, or until the entity it looks for has appeared, within
+a bounded time.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import rclpy
+from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSPresetProfiles, QoSProfile,
+                       QoSReliabilityPolicy)
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+
+__all__ = ["CliNode", "add_strategy_arguments", "add_qos_arguments", "qos_from_args",
+           "absolute_name", "wait_for_graph", "node_names", "topic_names_and_types",
+           "service_names_and_types", "is_hidden"]
+
+NODE_NAME_PREFIX = "_ros2cli"
+# Measured against a 10-segment arm in real time on a loaded 2-core machine: participants of a
+# running graph kept arriving up to 1.4 s apart during the first ~3 s of a fresh CLI process.
+# A listing is therefore only trusted after LIST_MIN_S and a quiet graph for SETTLE_S.
+LIST_MIN_S = 2.0
+SETTLE_S = 1.0
+EMPTY_WAIT_S = 3.0   # a graph with no other node is only believed after this long
+# a name looked for but not (yet) seen is declared missing after the same rule
+TARGET_WAIT_S = LIST_MIN_S
+TARGET_SETTLE_S = SETTLE_S
+MAX_WAIT_S = float(os.environ.get("ROS2LITE_DISCOVERY_TIMEOUT", "15"))
+_POLL_S = 0.05
+
+
+def is_hidden(name: str) -> bool:
+    """A name whose last token (or any namespace token) starts with '_' (ros2cli's rule)."""
+    return topic_or_service_is_hidden(name)
+
+
+def absolute_name(name: str) -> str:
+    """``foo`` -> ``/foo``; absolute names unchanged (ros2cli's get_absolute_node_name)."""
+    if not name:
+        return name
+    return name if name.startswith("/") else "/" + name
+
+
+def add_strategy_arguments(parser):
+    """ros2cli's node-strategy options; there is no daemon here, so ``--no-daemon`` is a no-op."""
+    parser.add_argument("--spin-time", type=float, default=0.5, metavar="SPIN_TIME",
+                        help="Minimum time in seconds to wait for discovery (default: 0.5; a "
+                             "query also waits until the graph has stopped changing)")
+    parser.add_argument("-s", "--use-sim-time", action="store_true",
+                        help="Enable ROS simulation time")
+    parser.add_argument("--no-daemon", action="store_true",
+                        help="Do not spawn nor use an already running daemon (always true here)")
+
+
+_PROFILES = {"system_default": QoSPresetProfiles.SYSTEM_DEFAULT,
+             "sensor_data": QoSPresetProfiles.SENSOR_DATA,
+             "services_default": QoSPresetProfiles.SERVICES_DEFAULT,
+             "parameters": QoSPresetProfiles.PARAMETERS,
+             "parameter_events": QoSPresetProfiles.PARAMETER_EVENTS,
+             "action_status_default": QoSPresetProfiles.ACTION_STATUS_DEFAULT,
+             "best_available": QoSPresetProfiles.BEST_AVAILABLE,
+             "unknown": QoSPresetProfiles.UNKNOWN}
+_RELIABILITY = {"system_default": QoSReliabilityPolicy.SYSTEM_DEFAULT,
+                "reliable": QoSReliabilityPolicy.RELIABLE,
+                "best_effort": QoSReliabilityPolicy.BEST_EFFORT,
+                "best_available": QoSReliabilityPolicy.BEST_AVAILABLE,
+                "unknown": QoSReliabilityPolicy.UNKNOWN}
+_DURABILITY = {"system_default": QoSDurabilityPolicy.SYSTEM_DEFAULT,
+               "transient_local": QoSDurabilityPolicy.TRANSIENT_LOCAL,
+               "volatile": QoSDurabilityPolicy.VOLATILE,
+               "best_available": QoSDurabilityPolicy.BEST_AVAILABLE,
+               "unknown": QoSDurabilityPolicy.UNKNOWN}
+_HISTORY = {"system_default": QoSHistoryPolicy.SYSTEM_DEFAULT,
+            "keep_last": QoSHistoryPolicy.KEEP_LAST,
+            "keep_all": QoSHistoryPolicy.KEEP_ALL,
+            "unknown": QoSHistoryPolicy.UNKNOWN}
+
+
+def _nonnegative_int(text):
+    import argparse
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError("value must be non-negative integer")
+    return value
+
+
+def add_qos_arguments(parser, entity: str, default_profile: str):
+    """ros2cli's ``--qos-*`` options for a publisher or subscription."""
+    parser.add_argument("--qos-profile", choices=list(_PROFILES), default=default_profile,
+                        help=f"Quality of service preset profile to {entity} with "
+                             f"(default: {default_profile})")
+    parser.add_argument("--qos-depth", metavar="N", type=_nonnegative_int, default=None,
+                        help=f"Queue size setting to {entity} with (overrides depth value of "
+                             "--qos-profile option)")
+    parser.add_argument("--qos-history", choices=list(_HISTORY), default=None,
+                        help=f"History of samples setting to {entity} with (overrides history "
+                             "value of --qos-profile option)")
+    parser.add_argument("--qos-reliability", choices=list(_RELIABILITY), default=None,
+                        help=f"Quality of service reliability setting to {entity} with "
+                             "(overrides reliability value of --qos-profile option)")
+    parser.add_argument("--qos-durability", choices=list(_DURABILITY), default=None,
+                        help=f"Quality of service durability setting to {entity} with "
+                             "(overrides durability value of --qos-profile option)")
+
+
+def qos_overridden(args) -> bool:
+    return any(getattr(args, k) is not None
+               for k in ("qos_depth", "qos_history", "qos_reliability", "qos_durability"))
+
+
+def qos_from_args(args) -> QoSProfile:
+    """The preset named by ``--qos-profile`` with the explicit ``--qos-*`` overrides applied."""
+    base = _PROFILES[args.qos_profile].value
+    profile = QoSProfile(history=base.history, depth=base.depth, reliability=base.reliability,
+                         durability=base.durability, lifespan=base.lifespan,
+                         deadline=base.deadline, liveliness=base.liveliness,
+                         liveliness_lease_duration=base.liveliness_lease_duration)
+    if args.qos_history is not None:
+        profile.history = _HISTORY[args.qos_history]
+    if args.qos_depth is not None:
+        profile.depth = args.qos_depth
+    if args.qos_reliability is not None:
+        profile.reliability = _RELIABILITY[args.qos_reliability]
+    if args.qos_durability is not None:
+        profile.durability = _DURABILITY[args.qos_durability]
+    return profile
+
+
+class CliNode:
+    """A hidden node (``_ros2cli_<pid>``, no parameter services, no rosout) for one command.
+
+    Use as a context manager; ``.node`` is the rclpy node.
+    """
+
+    def __init__(self, args=None, node_name: str | None = None):
+        self._name = node_name or f"{NODE_NAME_PREFIX}_{os.getpid()}"
+        self._sim_time = bool(getattr(args, "use_sim_time", False))
+        self.spin_time = float(getattr(args, "spin_time", 0.5) or 0.0)
+        self.node = None
+
+    def __enter__(self):
+        if not rclpy.ok():
+            rclpy.init(args=[])
+        params = None
+        if self._sim_time:
+            params = [rclpy.parameter.Parameter("use_sim_time", rclpy.Parameter.Type.BOOL, True)]
+        self.node = rclpy.create_node(self._name, start_parameter_services=False,
+                                      enable_rosout=False, parameter_overrides=params)
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            if self.node is not None:
+                self.node.destroy_node()
+        finally:
+            if rclpy.ok():
+                try:
+                    rclpy.shutdown()
+                except Exception:  # already shut down by the signal handler
+                    pass
+        return False
+
+    def spin_once(self, timeout_sec: float = 0.1):
+        rclpy.spin_once(self.node, timeout_sec=timeout_sec)
+
+
+def node_names(node, include_hidden: bool = False) -> list[str]:
+    """Fully qualified names of the nodes on the graph (sorted, duplicates kept)."""
+    out = []
+    for name, ns in node.get_node_names_and_namespaces():
+        full = (ns.rstrip("/") + "/" + name) if ns != "/" else "/" + name
+        if include_hidden or not name.startswith("_"):
+            out.append(full)
+    return sorted(out)
+
+
+def topic_names_and_types(node, include_hidden: bool = False) -> list[tuple[str, list[str]]]:
+    return sorted((n, list(t)) for n, t in node.get_topic_names_and_types()
+                  if include_hidden or not is_hidden(n))
+
+
+def service_names_and_types(node, include_hidden: bool = False) -> list[tuple[str, list[str]]]:
+    return sorted((n, list(t)) for n, t in node.get_service_names_and_types()
+                  if include_hidden or not is_hidden(n))
+
+
+def _snapshot(node):
+    return (tuple(node_names(node, True)),
+            tuple((n, tuple(t)) for n, t in topic_names_and_types(node, True)),
+            tuple((n, tuple(t)) for n, t in service_names_and_types(node, True)))
+
+
+_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw_dds_common's name for an endpoint whose node is unknown
+
+
+def endpoints_resolved(node) -> bool:
+    """True when every discovered topic endpoint is attributed to a known node.
+
+    Node names travel on their own discovery topic (``ros_discovery_info``) and may arrive after
+    the DDS endpoints of the same participant: until they do, the endpoints name an unknown node
+    and a node list would be short.
+    """
+    for name, _ in node.get_topic_names_and_types():
+        for info in (node.get_publishers_info_by_topic(name)
+                     + node.get_subscriptions_info_by_topic(name)):
+            if info.node_name.startswith(_UNKNOWN_NODE):
+                return False
+    return True
+
+
+def wait_for_graph(cli: CliNode, *, until=None, max_wait: float | None = None) -> bool:
+    """Wait until discovery has settled (or ``until()`` is true); True if ``until`` was met.
+
+    The graph is trusted once at least ``max(spin_time, LIST_MIN_S)`` has passed, the snapshot
+    has been unchanged for ``SETTLE_S`` and every topic endpoint is attributed to a known node;
+    a graph with no other node only after ``EMPTY_WAIT_S``. With ``until``, the wait ends as
+    soon as it is true. ``max_wait`` (default ``ROS2LITE_DISCOVERY_TIMEOUT`` or 15 s) bounds it.
+    """
+    node = cli.node
+    own = node.get_fully_qualified_name()
+    limit = MAX_WAIT_S if max_wait is None else max_wait
+    t0 = time.monotonic()
+    last = None
+    last_change = t0
+    while True:
+        if until is not None and until():
+            return True
+        snap = _snapshot(node)
+        now = time.monotonic()
+        if snap != last:
+            last, last_change = snap, now
+        own_only = all(n == own for n in snap[0])
+        if until is None:
+            settled = (now - t0 >= max(cli.spin_time, LIST_MIN_S)
+                       and now - last_change >= SETTLE_S
+                       and (not own_only or now - t0 >= EMPTY_WAIT_S))
+        else:
+            settled = (now - t0 >= max(cli.spin_time, TARGET_WAIT_S)
+                       and now - last_change >= TARGET_SETTLE_S)
+        if settled and until is None and not endpoints_resolved(node):
+            settled = False
+        if settled or now - t0 >= limit:
+            return until is None and settled
+        cli.spin_once(_POLL_S)

@@ -1,0 +1,221 @@
+"""``ros2 param list|get|set|dump`` through rclpy's parameter client."""
+
+from __future__ import annotations
+
+import sys
+
+import yaml
+from rcl_interfaces.msg import ParameterType
+
+from ros2lite import graph
+
+_SERVICE_WAIT_S = 5.0
+_LABELS = {
+    ParameterType.PARAMETER_BOOL: ("Boolean value is:", "bool_value"),
+    ParameterType.PARAMETER_INTEGER: ("Integer value is:", "integer_value"),
+    ParameterType.PARAMETER_DOUBLE: ("Double value is:", "double_value"),
+    ParameterType.PARAMETER_STRING: ("String value is:", "string_value"),
+    ParameterType.PARAMETER_BYTE_ARRAY: ("Byte values are:", "byte_array_value"),
+    ParameterType.PARAMETER_BOOL_ARRAY: ("Boolean values are:", "bool_array_value"),
+    ParameterType.PARAMETER_INTEGER_ARRAY: ("Integer values are:", "integer_array_value"),
+    ParameterType.PARAMETER_DOUBLE_ARRAY: ("Double values are:", "double_array_value"),
+    ParameterType.PARAMETER_STRING_ARRAY: ("String values are:", "string_array_value"),
+}
+_TYPE_NAMES = {ParameterType.PARAMETER_NOT_SET: "not set", ParameterType.PARAMETER_BOOL: "boolean",
+               ParameterType.PARAMETER_INTEGER: "integer", ParameterType.PARAMETER_DOUBLE: "double",
+               ParameterType.PARAMETER_STRING: "string",
+               ParameterType.PARAMETER_BYTE_ARRAY: "byte array",
+               ParameterType.PARAMETER_BOOL_ARRAY: "boolean array",
+               ParameterType.PARAMETER_INTEGER_ARRAY: "integer array",
+               ParameterType.PARAMETER_DOUBLE_ARRAY: "double array",
+               ParameterType.PARAMETER_STRING_ARRAY: "string array"}
+
+
+def register(sub):
+    p = sub.add_parser("param", help="Various param related sub-commands",
+                       description="Various param related sub-commands")
+    p.set_defaults(func=lambda args: p.print_help() or 0)
+    verbs = p.add_subparsers(title="Commands",
+                             metavar="Call `ros2 param <command> -h` for more detailed usage.")
+
+    v = verbs.add_parser("list", help="Output a list of available parameters",
+                         description="Output a list of available parameters")
+    graph.add_strategy_arguments(v)
+    v.add_argument("node_name", nargs="?", help="Name of the ROS node")
+    v.add_argument("--include-hidden-nodes", action="store_true",
+                   help="Consider hidden nodes as well")
+    v.add_argument("--param-prefixes", nargs="+", default=[],
+                   help="Only list parameters with the provided prefixes")
+    v.add_argument("--param-type", action="store_true",
+                   help="Print parameter types with parameter names")
+    v.set_defaults(func=param_list)
+
+    v = verbs.add_parser("get", help="Get parameter", description="Get parameter")
+    graph.add_strategy_arguments(v)
+    v.add_argument("node_name", help="Name of the ROS node")
+    v.add_argument("--include-hidden-nodes", action="store_true",
+                   help="Consider hidden nodes as well")
+    v.add_argument("parameter_name", help="Name of the parameter")
+    v.add_argument("--hide-type", action="store_true", help="Hide the type information")
+    v.set_defaults(func=param_get)
+
+    v = verbs.add_parser("set", help="Set parameter", description="Set parameter")
+    graph.add_strategy_arguments(v)
+    v.add_argument("node_name", help="Name of the ROS node")
+    v.add_argument("--include-hidden-nodes", action="store_true",
+                   help="Consider hidden nodes as well")
+    v.add_argument("parameter_name", help="Name of the parameter")
+    v.add_argument("value", help="Value of the parameter")
+    v.set_defaults(func=param_set)
+
+    v = verbs.add_parser("dump", help="Show all of the parameters of a node in a YAML file format",
+                         description="Show all of the parameters of a node in a YAML file format")
+    graph.add_strategy_arguments(v)
+    v.add_argument("node_name", help="Name of the ROS node")
+    v.add_argument("--include-hidden-nodes", action="store_true",
+                   help="Consider hidden nodes as well")
+    v.set_defaults(func=param_dump)
+
+
+def _wait_node(cli, name, include_hidden):
+    graph.wait_for_graph(cli, until=lambda: name in graph.node_names(cli.node, include_hidden))
+    return name in graph.node_names(cli.node, include_hidden)
+
+
+def _client(cli, name):
+    from rclpy.parameter_client import AsyncParameterClient
+    client = AsyncParameterClient(cli.node, name)
+    if not client.wait_for_services(timeout_sec=_SERVICE_WAIT_S):
+        return None
+    return client
+
+
+def _call(cli, future):
+    import rclpy
+    rclpy.spin_until_future_complete(cli.node, future, timeout_sec=_SERVICE_WAIT_S)
+    if not future.done():
+        raise RuntimeError("Timed out waiting for the parameter service response")
+    if future.exception() is not None:
+        raise RuntimeError(f"Exception while calling service: {future.exception()!r}")
+    return future.result()
+
+
+def param_list(args):
+    with graph.CliNode(args) as cli:
+        graph.wait_for_graph(cli)
+        names = graph.node_names(cli.node, args.include_hidden_nodes)
+        target = graph.absolute_name(args.node_name) if args.node_name else None
+        if target:
+            if not _wait_node(cli, target, args.include_hidden_nodes):
+                return "Node not found"
+            names = [target]
+        services = {n for n, _ in graph.service_names_and_types(cli.node, True)}
+        for name in sorted(set(names)):
+            if f"{name}/list_parameters" not in services and not target:
+                continue
+            client = _client(cli, name)
+            if client is None:
+                print(f"Wait for service timed out waiting for parameter services for node "
+                      f"{name}", file=sys.stderr)
+                continue
+            try:
+                result = _call(cli, client.list_parameters(args.param_prefixes, 0)).result
+            except RuntimeError as exc:
+                print(f"Exception while calling service of node '{name}': {exc}",
+                      file=sys.stderr)
+                continue
+            if not target:
+                print(f"{name}:")
+            pnames = sorted(result.names)
+            types = {}
+            if args.param_type and pnames:
+                desc = _call(cli, client.describe_parameters(pnames)).descriptors
+                types = {d.name: _TYPE_NAMES.get(d.type, "unknown type") for d in desc}
+            for pname in pnames:
+                if args.param_type:
+                    print(f"  {pname} (type: {types.get(pname, 'unknown type')})")
+                else:
+                    print(f"  {pname}")
+    return 0
+
+
+def param_get(args):
+    target = graph.absolute_name(args.node_name)
+    with graph.CliNode(args) as cli:
+        if not _wait_node(cli, target, args.include_hidden_nodes):
+            return "Node not found"
+        client = _client(cli, target)
+        if client is None:
+            return f"Wait for service timed out waiting for parameter services for node {target}"
+        values = _call(cli, client.get_parameters([args.parameter_name])).values
+    if not values:
+        return "Parameter not set"
+    pvalue = values[0]
+    if pvalue.type == ParameterType.PARAMETER_NOT_SET:
+        label, value = "Parameter not set.", None
+    elif pvalue.type in _LABELS:
+        label, attr = _LABELS[pvalue.type]
+        value = getattr(pvalue, attr)
+    else:
+        return f"Unknown parameter type '{pvalue.type}'"
+    if args.hide_type:
+        print(value)
+    elif value is None:
+        print(label)
+    else:
+        print(label, value)
+    return 0
+
+
+def param_set(args):
+    from rcl_interfaces.msg import Parameter
+    from rclpy.parameter import get_parameter_value
+    target = graph.absolute_name(args.node_name)
+    with graph.CliNode(args) as cli:
+        if not _wait_node(cli, target, args.include_hidden_nodes):
+            return "Node not found"
+        client = _client(cli, target)
+        if client is None:
+            return f"Wait for service timed out waiting for parameter services for node {target}"
+        param = Parameter(name=args.parameter_name,
+                          value=get_parameter_value(string_value=args.value))
+        results = _call(cli, client.set_parameters([param])).results
+    result = results[0]
+    if result.successful:
+        msg = "Set parameter successful"
+        print(msg + (": " + result.reason if result.reason else ""))
+    else:
+        msg = "Setting parameter failed"
+        print(msg + (": " + result.reason if result.reason else ""), file=sys.stderr)
+    return 0
+
+
+def _insert(tree: dict, dotted: str, value):
+    head, sep, rest = dotted.partition(".")
+    if sep:
+        _insert(tree.setdefault(head, {}), rest, value)
+    else:
+        tree[dotted] = value
+
+
+def param_dump(args):
+    from rclpy.parameter import parameter_value_to_python
+    target = graph.absolute_name(args.node_name)
+    with graph.CliNode(args) as cli:
+        if not _wait_node(cli, target, args.include_hidden_nodes):
+            return "Node not found"
+        client = _client(cli, target)
+        if client is None:
+            print(f"Wait for service timed out waiting for parameter services for node {target}",
+                  file=sys.stderr)
+            return 0
+        names = sorted(_call(cli, client.list_parameters([], 0)).result.names)
+        values = _call(cli, client.get_parameters(names)).values if names else []
+    params: dict = {}
+    for name, value in zip(names, values):
+        python = parameter_value_to_python(value)
+        if isinstance(python, (list, tuple)) or hasattr(python, "tolist"):
+            python = [v.item() if hasattr(v, "item") else v for v in python]
+        _insert(params, name, python)
+    print(yaml.dump({target: {"ros__parameters": params}}, default_flow_style=False))
+    return 0

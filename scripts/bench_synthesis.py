@@ -1,0 +1,219 @@
+"""Benchmark of the synthesis steps and methods over N; writes the "## Synthesis" section of BENCHMARKS.md.
+
+Usage (long: run in the background; resumable, results in docs/data/bench_synthesis.json)::
+
+    nohup nice -n 10 .venv/bin/python scripts/bench_synthesis.py > docs/data/bench_synthesis.log 2>&1 &
+    .venv/bin/python scripts/bench_synthesis.py --report-only     # rewrite the section from the JSON
+
+Every case runs in a fresh subprocess (peak RSS = that process's ru_maxrss) with BLAS pinned by
+threadpoolctl to ``--threads`` threads; wall time is the median of 3 runs (1 run when the first
+takes longer than 60 s, as stated in the table). A case whose previous N took longer than
+``--budget`` s / 16 is not run at the next N (the solvers here scale like N^4 or worse) and is
+listed as skipped with that reason; each subprocess is killed after ``--budget`` s.
+
+Cases: ``pstep_riccati`` (bounded-real P-step, fast), ``kstep`` (structured K-step SDP,
+CVXOPT), ``pstep_sdp`` (the literal P-step SDP, solver "auto"), ``alg1``/``alg2``/``alg3``
+(iterations from K0 = -[I I], at most 10), ``init`` (IV-A), ``nonsmooth`` (through
+``python -m synthesis --method nonsmooth``, when that exists).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+NS = (10, 20, 40, 80, 160)
+CASES = ("pstep_riccati", "kstep", "pstep_sdp", "alg1", "alg2", "alg3", "init", "nonsmooth")
+SECTION = "## Synthesis"
+
+
+def worker(case: str, n: int, threads: int) -> dict:
+    from threadpoolctl import threadpool_limits
+    import numpy as np
+    from sim.params import ModelSpec
+    from synthesis import lmi, paper
+    from synthesis.plant import paper_plant
+    from synthesis.structure import structure_mask
+    spec = ModelSpec(n=n)
+    plant = paper_plant(spec)
+    K0 = -np.hstack([np.eye(n), np.eye(n)])
+    out = {}
+    with threadpool_limits(limits=threads):
+        if case == "kstep":
+            P, _, _ = lmi.pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
+        t0 = time.perf_counter()
+        if case == "pstep_riccati":
+            P, g, info = lmi.pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
+            out["gamma"] = g
+        elif case == "kstep":
+            K, g, info = lmi.kstep(plant, P, structure_mask(n), solver="CVXOPT")
+            out["gamma"] = info["gamma_lmi"]
+        elif case == "pstep_sdp":
+            P, g, info = lmi.pstep_sdp(plant, K0, solver="auto")
+            out["gamma"] = g
+            out["solver"] = info["solver"]
+        elif case in ("alg1", "alg2", "alg3"):
+            r = paper.design(plant, case, start_K=K0, max_iter=10)
+            out.update(gamma=r.gamma_certified, iterations=r.iterations)
+        elif case == "init":
+            r = paper.initialise(plant)
+            out["gamma"] = r.gamma
+        elif case == "nonsmooth":
+            if not (ROOT / "synthesis" / "__main__.py").exists():
+                return {"skipped": "python -m synthesis does not exist"}
+            with tempfile.TemporaryDirectory() as td:
+                p = subprocess.run([sys.executable, "-m", "synthesis", "--n", str(n), "--method", "nonsmooth",
+                                    "--out", str(Path(td) / "g")], cwd=ROOT, capture_output=True, text=True)
+                if p.returncode:
+                    return {"skipped": (p.stderr.strip().splitlines() or ["failed"])[-1]}
+                rep = json.loads((Path(td) / "g" / "report.json").read_text())
+                out["gamma"] = rep.get("gamma_paper_plant")
+        out["wall_s"] = time.perf_counter() - t0
+    usage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    out["peak_rss_mb"] = max(usage, kids) / 1024.0
+    return out
+
+
+def run_case(case, n, threads, budget):
+    env = dict(os.environ, OPENBLAS_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads),
+               MKL_NUM_THREADS=str(threads), PYTHONPATH=str(ROOT))
+    try:
+        p = subprocess.run([sys.executable, __file__, "--worker", case, str(n), str(threads)], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=budget)
+    except subprocess.TimeoutExpired:
+        return {"skipped": f"killed after {budget:.0f} s"}
+    if p.returncode:
+        return {"skipped": (p.stderr.strip().splitlines() or ["failed"])[-1][:200]}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def measure(case, n, threads, budget):
+    import statistics
+    runs = []
+    first = run_case(case, n, threads, budget)
+    if "skipped" in first:
+        return first
+    runs.append(first)
+    if first["wall_s"] < 60:
+        for _ in range(2):
+            r = run_case(case, n, threads, budget)
+            if "skipped" not in r:
+                runs.append(r)
+    res = dict(first)
+    res["wall_s"] = statistics.median(r["wall_s"] for r in runs)
+    res["runs"] = len(runs)
+    res["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
+    return res
+
+
+def _save(path, data):
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=1)
+    os.replace(tmp, path)
+
+
+def write_section(data, bench_md: Path, command: str):
+    lines = [SECTION, "", f"Command: `{command}` (results: `docs/data/bench_synthesis.json`).",
+             "Machine: 2 cores shared with other jobs; run under `nice -n 10`. Wall time: median of 3 runs "
+             "(1 when a run exceeds 60 s: column `runs`); peak RSS of the subprocess.", "",
+             "| case | N | BLAS threads | wall (s) | runs | peak RSS (MB) | gamma | note |",
+             "|---|---|---|---|---|---|---|---|"]
+    for key in sorted(data, key=lambda k: (CASES.index(k.split("/")[0]), int(k.split("/")[1]), k.split("/")[2])):
+        case, n, th = key.split("/")
+        r = data[key]
+        if "skipped" in r:
+            lines.append(f"| {case} | {n} | {th} | - | - | - | - | {r['skipped']} |")
+        else:
+            g = r.get("gamma")
+            note = r.get("solver", "") + (f" {r['iterations']} iterations" if "iterations" in r else "")
+            lines.append(f"| {case} | {n} | {th} | {r['wall_s']:.2f} | {r['runs']} | {r['peak_rss_mb']:.0f} | "
+                         f"{'-' if g is None else f'{g:.6f}'} | {note.strip()} |")
+    ratio = []
+    for case in CASES:
+        for n in NS:
+            a, b = data.get(f"{case}/{n}/1"), data.get(f"{case}/{n}/2")
+            if a and b and "wall_s" in a and "wall_s" in b:
+                ratio.append(f"{case} N={n}: 1 thread {a['wall_s']:.2f} s, 2 threads {b['wall_s']:.2f} s "
+                             f"(ratio {b['wall_s'] / a['wall_s']:.2f})")
+    if ratio:
+        lines += ["", "BLAS threads (two threads / one thread):", ""] + [f"- {r}" for r in ratio]
+    section = "\n".join(lines) + "\n"
+    text = bench_md.read_text() if bench_md.exists() else "# Benchmarks\n\n"
+    if SECTION in text:
+        a = text.index(SECTION)
+        rest = text[a + len(SECTION):]
+        nxt = rest.find("\n## ")
+        text = text[:a] + section + (rest[nxt + 1:] if nxt >= 0 else "")
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    fd, tmp = tempfile.mkstemp(dir=bench_md.parent, suffix=".md")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, bench_md)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--worker", nargs=3, metavar=("CASE", "N", "THREADS"), help=argparse.SUPPRESS)
+    p.add_argument("--cases", default=",".join(CASES))
+    p.add_argument("--ns", default=",".join(map(str, NS)))
+    p.add_argument("--threads", default="1", help="comma list of BLAS thread counts, e.g. 1,2")
+    p.add_argument("--budget", type=float, default=600.0, help="seconds per subprocess (default 600)")
+    p.add_argument("--data", default=str(ROOT / "docs" / "data" / "bench_synthesis.json"))
+    p.add_argument("--bench-md", default=str(ROOT / "BENCHMARKS.md"))
+    p.add_argument("--report-only", action="store_true")
+    args = p.parse_args(argv)
+    if args.worker:
+        case, n, th = args.worker
+        print(json.dumps(worker(case, int(n), int(th))))
+        return 0
+    cases = [c for c in args.cases.split(",") if c]
+    bad = [c for c in cases if c not in CASES]
+    if bad:
+        print(f"error: --cases: unknown case {bad[0]!r} (choose from {', '.join(CASES)})", file=sys.stderr)
+        return 2
+    ns = [int(x) for x in args.ns.split(",")]
+    threads = [int(x) for x in args.threads.split(",")]
+    path = Path(args.data)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = json.loads(path.read_text()) if path.exists() else {}
+    command = "nice -n 10 .venv/bin/python scripts/bench_synthesis.py " + " ".join(
+        a for a in (argv if argv is not None else sys.argv[1:]) if a != "--report-only")
+    if not args.report_only:
+        for case in cases:
+            for th in threads:
+                prev = None
+                for n in ns:
+                    key = f"{case}/{n}/{th}"
+                    if key in data:
+                        prev = data[key]
+                        continue
+                    if prev is not None and "skipped" in prev:
+                        data[key] = {"skipped": f"not run: N={n // 2} was {prev['skipped']}"}
+                    elif prev is not None and prev["wall_s"] > args.budget / 16:
+                        data[key] = {"skipped": f"not run: N={n // 2} took {prev['wall_s']:.0f} s, "
+                                                f"N^4 scaling predicts > {args.budget:.0f} s"}
+                    else:
+                        print(time.strftime("%H:%M:%S"), "running", key, flush=True)
+                        data[key] = measure(case, n, th, args.budget)
+                        print(time.strftime("%H:%M:%S"), key, json.dumps(data[key]), flush=True)
+                    prev = data[key]
+                    _save(path, data)
+    write_section(data, Path(args.bench_md), command.strip())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,262 @@
+"""Reproduce the paper's Sec. V at N = 40: Algorithms 1-3 (and the other methods), table and figures.
+
+Usage::
+
+    nice -n 10 env OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/reproduce_paper.py [--n 40]
+        [--methods alg1,alg2,alg3,nonsmooth,sampled,default] [--data docs/data/reproduction]
+        [--figures docs/figures] [--doc docs/REPRODUCTION.md] [--report-only]
+
+Resumable: the initialisation IV-A is cached in ``DATA/init_nNN.npz`` and every method's
+result in ``DATA/<method>_nNN.json`` (K included); an existing file is reused, so a killed
+run continues where it stopped. ``--report-only`` only rebuilds the table and figures.
+Methods other than alg1-3 are run through ``python -m synthesis`` (skipped, and said so,
+where that CLI or method does not exist yet).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sim.params import ModelSpec  # noqa: E402
+from sim.simulate import DEFAULT_DT, DEFAULT_T, paper_initial_condition, simulate, tip_settling_time, zoh  # noqa: E402
+
+PAPER_GAMMA = {"alg1": 1.42, "alg2": 1.05, "alg3": 2.31}
+LABEL = {"alg1": "Algorithm 1", "alg2": "Algorithm 2", "alg3": "Algorithm 3", "nonsmooth": "nonsmooth",
+         "sampled": "sampled", "default": "default design"}
+PAPER_FIG = {"alg1": "3", "alg2": "4", "alg3": "5"}
+
+
+def _atomic_json(path: Path, obj):
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=1, default=float)
+    os.replace(tmp, path)
+
+
+def continuous_response(spec, K, T=DEFAULT_T, dt=DEFAULT_DT):
+    """Exact samples of the *continuous* closed loop x' = (A + B K) x from eq. (14) (the paper's lsim)."""
+    from sim.beam import state_space
+    A, B, _, _ = state_space(spec)
+    Acl = A + B @ K
+    Ad, _ = zoh(Acl, B, dt)
+    steps = int(round(T / dt))
+    X = np.empty((steps + 1, A.shape[0]))
+    X[0] = paper_initial_condition(spec)
+    for k in range(steps):
+        X[k + 1] = Ad @ X[k]
+    return dt * np.arange(steps + 1), X, X @ K.T
+
+
+def metrics(spec, plant, K):
+    """Certified gamma, max|k|, settling and max|u| (continuous loop), 100 Hz spectral radius."""
+    from synthesis.hinf import closed_loop_norm
+    from sim.beam import state_space
+    n = spec.n
+    t, X, U = continuous_response(spec, K)
+    A, B, _, _ = state_space(spec)
+    Ad, Bd = zoh(A, B, DEFAULT_DT)
+    rho = float(np.abs(np.linalg.eigvals(Ad + Bd @ K)).max())
+    out = {"gamma_certified": closed_loop_norm(plant, K), "max_abs_k": float(np.abs(K).max()),
+           "tip_settling_s": tip_settling_time(t, X[:, n - 1]), "max_abs_u": float(np.abs(U).max()),
+           "spectral_radius_zoh_100hz": rho}
+    if rho < 1:
+        tr = simulate(spec, K)
+        out["tip_settling_100hz_s"] = tr.settling_time()
+        out["max_abs_u_100hz"] = float(np.abs(tr.u).max())
+    return out
+
+
+def run_paper_method(method, spec, plant, data: Path, log):
+    from synthesis import paper
+    init_path = data / f"init_n{spec.n:02d}.npz"
+    if init_path.exists():
+        init = paper.InitResult.load(init_path)
+        log(f"init: reused {init_path.name} ({init.wall_time_s:.0f} s when computed)")
+    else:
+        log("init IV-A: running")
+        init = paper.initialise(plant, progress=lambda text: log("  init " + text))
+        fd, tmp = tempfile.mkstemp(dir=data, suffix=".npz")
+        os.close(fd)
+        init.save(tmp)
+        os.replace(tmp, init_path)
+        log(f"init: {init.wall_time_s:.0f} s, gamma {init.gamma:.6f}")
+    res = paper.design(plant, method, init=init,
+                       progress=lambda text: log(f"  {method} " + text))
+    return {"K": res.K.tolist(), "gamma_lmi": res.gamma_lmi, "iterations": res.iterations,
+            "wall_time_s": res.wall_time_s, "init_wall_time_s": res.options["init_wall_time_s"],
+            "iteration_wall_time_s": res.options["iteration_wall_time_s"], "converged": res.converged,
+            "message": res.message, "history": [h.to_dict() for h in res.history],
+            "options": res.options}
+
+
+def run_cli_method(method, spec, data: Path, log):
+    """Other methods through ``python -m synthesis`` (the project's synthesis CLI)."""
+    if not (ROOT / "synthesis" / "__main__.py").exists():
+        return {"unavailable": "python -m synthesis does not exist yet"}
+    with tempfile.TemporaryDirectory(dir=data) as td:
+        out = Path(td) / "gains"
+        cmd = [sys.executable, "-m", "synthesis", "--n", str(spec.n), "--out", str(out)]
+        if method != "default":
+            cmd += ["--method", method]
+        t0 = time.perf_counter()
+        p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if p.returncode != 0:
+            return {"unavailable": (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1],
+                    "command": " ".join(cmd[1:])}
+        K = np.load(out / "K.npz")["K"]
+        rep = json.loads((out / "report.json").read_text())
+    return {"K": K.tolist(), "gamma_lmi": rep.get("gamma_lmi"), "iterations": rep.get("iterations"),
+            "wall_time_s": rep.get("wall_time_s", wall), "method_reported": rep.get("method"),
+            "command": "python " + " ".join(cmd[1:]), "history": []}
+
+
+def compute(args, log):
+    from synthesis.plant import paper_plant
+    spec = ModelSpec(n=args.n)
+    plant = paper_plant(spec)
+    data = Path(args.data)
+    data.mkdir(parents=True, exist_ok=True)
+    for method in args.methods:
+        path = data / f"{method}_n{spec.n:02d}.json"
+        if path.exists() and "unavailable" not in json.loads(path.read_text()):
+            log(f"{method}: reused {path.name}")
+            continue
+        log(f"{method}: running")
+        r = run_paper_method(method, spec, plant, data, log) if method in PAPER_GAMMA else \
+            run_cli_method(method, spec, data, log)
+        if "K" in r:
+            r.update(metrics(spec, plant, np.asarray(r["K"])))
+        r.update({"method": method, "n": spec.n, "model_hash": spec.hash})
+        _atomic_json(path, r)
+        log(f"{method}: done {json.dumps({k: r.get(k) for k in ('gamma_certified', 'max_abs_k', 'tip_settling_s', 'wall_time_s', 'unavailable')}, default=float)}")
+
+
+def _fmt(v, f="{:.4f}"):
+    return "-" if v is None else (f.format(v) if isinstance(v, (int, float)) and np.isfinite(v) else str(v))
+
+
+def report(args, log):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    spec = ModelSpec(n=args.n)
+    data, figs = Path(args.data), Path(args.figures)
+    figs.mkdir(parents=True, exist_ok=True)
+    rows, done = [], {}
+    for method in args.methods:
+        path = data / f"{method}_n{spec.n:02d}.json"
+        if not path.exists():
+            rows.append(f"| {LABEL[method]} | {PAPER_GAMMA.get(method, '-')} | not run yet | | | | | | | |")
+            continue
+        r = json.loads(path.read_text())
+        if "unavailable" in r:
+            rows.append(f"| {LABEL[method]} | - | not available: {r['unavailable']} | | | | | | | |")
+            continue
+        done[method] = r
+        rho = r.get("spectral_radius_zoh_100hz")
+        rows.append("| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |".format(
+            LABEL[method], PAPER_GAMMA.get(method, "-"), _fmt(r["gamma_certified"], "{:.5f}"),
+            _fmt(r.get("gamma_lmi"), "{:.5f}"), _fmt(r["max_abs_k"], "{:.1f}"), _fmt(r["tip_settling_s"], "{:.2f}"),
+            _fmt(r["max_abs_u"], "{:.1f}"), _fmt(rho, "{:.4f}") + ("" if rho is None or rho < 1 else " (unstable)"),
+            _fmt(r["wall_time_s"], "{:.0f}") + (f" ({r['iteration_wall_time_s']:.0f} iter.)"
+                                                if "iteration_wall_time_s" in r else ""),
+            _fmt(r.get("iterations"), "{}")))
+    for method, r in done.items():
+        h = r.get("history") or []
+        if h:
+            fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+            x = np.arange(len(h))
+            gl = np.array([e["gamma_lmi"] for e in h])
+            gc = np.array([e["gamma_certified"] for e in h])
+            a1.semilogy(x, gl - 1, ".-", label="LMI bound of the iterate (10), gamma_lmi - 1")
+            a1.semilogy(x, gc - 1, ".-", label="certified closed-loop norm, gamma - 1")
+            ninit = sum(1 for e in h if e["iteration"] == 0)
+            a1.axvline(ninit - 0.5, color="k", lw=0.5)
+            a1.set_xlabel("half-step (initialisation IV-A left of the line, then K / P steps)")
+            a1.set_ylabel("gamma - 1")
+            a1.set_title(f"{LABEL[method]}: gamma per half-step (cf. Fig. {PAPER_FIG.get(method, '-')}a)")
+            a1.legend(fontsize=8)
+            km = r.get("options", {}).get("max_abs_k_history")
+            if km:
+                a2.semilogy(np.arange(len(km)), km, ".-")
+                a2.axvline(ninit - 0.5, color="k", lw=0.5)
+                a2.set_xlabel("half-step")
+                a2.set_ylabel("max |K_ij|")
+                a2.set_title("gain growth")
+            fig.tight_layout()
+            fig.savefig(figs / f"reproduction_{method}_convergence.png", dpi=110)
+            plt.close(fig)
+        K = np.asarray(r["K"])
+        t, X, U = continuous_response(spec, K)
+        from sim.beam import node_positions
+        xs = node_positions(spec)
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+        im = a1.pcolormesh(t, xs, X[:, :spec.n].T, shading="auto", cmap="RdBu_r", vmin=-1, vmax=1)
+        fig.colorbar(im, ax=a1, label="w (m)")
+        a1.set_xlabel("t (s)")
+        a1.set_ylabel("x (m)")
+        a1.set_title(f"{LABEL[method]}: closed-loop w(x, t) from (14) (cf. Fig. {PAPER_FIG.get(method, '-')}b)")
+        a2.plot(t, X[:, spec.n - 1], label="tip w(L, t)")
+        a2.axhline(0.05 * X[0, spec.n - 1], color="k", lw=0.5, ls="--")
+        a2.axhline(-0.05 * X[0, spec.n - 1], color="k", lw=0.5, ls="--")
+        a2.set_xlim(0, 5)
+        a2.set_xlabel("t (s)")
+        a2.set_ylabel("m")
+        a2.set_title(f"tip; settles (5 %) at {r['tip_settling_s']:.2f} s")
+        fig.tight_layout()
+        fig.savefig(figs / f"reproduction_{method}_response.png", dpi=110)
+        plt.close(fig)
+    table = ("| method | paper gamma | certified gamma | LMI bound | max abs k | tip settling (s) | "
+             "max abs u (m/s^2) | spectral radius, 100 Hz ZOH | wall time (s) | iterations |\n"
+             "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    doc = Path(args.doc)
+    if doc.exists():
+        text = doc.read_text()
+        a, b = "<!-- table:start -->", "<!-- table:end -->"
+        if a in text and b in text:
+            text = text[:text.index(a) + len(a)] + "\n" + table + "\n" + text[text.index(b):]
+            fd, tmp = tempfile.mkstemp(dir=doc.parent, suffix=".md")
+            with os.fdopen(fd, "w") as f:
+                f.write(text)
+            os.replace(tmp, doc)
+    print(table)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, default=40)
+    p.add_argument("--methods", default="alg1,alg2,alg3,nonsmooth,sampled,default")
+    p.add_argument("--data", default=str(ROOT / "docs" / "data" / "reproduction"))
+    p.add_argument("--figures", default=str(ROOT / "docs" / "figures"))
+    p.add_argument("--doc", default=str(ROOT / "docs" / "REPRODUCTION.md"))
+    p.add_argument("--report-only", action="store_true")
+    args = p.parse_args(argv)
+    args.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    bad = [m for m in args.methods if m not in LABEL]
+    if bad:
+        print(f"error: --methods: unknown method {bad[0]!r} (choose from {', '.join(LABEL)})", file=sys.stderr)
+        return 2
+
+    def log(msg):
+        print(time.strftime("%H:%M:%S"), msg, flush=True)
+    if not args.report_only:
+        compute(args, log)
+    report(args, log)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

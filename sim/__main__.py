@@ -1,0 +1,171 @@
+"""``python -m sim``: the beam model's command line (console script ``softarm-model``).
+
+Verbs
+-----
+``validate --out DIR``
+    The validation report (:mod:`sim.validation`): Fig. 2 for both stencils against
+    the exact cantilever, eq. (15) against the paper's matrix, the natural-frequency
+    table with observed orders; prints the table.
+``simulate --out FILE.npz [--K K.npz] [--dt] [--T]``
+    Offline open-loop (no ``--K``) or closed-loop ``u_k = K x_k`` simulation with the
+    exact zero-order hold, from the initial condition (14); writes ``FILE.npz`` and a
+    CSV (default ``FILE.csv``) atomically and prints the tip settling time.
+
+Bad input: one line on stderr naming the value, exit status 2, nothing written.
+"""
+
+from __future__ import annotations
+
+import math
+import shlex
+import sys
+from pathlib import Path
+
+from sim.cli import ArgumentParser, add_model_arguments, run_main, spec_from_args
+from sim.errors import ParameterError
+
+__all__ = ["main", "build_parser"]
+
+
+def _positive(name, v):
+    if not math.isfinite(v) or v <= 0:
+        raise ParameterError(name, v, "must be a finite number > 0")
+    return v
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m sim", description="Semi-discrete beam model of the segmented soft arm.")
+    sub = p.add_subparsers(dest="verb", required=True, metavar="{validate,simulate}")
+
+    v = sub.add_parser("validate", help="validation report: Fig. 2, frequency table (PNG, JSON, markdown)",
+                       description="Fig. 2 of the paper for both stencils (bc=paper and bc=clamped) against the "
+                                   "exact cantilever at --n segments, eq. (15) against the paper's matrix, and the "
+                                   "natural-frequency table for N = 10, 20, 40, 80, 160. Model options are "
+                                   "validated like every other verb; --bc does not restrict the figures.")
+    v.add_argument("--out", required=True, help="output directory (replaced atomically)")
+    v.add_argument("--T", type=float, default=20.0, help="horizon of Fig. 2, s (default 20)")
+    v.add_argument("--dt", type=float, default=0.01, help="output sample period of Fig. 2, s (default 0.01)")
+    v.add_argument("--modes", type=int, default=None, help="modes of the exact series (default 4000)")
+    add_model_arguments(v)
+
+    s = sub.add_parser("simulate", help="offline open/closed-loop simulation (exact ZOH)")
+    s.add_argument("--out", required=True, help="trajectory .npz path (t, x, u, model)")
+    s.add_argument("--csv", default=None, help="CSV path (default: --out with suffix .csv)")
+    s.add_argument("--K", default=None, help="gain: .npz file with array K (N x 2N), or a gain directory")
+    s.add_argument("--dt", type=float, default=None, help="control period, s (default 0.01)")
+    s.add_argument("--T", type=float, default=None, help="horizon, s (default 20)")
+    add_model_arguments(s)
+    return p
+
+
+def _load_gain(path, n):
+    import numpy as np
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "K.npz"
+    if not path.exists():
+        raise ParameterError("K", str(path), "no such file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "K" not in z.files:
+                raise ParameterError("K", str(path), f"no array 'K' in the file (has {z.files})")
+            K = np.array(z["K"], dtype=float)
+    except (ValueError, OSError) as e:
+        if isinstance(e, ParameterError):
+            raise
+        raise ParameterError("K", str(path), f"not a readable .npz file ({e.__class__.__name__})") from None
+    if K.shape != (n, 2 * n):
+        raise ParameterError("K", str(path), f"array K has shape {K.shape}, expected ({n}, {2 * n}) for N={n}")
+    if not np.all(np.isfinite(K)):
+        raise ParameterError("K", str(path), "array K has non-finite entries")
+    return K
+
+
+def _validate(args, argv):
+    from sim import validation
+
+    spec = spec_from_args(args)
+    _positive("T", args.T)
+    _positive("dt", args.dt)
+    modes = validation.EXACT_MODES if args.modes is None else args.modes
+    if modes < 1:
+        raise ParameterError("modes", modes, "must be an integer >= 1")
+    if spec.damping != 0.0:
+        raise ParameterError("damping", spec.damping,
+                             "the exact reference is the undamped cantilever; validate with damping 0")
+    if round(args.T / args.dt) < 1:
+        raise ParameterError("T", args.T, "horizon must be at least one sample period")
+    cmd = "python -m sim " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    summary = validation.write_report(args.out, spec, T=args.T, dt=args.dt, n_modes=modes, command=cmd)
+    print(validation.format_frequency_table(summary["frequency_table"]))
+    fv = summary["fig2_vs_exact_cantilever"]
+    print(f"Fig. 2 (N={spec.n}, T={args.T:g} s) max |numerical - exact cantilever|: "
+          + ", ".join(f"bc={bc} {d['metrics']['max_abs_error_m']:.3g} m" for bc, d in fv.items())
+          + "; exact-series truncation (max-norm estimate) "
+          + f"{fv['clamped']['truncation']['sup_error_estimate_m']:.1e} m")
+    print(f"wrote {args.out}/ (fig2_paper.png, fig2_clamped.png, fig2_as_printed.png, frequencies.png, "
+          "summary.json, summary.md)")
+    return 0
+
+
+def _simulate(args):
+    import numpy as np
+
+    import os
+    import tempfile
+
+    from sim.simulate import DEFAULT_DT, DEFAULT_T, simulate
+
+    spec = spec_from_args(args)
+    dt = DEFAULT_DT if args.dt is None else _positive("dt", args.dt)
+    T = DEFAULT_T if args.T is None else _positive("T", args.T)
+    K = None if args.K is None else _load_gain(args.K, spec.n)
+    out = Path(args.out)
+    csv_path = Path(args.csv) if args.csv else out.with_suffix(".csv")
+    for name, pth in (("out", out), ("csv", csv_path)):
+        if not pth.parent.is_dir():
+            raise ParameterError(name, str(pth), "parent directory does not exist")
+        if pth.is_dir():
+            raise ParameterError(name, str(pth), "is a directory")
+    if out.resolve() == csv_path.resolve():
+        raise ParameterError("csv", str(csv_path), "must differ from --out")
+    traj = simulate(spec, K, dt=dt, T=T)
+    if not np.all(np.isfinite(traj.x)):
+        raise ParameterError("K", args.K, "the closed loop diverged to non-finite values; nothing written")
+    # both files are written under temporary names first, then renamed into place
+    tmps = []
+    try:
+        for pth, save in ((out, traj.save_npz), (csv_path, traj.save_csv)):
+            fd, tmp = tempfile.mkstemp(dir=pth.parent, prefix=f".{pth.name}.", suffix=".tmp")
+            os.close(fd)
+            tmps.append(tmp)
+            save(tmp)
+        os.replace(tmps[0], out)
+        os.replace(tmps[1], csv_path)
+    finally:
+        for tmp in tmps:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    ts = traj.settling_time()
+    loop = "open loop" if K is None else f"closed loop (K from {args.K})"
+    print(f"N={spec.n} bc={spec.bc} {loop}, dt={dt:g} s, T={T:g} s: tip settling time {ts:.2f} s "
+          f"(last t with |w_tip| >= 5% of |w_tip(0)|), max |u| {float(np.max(np.abs(traj.u))):.3g} m/s^2")
+    print(f"wrote {out} and {csv_path}")
+    return 0
+
+
+def _main(argv):
+    args = build_parser().parse_args(argv)
+    if args.verb == "validate":
+        return _validate(args, argv)
+    return _simulate(args)
+
+
+def main(argv=None) -> int:
+    """Entry point; returns the exit status (0, or 2 on bad input)."""
+    return run_main(_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""``python -m synthesis``: design gains and write a gain directory; ``python -m synthesis check DIR``.
+
+Exit status 0 on success, 2 on bad input or a refused/failed computation (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+import sys
+
+from sim.cli import add_model_arguments, run_main, spec_from_args
+from sim.errors import ParameterError
+
+__all__ = ["main", "design_parser", "check_parser"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises ParameterError (one line, exit 2 through run_main) instead of exiting."""
+
+    def error(self, message):
+        raise ParameterError("command line", message, f"see {self.prog} --help")
+
+
+def design_parser() -> argparse.ArgumentParser:
+    from synthesis.api import (DEFAULT_K_MAX, DEFAULT_METHOD, DEFAULT_RATE_HZ, DEFAULT_WEIGHTS, METHODS,
+                               PATTERNS)
+    p = _Parser(prog="python -m synthesis",
+                description="Design tridiagonal state-feedback gains for the segmented arm and write a gain "
+                            "directory (segment_NN.yaml, K.npz, report.json, PNG). "
+                            "'python -m synthesis check DIR' re-certifies one.")
+    add_model_arguments(p)
+    p.add_argument("--out", required=True, help="gain directory to write (replaced atomically)")
+    p.add_argument("--method", default=DEFAULT_METHOD,
+                   help=f"{' | '.join(METHODS)} (default {DEFAULT_METHOD}: the default design of docs/SYNTHESIS.md)")
+    p.add_argument("--k-max", type=float, default=DEFAULT_K_MAX,
+                   help=f"bound |k_ij| <= k_max on every gain entry (default {DEFAULT_K_MAX:g})")
+    p.add_argument("--weights", default=None,
+                   help=f"regulated output weights 'x=..,v=..,u=..[,D]' or 'paper' (default: {DEFAULT_WEIGHTS} "
+                        "for sampled, paper for the others)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
+                   help=f"node control rate, Hz (default {DEFAULT_RATE_HZ:g})")
+    p.add_argument("--delay", action="store_true",
+                   help="sampled design with the neighbours' terms one sample late")
+    p.add_argument("--pattern", default="tridiagonal", help=f"{' | '.join(PATTERNS)} (default tridiagonal)")
+    p.add_argument("--solver", default=None, help="LMI solver of alg1-3 (CLARABEL, SCS, CVXOPT, ...)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
+    p.add_argument("--starts", type=int, default=1, help="random starts besides the fixed ones (default 1)")
+    p.add_argument("--maxiter", type=int, default=300, help="L-BFGS-B iterations per start (default 300)")
+    p.add_argument("--select", default=None,
+                   help="criterion | gamma: which iterate to return (default criterion for sampled, gamma otherwise)")
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="wall-time budget of the search, s (default 75; the best iterate so far is kept)")
+    p.add_argument("--force", action="store_true", help="write gains even if unstable at the rate")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def check_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m synthesis check",
+                description="Re-certify a gain directory: every YAML against K.npz, the model hash, "
+                            "gamma_paper_plant and the objective gamma, the spectral radii.")
+    p.add_argument("dir", help="gain directory")
+    p.add_argument("--n", type=int, default=None, help="expected number of segments")
+    p.add_argument("--bc", default=None, help="expected boundary conditions")
+    p.add_argument("--rate", type=float, default=None, help="expected control rate, Hz")
+    return p
+
+
+def _design_main(argv):
+    args = design_parser().parse_args(argv)
+    for name, v in (("starts", args.starts), ("maxiter", args.maxiter)):
+        if v < 0 or (name == "maxiter" and v == 0):
+            raise ParameterError(f"--{name}", v, "must be a positive integer")
+    spec = spec_from_args(args)
+    from synthesis.api import DEFAULT_MAX_SECONDS, run
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise ParameterError("--time-limit", args.time_limit, "must be > 0 (s)")
+    prog = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    cmd = "python -m synthesis " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    rep = run(spec, args.out, method=args.method, k_max=args.k_max, weights=args.weights, rate_hz=args.rate,
+              delay=args.delay, pattern=args.pattern, solver=args.solver, seed=args.seed, n_random=args.starts,
+              maxiter=args.maxiter, force=args.force, select=args.select,
+              max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit, figures=not args.no_figures, progress=prog, command=cmd)
+    print(_summary(rep, args.out))
+    return 0
+
+
+def _fmt(x, f=".6g"):
+    return "inf" if isinstance(x, float) and math.isinf(x) else format(x, f)
+
+
+def _summary(rep, out) -> str:
+    return (f"{out}: {rep['method']} N={rep['n']} bc={rep['bc']}  gamma {_fmt(rep['gamma_certified'])} "
+            f"(centralised lower bound {_fmt(rep['gamma_lower_bound'])}, {rep['gamma_lower_bound_method']})  "
+            f"paper-plant gamma {_fmt(rep['gamma_paper_plant'])} (lower bound {_fmt(rep['gamma_paper_plant_lower_bound'])})  "
+            f"rho_zoh {rep['spectral_radius_zoh']:.6f} rho_delay {rep['spectral_radius_zoh_delay']:.6f} "
+            f"rho_one_dead {rep['spectral_radius_one_dead']:.6f} at {rep['rate_hz']:g} Hz  "
+            f"settling {rep['tip_settling_s']:.2f} s  max|u| {rep['max_abs_u']:.3g}  max|k| {rep['max_abs_k']:.3g}  "
+            f"{rep['wall_time_s']:.1f} s")
+
+
+def _check_main(argv):
+    args = check_parser().parse_args(argv)
+    from synthesis.api import check
+    m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate)
+    print(f"{args.dir}: OK  N={m['n']} {m['method']}  gamma_objective {_fmt(m['gamma_certified'])}  "
+          f"gamma_paper_plant {_fmt(m['gamma_paper_plant'])}  rho_zoh {m['spectral_radius_zoh']:.6f} "
+          f"rho_delay {m['spectral_radius_zoh_delay']:.6f} rho_one_dead {m['spectral_radius_one_dead']:.6f} "
+          f"at {m['rate_hz']:g} Hz  settling {m['tip_settling_s']:.2f} s")
+    return 0
+
+
+def _main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "check":
+        return _check_main(argv[1:])
+    return _design_main(argv)
+
+
+def main(argv=None) -> int:
+    """Console-script entry point."""
+    return run_main(_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

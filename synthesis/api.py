@@ -1,0 +1,445 @@
+"""The synthesis pipeline as a Python API: design, evaluate, refuse, write; and re-check a gain directory.
+
+``python -m synthesis`` is a thin shell over :func:`run` and :func:`check`.
+
+The default design (``method="settle"``) and its criterion are documented in
+``docs/SYNTHESIS.md``: fastest tip settling (5 %, initial condition (14), ZOH
+loop at the node rate) among gains with ``|k_ij| <= k_max`` that are stable at
+the node rate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import platform
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from sim.errors import ParameterError, GainFileError, SoftArmError, UnstableLoopError, UnstableLoopWarning
+from sim.params import ModelSpec, BeamParams
+from synthesis.plant import Weights, paper_plant, weighted_plant
+from synthesis.structure import check_gain, diagonal_mask, structure_mask
+
+__all__ = ["METHODS", "PATTERNS", "DEFAULT_METHOD", "DEFAULT_K_MAX", "DEFAULT_WEIGHTS", "DEFAULT_RATE_HZ",
+           "Objective", "objective_for", "design", "evaluate", "run", "check", "find_stable_alternative"]
+
+METHODS = ("settle", "sampled", "nonsmooth", "alg1", "alg2", "alg3")
+PATTERNS = ("tridiagonal", "diagonal")
+DEFAULT_METHOD = "settle"
+DEFAULT_K_MAX = 10.0
+#: Default weights of the sampled H-infinity design and of the H-infinity figure reported
+#: for the settle design (disturbance amplification of the ZOH loop, no feedthrough).
+DEFAULT_WEIGHTS = "x=1,v=0.3,u=0.1"
+DEFAULT_RATE_HZ = 100.0
+#: Wall-time budget of the search (s) of the CLI, so that a default run ends within 2 minutes.
+DEFAULT_MAX_SECONDS = 75.0
+#: Relative agreement required between a recorded and a recomputed gamma.
+GAMMA_RTOL = 1e-6
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """What a method minimises: the plant, the weights, continuous or ZOH (dt), delay.
+
+    ``weights`` None means the paper's plant (8).
+    """
+
+    weights: Weights | None
+    dt: float | None
+    delay: bool = False
+
+    def describe(self) -> str:
+        plant = "paper plant (8)" if self.weights is None else f"weighted plant ({self.weights.spec_string()})"
+        if self.dt is None:
+            return f"continuous H-inf norm of the {plant}"
+        return (f"discrete H-inf norm of the ZOH {plant} at dt={self.dt!r} s"
+                + (", neighbours' terms one sample late" if self.delay else ""))
+
+    def to_dict(self) -> dict:
+        return {"weights": None if self.weights is None else self.weights.spec_string(), "dt": self.dt,
+                "delay": self.delay, "description": self.describe()}
+
+    @classmethod
+    def from_dict(cls, d) -> "Objective":
+        w = d.get("weights")
+        return cls(None if w in (None, "paper") else Weights.parse(w), d.get("dt"), bool(d.get("delay", False)))
+
+    def plant(self, spec: ModelSpec):
+        return paper_plant(spec) if self.weights is None else weighted_plant(spec, self.weights)
+
+    def gamma(self, spec: ModelSpec, K, *, method: str = "bbbs") -> float:
+        """Certified objective norm of K (recomputed from K)."""
+        from synthesis.nonsmooth import GainMap, HinfObjective
+        from synthesis.sampled import sampled_problem
+        plant = self.plant(spec)
+        K = np.asarray(K, dtype=float)
+        gmap = GainMap(spec.n, np.ones_like(K, dtype=bool), delay=self.delay)
+        if self.dt is None:
+            obj = HinfObjective.from_plant(plant, gmap, method=method)
+        else:
+            obj = sampled_problem(plant, self.dt, mask=np.ones_like(K, dtype=bool), delay=self.delay, method=method)
+        return obj.certify(gmap.theta(K), method=method, tol=1e-9)
+
+
+def _weights(text):
+    if text is None or text == "paper":
+        return None
+    return text if isinstance(text, Weights) else Weights.parse(text)
+
+
+def objective_for(method: str, *, weights=None, rate_hz: float = DEFAULT_RATE_HZ, delay: bool = False) -> Objective:
+    """The H-infinity objective of a method: sampled -> ZOH weighted plant; settle -> the same
+    figure (it minimises a settling cost, this is the norm reported beside it); nonsmooth ->
+    continuous (paper plant unless weights are given); alg1-3 -> the paper's plant."""
+    if method in ("sampled", "settle"):
+        return Objective(_weights(DEFAULT_WEIGHTS if weights is None else weights), 1.0 / rate_hz, delay)
+    if delay:
+        raise ParameterError("delay", True, f"the neighbour delay applies to the sampled method only, not {method!r}")
+    if method == "nonsmooth":
+        return Objective(_weights(weights), None)
+    if weights not in (None, "paper"):
+        raise ParameterError("weights", weights, f"method {method!r} designs for the paper's plant (8) only")
+    return Objective(None, None)
+
+
+def _check_common(method, k_max, rate_hz, pattern):
+    if method not in METHODS:
+        raise ParameterError("method", method, f"unknown method (choose from {', '.join(METHODS)})")
+    if pattern not in PATTERNS:
+        raise ParameterError("pattern", pattern, f"unknown pattern (choose from {', '.join(PATTERNS)})")
+    for name, v in (("k_max", k_max), ("rate", rate_hz)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise ParameterError(name, v, "must be a finite number > 0")
+
+
+def _starts(spec, gmap, k_max, method):
+    """Starts of the search: decentralised -[k I, k I], and (tridiagonal) a spatially shaped gain
+    whose neighbour terms reverse the sign of the feedback on the short-wavelength modes, which
+    the sample-and-hold delays push beyond the phase where plain position/velocity feedback damps."""
+    from synthesis.nonsmooth import diagonal_start
+    n = spec.n
+    k0 = min(1.0, k_max)
+    s = [diagonal_start(n, gmap, k0, k0)]
+    if method in ("sampled", "settle") and gmap.mask[0, 1]:
+        T = np.eye(n, k=1) + np.eye(n, k=-1)
+        a = min(0.3, k_max)
+        b = min(3.0, k_max)
+        K = np.hstack([-a * np.eye(n) - b * T, -a * np.eye(n) - a * T])
+        s.append(K[gmap.mask])
+    return s
+
+
+def criterion(spec: ModelSpec, rate_hz: float = DEFAULT_RATE_HZ):
+    """The default design criterion as a score function ``K -> (settling_s, max_abs_u)``.
+
+    Lower is better; ``(inf, inf)`` unless the ZOH loop at ``rate_hz`` is stable both with
+    every term sampled at t_k and with the neighbours' terms one sample late. The settling
+    time is :func:`sim.simulate.tip_settling_time` of the ZOH simulation from eq. (14).
+    """
+    from sim.simulate import simulate
+    from synthesis.sampled import spectral_radius_delay, spectral_radius_zoh
+    from sim.beam import state_space
+    from sim.simulate import zoh
+    dt = 1.0 / rate_hz
+    A, B, _, _ = state_space(spec)
+    ab = zoh(A, B, dt)
+
+    def score(K):
+        if spectral_radius_zoh(ab, K, dt) >= 1.0 or spectral_radius_delay(ab, K, dt) >= 1.0:
+            return (math.inf, math.inf)
+        tr = simulate(spec, K, dt=dt)
+        return (tr.settling_time(), float(np.abs(tr.u).max()))
+    return score
+
+
+SELECT_CHOICES = ("criterion", "gamma")
+
+
+def design(spec: ModelSpec, method: str = DEFAULT_METHOD, *, k_max: float = DEFAULT_K_MAX, weights=None,
+           rate_hz: float = DEFAULT_RATE_HZ, delay: bool = False, pattern: str = "tridiagonal",
+           solver: str | None = None, seed: int = 0, n_random: int = 1, maxiter: int = 300,
+           select: str | None = None, max_seconds: float | None = None, progress=None):
+    """Run one design method.
+
+    Parameters
+    ----------
+    spec : ModelSpec
+    method : {"sampled", "nonsmooth", "alg1", "alg2", "alg3"}
+    k_max : float
+        Box bound on every gain entry (sampled, nonsmooth), in the units of K.
+    weights : str or Weights, optional
+        ``x=..,v=..,u=..[,D]`` or ``paper``.
+    rate_hz : float
+        Node control rate, Hz (the sampled design's period is 1 / rate).
+    delay : bool
+        Sampled design with the neighbours' terms one sample late.
+    pattern : {"tridiagonal", "diagonal"}
+    solver : str, optional
+        LMI solver of Algorithms 1-3.
+    select : {"criterion", "gamma"}, optional
+        Which iterate of the descent is returned: the best on :func:`criterion` or the
+        lowest objective value (default).
+    progress : callable, optional
+        ``progress(text)`` once per iteration.
+
+    Returns
+    -------
+    (DesignResult, Objective)
+    """
+    _check_common(method, k_max, rate_hz, pattern)
+    obj_def = objective_for(method, weights=weights, rate_hz=rate_hz, delay=delay)
+    mask = structure_mask(spec.n) if pattern == "tridiagonal" else diagonal_mask(spec.n)
+    if method in ("alg1", "alg2", "alg3"):
+        if pattern != "tridiagonal":
+            raise ParameterError("pattern", pattern, "the paper's algorithms design K in S (tridiagonal)")
+        try:
+            from synthesis import paper
+            paper_design = paper.design
+        except (ImportError, AttributeError):
+            raise SoftArmError(f"method {method!r}: synthesis.paper.design is not available in this installation") from None
+        opts = {"solver": solver, "seed": seed, "progress": progress}
+        sig = inspect.signature(paper_design)
+        takes_kw = any(p.kind == p.VAR_KEYWORD for p in sig.parameters.values())
+        opts = {k: v for k, v in opts.items() if v is not None and (takes_kw or k in sig.parameters)}
+        res = paper_design(paper_plant(spec), method, **opts)
+        return res, obj_def
+    from synthesis.nonsmooth import GainMap, HinfObjective, minimise
+    from synthesis.sampled import SettlingObjective, sampled_problem
+    plant = obj_def.plant(spec)
+    if method == "settle":
+        obj = SettlingObjective(spec, 1.0 / rate_hz, GainMap(spec.n, mask, delay=delay))
+    elif obj_def.dt is None:
+        obj = HinfObjective.from_plant(plant, GainMap(spec.n, mask))
+    else:
+        obj = sampled_problem(plant, obj_def.dt, mask=mask, delay=delay)
+    cb = None
+    label = "settling cost J" if method == "settle" else "gamma"
+    if progress is not None:
+        def cb(si, it, g):
+            progress(f"start {si} iteration {it}: {label} {g:.6g}")
+    select = "gamma" if select is None else select
+    if select not in SELECT_CHOICES:
+        raise ParameterError("select", select, f"choose from {', '.join(SELECT_CHOICES)}")
+    res = minimise(obj, k_max, starts=_starts(spec, obj.gmap, k_max, method), n_random=n_random, seed=seed,
+                   maxiter=maxiter, progress=cb, method_name=method,
+                   select=criterion(spec, rate_hz) if select == "criterion" else None, max_seconds=max_seconds,
+                   extra_options={"pattern": pattern, "objective": obj_def.describe(), "select": select,
+                                  "weights": obj_def.to_dict()["weights"], "rate_hz": rate_hz,
+                                  **({"settle_cost": getattr(obj, "weights")} if method == "settle" else {})})
+    if method == "settle":
+        res.options["settle_cost_J"] = res.gamma_certified
+        res.gamma_certified = obj_def.gamma(spec, res.K)
+    return res, obj_def
+
+
+def evaluate(spec: ModelSpec, K, objective: Objective, *, rate_hz: float = DEFAULT_RATE_HZ) -> dict:
+    """Every number the report gives for K, each recomputed from K.
+
+    Returns
+    -------
+    dict
+        ``gamma_certified`` (objective), ``gamma_certified_slycot``, ``gamma_paper_plant``,
+        ``gamma_paper_plant_slycot``, the three spectral radii, ``tip_settling_s``, ``max_abs_u``,
+        ``max_abs_k``.
+    """
+    from synthesis.hinf import closed_loop_norm
+    from synthesis.sampled import spectral_radii
+    from sim.simulate import simulate
+    K = np.asarray(K, dtype=float)
+    dt = 1.0 / rate_hz
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UnstableLoopWarning)
+        pp = paper_plant(spec)
+        out = {
+            "gamma_certified": objective.gamma(spec, K),
+            "gamma_certified_slycot": objective.gamma(spec, K, method="slycot"),
+            "gamma_paper_plant": closed_loop_norm(pp, K),
+            "gamma_paper_plant_slycot": closed_loop_norm(pp, K, method="slycot"),
+        }
+    out.update(spectral_radii(spec, K, dt))
+    tr = simulate(spec, K, dt=dt)
+    out["tip_settling_s"] = tr.settling_time()
+    out["max_abs_u"] = float(np.abs(tr.u).max())
+    out["max_abs_k"] = float(np.abs(K).max())
+    return out
+
+
+def find_stable_alternative(spec: ModelSpec, *, k_max: float, rate_hz: float, weights=None, seed: int = 0,
+                            max_seconds: float = 90.0, method: str = DEFAULT_METHOD):
+    """Look for a rate (then a damping) at which a sampled-loop method gives a stable design.
+
+    Returns
+    -------
+    str or None
+        e.g. ``"--rate 200 (spectral radius 0.9993)"``.
+    """
+    from synthesis.sampled import spectral_radius_zoh
+    t0 = time.perf_counter()
+    for r in (2 * rate_hz, 4 * rate_hz, 8 * rate_hz):
+        if time.perf_counter() - t0 > max_seconds:
+            break
+        res, _ = design(spec, method, k_max=k_max, weights=weights, rate_hz=r, seed=seed, n_random=0,
+                        maxiter=100)
+        rho = spectral_radius_zoh(spec, res.K, 1.0 / r)
+        if rho < 1.0:
+            return f"--rate {r:g} (spectral radius {rho:.6f})"
+    for tau in (1e-4, 1e-3, 1e-2):
+        if time.perf_counter() - t0 > max_seconds:
+            break
+        s2 = spec.replace(damping=tau, damping_model="kelvin_voigt")
+        res, _ = design(s2, method, k_max=k_max, weights=weights, rate_hz=rate_hz, seed=seed, n_random=0,
+                        maxiter=100)
+        rho = spectral_radius_zoh(s2, res.K, 1.0 / rate_hz)
+        if rho < 1.0:
+            return f"--damping {tau:g} --damping-model kelvin_voigt (spectral radius {rho:.6f} at {rate_hz:g} Hz)"
+    return None
+
+
+def _versions():
+    import numpy, scipy
+    v = {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__}
+    for mod in ("slycot", "control", "cvxpy"):
+        try:
+            v[mod] = __import__(mod).__version__
+        except Exception:
+            v[mod] = None
+    return v
+
+
+def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DEFAULT_K_MAX, weights=None,
+        rate_hz: float = DEFAULT_RATE_HZ, delay: bool = False, pattern: str = "tridiagonal",
+        solver: str | None = None, seed: int = 0, n_random: int = 1, maxiter: int = 300, force: bool = False,
+        select: str | None = None, max_seconds: float | None = DEFAULT_MAX_SECONDS, figures: bool = True,
+        progress=None, command: str | None = None) -> dict:
+    """Design, evaluate, refuse if unstable at the rate (unless ``force``), and write the gain directory.
+
+    Returns
+    -------
+    dict
+        The report written as ``report.json``.
+
+    Raises
+    ------
+    UnstableLoopError
+        The design is unstable at ``rate_hz`` and ``force`` is False; the message names a
+        rate or damping at which a stable design exists, where one was found.
+    """
+    from synthesis.gains import write_gain_dir
+    from synthesis.report import build_report, figure_files
+    from synthesis.lower_bound import lower_bound
+    t0 = time.perf_counter()
+    _check_common(method, k_max, rate_hz, pattern)
+    from pathlib import Path
+    parent = Path(out).parent if str(Path(out).parent) else Path(".")
+    if not parent.is_dir():
+        raise GainFileError(out, "", f"parent directory {str(parent)!r} does not exist")
+    res, objective = design(spec, method, k_max=k_max, weights=weights, rate_hz=rate_hz, delay=delay,
+                            pattern=pattern, solver=solver, seed=seed, n_random=n_random, maxiter=maxiter,
+                            select=select, max_seconds=max_seconds, progress=progress)
+    K = check_gain(res.K, spec.n)
+    if not math.isfinite(res.gamma_certified):
+        raise UnstableLoopError(f"method {method!r} found no stabilising gain ({res.message or 'closed loop unstable'})")
+    metrics = evaluate(spec, K, objective, rate_hz=rate_hz)
+    if progress is not None:
+        progress(f"certified: objective gamma {metrics['gamma_certified']:.6g}, paper plant "
+                 f"{metrics['gamma_paper_plant']:.6g}, rho_zoh {metrics['spectral_radius_zoh']:.6f}")
+    if metrics["spectral_radius_zoh"] >= 1.0 and not force:
+        alt = method if method in ("settle", "sampled") else DEFAULT_METHOD
+        hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
+                                       weights=weights if method == alt else None, seed=seed)
+        where = f"a stable design exists with {hint}" if hint else \
+            "no stable design was found at 2-8x the rate or with damping up to 0.01 s"
+        raise UnstableLoopError(
+            f"the {method} design is unstable at {rate_hz:g} Hz (spectral radius "
+            f"{metrics['spectral_radius_zoh']:.6f}); {where}; nothing written (--force writes it anyway)")
+    lb = lower_bound(objective.plant(spec), dt=objective.dt, gamma_hi=metrics["gamma_certified"])
+    lb_paper = lower_bound(paper_plant(spec))
+    report = build_report(spec, res, objective, metrics, lb=lb, lb_paper=lb_paper, k_max=k_max, rate_hz=rate_hz,
+                          wall_time_s=time.perf_counter() - t0, versions=_versions(), command=command,
+                          pattern=pattern)
+    files = figure_files(spec, res, K, objective, rate_hz) if figures else {}
+    write_gain_dir(out, K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz, method=method,
+                   gamma_objective=metrics["gamma_certified"], gamma_paper_plant=metrics["gamma_paper_plant"],
+                   report=report, files=files)
+    return report
+
+
+def _close(a, b, rtol=GAMMA_RTOL):
+    if math.isinf(a) or math.isinf(b):
+        return a == b
+    return abs(a - b) <= rtol * max(abs(a), abs(b), 1e-300)
+
+
+def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float | None = None) -> dict:
+    """Re-certify a gain directory: YAMLs vs K.npz, model hash, gammas and spectral radii vs report.json.
+
+    Returns
+    -------
+    dict
+        The recomputed figures.
+
+    Raises
+    ------
+    GainFileError
+        Naming the first file and entry that is wrong.
+    """
+    from pathlib import Path
+    from synthesis.gains import read_gain_dir
+    path = Path(path)
+    gs = read_gain_dir(path, n=n, bc=bc, rate_hz=rate_hz)
+    rep = gs.report
+    rj = path / "report.json"
+    if not isinstance(rep, dict):
+        raise GainFileError(rj, "", "is not a JSON object")
+    for key in ("n", "bc", "params", "damping", "damping_model", "rate_hz", "objective", "method"):
+        if key not in rep:
+            raise GainFileError(rj, key, "missing")
+    if rep["n"] != gs.n:
+        raise GainFileError(rj, "n", f"{rep['n']!r} differs from K.npz (N={gs.n})")
+    try:
+        spec = ModelSpec(params=BeamParams.from_dict(rep["params"]), n=gs.n, bc=rep["bc"],
+                         damping=rep["damping"], damping_model=rep["damping_model"])
+    except ParameterError as e:
+        raise GainFileError(rj, e.field, e.reason) from None
+    seg1 = gs.segments[0]
+    f1 = path / f"{seg1.label}.yaml"
+    if seg1.model_hash != spec.hash:
+        raise GainFileError(f1, "model_hash", f"{seg1.model_hash} is not the hash of the model in report.json ({spec.hash})")
+    if rep.get("model_hash") != spec.hash:
+        raise GainFileError(rj, "model_hash", f"{rep.get('model_hash')!r} differs from the model's {spec.hash}")
+    if seg1.bc != spec.bc:
+        raise GainFileError(f1, "bc", f"{seg1.bc!r} differs from report.json's {spec.bc!r}")
+    if seg1.method != rep["method"]:
+        raise GainFileError(f1, "method", f"{seg1.method!r} differs from report.json's {rep['method']!r}")
+    if float(rep["rate_hz"]) != seg1.control_rate_hz:
+        raise GainFileError(rj, "rate_hz", f"{rep['rate_hz']!r} differs from the YAMLs' {seg1.control_rate_hz!r}")
+    try:
+        objective = Objective.from_dict(rep["objective"])
+    except (ParameterError, AttributeError, TypeError) as e:
+        raise GainFileError(rj, "objective", f"unreadable: {e}") from None
+    m = evaluate(spec, gs.K, objective, rate_hz=seg1.control_rate_hz)
+    for key, rec in (("gamma_paper_plant", seg1.gamma_paper_plant), ("gamma_objective", seg1.gamma_objective)):
+        want = m["gamma_paper_plant" if key == "gamma_paper_plant" else "gamma_certified"]
+        if not _close(rec, want):
+            raise GainFileError(f1, key, f"{rec!r} differs from the value recomputed from K.npz ({want!r})")
+    for key in ("gamma_paper_plant", "gamma_certified", "spectral_radius_zoh", "spectral_radius_zoh_delay",
+                "spectral_radius_one_dead", "max_abs_k", "tip_settling_s", "max_abs_u"):
+        if key not in rep:
+            raise GainFileError(rj, key, "missing")
+        rec = rep[key]
+        if not isinstance(rec, (int, float)) or isinstance(rec, bool):
+            raise GainFileError(rj, key, f"{rec!r} is not a number")
+        if not _close(float(rec), m[key], 1e-6 if key.startswith("gamma") else 1e-9):
+            raise GainFileError(rj, key, f"{rec!r} differs from the value recomputed from K.npz ({m[key]!r})")
+    if m["spectral_radius_zoh"] >= 1.0 and not rep.get("forced", False):
+        raise GainFileError(path / "K.npz", "K", f"closed loop unstable at {seg1.control_rate_hz:g} Hz "
+                                                 f"(spectral radius {m['spectral_radius_zoh']:.6f})")
+    m["n"] = gs.n
+    m["rate_hz"] = seg1.control_rate_hz
+    m["method"] = rep["method"]
+    return m

@@ -1,0 +1,302 @@
+"""H-infinity norm of a stable LTI system by two independent methods.
+
+* ``method="bbbs"`` (default): the Boyd-Balakrishnan / Bruinsma-Steinbuch
+  two-step algorithm written here. A lower bound comes from evaluating
+  ``sigma_max(G(j w))`` at chosen frequencies; gamma is certified as an upper
+  bound when the Hamiltonian ``H(gamma)`` has no purely imaginary eigenvalue.
+  Each iteration raises the lower bound to the largest gain at the midpoints of
+  the frequency intervals where ``sigma_max > gamma``; it stops when
+  ``(1 + 2 tol) * lower`` is certified. The returned value is the lower bound
+  (an attained gain), within relative ``2 tol`` of the norm.
+* ``method="slycot"``: SLICOT AB13DD through slycot (the routine behind
+  python-control's ``linfnorm``).
+
+Discrete-time systems (``dt`` given) are mapped to continuous time by the
+bilinear transform ``z = (1 + s) / (1 - s)``, which preserves the norm exactly
+(``z = e^{j theta}`` <-> ``s = j tan(theta / 2)``); slycot takes them natively.
+
+An unstable (or marginally stable) system has an infinite H-infinity norm: the
+functions return ``inf`` and warn with :class:`sim.errors.UnstableLoopWarning`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+
+import numpy as np
+import scipy.linalg
+
+from sim.errors import ParameterError, SolverError, UnstableLoopWarning
+
+__all__ = ["HinfPeak", "hinf_norm", "hinf_norm_with_peak", "closed_loop_norm", "freq_response",
+           "sigma_max_curve", "is_stable", "bilinear_to_continuous", "METHODS"]
+
+METHODS = ("bbbs", "slycot")
+
+#: A continuous loop counts as stable when every eigenvalue has Re < -STAB_TOL * max(1, |lambda|).
+STAB_TOL = 1e-12
+
+
+@dataclasses.dataclass
+class HinfPeak:
+    """The H-infinity norm and where it is attained.
+
+    Attributes
+    ----------
+    gamma : float
+        The norm (an attained gain ``sigma_max(G(point))``), inf if unstable.
+    omega : float
+        Peak frequency, rad/s (inf: the peak is the feedthrough D at infinite
+        frequency; for discrete systems the Nyquist frequency is ``pi / dt``).
+    point : complex
+        Where G is evaluated: ``j omega`` (continuous) or ``exp(j omega dt)`` (discrete);
+        ``inf`` for the feedthrough.
+    u : ndarray, shape (p,), complex
+        Left singular vector of ``G(point)`` for ``gamma``.
+    v : ndarray, shape (m,), complex
+        Right singular vector.
+    upper : float
+        Certified upper bound (``<= (1 + 2 tol) gamma``).
+    iterations : int
+        Hamiltonian eigenvalue problems solved.
+    """
+
+    gamma: float
+    omega: float
+    point: complex
+    u: np.ndarray
+    v: np.ndarray
+    upper: float
+    iterations: int = 0
+
+
+def _as_system(A, B, C, D):
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    C = np.asarray(C, dtype=float)
+    D = np.asarray(D, dtype=float)
+    n = A.shape[0]
+    if A.shape != (n, n) or B.shape[0] != n or C.shape[1] != n or D.shape != (C.shape[0], B.shape[1]):
+        raise ParameterError("system", (A.shape, B.shape, C.shape, D.shape), "inconsistent state-space sizes")
+    for name, M in (("A", A), ("B", B), ("C", C), ("D", D)):
+        if not np.all(np.isfinite(M)):
+            raise ParameterError(name, "non-finite", "state-space matrix holds NaN or inf")
+    return A, B, C, D
+
+
+def is_stable(A, dt: float | None = None) -> bool:
+    """Asymptotic stability: Re(lambda) < 0 (continuous) or |lambda| < 1 (discrete, ``dt`` given)."""
+    lam = np.linalg.eigvals(np.asarray(A, dtype=float))
+    if dt is None:
+        return bool(np.all(lam.real < -STAB_TOL * np.maximum(1.0, np.abs(lam))))
+    return bool(np.max(np.abs(lam)) < 1.0 - 1e-13)
+
+
+def bilinear_to_continuous(Ad, Bd, Cd, Dd):
+    """Continuous system with the same H-infinity norm as a discrete one.
+
+    With ``s = (z - 1) / (z + 1)``: ``A = (Ad + I)^-1 (Ad - I)``,
+    ``B = sqrt2 (Ad + I)^-1 Bd``, ``C = sqrt2 Cd (Ad + I)^-1``,
+    ``D = Dd - Cd (Ad + I)^-1 Bd``. Requires no eigenvalue of Ad at -1.
+    """
+    n = Ad.shape[0]
+    F = Ad + np.eye(n)
+    lu = scipy.linalg.lu_factor(F)
+    A = scipy.linalg.lu_solve(lu, Ad - np.eye(n))
+    FB = scipy.linalg.lu_solve(lu, Bd)
+    CF = scipy.linalg.lu_solve(lu, Cd.T, trans=1).T
+    return A, math.sqrt(2.0) * FB, math.sqrt(2.0) * CF, Dd - Cd @ FB
+
+
+def freq_response(A, B, C, D, point: complex) -> np.ndarray:
+    """``G(point) = C (point I - A)^-1 B + D``, shape (p, m), complex; ``point = inf`` gives D."""
+    if np.isinf(point):
+        return np.asarray(D, dtype=complex)
+    n = A.shape[0]
+    X = np.linalg.solve(point * np.eye(n) - A, B.astype(complex))
+    return C @ X + D
+
+
+def _smax(A, B, C, D, w):
+    if np.isinf(w):
+        return float(np.linalg.norm(D, 2)) if D.size else 0.0
+    G = freq_response(A, B, C, D, 1j * w)
+    return float(np.linalg.norm(G, 2)) if G.size else 0.0
+
+
+def sigma_max_curve(A, B, C, D, omegas, dt: float | None = None) -> np.ndarray:
+    """``sigma_max(G(j w))`` (or ``G(e^{j w dt})``) on a frequency grid (rad/s), shape (len(omegas),)."""
+    A, B, C, D = _as_system(A, B, C, D)
+    out = np.empty(len(omegas))
+    for k, w in enumerate(omegas):
+        pt = 1j * w if dt is None else np.exp(1j * w * dt)
+        out[k] = np.linalg.norm(freq_response(A, B, C, D, pt), 2)
+    return out
+
+
+def _bbbs(A, B, C, D, tol, max_iter=60):
+    """Return (gamma_lower, omega_peak, gamma_upper, iterations) for a stable continuous system."""
+    n = A.shape[0]
+    m = B.shape[1]
+    p = C.shape[0]
+    lam, V = np.linalg.eig(A)
+    # Modal form makes each frequency evaluation O(p n m) instead of O(n^3); it is used only
+    # when the eigenvector basis is well conditioned, else every evaluation solves with A.
+    modal = None
+    if np.linalg.cond(V) < 1e8:
+        modal = (C @ V, np.linalg.solve(V, B.astype(complex)))
+
+    def smax(w):
+        if np.isinf(w):
+            return float(np.linalg.norm(D, 2)) if D.size else 0.0
+        if modal is None:
+            G = freq_response(A, B, C, D, 1j * w)
+        else:
+            G = (modal[0] / (1j * w - lam)[None, :]) @ modal[1] + D
+        if G.shape[0] >= G.shape[1]:
+            return float(np.sqrt(max(np.linalg.eigvalsh(G.conj().T @ G)[-1], 0.0)))
+        return float(np.sqrt(max(np.linalg.eigvalsh(G @ G.conj().T)[-1], 0.0)))
+
+    # Starting frequencies: infinity, zero, and the pole frequencies most likely to carry the
+    # peak (lightly damped poles first), as in Bruinsma & Steinbuch (1990).
+    cands = [math.inf, 0.0]
+    absl = np.abs(lam)
+    ratio = np.where(absl > 0, np.abs(lam.imag) / np.maximum(absl, 1e-300) / np.maximum(-lam.real, 1e-300), 0)
+    order = np.argsort(-ratio)
+    for k in order[:8]:
+        if lam[k].imag > 0 or (lam[k].imag == 0 and absl[k] > 0):
+            cands.append(float(absl[k]))
+    lower, wpeak = -1.0, math.inf
+    for w in cands:
+        s = smax(w)
+        if s > lower:
+            lower, wpeak = s, w
+    if lower <= 0.0:
+        return 0.0, math.inf, 0.0, 0
+    DtD = D.T @ D
+    DDt = D @ D.T
+    Im = np.eye(m)
+    Ip = np.eye(p)
+    hnorm = None
+    it = 0
+    while it < max_iter:
+        it += 1
+        gamma = (1.0 + 2.0 * tol) * lower
+        R = DtD - gamma ** 2 * Im
+        S = DDt - gamma ** 2 * Ip
+        Rinv_DtC = np.linalg.solve(R, D.T @ C)
+        Rinv_Bt = np.linalg.solve(R, B.T)
+        Ah = A - B @ Rinv_DtC
+        H = np.block([[Ah, -gamma * (B @ Rinv_Bt)],
+                      [gamma * (C.T @ np.linalg.solve(S, C)), -Ah.T]])
+        if hnorm is None:
+            hnorm = max(1.0, np.linalg.norm(H, 1))
+        ev = np.linalg.eigvals(H)
+        # Imaginary-axis eigenvalues, with a tolerance relative to the Hamiltonian's scale;
+        # spurious candidates are harmless (the lower bound only takes attained gains).
+        imag = ev[np.abs(ev.real) <= 1e-8 * max(1.0, np.abs(ev).max(initial=1.0)) + 1e-12 * hnorm]
+        ws = np.unique(np.round(np.abs(imag.imag), 14))
+        if ws.size == 0:
+            return lower, wpeak, gamma, it
+        if ws.size >= 2:
+            a, b = ws[:-1], ws[1:]
+            pts = list(np.where(a > 0, np.sqrt(a * b), 0.5 * (a + b)))
+        else:
+            pts = [0.5 * ws[0], 2.0 * ws[0]]
+        best, wbest = lower, wpeak
+        for w in pts:
+            s = smax(float(w))
+            if s > best:
+                best, wbest = s, float(w)
+        if best <= gamma:
+            # No gain above gamma was found where the Hamiltonian pointed: the crossings were
+            # numerical artefacts of a flat peak, and gamma is the certified bound.
+            return lower, wpeak, gamma, it
+        lower, wpeak = best, wbest
+    raise SolverError(f"H-infinity bisection did not converge in {max_iter} iterations (lower bound {lower!r})")
+
+
+def _peak_vectors(A, B, C, D, point):
+    G = freq_response(A, B, C, D, point)
+    U, s, Vh = np.linalg.svd(G)
+    return U[:, 0], Vh[0].conj()
+
+
+def hinf_norm_with_peak(A, B, C, D, *, method: str = "bbbs", tol: float = 1e-9,
+                        dt: float | None = None, vectors: bool = True) -> HinfPeak:
+    """H-infinity norm with the peak frequency and the singular vectors there.
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    B : ndarray, shape (n, m)
+    C : ndarray, shape (p, n)
+    D : ndarray, shape (p, m)
+    method : {"bbbs", "slycot"}
+    tol : float
+        Relative accuracy.
+    dt : float, optional
+        Sample period (s) of a discrete-time system; None for continuous time.
+    vectors : bool
+        Compute the singular vectors at the peak (for gradients).
+
+    Returns
+    -------
+    HinfPeak
+        ``gamma = inf`` (with an :class:`UnstableLoopWarning`) if the system is not stable.
+    """
+    if method not in METHODS:
+        raise ParameterError("method", method, f"unknown H-infinity method (choose from {', '.join(METHODS)})")
+    A, B, C, D = _as_system(A, B, C, D)
+    if not is_stable(A, dt):
+        warnings.warn("closed loop is not asymptotically stable: H-infinity norm is inf",
+                      UnstableLoopWarning, stacklevel=2)
+        return HinfPeak(math.inf, math.nan, complex(math.nan), np.zeros(C.shape[0]), np.zeros(B.shape[1]),
+                        math.inf, 0)
+    if method == "slycot":
+        gamma, w = _slycot(A, B, C, D, tol, dt)
+        upper, it = gamma * (1 + tol), 0
+        if dt is not None:
+            w = w / dt
+    elif dt is None:
+        gamma, w, upper, it = _bbbs(A, B, C, D, tol)
+    else:
+        Ac, Bc, Cc, Dc = bilinear_to_continuous(A, B, C, D)
+        gamma, wc, upper, it = _bbbs(Ac, Bc, Cc, Dc, tol)
+        w = math.pi / dt if np.isinf(wc) else 2.0 * math.atan(wc) / dt
+    if dt is None:
+        point = complex(math.inf) if np.isinf(w) else 1j * w
+    else:
+        point = np.exp(1j * w * dt)
+    u = v = None
+    if vectors:
+        u, v = _peak_vectors(A, B, C, D, point)
+    return HinfPeak(float(gamma), float(w), point, u, v, float(upper), it)
+
+
+def _slycot(A, B, C, D, tol, dt):
+    import slycot
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    try:
+        g, f = slycot.ab13dd("C" if dt is None else "D", "I", "N", "D", n, m, p,
+                             A, np.eye(n), B, C, D, tol=tol)
+    except Exception as e:  # slycot raises its own arithmetic errors
+        raise SolverError(f"slycot AB13DD failed: {e}") from None
+    return float(g), float(f)
+
+
+def hinf_norm(A, B, C, D, *, method: str = "bbbs", tol: float = 1e-9, dt: float | None = None) -> float:
+    """H-infinity norm ``sup_w sigma_max(C (j w I - A)^-1 B + D)`` of a stable system.
+
+    See :func:`hinf_norm_with_peak` for the parameters. Returns inf (and warns
+    :class:`UnstableLoopWarning`) if A is not stable.
+    """
+    return hinf_norm_with_peak(A, B, C, D, method=method, tol=tol, dt=dt, vectors=False).gamma
+
+
+def closed_loop_norm(plant, K, *, method: str = "bbbs", tol: float = 1e-9) -> float:
+    """``||T_zw(K)||_inf`` of ``plant`` (a :class:`synthesis.plant.RegulatorPlant`) under u = K x."""
+    A, B, C, D = plant.closed_loop(K)
+    return hinf_norm(A, B, C, D, method=method, tol=tol)

@@ -1,0 +1,654 @@
+"""LMI building blocks of the paper's BMI (10) and their exact fast reformulations.
+
+The BMI (10) of the regulator plant, for u = K x, is ``M(P, K, gamma) < 0`` with::
+
+    M = [[Acl' P + P Acl,  P B1,     Ccl'   ],
+         [B1' P,           -gamma I, D11'   ],
+         [Ccl,             D11,      -gamma I]],   Acl = A + B2 K,  Ccl = C1 + D12 K.
+
+It is affine in (K, gamma) for fixed P and in (P, gamma) for fixed K, so::
+
+    M = Psi0(P) + gamma J + sym(U(P)' K V),
+    J = -diag(0_n, I_nw, I_nz),   U = [B2' P, 0, D12'],   V = [I_n, 0, 0].
+
+What is here (each solver call in the Constants / Variables / Objective /
+Constraints layout of dkpy's ``HinfSynLmi``; the solver status is checked every
+time, :class:`sim.errors.InfeasibleError` / :class:`sim.errors.SolverError`
+otherwise, and a diagnostics dict is returned):
+
+* :func:`lmi_gamma` -- the exact smallest gamma for which (10) holds with given
+  (P, K): a Schur complement and one symmetric eigenvalue problem, no solver.
+  This is "the LMI bound of an iterate" every history entry reports.
+* :func:`pstep_bounded_real` -- the P-step "fix K, minimise gamma over P" in
+  closed form. By the bounded-real lemma its infimum is ``||T_zw(K)||_inf``;
+  P comes from the H-infinity Riccati equation at ``gamma = (1 + delta) ||T||``
+  (``X = gamma P`` is the stabilising solution of the unscaled bounded-real ARE).
+* :func:`pstep_sdp` -- the same P-step as the literal SDP (and, with a trust
+  region, problem (13) of Algorithm 3).
+* :func:`kstep` -- the K-step "fix P, minimise gamma over K" as an SDP over the
+  free entries of K only. Rows of K that are not constrained to S are
+  *eliminated exactly* (projection lemma: with ``N`` a basis of ker U_u, the
+  LMI is solvable in the free rows iff ``N' M N < 0`` and ``gamma >
+  sigma_max(D11)``), and recovered afterwards by completing the square. With
+  every row free the K-step is a generalised eigenvalue problem (no solver).
+* :func:`controllability_p0` -- a solution of LMI (11) ``A'P + PA - BB' < 0``,
+  ``P > 0``, in closed form around the beam's energy matrix, or by SDP.
+* :func:`estimate_memory` -- bytes a solver will need for an LMI of a given size;
+  every solver call refuses with :class:`sim.errors.MemoryBudgetError` stating
+  the estimate when it does not fit.
+
+Strict inequalities are imposed with an explicit margin ``M <= -margin * I``
+(an identity matrix: a scalar on the right of ``<<`` would broadcast to every
+entry in cvxpy).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+
+from sim.errors import InfeasibleError, MemoryBudgetError, ParameterError, SolverError
+
+__all__ = ["SOLVERS", "bmi_matrix", "gamma_min_affine", "lmi_gamma", "pstep_bounded_real",
+           "pstep_sdp", "kstep", "controllability_p0", "estimate_memory", "memory_budget",
+           "choose_solver", "row_masks", "DEFAULT_MARGIN"]
+
+#: Solver names accepted by every function here (cvxpy spelling); "auto" picks one by size.
+SOLVERS = ("auto", "CLARABEL", "CVXOPT", "SCS", "SDPA", "MOSEK")
+#: Margin of the strict LMIs, M <= -margin I.
+DEFAULT_MARGIN = 1e-7
+#: Clarabel forms a dense (s x s) block, s = n(n+1)/2, per n x n PSD cone; measured: the
+#: 240 x 240 cone (s = 28920) took about 16 GB, i.e. about 2.4 x 8 s^2 bytes.
+_CLARABEL_FACTOR = 2.4
+#: "auto" tries Clarabel (after CVXOPT) only below this estimate.
+_AUTO_CLARABEL_BYTES = 1.5e9
+
+
+# --------------------------------------------------------------------------- memory
+
+def memory_budget() -> float:
+    """Bytes a solver call may use: ``SOFTARM_MEMORY_BUDGET`` (bytes) or 60 % of MemAvailable."""
+    env = os.environ.get("SOFTARM_MEMORY_BUDGET")
+    if env:
+        return float(env)
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return 0.6 * float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return 4e9
+
+
+def estimate_memory(solver: str, n_lmi: int, n_vars: int, n_lin: int = 0) -> float:
+    """Estimated peak bytes of one interior-point (or SCS) solve of an LMI problem.
+
+    Parameters
+    ----------
+    solver : str
+        Solver name (cvxpy spelling).
+    n_lmi : int
+        Order of the (largest) LMI block.
+    n_vars : int
+        Number of scalar decision variables.
+    n_lin : int
+        Number of scalar linear inequalities.
+
+    Returns
+    -------
+    float
+        Bytes. Models: Clarabel ``2.4 * 8 * s^2`` with ``s = n(n+1)/2`` (its dense
+        cone block, calibrated on the 16 GB observed at n = 240); CVXOPT and
+        MOSEK/SDPA the scaled constraint matrix (``n^2`` rows by m variables, twice)
+        plus the ``m x m`` Schur complement; SCS the sparse data and iterates.
+    """
+    s = n_lmi * (n_lmi + 1) / 2.0
+    m = n_vars
+    if solver == "CLARABEL":
+        return _CLARABEL_FACTOR * 8.0 * s * s + 8.0 * 4 * (s + m + n_lin) ** 1.0 * 50
+    if solver == "SCS":
+        return 8.0 * (20 * s + 4 * m * n_lmi + 10 * (m + n_lin)) + 5e7
+    # CVXOPT, MOSEK, SDPA: dense scaled G (n^2 x m) twice, Schur complement m x m, workspace
+    return 8.0 * (2.0 * n_lmi * n_lmi * m + 2.0 * m * m + 20.0 * n_lmi * n_lmi + 4 * n_lin * m) + 5e7
+
+
+def choose_solver(solver: str, n_lmi: int, n_vars: int, n_lin: int = 0) -> list:
+    """Solvers to try, in order. ``"auto"``: CVXOPT (interior point suited to few variables
+    and one large LMI), then Clarabel where its memory estimate is below 1.5 GB, then SCS.
+    A named solver is tried alone."""
+    if solver not in SOLVERS:
+        raise ParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
+    if solver != "auto":
+        return [solver]
+    out = ["CVXOPT"]
+    if estimate_memory("CLARABEL", n_lmi, n_vars, n_lin) < _AUTO_CLARABEL_BYTES:
+        out.append("CLARABEL")
+    out.append("SCS")
+    return out
+
+
+def _check_installed(solver: str):
+    import cvxpy as cp
+    if solver not in cp.installed_solvers():
+        raise ParameterError("solver", solver, f"not installed (installed: {', '.join(cp.installed_solvers())})")
+
+
+def _solve(prob, solvers, what: str, n_lmi: int, n_vars: int, n_lin: int = 0,
+           budget: float | None = None, solver_options: dict | None = None) -> dict:
+    """Solve with the first solver of ``solvers`` that succeeds (memory check before each).
+
+    Raises the last solver's error if all fail; InfeasibleError is raised at once.
+    """
+    import cvxpy as cp
+    errors = []
+    budget = memory_budget() if budget is None else float(budget)
+    for k, solver in enumerate(solvers):
+        last = k == len(solvers) - 1
+        try:
+            info = _solve_one(prob, solver, what, n_lmi, n_vars, n_lin, budget,
+                              solver_options if len(solvers) == 1 else None)
+            info["solvers_failed"] = errors
+            return info
+        except InfeasibleError:
+            raise
+        except (SolverError, MemoryBudgetError) as e:
+            errors.append(str(e))
+            if last:
+                raise
+    raise SolverError(f"{what}: no solver")  # pragma: no cover
+
+
+def _solve_one(prob, solver: str, what: str, n_lmi: int, n_vars: int, n_lin: int,
+               budget: float, solver_options: dict | None) -> dict:
+    import cvxpy as cp
+    _check_installed(solver)
+    est = estimate_memory(solver, n_lmi, n_vars, n_lin)
+    if est > budget:
+        raise MemoryBudgetError(
+            f"{what}: {solver} on a {n_lmi} x {n_lmi} LMI with {n_vars} variables needs about "
+            f"{est / 1e9:.1f} GB, budget {budget / 1e9:.1f} GB (choose another solver or a smaller N)")
+    opts = dict(solver_options or {})
+    if solver == "CVXOPT":
+        opts.setdefault("kktsolver", "chol")
+        opts.setdefault("max_iters", 200)
+    if solver == "SCS":
+        opts.setdefault("max_iters", 200000)
+        opts.setdefault("eps", 1e-8)
+    t0 = time.perf_counter()
+    try:
+        prob.solve(solver=solver, **opts)
+    except cp.error.SolverError as e:
+        raise SolverError(f"{what}: {solver} failed: {e}") from None
+    dt = time.perf_counter() - t0
+    status = prob.status
+    if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+        raise InfeasibleError(f"{what}: {solver} reports the LMI infeasible ({status})")
+    if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        raise SolverError(f"{what}: {solver} returned status {status!r}")
+    # "optimal_inaccurate" is accepted only because every caller recomputes the LMI bound
+    # of the returned point exactly (lmi_gamma) and rejects it if it is infinite.
+    return {"solver": solver, "status": status, "solve_time_s": dt, "n_lmi": n_lmi,
+            "n_vars": n_vars, "memory_estimate_bytes": est,
+            "solver_iterations": getattr(prob.solver_stats, "num_iters", None)}
+
+
+# --------------------------------------------------------------------------- numerics
+
+def _sym(X):
+    return 0.5 * (X + X.T)
+
+
+def bmi_matrix(plant, P, K, gamma) -> np.ndarray:
+    """The matrix of (10) at (P, K, gamma), shape (n + nw + nz, n + nw + nz), symmetric."""
+    Acl, B1, Ccl, D11 = plant.closed_loop(K)
+    nw, nz = B1.shape[1], Ccl.shape[0]
+    PA = P @ Acl
+    return np.block([[PA + PA.T, P @ B1, Ccl.T],
+                     [B1.T @ P, -gamma * np.eye(nw), D11.T],
+                     [Ccl, D11, -gamma * np.eye(nz)]])
+
+
+def gamma_min_affine(A0, B0, tol: float = 1e-12) -> float:
+    """Smallest gamma with ``A0 - gamma B0 < 0`` (infimum; strict), ``B0 >= 0``.
+
+    Splits off ker B0: on it A0 must be negative definite (else inf); the rest is a
+    Schur complement and one symmetric eigenvalue problem.
+
+    Parameters
+    ----------
+    A0, B0 : ndarray, shape (k, k), symmetric; B0 positive semidefinite.
+    """
+    A0 = _sym(np.asarray(A0, float))
+    B0 = _sym(np.asarray(B0, float))
+    lam, Q = np.linalg.eigh(B0)
+    big = lam > tol * max(1.0, lam.max(initial=0.0))  # B0 = N'diag(0,I,I)N has eigenvalues in [0, 1]
+    Qr, Qn, d = Q[:, big], Q[:, ~big], lam[big]
+    Arr = Qr.T @ A0 @ Qr
+    if Qn.shape[1]:
+        Ann = _sym(Qn.T @ A0 @ Qn)
+        try:
+            c = np.linalg.cholesky(-Ann)
+        except np.linalg.LinAlgError:
+            return float("inf")
+        Arn = Qr.T @ A0 @ Qn
+        Y = scipy.linalg.solve_triangular(c, Arn.T, lower=True)
+        Arr = Arr + Y.T @ Y          # A_rr - A_rn A_nn^-1 A_nr
+    s = 1.0 / np.sqrt(d)
+    return float(np.linalg.eigvalsh(_sym(s[:, None] * Arr * s[None, :])).max())
+
+
+def _psi0_parts(plant, P, K):
+    """Q = Acl'P + P Acl, S = [P B1, Ccl'], R0 = [[0, D11'], [D11, 0]]."""
+    Acl, B1, Ccl, D11 = plant.closed_loop(K)
+    PA = P @ Acl
+    nw, nz = B1.shape[1], Ccl.shape[0]
+    R0 = np.zeros((nw + nz, nw + nz))
+    R0[:nw, nw:] = D11.T
+    R0[nw:, :nw] = D11
+    return PA + PA.T, np.hstack([P @ B1, Ccl.T]), R0
+
+
+def lmi_gamma(plant, P, K) -> float:
+    """Exact infimum of gamma for which (10) holds strictly with this (P, K); inf if none.
+
+    ``M < 0`` iff ``Q = Acl'P + P Acl < 0`` and ``gamma > lambda_max(R0 + S' (-Q)^-1 S)``.
+    """
+    Q, S, R0 = _psi0_parts(plant, np.asarray(P, float), np.asarray(K, float))
+    try:
+        c = np.linalg.cholesky(-_sym(Q))
+    except np.linalg.LinAlgError:
+        return float("inf")
+    Y = scipy.linalg.solve_triangular(c, S, lower=True)
+    return float(np.linalg.eigvalsh(_sym(R0 + Y.T @ Y)).max())
+
+
+def _sigma_max(D):
+    return float(np.linalg.norm(D, 2)) if D.size else 0.0
+
+
+# --------------------------------------------------------------------------- P-steps
+
+def _eta_max(plant, K, gp, rel_tol=0.02, iters=40):
+    """Largest eta with ``||[Ccl; sqrt(eta) I] (sI - Acl)^-1 B1 + [D11; 0]||_inf < gp`` (bisection)."""
+    from synthesis.hinf import hinf_norm
+    Acl, B1, Ccl, D11 = plant.closed_loop(K)
+    n = Acl.shape[0]
+
+    def ok(eta):
+        C = np.vstack([Ccl, np.sqrt(eta) * np.eye(n)])
+        D = np.vstack([D11, np.zeros((n, D11.shape[1]))])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return hinf_norm(Acl, B1, C, D, tol=1e-6) < gp
+    lo, hi = 0.0, 1.0
+    while ok(hi):
+        lo, hi = hi, hi * 10.0
+        if hi > 1e12:
+            return lo
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi) if lo > 0 else hi / 10.0
+        if lo == 0 and mid < 1e-14:
+            break
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+        if lo > 0 and hi - lo < rel_tol * lo:
+            break
+    return lo
+
+
+def pstep_bounded_real(plant, K, *, delta: float = 1e-4, interior: float = 0.5,
+                       norm: float | None = None) -> tuple:
+    """The P-step of (10) for fixed K in closed form (bounded-real lemma).
+
+    The value of the P-step (the infimum of gamma over P) is ``||T_zw(K)||_inf``. P is
+    built at ``gamma_p = (1 + delta) ||T||`` as ``X / gamma_p``, X the stabilising
+    solution of the bounded-real Riccati equation with ``Q = Ccl'Ccl + eta I``::
+
+        Acl'X + X Acl + Q + (X B1 + Ccl'D11)(gamma_p^2 I - D11'D11)^-1 (B1'X + D11'Ccl) = 0.
+
+    With eta = 0 the Schur complement of (10) vanishes identically, and then no K-step can
+    lower gamma (a perturbation sym(dK' G) of rank <= 2m cannot make a 2m x 2m zero matrix
+    negative definite): Algorithms 1-2 would stall at their start. ``eta = interior *
+    eta_max``, eta_max the largest margin for which the equation is solvable at gamma_p,
+    puts P inside the feasible set with Schur complement ``-eta I``, as an interior-point
+    solver's P would be.
+
+    Parameters
+    ----------
+    plant : RegulatorPlant
+    K : ndarray, shape (m, n)
+    delta : float
+        Relative gap of gamma_p above the optimum, > 0.
+    interior : float
+        Fraction of eta_max used, in [0, 1).
+    norm : float, optional
+        ``||T_zw(K)||_inf`` if already known.
+
+    Returns
+    -------
+    P : ndarray, shape (n, n), positive definite
+    gamma : float
+        The P-step's optimal value, ``||T_zw(K)||_inf`` (an infimum, not attained).
+    info : dict
+        ``gamma_p``, ``eta``, ``gamma_lmi`` (:func:`lmi_gamma` of the returned P; <= gamma_p),
+        ``riccati_residual``, ``time_s``.
+
+    Raises
+    ------
+    InfeasibleError
+        The loop is unstable: no P exists for any gamma.
+    SolverError
+        The Riccati equation has no stabilising solution or P is not positive definite.
+    """
+    from synthesis.hinf import closed_loop_norm
+    t0 = time.perf_counter()
+    if not delta > 0:
+        raise ParameterError("riccati_delta", delta, "must be > 0")
+    if not 0 <= interior < 1:
+        raise ParameterError("riccati_interior", interior, "must be in [0, 1)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        g = closed_loop_norm(plant, K) if norm is None else float(norm)
+    if not np.isfinite(g):
+        raise InfeasibleError("P-step: the closed loop A + B2 K is not stable, (10) has no P > 0")
+    Acl, B1, Ccl, D11 = plant.closed_loop(K)
+    n = Acl.shape[0]
+    gp = (1.0 + delta) * max(g, _sigma_max(D11))
+    eta = interior * _eta_max(plant, K, gp) if interior > 0 else 0.0
+    R = gp * gp * np.eye(B1.shape[1]) - D11.T @ D11
+    Q = Ccl.T @ Ccl + eta * np.eye(n)
+    S = Ccl.T @ D11
+    try:
+        X = scipy.linalg.solve_continuous_are(Acl, B1, Q, -R, s=S)
+    except (np.linalg.LinAlgError, ValueError) as e:
+        raise SolverError(f"P-step: bounded-real Riccati equation at gamma={gp:.6g} failed: {e}") from None
+    X = _sym(X)
+    XB = X @ B1 + S
+    res = Acl.T @ X + X @ Acl + Q + XB @ np.linalg.solve(R, XB.T)
+    rel = float(np.abs(res).max() / max(1.0, np.abs(X).max() * np.abs(Acl).max()))
+    P = X / gp
+    if np.linalg.eigvalsh(P).min() <= 0:
+        raise SolverError(f"P-step: Riccati solution at gamma={gp:.6g} is not positive definite")
+    gl = lmi_gamma(plant, P, K)
+    if not gl <= gp * (1 + 1e-6):
+        raise SolverError(f"P-step: Riccati P does not satisfy (10) at gamma={gp:.6g} (LMI bound {gl:.6g})")
+    return P, g, {"gamma_p": gp, "eta": eta, "gamma_lmi": gl, "riccati_residual": rel,
+                  "time_s": time.perf_counter() - t0, "method": "riccati"}
+
+
+def pstep_sdp(plant, K, *, solver: str = "auto", margin: float = DEFAULT_MARGIN,
+              P_ref=None, trust: float | None = None, budget: float | None = None,
+              solver_options: dict | None = None) -> tuple:
+    """The P-step as the literal SDP: minimise gamma over P > 0 subject to (10), K fixed.
+
+    With ``P_ref`` and ``trust`` it is problem (13) of Algorithm 3:
+    ``|P - P_ref|_ij <= trust`` for every entry (entrywise L-infinity norm).
+
+    Returns
+    -------
+    P : ndarray, shape (n, n)
+    gamma : float
+        The solver's optimal gamma.
+    info : dict
+        Solver diagnostics plus ``gamma_lmi`` (:func:`lmi_gamma` of the returned P).
+    """
+    import cvxpy as cp
+    # Constants
+    Acl, B1, Ccl, D11 = plant.closed_loop(K)
+    n, nw, nz = Acl.shape[0], B1.shape[1], Ccl.shape[0]
+    ntot = n + nw + nz
+    n_vars = n * (n + 1) // 2 + 1
+    n_lin = 0 if trust is None else 2 * n * n
+    solver = choose_solver(solver, ntot, n_vars, n_lin)
+    # Variables
+    P = cp.Variable((n, n), symmetric=True)
+    gamma = cp.Variable()
+    # Objective
+    objective = cp.Minimize(gamma)
+    # Constraints (blocks written symmetric)
+    PA = P @ Acl
+    M = cp.bmat([[PA + PA.T, P @ B1, Ccl.T],
+                 [B1.T @ P, -gamma * np.eye(nw), D11.T],
+                 [Ccl, D11, -gamma * np.eye(nz)]])
+    constraints = [M << -margin * np.eye(ntot), P >> margin * np.eye(n)]
+    if trust is not None:
+        constraints.append(cp.abs(P - np.asarray(P_ref, float)) <= trust)
+    prob = cp.Problem(objective, constraints)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        info = _solve(prob, solver, "P-step SDP", ntot, n_vars, n_lin, budget, solver_options)
+    Pv = _sym(np.asarray(P.value))
+    info["gamma_lmi"] = lmi_gamma(plant, Pv, K)
+    if not np.isfinite(info["gamma_lmi"]):
+        raise SolverError(f"P-step SDP: {solver} returned ({info['status']}) a P for which (10) fails")
+    info["method"] = "sdp"
+    return Pv, float(gamma.value), info
+
+
+# --------------------------------------------------------------------------- K-step
+
+def row_masks(mask_rows, n: int):
+    """The pattern of K in which only the rows in ``mask_rows`` (0-based) are constrained to S.
+
+    Returns
+    -------
+    ndarray of bool, shape (n, 2n)
+        True where K may be non-zero.
+    """
+    from synthesis.structure import structure_mask
+    m = np.ones((n, 2 * n), dtype=bool)
+    s = structure_mask(n)
+    for i in mask_rows:
+        m[i] = s[i]
+    return m
+
+
+def _completion_terms(plant, P, gamma):
+    """R, L of the quadratic matrix inequality ``c + K'L + L'K + K'RK < 0`` at fixed (P, gamma)."""
+    A, B1, B2, C1, D11, D12 = plant.A, plant.B1, plant.B2, plant.C1, plant.D11, plant.D12
+    nw, nz, m = B1.shape[1], C1.shape[0], B2.shape[1]
+    H = np.block([[-gamma * np.eye(nw), D11.T], [D11, -gamma * np.eye(nz)]])
+    Hn = -np.linalg.inv(H)
+    Z0 = np.hstack([P @ B1, C1.T])
+    E = np.hstack([np.zeros((m, nw)), D12.T])
+    return E @ Hn @ E.T, B2.T @ P + E @ Hn @ Z0.T
+
+
+def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str = "auto",
+          margin: float = DEFAULT_MARGIN, budget: float | None = None,
+          solver_options: dict | None = None) -> tuple:
+    """The K-step: minimise gamma over K with pattern ``mask`` subject to (10), P fixed.
+
+    Rows of ``mask`` that are all True (unconstrained) are eliminated exactly (projection
+    lemma) and recovered by completing the square; the SDP runs over the free entries of
+    the constrained rows and gamma only. With every row unconstrained no solver is called.
+
+    Parameters
+    ----------
+    plant : RegulatorPlant
+    P : ndarray, shape (n, n), positive definite
+    mask : ndarray of bool, shape (m, n)
+        Where K may be non-zero (e.g. :func:`synthesis.structure.structure_mask`).
+    K_ref, trust : optional
+        Trust region of problem (12): ``|K - K_ref|_ij <= trust`` on every free entry
+        (entrywise L-infinity norm). Only for masks without unconstrained rows.
+    solver : str
+        One of :data:`SOLVERS`.
+    margin : float
+        Strictness margin: ``N' M N <= -margin I`` and ``gamma >= sigma_max(D11) + margin``.
+
+    Returns
+    -------
+    K : ndarray, shape (m, n)
+        Zero outside ``mask``.
+    gamma : float
+        The step's optimal gamma (solver value, or the exact eigenvalue when no solver ran).
+    info : dict
+        Solver diagnostics, ``gamma_lmi`` (:func:`lmi_gamma` of the returned K with P),
+        ``n_vars``, ``n_lmi``, ``free_rows``.
+    """
+    t0 = time.perf_counter()
+    # Constants
+    P = _sym(np.asarray(P, float))
+    mask = np.asarray(mask, dtype=bool)
+    A, B1, B2, C1, D11, D12 = plant.A, plant.B1, plant.B2, plant.C1, plant.D11, plant.D12
+    n, nw, m, nz = A.shape[0], B1.shape[1], B2.shape[1], C1.shape[0]
+    ntot = n + nw + nz
+    free_rows = np.nonzero(mask.all(axis=1))[0]
+    cons_rows = np.nonzero(~mask.all(axis=1))[0]
+    if trust is not None and free_rows.size:
+        raise ParameterError("trust", trust, "a trust region needs every row of K constrained")
+    PA = P @ A
+    Psi0 = np.block([[PA + PA.T, P @ B1, C1.T],
+                     [B1.T @ P, np.zeros((nw, nw)), D11.T],
+                     [C1, D11, np.zeros((nz, nz))]])
+    Jn = np.zeros(ntot)
+    Jn[n:] = 1.0                                      # -J
+    U = np.hstack([B2.T @ P, np.zeros((m, nw)), D12.T])
+    if free_rows.size:
+        N = scipy.linalg.null_space(U[free_rows])
+    else:
+        N = np.eye(ntot)
+    gmin_d = _sigma_max(D11)
+    A0 = _sym(N.T @ Psi0 @ N)
+    B0 = _sym(N.T @ (Jn[:, None] * N))
+    info = {"free_rows": int(free_rows.size), "n_lmi": int(N.shape[1])}
+    K = np.zeros((m, n))
+    if cons_rows.size == 0:
+        g = max(gamma_min_affine(A0, B0), gmin_d)
+        if not np.isfinite(g):
+            raise InfeasibleError("K-step: no K makes (10) feasible with this P (ker B2'P not dissipative)")
+        gamma_val = g
+        g_rec = g * (1.0 + 1e-9) + margin
+        info.update({"solver": "eigen", "n_vars": 1, "status": "optimal"})
+    else:
+        import cvxpy as cp
+        rows, cols = np.nonzero(mask[cons_rows])
+        p = rows.size
+        n_lin = 0 if trust is None else 2 * p
+        solver_r = choose_solver(solver, N.shape[1], p + 1, n_lin)
+        # Variables: the free entries of the constrained rows, and gamma
+        theta = cp.Variable(p)
+        gamma = cp.Variable()
+        # K_s = sum_k theta_k e_{rows_k} e_{cols_k}': N' U_s' K_s V N = Abar K_s Nx
+        sel = scipy.sparse.csr_matrix((np.ones(p), (rows * n + cols, np.arange(p))), shape=(cons_rows.size * n, p))
+        Ks = cp.reshape(sel @ theta, (cons_rows.size, n), order="C")
+        # Equilibrate: the congruence D (.) D with D = diag(|A0_ii| + B0_ii)^-1/2 keeps the
+        # feasible set in (theta, gamma) and brings the entries of P (up to 1e5 here) to O(1).
+        dsc = 1.0 / np.sqrt(np.abs(np.diag(A0)) + np.diag(B0) + 1e-300)
+        A0 = dsc[:, None] * A0 * dsc[None, :]
+        B0 = dsc[:, None] * B0 * dsc[None, :]
+        Abar = dsc[:, None] * (N.T @ U[cons_rows].T)
+        Nx = N[:n] * dsc[None, :]
+        Z = Abar @ Ks @ Nx
+        # Objective
+        objective = cp.Minimize(gamma)
+        # Constraints (the LMI written symmetric: Z + Z')
+        LMI = A0 - gamma * B0 + Z + Z.T
+        constraints = [LMI << -margin * np.eye(N.shape[1])]
+        if free_rows.size:
+            constraints.append(gamma >= gmin_d + margin)
+        if trust is not None:
+            ref = np.asarray(K_ref, float)[cons_rows][rows, cols]
+            constraints += [theta - ref <= trust, ref - theta <= trust]
+        prob = cp.Problem(objective, constraints)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            info.update(_solve(prob, solver_r, "K-step SDP", N.shape[1], p + 1, n_lin, budget,
+                               solver_options))
+        info["n_vars"] = p + 1
+        th = np.asarray(theta.value, float)
+        Kc = np.zeros((cons_rows.size, n))
+        Kc[rows, cols] = th
+        K[cons_rows] = Kc
+        gamma_val = float(gamma.value)
+        g_rec = gamma_val
+    if free_rows.size:
+        # recover the eliminated rows: the matrix minimiser of the completed square
+        R, L = _completion_terms(plant, P, g_rec)
+        rhs = L[free_rows]
+        if cons_rows.size:
+            rhs = rhs + R[np.ix_(free_rows, cons_rows)] @ K[cons_rows]
+        K[free_rows] = -np.linalg.solve(R[np.ix_(free_rows, free_rows)], rhs)
+    info["gamma_lmi"] = lmi_gamma(plant, P, K)
+    if not np.isfinite(info["gamma_lmi"]):
+        raise SolverError(f"K-step: {info['solver']} returned ({info['status']}) a K for which (10) fails")
+    info["time_s"] = time.perf_counter() - t0
+    return K, gamma_val, info
+
+
+# --------------------------------------------------------------------------- LMI (11)
+
+def controllability_p0(plant, *, method: str = "energy", eps: float = 0.25, t_factor: float = 2.0,
+                       solver: str = "auto", margin: float = 1e-6, budget: float | None = None) -> tuple:
+    """A solution P0 > 0 of the controllability LMI (11) ``A'P + PA - B2 B2' < 0``.
+
+    (11) does not fix the scale of P: with P a solution so is ``tP`` for 0 < t <= 1, and
+    ``P + sE`` for s >= 0, E the beam's energy matrix (``A'E + EA <= 0``). The choice:
+
+    ``method="energy"`` (default): ``P0 = t E + eps X``, ``E = diag(M S, M)``,
+    ``X = [[0, M], [M, 0]]`` (M the mass weights, S the stiffness ``-A21``). For the
+    undamped beam ``A'P0 + P0 A - B B' = diag(-2 eps M S, (2 eps M - I))``, negative for
+    0 < eps < 1/2; eps = 1/4 centres it. P0 > 0 needs ``t > eps rho`` with
+    ``rho = max(-eig(X, E))`` (= 1/omega_1 for the paper's beam); ``t = t_factor eps rho``
+    with t_factor = 2 keeps P0 between 1x and 3x the energy metric ``eps rho E``. The
+    cross term eps X is what makes (10) feasible with P0: ker(B'P0) is then dissipative.
+
+    ``method="sdp"``: the literal LMI (11) with margin, normalised by ``trace P = n``.
+
+    Returns
+    -------
+    P0 : ndarray, shape (n, n)
+    info : dict
+        ``lmi11_max_eig`` (max eigenvalue of A'P0 + P0 A - B B', < 0), ``p0_min_eig``.
+    """
+    from sim.beam import mass_weights
+    A, B = plant.A, plant.B2
+    n = A.shape[0]
+    if method == "energy":
+        if not 0 < eps < 0.5:
+            raise ParameterError("p0_eps", eps, "must be in (0, 1/2)")
+        if not t_factor > 1:
+            raise ParameterError("p0_t_factor", t_factor, "must be > 1")
+        nn = n // 2
+        Mw = np.diag(mass_weights(nn, plant.spec.bc))
+        S = -A[nn:, :nn]
+        E = np.block([[_sym(Mw @ S), np.zeros((nn, nn))], [np.zeros((nn, nn)), Mw]])
+        X = np.block([[np.zeros((nn, nn)), Mw], [Mw, np.zeros((nn, nn))]])
+        rho = float(np.max(-scipy.linalg.eigvalsh(X, E)))
+        t = t_factor * eps * rho
+        P0 = t * E + eps * X
+        info = {"method": "energy", "eps": eps, "t": t, "rho": rho}
+    elif method == "sdp":
+        import cvxpy as cp
+        # Constants
+        BB = B @ B.T
+        solver_r = choose_solver(solver, n, n * (n + 1) // 2)
+        # Variables
+        P = cp.Variable((n, n), symmetric=True)
+        # Objective: feasibility with the trace normalisation
+        objective = cp.Minimize(0)
+        # Constraints
+        PA = P @ A
+        constraints = [PA + PA.T - BB << -margin * np.eye(n), P >> margin * np.eye(n), cp.trace(P) == n]
+        prob = cp.Problem(objective, constraints)
+        info = _solve(prob, solver_r, "LMI (11)", n, n * (n + 1) // 2, 0, budget)
+        P0 = _sym(np.asarray(P.value))
+        info["method"] = "sdp"
+    else:
+        raise ParameterError("p0", method, "must be 'energy' or 'sdp'")
+    PA = P0 @ A
+    info["lmi11_max_eig"] = float(np.linalg.eigvalsh(_sym(PA + PA.T - B @ B.T)).max())
+    info["p0_min_eig"] = float(np.linalg.eigvalsh(P0).min())
+    if not (info["lmi11_max_eig"] < 0 and info["p0_min_eig"] > 0):
+        raise SolverError(f"LMI (11): P0 ({method}) does not satisfy it: max eig "
+                          f"{info['lmi11_max_eig']:.3g}, min eig(P0) {info['p0_min_eig']:.3g}")
+    return P0, info

@@ -1,0 +1,147 @@
+"""The synthesis report (``report.json``) and its figures (convergence, sigma_max over frequency, poles)."""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+
+from synthesis.gains import FORMAT_VERSION
+
+__all__ = ["build_report", "figure_files", "REPORT_KEYS"]
+
+#: Keys every report.json holds (docs/ARCHITECTURE.md), besides the extras documented there.
+REPORT_KEYS = ("format_version", "n", "bc", "damping", "damping_model", "method", "weights", "gamma_certified",
+               "gamma_paper_plant", "gamma_lower_bound", "gamma_lmi", "k_max", "rate_hz", "spectral_radius_zoh",
+               "spectral_radius_zoh_delay", "spectral_radius_one_dead", "tip_settling_s", "max_abs_u",
+               "max_abs_k", "wall_time_s", "iterations", "options", "versions", "model_hash")
+
+
+def _num(x):
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else (None if math.isnan(x) else x)
+
+
+def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz, wall_time_s, versions,
+                 command=None, pattern="tridiagonal", forced=False) -> dict:
+    """The report dict (JSON-serialisable; every gamma recomputed from the final K in ``metrics``)."""
+    rep = {
+        "format_version": FORMAT_VERSION,
+        "n": spec.n,
+        "bc": spec.bc,
+        "damping": spec.damping,
+        "damping_model": spec.damping_model,
+        "params": spec.params.to_dict(),
+        "method": res.method,
+        "weights": objective.to_dict()["weights"] or "paper",
+        "objective": objective.to_dict(),
+        "pattern": pattern,
+        "gamma_certified": metrics["gamma_certified"],
+        "gamma_certified_slycot": metrics["gamma_certified_slycot"],
+        "gamma_paper_plant": metrics["gamma_paper_plant"],
+        "gamma_paper_plant_slycot": metrics["gamma_paper_plant_slycot"],
+        "gamma_lower_bound": lb.gamma,
+        "gamma_lower_bound_method": lb.method,
+        "gamma_lower_bound_achieved": _num(lb.gamma_achieved),
+        "gamma_paper_plant_lower_bound": lb_paper.gamma,
+        "gamma_lmi": _num(res.gamma_lmi),
+        "k_max": float(k_max),
+        "rate_hz": float(rate_hz),
+        "spectral_radius_zoh": metrics["spectral_radius_zoh"],
+        "spectral_radius_zoh_delay": metrics["spectral_radius_zoh_delay"],
+        "spectral_radius_one_dead": metrics["spectral_radius_one_dead"],
+        "one_dead_worst_segment": metrics["one_dead_worst_segment"],
+        "tip_settling_s": metrics["tip_settling_s"],
+        "max_abs_u": metrics["max_abs_u"],
+        "max_abs_k": metrics["max_abs_k"],
+        "wall_time_s": float(wall_time_s),
+        "method_wall_time_s": float(res.wall_time_s),
+        "iterations": int(res.iterations),
+        "converged": bool(res.converged),
+        "message": res.message,
+        "forced": bool(forced or metrics["spectral_radius_zoh"] >= 1.0),
+        "options": res.options,
+        "history": [h.to_dict() for h in res.history],
+        "versions": versions,
+        "model_hash": spec.hash,
+        "command": command,
+    }
+    return rep
+
+
+def _png(fig) -> bytes:
+    b = io.BytesIO()
+    fig.savefig(b, format="png", dpi=110, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    return b.getvalue()
+
+
+def figure_files(spec, res, K, objective, rate_hz) -> dict:
+    """PNG bytes: ``convergence.png``, ``sigma.png`` (sigma_max over frequency), ``poles.png``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from sim.simulate import zoh
+    from synthesis.hinf import sigma_max_curve
+    from synthesis.plant import paper_plant
+    from synthesis.sampled import zoh_plant
+    files = {}
+    # convergence
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    h = res.history
+    if h:
+        x = np.arange(1, len(h) + 1)
+        gc = np.array([e.gamma_certified for e in h], dtype=float)
+        gl = np.array([e.gamma_lmi for e in h], dtype=float)
+        ok = np.isfinite(gc) & (gc < 1e5)
+        ax.plot(x[ok], gc[ok], ".-", ms=3, label="certified H-inf norm of the iterate")
+        if np.isfinite(gl).any():
+            ax.plot(x[np.isfinite(gl)], gl[np.isfinite(gl)], "x", ms=4, label="LMI bound of the iterate")
+        ax.set_xlabel("iteration (all starts, in order)")
+    ax.set_ylabel("gamma")
+    ax.set_title(f"{res.method}: {objective.describe()}", fontsize=8)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    files["convergence.png"] = _png(fig)
+    # sigma_max over frequency
+    plant = objective.plant(spec)
+    pp = paper_plant(spec)
+    dt = 1.0 / rate_hz
+    w = np.logspace(-2, np.log10(math.pi / dt), 400)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    A, B1, C, D = pp.closed_loop(K)
+    ax.semilogx(w, sigma_max_curve(A, B1, C, D, w), label="paper plant (8), continuous")
+    if objective.weights is not None:
+        if objective.dt is None:
+            A, B1, C, D = plant.closed_loop(K)
+            ax.semilogx(w, sigma_max_curve(A, B1, C, D, w), label="objective plant, continuous")
+        else:
+            Ad, B1d, B2d, C1, D11, D12 = zoh_plant(plant, objective.dt)
+            ax.semilogx(w, sigma_max_curve(Ad + B2d @ K, B1d, C1 + D12 @ K, D11, w, dt=objective.dt),
+                        label="objective plant, ZOH (no delay)")
+    ax.set_xlabel("frequency (rad/s)")
+    ax.set_ylabel("sigma_max(T_zw)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    files["sigma.png"] = _png(fig)
+    # poles
+    fig, axs = plt.subplots(1, 2, figsize=(9, 3.8))
+    lam = np.linalg.eigvals(pp.A + pp.B2 @ K)
+    axs[0].plot(lam.real, lam.imag, "x", ms=4)
+    axs[0].axvline(0, color="k", lw=0.5)
+    axs[0].set_xlabel("Re (1/s)")
+    axs[0].set_ylabel("Im (rad/s)")
+    axs[0].set_title("continuous closed loop A + B K", fontsize=8)
+    Ad, Bd = zoh(pp.A, pp.B2, dt)
+    mu = np.linalg.eigvals(Ad + Bd @ K)
+    t = np.linspace(0, 2 * np.pi, 400)
+    axs[1].plot(np.cos(t), np.sin(t), "k", lw=0.5)
+    axs[1].plot(mu.real, mu.imag, "x", ms=4)
+    axs[1].set_aspect("equal")
+    axs[1].set_title(f"ZOH loop at {rate_hz:g} Hz: rho = {np.abs(mu).max():.5f}", fontsize=8)
+    files["poles.png"] = _png(fig)
+    return files

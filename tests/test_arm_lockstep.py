@@ -1,0 +1,98 @@
+"""arm.lockstep: the step bookkeeping of segments and simulator, driven by hand."""
+
+from arm.lockstep import CommandSteps, SegmentSteps
+
+
+def test_segment_waits_for_both_neighbours_and_buffers_one_step_ahead():
+    s = SegmentSteps((6, 8))
+    assert s.on_sensor(0, 1.0, 0.0, now=0.0)
+    assert s.waiting_for() == (6, 8) and not s.ready()
+    assert s.on_neighbour(6, 0, 0.5, 0.0)
+    # Neighbour 8 is already at step 1 (its sensor came first): kept for later.
+    assert s.on_neighbour(8, 1, 0.7, 0.0)
+    assert s.waiting_for() == (8,)
+    assert s.on_neighbour(8, 0, 0.6, 0.0)
+    assert s.ready()
+    own, nb = s.inputs()
+    assert own == (1.0, 0.0) and nb == {6: (0.5, 0.0), 8: (0.6, 0.0)}
+    s.complete()
+    assert not s.ready()
+    assert s.on_sensor(1, 2.0, 0.0, now=0.01)
+    assert s.waiting_for() == (6,)      # 8's step-1 state was buffered
+    assert s.inputs()[1][8] == (0.7, 0.0)
+
+
+def test_segment_drops_stale_future_duplicate():
+    s = SegmentSteps((2,))
+    s.on_sensor(5, 0.0, 0.0, now=0.0)
+    assert not s.on_neighbour(2, 4, 0.0, 0.0)     # older than current
+    assert not s.on_neighbour(2, 7, 0.0, 0.0)     # more than one step ahead
+    assert s.on_neighbour(2, 6, 0.0, 0.0)
+    assert not s.on_neighbour(2, 6, 0.0, 0.0)     # duplicate
+    assert not s.on_sensor(5, 0.0, 0.0, now=0.0)  # duplicate sensor
+    assert not s.on_sensor(3, 0.0, 0.0, now=0.0)  # stale sensor
+    assert not s.on_neighbour(3, 5, 0.0, 0.0)     # not a neighbour
+    assert dict(s.drops) == {"stale": 2, "future": 1, "duplicate": 2, "name": 1}
+
+
+def test_segment_neighbour_timeout_then_revival():
+    s = SegmentSteps((1, 3))
+    s.on_sensor(0, 0.0, 0.0, now=10.0)
+    s.on_neighbour(1, 0, 0.0, 0.0)
+    assert s.expire(now=10.1, timeout=0.2) == ()
+    assert s.expire(now=10.25, timeout=0.2) == (3,)
+    assert s.ready() and s.inputs()[1][3] is None
+    s.complete()
+    # Dead neighbour is not waited for at the next step...
+    s.on_sensor(1, 0.0, 0.0, now=10.3)
+    s.on_neighbour(1, 1, 0.0, 0.0)
+    assert s.ready()
+    s.complete()
+    # ...until it speaks again.
+    s.on_sensor(2, 0.0, 0.0, now=10.4)
+    assert s.on_neighbour(3, 2, 0.0, 0.0)
+    assert 3 not in s.dead and s.revivals[3] == 1 and s.deaths[3] == 1
+
+
+def test_segment_before_first_sensor_keeps_newest_two_steps():
+    s = SegmentSteps((4,))
+    for k in (10, 11, 12):
+        s.on_neighbour(4, k, float(k), 0.0)
+    s.on_sensor(12, 0.0, 0.0, now=0.0)
+    assert s.inputs()[1][4] == (12.0, 0.0)
+
+
+def test_simulator_lockstep_missing_segment_gets_zero_and_is_not_waited_for():
+    c = CommandSteps(3)
+    c.begin(0, now=0.0)
+    assert c.on_command(1, 0, 1.0, now=0.0) and c.on_command(3, 0, 3.0, now=0.0)
+    assert not c.complete() and c.waiting_for() == (2,)
+    out = c.resolve(now=0.6, timeout=0.5, reuse_last=False)
+    assert out.u == [1.0, 0.0, 3.0] and out.missing == (2,)
+    c.begin(1, now=0.6)
+    c.on_command(1, 1, 1.0, now=0.6)
+    c.on_command(3, 1, 3.0, now=0.6)
+    assert c.complete()                     # 2 is dead: not waited for
+    assert not c.on_command(1, 0, 1.0, now=0.6)   # stale
+    assert not c.on_command(1, 2, 1.0, now=0.6)   # future
+    assert not c.on_command(1, 1, 1.0, now=0.6)   # duplicate
+    c.resolve(now=0.6, timeout=0.5, reuse_last=False)
+    c.begin(2, now=0.7)
+    c.revive(2)
+    assert c.waiting_for() == (1, 2, 3)
+    assert dict(c.missing) == {2: 2} and dict(c.deaths) == {2: 1}
+
+
+def test_simulator_realtime_reuses_recent_command_as_late():
+    c = CommandSteps(2)
+    c.begin(0, now=0.0)
+    c.on_command(1, 0, 1.0, now=0.001)
+    c.on_command(2, 0, 2.0, now=0.001)
+    c.resolve(now=0.01, timeout=0.1, reuse_last=True)
+    c.begin(1, now=0.01)
+    c.on_command(1, 1, 1.5, now=0.012)
+    out = c.resolve(now=0.02, timeout=0.1, reuse_last=True)
+    assert out.u == [1.5, 2.0] and out.late == (2,) and out.missing == ()
+    c.begin(2, now=0.02)
+    out = c.resolve(now=0.2, timeout=0.1, reuse_last=True)
+    assert out.u == [0.0, 0.0] and set(out.missing) == {1, 2}

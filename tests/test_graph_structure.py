@@ -1,0 +1,102 @@
+"""The live graph: decentralisation (item 8), loopback-only sockets (item 5), package builds (item 1)."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from graph_fixtures import PKG_SRC, PY, ROOT, node_env, spawned_arm
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+
+N = 10
+INFRA = {"/rosout", "/parameter_events", "/clock"}
+NODE_SERVICES = ("describe_parameters", "get_parameter_types", "get_parameters", "get_type_description",
+                 "list_parameters", "set_parameters", "set_parameters_atomically")
+
+QUERY = textwrap.dedent("""
+    import json, sys, time
+    import rclpy
+    rclpy.init()
+    node = rclpy.create_node("graph_probe", namespace="/probe")
+    n = int(sys.argv[1])
+    names = [f"segment_{i:02d}" for i in range(1, n + 1)] + ["beam_simulator"]
+    out = {}
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.2)
+        have = {nm for nm, ns in node.get_node_names_and_namespaces() if ns == "/arm"}
+        if set(names) <= have:
+            break
+    time.sleep(1.0)
+    for nm in names:
+        subs = node.get_subscriber_names_and_types_by_node(nm, "/arm")
+        pubs = node.get_publisher_names_and_types_by_node(nm, "/arm")
+        srvs = node.get_service_names_and_types_by_node(nm, "/arm")
+        out[nm] = {"subs": sorted(t for t, _ in subs), "pubs": sorted(t for t, _ in pubs),
+                   "types": sorted({ty for _, tys in subs + pubs for ty in tys}),
+                   "srvs": sorted(s for s, _ in srvs)}
+    print(json.dumps(out))
+""")
+
+
+def _own(topics):
+    return {t for t in topics if t not in INFRA}
+
+
+def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
+    with spawned_arm(n=N, domain_id=12, duration=0, extra_args=("--no-bag", "--no-plot")) as arm:
+        r = subprocess.run([PY, "-c", QUERY, str(N)], env=node_env(arm.env), capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == 0, r.stderr
+        graph = json.loads(r.stdout)
+        pids = [p for p in arm.spawn_state()["pids"].values() if p]
+        ss = subprocess.run(["ss", "-ulpnH"], capture_output=True, text=True).stdout
+    for i in range(1, N + 1):
+        me = f"/arm/segment_{i:02d}"
+        nb = [j for j in (i - 1, i + 1) if 1 <= j <= N]
+        g = graph[f"segment_{i:02d}"]
+        assert _own(g["subs"]) == {f"{me}/sensor"} | {f"/arm/segment_{j:02d}/state" for j in nb}, g
+        assert _own(g["pubs"]) == {f"{me}/state", f"{me}/command"}, g
+        assert set(g["types"]) <= {"rcl_interfaces/msg/Log", "rcl_interfaces/msg/ParameterEvent",
+                                   "sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock"}, g["types"]
+        # Services: only ROS's own per-node services (parameters, type description).
+        assert set(g["srvs"]) == {f"{me}/{s}" for s in NODE_SERVICES}, g["srvs"]
+    sim = graph["beam_simulator"]
+    assert {f"/arm/segment_{i:02d}/sensor" for i in range(1, N + 1)} | {"/clock", "/arm/beam_marker"} <= set(sim["pubs"])
+    assert {f"/arm/segment_{i:02d}/command" for i in range(1, N + 1)} == _own(sim["subs"])
+    assert {"/arm/beam_simulator/reset", "/arm/beam_simulator/kick"} <= set(sim["srvs"])
+    # DDS on loopback: every UDP socket of every graph process is bound to 127.0.0.1.
+    lines = [ln for ln in ss.splitlines() if any(f"pid={p}," in ln for p in pids)]
+    assert len(lines) >= 2 * len(pids)
+    for ln in lines:
+        assert ln.split()[3].startswith("127.0.0.1:"), ln
+
+
+def test_segment_node_imports_neither_scipy_nor_cvxpy():
+    code = ("import sys; import soft_arm.segment_node; "
+            "print(','.join(m for m in ('scipy', 'cvxpy') if m in sys.modules))")
+    r = subprocess.run([PY, "-c", code], env=node_env(), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ""
+
+
+def test_colcon_build_of_a_copy(tmp_path):
+    colcon = Path(PY).parent / "colcon"
+    ws = tmp_path / "ws"
+    shutil.copytree(ROOT / "ros2_ws" / "src", ws / "src",
+                    ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
+    env = dict(os.environ, PATH=f"{Path(PY).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    r = subprocess.run([str(colcon), "build"], cwd=ws, env=env, capture_output=True, text=True, timeout=170)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    inst = ws / "install" / "soft_arm"
+    for exe in ("segment_node", "beam_simulator"):
+        assert (inst / "lib" / "soft_arm" / exe).is_file()
+    assert (inst / "share" / "ament_index" / "resource_index" / "packages" / "soft_arm").is_file()
+    assert (inst / "share" / "soft_arm" / "package.xml").is_file()
+    assert list((inst / "lib").glob("python3*/site-packages/soft_arm/segment_node.py"))

@@ -1,0 +1,175 @@
+"""LMI building blocks (synthesis.lmi): exact bounds, both P-steps, the reduced K-step, memory refusal."""
+
+import numpy as np
+import pytest
+
+from sim.errors import InfeasibleError, MemoryBudgetError, ParameterError
+from sim.params import ModelSpec
+from synthesis import lmi
+from synthesis.hinf import closed_loop_norm
+from synthesis.plant import paper_plant
+from synthesis.structure import structure_mask
+
+
+def _plant(n, **kw):
+    return paper_plant(ModelSpec(n=n, **kw))
+
+
+def _diag_K(n, k):
+    return -k * np.hstack([np.eye(n), np.eye(n)])
+
+
+def test_lmi_gamma_is_where_the_certificate_flips():
+    pl = _plant(6)
+    K = _diag_K(6, 3.0)
+    P, g, info = lmi.pstep_bounded_real(pl, K, delta=0.05)
+    gl = lmi.lmi_gamma(pl, P, K)
+    assert np.isfinite(gl)
+    assert np.linalg.eigvalsh(lmi.bmi_matrix(pl, P, K, gl * (1 + 1e-6))).max() < 0
+    assert np.linalg.eigvalsh(lmi.bmi_matrix(pl, P, K, gl * (1 - 1e-6))).max() > 0
+    # the LMI is a certificate: the closed-loop norm cannot exceed it
+    assert closed_loop_norm(pl, K) <= gl
+
+
+def test_lmi_gamma_infinite_when_lyapunov_block_fails():
+    pl = _plant(5)
+    n = 10
+    assert lmi.lmi_gamma(pl, np.eye(n), np.zeros((5, n))) == np.inf
+
+
+def test_gamma_min_affine_analytic():
+    # A0 - g B0 < 0 with A0 = diag(-1, 3), B0 = diag(0, 2): g > 1.5 (the null part -1 < 0)
+    assert lmi.gamma_min_affine(np.diag([-1.0, 3.0]), np.diag([0.0, 2.0])) == pytest.approx(1.5)
+    assert lmi.gamma_min_affine(np.diag([1.0, 3.0]), np.diag([0.0, 2.0])) == np.inf
+
+
+@pytest.mark.parametrize("n", [6, 7, 8, 9, 10])
+@pytest.mark.parametrize("k", [1.0, 10.0])
+def test_pstep_riccati_equals_sdp(n, k):
+    """The P-step both ways: bounded-real Riccati value vs the literal SDP optimum (Clarabel)."""
+    pl = _plant(n)
+    K = _diag_K(n, k)
+    P, g, info = lmi.pstep_bounded_real(pl, K, delta=1e-4)
+    assert g == pytest.approx(closed_loop_norm(pl, K), rel=1e-9)
+    assert g <= info["gamma_lmi"] <= info["gamma_p"] * (1 + 1e-9)
+    assert np.linalg.eigvalsh(P).min() > 0
+    Ps, gs, si = lmi.pstep_sdp(pl, K, solver="CLARABEL")
+    assert si["status"] in ("optimal", "optimal_inaccurate")
+    assert gs == pytest.approx(g, rel=2e-4)
+    # the SDP's P certifies its own gamma exactly as well
+    assert si["gamma_lmi"] == pytest.approx(g, rel=2e-4)
+    assert si["gamma_lmi"] >= g * (1 - 1e-9)
+
+
+def test_pstep_interior_margin_makes_room_for_the_kstep():
+    pl = _plant(6)
+    K = _diag_K(6, 1.0)
+    P0, g0, _ = lmi.pstep_bounded_real(pl, K, delta=0.01, interior=0.0)
+    K0, gk0, _ = lmi.kstep(pl, P0, structure_mask(6), solver="CVXOPT")
+    P1, g1, i1 = lmi.pstep_bounded_real(pl, K, delta=0.01, interior=0.9)
+    K1, gk1, _ = lmi.kstep(pl, P1, structure_mask(6), solver="CVXOPT")
+    assert i1["eta"] > 0
+    # eta = 0: the K-step cannot go below the P-step's gamma_p; with the margin it goes below the norm
+    assert lmi.lmi_gamma(pl, P0, K0) >= 1.01 * g0 * (1 - 1e-5)
+    assert closed_loop_norm(pl, K1) < g1 - 1e-3
+
+
+def test_pstep_unstable_loop_is_infeasible():
+    pl = _plant(5)
+    with pytest.raises(InfeasibleError):
+        lmi.pstep_bounded_real(pl, np.zeros((5, 10)))
+
+
+def _literal_kstep(pl, P, mask, solver="CLARABEL"):
+    """The K-step with every free entry of the mask a variable (no elimination)."""
+    import cvxpy as cp
+    n, m = pl.A.shape[0], pl.B2.shape[1]
+    nw, nz = pl.B1.shape[1], pl.C1.shape[0]
+    rows, cols = np.nonzero(mask)
+    th = cp.Variable(rows.size)
+    g = cp.Variable()
+    import scipy.sparse as sp
+    sel = sp.csr_matrix((np.ones(rows.size), (rows * n + cols, np.arange(rows.size))), shape=(m * n, rows.size))
+    K = cp.reshape(sel @ th, (m, n), order="C")
+    Acl = pl.A + pl.B2 @ K
+    Ccl = pl.C1 + pl.D12 @ K
+    T = P @ Acl
+    M = cp.bmat([[T + T.T, P @ pl.B1, Ccl.T], [pl.B1.T @ P, -g * np.eye(nw), pl.D11.T],
+                 [Ccl, pl.D11, -g * np.eye(nz)]])
+    prob = cp.Problem(cp.Minimize(g), [0.5 * (M + M.T) << -1e-7 * np.eye(n + nw + nz)])
+    prob.solve(solver=solver)
+    assert prob.status == "optimal"
+    return float(g.value)
+
+
+@pytest.mark.parametrize("rows", [[5], [3, 4, 5], list(range(6))])
+def test_kstep_elimination_matches_literal_sdp(rows):
+    pl = _plant(6)
+    P, _, _ = lmi.pstep_bounded_real(pl, _diag_K(6, 2.0), delta=0.05, interior=0.5)
+    mask = lmi.row_masks(rows, 6)
+    K, g, info = lmi.kstep(pl, P, mask, solver="CLARABEL")
+    assert info["free_rows"] == 6 - len(rows)
+    assert not K[~mask].any()
+    g_lit = _literal_kstep(pl, P, mask)
+    assert g == pytest.approx(g_lit, rel=1e-4)
+    # the recovered K attains the bound (exact recomputation)
+    assert info["gamma_lmi"] == pytest.approx(g_lit, rel=1e-4)
+
+
+def test_kstep_all_rows_free_is_an_eigenvalue_problem():
+    pl = _plant(5)
+    P, _, _ = lmi.pstep_bounded_real(pl, _diag_K(5, 2.0), delta=0.05, interior=0.5)
+    K, g, info = lmi.kstep(pl, P, np.ones((5, 10), dtype=bool))
+    assert info["solver"] == "eigen"
+    assert g == pytest.approx(_literal_kstep(pl, P, np.ones((5, 10), dtype=bool)), rel=1e-4)
+    assert info["gamma_lmi"] == pytest.approx(g, rel=1e-6)
+
+
+def test_kstep_trust_region_is_entrywise():
+    pl = _plant(5)
+    K0 = _diag_K(5, 1.0)
+    P, _, _ = lmi.pstep_bounded_real(pl, K0, delta=0.05, interior=0.9)
+    K, g, info = lmi.kstep(pl, P, structure_mask(5), K_ref=K0, trust=0.01, solver="CVXOPT")
+    assert np.abs(K - K0).max() <= 0.01 + 1e-6
+    assert info["gamma_lmi"] <= lmi.lmi_gamma(pl, P, K0) + 1e-7
+
+
+def test_kstep_infeasible_lyapunov_matrix():
+    pl = _plant(5)
+    # P = I: on ker(B2'P) = {v = 0}, x'(A'+A)x = 0, not < 0: no K works
+    with pytest.raises(InfeasibleError):
+        lmi.kstep(pl, np.eye(10), np.ones((5, 10), dtype=bool))
+
+
+def test_memory_estimate_and_refusal():
+    # calibrated on the measured 16 GB of Clarabel for the 240 x 240 LMI at N = 40
+    est = lmi.estimate_memory("CLARABEL", 240, 237)
+    assert 12e9 < est < 20e9
+    assert lmi.estimate_memory("CVXOPT", 240, 237) < 1e9
+    assert lmi.choose_solver("auto", 240, 237) == ["CVXOPT", "SCS"]
+    pl = _plant(6)
+    P, _, _ = lmi.pstep_bounded_real(pl, _diag_K(6, 1.0), delta=0.05, interior=0.5)
+    with pytest.raises(MemoryBudgetError, match="GB"):
+        lmi.kstep(pl, P, structure_mask(6), solver="CLARABEL", budget=1e3)
+    with pytest.raises(ParameterError):
+        lmi.kstep(pl, P, structure_mask(6), solver="NOPE")
+
+
+@pytest.mark.parametrize("kw", [{}, {"bc": "clamped"}, {"damping": 0.01}])
+def test_controllability_p0_satisfies_lmi11(kw):
+    pl = _plant(8, **kw)
+    P0, info = lmi.controllability_p0(pl)
+    assert np.linalg.eigvalsh(P0).min() > 0
+    M = pl.A.T @ P0 + P0 @ pl.A - pl.B2 @ pl.B2.T
+    assert np.linalg.eigvalsh(0.5 * (M + M.T)).max() < 0
+    # rho = 1/omega_1 for the undamped paper beam
+    if not kw:
+        S = -pl.A[8:, :8]
+        assert info["rho"] == pytest.approx(1 / np.sqrt(np.linalg.eigvalsh(S).min()), rel=1e-8)
+
+
+def test_controllability_p0_sdp():
+    pl = _plant(5)
+    P0, info = lmi.controllability_p0(pl, method="sdp", solver="CLARABEL")
+    assert info["lmi11_max_eig"] < 0 and info["p0_min_eig"] > 0
+    assert np.trace(P0) == pytest.approx(10, rel=1e-6)

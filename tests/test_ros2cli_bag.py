@@ -1,0 +1,219 @@
+"""The rosbag2/MCAP writer (ros2lite.bag) and the interface loader it shares with the CLI.
+
+Every bag is read back by two independent readers: ``rosbags`` (rosbag2 directory + its own
+CDR deserialiser with the Jazzy type store) and ``mcap_ros2`` (decoding with the schema text we
+wrote, which checks the ros2msg complete definition).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ros2lite import interfaces
+from ros2lite.bag import BagWriter, cdr_size, qos_profiles_yaml
+
+pytest.importorskip("rosbags")
+from rosbags.rosbag2 import Reader  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from mcap_ros2.reader import read_ros2_messages  # noqa: E402
+
+from rclpy.serialization import serialize_message  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from visualization_msgs.msg import Marker  # noqa: E402
+from geometry_msgs.msg import Point  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import Imu  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def _state(k):
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * 10_000_000, 1_000_000_000)
+    m.name = ["segment_07"]
+    m.position = [0.001 * k]
+    m.velocity = [-0.5 * k]
+    m.effort = [] if k % 3 else [2.5]
+    return m
+
+
+def _marker(k):
+    mk = Marker()
+    mk.header.frame_id = "world"
+    mk.type = Marker.LINE_STRIP
+    mk.points = [Point(x=0.1 * i, y=0.0, z=-0.01 * k) for i in range(k)]
+    mk.text = "x" * k
+    return mk
+
+
+def test_complete_definition_follows_rosbag2_encoding():
+    text = interfaces.complete_definition("sensor_msgs/msg/JointState")
+    own = (Path(sys.prefix) / "share/sensor_msgs/msg/JointState.msg").read_text()
+    # top-level text first with no delimiter, then one block per dependency (rosbag2
+    # docs/message_definition_encoding.md)
+    assert text.startswith(own.rstrip("\n"))
+    assert text.count("=" * 80 + "\nMSG: ") == 2
+    assert "\nMSG: std_msgs/msg/Header\n" in text
+    assert "\nMSG: builtin_interfaces/msg/Time\n" in text
+    assert interfaces.dependencies("visualization_msgs/msg/Marker")[:2] == [
+        "std_msgs/msg/Header", "builtin_interfaces/msg/Time"]
+
+
+def test_type_hash_is_the_installed_one():
+    data = json.loads((Path(sys.prefix) / "share/sensor_msgs/msg/JointState.json").read_text())
+    want = [h["hash_string"] for h in data["type_hashes"]
+            if h["type_name"] == "sensor_msgs/msg/JointState"][0]
+    assert interfaces.type_hash("sensor_msgs/JointState") == want
+    assert want.startswith("RIHS01_")
+
+
+def _imu():
+    m = Imu()
+    m.header.frame_id = "imu_link"
+    m.orientation_covariance[4] = 0.25   # float64[9]: a fixed-size array
+    return m
+
+
+@pytest.mark.parametrize("msg", [_state(0), _state(1), _state(3), _marker(0), _marker(5),
+                                 Clock(), _imu()], ids=lambda m: type(m).__name__)
+def test_cdr_size_matches_an_independent_serialiser(msg):
+    type_name = {"JointState": "sensor_msgs/msg/JointState", "Marker": "visualization_msgs/msg/Marker",
+                 "Clock": "rosgraph_msgs/msg/Clock", "Imu": "sensor_msgs/msg/Imu"}[type(msg).__name__]
+    raw = serialize_message(msg)
+    exact = cdr_size(type_name, raw)
+    assert exact <= len(raw)
+    decoded = TYPESTORE.deserialize_cdr(raw[:exact], type_name)
+    assert len(TYPESTORE.serialize_cdr(decoded, type_name)) == exact
+    with pytest.raises(ValueError):
+        cdr_size(type_name, raw[: exact - 1] if exact > 8 else raw[:3])
+
+
+def test_roundtrip_rosbags_and_mcap(tmp_path):
+    bag = tmp_path / "run"
+    with BagWriter(bag, custom_data={"model_hash": "sha256:abc"}) as w:
+        w.add_topic("/arm/segment_07/state", "sensor_msgs/msg/JointState", qos_profiles_yaml())
+        w.add_topic("/arm/beam_marker", "visualization_msgs/Marker")
+        for k in range(20):
+            # alternate the two input forms: ready CDR bytes and message objects
+            w.write("/arm/segment_07/state", serialize_message(_state(k)) if k % 2 else _state(k),
+                    1_000 + k * 10_000_000)
+            if k % 4 == 0:
+                w.write("/arm/beam_marker", _marker(k), 2_000 + k * 10_000_000)
+    assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "run_0.mcap"]
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 8 and meta["storage_identifier"] == "mcap"
+    assert meta["message_count"] == 25
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == 1_000
+    assert meta["duration"]["nanoseconds"] == 19 * 10_000_000  # last state - first state
+    assert meta["custom_data"] == {"model_hash": "sha256:abc"}
+
+    with Reader(bag) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        assert counts == {"/arm/segment_07/state": 20, "/arm/beam_marker": 5}
+        states = []
+        for conn, t, raw in r.messages():
+            msg = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+            if conn.topic == "/arm/segment_07/state":
+                states.append((t, msg))
+            else:
+                assert len(msg.points) == (t - 2_000) // 10_000_000
+        for k, (t, msg) in enumerate(states):
+            assert t == 1_000 + k * 10_000_000
+            assert list(msg.position) == [0.001 * k] and list(msg.velocity) == [-0.5 * k]
+            assert list(msg.effort) == ([] if k % 3 else [2.5])
+            assert msg.header.stamp.nanosec == (k * 10_000_000) % 1_000_000_000
+        qos = [c.ext.offered_qos_profiles for c in r.connections
+               if c.topic == "/arm/segment_07/state"][0]
+        assert qos[0].depth == 10
+
+    topics = [(m.channel.topic, m.schema.name, m.ros_msg) for m in
+              read_ros2_messages(str(bag / "run_0.mcap"))]
+    assert len(topics) == 25
+    assert {s for _, s, _ in topics} == {"sensor_msgs/msg/JointState", "visualization_msgs/msg/Marker"}
+    assert [m.name for tp, _, m in topics if tp.endswith("state")][0] == ["segment_07"]
+
+
+def test_bad_use_is_refused(tmp_path):
+    (tmp_path / "exists").mkdir()
+    with pytest.raises(FileExistsError):
+        BagWriter(tmp_path / "exists")
+    with pytest.raises(ValueError):
+        BagWriter(tmp_path / "b", storage="sqlite3")
+    w = BagWriter(tmp_path / "c")
+    with pytest.raises(LookupError):
+        w.add_topic("/x", "no_such_pkg/msg/Nothing")
+    with pytest.raises(ValueError):
+        w.add_topic("relative", "std_msgs/msg/String")
+    with pytest.raises(KeyError):
+        w.write("/never_added", b"\x00\x01\x00\x00", 0)
+    w.add_topic("/s", "std_msgs/msg/String")
+    with pytest.raises(ValueError):
+        w.write("/s", b"\x00\x01\x00\x00\x09\x00", 0)  # string length field cut short
+    w.close()
+    w.close()  # idempotent
+    with pytest.raises(ValueError):
+        w.write("/s", b"", 0)
+    with Reader(tmp_path / "c") as r:  # an empty bag is still a valid bag
+        assert r.message_count == 0
+
+
+_WRITER_LOOP = textwrap.dedent("""
+    import sys, time
+    from ros2lite.bag import BagWriter
+    from sensor_msgs.msg import JointState
+    close = sys.argv[2] == "with"
+    w = BagWriter(sys.argv[1])
+    w.add_topic("/arm/segment_01/state", "sensor_msgs/msg/JointState")
+    def loop():
+        k = 0
+        while True:
+            m = JointState(); m.name = ["segment_01"]; m.position = [float(k)]
+            w.write("/arm/segment_01/state", m, 1_000_000 * (k + 1))
+            k += 1
+            if k == 50:
+                print("ready", flush=True)
+            if not close and k == 200:
+                sys.exit(0)   # leave without close(): the atexit hook finishes the bag
+            time.sleep(0.001)
+    if close:
+        try:
+            loop()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            w.close()
+    else:
+        loop()
+""")
+
+
+@pytest.mark.parametrize("mode", ["with", "atexit"])
+def test_interrupted_run_leaves_a_readable_bag(tmp_path, mode):
+    bag = tmp_path / "interrupted"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-c", _WRITER_LOOP, str(bag), mode],
+                            stdout=subprocess.PIPE, text=True, env=env)
+    assert proc.stdout.readline().strip() == "ready"
+    if mode == "with":
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=20) == 0
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["message_count"] >= 50
+    if mode == "atexit":
+        assert meta["message_count"] == 200
+    with Reader(bag) as r:
+        positions = [TYPESTORE.deserialize_cdr(raw, c.msgtype).position[0]
+                     for c, _, raw in r.messages()]
+    assert len(positions) == meta["message_count"]
+    assert positions == [float(k) for k in range(len(positions))]
+    assert not list(bag.glob("*.tmp"))

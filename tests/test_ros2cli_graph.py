@@ -1,0 +1,245 @@
+"""The ``ros2`` CLI against a spawned arm (scripts/spawn.py via tests/graph_fixtures.py).
+
+Every command runs as its own process (``python -m ros2lite``, the console script's code) with
+only the environment the spawner hands to clients, as a user's second shell would. The
+read-only queries run concurrently once per module to keep the wall time down.
+"""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from graph_fixtures import spawned_arm  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
+
+N = 4
+DOMAIN = 44           # ros2 CLI tests use 40-59 (docs/ARCHITECTURE.md)
+DT_NS = 10_000_000    # 100 Hz default control rate: stamps are k * dt_ns
+SEGMENTS = [f"segment_{i:02d}" for i in range(1, N + 1)]
+
+
+def _env(arm):
+    env = {**os.environ, **arm.env, "ROS2LITE_NO_DELEGATE": "1"}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    return env
+
+
+def _popen(arm, *argv, **kw):
+    return subprocess.Popen([sys.executable, "-m", "ros2lite", *argv], cwd=ROOT, env=_env(arm),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _run(arm, *argv, timeout=60):
+    p = _popen(arm, *argv)
+    out, err = p.communicate(timeout=timeout)
+    return p.returncode, out, err
+
+
+QUERIES = {
+    "node_list": ("node", "list"),
+    "topic_list": ("topic", "list", "-t"),
+    "echo": ("topic", "echo", "/arm/segment_02/state", "--once"),
+    "echo_field": ("topic", "echo", "/arm/segment_02/state", "--once", "--field", "header.stamp"),
+    "param_get": ("param", "get", "/arm/segment_02", "k_w"),
+    "param_get_bare": ("param", "get", "arm/segment_02", "k_v", "--hide-type"),
+    "param_dump": ("param", "dump", "/arm/segment_03"),
+    "topic_info": ("topic", "info", "/arm/segment_01/state"),
+    "service_list": ("service", "list", "-t"),
+    "node_info": ("node", "info", "/arm/beam_simulator"),
+    "unknown_topic": ("topic", "info", "/arm/no_such_topic"),
+    "unknown_node": ("node", "info", "/arm/segment_99"),
+    "param_unknown_node": ("param", "get", "/arm/segment_99", "k_w"),
+    "echo_bad_type": ("topic", "echo", "/arm/segment_01/state", "no_pkg/msg/Nothing", "--once"),
+}
+
+
+@pytest.fixture(scope="module")
+def arm():
+    with spawned_arm(n=N, domain_id=DOMAIN, mode="realtime", duration=0) as handle:
+        assert handle.proc.poll() is None, handle.output()
+        yield handle
+
+
+@pytest.fixture(scope="module")
+def results(arm):
+    """Run every read-only query, a few at a time (2 cores), and keep (rc, stdout, stderr)."""
+    out = {}
+    names = list(QUERIES)
+    for i in range(0, len(names), 5):
+        procs = {k: _popen(arm, *QUERIES[k]) for k in names[i:i + 5]}
+        for k, p in procs.items():
+            o, e = p.communicate(timeout=90)
+            out[k] = (p.returncode, o, e)
+    return out
+
+
+def _ok(res):
+    rc, out, err = res
+    assert rc == 0, (out, err)
+    assert "Traceback" not in err, err
+    return out
+
+
+def test_node_list_is_exactly_the_arm(results):
+    lines = _ok(results["node_list"]).splitlines()
+    assert lines == sorted(lines)
+    assert set(lines) == {"/arm/beam_simulator"} | {f"/arm/{s}" for s in SEGMENTS}
+
+
+def test_topic_list_shows_the_contract_types(results):
+    listed = {}
+    for line in _ok(results["topic_list"]).splitlines():
+        m = re.fullmatch(r"(\S+) \[(.+)\]", line)
+        assert m, line
+        listed[m.group(1)] = m.group(2)
+    want = {"/clock": "rosgraph_msgs/msg/Clock",
+            "/arm/beam_marker": "visualization_msgs/msg/Marker"}
+    for s in SEGMENTS:
+        for t in ("sensor", "state", "command"):
+            want[f"/arm/{s}/{t}"] = "sensor_msgs/msg/JointState"
+    assert {k: listed.get(k) for k in want} == want
+    assert listed["/rosout"] == "rcl_interfaces/msg/Log"
+
+
+def test_echo_once_prints_one_yaml_state(results):
+    out = _ok(results["echo"])
+    assert out.endswith("---\n") and out.count("---\n") == 1
+    msg = yaml.safe_load(out[: -len("---\n")])
+    assert list(msg) == ["header", "name", "position", "velocity", "effort"]
+    assert msg["name"] == ["segment_02"]
+    assert len(msg["position"]) == 1 and isinstance(msg["position"][0], float)
+    assert len(msg["velocity"]) == 1 and isinstance(msg["velocity"][0], float)
+    stamp_ns = msg["header"]["stamp"]["sec"] * 1_000_000_000 + msg["header"]["stamp"]["nanosec"]
+    assert stamp_ns > 0 and stamp_ns % DT_NS == 0   # stamp = k * dt_ns (ARCHITECTURE.md)
+    field = yaml.safe_load(_ok(results["echo_field"]).rsplit("---", 1)[0])
+    assert set(field) == {"sec", "nanosec"}
+
+
+def test_param_get_returns_the_gain_file_values(arm, results):
+    params = yaml.safe_load((arm.gains_dir / "segment_02.yaml").read_text())
+    params = params["/arm/segment_02"]["ros__parameters"]
+    out = _ok(results["param_get"]).strip()
+    m = re.fullmatch(r"Double values are: array\('d', \[(.*)\]\)", out)
+    assert m, out
+    assert [float(x) for x in m.group(1).split(",")] == params["k_w"]
+    hidden = _ok(results["param_get_bare"]).strip()
+    assert hidden == f"array('d', {params['k_v']!r})"
+
+
+def test_param_dump_is_a_loadable_parameter_file(arm, results):
+    dumped = yaml.safe_load(_ok(results["param_dump"]))
+    params = yaml.safe_load((arm.gains_dir / "segment_03.yaml").read_text())
+    want = params["/arm/segment_03"]["ros__parameters"]
+    got = dumped["/arm/segment_03"]["ros__parameters"]
+    for key in ("k_w", "k_v", "segment_index", "n_segments"):
+        assert got[key] == want[key], key
+
+
+def test_topic_and_node_info(results):
+    out = _ok(results["topic_info"]).splitlines()
+    assert out[0] == "Type: sensor_msgs/msg/JointState"
+    assert out[1] == "Publisher count: 1"
+    # segment 1's neighbour (2) and the simulator's bag recorder subscribe to its state
+    assert re.fullmatch(r"Subscription count: \d+", out[2]) and int(out[2].split()[-1]) >= 1
+    info = _ok(results["node_info"])
+    assert info.startswith("/arm/beam_simulator\n  Subscribers:\n")
+    assert "    /arm/beam_simulator/kick: std_srvs/srv/Trigger\n" in info
+    assert "    /clock: rosgraph_msgs/msg/Clock\n" in info
+    services = _ok(results["service_list"]).splitlines()
+    assert "/arm/beam_simulator/kick [std_srvs/srv/Trigger]" in services
+    assert "/arm/beam_simulator/reset [std_srvs/srv/Trigger]" in services
+
+
+@pytest.mark.parametrize("key,message", [
+    ("unknown_topic", "Unknown topic '/arm/no_such_topic'"),
+    ("unknown_node", "Unable to find node '/arm/segment_99'"),
+    ("param_unknown_node", "Node not found"),
+    ("echo_bad_type", "The passed message type is invalid"),
+])
+def test_errors_as_ros2cli(results, key, message):
+    rc, out, err = results[key]
+    assert rc == 1
+    assert err.strip() == message
+    assert out == ""
+
+
+def test_hz_reports_a_rate_and_ctrl_c_ends_it(arm):
+    p = _popen(arm, "topic", "hz", "/arm/segment_01/state", "--window", "50")
+    rate = None
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = p.stdout.readline()
+        if not line:
+            break
+        m = re.match(r"average rate: (\d+\.\d{3})$", line.strip())
+        if m:
+            rate = float(m.group(1))
+            stats = p.stdout.readline()
+            assert re.fullmatch(r"\tmin: \d+\.\d{3}s max: \d+\.\d{3}s std dev: \d+\.\d{5}s "
+                                r"window: \d+\n", stats), stats
+            break
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=20)
+    assert rate is not None and rate > 0, err
+    assert p.returncode == 0 and "Traceback" not in err, err
+
+
+def test_echo_streams_until_ctrl_c(arm):
+    p = _popen(arm, "topic", "echo", "/arm/segment_03/state", "--field", "name")
+    first = [p.stdout.readline() for _ in range(2)]
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=20)
+    assert first == ["['segment_03']\n", "---\n"], (first, err)
+    assert p.returncode == 0 and "Traceback" not in err, err
+
+
+def test_service_call_kicks_the_arm(arm):
+    rc, out, err = _run(arm, "service", "call", "/arm/beam_simulator/kick", "std_srvs/srv/Trigger")
+    assert rc == 0, err
+    assert "requester: making request: std_srvs.srv.Trigger_Request()\n" in out
+    m = re.search(r"response:\nstd_srvs\.srv\.Trigger_Response\(success=(\w+), message='(.*)'\)",
+                  out)
+    assert m and m.group(1) == "True", out
+    assert "kick" in m.group(2)
+
+
+_LISTENER = textwrap.dedent("""
+    import rclpy
+    from std_msgs.msg import String
+    rclpy.init()
+    node = rclpy.create_node("pub_test_listener")
+    got = []
+    node.create_subscription(String, "/ros2lite_test/chatter", lambda m: got.append(m.data), 10)
+    print("ready", flush=True)
+    while not got:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print("got", got[0], flush=True)
+""")
+
+
+def test_pub_once_reaches_a_subscriber(arm):
+    listener = subprocess.Popen([sys.executable, "-c", _LISTENER], cwd=ROOT, env=_env(arm),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert listener.stdout.readline().strip() == "ready"
+        rc, out, err = _run(arm, "topic", "pub", "--once", "/ros2lite_test/chatter",
+                            "std_msgs/msg/String", "{data: 'hello arm'}")
+        assert rc == 0, err
+        assert "publishing #1: std_msgs.msg.String(data='hello arm')" in out
+        heard, _ = listener.communicate(timeout=30)
+        assert heard.strip() == "got hello arm"
+    finally:
+        if listener.poll() is None:
+            listener.kill()
+            listener.wait()
