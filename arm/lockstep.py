@@ -148,7 +148,7 @@ class CommandSteps:
         self.n = n
         self.step = None
         self.got = {}                # i -> u for the current step
-        self.last = {}               # i -> (u, wall time received) of the newest command
+        self.last = {}               # i -> (u, wall time received, step) of the newest command
         self.dead = set()
         self.ready = set()           # segments that sent the handshake
         self.drops = Counter()
@@ -168,9 +168,16 @@ class CommandSteps:
         self.step_started = now
 
     def on_command(self, i: int, step: int, u: float, now: float) -> bool:
-        """Command of segment i for ``step``; True if kept."""
+        """Command of segment i for ``step``; True if kept for the current step.
+
+        A command for an earlier step is dropped as stale, but it still counts as the segment's
+        newest command for real-time reuse (it is the latest u the segment computed).
+        """
         if self.step is None or step < self.step:
             self.drops["stale"] += 1
+            last = self.last.get(i)
+            if self.step is not None and (last is None or step > last[2]):
+                self.last[i] = (u, now, step)
             return False
         if step > self.step:
             self.drops["future"] += 1
@@ -179,7 +186,7 @@ class CommandSteps:
             self.drops["duplicate"] += 1
             return False
         self.got[i] = u
-        self.last[i] = (u, now)
+        self.last[i] = (u, now, step)
         self.dead.discard(i)
         return True
 
@@ -208,7 +215,7 @@ class CommandSteps:
                 u[i - 1] = self.got[i]
                 continue
             last = self.last.get(i)
-            if reuse_last and i not in self.dead and last is not None and now - last[1] < timeout:
+            if reuse_last and last is not None and now - last[1] < timeout:
                 u[i - 1] = last[0]
                 late.append(i)
                 self.late[i] += 1

@@ -115,9 +115,13 @@ def _check_main(argv):
 
 def _main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] == "check":
-        return _check_main(argv[1:])
-    return _design_main(argv)
+    # One BLAS thread: the problems are small (<= 320 x 320) and on a shared 2-core machine a
+    # 160 x 160 eigenvalue problem took 27 ms with one OpenBLAS thread and 76 ms with two.
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1):
+        if argv and argv[0] == "check":
+            return _check_main(argv[1:])
+        return _design_main(argv)
 
 
 def main(argv=None) -> int:

@@ -137,12 +137,13 @@ def _starts(spec, gmap, k_max, method):
 def criterion(spec: ModelSpec, rate_hz: float = DEFAULT_RATE_HZ):
     """The default design criterion as a score function ``K -> (settling_s, max_abs_u)``.
 
-    Lower is better; ``(inf, inf)`` unless the ZOH loop at ``rate_hz`` is stable both with
-    every term sampled at t_k and with the neighbours' terms one sample late. The settling
+    Lower is better; ``(inf, inf)`` unless the ZOH loop at ``rate_hz`` is stable (every term
+    sampled at t_k, as the lockstep node graph runs it; the one-sample-late loop is reported
+    beside it, not required). The settling
     time is :func:`sim.simulate.tip_settling_time` of the ZOH simulation from eq. (14).
     """
     from sim.simulate import simulate
-    from synthesis.sampled import spectral_radius_delay, spectral_radius_zoh
+    from synthesis.sampled import spectral_radius_zoh
     from sim.beam import state_space
     from sim.simulate import zoh
     dt = 1.0 / rate_hz
@@ -150,9 +151,10 @@ def criterion(spec: ModelSpec, rate_hz: float = DEFAULT_RATE_HZ):
     ab = zoh(A, B, dt)
 
     def score(K):
-        if spectral_radius_zoh(ab, K, dt) >= 1.0 or spectral_radius_delay(ab, K, dt) >= 1.0:
+        if spectral_radius_zoh(ab, K, dt) >= 1.0:
             return (math.inf, math.inf)
-        tr = simulate(spec, K, dt=dt)
+        with np.errstate(over="ignore", invalid="ignore"):
+            tr = simulate(spec, K, dt=dt)
         return (tr.settling_time(), float(np.abs(tr.u).max()))
     return score
 
@@ -218,7 +220,7 @@ def design(spec: ModelSpec, method: str = DEFAULT_METHOD, *, k_max: float = DEFA
     else:
         obj = sampled_problem(plant, obj_def.dt, mask=mask, delay=delay)
     cb = None
-    label = "settling cost J" if method == "settle" else "gamma"
+    label = "settling cost J/J(start)" if method == "settle" else "gamma"
     if progress is not None:
         def cb(si, it, g):
             progress(f"start {si} iteration {it}: {label} {g:.6g}")
@@ -230,7 +232,12 @@ def design(spec: ModelSpec, method: str = DEFAULT_METHOD, *, k_max: float = DEFA
                    select=criterion(spec, rate_hz) if select == "criterion" else None, max_seconds=max_seconds,
                    extra_options={"pattern": pattern, "objective": obj_def.describe(), "select": select,
                                   "weights": obj_def.to_dict()["weights"], "rate_hz": rate_hz,
-                                  **({"settle_cost": getattr(obj, "weights")} if method == "settle" else {})})
+                                  **({"settle_cost": getattr(obj, "weights"),
+                                      "minimised": "time-weighted quadratic settling cost J of the ZOH loop "
+                                                   "from eq. (14) (synthesis.sampled.SettlingObjective)",
+                                      "objective": "reported H-inf figure: " + obj_def.describe(),
+                                      "search_norm": None, "certify_norm": "bbbs (reported H-inf figure)"}
+                                   if method == "settle" else {})})
     if method == "settle":
         res.options["settle_cost_J"] = res.gamma_certified
         res.gamma_certified = obj_def.gamma(spec, res.K)
@@ -262,7 +269,8 @@ def evaluate(spec: ModelSpec, K, objective: Objective, *, rate_hz: float = DEFAU
             "gamma_paper_plant_slycot": closed_loop_norm(pp, K, method="slycot"),
         }
     out.update(spectral_radii(spec, K, dt))
-    tr = simulate(spec, K, dt=dt)
+    with np.errstate(over="ignore", invalid="ignore"):
+        tr = simulate(spec, K, dt=dt)
     out["tip_settling_s"] = tr.settling_time()
     out["max_abs_u"] = float(np.abs(tr.u).max())
     out["max_abs_k"] = float(np.abs(K).max())
@@ -287,7 +295,7 @@ def find_stable_alternative(spec: ModelSpec, *, k_max: float, rate_hz: float, we
                         maxiter=100)
         rho = spectral_radius_zoh(spec, res.K, 1.0 / r)
         if rho < 1.0:
-            return f"--rate {r:g} (spectral radius {rho:.6f})"
+            return f"--method {method} --rate {r:g} (spectral radius {rho:.6f})"
     for tau in (1e-4, 1e-3, 1e-2):
         if time.perf_counter() - t0 > max_seconds:
             break
@@ -296,7 +304,8 @@ def find_stable_alternative(spec: ModelSpec, *, k_max: float, rate_hz: float, we
                         maxiter=100)
         rho = spectral_radius_zoh(s2, res.K, 1.0 / rate_hz)
         if rho < 1.0:
-            return f"--damping {tau:g} --damping-model kelvin_voigt (spectral radius {rho:.6f} at {rate_hz:g} Hz)"
+            return (f"--method {method} --damping {tau:g} --damping-model kelvin_voigt "
+                    f"(spectral radius {rho:.6f} at {rate_hz:g} Hz)")
     return None
 
 

@@ -87,7 +87,7 @@ def _achieves(A, B1, B2, C1, D11, D12, gamma, dt):
     return (K, g) if g < gamma else (None, g)
 
 
-def riccati_bound(A, B1, B2, C1, D11, D12, *, dt=None, rtol=1e-5, gamma_hi=None) -> LowerBound:
+def riccati_bound(A, B1, B2, C1, D11, D12, *, dt=None, rtol=1e-4, gamma_hi=None) -> LowerBound:
     """Centralised state-feedback optimum by gamma-bisection (``D11 = 0`` required).
 
     Parameters

@@ -185,28 +185,36 @@ def diagonal_start(n: int, gmap: GainMap, kw: float, kv: float) -> np.ndarray:
     return gmap.theta(K * gmap.mask)
 
 
-def _stabilise(obj: HinfObjective, theta, bounds, max_iter=200):
-    """Minimise the stability margin from theta until it is negative (or give up)."""
-    best = [theta.copy(), obj.margin(obj.closed_loop(theta)[0])]
+def _excess_grad(obj, theta, target):
+    """Smooth surrogate ``sum_i max(0, m_i - target)^2`` over every eigenvalue's margin m_i
+    (Re lambda, or |lambda| for discrete loops), with its gradient. Unlike the largest margin
+    alone it is differentiable where many eigenvalues sit on the boundary together, as the
+    undamped beam's do."""
+    Acl = obj.closed_loop(theta)[0]
+    lam, VL, VR = scipy.linalg.eig(Acl, left=True, right=True)
+    m = lam.real if obj.dt is None else np.abs(lam)
+    ex = np.maximum(m - target, 0.0)
+    G = np.zeros((obj.gmap.n, obj.gmap.width))
+    for k in np.nonzero(ex > 0)[0]:
+        y, x, l = VL[:, k], VR[:, k], lam[k]
+        dl = np.outer(obj.B2.T @ y.conj(), x) / (y.conj() @ x)
+        dm = dl.real if obj.dt is None else (np.conj(l) * dl).real / max(abs(l), 1e-300)
+        G += 2.0 * ex[k] * dm
+    return float(np.sum(ex ** 2)), obj.gmap.grad(G)
+
+
+def _stabilise(obj, theta, bounds, max_iter=300):
+    """Drive a start to stability by minimising :func:`_excess_grad`; returns (theta, margin)."""
+    target = -1e-3 if obj.dt is None else 1.0 - 1e-4
+    scale = 1e8
 
     def f(t):
-        m, g = obj.margin_grad(t)
-        if m < best[1]:
-            best[:] = [t.copy(), m]
-        return m, g
+        v, g = _excess_grad(obj, t, target)
+        return scale * v, scale * g
 
-    target = -1e-4 if obj.dt is None else -1e-5
-
-    def cb(t):
-        if best[1] < target:
-            raise StopIteration
-
-    try:
-        scipy.optimize.minimize(f, theta, jac=True, method="L-BFGS-B", bounds=bounds, callback=cb,
-                                options={"maxiter": max_iter})
-    except StopIteration:
-        pass
-    return best[0], best[1]
+    res = scipy.optimize.minimize(f, theta, jac=True, method="L-BFGS-B", bounds=bounds,
+                                  options={"maxiter": max_iter})
+    return res.x, obj.margin(obj.closed_loop(res.x)[0])
 
 
 def minimise(obj: HinfObjective, k_max: float, *, starts=None, n_random: int = 2, seed: int = 0,
@@ -272,6 +280,8 @@ def minimise(obj: HinfObjective, k_max: float, *, starts=None, n_random: int = 2
             th0, m = _stabilise(obj, th0, bounds)
             if m >= 0:
                 continue
+        if hasattr(obj, "set_scale"):
+            obj.set_scale(th0)
         state = {"it": 0, "f": math.inf}
 
         def fun(t):
@@ -305,7 +315,7 @@ def minimise(obj: HinfObjective, k_max: float, *, starts=None, n_random: int = 2
         K = gmap.K(starts[0])
         return DesignResult(K=K, method=method_name, gamma_certified=math.inf, iterations=iters, history=history,
                             wall_time_s=wall, converged=False, message="no start could be stabilised")
-    selected = "lowest gamma"
+    selected = "lowest objective value"
     if select is not None and sel["theta"] is not None and math.isfinite(sel["score"][0]):
         best_theta, selected = sel["theta"], f"criterion (score {sel['score']})"
     gamma = obj.certify(best_theta)

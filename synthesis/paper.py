@@ -40,6 +40,8 @@ p0_t_factor         2.0        energy weight t = p0_t_factor * p0_eps * rho, > 1
 p0_scale            1.0        overall scale of P0, in (0, 1] (keeps (11))
 init                None       an InitResult to start from (skips IV-A)
 start_K             None       start from this K in S instead of IV-A (P0: its P-step)
+init_max_delta      100        IV-A: when constraining a row is infeasible with the current P,
+                               redo the P-step with delta x10 (up to this) and retry
 safeguard           True       reject a K-step whose exact LMI bound is worse than the
                                current K's with the same P (solver inaccuracy)
 memory_budget       None       bytes a solver may use (default 60 % of MemAvailable)
@@ -56,7 +58,7 @@ import warnings
 
 import numpy as np
 
-from sim.errors import InfeasibleError, ParameterError, UnstableLoopWarning
+from sim.errors import InfeasibleError, ParameterError, SolverError, UnstableLoopWarning
 from synthesis import lmi
 from synthesis.result import DesignResult, HistoryEntry
 from synthesis.structure import check_gain, structure_mask
@@ -69,7 +71,7 @@ DEFAULTS = {
     "solver": "auto", "margin": lmi.DEFAULT_MARGIN, "pstep": "riccati", "riccati_delta": 1e-2, "riccati_interior": 0.9,
     "eps": 1e-3, "max_iter": None, "max_time_s": None, "alpha": 0.5, "eps1": 0.5, "eps2": 0.05,
     "p0": "energy", "p0_eps": 0.25, "p0_t_factor": 2.0, "p0_scale": 1.0, "init": None, "start_K": None,
-    "safeguard": True, "memory_budget": None, "progress": None, "seed": 0,
+    "safeguard": True, "init_max_delta": 100.0, "memory_budget": None, "progress": None, "seed": 0,
 }
 _MAX_ITER = {"alg1": 30, "alg2": 30, "alg3": 200}
 _NOT_RECORDED = ("init", "progress", "start_K")
@@ -132,6 +134,7 @@ def _resolve(method: str, options: dict) -> dict:
               ("riccati_delta", o["riccati_delta"] > 0, "must be > 0"),
               ("riccati_interior", 0 <= o["riccati_interior"] < 1, "must be in [0, 1)"),
               ("margin", o["margin"] > 0, "must be > 0"),
+              ("init_max_delta", o["init_max_delta"] > 0, "must be > 0"),
               ("p0_scale", 0 < o["p0_scale"] <= 1, "must be in (0, 1]: (11) is kept only by scaling down"),
               ("pstep", o["pstep"] in ("riccati", "sdp"), "must be 'riccati' or 'sdp'"),
               ("solver", o["solver"] in lmi.SOLVERS, f"must be one of {', '.join(lmi.SOLVERS)}")]
@@ -219,8 +222,26 @@ def initialise(plant, **options) -> InitResult:
     rec.add(0, "init-K-unstructured", P, K)
     P, g, gc = _pstep(plant, K, o)
     rec.add(0, "init-P", P, K, gamma_cert=gc)
+    backoffs = []
     for r in range(n - 1, -1, -1):
-        K, _, _ = _kstep(plant, P, lmi.row_masks(range(r, n), n), o)
+        mask = lmi.row_masks(range(r, n), n)
+        delta = o["riccati_delta"]
+        while True:
+            try:
+                Kn, _, _ = _kstep(plant, P, mask, o)
+                break
+            except SolverError as e:
+                # Constraining row r need not be feasible with the P of the previous K (IV-A gives
+                # no guarantee). Back off: the P-step of the same K at a 10x larger gap delta has
+                # the same value but more room in (10) for the K-step.
+                delta *= 10.0
+                if delta > o["init_max_delta"]:
+                    raise InfeasibleError(f"initialisation: constraining row {r + 1} to S is infeasible even "
+                                          f"with the P-step gap delta={delta / 10:g}: {e}") from None
+                backoffs.append({"row": r + 1, "delta": delta})
+                P, g, gc = _pstep(plant, K, dict(o, riccati_delta=delta))
+                rec.add(0, f"init-P-backoff-delta-{delta:g}", P, K, gamma_cert=gc)
+        K = Kn
         rec.add(0, f"init-K-row-{r + 1}", P, K)
         P, g, gc = _pstep(plant, K, o)
         rec.add(0, "init-P", P, K, gamma_cert=gc)
@@ -228,6 +249,7 @@ def initialise(plant, **options) -> InitResult:
     rec_opts = {k: v for k, v in o.items() if k not in _NOT_RECORDED}
     rec_opts.update({"p0_" + k: v for k, v in p0info.items() if k not in ("method",)})
     rec_opts["max_abs_k_history"] = rec.kmax
+    rec_opts["init_backoffs"] = backoffs
     return InitResult(K=K, P=P, gamma=float(g), history=rec.entries, wall_time_s=time.perf_counter() - t0,
                       options=rec_opts)
 

@@ -111,7 +111,7 @@ def figure_files(spec, res, K, objective, rate_hz) -> dict:
     plant = objective.plant(spec)
     pp = paper_plant(spec)
     dt = 1.0 / rate_hz
-    w = np.logspace(-2, np.log10(math.pi / dt), 400)
+    w = np.logspace(-2, np.log10(math.pi / dt), 200)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     A, B1, C, D = pp.closed_loop(K)
     ax.semilogx(w, sigma_max_curve(A, B1, C, D, w), label="paper plant (8), continuous")

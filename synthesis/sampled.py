@@ -148,7 +148,11 @@ class SettlingObjective:
         self.weights = {"q_tip": q_tip, "q_w": q_w, "q_v": q_v, "r": r, "eps": eps}
         self.evaluations = 0
         self.scale = 1.0
-        self.scale = 1.0
+
+    def set_scale(self, theta):
+        """Normalise J by its value at a (stable) start, so that the penalty dominates."""
+        J = self.certify(theta)
+        self.scale = J if math.isfinite(J) and J > 0 else 1.0
 
     def closed_loop(self, theta):
         Ka = self.gmap.Kaug(theta)
@@ -163,14 +167,14 @@ class SettlingObjective:
         Ka = self.gmap.Kaug(theta)
         A = self.A + self.B2 @ Ka
         QK = self.Q + Ka.T @ self.R @ Ka
-        lyap = scipy.linalg.solve_discrete_lyapunov
-        P0 = lyap(A.T, QK, method="bilinear")
-        P1 = lyap(A.T, A.T @ P0 @ A, method="bilinear")
+        lyap = _stein_solver(A)
+        P0 = lyap(QK, True)
+        P1 = lyap(A.T @ P0 @ A, True)
         J = float(np.sum(P1 * self.X0))
         if not grad:
             return J, None
-        S1 = lyap(A, self.X0, method="bilinear")
-        S2 = lyap(A, A @ S1 @ A.T, method="bilinear")
+        S1 = lyap(self.X0, False)
+        S2 = lyap(A @ S1 @ A.T, False)
         G = 2.0 * self.B2.T @ ((P1 + P0) @ A @ S1 + P0 @ A @ S2) + 2.0 * self.R @ Ka @ S2
         return J, self.gmap.grad(G)
 
@@ -189,7 +193,33 @@ class SettlingObjective:
         return J / self.scale, g / self.scale
 
     def certify(self, theta, method=None, tol=None):
+        """The cost J itself (not normalised), inf if the loop is unstable."""
         Acl = self.closed_loop(theta)[0]
         if self.margin(Acl) >= 0:
             return math.inf
-        return self._cost(theta, grad=False)[0] / self.scale
+        return self._cost(theta, grad=False)[0]
+
+
+def _stein_solver(A):
+    """Solver of ``X = M X M' + Q`` for ``M = A`` or ``M = A'`` (A stable), sharing one factorisation.
+
+    With ``A = V diag(l) V^-1`` (well conditioned V) the solution is
+    ``X = V Y V'`` with ``Y_ij = (V^-1 Q V^-T)_ij / (1 - l_i l_j)``: four equations per
+    evaluation then cost a few matrix products instead of four Schur decompositions.
+    Falls back to ``scipy.linalg.solve_discrete_lyapunov`` when V is ill conditioned.
+    """
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) > 1e6:
+        def solve(Q, transpose):
+            M = A.T if transpose else A
+            return scipy.linalg.solve_discrete_lyapunov(M, Q, method="bilinear")
+        return solve
+    W = np.linalg.inv(V)
+    den = 1.0 - lam[:, None] * lam[None, :]
+
+    def solve(Q, transpose):
+        L, R = (W.T, V.T) if transpose else (V, W)      # M = L diag(lam) R, R L = I
+        Y = (R @ Q @ R.T) / den
+        X = (L @ Y @ L.T).real
+        return 0.5 * (X + X.T)
+    return solve

@@ -61,7 +61,7 @@ def test_gain_matrix(n: int) -> np.ndarray:
     return np.hstack([K1, K2])
 
 
-def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0) -> Path:
+def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) -> Path:
     """Write :func:`test_gain_matrix` as a gain directory (synthesis.gains.write_gain_dir).
 
     report.json holds what the check verb cannot recompute for these hand-made gains only
@@ -73,7 +73,7 @@ def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0) -> Path:
     out = Path(out) if out else _GAIN_CACHE / f"handmade_n{n}"
     out.parent.mkdir(parents=True, exist_ok=True)
     if not (out / "K.npz").exists():
-        write_gain_dir(out, test_gain_matrix(n), model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz,
+        write_gain_dir(out, test_gain_matrix(n) if K is None else K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz,
                        method="handmade", gamma_objective=float("inf"), gamma_paper_plant=float("inf"),
                        report={"n": n, "method": "handmade", "note": "test gains, not certified"})
     return out

@@ -61,6 +61,9 @@ QUERIES = {
     "unknown_node": ("node", "info", "/arm/segment_99"),
     "param_unknown_node": ("param", "get", "/arm/segment_99", "k_w"),
     "echo_bad_type": ("topic", "echo", "/arm/segment_01/state", "no_pkg/msg/Nothing", "--once"),
+    "echo_best_effort": ("topic", "echo", "/arm/segment_04/state", "sensor_msgs/msg/JointState",
+                         "--once", "--qos-reliability", "best_effort", "--field", "name"),
+    "param_list": ("param", "list", "/arm/segment_02"),
 }
 
 
@@ -135,6 +138,17 @@ def test_param_get_returns_the_gain_file_values(arm, results):
     assert [float(x) for x in m.group(1).split(",")] == params["k_w"]
     hidden = _ok(results["param_get_bare"]).strip()
     assert hidden == f"array('d', {params['k_v']!r})"
+
+
+def test_param_list_names_the_gain_parameters(results):
+    lines = _ok(results["param_list"]).splitlines()
+    assert lines == sorted(lines) and all(line.startswith("  ") for line in lines)
+    assert {"  k_w", "  k_v", "  segment_index", "  n_segments", "  use_sim_time"} <= set(lines)
+
+
+def test_echo_with_explicit_type_and_qos(results):
+    out = _ok(results["echo_best_effort"])
+    assert out == "['segment_04']\n---\n"
 
 
 def test_param_dump_is_a_loadable_parameter_file(arm, results):
@@ -215,31 +229,77 @@ def test_service_call_kicks_the_arm(arm):
 
 
 _LISTENER = textwrap.dedent("""
+    import sys
+    import threading
     import rclpy
     from std_msgs.msg import String
     rclpy.init()
     node = rclpy.create_node("pub_test_listener")
+    node.declare_parameter("volume", 1.0)
     got = []
-    node.create_subscription(String, "/ros2lite_test/chatter", lambda m: got.append(m.data), 10)
+    def heard(m):
+        got.append(m.data)
+        print("got", m.data, flush=True)
+    node.create_subscription(String, "/ros2lite_test/chatter", heard, 10)
     print("ready", flush=True)
-    while not got:
+    quit = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.readline(), quit.set()), daemon=True).start()
+    # keep serving (messages, then parameter requests) until told to stop
+    while not quit.is_set():
         rclpy.spin_once(node, timeout_sec=0.1)
-    print("got", got[0], flush=True)
 """)
 
 
-def test_pub_once_reaches_a_subscriber(arm):
-    listener = subprocess.Popen([sys.executable, "-c", _LISTENER], cwd=ROOT, env=_env(arm),
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def _listener(arm):
+    p = subprocess.Popen([sys.executable, "-c", _LISTENER], cwd=ROOT, env=_env(arm),
+                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    assert p.stdout.readline().strip() == "ready"
+    return p
+
+
+def _stop(p):
+    if p.poll() is None:
+        p.stdin.write("quit\n")
+        p.stdin.flush()
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def test_pub_once_reaches_a_subscriber_and_param_set_changes_a_node(arm):
+    listener = _listener(arm)
     try:
-        assert listener.stdout.readline().strip() == "ready"
         rc, out, err = _run(arm, "topic", "pub", "--once", "/ros2lite_test/chatter",
                             "std_msgs/msg/String", "{data: 'hello arm'}")
         assert rc == 0, err
         assert "publishing #1: std_msgs.msg.String(data='hello arm')" in out
-        heard, _ = listener.communicate(timeout=30)
-        assert heard.strip() == "got hello arm"
+        assert listener.stdout.readline().strip() == "got hello arm"
+        rc, out, err = _run(arm, "param", "set", "/pub_test_listener", "volume", "2.5")
+        assert (rc, out.strip()) == (0, "Set parameter successful"), err
+        rc, out, err = _run(arm, "param", "get", "/pub_test_listener", "volume")
+        assert (rc, out.strip()) == (0, "Double value is: 2.5"), err
     finally:
-        if listener.poll() is None:
-            listener.kill()
-            listener.wait()
+        _stop(listener)
+
+
+def test_pub_times_at_a_rate_then_ctrl_c_of_an_endless_pub(arm):
+    listener = _listener(arm)
+    try:
+        rc, out, err = _run(arm, "topic", "pub", "-t", "3", "-r", "20", "/ros2lite_test/chatter",
+                            "std_msgs/msg/String", "data: tick")
+        assert rc == 0, err
+        assert out.count("publishing #") == 3 and "publishing #3: " in out
+        assert [listener.stdout.readline().strip() for _ in range(3)] == ["got tick"] * 3
+    finally:
+        _stop(listener)
+    p = _popen(arm, "topic", "pub", "-r", "50", "/ros2lite_test/other", "std_msgs/msg/String")
+    assert p.stdout.readline().strip() == "publisher: beginning loop"
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=20)
+    assert p.returncode == 0 and "Traceback" not in err, err
+    # (the lines read before communicate() stay in the text buffer, so look for any later one)
+    assert re.search(r"publishing #\d+: std_msgs\.msg\.String\(data=''\)", out), out

@@ -51,7 +51,7 @@ from sim.simulate import paper_initial_condition, zoh  # noqa: E402
 from synthesis.gains import read_gain_dir  # noqa: E402
 
 from soft_arm.qos import CLOCK_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
-from soft_arm.runtime import exit_soon, make_executor, stamp_ns, write_json_atomic  # noqa: E402
+from soft_arm.runtime import exit_soon, make_executor, spin_once, stamp_ns, write_json_atomic  # noqa: E402
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
@@ -229,8 +229,6 @@ class BeamSimulator(Node):
         if is_ready("command", msg.header.frame_id, msg.position, msg.velocity, msg.effort):
             if not self.started:
                 self.cs.on_ready(i)
-            elif i in self.cs.dead:
-                self.pending_revive.add(i)
             return
         try:
             r = parse("command", msg.name, msg.position, msg.velocity, msg.effort, stamp_ns(msg.header.stamp),
@@ -243,6 +241,10 @@ class BeamSimulator(Node):
         was_dead = i in self.cs.dead
         if not self.cs.on_command(i, r.step, r.u, time.monotonic()):
             self._warn("order", f"dropped command of segment {i} for step {r.step} (current {self.cs.step})")
+            # A segment that was declared dead (e.g. restarted) is waited for again once it has caught
+            # up to within one step; waiting for it earlier would only run into the timeout again.
+            if was_dead and self.cs.step is not None and r.step >= self.cs.step - 1:
+                self.pending_revive.add(i)
         elif was_dead:
             self.get_logger().info(f"segment {i} is back at step {r.step}")
 
@@ -339,13 +341,16 @@ class BeamSimulator(Node):
         self.pending_revive.clear()
         self.publish_step()
 
+    def _spin(self, ex, timeout):
+        return spin_once(ex, timeout, rclpy.ok,
+                         lambda e: self.get_logger().error(f"executor: {e}", throttle_duration_sec=5.0))
+
     def run(self, ex) -> int:
         """Handshake, then step until the duration is reached. Returns the exit status."""
         t_wait = time.monotonic()
         last_log = t_wait
         start_timeout = float(self.p["start_timeout_s"])
-        while rclpy.ok():
-            ex.spin_once(timeout_sec=0.02)
+        while self._spin(ex, 0.02):
             now = time.monotonic()
             if len(self.cs.ready) == self.n and self.all_matched():
                 break
@@ -371,7 +376,8 @@ class BeamSimulator(Node):
                     if self.cs.complete():
                         self.advance(time.monotonic())
                         continue
-                    ex.spin_once(timeout_sec=0.01)
+                    if not self._spin(ex, 0.01):
+                        break
                     now = time.monotonic()
                     if self.cs.complete() or now - self.cs.step_started >= self.timeout:
                         self.advance(now)
@@ -383,7 +389,8 @@ class BeamSimulator(Node):
                     if now >= tick:
                         self.advance(now)
                         continue
-                    ex.spin_once(timeout_sec=tick - now)
+                    if not self._spin(ex, tick - now):
+                        break
         except _Stop:
             pass
         return 0

@@ -16,7 +16,7 @@ import tempfile  # noqa: E402
 import threading  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-__all__ = ["make_executor", "write_json_atomic", "exit_soon", "stamp_ns"]
+__all__ = ["make_executor", "write_json_atomic", "exit_soon", "stamp_ns", "spin_once"]
 
 
 def make_executor(kind: str, context=None):
@@ -64,3 +64,20 @@ def exit_soon(code: int, grace_s: float = 3.0) -> None:
     t = threading.Timer(grace_s, os._exit, args=(code,))
     t.daemon = True
     t.start()
+
+
+def spin_once(ex, timeout_sec, ok, on_error=None) -> bool:
+    """One ``ex.spin_once``; False once the context is shut down.
+
+    The EventsExecutor of this wheel sometimes raises ``RuntimeError`` ("Unable to convert call
+    argument ...") for a callback caught mid-shutdown by SIGINT; during shutdown that is the end of
+    the loop, otherwise it is reported through ``on_error`` and the node goes on.
+    """
+    try:
+        ex.spin_once(timeout_sec=timeout_sec)
+    except RuntimeError as e:
+        if not ok():
+            return False
+        if on_error is not None:
+            on_error(e)
+    return ok()

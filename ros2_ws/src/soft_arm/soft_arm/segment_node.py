@@ -39,7 +39,7 @@ from sim.errors import GainFileError, MessageError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
 from soft_arm.qos import STEP_QOS  # noqa: E402
-from soft_arm.runtime import exit_soon, make_executor, stamp_ns, write_json_atomic  # noqa: E402
+from soft_arm.runtime import exit_soon, make_executor, spin_once, stamp_ns, write_json_atomic  # noqa: E402
 
 __all__ = ["SegmentNode", "main"]
 
@@ -261,8 +261,8 @@ def main(argv=None) -> int:
             ex.add_node(nd)
         last_poll = 0.0
         try:
-            while rclpy.ok():
-                ex.spin_once(timeout_sec=0.02)
+            log = nodes[0].get_logger()
+            while spin_once(ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
                 now = time.monotonic()
                 if now - last_poll >= 0.01:
                     last_poll = now

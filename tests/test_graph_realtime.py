@@ -1,0 +1,31 @@
+"""Real-time mode: the simulator steps at wall-clock rate and accounts for every late command.
+
+(The rate reached with < 1 % late periods is a benchmark, scripts/bench_graph.py, not a test.)
+"""
+
+import numpy as np
+import pytest
+
+from graph_fixtures import spawned_arm
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+
+
+def test_realtime_runs_at_wall_clock_rate_and_counts_late_periods(tmp_path):
+    with spawned_arm(n=10, domain_id=14, mode="realtime", duration=3.0, out_dir=tmp_path / "run",
+                     extra_args=("--no-plot",)) as arm:
+        rc = arm.wait(90)
+    out, err = arm.output()
+    assert rc == 0, err
+    z = np.load(arm.out_dir / "run.npz")
+    assert z["u"].shape[0] == 300
+    period = np.median(np.diff(z["res_wall"]))
+    assert period == pytest.approx(0.01, abs=0.002)          # 100 Hz of wall clock
+    span = z["res_wall"][-1] - z["pub_wall"][0]
+    assert 2.9 <= span <= 3.5
+    s = arm.summary()
+    assert s["late_periods"] == int(np.count_nonzero(z["late"]))
+    assert s["late_commands"] == int(z["late"].sum())
+    assert s["missing_commands"] == int(z["missing"].sum())
+    assert np.all(z["late"] + z["missing"] <= 10)
+    assert "summary: N=10 realtime" in out

@@ -1,0 +1,206 @@
+"""The synthesis CLI and the check verb (issue 3 items 11, 12, 15, 16)."""
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from synthesis.__main__ import main
+from synthesis.gains import read_gain_dir
+from synthesis.report import REPORT_KEYS
+
+ROOT = Path(__file__).resolve().parents[1]
+N = 6
+FAST = ["--maxiter", "40", "--starts", "0"]
+
+
+@pytest.fixture(scope="module")
+def gain_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gains") / "g6"
+    assert main(["--n", str(N), "--out", str(out), "--quiet"] + FAST) == 0
+    return out
+
+
+def _copy(src, tmp_path):
+    dst = tmp_path / "copy"
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _check(d, capsys, *extra):
+    rc = main(["check", str(d), *extra])
+    return rc, capsys.readouterr().err
+
+
+def test_writes_complete_directory(gain_dir):
+    names = {p.name for p in gain_dir.iterdir()}
+    assert {f"segment_{i:02d}.yaml" for i in range(1, N + 1)} <= names
+    assert {"K.npz", "report.json", "convergence.png", "sigma.png", "poles.png"} <= names
+    rep = json.loads((gain_dir / "report.json").read_text())
+    for k in REPORT_KEYS:
+        assert k in rep, k
+    assert rep["method"] == "settle" and rep["n"] == N and rep["rate_hz"] == 100.0
+    assert rep["spectral_radius_zoh"] < 1.0
+    assert rep["gamma_certified"] >= rep["gamma_lower_bound"]
+    assert rep["gamma_paper_plant"] >= rep["gamma_paper_plant_lower_bound"] == 1.0
+    assert rep["max_abs_k"] <= rep["k_max"]
+    # no temporary directory left beside it
+    assert not [p for p in gain_dir.parent.iterdir() if p.name.startswith(".")]
+
+
+def test_yaml_round_trip_bit_exact(gain_dir):
+    gs = read_gain_dir(gain_dir, n=N)
+    with np.load(gain_dir / "K.npz") as z:
+        K = z["K"]
+    np.testing.assert_array_equal(gs.K, K)
+    for seg in gs.segments:
+        i = seg.segment_index
+        for s, j in enumerate((i - 2, i - 1, i)):
+            if 0 <= j < N:
+                assert seg.k_w[s] == K[i - 1, j] and seg.k_v[s] == K[i - 1, N + j]   # exact float equality
+
+
+def test_check_ok(gain_dir, capsys):
+    rc, err = _check(gain_dir, capsys, "--n", str(N), "--rate", "100", "--bc", "paper")
+    assert rc == 0, err
+
+
+def _edit_yaml(path, fn):
+    doc = yaml.safe_load(path.read_text())
+    key = next(iter(doc))
+    fn(doc[key]["ros__parameters"])
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+@pytest.mark.parametrize("case, entry", [
+    ("k_w", "k_w[1]"), ("nan", "k_v[1]"), ("band", "k_w[0]"), ("hash", "model_hash"), ("rate", "control_rate_hz"),
+    ("gamma", "gamma_paper_plant"), ("n", "n_segments"),
+])
+def test_check_catches_corrupted_yaml(gain_dir, tmp_path, capsys, case, entry):
+    d = _copy(gain_dir, tmp_path)
+    f = d / ("segment_01.yaml" if case == "band" else "segment_03.yaml")
+
+    def edit(p):
+        if case == "k_w":
+            p["k_w"][1] = p["k_w"][1] * (1 + 1e-15) + 1e-12
+        elif case == "nan":
+            p["k_v"][1] = float("nan")
+        elif case == "band":
+            p["k_w"][0] = 0.5               # segment 1 has no left neighbour
+        elif case == "hash":
+            p["model_hash"] = "sha256:" + "0" * 64
+        elif case == "rate":
+            p["control_rate_hz"] = 50.0
+        elif case == "gamma":
+            p["gamma_paper_plant"] = p["gamma_paper_plant"] * 1.01
+        elif case == "n":
+            p["n_segments"] = N + 1
+    _edit_yaml(f, edit)
+    rc, err = _check(d, capsys)
+    assert rc == 2
+    assert f.name in err and entry in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_check_catches_corrupted_npz_and_report(gain_dir, tmp_path, capsys):
+    d = _copy(gain_dir, tmp_path)
+    with np.load(d / "K.npz") as z:
+        K = z["K"].copy()
+    K[0, 4] = 1.0                           # outside the tridiagonal band
+    np.savez(d / "K.npz", K=K)
+    rc, err = _check(d, capsys)
+    assert rc == 2 and "K.npz" in err and "outside the tridiagonal band" in err
+
+    d = _copy(gain_dir, tmp_path / "b")
+    rep = json.loads((d / "report.json").read_text())
+    rep["spectral_radius_zoh"] = 0.5
+    (d / "report.json").write_text(json.dumps(rep))
+    rc, err = _check(d, capsys)
+    assert rc == 2 and "report.json" in err and "spectral_radius_zoh" in err
+
+    d = _copy(gain_dir, tmp_path / "c")
+    (d / "segment_04.yaml").unlink()
+    rc, err = _check(d, capsys)
+    assert rc == 2 and "segment_04.yaml" in err and "missing" in err
+
+    rc, err = _check(gain_dir, capsys, "--n", "7")
+    assert rc == 2 and "N=7" in err
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--n", "2"], "n=2"),
+    (["--method", "bogus"], "bogus"),
+    (["--k-max", "-1"], "k_max"),
+    (["--k-max", "nan"], "k_max"),
+    (["--weights", "x=1,q=2"], "weights"),
+    (["--rate", "0"], "rate"),
+    (["--bc", "free"], "free"),
+    (["--n", "x"], "invalid int"),
+])
+def test_bad_input_exit_2_nothing_written(tmp_path, capsys, args, needle):
+    out = tmp_path / "out"
+    rc = main(["--out", str(out), "--quiet"] + FAST + args)
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_dir(tmp_path, capsys):
+    rc = main(["--n", str(N), "--out", str(tmp_path / "no" / "such" / "dir"), "--quiet"] + FAST)
+    err = capsys.readouterr().err
+    assert rc == 2 and "does not exist" in err
+
+
+def test_refuses_unstable_at_rate_unless_forced(tmp_path, capsys):
+    """A continuous design with large gains at a slow node rate is unstable sampled."""
+    out = tmp_path / "g"
+    args = ["--n", str(N), "--method", "nonsmooth", "--k-max", "100", "--rate", "2", "--out", str(out),
+            "--quiet", "--no-figures"] + FAST
+    rc = main(args)
+    err = capsys.readouterr().err
+    assert rc == 2 and "unstable at 2 Hz" in err and "nothing written" in err
+    assert "--rate" in err or "--damping" in err      # names where a stable design exists
+    assert not out.exists()
+    assert main(args + ["--force"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["spectral_radius_zoh"] >= 1.0 and rep["forced"] is True
+
+
+def test_paper_methods_dispatch_or_say_so(tmp_path, capsys):
+    try:
+        from synthesis import paper
+        have = hasattr(paper, "design")
+    except ImportError:
+        have = False
+    if have:
+        pytest.skip("synthesis.paper.design is present; its own tests cover alg1-3")
+    rc = main(["--n", str(N), "--method", "alg2", "--out", str(tmp_path / "g"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "alg2" in err and not (tmp_path / "g").exists()
+
+
+def test_console_entry_point_exit_code(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.run([sys.executable, "-m", "synthesis", "check", str(tmp_path / "nothing")],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert p.returncode == 2 and "is not a gain directory" in p.stderr
+
+
+DEFAULT_GAINS = ROOT / "ros2_ws/src/soft_arm/config/gains_n40"
+
+
+@pytest.mark.skipif(not DEFAULT_GAINS.is_dir(), reason="default gains not generated")
+def test_default_gains_pass_check(capsys):
+    """Item 15: the committed N = 40 demo gains re-certify, stable at 100 Hz."""
+    rc, err = _check(DEFAULT_GAINS, capsys, "--n", "40", "--rate", "100", "--bc", "paper")
+    assert rc == 0, err
+    rep = json.loads((DEFAULT_GAINS / "report.json").read_text())
+    assert rep["method"] == "settle" and rep["spectral_radius_zoh"] < 1.0
