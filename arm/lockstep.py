@@ -71,6 +71,10 @@ class SegmentSteps:
             return True
         if step < self.current or (step == self.current and self.done):
             self.drops["stale"] += 1
+            if j in self.dead and step >= self.current - 1:
+                # Too late for this step but caught up: wait for it again from the next step on
+                # (a dead neighbour is not waited for, so it could otherwise never catch up).
+                self._revive(j)
             return False
         if step > self.current + 1:
             self.drops["future"] += 1

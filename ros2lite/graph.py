@@ -29,9 +29,11 @@ NODE_NAME_PREFIX = "_ros2cli"
 LIST_MIN_S = 2.0
 SETTLE_S = 1.0
 EMPTY_WAIT_S = 3.0   # a graph with no other node is only believed after this long
-# a name looked for but not (yet) seen is declared missing after the same rule
-TARGET_WAIT_S = LIST_MIN_S
-TARGET_SETTLE_S = SETTLE_S
+# A name the user asked for is expected to exist: it is declared missing only after a longer
+# wait (seen: a topic of a running arm not yet discovered after 3 s with five CLI processes
+# starting at once at load average 14 on 2 cores).
+TARGET_WAIT_S = 5.0
+TARGET_SETTLE_S = 2.0
 MAX_WAIT_S = float(os.environ.get("ROS2LITE_DISCOVERY_TIMEOUT", "15"))
 _POLL_S = 0.05
 
@@ -204,17 +206,26 @@ _UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw_dds_common's name for an endpoint w
 
 
 def endpoints_resolved(node) -> bool:
-    """True when every discovered topic endpoint is attributed to a known node.
+    """True when the graph looks consistent: endpoints and nodes know each other.
 
-    Node names travel on their own discovery topic (``ros_discovery_info``) and may arrive after
-    the DDS endpoints of the same participant: until they do, the endpoints name an unknown node
-    and a node list would be short.
+    Node names travel on their own discovery topic (``ros_discovery_info``) and may arrive
+    before or after the DDS endpoints of the same process: an endpoint whose node is not known
+    yet, or a (non-hidden) node with no endpoint at all, means discovery is still under way.
     """
     for name, _ in node.get_topic_names_and_types():
         for info in (node.get_publishers_info_by_topic(name)
                      + node.get_subscriptions_info_by_topic(name)):
             if info.node_name.startswith(_UNKNOWN_NODE):
                 return False
+    for name, ns in node.get_node_names_and_namespaces():
+        if name.startswith("_"):
+            continue
+        try:
+            if not (node.get_publisher_names_and_types_by_node(name, ns)
+                    or node.get_subscriber_names_and_types_by_node(name, ns)):
+                return False
+        except Exception:  # the node left between the two calls
+            return False
     return True
 
 

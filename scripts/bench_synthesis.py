@@ -35,6 +35,11 @@ sys.path.insert(0, str(ROOT))
 NS = (10, 20, 40, 80, 160)
 CASES = ("pstep_riccati", "kstep", "pstep_sdp", "alg1", "alg2", "alg3", "init", "nonsmooth")
 SECTION = "## Synthesis"
+#: The commands that produced the committed results (the section quotes them).
+COMMANDS = ("nice -n 10 .venv/bin/python scripts/bench_synthesis.py "
+            "--cases pstep_riccati,kstep,pstep_sdp,alg1,alg2,alg3,init --threads 1",
+            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases pstep_riccati,kstep --ns 10,20,40 "
+            "--threads 2")
 
 
 def worker(case: str, n: int, threads: int) -> dict:
@@ -125,7 +130,8 @@ def _save(path, data):
 
 
 def write_section(data, bench_md: Path, command: str):
-    lines = [SECTION, "", f"Command: `{command}` (results: `docs/data/bench_synthesis.json`).",
+    lines = [SECTION, "", "Commands (in this order; resumable, results in `docs/data/bench_synthesis.json`; "
+             "`--report-only` rewrites this section from them):", ""] + [f"    {c}" for c in COMMANDS] + ["",
              "Machine: 2 cores shared with other jobs; run under `nice -n 10`. Wall time: median of 3 runs "
              "(1 when a run exceeds 60 s: column `runs`); peak RSS of the subprocess.", "",
              "| case | N | BLAS threads | wall (s) | runs | peak RSS (MB) | gamma | note |",

@@ -78,7 +78,7 @@ def metrics(spec, plant, K):
     return out
 
 
-def run_paper_method(method, spec, plant, data: Path, log):
+def run_paper_method(method, spec, plant, data: Path, log, max_time_s=None):
     from synthesis import paper
     init_path = data / f"init_n{spec.n:02d}.npz"
     if init_path.exists():
@@ -92,7 +92,7 @@ def run_paper_method(method, spec, plant, data: Path, log):
         init.save(tmp)
         os.replace(tmp, init_path)
         log(f"init: {init.wall_time_s:.0f} s, gamma {init.gamma:.6f}")
-    res = paper.design(plant, method, init=init,
+    res = paper.design(plant, method, init=init, max_time_s=max_time_s,
                        progress=lambda text: log(f"  {method} " + text))
     return {"K": res.K.tolist(), "gamma_lmi": res.gamma_lmi, "iterations": res.iterations,
             "wall_time_s": res.wall_time_s, "init_wall_time_s": res.options["init_wall_time_s"],
@@ -135,13 +135,46 @@ def compute(args, log):
             log(f"{method}: reused {path.name}")
             continue
         log(f"{method}: running")
-        r = run_paper_method(method, spec, plant, data, log) if method in PAPER_GAMMA else \
+        r = run_paper_method(method, spec, plant, data, log, args.max_time) if method in PAPER_GAMMA else \
             run_cli_method(method, spec, data, log)
         if "K" in r:
             r.update(metrics(spec, plant, np.asarray(r["K"])))
         r.update({"method": method, "n": spec.n, "model_hash": spec.hash})
         _atomic_json(path, r)
         log(f"{method}: done {json.dumps({k: r.get(k) for k in ('gamma_certified', 'max_abs_k', 'tip_settling_s', 'wall_time_s', 'unavailable')}, default=float)}")
+
+
+def gain_growth(data: Path, figs: Path, n=10, max_iter=30, log=print):
+    """Algorithm 1 from the bounded K0 = -[I I] at small N: gamma falls as max|k| grows."""
+    import matplotlib.pyplot as plt
+    from synthesis import paper
+    from synthesis.plant import paper_plant
+    path = data / f"gain_growth_n{n:02d}.json"
+    if path.exists():
+        g = json.loads(path.read_text())
+    else:
+        plant = paper_plant(ModelSpec(n=n))
+        K0 = -np.hstack([np.eye(n), np.eye(n)])
+        r = paper.design(plant, "alg1", start_K=K0, max_iter=max_iter, eps=1e-6)
+        hp = [(h, k) for h, k in zip(r.history, r.options["max_abs_k_history"]) if h.step in ("start-P", "P")]
+        g = {"n": n, "start": "K0 = -[I I]", "method": "alg1", "eps": 1e-6, "max_iter": max_iter,
+             "iteration": [h.iteration for h, _ in hp], "gamma_certified": [h.gamma_certified for h, _ in hp],
+             "gamma_lmi": [h.gamma_lmi for h, _ in hp], "max_abs_k": [k for _, k in hp]}
+        _atomic_json(path, g)
+    fig, a1 = plt.subplots(figsize=(6.5, 4))
+    a1.plot(g["iteration"], g["gamma_certified"], "o-", color="C1", label="certified gamma")
+    a1.axhline(1.0, color="k", lw=0.5, ls="--")
+    a1.set_xlabel("iteration of Algorithm 1")
+    a1.set_ylabel("certified gamma (infimum 1, dashed)")
+    a2 = a1.twinx()
+    a2.plot(g["iteration"], g["max_abs_k"], "s-", color="C0", label="max |K_ij|")
+    a2.set_ylabel("max |K_ij|")
+    a1.set_title(f"N = {g['n']}, from K0 = -[I I]: gamma falls only as the gains grow")
+    fig.legend(loc="center right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(figs / f"gain_growth_n{g['n']:02d}.png", dpi=110)
+    plt.close(fig)
+    return g
 
 
 def _fmt(v, f="{:.4f}"):
@@ -215,10 +248,15 @@ def report(args, log):
         a2.set_xlim(0, 5)
         a2.set_xlabel("t (s)")
         a2.set_ylabel("m")
-        a2.set_title(f"tip; settles (5 %) at {r['tip_settling_s']:.2f} s")
+        ts = r["tip_settling_s"]
+        a2.set_title(f"tip; settles (5 %) at {ts:.2f} s" if ts < DEFAULT_T else
+                     f"tip; not settled (5 %) within {DEFAULT_T:.0f} s")
         fig.tight_layout()
         fig.savefig(figs / f"reproduction_{method}_response.png", dpi=110)
         plt.close(fig)
+    gg = gain_growth(data, figs)
+    log("gain growth (N=%d): gamma %s, max|k| %s" % (gg["n"], [round(x, 4) for x in gg["gamma_certified"]],
+                                                    [round(x, 2) for x in gg["max_abs_k"]]))
     table = ("| method | paper gamma | certified gamma | LMI bound | max abs k | tip settling (s) | "
              "max abs u (m/s^2) | spectral radius, 100 Hz ZOH | wall time (s) | iterations |\n"
              "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
@@ -243,6 +281,8 @@ def main(argv=None):
     p.add_argument("--figures", default=str(ROOT / "docs" / "figures"))
     p.add_argument("--doc", default=str(ROOT / "docs" / "REPRODUCTION.md"))
     p.add_argument("--report-only", action="store_true")
+    p.add_argument("--max-time", type=float, default=1800.0,
+                   help="wall-time cap of each algorithm's iterations, s (default 1800: the Alg. 3 target)")
     args = p.parse_args(argv)
     args.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = [m for m in args.methods if m not in LABEL]

@@ -78,9 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--respawn", action="store_true", help="restart a segment process that dies")
     p.add_argument("--u-max", type=float, default=float("inf"), help="actuator limit |u_i|, m/s^2 (default none)")
     p.add_argument("--command-timeout", type=float, default=None,
-                   help="simulator's wait for a command, s (default 0.5 lockstep, 0.1 realtime)")
+                   help="simulator's wait for a command, s (default 2.0 lockstep, 0.1 realtime)")
     p.add_argument("--neighbour-timeout", type=float, default=None,
-                   help="segment's wait for a neighbour, s (default 0.2 lockstep, 0.05 realtime; "
+                   help="segment's wait for a neighbour, s (default 1.0 lockstep, 0.05 realtime; "
                         "must be shorter than --command-timeout)")
     p.add_argument("--executor", choices=("events", "single"), default="events")
     p.add_argument("--use-sim-time", action="store_true",
@@ -258,8 +258,10 @@ class Graph:
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.env = env
         lockstep = args.mode == "lockstep"
-        cmd_to = args.command_timeout if args.command_timeout is not None else (0.5 if lockstep else 0.1)
-        nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (0.2 if lockstep else 0.05)
+        # Lockstep timeouts are generous: on a loaded 2-core machine a neighbour was measured 0.2 s late
+        # (which made a segment drop its terms for 72 steps of a demo run); a real death costs them once.
+        cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.1)
+        nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.05)
         if not nb_to < cmd_to:
             raise ParameterError("--neighbour-timeout", nb_to, f"must be shorter than --command-timeout ({cmd_to})")
         py = sys.executable
@@ -356,6 +358,8 @@ def check_gains(args, spec):
         if r.returncode != 0:
             line = (r.stderr.strip().splitlines() or [f"exit status {r.returncode}"])[-1]
             raise GainFileError(path, "", f"synthesis check failed: {line.removeprefix('error: ')}")
+        if not args.quiet:
+            print(f"gains: {r.stdout.strip()}", flush=True)
     gs = read_gain_dir(path, n=spec.n, model_hash=spec.hash)
     return gs
 

@@ -99,7 +99,7 @@ def objective_for(method: str, *, weights=None, rate_hz: float = DEFAULT_RATE_HZ
     if method in ("sampled", "settle"):
         return Objective(_weights(DEFAULT_WEIGHTS if weights is None else weights), 1.0 / rate_hz, delay)
     if delay:
-        raise ParameterError("delay", True, f"the neighbour delay applies to the sampled method only, not {method!r}")
+        raise ParameterError("delay", True, f"the neighbour delay applies to the sampled-loop methods (settle, sampled) only, not {method!r}")
     if method == "nonsmooth":
         return Objective(_weights(weights), None)
     if weights not in (None, "paper"):
@@ -351,12 +351,13 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
                             pattern=pattern, solver=solver, seed=seed, n_random=n_random, maxiter=maxiter,
                             select=select, max_seconds=max_seconds, progress=progress)
     K = check_gain(res.K, spec.n)
-    if not math.isfinite(res.gamma_certified):
-        raise UnstableLoopError(f"method {method!r} found no stabilising gain ({res.message or 'closed loop unstable'})")
     metrics = evaluate(spec, K, objective, rate_hz=rate_hz)
     if progress is not None:
         progress(f"certified: objective gamma {metrics['gamma_certified']:.6g}, paper plant "
                  f"{metrics['gamma_paper_plant']:.6g}, rho_zoh {metrics['spectral_radius_zoh']:.6f}")
+    if not math.isfinite(metrics["gamma_certified"]) and metrics["spectral_radius_zoh"] < 1.0 and not force:
+        raise UnstableLoopError(f"the {method} design is not stable for its own objective "
+                                f"({objective.describe()}); nothing written (--force writes it anyway)")
     if metrics["spectral_radius_zoh"] >= 1.0 and not force:
         alt = method if method in ("settle", "sampled") else DEFAULT_METHOD
         hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
@@ -379,6 +380,8 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
 
 
 def _close(a, b, rtol=GAMMA_RTOL):
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)     # a forced, diverging loop has no finite max |u|
     if math.isinf(a) or math.isinf(b):
         return a == b
     return abs(a - b) <= rtol * max(abs(a), abs(b), 1e-300)

@@ -30,7 +30,7 @@ import scipy.linalg
 
 from sim.errors import ParameterError, SolverError, UnstableLoopWarning
 
-__all__ = ["HinfPeak", "hinf_norm", "hinf_norm_with_peak", "closed_loop_norm", "freq_response",
+__all__ = ["hamiltonian", "imaginary_axis_frequencies", "HinfPeak", "hinf_norm", "hinf_norm_with_peak", "closed_loop_norm", "freq_response",
            "sigma_max_curve", "is_stable", "bilinear_to_continuous", "METHODS"]
 
 METHODS = ("bbbs", "slycot")
@@ -134,6 +134,26 @@ def sigma_max_curve(A, B, C, D, omegas, dt: float | None = None) -> np.ndarray:
         pt = 1j * w if dt is None else np.exp(1j * w * dt)
         out[k] = np.linalg.norm(freq_response(A, B, C, D, pt), 2)
     return out
+
+
+def hamiltonian(A, B, C, D, gamma: float) -> np.ndarray:
+    """The Hamiltonian ``H(gamma)`` (2n x 2n) whose imaginary-axis eigenvalues ``j w`` are the
+    frequencies where ``sigma(G(j w)) = gamma``; requires ``gamma > sigma_max(D)``."""
+    m, p = B.shape[1], C.shape[0]
+    R = D.T @ D - gamma ** 2 * np.eye(m)
+    S = D @ D.T - gamma ** 2 * np.eye(p)
+    Ah = A - B @ np.linalg.solve(R, D.T @ C)
+    return np.block([[Ah, -gamma * (B @ np.linalg.solve(R, B.T))],
+                     [gamma * (C.T @ np.linalg.solve(S, C)), -Ah.T]])
+
+
+def imaginary_axis_frequencies(A, B, C, D, gamma: float, rtol: float = 1e-8) -> np.ndarray:
+    """Frequencies (rad/s, >= 0, sorted) where some singular value of G(j w) equals gamma."""
+    H = hamiltonian(A, B, C, D, gamma)
+    ev = np.linalg.eigvals(H)
+    hn = max(1.0, np.linalg.norm(H, 1))
+    imag = ev[np.abs(ev.real) <= rtol * max(1.0, np.abs(ev).max(initial=1.0)) + 1e-12 * hn]
+    return np.unique(np.round(np.abs(imag.imag), 14))
 
 
 def _bbbs(A, B, C, D, tol, max_iter=60):

@@ -275,17 +275,26 @@ def _sigma_max(D):
 # --------------------------------------------------------------------------- P-steps
 
 def _eta_max(plant, K, gp, rel_tol=0.02, iters=40):
-    """Largest eta with ``||[Ccl; sqrt(eta) I] (sI - Acl)^-1 B1 + [D11; 0]||_inf < gp`` (bisection)."""
-    from synthesis.hinf import hinf_norm
+    """Largest eta with ``||[Ccl; sqrt(eta) I] (sI - Acl)^-1 B1 + [D11; 0]||_inf < gp`` (bisection).
+
+    Each test is the bounded-real Hamiltonian at gp (stable Acl: the norm is < gp iff the
+    Hamiltonian has no imaginary-axis eigenvalue), one eigenvalue problem of order 2n.
+    """
     Acl, B1, Ccl, D11 = plant.closed_loop(K)
     n = Acl.shape[0]
+    R = gp * gp * np.eye(B1.shape[1]) - D11.T @ D11
+    Ri = np.linalg.inv(R)
+    S = Ccl.T @ D11
+    F = Acl + B1 @ Ri @ S.T
+    G = B1 @ Ri @ B1.T
+    Q0 = Ccl.T @ Ccl + S @ Ri @ S.T
 
     def ok(eta):
-        C = np.vstack([Ccl, np.sqrt(eta) * np.eye(n)])
-        D = np.vstack([D11, np.zeros((n, D11.shape[1]))])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return hinf_norm(Acl, B1, C, D, tol=1e-6) < gp
+        H = np.block([[F, G], [-(Q0 + eta * np.eye(n)), -F.T]])
+        lam = np.linalg.eigvals(H)
+        return bool(np.all(np.abs(lam.real) > 1e-9 * np.maximum(1.0, np.abs(lam))))
+    if not ok(0.0):
+        return 0.0
     lo, hi = 0.0, 1.0
     while ok(hi):
         lo, hi = hi, hi * 10.0

@@ -293,8 +293,8 @@ def minimise(obj: HinfObjective, k_max: float, *, starts=None, n_random: int = 2
             state["it"] += 1
             if select is not None:
                 consider(t)
-            history.append(HistoryEntry(state["it"], f"lbfgs-start{si}", math.nan, float(state["f"]),
-                                        time.perf_counter() - t0))
+            history.append(HistoryEntry(state["it"], f"{getattr(obj, 'history_step', 'lbfgs')}-start{si}", math.nan,
+                                        float(state["f"]), time.perf_counter() - t0))
             if progress is not None:
                 progress(si, state["it"], float(state["f"]))
             if max_seconds is not None and time.perf_counter() - t0 > max_seconds:

@@ -348,6 +348,7 @@ def design(plant, method: str, **options) -> DesignResult:
                      "iteration_wall_time_s": time.perf_counter() - t_it,
                      "kstep_rejected": rejected, "trust_region_norm": "entrywise max |.|",
                      "max_abs_k_history": rec.kmax, "start": init.options.get("start", "IV-A"),
+                     "init_backoffs": init.options.get("init_backoffs", []),
                      "init": {k: v for k, v in init.options.items() if k.startswith("p0")}})
     return DesignResult(K=K, method=method, gamma_certified=float(gamma_cert), gamma_lmi=float(gamma_lmi),
                         iterations=it, history=rec.entries,

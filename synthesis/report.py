@@ -65,6 +65,9 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
         "forced": bool(forced or metrics["spectral_radius_zoh"] >= 1.0),
         "options": res.options,
         "history": [h.to_dict() for h in res.history],
+        "history_value": ("gamma_certified of each history entry holds the settling cost J / J(start) of "
+                          "the iterate (the settle method's objective), not a gamma"
+                          if res.method == "settle" else "certified H-inf norm of each iterate's objective"),
         "versions": versions,
         "model_hash": spec.hash,
         "command": command,
@@ -98,12 +101,18 @@ def figure_files(spec, res, K, objective, rate_hz) -> dict:
         gc = np.array([e.gamma_certified for e in h], dtype=float)
         gl = np.array([e.gamma_lmi for e in h], dtype=float)
         ok = np.isfinite(gc) & (gc < 1e5)
-        ax.plot(x[ok], gc[ok], ".-", ms=3, label="certified H-inf norm of the iterate")
+        settle = res.method == "settle"
+        ax.plot(x[ok], gc[ok], ".-", ms=3, label="settling cost J / J(start) of the iterate" if settle
+                else "certified H-inf norm of the iterate")
+        if settle:
+            ax.set_yscale("log")
         if np.isfinite(gl).any():
             ax.plot(x[np.isfinite(gl)], gl[np.isfinite(gl)], "x", ms=4, label="LMI bound of the iterate")
         ax.set_xlabel("iteration (all starts, in order)")
-    ax.set_ylabel("gamma")
-    ax.set_title(f"{res.method}: {objective.describe()}", fontsize=8)
+    settle = res.method == "settle"
+    ax.set_ylabel("J / J(start)" if settle else "gamma")
+    ax.set_title(f"{res.method}: " + ("time-weighted settling cost of the ZOH loop" if settle
+                                      else objective.describe()), fontsize=8)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     files["convergence.png"] = _png(fig)

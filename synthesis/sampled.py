@@ -145,6 +145,8 @@ class SettlingObjective:
         self.A, self.B2, self.Q, self.X0 = Ad, Bd, Q, X0
         self.R = r * np.eye(n)
         self.gmap, self.dt, self.method, self.tol = gmap, dt, "lyapunov", 0.0
+        #: History entries of this objective hold J / J(start), not a gamma (see report "history_value").
+        self.history_step = "settle-cost"
         self.weights = {"q_tip": q_tip, "q_w": q_w, "q_v": q_v, "r": r, "eps": eps}
         self.evaluations = 0
         self.scale = 1.0

@@ -96,3 +96,20 @@ def test_simulator_realtime_reuses_recent_command_as_late():
     c.begin(2, now=0.02)
     out = c.resolve(now=0.2, timeout=0.1, reuse_last=True)
     assert out.u == [0.0, 0.0] and set(out.missing) == {1, 2}
+
+
+def test_segment_revives_a_late_neighbour_that_caught_up():
+    s = SegmentSteps((2,))
+    s.on_sensor(0, 0.0, 0.0, now=0.0)
+    s.expire(now=1.0, timeout=0.5)
+    assert s.dead == {2} and s.ready()
+    s.complete()
+    for k in (1, 2):
+        s.on_sensor(k, 0.0, 0.0, now=1.0)
+        assert s.ready()                   # dead: not waited for
+        s.complete()
+    assert not s.on_neighbour(2, 0, 0.0, 0.0) and s.dead == {2}     # two steps behind: still dead
+    assert not s.on_neighbour(2, 1, 0.0, 0.0)                       # one behind: too late...
+    assert s.dead == set() and s.revivals[2] == 1                   # ...but caught up: revived
+    s.on_sensor(3, 0.0, 0.0, now=1.1)
+    assert s.waiting_for() == (2,)

@@ -79,8 +79,8 @@ def results(arm):
     """Run every read-only query, a few at a time (2 cores), and keep (rc, stdout, stderr)."""
     out = {}
     names = list(QUERIES)
-    for i in range(0, len(names), 5):
-        procs = {k: _popen(arm, *QUERIES[k]) for k in names[i:i + 5]}
+    for i in range(0, len(names), 4):
+        procs = {k: _popen(arm, *QUERIES[k]) for k in names[i:i + 4]}
         for k, p in procs.items():
             o, e = p.communicate(timeout=90)
             out[k] = (p.returncode, o, e)

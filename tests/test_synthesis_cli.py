@@ -204,3 +204,18 @@ def test_default_gains_pass_check(capsys):
     assert rc == 0, err
     rep = json.loads((DEFAULT_GAINS / "report.json").read_text())
     assert rep["method"] == "settle" and rep["spectral_radius_zoh"] < 1.0
+
+
+def test_paper_method_through_cli(tmp_path, capsys):
+    """--method alg2 dispatches to synthesis.paper.design; the result is certified like any other."""
+    pytest.importorskip("synthesis.paper")
+    out = tmp_path / "a2"
+    rc = main(["--n", str(N), "--method", "alg2", "--out", str(out), "--quiet", "--no-figures", "--force"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["method"] == "alg2" and rep["weights"] == "paper"
+    assert rep["gamma_certified"] == rep["gamma_paper_plant"] >= 1.0
+    assert rep["gamma_lmi"] is None or rep["gamma_lmi"] >= rep["gamma_certified"] * (1 - 1e-6)
+    rc, err = _check(out, capsys)
+    assert rc == 0, err

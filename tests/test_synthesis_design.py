@@ -164,3 +164,24 @@ def test_settle_beats_best_diagonal_of_same_method():
     dia, _ = design(spec, "settle", pattern="diagonal", n_random=0, maxiter=150)
     s_tri, s_dia = sc(tri.K)[0], sc(dia.K)[0]
     assert math.isfinite(s_tri) and s_tri < s_dia
+
+
+def test_weighted_plant_and_weights_syntax():
+    spec = ModelSpec(n=N)
+    w = Weights.parse("x=2,v=0.5,u=0.1")
+    assert (w.wx, w.wv, w.wu, w.feedthrough) == (2.0, 0.5, 0.1, False)
+    assert Weights.parse(w.spec_string()) == w
+    P = weighted_plant(spec, w)
+    K = st.unpack(np.random.default_rng(4).uniform(-2, 0, st.n_free(N)), N)
+    A, B1, C, D = P.closed_loop(K)
+    # z = [2 w; 0.5 w_dot; 0.1 u], no feedthrough
+    x = np.random.default_rng(5).standard_normal(2 * N)
+    np.testing.assert_allclose(C @ x, np.concatenate([2 * x[:N], 0.5 * x[N:], 0.1 * (K @ x)]), rtol=1e-14)
+    assert not D.any()
+    Pd = weighted_plant(spec, Weights.parse("x=1,v=1,u=1,D"))
+    # with the feedthrough, gamma >= sigma_max(D11) = wv
+    assert np.linalg.norm(Pd.D11, 2) == pytest.approx(1.0)
+    assert closed_loop_norm(Pd, K) >= 1.0
+    for bad in ("x=1,q=2", "x=a", "x=-1", "x=0,v=0"):
+        with pytest.raises(ValueError):
+            Weights.parse(bad)

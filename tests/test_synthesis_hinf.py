@@ -102,3 +102,13 @@ def test_dropping_zero_columns_changes_nothing():
     np.testing.assert_array_equal(P.B1 @ P.B1.T, Pfull.B1 @ Pfull.B1.T)
     np.testing.assert_array_equal(P.D11 @ P.D11.T, Pfull.D11 @ Pfull.D11.T)
     np.testing.assert_array_equal(P.B1 @ P.D11.T, Pfull.B1 @ Pfull.D11.T)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_hamiltonian_certificate_flips(seed):
+    """Just below the norm the Hamiltonian has imaginary-axis eigenvalues; just above it has none."""
+    from synthesis.hinf import imaginary_axis_frequencies
+    A, B, C, D = _random_stable(np.random.default_rng(20 + seed), n=10)
+    pk = hinf_norm_with_peak(A, B, C, D, method="slycot")
+    assert imaginary_axis_frequencies(A, B, C, D, pk.gamma * (1 - 1e-5)).size > 0
+    assert imaginary_axis_frequencies(A, B, C, D, pk.gamma * (1 + 1e-5)).size == 0

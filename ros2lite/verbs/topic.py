@@ -185,6 +185,8 @@ def topic_info(args):
         types = _find_topic(cli, name)
         if types is None:
             return f"Unknown topic '{name}'"
+        # a topic first seen through a subscriber usually has a publisher still being discovered
+        graph.wait_for_graph(cli, until=lambda: node.count_publishers(name) > 0)
         graph.wait_for_graph(cli)  # let the endpoint counts settle
         end = "\n\n" if args.verbose else "\n"
         print(f"Type: {', '.join(types)}", end=end)

@@ -191,8 +191,11 @@ class BeamSimulator(Node):
     def _open_bag(self):
         from ros2lite.bag import BagWriter, qos_profiles_yaml
         n = self.n
-        self.bag = BagWriter(self.out / "bag", custom_data={"model_hash": self.spec.hash, "mode": self.mode,
-                                                            "gains_dir": str(self.p["gains_dir"])})
+        # zstd (rosbag2's MCAP default) compresses a 1 MB chunk in a few ms, which shows up as late
+        # periods in real time; lz4 is several times cheaper.
+        self.bag = BagWriter(self.out / "bag", compression="zstd" if self.mode == "lockstep" else "lz4",
+                             custom_data={"model_hash": self.spec.hash, "mode": self.mode,
+                                          "gains_dir": str(self.p["gains_dir"])})
         q = qos_profiles_yaml(STEP_QOS)
         for i in range(1, n + 1):
             for t in (sensor_topic(i, n), state_topic(i, n), command_topic(i, n)):

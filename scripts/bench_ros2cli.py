@@ -1,0 +1,110 @@
+#!/usr/bin/env python3
+"""Benchmark of the ``ros2`` CLI (ros2lite): ``topic hz`` accuracy and command latency.
+
+    .venv/bin/python scripts/bench_ros2cli.py [--rate 100] [--seconds 12] [--repeats 5] [--domain-id 48]
+
+A publisher process sends std_msgs/String at ``--rate`` Hz and reports how many messages it
+sent over which wall-clock span (its true rate). ``ros2 topic hz`` runs against it for
+``--seconds``; the last reported average rate is compared with the true rate. Then each of
+``node list``, ``topic list -t``, ``topic echo --once`` and ``param get`` is timed ``--repeats``
+times (wall time of the whole process, discovery wait included). Prints medians and ratios as
+one JSON object; loopback-only DDS (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_PUBLISHER = textwrap.dedent("""
+    import sys, time, rclpy
+    from std_msgs.msg import String
+    rate = float(sys.argv[1])
+    rclpy.init()
+    node = rclpy.create_node("bench_publisher")
+    node.declare_parameter("gain", 1.25)
+    pub = node.create_publisher(String, "/bench/chatter", 10)
+    sent = []
+    def tick():
+        pub.publish(String(data="x"))
+        sent.append(time.monotonic())
+    node.create_timer(1.0 / rate, tick)
+    print("ready", flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    print(len(sent), sent[0], sent[-1], flush=True)
+""")
+
+
+def _cli(env, *argv, sigint_after=None, timeout=120):
+    t0 = time.monotonic()
+    p = subprocess.Popen([sys.executable, "-m", "ros2lite", *argv], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if sigint_after is not None:
+        time.sleep(sigint_after)
+        p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=timeout)
+    return time.monotonic() - t0, p.returncode, out, err
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--seconds", type=float, default=12.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--domain-id", type=int, default=48)
+    args = ap.parse_args(argv)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(args.domain_id),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS2LITE_NO_DELEGATE": "1",
+           "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, str(args.rate)], env=env,
+                           stdout=subprocess.PIPE, text=True)
+    assert pub.stdout.readline().strip() == "ready"
+    result = {"command": "scripts/bench_ros2cli.py " + " ".join(sys.argv[1:] if argv is None else argv),
+              "publisher_rate_hz": args.rate}
+    try:
+        _, rc, out, err = _cli(env, "topic", "hz", "/bench/chatter", sigint_after=args.seconds)
+        rates = [float(m) for m in re.findall(r"average rate: (\d+\.\d+)", out)]
+        result["hz_reports"] = len(rates)
+        result["hz_last_rate"] = rates[-1] if rates else None
+        latency = {}
+        for name, cmd in {"node list": ("node", "list"), "topic list -t": ("topic", "list", "-t"),
+                          "topic echo --once": ("topic", "echo", "/bench/chatter", "--once"),
+                          "param get": ("param", "get", "/bench_publisher", "gain")}.items():
+            times = []
+            for _ in range(args.repeats):
+                wall, rc, out, err = _cli(env, *cmd)
+                if rc != 0:
+                    raise SystemExit(f"{name} failed: {err.strip()}")
+                times.append(wall)
+            latency[name] = {"median_s": round(statistics.median(times), 3),
+                             "min_s": round(min(times), 3), "max_s": round(max(times), 3)}
+        result["latency"] = latency
+    finally:
+        pub.send_signal(signal.SIGINT)
+        tail, _ = pub.communicate(timeout=30)
+    n, first, last = tail.split()
+    true_rate = (int(n) - 1) / (float(last) - float(first))
+    result["publisher_true_rate_hz"] = round(true_rate, 3)
+    if result["hz_last_rate"]:
+        result["hz_over_true"] = round(result["hz_last_rate"] / true_rate, 4)
+    result["load_average"] = os.getloadavg()
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
