@@ -380,6 +380,7 @@ class BagWriter:
                 fh.write(text)
                 fh.flush()
                 os.fsync(fh.fileno())
+            os.chmod(tmp, 0o644)  # mkstemp makes it private; the bag's other file is not
             os.replace(tmp, self.path / "metadata.yaml")
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

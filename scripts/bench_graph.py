@@ -162,7 +162,8 @@ def _med(rs, k):
 def report(path) -> str:
     runs = _load(path)
     lines = ["| N | layout | steps/s (median of runs) | step latency median / p99 (ms) | published / deliveries per step "
-             "| first step after (s) | total RSS (MiB) | load avg before | runs |", "|---|---|---|---|---|---|---|---|---|"]
+             "| first step after (s) | total RSS (MiB) | load avg before | max deviation from offline / max abs x | runs |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for n in sorted({r["n"] for r in runs if r["mode"] == "lockstep"}):
         for layout in LAYOUTS:
             rs = [r for r in runs if r["mode"] == "lockstep" and r["n"] == n and r["layout"] == layout
@@ -174,7 +175,8 @@ def report(path) -> str:
                          f"{_med(rs, 'step_latency_ms_median'):.1f} / {_med(rs, 'step_latency_ms_p99'):.1f} | "
                          f"{_med(rs, 'published_per_step'):.1f} / {_med(rs, 'deliveries_per_step'):.0f} | "
                          f"{_med(rs, 'time_to_first_step_s'):.1f} | {_med(rs, 'rss_total_mib'):.0f} | "
-                         f"{_med(rs, 'loadavg_1min_before'):.1f} | {len(rs)} |")
+                         f"{_med(rs, 'loadavg_1min_before'):.1f} | "
+                         f"{max(r.get('rel_dev_offline') or 0.0 for r in rs):.2g} | {len(rs)} |")
     lines += ["", "| N | rate (Hz) | steps | late periods | late fraction | missing commands | load avg before | result |",
               "|---|---|---|---|---|---|---|---|"]
     for r in runs:

@@ -8,7 +8,8 @@ sent over which wall-clock span (its true rate). ``ros2 topic hz`` runs against 
 ``--seconds``; the last reported average rate is compared with the true rate. Then each of
 ``node list``, ``topic list -t``, ``topic echo --once`` and ``param get`` is timed ``--repeats``
 times (wall time of the whole process, discovery wait included). Prints medians and ratios as
-one JSON object; loopback-only DDS (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+one JSON object. DDS stays on loopback through the project's Fast DDS profile
+(``soft_arm.dds``, as the spawner writes it).
 """
 
 from __future__ import annotations
@@ -21,11 +22,15 @@ import signal
 import statistics
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
+sys.path.insert(0, str(PKG_SRC))
+from soft_arm.dds import client_env, write_profile  # noqa: E402
 
 _PUBLISHER = textwrap.dedent("""
     import sys, time, rclpy
@@ -67,9 +72,10 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--domain-id", type=int, default=48)
     args = ap.parse_args(argv)
-    env = {**os.environ, "ROS_DOMAIN_ID": str(args.domain_id),
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS2LITE_NO_DELEGATE": "1",
-           "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    tmp = tempfile.TemporaryDirectory(prefix="bench-ros2cli-")
+    profile = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 8)
+    env = {**os.environ, **client_env(profile, args.domain_id), "ROS2LITE_NO_DELEGATE": "1",
+           "PYTHONPATH": str(ROOT)}
     pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, str(args.rate)], env=env,
                            stdout=subprocess.PIPE, text=True)
     assert pub.stdout.readline().strip() == "ready"

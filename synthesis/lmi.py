@@ -375,11 +375,15 @@ def pstep_bounded_real(plant, K, *, delta: float = 1e-4, interior: float = 0.5,
     R = gp * gp * np.eye(B1.shape[1]) - D11.T @ D11
     Q = Ccl.T @ Ccl + eta * np.eye(n)
     S = Ccl.T @ D11
+    # Diagonal state scaling x = T xb (balancing Acl): at large N the stiffness makes the
+    # displacement and velocity blocks differ by ~omega_max, which costs the ARE its accuracy.
+    t = scipy.linalg.matrix_balance(Acl, permute=False, separate=True)[1][0]
     try:
-        X = scipy.linalg.solve_continuous_are(Acl, B1, Q, -R, s=S)
+        Xb = scipy.linalg.solve_continuous_are((Acl * t[None, :]) / t[:, None], B1 / t[:, None],
+                                               t[:, None] * Q * t[None, :], -R, s=t[:, None] * S)
     except (np.linalg.LinAlgError, ValueError) as e:
         raise SolverError(f"P-step: bounded-real Riccati equation at gamma={gp:.6g} failed: {e}") from None
-    X = _sym(X)
+    X = _sym(Xb / t[:, None] / t[None, :])
     XB = X @ B1 + S
     res = Acl.T @ X + X @ Acl + Q + XB @ np.linalg.solve(R, XB.T)
     rel = float(np.abs(res).max() / max(1.0, np.abs(X).max() * np.abs(Acl).max()))

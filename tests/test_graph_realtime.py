@@ -21,8 +21,11 @@ def test_realtime_runs_at_wall_clock_rate_and_counts_late_periods(tmp_path):
     assert z["u"].shape[0] == 300
     period = np.median(np.diff(z["res_wall"]))
     assert period == pytest.approx(0.01, abs=0.002)          # 100 Hz of wall clock
-    span = z["res_wall"][-1] - z["pub_wall"][0]
-    assert 2.9 <= span <= 3.5
+    # Never ahead of the wall clock: step k is resolved no earlier than its tick t0 + (k+1) dt.
+    # (Behind it only when the machine is starved of CPU; that shows as late periods.)
+    ticks = z["pub_wall"][0] + 0.01 * np.arange(1, 301)
+    assert np.all(z["res_wall"] >= ticks - 1e-3)
+    assert z["res_wall"][-1] - z["pub_wall"][0] >= 2.999
     s = arm.summary()
     assert s["late_periods"] == int(np.count_nonzero(z["late"]))
     assert s["late_commands"] == int(z["late"].sum())

@@ -41,6 +41,19 @@ QUERY = textwrap.dedent("""
         out[nm] = {"subs": sorted(t for t, _ in subs), "pubs": sorted(t for t, _ in pubs),
                    "types": sorted({ty for _, tys in subs + pubs for ty in tys}),
                    "srvs": sorted(s for s, _ in srvs)}
+    # The gains are read-only parameters.
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    pc = AsyncParameterClient(node, "/arm/segment_03")
+    pc.wait_for_services(timeout_sec=10)
+    f = pc.set_parameters([Parameter("k_w", value=[0.0, 0.0, 0.0])])
+    rclpy.spin_until_future_complete(node, f, timeout_sec=10)
+    r = f.result().results[0]
+    g = pc.get_parameters(["k_w", "segment_index"])
+    rclpy.spin_until_future_complete(node, g, timeout_sec=10)
+    vals = g.result().values
+    out["set_k_w"] = {"successful": r.successful, "reason": r.reason,
+                      "k_w": list(vals[0].double_array_value), "segment_index": vals[1].integer_value}
     print(json.dumps(out))
 """)
 
@@ -67,6 +80,9 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
                                    "sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock"}, g["types"]
         # Services: only ROS's own per-node services (parameters, type description).
         assert set(g["srvs"]) == {f"{me}/{s}" for s in NODE_SERVICES}, g["srvs"]
+    ro = graph.pop("set_k_w")
+    assert not ro["successful"] and "read-only" in ro["reason"].lower(), ro
+    assert ro["segment_index"] == 3 and any(v != 0.0 for v in ro["k_w"])
     sim = graph["beam_simulator"]
     assert {f"/arm/segment_{i:02d}/sensor" for i in range(1, N + 1)} | {"/clock", "/arm/beam_marker"} <= set(sim["pubs"])
     assert {f"/arm/segment_{i:02d}/command" for i in range(1, N + 1)} == _own(sim["subs"])

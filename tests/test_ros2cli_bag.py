@@ -109,6 +109,7 @@ def test_roundtrip_rosbags_and_mcap(tmp_path):
             if k % 4 == 0:
                 w.write("/arm/beam_marker", _marker(k), 2_000 + k * 10_000_000)
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "run_0.mcap"]
+    assert (bag / "metadata.yaml").stat().st_mode & 0o777 == 0o644
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 8 and meta["storage_identifier"] == "mcap"
     assert meta["message_count"] == 25

@@ -50,7 +50,6 @@ QUERIES = {
     "node_list": ("node", "list"),
     "topic_list": ("topic", "list", "-t"),
     "echo": ("topic", "echo", "/arm/segment_02/state", "--once"),
-    "echo_field": ("topic", "echo", "/arm/segment_02/state", "--once", "--field", "header.stamp"),
     "param_get": ("param", "get", "/arm/segment_02", "k_w"),
     "param_get_bare": ("param", "get", "arm/segment_02", "k_v", "--hide-type"),
     "param_dump": ("param", "dump", "/arm/segment_03"),
@@ -62,7 +61,7 @@ QUERIES = {
     "param_unknown_node": ("param", "get", "/arm/segment_99", "k_w"),
     "echo_bad_type": ("topic", "echo", "/arm/segment_01/state", "no_pkg/msg/Nothing", "--once"),
     "echo_best_effort": ("topic", "echo", "/arm/segment_04/state", "sensor_msgs/msg/JointState",
-                         "--once", "--qos-reliability", "best_effort", "--field", "name"),
+                         "--once", "--qos-reliability", "best_effort", "--field", "header.stamp"),
     "param_list": ("param", "list", "/arm/segment_02"),
 }
 
@@ -125,8 +124,6 @@ def test_echo_once_prints_one_yaml_state(results):
     assert len(msg["velocity"]) == 1 and isinstance(msg["velocity"][0], float)
     stamp_ns = msg["header"]["stamp"]["sec"] * 1_000_000_000 + msg["header"]["stamp"]["nanosec"]
     assert stamp_ns > 0 and stamp_ns % DT_NS == 0   # stamp = k * dt_ns (ARCHITECTURE.md)
-    field = yaml.safe_load(_ok(results["echo_field"]).rsplit("---", 1)[0])
-    assert set(field) == {"sec", "nanosec"}
 
 
 def test_param_get_returns_the_gain_file_values(arm, results):
@@ -146,9 +143,11 @@ def test_param_list_names_the_gain_parameters(results):
     assert {"  k_w", "  k_v", "  segment_index", "  n_segments", "  use_sim_time"} <= set(lines)
 
 
-def test_echo_with_explicit_type_and_qos(results):
+def test_echo_with_explicit_type_qos_and_field(results):
     out = _ok(results["echo_best_effort"])
-    assert out == "['segment_04']\n---\n"
+    assert out.endswith("\n---\n") and out.count("---") == 1
+    stamp = yaml.safe_load(out[: -len("---\n")])
+    assert set(stamp) == {"sec", "nanosec"} and stamp["nanosec"] % DT_NS == 0
 
 
 def test_param_dump_is_a_loadable_parameter_file(arm, results):

@@ -51,7 +51,7 @@ from sim.simulate import paper_initial_condition, zoh  # noqa: E402
 from synthesis.gains import read_gain_dir  # noqa: E402
 
 from soft_arm.qos import CLOCK_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
-from soft_arm.runtime import exit_soon, make_executor, spin_once, stamp_ns, write_json_atomic  # noqa: E402
+from soft_arm.runtime import drain, exit_soon, make_executor, spin_once, stamp_ns, write_json_atomic  # noqa: E402
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
@@ -382,6 +382,9 @@ class BeamSimulator(Node):
                     if not self._spin(ex, 0.01):
                         break
                     now = time.monotonic()
+                    if not self.cs.complete() and now - self.cs.step_started >= self.timeout:
+                        drain(ex, 3 * self.n + 8, rclpy.ok)
+                        now = time.monotonic()
                     if self.cs.complete() or now - self.cs.step_started >= self.timeout:
                         self.advance(now)
             else:
@@ -390,7 +393,9 @@ class BeamSimulator(Node):
                     tick = t0 + (self.k + 1) * self.dt
                     now = time.monotonic()
                     if now >= tick:
-                        self.advance(now)
+                        if not self.cs.complete():
+                            drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued
+                        self.advance(time.monotonic())
                         continue
                     if not self._spin(ex, tick - now):
                         break

@@ -16,7 +16,7 @@ import tempfile  # noqa: E402
 import threading  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-__all__ = ["make_executor", "write_json_atomic", "exit_soon", "stamp_ns", "spin_once"]
+__all__ = ["make_executor", "write_json_atomic", "exit_soon", "stamp_ns", "spin_once", "drain"]
 
 
 def make_executor(kind: str, context=None):
@@ -81,3 +81,15 @@ def spin_once(ex, timeout_sec, ok, on_error=None) -> bool:
         if on_error is not None:
             on_error(e)
     return ok()
+
+
+def drain(ex, max_events: int, ok) -> None:
+    """Run up to ``max_events`` callbacks that are already queued, without waiting.
+
+    Called before a timeout is declared: a process starved of CPU (measured here: stalls of
+    ~1 s at load average 40 on 2 cores) wakes up with the awaited messages already queued, and
+    must look at them before calling their sender silent.
+    """
+    for _ in range(max_events):
+        if not spin_once(ex, 0.0, ok):
+            return

@@ -39,7 +39,7 @@ from sim.errors import GainFileError, MessageError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
 from soft_arm.qos import STEP_QOS  # noqa: E402
-from soft_arm.runtime import exit_soon, make_executor, spin_once, stamp_ns, write_json_atomic  # noqa: E402
+from soft_arm.runtime import drain, exit_soon, make_executor, spin_once, stamp_ns, write_json_atomic  # noqa: E402
 
 __all__ = ["SegmentNode", "main"]
 
@@ -120,6 +120,12 @@ class SegmentNode(Node):
                 and all(s.get_publisher_count() >= 1 for s in self.sub_nb.values())
                 and self.pub_state.get_subscription_count() >= len(self.sub_nb)
                 and self.pub_cmd.get_subscription_count() >= 1)
+
+    def timeout_due(self, now: float) -> bool:
+        """A neighbour timeout would fire now (before queued messages are looked at)."""
+        st = self.steps
+        return (st.current is not None and not st.done and now - st.sensor_time >= self.nb_timeout
+                and bool(st.waiting_for()))
 
     def poll(self, now: float) -> None:
         """Handshake until the first sensor; neighbour timeouts afterwards. Called from the spin loop."""
@@ -266,6 +272,9 @@ def main(argv=None) -> int:
                 now = time.monotonic()
                 if now - last_poll >= 0.01:
                     last_poll = now
+                    if any(nd.timeout_due(now) for nd in nodes):
+                        drain(ex, 4 * len(nodes) + 8, rclpy.ok)
+                        now = time.monotonic()
                     for nd in nodes:
                         nd.poll(now)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
