@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """Benchmark of the ``ros2`` CLI (ros2lite): ``topic hz`` accuracy and command latency.
 
-    .venv/bin/python scripts/bench_ros2cli.py [--rate 100] [--seconds 12] [--repeats 5] [--domain-id 48]
+    .venv/bin/python scripts/bench_ros2cli.py [--rate 100] [--seconds 20] [--window 200]
+        [--repeats 5] [--domain-id 48] [--out bench/ros2cli.json]
 
-A publisher process sends std_msgs/String at ``--rate`` Hz and reports how many messages it
-sent over which wall-clock span (its true rate). ``ros2 topic hz`` runs against it for
-``--seconds``; the last reported average rate is compared with the true rate. Then each of
+A publisher process sends std_msgs/String at ``--rate`` Hz and records when it sent each
+message (its true rate). ``ros2 topic hz`` runs against it for
+``--seconds`` with ``--window`` messages; each report is compared with the publisher's own
+send rate over the span that report covers (median and range of the ratio). Then each of
 ``node list``, ``topic list -t``, ``topic echo --once`` and ``param get`` is timed ``--repeats``
 times (wall time of the whole process, discovery wait included). Prints medians and ratios as
 one JSON object. DDS stays on loopback through the project's Fast DDS profile
@@ -50,7 +52,7 @@ _PUBLISHER = textwrap.dedent("""
         rclpy.spin(node)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
-    print(len(sent), sent[0], sent[-1], flush=True)
+    print(" ".join(repr(t) for t in sent), flush=True)
 """)
 
 
@@ -68,9 +70,11 @@ def _cli(env, *argv, sigint_after=None, timeout=120):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rate", type=float, default=100.0)
-    ap.add_argument("--seconds", type=float, default=12.0)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--window", type=int, default=200, help="hz window (messages)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--domain-id", type=int, default=48)
+    ap.add_argument("--out", default=None, help="also write the JSON here (temp file + rename)")
     args = ap.parse_args(argv)
     tmp = tempfile.TemporaryDirectory(prefix="bench-ros2cli-")
     profile = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 8)
@@ -82,10 +86,24 @@ def main(argv=None) -> int:
     result = {"command": "scripts/bench_ros2cli.py " + " ".join(sys.argv[1:] if argv is None else argv),
               "publisher_rate_hz": args.rate}
     try:
-        _, rc, out, err = _cli(env, "topic", "hz", "/bench/chatter", sigint_after=args.seconds)
-        rates = [float(m) for m in re.findall(r"average rate: (\d+\.\d+)", out)]
-        result["hz_reports"] = len(rates)
-        result["hz_last_rate"] = rates[-1] if rates else None
+        # hz: stamp each report line on arrival (CLOCK_MONOTONIC is shared by all processes)
+        hz = subprocess.Popen([sys.executable, "-m", "ros2lite", "topic", "hz", "/bench/chatter",
+                               "--window", str(args.window)], cwd=ROOT, env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        reports = []
+        end = time.monotonic() + args.seconds
+        while time.monotonic() < end:
+            line = hz.stdout.readline()
+            if not line:
+                break
+            m = re.match(r"average rate: (\d+\.\d+)", line)
+            if m:
+                stats = hz.stdout.readline()
+                n = int(stats.rsplit("window: ", 1)[1])
+                reports.append((time.monotonic(), float(m.group(1)), n))
+        hz.send_signal(signal.SIGINT)
+        hz.communicate(timeout=30)
+        result["hz_reports"] = len(reports)
         latency = {}
         for name, cmd in {"node list": ("node", "list"), "topic list -t": ("topic", "list", "-t"),
                           "topic echo --once": ("topic", "echo", "/bench/chatter", "--once"),
@@ -102,13 +120,28 @@ def main(argv=None) -> int:
     finally:
         pub.send_signal(signal.SIGINT)
         tail, _ = pub.communicate(timeout=30)
-    n, first, last = tail.split()
-    true_rate = (int(n) - 1) / (float(last) - float(first))
-    result["publisher_true_rate_hz"] = round(true_rate, 3)
-    if result["hz_last_rate"]:
-        result["hz_over_true"] = round(result["hz_last_rate"] / true_rate, 4)
-    result["load_average"] = os.getloadavg()
-    print(json.dumps(result, indent=2))
+    sent = [float(x) for x in tail.split()]
+    # compare each report with the publisher's own send rate over the span the report covers
+    # (its last `window` intervals, i.e. window / rate seconds before the report arrived)
+    ratios = []
+    for t_report, rate, n in reports[1:]:
+        span = n / rate
+        inside = [t for t in sent if t_report - span <= t <= t_report]
+        if len(inside) > 2:
+            true = (len(inside) - 1) / (inside[-1] - inside[0])
+            ratios.append(rate / true)
+    result["hz_rates"] = [r for _, r, _ in reports]
+    result["hz_over_true_median"] = round(statistics.median(ratios), 4) if ratios else None
+    result["hz_over_true_range"] = [round(min(ratios), 4), round(max(ratios), 4)] if ratios else None
+    result["load_average"] = [round(x, 2) for x in os.getloadavg()]
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(out)
     return 0
 
 

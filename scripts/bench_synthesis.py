@@ -87,6 +87,7 @@ def worker(case: str, n: int, threads: int) -> dict:
     usage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     out["peak_rss_mb"] = max(usage, kids) / 1024.0
+    out["load_1min"] = os.getloadavg()[0]     # the machine is shared: record how busy it was
     return out
 
 
@@ -134,18 +135,27 @@ def write_section(data, bench_md: Path, command: str):
              "`--report-only` rewrites this section from them):", ""] + [f"    {c}" for c in COMMANDS] + ["",
              "Machine: 2 cores shared with other jobs; run under `nice -n 10`. Wall time: median of 3 runs "
              "(1 when a run exceeds 60 s: column `runs`); peak RSS of the subprocess.", "",
-             "| case | N | BLAS threads | wall (s) | runs | peak RSS (MB) | gamma | note |",
-             "|---|---|---|---|---|---|---|---|"]
+             "gamma: for `pstep_riccati` and `pstep_sdp`, the P-step's value (= the norm of K0 = -[I I], so the "
+             "two columns must agree); for `kstep`, the exact LMI bound of the K-step's K with the Riccati P of K0; "
+             "for `alg*`, the certified norm after at most 10 iterations from K0; for `init`, that of IV-A's K0. "
+             "`pstep_riccati` includes the bisection for the interior margin (one Hamiltonian eigenvalue problem "
+             "per step) and the norm computation. Load: the 1-minute load average when the case ended; rows "
+             "without it were measured on 2026-12-13 between 03:02 and 03:41 UTC, when `uptime` showed load "
+             "averages from 10 to 29 on the 2 cores, so their times are upper bounds (on a quiet machine, at "
+             "02:53 UTC, the N = 40 K-step took 11.3 s, of which 10.8 s were the CVXOPT solve).", "",
+             "| case | N | BLAS threads | wall (s) | runs | peak RSS (MB) | gamma | load (1 min) | note |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for key in sorted(data, key=lambda k: (CASES.index(k.split("/")[0]), int(k.split("/")[1]), k.split("/")[2])):
         case, n, th = key.split("/")
         r = data[key]
         if "skipped" in r:
-            lines.append(f"| {case} | {n} | {th} | - | - | - | - | {r['skipped']} |")
+            lines.append(f"| {case} | {n} | {th} | - | - | - | - | - | {r['skipped']} |")
         else:
             g = r.get("gamma")
+            load = f"{r['load_1min']:.1f}" if "load_1min" in r else "-"
             note = r.get("solver", "") + (f" {r['iterations']} iterations" if "iterations" in r else "")
             lines.append(f"| {case} | {n} | {th} | {r['wall_s']:.2f} | {r['runs']} | {r['peak_rss_mb']:.0f} | "
-                         f"{'-' if g is None else f'{g:.6f}'} | {note.strip()} |")
+                         f"{'-' if g is None else f'{g:.6f}'} | {load} | {note.strip()} |")
     ratio = []
     for case in CASES:
         for n in NS:

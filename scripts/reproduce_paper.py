@@ -170,7 +170,7 @@ def gain_growth(data: Path, figs: Path, n=10, max_iter=30, log=print):
     a2.plot(g["iteration"], g["max_abs_k"], "s-", color="C0", label="max |K_ij|")
     a2.set_ylabel("max |K_ij|")
     a1.set_title(f"N = {g['n']}, from K0 = -[I I]: gamma falls only as the gains grow")
-    fig.legend(loc="center right", fontsize=8)
+    fig.legend(loc="upper center", bbox_to_anchor=(0.5, 0.8), fontsize=8)
     fig.tight_layout()
     fig.savefig(figs / f"gain_growth_n{g['n']:02d}.png", dpi=110)
     plt.close(fig)

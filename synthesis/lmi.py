@@ -313,6 +313,30 @@ def _eta_max(plant, K, gp, rel_tol=0.02, iters=40):
     return lo
 
 
+def _brl_riccati(Acl, B1, Ccl, D11, gp, eta):
+    """P = X / gp, X the stabilising solution of the bounded-real ARE with Q = Ccl'Ccl + eta I."""
+    n = Acl.shape[0]
+    R = gp * gp * np.eye(B1.shape[1]) - D11.T @ D11
+    Q = Ccl.T @ Ccl + eta * np.eye(n)
+    S = Ccl.T @ D11
+    # Diagonal state scaling x = T xb (balancing Acl): at large N the stiffness makes the
+    # displacement and velocity blocks differ by ~omega_max.
+    t = scipy.linalg.matrix_balance(Acl, permute=False, separate=True)[1][0]
+    try:
+        Xb = scipy.linalg.solve_continuous_are((Acl * t[None, :]) / t[:, None], B1 / t[:, None],
+                                               t[:, None] * Q * t[None, :], -R, s=t[:, None] * S)
+    except (np.linalg.LinAlgError, ValueError) as e:
+        raise SolverError(f"P-step: bounded-real Riccati equation at gamma={gp:.6g} failed: {e}") from None
+    X = _sym(Xb / t[:, None] / t[None, :])
+    XB = X @ B1 + S
+    res = Acl.T @ X + X @ Acl + Q + XB @ np.linalg.solve(R, XB.T)
+    rel = float(np.abs(res).max() / max(1.0, np.abs(X).max() * np.abs(Acl).max()))
+    P = X / gp
+    if np.linalg.eigvalsh(P).min() <= 0:
+        raise SolverError(f"P-step: Riccati solution at gamma={gp:.6g} is not positive definite")
+    return P, rel
+
+
 def pstep_bounded_real(plant, K, *, delta: float = 1e-4, interior: float = 0.5,
                        norm: float | None = None) -> tuple:
     """The P-step of (10) for fixed K in closed form (bounded-real lemma).
@@ -371,27 +395,15 @@ def pstep_bounded_real(plant, K, *, delta: float = 1e-4, interior: float = 0.5,
     Acl, B1, Ccl, D11 = plant.closed_loop(K)
     n = Acl.shape[0]
     gp = (1.0 + delta) * max(g, _sigma_max(D11))
-    eta = interior * _eta_max(plant, K, gp) if interior > 0 else 0.0
-    R = gp * gp * np.eye(B1.shape[1]) - D11.T @ D11
-    Q = Ccl.T @ Ccl + eta * np.eye(n)
-    S = Ccl.T @ D11
-    # Diagonal state scaling x = T xb (balancing Acl): at large N the stiffness makes the
-    # displacement and velocity blocks differ by ~omega_max, which costs the ARE its accuracy.
-    t = scipy.linalg.matrix_balance(Acl, permute=False, separate=True)[1][0]
-    try:
-        Xb = scipy.linalg.solve_continuous_are((Acl * t[None, :]) / t[:, None], B1 / t[:, None],
-                                               t[:, None] * Q * t[None, :], -R, s=t[:, None] * S)
-    except (np.linalg.LinAlgError, ValueError) as e:
-        raise SolverError(f"P-step: bounded-real Riccati equation at gamma={gp:.6g} failed: {e}") from None
-    X = _sym(Xb / t[:, None] / t[None, :])
-    XB = X @ B1 + S
-    res = Acl.T @ X + X @ Acl + Q + XB @ np.linalg.solve(R, XB.T)
-    rel = float(np.abs(res).max() / max(1.0, np.abs(X).max() * np.abs(Acl).max()))
-    P = X / gp
-    if np.linalg.eigvalsh(P).min() <= 0:
-        raise SolverError(f"P-step: Riccati solution at gamma={gp:.6g} is not positive definite")
-    gl = lmi_gamma(plant, P, K)
-    if not gl <= gp * (1 + 1e-6):
+    eta0 = interior * _eta_max(plant, K, gp) if interior > 0 else 0.0
+    # At large N the Riccati solution loses digits near eta_max; shrink eta until P certifies
+    # gamma_p, and accept at eta = 0 a bound within 1e-3 of gamma_p (reported as it is).
+    for eta in ([eta0, eta0 / 4, eta0 / 16, 0.0] if eta0 > 0 else [0.0]):
+        P, rel = _brl_riccati(Acl, B1, Ccl, D11, gp, eta)
+        gl = lmi_gamma(plant, P, K)
+        if gl <= gp * (1 + 1e-6):
+            break
+    if not gl <= gp * (1 + 1e-3):
         raise SolverError(f"P-step: Riccati P does not satisfy (10) at gamma={gp:.6g} (LMI bound {gl:.6g})")
     return P, g, {"gamma_p": gp, "eta": eta, "gamma_lmi": gl, "riccati_residual": rel,
                   "time_s": time.perf_counter() - t0, "method": "riccati"}

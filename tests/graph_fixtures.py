@@ -37,7 +37,7 @@ PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
 PY = sys.executable
 _GAIN_CACHE = Path(tempfile.gettempdir()) / f"softarm-test-gains-{os.getuid()}"
 
-__all__ = ["spawned_arm", "gains_for", "synthesized_gains", "test_gain_matrix", "ArmHandle", "node_env"]
+__all__ = ["spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matrix", "ArmHandle", "node_env"]
 
 
 def node_env(extra=None) -> dict:
@@ -50,7 +50,7 @@ def node_env(extra=None) -> dict:
     return env
 
 
-def test_gain_matrix(n: int) -> np.ndarray:
+def handmade_gain_matrix(n: int) -> np.ndarray:
     """A stabilising tridiagonal K = [K1 K2] with non-zero neighbour terms (exercises every term).
 
     K1 = tridiag(-1, -10, -1), K2 = tridiag(-0.5, -10, -0.5): u_i = -10 w_i - 10 v_i minus small
@@ -62,7 +62,7 @@ def test_gain_matrix(n: int) -> np.ndarray:
 
 
 def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) -> Path:
-    """Write :func:`test_gain_matrix` as a gain directory (synthesis.gains.write_gain_dir).
+    """Write :func:`handmade_gain_matrix` as a gain directory (synthesis.gains.write_gain_dir).
 
     report.json holds what the check verb cannot recompute for these hand-made gains only
     minimally; spawn with ``--skip-check`` (the spawner then validates with read_gain_dir).
@@ -70,10 +70,10 @@ def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) ->
     from sim.params import ModelSpec
     from synthesis.gains import write_gain_dir
     spec = spec or ModelSpec(n=n)
-    out = Path(out) if out else _GAIN_CACHE / f"handmade_n{n}"
+    out = Path(out) if out else _GAIN_CACHE / f"handmade_n{n}_{spec.hash[7:19]}"
     out.parent.mkdir(parents=True, exist_ok=True)
     if not (out / "K.npz").exists():
-        write_gain_dir(out, test_gain_matrix(n) if K is None else K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz,
+        write_gain_dir(out, handmade_gain_matrix(n) if K is None else K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz,
                        method="handmade", gamma_objective=float("inf"), gamma_paper_plant=float("inf"),
                        report={"n": n, "method": "handmade", "note": "test gains, not certified"})
     return out
@@ -81,7 +81,9 @@ def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) ->
 
 def synthesized_gains(n: int) -> Path:
     """Gains designed by ``python -m synthesis`` for N (cached per user; about 5 s at N = 10)."""
-    out = _GAIN_CACHE / f"synth_n{n}"
+    from sim.params import ModelSpec
+    # Keyed by the model hash, so a changed model never meets stale cached gains.
+    out = _GAIN_CACHE / f"synth_n{n}_{ModelSpec(n=n).hash[7:19]}"
     if not (out / "K.npz").exists():
         out.parent.mkdir(parents=True, exist_ok=True)
         r = subprocess.run([PY, "-m", "synthesis", "--n", str(n), "--out", str(out), "--no-figures", "--quiet"],

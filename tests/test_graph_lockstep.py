@@ -4,7 +4,6 @@ Reference: sim.simulate.simulate with the same K and dt (the offline loop x_k+1 
 issue item 4 requires max |x_ros - x_offline| <= 1e-9 max |x| over 20 s of sim time for N >= 10.
 """
 
-import subprocess
 
 import numpy as np
 import pytest

@@ -27,7 +27,7 @@ def test_realtime_runs_at_wall_clock_rate_and_counts_late_periods(tmp_path):
     assert np.all(z["res_wall"] >= ticks - 1e-3)
     assert z["res_wall"][-1] - z["pub_wall"][0] >= 2.999
     s = arm.summary()
-    assert s["late_periods"] == int(np.count_nonzero(z["late"]))
+    assert s["late_periods"] == int(np.count_nonzero(z["late"] + z["missing"]))
     assert s["late_commands"] == int(z["late"].sum())
     assert s["missing_commands"] == int(z["missing"].sum())
     assert np.all(z["late"] + z["missing"] <= 10)

@@ -4,13 +4,12 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
 import pytest
 
-from graph_fixtures import PKG_SRC, PY, ROOT, node_env, spawned_arm
+from graph_fixtures import PY, ROOT, node_env, spawned_arm
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 

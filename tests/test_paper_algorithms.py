@@ -131,3 +131,11 @@ def test_p0_scale_barely_changes_the_unstructured_kstep(plant):
     Kb, gb, _ = lmi.kstep(plant, 0.01 * P0, full)
     assert gb > 10 * ga                     # the LMI bound scales like 1/t
     assert np.abs(Ka - Kb).max() <= 1e-3 * np.abs(Ka).max()
+
+
+def test_progress_lines_and_seed_option(plant):
+    lines = []
+    K0 = -np.hstack([np.eye(N), np.eye(N)])
+    r = paper.design(plant, "alg1", start_K=K0, max_iter=1, progress=lines.append, seed=3)
+    assert all(isinstance(s, str) for s in lines) and len(lines) == len(r.history)
+    assert "certified" in lines[-1] and r.options["seed"] == 3

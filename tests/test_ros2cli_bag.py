@@ -218,3 +218,66 @@ def test_interrupted_run_leaves_a_readable_bag(tmp_path, mode):
     assert len(positions) == meta["message_count"]
     assert positions == [float(k) for k in range(len(positions))]
     assert not list(bag.glob("*.tmp"))
+
+
+# -- bytes as they come off the wire -------------------------------------------------------------
+_PUBLISHER = textwrap.dedent("""
+    import rclpy
+    from sensor_msgs.msg import JointState
+    rclpy.init()
+    node = rclpy.create_node("bag_test_publisher")
+    pub = node.create_publisher(JointState, "/bag_test/state", 10)
+    k = [0]
+    def tick():
+        m = JointState(); m.name = ["segment_01"]; m.position = [float(k[0])]; k[0] += 1
+        pub.publish(m)
+    node.create_timer(0.01, tick)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+""")
+
+_RECORDER = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from sensor_msgs.msg import JointState
+    from ros2lite.bag import BagWriter, qos_profiles_yaml
+    rclpy.init()
+    node = rclpy.create_node("bag_test_recorder")
+    with BagWriter(sys.argv[1]) as bag:
+        bag.add_topic("/bag_test/state", "sensor_msgs/msg/JointState", qos_profiles_yaml())
+        got = []
+        def on_raw(data):      # raw=True: the CDR bytes exactly as received
+            got.append(len(data))
+            bag.write("/bag_test/state", data, time.time_ns())
+        node.create_subscription(JointState, "/bag_test/state", on_raw, 10, raw=True)
+        t0 = time.monotonic()
+        while len(got) < 20 and time.monotonic() - t0 < 60:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    print(len(got), flush=True)
+""")
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_raw_subscription_bytes_make_a_readable_bag(tmp_path):
+    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
+    from soft_arm.dds import client_env, write_profile
+    profile = write_profile(tmp_path / "fastdds.xml", 46, 8)   # ros2 CLI test domains: 40-59
+    env = {**os.environ, **client_env(profile, 46), "PYTHONPATH": str(ROOT)}
+    pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER], env=env)
+    try:
+        rec = subprocess.run([sys.executable, "-c", _RECORDER, str(tmp_path / "wire")], env=env,
+                             capture_output=True, text=True, timeout=90)
+    finally:
+        pub.send_signal(signal.SIGINT)
+        pub.wait(timeout=20)
+    assert rec.returncode == 0 and rec.stdout.strip() == "20", rec.stderr
+    with Reader(tmp_path / "wire") as r:
+        positions = [TYPESTORE.deserialize_cdr(raw, c.msgtype).position[0]
+                     for c, _, raw in r.messages()]
+    assert len(positions) == 20
+    # in publication order (keep-last-10 may drop some under load, never reorder or corrupt)
+    assert all(b > a for a, b in zip(positions, positions[1:]))
+    assert all(p == int(p) for p in positions)

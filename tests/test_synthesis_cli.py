@@ -219,3 +219,12 @@ def test_paper_method_through_cli(tmp_path, capsys):
     assert rep["gamma_lmi"] is None or rep["gamma_lmi"] >= rep["gamma_certified"] * (1 - 1e-6)
     rc, err = _check(out, capsys)
     assert rc == 0, err
+
+
+def test_time_limit_keeps_a_stable_iterate(tmp_path, capsys):
+    out = tmp_path / "t"
+    rc = main(["--n", "8", "--out", str(out), "--quiet", "--no-figures", "--time-limit", "0.3"])
+    assert rc == 0, capsys.readouterr().err
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["options"]["stopped_by_time_limit"] is True
+    assert rep["spectral_radius_zoh"] < 1.0

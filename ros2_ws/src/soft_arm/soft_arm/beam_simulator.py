@@ -434,7 +434,8 @@ class BeamSimulator(Node):
             "late": {str(k): v for k, v in self.cs.late.items()},
             "missing": {str(k): v for k, v in self.cs.missing.items()},
             "deaths": {str(k): v for k, v in self.cs.deaths.items()},
-            "late_periods": int(np.count_nonzero(self.rec_late)) if K else 0,
+            # A late period: at least one command was not in at the tick (reused or zero).
+            "late_periods": int(np.count_nonzero(np.add(self.rec_late, self.rec_missing))) if K else 0,
             "missing_periods": int(np.count_nonzero(self.rec_missing)) if K else 0,
             "events": [list(e) for e in self.events],
             "bag_messages": self.bag.message_count if self.bag is not None else 0,

@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from xml.sax.saxutils import escape
 
 __all__ = ["profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
            "participants_for"]
