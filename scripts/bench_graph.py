@@ -85,7 +85,8 @@ def run_one(n, layout, mode, duration, rate_hz, domain, workdir, bag=True):
         res["error"] = stderr.strip()[-300:]
         return res
     for k in ("steps", "steps_per_s", "step_latency_ms_median", "step_latency_ms_p99", "time_to_first_step_s",
-              "late_periods", "late_commands", "missing_commands", "rel_dev_offline", "bag_messages"):
+              "late_periods", "missing_periods", "late_commands", "missing_commands", "rel_dev_offline",
+              "bag_messages"):
         res[k] = s.get(k)
     if s.get("steps"):
         res["late_fraction"] = s["late_periods"] / s["steps"]
@@ -197,7 +198,7 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--lockstep-duration", type=float, default=10.0, help="sim s per lockstep run (default 10)")
     ap.add_argument("--rt-duration", type=float, default=60.0)
-    ap.add_argument("--rt-rates-10", type=float, nargs="+", default=[200, 150, 100, 75, 50])
+    ap.add_argument("--rt-rates-10", type=float, nargs="+", default=[100, 75, 50, 25])
     ap.add_argument("--rt-rates-40", type=float, nargs="+", default=[50, 30, 20, 10, 5])
     ap.add_argument("--domain", type=int, default=30, help="ROS_DOMAIN_ID used (default 30)")
     a = ap.parse_args(argv)

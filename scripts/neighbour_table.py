@@ -50,6 +50,8 @@ DATA = ROOT / "docs" / "neighbours_data.json"
 MD = ROOT / "docs" / "NEIGHBOURS.md"
 PNG = ROOT / "docs" / "neighbours.png"
 COMMAND = "OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/neighbour_table.py &"
+# (the first two H-inf rows, diagonal and S at k_max = 1, were made with --hinf-random 2; the
+# number of starts of every row is in docs/neighbours_data.json)
 
 
 def _mask(pattern, n):
@@ -62,14 +64,14 @@ def _atomic_write(path: Path, data: bytes):
     os.replace(tmp, path)
 
 
-def run_one(spec, kind, pattern, k_max, prev_K, seed, maxiter):
+def run_one(spec, kind, pattern, k_max, prev_K, seed, maxiter, hinf_random=1):
     n = spec.n
     mask = _mask(pattern, n)
     gm = GainMap(n, mask)
     if kind == "hinf":
         obj = HinfObjective.from_plant(paper_plant(spec), gm)
         starts = [diagonal_start(n, gm, min(1.0, k_max), min(1.0, k_max))]
-        n_random = 2
+        n_random = hinf_random
     else:
         obj = SettlingObjective(spec, 0.01, gm)
         starts = _starts(spec, gm, k_max, "settle")
@@ -88,6 +90,7 @@ def run_one(spec, kind, pattern, k_max, prev_K, seed, maxiter):
             "max_abs_u": float(np.abs(tr.u).max()), "max_abs_k": float(np.abs(K).max()),
             "spectral_radius_zoh_100hz": spectral_radius_zoh(spec, K, 0.01),
             "iterations": res.iterations, "wall_time_s": res.wall_time_s, "n_free": int(mask.sum()),
+            "n_starts": res.options.get("n_starts"), "maxiter": maxiter,
             "K": K.tolist()}
 
 
@@ -164,6 +167,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--maxiter", type=int, default=300)
     ap.add_argument("--kinds", default="settle,hinf")
+    ap.add_argument("--hinf-random", type=int, default=1, help="random starts of the H-inf designs")
     args = ap.parse_args(argv)
     spec = ModelSpec(n=args.n)
     rows = json.loads(DATA.read_text()) if DATA.exists() else []
@@ -178,7 +182,7 @@ def main(argv=None):
                     continue
                 t = time.perf_counter()
                 with threadpool_limits(1):
-                    r = run_one(spec, kind, p, k, prev, args.seed, args.maxiter)
+                    r = run_one(spec, kind, p, k, prev, args.seed, args.maxiter, args.hinf_random)
                 r["n"] = args.n
                 rows.append(r)
                 prev = r["K"]

@@ -145,7 +145,6 @@ def _solve(prob, solvers, what: str, n_lmi: int, n_vars: int, n_lin: int = 0,
 
     Raises the last solver's error if all fail; InfeasibleError is raised at once.
     """
-    import cvxpy as cp
     errors = []
     budget = memory_budget() if budget is None else float(budget)
     for k, solver in enumerate(solvers):

@@ -6,7 +6,9 @@ read-only queries run concurrently once per module to keep the wall time down.
 """
 
 import os
+import queue
 import re
+import threading
 import signal
 import subprocess
 import sys
@@ -250,10 +252,14 @@ _LISTENER = textwrap.dedent("""
 
 
 def _listener(arm):
+    """The listener process; ``p.lines.get(timeout=...)`` yields its stdout lines."""
     p = subprocess.Popen([sys.executable, "-c", _LISTENER], cwd=ROOT, env=_env(arm),
                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
-    assert p.stdout.readline().strip() == "ready"
+    p.lines = queue.Queue()
+    threading.Thread(target=lambda: [p.lines.put(line.strip()) for line in p.stdout],
+                     daemon=True).start()
+    assert p.lines.get(timeout=60) == "ready"
     return p
 
 
@@ -275,7 +281,7 @@ def test_pub_once_reaches_a_subscriber_and_param_set_changes_a_node(arm):
                             "std_msgs/msg/String", "{data: 'hello arm'}")
         assert rc == 0, err
         assert "publishing #1: std_msgs.msg.String(data='hello arm')" in out
-        assert listener.stdout.readline().strip() == "got hello arm"
+        assert listener.lines.get(timeout=20) == "got hello arm"
         rc, out, err = _run(arm, "param", "set", "/pub_test_listener", "volume", "2.5")
         assert (rc, out.strip()) == (0, "Set parameter successful"), err
         rc, out, err = _run(arm, "param", "get", "/pub_test_listener", "volume")
@@ -291,7 +297,7 @@ def test_pub_times_at_a_rate_then_ctrl_c_of_an_endless_pub(arm):
                             "std_msgs/msg/String", "data: tick")
         assert rc == 0, err
         assert out.count("publishing #") == 3 and "publishing #3: " in out
-        assert [listener.stdout.readline().strip() for _ in range(3)] == ["got tick"] * 3
+        assert [listener.lines.get(timeout=20) for _ in range(3)] == ["got tick"] * 3
     finally:
         _stop(listener)
     p = _popen(arm, "topic", "pub", "-r", "50", "/ros2lite_test/other", "std_msgs/msg/String")

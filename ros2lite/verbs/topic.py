@@ -13,6 +13,8 @@ from ros2lite.convert import message_to_yaml, set_message_fields, is_message
 
 DEFAULT_TRUNCATE_LENGTH = 128
 DEFAULT_WINDOW_SIZE = 10000
+MATCH_GRACE_S = 0.5   # after the wanted subscriptions matched, before the first message
+ACK_WAIT_S = 2.0      # at most this long for reliable subscribers to acknowledge, at the end
 
 
 def _nonneg_int(text):
@@ -417,6 +419,10 @@ def topic_pub(args):
             print(f"Waiting for at least {wait_subs} matching subscription(s)...")
             while pub.get_subscription_count() < wait_subs:
                 cli.spin_once(0.1)
+            # The publisher has matched the subscription; the subscription may not have matched
+            # the publisher yet, and a volatile reader drops samples of a writer it does not
+            # know. Give the other side a moment (seen: the first of 3 messages lost at load 35).
+            _spin_for(cli, MATCH_GRACE_S)
         print("publisher: beginning loop")
         count = 0
         period = 1.0 / args.rate
@@ -431,8 +437,14 @@ def topic_pub(args):
                 print("publishing #%d: %r\n" % (count, msg))
             pub.publish(msg)
             next_t += period
-        # let the last message reach the wire (and reliable subscribers) before the node goes
-        end = time.monotonic() + args.keep_alive
-        while time.monotonic() < end:
-            cli.spin_once(max(0.0, min(0.05, end - time.monotonic())))
+        # reliable subscribers: wait (bounded) until they have acknowledged every message
+        from rclpy.duration import Duration
+        pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S))
+        _spin_for(cli, args.keep_alive)
     return 0
+
+
+def _spin_for(cli, seconds: float):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        cli.spin_once(max(0.0, min(0.05, end - time.monotonic())))
