@@ -105,7 +105,9 @@ def render(rows, n):
              f"N = {n}, paper beam model (`bc=paper`, no damping), the same box bound |k_ij| <= k_max "
              "for every pattern. Diagonal K: no communication; K in S: nearest neighbours (this "
              "project's design); full K: centralised. Larger patterns also start from the smaller "
-             "pattern's result, so their values are never worse. Every gamma is the certified "
+             "pattern's result, so their objective values (gamma; the settling cost J) are never worse "
+             "(the settling time itself is what J stands in for, and can differ by a few samples). "
+             "Number of starts per entry: in the data file. Every gamma is the certified "
              "closed-loop H-infinity norm of the paper's plant (8) recomputed from the final K "
              "(`synthesis.hinf`, BBBS); settling is `sim.simulate.tip_settling_time` of the ZOH loop "
              "at 100 Hz from eq. (14).", "",

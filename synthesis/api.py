@@ -14,7 +14,6 @@ import dataclasses
 import inspect
 import math
 import platform
-import sys
 import time
 import warnings
 
