@@ -106,14 +106,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         rc = args.func(args)
-    except KeyboardInterrupt:
-        return _quiet_exit(0)
+    except KeyboardInterrupt:  # as ros2cli's main: rc = signal.SIGINT
+        return _quiet_exit(int(signal.SIGINT))
     except BrokenPipeError:
         return _quiet_exit(0)
     except Exception as exc:
         from rclpy.executors import ExternalShutdownException
         if isinstance(exc, ExternalShutdownException):  # SIGINT seen first by rclpy
-            return _quiet_exit(0)
+            return _quiet_exit(int(signal.SIGINT))
         if isinstance(exc, RuntimeError):
             print(str(exc), file=sys.stderr)
             return _quiet_exit(1)
@@ -128,7 +128,7 @@ def _entry():
     try:
         code = main()
     except KeyboardInterrupt:  # Ctrl-C during start-up or shut-down
-        code = 0
+        code = int(signal.SIGINT)
     # a second Ctrl-C while rclpy tears down must not print a traceback either
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(code)

@@ -177,8 +177,9 @@ def _solve_one(prob, solver: str, what: str, n_lmi: int, n_vars: int, n_lin: int
         opts.setdefault("kktsolver", "chol")
         opts.setdefault("max_iters", 200)
     if solver == "SCS":
-        opts.setdefault("max_iters", 200000)
-        opts.setdefault("eps", 1e-8)
+        # bounded: SCS is the last fallback, and its point is re-certified exactly anyway
+        opts.setdefault("max_iters", 20000)
+        opts.setdefault("eps", 1e-7)
     t0 = time.perf_counter()
     try:
         prob.solve(solver=solver, **opts)

@@ -207,7 +207,7 @@ def test_hz_reports_a_rate_and_ctrl_c_ends_it(arm):
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=20)
     assert rate is not None and rate > 0, err
-    assert p.returncode == 0 and "Traceback" not in err, err
+    assert p.returncode == signal.SIGINT and "Traceback" not in err, err  # ros2cli: rc = signal.SIGINT
 
 
 def test_echo_streams_until_ctrl_c(arm):
@@ -216,7 +216,7 @@ def test_echo_streams_until_ctrl_c(arm):
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=20)
     assert first == ["['segment_03']\n", "---\n"], (first, err)
-    assert p.returncode == 0 and "Traceback" not in err, err
+    assert p.returncode == signal.SIGINT and "Traceback" not in err, err  # ros2cli: rc = signal.SIGINT
 
 
 def test_service_call_kicks_the_arm(arm):
@@ -305,6 +305,6 @@ def test_pub_times_at_a_rate_then_ctrl_c_of_an_endless_pub(arm):
     time.sleep(0.5)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=20)
-    assert p.returncode == 0 and "Traceback" not in err, err
+    assert p.returncode == signal.SIGINT and "Traceback" not in err, err  # ros2cli: rc = signal.SIGINT
     # (the lines read before communicate() stay in the text buffer, so look for any later one)
     assert re.search(r"publishing #\d+: std_msgs\.msg\.String\(data=''\)", out), out

@@ -223,7 +223,8 @@ def test_paper_method_through_cli(tmp_path, capsys):
 
 def test_time_limit_keeps_a_stable_iterate(tmp_path, capsys):
     out = tmp_path / "t"
-    rc = main(["--n", "8", "--out", str(out), "--quiet", "--no-figures", "--time-limit", "0.3"])
+    # N = 30 needs several seconds of search, far beyond the 0.5 s budget on any machine
+    rc = main(["--n", "30", "--out", str(out), "--quiet", "--no-figures", "--time-limit", "0.5"])
     assert rc == 0, capsys.readouterr().err
     rep = json.loads((out / "report.json").read_text())
     assert rep["options"]["stopped_by_time_limit"] is True
