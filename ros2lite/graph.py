@@ -14,6 +14,7 @@ import os
 import time
 
 import rclpy
+import rclpy.signals
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSPresetProfiles, QoSProfile,
                        QoSReliabilityPolicy)
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
@@ -155,7 +156,10 @@ class CliNode:
 
     def __enter__(self):
         if not rclpy.ok():
-            rclpy.init(args=[])
+            # No rclpy signal handler: Ctrl-C stays a plain KeyboardInterrupt in the main
+            # thread (every wait here is short), instead of shutting the context down under
+            # a running wait set, which surfaced as "context is not valid" errors.
+            rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         params = None
         if self._sim_time:
             params = [rclpy.parameter.Parameter("use_sim_time", rclpy.Parameter.Type.BOOL, True)]

@@ -108,7 +108,8 @@ def service_call(args):
             print("requester: making request: %r\n" % request)
             last = time.monotonic()
             future = client.call_async(request)
-            rclpy.spin_until_future_complete(cli.node, future)
+            while not future.done():  # short waits, so that Ctrl-C is seen promptly
+                rclpy.spin_until_future_complete(cli.node, future, timeout_sec=0.1)
             if future.result() is None:
                 return f"Exception while calling service: {future.exception()!r}"
             print("response:\n%r\n" % future.result())

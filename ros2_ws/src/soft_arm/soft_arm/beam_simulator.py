@@ -48,6 +48,7 @@ from sim.beam import node_positions, state_space  # noqa: E402
 from sim.errors import MessageError, ModelMismatchError, ParameterError, SoftArmError  # noqa: E402
 from sim.params import BeamParams, ModelSpec  # noqa: E402
 from sim.simulate import paper_initial_condition, zoh  # noqa: E402
+from sim.stepper import BeamStepper  # noqa: E402
 from synthesis.gains import read_gain_dir  # noqa: E402
 
 from soft_arm.qos import CLOCK_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
@@ -127,20 +128,16 @@ class BeamSimulator(Node):
             raise ParameterError("duration", dur, "must be a finite number >= 0 (s)")
         self.total_steps = int(round(dur / self.dt)) if dur > 0 else None
         A, B, _, _ = state_space(self.spec)
-        self.Ad, self.Bd = zoh(A, B, self.dt)
-        self.x0 = self._initial_state(p)
-        self.x = self.x0.copy()
-        self.kick_segment = int(p["kick_segment"]) or n
-        if not 1 <= self.kick_segment <= n:
-            raise ParameterError("kick_segment", self.kick_segment, f"must be in [1, {n}] (0: the tip)")
-        self.kick_amplitude = float(p["kick_amplitude"])
+        kick_segment = int(p["kick_segment"]) or n
+        if not 1 <= kick_segment <= n:
+            raise ParameterError("kick_segment", kick_segment, f"must be in [1, {n}] (0: the tip)")
+        self.beam = BeamStepper(*zoh(A, B, self.dt), self._initial_state(p), kick_segment, float(p["kick_amplitude"]))
         self.positions = node_positions(self.spec)
+        self.marker_every = int(p["marker_every"])
+        self._labels = [segment_label(i, n) for i in range(1, n + 1)]
         self.cs = CommandSteps(n)
         self.malformed = Counter()
-        self.pending_events = []
-        self.events = []             # (step, kind, segment, amplitude)
         self.pending_revive = set()
-        self.k = 0
         self.started = False
         self._last_warn = {}
 
@@ -154,18 +151,13 @@ class BeamSimulator(Node):
 
         self.out = Path(p["out_dir"]) if p["out_dir"] else None
         self.bag = None
+        self._bag_pending = []       # (topic, CDR bytes, t_ns) not yet written; see _bag_write
         self.state_subs = []
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             if p["record_bag"]:
                 self._open_bag()
-        # Recording (sim time grid): x_k, u_k, and wall-clock times of publish and resolve.
-        self.rec_x = [self.x.copy()]
-        self.rec_u = []
-        self.rec_late = []
-        self.rec_missing = []
-        self.rec_pub_wall = []
-        self.rec_res_wall = []
+        self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
         self.t_ready_wall = None
         self.t_first_step_wall = None
         self.t_start_wall = time.time()
@@ -186,6 +178,11 @@ class BeamSimulator(Node):
         if ic == "zero":
             return np.zeros(2 * n)
         raise ParameterError("initial_condition", ic, "must be paper or zero (or give x0)")
+
+    @property
+    def k(self) -> int:
+        """Current step (sim time t_k = k dt)."""
+        return self.beam.k
 
     # -- bag --------------------------------------------------------------------------------
     def _open_bag(self):
@@ -211,8 +208,19 @@ class BeamSimulator(Node):
                                                     STEP_QOS, raw=True) for i in range(1, n + 1)]
 
     def _bag_write(self, topic, data, t_ns=None):
-        if self.bag is not None and not self.bag.closed:
-            self.bag.write(topic, data, self.k * self.dt_ns if t_ns is None else t_ns)
+        # Commands and state copies arrive while the segments wait for the step to resolve: only
+        # queue them here, and write them after the next sensors are out (flush_bag), so that the
+        # bag's cost overlaps the segments' work instead of lengthening every step.
+        if self.bag is not None:
+            self._bag_pending.append((topic, data, self.k * self.dt_ns if t_ns is None else t_ns))
+
+    def flush_bag(self):
+        """Write the queued command and state copies to the bag (in arrival order)."""
+        if self._bag_pending and self.bag is not None and not self.bag.closed:
+            w = self.bag.write
+            for topic, data, t_ns in self._bag_pending:
+                w(topic, data, t_ns)
+        self._bag_pending.clear()
 
     # -- callbacks --------------------------------------------------------------------------
     def _warn(self, kind, text, every=5.0):
@@ -252,15 +260,16 @@ class BeamSimulator(Node):
             self.get_logger().info(f"segment {i} is back at step {r.step}")
 
     def _on_reset(self, request, response):
-        self.pending_events.append("reset")
+        self.beam.queue("reset")
         response.success = True
         response.message = f"state reset to the initial condition at the next step (now step {self.k})"
         return response
 
     def _on_kick(self, request, response):
-        self.pending_events.append("kick")
+        self.beam.queue("kick")
         response.success = True
-        response.message = (f"kick of {self.kick_amplitude} m/s on segment {self.kick_segment} at the next step "
+        b = self.beam
+        response.message = (f"kick of {b.kick_amplitude} m/s on segment {b.kick_segment} at the next step "
                             f"(now step {self.k})")
         return response
 
@@ -277,27 +286,32 @@ class BeamSimulator(Node):
         c = Clock()
         c.clock.sec, c.clock.nanosec = sec, nsec
         self.pub_clock.publish(c)
-        if self.bag is not None:
-            self.bag.write("/clock", serialize_message(c), t_ns)
         m = self._sensor
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-        x = self.x.tolist()
+        x = self.beam.x.tolist()
+        sensors = []
+        # The sensors go out first: every segment waits for its own, everything else can follow.
         for i in range(n):
-            m.name = [segment_label(i + 1, n)]
+            m.name = [self._labels[i]]
             m.position = [x[i]]
             m.velocity = [x[n + i]]
             data = serialize_message(m)
             self.pub_sensor[i].publish(data)
-            if self.bag is not None:
-                self.bag.write(self._sensor_names[i], data, t_ns)
-        every = int(self.p["marker_every"])
-        if every > 0 and k % every == 0:
-            mk = self._marker(sec, nsec, x[:n])
-            self.pub_marker.publish(mk)
-            if self.bag is not None:
-                self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
+            sensors.append(data)
         self.cs.begin(k, time.monotonic())
         self.rec_pub_wall.append(time.monotonic())
+        every = self.marker_every
+        mk = self._marker(sec, nsec, x[:n]) if every > 0 and k % every == 0 else None
+        if mk is not None:
+            self.pub_marker.publish(mk)
+        if self.bag is not None:
+            # Step k-1's commands and states first, so the bag stays in time order.
+            self.flush_bag()
+            self.bag.write("/clock", serialize_message(c), t_ns)
+            for i in range(n):
+                self.bag.write(self._sensor_names[i], sensors[i], t_ns)
+            if mk is not None:
+                self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
 
     def _marker(self, sec, nsec, w):
         mk = Marker()
@@ -320,23 +334,8 @@ class BeamSimulator(Node):
         if out.missing:
             self._warn("missing", f"step {self.k}: no command from segment(s) {list(out.missing)} "
                        f"within {self.timeout} s: applying zero")
-        u = np.asarray(out.u)
-        self.rec_u.append(u)
-        self.rec_late.append(len(out.late))
-        self.rec_missing.append(len(out.missing))
-        self.rec_res_wall.append(now)
-        self.x = self.Ad @ self.x + self.Bd @ u
-        self.k += 1
-        for ev in self.pending_events:
-            if ev == "reset":
-                self.x = self.x0.copy()
-                self.events.append((self.k, 0, 0, 0.0))
-            else:
-                self.x[self.n + self.kick_segment - 1] += self.kick_amplitude
-                self.events.append((self.k, 1, self.kick_segment, self.kick_amplitude))
+        for ev in self.beam.step(out.u, len(out.late), len(out.missing), now):
             self.get_logger().info(f"{ev} applied at step {self.k}")
-        self.pending_events.clear()
-        self.rec_x.append(self.x.copy())
         if self.total_steps is not None and self.k >= self.total_steps:
             raise _Stop()
         for i in self.pending_revive:
@@ -407,16 +406,11 @@ class BeamSimulator(Node):
     def write_results(self, status: int):
         if self.out is None:
             return
+        self.flush_bag()
         n = self.n
-        K = len(self.rec_u)
-        X = np.array(self.rec_x[:K + 1]) if self.rec_x else np.zeros((0, 2 * n))
-        arrays = dict(
-            t=np.arange(X.shape[0]) * self.dt, x=X,
-            u=np.array(self.rec_u).reshape(K, n), late=np.array(self.rec_late, dtype=int),
-            missing=np.array(self.rec_missing, dtype=int),
-            pub_wall=np.array(self.rec_pub_wall[:K + 1]), res_wall=np.array(self.rec_res_wall),
-            events=np.array(self.events, dtype=float).reshape(-1, 4), x0=self.x0,
-            model=np.array(self.spec.canonical()), dt=np.array(self.dt))
+        K = self.beam.steps
+        arrays = dict(self.beam.arrays(self.dt), pub_wall=np.array(self.rec_pub_wall[:K + 1]),
+                      model=np.array(self.spec.canonical()), dt=np.array(self.dt))
         fd, tmp = tempfile.mkstemp(dir=self.out, prefix=".run.", suffix=".npz")
         try:
             with os.fdopen(fd, "wb") as f:
@@ -435,14 +429,15 @@ class BeamSimulator(Node):
             "missing": {str(k): v for k, v in self.cs.missing.items()},
             "deaths": {str(k): v for k, v in self.cs.deaths.items()},
             # A late period: at least one command was not in at the tick (reused or zero).
-            "late_periods": int(np.count_nonzero(np.add(self.rec_late, self.rec_missing))) if K else 0,
-            "missing_periods": int(np.count_nonzero(self.rec_missing)) if K else 0,
-            "events": [list(e) for e in self.events],
+            "late_periods": self.beam.late_periods(),
+            "missing_periods": self.beam.missing_periods(),
+            "events": [list(e) for e in self.beam.events],
             "bag_messages": self.bag.message_count if self.bag is not None else 0,
         })
 
     def close_bag(self):
         if self.bag is not None:
+            self.flush_bag()
             self.bag.close()
 
 

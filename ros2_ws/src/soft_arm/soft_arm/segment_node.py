@@ -23,7 +23,6 @@ import math  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from collections import Counter  # noqa: E402
 
 import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
@@ -32,10 +31,10 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from arm.control_law import SegmentLaw  # noqa: E402
-from arm.lockstep import SegmentSteps  # noqa: E402
-from arm.messages import READY_FRAME, dt_ns_of_rate, parse, stamp_of_step  # noqa: E402
+from arm.messages import READY_FRAME, dt_ns_of_rate, stamp_of_step  # noqa: E402
+from arm.segment import SegmentCore, Throttle  # noqa: E402
 from arm.names import NAMESPACE, command_topic, segment_label, segment_node_fqn, sensor_topic, state_topic  # noqa: E402
-from sim.errors import GainFileError, MessageError, SoftArmError  # noqa: E402
+from sim.errors import GainFileError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
 from soft_arm.qos import STEP_QOS  # noqa: E402
@@ -88,16 +87,10 @@ class SegmentNode(Node):
         self.law = SegmentLaw(g.k_w, g.k_v, self.index, self.n, float(p["u_max"]))
         self.nb_timeout = float(p["neighbour_timeout_s"])
         self.stats_file = str(p["stats_file"])
-        self.throttle = float(p["log_throttle_s"])
         self.ready_resend = float(p["ready_resend_s"])
-        self.steps = SegmentSteps(self.law.neighbours())
-        self.malformed = Counter()
-        self.saturated = 0
-        self.commands = 0
-        self.max_abs_u = 0.0
-        self.terms_dropped = 0
+        self.core = SegmentCore(self.law, self.dt_ns)
+        self.throttle = Throttle(float(p["log_throttle_s"]))
         self._ready_sent_at = None
-        self._last_log = {}
 
         self.pub_state = self.create_publisher(JointState, state_topic(self.index, self.n), STEP_QOS)
         self.pub_cmd = self.create_publisher(JointState, command_topic(self.index, self.n), STEP_QOS)
@@ -123,13 +116,11 @@ class SegmentNode(Node):
 
     def timeout_due(self, now: float) -> bool:
         """A neighbour timeout would fire now (before queued messages are looked at)."""
-        st = self.steps
-        return (st.current is not None and not st.done and now - st.sensor_time >= self.nb_timeout
-                and bool(st.waiting_for()))
+        return self.core.timeout_due(now, self.nb_timeout)
 
     def poll(self, now: float) -> None:
         """Handshake until the first sensor; neighbour timeouts afterwards. Called from the spin loop."""
-        if self.steps.current is None:
+        if self.core.steps.current is None:
             if (self._ready_sent_at is None or now - self._ready_sent_at >= self.ready_resend) and self.matched():
                 m = JointState()
                 m.header.frame_id = READY_FRAME
@@ -139,84 +130,50 @@ class SegmentNode(Node):
                     self.get_logger().info("ready: subscriptions and publications matched")
                 self._ready_sent_at = now
             return
-        late = self.steps.expire(now, self.nb_timeout)
-        if late:
-            self._warn("silent", f"neighbour(s) {list(late)} silent for > {self.nb_timeout} s at step "
-                       f"{self.steps.current}: dropping their terms until they speak again")
-            self._try_command()
+        out, notes = self.core.expire(now, self.nb_timeout)
+        self._report(notes)
+        self._publish_command(out)
 
-    # -- callbacks --------------------------------------------------------------------------
-    def _warn(self, kind: str, text: str) -> None:
-        now = time.monotonic()
-        if now - self._last_log.get(kind, -math.inf) >= self.throttle:
-            self._last_log[kind] = now
-            self.get_logger().warning(text)
-
-    def _drop(self, topic: str, e: MessageError) -> None:
-        self.malformed[e.reason] += 1
-        self._warn("malformed", f"dropped malformed message on {topic}: {e.detail} "
-                   f"(malformed so far: {dict(self.malformed)})")
+    # -- callbacks: message in, core, message out -------------------------------------------
+    def _report(self, notes) -> None:
+        for note in notes:
+            if self.throttle.allow(note.kind, time.monotonic()):
+                self.get_logger().warning(note.text)
 
     def _on_sensor(self, msg: JointState) -> None:
-        try:
-            r = parse("sensor", msg.name, msg.position, msg.velocity, msg.effort, stamp_ns(msg.header.stamp),
-                      n=self.n, dt_ns=self.dt_ns, expected=self.index)
-        except MessageError as e:
-            self._drop("sensor", e)
-            return
-        if not self.steps.on_sensor(r.step, r.w, r.v, time.monotonic()):
-            self._warn("order", f"dropped sensor for step {r.step} (current {self.steps.current})")
+        out, notes = self.core.on_sensor(msg.name, msg.position, msg.velocity, msg.effort,
+                                         stamp_ns(msg.header.stamp), time.monotonic())
+        self._report(notes)
+        if out is None:
             return
         s = self._state
-        s.header.stamp.sec, s.header.stamp.nanosec = stamp_of_step(r.step, self.dt_ns)
-        s.position = [r.w]
-        s.velocity = [r.v]
+        s.header.stamp.sec, s.header.stamp.nanosec = stamp_of_step(out.step, self.dt_ns)
+        s.position = [out.w]
+        s.velocity = [out.v]
         self.pub_state.publish(s)
         self._try_command()
 
     def _on_neighbour(self, j: int, msg: JointState) -> None:
-        try:
-            r = parse("state", msg.name, msg.position, msg.velocity, msg.effort, stamp_ns(msg.header.stamp),
-                      n=self.n, dt_ns=self.dt_ns, expected=j)
-        except MessageError as e:
-            self._drop(f"segment {j} state", e)
-            return
-        if not self.steps.on_neighbour(j, r.step, r.w, r.v):
-            self._warn("order", f"dropped state of segment {j} for step {r.step} (current {self.steps.current})")
-            return
+        self._report(self.core.on_neighbour(j, msg.name, msg.position, msg.velocity, msg.effort,
+                                            stamp_ns(msg.header.stamp)))
         self._try_command()
 
     def _try_command(self) -> None:
-        st = self.steps
-        if not st.ready():
+        out, notes = self.core.try_command()
+        self._publish_command(out)
+        self._report(notes)
+
+    def _publish_command(self, out) -> None:
+        if out is None:
             return
-        (w, v), nb = st.inputs()
-        c = self.law.command(w, v, nb.get(self.index - 1), nb.get(self.index + 1))
         m = self._cmd
-        m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(st.current, self.dt_ns)
-        m.effort = [c.u]
+        m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(out.step, self.dt_ns)
+        m.effort = [out.u]
         self.pub_cmd.publish(m)
-        st.complete()
-        self.commands += 1
-        self.max_abs_u = max(self.max_abs_u, abs(c.u))
-        if c.dropped:
-            self.terms_dropped += 1
-        if c.saturated:
-            self.saturated += 1
-            self._warn("saturated", f"|u| = {abs(c.u_raw):.3g} m/s^2 > u_max = {self.law.u_max:g}: saturated "
-                       f"({self.saturated} steps so far)")
 
     # -- results ----------------------------------------------------------------------------
     def stats(self) -> dict:
-        st = self.steps
-        return {
-            "segment": self.index, "n": self.n, "pid": os.getpid(), "commands": self.commands,
-            "last_step": st.current, "saturated": self.saturated, "max_abs_u": self.max_abs_u,
-            "malformed": dict(self.malformed), "dropped": dict(st.drops),
-            "neighbour_deaths": {str(k): v for k, v in st.deaths.items()},
-            "neighbour_revivals": {str(k): v for k, v in st.revivals.items()},
-            "steps_with_dropped_terms": self.terms_dropped,
-        }
+        return {**self.core.stats(), "pid": os.getpid()}
 
     def write_stats(self) -> None:
         if self.stats_file:

@@ -1,0 +1,108 @@
+"""arm.segment: one segment's protocol without ROS (message in -> state/command out, counters, notices)."""
+
+import math
+
+import pytest
+
+from arm.control_law import SegmentLaw
+from arm.names import segment_label
+from arm.segment import CommandOut, SegmentCore, StateOut, Throttle
+
+DT = 10_000_000          # 100 Hz, ns
+KW, KV = (-1.0, -10.0, -1.0), (-0.5, -10.0, -0.5)
+
+
+def core(i=2, n=3, u_max=math.inf):
+    return SegmentCore(SegmentLaw(KW, KV, i, n, u_max), DT)
+
+
+def lab(i, n=3):
+    return [segment_label(i, n)]
+
+
+def sensor(c, k, w, v, now=0.0, i=None):
+    return c.on_sensor(lab(i or c.index), [w], [v], [], k * DT, now)
+
+
+def state(c, j, k, w, v):
+    return c.on_neighbour(j, lab(j), [w], [v], [], k * DT)
+
+
+def test_middle_segment_publishes_state_then_command_equal_to_its_row():
+    c = core()
+    out, notes = sensor(c, 0, 0.1, 0.2)
+    assert out == StateOut(0, 0.1, 0.2) and notes == ()
+    assert c.try_command() == (None, ())            # neighbours not in yet
+    assert state(c, 1, 0, 0.3, 0.4) == ()
+    assert c.try_command() == (None, ())
+    assert state(c, 3, 0, 0.5, 0.6) == ()
+    cmd, notes = c.try_command()
+    # Row i of K @ x by hand: K1 row (-1, -10, -1) . (0.3, 0.1, 0.5), K2 row (-0.5, -10, -0.5) . (0.4, 0.2, 0.6)
+    want = (-0.3 - 1.0 - 0.5) + (-0.2 - 2.0 - 0.3)
+    assert cmd.step == 0 and cmd.u == pytest.approx(want, rel=1e-15) and notes == ()
+    assert c.try_command() == (None, ())            # one command per step
+    assert c.stats()["commands"] == 1 and c.stats()["last_step"] == 0
+
+
+def test_neighbour_one_step_ahead_is_kept_for_the_next_step():
+    c = core()
+    sensor(c, 0, 0.0, 0.0)
+    state(c, 1, 0, 0.0, 0.0)
+    state(c, 3, 0, 0.0, 0.0)
+    assert c.try_command()[0] == CommandOut(0, 0.0)
+    assert state(c, 1, 1, 1.0, 0.0) == ()            # arrives before our own sensor of step 1
+    assert state(c, 3, 1, 0.0, 0.0) == ()
+    sensor(c, 1, 0.0, 0.0)
+    cmd, _ = c.try_command()
+    assert cmd.step == 1 and cmd.u == pytest.approx(-1.0)
+
+
+def test_malformed_messages_are_counted_and_reported_never_raised():
+    c = core()
+    out, notes = c.on_sensor(lab(2), [math.nan], [0.0], [], 0, 0.0)
+    assert out is None and notes[0].kind == "malformed" and "nonfinite" in c.stats()["malformed"]
+    out, notes = c.on_sensor(lab(3), [0.0], [0.0], [], 0, 0.0)        # another segment's name
+    assert out is None and notes[0].kind == "malformed" and c.stats()["malformed"]["name"] == 1
+    notes = c.on_neighbour(1, lab(1), [0.0, 1.0], [0.0], [], 0)       # wrong length
+    assert notes[0].kind == "malformed" and c.stats()["malformed"]["length"] == 1
+    notes = c.on_neighbour(1, lab(1), [0.0], [0.0], [], DT + 1)        # off the step grid
+    assert c.stats()["malformed"]["stamp"] == 1
+    assert c.stats()["commands"] == 0
+
+
+def test_stale_sensor_is_an_order_notice():
+    c = core()
+    sensor(c, 5, 0.0, 0.0)
+    out, notes = sensor(c, 4, 0.0, 0.0)
+    assert out is None and notes[0].kind == "order" and c.stats()["dropped"]["stale"] == 1
+
+
+def test_saturation_clips_counts_and_reports():
+    c = core(i=1, n=2, u_max=1.0)
+    c.on_sensor(lab(1, 2), [1.0], [0.0], [], 0, 0.0)
+    c.on_neighbour(2, lab(2, 2), [0.0], [0.0], [], 0)
+    cmd, notes = c.try_command()
+    assert cmd.u == -1.0 and notes[0].kind == "saturated"
+    s = c.stats()
+    assert s["saturated"] == 1 and s["max_abs_u"] == 1.0
+
+
+def test_silent_neighbour_is_dropped_after_the_timeout_and_the_row_goes_on():
+    c = core()
+    sensor(c, 0, 1.0, 0.0, now=10.0)
+    state(c, 1, 0, 0.0, 0.0)
+    assert not c.timeout_due(10.1, 0.2)
+    assert c.expire(10.1, 0.2) == (None, ())
+    assert c.timeout_due(10.25, 0.2)
+    cmd, notes = c.expire(10.25, 0.2)
+    assert notes[0].kind == "silent" and "[3]" in notes[0].text
+    assert cmd == CommandOut(0, -10.0)               # only the own and left terms: -10 * 1.0
+    s = c.stats()
+    assert s["neighbour_deaths"] == {"3": 1} and s["steps_with_dropped_terms"] == 1
+
+
+def test_throttle_lets_one_report_per_kind_per_interval():
+    t = Throttle(5.0)
+    assert t.allow("a", 100.0) and not t.allow("a", 104.9) and t.allow("b", 104.9)
+    assert t.allow("a", 105.0)
+    assert all(Throttle(0.0).allow("a", 1.0) for _ in range(3))
