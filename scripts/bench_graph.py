@@ -117,7 +117,7 @@ def _save(path, runs):
 
 
 def _done(runs, **key):
-    return [r for r in runs if all(r.get(k) == v for k, v in key.items())]
+    return [r for r in runs if not r.get("superseded") and all(r.get(k) == v for k, v in key.items())]
 
 
 def bench(args):
@@ -160,7 +160,9 @@ def _med(rs, k):
 
 
 def report(path) -> str:
-    runs = _load(path)
+    # Runs marked "superseded" (measured before a change to the nodes) stay in the file as history
+    # but are left out of the tables.
+    runs = [r for r in _load(path) if not r.get("superseded")]
     lines = ["| N | layout | steps/s (median of runs) | step latency median / p99 (ms) | published / deliveries per step "
              "| first step after (s) | total RSS (MiB) | load avg before | max deviation from offline / max abs x | runs |",
              "|---|---|---|---|---|---|---|---|---|---|"]

@@ -51,7 +51,7 @@ def design_parser() -> argparse.ArgumentParser:
     p.add_argument("--select", default=None,
                    help="criterion | gamma: which iterate to return (default criterion for sampled, gamma otherwise)")
     p.add_argument("--time-limit", type=float, default=None,
-                   help="wall-time budget of the search, s (default 75; the best iterate so far is kept)")
+                   help="optional wall-time budget of the search, s (default: none, the iteration limits end it; when the budget runs out the best iterate so far is kept and the result depends on the machine's load)")
     p.add_argument("--force", action="store_true", help="write gains even if unstable at the rate")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")

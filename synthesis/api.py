@@ -35,8 +35,10 @@ DEFAULT_K_MAX = 10.0
 #: for the settle design (disturbance amplification of the ZOH loop, no feedthrough).
 DEFAULT_WEIGHTS = "x=1,v=0.3,u=0.1"
 DEFAULT_RATE_HZ = 100.0
-#: Wall-time budget of the search (s) of the CLI, so that a default run ends within 2 minutes.
-DEFAULT_MAX_SECONDS = 75.0
+#: Wall-time budget of the search (s) of the CLI. None: the search ends by its iteration
+#: limits only, so the same command gives the same gains whatever the machine's load
+#: (N <= 80 ends within 2 minutes on an unloaded machine, ``docs/BENCH_DEFAULT_DESIGN.md``).
+DEFAULT_MAX_SECONDS = None
 #: Relative agreement required between a recorded and a recomputed gamma.
 GAMMA_RTOL = 1e-6
 
