@@ -57,6 +57,36 @@ QUERY = textwrap.dedent("""
 """)
 
 
+def _udp_addresses(pids):
+    """(pid, local IP) of every UDP socket the processes hold, read from /proc (no `ss` needed)."""
+    inodes = {}
+    for pid in pids:
+        fd_dir = f"/proc/{pid}/fd"
+        for fd in os.listdir(fd_dir):
+            try:
+                link = os.readlink(f"{fd_dir}/{fd}")
+            except OSError:
+                continue
+            if link.startswith("socket:["):
+                inodes[link[8:-1]] = pid
+    out = []
+    for table, v6 in (("/proc/net/udp", False), ("/proc/net/udp6", True)):
+        try:
+            rows = open(table).read().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            f = row.split()
+            if f[9] in inodes:
+                hexip = f[1].split(":")[0]
+                if v6:
+                    ip = "::1" if hexip == "00000000000000000000000001000000" else hexip
+                else:
+                    ip = ".".join(str(int(hexip[i:i + 2], 16)) for i in (6, 4, 2, 0))
+                out.append((inodes[f[9]], ip))
+    return out
+
+
 def _own(topics):
     return {t for t in topics if t not in INFRA}
 
@@ -68,7 +98,7 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
         assert r.returncode == 0, r.stderr
         graph = json.loads(r.stdout)
         pids = [p for p in arm.spawn_state()["pids"].values() if p]
-        ss = subprocess.run(["ss", "-ulpnH"], capture_output=True, text=True).stdout
+        bound = _udp_addresses(pids)
     for i in range(1, N + 1):
         me = f"/arm/segment_{i:02d}"
         nb = [j for j in (i - 1, i + 1) if 1 <= j <= N]
@@ -87,10 +117,9 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
     assert {f"/arm/segment_{i:02d}/command" for i in range(1, N + 1)} == _own(sim["subs"])
     assert {"/arm/beam_simulator/reset", "/arm/beam_simulator/kick"} <= set(sim["srvs"])
     # DDS on loopback: every UDP socket of every graph process is bound to 127.0.0.1.
-    lines = [ln for ln in ss.splitlines() if any(f"pid={p}," in ln for p in pids)]
-    assert len(lines) >= 2 * len(pids)
-    for ln in lines:
-        assert ln.split()[3].startswith("127.0.0.1:"), ln
+    assert len(bound) >= 2 * len(pids), bound
+    for pid, addr in bound:
+        assert addr == "127.0.0.1", (pid, addr)
 
 
 def test_segment_node_imports_neither_scipy_nor_cvxpy():
