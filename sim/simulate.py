@@ -8,14 +8,12 @@ evolves exactly in between (matrix exponential of the augmented system).
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import scipy.linalg
 
+from sim.atomic import atomic_file
 from sim.beam import node_positions, state_space
 from sim.errors import ParameterError, SolverError
 from sim.params import ModelSpec
@@ -104,7 +102,7 @@ class Trajectory:
         return tip_settling_time(self.t, self.w_tip)
 
     def save_npz(self, path):
-        _atomic(path, lambda f: np.savez(f, t=self.t, x=self.x, u=self.u,
+        atomic_file(path, lambda f: np.savez(f, t=self.t, x=self.x, u=self.u,
                                          model=np.array(self.spec.canonical())))
 
     def save_csv(self, path):
@@ -120,20 +118,7 @@ class Trajectory:
             for k in range(len(self.t)):
                 wr.writerow([repr(float(v)) for v in np.concatenate([[self.t[k]], self.x[k], self.u[k]])])
             f.write(s.getvalue().encode())
-        _atomic(path, write)
-
-
-def _atomic(path, writer):
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            writer(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        atomic_file(path, write)
 
 
 def _check_T(T):

@@ -15,19 +15,16 @@ directory atomically (a sibling temporary directory, then a rename).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
 import platform
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from sim.beam import natural_frequencies, node_positions
+from sim.atomic import atomic_dir
 from sim.errors import ParameterError
 from sim.modes import (cantilever_bc_residuals, cantilever_frequencies, paper_discrete_frequencies,
                        paper_eq15, paper_eq15_shape, paper_ic_solution, pinned_sliding_bc_residuals,
@@ -355,25 +352,12 @@ def _plot_frequencies(table, path):
     plt.close(fig)
 
 
-@contextlib.contextmanager
 def _atomic_dir(out):
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError("out", str(out), "exists and is not a directory")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
-    try:
-        yield tmp
-        if out.exists():
-            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
-            os.replace(out, old / "d")
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    return atomic_dir(out)
 
 
 def write_report(out, spec: ModelSpec, T: float = DEFAULT_T, dt: float = DEFAULT_DT,

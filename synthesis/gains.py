@@ -21,17 +21,16 @@ import io
 import json
 import math
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from arm.names import gain_file_name, pad_width, segment_label, segment_node_fqn, NAMESPACE
+from arm.names import gain_file_name, segment_label, segment_node_fqn
+from sim.atomic import atomic_dir
 from sim.errors import GainFileError, StructureError
 from sim.params import BC_CHOICES
-from synthesis.structure import check_gain, from_row_bands, row_band
+from synthesis.structure import check_gain, row_band
 
 __all__ = ["FORMAT_VERSION", "SegmentGains", "segment_from_params", "read_segment_file",
            "segment_yaml", "write_gain_dir", "read_gain_dir", "GainSet", "PARAM_DESCRIPTIONS"]
@@ -268,25 +267,13 @@ def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: 
                  gamma_objective=float(gamma_objective), gamma_paper_plant=float(gamma_paper_plant),
                  model_hash=model_hash)
         segs.append(segment_from_params(p, f"segment {i}"))
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.tmp-"))
-    try:
+    with atomic_dir(out) as tmp:
         for seg in segs:
             (tmp / gain_file_name(seg.segment_index, n)).write_text(segment_yaml(seg))
         (tmp / "K.npz").write_bytes(_npz_bytes(K))
         (tmp / "report.json").write_text(json.dumps(report, indent=2, sort_keys=False, default=_json_default) + "\n")
         for name, data in (files or {}).items():
             (tmp / name).write_bytes(data)
-        if out.exists():
-            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.old-"))
-            os.rmdir(old)
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

@@ -20,7 +20,6 @@ import yaml
 from ros2lite import interfaces
 from ros2lite.bag import BagWriter, cdr_size, qos_profiles_yaml
 
-pytest.importorskip("rosbags")
 from rosbags.rosbag2 import Reader  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from mcap_ros2.reader import read_ros2_messages  # noqa: E402

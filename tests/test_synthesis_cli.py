@@ -174,18 +174,6 @@ def test_refuses_unstable_at_rate_unless_forced(tmp_path, capsys):
     assert rep["spectral_radius_zoh"] >= 1.0 and rep["forced"] is True
 
 
-def test_paper_methods_dispatch_or_say_so(tmp_path, capsys):
-    try:
-        from synthesis import paper
-        have = hasattr(paper, "design")
-    except ImportError:
-        have = False
-    if have:
-        pytest.skip("synthesis.paper.design is present; its own tests cover alg1-3")
-    rc = main(["--n", str(N), "--method", "alg2", "--out", str(tmp_path / "g"), "--quiet"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "alg2" in err and not (tmp_path / "g").exists()
-
 
 def test_console_entry_point_exit_code(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -197,7 +185,6 @@ def test_console_entry_point_exit_code(tmp_path):
 DEFAULT_GAINS = ROOT / "ros2_ws/src/soft_arm/config/gains_n40"
 
 
-@pytest.mark.skipif(not DEFAULT_GAINS.is_dir(), reason="default gains not generated")
 def test_default_gains_pass_check(capsys):
     """Item 15: the committed N = 40 demo gains re-certify, stable at 100 Hz."""
     rc, err = _check(DEFAULT_GAINS, capsys, "--n", "40", "--rate", "100", "--bc", "paper")
@@ -208,7 +195,6 @@ def test_default_gains_pass_check(capsys):
 
 def test_paper_method_through_cli(tmp_path, capsys):
     """--method alg2 dispatches to synthesis.paper.design; the result is certified like any other."""
-    pytest.importorskip("synthesis.paper")
     out = tmp_path / "a2"
     rc = main(["--n", str(N), "--method", "alg2", "--out", str(out), "--quiet", "--no-figures", "--force"])
     err = capsys.readouterr().err

@@ -1,0 +1,62 @@
+"""Atomic output: the one home of "write to a temp path, then rename into place".
+
+A reader never sees a half-written file or a partial directory, and a failure
+leaves the previous content (or nothing) behind. Standard library only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+__all__ = ["atomic_file", "atomic_dir"]
+
+
+def atomic_file(path, writer) -> Path:
+    """Write ``path`` by calling ``writer(f)`` on a binary temp file beside it, then rename.
+
+    Parameters
+    ----------
+    path : path-like
+    writer : callable
+        Receives the open binary file object.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            writer(f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+@contextlib.contextmanager
+def atomic_dir(out):
+    """Context manager yielding a sibling temp directory that replaces ``out`` as a whole on success.
+
+    The parent directory must exist. If ``out`` exists it is swapped out and removed only
+    after the new directory is in place; on any exception the temp directory is removed and
+    ``out`` is untouched.
+    """
+    out = Path(out)
+    parent = out.parent if str(out.parent) else Path(".")
+    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.", suffix=".tmp"))
+    try:
+        yield tmp
+        if out.exists():
+            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.", suffix=".old"))
+            os.replace(out, old / "d")
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
