@@ -89,7 +89,8 @@ _HISTORY = {"system_default": QoSHistoryPolicy.SYSTEM_DEFAULT,
             "unknown": QoSHistoryPolicy.UNKNOWN}
 
 
-def _nonnegative_int(text):
+def nonnegative_int(text):
+    """argparse type: an integer >= 0 (ros2cli's message for anything else)."""
     import argparse
     try:
         value = int(text)
@@ -105,7 +106,7 @@ def add_qos_arguments(parser, entity: str, default_profile: str):
     parser.add_argument("--qos-profile", choices=list(_PROFILES), default=default_profile,
                         help=f"Quality of service preset profile to {entity} with "
                              f"(default: {default_profile})")
-    parser.add_argument("--qos-depth", metavar="N", type=_nonnegative_int, default=None,
+    parser.add_argument("--qos-depth", metavar="N", type=nonnegative_int, default=None,
                         help=f"Queue size setting to {entity} with (overrides depth value of "
                              "--qos-profile option)")
     parser.add_argument("--qos-history", choices=list(_HISTORY), default=None,

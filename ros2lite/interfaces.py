@@ -136,8 +136,11 @@ def definition_text(type_name: str) -> str:
     return find_definition(type_name).read_text(encoding="utf-8")
 
 
-def _strip_comment(line: str) -> str:
-    # '#' inside a quoted string default/constant value does not start a comment.
+def split_comment(line: str) -> tuple[str, bool]:
+    """(the line without its trailing comment, whether it had one).
+
+    A '#' inside a quoted string default/constant value does not start a comment.
+    """
     quote = None
     for i, ch in enumerate(line):
         if quote:
@@ -146,8 +149,12 @@ def _strip_comment(line: str) -> str:
         elif ch in "\"'":
             quote = ch
         elif ch == "#":
-            return line[:i]
-    return line
+            return line[:i], True
+    return line, False
+
+
+def _strip_comment(line: str) -> str:
+    return split_comment(line)[0]
 
 
 _ARRAY_RE = re.compile(r"^(?P<base>[^\[\]]+)(\[(?P<bound><=)?(?P<n>\d*)\])?$")

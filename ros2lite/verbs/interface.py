@@ -37,20 +37,6 @@ def register(sub):
     v.set_defaults(func=interface_list)
 
 
-def _split_comment(text: str) -> tuple[str, bool]:
-    """(line without a trailing comment, whether it had one)."""
-    quote = None
-    for i, ch in enumerate(text):
-        if quote:
-            if ch == quote:
-                quote = None
-        elif ch in "\"'":
-            quote = ch
-        elif ch == "#":
-            return text[:i].strip(), True
-    return text, False
-
-
 def _nested(code: str, pkg: str) -> str | None:
     """The message type a field line refers to, if any (constants and primitives: None)."""
     parts = code.split()
@@ -68,7 +54,8 @@ def _show(type_name: str, show_comments: bool, nested_comments: bool, indent: in
     pkg = type_name.split("/")[0]
     for raw in interfaces.definition_text(type_name).splitlines():
         line = raw.rstrip()
-        code, had_comment = _split_comment(line)
+        code, had_comment = interfaces.split_comment(line)
+        code = code.strip() if had_comment else code
         text = line
         if not show_comments:
             if not code:

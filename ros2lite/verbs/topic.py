@@ -17,16 +17,6 @@ MATCH_GRACE_S = 0.5   # after the wanted subscriptions matched, before the first
 ACK_WAIT_S = 2.0      # at most this long for reliable subscribers to acknowledge, at the end
 
 
-def _nonneg_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError("value must be non-negative integer")
-    return value
-
-
 def _positive_int(text):
     try:
         value = int(text)
@@ -97,7 +87,7 @@ def register(sub):
                    help="Output all elements for arrays, bytes, and string with a length > "
                         "'--truncate-length', by default they are truncated after "
                         "'--truncate-length' elements with '...'")
-    v.add_argument("--truncate-length", "-l", type=_nonneg_int, default=DEFAULT_TRUNCATE_LENGTH,
+    v.add_argument("--truncate-length", "-l", type=graph.nonnegative_int, default=DEFAULT_TRUNCATE_LENGTH,
                    help=f"The length to truncate arrays, bytes, and string to "
                         f"(default: {DEFAULT_TRUNCATE_LENGTH})")
     v.add_argument("--no-arr", action="store_true", help="Don't print array fields of messages")
@@ -142,9 +132,9 @@ def register(sub):
                    help="Only print every N-th published message (default: 1)")
     group = v.add_mutually_exclusive_group()
     group.add_argument("-1", "--once", action="store_true", help="Publish one message and exit")
-    group.add_argument("-t", "--times", type=_nonneg_int, default=0,
+    group.add_argument("-t", "--times", type=graph.nonnegative_int, default=0,
                        help="Publish this number of times and then exit")
-    v.add_argument("-w", "--wait-matching-subscriptions", type=_nonneg_int, default=None,
+    v.add_argument("-w", "--wait-matching-subscriptions", type=graph.nonnegative_int, default=None,
                    help="Wait until finding the specified number of matching subscriptions. "
                         "Defaults to 1 when using \"-1\"/\"--once\"/\"--times\", otherwise "
                         "defaults to 0.")
