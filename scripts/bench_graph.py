@@ -164,12 +164,15 @@ def report(path) -> str:
     # but are left out of the tables.
     runs = [r for r in _load(path) if not r.get("superseded")]
     lines = ["| N | layout | steps/s (median of runs) | step latency median / p99 (ms) | published / deliveries per step "
-             "| first step after (s) | total RSS (MiB) | load avg before | max deviation from offline / max abs x | runs |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| first step after (s) | total RSS (MiB) | load avg before | max deviation from offline / max abs x | runs "
+             "| stopped cleanly |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for n in sorted({r["n"] for r in runs if r["mode"] == "lockstep"}):
         for layout in LAYOUTS:
+            # Every run that completed its steps counts; a non-zero exit status at stop (a node that
+            # needed SIGKILL in teardown) does not change what was measured while stepping.
             rs = [r for r in runs if r["mode"] == "lockstep" and r["n"] == n and r["layout"] == layout
-                  and r.get("rc") == 0]
+                  and r.get("steps") and r["steps"] >= round(r["duration"] * r["rate_hz"])]
             if not rs:
                 continue
             sps = ", ".join(f"{r['steps_per_s']:.1f}" for r in rs)
@@ -178,7 +181,8 @@ def report(path) -> str:
                          f"{_med(rs, 'published_per_step'):.1f} / {_med(rs, 'deliveries_per_step'):.0f} | "
                          f"{_med(rs, 'time_to_first_step_s'):.1f} | {_med(rs, 'rss_total_mib'):.0f} | "
                          f"{_med(rs, 'loadavg_1min_before'):.1f} | "
-                         f"{max(r.get('rel_dev_offline') or 0.0 for r in rs):.2g} | {len(rs)} |")
+                         f"{max(r.get('rel_dev_offline') or 0.0 for r in rs):.2g} | {len(rs)} | "
+                         f"{sum(r.get('rc') == 0 for r in rs)} of {len(rs)} |")
     lines += ["", "| N | rate (Hz) | steps | late periods | late fraction | missing commands | load avg before | result |",
               "|---|---|---|---|---|---|---|---|"]
     for r in runs:

@@ -23,7 +23,6 @@ import math  # noqa: E402
 import os  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
-import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections import Counter  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -46,6 +45,7 @@ from arm.names import (KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIM
                        command_topic, segment_label, sensor_topic, state_topic)
 from sim.beam import node_positions, state_space  # noqa: E402
 from sim.errors import MessageError, ModelMismatchError, ParameterError, SoftArmError  # noqa: E402
+from sim.atomic import atomic_file  # noqa: E402
 from sim.params import BeamParams, ModelSpec  # noqa: E402
 from sim.simulate import paper_initial_condition, zoh  # noqa: E402
 from sim.stepper import BeamStepper  # noqa: E402
@@ -411,14 +411,7 @@ class BeamSimulator(Node):
         K = self.beam.steps
         arrays = dict(self.beam.arrays(self.dt), pub_wall=np.array(self.rec_pub_wall[:K + 1]),
                       model=np.array(self.spec.canonical()), dt=np.array(self.dt))
-        fd, tmp = tempfile.mkstemp(dir=self.out, prefix=".run.", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
-            os.replace(tmp, self.out / "run.npz")
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_file(self.out / "run.npz", lambda f: np.savez(f, **arrays))
         write_json_atomic(self.out / "simulator.json", {
             "status": status, "mode": self.mode, "n": n, "dt": self.dt, "steps": K,
             "model_hash": self.spec.hash, "gains_dir": str(self.p["gains_dir"]),

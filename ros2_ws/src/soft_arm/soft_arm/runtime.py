@@ -12,7 +12,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import json  # noqa: E402
-import tempfile  # noqa: E402
 import threading  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -41,17 +40,12 @@ def stamp_ns(stamp) -> int:
 
 
 def write_json_atomic(path, data) -> None:
-    """Write JSON via a sibling temp file and rename (never half-written)."""
+    """Write JSON via a sibling temp file and rename (never half-written; ``sim.atomic``)."""
+    from sim.atomic import atomic_file
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1, sort_keys=True)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    text = json.dumps(data, indent=1, sort_keys=True).encode()
+    atomic_file(path, lambda f: f.write(text))
 
 
 def exit_soon(code: int, grace_s: float = 3.0) -> None:
