@@ -13,9 +13,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import json  # noqa: E402
 import threading  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-__all__ = ["make_executor", "write_json_atomic", "exit_soon", "stamp_ns", "spin_once", "drain"]
+__all__ = ["make_executor", "write_json_atomic", "exit_soon", "shutdown_watchdog", "stamp_ns", "spin_once", "drain"]
 
 
 def make_executor(kind: str, context=None):
@@ -58,6 +59,29 @@ def exit_soon(code: int, grace_s: float = 3.0) -> None:
     t = threading.Timer(grace_s, os._exit, args=(code,))
     t.daemon = True
     t.start()
+
+
+def shutdown_watchdog(ok, finish, code, grace_s: float = 3.0, poll_s: float = 0.1) -> threading.Thread:
+    """Daemon thread that ends the process ``grace_s`` after the context stops being ``ok()``.
+
+    :func:`exit_soon` covers a hang in teardown, but only once the main thread reaches it; a
+    process whose main thread stays inside the executor after SIGINT (seen in 1 of 41 processes
+    in some N = 40 runs) never gets there. This thread does not depend on the main thread: once
+    rclpy's signal handler has shut the context down it waits ``grace_s``, calls ``finish()``
+    (writing results: it must be safe to run twice) and exits with ``code()``.
+    """
+    def run():
+        while ok():
+            time.sleep(poll_s)
+        time.sleep(grace_s)
+        try:
+            finish()
+        finally:
+            os._exit(code())
+
+    t = threading.Thread(target=run, name="shutdown-watchdog", daemon=True)
+    t.start()
+    return t
 
 
 def spin_once(ex, timeout_sec, ok, on_error=None) -> bool:

@@ -38,7 +38,7 @@ from sim.errors import GainFileError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
 from soft_arm.qos import STEP_QOS  # noqa: E402
-from soft_arm.runtime import drain, exit_soon, make_executor, spin_once, stamp_ns, write_json_atomic  # noqa: E402
+from soft_arm.runtime import drain, exit_soon, make_executor, shutdown_watchdog, spin_once, stamp_ns, write_json_atomic  # noqa: E402
 
 __all__ = ["SegmentNode", "main"]
 
@@ -190,6 +190,14 @@ def _parse_segments(text: str):
     return sorted(out)
 
 
+def _write_stats(nodes):
+    for nd in nodes:
+        try:
+            nd.write_stats()
+        except OSError as e:
+            print(f"error: cannot write stats: {e}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     """Entry point of ``segment_node``; exit status 2 on refused parameters."""
     argv = sys.argv if argv is None else argv
@@ -222,6 +230,7 @@ def main(argv=None) -> int:
         ex = make_executor(args.executor)
         for nd in nodes:
             ex.add_node(nd)
+        shutdown_watchdog(rclpy.ok, lambda: _write_stats(nodes), lambda: rc)
         last_poll = 0.0
         try:
             log = nodes[0].get_logger()
@@ -238,11 +247,7 @@ def main(argv=None) -> int:
             pass
         return rc
     finally:
-        for nd in nodes:
-            try:
-                nd.write_stats()
-            except OSError as e:
-                print(f"error: cannot write stats: {e}", file=sys.stderr)
+        _write_stats(nodes)
         exit_soon(rc)
         for nd in nodes:
             nd.destroy_node()
