@@ -90,6 +90,19 @@ def _client(cli, name):
     return client
 
 
+_NO_NODE = "Node not found"
+
+
+def _connect(cli, target, include_hidden):
+    """(parameter client of ``target``, None), or (None, ros2cli's error text)."""
+    if not _wait_node(cli, target, include_hidden):
+        return None, _NO_NODE
+    client = _client(cli, target)
+    if client is None:
+        return None, f"Wait for service timed out waiting for parameter services for node {target}"
+    return client, None
+
+
 def _call(cli, future):
     import rclpy
     rclpy.spin_until_future_complete(cli.node, future, timeout_sec=_SERVICE_WAIT_S)
@@ -142,11 +155,9 @@ def param_list(args):
 def param_get(args):
     target = graph.absolute_name(args.node_name)
     with graph.CliNode(args) as cli:
-        if not _wait_node(cli, target, args.include_hidden_nodes):
-            return "Node not found"
-        client = _client(cli, target)
-        if client is None:
-            return f"Wait for service timed out waiting for parameter services for node {target}"
+        client, error = _connect(cli, target, args.include_hidden_nodes)
+        if error:
+            return error
         values = _call(cli, client.get_parameters([args.parameter_name])).values
     if not values:
         return "Parameter not set"
@@ -172,11 +183,9 @@ def param_set(args):
     from rclpy.parameter import get_parameter_value
     target = graph.absolute_name(args.node_name)
     with graph.CliNode(args) as cli:
-        if not _wait_node(cli, target, args.include_hidden_nodes):
-            return "Node not found"
-        client = _client(cli, target)
-        if client is None:
-            return f"Wait for service timed out waiting for parameter services for node {target}"
+        client, error = _connect(cli, target, args.include_hidden_nodes)
+        if error:
+            return error
         param = Parameter(name=args.parameter_name,
                           value=get_parameter_value(string_value=args.value))
         results = _call(cli, client.set_parameters([param])).results
@@ -202,13 +211,12 @@ def param_dump(args):
     from rclpy.parameter import parameter_value_to_python
     target = graph.absolute_name(args.node_name)
     with graph.CliNode(args) as cli:
-        if not _wait_node(cli, target, args.include_hidden_nodes):
-            return "Node not found"
-        client = _client(cli, target)
-        if client is None:
-            print(f"Wait for service timed out waiting for parameter services for node {target}",
-                  file=sys.stderr)
+        client, error = _connect(cli, target, args.include_hidden_nodes)
+        if client is None and error != _NO_NODE:
+            print(error, file=sys.stderr)  # ros2cli's dump reports this and exits 0
             return 0
+        if error:
+            return error
         names = sorted(_call(cli, client.list_parameters([], 0)).result.names)
         values = _call(cli, client.get_parameters(names)).values if names else []
     params: dict = {}
