@@ -74,15 +74,17 @@ def worker(case: str, n: int, threads: int) -> dict:
             r = paper.initialise(plant)
             out["gamma"] = r.gamma
         elif case == "nonsmooth":
-            if not (ROOT / "synthesis" / "__main__.py").exists():
-                return {"skipped": "python -m synthesis does not exist"}
             with tempfile.TemporaryDirectory() as td:
+                # --force: time the design even where it is unstable at 100 Hz (large N); the
+                # spectral radius is recorded beside it.
                 p = subprocess.run([sys.executable, "-m", "synthesis", "--n", str(n), "--method", "nonsmooth",
-                                    "--out", str(Path(td) / "g")], cwd=ROOT, capture_output=True, text=True)
+                                    "--force", "--no-figures", "--quiet", "--out", str(Path(td) / "g")],
+                                   cwd=ROOT, capture_output=True, text=True)
                 if p.returncode:
                     return {"skipped": (p.stderr.strip().splitlines() or ["failed"])[-1]}
                 rep = json.loads((Path(td) / "g" / "report.json").read_text())
                 out["gamma"] = rep.get("gamma_paper_plant")
+                out["spectral_radius_zoh"] = rep.get("spectral_radius_zoh")
         out["wall_s"] = time.perf_counter() - t0
     usage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
