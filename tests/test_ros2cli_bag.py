@@ -202,11 +202,16 @@ def test_interrupted_run_leaves_a_readable_bag(tmp_path, mode):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-c", _WRITER_LOOP, str(bag), mode],
                             stdout=subprocess.PIPE, text=True, env=env)
-    assert proc.stdout.readline().strip() == "ready"
-    if mode == "with":
-        time.sleep(0.2)
-        proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=20) == 0
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        if mode == "with":
+            time.sleep(0.2)
+            proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:  # never leave the writer running after a failure
+            proc.kill()
+            proc.wait()
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["message_count"] >= 50
     if mode == "atexit":
