@@ -25,6 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from sim.atomic import atomic_file
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "docs" / "bench_default_design.json"
@@ -70,9 +71,7 @@ def render(rows):
                      f"{statistics.median(r['cpu_s'] for r in rs):.1f} | {last['exit']} | {rho} | {st} | {mu} | "
                      f"{last.get('stopped_by_time_limit')} |")
     lines.append("")
-    tmp = MD.with_name("." + MD.name + ".tmp")
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, MD)
+    atomic_file(MD, lambda f: f.write("\n".join(lines).encode()))
 
 
 def main(argv=None):
@@ -85,9 +84,7 @@ def main(argv=None):
         while sum(r["n"] == n for r in rows) < args.repeats:
             row = one(n)
             rows.append(row)
-            tmp = DATA.with_name("." + DATA.name + ".tmp")
-            tmp.write_text(json.dumps(rows, indent=1))
-            os.replace(tmp, DATA)
+            atomic_file(DATA, lambda f: f.write(json.dumps(rows, indent=1).encode()))
             render(rows)
             print(json.dumps({k: v for k, v in row.items() if k != "stderr"}), flush=True)
     render(rows)

@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
 from graph_fixtures import PY, SPAWN, gains_for, node_env  # noqa: E402
+from sim.atomic import atomic_file
 
 LAYOUTS = ("process-per-segment", "one-process")
 
@@ -111,9 +112,7 @@ def _load(path):
 def _save(path, runs):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(runs, indent=1))
-    os.replace(tmp, path)
+    atomic_file(path, lambda f: f.write(json.dumps(runs, indent=1).encode()))
 
 
 def _done(runs, **key):

@@ -28,6 +28,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from sim.atomic import atomic_file
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -126,10 +127,7 @@ def measure(case, n, threads, budget):
 
 
 def _save(path, data):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1)
-    os.replace(tmp, path)
+    atomic_file(path, lambda f: f.write(json.dumps(data, indent=1).encode()))
 
 
 def write_section(data, bench_md: Path, command: str):
@@ -176,10 +174,7 @@ def write_section(data, bench_md: Path, command: str):
         text = text[:a] + section + (rest[nxt + 1:] if nxt >= 0 else "")
     else:
         text = text.rstrip("\n") + "\n\n" + section
-    fd, tmp = tempfile.mkstemp(dir=bench_md.parent, suffix=".md")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, bench_md)
+    atomic_file(bench_md, lambda f: f.write(text.encode()))
 
 
 def main(argv=None):

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 import warnings
@@ -43,6 +42,7 @@ from synthesis.nonsmooth import GainMap, HinfObjective, diagonal_start, minimise
 from synthesis.plant import paper_plant  # noqa: E402
 from synthesis.sampled import SettlingObjective, spectral_radius_zoh  # noqa: E402
 from synthesis.structure import diagonal_mask, full_mask, structure_mask  # noqa: E402
+from sim.atomic import atomic_file
 
 K_MAXES = (1.0, 3.0, 10.0, 30.0, 100.0)
 PATTERNS = ("diagonal", "tridiagonal", "full")
@@ -59,9 +59,7 @@ def _mask(pattern, n):
 
 
 def _atomic_write(path: Path, data: bytes):
-    tmp = path.with_name("." + path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    atomic_file(path, lambda f: f.write(data))
 
 
 def run_one(spec, kind, pattern, k_max, prev_K, seed, maxiter, hinf_random=1):

@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from sim.params import ModelSpec  # noqa: E402
 from sim.simulate import DEFAULT_DT, DEFAULT_T, paper_initial_condition, simulate, tip_settling_time, zoh  # noqa: E402
+from sim.atomic import atomic_file
 
 PAPER_GAMMA = {"alg1": 1.42, "alg2": 1.05, "alg3": 2.31}
 LABEL = {"alg1": "Algorithm 1", "alg2": "Algorithm 2", "alg3": "Algorithm 3", "nonsmooth": "nonsmooth",
@@ -39,10 +40,7 @@ PAPER_FIG = {"alg1": "3", "alg2": "4", "alg3": "5"}
 
 
 def _atomic_json(path: Path, obj):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=1, default=float)
-    os.replace(tmp, path)
+    atomic_file(path, lambda f: f.write(json.dumps(obj, indent=1, default=float).encode()))
 
 
 def continuous_response(spec, K, T=DEFAULT_T, dt=DEFAULT_DT):
@@ -266,10 +264,7 @@ def report(args, log):
         a, b = "<!-- table:start -->", "<!-- table:end -->"
         if a in text and b in text:
             text = text[:text.index(a) + len(a)] + "\n" + table + "\n" + text[text.index(b):]
-            fd, tmp = tempfile.mkstemp(dir=doc.parent, suffix=".md")
-            with os.fdopen(fd, "w") as f:
-                f.write(text)
-            os.replace(tmp, doc)
+            atomic_file(doc, lambda f: f.write(text.encode()))
     print(table)
 
 

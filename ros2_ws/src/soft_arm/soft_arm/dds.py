@@ -13,8 +13,6 @@ Pure string work, no ROS import.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 __all__ = ["profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
@@ -94,15 +92,8 @@ def write_profile(path, domain_id: int, n_participants: int) -> Path:
     """Write the profile atomically (temp file + rename); returns the path."""
     path = Path(path)
     text = profile_xml(domain_id, n_participants)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    from sim.atomic import atomic_file
+    return atomic_file(path, lambda f: f.write(text.encode()))
 
 
 def client_env(profile_path, domain_id: int) -> dict:
