@@ -166,7 +166,13 @@ def stop_all(procs, grace=GRACE_S, log=print):
             break
         if sig == signal.SIGTERM:
             killed = [p.name for p in live]
-            log(f"warning: {', '.join(killed)} did not stop on SIGINT/SIGTERM: SIGKILL")
+            for p in live:  # stack dump into the node's log (soft_arm.runtime registers SIGUSR1)
+                try:
+                    os.kill(p.pid, signal.SIGUSR1)
+                except ProcessLookupError:
+                    pass
+            time.sleep(0.5)
+            log(f"warning: {', '.join(killed)} did not stop on SIGINT/SIGTERM: SIGKILL (stacks in their logs)")
     for p in procs:
         if p.popen:
             try:

@@ -52,7 +52,7 @@ from sim.stepper import BeamStepper  # noqa: E402
 from synthesis.gains import read_gain_dir  # noqa: E402
 
 from soft_arm.qos import CLOCK_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
-from soft_arm.runtime import drain, exit_soon, make_executor, spin_once, stamp_ns, write_json_atomic  # noqa: E402
+from soft_arm.runtime import drain, make_executor, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
@@ -434,12 +434,19 @@ class BeamSimulator(Node):
             self.bag.close()
 
 
+def _on_sigterm(*_):
+    try:
+        rclpy.try_shutdown()
+    except Exception:  # noqa: BLE001  (already shut down by a SIGINT a moment earlier)
+        pass
+
+
 def main(argv=None) -> int:
     """Entry point of ``beam_simulator``: 0 done, 2 refused parameters, 3 segments never ready."""
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
     # SIGTERM ends the run like SIGINT: results and bag are written before exit.
-    signal.signal(signal.SIGTERM, lambda *a: rclpy.try_shutdown())
+    signal.signal(signal.SIGTERM, _on_sigterm)
     node = None
     rc = 0
     try:
@@ -462,10 +469,7 @@ def main(argv=None) -> int:
                 node.write_results(rc)
             finally:
                 node.close_bag()
-        exit_soon(rc)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        teardown([node] if node is not None else [], rc)
 
 
 if __name__ == "__main__":

@@ -11,12 +11,20 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
+import faulthandler  # noqa: E402
 import json  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-__all__ = ["make_executor", "write_json_atomic", "exit_soon", "shutdown_watchdog", "stamp_ns", "spin_once", "drain"]
+# SIGUSR1 dumps every thread's Python stack to stderr (the node's log) from a C handler that does
+# not need the GIL: the spawner asks for it before it SIGKILLs a process that did not stop, so a
+# hang in teardown leaves a trace of where it was.
+faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
+
+__all__ = ["make_executor", "write_json_atomic", "exit_soon", "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain"]
 
 
 def make_executor(kind: str, context=None):
@@ -59,6 +67,40 @@ def exit_soon(code: int, grace_s: float = 3.0) -> None:
     t = threading.Timer(grace_s, os._exit, args=(code,))
     t.daemon = True
     t.start()
+
+
+def teardown(nodes, code: int, grace_s: float = 3.0) -> None:
+    """End the process with ``code`` once its results are written: never raises, never returns.
+
+    Every step of rclpy's teardown has been seen to fail or hang here when a stop signal arrives:
+    ``try_shutdown`` raced the signal handler's own shutdown of the context (RCLError "rcl_shutdown
+    already called", 2 of 20 runs at N = 10) and an occasional process hung past SIGTERM. So:
+    further stop signals are ignored, each step is guarded, the Python watchdog of
+    :func:`exit_soon` covers a hang that leaves the GIL free, faulthandler's C watchdog one that
+    does not (status 1 and every thread's stack in the log), and the process ends with
+    ``os._exit`` instead of interpreter finalisation, whose destructors of DDS objects are the
+    last place left to hang.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, signal.SIG_IGN)
+        except (ValueError, OSError):   # not the main thread
+            pass
+    exit_soon(code, grace_s)
+    faulthandler.dump_traceback_later(grace_s + 2.0, exit=True, file=sys.stderr)
+    import rclpy
+    for nd in nodes:
+        try:
+            nd.destroy_node()
+        except Exception as e:  # noqa: BLE001  (teardown must reach os._exit)
+            print(f"warning: destroying {getattr(nd, 'get_name', lambda: '?')()}: {e}", file=sys.stderr)
+    try:
+        rclpy.try_shutdown()
+    except Exception:  # noqa: BLE001  (the signal handler shut the context down first)
+        pass
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def shutdown_watchdog(ok, finish, code, grace_s: float = 3.0, poll_s: float = 0.1) -> threading.Thread:

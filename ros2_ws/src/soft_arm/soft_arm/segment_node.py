@@ -38,7 +38,7 @@ from sim.errors import GainFileError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
 from soft_arm.qos import STEP_QOS  # noqa: E402
-from soft_arm.runtime import drain, exit_soon, make_executor, shutdown_watchdog, spin_once, stamp_ns, write_json_atomic  # noqa: E402
+from soft_arm.runtime import drain, make_executor, shutdown_watchdog, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
 
 __all__ = ["SegmentNode", "main"]
 
@@ -248,10 +248,7 @@ def main(argv=None) -> int:
         return rc
     finally:
         _write_stats(nodes)
-        exit_soon(rc)
-        for nd in nodes:
-            nd.destroy_node()
-        rclpy.try_shutdown()
+        teardown(nodes, rc)
 
 
 if __name__ == "__main__":
