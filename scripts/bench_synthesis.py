@@ -14,7 +14,8 @@ listed as skipped with that reason; each subprocess is killed after ``--budget``
 Cases: ``pstep_riccati`` (bounded-real P-step, fast), ``kstep`` (structured K-step SDP,
 CVXOPT), ``pstep_sdp`` (the literal P-step SDP, solver "auto"), ``alg1``/``alg2``/``alg3``
 (iterations from K0 = -[I I], at most 10), ``init`` (IV-A), ``nonsmooth`` (through
-``python -m synthesis --method nonsmooth``, when that exists).
+``python -m synthesis --method nonsmooth --force``: the whole command, imports and report
+included; its design time is the note), ``nonsmooth_1start`` (the same with ``--starts 0``).
 """
 
 from __future__ import annotations
@@ -34,13 +35,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 NS = (10, 20, 40, 80, 160)
-CASES = ("pstep_riccati", "kstep", "pstep_sdp", "alg1", "alg2", "alg3", "init", "nonsmooth")
+CASES = ("pstep_riccati", "kstep", "pstep_sdp", "alg1", "alg2", "alg3", "init", "nonsmooth", "nonsmooth_1start")
 SECTION = "## Synthesis"
 #: The commands that produced the committed results (the section quotes them).
 COMMANDS = ("nice -n 10 .venv/bin/python scripts/bench_synthesis.py "
             "--cases pstep_riccati,kstep,pstep_sdp,alg1,alg2,alg3,init --threads 1",
             "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases pstep_riccati,kstep --ns 10,20,40 "
-            "--threads 2")
+            "--threads 2",
+            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases nonsmooth,nonsmooth_1start --threads 1")
 
 
 def worker(case: str, n: int, threads: int) -> dict:
@@ -74,18 +76,21 @@ def worker(case: str, n: int, threads: int) -> dict:
         elif case == "init":
             r = paper.initialise(plant)
             out["gamma"] = r.gamma
-        elif case == "nonsmooth":
+        elif case in ("nonsmooth", "nonsmooth_1start"):
+            extra = ["--starts", "0"] if case == "nonsmooth_1start" else []
             with tempfile.TemporaryDirectory() as td:
                 # --force: time the design even where it is unstable at 100 Hz (large N); the
                 # spectral radius is recorded beside it.
                 p = subprocess.run([sys.executable, "-m", "synthesis", "--n", str(n), "--method", "nonsmooth",
-                                    "--force", "--no-figures", "--quiet", "--out", str(Path(td) / "g")],
+                                    "--force", "--no-figures", "--quiet", "--out", str(Path(td) / "g"), *extra],
                                    cwd=ROOT, capture_output=True, text=True)
                 if p.returncode:
                     return {"skipped": (p.stderr.strip().splitlines() or ["failed"])[-1]}
                 rep = json.loads((Path(td) / "g" / "report.json").read_text())
                 out["gamma"] = rep.get("gamma_paper_plant")
                 out["spectral_radius_zoh"] = rep.get("spectral_radius_zoh")
+                out["design_s"] = rep.get("method_wall_time_s")
+                out["iterations"] = rep.get("iterations")
         out["wall_s"] = time.perf_counter() - t0
     usage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
@@ -139,10 +144,9 @@ def write_section(data, bench_md: Path, command: str):
              "two columns must agree); for `kstep`, the exact LMI bound of the K-step's K with the Riccati P of K0; "
              "for `alg*`, the certified norm after at most 10 iterations from K0; for `init`, that of IV-A's K0. "
              "`pstep_riccati` includes the bisection for the interior margin (one Hamiltonian eigenvalue problem "
-             "per step) and the norm computation. Load: the 1-minute load average when the case ended; rows "
-             "without it were measured on 2026-12-13 between 03:02 and 03:41 UTC, when `uptime` showed load "
-             "averages from 10 to 29 on the 2 cores, so their times are upper bounds (on a quiet machine, at "
-             "02:53 UTC, the N = 40 K-step took 11.3 s, of which 10.8 s were the CVXOPT solve).", "",
+             "per step) and the norm computation. Load: the 1-minute load average when the case ended. A load above about 2 means other work shared the 2 cores "
+             "(times are then upper bounds). `init` (IV-A) runs with its own budget (`--budget-init`, "
+             "default 1800 s: its target is 15 min at N = 40).", "",
              "| case | N | BLAS threads | wall (s) | runs | peak RSS (MB) | gamma | load (1 min) | note |",
              "|---|---|---|---|---|---|---|---|---|"]
     for key in sorted(data, key=lambda k: (CASES.index(k.split("/")[0]), int(k.split("/")[1]), k.split("/")[2])):
@@ -154,6 +158,10 @@ def write_section(data, bench_md: Path, command: str):
             g = r.get("gamma")
             load = f"{r['load_1min']:.1f}" if "load_1min" in r else "-"
             note = r.get("solver", "") + (f" {r['iterations']} iterations" if "iterations" in r else "")
+            if r.get("design_s") is not None:
+                note += f", design {r['design_s']:.1f} s (first run)"
+            if r.get("spectral_radius_zoh") is not None:
+                note += f", rho at 100 Hz {r['spectral_radius_zoh']:.6f}"
             lines.append(f"| {case} | {n} | {th} | {r['wall_s']:.2f} | {r['runs']} | {r['peak_rss_mb']:.0f} | "
                          f"{'-' if g is None else f'{g:.6f}'} | {load} | {note.strip()} |")
     ratio = []
@@ -184,6 +192,8 @@ def main(argv=None):
     p.add_argument("--ns", default=",".join(map(str, NS)))
     p.add_argument("--threads", default="1", help="comma list of BLAS thread counts, e.g. 1,2")
     p.add_argument("--budget", type=float, default=600.0, help="seconds per subprocess (default 600)")
+    p.add_argument("--budget-init", type=float, default=1800.0,
+                   help="seconds per subprocess for the case init (IV-A; default 1800)")
     p.add_argument("--data", default=str(ROOT / "docs" / "data" / "bench_synthesis.json"))
     p.add_argument("--bench-md", default=str(ROOT / "BENCHMARKS.md"))
     p.add_argument("--report-only", action="store_true")
@@ -208,6 +218,7 @@ def main(argv=None):
         for case in cases:
             for th in threads:
                 prev = None
+                budget = args.budget_init if case == "init" else args.budget
                 for n in ns:
                     key = f"{case}/{n}/{th}"
                     if key in data:
@@ -215,12 +226,12 @@ def main(argv=None):
                         continue
                     if prev is not None and "skipped" in prev:
                         data[key] = {"skipped": f"not run: N={n // 2} was {prev['skipped']}"}
-                    elif prev is not None and prev["wall_s"] > args.budget / 16:
+                    elif prev is not None and prev["wall_s"] > budget / 16:
                         data[key] = {"skipped": f"not run: N={n // 2} took {prev['wall_s']:.0f} s, "
-                                                f"N^4 scaling predicts > {args.budget:.0f} s"}
+                                                f"N^4 scaling predicts > {budget:.0f} s"}
                     else:
                         print(time.strftime("%H:%M:%S"), "running", key, flush=True)
-                        data[key] = measure(case, n, th, args.budget)
+                        data[key] = measure(case, n, th, budget)
                         print(time.strftime("%H:%M:%S"), key, json.dumps(data[key]), flush=True)
                     prev = data[key]
                     _save(path, data)

@@ -311,12 +311,13 @@ def find_stable_alternative(spec: ModelSpec, *, k_max: float, rate_hz: float, we
 
 
 def _versions():
-    import numpy, scipy
-    v = {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__}
-    for mod in ("slycot", "control", "cvxpy"):
+    # Package metadata, not imports: importing python-control alone took 1.4 s.
+    from importlib import metadata
+    v = {"python": platform.python_version()}
+    for mod in ("numpy", "scipy", "slycot", "control", "cvxpy"):
         try:
-            v[mod] = __import__(mod).__version__
-        except Exception:
+            v[mod] = metadata.version(mod)
+        except metadata.PackageNotFoundError:
             v[mod] = None
     return v
 

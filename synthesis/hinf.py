@@ -156,12 +156,45 @@ def imaginary_axis_frequencies(A, B, C, D, gamma: float, rtol: float = 1e-8) -> 
     return np.unique(np.round(np.abs(imag.imag), 14))
 
 
-def _bbbs(A, B, C, D, tol, max_iter=60):
-    """Return (gamma_lower, omega_peak, gamma_upper, iterations) for a stable continuous system."""
+def _refine(smax, w0, s0, delta=1e-3, steps=4):
+    """Local maximisation of ``smax`` near ``w0`` by successive parabolas in log frequency
+    (three gains per step, step ``delta`` shrinking with the move); returns the best
+    ``(frequency, gain)`` seen, never worse than ``(w0, s0)``. A resonance peak is smooth,
+    so a few steps reach the 1e-7 relative accuracy the Hamiltonian test then certifies."""
+    best = (w0, s0)
+    x, f0 = math.log(w0), s0
+    for _ in range(steps):
+        fm, fp = smax(math.exp(x - delta)), smax(math.exp(x + delta))
+        for xx, ff in ((x - delta, fm), (x + delta, fp)):
+            if ff > best[1]:
+                best = (math.exp(xx), ff)
+        curv = fp - 2.0 * f0 + fm
+        if curv >= 0.0:           # not locally concave: no peak to home in on
+            break
+        step = 0.5 * delta * (fm - fp) / curv
+        step = max(-4.0 * delta, min(4.0 * delta, step))
+        x += step
+        f0 = smax(math.exp(x))
+        if f0 > best[1]:
+            best = (math.exp(x), f0)
+        delta = max(abs(step), 1e-7)
+        if abs(step) < 1e-8:
+            break
+    return best
+
+
+def _bbbs(A, B, C, D, tol, max_iter=60, hints=(), eig=None):
+    """Return (gamma_lower, omega_peak, gamma_upper, iterations) for a stable continuous system.
+
+    ``hints``: frequencies (rad/s) where the peak is expected (e.g. the previous iterate's peak
+    in an optimisation). Each is refined by a local golden-section search before the first
+    Hamiltonian test, so a good hint certifies in one eigenvalue problem; hints only raise the
+    lower bound, so a wrong one costs time, never accuracy. ``eig``: ``(lam, V)`` of A if known.
+    """
     n = A.shape[0]
     m = B.shape[1]
     p = C.shape[0]
-    lam, V = np.linalg.eig(A)
+    lam, V = np.linalg.eig(A) if eig is None else eig
     # Modal form makes each frequency evaluation O(p n m) instead of O(n^3); it is used only
     # when the eigenvector basis is well conditioned, else every evaluation solves with A.
     modal = None
@@ -193,6 +226,11 @@ def _bbbs(A, B, C, D, tol, max_iter=60):
         s = smax(w)
         if s > lower:
             lower, wpeak = s, w
+    for w in hints:
+        if math.isfinite(w) and w > 0.0:
+            w, s = _refine(smax, float(w), smax(float(w)))
+            if s > lower:
+                lower, wpeak = s, w
     if lower <= 0.0:
         return 0.0, math.inf, 0.0, 0
     DtD = D.T @ D
@@ -245,7 +283,7 @@ def _peak_vectors(A, B, C, D, point):
 
 
 def hinf_norm_with_peak(A, B, C, D, *, method: str = "bbbs", tol: float = 1e-9,
-                        dt: float | None = None, vectors: bool = True) -> HinfPeak:
+                        dt: float | None = None, vectors: bool = True, hints=()) -> HinfPeak:
     """H-infinity norm with the peak frequency and the singular vectors there.
 
     Parameters
@@ -261,6 +299,10 @@ def hinf_norm_with_peak(A, B, C, D, *, method: str = "bbbs", tol: float = 1e-9,
         Sample period (s) of a discrete-time system; None for continuous time.
     vectors : bool
         Compute the singular vectors at the peak (for gradients).
+    hints : sequence of float
+        Frequencies (rad/s) where the peak is expected, e.g. the peaks of the previous iterate
+        of an optimisation (``bbbs`` only): they speed the search up and cannot make it less
+        accurate (they only raise the lower bound that the Hamiltonian test certifies).
 
     Returns
     -------
@@ -270,7 +312,13 @@ def hinf_norm_with_peak(A, B, C, D, *, method: str = "bbbs", tol: float = 1e-9,
     if method not in METHODS:
         raise ParameterError("method", method, f"unknown H-infinity method (choose from {', '.join(METHODS)})")
     A, B, C, D = _as_system(A, B, C, D)
-    if not is_stable(A, dt):
+    eig = None
+    if method == "bbbs" and dt is None:
+        eig = np.linalg.eig(A)      # reused by _bbbs: one eigendecomposition for both
+        stable = bool(np.all(eig[0].real < -STAB_TOL * np.maximum(1.0, np.abs(eig[0]))))
+    else:
+        stable = is_stable(A, dt)
+    if not stable:
         warnings.warn("closed loop is not asymptotically stable: H-infinity norm is inf",
                       UnstableLoopWarning, stacklevel=2)
         return HinfPeak(math.inf, math.nan, complex(math.nan), np.zeros(C.shape[0]), np.zeros(B.shape[1]),
@@ -281,10 +329,12 @@ def hinf_norm_with_peak(A, B, C, D, *, method: str = "bbbs", tol: float = 1e-9,
         if dt is not None:
             w = w / dt
     elif dt is None:
-        gamma, w, upper, it = _bbbs(A, B, C, D, tol)
+        gamma, w, upper, it = _bbbs(A, B, C, D, tol, hints=hints, eig=eig)
     else:
         Ac, Bc, Cc, Dc = bilinear_to_continuous(A, B, C, D)
-        gamma, wc, upper, it = _bbbs(Ac, Bc, Cc, Dc, tol)
+        # z = e^{j w dt} <-> s = j tan(w dt / 2)
+        hc = [math.tan(0.5 * h * dt) for h in hints if math.isfinite(h) and 0.0 < h * dt < math.pi]
+        gamma, wc, upper, it = _bbbs(Ac, Bc, Cc, Dc, tol, hints=hc)
         w = math.pi / dt if np.isinf(wc) else 2.0 * math.atan(wc) / dt
     if dt is None:
         point = complex(math.inf) if np.isinf(w) else 1j * w

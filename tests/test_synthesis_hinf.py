@@ -112,3 +112,37 @@ def test_hamiltonian_certificate_flips(seed):
     pk = hinf_norm_with_peak(A, B, C, D, method="slycot")
     assert imaginary_axis_frequencies(A, B, C, D, pk.gamma * (1 - 1e-5)).size > 0
     assert imaginary_axis_frequencies(A, B, C, D, pk.gamma * (1 + 1e-5)).size == 0
+
+
+def _two_resonances(zeta=0.002):
+    """Two lightly damped modes (1 and 7.3 rad/s) summed: sharp peaks that a sparse start misses."""
+    blocks = []
+    for wn in (1.0, 7.3):
+        blocks.append(np.array([[0.0, 1.0], [-wn ** 2, -2 * zeta * wn]]))
+    A = np.block([[blocks[0], np.zeros((2, 2))], [np.zeros((2, 2)), blocks[1]]])
+    B = np.array([[0.0], [1.0], [0.0], [1.0]])
+    C = np.array([[1.0, 0.0, 1.0, 0.0]])
+    return A, B, C, np.zeros((1, 1))
+
+
+@pytest.mark.parametrize("hint", [7.3 * 0.999, 7.3 * 1.01, 2.5, 40.0])
+def test_hints_never_change_the_norm(hint):
+    """A hint (right, near, or wrong) only raises the certified lower bound: same norm as without
+    hints and as AB13DD."""
+    A, B, C, D = _two_resonances()
+    ref = hinf_norm(A, B, C, D, method="slycot", tol=1e-10)
+    for dt in (None, 0.05):
+        Ad, Bd = (A, B) if dt is None else zoh(A, B, dt)
+        plain = hinf_norm_with_peak(Ad, Bd, C, D, dt=dt, tol=1e-9)
+        hinted = hinf_norm_with_peak(Ad, Bd, C, D, dt=dt, tol=1e-9, hints=[hint])
+        assert hinted.gamma == pytest.approx(plain.gamma, rel=3e-9)
+        if dt is None:
+            assert hinted.gamma == pytest.approx(ref, rel=3e-9)
+
+
+def test_a_good_hint_certifies_in_one_hamiltonian_test():
+    A, B, C, D = _two_resonances()
+    plain = hinf_norm_with_peak(A, B, C, D, tol=1e-7)
+    hinted = hinf_norm_with_peak(A, B, C, D, tol=1e-7, hints=[plain.omega * (1 + 3e-4)])
+    assert plain.iterations >= 2 and hinted.iterations == 1
+    assert hinted.gamma == pytest.approx(plain.gamma, rel=2e-7)
