@@ -226,3 +226,25 @@ def test_ctrl_c_leaves_a_complete_bag_and_services_act_exactly(tmp_path):
     # No orphans: every process of the graph is gone.
     for pid in arm.spawn_state()["pids"].values():
         assert not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z"
+
+
+def test_sigusr1_dumps_the_stacks_and_a_stop_is_clean(tmp_path):
+    """SIGUSR1 (sent by the spawner before a SIGKILL) writes every thread's stack into the node's
+    log without disturbing it; the stop after it needs no SIGKILL and every process exits 0."""
+    with spawned_arm(n=4, domain_id=19, duration=0, out_dir=tmp_path / "run",
+                     extra_args=("--no-bag", "--no-plot")) as arm:
+        pid = arm.spawn_state()["pids"]["segment_02"]
+        log = arm.out_dir / "logs" / "segment_02.log"
+        os.kill(pid, signal.SIGUSR1)
+        t0 = time.monotonic()
+        while "most recent call first" not in log.read_text() and time.monotonic() - t0 < 10:
+            time.sleep(0.1)
+        text = log.read_text()
+        assert "most recent call first" in text and "segment_node.py" in text, text[-2000:]
+        time.sleep(0.5)
+        os.kill(pid, 0)                                   # still alive, still stepping
+        rc = arm.stop(60)
+    out, err = arm.output()
+    assert rc == 0, err
+    assert "SIGKILL" not in out + err and "at stop" not in err
+    assert "missing commands 0" in out, out
