@@ -11,8 +11,9 @@ takes longer than 60 s, as stated in the table). A case whose previous N took lo
 ``--budget`` s / 16 is not run at the next N (the solvers here scale like N^4 or worse) and is
 listed as skipped with that reason; each subprocess is killed after ``--budget`` s.
 
-Cases: ``pstep_riccati`` (bounded-real P-step, fast), ``kstep`` (structured K-step SDP,
-CVXOPT), ``pstep_sdp`` (the literal P-step SDP, solver "auto"), ``alg1``/``alg2``/``alg3``
+Cases: ``pstep_riccati`` (bounded-real P-step, fast), ``kstep`` (structured K-step SDP through
+cvxpy and CVXOPT), ``kstep_lowrank`` (the same SDP by the rank-2 Schur complement solver,
+``solver="lowrank"``, the default of Algorithms 1-3 and IV-A), ``pstep_sdp`` (the literal P-step SDP, solver "auto"), ``alg1``/``alg2``/``alg3``
 (iterations from K0 = -[I I], at most 10), ``init`` (IV-A), ``nonsmooth`` (through
 ``python -m synthesis --method nonsmooth --force``: the whole command, imports and report
 included; its design time is the note), ``nonsmooth_1start`` (the same with ``--starts 0``).
@@ -35,14 +36,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 NS = (10, 20, 40, 80, 160)
-CASES = ("pstep_riccati", "kstep", "pstep_sdp", "alg1", "alg2", "alg3", "init", "nonsmooth", "nonsmooth_1start")
+CASES = ("pstep_riccati", "kstep", "kstep_lowrank", "pstep_sdp", "alg1", "alg2", "alg3", "init", "nonsmooth", "nonsmooth_1start")
 SECTION = "## Synthesis"
 #: The commands that produced the committed results (the section quotes them).
 COMMANDS = ("nice -n 10 .venv/bin/python scripts/bench_synthesis.py "
-            "--cases pstep_riccati,kstep,pstep_sdp,alg1,alg2,alg3,init --threads 1",
-            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases pstep_riccati,kstep --ns 10,20,40 "
-            "--threads 2",
-            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases nonsmooth,nonsmooth_1start --threads 1")
+            "--cases pstep_riccati,kstep,kstep_lowrank,pstep_sdp,alg1,alg2,alg3,init --threads 1",
+            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases pstep_riccati,kstep,kstep_lowrank "
+            "--ns 10,20,40 --threads 2",
+            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases nonsmooth,nonsmooth_1start --threads 1",
+            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases nonsmooth --ns 160 --threads 1 "
+            "--budget 1800    # after removing the skipped nonsmooth/160 row")
 
 
 def worker(case: str, n: int, threads: int) -> dict:
@@ -57,18 +60,21 @@ def worker(case: str, n: int, threads: int) -> dict:
     K0 = -np.hstack([np.eye(n), np.eye(n)])
     out = {}
     with threadpool_limits(limits=threads):
-        if case == "kstep":
+        if case in ("kstep", "kstep_lowrank"):
             P, _, _ = lmi.pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
         t0 = time.perf_counter()
         if case == "pstep_riccati":
             P, g, info = lmi.pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
             out["gamma"] = g
-        elif case == "kstep":
-            K, g, info = lmi.kstep(plant, P, structure_mask(n), solver="CVXOPT")
+        elif case in ("kstep", "kstep_lowrank"):
+            K, g, info = lmi.kstep(plant, P, structure_mask(n), solver="CVXOPT" if case == "kstep" else "lowrank")
             out["gamma"] = info["gamma_lmi"]
         elif case == "pstep_sdp":
             P, g, info = lmi.pstep_sdp(plant, K0, solver="auto")
-            out["gamma"] = g
+            # The gamma that the returned P certifies, not the solver's objective value (a
+            # first-order solver's can be far off: SCS reported 1.56 at N = 40 against 2.2486).
+            out["gamma"] = info["gamma_lmi"]
+            out["solver_gamma"] = g
             out["solver"] = info["solver"]
         elif case in ("alg1", "alg2", "alg3"):
             r = paper.design(plant, case, start_K=K0, max_iter=10)
@@ -140,9 +146,9 @@ def write_section(data, bench_md: Path, command: str):
              "`--report-only` rewrites this section from them):", ""] + [f"    {c}" for c in COMMANDS] + ["",
              "Machine: 2 cores shared with other jobs; run under `nice -n 10`. Wall time: median of 3 runs "
              "(1 when a run exceeds 60 s: column `runs`); peak RSS of the subprocess.", "",
-             "gamma: for `pstep_riccati` and `pstep_sdp`, the P-step's value (= the norm of K0 = -[I I], so the "
-             "two columns must agree); for `kstep`, the exact LMI bound of the K-step's K with the Riccati P of K0; "
-             "for `alg*`, the certified norm after at most 10 iterations from K0; for `init`, that of IV-A's K0. "
+             "gamma: for `pstep_riccati` and `pstep_sdp`, the gamma that the returned P certifies with K0 = -[I I] "
+             "(exact, from P: both columns must approach the norm of K0, 2.2486 at every N); for `kstep`, the exact LMI bound of the K-step's K with the Riccati P of K0; "
+             "for `alg*`, the certified norm after at most 10 iterations from K0 (K-steps by the default `lowrank` solver); for `init`, that of IV-A's K0. "
              "`pstep_riccati` includes the bisection for the interior margin (one Hamiltonian eigenvalue problem "
              "per step) and the norm computation. Load: the 1-minute load average when the case ended. A load above about 2 means other work shared the 2 cores "
              "(times are then upper bounds). `init` (IV-A) runs with its own budget (`--budget-init`, "
@@ -158,6 +164,8 @@ def write_section(data, bench_md: Path, command: str):
             g = r.get("gamma")
             load = f"{r['load_1min']:.1f}" if "load_1min" in r else "-"
             note = r.get("solver", "") + (f" {r['iterations']} iterations" if "iterations" in r else "")
+            if r.get("solver_gamma") is not None:
+                note += f" (solver's own value {r['solver_gamma']:.6f})"
             if r.get("design_s") is not None:
                 note += f", design {r['design_s']:.1f} s (first run)"
             if r.get("spectral_radius_zoh") is not None:

@@ -59,7 +59,7 @@ __all__ = ["SOLVERS", "bmi_matrix", "gamma_min_affine", "lmi_gamma", "pstep_boun
            "choose_solver", "row_masks", "DEFAULT_MARGIN"]
 
 #: Solver names accepted by every function here (cvxpy spelling); "auto" picks one by size.
-SOLVERS = ("auto", "CLARABEL", "CVXOPT", "SCS", "SDPA", "MOSEK")
+SOLVERS = ("auto", "lowrank", "CLARABEL", "CVXOPT", "SCS", "SDPA", "MOSEK")
 #: Margin of the strict LMIs, M <= -margin I.
 DEFAULT_MARGIN = 1e-7
 #: Clarabel forms a dense (s x s) block, s = n(n+1)/2, per n x n PSD cone; measured: the
@@ -487,9 +487,145 @@ def _completion_terms(plant, P, gamma):
     return E @ Hn @ E.T, B2.T @ P + E @ Hn @ Z0.T
 
 
+def _kstep_lowrank(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, max_iters=200):
+    """The K-step SDP by CVXOPT's cone solver with a Schur complement built from low rank.
+
+    Solves ``min gamma`` s.t. ``A0 - gamma B0 + sum_i theta_i G_i <= -margin I`` (and
+    ``G_lin [theta; gamma] <= h_lin``), where ``G_i = u_i v_i' + v_i u_i'`` with
+    ``u_i = Ub[:, rows_i]``, ``v_i = Vb[:, cols_i]``: each free gain entry moves the LMI by a
+    rank-2 matrix. A generic solver forms ``tr(W G_i W G_j)`` from dense ``G_i`` (the cost that
+    dominates the cvxpy path, ~p n_lmi^3 per iteration); here, with the scaling's
+    ``S = rti rti'``, ``tr(G_i S G_j S) = 2 ((v_i'S u_j)(v_j'S u_i) + (v_i'S v_j)(u_i'S u_j))``
+    comes from three small products, ``O(n_lmi^3 + p^2)`` per iteration.
+
+    Returns
+    -------
+    theta : ndarray, shape (p,)
+    gamma : float
+    info : dict
+    """
+    import cvxopt
+    from cvxopt import misc, solvers
+
+    # Constants
+    nl = A0.shape[0]
+    p = rows.size
+    nx = p + 1
+    n_l = 0 if G_lin is None else G_lin.shape[0]
+    Gl = np.zeros((n_l, nx)) if G_lin is None else np.asarray(G_lin, float)
+    hl = np.zeros(n_l) if h_lin is None else np.asarray(h_lin, float)
+    Gg = -_sym(B0)                                    # the LMI's gamma direction
+    h_s = -(_sym(A0) + margin * np.eye(nl))           # s = h - G x >= 0  <=>  LMI <= -margin I
+    dims = {"l": n_l, "q": [], "s": [nl]}
+    h = cvxopt.matrix(np.concatenate([hl, h_s.ravel(order="F")]))
+    c = cvxopt.matrix(np.concatenate([np.zeros(p), [1.0]]))    # Objective: min gamma
+
+    def lmi_of(x):
+        Kt = np.zeros((Ub.shape[1], Vb.shape[1]))
+        Kt[rows, cols] = x[:p]
+        Z = Ub @ Kt @ Vb.T
+        return Z + Z.T + x[p] * Gg
+
+    def lmi_adjoint(Z):
+        Zs = np.tril(Z) + np.tril(Z, -1).T            # CVXOPT reads the lower triangle
+        T = Ub.T @ Zs @ Vb
+        return np.concatenate([2.0 * T[rows, cols], [np.sum(Gg * Zs)]])
+
+    def G(x, y, alpha=1.0, beta=0.0, trans="N"):
+        if trans == "N":
+            xv = np.asarray(x).ravel()
+            out = np.concatenate([Gl @ xv, lmi_of(xv).ravel(order="F")])
+        else:
+            zv = np.asarray(x).ravel()
+            out = Gl.T @ zv[:n_l] + lmi_adjoint(zv[n_l:].reshape(nl, nl, order="F"))
+        yv = np.asarray(y).ravel()
+        y[:] = cvxopt.matrix(alpha * out + beta * yv)
+
+    def kktsolver(W):
+        rti = np.asarray(W["rti"][0])
+        S = rti @ rti.T
+        SU, SV = S @ Ub, S @ Vb
+        SUU, SVV, SVU = Ub.T @ SU, Vb.T @ SV, Vb.T @ SU
+        H = np.empty((nx, nx))
+        H[:p, :p] = 2.0 * (SVU[np.ix_(cols, rows)] * SVU[np.ix_(cols, rows)].T
+                           + SVV[np.ix_(cols, cols)] * SUU[np.ix_(rows, rows)])
+        Q = S @ Gg @ S
+        hg = 2.0 * (Ub.T @ Q @ Vb)[rows, cols]
+        H[:p, p] = hg
+        H[p, :p] = hg
+        H[p, p] = np.sum(Gg * Q)
+        if n_l:
+            di = np.asarray(W["di"]).ravel()
+            H += Gl.T @ ((di ** 2)[:, None] * Gl)
+        try:
+            cf = scipy.linalg.cho_factor(_sym(H))
+            solve = lambda b: scipy.linalg.cho_solve(cf, b)  # noqa: E731
+        except np.linalg.LinAlgError:
+            lu = scipy.linalg.lu_factor(H)
+            solve = lambda b: scipy.linalg.lu_solve(lu, b)  # noqa: E731
+
+        def f(x, y, z):
+            # ux = H^-1 (bx + G' W^-1 W^-T bz);  z := W uz = W^-T (G ux - bz)
+            t = cvxopt.matrix(z)
+            misc.scale(t, W, trans="T", inverse="I")
+            misc.scale(t, W, inverse="I")
+            gt = cvxopt.matrix(0.0, (nx, 1))
+            G(t, gt, trans="T")
+            ux = solve(np.asarray(x).ravel() + np.asarray(gt).ravel())
+            x[:] = cvxopt.matrix(ux)
+            gz = cvxopt.matrix(0.0, (n_l + nl * nl, 1))
+            G(cvxopt.matrix(ux), gz)
+            r = gz - z
+            misc.scale(r, W, trans="T", inverse="I")
+            z[:] = r
+        return f
+
+    # Constraints: G x + s = h, s in the cones; solved, status checked
+    t0 = time.perf_counter()
+    opts = {"show_progress": False, "maxiters": int(max_iters)}
+    try:
+        sol = solvers.conelp(c, G, h, dims, kktsolver=kktsolver, options=opts)
+    except (ValueError, ArithmeticError) as e:
+        raise SolverError(f"K-step SDP: lowrank failed: {e}") from None
+    status = sol["status"]
+    if status == "primal infeasible":
+        raise InfeasibleError("K-step SDP: lowrank reports the LMI infeasible (primal infeasible)")
+    if sol["x"] is None or status not in ("optimal", "unknown"):
+        raise SolverError(f"K-step SDP: lowrank returned status {status!r}")
+    x = np.asarray(sol["x"]).ravel()
+    # "unknown" (stalled near the optimum) is accepted for the same reason as in _solve_one:
+    # the caller recomputes the LMI bound of the returned K exactly and rejects an infinite one.
+    info = {"solver": "lowrank", "status": "optimal" if status == "optimal" else "optimal_inaccurate",
+            "solve_time_s": time.perf_counter() - t0, "solver_iterations": sol.get("iterations"),
+            "gap": sol.get("gap"), "relative_gap": sol.get("relative gap"), "memory_estimate_bytes": None}
+    return x[:p], float(x[p]), info
+
+
+def _kstep_lowrank_from(A0, B0, N, U_cons, n, rows, cols, margin, gmin_d=None, trust=None):
+    """Equilibrate as the cvxpy path does and call :func:`_kstep_lowrank`."""
+    dsc = 1.0 / np.sqrt(np.abs(np.diag(A0)) + np.diag(B0) + 1e-300)
+    A0s = dsc[:, None] * A0 * dsc[None, :]
+    B0s = dsc[:, None] * B0 * dsc[None, :]
+    Ub = dsc[:, None] * (N.T @ U_cons.T)              # (n_lmi, constrained rows)
+    Vb = (N[:n] * dsc[None, :]).T                     # (n_lmi, n)
+    p = rows.size
+    G_lin, h_lin = [], []
+    if gmin_d is not None:                            # gamma >= sigma_max(D11) + margin
+        G_lin.append(np.concatenate([np.zeros(p), [-1.0]])[None, :])
+        h_lin.append([-(gmin_d + margin)])
+    if trust is not None:                             # |theta - ref| <= trust, entrywise
+        ref, tr = trust
+        E = np.hstack([np.eye(p), np.zeros((p, 1))])
+        G_lin += [E, -E]
+        h_lin += [tr + ref, tr - ref]
+    G_lin = np.vstack(G_lin) if G_lin else None
+    h_lin = np.concatenate(h_lin) if h_lin else None
+    return _kstep_lowrank(A0s, B0s, Ub, Vb, rows, cols, margin, G_lin, h_lin)
+
+
 def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str = "auto",
           margin: float = DEFAULT_MARGIN, budget: float | None = None,
-          solver_options: dict | None = None) -> tuple:
+          solver_options: dict | None = None, _lowrank: bool = True) -> tuple:
     """The K-step: minimise gamma over K with pattern ``mask`` subject to (10), P fixed.
 
     Rows of ``mask`` that are all True (unconstrained) are eliminated exactly (projection
@@ -555,11 +691,24 @@ def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str
         g_rec = g * (1.0 + 1e-9) + margin
         info.update({"solver": "eigen", "n_vars": 1, "status": "optimal"})
     else:
-        import cvxpy as cp
         rows, cols = np.nonzero(mask[cons_rows])
         p = rows.size
         n_lin = 0 if trust is None else 2 * p
-        solver_r = choose_solver(solver, N.shape[1], p + 1, n_lin)
+        th = None
+        if solver == "lowrank" or (solver == "auto" and _lowrank):
+            try:
+                th, gamma_val, sinfo = _kstep_lowrank_from(A0, B0, N, U[cons_rows], n, rows, cols, margin,
+                                                           gmin_d if free_rows.size else None,
+                                                           None if trust is None else
+                                                           (np.asarray(K_ref, float)[cons_rows][rows, cols], trust))
+                info.update(sinfo)
+            except SolverError as e:
+                if solver == "lowrank":
+                    raise
+                info["solvers_failed"] = [str(e)]
+    if cons_rows.size and th is None:
+        import cvxpy as cp
+        solver_r = choose_solver("auto" if solver == "lowrank" else solver, N.shape[1], p + 1, n_lin)
         # Variables: the free entries of the constrained rows, and gamma
         theta = cp.Variable(p)
         gamma = cp.Variable()
@@ -589,12 +738,13 @@ def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str
             warnings.filterwarnings("ignore", message="Solution may be inaccurate")
             info.update(_solve(prob, solver_r, "K-step SDP", N.shape[1], p + 1, n_lin, budget,
                                solver_options))
-        info["n_vars"] = p + 1
         th = np.asarray(theta.value, float)
+        gamma_val = float(gamma.value)
+    if cons_rows.size:
+        info["n_vars"] = p + 1
         Kc = np.zeros((cons_rows.size, n))
         Kc[rows, cols] = th
         K[cons_rows] = Kc
-        gamma_val = float(gamma.value)
         g_rec = gamma_val
     if free_rows.size:
         # recover the eliminated rows: the matrix minimiser of the completed square
@@ -605,6 +755,10 @@ def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str
         K[free_rows] = -np.linalg.solve(R[np.ix_(free_rows, free_rows)], rhs)
     info["gamma_lmi"] = lmi_gamma(plant, P, K)
     if not np.isfinite(info["gamma_lmi"]):
+        if info.get("solver") == "lowrank" and solver == "auto":
+            # the structured solver's point failed the exact check: the generic chain decides
+            return kstep(plant, P, mask, K_ref=K_ref, trust=trust, solver="auto", margin=margin,
+                         budget=budget, solver_options=solver_options, _lowrank=False)
         raise SolverError(f"K-step: {info['solver']} returned ({info['status']}) a K for which (10) fails")
     info["time_s"] = time.perf_counter() - t0
     return K, gamma_val, info

@@ -173,3 +173,35 @@ def test_controllability_p0_sdp():
     P0, info = lmi.controllability_p0(pl, method="sdp", solver="CLARABEL")
     assert info["lmi11_max_eig"] < 0 and info["p0_min_eig"] > 0
     assert np.trace(P0) == pytest.approx(10, rel=1e-6)
+
+
+@pytest.mark.parametrize("case", ["tridiagonal", "rows_free", "trust"])
+def test_lowrank_kstep_agrees_with_the_generic_solver(case):
+    """The structured interior point (rank-2 Schur complement) and cvxpy + CVXOPT on the same
+    K-step: same optimal gamma, each K certified exactly by lmi_gamma; the trust box is kept."""
+    n = 7
+    pl = _plant(n)
+    K0 = _diag_K(n, 1.0)
+    P, _, _ = lmi.pstep_bounded_real(pl, K0, delta=0.05, interior=0.9)
+    kw = {}
+    mask = structure_mask(n)
+    if case == "rows_free":
+        mask = lmi.row_masks([0, 3, 6], n)            # rows 2, 3, 5, 6 unconstrained (IV-A's shape)
+    if case == "trust":
+        kw = {"K_ref": K0, "trust": 0.02}
+    Ka, ga, ia = lmi.kstep(pl, P, mask, solver="lowrank", **kw)
+    Kb, gb, ib = lmi.kstep(pl, P, mask, solver="CVXOPT", **kw)
+    assert ia["solver"] == "lowrank" and ib["solver"] == "CVXOPT"
+    assert ia["gamma_lmi"] == pytest.approx(ib["gamma_lmi"], rel=1e-6)
+    assert ga == pytest.approx(gb, rel=1e-6)
+    for K in (Ka, Kb):
+        assert np.all(K[~mask] == 0.0)
+    if case == "trust":
+        assert np.abs(Ka - K0)[mask].max() <= 0.02 + 1e-6
+
+
+def test_auto_kstep_uses_the_structured_solver():
+    pl = _plant(6)
+    P, _, _ = lmi.pstep_bounded_real(pl, _diag_K(6, 1.0), delta=0.05, interior=0.9)
+    _, _, info = lmi.kstep(pl, P, structure_mask(6))
+    assert info["solver"] == "lowrank" and info["status"] == "optimal" and np.isfinite(info["gamma_lmi"])
