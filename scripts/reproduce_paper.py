@@ -76,7 +76,7 @@ def metrics(spec, plant, K):
     return out
 
 
-def run_paper_method(method, spec, plant, data: Path, log, max_time_s=None):
+def run_paper_method(method, spec, plant, data: Path, log, max_time_s=None, solver="auto"):
     from synthesis import paper
     init_path = data / f"init_n{spec.n:02d}.npz"
     if init_path.exists():
@@ -84,13 +84,13 @@ def run_paper_method(method, spec, plant, data: Path, log, max_time_s=None):
         log(f"init: reused {init_path.name} ({init.wall_time_s:.0f} s when computed)")
     else:
         log("init IV-A: running")
-        init = paper.initialise(plant, progress=lambda text: log("  init " + text))
+        init = paper.initialise(plant, solver=solver, progress=lambda text: log("  init " + text))
         fd, tmp = tempfile.mkstemp(dir=data, suffix=".npz")
         os.close(fd)
         init.save(tmp)
         os.replace(tmp, init_path)
         log(f"init: {init.wall_time_s:.0f} s, gamma {init.gamma:.6f}")
-    res = paper.design(plant, method, init=init, max_time_s=max_time_s,
+    res = paper.design(plant, method, init=init, max_time_s=max_time_s, solver=solver,
                        progress=lambda text: log(f"  {method} " + text))
     return {"K": res.K.tolist(), "gamma_lmi": res.gamma_lmi, "iterations": res.iterations,
             "wall_time_s": res.wall_time_s, "init_wall_time_s": res.options["init_wall_time_s"],
@@ -133,7 +133,7 @@ def compute(args, log):
             log(f"{method}: reused {path.name}")
             continue
         log(f"{method}: running")
-        r = run_paper_method(method, spec, plant, data, log, args.max_time) if method in PAPER_GAMMA else \
+        r = run_paper_method(method, spec, plant, data, log, args.max_time, args.solver) if method in PAPER_GAMMA else \
             run_cli_method(method, spec, data, log)
         if "K" in r:
             r.update(metrics(spec, plant, np.asarray(r["K"])))
@@ -261,7 +261,7 @@ def report(args, log):
     doc = Path(args.doc)
     if doc.exists():
         text = doc.read_text()
-        a, b = "<!-- table:start -->", "<!-- table:end -->"
+        a, b = f"<!-- {args.tag}:start -->", f"<!-- {args.tag}:end -->"
         if a in text and b in text:
             text = text[:text.index(a) + len(a)] + "\n" + table + "\n" + text[text.index(b):]
             atomic_file(doc, lambda f: f.write(text.encode()))
@@ -276,6 +276,10 @@ def main(argv=None):
     p.add_argument("--figures", default=str(ROOT / "docs" / "figures"))
     p.add_argument("--doc", default=str(ROOT / "docs" / "REPRODUCTION.md"))
     p.add_argument("--report-only", action="store_true")
+    p.add_argument("--solver", default="auto",
+                   help="LMI solver of the K-steps (synthesis.lmi.SOLVERS; default auto = lowrank first)")
+    p.add_argument("--tag", default="table",
+                   help="the table goes between <!-- TAG:start --> and <!-- TAG:end --> of --doc")
     p.add_argument("--max-time", type=float, default=1800.0,
                    help="wall-time cap of each algorithm's iterations, s (default 1800: the Alg. 3 target)")
     args = p.parse_args(argv)
