@@ -141,6 +141,49 @@ def _save(path, data):
     atomic_file(path, lambda f: f.write(json.dumps(data, indent=1).encode()))
 
 
+def _reproduction(method, n=40, folder="reproduction_lowrank"):
+    path = ROOT / "docs" / "data" / folder / f"{method}_n{n:02d}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def targets(data) -> list:
+    """The issue's speed targets beside what was measured (from this file and the N = 40
+    reproduction with the default K-step solver, ``docs/data/reproduction_lowrank``)."""
+    def wall(key):
+        r = data.get(key)
+        return None if r is None or "wall_s" not in r else r["wall_s"]
+
+    def verdict(v, limit):
+        return "not measured" if v is None else ("met" if v < limit else "not met")
+    rows = []
+    for label, v, limit in (("nonsmooth N = 40 (the CLI, two starts)", wall("nonsmooth/40/1"), 10.0),
+                            ("nonsmooth N = 40, one start (`--starts 0`)", wall("nonsmooth_1start/40/1"), 10.0),
+                            ("nonsmooth N = 160 (the CLI, two starts)", wall("nonsmooth/160/1"), 300.0),
+                            ("nonsmooth N = 160, one start", wall("nonsmooth_1start/160/1"), 300.0)):
+        rows.append((label, v, limit, ""))
+    init = wall("init/40/1")
+    rows.append(("IV-A at N = 40 (`init`)", init, 900.0, ""))
+    for m, limit in (("alg1", 60.0), ("alg2", 60.0), ("alg3", 1800.0)):
+        r = _reproduction(m)
+        if r is None:
+            rows.append((f"Algorithm {m[-1]} at N = 40", None, limit, "reproduction not run"))
+            continue
+        it = r.get("iteration_wall_time_s")
+        what = "iterations" if m != "alg3" else "iterations (+ IV-A: total %.0f s)" % r.get("wall_time_s", float("nan"))
+        v = it if m != "alg3" else r.get("wall_time_s")
+        rows.append((f"Algorithm {m[-1]} at N = 40, {what}", v, limit,
+                     f"{r.get('iterations')} iterations to convergence, `docs/REPRODUCTION.md`"))
+    out = ["", "**Targets** (wall time, s; the reproduction rows are single runs of "
+                "`scripts/reproduce_paper.py --solver lowrank`):", "",
+           "| target | measured (s) | limit (s) | verdict | note |", "|---|---|---|---|---|"]
+    for label, v, limit, note in rows:
+        out.append(f"| {label} | {'-' if v is None else f'{v:.1f}'} | {limit:.0f} | {verdict(v, limit)} | {note} |")
+    return out
+
+
 def write_section(data, bench_md: Path, command: str):
     lines = [SECTION, "", "Commands (in this order; resumable, results in `docs/data/bench_synthesis.json`; "
              "`--report-only` rewrites this section from them):", ""] + [f"    {c}" for c in COMMANDS] + ["",
@@ -181,6 +224,7 @@ def write_section(data, bench_md: Path, command: str):
                              f"(ratio {b['wall_s'] / a['wall_s']:.2f})")
     if ratio:
         lines += ["", "BLAS threads (two threads / one thread):", ""] + [f"- {r}" for r in ratio]
+    lines += targets(data)
     section = "\n".join(lines) + "\n"
     text = bench_md.read_text() if bench_md.exists() else "# Benchmarks\n\n"
     if SECTION in text:
