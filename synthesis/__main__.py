@@ -44,7 +44,8 @@ def design_parser() -> argparse.ArgumentParser:
     p.add_argument("--delay", action="store_true",
                    help="sampled design with the neighbours' terms one sample late")
     p.add_argument("--pattern", default="tridiagonal", help=f"{' | '.join(PATTERNS)} (default tridiagonal)")
-    p.add_argument("--solver", default=None, help="LMI solver of alg1-3 (CLARABEL, SCS, CVXOPT, ...)")
+    p.add_argument("--solver", default=None,
+                   help="LMI solver of alg1-3: auto (default: lowrank, then CVXOPT, CLARABEL, SCS), lowrank, CVXOPT, ...")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--starts", type=int, default=1, help="random starts besides the fixed ones (default 1)")
     p.add_argument("--maxiter", type=int, default=300, help="L-BFGS-B iterations per start (default 300)")
