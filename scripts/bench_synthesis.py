@@ -166,6 +166,9 @@ def targets(data) -> list:
         rows.append((label, v, limit, ""))
     init = wall("init/40/1")
     rows.append(("IV-A at N = 40 (`init`)", init, 900.0, ""))
+    for m in ("alg1", "alg2"):
+        rows.append((f"Algorithm {m[-1]} at N = 40, 10 iterations from K0 = -[I I] (row `{m}` above)",
+                     wall(f"{m}/40/1"), 60.0, "not the paper's start: a fixed amount of work"))
     for m, limit in (("alg1", 60.0), ("alg2", 60.0), ("alg3", 1800.0)):
         r = _reproduction(m)
         if r is None:
@@ -175,7 +178,7 @@ def targets(data) -> list:
         what = "iterations" if m != "alg3" else "iterations (+ IV-A: total %.0f s)" % r.get("wall_time_s", float("nan"))
         v = it if m != "alg3" else r.get("wall_time_s")
         rows.append((f"Algorithm {m[-1]} at N = 40, {what}", v, limit,
-                     f"{r.get('iterations')} iterations to convergence, `docs/REPRODUCTION.md`"))
+                     f"from IV-A: {r.get('iterations')} iteration(s) to convergence, `docs/REPRODUCTION.md`"))
     out = ["", "**Targets** (wall time, s; the reproduction rows are single runs of "
                 "`scripts/reproduce_paper.py --solver lowrank`):", "",
            "| target | measured (s) | limit (s) | verdict | note |", "|---|---|---|---|---|"]
@@ -187,7 +190,8 @@ def targets(data) -> list:
 def write_section(data, bench_md: Path, command: str):
     lines = [SECTION, "", "Commands (in this order; resumable, results in `docs/data/bench_synthesis.json`; "
              "`--report-only` rewrites this section from them):", ""] + [f"    {c}" for c in COMMANDS] + ["",
-             "Machine: 2 cores shared with other jobs; run under `nice -n 10`. Wall time: median of 3 runs "
+             "Machine: 2 cores; the committed rows were measured on 2026-12-13 between 05:40 and 07:14 UTC, "
+             "at most one other single-threaded job alongside (see the load column); run under `nice -n 10`. Wall time: median of 3 runs "
              "(1 when a run exceeds 60 s: column `runs`); peak RSS of the subprocess.", "",
              "gamma: for `pstep_riccati` and `pstep_sdp`, the gamma that the returned P certifies with K0 = -[I I] "
              "(exact, from P: both columns must approach the norm of K0, 2.2486 at every N); for `kstep`, the exact LMI bound of the K-step's K with the Riccati P of K0; "
@@ -225,7 +229,7 @@ def write_section(data, bench_md: Path, command: str):
     if ratio:
         lines += ["", "BLAS threads (two threads / one thread):", ""] + [f"- {r}" for r in ratio]
     lines += targets(data)
-    section = "\n".join(lines) + "\n"
+    section = "\n".join(lines) + "\n\n"
     text = bench_md.read_text() if bench_md.exists() else "# Benchmarks\n\n"
     if SECTION in text:
         a = text.index(SECTION)
