@@ -189,9 +189,10 @@ def _pstep(plant, K, o, P_ref=None, trust=None):
         t = 1.0 if big <= trust else trust / big
         P = P_ref + t * dP
         return P, lmi.lmi_gamma(plant, P, K), g
-    P, g, info = lmi.pstep_sdp(plant, K, solver=o["solver"], margin=o["margin"], P_ref=P_ref, trust=trust,
+    P, _, info = lmi.pstep_sdp(plant, K, solver=o["solver"], margin=o["margin"], P_ref=P_ref, trust=trust,
                                budget=o["memory_budget"])
-    return P, g, None
+    # the bound this P certifies, not the solver's objective (a first-order solver's can lie below it)
+    return P, info["gamma_lmi"], None
 
 
 def _kstep(plant, P, mask, o, K_ref=None, trust=None):
