@@ -237,7 +237,9 @@ def test_sigusr1_dumps_the_stacks_and_a_stop_is_clean(tmp_path):
         log = arm.out_dir / "logs" / "segment_02.log"
         os.kill(pid, signal.SIGUSR1)
         t0 = time.monotonic()
-        while "most recent call first" not in log.read_text() and time.monotonic() - t0 < 10:
+        # faulthandler writes one thread after the other: wait for the main thread's stack too
+        while not ("most recent call first" in log.read_text() and "segment_node.py" in log.read_text()) \
+                and time.monotonic() - t0 < 10:
             time.sleep(0.1)
         text = log.read_text()
         assert "most recent call first" in text and "segment_node.py" in text, text[-2000:]
