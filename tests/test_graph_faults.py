@@ -84,7 +84,9 @@ def test_killed_segment_gets_zero_and_neighbours_drop_its_terms(tmp_path):
 
 def test_respawn_brings_a_killed_segment_back(tmp_path):
     with spawned_arm(n=N, domain_id=16, duration=12.0, out_dir=tmp_path / "run",
-                     extra_args=("--respawn", "--no-bag", "--no-plot")) as arm:
+                     extra_args=("--respawn", "--no-bag", "--no-plot",
+                                 # shorter than a respawn (~2 s here), so the death is seen
+                                 "--command-timeout", "1.0", "--neighbour-timeout", "0.5")) as arm:
         _kill_segment(arm, f"segment_{DEAD:02d}", 1.0)
         rc = arm.wait(170)
     out, err = arm.output()
@@ -98,9 +100,16 @@ def test_respawn_brings_a_killed_segment_back(tmp_path):
     k_back = int(miss[-1]) + 1
     assert k_back < 1150, "the segment did not come back"
     assert np.all(z["u"][k_back + 5:, DEAD - 1] != 0.0)
+    # A neighbour records the death only if it waited longer than its timeout for the dead
+    # segment's state: one that received the last state before the kill (SIGKILL can land
+    # between the deliveries to the two readers) and the respawned one's next state in time
+    # never had to drop its terms. At least one neighbour does, and every death is undone.
+    deaths, revivals = [], []
     for j in (DEAD - 1, DEAD + 1):
         st = _stats(arm.out_dir, f"segment_{j:02d}")
-        assert st["neighbour_deaths"].get(str(DEAD)) == 1 and st["neighbour_revivals"].get(str(DEAD)) == 1
+        deaths.append(st["neighbour_deaths"].get(str(DEAD), 0))
+        revivals.append(st["neighbour_revivals"].get(str(DEAD), 0))
+    assert max(deaths) == 1 and deaths == revivals, (deaths, revivals)
     # The full loop again at the end (once the restarted process has caught up with the graph).
     K = read_gain_dir(gains_for(N), n=N).K
     Acl = _closed_loop(K, float(z["dt"]))
