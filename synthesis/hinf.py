@@ -86,9 +86,11 @@ def _as_system(A, B, C, D):
     return A, B, C, D
 
 
-def is_stable(A, dt: float | None = None) -> bool:
-    """Asymptotic stability: Re(lambda) < 0 (continuous) or |lambda| < 1 (discrete, ``dt`` given)."""
-    lam = np.linalg.eigvals(np.asarray(A, dtype=float))
+def is_stable(A, dt: float | None = None, *, eigenvalues=None) -> bool:
+    """Asymptotic stability: Re(lambda) < 0 (continuous) or |lambda| < 1 (discrete, ``dt`` given).
+
+    ``eigenvalues``: those of A if already computed (A is then not decomposed again)."""
+    lam = np.linalg.eigvals(np.asarray(A, dtype=float)) if eigenvalues is None else eigenvalues
     if dt is None:
         return bool(np.all(lam.real < -STAB_TOL * np.maximum(1.0, np.abs(lam))))
     return bool(np.max(np.abs(lam)) < 1.0 - 1e-13)
@@ -187,8 +189,8 @@ def _bbbs(A, B, C, D, tol, max_iter=60, hints=(), eig=None):
     """Return (gamma_lower, omega_peak, gamma_upper, iterations) for a stable continuous system.
 
     ``hints``: frequencies (rad/s) where the peak is expected (e.g. the previous iterate's peak
-    in an optimisation). Each is refined by a local golden-section search before the first
-    Hamiltonian test, so a good hint certifies in one eigenvalue problem; hints only raise the
+    in an optimisation). Each is refined by :func:`_refine` (parabolas in log frequency) before
+    the first Hamiltonian test, so a good hint certifies in one eigenvalue problem; hints only raise the
     lower bound, so a wrong one costs time, never accuracy. ``eig``: ``(lam, V)`` of A if known.
     """
     n = A.shape[0]
@@ -315,7 +317,7 @@ def hinf_norm_with_peak(A, B, C, D, *, method: str = "bbbs", tol: float = 1e-9,
     eig = None
     if method == "bbbs" and dt is None:
         eig = np.linalg.eig(A)      # reused by _bbbs: one eigendecomposition for both
-        stable = bool(np.all(eig[0].real < -STAB_TOL * np.maximum(1.0, np.abs(eig[0]))))
+        stable = is_stable(A, eigenvalues=eig[0])
     else:
         stable = is_stable(A, dt)
     if not stable:

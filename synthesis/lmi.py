@@ -601,13 +601,23 @@ def _kstep_lowrank(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, m
     return x[:p], float(x[p]), info
 
 
-def _kstep_lowrank_from(A0, B0, N, U_cons, n, rows, cols, margin, gmin_d=None, trust=None):
-    """Equilibrate as the cvxpy path does and call :func:`_kstep_lowrank`."""
+def _equilibrated(A0, B0, N, U_cons, n):
+    """The K-step LMI after the congruence D (.) D, D = diag(|A0_ii| + B0_ii)^-1/2.
+
+    The congruence keeps the feasible set in (theta, gamma) and brings the entries of P (up to
+    1e5 here) to O(1). Returns ``(A0s, B0s, Ub, Vb)`` with the LMI
+    ``A0s - gamma B0s + Ub Ks Vb' + Vb Ks' Ub'``, Ks the constrained rows of K.
+    """
     dsc = 1.0 / np.sqrt(np.abs(np.diag(A0)) + np.diag(B0) + 1e-300)
     A0s = dsc[:, None] * A0 * dsc[None, :]
     B0s = dsc[:, None] * B0 * dsc[None, :]
     Ub = dsc[:, None] * (N.T @ U_cons.T)              # (n_lmi, constrained rows)
     Vb = (N[:n] * dsc[None, :]).T                     # (n_lmi, n)
+    return A0s, B0s, Ub, Vb
+
+
+def _kstep_lowrank_from(A0s, B0s, Ub, Vb, rows, cols, margin, gmin_d=None, trust=None):
+    """The linear constraints of the K-step as rows of G_lin, then :func:`_kstep_lowrank`."""
     p = rows.size
     G_lin, h_lin = [], []
     if gmin_d is not None:                            # gamma >= sigma_max(D11) + margin
@@ -695,9 +705,10 @@ def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str
         p = rows.size
         n_lin = 0 if trust is None else 2 * p
         th = None
+        A0s, B0s, Ub, Vb = _equilibrated(A0, B0, N, U[cons_rows], n)
         if solver == "lowrank" or (solver == "auto" and _lowrank):
             try:
-                th, gamma_val, sinfo = _kstep_lowrank_from(A0, B0, N, U[cons_rows], n, rows, cols, margin,
+                th, gamma_val, sinfo = _kstep_lowrank_from(A0s, B0s, Ub, Vb, rows, cols, margin,
                                                            gmin_d if free_rows.size else None,
                                                            None if trust is None else
                                                            (np.asarray(K_ref, float)[cons_rows][rows, cols], trust))
@@ -712,21 +723,14 @@ def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str
         # Variables: the free entries of the constrained rows, and gamma
         theta = cp.Variable(p)
         gamma = cp.Variable()
-        # K_s = sum_k theta_k e_{rows_k} e_{cols_k}': N' U_s' K_s V N = Abar K_s Nx
+        # K_s = sum_k theta_k e_{rows_k} e_{cols_k}': D N' U_s' K_s V N D = Ub K_s Vb'
         sel = scipy.sparse.csr_matrix((np.ones(p), (rows * n + cols, np.arange(p))), shape=(cons_rows.size * n, p))
         Ks = cp.reshape(sel @ theta, (cons_rows.size, n), order="C")
-        # Equilibrate: the congruence D (.) D with D = diag(|A0_ii| + B0_ii)^-1/2 keeps the
-        # feasible set in (theta, gamma) and brings the entries of P (up to 1e5 here) to O(1).
-        dsc = 1.0 / np.sqrt(np.abs(np.diag(A0)) + np.diag(B0) + 1e-300)
-        A0 = dsc[:, None] * A0 * dsc[None, :]
-        B0 = dsc[:, None] * B0 * dsc[None, :]
-        Abar = dsc[:, None] * (N.T @ U[cons_rows].T)
-        Nx = N[:n] * dsc[None, :]
-        Z = Abar @ Ks @ Nx
+        Z = Ub @ Ks @ Vb.T                            # equilibrated (_equilibrated)
         # Objective
         objective = cp.Minimize(gamma)
         # Constraints (the LMI written symmetric: Z + Z')
-        LMI = A0 - gamma * B0 + Z + Z.T
+        LMI = A0s - gamma * B0s + Z + Z.T
         constraints = [LMI << -margin * np.eye(N.shape[1])]
         if free_rows.size:
             constraints.append(gamma >= gmin_d + margin)

@@ -98,8 +98,9 @@ class HinfObjective:
         Sample period of a discrete plant, s.
     method : {"bbbs", "slycot"}
         Norm used during the search. ``bbbs`` is warm-started at the peak frequencies of the
-        previous evaluations (:func:`synthesis.hinf.hinf_norm_with_peak` ``hints``): about 3x
-        faster than AB13DD here at N = 40, to the same accuracy.
+        previous evaluations (:func:`synthesis.hinf.hinf_norm_with_peak` ``hints``): at N = 40,
+        29 ms per evaluation against 36 ms with AB13DD, and 1.5 instead of 2.1 Hamiltonian
+        tests per evaluation (docs/SYNTHESIS.md).
     tol : float
         Relative accuracy of the norm during the search.
     n_hints : int
@@ -184,7 +185,9 @@ class HinfObjective:
     def _remember(self, w):
         if not (math.isfinite(w) and w > 0.0):
             return
-        self.hints = [h for h in self.hints if abs(h - w) > 1e-3 * w][-(self.n_hints - 1):] + [float(w)]
+        others = [h for h in self.hints if abs(h - w) > 1e-3 * w]
+        keep = self.n_hints - 1                       # the newest peak takes the last place
+        self.hints = (others[len(others) - keep:] if keep > 0 else []) + [float(w)]
 
     def certify(self, theta, method="bbbs", tol=1e-9):
         """Dense norm of the final iterate (inf if unstable)."""
