@@ -42,7 +42,9 @@ def build_parser() -> ArgumentParser:
                                    "exact cantilever at --n segments, eq. (15) against the paper's matrix, and the "
                                    "natural-frequency table for N = 10, 20, 40, 80, 160. Model options are "
                                    "validated like every other verb; --bc does not restrict the figures.")
-    v.add_argument("--out", required=True, help="output directory (replaced atomically)")
+    v.add_argument("--out", required=True, help="output directory: new, empty, or an earlier report of this "
+                   "command (replaced atomically); anything else is refused unless --overwrite")
+    v.add_argument("--overwrite", action="store_true", help="replace --out even if it holds other files")
     v.add_argument("--T", type=float, default=20.0, help="horizon of Fig. 2, s (default 20)")
     v.add_argument("--dt", type=float, default=0.01, help="output sample period of Fig. 2, s (default 0.01)")
     v.add_argument("--modes", type=int, default=None, help="modes of the exact series (default 4000)")
@@ -51,6 +53,8 @@ def build_parser() -> ArgumentParser:
     s = sub.add_parser("simulate", help="offline open/closed-loop simulation (exact ZOH)")
     s.add_argument("--out", required=True, help="trajectory .npz path (t, x, u, model)")
     s.add_argument("--csv", default=None, help="CSV path (default: --out with suffix .csv)")
+    s.add_argument("--overwrite", action="store_true",
+                   help="replace --out / --csv even if they are not outputs of this command")
     s.add_argument("--K", default=None, help="gain: .npz file with array K (N x 2N), or a gain directory")
     s.add_argument("--dt", type=float, default=None, help="control period, s (default 0.01)")
     s.add_argument("--T", type=float, default=None, help="horizon, s (default 20)")
@@ -97,7 +101,8 @@ def _validate(args, argv):
     if round(args.T / args.dt) < 1:
         raise ParameterError("T", args.T, "horizon must be at least one sample period")
     cmd = "python -m sim " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
-    summary = validation.write_report(args.out, spec, T=args.T, dt=args.dt, n_modes=modes, command=cmd)
+    summary = validation.write_report(args.out, spec, T=args.T, dt=args.dt, n_modes=modes, command=cmd,
+                                      overwrite=args.overwrite)
     print(validation.format_frequency_table(summary["frequency_table"]))
     fv = summary["fig2_vs_exact_cantilever"]
     print(f"Fig. 2 (N={spec.n}, T={args.T:g} s) max |numerical - exact cantilever|: "
@@ -130,7 +135,12 @@ def _simulate(args):
             raise ParameterError(name, str(pth), "is a directory")
     if out.resolve() == csv_path.resolve():
         raise ParameterError("csv", str(csv_path), "must differ from --out")
-    traj = simulate(spec, K, dt=dt, T=T)
+    from sim.outputs import check_file_target
+    from sim.simulate import is_trajectory_csv, is_trajectory_npz
+    check_file_target(out, is_trajectory_npz, "python -m sim simulate", overwrite=args.overwrite)
+    check_file_target(csv_path, is_trajectory_csv, "python -m sim simulate", option="--csv", overwrite=args.overwrite)
+    with np.errstate(over="ignore", invalid="ignore"):
+        traj = simulate(spec, K, dt=dt, T=T)
     if not np.all(np.isfinite(traj.x)):
         raise ParameterError("K", args.K, "the closed loop diverged to non-finite values; nothing written")
     # both files are written under temporary names first, then renamed into place
@@ -147,10 +157,24 @@ def _simulate(args):
         for tmp in tmps:
             if os.path.exists(tmp):
                 os.unlink(tmp)
-    ts = traj.settling_time()
+    from sim.params import W_MAX
+    from sim.simulate import finite_max_abs, settling, settling_text
+    rho = None
+    if K is not None:
+        from sim.beam import state_space
+        from sim.simulate import zoh
+        A, B, _, _ = state_space(spec)
+        Ad, Bd = zoh(A, B, dt)
+        rho = float(np.abs(np.linalg.eigvals(Ad + Bd @ K)).max())
+    w_peak = finite_max_abs(traj.x[:, :spec.n])
+    unstable = (rho is not None and rho >= 1.0) or w_peak is None or w_peak > W_MAX
+    st = settling(traj.t, traj.w_tip, unstable=unstable)
+    u_peak = None if unstable else finite_max_abs(traj.u)
     loop = "open loop" if K is None else f"closed loop (K from {args.K})"
-    print(f"N={spec.n} bc={spec.bc} {loop}, dt={dt:g} s, T={T:g} s: tip settling time {ts:.2f} s "
-          f"(last t with |w_tip| >= 5% of |w_tip(0)|), max |u| {float(np.max(np.abs(traj.u))):.3g} m/s^2")
+    rho_text = "" if rho is None else f", spectral radius {rho:.6f}"
+    print(f"N={spec.n} bc={spec.bc} {loop}, dt={dt:g} s, T={T:g} s{rho_text}: tip settling {settling_text(st)} "
+          f"(last t with |w_tip| >= 5% of |w_tip(0)|), max |u| "
+          f"{'n/a (unstable)' if u_peak is None else format(u_peak, '.3g') + ' m/s^2'}")
     print(f"wrote {out} and {csv_path}")
     return 0
 

@@ -1,7 +1,9 @@
 """Atomic output: the one home of "write to a temp path, then rename into place".
 
 A reader never sees a half-written file or a partial directory, and a failure
-leaves the previous content (or nothing) behind. Standard library only.
+leaves the previous content (or nothing) behind. Files and directories get the
+modes the umask gives (0666 / 0777 minus the umask), as other tools' outputs do,
+not the 0600 / 0700 of ``tempfile``. Standard library only.
 """
 
 from __future__ import annotations
@@ -13,6 +15,12 @@ import tempfile
 from pathlib import Path
 
 __all__ = ["atomic_file", "atomic_dir"]
+
+
+def _umask() -> int:
+    m = os.umask(0o022)
+    os.umask(m)
+    return m
 
 
 def atomic_file(path, writer) -> Path:
@@ -27,6 +35,7 @@ def atomic_file(path, writer) -> Path:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             writer(f)
         os.replace(tmp, path)
@@ -38,21 +47,31 @@ def atomic_file(path, writer) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_dir(out):
+def atomic_dir(out, tool: str | None = None):
     """Context manager yielding a sibling temp directory that replaces ``out`` as a whole on success.
 
     The parent directory must exist. If ``out`` exists it is swapped out and removed only
     after the new directory is in place; on any exception the temp directory is removed and
-    ``out`` is untouched.
+    ``out`` is untouched. With ``tool``, the output marker (``sim.outputs.MARKER``, listing
+    the entries written) is added before the rename. Whether ``out`` may be replaced at all
+    is the caller's decision (``sim.outputs.check_dir_target``), taken before any work.
     """
     out = Path(out)
     parent = out.parent if str(out.parent) else Path(".")
     tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.", suffix=".tmp"))
     try:
+        os.chmod(tmp, 0o777 & ~_umask())
         yield tmp
+        if tool is not None:
+            from sim.outputs import write_marker
+            write_marker(tmp, tool)
         if out.exists():
             old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.", suffix=".old"))
-            os.replace(out, old / "d")
+            try:
+                os.replace(out, old / "d")
+            except OSError:
+                old.rmdir()
+                raise
             os.replace(tmp, out)
             shutil.rmtree(old, ignore_errors=True)
         else:

@@ -62,6 +62,14 @@ def run_main(fn, argv=None) -> int:
     except SoftArmError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except ImportError as e:
+        from sim.envcheck import missing_module_message
+        mod = fn.__module__
+        if mod == "__main__":
+            spec = getattr(sys.modules["__main__"], "__spec__", None)
+            mod = spec.name if spec is not None else "softarm"
+        print(missing_module_message(e, "python -m " + mod.split(".")[0]), file=sys.stderr)
+        return 2
     except FileNotFoundError as e:
         print(f"error: {e.filename}: no such file", file=sys.stderr)
         return 2

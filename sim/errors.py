@@ -10,7 +10,7 @@ exit status 2.
 __all__ = [
     "SoftArmError", "ParameterError", "ModelMismatchError", "StructureError",
     "GainFileError", "SolverError", "InfeasibleError", "MemoryBudgetError",
-    "UnstableLoopError", "UnstableLoopWarning", "ModelWarning", "MessageError",
+    "UnstableLoopError", "UnstableLoopWarning", "ModelWarning", "MessageError", "OutputExistsError",
 ]
 
 
@@ -45,6 +45,10 @@ class GainFileError(SoftArmError, ValueError):
         self.reason = reason
         where = f"{self.path}: {entry}" if entry else self.path
         super().__init__(f"{where}: {reason}")
+
+
+class OutputExistsError(SoftArmError, FileExistsError):
+    """An output target holds something this tool did not write (or a run it must not replace)."""
 
 
 class SolverError(SoftArmError, RuntimeError):

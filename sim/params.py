@@ -32,11 +32,15 @@ from pathlib import Path
 
 from sim.errors import ModelWarning, ParameterError
 
-__all__ = ["BeamParams", "ModelSpec", "BC_CHOICES", "DAMPING_MODELS", "model_hash"]
+__all__ = ["BeamParams", "ModelSpec", "BC_CHOICES", "DAMPING_MODELS", "model_hash", "W_MAX"]
 
 #: Boundary-condition variants. ``paper``: eq. (5) as printed (pinned root, sliding
 #: tip). ``clamped``: a correct clamped-free (cantilever) stencil.
 BC_CHOICES = ("paper", "clamped")
+
+#: Divergence bound on every segment's deflection |w_i|, m: a run (node graph or offline) whose
+#: state leaves it is unstable, and the simulator node stops it (parameter ``w_max``).
+W_MAX = 10.0
 
 #: Structural damping models. ``kelvin_voigt``: ``damping`` is a retardation time
 #: tau in s, internal damping force ``tau * b^2 w_xxxxt`` (modal damping ratio

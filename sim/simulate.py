@@ -10,6 +10,8 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 import scipy.linalg
 
@@ -19,7 +21,7 @@ from sim.errors import ParameterError, SolverError
 from sim.params import ModelSpec
 
 __all__ = ["zoh", "paper_initial_condition", "simulate", "simulate_ivp", "max_relative_difference",
-           "Trajectory", "tip_settling_time", "SETTLING_FRACTION", "DEFAULT_DT", "DEFAULT_T"]
+           "Trajectory", "tip_settling_time", "is_trajectory_npz", "is_trajectory_csv", "settling", "settling_text", "finite_max_abs", "SETTLING_FRACTION", "DEFAULT_DT", "DEFAULT_T"]
 
 #: Control period of the node graph and of every sampled check, s (100 Hz).
 DEFAULT_DT = 0.01
@@ -263,3 +265,62 @@ def tip_settling_time(t: np.ndarray, w_tip: np.ndarray, fraction: float = SETTLI
     band = fraction * w[0]
     outside = np.nonzero(w >= band)[0]
     return float(t[outside[-1]] - t[0]) if outside.size else 0.0
+
+
+#: The three states of a settling figure.
+SETTLING_STATES = ("settled", "not settled", "unstable")
+
+
+def settling(t: np.ndarray, w_tip: np.ndarray, *, unstable: bool = False,
+             fraction: float = SETTLING_FRACTION) -> dict:
+    """The tip settling figure in its three states, as every report prints it.
+
+    Returns
+    -------
+    dict
+        ``settling_status``: ``"settled"`` (``tip_settling_s`` is the time of
+        :func:`tip_settling_time`, s), ``"not settled"`` (the tip is outside the band at the
+        horizon: ``tip_settling_s`` is None, ``horizon_s`` says within what) or ``"unstable"``
+        (the loop is unstable or left its divergence bound: ``tip_settling_s`` is None).
+    """
+    t = np.asarray(t, dtype=float)
+    w = np.asarray(w_tip, dtype=float)
+    horizon = float(t[-1] - t[0]) if t.size else 0.0
+    if unstable or not np.all(np.isfinite(w)):
+        return {"settling_status": "unstable", "tip_settling_s": None, "horizon_s": horizon}
+    ts = tip_settling_time(t, w, fraction)
+    if abs(w[-1]) >= fraction * abs(w[0]) and w[0] != 0:
+        return {"settling_status": "not settled", "tip_settling_s": None, "horizon_s": horizon}
+    return {"settling_status": "settled", "tip_settling_s": ts, "horizon_s": horizon}
+
+
+def settling_text(d: dict) -> str:
+    """``"0.43 s"``, ``"not settled within 20 s"`` or ``"unstable"`` from a :func:`settling` dict."""
+    st = d.get("settling_status")
+    if st == "settled" and d.get("tip_settling_s") is not None:
+        return f"{d['tip_settling_s']:.2f} s"
+    if st == "not settled":
+        return f"not settled within {d.get('horizon_s', float('nan')):g} s"
+    return "unstable"
+
+
+def finite_max_abs(a) -> float | None:
+    """max |a|, or None when ``a`` holds a non-finite value (a diverging loop has no effort figure)."""
+    a = np.asarray(a, dtype=float)
+    if a.size == 0:
+        return 0.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        m = float(np.max(np.abs(a)))
+    return m if math.isfinite(m) else None
+
+
+def is_trajectory_npz(path) -> bool:
+    """Whether ``path`` is a trajectory written by :meth:`Trajectory.save_npz` (t, x, u, model)."""
+    with np.load(path, allow_pickle=False) as z:
+        return {"t", "x", "u", "model"} <= set(z.files)
+
+
+def is_trajectory_csv(path) -> bool:
+    """Whether ``path`` is a trajectory CSV written by :meth:`Trajectory.save_csv` (header ``t,w_1,...``)."""
+    with open(path, encoding="utf-8") as f:
+        return f.readline().startswith("t,w_1,")

@@ -11,6 +11,8 @@ on the sim-time grid (x, u, late and missing counts per period, wall times) for 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim.errors import ParameterError
@@ -36,9 +38,12 @@ class BeamStepper:
         1-based segment whose velocity a ``kick`` changes.
     kick_amplitude : float
         Velocity a ``kick`` adds, m/s.
+    w_max : float
+        Divergence bound, m: :attr:`diverged_at` is set to the first step after which some
+        ``|w_i|`` exceeds it (or is not finite). The stepper keeps stepping; its owner stops.
     """
 
-    def __init__(self, Ad, Bd, x0, kick_segment: int, kick_amplitude: float):
+    def __init__(self, Ad, Bd, x0, kick_segment: int, kick_amplitude: float, w_max: float = math.inf):
         self.Ad = np.asarray(Ad, dtype=float)
         self.Bd = np.asarray(Bd, dtype=float)
         self.n = n = self.Bd.shape[1]
@@ -49,6 +54,10 @@ class BeamStepper:
             raise ParameterError("kick_segment", kick_segment, f"must be in [1, {n}]")
         self.kick_segment = int(kick_segment)
         self.kick_amplitude = float(kick_amplitude)
+        if not (isinstance(w_max, (int, float)) and w_max > 0):
+            raise ParameterError("w_max", w_max, "must be > 0 (m)")
+        self.w_max = float(w_max)
+        self.diverged_at = None
         self.x = self.x0.copy()
         self.k = 0
         self.pending = []            # event kinds queued for the end of the current step
@@ -85,7 +94,13 @@ class BeamStepper:
                 self.x[self.n + self.kick_segment - 1] += self.kick_amplitude
                 self.events.append((self.k, EVENT_CODES[ev], self.kick_segment, self.kick_amplitude))
         self.rec_x.append(self.x.copy())
+        if self.diverged_at is None and not np.all(np.abs(self.x[:self.n]) <= self.w_max):
+            self.diverged_at = self.k
         return applied
+
+    def max_abs_w(self) -> float:
+        """Largest |w_i| of the current state, m (nan propagates)."""
+        return float(np.max(np.abs(self.x[:self.n])))
 
     @property
     def steps(self) -> int:

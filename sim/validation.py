@@ -352,16 +352,23 @@ def _plot_frequencies(table, path):
     plt.close(fig)
 
 
-def _atomic_dir(out):
+#: The tool named in the report directory's output marker (``sim.outputs``).
+REPORT_TOOL = "python -m sim validate"
+
+
+def _atomic_dir(out, overwrite=False):
+    from sim.outputs import check_dir_target
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError("out", str(out), "exists and is not a directory")
+    check_dir_target(out, REPORT_TOOL, overwrite=overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
-    return atomic_dir(out)
+    return atomic_dir(out, tool=REPORT_TOOL)
 
 
 def write_report(out, spec: ModelSpec, T: float = DEFAULT_T, dt: float = DEFAULT_DT,
-                 n_modes: int = EXACT_MODES, ns=TABLE_NS, command: str | None = None) -> dict:
+                 n_modes: int = EXACT_MODES, ns=TABLE_NS, command: str | None = None,
+                 overwrite: bool = False) -> dict:
     """Compute the validation report and write it into directory ``out`` (replaced atomically).
 
     Files: ``fig2_paper.png``, ``fig2_clamped.png`` (vs the exact cantilever),
@@ -376,10 +383,12 @@ def write_report(out, spec: ModelSpec, T: float = DEFAULT_T, dt: float = DEFAULT
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError("out", str(out), "exists and is not a directory")
+    from sim.outputs import check_dir_target
+    check_dir_target(out, REPORT_TOOL, overwrite=overwrite)
     summary, arrays = validation_summary(spec, T, dt, n_modes, ns)
     if command:
         summary["command"] = command
-    with _atomic_dir(out) as tmp:
+    with _atomic_dir(out, overwrite) as tmp:
         for bc in BC_CHOICES:
             _plot_fig2(arrays["fig2"][bc], f"Fig. 2, bc={bc} (N={spec.n}) vs the exact cantilever, "
                        f"initial condition (14)", tmp / f"fig2_{bc}.png")

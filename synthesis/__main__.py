@@ -12,6 +12,7 @@ import sys
 
 from sim.cli import add_model_arguments, run_main, spec_from_args
 from sim.errors import ParameterError
+from sim.simulate import settling_text
 
 __all__ = ["main", "design_parser", "check_parser"]
 
@@ -31,7 +32,11 @@ def design_parser() -> argparse.ArgumentParser:
                             "directory (segment_NN.yaml, K.npz, report.json, PNG). "
                             "'python -m synthesis check DIR' re-certifies one.")
     add_model_arguments(p)
-    p.add_argument("--out", required=True, help="gain directory to write (replaced atomically)")
+    p.add_argument("--out", required=True,
+                   help="gain directory to write: new, empty, or an earlier output of this tool (replaced "
+                        "atomically); anything else is refused unless --overwrite")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace --out even if it holds files this tool did not write")
     p.add_argument("--method", default=DEFAULT_METHOD,
                    help=f"{' | '.join(METHODS)} (default {DEFAULT_METHOD}: the default design of docs/SYNTHESIS.md)")
     p.add_argument("--k-max", type=float, default=DEFAULT_K_MAX,
@@ -67,6 +72,8 @@ def check_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=None, help="expected number of segments")
     p.add_argument("--bc", default=None, help="expected boundary conditions")
     p.add_argument("--rate", type=float, default=None, help="expected control rate, Hz")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="accept a set whose ZOH loop is unstable at its rate (refused otherwise, forced or not)")
     return p
 
 
@@ -84,7 +91,7 @@ def _design_main(argv):
     rep = run(spec, args.out, method=args.method, k_max=args.k_max, weights=args.weights, rate_hz=args.rate,
               delay=args.delay, pattern=args.pattern, solver=args.solver, seed=args.seed, n_random=args.starts,
               maxiter=args.maxiter, force=args.force, select=args.select,
-              max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit, figures=not args.no_figures, progress=prog, command=cmd)
+              max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit, figures=not args.no_figures, progress=prog, command=cmd, overwrite=args.overwrite)
     print(_summary(rep, args.out))
     return 0
 
@@ -93,24 +100,30 @@ def _fmt(x, f=".6g"):
     return "inf" if isinstance(x, float) and math.isinf(x) else format(x, f)
 
 
+def _effort(u) -> str:
+    return "n/a (unstable)" if u is None else format(u, ".3g")
+
+
 def _summary(rep, out) -> str:
     return (f"{out}: {rep['method']} N={rep['n']} bc={rep['bc']}  gamma {_fmt(rep['gamma_certified'])} "
             f"(centralised lower bound {_fmt(rep['gamma_lower_bound'])}, {rep['gamma_lower_bound_method']})  "
             f"paper-plant gamma {_fmt(rep['gamma_paper_plant'])} (lower bound {_fmt(rep['gamma_paper_plant_lower_bound'])})  "
             f"rho_zoh {rep['spectral_radius_zoh']:.6f} rho_delay {rep['spectral_radius_zoh_delay']:.6f} "
             f"rho_one_dead {rep['spectral_radius_one_dead']:.6f} at {rep['rate_hz']:g} Hz  "
-            f"settling {rep['tip_settling_s']:.2f} s  max|u| {rep['max_abs_u']:.3g}  max|k| {rep['max_abs_k']:.3g}  "
+            f"settling {settling_text(rep)}  max|u| {_effort(rep['max_abs_u'])}  max|k| {rep['max_abs_k']:.3g}  "
             f"{rep['wall_time_s']:.1f} s")
 
 
 def _check_main(argv):
     args = check_parser().parse_args(argv)
     from synthesis.api import check
-    m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate)
+    m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate, allow_unstable=args.allow_unstable)
     print(f"{args.dir}: OK  N={m['n']} {m['method']}  gamma_objective {_fmt(m['gamma_certified'])}  "
           f"gamma_paper_plant {_fmt(m['gamma_paper_plant'])}  rho_zoh {m['spectral_radius_zoh']:.6f} "
           f"rho_delay {m['spectral_radius_zoh_delay']:.6f} rho_one_dead {m['spectral_radius_one_dead']:.6f} "
-          f"at {m['rate_hz']:g} Hz  settling {m['tip_settling_s']:.2f} s")
+          f"at {m['rate_hz']:g} Hz  settling {settling_text(m)}")
+    for w in m.get("warnings", ()):
+        print(f"warning: {w}", file=sys.stderr)
     return 0
 
 

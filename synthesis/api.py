@@ -108,6 +108,12 @@ def objective_for(method: str, *, weights=None, rate_hz: float = DEFAULT_RATE_HZ
     return Objective(None, None)
 
 
+def _check_rate(rate_hz, name="rate_hz"):
+    if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not math.isfinite(rate_hz) or rate_hz <= 0:
+        raise ParameterError(name, rate_hz, "must be a finite rate > 0 (Hz)")
+    return float(rate_hz)
+
+
 def _check_common(method, k_max, rate_hz, pattern):
     if method not in METHODS:
         raise ParameterError("method", method, f"unknown method (choose from {', '.join(METHODS)})")
@@ -270,44 +276,73 @@ def evaluate(spec: ModelSpec, K, objective: Objective, *, rate_hz: float = DEFAU
             "gamma_paper_plant_slycot": closed_loop_norm(pp, K, method="slycot"),
         }
     out.update(spectral_radii(spec, K, dt))
-    with np.errstate(over="ignore", invalid="ignore"):
-        tr = simulate(spec, K, dt=dt)
-    out["tip_settling_s"] = tr.settling_time()
-    out["max_abs_u"] = float(np.abs(tr.u).max())
+    out.update(loop_response(spec, K, dt, rho=out["spectral_radius_zoh"]))
     out["max_abs_k"] = float(np.abs(K).max())
     return out
 
 
+def loop_response(spec: ModelSpec, K, dt: float, *, rho: float | None = None, T: float | None = None) -> dict:
+    """Tip settling (three states, ``sim.simulate.settling``) and max |u| of the ZOH loop from eq. (14).
+
+    The loop is unstable when ``rho`` (its spectral radius, computed if not given) is >= 1 or the
+    simulated deflection leaves ``sim.params.W_MAX``; then ``tip_settling_s`` and ``max_abs_u``
+    are None (never nan).
+    """
+    from sim.params import W_MAX
+    from sim.simulate import DEFAULT_T, finite_max_abs, settling, simulate
+    from synthesis.sampled import spectral_radius_zoh
+    if rho is None:
+        rho = spectral_radius_zoh(spec, K, dt)
+    with np.errstate(over="ignore", invalid="ignore"):
+        tr = simulate(spec, K, dt=dt, T=DEFAULT_T if T is None else T)
+        w_peak = finite_max_abs(tr.x[:, :spec.n])
+    unstable = rho >= 1.0 or w_peak is None or w_peak > W_MAX
+    out = settling(tr.t, tr.w_tip, unstable=unstable)
+    out["max_abs_u"] = None if unstable else finite_max_abs(tr.u)
+    return out
+
+
 def find_stable_alternative(spec: ModelSpec, *, k_max: float, rate_hz: float, weights=None, seed: int = 0,
-                            max_seconds: float = 90.0, method: str = DEFAULT_METHOD):
-    """Look for a rate (then a damping) at which a sampled-loop method gives a stable design.
+                            max_seconds: float = 90.0, method: str = DEFAULT_METHOD, failed_method: str | None = None):
+    """Design and check settings until one gives a loop that is stable at its rate.
+
+    Tried in order: the default method at the same rate (unless it is the one that failed),
+    then ``method`` at 2, 4 and 8 times the rate, then Kelvin-Voigt damping 1e-4, 1e-3,
+    1e-2 s at the rate. Each candidate is designed and its ZOH loop checked (spectral radius
+    and the settling of eq. (14)); only such a setting is ever named.
 
     Returns
     -------
-    str or None
-        e.g. ``"--rate 200 (spectral radius 0.9993)"``.
+    (str or None, str)
+        The hint (e.g. ``"--method settle --rate 100 (designed and checked: spectral radius
+        0.997, tip settling 0.86 s)"``) or None, and a note on what was searched.
     """
     from synthesis.sampled import spectral_radius_zoh
     t0 = time.perf_counter()
+    cands = []
+    if failed_method != DEFAULT_METHOD:
+        cands.append((DEFAULT_METHOD, rate_hz, None, f"--method {DEFAULT_METHOD} --rate {rate_hz:g}"))
     for r in (2 * rate_hz, 4 * rate_hz, 8 * rate_hz):
-        if time.perf_counter() - t0 > max_seconds:
-            break
-        res, _ = design(spec, method, k_max=k_max, weights=weights, rate_hz=r, seed=seed, n_random=0,
-                        maxiter=100)
-        rho = spectral_radius_zoh(spec, res.K, 1.0 / r)
-        if rho < 1.0:
-            return f"--method {method} --rate {r:g} (spectral radius {rho:.6f})"
+        cands.append((method, r, None, f"--method {method} --rate {r:g}"))
     for tau in (1e-4, 1e-3, 1e-2):
-        if time.perf_counter() - t0 > max_seconds:
-            break
-        s2 = spec.replace(damping=tau, damping_model="kelvin_voigt")
-        res, _ = design(s2, method, k_max=k_max, weights=weights, rate_hz=rate_hz, seed=seed, n_random=0,
-                        maxiter=100)
-        rho = spectral_radius_zoh(s2, res.K, 1.0 / rate_hz)
+        cands.append((method, rate_hz, tau, f"--method {method} --damping {tau:g} --damping-model kelvin_voigt"))
+    tried = []
+    for m, r, tau, flags in cands:
+        left = max_seconds - (time.perf_counter() - t0)
+        if left <= 0:
+            return None, (f"stopped searching after {max_seconds:g} s (tried {', '.join(tried) or 'nothing'}; "
+                          "none stable)")
+        s2 = spec if tau is None else spec.replace(damping=tau, damping_model="kelvin_voigt")
+        res, _ = design(s2, m, k_max=k_max, weights=weights if m == method else None, rate_hz=r, seed=seed,
+                        n_random=0, maxiter=100, max_seconds=left)
+        rho = spectral_radius_zoh(s2, res.K, 1.0 / r)
+        tried.append(flags)
         if rho < 1.0:
-            return (f"--method {method} --damping {tau:g} --damping-model kelvin_voigt "
-                    f"(spectral radius {rho:.6f} at {rate_hz:g} Hz)")
-    return None
+            from sim.simulate import settling_text
+            resp = loop_response(s2, res.K, 1.0 / r, rho=rho)
+            return (f"{flags} (designed and checked: spectral radius {rho:.6f} at {r:g} Hz, tip settling "
+                    f"{settling_text(resp)})"), f"found in {time.perf_counter() - t0:.0f} s"
+    return None, f"no stable design with {', '.join(tried)}"
 
 
 def _versions():
@@ -326,7 +361,7 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
         rate_hz: float = DEFAULT_RATE_HZ, delay: bool = False, pattern: str = "tridiagonal",
         solver: str | None = None, seed: int = 0, n_random: int = 1, maxiter: int = 300, force: bool = False,
         select: str | None = None, max_seconds: float | None = DEFAULT_MAX_SECONDS, figures: bool = True,
-        progress=None, command: str | None = None) -> dict:
+        progress=None, command: str | None = None, overwrite: bool = False) -> dict:
     """Design, evaluate, refuse if unstable at the rate (unless ``force``), and write the gain directory.
 
     Returns
@@ -339,6 +374,9 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
     UnstableLoopError
         The design is unstable at ``rate_hz`` and ``force`` is False; the message names a
         rate or damping at which a stable design exists, where one was found.
+    OutputExistsError
+        ``out`` holds something this tool did not write (checked before any work; ``overwrite``
+        replaces it).
     """
     from synthesis.gains import write_gain_dir
     from synthesis.report import build_report, figure_files
@@ -349,6 +387,9 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
     parent = Path(out).parent if str(Path(out).parent) else Path(".")
     if not parent.is_dir():
         raise GainFileError(out, "", f"parent directory {str(parent)!r} does not exist")
+    from sim.outputs import check_dir_target
+    from synthesis.gains import GAIN_DIR_TOOL
+    check_dir_target(out, GAIN_DIR_TOOL, overwrite=overwrite)
     res, objective = design(spec, method, k_max=k_max, weights=weights, rate_hz=rate_hz, delay=delay,
                             pattern=pattern, solver=solver, seed=seed, n_random=n_random, maxiter=maxiter,
                             select=select, max_seconds=max_seconds, progress=progress)
@@ -362,10 +403,10 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
                                 f"({objective.describe()}); nothing written (--force writes it anyway)")
     if metrics["spectral_radius_zoh"] >= 1.0 and not force:
         alt = method if method in ("settle", "sampled") else DEFAULT_METHOD
-        hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
-                                       weights=weights if method == alt else None, seed=seed)
-        where = f"a stable design exists with {hint}" if hint else \
-            "no stable design was found at 2-8x the rate or with damping up to 0.01 s"
+        hint, note = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
+                                             weights=weights if method == alt else None, seed=seed,
+                                             failed_method=method)
+        where = f"a stable design exists with {hint}" if hint else note
         raise UnstableLoopError(
             f"the {method} design is unstable at {rate_hz:g} Hz (spectral radius "
             f"{metrics['spectral_radius_zoh']:.6f}); {where}; nothing written (--force writes it anyway)")
@@ -377,7 +418,7 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
     files = figure_files(spec, res, K, objective, rate_hz) if figures else {}
     write_gain_dir(out, K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz, method=method,
                    gamma_objective=metrics["gamma_certified"], gamma_paper_plant=metrics["gamma_paper_plant"],
-                   report=report, files=files)
+                   report=report, files=files, overwrite=overwrite)
     return report
 
 
@@ -389,7 +430,8 @@ def _close(a, b, rtol=GAMMA_RTOL):
     return abs(a - b) <= rtol * max(abs(a), abs(b), 1e-300)
 
 
-def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float | None = None) -> dict:
+def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float | None = None,
+          allow_unstable: bool = False) -> dict:
     """Re-certify a gain directory: YAMLs vs K.npz, model hash, gammas and spectral radii vs report.json.
 
     Returns
@@ -401,9 +443,14 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     ------
     GainFileError
         Naming the first file and entry that is wrong.
+    UnstableLoopError
+        The ZOH loop is unstable at the set's rate (spectral radius >= 1), forced or not,
+        unless ``allow_unstable``.
     """
     from pathlib import Path
     from synthesis.gains import read_gain_dir
+    if rate_hz is not None:
+        _check_rate(rate_hz, "--rate")
     path = Path(path)
     gs = read_gain_dir(path, n=n, bc=bc, rate_hz=rate_hz)
     rep = gs.report
@@ -446,13 +493,21 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
         if key not in rep:
             raise GainFileError(rj, key, "missing")
         rec = rep[key]
+        if key in ("tip_settling_s", "max_abs_u") and (rec is None or m[key] is None):
+            if rec is not None or m[key] is not None:
+                raise GainFileError(rj, key, f"{rec!r} differs from the value recomputed from K.npz ({m[key]!r})")
+            continue
         if not isinstance(rec, (int, float)) or isinstance(rec, bool):
             raise GainFileError(rj, key, f"{rec!r} is not a number")
         if not _close(float(rec), m[key], 1e-6 if key.startswith("gamma") else 1e-9):
             raise GainFileError(rj, key, f"{rec!r} differs from the value recomputed from K.npz ({m[key]!r})")
-    if m["spectral_radius_zoh"] >= 1.0 and not rep.get("forced", False):
-        raise GainFileError(path / "K.npz", "K", f"closed loop unstable at {seg1.control_rate_hz:g} Hz "
-                                                 f"(spectral radius {m['spectral_radius_zoh']:.6f})")
+    if rep.get("settling_status", m["settling_status"]) != m["settling_status"]:
+        raise GainFileError(rj, "settling_status", f"{rep['settling_status']!r} differs from the value "
+                                                   f"recomputed from K.npz ({m['settling_status']!r})")
+    if m["spectral_radius_zoh"] >= 1.0 and not allow_unstable:
+        raise UnstableLoopError(f"{path}: the closed loop is unstable at {seg1.control_rate_hz:g} Hz (spectral "
+                                f"radius {m['spectral_radius_zoh']:.6f}{', written with --force' if rep.get('forced') else ''}); "
+                                "refused (--allow-unstable accepts it)")
     m["n"] = gs.n
     m["rate_hz"] = seg1.control_rate_hz
     m["method"] = rep["method"]

@@ -28,6 +28,7 @@ import yaml
 
 from arm.names import gain_file_name, segment_label, segment_node_fqn
 from sim.atomic import atomic_dir
+from sim.outputs import check_dir_target
 from sim.errors import GainFileError, StructureError
 from sim.params import BC_CHOICES
 from synthesis.structure import check_gain, row_band
@@ -36,6 +37,9 @@ __all__ = ["FORMAT_VERSION", "SegmentGains", "segment_from_params", "read_segmen
            "segment_yaml", "write_gain_dir", "read_gain_dir", "GainSet", "PARAM_DESCRIPTIONS"]
 
 FORMAT_VERSION = 1
+
+#: The tool named in a gain directory's output marker (``sim.outputs``).
+GAIN_DIR_TOOL = "python -m synthesis"
 
 #: Parameter names and descriptions, in file order; the segment node declares exactly these.
 PARAM_DESCRIPTIONS = {
@@ -232,7 +236,7 @@ def _npz_bytes(K):
 
 def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: str,
                    gamma_objective: float, gamma_paper_plant: float, report: dict,
-                   files: dict | None = None) -> Path:
+                   files: dict | None = None, overwrite: bool = False) -> Path:
     """Write a complete gain directory atomically.
 
     Parameters
@@ -245,6 +249,8 @@ def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: 
         Written as ``report.json`` (must be JSON-serialisable; inf/nan as in Python's json).
     files : dict, optional
         Extra file name -> bytes (figures).
+    overwrite : bool
+        Replace ``out`` even if it holds entries this tool did not write (``sim.outputs``).
 
     Returns
     -------
@@ -267,7 +273,8 @@ def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: 
                  gamma_objective=float(gamma_objective), gamma_paper_plant=float(gamma_paper_plant),
                  model_hash=model_hash)
         segs.append(segment_from_params(p, f"segment {i}"))
-    with atomic_dir(out) as tmp:
+    check_dir_target(out, GAIN_DIR_TOOL, overwrite=overwrite)
+    with atomic_dir(out, tool=GAIN_DIR_TOOL) as tmp:
         for seg in segs:
             (tmp / gain_file_name(seg.segment_index, n)).write_text(segment_yaml(seg))
         (tmp / "K.npz").write_bytes(_npz_bytes(K))

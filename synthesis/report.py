@@ -14,8 +14,8 @@ __all__ = ["build_report", "figure_files", "REPORT_KEYS"]
 #: Keys every report.json holds (docs/ARCHITECTURE.md), besides the extras documented there.
 REPORT_KEYS = ("format_version", "n", "bc", "damping", "damping_model", "method", "weights", "gamma_certified",
                "gamma_paper_plant", "gamma_lower_bound", "gamma_lmi", "k_max", "rate_hz", "spectral_radius_zoh",
-               "spectral_radius_zoh_delay", "spectral_radius_one_dead", "tip_settling_s", "max_abs_u",
-               "max_abs_k", "wall_time_s", "iterations", "options", "versions", "model_hash")
+               "spectral_radius_zoh_delay", "spectral_radius_one_dead", "tip_settling_s", "settling_status",
+               "horizon_s", "max_abs_u", "max_abs_k", "wall_time_s", "iterations", "options", "versions", "model_hash")
 
 
 def _num(x):
@@ -55,6 +55,8 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
         "spectral_radius_one_dead": metrics["spectral_radius_one_dead"],
         "one_dead_worst_segment": metrics["one_dead_worst_segment"],
         "tip_settling_s": metrics["tip_settling_s"],
+        "settling_status": metrics["settling_status"],
+        "horizon_s": metrics["horizon_s"],
         "max_abs_u": metrics["max_abs_u"],
         "max_abs_k": metrics["max_abs_k"],
         "wall_time_s": float(wall_time_s),

@@ -28,10 +28,12 @@ def report(tmp_path_factory):
 def test_validate_writes_everything(report, capsys):
     out, s = report
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["fig2_as_printed.png", "fig2_clamped.png", "fig2_paper.png", "frequencies.png",
+    assert names == [".softarm.json", "fig2_as_printed.png", "fig2_clamped.png", "fig2_paper.png", "frequencies.png",
                      "summary.json", "summary.md"]
-    for n in names:
+    for n in names[1:]:
         assert (out / n).stat().st_size > 1000
+    marker = json.loads((out / ".softarm.json").read_text())
+    assert marker["tool"] == "python -m sim validate" and marker["entries"] == names[1:]
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temp dirs left
     md = (out / "summary.md").read_text()
     assert "| order 40->80 |" in md and "eq. (15)" in md
@@ -76,17 +78,17 @@ def test_frequency_table_and_orders_helper():
 
 def test_report_directory_replaced_atomically(tmp_path):
     out = tmp_path / "r"
-    out.mkdir()
-    (out / "stale.txt").write_text("old")
+    with _atomic_dir(out) as tmp:
+        (tmp / "stale.json").write_text("old")
     with _atomic_dir(out) as tmp:
         (tmp / "summary.json").write_text("{}")
-        assert (out / "stale.txt").exists()          # the old report stays until the rename
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+        assert (out / "stale.json").exists()          # the old report stays until the rename
+    assert sorted(p.name for p in out.iterdir()) == [".softarm.json", "summary.json"]
     with pytest.raises(RuntimeError):
         with _atomic_dir(out) as tmp:
             (tmp / "half.json").write_text("{")
             raise RuntimeError("failed mid-way")
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]   # untouched
+    assert sorted(p.name for p in out.iterdir()) == [".softarm.json", "summary.json"]   # untouched
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]         # no temp dirs left
 
 
@@ -129,7 +131,7 @@ def test_real_process_exit_status(tmp_path):
 def test_simulate_open_and_closed_loop(tmp_path, capsys):
     n = 8
     assert main(["simulate", "--out", str(tmp_path / "open.npz"), "--n", str(n), "--T", "5"]) == 0
-    assert "tip settling time 5.00 s" in capsys.readouterr().out
+    assert "tip settling not settled within 5 s" in capsys.readouterr().out
     eye = np.eye(n)
     K = np.hstack([-0.5 * eye, -eye])
     np.savez(tmp_path / "K.npz", K=K)
@@ -142,7 +144,7 @@ def test_simulate_open_and_closed_loop(tmp_path, capsys):
         assert str(z["model"]) == ModelSpec(n=n, bc="clamped").canonical()
     np.testing.assert_allclose(u, x @ K.T)
     ts = tip_settling_time(t, x[:, n - 1])
-    assert 0 < ts < 20 and f"tip settling time {ts:.2f} s" in printed
+    assert 0 < ts < 20 and f"tip settling {ts:.2f} s" in printed
     data = np.loadtxt(tmp_path / "cl.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(data[:, 1:2 * n + 1], x)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["K.npz", "cl.csv", "cl.npz", "open.csv", "open.npz"]

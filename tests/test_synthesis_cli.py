@@ -203,8 +203,14 @@ def test_paper_method_through_cli(tmp_path, capsys):
     assert rep["method"] == "alg2" and rep["weights"] == "paper"
     assert rep["gamma_certified"] == rep["gamma_paper_plant"] >= 1.0
     assert rep["gamma_lmi"] is None or rep["gamma_lmi"] >= rep["gamma_certified"] * (1 - 1e-6)
+    unstable = rep["spectral_radius_zoh"] >= 1.0
+    assert unstable == (rep["settling_status"] == "unstable") and (rep["max_abs_u"] is None) == unstable
     rc, err = _check(out, capsys)
-    assert rc == 0, err
+    assert rc == (2 if unstable else 0), err
+    if unstable:                          # refused, forced or not, unless the user accepts it
+        assert "unstable at 100 Hz" in err and "--allow-unstable" in err and len(err.strip().splitlines()) == 1
+        rc, err = _check(out, capsys, "--allow-unstable")
+        assert rc == 0, err
 
 
 def test_time_limit_keeps_a_stable_iterate(tmp_path, capsys):

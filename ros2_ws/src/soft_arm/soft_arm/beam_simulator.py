@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
 
+import dataclasses  # noqa: E402
 import math  # noqa: E402
 import os  # noqa: E402
 import signal  # noqa: E402
@@ -31,7 +32,6 @@ import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
 from geometry_msgs.msg import Point  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -40,6 +40,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker  # noqa: E402
 
 from arm.lockstep import CommandSteps  # noqa: E402
+from arm.node_params import SIMULATOR_PARAMS  # noqa: E402
 from arm.messages import dt_ns_of_rate, is_ready, parse, stamp_of_step  # noqa: E402
 from arm.names import (KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,  # noqa: E402
                        command_topic, segment_label, sensor_topic, state_topic)
@@ -52,41 +53,19 @@ from sim.stepper import BeamStepper  # noqa: E402
 from synthesis.gains import read_gain_dir  # noqa: E402
 
 from soft_arm.qos import CLOCK_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
-from soft_arm.runtime import drain, make_executor, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
+from soft_arm.runtime import declare_from_schema, drain, make_executor, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
-_TABLE_I = BeamParams()
-
-#: name -> (default, description). Model parameters use sim.params names and SI units.
-PARAMS = {
-    "gains_dir": ("", "gain directory (K.npz, segment_NN.yaml); its model hash must equal this model's"),
-    "n_segments": (40, "number of segments N"),
-    "bc": ("paper", "boundary conditions: paper | clamped"),
-    "damping": (0.0, "structural damping (Kelvin-Voigt tau in s, or modal zeta)"),
-    "damping_model": ("kelvin_voigt", "kelvin_voigt | modal"),
-    "E": (_TABLE_I.E, "Young's modulus, Pa"),
-    "rho": (_TABLE_I.rho, "density, kg/m^3"),
-    "D": (_TABLE_I.D, "diameter, m"),
-    "L": (_TABLE_I.L, "length, m"),
-    "A_c": (_TABLE_I.A_c, "cross-section area, m^2"),
-    "I": (_TABLE_I.I, "area moment of inertia, m^4"),
-    "mode": ("lockstep", "lockstep | realtime"),
-    "duration": (20.0, "sim time to run, s (0: until stopped)"),
-    "command_timeout_s": (0.5, "wall time a command may be missing before the segment gets zero, s"),
-    "start_timeout_s": (120.0, "wall time to wait for all N segments to be ready, s"),
-    "initial_condition": ("paper", "paper (eq. 14) | zero; overridden by x0"),
-    "x0": ([0.0], "initial state [w (m); w_dot (m/s)], 2N values; [0.0] for initial_condition"),
-    "kick_segment": (0, "segment the kick service pushes (0: the tip, N)"),
-    "kick_amplitude": (0.1, "velocity the kick service adds, m/s"),
-    "marker_every": (10, "publish the beam marker every this many steps"),
-    "out_dir": ("", "directory for run.npz, simulator.json and the bag ('' for none)"),
-    "record_bag": (True, "write the rosbag2/MCAP bag out_dir/bag (sensor, state, command, /clock, marker)"),
-    "executor": ("events", "events | single"),
-}
+#: name -> (default, description), from the schema ``arm.node_params.SIMULATOR_PARAMS``.
+PARAMS = {p.name: (p.default, p.description) for p in SIMULATOR_PARAMS}
 
 
 class _Stop(Exception):
+    pass
+
+
+class _Diverged(Exception):
     pass
 
 
@@ -101,11 +80,9 @@ class BeamSimulator(Node):
 
     def __init__(self, *, context=None):
         super().__init__(SIMULATOR_NODE, namespace=NAMESPACE, context=context)
-        for k, (default, desc) in PARAMS.items():
-            self.declare_parameter(k, default, ParameterDescriptor(description=desc, read_only=True))
-        p = {k: self.get_parameter(k).value for k in PARAMS}
+        p = declare_from_schema(self, SIMULATOR_PARAMS)
         self.p = p
-        beam = BeamParams(**{k: float(p[k]) for k in ("E", "rho", "D", "L", "A_c", "I")})
+        beam = BeamParams(**{f.name: p[f.name] for f in dataclasses.fields(BeamParams)})
         self.spec = ModelSpec(params=beam, n=int(p["n_segments"]), bc=p["bc"], damping=float(p["damping"]),
                               damping_model=p["damping_model"])
         if not p["gains_dir"]:
@@ -120,8 +97,6 @@ class BeamSimulator(Node):
         self.dt = 1.0 / self.rate
         self.dt_ns = dt_ns_of_rate(self.rate)
         self.mode = p["mode"]
-        if self.mode not in ("lockstep", "realtime"):
-            raise ParameterError("mode", self.mode, "must be lockstep or realtime")
         self.timeout = float(p["command_timeout_s"])
         dur = float(p["duration"])
         if not math.isfinite(dur) or dur < 0:
@@ -131,7 +106,8 @@ class BeamSimulator(Node):
         kick_segment = int(p["kick_segment"]) or n
         if not 1 <= kick_segment <= n:
             raise ParameterError("kick_segment", kick_segment, f"must be in [1, {n}] (0: the tip)")
-        self.beam = BeamStepper(*zoh(A, B, self.dt), self._initial_state(p), kick_segment, float(p["kick_amplitude"]))
+        self.beam = BeamStepper(*zoh(A, B, self.dt), self._initial_state(p), kick_segment, float(p["kick_amplitude"]),
+                                w_max=float(p["w_max"]))
         self.positions = node_positions(self.spec)
         self.marker_every = int(p["marker_every"])
         self._labels = [segment_label(i, n) for i in range(1, n + 1)]
@@ -336,6 +312,10 @@ class BeamSimulator(Node):
                        f"within {self.timeout} s: applying zero")
         for ev in self.beam.step(out.u, len(out.late), len(out.missing), now):
             self.get_logger().info(f"{ev} applied at step {self.k}")
+        if self.beam.diverged_at is not None:
+            self.get_logger().error(f"diverged at step {self.beam.diverged_at}: max |w_i| "
+                                    f"{self.beam.max_abs_w():.3g} m exceeds w_max = {self.beam.w_max:g} m; stopping")
+            raise _Diverged()
         if self.total_steps is not None and self.k >= self.total_steps:
             raise _Stop()
         for i in self.pending_revive:
@@ -400,6 +380,8 @@ class BeamSimulator(Node):
                         break
         except _Stop:
             pass
+        except _Diverged:
+            return 1
         return 0
 
     # -- results ----------------------------------------------------------------------------
@@ -413,7 +395,7 @@ class BeamSimulator(Node):
                       model=np.array(self.spec.canonical()), dt=np.array(self.dt))
         atomic_file(self.out / "run.npz", lambda f: np.savez(f, **arrays))
         write_json_atomic(self.out / "simulator.json", {
-            "status": status, "mode": self.mode, "n": n, "dt": self.dt, "steps": K,
+            "status": status, "run_status": self.run_status(status), "mode": self.mode, "n": n, "dt": self.dt, "steps": K,
             "model_hash": self.spec.hash, "gains_dir": str(self.p["gains_dir"]),
             "t_start_wall": self.t_start_wall, "t_ready_wall": self.t_ready_wall,
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),
@@ -427,6 +409,18 @@ class BeamSimulator(Node):
             "events": [list(e) for e in self.beam.events],
             "bag_messages": self.bag.message_count if self.bag is not None else 0,
         })
+
+    def run_status(self, rc: int) -> str:
+        """``completed``, ``diverged at step k``, ``interrupted at step k`` or ``failed (status rc)``."""
+        if self.beam.diverged_at is not None:
+            return f"diverged at step {self.beam.diverged_at}"
+        if rc == 3:
+            return "segments not ready"
+        if rc != 0:
+            return f"failed (status {rc})"
+        if self.total_steps is not None and self.k < self.total_steps:
+            return f"interrupted at step {self.k}"
+        return "completed"
 
     def close_bag(self):
         if self.bag is not None:
@@ -442,7 +436,7 @@ def _on_sigterm(*_):
 
 
 def main(argv=None) -> int:
-    """Entry point of ``beam_simulator``: 0 done, 2 refused parameters, 3 segments never ready."""
+    """Entry point of ``beam_simulator``: 0 done, 1 diverged, 2 refused parameters, 3 segments never ready."""
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
     # SIGTERM ends the run like SIGINT: results and bag are written before exit.

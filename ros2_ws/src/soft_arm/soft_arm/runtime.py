@@ -24,7 +24,7 @@ from pathlib import Path  # noqa: E402
 # hang in teardown leaves a trace of where it was.
 faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
 
-__all__ = ["make_executor", "write_json_atomic", "exit_soon", "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain"]
+__all__ = ["make_executor", "declare_from_schema", "write_json_atomic", "exit_soon", "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain"]
 
 
 def make_executor(kind: str, context=None):
@@ -41,6 +41,25 @@ def make_executor(kind: str, context=None):
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor(context=context)
     raise ValueError(f"executor={kind!r}: expected 'events' or 'single'")
+
+
+def declare_from_schema(node, schema) -> dict:
+    """Declare a node's parameters from an ``arm.node_params`` schema and validate them.
+
+    Every parameter is read-only and dynamically typed (so that ``-p timeout:=1`` reaches the
+    validator instead of an rclpy type error), with its description and constraint in the
+    descriptor (``ros2 param describe``). Returns name -> validated value; raises
+    ``sim.errors.ParameterError`` naming the node and the first bad parameter.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+    from arm.node_params import validate_all
+    values = {}
+    for p in schema:
+        d = ParameterDescriptor(description=p.description, read_only=True, dynamic_typing=True,
+                                additional_constraints=p.constraint())
+        v = node.declare_parameter(p.name, p.default, d).value
+        values[p.name] = list(v) if not isinstance(v, (str, int, float, bool, type(None))) else v
+    return validate_all(schema, values, f"{node.get_fully_qualified_name()}: ")
 
 
 def stamp_ns(stamp) -> int:

@@ -31,6 +31,7 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from arm.control_law import SegmentLaw  # noqa: E402
+from arm.node_params import SEGMENT_PARAMS  # noqa: E402
 from arm.messages import READY_FRAME, dt_ns_of_rate, stamp_of_step  # noqa: E402
 from arm.segment import SegmentCore, Throttle  # noqa: E402
 from arm.names import NAMESPACE, command_topic, segment_label, segment_node_fqn, sensor_topic, state_topic  # noqa: E402
@@ -38,19 +39,9 @@ from sim.errors import GainFileError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
 from soft_arm.qos import STEP_QOS  # noqa: E402
-from soft_arm.runtime import drain, make_executor, shutdown_watchdog, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
+from soft_arm.runtime import declare_from_schema, drain, make_executor, shutdown_watchdog, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
 
 __all__ = ["SegmentNode", "main"]
-
-#: Node-local parameters (not part of the gain file), with defaults.
-LOCAL_PARAMS = {
-    "u_max": (math.inf, "actuator limit |u_i| <= u_max, m/s^2 (inf: none)"),
-    "neighbour_timeout_s": (0.2, "wall time a neighbour may stay silent within a step before its terms are dropped, s"),
-    "stats_file": ("", "JSON file the counters are written to at exit ('' for none)"),
-    "log_throttle_s": (5.0, "minimum interval between repeated warnings of one kind, s"),
-    "ready_resend_s": (1.0, "interval of the start handshake until the first sensor arrives, s"),
-}
-
 
 class SegmentNode(Node):
     """One segment of the arm.
@@ -77,9 +68,7 @@ class SegmentNode(Node):
         if fqn != want:
             raise GainFileError(fqn, "segment_index",
                                 f"{self.gains.segment_index} belongs to node {want!r}, not {fqn!r}")
-        for k, (default, desc) in LOCAL_PARAMS.items():
-            self.declare_parameter(k, default, ParameterDescriptor(description=desc, read_only=True))
-        p = {k: self.get_parameter(k).value for k in LOCAL_PARAMS}
+        p = declare_from_schema(self, SEGMENT_PARAMS)
         g = self.gains
         self.index, self.n = g.segment_index, g.n_segments
         self.label = segment_label(self.index, self.n)

@@ -1,0 +1,185 @@
+"""The parameter schema of the graph's nodes: the one home of names, types, defaults and ranges.
+
+In the spirit of ros2_controllers' parameter YAML (generate_parameter_library): every node
+parameter is declared from one :class:`Param` entry, with its description and its constraint
+(shown by ``ros2 param describe`` as ``additional_constraints``), and validated at configure
+time with a one-line :class:`sim.errors.ParameterError` naming it. The spawner validates its
+flags against the same entries before any process starts. Imports only ``sim.errors`` and
+``sim.params``.
+
+The gain parameters of a segment (``k_w``, ``k_v``, ...) are not here: they belong to the
+gain file format (``synthesis.gains``), which validates them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from sim.errors import ParameterError
+from sim.params import BC_CHOICES, DAMPING_MODELS, W_MAX, BeamParams
+
+__all__ = ["Param", "SEGMENT_PARAMS", "SIMULATOR_PARAMS", "validate", "validate_all", "defaults",
+           "MODES", "EXECUTORS"]
+
+MODES = ("lockstep", "realtime")
+EXECUTORS = ("events", "single")
+_NUMBER = (int, float)
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One node parameter.
+
+    Attributes
+    ----------
+    name : str
+    kind : {"float", "int", "str", "bool", "float_array"}
+    default
+        Value declared when none is given (also fixes the ROS parameter type).
+    description : str
+        With the unit in SI.
+    lo, hi : float, optional
+        Bounds; ``lo_open`` / ``hi_open`` make them strict.
+    allow_inf : bool
+        Accept +inf (e.g. "no actuator limit").
+    choices : tuple of str, optional
+    """
+
+    name: str
+    kind: str
+    default: object
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    allow_inf: bool = False
+    choices: tuple | None = None
+
+    def constraint(self) -> str:
+        """Human-readable constraint (the descriptor's ``additional_constraints``)."""
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
+        if self.kind in ("float", "int") and (self.lo is not None or self.hi is not None):
+            lo = "-inf" if self.lo is None else f"{self.lo:g}"
+            hi = "inf" if self.hi is None else f"{self.hi:g}"
+            left = "(" if self.lo_open or self.lo is None else "["
+            right = "]" if (self.hi is None and self.allow_inf) or (self.hi is not None and not self.hi_open) else ")"
+            return f"{'integer ' if self.kind == 'int' else ''}in {left}{lo}, {hi}{right}"
+        if self.kind == "float" and not self.allow_inf:
+            return "finite"
+        return ""
+
+    def validate(self, value, source: str = ""):
+        """The value converted to the parameter's type, or :class:`ParameterError` naming it."""
+        name = f"{source}{self.name}"
+        if self.kind == "bool":
+            if not isinstance(value, bool):
+                raise ParameterError(name, value, "must be true or false")
+            return value
+        if self.kind == "str":
+            if not isinstance(value, str):
+                raise ParameterError(name, value, "must be a string")
+            if self.choices and value not in self.choices:
+                raise ParameterError(name, value, f"must be one of {', '.join(self.choices)}")
+            return value
+        if self.kind == "float_array":
+            try:
+                vals = [float(v) for v in value]
+            except (TypeError, ValueError):
+                raise ParameterError(name, value, "must be an array of numbers") from None
+            if not all(math.isfinite(v) for v in vals):
+                raise ParameterError(name, value, "must hold finite numbers")
+            return vals
+        if isinstance(value, bool) or not isinstance(value, _NUMBER):
+            raise ParameterError(name, value, f"must be a{'n integer' if self.kind == 'int' else ' number'}")
+        if self.kind == "int":
+            if isinstance(value, float):
+                if not value.is_integer():
+                    raise ParameterError(name, value, "must be an integer")
+                value = int(value)
+        else:
+            value = float(value)
+            if math.isnan(value) or (math.isinf(value) and not (self.allow_inf and value > 0)):
+                raise ParameterError(name, value, f"must be {'finite' if not self.allow_inf else 'a number or inf'}")
+        bad = ((self.lo is not None and (value < self.lo or (self.lo_open and value == self.lo)))
+               or (self.hi is not None and (value > self.hi or (self.hi_open and value == self.hi))))
+        if bad:
+            raise ParameterError(name, value, f"must be {self.constraint()}")
+        return value
+
+
+def _f(name, default, description, **kw):
+    return Param(name, "float", default, description, **kw)
+
+
+def _i(name, default, description, **kw):
+    return Param(name, "int", default, description, **kw)
+
+
+def _s(name, default, description, **kw):
+    return Param(name, "str", default, description, **kw)
+
+
+#: A segment node's own parameters (its gains come from the gain file).
+SEGMENT_PARAMS = (
+    _f("u_max", math.inf, "actuator limit |u_i| <= u_max, m/s^2 (inf: none)", lo=0.0, lo_open=True, allow_inf=True),
+    _f("neighbour_timeout_s", 0.2, "wall time a neighbour may stay silent within a step before its terms "
+       "are dropped, s", lo=0.0, lo_open=True, hi=3600.0),
+    _s("stats_file", "", "JSON file the counters are written to at exit ('' for none)"),
+    _f("log_throttle_s", 5.0, "minimum interval between repeated warnings of one kind, s", lo=0.0, hi=3600.0),
+    _f("ready_resend_s", 1.0, "interval of the start handshake until the first sensor arrives, s",
+       lo=0.0, lo_open=True, hi=60.0),
+)
+
+_BEAM_DOC = {"E": "Young's modulus, Pa", "rho": "density, kg/m^3", "D": "diameter, m", "L": "length, m",
+             "A_c": "cross-section area, m^2", "I": "area moment of inertia, m^4"}
+
+#: The beam simulator's parameters. Model parameters use ``sim.params`` names and SI units;
+#: their physical validation is ``sim.params.BeamParams`` (positivity, L >= 20 D ...).
+SIMULATOR_PARAMS = (
+    _s("gains_dir", "", "gain directory (K.npz, segment_NN.yaml); its model hash must equal this model's"),
+    _i("n_segments", 40, "number of segments N", lo=3, hi=10000),
+    _s("bc", "paper", "boundary conditions", choices=BC_CHOICES),
+    _f("damping", 0.0, "structural damping (Kelvin-Voigt tau in s, or modal zeta)", lo=0.0),
+    _s("damping_model", "kelvin_voigt", "damping model", choices=DAMPING_MODELS),
+    *(_f(f.name, f.default, _BEAM_DOC[f.name], lo=0.0, lo_open=True) for f in dataclasses.fields(BeamParams)),
+    _s("mode", "lockstep", "stepping mode", choices=MODES),
+    _f("duration", 20.0, "sim time to run, s (0: until stopped)", lo=0.0, hi=1e7),
+    _f("command_timeout_s", 0.5, "wall time a command may be missing before the segment gets zero, s",
+       lo=0.0, lo_open=True, hi=3600.0),
+    _f("start_timeout_s", 120.0, "wall time to wait for all N segments to be ready, s", lo=0.0, lo_open=True,
+       hi=86400.0),
+    _s("initial_condition", "paper", "paper (eq. 14) | zero; overridden by x0", choices=("paper", "zero")),
+    Param("x0", "float_array", [0.0], "initial state [w (m); w_dot (m/s)], 2N values; [0.0] for initial_condition"),
+    _i("kick_segment", 0, "segment the kick service pushes (0: the tip, N)", lo=0, hi=10000),
+    _f("kick_amplitude", 0.1, "velocity the kick service adds, m/s", lo=-100.0, hi=100.0),
+    _i("marker_every", 10, "publish the beam marker every this many steps (0: never)", lo=0, hi=1000000),
+    _f("w_max", W_MAX, "divergence bound: the run stops when any |w_i| exceeds it, m", lo=0.0, lo_open=True),
+    _s("out_dir", "", "directory for run.npz, simulator.json and the bag ('' for none)"),
+    Param("record_bag", "bool", True, "write the rosbag2/MCAP bag out_dir/bag (sensor, state, command, /clock, marker)"),
+    _s("executor", "events", "rclpy executor", choices=EXECUTORS),
+)
+
+
+def defaults(schema) -> dict:
+    """name -> default of a schema."""
+    return {p.name: p.default for p in schema}
+
+
+def validate(schema, name: str, value, source: str = ""):
+    """Validate one value against the entry ``name`` of ``schema``."""
+    for p in schema:
+        if p.name == name:
+            return p.validate(value, source)
+    raise ParameterError(f"{source}{name}", value, "is not a parameter of this node")
+
+
+def validate_all(schema, values: dict, source: str = "") -> dict:
+    """Validate every value of ``values`` (missing ones take their defaults); returns the typed dict."""
+    known = {p.name for p in schema}
+    for k in values:
+        if k not in known:
+            raise ParameterError(f"{source}{k}", values[k], "is not a parameter of this node")
+    return {p.name: p.validate(values.get(p.name, p.default), source) for p in schema}
