@@ -37,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 from graph_fixtures import PY, SPAWN, gains_for, node_env  # noqa: E402
 from sim.atomic import atomic_file
+from sim.errors import SoftArmError
 
 LAYOUTS = ("process-per-segment", "one-process")
 
@@ -102,10 +103,19 @@ def run_one(n, layout, mode, duration, rate_hz, domain, workdir, bag=True):
     return res
 
 
+def _is_results(path) -> bool:
+    """Whether ``path`` is a results file of this benchmark (a JSON list of run records)."""
+    runs = json.loads(Path(path).read_text())
+    return isinstance(runs, list) and all(isinstance(r, dict) and "n" in r for r in runs)
+
+
 def _load(path):
+    """Earlier results to resume from; a file that is not one refuses the run (it is not replaced)."""
+    from sim.outputs import check_file_target
+    check_file_target(path, _is_results, "scripts/bench_graph.py")
     try:
         return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
+    except OSError:
         return []
 
 
@@ -210,7 +220,11 @@ def main(argv=None):
     if a.report:
         print(report(a.report))
         return 0
-    return bench(a)
+    try:
+        return bench(a)
+    except SoftArmError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -74,8 +74,21 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=int, default=200, help="hz window (messages)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--domain-id", type=int, default=48)
-    ap.add_argument("--out", default=None, help="also write the JSON here (temp file + rename)")
+    ap.add_argument("--out", default=None, help="also write the JSON here (temp file + rename; an existing "
+                    "file is replaced only if it is an earlier result of this benchmark)")
     args = ap.parse_args(argv)
+    if args.out:
+        from sim.errors import OutputExistsError
+        from sim.outputs import check_file_target
+
+        def is_own(path):
+            doc = json.loads(Path(path).read_text())
+            return isinstance(doc, dict) and str(doc.get("command", "")).startswith("scripts/bench_ros2cli.py")
+        try:
+            check_file_target(args.out, is_own, "scripts/bench_ros2cli.py")
+        except OutputExistsError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     tmp = tempfile.TemporaryDirectory(prefix="bench-ros2cli-")
     profile = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 8)
     env = {**os.environ, **client_env(profile, args.domain_id), "ROS2LITE_NO_DELEGATE": "1",
@@ -137,11 +150,10 @@ def main(argv=None) -> int:
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
+        from sim.atomic import atomic_file
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(text + "\n")
-        tmp.replace(out)
+        atomic_file(out, lambda f: f.write((text + "\n").encode()))
     return 0
 
 

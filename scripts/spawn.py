@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import dataclasses
 import json
 import os
 import shlex
@@ -43,6 +44,9 @@ __all__ = ["main", "build_parser", "Graph", "default_gains_dir", "synthesis_comm
 
 CONFIG = PKG_SRC / "config"
 GRACE_S = 5.0
+PROBE_S = 2.0
+#: The tool named in a run directory's output marker (``sim.outputs``).
+SPAWN_TOOL = "scripts/spawn.py"
 
 
 def default_gains_dir(n: int) -> Path:
@@ -57,7 +61,7 @@ def synthesis_command(spec, out) -> list:
         cmd += ["--damping", repr(spec.damping), "--damping-model", spec.damping_model]
     from sim.params import BeamParams
     base = BeamParams()
-    for f in ("E", "rho", "D", "L", "A_c", "I"):
+    for f in (f.name for f in dataclasses.fields(BeamParams)):
         if getattr(spec.params, f) != getattr(base, f):
             cmd += [f"--{f}", repr(getattr(spec.params, f))]
     return cmd
@@ -73,7 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--layout", choices=("process-per-segment", "one-process"), default="process-per-segment",
                    help="one process per segment (default, the faithful layout) or all segments in one process")
-    p.add_argument("--out", default=None, help="run directory (default runs/<time>); must not hold a run")
+    p.add_argument("--out", default=None, help="run directory (default runs/<time>): new or empty; a directory "
+                   "holding anything (an earlier run included) is refused unless --overwrite")
+    p.add_argument("--overwrite", action="store_true", help="replace --out whatever it holds")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="run a gain set whose loop is unstable at its rate (the divergence bound --w-max stops it)")
+    p.add_argument("--w-max", type=float, default=None,
+                   help="divergence bound: the simulator stops the run when any |w_i| exceeds it, m (default 10)")
+    p.add_argument("--probe-timeout", type=float, default=PROBE_S,
+                   help=f"how long to look for other arm nodes on the domain before starting, s (default {PROBE_S:g}; 0: skip)")
     p.add_argument("--domain-id", type=int, default=0, help="ROS_DOMAIN_ID of the graph (default 0)")
     p.add_argument("--respawn", action="store_true", help="restart a segment process that dies")
     p.add_argument("--u-max", type=float, default=float("inf"), help="actuator limit |u_i|, m/s^2 (default none)")
@@ -263,13 +275,7 @@ class Graph:
         env["PYTHONUNBUFFERED"] = "1"
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.env = env
-        lockstep = args.mode == "lockstep"
-        # Lockstep timeouts are generous: on a loaded 2-core machine a neighbour was measured 0.2 s late
-        # (which made a segment drop its terms for 72 steps of a demo run); a real death costs them once.
-        cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.1)
-        nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.05)
-        if not nb_to < cmd_to:
-            raise ParameterError("--neighbour-timeout", nb_to, f"must be shorter than --command-timeout ({cmd_to})")
+        cmd_to, nb_to = timeouts(args)
         py = sys.executable
         sim_params = {
             "gains_dir": str(gains.path.resolve()), "n_segments": n, "bc": spec.bc, "damping": spec.damping,
@@ -278,7 +284,8 @@ class Graph:
             "initial_condition": args.initial_condition, "kick_segment": args.kick_segment,
             "kick_amplitude": float(args.kick_amplitude), "out_dir": str(out.resolve()),
             "record_bag": not args.no_bag, "executor": args.executor,
-            **{f: float(getattr(spec.params, f)) for f in ("E", "rho", "D", "L", "A_c", "I")},
+            **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
+            **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
         }
         self.sim = Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
                         + _params(sim_params), env, out / "logs")
@@ -343,6 +350,50 @@ def _params(d: dict) -> list:
     return out
 
 
+def timeouts(args) -> tuple:
+    """(command timeout, neighbour timeout), s: the flags or the mode's defaults."""
+    lockstep = args.mode == "lockstep"
+    # Lockstep timeouts are generous: on a loaded 2-core machine a neighbour was measured 0.2 s late
+    # (which made a segment drop its terms for 72 steps of a demo run); a real death costs them once.
+    cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.1)
+    nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.05)
+    return cmd_to, nb_to
+
+
+def validate_flags(args, spec) -> None:
+    """Check every flag that becomes a node parameter against the nodes' schema (``arm.node_params``).
+
+    Runs before anything is started or written; raises ParameterError naming the flag.
+    """
+    from arm.node_params import SEGMENT_PARAMS, SIMULATOR_PARAMS, validate
+    from soft_arm.domain import MAX_DOMAIN_ID
+    if not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise ParameterError("--domain-id", args.domain_id, f"must be in 0..{MAX_DOMAIN_ID}")
+    cmd_to, nb_to = timeouts(args)
+    checks = [(SEGMENT_PARAMS, "u_max", "--u-max", args.u_max),
+              (SEGMENT_PARAMS, "neighbour_timeout_s", "--neighbour-timeout", nb_to),
+              (SIMULATOR_PARAMS, "command_timeout_s", "--command-timeout", cmd_to),
+              (SIMULATOR_PARAMS, "duration", "--duration", args.duration),
+              (SIMULATOR_PARAMS, "start_timeout_s", "--start-timeout", args.start_timeout),
+              (SIMULATOR_PARAMS, "kick_segment", "--kick-segment", args.kick_segment),
+              (SIMULATOR_PARAMS, "kick_amplitude", "--kick-amplitude", args.kick_amplitude)]
+    if args.w_max is not None:
+        checks.append((SIMULATOR_PARAMS, "w_max", "--w-max", args.w_max))
+    for schema, name, flag, value in checks:
+        try:
+            validate(schema, name, value)
+        except ParameterError as e:
+            raise ParameterError(flag, value, e.reason) from None
+    if not nb_to < cmd_to:
+        raise ParameterError("--neighbour-timeout", nb_to, f"must be shorter than --command-timeout ({cmd_to})")
+    if args.kick_segment > spec.n:
+        raise ParameterError("--kick-segment", args.kick_segment, f"must be in [0, {spec.n}] (0: the tip)")
+    if not (args.wall_timeout >= 0 and args.wall_timeout < 1e7):
+        raise ParameterError("--wall-timeout", args.wall_timeout, "must be >= 0 s")
+    if not 0 <= args.probe_timeout <= 60:
+        raise ParameterError("--probe-timeout", args.probe_timeout, "must be in [0, 60] s")
+
+
 def check_gains(args, spec):
     """Run the synthesis check verb on the gain directory; returns the GainSet (exit-2 errors raised)."""
     from synthesis.gains import read_gain_dir
@@ -357,15 +408,26 @@ def check_gains(args, spec):
         if r.returncode != 0:
             raise GainFileError(path, "", f"synthesis failed with exit status {r.returncode}")
     if not args.skip_check:
-        r = subprocess.run([sys.executable, "-m", "synthesis", "check", str(path), "--n", str(spec.n),
-                            "--bc", spec.bc], capture_output=True, text=True,
-                           env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+        cmd = [sys.executable, "-m", "synthesis", "check", str(path), "--n", str(spec.n), "--bc", spec.bc]
+        r = subprocess.run(cmd + (["--allow-unstable"] if args.allow_unstable else []), capture_output=True,
+                           text=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
                                [str(ROOT)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))))
         if r.returncode != 0:
             line = (r.stderr.strip().splitlines() or [f"exit status {r.returncode}"])[-1]
             raise GainFileError(path, "", f"synthesis check failed: {line.removeprefix('error: ')}")
         if not args.quiet:
             print(f"gains: {r.stdout.strip()}", flush=True)
+        for line in r.stderr.strip().splitlines():
+            if line.startswith("warning:"):
+                print(f"gains: {line}", file=sys.stderr, flush=True)
+    gs = read_gain_dir(path, n=spec.n, model_hash=spec.hash)
+    if args.skip_check and not args.allow_unstable:
+        # The quick path (tests) skips the full certificate, never the stability test.
+        from synthesis.sampled import spectral_radius_zoh
+        rho = spectral_radius_zoh(spec, gs.K, 1.0 / gs.rate_hz)
+        if rho >= 1.0:
+            raise GainFileError(path, "", f"the closed loop is unstable at {gs.rate_hz:g} Hz (spectral radius "
+                                          f"{rho:.6f}); refused (--allow-unstable runs it)")
     gs = read_gain_dir(path, n=spec.n, model_hash=spec.hash)
     return gs
 
@@ -408,7 +470,7 @@ def _counts(d):
 
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True) -> dict:
     """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
-    from sim.simulate import tip_settling_time
+    from sim.simulate import finite_max_abs, settling, settling_text
     from soft_arm.runtime import write_json_atomic
     out = Path(out)
     z = np.load(out / "run.npz")
@@ -422,16 +484,23 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
             seg_stats.append(json.loads(f.read_text()))
         except (OSError, ValueError):
             pass
-    s = {"n": n, "mode": args.mode, "layout": args.layout, "steps": int(steps), "sim_time_s": float(steps * z["dt"]),
+    run_status = sim.get("run_status", "completed")
+    s = {"status": "failed" if failed and run_status == "completed" else run_status,
+         "reason": "" if not failed or failed[0] == f"beam_simulator: {run_status}" else failed[0],
+         "n": n, "mode": args.mode, "layout": args.layout, "steps": int(steps), "sim_time_s": float(steps * z["dt"]),
          "dt_s": float(z["dt"]), "gains_dir": str(gains.path), "model_hash": spec.hash}
     if steps:
         X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"])
         scale = float(np.max(np.abs(X_off)))
         s["max_abs_dev_offline"] = float(np.max(np.abs(x[: steps + 1] - X_off)))
         s["rel_dev_offline"] = s["max_abs_dev_offline"] / scale if scale > 0 else float("nan")
-        s["tip_settling_s"] = tip_settling_time(t[: steps + 1], x[: steps + 1, n - 1])
-        s["tip_settling_offline_s"] = tip_settling_time(t[: steps + 1], X_off[:, n - 1])
-        s["max_abs_u"] = float(np.max(np.abs(u)))
+        diverged = str(sim.get("run_status", "")).startswith("diverged")
+        st = settling(t[: steps + 1], x[: steps + 1, n - 1], unstable=diverged)
+        s.update(st)
+        st_off = settling(t[: steps + 1], X_off[:, n - 1], unstable=diverged or finite_max_abs(X_off) is None)
+        s["tip_settling_offline_s"] = st_off["tip_settling_s"]
+        s["settling_status_offline"] = st_off["settling_status"]
+        s["max_abs_u"] = finite_max_abs(u)
         pub, res = z["pub_wall"], z["res_wall"]
         lat = res[:steps] - pub[:steps]
         s["step_latency_ms_median"] = float(np.median(lat) * 1e3)
@@ -473,7 +542,9 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         f"summary: N={n} {args.mode} {args.layout}: {steps} steps ({f('sim_time_s', '.2f', ' s')} sim), "
         f"{f('steps_per_s', '.1f')} steps/s, step latency median {f('step_latency_ms_median', '.2f', ' ms')} "
         f"p99 {f('step_latency_ms_p99', '.2f', ' ms')}, first step after {f('time_to_first_step_s', '.1f', ' s')}\n"
-        f"  tip settling {f('tip_settling_s', '.2f', ' s')} (offline {f('tip_settling_offline_s', '.2f', ' s')}), "
+        f"  status {s['status']}{': ' + s['reason'] if s['reason'] else ''}\n"
+        f"  tip settling {settling_text(s) if steps else 'n/a'} (offline "
+        f"{settling_text({'settling_status': s.get('settling_status_offline'), 'tip_settling_s': s.get('tip_settling_offline_s'), 'horizon_s': s.get('horizon_s')}) if steps else 'n/a'}), "
         f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
         f"= {f('rel_dev_offline', '.3g')} x max|x|\n"
         f"  late periods {s['late_periods']} (late commands {s['late_commands']}), missing commands "
@@ -514,7 +585,8 @@ def plot_response(path, t, x, u, x_off, spec, s):
     ax3.axhspan(-band, band, color="0.85", label="5 % band")
     ax3.set_xlabel("t (s)")
     ax3.set_ylabel("tip w_N (m)")
-    ax3.set_title(f"tip: settles in {s.get('tip_settling_s', float('nan')):.2f} s")
+    from sim.simulate import settling_text
+    ax3.set_title(f"tip settling: {settling_text(s)}")
     ax3.legend(fontsize=8)
     ax4 = fig.add_subplot(2, 2, 4)
     for i in sorted({0, n // 4, n // 2, 3 * n // 4, n - 1}):
@@ -531,19 +603,96 @@ def plot_response(path, t, x, u, x_off, spec, s):
     return path
 
 
+def prepare_out(out: Path, overwrite: bool) -> None:
+    """Make the run directory (its parents too); with ``overwrite``, what was there is removed first.
+
+    Called only after every check has passed, so a refused start leaves the target as it was.
+    """
+    import shutil
+    import tempfile
+    if out.exists() and overwrite and any(out.iterdir()):
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
+        os.replace(out, old / "d")
+        shutil.rmtree(old, ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    from sim.outputs import write_marker
+    write_marker(out, SPAWN_TOOL, [])
+
+
+def _probe_start(args):
+    """Start the graph probe with a throw-away DDS profile (nothing is written under --out)."""
+    import tempfile
+    from soft_arm.dds import client_env, write_profile
+    from soft_arm.domain import probe_command
+    if args.probe_timeout <= 0:
+        return None
+    tmp = tempfile.TemporaryDirectory(prefix="softarm-probe-")
+    prof = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 16)
+    env = dict(os.environ, **client_env(prof, args.domain_id))
+    env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + (
+        [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    proc = subprocess.Popen(probe_command(args.probe_timeout), env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, start_new_session=True, preexec_fn=_child_setup)
+    return proc, tmp
+
+
+def _probe_finish(probe, timeout: float) -> list:
+    """The arm nodes the probe saw (empty if it saw none or could not run)."""
+    if probe is None:
+        return []
+    proc, tmp = probe
+    try:
+        out, _ = proc.communicate(timeout=timeout + 15.0)
+        if proc.returncode != 0:
+            print(f"warning: the graph probe failed (status {proc.returncode}); other arms on the domain "
+                  "were not looked for", file=sys.stderr, flush=True)
+        found = json.loads(out.strip().splitlines()[-1]) if proc.returncode == 0 and out.strip() else []
+    except (subprocess.TimeoutExpired, ValueError, IndexError):
+        proc.kill()
+        proc.wait()
+        found = []
+    finally:
+        tmp.cleanup()
+    return found if isinstance(found, list) else []
+
+
+def _busy(domain, why):
+    from soft_arm.domain import DomainBusyError, lowest_free_domain
+    free = lowest_free_domain(exclude={domain})
+    alt = f"the lowest free domain is {free} (--domain-id {free})" if free is not None else "no domain is free"
+    return DomainBusyError(f"ROS_DOMAIN_ID {domain} is in use by {why}; {alt}; nothing started")
+
+
 def run(argv=None) -> int:
     args = build_parser().parse_args(argv)
     spec = spec_from_args(args)
-    if not 0 <= args.domain_id <= 232:
-        raise ParameterError("--domain-id", args.domain_id, "must be in 0..232")
-    if not (args.duration >= 0 and args.duration < 1e7):
-        raise ParameterError("--duration", args.duration, "must be >= 0 s")
+    validate_flags(args, spec)
     say = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
-    gains = check_gains(args, spec)
     out = Path(args.out) if args.out else ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S")
-    if (out / "run.npz").exists() or (out / "bag").exists():
-        raise ParameterError("--out", str(out), "already holds a run (choose another directory)")
-    out.mkdir(parents=True, exist_ok=True)
+    from sim.outputs import check_dir_target
+    check_dir_target(out, SPAWN_TOOL, overwrite=args.overwrite, replaceable=False)
+    from soft_arm.domain import DomainLock
+    lock = DomainLock(args.domain_id, {"out": str(out.resolve())})
+    if not lock.try_acquire():
+        h = lock.holder()
+        raise _busy(args.domain_id, f"another arm on this machine (spawner pid {h.get('pid', '?')}, "
+                                    f"run {h.get('out', '?')})")
+    try:
+        probe = _probe_start(args)
+        try:
+            gains = check_gains(args, spec)
+        finally:
+            found = _probe_finish(probe, args.probe_timeout)
+        if found:
+            raise _busy(args.domain_id, f"{len(found)} arm node(s) not started here ({', '.join(found[:3])}"
+                                        f"{', ...' if len(found) > 3 else ''})")
+        return _run_graph(args, spec, gains, out, say)
+    finally:
+        lock.release()
+
+
+def _run_graph(args, spec, gains, out: Path, say) -> int:
+    prepare_out(out, args.overwrite)
     shm_before = shm_snapshot()
     g = Graph(args, spec, gains, out, log=say)
     say(f"# graph of {spec.n} segments, {args.mode}, {args.layout}, domain {args.domain_id}; to look at it "
@@ -571,7 +720,9 @@ def run(argv=None) -> int:
             rc = g.sim.poll()
             if rc is not None:
                 if rc != 0:
-                    failed.append(f"beam_simulator exited with status {rc}: {g.sim.log_tail(3)}")
+                    run_status = _sim_status(out)
+                    failed.append(f"beam_simulator: {run_status}" if run_status and run_status.startswith("diverged")
+                                  else f"beam_simulator exited with status {rc}: {g.sim.log_tail(3)}")
                 break
             for p in g.segments:
                 rc = p.poll()
@@ -607,7 +758,12 @@ def run(argv=None) -> int:
     for p in g.procs:
         if p.popen and p.popen.returncode not in (0, None) and not p.failures and p is not g.sim:
             failed.append(f"{p.name} ended with status {p.popen.returncode} at stop")
+    from soft_arm.runtime import write_json_atomic
+    from sim.outputs import write_marker
     if stop["sig"] == "refused":
+        write_json_atomic(out / "summary.json", {"status": "refused", "reason": failed[0] if failed else "",
+                                                 "failed": failed, "n": spec.n})
+        write_marker(out, SPAWN_TOOL)
         for f in failed:
             print(f"error: {f}", file=sys.stderr)
         return 2
@@ -617,8 +773,12 @@ def run(argv=None) -> int:
                             plot=not args.no_plot)
         print(summary["text"], flush=True)
     else:
-        print("error: the simulator wrote no run.npz (see logs)", file=sys.stderr)
+        reason = "the simulator wrote no run.npz (see logs)"
+        write_json_atomic(out / "summary.json", {"status": "failed", "reason": failed[0] if failed else reason,
+                                                 "failed": failed, "n": spec.n})
+        print(f"error: {reason}", file=sys.stderr)
         status = 1
+    write_marker(out, SPAWN_TOOL)
     for f in failed:
         print(f"error: {f}", file=sys.stderr)
     if failed:
@@ -626,6 +786,14 @@ def run(argv=None) -> int:
     if stop["sig"] in (signal.SIGINT, signal.SIGTERM):
         say(f"stopped by signal {stop['sig']}")
     return status
+
+
+def _sim_status(out: Path):
+    """The simulator's own account of the run (``run_status`` of simulator.json), or None."""
+    try:
+        return json.loads((out / "simulator.json").read_text()).get("run_status")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def main(argv=None) -> int:

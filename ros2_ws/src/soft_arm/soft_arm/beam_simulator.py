@@ -210,6 +210,8 @@ class BeamSimulator(Node):
         try:
             msg = deserialize_message(data, JointState)
         except Exception as e:  # a CDR payload that does not decode must not kill the simulator
+            if not self.context.ok():
+                return   # the context is shutting down (stop signal): rclpy cannot convert any more
             self.malformed["decode"] += 1
             self._warn("malformed", f"undecodable command on segment {i}: {e}")
             return

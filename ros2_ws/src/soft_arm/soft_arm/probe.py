@@ -1,0 +1,55 @@
+"""Graph probe: which arm nodes answer on this DDS domain? Prints a JSON list, exits 0.
+
+Run by the spawner before it starts anything (with the graph's DDS environment), for at most
+``--timeout`` seconds. Only the arm's own nodes count (``/arm/segment_NN``,
+``/arm/beam_simulator``): tools such as a CLI daemon or a bridge do not.
+"""
+
+from __future__ import annotations
+
+from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import rclpy  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+
+from arm.names import NAMESPACE, SIMULATOR_NODE  # noqa: E402
+
+
+def arm_nodes(node: Node) -> list:
+    """Fully qualified names of the arm's nodes visible to ``node``."""
+    found = []
+    for name, ns in node.get_node_names_and_namespaces():
+        if ns == NAMESPACE and (name.startswith("segment_") or name == SIMULATOR_NODE):
+            found.append(f"{ns}/{name}")
+    return sorted(set(found))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="soft_arm.probe", description=__doc__.splitlines()[0])
+    ap.add_argument("--timeout", type=float, default=2.0, help="how long to listen, s (default 2)")
+    args, ros_args = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
+    found = []
+    rclpy.init(args=["probe"] + ros_args)
+    try:
+        node = rclpy.create_node("softarm_probe", namespace="/_softarm_probe",
+                                 enable_rosout=False, start_parameter_services=False)
+        t_end = time.monotonic() + max(0.0, args.timeout)
+        while time.monotonic() < t_end:
+            found = arm_nodes(node)
+            if found:
+                break
+            time.sleep(0.1)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    print(json.dumps(found), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,136 @@
+"""Nothing unstable runs unannounced and a refused start writes nothing: the spawner and the nodes.
+
+Bad flags, an unstable gain set and a busy domain are refused before any process starts (one
+line, exit status 2, ``--out`` not created); a node given a bad parameter refuses with one line;
+a run that diverges is stopped by the simulator and reported as such (exit status 1).
+"""
+
+import json
+import subprocess
+import time
+
+import pytest
+
+from graph_fixtures import PY, ROOT, SPAWN, gains_for, node_env, spawned_arm
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
+
+
+def _spawn(*args, timeout=120, env=None):
+    return subprocess.run([PY, str(SPAWN), *map(str, args)], cwd=ROOT, env=env or node_env(), capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def _refused(r):
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, (r.returncode, r.stdout[-500:], r.stderr[-2000:])
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in r.stderr, r.stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def unstable_gains(tmp_path_factory):
+    """A set written with --force whose 100 Hz loop is unstable (alg1 at N = 4: spectral radius ~45)."""
+    out = tmp_path_factory.mktemp("unstable") / "g"
+    r = subprocess.run([PY, "-m", "synthesis", "--n", "4", "--method", "alg1", "--force", "--out", str(out),
+                        "--quiet", "--no-figures"], cwd=ROOT, env=node_env(), capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["spectral_radius_zoh"] > 1.0 and rep["settling_status"] == "unstable" and rep["max_abs_u"] is None
+    return out
+
+
+BAD_FLAGS = [(("--u-max", 0), "--u-max=0.0"), (("--neighbour-timeout", 5), "--neighbour-timeout=5.0"),
+             (("--neighbour-timeout", -1), "--neighbour-timeout=-1.0"), (("--command-timeout", 0), "--command-timeout=0.0"),
+             (("--start-timeout", -1), "--start-timeout=-1.0"), (("--kick-segment", 99), "--kick-segment=99"),
+             (("--kick-amplitude", "nan"), "--kick-amplitude=nan"), (("--w-max", 0), "--w-max=0.0"),
+             (("--duration", -2), "--duration=-2.0"), (("--domain-id", 300), "--domain-id=300")]
+
+
+@pytest.mark.parametrize("flags,needle", BAD_FLAGS)
+def test_a_bad_flag_is_refused_before_anything_starts(tmp_path, flags, needle):
+    r = _spawn("--n", 4, "--gains", gains_for(4), "--skip-check", "--out", tmp_path / "o", *flags, timeout=60)
+    assert needle in _refused(r)
+    assert not (tmp_path / "o").exists()
+
+
+def _node(module, params_file, *params):
+    argv = [PY, "-m", module, "--ros-args", "-r", "__ns:=/arm"]
+    if module.endswith("segment_node"):
+        argv += ["-r", "__node:=segment_01", "--params-file", str(params_file)]
+    for p in params:
+        argv += ["-p", p]
+    return subprocess.run(argv, cwd=ROOT, env=node_env({"ROS_DOMAIN_ID": "21"}), capture_output=True, text=True,
+                          timeout=60)
+
+
+@pytest.mark.parametrize("param,needle", [("neighbour_timeout_s:=-1.0", "neighbour_timeout_s=-1.0"),
+                                          ("ready_resend_s:=0.0", "ready_resend_s=0.0"),
+                                          ("log_throttle_s:=-3.0", "log_throttle_s=-3.0"),
+                                          ("u_max:=0.0", "u_max=0.0")])
+def test_segment_node_refuses_a_bad_parameter(param, needle):
+    r = _node("soft_arm.segment_node", gains_for(4) / "segment_01.yaml", param)
+    line = _refused(r)
+    assert needle in line and "/arm/segment_01" in line
+
+
+@pytest.mark.parametrize("param,needle", [("command_timeout_s:=0.0", "command_timeout_s=0.0"),
+                                          ("start_timeout_s:=-1.0", "start_timeout_s=-1.0"),
+                                          ("marker_every:=-5", "marker_every=-5"),
+                                          ("kick_amplitude:=.nan", "kick_amplitude=nan"),
+                                          ("w_max:=0.0", "w_max=0.0")])
+def test_simulator_refuses_a_bad_parameter(param, needle):
+    r = _node("soft_arm.beam_simulator", None, f"gains_dir:={gains_for(4)}", "n_segments:=4", param)
+    line = _refused(r)
+    assert needle in line and "/arm/beam_simulator" in line
+
+
+def test_an_unstable_set_is_refused_before_any_process(tmp_path, unstable_gains):
+    for extra in ((), ("--skip-check",)):          # the quick path still runs the stability test
+        line = _refused(_spawn("--n", 4, "--gains", unstable_gains, "--out", tmp_path / "o", *extra, timeout=120))
+        assert "unstable at 100 Hz" in line and "--allow-unstable" in line
+        assert not (tmp_path / "o").exists()
+
+
+def test_a_diverging_run_is_stopped_and_reported(tmp_path, unstable_gains):
+    out = tmp_path / "run"
+    r = _spawn("--n", 4, "--gains", unstable_gains, "--allow-unstable", "--duration", 20, "--domain-id", 20,
+               "--out", out, "--no-plot", timeout=180)
+    assert r.returncode == 1, r.stderr[-2000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"].startswith("diverged at step ")
+    k = int(s["status"].split()[-1])
+    assert 0 < k < 200 and s["steps"] == k                 # stopped at once, not after 20 s of sim time
+    assert s["settling_status"] == "unstable" and s["tip_settling_s"] is None
+    assert "nan" not in (out / "summary.json").read_text().lower()
+    assert "diverged at step" in r.stderr and "status diverged" in r.stdout
+
+
+def test_two_arms_on_one_domain(tmp_path):
+    g = gains_for(4)
+    with spawned_arm(n=4, domain_id=22, duration=0, out_dir=tmp_path / "first", extra_args=("--no-bag", "--no-plot")) as a:
+        assert a.running()
+        t0 = time.monotonic()
+        line = _refused(_spawn("--n", 4, "--gains", g, "--skip-check", "--domain-id", 22, "--out", tmp_path / "second"))
+        assert "ROS_DOMAIN_ID 22" in line and "another arm on this machine" in line and "lowest free domain is" in line
+        assert time.monotonic() - t0 < 30 and not (tmp_path / "second").exists()
+        # Another machine's arm holds no lock here: the graph probe finds its nodes.
+        env = node_env({"SOFTARM_LOCK_DIR": str(tmp_path / "locks_of_another_machine")})
+        line = _refused(_spawn("--n", 4, "--gains", g, "--skip-check", "--domain-id", 22, "--out", tmp_path / "third",
+                               env=env))
+        assert "ROS_DOMAIN_ID 22" in line and "/arm/" in line and not (tmp_path / "third").exists()
+        free = int(line.split("the lowest free domain is ")[1].split()[0])
+        assert free != 22
+        assert a.proc.poll() is None                       # the first arm was not disturbed
+    assert a.proc.returncode == 0, a.output()[1][-2000:]
+    s = a.summary()
+    assert s["dropped_at_simulator"] == {} and s["dropped_at_segments"] == {}
+
+
+def test_the_spawner_never_replaces_a_run_or_a_users_directory(tmp_path):
+    user = tmp_path / "mine"
+    user.mkdir()
+    (user / "notes.txt").write_text("keep")
+    line = _refused(_spawn("--n", 4, "--gains", gains_for(4), "--skip-check", "--out", user, timeout=60))
+    assert "notes.txt" in line and sorted(p.name for p in user.iterdir()) == ["notes.txt"]
