@@ -1,0 +1,375 @@
+"""Spawn the node graph of the segmented arm: the beam simulator and N segment nodes.
+
+    python scripts/spawn.py --n 40 --duration 20            # lockstep, shipped gains, domain 0
+    python scripts/spawn.py --n 10 --gains DIR --mode realtime --duration 5 --out runs/rt
+
+Steps: check the gains with ``python -m synthesis check`` (exit 2 on a bad set; with no gains
+for N, exit 2 printing the synthesis command, or run it with ``--synthesize``); write a Fast DDS
+loopback profile; start the simulator and the segments (one process per segment, or all in one
+with ``--layout one-process``); wait for the run (``--duration`` sim seconds; the simulator ends
+it); stop everything (SIGINT, then SIGTERM, then SIGKILL after a grace period; no orphans; own
+Fast DDS /dev/shm leftovers removed); print the summary and write ``summary.json``, the PNG and
+the rosbag2/MCAP bag (written by the simulator) under ``--out``.
+
+Exit status: 0 success, 2 bad input (one line naming it), 1 the run ended but a node failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from spawner import CONFIG, PKG_SRC, ROOT
+from spawner.graph import Graph, timeouts
+from spawner.summary import summarise
+from spawner.supervise import child_setup, clean_shm, shm_snapshot, stop_all
+from sim.cli import add_model_arguments, spec_from_args
+from sim.errors import GainFileError, ParameterError, SoftArmError
+
+__all__ = ["main", "run", "build_parser", "default_gains_dir", "synthesis_command", "validate_flags", "check_gains"]
+
+PROBE_S = 2.0
+#: The tool named in a run directory's output marker (``sim.outputs``).
+SPAWN_TOOL = "scripts/spawn.py"
+
+
+def default_gains_dir(n: int) -> Path:
+    """Where the shipped gains for N segments live: ``ros2_ws/src/soft_arm/config/gains_nN``."""
+    return CONFIG / f"gains_n{n}"
+
+
+def synthesis_command(spec, out) -> list:
+    """The command that designs gains for this model into ``out``."""
+    cmd = [sys.executable, "-m", "synthesis", "--n", str(spec.n), "--bc", spec.bc, "--out", str(out)]
+    if spec.damping:
+        cmd += ["--damping", repr(spec.damping), "--damping-model", spec.damping_model]
+    from sim.params import BeamParams
+    base = BeamParams()
+    for f in (f.name for f in dataclasses.fields(BeamParams)):
+        if getattr(spec.params, f) != getattr(base, f):
+            cmd += [f"--{f}", repr(getattr(spec.params, f))]
+    return cmd
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from sim.cli import ArgumentParser
+    p = ArgumentParser(prog="spawn.py", description=__doc__.split("\n\n")[0])
+    add_model_arguments(p, n_default=40)
+    p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")
+    p.add_argument("--synthesize", action="store_true", help="design the gains first if the directory is missing")
+    p.add_argument("--duration", type=float, default=20.0, help="sim time to run, s (0: until stopped; default 20)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--layout", choices=("process-per-segment", "one-process"), default="process-per-segment",
+                   help="one process per segment (default, the faithful layout) or all segments in one process")
+    p.add_argument("--out", default=None, help="run directory (default runs/<time>): new or empty; a directory "
+                   "holding anything (an earlier run included) is refused unless --overwrite")
+    p.add_argument("--overwrite", action="store_true", help="replace --out whatever it holds")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="run a gain set whose loop is unstable at its rate (the divergence bound --w-max stops it)")
+    p.add_argument("--w-max", type=float, default=None,
+                   help="divergence bound: the simulator stops the run when any |w_i| exceeds it, m (default 10)")
+    p.add_argument("--probe-timeout", type=float, default=PROBE_S,
+                   help=f"how long to look for other arm nodes on the domain before starting, s (default {PROBE_S:g}; 0: skip)")
+    p.add_argument("--domain-id", type=int, default=0, help="ROS_DOMAIN_ID of the graph (default 0)")
+    p.add_argument("--respawn", action="store_true", help="restart a segment process that dies")
+    p.add_argument("--u-max", type=float, default=float("inf"), help="actuator limit |u_i|, m/s^2 (default none)")
+    p.add_argument("--command-timeout", type=float, default=None,
+                   help="simulator's wait for a command, s (default 2.0 lockstep, 0.1 realtime)")
+    p.add_argument("--neighbour-timeout", type=float, default=None,
+                   help="segment's wait for a neighbour, s (default 1.0 lockstep, 0.05 realtime; "
+                        "must be shorter than --command-timeout)")
+    p.add_argument("--executor", choices=("events", "single"), default="events")
+    p.add_argument("--use-sim-time", action="store_true",
+                   help="segment nodes follow /clock (costs one more delivery per segment per step; their "
+                        "logic uses the message stamps either way)")
+    p.add_argument("--no-bag", action="store_true", help="do not record the bag")
+    p.add_argument("--no-plot", action="store_true", help="do not write response.png")
+    p.add_argument("--initial-condition", choices=("paper", "zero"), default="paper")
+    p.add_argument("--kick-segment", type=int, default=0, help="segment of the kick service (0: tip)")
+    p.add_argument("--kick-amplitude", type=float, default=0.1, help="kick service velocity step, m/s")
+    p.add_argument("--start-timeout", type=float, default=120.0, help="wall time for the graph to come up, s")
+    p.add_argument("--wall-timeout", type=float, default=0.0, help="stop after this wall time, s (0: none)")
+    p.add_argument("--skip-check", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--quiet", action="store_true", help="summary only")
+    return p
+
+
+def validate_flags(args, spec) -> None:
+    """Check every flag that becomes a node parameter against the nodes' schema (``arm.node_params``).
+
+    Runs before anything is started or written; raises ParameterError naming the flag.
+    """
+    from arm.node_params import SEGMENT_PARAMS, SIMULATOR_PARAMS, validate
+    from soft_arm.domain import MAX_DOMAIN_ID
+    if not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise ParameterError("--domain-id", args.domain_id, f"must be in 0..{MAX_DOMAIN_ID}")
+    cmd_to, nb_to = timeouts(args)
+    checks = [(SEGMENT_PARAMS, "u_max", "--u-max", args.u_max),
+              (SEGMENT_PARAMS, "neighbour_timeout_s", "--neighbour-timeout", nb_to),
+              (SIMULATOR_PARAMS, "command_timeout_s", "--command-timeout", cmd_to),
+              (SIMULATOR_PARAMS, "duration", "--duration", args.duration),
+              (SIMULATOR_PARAMS, "start_timeout_s", "--start-timeout", args.start_timeout),
+              (SIMULATOR_PARAMS, "kick_segment", "--kick-segment", args.kick_segment),
+              (SIMULATOR_PARAMS, "kick_amplitude", "--kick-amplitude", args.kick_amplitude)]
+    if args.w_max is not None:
+        checks.append((SIMULATOR_PARAMS, "w_max", "--w-max", args.w_max))
+    for schema, name, flag, value in checks:
+        try:
+            validate(schema, name, value)
+        except ParameterError as e:
+            raise ParameterError(flag, value, e.reason) from None
+    if not nb_to < cmd_to:
+        raise ParameterError("--neighbour-timeout", nb_to, f"must be shorter than --command-timeout ({cmd_to})")
+    if args.kick_segment > spec.n:
+        raise ParameterError("--kick-segment", args.kick_segment, f"must be in [0, {spec.n}] (0: the tip)")
+    if not (args.wall_timeout >= 0 and args.wall_timeout < 1e7):
+        raise ParameterError("--wall-timeout", args.wall_timeout, "must be >= 0 s")
+    if not 0 <= args.probe_timeout <= 60:
+        raise ParameterError("--probe-timeout", args.probe_timeout, "must be in [0, 60] s")
+
+
+def check_gains(args, spec):
+    """Run the synthesis check verb on the gain directory; returns the GainSet (exit-2 errors raised)."""
+    from synthesis.gains import read_gain_dir
+    path = Path(args.gains) if args.gains else default_gains_dir(spec.n)
+    if not path.is_dir():
+        cmd = synthesis_command(spec, path)
+        if not args.synthesize:
+            raise GainFileError(path, "", "no gain directory for this N; make it with: "
+                                + " ".join(shlex.quote(c) for c in cmd) + "  (or pass --synthesize)")
+        print(f"synthesising gains: {' '.join(shlex.quote(c) for c in cmd)}", flush=True)
+        r = subprocess.run(cmd)
+        if r.returncode != 0:
+            raise GainFileError(path, "", f"synthesis failed with exit status {r.returncode}")
+    if not args.skip_check:
+        cmd = [sys.executable, "-m", "synthesis", "check", str(path), "--n", str(spec.n), "--bc", spec.bc]
+        r = subprocess.run(cmd + (["--allow-unstable"] if args.allow_unstable else []), capture_output=True,
+                           text=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                               [str(ROOT)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))))
+        if r.returncode != 0:
+            line = (r.stderr.strip().splitlines() or [f"exit status {r.returncode}"])[-1]
+            raise GainFileError(path, "", f"synthesis check failed: {line.removeprefix('error: ')}")
+        if not args.quiet:
+            print(f"gains: {r.stdout.strip()}", flush=True)
+        for line in r.stderr.strip().splitlines():
+            if line.startswith("warning:"):
+                print(f"gains: {line}", file=sys.stderr, flush=True)
+    gs = read_gain_dir(path, n=spec.n, model_hash=spec.hash)
+    if args.skip_check and not args.allow_unstable:
+        # The quick path (tests) skips the full certificate, never the stability test.
+        from synthesis.sampled import spectral_radius_zoh
+        rho = spectral_radius_zoh(spec, gs.K, 1.0 / gs.rate_hz)
+        if rho >= 1.0:
+            raise GainFileError(path, "", f"the closed loop is unstable at {gs.rate_hz:g} Hz (spectral radius "
+                                          f"{rho:.6f}); refused (--allow-unstable runs it)")
+    gs = read_gain_dir(path, n=spec.n, model_hash=spec.hash)
+    return gs
+
+
+def prepare_out(out: Path, overwrite: bool) -> None:
+    """Make the run directory (its parents too); with ``overwrite``, what was there is removed first.
+
+    Called only after every check has passed, so a refused start leaves the target as it was.
+    """
+    import shutil
+    import tempfile
+    if out.exists() and overwrite and any(out.iterdir()):
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
+        os.replace(out, old / "d")
+        shutil.rmtree(old, ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    from sim.outputs import write_marker
+    write_marker(out, SPAWN_TOOL, [])
+
+
+def _probe_start(args):
+    """Start the graph probe with a throw-away DDS profile (nothing is written under --out)."""
+    import tempfile
+    from soft_arm.dds import client_env, write_profile
+    from soft_arm.domain import probe_command
+    if args.probe_timeout <= 0:
+        return None
+    tmp = tempfile.TemporaryDirectory(prefix="softarm-probe-")
+    prof = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 16)
+    env = dict(os.environ, **client_env(prof, args.domain_id))
+    env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + (
+        [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    proc = subprocess.Popen(probe_command(args.probe_timeout), env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, start_new_session=True, preexec_fn=child_setup)
+    return proc, tmp
+
+
+def _probe_finish(probe, timeout: float) -> list:
+    """The arm nodes the probe saw (empty if it saw none or could not run)."""
+    if probe is None:
+        return []
+    proc, tmp = probe
+    try:
+        out, _ = proc.communicate(timeout=timeout + 15.0)
+        if proc.returncode != 0:
+            print(f"warning: the graph probe failed (status {proc.returncode}); other arms on the domain "
+                  "were not looked for", file=sys.stderr, flush=True)
+        found = json.loads(out.strip().splitlines()[-1]) if proc.returncode == 0 and out.strip() else []
+    except (subprocess.TimeoutExpired, ValueError, IndexError):
+        proc.kill()
+        proc.wait()
+        found = []
+    finally:
+        tmp.cleanup()
+    return found if isinstance(found, list) else []
+
+
+def _busy(domain, why):
+    from soft_arm.domain import DomainBusyError, lowest_free_domain
+    free = lowest_free_domain(exclude={domain})
+    alt = f"the lowest free domain is {free} (--domain-id {free})" if free is not None else "no domain is free"
+    return DomainBusyError(f"ROS_DOMAIN_ID {domain} is in use by {why}; {alt}; nothing started")
+
+
+def run(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    spec = spec_from_args(args)
+    validate_flags(args, spec)
+    say = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
+    out = Path(args.out) if args.out else ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S")
+    from sim.outputs import check_dir_target
+    check_dir_target(out, SPAWN_TOOL, overwrite=args.overwrite, replaceable=False)
+    from soft_arm.domain import DomainLock
+    lock = DomainLock(args.domain_id, {"out": str(out.resolve())})
+    if not lock.try_acquire():
+        h = lock.holder()
+        raise _busy(args.domain_id, f"another arm on this machine (spawner pid {h.get('pid', '?')}, "
+                                    f"run {h.get('out', '?')})")
+    try:
+        probe = _probe_start(args)
+        try:
+            gains = check_gains(args, spec)
+        finally:
+            found = _probe_finish(probe, args.probe_timeout)
+        if found:
+            raise _busy(args.domain_id, f"{len(found)} arm node(s) not started here ({', '.join(found[:3])}"
+                                        f"{', ...' if len(found) > 3 else ''})")
+        return _run_graph(args, spec, gains, out, say)
+    finally:
+        lock.release()
+
+
+def _run_graph(args, spec, gains, out: Path, say) -> int:
+    prepare_out(out, args.overwrite)
+    shm_before = shm_snapshot()
+    g = Graph(args, spec, gains, out, log=say)
+    say(f"# graph of {spec.n} segments, {args.mode}, {args.layout}, domain {args.domain_id}; to look at it "
+        f"from another shell:\n{g.export_lines()}")
+    stop = {"sig": None}
+
+    def on_signal(sig, frame):
+        stop["sig"] = sig
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    t0 = time.time()
+    status = 0
+    failed = []
+    try:
+        g.sim.start()
+        for p in g.segments:
+            p.start()
+        g.write_state("starting")
+        t_running = None
+        while stop["sig"] is None:
+            time.sleep(0.05)
+            if t_running is None and (out / "started.json").exists():
+                t_running = time.time()
+                g.write_state("running")
+                say(f"graph complete after {t_running - t0:.1f} s: running")
+            rc = g.sim.poll()
+            if rc is not None:
+                if rc != 0:
+                    run_status = _sim_status(out)
+                    failed.append(f"beam_simulator: {run_status}" if run_status and run_status.startswith("diverged")
+                                  else f"beam_simulator exited with status {rc}: {g.sim.log_tail(3)}")
+                break
+            for p in g.segments:
+                rc = p.poll()
+                if rc is None or p.signalled:
+                    continue
+                p.failures.append(rc)
+                if t_running is None and rc == 2:
+                    failed.append(f"{p.name} refused to start: {p.log_tail(1)}")
+                    stop["sig"] = "refused"
+                    break
+                if args.respawn:
+                    say(f"{p.name} exited with status {rc}: respawning")
+                    p.start()
+                    g.write_state("running" if t_running else "starting")
+                else:
+                    say(f"{p.name} exited with status {rc}")
+                    p.popen = None
+            if args.wall_timeout and time.time() - t0 > args.wall_timeout:
+                say(f"wall timeout of {args.wall_timeout} s: stopping")
+                break
+    finally:
+        hung = stop_all([g.sim] + g.segments, log=say)
+        for s, h in old.items():
+            signal.signal(s, h)
+        removed = clean_shm(shm_before)
+        g.write_state("stopped")
+    for p in g.segments:
+        if p.failures:
+            failed.append(f"{p.name} died {len(p.failures)} time(s) (exit status {p.failures})")
+    if g.sim.popen and g.sim.popen.returncode not in (0, None) and g.sim.popen.returncode != -signal.SIGINT:
+        if not any(f.startswith("beam_simulator") for f in failed):
+            failed.append(f"beam_simulator ended with status {g.sim.popen.returncode}")
+    for p in g.procs:
+        if p.popen and p.popen.returncode not in (0, None) and not p.failures and p is not g.sim:
+            failed.append(f"{p.name} ended with status {p.popen.returncode} at stop")
+    from soft_arm.runtime import write_json_atomic
+    from sim.outputs import write_marker
+    if stop["sig"] == "refused":
+        write_json_atomic(out / "summary.json", {"status": "refused", "reason": failed[0] if failed else "",
+                                                 "failed": failed, "n": spec.n})
+        write_marker(out, SPAWN_TOOL)
+        for f in failed:
+            print(f"error: {f}", file=sys.stderr)
+        return 2
+    summary = None
+    if (out / "run.npz").exists():
+        summary = summarise(out, spec, gains, args, t_spawn=t0, hung=hung, shm_removed=removed, failed=failed,
+                            plot=not args.no_plot)
+        print(summary["text"], flush=True)
+    else:
+        reason = "the simulator wrote no run.npz (see logs)"
+        write_json_atomic(out / "summary.json", {"status": "failed", "reason": failed[0] if failed else reason,
+                                                 "failed": failed, "n": spec.n})
+        print(f"error: {reason}", file=sys.stderr)
+        status = 1
+    write_marker(out, SPAWN_TOOL)
+    for f in failed:
+        print(f"error: {f}", file=sys.stderr)
+    if failed:
+        status = 1
+    if stop["sig"] in (signal.SIGINT, signal.SIGTERM):
+        say(f"stopped by signal {stop['sig']}")
+    return status
+
+
+def _sim_status(out: Path):
+    """The simulator's own account of the run (``run_status`` of simulator.json), or None."""
+    try:
+        return json.loads((out / "simulator.json").read_text()).get("run_status")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def main(argv=None) -> int:
+    try:
+        return run(argv)
+    except SoftArmError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2

@@ -1,0 +1,130 @@
+"""The processes of one arm and their environment."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shlex
+import sys
+from pathlib import Path
+
+from spawner import PKG_SRC, ROOT
+from spawner.supervise import Proc
+
+__all__ = ["Graph", "timeouts"]
+
+
+def timeouts(args) -> tuple:
+    """(command timeout, neighbour timeout), s: the flags or the mode's defaults."""
+    lockstep = args.mode == "lockstep"
+    # Lockstep timeouts are generous: on a loaded 2-core machine a neighbour was measured 0.2 s late
+    # (which made a segment drop its terms for 72 steps of a demo run); a real death costs them once.
+    cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.1)
+    nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.05)
+    return cmd_to, nb_to
+
+
+class Graph:
+    """The processes of one arm and their environment (the Python API behind the CLI).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed :func:`build_parser` arguments.
+    spec : ModelSpec
+    gains : GainSet
+    out : Path
+        Run directory.
+    """
+
+    def __init__(self, args, spec, gains, out: Path, log=print):
+        from soft_arm.dds import client_env, participants_for, write_profile
+        self.args, self.spec, self.gains, self.out, self.log = args, spec, gains, out, log
+        n = spec.n
+        self.n = n
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        (out / "stats").mkdir(exist_ok=True)
+        nproc = 1 + (n if args.layout == "process-per-segment" else 1)
+        self.profile = write_profile(out / "fastdds.xml", args.domain_id, participants_for(nproc))
+        self.client_env = client_env(self.profile, args.domain_id)
+        env = dict(os.environ)
+        env.update(self.client_env)
+        env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + (
+            [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        env["PYTHONUNBUFFERED"] = "1"
+        env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+        self.env = env
+        cmd_to, nb_to = timeouts(args)
+        py = sys.executable
+        sim_params = {
+            "gains_dir": str(gains.path.resolve()), "n_segments": n, "bc": spec.bc, "damping": spec.damping,
+            "damping_model": spec.damping_model, "mode": args.mode, "duration": float(args.duration),
+            "command_timeout_s": float(cmd_to), "start_timeout_s": float(args.start_timeout),
+            "initial_condition": args.initial_condition, "kick_segment": args.kick_segment,
+            "kick_amplitude": float(args.kick_amplitude), "out_dir": str(out.resolve()),
+            "record_bag": not args.no_bag, "executor": args.executor,
+            **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
+            **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
+        }
+        self.sim = Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
+                        + _params(sim_params), env, out / "logs")
+        seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to)}
+        if args.use_sim_time:
+            seg_common["use_sim_time"] = True
+        from arm.names import gain_file_name, segment_label
+        self.segments = []
+        if args.layout == "process-per-segment":
+            for i in range(1, n + 1):
+                label = segment_label(i, n)
+                p = dict(seg_common, stats_file=str((out / "stats" / f"{label}.json").resolve()))
+                argv = [py, "-m", "soft_arm.segment_node", "--executor", args.executor, "--ros-args",
+                        "-r", f"__node:={label}", "-r", "__ns:=/arm",
+                        "--params-file", str((gains.path / gain_file_name(i, n)).resolve())] + _params(p)
+                self.segments.append(Proc(label, argv, env, out / "logs"))
+        else:
+            argv = [py, "-m", "soft_arm.segment_node", "--segments", f"1-{n}", "--n", str(n),
+                    "--executor", args.executor, "--ros-args"]
+            for i in range(1, n + 1):
+                argv += ["--params-file", str((gains.path / gain_file_name(i, n)).resolve())]
+            # One stats file per node: rclpy applies a '-p' to every node of the process, so the
+            # per-node file name comes from a params file.
+            extra = out / "segment_params.yaml"
+            import yaml
+            doc = {f"/arm/{segment_label(i, n)}": {"ros__parameters": dict(
+                seg_common, stats_file=str((out / 'stats' / f'{segment_label(i, n)}.json').resolve()))}
+                for i in range(1, n + 1)}
+            extra.write_text(yaml.safe_dump(doc, sort_keys=False))
+            argv += ["--params-file", str(extra.resolve())]
+            self.segments.append(Proc("segments", argv, env, out / "logs"))
+
+    @property
+    def procs(self):
+        return [self.sim] + self.segments
+
+    def export_lines(self) -> str:
+        return "\n".join(f"export {k}={shlex.quote(v)}" for k, v in self.client_env.items()
+                         if k.startswith(("ROS_", "RMW_", "FASTRTPS_", "FASTDDS_")))
+
+    def write_state(self, state: str):
+        from soft_arm.runtime import write_json_atomic
+        write_json_atomic(self.out / "spawn.json", {
+            "state": state, "spawner_pid": os.getpid(), "n": self.n, "mode": self.args.mode,
+            "layout": self.args.layout, "domain_id": self.args.domain_id, "env": self.client_env,
+            "gains_dir": str(self.gains.path.resolve()),
+            "pids": {p.name: p.pid for p in self.procs}, "starts": {p.name: p.starts for p in self.procs}})
+
+
+def _params(d: dict) -> list:
+    out = []
+    for k, v in d.items():
+        if isinstance(v, bool):
+            s = "true" if v else "false"
+        elif isinstance(v, float):
+            s = ".inf" if v == float("inf") else repr(v)
+        elif isinstance(v, str):
+            s = json.dumps(v)  # quoted: a YAML string whatever it looks like
+        else:
+            s = str(v)
+        out += ["-p", f"{k}:={s}"]
+    return out

@@ -1,0 +1,58 @@
+"""``response.png``: the closed-loop response in the style of the paper's Figs. 3b-5b."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_response"]
+
+
+def plot_response(path, t, x, u, x_off, spec, s):
+    """Closed-loop response in the style of the paper's Figs. 3b-5b: w(x_j, t), tip, commands."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from sim.beam import node_positions
+    n = spec.n
+    xs = node_positions(spec)
+    fig = plt.figure(figsize=(11, 7.5))
+    ax = fig.add_subplot(2, 2, 1, projection="3d")
+    stride = max(1, len(t) // 200)
+    T, Xp = np.meshgrid(t[::stride], xs, indexing="ij")
+    ax.plot_surface(T, Xp, x[::stride, :n], cmap="viridis", linewidth=0, antialiased=False)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("x (m)")
+    ax.set_zlabel("w (m)")
+    ax.set_title(f"closed-loop response over the node graph, N={n}")
+    ax2 = fig.add_subplot(2, 2, 2)
+    im = ax2.pcolormesh(t[::stride], xs, x[::stride, :n].T, shading="auto", cmap="RdBu_r")
+    fig.colorbar(im, ax=ax2, label="w (m)")
+    ax2.set_xlabel("t (s)")
+    ax2.set_ylabel("x (m)")
+    ax2.set_title("displacement w(x_j, t)")
+    ax3 = fig.add_subplot(2, 2, 3)
+    ax3.plot(t, x[:, n - 1], label="node graph")
+    ax3.plot(t, x_off[:, n - 1], "--", label="offline closed loop")
+    band = 0.05 * abs(x[0, n - 1])
+    ax3.axhspan(-band, band, color="0.85", label="5 % band")
+    ax3.set_xlabel("t (s)")
+    ax3.set_ylabel("tip w_N (m)")
+    from sim.simulate import settling_text
+    ax3.set_title(f"tip settling: {settling_text(s)}")
+    ax3.legend(fontsize=8)
+    ax4 = fig.add_subplot(2, 2, 4)
+    for i in sorted({0, n // 4, n // 2, 3 * n // 4, n - 1}):
+        ax4.plot(t[:-1], u[:, i], lw=0.8, label=f"u_{i + 1}")
+    ax4.set_xlabel("t (s)")
+    ax4.set_ylabel("u (m/s^2)")
+    ax4.set_title("commands")
+    ax4.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = Path(path).with_name("." + Path(path).name + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,104 @@
+"""``summary.json`` of a run: read run.npz and the counters, compare with the offline loop."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from spawner.plot import plot_response
+from spawner.replay import offline_replay
+
+__all__ = ["summarise"]
+
+
+def _counts(d):
+    return int(sum(d.values())) if d else 0
+
+
+def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True) -> dict:
+    """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
+    from sim.simulate import finite_max_abs, settling, settling_text
+    from soft_arm.runtime import write_json_atomic
+    out = Path(out)
+    z = np.load(out / "run.npz")
+    t, x, u = z["t"], z["x"], z["u"]
+    steps = u.shape[0]
+    n = spec.n
+    sim = json.loads((out / "simulator.json").read_text())
+    seg_stats = []
+    for f in sorted((out / "stats").glob("*.json")):
+        try:
+            seg_stats.append(json.loads(f.read_text()))
+        except (OSError, ValueError):
+            pass
+    run_status = sim.get("run_status", "completed")
+    s = {"status": "failed" if failed and run_status == "completed" else run_status,
+         "reason": "" if not failed or failed[0] == f"beam_simulator: {run_status}" else failed[0],
+         "n": n, "mode": args.mode, "layout": args.layout, "steps": int(steps), "sim_time_s": float(steps * z["dt"]),
+         "dt_s": float(z["dt"]), "gains_dir": str(gains.path), "model_hash": spec.hash}
+    if steps:
+        X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"])
+        scale = float(np.max(np.abs(X_off)))
+        s["max_abs_dev_offline"] = float(np.max(np.abs(x[: steps + 1] - X_off)))
+        s["rel_dev_offline"] = s["max_abs_dev_offline"] / scale if scale > 0 else float("nan")
+        diverged = str(sim.get("run_status", "")).startswith("diverged")
+        st = settling(t[: steps + 1], x[: steps + 1, n - 1], unstable=diverged)
+        s.update(st)
+        st_off = settling(t[: steps + 1], X_off[:, n - 1], unstable=diverged or finite_max_abs(X_off) is None)
+        s["tip_settling_offline_s"] = st_off["tip_settling_s"]
+        s["settling_status_offline"] = st_off["settling_status"]
+        s["max_abs_u"] = finite_max_abs(u)
+        pub, res = z["pub_wall"], z["res_wall"]
+        lat = res[:steps] - pub[:steps]
+        s["step_latency_ms_median"] = float(np.median(lat) * 1e3)
+        s["step_latency_ms_p99"] = float(np.percentile(lat, 99) * 1e3)
+        span = res[steps - 1] - pub[0]
+        s["steps_per_s"] = float(steps / span) if span > 0 else float("nan")
+    if sim.get("t_first_step_wall"):
+        s["time_to_first_step_s"] = float(sim["t_first_step_wall"] - t_spawn)
+    s["late_periods"] = sim.get("late_periods", 0)
+    s["missing_periods"] = sim.get("missing_periods", 0)
+    s["late_commands"] = _counts(sim.get("late", {}))
+    s["missing_commands"] = _counts(sim.get("missing", {}))
+    s["segments_declared_dead"] = sorted(int(k) for k in sim.get("deaths", {}))
+    s["dropped_at_simulator"] = {**sim.get("dropped", {}), **{f"malformed_{k}": v for k, v in sim.get("malformed", {}).items()}}
+    drops, mal = {}, {}
+    for st in seg_stats:
+        for k, v in st.get("dropped", {}).items():
+            drops[k] = drops.get(k, 0) + v
+        for k, v in st.get("malformed", {}).items():
+            mal[k] = mal.get(k, 0) + v
+    s["dropped_at_segments"] = drops
+    s["malformed_at_segments"] = mal
+    s["saturated_steps"] = int(sum(st.get("saturated", 0) for st in seg_stats))
+    s["steps_with_dropped_neighbour_terms"] = int(sum(st.get("steps_with_dropped_terms", 0) for st in seg_stats))
+    s["segment_stats_files"] = len(seg_stats)
+    s["events"] = sim.get("events", [])
+    s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
+    s["bag_messages"] = sim.get("bag_messages", 0)
+    s["hung_at_stop"] = list(hung)
+    s["shm_files_removed"] = len(shm_removed)
+    s["failed"] = list(failed)
+    if plot and steps:
+        s["png"] = str(plot_response(out / "response.png", t[: steps + 1], x[: steps + 1], u, X_off, spec, s))
+
+    def f(key, fmt=".3g", unit=""):
+        v = s.get(key)
+        return "n/a" if v is None else (format(v, fmt) + unit)
+    s["text"] = (
+        f"summary: N={n} {args.mode} {args.layout}: {steps} steps ({f('sim_time_s', '.2f', ' s')} sim), "
+        f"{f('steps_per_s', '.1f')} steps/s, step latency median {f('step_latency_ms_median', '.2f', ' ms')} "
+        f"p99 {f('step_latency_ms_p99', '.2f', ' ms')}, first step after {f('time_to_first_step_s', '.1f', ' s')}\n"
+        f"  status {s['status']}{': ' + s['reason'] if s['reason'] else ''}\n"
+        f"  tip settling {settling_text(s) if steps else 'n/a'} (offline "
+        f"{settling_text({'settling_status': s.get('settling_status_offline'), 'tip_settling_s': s.get('tip_settling_offline_s'), 'horizon_s': s.get('horizon_s')}) if steps else 'n/a'}), "
+        f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
+        f"= {f('rel_dev_offline', '.3g')} x max|x|\n"
+        f"  late periods {s['late_periods']} (late commands {s['late_commands']}), missing commands "
+        f"{s['missing_commands']}, dead {s['segments_declared_dead']}, dropped: simulator "
+        f"{s['dropped_at_simulator']} segments {drops} malformed {mal}, saturated steps {s['saturated_steps']}\n"
+        f"  bag {s['bag']} ({s['bag_messages']} messages), png {s.get('png')}, out {out}")
+    write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})
+    return s

@@ -1,0 +1,145 @@
+"""Child processes of the graph: start in their own session, die with the spawner, stop in stages;
+Fast DDS shared-memory leftovers."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import time
+
+__all__ = ["Proc", "stop_all", "child_setup", "shm_snapshot", "clean_shm", "GRACE_S"]
+
+GRACE_S = 5.0
+
+_libc = None
+
+
+def child_setup():
+    """In the child: die with the spawner (no orphans even if the spawner is SIGKILLed)."""
+    global _libc
+    try:
+        _libc = _libc or ctypes.CDLL("libc.so.6", use_errno=True)
+        _libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class Proc:
+    """One child process of the graph."""
+
+    def __init__(self, name, argv, env, log_dir):
+        self.name, self.argv, self.env, self.log_dir = name, argv, env, log_dir
+        self.popen = None
+        self.starts = 0
+        self.failures = []       # exit codes of unexpected exits
+        self.signalled = False   # we asked it to stop
+
+    def start(self):
+        self.starts += 1
+        suffix = "" if self.starts == 1 else f".{self.starts}"
+        log = open(self.log_dir / f"{self.name}{suffix}.log", "wb")
+        self.popen = subprocess.Popen(self.argv, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                      stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=child_setup)
+        log.close()
+        return self
+
+    @property
+    def pid(self):
+        return self.popen.pid if self.popen else None
+
+    def poll(self):
+        return self.popen.poll() if self.popen else None
+
+    def log_tail(self, lines=5):
+        suffix = "" if self.starts <= 1 else f".{self.starts}"
+        try:
+            text = (self.log_dir / f"{self.name}{suffix}.log").read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+def stop_all(procs, grace=GRACE_S, log=print):
+    """SIGINT, then SIGTERM, then SIGKILL after ``grace`` s each; returns names that needed SIGKILL."""
+    live = [p for p in procs if p.popen and p.poll() is None]
+    killed = []
+    for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        for p in live:
+            p.signalled = True
+            try:
+                os.killpg(p.pid, sig)
+            except ProcessLookupError:
+                pass
+        t_end = time.monotonic() + wait
+        while live and time.monotonic() < t_end:
+            live = [p for p in live if p.poll() is None]
+            time.sleep(0.05)
+        if not live:
+            break
+        if sig == signal.SIGTERM:
+            killed = [p.name for p in live]
+            for p in live:  # stack dump into the node's log (soft_arm.runtime registers SIGUSR1)
+                try:
+                    os.kill(p.pid, signal.SIGUSR1)
+                except ProcessLookupError:
+                    pass
+            time.sleep(0.5)
+            log(f"warning: {', '.join(killed)} did not stop on SIGINT/SIGTERM: SIGKILL (stacks in their logs)")
+    for p in procs:
+        if p.popen:
+            try:
+                p.popen.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                pass
+    return killed
+
+
+def _shm_in_use() -> set:
+    """Paths under /dev/shm mapped or open by any process we can inspect."""
+    used = set()
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/maps") as f:
+                for line in f:
+                    if "/dev/shm/" in line:
+                        used.add(line.split(None, 5)[-1].strip().removesuffix(" (deleted)"))
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                try:
+                    t = os.readlink(f"/proc/{pid}/fd/{fd}")
+                except OSError:
+                    continue
+                if t.startswith("/dev/shm/"):
+                    used.add(t)
+        except OSError:
+            continue
+    return used
+
+
+def shm_snapshot() -> set:
+    try:
+        return set(os.listdir("/dev/shm"))
+    except OSError:
+        return set()
+
+
+def clean_shm(before: set) -> list:
+    """Remove Fast DDS shared-memory files that appeared since ``before`` and nobody uses any more."""
+    new = [f for f in shm_snapshot() - before if "fastrtps" in f or "fastdds" in f]
+    if not new:
+        return []
+    used = _shm_in_use()
+    removed = []
+    for f in new:
+        path = f"/dev/shm/{f}"
+        if path in used:
+            continue
+        try:
+            os.unlink(path)
+            removed.append(f)
+        except OSError:
+            pass
+    return removed
