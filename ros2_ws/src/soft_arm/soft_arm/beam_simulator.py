@@ -20,12 +20,11 @@ from __future__ import annotations
 from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
 
 import dataclasses  # noqa: E402
-import math  # noqa: E402
 import os  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from collections import Counter  # noqa: E402
+import traceback  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -39,17 +38,17 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker  # noqa: E402
 
-from arm.lockstep import CommandSteps  # noqa: E402
 from arm.node_params import SIMULATOR_PARAMS  # noqa: E402
-from arm.messages import dt_ns_of_rate, is_ready, parse, stamp_of_step  # noqa: E402
+from arm.messages import dt_ns_of_rate, stamp_of_step  # noqa: E402
+from arm.segment import Throttle  # noqa: E402
+from arm.simulator import SimulatorCore  # noqa: E402
 from arm.names import (KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,  # noqa: E402
                        command_topic, segment_label, sensor_topic, state_topic)
 from sim.beam import node_positions, state_space  # noqa: E402
-from sim.errors import MessageError, ModelMismatchError, ParameterError, SoftArmError  # noqa: E402
+from sim.errors import ModelMismatchError, ParameterError, SoftArmError  # noqa: E402
 from sim.atomic import atomic_file  # noqa: E402
 from sim.params import BeamParams, ModelSpec  # noqa: E402
 from sim.simulate import paper_initial_condition, zoh  # noqa: E402
-from sim.stepper import BeamStepper  # noqa: E402
 from synthesis.gains import read_gain_dir  # noqa: E402
 
 from soft_arm.qos import CLOCK_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
@@ -97,25 +96,21 @@ class BeamSimulator(Node):
         self.dt = 1.0 / self.rate
         self.dt_ns = dt_ns_of_rate(self.rate)
         self.mode = p["mode"]
-        self.timeout = float(p["command_timeout_s"])
         dur = float(p["duration"])
-        if not math.isfinite(dur) or dur < 0:
-            raise ParameterError("duration", dur, "must be a finite number >= 0 (s)")
-        self.total_steps = int(round(dur / self.dt)) if dur > 0 else None
         A, B, _, _ = state_space(self.spec)
         kick_segment = int(p["kick_segment"]) or n
         if not 1 <= kick_segment <= n:
             raise ParameterError("kick_segment", kick_segment, f"must be in [1, {n}] (0: the tip)")
-        self.beam = BeamStepper(*zoh(A, B, self.dt), self._initial_state(p), kick_segment, float(p["kick_amplitude"]),
-                                w_max=float(p["w_max"]))
+        self.core = SimulatorCore(*zoh(A, B, self.dt), self._initial_state(p), dt_ns=self.dt_ns, mode=self.mode,
+                                  timeout=float(p["command_timeout_s"]),
+                                  total_steps=int(round(dur / self.dt)) if dur > 0 else None,
+                                  kick_segment=kick_segment, kick_amplitude=float(p["kick_amplitude"]),
+                                  w_max=float(p["w_max"]))
+        self.beam = self.core.beam
         self.positions = node_positions(self.spec)
         self.marker_every = int(p["marker_every"])
         self._labels = [segment_label(i, n) for i in range(1, n + 1)]
-        self.cs = CommandSteps(n)
-        self.malformed = Counter()
-        self.pending_revive = set()
-        self.started = False
-        self._last_warn = {}
+        self.throttle = Throttle(5.0)
 
         self.pub_sensor = [self.create_publisher(JointState, sensor_topic(i, n), STEP_QOS) for i in range(1, n + 1)]
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
@@ -199,11 +194,15 @@ class BeamSimulator(Node):
         self._bag_pending.clear()
 
     # -- callbacks --------------------------------------------------------------------------
-    def _warn(self, kind, text, every=5.0):
+    def _report(self, notes):
         now = time.monotonic()
-        if now - self._last_warn.get(kind, -math.inf) >= every:
-            self._last_warn[kind] = now
-            self.get_logger().warning(text)
+        for note in notes:
+            if note.kind in ("revived",) or note.kind.startswith("event_"):
+                self.get_logger().info(note.text)
+            elif note.kind == "diverged":
+                self.get_logger().error(note.text)
+            elif self.throttle.allow(note.kind, now):
+                self.get_logger().warning(note.text)
 
     def _on_command(self, i, data):
         self._bag_write(self._cmd_names[i - 1] if self.bag is not None else None, data)
@@ -212,30 +211,10 @@ class BeamSimulator(Node):
         except Exception as e:  # a CDR payload that does not decode must not kill the simulator
             if not self.context.ok():
                 return   # the context is shutting down (stop signal): rclpy cannot convert any more
-            self.malformed["decode"] += 1
-            self._warn("malformed", f"undecodable command on segment {i}: {e}")
+            self._report(self.core.undecodable(i, e))
             return
-        if is_ready("command", msg.header.frame_id, msg.position, msg.velocity, msg.effort):
-            if not self.started:
-                self.cs.on_ready(i)
-            return
-        try:
-            r = parse("command", msg.name, msg.position, msg.velocity, msg.effort, stamp_ns(msg.header.stamp),
-                      n=self.n, dt_ns=self.dt_ns, expected=i)
-        except MessageError as e:
-            self.malformed[e.reason] += 1
-            self._warn("malformed", f"dropped malformed command on segment {i}: {e.detail} "
-                       f"(malformed so far: {dict(self.malformed)})")
-            return
-        was_dead = i in self.cs.dead
-        if not self.cs.on_command(i, r.step, r.u, time.monotonic()):
-            self._warn("order", f"dropped command of segment {i} for step {r.step} (current {self.cs.step})")
-            # A segment that was declared dead (e.g. restarted) is waited for again once it has caught
-            # up to within one step; waiting for it earlier would only run into the timeout again.
-            if was_dead and self.cs.step is not None and r.step >= self.cs.step - 1:
-                self.pending_revive.add(i)
-        elif was_dead:
-            self.get_logger().info(f"segment {i} is back at step {r.step}")
+        self._report(self.core.on_command(i, msg.name, msg.position, msg.velocity, msg.effort, msg.header.frame_id,
+                                          stamp_ns(msg.header.stamp), time.monotonic()))
 
     def _on_reset(self, request, response):
         self.beam.queue("reset")
@@ -276,7 +255,7 @@ class BeamSimulator(Node):
             data = serialize_message(m)
             self.pub_sensor[i].publish(data)
             sensors.append(data)
-        self.cs.begin(k, time.monotonic())
+        self.core.begin(time.monotonic())
         self.rec_pub_wall.append(time.monotonic())
         every = self.marker_every
         mk = self._marker(sec, nsec, x[:n]) if every > 0 and k % every == 0 else None
@@ -307,22 +286,13 @@ class BeamSimulator(Node):
         return mk
 
     def advance(self, now):
-        """Apply the resolved commands of step k and move to k+1."""
-        out = self.cs.resolve(now, self.timeout, reuse_last=(self.mode == "realtime"))
-        if out.missing:
-            self._warn("missing", f"step {self.k}: no command from segment(s) {list(out.missing)} "
-                       f"within {self.timeout} s: applying zero")
-        for ev in self.beam.step(out.u, len(out.late), len(out.missing), now):
-            self.get_logger().info(f"{ev} applied at step {self.k}")
-        if self.beam.diverged_at is not None:
-            self.get_logger().error(f"diverged at step {self.beam.diverged_at}: max |w_i| "
-                                    f"{self.beam.max_abs_w():.3g} m exceeds w_max = {self.beam.w_max:g} m; stopping")
+        """Apply the resolved commands of step k and move to k+1 (the core decides)."""
+        a = self.core.advance(now)
+        self._report(a.notes)
+        if a.diverged:
             raise _Diverged()
-        if self.total_steps is not None and self.k >= self.total_steps:
+        if a.finished:
             raise _Stop()
-        for i in self.pending_revive:
-            self.cs.revive(i)
-        self.pending_revive.clear()
         self.publish_step()
 
     def _spin(self, ex, timeout):
@@ -336,37 +306,37 @@ class BeamSimulator(Node):
         start_timeout = float(self.p["start_timeout_s"])
         while self._spin(ex, 0.02):
             now = time.monotonic()
-            if len(self.cs.ready) == self.n and self.all_matched():
+            if self.core.all_ready() and self.all_matched():
                 break
             if now - last_log > 2.0:
                 last_log = now
-                self.get_logger().info(f"waiting for segments: {len(self.cs.ready)} of {self.n} ready")
+                self.get_logger().info(f"waiting for segments: {self.n - len(self.core.not_ready())} of {self.n} ready")
             if now - t_wait > start_timeout:
-                missing = [i for i in range(1, self.n + 1) if i not in self.cs.ready]
-                self.get_logger().error(f"segments {missing} not ready after {start_timeout} s")
+                self.get_logger().error(f"segments {self.core.not_ready()} not ready after {start_timeout} s")
                 return 3
         else:
             return 0
         self.t_ready_wall = time.time()
         self.get_logger().info(f"all {self.n} segments ready: starting ({self.mode}, dt = {self.dt} s)")
-        self.started = True
+        self.core.started = True
         if self.out is not None:
             write_json_atomic(self.out / "started.json", {"t_ready_wall": self.t_ready_wall, "pid": os.getpid()})
         self.publish_step()
         self.t_first_step_wall = time.time()
         try:
             if self.mode == "lockstep":
+                core = self.core
                 while rclpy.ok():
-                    if self.cs.complete():
+                    if core.cs.complete():
                         self.advance(time.monotonic())
                         continue
                     if not self._spin(ex, 0.01):
                         break
                     now = time.monotonic()
-                    if not self.cs.complete() and now - self.cs.step_started >= self.timeout:
-                        drain(ex, 3 * self.n + 8, rclpy.ok)
+                    if core.timed_out(now):
+                        drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued first
                         now = time.monotonic()
-                    if self.cs.complete() or now - self.cs.step_started >= self.timeout:
+                    if core.due(now):
                         self.advance(now)
             else:
                 t0 = time.monotonic()
@@ -374,7 +344,7 @@ class BeamSimulator(Node):
                     tick = t0 + (self.k + 1) * self.dt
                     now = time.monotonic()
                     if now >= tick:
-                        if not self.cs.complete():
+                        if not self.core.cs.complete():
                             drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued
                         self.advance(time.monotonic())
                         continue
@@ -401,28 +371,12 @@ class BeamSimulator(Node):
             "model_hash": self.spec.hash, "gains_dir": str(self.p["gains_dir"]),
             "t_start_wall": self.t_start_wall, "t_ready_wall": self.t_ready_wall,
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),
-            "malformed": dict(self.malformed), "dropped": dict(self.cs.drops),
-            "late": {str(k): v for k, v in self.cs.late.items()},
-            "missing": {str(k): v for k, v in self.cs.missing.items()},
-            "deaths": {str(k): v for k, v in self.cs.deaths.items()},
-            # A late period: at least one command was not in at the tick (reused or zero).
-            "late_periods": self.beam.late_periods(),
-            "missing_periods": self.beam.missing_periods(),
-            "events": [list(e) for e in self.beam.events],
+            **self.core.counters(),
             "bag_messages": self.bag.message_count if self.bag is not None else 0,
         })
 
     def run_status(self, rc: int) -> str:
-        """``completed``, ``diverged at step k``, ``interrupted at step k`` or ``failed (status rc)``."""
-        if self.beam.diverged_at is not None:
-            return f"diverged at step {self.beam.diverged_at}"
-        if rc == 3:
-            return "segments not ready"
-        if rc != 0:
-            return f"failed (status {rc})"
-        if self.total_steps is not None and self.k < self.total_steps:
-            return f"interrupted at step {self.k}"
-        return "completed"
+        return self.core.run_status(rc)
 
     def close_bag(self):
         if self.bag is not None:
@@ -438,7 +392,8 @@ def _on_sigterm(*_):
 
 
 def main(argv=None) -> int:
-    """Entry point of ``beam_simulator``: 0 done, 1 diverged, 2 refused parameters, 3 segments never ready."""
+    """Entry point of ``beam_simulator``: 0 done or stopped, 1 diverged or crashed, 2 refused
+    parameters, 3 segments never ready."""
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
     # SIGTERM ends the run like SIGINT: results and bag are written before exit.
@@ -459,12 +414,23 @@ def main(argv=None) -> int:
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             rc = 0
         return rc
+    except Exception:  # noqa: BLE001  (a crash: its traceback goes to the log, the status says so)
+        traceback.print_exc()
+        rc = 1
+        return rc
     finally:
         if node is not None:
             try:
                 node.write_results(rc)
+            except Exception:  # noqa: BLE001
+                traceback.print_exc()
+                rc = rc or 1
             finally:
-                node.close_bag()
+                try:
+                    node.close_bag()
+                except Exception:  # noqa: BLE001
+                    traceback.print_exc()
+                    rc = rc or 1
         teardown([node] if node is not None else [], rc)
 
 

@@ -19,10 +19,10 @@ from __future__ import annotations
 from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
 
 import argparse  # noqa: E402
-import math  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+import traceback  # noqa: E402
 
 import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
@@ -169,12 +169,19 @@ class SegmentNode(Node):
             write_json_atomic(self.stats_file, self.stats())
 
 
-def _parse_segments(text: str):
-    """``"3"``, ``"1-40"`` or ``"1,2,5-7"`` -> sorted list of ints."""
+def parse_segments(text: str) -> list:
+    """The ``--segments`` grammar: ``3``, ``1-40`` or ``1,3,6-8`` -> sorted 1-based indices.
+
+    Raises ``argparse.ArgumentTypeError`` (argparse prints it as one line, exit 2).
+    """
     out = set()
     for part in text.split(","):
-        a, _, b = part.partition("-")
+        a, sep, b = part.strip().partition("-")
+        if not a.isdigit() or (sep and not b.isdigit()):
+            raise argparse.ArgumentTypeError(f"{text!r}: expected N, A-B or a comma list of them (e.g. 1,3,6-8)")
         lo, hi = int(a), int(b or a)
+        if lo < 1 or hi < lo:
+            raise argparse.ArgumentTypeError(f"{text!r}: ranges run upwards from 1 (got {part.strip()!r})")
         out.update(range(lo, hi + 1))
     return sorted(out)
 
@@ -188,30 +195,27 @@ def _write_stats(nodes):
 
 
 def main(argv=None) -> int:
-    """Entry point of ``segment_node``; exit status 2 on refused parameters."""
+    """Entry point of ``segment_node``: 0 clean stop (SIGINT included), 2 refused start, 1 crash."""
     argv = sys.argv if argv is None else argv
     from rclpy.utilities import remove_ros_args
     ap = argparse.ArgumentParser(prog="segment_node", description=__doc__.splitlines()[0])
-    ap.add_argument("--segments", default=None,
-                    help="host these segments in one process, e.g. 1-40 (node names segment_NN; "
-                         "--n is then required); default: one node named by -r __node:=segment_NN")
+    ap.add_argument("--segments", default=None, type=parse_segments,
+                    help="host these segments in one process: N, A-B or a comma list (e.g. 1,3,6-8); node "
+                         "names segment_NN; --n is then required. Default: one node named by -r __node:=segment_NN")
     ap.add_argument("--n", type=int, default=None, help="number of segments N (with --segments)")
     ap.add_argument("--executor", default="events", choices=("events", "single"))
     args = ap.parse_args(remove_ros_args(argv)[1:])
+    if args.segments and args.n is None:
+        ap.error("--segments needs --n")
+    if args.segments and args.segments[-1] > args.n:
+        ap.error(f"--segments {args.segments[-1]} is beyond --n {args.n}")
     rclpy.init(args=argv)
     nodes = []
     rc = 0
     try:
         try:
-            if args.segments:
-                if args.n is None:
-                    print("error: --segments needs --n", file=sys.stderr)
-                    rc = 2
-                    return rc
-                for i in _parse_segments(args.segments):
-                    nodes.append(SegmentNode(segment_label(i, args.n)))
-            else:
-                nodes.append(SegmentNode())
+            for i in (args.segments or [None]):
+                nodes.append(SegmentNode(None if i is None else segment_label(i, args.n)))
         except SoftArmError as e:
             print(f"error: {e}", file=sys.stderr)
             rc = 2
@@ -234,6 +238,10 @@ def main(argv=None) -> int:
                         nd.poll(now)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
+        return rc
+    except Exception:  # noqa: BLE001  (a crash: its traceback goes to the log, the status says so)
+        traceback.print_exc()
+        rc = 1
         return rc
     finally:
         _write_stats(nodes)

@@ -1,0 +1,189 @@
+"""The simulator's side of the protocol, ROS-free: commands in, steps and notices out.
+
+:class:`SimulatorCore` joins what the beam simulator node needs between its subscriptions and
+its publishers -- command validation (:mod:`arm.messages`), the collection of the N commands
+(:class:`arm.lockstep.CommandSteps`), the beam itself (:class:`sim.stepper.BeamStepper`, given
+the ZOH matrices the node computes with :mod:`sim`), the timeouts, the reset/kick events, the
+divergence bound and the end of the run -- so the node only converts messages and publishes.
+Methods return :class:`arm.segment.Notice` tuples to log through one
+:class:`arm.segment.Throttle`, as the segment's core does.
+
+Times are seconds on a monotonic wall clock (timeouts), stamps integer nanoseconds of sim time.
+numpy only.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+from arm.lockstep import CommandSteps
+from arm.messages import is_ready, parse
+from arm.segment import Notice
+from sim.errors import MessageError, ParameterError
+from sim.stepper import BeamStepper
+
+__all__ = ["SimulatorCore", "MODES", "Advance"]
+
+MODES = ("lockstep", "realtime")
+
+
+class Advance:
+    """What :meth:`SimulatorCore.advance` did: ``events`` applied, ``notes`` to log, and whether
+    the run is over (``finished``: the duration was reached; ``diverged``: the bound was crossed)."""
+
+    __slots__ = ("events", "notes", "finished", "diverged")
+
+    def __init__(self, events, notes, finished, diverged):
+        self.events, self.notes, self.finished, self.diverged = events, notes, finished, diverged
+
+
+class SimulatorCore:
+    """The beam, the N commands of each step and the run's bookkeeping.
+
+    Parameters
+    ----------
+    Ad, Bd : ndarray, shapes (2N, 2N), (2N, N)
+        ZOH matrices of one control period.
+    x0 : ndarray, shape (2N,)
+        Initial state [w (m); w_dot (m/s)].
+    dt_ns : int
+        Control period, ns.
+    mode : {"lockstep", "realtime"}
+    timeout : float
+        Command timeout, s: past it a silent segment gets zero and is declared dead.
+    total_steps : int or None
+        Steps to run (None: until stopped).
+    kick_segment : int
+        1-based segment of the kick event.
+    kick_amplitude : float
+        Velocity the kick adds, m/s.
+    w_max : float
+        Divergence bound on every |w_i|, m.
+    """
+
+    def __init__(self, Ad, Bd, x0, *, dt_ns: int, mode: str, timeout: float, total_steps: int | None,
+                 kick_segment: int, kick_amplitude: float, w_max: float):
+        if mode not in MODES:
+            raise ParameterError("mode", mode, f"must be one of {', '.join(MODES)}")
+        if not timeout > 0:
+            raise ParameterError("command_timeout_s", timeout, "must be > 0 (s)")
+        self.beam = BeamStepper(Ad, Bd, x0, kick_segment, kick_amplitude, w_max=w_max)
+        self.n = self.beam.n
+        self.dt_ns = int(dt_ns)
+        self.mode = mode
+        self.timeout = float(timeout)
+        self.total_steps = total_steps
+        self.cs = CommandSteps(self.n)
+        self.malformed = Counter()
+        self.pending_revive = set()
+        self.started = False
+
+    @property
+    def k(self) -> int:
+        """Current step (sim time t_k = k dt)."""
+        return self.beam.k
+
+    # -- messages in --------------------------------------------------------------------------
+    def on_command(self, i: int, names, position, velocity, effort, frame_id: str, stamp_ns: int,
+                   now: float) -> tuple:
+        """A command message from segment i's topic (decoded fields); returns notices.
+
+        The start handshake (``frame_id = "ready"``, empty arrays) marks the segment ready; a
+        malformed command is dropped and counted by reason; a command out of step order is
+        dropped, and a dead segment that has caught up to within one step is waited for again
+        from the next step on.
+        """
+        if is_ready("command", frame_id, position, velocity, effort):
+            if not self.started:
+                self.cs.on_ready(i)
+            return ()
+        try:
+            r = parse("command", names, position, velocity, effort, stamp_ns, n=self.n, dt_ns=self.dt_ns,
+                      expected=i)
+        except MessageError as e:
+            self.malformed[e.reason] += 1
+            return (Notice("malformed", f"dropped malformed command on segment {i}: {e.detail} "
+                                        f"(malformed so far: {dict(self.malformed)})"),)
+        was_dead = i in self.cs.dead
+        if not self.cs.on_command(i, r.step, r.u, now):
+            if was_dead and self.cs.step is not None and r.step >= self.cs.step - 1:
+                self.pending_revive.add(i)
+            return (Notice("order", f"dropped command of segment {i} for step {r.step} (current {self.cs.step})"),)
+        if was_dead:
+            return (Notice("revived", f"segment {i} is back at step {r.step}"),)
+        return ()
+
+    def undecodable(self, i: int, error) -> tuple:
+        """A payload on segment i's command topic that did not decode; counted, never fatal."""
+        self.malformed["decode"] += 1
+        return (Notice("malformed", f"undecodable command on segment {i}: {error}"),)
+
+    # -- the start ------------------------------------------------------------------------------
+    def all_ready(self) -> bool:
+        """Every segment has sent the handshake."""
+        return len(self.cs.ready) == self.n
+
+    def not_ready(self) -> list:
+        """Segments that have not sent the handshake."""
+        return [i for i in range(1, self.n + 1) if i not in self.cs.ready]
+
+    def begin(self, now: float) -> None:
+        """The sensors of the current step were published; collect its commands."""
+        self.cs.begin(self.k, now)
+
+    # -- stepping -------------------------------------------------------------------------------
+    def due(self, now: float) -> bool:
+        """Lockstep: the step can be applied (all live commands in, or the timeout has passed)."""
+        return self.cs.complete() or now - self.cs.step_started >= self.timeout
+
+    def timed_out(self, now: float) -> bool:
+        """Lockstep: the current step is past its timeout with commands still missing."""
+        return not self.cs.complete() and now - self.cs.step_started >= self.timeout
+
+    def advance(self, now: float) -> Advance:
+        """Apply the resolved commands of step k, the queued events, and move to k+1."""
+        out = self.cs.resolve(now, self.timeout, reuse_last=(self.mode == "realtime"))
+        notes = []
+        if out.missing:
+            notes.append(Notice("missing", f"step {self.k}: no command from segment(s) {list(out.missing)} "
+                                           f"within {self.timeout} s: applying zero"))
+        events = self.beam.step(out.u, len(out.late), len(out.missing), now)
+        for ev in events:
+            notes.append(Notice(f"event_{ev}", f"{ev} applied at step {self.k}"))
+        diverged = self.beam.diverged_at is not None
+        if diverged:
+            notes.append(Notice("diverged", f"diverged at step {self.beam.diverged_at}: max |w_i| "
+                                            f"{self.beam.max_abs_w():.3g} m exceeds w_max = {self.beam.w_max:g} m; "
+                                            "stopping"))
+        finished = self.total_steps is not None and self.k >= self.total_steps
+        for i in self.pending_revive:
+            self.cs.revive(i)
+        self.pending_revive.clear()
+        return Advance(events, tuple(notes), finished, diverged)
+
+    # -- results --------------------------------------------------------------------------------
+    def run_status(self, rc: int) -> str:
+        """``completed``, ``diverged at step k``, ``interrupted at step k``, ``segments not ready`` or
+        ``failed (status rc)``."""
+        if self.beam.diverged_at is not None:
+            return f"diverged at step {self.beam.diverged_at}"
+        if rc == 3:
+            return "segments not ready"
+        if rc != 0:
+            return f"failed (status {rc})"
+        if self.total_steps is not None and self.k < self.total_steps:
+            return f"interrupted at step {self.k}"
+        return "completed"
+
+    def counters(self) -> dict:
+        """The run's counters for ``simulator.json``."""
+        cs, b = self.cs, self.beam
+        return {
+            "malformed": dict(self.malformed), "dropped": dict(cs.drops),
+            "late": {str(k): v for k, v in cs.late.items()},
+            "missing": {str(k): v for k, v in cs.missing.items()},
+            "deaths": {str(k): v for k, v in cs.deaths.items()},
+            # A late period: at least one command was not in at the tick (reused or zero).
+            "late_periods": b.late_periods(), "missing_periods": b.missing_periods(),
+            "events": [list(e) for e in b.events],
+        }

@@ -1,0 +1,121 @@
+"""arm.simulator.SimulatorCore: the simulator's protocol without ROS (handshake, commands, timeouts,
+revival, events, divergence, the end of the run)."""
+
+import numpy as np
+import pytest
+
+from arm.messages import READY_FRAME
+from arm.simulator import SimulatorCore
+from sim.beam import state_space
+from sim.errors import ParameterError
+from sim.params import ModelSpec
+from sim.simulate import paper_initial_condition, simulate, zoh
+
+DT = 0.01
+DT_NS = 10_000_000
+
+
+def _core(n=4, mode="lockstep", total_steps=None, w_max=10.0, timeout=1.0):
+    spec = ModelSpec(n=n)
+    A, B, _, _ = state_space(spec)
+    core = SimulatorCore(*zoh(A, B, DT), paper_initial_condition(spec), dt_ns=DT_NS, mode=mode, timeout=timeout,
+                         total_steps=total_steps, kick_segment=n, kick_amplitude=0.1, w_max=w_max)
+    return spec, core
+
+
+def _cmd(core, i, step, u, now, frame=""):
+    return core.on_command(i, [f"segment_{i:02d}"], [], [], [u], frame, step * DT_NS, now)
+
+
+def _start(core, now=0.0):
+    for i in range(1, core.n + 1):
+        assert core.on_command(i, [f"segment_{i:02d}"], [], [], [], READY_FRAME, 0, now) == ()
+    assert core.all_ready()
+    core.started = True
+    core.begin(now)
+
+
+def test_lockstep_commands_reproduce_the_offline_loop():
+    n = 4
+    spec, core = _core(n, total_steps=50)
+    K = np.hstack([-10.0 * np.eye(n), -10.0 * np.eye(n)])
+    _start(core)
+    t = 0.0
+    while True:
+        u = K @ core.beam.x
+        for i in range(1, n + 1):
+            assert _cmd(core, i, core.k, float(u[i - 1]), t) == ()
+        assert core.due(t) and not core.timed_out(t)
+        a = core.advance(t)
+        if a.finished:
+            break
+        core.begin(t)
+    assert core.k == 50 and core.run_status(0) == "completed"
+    ref = simulate(spec, K, dt=DT, T=50 * DT)
+    assert np.max(np.abs(core.beam.arrays(DT)["x"] - ref.x)) <= 1e-12 * np.max(np.abs(ref.x))
+
+
+def test_a_silent_segment_gets_zero_after_the_timeout_and_is_revived():
+    n = 4
+    _, core = _core(n, timeout=1.0)
+    _start(core)
+    for i in (1, 2, 4):
+        _cmd(core, i, 0, 1.0, 0.1)
+    assert not core.due(0.5) and core.timed_out(1.0) and core.due(1.0)
+    a = core.advance(1.0)
+    assert [nt.kind for nt in a.notes] == ["missing"]
+    assert core.beam.rec_u[-1].tolist() == [1.0, 1.0, 0.0, 1.0] and 3 in core.cs.dead
+    core.begin(1.0)
+    for i in (1, 2, 4):
+        _cmd(core, i, 1, 1.0, 1.1)
+    assert core.due(1.1)                      # a dead segment is not waited for again
+    notes = _cmd(core, 3, 0, 2.0, 1.2)        # caught up to within one step: waited for again
+    assert [nt.kind for nt in notes] == ["order"]
+    core.advance(1.2)
+    assert core.beam.rec_u[-1][2] == 0.0       # step 1 still ran without it (zero, counted missing)
+    core.begin(1.2)
+    assert 3 not in core.cs.dead and not core.due(1.3)
+    assert [nt.kind for nt in _cmd(core, 3, 2, 2.0, 1.3)] == []
+    assert core.counters()["deaths"] == {"3": 1} and core.counters()["missing"] == {"3": 2}
+
+
+def test_malformed_commands_are_counted_by_reason():
+    _, core = _core(4)
+    _start(core)
+    notes = core.on_command(2, ["segment_03"], [], [], [1.0], "", 0, 0.0)
+    assert [nt.kind for nt in notes] == ["malformed"] and core.malformed == {"name": 1}
+    core.on_command(2, ["segment_02"], [], [], [float("nan")], "", 0, 0.0)
+    core.undecodable(2, ValueError("bad CDR"))
+    assert core.counters()["malformed"] == {"name": 1, "nonfinite": 1, "decode": 1}
+
+
+def test_divergence_is_reported_at_its_step():
+    n = 4
+    _, core = _core(n, w_max=2.0)
+    _start(core)
+    for k in range(200):
+        for i in range(1, n + 1):
+            _cmd(core, i, core.k, 50.0, 0.0)   # a constant push: the beam leaves |w| <= 2 m
+        a = core.advance(0.0)
+        if a.diverged:
+            break
+        core.begin(0.0)
+    assert a.diverged and core.beam.diverged_at == core.k
+    assert core.run_status(1) == f"diverged at step {core.k}"
+    assert any(nt.kind == "diverged" for nt in a.notes)
+
+
+def test_events_and_statuses():
+    _, core = _core(4, total_steps=10)
+    _start(core)
+    core.beam.queue("kick")
+    for i in range(1, 5):
+        _cmd(core, i, 0, 0.0, 0.0)
+    a = core.advance(0.0)
+    assert a.events == ["kick"] and [nt.kind for nt in a.notes] == ["event_kick"]
+    assert core.counters()["events"] == [[1, 1, 4, 0.1]]
+    assert core.run_status(0) == "interrupted at step 1" and core.run_status(3) == "segments not ready"
+    with pytest.raises(ParameterError, match="mode"):
+        _core(4, mode="fast")
+    with pytest.raises(ParameterError, match="command_timeout_s"):
+        _core(4, timeout=0.0)
