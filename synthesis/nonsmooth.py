@@ -37,10 +37,88 @@ from synthesis.hinf import hinf_norm_with_peak
 from synthesis.result import DesignResult, HistoryEntry
 from synthesis.structure import check_gain, free_index, structure_mask
 
-__all__ = ["GainMap", "HinfObjective", "minimise", "PENALTY", "diagonal_start"]
+__all__ = ["GainMap", "HinfObjective", "minimise", "PENALTY", "diagonal_start", "delay_augment",
+           "eigen_sensitivity", "eigen_excess"]
 
 #: Value scale of the instability penalty (far above any norm met here).
 PENALTY = 1e6
+
+
+def delay_augment(A, *B):
+    """The one-sample neighbour delay as a state augmentation (the only one in the code base).
+
+    With the state ``[x_k; x_k-1]`` and ``u_k = K_self x_k + K_nb x_k-1`` the loop is
+    ``A_aug + B_aug [K_self, K_nb]``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (nx, nx)
+        Discrete open loop.
+    *B : ndarray, shape (nx, m)
+        Input matrices (control, disturbance, ...).
+
+    Returns
+    -------
+    tuple
+        ``(A_aug, B_aug, ...)``: ``A_aug = [[A, 0], [I, 0]]`` (2nx, 2nx), each ``B_aug = [B; 0]``.
+    """
+    nx = A.shape[0]
+    Z = np.zeros((nx, nx))
+    return (np.block([[A, Z], [np.eye(nx), Z]]),) + tuple(np.vstack([b, np.zeros_like(b)]) for b in B)
+
+
+def eigen_sensitivity(lam, y, x, B, discrete: bool = True):
+    """Gradient of one eigenvalue's margin with respect to K in ``Acl = A + B K``.
+
+    ``d lambda = y^H B dK x / (y^H x)`` (left and right eigenvectors y, x of Acl), so the
+    margin ``|lambda|`` (discrete) or ``Re lambda`` (continuous) has the gradient
+    ``Re(conj(lambda) dlam) / |lambda|`` or ``Re(dlam)``.
+
+    Parameters
+    ----------
+    lam : complex
+    y, x : ndarray, shape (nx,)
+        Left and right eigenvectors of lam.
+    B : ndarray, shape (nx, m)
+    discrete : bool
+
+    Returns
+    -------
+    ndarray, shape (m, nx)
+        d margin / d K.
+    """
+    dl = np.outer(B.T @ y.conj(), x) / (y.conj() @ x)
+    if not discrete:
+        return dl.real
+    return (np.conj(lam) * dl).real / max(abs(lam), 1e-300)
+
+
+def eigen_excess(Acl, B, target: float, discrete: bool = True, eig=None):
+    """``sum_i max(0, m_i - target)^2`` over every eigenvalue's margin m_i, and its gradient in K.
+
+    m_i is ``|lambda_i|`` (discrete) or ``Re lambda_i`` (continuous). Unlike the largest margin
+    alone it is differentiable where several eigenvalues sit on the boundary together.
+
+    Parameters
+    ----------
+    Acl : ndarray, shape (nx, nx)
+        Closed loop ``A + B K``.
+    B : ndarray, shape (nx, m)
+    target : float
+    eig : tuple, optional
+        ``(lam, VL, VR)`` of Acl if already computed.
+
+    Returns
+    -------
+    (float, ndarray of shape (m, nx))
+    """
+    lam, VL, VR = scipy.linalg.eig(Acl, left=True, right=True) if eig is None else eig
+    m = np.abs(lam) if discrete else lam.real
+    ex = np.maximum(m - target, 0.0)
+    G = np.zeros((B.shape[1], Acl.shape[0]))
+    for k in np.nonzero(ex > 0)[0]:
+        G += 2.0 * ex[k] * eigen_sensitivity(lam[k], VL[:, k], VR[:, k], B, discrete)
+    return float(np.sum(ex ** 2)), G
 
 
 class GainMap:
@@ -119,11 +197,7 @@ class HinfObjective:
         if gmap.delay:
             if dt is None:
                 raise ParameterError("delay", True, "a one-sample delay needs a discrete-time plant (dt)")
-            nx = A.shape[0]
-            Z = np.zeros((nx, nx))
-            A = np.block([[A, Z], [np.eye(nx), Z]])
-            B1 = np.vstack([B1, np.zeros_like(B1)])
-            B2 = np.vstack([B2, np.zeros_like(B2)])
+            A, B1, B2 = delay_augment(A, B1, B2)
             C1 = np.hstack([C1, np.zeros_like(C1)])
         self.A, self.B1, self.B2, self.C1, self.D11, self.D12 = A, B1, B2, C1, D11, D12
         self.evaluations = 0
@@ -147,14 +221,8 @@ class HinfObjective:
         lam, VL, VR = scipy.linalg.eig(Acl, left=True, right=True)
         key = lam.real if self.dt is None else np.abs(lam)
         k = int(np.argmax(key))
-        y, x, l = VL[:, k], VR[:, k], lam[k]
-        dlam = np.outer((self.B2.T @ y.conj()), x) / (y.conj() @ x)   # d lambda / d Kaug
-        if self.dt is None:
-            G = dlam.real
-            m = float(l.real)
-        else:
-            G = (np.conj(l) * dlam).real / max(abs(l), 1e-300)
-            m = float(abs(l) - 1.0)
+        G = eigen_sensitivity(lam[k], VL[:, k], VR[:, k], self.B2, self.dt is not None)
+        m = float(lam[k].real if self.dt is None else abs(lam[k]) - 1.0)
         return m, self.gmap.grad(G)
 
     def value_grad(self, theta):
@@ -209,16 +277,8 @@ def _excess_grad(obj, theta, target):
     alone it is differentiable where many eigenvalues sit on the boundary together, as the
     undamped beam's do."""
     Acl = obj.closed_loop(theta)[0]
-    lam, VL, VR = scipy.linalg.eig(Acl, left=True, right=True)
-    m = lam.real if obj.dt is None else np.abs(lam)
-    ex = np.maximum(m - target, 0.0)
-    G = np.zeros((obj.gmap.n, obj.gmap.width))
-    for k in np.nonzero(ex > 0)[0]:
-        y, x, l = VL[:, k], VR[:, k], lam[k]
-        dl = np.outer(obj.B2.T @ y.conj(), x) / (y.conj() @ x)
-        dm = dl.real if obj.dt is None else (np.conj(l) * dl).real / max(abs(l), 1e-300)
-        G += 2.0 * ex[k] * dm
-    return float(np.sum(ex ** 2)), obj.gmap.grad(G)
+    v, G = eigen_excess(Acl, obj.B2, target, obj.dt is not None)
+    return v, obj.gmap.grad(G)
 
 
 def _stabilise(obj, theta, bounds, max_iter=300):

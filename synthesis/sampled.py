@@ -22,11 +22,11 @@ import numpy as np
 import scipy.linalg
 
 from sim.simulate import zoh
-from synthesis.nonsmooth import GainMap, HinfObjective
+from synthesis.nonsmooth import GainMap, HinfObjective, delay_augment
 from synthesis.structure import check_gain
 
 __all__ = ["zoh_plant", "spectral_radius_zoh", "spectral_radius_delay", "spectral_radius_one_dead",
-           "spectral_radii", "sampled_problem", "split_self_neighbours"]
+           "spectral_radii", "sampled_problem", "split_self_neighbours", "delay_closed_loop"]
 
 
 def zoh_plant(plant, dt: float):
@@ -67,10 +67,14 @@ def spectral_radius_zoh(spec, K, dt: float) -> float:
 def spectral_radius_delay(spec, K, dt: float) -> float:
     """Spectral radius with the neighbours' terms one sample late (state ``[x_k; x_k-1]``)."""
     Ad, Bd = _ad_bd(spec, dt)
-    Ks, Kn = split_self_neighbours(K)
-    nx = Ad.shape[0]
-    M = np.block([[Ad + Bd @ Ks, Bd @ Kn], [np.eye(nx), np.zeros((nx, nx))]])
-    return _rho(M)
+    return _rho(delay_closed_loop(Ad, Bd, K))
+
+
+def delay_closed_loop(Ad, Bd, K):
+    """The loop with the neighbours' terms one sample late, shape (4N, 4N), state ``[x_k; x_k-1]``
+    (:func:`synthesis.nonsmooth.delay_augment` with ``[K_self, K_nb]``)."""
+    A2, B2 = delay_augment(Ad, Bd)
+    return A2 + B2 @ np.hstack(split_self_neighbours(K))
 
 
 def spectral_radius_one_dead(spec, K, dt: float):
@@ -138,8 +142,7 @@ class SettlingObjective:
         X0 = np.outer(x0, x0) + eps * np.eye(nx) / nx
         if gmap.delay:
             Z = np.zeros((nx, nx))
-            Ad = np.block([[Ad, Z], [np.eye(nx), Z]])
-            Bd = np.vstack([Bd, np.zeros_like(Bd)])
+            Ad, Bd = delay_augment(Ad, Bd)
             Q = scipy.linalg.block_diag(Q, Z)
             X0 = np.block([[X0, X0], [X0, X0]])
         self.A, self.B2, self.Q, self.X0 = Ad, Bd, Q, X0
@@ -166,8 +169,13 @@ class SettlingObjective:
     margin_grad = HinfObjective.margin_grad
 
     def _cost(self, theta, grad=True):
-        Ka = self.gmap.Kaug(theta)
-        A = self.A + self.B2 @ Ka
+        J, G = self.cost_of_gain(self.gmap.Kaug(theta), grad)
+        return J, (None if G is None else self.gmap.grad(G))
+
+    def cost_of_gain(self, Ka, grad=True, A=None):
+        """``J`` and ``dJ/dKa`` (shape of Ka) for the loop ``A + B2 Ka`` (``A``: the loop matrix
+        itself if given, e.g. a degraded loop with the same Ka; default ``self.A + self.B2 Ka``)."""
+        A = self.A + self.B2 @ Ka if A is None else A
         QK = self.Q + Ka.T @ self.R @ Ka
         lyap = _stein_solver(A)
         P0 = lyap(QK, True)
@@ -178,7 +186,7 @@ class SettlingObjective:
         S1 = lyap(self.X0, False)
         S2 = lyap(A @ S1 @ A.T, False)
         G = 2.0 * self.B2.T @ ((P1 + P0) @ A @ S1 + P0 @ A @ S2) + 2.0 * self.R @ Ka @ S2
-        return J, self.gmap.grad(G)
+        return J, G
 
     def value_grad(self, theta):
         self.evaluations += 1

@@ -1,0 +1,366 @@
+"""Fault-tolerant design: the nominal K and the fallback rows together (method ``fault_tolerant``).
+
+Every required scenario of :mod:`synthesis.scenarios` (nominal, delay, each dead segment, at
+the E factors LO, 1, HI) must have spectral radius <= ``TARGET_RHO`` with the fallback rows in
+force (:func:`arm.degraded.rows_in_force`), every entry within ``k_max``.
+
+The method, in steps, each with exact gradients of the eigenvalue margins
+(:func:`synthesis.nonsmooth.eigen_excess`: ``d lambda = y^H Bd dK x / (y^H x)`` from the
+left/right eigenvectors of the scenario's closed loop):
+
+1. the nominal K of the default method ``settle`` (fastest tip settling, the reference);
+2. the fallback rows start as the nominal rows with the lost neighbour's terms dropped (the
+   loop without reconfiguration). Dead segment j changes two rows only (``fallback_right`` of
+   j-1, ``fallback_left`` of j+1, at most 8 entries), and these enter no other required
+   scenario: each failing "dead j" group (its E factors together) is repaired alone by
+   bounded L-BFGS-B on ``sum_E sum_i max(0, |lambda_i| - target)^2``, an N-independent
+   number of unknowns per group;
+3. only if a required scenario is still above the target (a nominal, delay or E-range loop,
+   or a dead group the two rows cannot fix), the nominal K joins: L-BFGS-B over every entry
+   on ``J(K) / J(K_0) + mu * sum_s excess_s`` (J the settle cost of
+   :class:`synthesis.sampled.SettlingObjective`), then step 2 again;
+4. ``fallback_both`` of segment i (both neighbours dead: scenario "pair i-1+i+1", reported
+   only) minimises that pair's spectral radius over its two own entries.
+
+The design target is ``TARGET_RHO - margin`` so that the certified figures, recomputed from
+the written matrices, clear ``TARGET_RHO``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import scipy.optimize
+
+from arm.degraded import FALLBACK_KEYS, dropped_terms_rows, row_kind, rows_in_force
+from synthesis.nonsmooth import eigen_excess
+from synthesis.scenarios import (DEFAULT_E_RANGE, TARGET_RHO, Scenario, ScenarioModels, scenario_set)
+from synthesis.structure import free_index
+
+__all__ = ["design_fault_tolerant", "fallback_entries", "scenario_excess", "DESIGN_MARGIN"]
+
+#: The design aims at TARGET_RHO - DESIGN_MARGIN.
+DESIGN_MARGIN = 5e-4
+#: Post-failure tip settling (s) above which a dead segment's fallback rows are tuned for settling.
+SETTLE_GOAL_S = 5.0
+#: Weight of the scenario excess against the normalised settle cost in step 3.
+MU = 1e5
+
+
+def fallback_entries(n: int, key: str, i: int):
+    """Free entries of segment i's (1-based) row of fallback matrix ``key``: list of column indices
+    into the (N, 2N) gain (the own entries and the neighbour that is not lost)."""
+    r = i - 1
+    if key == "fallback_right":
+        cols = [c for c in (r - 1, r) if c >= 0]
+    elif key == "fallback_left":
+        cols = [c for c in (r, r + 1) if c < n]
+    else:
+        cols = [r]
+    return cols + [n + c for c in cols]
+
+
+def _group_vars(n: int, j: int):
+    """(key, row, col) of the fallback entries that enter scenario "dead j"."""
+    v = []
+    if j > 1:
+        v += [("fallback_right", j - 2, c) for c in fallback_entries(n, "fallback_right", j - 1)]
+    if j < n:
+        v += [("fallback_left", j, c) for c in fallback_entries(n, "fallback_left", j + 1)]
+    return v
+
+
+def _split_delay_grad(G, n):
+    """Gradient w.r.t. ``[K_self, K_nb]`` (N, 4N) -> w.r.t. K (N, 2N)."""
+    own = np.zeros((n, 2 * n), dtype=bool)
+    own[np.arange(n), np.arange(n)] = True
+    own[np.arange(n), n + np.arange(n)] = True
+    return np.where(own, G[:, :2 * n], G[:, 2 * n:])
+
+
+def scenario_excess(models: ScenarioModels, scn: Scenario, K, fallback, target: float):
+    """``sum_i max(0, |lambda_i| - target)^2`` of the scenario's loop and its gradient.
+
+    Returns
+    -------
+    value : float
+    G : ndarray, shape (N, 2N)
+        d value / d (gain in force), u per state units; row i-1 belongs to whichever row segment
+        i applies in the scenario (:func:`arm.degraded.row_kind`).
+    rho : float
+        Spectral radius of the loop.
+    """
+    Acl, Bin, _ = models.closed_loop(scn, K, fallback)
+    lam = np.linalg.eigvals(Acl)
+    rho = float(np.abs(lam).max())
+    n = K.shape[0]
+    if rho <= target:
+        return 0.0, np.zeros((n, 2 * n)), rho
+    v, G = eigen_excess(Acl, Bin, target)
+    if scn.delay:
+        G = _split_delay_grad(G, n)
+    if scn.dead:
+        cols = np.array(scn.dead) - 1
+        G[:, cols] = 0.0
+        G[:, n + cols] = 0.0
+    return v, G, rho
+
+
+def _repair_group(models, scns, K, fb, variables, target, k_max, maxiter):
+    """Step 2 for one dead segment: L-BFGS-B over its fallback entries (K fixed)."""
+    def put(phi):
+        for (key, r, c), x in zip(variables, phi):
+            fb[key][r, c] = x
+
+    def f(phi):
+        put(phi)
+        val, g = 0.0, np.zeros(len(variables))
+        for s in scns:
+            v, G, _ = scenario_excess(models, s, K, fb, target)
+            val += v
+            g += np.array([G[r, c] for _, r, c in variables])
+        return 1e6 * val, 1e6 * g
+
+    phi0 = np.array([fb[key][r, c] for key, r, c in variables])
+    res = scipy.optimize.minimize(f, phi0, jac=True, method="L-BFGS-B", bounds=[(-k_max, k_max)] * len(phi0),
+                                  options={"maxiter": maxiter, "ftol": 1e-15, "gtol": 1e-12})
+    put(res.x)
+    return res.nfev
+
+
+def _improve_group(models, scns, K, fb, variables, target, k_max, maxiter, costs):
+    """Step 2b for one dead segment whose post-failure tip settles too slowly: L-BFGS-B over its
+    fallback entries on ``sum_E J_E / J_E(start) + MU sum_E excess_E`` (J_E the settle cost of
+    the degraded loop at E factor E, :meth:`synthesis.sampled.SettlingObjective.cost_of_gain`)."""
+    def put(phi):
+        for (key, r, c), x in zip(variables, phi):
+            fb[key][r, c] = x
+
+    J0 = []
+    for s in scns:
+        J, _ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb), grad=False)
+        J0.append(J if math.isfinite(J) and J > 0 else 1.0)
+
+    def f(phi):
+        put(phi)
+        val, g = 0.0, np.zeros(len(variables))
+        for s, j0 in zip(scns, J0):
+            v, G, rho = scenario_excess(models, s, K, fb, target)
+            if rho >= 1.0:
+                return 1e6 * (1.0 + v), 1e6 * np.array([G[r, c] for _, r, c in variables])
+            J, GJ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb))
+            val += J / j0 + MU * v
+            g += np.array([GJ[r, c] / j0 + MU * G[r, c] for _, r, c in variables])
+        return val, g
+
+    phi0 = np.array([fb[key][r, c] for key, r, c in variables])
+    res = scipy.optimize.minimize(f, phi0, jac=True, method="L-BFGS-B", bounds=[(-k_max, k_max)] * len(phi0),
+                                  options={"maxiter": maxiter})
+    put(res.x)
+    if max(models.rho(s, K, fb) for s in scns) > target + 1e-4:     # never leave a group worse off
+        put(phi0)
+    return res.nfev
+
+
+def _worst(models, scns, K, fb):
+    return max((models.rho(s, K, fb), s.name) for s in scns)
+
+
+def _joint(models, scns, K, fb, target, k_max, settle_obj, maxiter, progress):
+    """Step 3: nominal K and every fallback entry on the settle cost plus the scenario excess."""
+    n = K.shape[0]
+    rows, cols = free_index(n)
+    fvars = []
+    for j in range(1, n + 1):
+        fvars += _group_vars(n, j)
+    p = rows.size
+
+    def unpack(z):
+        Kz = np.zeros_like(K)
+        Kz[rows, cols] = z[:p]
+        for (key, r, c), x in zip(fvars, z[p:]):
+            fb[key][r, c] = x
+        _ends(Kz, fb)
+        return Kz
+
+    def f(z):
+        Kz = unpack(z)
+        J, gJ = settle_obj.value_grad(z[:p])
+        g = np.zeros_like(z)
+        g[:p] = gJ
+        val = 0.0
+        for s in scns:
+            v, G, _ = scenario_excess(models, s, Kz, fb, target)
+            if v == 0.0:
+                continue
+            val += v
+            # Rows segment i applies in s: nominal rows feed theta, fallback rows their entries.
+            Gn = np.zeros_like(G)
+            for i in range(1, n + 1):
+                kind = "nominal" if s.delay else row_kind(i, n, s.dead)
+                if kind == "nominal":
+                    Gn[i - 1] = G[i - 1]
+            g[:p] += MU * Gn[rows, cols]
+            for q, (key, r, c) in enumerate(fvars):
+                kind = row_kind(r + 1, n, s.dead) if s.dead else "nominal"
+                if {"fallback_left": "left_lost", "fallback_right": "right_lost"}[key] == kind:
+                    g[p + q] += MU * G[r, c]
+        return J + MU * val, g
+
+    z0 = np.concatenate([K[rows, cols], [fb[key][r, c] for key, r, c in fvars]])
+    it = {"n": 0}
+
+    def cb(z):
+        it["n"] += 1
+        if progress is not None and it["n"] % 10 == 0:
+            progress(f"fault_tolerant joint step: iteration {it['n']}")
+    res = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=[(-k_max, k_max)] * z0.size,
+                                  callback=cb, options={"maxiter": maxiter, "ftol": 1e-15, "gtol": 1e-10})
+    return unpack(res.x), res.nit
+
+
+def _ends(K, fb):
+    """The end conventions of :mod:`arm.degraded` (segment 1 has no left, N no right neighbour)."""
+    n = K.shape[0]
+    fb["fallback_left"][0] = K[0]
+    fb["fallback_right"][n - 1] = K[n - 1]
+    fb["fallback_both"][0] = fb["fallback_right"][0]
+    fb["fallback_both"][n - 1] = fb["fallback_left"][n - 1]
+
+
+def _design_both(models, K, fb, k_max, maxiter=60):
+    """Step 4: fallback_both of segments 2..N-1 on their pair scenario (reported, not required)."""
+    n = K.shape[0]
+    out = {}
+    for i in range(2, n):
+        scn = Scenario(f"pair {i - 1}+{i + 1}", "pair", (i - 1, i + 1), 1.0, required=False)
+        cols = fallback_entries(n, "fallback_both", i)
+        r0 = models.rho(scn, K, fb)
+        best = (r0, fb["fallback_both"][i - 1, cols].copy())
+        target = r0 - 0.01
+
+        def f(phi):
+            fb["fallback_both"][i - 1, cols] = phi
+            v, G, rho = scenario_excess(models, scn, K, fb, target)
+            if rho < best[0]:
+                best_update(rho, phi)
+            return 1e6 * v, 1e6 * G[i - 1, cols]
+
+        def best_update(rho, phi):
+            nonlocal best
+            best = (rho, np.array(phi, dtype=float))
+        scipy.optimize.minimize(f, best[1].copy(), jac=True, method="L-BFGS-B",
+                                bounds=[(-k_max, k_max)] * len(cols), options={"maxiter": maxiter})
+        fb["fallback_both"][i - 1, cols] = best[1]
+        out[i] = best[0]
+    return out
+
+
+def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RANGE, K0=None, seed: int = 0,
+                          maxiter: int = 300, progress=None, settle_kwargs: dict | None = None,
+                          settle_goal: float | None = SETTLE_GOAL_S):
+    """Design the nominal K and the fallback rows (the steps of the module docstring).
+
+    Parameters
+    ----------
+    spec : ModelSpec
+    dt : float
+        Control period, s.
+    k_max : float
+        Bound on every entry of K and of the fallback rows.
+    e_range : (float, float)
+        Young's modulus factors LO, HI.
+    K0 : ndarray, shape (N, 2N), optional
+        Nominal start; default the ``settle`` design.
+    maxiter : int
+        L-BFGS-B iterations per step.
+    progress : callable, optional
+        ``progress(text)``.
+    settle_goal : float or None
+        Post-failure tip settling (s, 20 s from eq. (14)) above which a dead segment's fallback
+        rows are tuned for settling (step 2b); None skips it.
+
+    Returns
+    -------
+    K : ndarray, shape (N, 2N)
+    fallback : dict
+        :data:`arm.degraded.FALLBACK_KEYS` -> ndarray (N, 2N).
+    info : dict
+        Timings, evaluations, which steps ran, the worst required scenario at the design target.
+    """
+    from synthesis.nonsmooth import GainMap
+    from synthesis.sampled import SettlingObjective
+    t0 = time.perf_counter()
+    n = spec.n
+    say = progress or (lambda s: None)
+    info = {"steps": []}
+    if K0 is None:
+        from synthesis.api import design
+        res, _ = design(spec, "settle", k_max=k_max, rate_hz=1.0 / dt, seed=seed, maxiter=maxiter,
+                        **(settle_kwargs or {}))
+        K0 = res.K
+        info["settle_wall_time_s"] = res.wall_time_s
+        say(f"fault_tolerant: nominal settle design in {res.wall_time_s:.1f} s")
+    K = np.array(K0, dtype=float)
+    fb = {k: v.copy() for k, v in dropped_terms_rows(K).items()}
+    models = ScenarioModels(spec, dt)
+    scns = scenario_set(n, e_range)
+    target = TARGET_RHO - DESIGN_MARGIN
+    groups = {j: [s for s in scns if s.dead == (j,)] for j in range(1, n + 1)}
+    others = [s for s in scns if not s.dead]
+    nfev = 0
+
+    def repair_groups():
+        nonlocal nfev
+        bad = []
+        for j, g in groups.items():
+            if max(models.rho(s, K, fb) for s in g) <= target:
+                continue
+            nfev += _repair_group(models, g, K, fb, _group_vars(n, j), target, k_max, maxiter)
+            if max(models.rho(s, K, fb) for s in g) > target:
+                bad.append(j)
+        return bad
+
+    bad = repair_groups()
+    info["steps"].append({"step": "fallback rows", "groups_failing_after": bad,
+                          "time_s": time.perf_counter() - t0})
+    say(f"fault_tolerant: fallback rows, groups still failing {bad}, {time.perf_counter() - t0:.1f} s")
+    rho_o = max(models.rho(s, K, fb) for s in others)
+    rounds = 0
+    while (bad or rho_o > target) and rounds < 3:
+        rounds += 1
+        obj = SettlingObjective(spec, dt, GainMap(n))
+        obj.set_scale(GainMap(n).theta(K0))
+        K, nit = _joint(models, scns, K, fb, target - 2e-4, k_max, obj, maxiter, progress)
+        bad = repair_groups()
+        rho_o = max(models.rho(s, K, fb) for s in others)
+        info["steps"].append({"step": f"joint round {rounds}", "iterations": nit, "groups_failing_after": bad,
+                              "worst_nominal_delay_E": rho_o, "time_s": time.perf_counter() - t0})
+        say(f"fault_tolerant: joint round {rounds} ({nit} iterations), groups failing {bad}, "
+            f"worst nominal/delay/E {rho_o:.6f}, {time.perf_counter() - t0:.1f} s")
+    if settle_goal is not None:
+        costs = {}
+        slow = []
+        for j, g in groups.items():
+            if j in bad:
+                continue
+            ts = max(models.response(s, K, fb)[0] for s in g)
+            if ts <= settle_goal:
+                continue
+            for s in g:
+                if s.e_factor not in costs:
+                    costs[s.e_factor] = SettlingObjective(models.spec_at(s.e_factor), dt, GainMap(n))
+            nfev += _improve_group(models, g, K, fb, _group_vars(n, j), target, k_max, maxiter, costs)
+            slow.append((j, ts, max(models.response(s, K, fb)[0] for s in g)))
+        info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": time.perf_counter() - t0})
+        say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, {time.perf_counter() - t0:.1f} s")
+    _ends(K, fb)
+    both = _design_both(models, K, fb, k_max)
+    _ends(K, fb)
+    info["pair_both_rho"] = {str(i): r for i, r in both.items()}
+    info["worst_required"] = list(_worst(models, scns, K, fb))
+    info["group_evaluations"] = int(nfev)
+    info["wall_time_s"] = time.perf_counter() - t0
+    return K, fb, info

@@ -1,0 +1,231 @@
+"""The fault and model scenarios a gain set is designed and checked against (one home).
+
+Each scenario is a discrete loop at the node rate (zero-order hold, period dt):
+``Ad(E) + Bd(E) K_s`` with ``K_s = arm.degraded.rows_in_force(K, dead, fallback)``, E the
+Young's modulus scaled by a factor (hydrogel stiffness moves with temperature), or the loop
+with the neighbours' terms one sample late (:func:`synthesis.sampled.delay_closed_loop`).
+
+Required scenarios (spectral radius <= :data:`TARGET_RHO` for a fault-tolerant set):
+
+* ``nominal`` (E factor 1), ``nominal E x LO``, ``nominal E x HI``;
+* ``delay``: nominal K, E factor 1, the neighbours' states one sample late;
+* ``dead j`` for every segment j (E factor 1), and ``dead j E x LO``, ``dead j E x HI``.
+
+Reported only: ``pair j+k``, two dead segments that are not adjacent (E factor 1); for
+``k = j + 2`` the segment between them applies its ``fallback_both`` row.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from arm.degraded import rows_in_force
+from sim.errors import ParameterError
+
+__all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",
+           "parse_e_range", "scenario_table", "worst_scenario"]
+
+#: Default Young's modulus range, as factors of E (``--E-range LO,HI``).
+DEFAULT_E_RANGE = (0.5, 2.0)
+#: Largest spectral radius a required scenario may have.
+TARGET_RHO = 0.999
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """One loop to check.
+
+    Attributes
+    ----------
+    name : str
+        e.g. ``"nominal"``, ``"dead 7 E x0.5"``, ``"delay"``, ``"pair 3+5"``.
+    kind : str
+        ``nominal``, ``delay``, ``dead`` or ``pair``.
+    dead : tuple of int
+        Dead segments, 1-based.
+    e_factor : float
+        Young's modulus as a factor of the model's E.
+    required : bool
+        Whether a fault-tolerant set must keep it at spectral radius <= TARGET_RHO.
+    """
+
+    name: str
+    kind: str
+    dead: tuple = ()
+    e_factor: float = 1.0
+    required: bool = True
+
+    @property
+    def delay(self) -> bool:
+        return self.kind == "delay"
+
+
+def parse_e_range(text):
+    """``"LO,HI"`` (or a pair) -> (lo, hi) factors of E with ``0 < lo <= 1 <= hi``.
+
+    Raises
+    ------
+    ParameterError
+    """
+    try:
+        lo, hi = (float(v) for v in (text.split(",") if isinstance(text, str) else text))
+    except (TypeError, ValueError):
+        raise ParameterError("E-range", text, "must be 'LO,HI' (two factors of E)") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= 1.0 <= hi):
+        raise ParameterError("E-range", text, "must satisfy 0 < LO <= 1 <= HI (factors of E)")
+    return lo, hi
+
+
+def _ef(f):
+    return f"E x{f:g}"
+
+
+def scenario_set(n: int, e_range=DEFAULT_E_RANGE) -> list:
+    """The required scenarios for N segments (see the module docstring).
+
+    Returns
+    -------
+    list of Scenario
+        3 + 1 + 3N scenarios (E factors LO and HI omitted where they equal 1).
+    """
+    lo, hi = parse_e_range(e_range)
+    fs = [1.0] + [f for f in (lo, hi) if f != 1.0]
+    out = [Scenario("nominal" if f == 1.0 else f"nominal {_ef(f)}", "nominal", (), f) for f in fs]
+    out.append(Scenario("delay", "delay", (), 1.0))
+    for f in fs:
+        for j in range(1, n + 1):
+            out.append(Scenario(f"dead {j}" if f == 1.0 else f"dead {j} {_ef(f)}", "dead", (j,), f))
+    return out
+
+
+def pair_scenarios(n: int) -> list:
+    """Every pair of non-adjacent dead segments (E factor 1), reported, not required."""
+    return [Scenario(f"pair {j}+{k}", "pair", (j, k), 1.0, required=False)
+            for j in range(1, n + 1) for k in range(j + 2, n + 1)]
+
+
+class ScenarioModels:
+    """The ZOH plants ``(Ad, Bd)`` of one model at each E factor, computed once.
+
+    Parameters
+    ----------
+    spec : ModelSpec
+    dt : float
+        Control period, s.
+    """
+
+    def __init__(self, spec, dt: float):
+        self.spec, self.dt = spec, float(dt)
+        self._ab = {}
+
+    def spec_at(self, e_factor: float):
+        """The model with E scaled by ``e_factor``."""
+        if e_factor == 1.0:
+            return self.spec
+        p = dataclasses.replace(self.spec.params, E=self.spec.params.E * e_factor)
+        return self.spec.replace(params=p)
+
+    def ab(self, e_factor: float = 1.0):
+        """``(Ad, Bd)``, shapes (2N, 2N) and (2N, N), of the model at ``e_factor``."""
+        if e_factor not in self._ab:
+            from sim.beam import state_space
+            from sim.simulate import zoh
+            A, B, _, _ = state_space(self.spec_at(e_factor))
+            self._ab[e_factor] = zoh(A, B, self.dt)
+        return self._ab[e_factor]
+
+    def gain(self, scn: Scenario, K, fallback=None) -> np.ndarray:
+        """The gain in force in the scenario, shape (N, 2N) (the delay loop: the nominal K)."""
+        return rows_in_force(K, scn.dead, fallback)
+
+    def closed_loop(self, scn: Scenario, K, fallback=None):
+        """``(Acl, Bin, Ks)``: the scenario's discrete loop, the input matrix of ``Acl = A + Bin Ks``
+        and the gain ``Ks`` (for the delay loop ``[K_self, K_nb]``, state ``[x_k; x_k-1]``)."""
+        Ad, Bd = self.ab(scn.e_factor)
+        Ks = self.gain(scn, K, fallback)
+        if scn.delay:
+            from synthesis.nonsmooth import delay_augment
+            from synthesis.sampled import split_self_neighbours
+            A2, B2 = delay_augment(Ad, Bd)
+            Ka = np.hstack(split_self_neighbours(Ks))
+            return A2 + B2 @ Ka, B2, Ka
+        return Ad + Bd @ Ks, Bd, Ks
+
+    def rho(self, scn: Scenario, K, fallback=None) -> float:
+        """Spectral radius of the scenario's loop."""
+        return float(np.abs(np.linalg.eigvals(self.closed_loop(scn, K, fallback)[0])).max())
+
+    def response(self, scn: Scenario, K, fallback=None, T: float = 20.0):
+        """Tip settling (s) and max |u| (m/s^2) of the scenario's loop from eq. (14), the failure
+        (or the model change) at t = 0.
+
+        Returns
+        -------
+        (float, float)
+            ``sim.simulate.tip_settling_time`` over [0, T] (inf if the tip never enters the 5 %
+            band for good) and max |u| over the horizon (inf if the loop diverges to overflow).
+        """
+        from sim.simulate import paper_initial_condition, tip_settling_time
+        n = self.spec.n
+        Acl, _, Ka = self.closed_loop(scn, K, fallback)
+        x0 = paper_initial_condition(self.spec)
+        if scn.delay:
+            x0 = np.concatenate([x0, x0])
+        steps = int(round(T / self.dt))
+        X = np.empty((steps + 1, x0.size))
+        X[0] = x0
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(steps):
+                X[k + 1] = Acl @ X[k]
+            U = X @ Ka.T
+            umax = float(np.abs(U).max())
+        t = self.dt * np.arange(steps + 1)
+        ts = tip_settling_time(t, X[:, n - 1])
+        return ts, (umax if math.isfinite(umax) else math.inf)
+
+
+def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses: bool = True) -> list:
+    """Per scenario: spectral radius, post-failure tip settling and max |u|, with the fallback rows
+    in force and without reconfiguration (the nominal rows with the lost terms dropped).
+
+    Parameters
+    ----------
+    models : ScenarioModels
+    K : ndarray, shape (N, 2N)
+    fallback : dict or None
+        :data:`arm.degraded.FALLBACK_KEYS` -> (N, 2N); None for a format-1 set (then both columns
+        are the same loop).
+    scenarios : list of Scenario
+    responses : bool
+        Also simulate (20 s from eq. (14)) for the settling and max |u| columns.
+
+    Returns
+    -------
+    list of dict
+        Keys ``name, kind, dead, e_factor, required, rho, rho_no_reconfig`` and, with
+        ``responses``, ``tip_settling_s, tip_settling_no_reconfig_s, max_abs_u,
+        max_abs_u_no_reconfig``.
+    """
+    rows = []
+    for s in scenarios:
+        r = {"name": s.name, "kind": s.kind, "dead": list(s.dead), "e_factor": s.e_factor,
+             "required": s.required, "rho": models.rho(s, K, fallback)}
+        same = fallback is None or not s.dead
+        r["rho_no_reconfig"] = r["rho"] if same else models.rho(s, K, None)
+        if responses:
+            r["tip_settling_s"], r["max_abs_u"] = models.response(s, K, fallback)
+            if same:
+                r["tip_settling_no_reconfig_s"], r["max_abs_u_no_reconfig"] = r["tip_settling_s"], r["max_abs_u"]
+            else:
+                r["tip_settling_no_reconfig_s"], r["max_abs_u_no_reconfig"] = models.response(s, K, None)
+        rows.append(r)
+    return rows
+
+
+def worst_scenario(table, key: str = "rho", required: bool = True):
+    """The row with the largest ``key`` among the (required) scenarios, or None."""
+    rows = [r for r in table if r["required"]] if required else list(table)
+    return max(rows, key=lambda r: r[key]) if rows else None
