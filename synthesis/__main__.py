@@ -41,6 +41,9 @@ def design_parser() -> argparse.ArgumentParser:
                         "for sampled, paper for the others)")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
                    help=f"node control rate, Hz (default {DEFAULT_RATE_HZ:g})")
+    p.add_argument("--E-range", dest="e_range", default=None,
+                   help="Young's modulus range LO,HI as factors of E for the fault scenarios, checked at LO, 1 "
+                        "and HI (default 0.5,2)")
     p.add_argument("--delay", action="store_true",
                    help="sampled design with the neighbours' terms one sample late")
     p.add_argument("--pattern", default="tridiagonal", help=f"{' | '.join(PATTERNS)} (default tridiagonal)")
@@ -67,6 +70,9 @@ def check_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=None, help="expected number of segments")
     p.add_argument("--bc", default=None, help="expected boundary conditions")
     p.add_argument("--rate", type=float, default=None, help="expected control rate, Hz")
+    p.add_argument("--full", action="store_true",
+                   help="also the loops without reconfiguration, the post-failure responses and every pair of "
+                        "non-adjacent dead segments (slower)")
     return p
 
 
@@ -77,6 +83,7 @@ def _design_main(argv):
             raise ParameterError(f"--{name}", v, "must be a positive integer")
     spec = spec_from_args(args)
     from synthesis.api import DEFAULT_MAX_SECONDS, run
+    from synthesis.scenarios import parse_e_range
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError("--time-limit", args.time_limit, "must be > 0 (s)")
     prog = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
@@ -84,7 +91,8 @@ def _design_main(argv):
     rep = run(spec, args.out, method=args.method, k_max=args.k_max, weights=args.weights, rate_hz=args.rate,
               delay=args.delay, pattern=args.pattern, solver=args.solver, seed=args.seed, n_random=args.starts,
               maxiter=args.maxiter, force=args.force, select=args.select,
-              max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit, figures=not args.no_figures, progress=prog, command=cmd)
+              max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit, figures=not args.no_figures, progress=prog, command=cmd,
+              e_range=None if args.e_range is None else parse_e_range(args.e_range))
     print(_summary(rep, args.out))
     return 0
 
@@ -100,17 +108,43 @@ def _summary(rep, out) -> str:
             f"rho_zoh {rep['spectral_radius_zoh']:.6f} rho_delay {rep['spectral_radius_zoh_delay']:.6f} "
             f"rho_one_dead {rep['spectral_radius_one_dead']:.6f} at {rep['rate_hz']:g} Hz  "
             f"settling {rep['tip_settling_s']:.2f} s  max|u| {rep['max_abs_u']:.3g}  max|k| {rep['max_abs_k']:.3g}  "
-            f"{rep['wall_time_s']:.1f} s")
+            + _ft_summary(rep) + f"{rep['wall_time_s']:.1f} s")
+
+
+def _ft_summary(rep) -> str:
+    ft = rep.get("fault_tolerance")
+    if not ft:
+        return ""
+    w, w0 = ft["worst_required"], ft["worst_required_no_reconfig"]
+    s = (f"worst scenario {w['rho']:.6f} ('{w['name']}'; without reconfiguration {w0['rho']:.6f}, "
+         f"'{w0['name']}')  ")
+    if "worst_tip_settling" in ft:
+        s += (f"post-failure settling <= {ft['worst_tip_settling']['tip_settling_s']:.2f} s (without reconfiguration "
+              f"{ft['worst_tip_settling_no_reconfig']['tip_settling_s']:.2f} s)  ")
+    return s
 
 
 def _check_main(argv):
     args = check_parser().parse_args(argv)
     from synthesis.api import check
-    m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate)
+    m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate, full=args.full)
+    if m.get("warning"):
+        print(m["warning"], file=sys.stderr)
+    ft = m["fault_tolerance"]
+    w = ft["worst_required"]
+    extra = ""
+    if args.full:
+        extra = (f"  without reconfiguration {ft['worst_required_no_reconfig']['rho']:.6f} "
+                 f"('{ft['worst_required_no_reconfig']['name']}')")
+        if "worst_pair" in ft:
+            extra += (f"  worst pair {ft['worst_pair']['rho']:.6f} ('{ft['worst_pair']['name']}', without "
+                      f"reconfiguration {ft['worst_pair_no_reconfig']['rho']:.6f})")
     print(f"{args.dir}: OK  N={m['n']} {m['method']}  gamma_objective {_fmt(m['gamma_certified'])}  "
           f"gamma_paper_plant {_fmt(m['gamma_paper_plant'])}  rho_zoh {m['spectral_radius_zoh']:.6f} "
           f"rho_delay {m['spectral_radius_zoh_delay']:.6f} rho_one_dead {m['spectral_radius_one_dead']:.6f} "
-          f"at {m['rate_hz']:g} Hz  settling {m['tip_settling_s']:.2f} s")
+          f"at {m['rate_hz']:g} Hz  settling {m['tip_settling_s']:.2f} s  worst scenario {w['rho']:.6f} "
+          f"('{w['name']}', {len(ft['scenarios'])} required, "
+          f"{'fallback rows' if m['fallback_rows'] else 'no fallback rows'}){extra}")
     return 0
 
 

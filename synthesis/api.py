@@ -27,7 +27,7 @@ from synthesis.structure import check_gain, diagonal_mask, structure_mask
 __all__ = ["METHODS", "PATTERNS", "DEFAULT_METHOD", "DEFAULT_K_MAX", "DEFAULT_WEIGHTS", "DEFAULT_RATE_HZ",
            "Objective", "objective_for", "design", "evaluate", "run", "check", "find_stable_alternative"]
 
-METHODS = ("settle", "sampled", "nonsmooth", "alg1", "alg2", "alg3")
+METHODS = ("settle", "fault_tolerant", "sampled", "nonsmooth", "alg1", "alg2", "alg3")
 PATTERNS = ("tridiagonal", "diagonal")
 DEFAULT_METHOD = "settle"
 DEFAULT_K_MAX = 10.0
@@ -39,6 +39,8 @@ DEFAULT_RATE_HZ = 100.0
 #: limits only, so the same command gives the same gains whatever the machine's load
 #: (N <= 80 ends within 2 minutes on an unloaded machine, ``docs/BENCH_DEFAULT_DESIGN.md``).
 DEFAULT_MAX_SECONDS = None
+#: The report lists every non-adjacent pair of dead segments up to this N (beyond it: ``check --full``).
+PAIRS_IN_REPORT_MAX_N = 40
 #: Relative agreement required between a recorded and a recomputed gamma.
 GAMMA_RTOL = 1e-6
 
@@ -97,7 +99,7 @@ def objective_for(method: str, *, weights=None, rate_hz: float = DEFAULT_RATE_HZ
     """The H-infinity objective of a method: sampled -> ZOH weighted plant; settle -> the same
     figure (it minimises a settling cost, this is the norm reported beside it); nonsmooth ->
     continuous (paper plant unless weights are given); alg1-3 -> the paper's plant."""
-    if method in ("sampled", "settle"):
+    if method in ("sampled", "settle", "fault_tolerant"):
         return Objective(_weights(DEFAULT_WEIGHTS if weights is None else weights), 1.0 / rate_hz, delay)
     if delay:
         raise ParameterError("delay", True, f"the neighbour delay applies to the sampled-loop methods (settle, sampled) only, not {method!r}")
@@ -126,7 +128,7 @@ def _starts(spec, gmap, k_max, method):
     n = spec.n
     k0 = min(1.0, k_max)
     s = [diagonal_start(n, gmap, k0, k0)]
-    if method in ("sampled", "settle") and gmap.mask[0, 1]:
+    if method in ("sampled", "settle", "fault_tolerant") and gmap.mask[0, 1]:
         T = np.eye(n, k=1) + np.eye(n, k=-1)
         a = min(0.3, k_max)
         b = min(3.0, k_max)
@@ -166,13 +168,13 @@ SELECT_CHOICES = ("criterion", "gamma")
 def design(spec: ModelSpec, method: str = DEFAULT_METHOD, *, k_max: float = DEFAULT_K_MAX, weights=None,
            rate_hz: float = DEFAULT_RATE_HZ, delay: bool = False, pattern: str = "tridiagonal",
            solver: str | None = None, seed: int = 0, n_random: int = 1, maxiter: int = 300,
-           select: str | None = None, max_seconds: float | None = None, progress=None):
+           select: str | None = None, max_seconds: float | None = None, progress=None, e_range=None):
     """Run one design method.
 
     Parameters
     ----------
     spec : ModelSpec
-    method : {"sampled", "nonsmooth", "alg1", "alg2", "alg3"}
+    method : {"settle", "fault_tolerant", "sampled", "nonsmooth", "alg1", "alg2", "alg3"}
     k_max : float
         Box bound on every gain entry (sampled, nonsmooth), in the units of K.
     weights : str or Weights, optional
@@ -189,12 +191,20 @@ def design(spec: ModelSpec, method: str = DEFAULT_METHOD, *, k_max: float = DEFA
         lowest objective value (default).
     progress : callable, optional
         ``progress(text)`` once per iteration.
+    e_range : (float, float), optional
+        Young's modulus factors LO, HI of the fault-tolerant design's scenarios
+        (default :data:`synthesis.scenarios.DEFAULT_E_RANGE`).
 
     Returns
     -------
     (DesignResult, Objective)
+        For ``fault_tolerant`` the result carries ``fallback`` (the three fallback matrices).
     """
     _check_common(method, k_max, rate_hz, pattern)
+    if method == "fault_tolerant":
+        return _design_fault_tolerant(spec, k_max=k_max, weights=weights, rate_hz=rate_hz, delay=delay,
+                                      pattern=pattern, seed=seed, n_random=n_random, maxiter=maxiter,
+                                      select=select, max_seconds=max_seconds, progress=progress, e_range=e_range)
     obj_def = objective_for(method, weights=weights, rate_hz=rate_hz, delay=delay)
     mask = structure_mask(spec.n) if pattern == "tridiagonal" else diagonal_mask(spec.n)
     if method in ("alg1", "alg2", "alg3"):
@@ -245,15 +255,113 @@ def design(spec: ModelSpec, method: str = DEFAULT_METHOD, *, k_max: float = DEFA
     return res, obj_def
 
 
-def evaluate(spec: ModelSpec, K, objective: Objective, *, rate_hz: float = DEFAULT_RATE_HZ) -> dict:
+def _design_fault_tolerant(spec, *, k_max, weights, rate_hz, delay, pattern, seed, n_random, maxiter, select,
+                           max_seconds, progress, e_range):
+    """The ``fault_tolerant`` method: the settle design, then :mod:`synthesis.fault_tolerant`."""
+    from synthesis.fault_tolerant import design_fault_tolerant
+    from synthesis.scenarios import DEFAULT_E_RANGE, parse_e_range
+    if delay:
+        raise ParameterError("delay", True, "fault_tolerant checks the one-sample neighbour delay as a scenario; "
+                                            "it takes no --delay")
+    if pattern != "tridiagonal":
+        raise ParameterError("pattern", pattern, "fault_tolerant designs K in S (tridiagonal)")
+    e_range = parse_e_range(DEFAULT_E_RANGE if e_range is None else e_range)
+    t0 = time.perf_counter()
+    res, obj_def = design(spec, "settle", k_max=k_max, weights=weights, rate_hz=rate_hz, seed=seed,
+                          n_random=n_random, maxiter=maxiter, select=select, max_seconds=max_seconds,
+                          progress=progress)
+    K, fb, info = design_fault_tolerant(spec, 1.0 / rate_hz, k_max=k_max, e_range=e_range, K0=res.K,
+                                        maxiter=maxiter, progress=progress)
+    res.options["settle_design_wall_time_s"] = res.wall_time_s
+    res.options["fault_tolerant"] = {"e_range": list(e_range), **info}
+    res.options["minimised"] = ("settle design (time-weighted settling cost J of the ZOH loop), then the "
+                                "fallback rows (and, where needed, K) on the scenarios' eigenvalue excess "
+                                "over the target spectral radius (synthesis.fault_tolerant)")
+    res.K = K
+    res.fallback = fb
+    res.method = "fault_tolerant"
+    res.wall_time_s = time.perf_counter() - t0
+    res.gamma_certified = obj_def.gamma(spec, K)
+    return res, obj_def
+
+
+def fault_tolerance(spec: ModelSpec, K, fallback=None, *, rate_hz: float = DEFAULT_RATE_HZ, e_range=None,
+                    responses: bool = True, pairs: bool = False, no_reconfig: bool = True) -> dict:
+    """The scenario table of K (and its fallback rows), every figure recomputed from the matrices.
+
+    Parameters
+    ----------
+    spec : ModelSpec
+    K : ndarray, shape (N, 2N)
+    fallback : dict, optional
+        Fallback matrices (format 2); None: the degraded loop drops the lost terms (format 1).
+    rate_hz : float
+    e_range : (float, float), optional
+        Young's modulus factors; default :data:`synthesis.scenarios.DEFAULT_E_RANGE`.
+    responses : bool
+        Simulate each required scenario (20 s from eq. (14)) for its tip settling and max |u|.
+    pairs : bool
+        Also every non-adjacent pair of dead segments (spectral radii only).
+    no_reconfig : bool
+        Also the loops without reconfiguration (``worst_required_no_reconfig``, the
+        ``..._no_reconfig`` columns); False for the quick check.
+
+    Returns
+    -------
+    dict
+        ``e_range``, ``target_rho``, ``scenarios`` (list of rows of
+        :func:`synthesis.scenarios.scenario_table`), ``worst_required`` and
+        ``worst_required_no_reconfig`` (name, rho), ``required_ok`` (every required rho <=
+        target with the rows in force), and with ``pairs``: ``pairs`` (rows) and
+        ``worst_pair``, ``worst_pair_no_reconfig``.
+    """
+    from synthesis.scenarios import (DEFAULT_E_RANGE, TARGET_RHO, ScenarioModels, pair_scenarios, parse_e_range,
+                                     scenario_set, scenario_table)
+    e_range = parse_e_range(DEFAULT_E_RANGE if e_range is None else e_range)
+    models = ScenarioModels(spec, 1.0 / rate_hz)
+    tab = scenario_table(models, K, fallback, scenario_set(spec.n, e_range), responses=responses,
+                         no_reconfig=no_reconfig)
+    w = max(tab, key=lambda r: r["rho"])
+    out = {"e_range": list(e_range), "target_rho": TARGET_RHO, "scenarios": tab,
+           "worst_required": {"name": w["name"], "rho": w["rho"]},
+           "required_ok": bool(w["rho"] <= TARGET_RHO)}
+    if no_reconfig:
+        w0 = max(tab, key=lambda r: r["rho_no_reconfig"])
+        out["worst_required_no_reconfig"] = {"name": w0["name"], "rho": w0["rho_no_reconfig"]}
+    if responses and no_reconfig:
+        ws = max(tab, key=lambda r: r["tip_settling_s"])
+        ws0 = max(tab, key=lambda r: r["tip_settling_no_reconfig_s"])
+        out["worst_tip_settling"] = {"name": ws["name"], "tip_settling_s": ws["tip_settling_s"]}
+        out["worst_tip_settling_no_reconfig"] = {"name": ws0["name"],
+                                                 "tip_settling_s": ws0["tip_settling_no_reconfig_s"]}
+    if pairs:
+        pt = scenario_table(models, K, fallback, pair_scenarios(spec.n), responses=False)
+        out["pairs"] = pt
+        if pt:
+            p = max(pt, key=lambda r: r["rho"])
+            p0 = max(pt, key=lambda r: r["rho_no_reconfig"])
+            out["worst_pair"] = {"name": p["name"], "rho": p["rho"]}
+            out["worst_pair_no_reconfig"] = {"name": p0["name"], "rho": p0["rho_no_reconfig"]}
+    return out
+
+
+def evaluate(spec: ModelSpec, K, objective: Objective, *, rate_hz: float = DEFAULT_RATE_HZ, fallback=None,
+             e_range=None, scenarios: bool = False, pairs: bool = False) -> dict:
     """Every number the report gives for K, each recomputed from K.
+
+    Parameters
+    ----------
+    fallback : dict, optional
+        The fallback matrices of a format-2 set (:mod:`arm.degraded`).
+    scenarios : bool
+        Add ``fault_tolerance`` (:func:`fault_tolerance` with responses; ``pairs`` as given).
 
     Returns
     -------
     dict
         ``gamma_certified`` (objective), ``gamma_certified_slycot``, ``gamma_paper_plant``,
         ``gamma_paper_plant_slycot``, the three spectral radii, ``tip_settling_s``, ``max_abs_u``,
-        ``max_abs_k``.
+        ``max_abs_k`` (over K and the fallback rows), and ``fault_tolerance`` if asked.
     """
     from synthesis.hinf import closed_loop_norm
     from synthesis.sampled import spectral_radii
@@ -274,37 +382,49 @@ def evaluate(spec: ModelSpec, K, objective: Objective, *, rate_hz: float = DEFAU
         tr = simulate(spec, K, dt=dt)
     out["tip_settling_s"] = tr.settling_time()
     out["max_abs_u"] = float(np.abs(tr.u).max())
-    out["max_abs_k"] = float(np.abs(K).max())
+    out["max_abs_k"] = float(max([np.abs(K).max()] + [np.abs(v).max() for v in (fallback or {}).values()]))
+    if scenarios:
+        out["fault_tolerance"] = fault_tolerance(spec, K, fallback, rate_hz=rate_hz, e_range=e_range, pairs=pairs)
     return out
 
 
 def find_stable_alternative(spec: ModelSpec, *, k_max: float, rate_hz: float, weights=None, seed: int = 0,
-                            max_seconds: float = 90.0, method: str = DEFAULT_METHOD):
-    """Look for a rate (then a damping) at which a sampled-loop method gives a stable design.
+                            max_seconds: float = 90.0, method: str = DEFAULT_METHOD, e_range=None):
+    """Look for a rate (then a damping) at which a sampled-loop method gives a stable design
+    (``fault_tolerant``: one whose every required scenario meets the target spectral radius).
 
     Returns
     -------
     str or None
-        e.g. ``"--rate 200 (spectral radius 0.9993)"``.
+        e.g. ``"--rate 200 (spectral radius 0.9993)"`` (for ``fault_tolerant`` the worst required
+        scenario's spectral radius).
     """
     from synthesis.sampled import spectral_radius_zoh
+    from synthesis.scenarios import TARGET_RHO
+
+    def radius(s2, res, r):
+        if method == "fault_tolerant":
+            ft = fault_tolerance(s2, res.K, res.fallback, rate_hz=r, e_range=e_range, responses=False)
+            return ft["worst_required"]["rho"], TARGET_RHO
+        return spectral_radius_zoh(s2, res.K, 1.0 / r), 1.0
+
     t0 = time.perf_counter()
     for r in (2 * rate_hz, 4 * rate_hz, 8 * rate_hz):
         if time.perf_counter() - t0 > max_seconds:
             break
         res, _ = design(spec, method, k_max=k_max, weights=weights, rate_hz=r, seed=seed, n_random=0,
-                        maxiter=100)
-        rho = spectral_radius_zoh(spec, res.K, 1.0 / r)
-        if rho < 1.0:
+                        maxiter=100, e_range=e_range)
+        rho, lim = radius(spec, res, r)
+        if rho < lim or (lim < 1.0 and rho <= lim):
             return f"--method {method} --rate {r:g} (spectral radius {rho:.6f})"
     for tau in (1e-4, 1e-3, 1e-2):
         if time.perf_counter() - t0 > max_seconds:
             break
         s2 = spec.replace(damping=tau, damping_model="kelvin_voigt")
         res, _ = design(s2, method, k_max=k_max, weights=weights, rate_hz=rate_hz, seed=seed, n_random=0,
-                        maxiter=100)
-        rho = spectral_radius_zoh(s2, res.K, 1.0 / rate_hz)
-        if rho < 1.0:
+                        maxiter=100, e_range=e_range)
+        rho, lim = radius(s2, res, rate_hz)
+        if rho < lim or (lim < 1.0 and rho <= lim):
             return (f"--method {method} --damping {tau:g} --damping-model kelvin_voigt "
                     f"(spectral radius {rho:.6f} at {rate_hz:g} Hz)")
     return None
@@ -326,8 +446,13 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
         rate_hz: float = DEFAULT_RATE_HZ, delay: bool = False, pattern: str = "tridiagonal",
         solver: str | None = None, seed: int = 0, n_random: int = 1, maxiter: int = 300, force: bool = False,
         select: str | None = None, max_seconds: float | None = DEFAULT_MAX_SECONDS, figures: bool = True,
-        progress=None, command: str | None = None) -> dict:
+        progress=None, command: str | None = None, e_range=None) -> dict:
     """Design, evaluate, refuse if unstable at the rate (unless ``force``), and write the gain directory.
+
+    ``e_range`` (LO, HI factors of E) sets the scenarios of the report (and of the
+    ``fault_tolerant`` design); the report holds the scenario table of every design. A
+    ``fault_tolerant`` design with a required scenario above the target spectral radius is
+    refused like an unstable one.
 
     Returns
     -------
@@ -351,9 +476,10 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
         raise GainFileError(out, "", f"parent directory {str(parent)!r} does not exist")
     res, objective = design(spec, method, k_max=k_max, weights=weights, rate_hz=rate_hz, delay=delay,
                             pattern=pattern, solver=solver, seed=seed, n_random=n_random, maxiter=maxiter,
-                            select=select, max_seconds=max_seconds, progress=progress)
+                            select=select, max_seconds=max_seconds, progress=progress, e_range=e_range)
     K = check_gain(res.K, spec.n)
-    metrics = evaluate(spec, K, objective, rate_hz=rate_hz)
+    metrics = evaluate(spec, K, objective, rate_hz=rate_hz, fallback=res.fallback, e_range=e_range,
+                       scenarios=True, pairs=spec.n <= PAIRS_IN_REPORT_MAX_N)
     if progress is not None:
         progress(f"certified: objective gamma {metrics['gamma_certified']:.6g}, paper plant "
                  f"{metrics['gamma_paper_plant']:.6g}, rho_zoh {metrics['spectral_radius_zoh']:.6f}")
@@ -361,14 +487,25 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
         raise UnstableLoopError(f"the {method} design is not stable for its own objective "
                                 f"({objective.describe()}); nothing written (--force writes it anyway)")
     if metrics["spectral_radius_zoh"] >= 1.0 and not force:
-        alt = method if method in ("settle", "sampled") else DEFAULT_METHOD
+        alt = method if method in ("settle", "sampled", "fault_tolerant") else DEFAULT_METHOD
         hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
-                                       weights=weights if method == alt else None, seed=seed)
+                                       weights=weights if method == alt else None, seed=seed, e_range=e_range)
         where = f"a stable design exists with {hint}" if hint else \
             "no stable design was found at 2-8x the rate or with damping up to 0.01 s"
         raise UnstableLoopError(
             f"the {method} design is unstable at {rate_hz:g} Hz (spectral radius "
             f"{metrics['spectral_radius_zoh']:.6f}); {where}; nothing written (--force writes it anyway)")
+    ft = metrics["fault_tolerance"]
+    if method == "fault_tolerant" and not ft["required_ok"] and not force:
+        w = ft["worst_required"]
+        hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method="fault_tolerant", seed=seed,
+                                       e_range=e_range)
+        where = f"a design exists with {hint}" if hint else \
+            "none was found at 2-8x the rate or with damping up to 0.01 s"
+        raise UnstableLoopError(
+            f"the fault_tolerant design misses the target in scenario '{w['name']}' (spectral radius "
+            f"{w['rho']:.6f} > {ft['target_rho']:g} at {rate_hz:g} Hz, without reconfiguration "
+            f"{ft['worst_required_no_reconfig']['rho']:.6f}); {where}; nothing written (--force writes it anyway)")
     lb = lower_bound(objective.plant(spec), dt=objective.dt, gamma_hi=metrics["gamma_certified"])
     lb_paper = lower_bound(paper_plant(spec))
     report = build_report(spec, res, objective, metrics, lb=lb, lb_paper=lb_paper, k_max=k_max, rate_hz=rate_hz,
@@ -377,8 +514,50 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
     files = figure_files(spec, res, K, objective, rate_hz) if figures else {}
     write_gain_dir(out, K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz, method=method,
                    gamma_objective=metrics["gamma_certified"], gamma_paper_plant=metrics["gamma_paper_plant"],
-                   report=report, files=files)
+                   report=report, files=files, fallback=res.fallback, k_max=k_max)
     return report
+
+
+def _check_scenarios(path, rep, spec, gs, rate_hz, full):
+    """The fault-scenario part of :func:`check`: (fault_tolerance dict, warning or None)."""
+    from synthesis.scenarios import DEFAULT_E_RANGE, parse_e_range
+    rj = path / "report.json"
+    try:
+        e_range = parse_e_range(rep.get("e_range", DEFAULT_E_RANGE))
+    except ParameterError as e:
+        raise GainFileError(rj, "e_range", e.reason) from None
+    ft = fault_tolerance(spec, gs.K, gs.fallback, rate_hz=rate_hz, e_range=e_range, responses=full, pairs=full,
+                         no_reconfig=full or gs.fallback is None)
+    recorded = {r.get("name"): r for r in rep.get("scenarios") or [] if isinstance(r, dict)}
+    recorded.update({r.get("name"): r for r in rep.get("pairs") or [] if isinstance(r, dict)})
+    if recorded:
+        keys = ["rho"] + (["rho_no_reconfig", "tip_settling_s", "tip_settling_no_reconfig_s", "max_abs_u",
+                           "max_abs_u_no_reconfig"] if full else [])
+        for row in ft["scenarios"] + ft.get("pairs", []):
+            rec = recorded.get(row["name"])
+            if rec is None:
+                if row["required"]:
+                    raise GainFileError(rj, "scenarios", f"scenario '{row['name']}' missing")
+                continue
+            for key in keys:
+                if key not in row or key not in rec:
+                    continue
+                v = rec[key]
+                if not isinstance(v, (int, float)) or isinstance(v, bool) or not _close(float(v), row[key], 1e-9):
+                    raise GainFileError(rj, f"scenarios '{row['name']}' {key}",
+                                        f"{v!r} differs from the value recomputed from K.npz ({row[key]!r})")
+    w = ft["worst_required"]
+    if not ft["required_ok"]:
+        if gs.fallback is not None:
+            raise GainFileError(path / "K.npz", f"scenario '{w['name']}'",
+                                f"spectral radius {w['rho']:.6f} > {ft['target_rho']:g} with the fallback rows "
+                                f"in force at {rate_hz:g} Hz")
+        return ft, (f"warning: {path}: no fallback rows (format 1); worst scenario '{w['name']}' spectral radius "
+                    f"{w['rho']:.6f} (target {ft['target_rho']:g})")
+    if gs.fallback is None:
+        return ft, (f"warning: {path}: no fallback rows (format 1); worst scenario '{w['name']}' spectral radius "
+                    f"{w['rho']:.6f} (within the target {ft['target_rho']:g} without reconfiguration)")
+    return ft, None
 
 
 def _close(a, b, rtol=GAMMA_RTOL):
@@ -389,13 +568,21 @@ def _close(a, b, rtol=GAMMA_RTOL):
     return abs(a - b) <= rtol * max(abs(a), abs(b), 1e-300)
 
 
-def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float | None = None) -> dict:
-    """Re-certify a gain directory: YAMLs vs K.npz, model hash, gammas and spectral radii vs report.json.
+def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float | None = None,
+          full: bool = False) -> dict:
+    """Re-certify a gain directory: YAMLs vs K.npz, model hash, gammas and spectral radii vs report.json,
+    and the required fault scenarios (:mod:`synthesis.scenarios`) re-derived from ``K.npz``.
+
+    A set with fallback rows (format 2) whose required scenario exceeds the target spectral radius
+    is refused; a set without (format 1) passes with ``warning`` naming its worst scenario.
+    ``full`` adds the loops without reconfiguration, the post-failure responses and the pairs of
+    dead segments, each compared with report.json where it records them.
 
     Returns
     -------
     dict
-        The recomputed figures.
+        The recomputed figures; ``fault_tolerance`` (:func:`fault_tolerance`), ``warning`` (str or
+        None).
 
     Raises
     ------
@@ -453,7 +640,9 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     if m["spectral_radius_zoh"] >= 1.0 and not rep.get("forced", False):
         raise GainFileError(path / "K.npz", "K", f"closed loop unstable at {seg1.control_rate_hz:g} Hz "
                                                  f"(spectral radius {m['spectral_radius_zoh']:.6f})")
+    m["fault_tolerance"], m["warning"] = _check_scenarios(path, rep, spec, gs, seg1.control_rate_hz, full)
     m["n"] = gs.n
     m["rate_hz"] = seg1.control_rate_hz
     m["method"] = rep["method"]
+    m["fallback_rows"] = gs.fallback is not None
     return m

@@ -2,9 +2,12 @@
 
 A gain directory holds
 
-* ``K.npz`` -- array ``K``, shape (N, 2N): the source of truth;
+* ``K.npz`` -- array ``K``, shape (N, 2N): the source of truth; format 2 adds the fallback
+  rows ``fallback_left``, ``fallback_right``, ``fallback_both`` (each (N, 2N), see
+  :mod:`arm.degraded`);
 * ``segment_NN.yaml`` -- one ROS 2 parameter file per segment (node key
-  ``/arm/segment_NN``), the segment's row band of K1 and K2;
+  ``/arm/segment_NN``), the segment's row band of K1 and K2 (format 2: and of each fallback
+  matrix, ``k_w_left_lost`` ... ``k_v_both_lost``);
 * ``report.json`` -- the synthesis report (see ``docs/ARCHITECTURE.md``);
 * figures (PNG).
 
@@ -30,12 +33,19 @@ from arm.names import gain_file_name, segment_label, segment_node_fqn
 from sim.atomic import atomic_dir
 from sim.errors import GainFileError, StructureError
 from sim.params import BC_CHOICES
-from synthesis.structure import check_gain, row_band
+from synthesis.structure import check_fallback, check_gain, row_band
 
 __all__ = ["FORMAT_VERSION", "SegmentGains", "segment_from_params", "read_segment_file",
-           "segment_yaml", "write_gain_dir", "read_gain_dir", "GainSet", "PARAM_DESCRIPTIONS"]
+           "segment_yaml", "write_gain_dir", "read_gain_dir", "GainSet", "PARAM_DESCRIPTIONS",
+           "SUPPORTED_VERSIONS", "FALLBACK_PARAMS"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions this reader accepts: 1 (no fallback rows) and 2 (fallback rows).
+SUPPORTED_VERSIONS = (1, 2)
+#: YAML parameter of each fallback matrix: (k_w key, k_v key).
+FALLBACK_PARAMS = {"fallback_left": ("k_w_left_lost", "k_v_left_lost"),
+                   "fallback_right": ("k_w_right_lost", "k_v_right_lost"),
+                   "fallback_both": ("k_w_both_lost", "k_v_both_lost")}
 
 #: Parameter names and descriptions, in file order; the segment node declares exactly these.
 PARAM_DESCRIPTIONS = {
@@ -44,6 +54,12 @@ PARAM_DESCRIPTIONS = {
     "n_segments": "number of segments N of the arm",
     "k_w": "row i of K1 at columns [i-1, i, i+1], u per m of displacement (1/s^2); 0.0 where there is no neighbour",
     "k_v": "row i of K2 at columns [i-1, i, i+1], u per m/s of velocity (1/s); 0.0 where there is no neighbour",
+    "k_w_left_lost": "format 2: k_w when the left neighbour i-1 is lost (its entry 0.0), 1/s^2",
+    "k_v_left_lost": "format 2: k_v when the left neighbour i-1 is lost (its entry 0.0), 1/s",
+    "k_w_right_lost": "format 2: k_w when the right neighbour i+1 is lost (its entry 0.0), 1/s^2",
+    "k_v_right_lost": "format 2: k_v when the right neighbour i+1 is lost (its entry 0.0), 1/s",
+    "k_w_both_lost": "format 2: k_w when both neighbours are lost (only the own entry), 1/s^2",
+    "k_v_both_lost": "format 2: k_v when both neighbours are lost (only the own entry), 1/s",
     "control_rate_hz": "control rate the gains were checked at, Hz",
     "bc": "boundary-condition variant of the model: paper | clamped",
     "method": "synthesis method that produced the gains",
@@ -68,17 +84,31 @@ class SegmentGains:
     gamma_paper_plant: float
     model_hash: str
     format_version: int = FORMAT_VERSION
+    #: Format 2: fallback bands, (k_w, k_v) per kind ``left_lost``, ``right_lost``, ``both_lost``;
+    #: None in format 1.
+    fallback: dict | None = None
 
     @property
     def label(self) -> str:
         return segment_label(self.segment_index, self.n_segments)
 
+    def bands(self) -> dict:
+        """``"nominal"`` and (format 2) the fallback kinds -> (k_w, k_v), the input of
+        :func:`arm.degraded.row_band_in_force`."""
+        out = {"nominal": (self.k_w, self.k_v)}
+        out.update(self.fallback or {})
+        return out
+
     def to_params(self) -> dict:
-        """Mapping in :data:`PARAM_DESCRIPTIONS` order, plain Python types."""
+        """Mapping in :data:`PARAM_DESCRIPTIONS` order, plain Python types (format 1: without the
+        fallback keys)."""
         d = dataclasses.asdict(self)
         d["k_w"] = [float(v) for v in self.k_w]
         d["k_v"] = [float(v) for v in self.k_v]
-        return {k: d[k] for k in PARAM_DESCRIPTIONS}
+        for kind, (kw, kv) in (self.fallback or {}).items():
+            d[f"k_w_{kind}"] = [float(v) for v in kw]
+            d[f"k_v_{kind}"] = [float(v) for v in kv]
+        return {k: d[k] for k in PARAM_DESCRIPTIONS if k in d}
 
 
 def _err(source, entry, reason):
@@ -124,15 +154,21 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
     """
     if not isinstance(p, dict):
         raise _err(source, "ros__parameters", "is not a mapping")
-    missing = [k for k in PARAM_DESCRIPTIONS if k not in p]
+    if "format_version" not in p:
+        raise _err(source, "format_version", "missing")
+    fv = _int(p, "format_version", source)
+    if fv not in SUPPORTED_VERSIONS:
+        raise _err(source, "format_version", f"{fv} is not supported (this reader: "
+                                             f"{', '.join(map(str, SUPPORTED_VERSIONS))})")
+    fb_keys = [k for pair in FALLBACK_PARAMS.values() for k in pair]
+    required = [k for k in PARAM_DESCRIPTIONS if fv >= 2 or k not in fb_keys]
+    missing = [k for k in required if k not in p]
     if missing:
         raise _err(source, missing[0], "missing")
-    unknown = [k for k in p if k not in PARAM_DESCRIPTIONS and k != "use_sim_time"]
+    unknown = [k for k in p if k not in required and k != "use_sim_time"]
     if unknown:
-        raise _err(source, unknown[0], "unknown parameter")
-    fv = _int(p, "format_version", source)
-    if fv != FORMAT_VERSION:
-        raise _err(source, "format_version", f"{fv} is not supported (this reader: {FORMAT_VERSION})")
+        raise _err(source, unknown[0], "unknown parameter" if unknown[0] not in fb_keys
+                   else f"a fallback row needs format_version 2 (this file: {fv})")
     nn = _int(p, "n_segments", source)
     if nn < 4:
         raise _err(source, "n_segments", f"{nn} must be >= 4")
@@ -144,7 +180,7 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
     if index is not None and i != index:
         raise _err(source, "segment_index", f"{i} does not match the expected segment {index}")
     bands = {}
-    for key in ("k_w", "k_v"):
+    for key in ("k_w", "k_v") + (tuple(fb_keys) if fv >= 2 else ()):
         v = p[key]
         if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != 3:
             raise _err(source, key, f"{v!r} must be a list of 3 numbers [left, self, right]")
@@ -159,7 +195,26 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
             raise _err(source, f"{key}[0]", f"{vals[0]!r}: segment 1 has no left neighbour, must be 0.0")
         if i == nn and vals[2] != 0.0:
             raise _err(source, f"{key}[2]", f"{vals[2]!r}: segment {nn} has no right neighbour, must be 0.0")
+        if key.endswith(("_left_lost", "_both_lost")) and i > 1 and vals[0] != 0.0:
+            raise _err(source, f"{key}[0]", f"{vals[0]!r}: the entry for the lost left neighbour must be 0.0")
+        if key.endswith(("_right_lost", "_both_lost")) and i < nn and vals[2] != 0.0:
+            raise _err(source, f"{key}[2]", f"{vals[2]!r}: the entry for the lost right neighbour must be 0.0")
         bands[key] = tuple(vals)
+    fallback = None
+    if fv >= 2:
+        fallback = {kind: (bands[f"k_w_{kind}"], bands[f"k_v_{kind}"])
+                    for kind in ("left_lost", "right_lost", "both_lost")}
+        ends = []
+        if i == 1:
+            ends += [("left_lost", (bands["k_w"], bands["k_v"]), "k_w/k_v (segment 1 has no left neighbour)"),
+                     ("both_lost", fallback["right_lost"], "the right_lost row")]
+        if i == nn:
+            ends += [("right_lost", (bands["k_w"], bands["k_v"]), f"k_w/k_v (segment {nn} has no right neighbour)"),
+                     ("both_lost", fallback["left_lost"], "the left_lost row")]
+        for kind, want, what in ends:
+            if fallback[kind] != want:
+                raise _err(source, f"k_w_{kind}", f"{list(fallback[kind][0])!r}, {list(fallback[kind][1])!r} "
+                                                  f"must equal {what}")
     rate = _float(p, "control_rate_hz", source, positive=True)
     bc = p["bc"]
     if bc not in BC_CHOICES:
@@ -172,7 +227,7 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
     h = p["model_hash"]
     if not isinstance(h, str) or not h.startswith("sha256:") or len(h) != 71:
         raise _err(source, "model_hash", f"{h!r} is not 'sha256:' followed by 64 hex digits")
-    return SegmentGains(i, nn, bands["k_w"], bands["k_v"], rate, bc, method, g_obj, g_pap, h, fv)
+    return SegmentGains(i, nn, bands["k_w"], bands["k_v"], rate, bc, method, g_obj, g_pap, h, fv, fallback)
 
 
 def segment_yaml(seg: SegmentGains) -> str:
@@ -210,6 +265,12 @@ class GainSet:
     K: np.ndarray
     segments: list
     report: dict
+    #: Format 2: ``arm.degraded.FALLBACK_KEYS`` -> ndarray (N, 2N); None for a format-1 set.
+    fallback: dict | None = None
+
+    @property
+    def format_version(self) -> int:
+        return self.segments[0].format_version
 
     @property
     def n(self) -> int:
@@ -224,15 +285,16 @@ class GainSet:
         return self.segments[0].model_hash
 
 
-def _npz_bytes(K):
+def _npz_bytes(K, fallback=None):
     b = io.BytesIO()
-    np.savez(b, K=K)
+    np.savez(b, K=K, **(fallback or {}))
     return b.getvalue()
 
 
 def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: str,
                    gamma_objective: float, gamma_paper_plant: float, report: dict,
-                   files: dict | None = None) -> Path:
+                   files: dict | None = None, fallback: dict | None = None,
+                   k_max: float | None = None) -> Path:
     """Write a complete gain directory atomically.
 
     Parameters
@@ -245,6 +307,11 @@ def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: 
         Written as ``report.json`` (must be JSON-serialisable; inf/nan as in Python's json).
     files : dict, optional
         Extra file name -> bytes (figures).
+    fallback : dict, optional
+        ``fallback_left``, ``fallback_right``, ``fallback_both`` -> ndarray (N, 2N): writes
+        format 2 (validated by :func:`synthesis.structure.check_fallback`); None writes format 1.
+    k_max : float, optional
+        Bound every entry of a format-2 set must respect.
 
     Returns
     -------
@@ -252,6 +319,12 @@ def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: 
     """
     K = check_gain(K)
     n = K.shape[0]
+    if fallback is not None:
+        try:
+            fallback = check_fallback(K, fallback, k_max)
+        except StructureError as e:
+            raise _err(out, "K.npz", str(e)) from None
+    fv = 1 if fallback is None else 2
     out = Path(out)
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
@@ -261,16 +334,20 @@ def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: 
     segs = []
     for i in range(1, n + 1):
         k_w, k_v = row_band(K, i)
-        p = dict(format_version=FORMAT_VERSION, segment_index=i, n_segments=n,
+        p = dict(format_version=fv, segment_index=i, n_segments=n,
                  k_w=[float(v) for v in k_w], k_v=[float(v) for v in k_v],
                  control_rate_hz=float(rate_hz), bc=bc, method=method,
                  gamma_objective=float(gamma_objective), gamma_paper_plant=float(gamma_paper_plant),
                  model_hash=model_hash)
+        for key, (pw, pv) in FALLBACK_PARAMS.items():
+            if fallback is not None:
+                fw, fvv = row_band(fallback[key], i)
+                p[pw], p[pv] = [float(v) for v in fw], [float(v) for v in fvv]
         segs.append(segment_from_params(p, f"segment {i}"))
     with atomic_dir(out) as tmp:
         for seg in segs:
             (tmp / gain_file_name(seg.segment_index, n)).write_text(segment_yaml(seg))
-        (tmp / "K.npz").write_bytes(_npz_bytes(K))
+        (tmp / "K.npz").write_bytes(_npz_bytes(K, fallback))
         (tmp / "report.json").write_text(json.dumps(report, indent=2, sort_keys=False, default=_json_default) + "\n")
         for name, data in (files or {}).items():
             (tmp / name).write_bytes(data)
@@ -301,8 +378,12 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
     try:
         with np.load(kfile) as z:
             K = np.array(z["K"], dtype=float)
+            fallback = {k: np.array(z[k], dtype=float) for k in FALLBACK_PARAMS if k in z.files}
+            extra = [k for k in z.files if k != "K" and k not in FALLBACK_PARAMS]
     except (OSError, KeyError, ValueError) as e:
         raise _err(kfile, "K", f"cannot read: {e}") from None
+    if extra:
+        raise _err(kfile, extra[0], "unknown array")
     try:
         K = check_gain(K, n)
     except StructureError as e:
@@ -312,6 +393,15 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
         report = json.loads((path / "report.json").read_text())
     except (OSError, ValueError) as e:
         raise _err(path / "report.json", "", f"cannot read: {e}") from None
+    if fallback:
+        k_max = report.get("k_max") if isinstance(report, dict) else None
+        k_max = float(k_max) if isinstance(k_max, (int, float)) and not isinstance(k_max, bool) else None
+        try:
+            fallback = check_fallback(K, fallback, k_max)
+        except StructureError as e:
+            raise _err(kfile, str(e).split("[")[0].split(" ")[0], str(e)) from None
+    else:
+        fallback = None
     expected = {gain_file_name(i, N) for i in range(1, N + 1)}
     present = {p.name for p in path.glob("segment_*.yaml")}
     for extra in sorted(present - expected):
@@ -322,8 +412,17 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
         if not f.exists():
             raise _err(f, "", "missing")
         seg = read_segment_file(f, n=N, index=i)
+        if (seg.fallback is None) != (fallback is None):
+            raise _err(f, "format_version", f"{seg.format_version}, but K.npz "
+                                            f"{'holds' if fallback is not None else 'holds no'} fallback rows")
         k_w, k_v = row_band(K, i)
-        for key, want, got in (("k_w", k_w, seg.k_w), ("k_v", k_v, seg.k_v)):
+        pairs = [("k_w", k_w, seg.k_w), ("k_v", k_v, seg.k_v)]
+        for key, (pw, pv) in FALLBACK_PARAMS.items():
+            if fallback is not None:
+                fw, fvv = row_band(fallback[key], i)
+                kind = pw[len("k_w_"):]
+                pairs += [(pw, fw, seg.fallback[kind][0]), (pv, fvv, seg.fallback[kind][1])]
+        for key, want, got in pairs:
             for s in range(3):
                 if float(want[s]) != float(got[s]):
                     raise _err(f, f"{key}[{s}]", f"{got[s]!r} differs from K.npz ({float(want[s])!r})")
@@ -339,4 +438,4 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
                 if getattr(seg, key) != getattr(first, key):
                     raise _err(f, key, f"{getattr(seg, key)!r} differs from segment 1's {getattr(first, key)!r}")
         segs.append(seg)
-    return GainSet(path=path, K=K, segments=segs, report=report)
+    return GainSet(path=path, K=K, segments=segs, report=report, fallback=fallback)

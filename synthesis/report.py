@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 
-from synthesis.gains import FORMAT_VERSION
 
 __all__ = ["build_report", "figure_files", "REPORT_KEYS"]
 
@@ -27,9 +26,18 @@ def _num(x):
 
 def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz, wall_time_s, versions,
                  command=None, pattern="tridiagonal", forced=False) -> dict:
-    """The report dict (JSON-serialisable; every gamma recomputed from the final K in ``metrics``)."""
+    """The report dict (JSON-serialisable; every figure recomputed from the final matrices in ``metrics``).
+
+    With ``metrics["fault_tolerance"]`` (:func:`synthesis.api.fault_tolerance`) it adds
+    ``e_range``, ``scenarios`` (one row per required scenario: ``rho``, ``tip_settling_s``,
+    ``max_abs_u`` with the rows in force, and the same ``..._no_reconfig``), ``pairs`` (two dead
+    segments, spectral radii, or None where not computed) and ``fault_tolerance`` (the worst
+    rows, ``required_ok``, the nominal settling against the reference).
+    """
+    from synthesis.scenarios import settling_reference
+    ft = metrics.get("fault_tolerance")
     rep = {
-        "format_version": FORMAT_VERSION,
+        "format_version": 2 if res.fallback is not None else 1,
         "n": spec.n,
         "bc": spec.bc,
         "damping": spec.damping,
@@ -72,6 +80,16 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
         "model_hash": spec.hash,
         "command": command,
     }
+    if ft is not None:
+        ref = settling_reference(spec, rate_hz)
+        rep["e_range"] = ft["e_range"]
+        rep["scenarios"] = ft["scenarios"]
+        rep["pairs"] = ft.get("pairs")
+        summary = {k: v for k, v in ft.items() if k not in ("scenarios", "pairs")}
+        summary["fallback_rows"] = res.fallback is not None
+        summary["tip_settling_reference_s"] = ref
+        summary["tip_settling_vs_reference"] = (None if ref is None else metrics["tip_settling_s"] / ref)
+        rep["fault_tolerance"] = summary
     return rep
 
 

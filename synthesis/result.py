@@ -56,6 +56,9 @@ class DesignResult:
         Every choice the method made (tolerances, solver, seeds, ...), for the report.
     converged : bool
     message : str
+    fallback : dict or None
+        Fallback rows (``arm.degraded.FALLBACK_KEYS`` -> ndarray (N, 2N)) of a fault-tolerant
+        design; None otherwise.
     """
 
     K: np.ndarray
@@ -68,3 +71,4 @@ class DesignResult:
     options: dict = dataclasses.field(default_factory=dict)
     converged: bool = True
     message: str = ""
+    fallback: dict | None = None

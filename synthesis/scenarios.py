@@ -25,13 +25,18 @@ import numpy as np
 from arm.degraded import rows_in_force
 from sim.errors import ParameterError
 
-__all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",
+__all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "SETTLING_REFERENCE_S", "SETTLING_REFERENCE_FACTOR", "settling_reference", "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",
            "parse_e_range", "scenario_table", "worst_scenario"]
 
 #: Default Young's modulus range, as factors of E (``--E-range LO,HI``).
 DEFAULT_E_RANGE = (0.5, 2.0)
 #: Largest spectral radius a required scenario may have.
 TARGET_RHO = 0.999
+#: Nominal tip settling (s) of the ``settle`` design, default model (paper bc, Table I, no damping)
+#: at 100 Hz, k_max 10: the frozen reference a fault-tolerant design is held to (<= 1.2 x).
+SETTLING_REFERENCE_S = {4: 0.86, 6: 0.40, 10: 0.38, 20: 0.41, 40: 0.43, 80: 1.66}
+#: Allowed nominal settling of the fault-tolerant design, as a factor of the reference.
+SETTLING_REFERENCE_FACTOR = 1.2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +66,15 @@ class Scenario:
     @property
     def delay(self) -> bool:
         return self.kind == "delay"
+
+
+def settling_reference(spec, rate_hz: float):
+    """The frozen reference settling (s) for this model and rate, or None where there is none."""
+    from sim.params import ModelSpec
+    if rate_hz != 100.0 or spec.n not in SETTLING_REFERENCE_S:
+        return None
+    default = ModelSpec(n=spec.n)
+    return SETTLING_REFERENCE_S[spec.n] if spec.hash == default.hash else None
 
 
 def parse_e_range(text):
@@ -187,7 +201,8 @@ class ScenarioModels:
         return ts, (umax if math.isfinite(umax) else math.inf)
 
 
-def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses: bool = True) -> list:
+def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses: bool = True,
+                   no_reconfig: bool = True) -> list:
     """Per scenario: spectral radius, post-failure tip settling and max |u|, with the fallback rows
     in force and without reconfiguration (the nominal rows with the lost terms dropped).
 
@@ -201,6 +216,8 @@ def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses:
     scenarios : list of Scenario
     responses : bool
         Also simulate (20 s from eq. (14)) for the settling and max |u| columns.
+    no_reconfig : bool
+        Also the loops without reconfiguration (the ``..._no_reconfig`` columns).
 
     Returns
     -------
@@ -214,6 +231,9 @@ def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses:
         r = {"name": s.name, "kind": s.kind, "dead": list(s.dead), "e_factor": s.e_factor,
              "required": s.required, "rho": models.rho(s, K, fallback)}
         same = fallback is None or not s.dead
+        if not no_reconfig:
+            rows.append(r)
+            continue
         r["rho_no_reconfig"] = r["rho"] if same else models.rho(s, K, None)
         if responses:
             r["tip_settling_s"], r["max_abs_u"] = models.response(s, K, fallback)

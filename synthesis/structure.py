@@ -12,7 +12,8 @@ import numpy as np
 from sim.errors import StructureError
 
 __all__ = ["band_mask", "structure_mask", "free_index", "n_free", "pack", "unpack",
-           "check_gain", "project", "row_band", "from_row_bands", "diagonal_mask", "full_mask"]
+           "check_gain", "project", "row_band", "from_row_bands", "diagonal_mask", "full_mask",
+           "check_fallback"]
 
 
 def band_mask(n: int) -> np.ndarray:
@@ -156,3 +157,63 @@ def from_row_bands(k_w_rows, k_v_rows) -> np.ndarray:
                 K[i - 1, j] = k_w_rows[i - 1, s]
                 K[i - 1, n + j] = k_v_rows[i - 1, s]
     return K
+
+
+def check_fallback(K, fallback: dict, k_max: float | None = None) -> dict:
+    """The one validator of the fallback rows (``arm.degraded``) that go with a nominal K.
+
+    Parameters
+    ----------
+    K : ndarray, shape (N, 2N)
+        Nominal gain in S.
+    fallback : dict
+        ``fallback_left``, ``fallback_right``, ``fallback_both`` -> ndarray, shape (N, 2N);
+        array row i-1 holds segment i.
+    k_max : float, optional
+        Bound on every entry of K and of the fallback matrices.
+
+    Returns
+    -------
+    dict
+        The three matrices as float arrays.
+
+    Raises
+    ------
+    StructureError
+        Naming the matrix and the first offending entry (1-based row, column): a shape, a
+        non-finite entry, an entry outside S, a nonzero entry for the lost neighbour, an end row
+        that breaks the conventions, or an entry beyond k_max.
+    """
+    K = check_gain(K)
+    n = K.shape[0]
+    keys = ("fallback_left", "fallback_right", "fallback_both")
+    missing = [k for k in keys if k not in fallback]
+    if missing:
+        raise StructureError(f"{missing[0]} is missing (a set with fallback rows holds all of {', '.join(keys)})")
+    out = {k: check_gain(fallback[k], n, name=k) for k in keys}
+    lost = {"fallback_left": (-1,), "fallback_right": (1,), "fallback_both": (-1, 1)}
+    for k in keys:
+        F = out[k]
+        for i in range(n):
+            for d in lost[k]:
+                c = i + d
+                if 0 <= c < n:
+                    for cc in (c, n + c):
+                        if F[i, cc] != 0.0:
+                            raise StructureError(f"{k}[{i + 1},{cc + 1}]={F[i, cc]!r}: the entry for the lost "
+                                                 f"neighbour {c + 1} of segment {i + 1} must be exactly 0.0")
+    for k, i, want, what in (("fallback_left", 0, K[0], "its nominal row (segment 1 has no left neighbour)"),
+                             ("fallback_right", n - 1, K[n - 1], f"its nominal row (segment {n} has no right neighbour)"),
+                             ("fallback_both", 0, out["fallback_right"][0], "its fallback_right row"),
+                             ("fallback_both", n - 1, out["fallback_left"][n - 1], "its fallback_left row")):
+        bad = np.nonzero(out[k][i] != want)[0]
+        if bad.size:
+            c = bad[0]
+            raise StructureError(f"{k}[{i + 1},{c + 1}]={out[k][i, c]!r}: segment {i + 1}'s {k} row must equal {what}")
+    if k_max is not None:
+        for k, F in (("K", K),) + tuple(out.items()):
+            big = np.abs(F) > k_max
+            if big.any():
+                i, c = np.argwhere(big)[0]
+                raise StructureError(f"{k}[{i + 1},{c + 1}]={F[i, c]!r} exceeds the bound k_max={k_max!r}")
+    return out
