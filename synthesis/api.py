@@ -2,10 +2,11 @@
 
 ``python -m synthesis`` is a thin shell over :func:`run` and :func:`check`.
 
-The default design (``method="settle"``) and its criterion are documented in
-``docs/SYNTHESIS.md``: fastest tip settling (5 %, initial condition (14), ZOH
-loop at the node rate) among gains with ``|k_ij| <= k_max`` that are stable at
-the node rate.
+The default design (``method="fault_tolerant"``) is the ``settle`` design (documented in
+``docs/SYNTHESIS.md``: fastest tip settling (5 %, initial condition (14), ZOH loop at the node
+rate) among gains with ``|k_ij| <= k_max`` that are stable at the node rate) together with
+fallback rows such that every required fault scenario (``synthesis.scenarios``) has spectral
+radius <= 0.999 (``docs/FAULT_TOLERANCE.md``).
 """
 
 from __future__ import annotations
@@ -29,7 +30,9 @@ __all__ = ["METHODS", "PATTERNS", "DEFAULT_METHOD", "DEFAULT_K_MAX", "DEFAULT_WE
 
 METHODS = ("settle", "fault_tolerant", "sampled", "nonsmooth", "alg1", "alg2", "alg3")
 PATTERNS = ("tridiagonal", "diagonal")
-DEFAULT_METHOD = "settle"
+#: The default design: the settle design (fastest tip settling) with fallback rows, every required
+#: fault scenario at spectral radius <= 0.999 (docs/FAULT_TOLERANCE.md).
+DEFAULT_METHOD = "fault_tolerant"
 DEFAULT_K_MAX = 10.0
 #: Default weights of the sampled H-infinity design and of the H-infinity figure reported
 #: for the settle design (disturbance amplification of the ZOH loop, no feedthrough).
@@ -389,7 +392,7 @@ def evaluate(spec: ModelSpec, K, objective: Objective, *, rate_hz: float = DEFAU
 
 
 def find_stable_alternative(spec: ModelSpec, *, k_max: float, rate_hz: float, weights=None, seed: int = 0,
-                            max_seconds: float = 90.0, method: str = DEFAULT_METHOD, e_range=None):
+                            max_seconds: float = 90.0, method: str = "settle", e_range=None):
     """Look for a rate (then a damping) at which a sampled-loop method gives a stable design
     (``fault_tolerant``: one whose every required scenario meets the target spectral radius).
 
@@ -487,7 +490,7 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
         raise UnstableLoopError(f"the {method} design is not stable for its own objective "
                                 f"({objective.describe()}); nothing written (--force writes it anyway)")
     if metrics["spectral_radius_zoh"] >= 1.0 and not force:
-        alt = method if method in ("settle", "sampled", "fault_tolerant") else DEFAULT_METHOD
+        alt = method if method in ("settle", "sampled", "fault_tolerant") else "settle"
         hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
                                        weights=weights if method == alt else None, seed=seed, e_range=e_range)
         where = f"a stable design exists with {hint}" if hint else \

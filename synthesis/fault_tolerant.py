@@ -39,10 +39,14 @@ from synthesis.nonsmooth import eigen_excess
 from synthesis.scenarios import (DEFAULT_E_RANGE, TARGET_RHO, Scenario, ScenarioModels, scenario_set)
 from synthesis.structure import free_index
 
-__all__ = ["design_fault_tolerant", "fallback_entries", "scenario_excess", "DESIGN_MARGIN"]
+__all__ = ["design_fault_tolerant", "robust_single_k", "fallback_entries", "scenario_excess", "DESIGN_MARGIN"]
 
 #: The design aims at TARGET_RHO - DESIGN_MARGIN.
 DESIGN_MARGIN = 5e-4
+#: Rounds of step 3 at most.
+JOINT_ROUNDS = 3
+#: Step 3 optimises over the scenarios whose spectral radius is within this band of the target.
+ACTIVE_BAND = 5e-3
 #: Post-failure tip settling (s) above which a dead segment's fallback rows are tuned for settling.
 SETTLE_GOAL_S = 5.0
 #: Weight of the scenario excess against the normalised settle cost in step 3.
@@ -169,20 +173,23 @@ def _worst(models, scns, K, fb):
 
 
 def _joint(models, scns, K, fb, target, k_max, settle_obj, maxiter, progress):
-    """Step 3: nominal K and every fallback entry on the settle cost plus the scenario excess."""
+    """Step 3: nominal K and every fallback entry on the settle cost plus the scenario excess
+    (``fb`` None: K alone, the degraded loops dropping the lost terms from the nominal rows)."""
     n = K.shape[0]
     rows, cols = free_index(n)
     fvars = []
-    for j in range(1, n + 1):
-        fvars += _group_vars(n, j)
+    if fb is not None:
+        for j in range(1, n + 1):
+            fvars += _group_vars(n, j)
     p = rows.size
 
     def unpack(z):
         Kz = np.zeros_like(K)
         Kz[rows, cols] = z[:p]
-        for (key, r, c), x in zip(fvars, z[p:]):
-            fb[key][r, c] = x
-        _ends(Kz, fb)
+        if fb is not None:
+            for (key, r, c), x in zip(fvars, z[p:]):
+                fb[key][r, c] = x
+            _ends(Kz, fb)
         return Kz
 
     def f(z):
@@ -200,7 +207,7 @@ def _joint(models, scns, K, fb, target, k_max, settle_obj, maxiter, progress):
             Gn = np.zeros_like(G)
             for i in range(1, n + 1):
                 kind = "nominal" if s.delay else row_kind(i, n, s.dead)
-                if kind == "nominal":
+                if kind == "nominal" or (fb is None and kind != "dead"):
                     Gn[i - 1] = G[i - 1]
             g[:p] += MU * Gn[rows, cols]
             for q, (key, r, c) in enumerate(fvars):
@@ -219,6 +226,42 @@ def _joint(models, scns, K, fb, target, k_max, settle_obj, maxiter, progress):
     res = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=[(-k_max, k_max)] * z0.size,
                                   callback=cb, options={"maxiter": maxiter, "ftol": 1e-15, "gtol": 1e-10})
     return unpack(res.x), res.nit
+
+
+def robust_single_k(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RANGE, K0=None, maxiter: int = 300,
+                    rounds: int = JOINT_ROUNDS):
+    """The alternative to fallback rows: one K for every required scenario, the degraded loops
+    dropping the lost terms (no reconfiguration). L-BFGS-B over K on the settle cost plus the
+    scenario excess (the joint step without fallback entries), from ``K0`` (default: settle).
+
+    Returns
+    -------
+    K : ndarray, shape (N, 2N)
+    info : dict
+        ``worst_required`` (rho, name), ``wall_time_s``, ``rounds``.
+    """
+    from synthesis.nonsmooth import GainMap
+    from synthesis.sampled import SettlingObjective
+    t0 = time.perf_counter()
+    n = spec.n
+    if K0 is None:
+        from synthesis.api import design
+        K0 = design(spec, "settle", k_max=k_max, rate_hz=1.0 / dt, maxiter=maxiter)[0].K
+    K = np.array(K0, dtype=float)
+    models = ScenarioModels(spec, dt)
+    scns = scenario_set(n, e_range)
+    target = TARGET_RHO - DESIGN_MARGIN
+    done = 0
+    for done in range(1, rounds + 1):
+        active = [s for s in scns if models.rho(s, K, None) > target - ACTIVE_BAND]
+        if max(models.rho(s, K, None) for s in scns) <= target:
+            done -= 1
+            break
+        obj = SettlingObjective(spec, dt, GainMap(n))
+        obj.set_scale(GainMap(n).theta(K0))
+        K, _ = _joint(models, active, K, None, target - 2e-4, k_max, obj, maxiter, None)
+    return K, {"worst_required": list(_worst(models, scns, K, None)), "rounds": done,
+               "wall_time_s": time.perf_counter() - t0}
 
 
 def _ends(K, fb):
@@ -318,28 +361,46 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
         for j, g in groups.items():
             if max(models.rho(s, K, fb) for s in g) <= target:
                 continue
-            nfev += _repair_group(models, g, K, fb, _group_vars(n, j), target, k_max, maxiter)
+            nfev += _repair_group(models, g, K, fb, _group_vars(n, j), target, k_max, min(maxiter, 100))
             if max(models.rho(s, K, fb) for s in g) > target:
                 bad.append(j)
         return bad
 
-    bad = repair_groups()
-    info["steps"].append({"step": "fallback rows", "groups_failing_after": bad,
-                          "time_s": time.perf_counter() - t0})
-    say(f"fault_tolerant: fallback rows, groups still failing {bad}, {time.perf_counter() - t0:.1f} s")
-    rho_o = max(models.rho(s, K, fb) for s in others)
-    rounds = 0
-    while (bad or rho_o > target) and rounds < 3:
-        rounds += 1
+    def joint(active, label):
+        nonlocal K
         obj = SettlingObjective(spec, dt, GainMap(n))
         obj.set_scale(GainMap(n).theta(K0))
-        K, nit = _joint(models, scns, K, fb, target - 2e-4, k_max, obj, maxiter, progress)
+        K, nit = _joint(models, active, K, fb, target - 2e-4, k_max, obj, maxiter, progress)
+        rho = max(models.rho(s, K, fb) for s in others)
+        info["steps"].append({"step": label, "iterations": nit, "active_scenarios": len(active),
+                              "worst_nominal_delay_E": rho, "time_s": time.perf_counter() - t0})
+        say(f"fault_tolerant: {label} ({nit} iterations, {len(active)} scenarios), worst nominal/delay/E "
+            f"{rho:.6f}, {time.perf_counter() - t0:.1f} s")
+        return rho
+
+    # Step 3 first where the nominal loops themselves (E range, delay) miss the target: no
+    # fallback row can help there.
+    rho_o = max(models.rho(s, K, fb) for s in others)
+    if rho_o > target:
+        rho_o = joint([s for s in others if models.rho(s, K, fb) > target - ACTIVE_BAND], "joint (nominal loops)")
+    bad = list(groups)
+    if rho_o <= target:
         bad = repair_groups()
-        rho_o = max(models.rho(s, K, fb) for s in others)
-        info["steps"].append({"step": f"joint round {rounds}", "iterations": nit, "groups_failing_after": bad,
-                              "worst_nominal_delay_E": rho_o, "time_s": time.perf_counter() - t0})
-        say(f"fault_tolerant: joint round {rounds} ({nit} iterations), groups failing {bad}, "
-            f"worst nominal/delay/E {rho_o:.6f}, {time.perf_counter() - t0:.1f} s")
+        info["steps"].append({"step": "fallback rows", "groups_failing_after": bad,
+                              "time_s": time.perf_counter() - t0})
+        say(f"fault_tolerant: fallback rows, groups still failing {bad}, {time.perf_counter() - t0:.1f} s")
+        rounds = 0
+        while bad and rounds < JOINT_ROUNDS:
+            rounds += 1
+            # Active set: the scenarios near or above the target; the rest are verified after the
+            # round (and join the next one if they crossed).
+            rho_o = joint([s for s in scns if models.rho(s, K, fb) > target - ACTIVE_BAND], f"joint round {rounds}")
+            bad = repair_groups()
+            info["steps"][-1]["groups_failing_after"] = bad
+            if rho_o > target:
+                break
+    else:
+        info["steps"].append({"step": "fallback rows", "skipped": "a nominal loop misses the target"})
     if settle_goal is not None:
         costs = {}
         slow = []

@@ -46,7 +46,8 @@ def test_writes_complete_directory(gain_dir):
     rep = json.loads((gain_dir / "report.json").read_text())
     for k in REPORT_KEYS:
         assert k in rep, k
-    assert rep["method"] == "settle" and rep["n"] == N and rep["rate_hz"] == 100.0
+    assert rep["method"] == "fault_tolerant" and rep["n"] == N and rep["rate_hz"] == 100.0
+    assert rep["format_version"] == 2 and rep["fault_tolerance"]["required_ok"]
     assert rep["spectral_radius_zoh"] < 1.0
     assert rep["gamma_certified"] >= rep["gamma_lower_bound"]
     assert rep["gamma_paper_plant"] >= rep["gamma_paper_plant_lower_bound"] == 1.0
