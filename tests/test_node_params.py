@@ -93,11 +93,11 @@ def test_evaluate_reports_an_unstable_loop_without_nan():
 def test_unstable_refusal_names_a_setting_it_designed_and_checked(tmp_path):
     """alg1 at N = 4 is unstable at 100 Hz; the default method at the same rate is not, and the
     message says so with the figures of the design it made."""
-    from synthesis.api import run
+    from synthesis.api import DEFAULT_METHOD, run
     with pytest.raises(UnstableLoopError) as e:
         run(ModelSpec(n=4), tmp_path / "g", method="alg1", figures=False)
     msg = str(e.value)
-    assert "\n" not in msg and "--method settle --rate 100 " in msg and "designed and checked" in msg
-    rho = float(msg.split("designed and checked: spectral radius ")[1].split()[0])
+    assert "\n" not in msg and f"--method {DEFAULT_METHOD} --rate 100 " in msg and "designed and checked" in msg
+    rho = float(msg.split("designed and checked: ")[1].split(" at 100 Hz")[0].split()[-1])
     assert rho < 1.0
     assert not (tmp_path / "g").exists()
