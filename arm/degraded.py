@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["FALLBACK_KEYS", "ROW_KINDS", "row_kind", "rows_in_force", "dropped_terms_rows",
-           "row_band_in_force"]
+           "row_band_in_force", "ROW_CODES", "MODE_FRAMES", "mode_kind", "gain_of_rows"]
 
 #: Names of the fallback matrices (``K.npz`` keys), in the order left, right, both.
 FALLBACK_KEYS = ("fallback_left", "fallback_right", "fallback_both")
@@ -167,3 +167,53 @@ def row_band_in_force(bands: dict, left_alive: bool, right_alive: bool):
     if not right_alive:
         k_w[2] = k_v[2] = 0.0
     return k_w, k_v
+
+
+#: Row codes recorded per segment per step in ``run.npz`` (array ``rows``, shape (K, N)): the
+#: row a segment's command was computed with (its mode), or what the simulator applied in place
+#: of a command (``zero``: none in time, u = 0; ``reused``: real time, the previous command).
+ROW_CODES = {"nominal": 0, "left_lost": 1, "right_lost": 2, "both_lost": 3, "zero": 4, "reused": 5}
+
+#: ``header.frame_id`` of a command computed with each row (the nominal row leaves it empty).
+MODE_FRAMES = {"nominal": "", "left_lost": "left_lost", "right_lost": "right_lost", "both_lost": "both_lost"}
+
+
+def mode_kind(left_alive: bool, right_alive: bool) -> str:
+    """The row kind (``nominal``, ``left_lost``, ``right_lost``, ``both_lost``) for a segment's view."""
+    if left_alive and right_alive:
+        return "nominal"
+    if not (left_alive or right_alive):
+        return "both_lost"
+    return "left_lost" if not left_alive else "right_lost"
+
+
+def gain_of_rows(K, codes, fallback: dict | None = None) -> np.ndarray:
+    """The gain one step ran with, from the row codes of its N segments.
+
+    Parameters
+    ----------
+    K : ndarray, shape (N, 2N)
+        Nominal gain.
+    codes : sequence of int, length N
+        :data:`ROW_CODES` per segment (``reused`` counts as nominal: real time only).
+    fallback : dict, optional
+        The set's fallback matrices; None: the nominal rows with the lost terms dropped
+        (:func:`dropped_terms_rows`), as a segment without fallback rows computes.
+
+    Returns
+    -------
+    ndarray, shape (N, 2N)
+    """
+    K = np.asarray(K, dtype=float)
+    fb = dropped_terms_rows(K) if fallback is None else fallback
+    src = {0: K, 1: fb["fallback_left"], 2: fb["fallback_right"], 3: fb["fallback_both"], 5: K}
+    out = np.empty_like(K)
+    for i, c in enumerate(codes):
+        c = int(c)
+        if c == ROW_CODES["zero"]:
+            out[i] = 0.0
+        elif c in src:
+            out[i] = src[c][i]
+        else:
+            raise ValueError(f"row code {c} of segment {i + 1} is not one of {sorted(ROW_CODES.values())}")
+    return out

@@ -10,12 +10,13 @@ from __future__ import annotations
 from sim.errors import ParameterError
 
 __all__ = ["NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment_node_fqn",
-           "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC",
+           "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC", "DIAGNOSTICS_TOPIC",
            "RESET_SERVICE", "KICK_SERVICE", "parse_segment_label"]
 
 NAMESPACE = "/arm"
 SIMULATOR_NODE = "beam_simulator"
 MARKER_TOPIC = "beam_marker"          # relative: /arm/beam_marker
+DIAGNOSTICS_TOPIC = "/diagnostics"     # absolute, as ROS 2's diagnostic tools expect
 RESET_SERVICE = "beam_simulator/reset"  # std_srvs/Trigger, relative: /arm/beam_simulator/reset
 KICK_SERVICE = "beam_simulator/kick"    # std_srvs/Trigger
 

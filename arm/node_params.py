@@ -131,6 +131,12 @@ SEGMENT_PARAMS = (
     _f("log_throttle_s", 5.0, "minimum interval between repeated warnings of one kind, s", lo=0.0, hi=3600.0),
     _f("ready_resend_s", 1.0, "interval of the start handshake until the first sensor arrives, s",
        lo=0.0, lo_open=True, hi=60.0),
+    Param("reconfigure", "bool", True, "switch to the fallback row when a neighbour is lost (false: only drop "
+          "its terms, as a set without fallback rows does)"),
+    _i("recover_steps", 3, "consecutive on-time steps of a lost neighbour before the nominal row is used again",
+       lo=1, hi=100000),
+    _f("diagnostics_period_s", 1.0, "interval of the /diagnostics status (also sent at every mode switch), s",
+       lo=0.0, lo_open=True, hi=3600.0),
 )
 
 _BEAM_DOC = {"E": "Young's modulus, Pa", "rho": "density, kg/m^3", "D": "diameter, m", "L": "length, m",

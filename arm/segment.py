@@ -19,7 +19,7 @@ from typing import NamedTuple
 from arm.control_law import SegmentLaw
 from arm.lockstep import SegmentSteps
 from arm.messages import parse
-from sim.errors import MessageError
+from sim.errors import MessageError, ParameterError
 
 __all__ = ["SegmentCore", "Notice", "Throttle", "StateOut", "CommandOut"]
 
@@ -40,10 +40,12 @@ class StateOut(NamedTuple):
 
 
 class CommandOut(NamedTuple):
-    """The command for ``step`` to publish: ``u`` in m/s^2 (after saturation)."""
+    """The command for ``step`` to publish: ``u`` in m/s^2 (after saturation), computed with the
+    row ``mode`` (``arm.degraded.ROW_KINDS``: ``nominal`` or a fallback row)."""
 
     step: int
     u: float
+    mode: str = "nominal"
 
 
 class Throttle:
@@ -68,7 +70,14 @@ class Throttle:
 
 
 class SegmentCore:
-    """Segment i's side of the lockstep protocol.
+    """Segment i's side of the lockstep protocol, with its reconfiguration.
+
+    A neighbour whose timeout fires is *lost*: the segment switches to the matching fallback row
+    (``arm.degraded.row_band_in_force``), and back to its nominal row only after the neighbour's
+    state has been on time for ``recover_steps`` consecutive steps, so that one late message in
+    real time does not flip the row every step. Without fallback rows, or with
+    ``reconfigure=False``, the lost neighbour's terms are dropped from the nominal row while it
+    is silent and used again as soon as it speaks (the behaviour of a format-1 set).
 
     Parameters
     ----------
@@ -76,9 +85,16 @@ class SegmentCore:
         Row i of K with the actuator limit; gives i, N and the neighbours.
     dt_ns : int
         Control period, ns (the step grid of every stamp).
+    bands : dict, optional
+        ``SegmentGains.bands()``: ``"nominal"`` and the fallback kinds -> (k_w, k_v).
+    reconfigure : bool
+        Switch to the fallback rows (True) or only drop the lost terms (False).
+    recover_steps : int
+        On-time steps of a lost neighbour before the nominal row is used again (>= 1).
     """
 
-    def __init__(self, law: SegmentLaw, dt_ns: int):
+    def __init__(self, law: SegmentLaw, dt_ns: int, *, bands: dict | None = None, reconfigure: bool = True,
+                 recover_steps: int = 3):
         self.law = law
         self.index, self.n = law.index, law.n
         self.dt_ns = int(dt_ns)
@@ -88,6 +104,18 @@ class SegmentCore:
         self.commands = 0
         self.max_abs_u = 0.0
         self.terms_dropped = 0
+        self.bands = dict(bands) if bands else {"nominal": (law.k_w, law.k_v)}
+        self.has_fallback = len(self.bands) > 1
+        self.reconfigure = bool(reconfigure) and self.has_fallback
+        if int(recover_steps) < 1:
+            raise ParameterError("recover_steps", recover_steps, "must be an integer >= 1")
+        self.recover_steps = int(recover_steps)
+        self.lost = {j: False for j in law.neighbours()}
+        self.streak = {j: 0 for j in law.neighbours()}
+        self.mode = "nominal"
+        self.switches = 0
+        self.mode_steps = Counter()  # kind -> commands computed with it
+        self._laws = {"nominal": law}
 
     def _malformed(self, where: str, e: MessageError) -> Notice:
         self.malformed[e.reason] += 1
@@ -135,18 +163,69 @@ class SegmentCore:
             return None, ()
         (w, v), nb = st.inputs()
         i = self.index
-        c = self.law.command(w, v, nb.get(i - 1), nb.get(i + 1))
+        notes = list(self._update_mode(nb))
+        law = self._law(self.mode)
+        left = nb.get(i - 1) if not self.lost.get(i - 1, False) else None
+        right = nb.get(i + 1) if not self.lost.get(i + 1, False) else None
+        c = law.command(w, v, left, right)
         st.complete()
         self.commands += 1
+        self.mode_steps[self.mode] += 1
         self.max_abs_u = max(self.max_abs_u, abs(c.u))
-        if c.dropped:
+        if c.dropped or self.mode != "nominal":   # the nominal row could not be applied in full
             self.terms_dropped += 1
-        notes = ()
         if c.saturated:
             self.saturated += 1
-            notes = (Notice("saturated", f"|u| = {abs(c.u_raw):.3g} m/s^2 > u_max = {self.law.u_max:g}: saturated "
-                                       f"({self.saturated} steps so far)"),)
-        return CommandOut(st.current, c.u), notes
+            notes.append(Notice("saturated", f"|u| = {abs(c.u_raw):.3g} m/s^2 > u_max = {self.law.u_max:g}: "
+                                             f"saturated ({self.saturated} steps so far)"))
+        return CommandOut(st.current, c.u, self.mode), tuple(notes)
+
+    # -- reconfiguration ----------------------------------------------------------------------
+    def _law(self, kind: str) -> SegmentLaw:
+        law = self._laws.get(kind)
+        if law is None:
+            from arm.degraded import row_band_in_force
+            bands = self.bands if self.reconfigure else {"nominal": self.bands["nominal"]}
+            k_w, k_v = row_band_in_force(bands, kind not in ("left_lost", "both_lost"),
+                                         kind not in ("right_lost", "both_lost"))
+            law = self._laws[kind] = SegmentLaw(k_w, k_v, self.index, self.n, self.law.u_max)
+        return law
+
+    def _set_mode(self, why: str) -> tuple:
+        from arm.degraded import mode_kind
+        i = self.index
+        kind = mode_kind(not self.lost.get(i - 1, False), not self.lost.get(i + 1, False))
+        if kind == self.mode:
+            return ()
+        old, self.mode = self.mode, kind
+        self.switches += 1
+        what = ("fallback row " + kind if self.reconfigure else
+                "nominal row without the lost terms" if kind != "nominal" else "nominal row")
+        return (Notice("mode", f"segment {i}: {why}: {old} -> {kind} ({what}; {self.switches} switches so far)"),)
+
+    def _update_mode(self, nb: dict) -> tuple:
+        """Before a command: count on-time neighbours; a lost one returns after ``recover_steps``."""
+        back = []
+        for j, data in nb.items():
+            if data is None:
+                self.streak[j] = 0
+                if not self.reconfigure:
+                    self.lost[j] = True
+                continue
+            self.streak[j] += 1
+            if self.lost[j] and (not self.reconfigure or self.streak[j] >= self.recover_steps):
+                self.lost[j] = False
+                back.append(j)
+        if not back:
+            return self._set_mode("neighbour lost") if not self.reconfigure else ()
+        return self._set_mode(f"neighbour(s) {back} on time for {self.recover_steps if self.reconfigure else 1} "
+                              "step(s)")
+
+    def _lose(self, late) -> tuple:
+        for j in late:
+            self.lost[j] = True
+            self.streak[j] = 0
+        return self._set_mode(f"neighbour(s) {list(late)} lost")
 
     def timeout_due(self, now: float, timeout: float) -> bool:
         """A neighbour timeout of ``timeout`` s would fire at ``now`` (before queued messages are read)."""
@@ -166,10 +245,35 @@ class SegmentCore:
         late = self.steps.expire(now, timeout)
         if not late:
             return None, ()
+        what = ("switching to the fallback row" if self.reconfigure else
+                "dropping their terms until they speak again")
         note = Notice("silent", f"neighbour(s) {list(late)} silent for > {timeout} s at step "
-                                f"{self.steps.current}: dropping their terms until they speak again")
+                                f"{self.steps.current}: {what}")
+        switch = self._lose(late)
         out, more = self.try_command()
-        return out, (note,) + more
+        return out, (note,) + switch + more
+
+    def diagnostic(self) -> tuple:
+        """The segment's status for ``/diagnostics``: ``(level, message, values)``.
+
+        ``level`` is 0 (OK: nominal row) or 1 (WARN: a neighbour is lost); ``values`` a list of
+        (key, str) pairs: the mode, switches and counters (diagnostic_msgs/KeyValue).
+        """
+        lost = [j for j, v in self.lost.items() if v]
+        if not lost:
+            level, msg = 0, "nominal row"
+        elif self.reconfigure:
+            level, msg = 1, f"neighbour(s) {lost} lost: fallback row {self.mode}"
+        else:
+            level, msg = 1, f"neighbour(s) {lost} lost: their terms dropped"
+        st = self.steps
+        values = [("mode", self.mode), ("switches", str(self.switches)),
+                  ("lost_neighbours", ",".join(map(str, lost))),
+                  ("fallback_rows", str(self.has_fallback).lower()), ("reconfigure", str(self.reconfigure).lower()),
+                  ("last_step", "" if st.current is None else str(st.current)), ("commands", str(self.commands)),
+                  ("saturated", str(self.saturated)), ("malformed", str(sum(self.malformed.values()))),
+                  ("dropped", str(sum(st.drops.values())))]
+        return level, msg, values
 
     def stats(self) -> dict:
         """The counters (JSON-ready), as written to the node's stats file."""
@@ -181,4 +285,6 @@ class SegmentCore:
             "neighbour_deaths": {str(k): v for k, v in st.deaths.items()},
             "neighbour_revivals": {str(k): v for k, v in st.revivals.items()},
             "steps_with_dropped_terms": self.terms_dropped,
+            "mode": self.mode, "switches": self.switches, "mode_steps": dict(self.mode_steps),
+            "fallback_rows": self.has_fallback, "reconfigure": self.reconfigure,
         }

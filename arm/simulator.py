@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections import Counter
 
+from arm.degraded import MODE_FRAMES, ROW_CODES
 from arm.lockstep import CommandSteps
 from arm.messages import is_ready, parse
 from arm.segment import Notice
@@ -25,6 +26,7 @@ from sim.stepper import BeamStepper
 __all__ = ["SimulatorCore", "MODES", "Advance"]
 
 MODES = ("lockstep", "realtime")
+_FRAME_CODES = {frame: ROW_CODES[kind] for kind, frame in MODE_FRAMES.items()}
 
 
 class Advance:
@@ -77,6 +79,8 @@ class SimulatorCore:
         self.malformed = Counter()
         self.pending_revive = set()
         self.started = False
+        self._mode = {}                  # i -> row code of the command kept for the current step
+        self.rec_rows = []               # per step: the N row codes (arm.degraded.ROW_CODES)
 
     @property
     def k(self) -> int:
@@ -87,6 +91,9 @@ class SimulatorCore:
     def on_command(self, i: int, names, position, velocity, effort, frame_id: str, stamp_ns: int,
                    now: float) -> tuple:
         """A command message from segment i's topic (decoded fields); returns notices.
+
+        ``frame_id`` names the row the command was computed with (``arm.degraded.MODE_FRAMES``;
+        recorded per step, for the offline replay); anything else is malformed (reason ``mode``).
 
         The start handshake (``frame_id = "ready"``, empty arrays) marks the segment ready; a
         malformed command is dropped and counted by reason; a command out of step order is
@@ -100,6 +107,9 @@ class SimulatorCore:
         try:
             r = parse("command", names, position, velocity, effort, stamp_ns, n=self.n, dt_ns=self.dt_ns,
                       expected=i)
+            code = _FRAME_CODES.get(frame_id)
+            if code is None:
+                raise MessageError("mode", f"frame_id {str(frame_id)[:40]!r} is not a row of the gain set")
         except MessageError as e:
             self.malformed[e.reason] += 1
             return (Notice("malformed", f"dropped malformed command on segment {i}: {e.detail} "
@@ -109,6 +119,7 @@ class SimulatorCore:
             if was_dead and self.cs.step is not None and r.step >= self.cs.step - 1:
                 self.pending_revive.add(i)
             return (Notice("order", f"dropped command of segment {i} for step {r.step} (current {self.cs.step})"),)
+        self._mode[i] = code
         if was_dead:
             return (Notice("revived", f"segment {i} is back at step {r.step}"),)
         return ()
@@ -130,6 +141,7 @@ class SimulatorCore:
     def begin(self, now: float) -> None:
         """The sensors of the current step were published; collect its commands."""
         self.cs.begin(self.k, now)
+        self._mode = {}
 
     # -- stepping -------------------------------------------------------------------------------
     def due(self, now: float) -> bool:
@@ -147,6 +159,9 @@ class SimulatorCore:
         if out.missing:
             notes.append(Notice("missing", f"step {self.k}: no command from segment(s) {list(out.missing)} "
                                            f"within {self.timeout} s: applying zero"))
+        late, missing = set(out.late), set(out.missing)
+        self.rec_rows.append([ROW_CODES["zero"] if i in missing else ROW_CODES["reused"] if i in late
+                              else self._mode.get(i, 0) for i in range(1, self.n + 1)])
         events = self.beam.step(out.u, len(out.late), len(out.missing), now)
         for ev in events:
             notes.append(Notice(f"event_{ev}", f"{ev} applied at step {self.k}"))
@@ -174,6 +189,11 @@ class SimulatorCore:
         if self.total_steps is not None and self.k < self.total_steps:
             return f"interrupted at step {self.k}"
         return "completed"
+
+    def rows(self):
+        """The row codes of every step taken, shape (K, N) int8 (``arm.degraded.ROW_CODES``)."""
+        import numpy as np
+        return np.array(self.rec_rows, dtype=np.int8).reshape(len(self.rec_rows), self.n)
 
     def counters(self) -> dict:
         """The run's counters for ``simulator.json``."""

@@ -86,6 +86,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--neighbour-timeout", type=float, default=None,
                    help="segment's wait for a neighbour, s (default 1.0 lockstep, 0.05 realtime; "
                         "must be shorter than --command-timeout)")
+    p.add_argument("--kill", action="append", default=[], metavar="SEG@T",
+                   help="fault injection: SIGKILL segment SEG's process when sim time reaches T s (repeatable)")
+    p.add_argument("--kick-at", action="append", type=float, default=[], metavar="T",
+                   help="call the simulator's kick service when sim time reaches T s (repeatable)")
+    p.add_argument("--no-reconfigure", action="store_true",
+                   help="segments drop a lost neighbour's terms instead of switching to their fallback rows")
+    p.add_argument("--recover-steps", type=int, default=3,
+                   help="on-time steps of a lost neighbour before a segment returns to its nominal row (default 3)")
     p.add_argument("--executor", choices=("events", "single"), default="events")
     p.add_argument("--use-sim-time", action="store_true",
                    help="segment nodes follow /clock (costs one more delivery per segment per step; their "
@@ -118,7 +126,8 @@ def validate_flags(args, spec) -> None:
               (SIMULATOR_PARAMS, "duration", "--duration", args.duration),
               (SIMULATOR_PARAMS, "start_timeout_s", "--start-timeout", args.start_timeout),
               (SIMULATOR_PARAMS, "kick_segment", "--kick-segment", args.kick_segment),
-              (SIMULATOR_PARAMS, "kick_amplitude", "--kick-amplitude", args.kick_amplitude)]
+              (SIMULATOR_PARAMS, "kick_amplitude", "--kick-amplitude", args.kick_amplitude),
+              (SEGMENT_PARAMS, "recover_steps", "--recover-steps", args.recover_steps)]
     if args.w_max is not None:
         checks.append((SIMULATOR_PARAMS, "w_max", "--w-max", args.w_max))
     for schema, name, flag, value in checks:
@@ -132,6 +141,21 @@ def validate_flags(args, spec) -> None:
         raise ParameterError("--kick-segment", args.kick_segment, f"must be in [0, {spec.n}] (0: the tip)")
     if not (args.wall_timeout >= 0 and args.wall_timeout < 1e7):
         raise ParameterError("--wall-timeout", args.wall_timeout, "must be >= 0 s")
+    args.kill_plan = []
+    for item in args.kill:
+        seg, sep, t = str(item).partition("@")
+        try:
+            seg_i, t_f = int(seg), float(t)
+        except ValueError:
+            raise ParameterError("--kill", item, "expected SEG@T, e.g. 9@1.0") from None
+        if not sep or not 1 <= seg_i <= spec.n or not (t_f >= 0 and t_f < 1e7):
+            raise ParameterError("--kill", item, f"expected SEG@T with SEG in [1, {spec.n}] and T >= 0 s")
+        args.kill_plan.append((t_f, seg_i))
+    if args.kill_plan and args.layout != "process-per-segment":
+        raise ParameterError("--kill", args.kill[0], "needs --layout process-per-segment (one process per segment)")
+    for t in args.kick_at:
+        if not (t >= 0 and t < 1e7):
+            raise ParameterError("--kick-at", t, "must be a sim time >= 0 s")
     if not 0 <= args.probe_timeout <= 60:
         raise ParameterError("--probe-timeout", args.probe_timeout, "must be in [0, 60] s")
 
@@ -276,10 +300,13 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     t0 = time.time()
     status = 0
     failed = []
+    injected = []
+    watch = None
     try:
         g.sim.start()
         for p in g.segments:
             p.start()
+        watch = g.start_clock_watch()     # before the run starts, so it sees /clock from step 0
         g.write_state("starting")
         t_running = None
         while stop["sig"] is None:
@@ -288,6 +315,15 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 t_running = time.time()
                 g.write_state("running")
                 say(f"graph complete after {t_running - t0:.1f} s: running")
+            if watch is not None:
+                for t_at, t_sim in watch.new_instants():
+                    for seg in [sg for tk, sg in args.kill_plan if tk == t_at]:
+                        p = g.segments[seg - 1]
+                        if p.poll() is None:
+                            p.injected = True
+                            os.killpg(p.pid, signal.SIGKILL)
+                            injected.append({"segment": seg, "planned_s": t_at, "sim_time_s": t_sim})
+                            say(f"{p.name} killed at sim time {t_sim:.2f} s (--kill {seg}@{t_at:g})")
             rc = g.sim.poll()
             if rc is not None:
                 if rc != 0:
@@ -298,6 +334,9 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
             for p in g.segments:
                 rc = p.poll()
                 if rc is None or p.signalled:
+                    continue
+                if getattr(p, "injected", False):
+                    p.popen = None           # killed on purpose: not a failure
                     continue
                 p.failures.append(rc)
                 if t_running is None and rc == 2:
@@ -315,7 +354,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 say(f"wall timeout of {args.wall_timeout} s: stopping")
                 break
     finally:
-        hung = stop_all([g.sim] + g.segments, log=say)
+        hung = stop_all([g.sim] + g.segments + ([watch.proc] if watch is not None else []), log=say)
         for s, h in old.items():
             signal.signal(s, h)
         removed = clean_shm(shm_before)
@@ -341,7 +380,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     summary = None
     if (out / "run.npz").exists():
         summary = summarise(out, spec, gains, args, t_spawn=t0, hung=hung, shm_removed=removed, failed=failed,
-                            plot=not args.no_plot)
+                            plot=not args.no_plot, injected=injected)
         print(summary["text"], flush=True)
     else:
         reason = "the simulator wrote no run.npz (see logs)"

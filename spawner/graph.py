@@ -12,7 +12,33 @@ from pathlib import Path
 from spawner import PKG_SRC, ROOT
 from spawner.supervise import Proc
 
-__all__ = ["Graph", "timeouts"]
+__all__ = ["Graph", "timeouts", "ClockWatchProc"]
+
+
+class ClockWatchProc:
+    """The running clock watch: the instants it has reported so far, read from its log."""
+
+    def __init__(self, proc):
+        self.proc = proc
+        self._seen = 0
+
+    def new_instants(self) -> list:
+        """``(planned instant, sim time)`` pairs reported since the last call (complete lines only)."""
+        try:
+            text = (self.proc.log_dir / f"{self.proc.name}.log").read_text(errors="replace")
+        except OSError:
+            return []
+        lines = text[: text.rfind("\n") + 1].splitlines()
+        out = []
+        for line in lines[self._seen:]:
+            parts = line.split()
+            if len(parts) == 3 and parts[0] == "at":
+                try:
+                    out.append((float(parts[1]), float(parts[2])))
+                except ValueError:
+                    continue
+        self._seen = len(lines)
+        return out
 
 
 def timeouts(args) -> tuple:
@@ -69,7 +95,8 @@ class Graph:
         }
         self.sim = Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
                         + _params(sim_params), env, out / "logs")
-        seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to)}
+        seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to),
+                      "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps)}
         if args.use_sim_time:
             seg_common["use_sim_time"] = True
         from arm.names import gain_file_name, segment_label
@@ -97,6 +124,16 @@ class Graph:
             extra.write_text(yaml.safe_dump(doc, sort_keys=False))
             argv += ["--params-file", str(extra.resolve())]
             self.segments.append(Proc("segments", argv, env, out / "logs"))
+
+    def start_clock_watch(self):
+        """Start the clock watch for the ``--kill`` / ``--kick-at`` instants (None if there are none)."""
+        at = sorted({t for t, _ in getattr(self.args, "kill_plan", [])})
+        kicks = list(getattr(self.args, "kick_at", []))
+        if not at and not kicks:
+            return None
+        argv = [sys.executable, "-m", "soft_arm.clock_watch", "--at", *map(repr, at), "--kick-at",
+                *map(repr, kicks), "--ros-args"]
+        return ClockWatchProc(Proc("clock_watch", argv, self.env, self.out / "logs").start())
 
     @property
     def procs(self):

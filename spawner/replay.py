@@ -1,41 +1,90 @@
-"""The offline discrete closed loop a run is compared with, over the same steps and events."""
+"""The offline discrete closed loop a run is compared with, over the same steps, events and rows."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from arm.degraded import ROW_CODES, gain_of_rows
 from sim.stepper import EVENT_CODES
 
 __all__ = ["offline_replay"]
 
 
-def offline_replay(spec, K, dt, steps, x0, events):
-    """The offline discrete closed loop (``sim.simulate.simulate``) over the same steps and events.
+def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None):
+    """The offline discrete closed loop over the same steps and events as a run.
 
-    ``events`` rows (step, code, segment, amplitude), codes of ``sim.stepper.EVENT_CODES``: reset
-    to ``x0``, or a velocity kick of ``amplitude`` on ``segment``.
-    Returns X, shape (steps+1, 2N).
+    Parameters
+    ----------
+    spec : ModelSpec
+    K : ndarray, shape (N, 2N)
+        Nominal gain.
+    dt : float
+        Control period, s.
+    steps : int
+    x0 : ndarray, shape (2N,)
+    events : ndarray, shape (E, 4)
+        Rows (step, code, segment, amplitude), codes of ``sim.stepper.EVENT_CODES``: reset to
+        ``x0``, or a velocity kick of ``amplitude`` on ``segment``, applied after that step.
+    rows : ndarray, shape (steps, N), optional
+        The row each segment's command of each step was computed with (``run.npz`` ``rows``,
+        ``arm.degraded.ROW_CODES``). Where every row is nominal the loop is
+        ``sim.simulate.simulate``'s; otherwise each step runs with the gain of its rows
+        (``arm.degraded.gain_of_rows``: fallback rows, dropped terms, zero for a missing command).
+    fallback : dict, optional
+        The fallback matrices the segments applied (None: they dropped the lost terms).
+
+    Returns
+    -------
+    ndarray, shape (steps+1, 2N)
     """
-    from sim.simulate import simulate
     n = spec.n
+    x0 = np.asarray(x0, dtype=float)
+    if rows is not None and np.any(np.asarray(rows)[:steps] != ROW_CODES["nominal"]):
+        return _switched(spec, K, dt, steps, x0, events, np.asarray(rows)[:steps], fallback)
+    from sim.simulate import simulate
     X = np.empty((steps + 1, 2 * n))
     X[0] = x0
     bounds = sorted({int(e[0]) for e in events if 0 < int(e[0]) <= steps})
     start = 0
-    xs = np.asarray(x0, dtype=float)
+    xs = x0
     for b in bounds + [steps]:
         if b > start:
             tr = simulate(spec, K, dt=dt, T=(b - start) * dt, x0=xs)
             X[start:b + 1] = tr.x[: b - start + 1]
         if b == steps:
             break
-        xs = X[b].copy()
-        for e in events:
-            if int(e[0]) == b:
-                if int(e[1]) == EVENT_CODES["reset"]:
-                    xs = np.asarray(x0, dtype=float).copy()
-                else:
-                    xs[n + int(e[2]) - 1] += float(e[3])
-        X[b] = xs
+        X[b] = xs = _apply_events(X[b].copy(), events, b, x0, n)
         start = b
+    return X
+
+
+def _apply_events(x, events, k, x0, n):
+    for e in events:
+        if int(e[0]) == k:
+            if int(e[1]) == EVENT_CODES["reset"]:
+                x = x0.copy()
+            else:
+                x[n + int(e[2]) - 1] += float(e[3])
+    return x
+
+
+def _switched(spec, K, dt, steps, x0, events, rows, fallback):
+    """Step by step with the gain of each step's rows (the same ZOH as the simulator node)."""
+    from sim.beam import state_space
+    from sim.simulate import zoh
+    n = spec.n
+    A, B, _, _ = state_space(spec)
+    Ad, Bd = zoh(A, B, dt)
+    ev_steps = {int(e[0]) for e in events}
+    cache = {}
+    X = np.empty((steps + 1, 2 * n))
+    X[0] = x0
+    for k in range(steps):
+        key = rows[k].tobytes()
+        Acl = cache.get(key)
+        if Acl is None:
+            Acl = cache[key] = Ad + Bd @ gain_of_rows(K, rows[k], fallback)
+        X[k + 1] = Acl @ X[k]
+        if k + 1 in ev_steps:
+            X[k + 1] = _apply_events(X[k + 1].copy(), events, k + 1, x0, n)
     return X

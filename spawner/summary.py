@@ -17,7 +17,8 @@ def _counts(d):
     return int(sum(d.values())) if d else 0
 
 
-def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True) -> dict:
+def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
+              injected=()) -> dict:
     """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
     from sim.simulate import finite_max_abs, settling, settling_text
     from soft_arm.runtime import write_json_atomic
@@ -39,7 +40,10 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
          "n": n, "mode": args.mode, "layout": args.layout, "steps": int(steps), "sim_time_s": float(steps * z["dt"]),
          "dt_s": float(z["dt"]), "gains_dir": str(gains.path), "model_hash": spec.hash}
     if steps:
-        X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"])
+        reconfigure = not getattr(args, "no_reconfigure", False)
+        X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"],
+                               rows=z["rows"] if "rows" in z.files else None,
+                               fallback=gains.fallback if reconfigure else None)
         scale = float(np.max(np.abs(X_off)))
         s["max_abs_dev_offline"] = float(np.max(np.abs(x[: steps + 1] - X_off)))
         s["rel_dev_offline"] = s["max_abs_dev_offline"] / scale if scale > 0 else float("nan")
@@ -73,6 +77,12 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["dropped_at_segments"] = drops
     s["malformed_at_segments"] = mal
     s["saturated_steps"] = int(sum(st.get("saturated", 0) for st in seg_stats))
+    s["reconfigure"] = not getattr(args, "no_reconfigure", False) and gains.fallback is not None
+    s["fallback_rows"] = gains.fallback is not None
+    s["mode_switches"] = int(sum(st.get("switches", 0) for st in seg_stats))
+    s["injected_kills"] = list(injected)
+    s["segments_off_nominal_at_end"] = sorted(st["segment"] for st in seg_stats
+                                              if st.get("mode", "nominal") != "nominal" and "segment" in st)
     s["steps_with_dropped_neighbour_terms"] = int(sum(st.get("steps_with_dropped_terms", 0) for st in seg_stats))
     s["segment_stats_files"] = len(seg_stats)
     s["events"] = sim.get("events", [])
@@ -99,6 +109,8 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         f"  late periods {s['late_periods']} (late commands {s['late_commands']}), missing commands "
         f"{s['missing_commands']}, dead {s['segments_declared_dead']}, dropped: simulator "
         f"{s['dropped_at_simulator']} segments {drops} malformed {mal}, saturated steps {s['saturated_steps']}\n"
+        f"  rows: {'fallback rows, reconfiguration on' if s['reconfigure'] else 'fallback rows, reconfiguration off' if s['fallback_rows'] else 'no fallback rows'}; "
+        f"mode switches {s['mode_switches']}\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages), png {s.get('png')}, out {out}")
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})
     return s

@@ -96,7 +96,7 @@ def test_silent_neighbour_is_dropped_after_the_timeout_and_the_row_goes_on():
     assert c.timeout_due(10.25, 0.2)
     cmd, notes = c.expire(10.25, 0.2)
     assert notes[0].kind == "silent" and "[3]" in notes[0].text
-    assert cmd == CommandOut(0, -10.0)               # only the own and left terms: -10 * 1.0
+    assert cmd == CommandOut(0, -10.0, "right_lost")  # only the own and left terms: -10 * 1.0
     s = c.stats()
     assert s["neighbour_deaths"] == {"3": 1} and s["steps_with_dropped_terms"] == 1
 

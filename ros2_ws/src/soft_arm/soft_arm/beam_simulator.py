@@ -30,6 +30,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import Point  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
@@ -42,7 +43,7 @@ from arm.node_params import SIMULATOR_PARAMS  # noqa: E402
 from arm.messages import dt_ns_of_rate, stamp_of_step  # noqa: E402
 from arm.segment import Throttle  # noqa: E402
 from arm.simulator import SimulatorCore  # noqa: E402
-from arm.names import (KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,  # noqa: E402
+from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,  # noqa: E402
                        command_topic, segment_label, sensor_topic, state_topic)
 from sim.beam import node_positions, state_space  # noqa: E402
 from sim.errors import ModelMismatchError, ParameterError, SoftArmError  # noqa: E402
@@ -51,7 +52,7 @@ from sim.params import BeamParams, ModelSpec  # noqa: E402
 from sim.simulate import paper_initial_condition, zoh  # noqa: E402
 from synthesis.gains import read_gain_dir  # noqa: E402
 
-from soft_arm.qos import CLOCK_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
 from soft_arm.runtime import declare_from_schema, drain, make_executor, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
@@ -170,6 +171,11 @@ class BeamSimulator(Node):
                 self.bag.add_topic(f"{NAMESPACE}/{t}", "sensor_msgs/msg/JointState", q)
         self.bag.add_topic("/clock", "rosgraph_msgs/msg/Clock", qos_profiles_yaml(CLOCK_QOS))
         self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker", qos_profiles_yaml(MARKER_QOS))
+        self.bag.add_topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", qos_profiles_yaml(DIAGNOSTICS_QOS))
+        # The segments' statuses (modes, counters) go in the bag too, stamped with the current step.
+        self.diag_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                                 lambda b: self._bag_write(DIAGNOSTICS_TOPIC, b),
+                                                 DIAGNOSTICS_QOS, raw=True)
         # The states go to the neighbours only; one raw (undeserialised) subscription each puts them in the bag.
         self._state_names = [f"{NAMESPACE}/{state_topic(i, n)}" for i in range(1, n + 1)]
         self._cmd_names = [f"{NAMESPACE}/{command_topic(i, n)}" for i in range(1, n + 1)]
@@ -363,7 +369,7 @@ class BeamSimulator(Node):
         self.flush_bag()
         n = self.n
         K = self.beam.steps
-        arrays = dict(self.beam.arrays(self.dt), pub_wall=np.array(self.rec_pub_wall[:K + 1]),
+        arrays = dict(self.beam.arrays(self.dt), rows=self.core.rows(), pub_wall=np.array(self.rec_pub_wall[:K + 1]),
                       model=np.array(self.spec.canonical()), dt=np.array(self.dt))
         atomic_file(self.out / "run.npz", lambda f: np.savez(f, **arrays))
         write_json_atomic(self.out / "simulator.json", {

@@ -10,11 +10,14 @@
   serve rclpy's best-effort /clock subscription (use_sim_time).
 * beam marker: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- RViz or Foxglove started later still
   gets the current shape.
+* /diagnostics: RELIABLE + VOLATILE, KEEP_LAST 10 -- the QoS of ROS 2's diagnostic_updater, so
+  its aggregator, ``ros2 topic echo`` and Foxglove read it; every status is repeated every
+  ``diagnostics_period_s``, so nothing needs replaying to a late reader.
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["STEP_QOS", "CLOCK_QOS", "MARKER_QOS"]
+__all__ = ["STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS"]
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -22,3 +25,5 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
                        durability=DurabilityPolicy.VOLATILE)
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)

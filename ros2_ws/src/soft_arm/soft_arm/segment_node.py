@@ -28,17 +28,19 @@ import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from arm.control_law import SegmentLaw  # noqa: E402
+from arm.degraded import MODE_FRAMES  # noqa: E402
 from arm.node_params import SEGMENT_PARAMS  # noqa: E402
 from arm.messages import READY_FRAME, dt_ns_of_rate, stamp_of_step  # noqa: E402
 from arm.segment import SegmentCore, Throttle  # noqa: E402
-from arm.names import NAMESPACE, command_topic, segment_label, segment_node_fqn, sensor_topic, state_topic  # noqa: E402
+from arm.names import DIAGNOSTICS_TOPIC, NAMESPACE, command_topic, segment_label, segment_node_fqn, sensor_topic, state_topic  # noqa: E402
 from sim.errors import GainFileError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
-from soft_arm.qos import STEP_QOS  # noqa: E402
+from soft_arm.qos import DIAGNOSTICS_QOS, STEP_QOS  # noqa: E402
 from soft_arm.runtime import declare_from_schema, drain, make_executor, shutdown_watchdog, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
 
 __all__ = ["SegmentNode", "main"]
@@ -77,12 +79,19 @@ class SegmentNode(Node):
         self.nb_timeout = float(p["neighbour_timeout_s"])
         self.stats_file = str(p["stats_file"])
         self.ready_resend = float(p["ready_resend_s"])
-        self.core = SegmentCore(self.law, self.dt_ns)
+        self.core = SegmentCore(self.law, self.dt_ns, bands=g.bands(), reconfigure=bool(p["reconfigure"]),
+                                recover_steps=int(p["recover_steps"]))
+        if not self.core.has_fallback:
+            self.get_logger().info("no fallback rows (gain format 1): a lost neighbour's terms are dropped")
         self.throttle = Throttle(float(p["log_throttle_s"]))
+        self.diag_period = float(p["diagnostics_period_s"])
+        self._diag_sent_at = None
+        self._diag_mode = None
         self._ready_sent_at = None
 
         self.pub_state = self.create_publisher(JointState, state_topic(self.index, self.n), STEP_QOS)
         self.pub_cmd = self.create_publisher(JointState, command_topic(self.index, self.n), STEP_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self.sub_sensor = self.create_subscription(JointState, sensor_topic(self.index, self.n),
                                                    self._on_sensor, STEP_QOS)
         self.sub_nb = {}
@@ -122,12 +131,30 @@ class SegmentNode(Node):
         out, notes = self.core.expire(now, self.nb_timeout)
         self._report(notes)
         self._publish_command(out)
+        if (self._diag_sent_at is None or now - self._diag_sent_at >= self.diag_period
+                or self.core.mode != self._diag_mode):
+            self.publish_diagnostic(now)
+
+    def publish_diagnostic(self, now: float) -> None:
+        """The segment's status on /diagnostics (mode, switches, counters)."""
+        level, message, values = self.core.diagnostic()
+        st = DiagnosticStatus(level=bytes([level]), name=f"{NAMESPACE.strip('/')}/{self.label}",
+                              message=message, hardware_id=self.label,
+                              values=[KeyValue(key=k, value=v) for k, v in values])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+        self._diag_sent_at = now
+        self._diag_mode = self.core.mode
 
     # -- callbacks: message in, core, message out -------------------------------------------
     def _report(self, notes) -> None:
         for note in notes:
             if self.throttle.allow(note.kind, time.monotonic()):
-                self.get_logger().warning(note.text)
+                if note.kind == "mode":     # rclpy: one severity per call site
+                    self.get_logger().info(note.text)
+                else:
+                    self.get_logger().warning(note.text)
 
     def _on_sensor(self, msg: JointState) -> None:
         out, notes = self.core.on_sensor(msg.name, msg.position, msg.velocity, msg.effort,
@@ -157,6 +184,7 @@ class SegmentNode(Node):
             return
         m = self._cmd
         m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(out.step, self.dt_ns)
+        m.header.frame_id = MODE_FRAMES[out.mode]     # the row it was computed with
         m.effort = [out.u]
         self.pub_cmd.publish(m)
 

@@ -1,0 +1,89 @@
+"""Clock watch: says when the arm's sim time passes given instants, and kicks it at others.
+
+Started by the spawner for fault injection (``spawn.py --kill SEG@T --kick-at T``): it follows
+``/clock`` and prints ``at <T> <sim time>`` on stdout as soon as sim time reaches each ``--at``
+instant (the spawner then kills the segment scheduled for it), and calls the simulator's kick
+service (std_srvs/Trigger) at each ``--kick-at`` instant. Exit status 0 when every instant has
+passed or on SIGINT, 2 on bad arguments, 1 on a crash.
+"""
+
+from __future__ import annotations
+
+from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+
+import rclpy  # noqa: E402
+import rclpy.executors  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from arm.names import KICK_SERVICE, NAMESPACE  # noqa: E402
+from soft_arm.qos import CLOCK_QOS  # noqa: E402
+from soft_arm.runtime import spin_once, stamp_ns, teardown  # noqa: E402
+
+
+class ClockWatch(Node):
+    """Follows /clock; reports the ``at`` instants and kicks at the ``kick_at`` instants (s of sim time)."""
+
+    def __init__(self, at, kick_at):
+        super().__init__("clock_watch", namespace=NAMESPACE)
+        self.pending_at = sorted(float(t) for t in at)
+        self.pending_kick = sorted(float(t) for t in kick_at)
+        self.kick = self.create_client(Trigger, KICK_SERVICE)
+        self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
+        self._calls = []
+
+    def _on_clock(self, msg: Clock) -> None:
+        t = stamp_ns(msg.clock) * 1e-9
+        while self.pending_at and t >= self.pending_at[0] - 1e-9:
+            print(f"at {self.pending_at.pop(0)!r} {t!r}", flush=True)
+        while self.pending_kick and t >= self.pending_kick[0] - 1e-9:
+            self.pending_kick.pop(0)
+            self._calls.append(self.kick.call_async(Trigger.Request()))
+            print(f"kick {t!r}", flush=True)
+
+    def done(self) -> bool:
+        return not self.pending_at and not self.pending_kick and all(f.done() for f in self._calls)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="clock_watch", description=__doc__.splitlines()[0])
+    ap.add_argument("--at", type=float, nargs="*", default=[], help="sim times to report, s")
+    ap.add_argument("--kick-at", type=float, nargs="*", default=[], help="sim times to kick the arm, s")
+    from rclpy.utilities import remove_ros_args
+    argv = sys.argv if argv is None else argv
+    args = ap.parse_args(remove_ros_args(argv)[1:])
+    if any(not t >= 0 for t in args.at + args.kick_at):
+        ap.error("instants must be >= 0 s")
+    rclpy.init(args=argv)
+    node = None
+    rc = 0
+    try:
+        node = ClockWatch(args.at, args.kick_at)
+        from soft_arm.runtime import make_executor
+        ex = make_executor("single")
+        ex.add_node(node)
+        try:
+            while spin_once(ex, 0.05, rclpy.ok) and not node.done():
+                pass
+            t_end = time.monotonic() + 1.0    # let the last service response arrive
+            while time.monotonic() < t_end and not node.done() and spin_once(ex, 0.05, rclpy.ok):
+                pass
+        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+            pass
+        return rc
+    except Exception:  # noqa: BLE001  (a crash: traceback to the log, status 1)
+        traceback.print_exc()
+        rc = 1
+        return rc
+    finally:
+        teardown([node] if node is not None else [], rc)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
