@@ -82,8 +82,11 @@ def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) ->
 def synthesized_gains(n: int) -> Path:
     """Gains designed by ``python -m synthesis`` for N (cached per user; about 5 s at N = 10)."""
     from sim.params import ModelSpec
-    # Keyed by the model hash, so a changed model never meets stale cached gains.
-    out = _GAIN_CACHE / f"synth_n{n}_{ModelSpec(n=n).hash[7:19]}"
+    # Keyed by the model hash, the default method and the format, so a changed model or default
+    # never meets stale cached gains.
+    from synthesis.api import DEFAULT_METHOD
+    from synthesis.gains import FORMAT_VERSION
+    out = _GAIN_CACHE / f"synth_n{n}_{DEFAULT_METHOD}_f{FORMAT_VERSION}_{ModelSpec(n=n).hash[7:19]}"
     if not (out / "K.npz").exists():
         out.parent.mkdir(parents=True, exist_ok=True)
         r = subprocess.run([PY, "-m", "synthesis", "--n", str(n), "--out", str(out), "--no-figures", "--quiet"],

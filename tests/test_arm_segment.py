@@ -106,3 +106,90 @@ def test_throttle_lets_one_report_per_kind_per_interval():
     assert t.allow("a", 100.0) and not t.allow("a", 104.9) and t.allow("b", 104.9)
     assert t.allow("a", 105.0)
     assert all(Throttle(0.0).allow("a", 1.0) for _ in range(3))
+
+
+# -- reconfiguration -------------------------------------------------------------------------
+BANDS = {"nominal": (KW, KV), "left_lost": ((0.0, -12.0, -1.0), (0.0, -11.0, -0.5)),
+         "right_lost": ((-1.0, -13.0, 0.0), (-0.5, -12.0, 0.0)), "both_lost": ((0.0, -14.0, 0.0), (0.0, -13.0, 0.0))}
+
+
+def ft_core(reconfigure=True, recover=3):
+    return SegmentCore(SegmentLaw(KW, KV, 2, 3), DT, bands=BANDS, reconfigure=reconfigure, recover_steps=recover)
+
+
+def _step(c, k, now, left=True, right=True, w=1.0, v=0.0):
+    sensor(c, k, w, v, now=now)
+    if left:
+        state(c, 1, k, 0.5, 0.0)
+    if right:
+        state(c, 3, k, 0.25, 0.0)
+    out, notes = c.try_command()
+    if out is None:
+        out, more = c.expire(now + 1.0, 0.2)
+        notes += more
+    return out, notes
+
+
+def test_a_lost_neighbour_switches_to_the_fallback_row_and_back_after_m_on_time_steps():
+    c = ft_core(recover=3)
+    out, _ = _step(c, 0, 0.0)
+    assert out.mode == "nominal" and out.u == -1.0 * 0.5 - 10.0 * 1.0 - 1.0 * 0.25
+    out, notes = _step(c, 1, 10.0, right=False)            # neighbour 3 silent past the timeout
+    assert out.mode == "right_lost" and out.u == -1.0 * 0.5 - 13.0 * 1.0
+    assert [n.kind for n in notes][:2] == ["silent", "mode"] and c.switches == 1
+    for k in (2, 3):                                        # back on time, but not for M steps yet
+        out, notes = _step(c, k, 20.0 + k)
+        assert out.mode == "right_lost" and out.u == -1.0 * 0.5 - 13.0 * 1.0
+    out, notes = _step(c, 4, 30.0)                          # the third on-time step: nominal again
+    assert out.mode == "nominal" and c.switches == 2 and any(n.kind == "mode" for n in notes)
+    s = c.stats()
+    assert s["mode"] == "nominal" and s["switches"] == 2 and s["mode_steps"] == {"nominal": 2, "right_lost": 3}
+
+
+def test_one_late_message_does_not_flip_the_row_every_step():
+    c = ft_core(recover=3)
+    _step(c, 0, 0.0)
+    modes = []
+    for k in range(1, 13):                                  # right neighbour late every third step
+        out, _ = _step(c, k, 10.0 * k, right=(k % 3 != 1))
+        modes.append(out.mode)
+    assert c.switches <= 2 * 4 and modes.count("nominal") < modes.count("right_lost")
+    assert all(m != "nominal" for m in modes[:3])
+
+
+def test_both_neighbours_lost_and_the_end_segments():
+    c = ft_core()
+    _step(c, 0, 0.0)
+    out, _ = _step(c, 1, 10.0, left=False, right=False)
+    assert out.mode == "both_lost" and out.u == -14.0 * 1.0
+    end = SegmentCore(SegmentLaw((0.0, -10.0, -1.0), (0.0, -10.0, -0.5), 1, 3), DT,
+                      bands={"nominal": ((0.0, -10.0, -1.0), (0.0, -10.0, -0.5)),
+                             "left_lost": ((0.0, -10.0, -1.0), (0.0, -10.0, -0.5)),
+                             "right_lost": ((0.0, -11.0, 0.0), (0.0, -9.0, 0.0)),
+                             "both_lost": ((0.0, -11.0, 0.0), (0.0, -9.0, 0.0))})
+    sensor(end, 0, 1.0, 1.0, now=0.0, i=1)
+    out, _ = end.expire(1.0, 0.2)
+    assert out.mode == "right_lost" and out.u == -11.0 - 9.0
+
+
+def test_without_reconfiguration_the_lost_terms_are_dropped_and_return_at_once():
+    c = ft_core(reconfigure=False)
+    assert not c.reconfigure
+    _step(c, 0, 0.0)
+    out, _ = _step(c, 1, 10.0, right=False)
+    assert out.mode == "right_lost" and out.u == -1.0 * 0.5 - 10.0 * 1.0    # nominal row, terms dropped
+    out, _ = _step(c, 2, 20.0)
+    assert out.mode == "nominal"                          # no M-step wait without fallback rows
+    level, msg, values = c.diagnostic()
+    assert level == 0 and dict(values)["switches"] == "2" and dict(values)["reconfigure"] == "false"
+
+
+def test_diagnostic_names_the_mode():
+    c = ft_core()
+    _step(c, 0, 0.0)
+    _step(c, 1, 10.0, right=False)
+    level, msg, values = c.diagnostic()
+    assert level == 1 and "fallback row right_lost" in msg and dict(values)["lost_neighbours"] == "3"
+    import pytest as _pt
+    with _pt.raises(Exception, match="recover_steps"):
+        SegmentCore(SegmentLaw(KW, KV, 2, 3), DT, bands=BANDS, recover_steps=0)

@@ -1,0 +1,86 @@
+"""A segment dies mid-run and the arm survives: its neighbours switch to their fallback rows.
+
+At N = 10 with the default (fault-tolerant) gains, the segment whose loop without
+reconfiguration is the most unstable is killed (SIGKILL of its process) at 1 s of sim time and
+the tip is kicked at 2 s. With reconfiguration the tip is back within 5 % of the kick's peak
+within 10 s, and the lockstep run equals the offline switched loop; with ``--no-reconfigure``
+the same run diverges and the simulator's divergence bound ends it.
+"""
+
+import json
+import subprocess
+
+import pytest
+import yaml
+
+from graph_fixtures import PY, ROOT, SPAWN, node_env, synthesized_gains
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
+
+KILL_S, KICK_S = 1.0, 2.0
+
+
+@pytest.fixture(scope="module")
+def gains():
+    return synthesized_gains(10)
+
+
+@pytest.fixture(scope="module")
+def victim(gains):
+    from spawner.faults import worst_dead_segment
+    seg, rho_no, rho = worst_dead_segment(gains)
+    assert rho_no > 1.0 > rho, (seg, rho_no, rho)      # the case the fallback rows exist for
+    return seg
+
+
+def _run(tmp, gains, victim, domain, *extra, duration=13.0):
+    out = tmp / "run"
+    r = subprocess.run([PY, str(SPAWN), "--n", "10", "--gains", str(gains), "--duration", str(duration),
+                        "--domain-id", str(domain), "--out", str(out), "--no-plot",
+                        "--kill", f"{victim}@{KILL_S}", "--kick-at", str(KICK_S), *extra],
+                       cwd=ROOT, env=node_env(), capture_output=True, text=True, timeout=300)
+    return r, out, json.loads((out / "summary.json").read_text())
+
+
+def test_with_reconfiguration_the_arm_recovers_from_a_dead_segment(tmp_path, gains, victim):
+    from spawner.faults import recovery_after_kick
+    r, out, s = _run(tmp_path, gains, victim, 25)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert s["status"] == "completed" and s["reconfigure"] and s["fallback_rows"]
+    kill = s["injected_kills"]
+    assert len(kill) == 1 and kill[0]["segment"] == victim and abs(kill[0]["sim_time_s"] - KILL_S) <= 0.5
+    assert s["segments_declared_dead"] == [victim]
+    assert s["rel_dev_offline"] <= 1e-9                  # the switched loop, replayed offline
+    rec = recovery_after_kick(out / "run.npz", KICK_S)
+    assert rec["recovered_after_s"] is not None and rec["recovered_after_s"] <= 10.0, rec
+    # The neighbours switched (and were told by the stats); the rows are in run.npz and in the bag.
+    import numpy as np
+    rows = np.load(out / "run.npz")["rows"]
+    k = int(round(kill[0]["sim_time_s"] / 0.01)) + 150
+    if victim > 1:
+        assert rows[k, victim - 2] == 2                  # the left neighbour: right_lost
+    if victim < 10:
+        assert rows[k, victim] == 1                      # the right neighbour: left_lost
+    assert rows[k, victim - 1] == 4                      # the dead one: zero
+    assert s["mode_switches"] >= (victim > 1) + (victim < 10)
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out / "bag"]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/diagnostics"]
+        assert conns, "no /diagnostics in the bag"
+        modes = {}
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            for st in msg.status:
+                modes.setdefault(st.hardware_id, set()).add({kv.key: kv.value for kv in st.values}["mode"])
+    nb = f"segment_{victim - 1:02d}" if victim > 1 else f"segment_{victim + 1:02d}"
+    assert modes[nb] >= {"nominal"} and len(modes[nb]) >= 2, modes
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
+    assert any(t["topic_metadata"]["name"] == "/diagnostics" for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"])
+
+
+def test_without_reconfiguration_the_same_failure_diverges(tmp_path, gains, victim):
+    r, out, s = _run(tmp_path, gains, victim, 26, "--no-reconfigure", "--no-bag", duration=30.0)
+    assert r.returncode == 1, r.stderr[-3000:]
+    assert s["status"].startswith("diverged at step ") and not s["reconfigure"]
+    assert s["settling_status"] == "unstable" and s["steps"] < 3000
+    assert s["rel_dev_offline"] <= 1e-9                  # the dropped-terms loop, replayed offline
