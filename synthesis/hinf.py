@@ -30,7 +30,7 @@ import scipy.linalg
 
 from sim.errors import ParameterError, SolverError, UnstableLoopWarning
 
-__all__ = ["hamiltonian", "imaginary_axis_frequencies", "HinfPeak", "hinf_norm", "hinf_norm_with_peak", "closed_loop_norm", "freq_response",
+__all__ = ["hamiltonian", "imaginary_axis_frequencies", "imaginary_eigen_frequencies", "HinfPeak", "hinf_norm", "hinf_norm_with_peak", "closed_loop_norm", "freq_response",
            "sigma_max_curve", "is_stable", "bilinear_to_continuous", "METHODS"]
 
 METHODS = ("bbbs", "slycot")
@@ -121,13 +121,6 @@ def freq_response(A, B, C, D, point: complex) -> np.ndarray:
     return C @ X + D
 
 
-def _smax(A, B, C, D, w):
-    if np.isinf(w):
-        return float(np.linalg.norm(D, 2)) if D.size else 0.0
-    G = freq_response(A, B, C, D, 1j * w)
-    return float(np.linalg.norm(G, 2)) if G.size else 0.0
-
-
 def sigma_max_curve(A, B, C, D, omegas, dt: float | None = None) -> np.ndarray:
     """``sigma_max(G(j w))`` (or ``G(e^{j w dt})``) on a frequency grid (rad/s), shape (len(omegas),)."""
     A, B, C, D = _as_system(A, B, C, D)
@@ -152,9 +145,15 @@ def hamiltonian(A, B, C, D, gamma: float) -> np.ndarray:
 def imaginary_axis_frequencies(A, B, C, D, gamma: float, rtol: float = 1e-8) -> np.ndarray:
     """Frequencies (rad/s, >= 0, sorted) where some singular value of G(j w) equals gamma."""
     H = hamiltonian(A, B, C, D, gamma)
-    ev = np.linalg.eigvals(H)
-    hn = max(1.0, np.linalg.norm(H, 1))
-    imag = ev[np.abs(ev.real) <= rtol * max(1.0, np.abs(ev).max(initial=1.0)) + 1e-12 * hn]
+    return imaginary_eigen_frequencies(np.linalg.eigvals(H), max(1.0, np.linalg.norm(H, 1)), rtol)
+
+
+def imaginary_eigen_frequencies(ev, hnorm: float, rtol: float = 1e-8) -> np.ndarray:
+    """The imaginary-axis filter of a Hamiltonian's eigenvalues ``ev``: |Im| of those whose real
+    part is within ``rtol`` of the spectrum's scale (plus 1e-12 of the Hamiltonian's 1-norm
+    ``hnorm``), sorted and unique. Spurious candidates are harmless where only attained gains
+    count (the bisection below); a missed one would not be."""
+    imag = ev[np.abs(ev.real) <= rtol * max(1.0, np.abs(ev).max(initial=1.0)) + 1e-12 * hnorm]
     return np.unique(np.round(np.abs(imag.imag), 14))
 
 
@@ -193,9 +192,6 @@ def _bbbs(A, B, C, D, tol, max_iter=60, hints=(), eig=None):
     the first Hamiltonian test, so a good hint certifies in one eigenvalue problem; hints only raise the
     lower bound, so a wrong one costs time, never accuracy. ``eig``: ``(lam, V)`` of A if known.
     """
-    n = A.shape[0]
-    m = B.shape[1]
-    p = C.shape[0]
     lam, V = np.linalg.eig(A) if eig is None else eig
     # Modal form makes each frequency evaluation O(p n m) instead of O(n^3); it is used only
     # when the eigenvector basis is well conditioned, else every evaluation solves with A.
@@ -235,29 +231,15 @@ def _bbbs(A, B, C, D, tol, max_iter=60, hints=(), eig=None):
                 lower, wpeak = s, w
     if lower <= 0.0:
         return 0.0, math.inf, 0.0, 0
-    DtD = D.T @ D
-    DDt = D @ D.T
-    Im = np.eye(m)
-    Ip = np.eye(p)
     hnorm = None
     it = 0
     while it < max_iter:
         it += 1
         gamma = (1.0 + 2.0 * tol) * lower
-        R = DtD - gamma ** 2 * Im
-        S = DDt - gamma ** 2 * Ip
-        Rinv_DtC = np.linalg.solve(R, D.T @ C)
-        Rinv_Bt = np.linalg.solve(R, B.T)
-        Ah = A - B @ Rinv_DtC
-        H = np.block([[Ah, -gamma * (B @ Rinv_Bt)],
-                      [gamma * (C.T @ np.linalg.solve(S, C)), -Ah.T]])
+        H = hamiltonian(A, B, C, D, gamma)
         if hnorm is None:
             hnorm = max(1.0, np.linalg.norm(H, 1))
-        ev = np.linalg.eigvals(H)
-        # Imaginary-axis eigenvalues, with a tolerance relative to the Hamiltonian's scale;
-        # spurious candidates are harmless (the lower bound only takes attained gains).
-        imag = ev[np.abs(ev.real) <= 1e-8 * max(1.0, np.abs(ev).max(initial=1.0)) + 1e-12 * hnorm]
-        ws = np.unique(np.round(np.abs(imag.imag), 14))
+        ws = imaginary_eigen_frequencies(np.linalg.eigvals(H), hnorm)
         if ws.size == 0:
             return lower, wpeak, gamma, it
         if ws.size >= 2:

@@ -48,6 +48,8 @@ import os
 import time
 import warnings
 
+import math
+
 import numpy as np
 import scipy.linalg
 import scipy.sparse
@@ -204,14 +206,37 @@ def _sym(X):
     return 0.5 * (X + X.T)
 
 
+def _check_shape(name, X, shape):
+    """The boundary check of every LMI step's array inputs: the name and both shapes in the message."""
+    if np.shape(X) != tuple(shape):
+        raise ParameterError(name, np.shape(X), f"must have shape {tuple(shape)}")
+    if not np.all(np.isfinite(X)):
+        raise ParameterError(name, "non-finite entries", "must be finite")
+
+
+def _check_trust(trust):
+    if isinstance(trust, bool) or not isinstance(trust, (int, float, np.floating)) or not (0 < trust < np.inf):
+        raise ParameterError("trust", trust, "must be a finite radius > 0")
+
+
+def bmi_layout(P, A, B1, C, D11, G_w, G_z, bmat=np.block):
+    """The one block layout of (10): ``[[PA + A'P, P B1, C'], [B1'P, G_w, D11'], [C, D11, G_z]]``.
+
+    ``G_w``, ``G_z`` are the (nw, nw) and (nz, nz) diagonal blocks (``-gamma I`` in (10), zeros for
+    the gamma-free part); ``bmat`` assembles the blocks (``np.block``, or ``cvxpy.bmat`` when P
+    and gamma are variables).
+    """
+    PA = P @ A
+    return bmat([[PA + PA.T, P @ B1, C.T],
+                 [B1.T @ P, G_w, D11.T],
+                 [C, D11, G_z]])
+
+
 def bmi_matrix(plant, P, K, gamma) -> np.ndarray:
     """The matrix of (10) at (P, K, gamma), shape (n + nw + nz, n + nw + nz), symmetric."""
     Acl, B1, Ccl, D11 = plant.closed_loop(K)
     nw, nz = B1.shape[1], Ccl.shape[0]
-    PA = P @ Acl
-    return np.block([[PA + PA.T, P @ B1, Ccl.T],
-                     [B1.T @ P, -gamma * np.eye(nw), D11.T],
-                     [Ccl, D11, -gamma * np.eye(nz)]])
+    return bmi_layout(P, Acl, B1, Ccl, D11, -gamma * np.eye(nw), -gamma * np.eye(nz))
 
 
 def gamma_min_affine(A0, B0, tol: float = 1e-12) -> float:
@@ -277,20 +302,17 @@ def _sigma_max(D):
 def _eta_max(plant, K, gp, rel_tol=0.02, iters=40):
     """Largest eta with ``||[Ccl; sqrt(eta) I] (sI - Acl)^-1 B1 + [D11; 0]||_inf < gp`` (bisection).
 
-    Each test is the bounded-real Hamiltonian at gp (stable Acl: the norm is < gp iff the
-    Hamiltonian has no imaginary-axis eigenvalue), one eigenvalue problem of order 2n.
+    Each test is the bounded-real Hamiltonian at gp (``synthesis.hinf.hamiltonian`` of the system
+    with the extra output sqrt(eta) x; stable Acl: the norm is < gp iff the Hamiltonian has no
+    imaginary-axis eigenvalue), one eigenvalue problem of order 2n.
     """
+    from synthesis.hinf import hamiltonian
     Acl, B1, Ccl, D11 = plant.closed_loop(K)
     n = Acl.shape[0]
-    R = gp * gp * np.eye(B1.shape[1]) - D11.T @ D11
-    Ri = np.linalg.inv(R)
-    S = Ccl.T @ D11
-    F = Acl + B1 @ Ri @ S.T
-    G = B1 @ Ri @ B1.T
-    Q0 = Ccl.T @ Ccl + S @ Ri @ S.T
+    D_eta = np.vstack([D11, np.zeros((n, D11.shape[1]))])
 
     def ok(eta):
-        H = np.block([[F, G], [-(Q0 + eta * np.eye(n)), -F.T]])
+        H = hamiltonian(Acl, B1, np.vstack([Ccl, math.sqrt(eta) * np.eye(n)]), D_eta, gp)
         lam = np.linalg.eigvals(H)
         return bool(np.all(np.abs(lam.real) > 1e-9 * np.maximum(1.0, np.abs(lam))))
     if not ok(0.0):
@@ -393,7 +415,6 @@ def pstep_bounded_real(plant, K, *, delta: float = 1e-4, interior: float = 0.5,
     if not np.isfinite(g):
         raise InfeasibleError("P-step: the closed loop A + B2 K is not stable, (10) has no P > 0")
     Acl, B1, Ccl, D11 = plant.closed_loop(K)
-    n = Acl.shape[0]
     gp = (1.0 + delta) * max(g, _sigma_max(D11))
     eta0 = interior * _eta_max(plant, K, gp) if interior > 0 else 0.0
     # At large N the Riccati solution loses digits near eta_max; shrink eta until P certifies
@@ -429,6 +450,11 @@ def pstep_sdp(plant, K, *, solver: str = "auto", margin: float = DEFAULT_MARGIN,
     # Constants
     Acl, B1, Ccl, D11 = plant.closed_loop(K)
     n, nw, nz = Acl.shape[0], B1.shape[1], Ccl.shape[0]
+    if trust is not None:
+        _check_trust(trust)
+        if P_ref is None:
+            raise ParameterError("trust", trust, f"a trust region needs P_ref (the center), shape ({n}, {n})")
+        _check_shape("P_ref", np.asarray(P_ref, float), (n, n))
     ntot = n + nw + nz
     n_vars = n * (n + 1) // 2 + 1
     n_lin = 0 if trust is None else 2 * n * n
@@ -439,10 +465,7 @@ def pstep_sdp(plant, K, *, solver: str = "auto", margin: float = DEFAULT_MARGIN,
     # Objective
     objective = cp.Minimize(gamma)
     # Constraints (blocks written symmetric)
-    PA = P @ Acl
-    M = cp.bmat([[PA + PA.T, P @ B1, Ccl.T],
-                 [B1.T @ P, -gamma * np.eye(nw), D11.T],
-                 [Ccl, D11, -gamma * np.eye(nz)]])
+    M = bmi_layout(P, Acl, B1, Ccl, D11, -gamma * np.eye(nw), -gamma * np.eye(nz), bmat=cp.bmat)
     constraints = [M << -margin * np.eye(ntot), P >> margin * np.eye(n)]
     if trust is not None:
         constraints.append(cp.abs(P - np.asarray(P_ref, float)) <= trust)
@@ -478,7 +501,7 @@ def row_masks(mask_rows, n: int):
 
 def _completion_terms(plant, P, gamma):
     """R, L of the quadratic matrix inequality ``c + K'L + L'K + K'RK < 0`` at fixed (P, gamma)."""
-    A, B1, B2, C1, D11, D12 = plant.A, plant.B1, plant.B2, plant.C1, plant.D11, plant.D12
+    B1, B2, C1, D11, D12 = plant.B1, plant.B2, plant.C1, plant.D11, plant.D12
     nw, nz, m = B1.shape[1], C1.shape[0], B2.shape[1]
     H = np.block([[-gamma * np.eye(nw), D11.T], [D11, -gamma * np.eye(nz)]])
     Hn = -np.linalg.inv(H)
@@ -673,14 +696,19 @@ def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str
     A, B1, B2, C1, D11, D12 = plant.A, plant.B1, plant.B2, plant.C1, plant.D11, plant.D12
     n, nw, m, nz = A.shape[0], B1.shape[1], B2.shape[1], C1.shape[0]
     ntot = n + nw + nz
+    _check_shape("P", P, (n, n))
+    _check_shape("mask", mask, (m, n))
+    if trust is not None:
+        _check_trust(trust)
+        if K_ref is None:
+            raise ParameterError("trust", trust, "a trust region needs K_ref (the center), shape "
+                                                 f"({m}, {n})")
+        _check_shape("K_ref", np.asarray(K_ref, float), (m, n))
     free_rows = np.nonzero(mask.all(axis=1))[0]
     cons_rows = np.nonzero(~mask.all(axis=1))[0]
     if trust is not None and free_rows.size:
         raise ParameterError("trust", trust, "a trust region needs every row of K constrained")
-    PA = P @ A
-    Psi0 = np.block([[PA + PA.T, P @ B1, C1.T],
-                     [B1.T @ P, np.zeros((nw, nw)), D11.T],
-                     [C1, D11, np.zeros((nz, nz))]])
+    Psi0 = bmi_layout(P, A, B1, C1, D11, np.zeros((nw, nw)), np.zeros((nz, nz)))
     Jn = np.zeros(ntot)
     Jn[n:] = 1.0                                      # -J
     U = np.hstack([B2.T @ P, np.zeros((m, nw)), D12.T])

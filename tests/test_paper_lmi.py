@@ -205,3 +205,27 @@ def test_auto_kstep_uses_the_structured_solver():
     P, _, _ = lmi.pstep_bounded_real(pl, _diag_K(6, 1.0), delta=0.05, interior=0.9)
     _, _, info = lmi.kstep(pl, P, structure_mask(6))
     assert info["solver"] == "lowrank" and info["status"] == "optimal" and np.isfinite(info["gamma_lmi"])
+
+
+def test_lmi_steps_validate_their_inputs_at_the_boundary():
+    """A trust region without its center, or a mis-shaped P / K_ref, is one ParameterError naming it."""
+    from sim.errors import ParameterError
+    from sim.params import ModelSpec
+    from synthesis import lmi
+    from synthesis.plant import paper_plant
+    from synthesis.structure import structure_mask
+    n = 4
+    plant = paper_plant(ModelSpec(n=n))
+    K = -np.hstack([np.eye(n), np.eye(n)])
+    P = np.eye(2 * n)
+    mask = structure_mask(n)
+    with pytest.raises(ParameterError, match="trust.*K_ref"):
+        lmi.kstep(plant, P, mask, trust=1.0)
+    with pytest.raises(ParameterError, match=r"K_ref=\(3, 8\): must have shape \(4, 8\)"):
+        lmi.kstep(plant, P, mask, K_ref=np.zeros((3, 8)), trust=1.0)
+    with pytest.raises(ParameterError, match=r"P=\(7, 7\)"):
+        lmi.kstep(plant, np.eye(7), mask)
+    with pytest.raises(ParameterError, match="trust=-1"):
+        lmi.kstep(plant, P, mask, K_ref=K, trust=-1.0)
+    with pytest.raises(ParameterError, match="trust.*P_ref"):
+        lmi.pstep_sdp(plant, K, trust=1.0)
