@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Benchmark of the default design: ``python -m synthesis --n N --out DIR`` for 4 <= N <= 80.
 
-Target (issue 3 item 11): within 2 minutes, stable at 100 Hz. Each N is run as the user runs
+Target: within 2 minutes, stable at 100 Hz. Each N is run as the user runs
 it (a fresh process, defaults only); wall time and CPU time (user + system of the child) are
 recorded, median of ``--repeats`` runs, with the design's spectral radius and settling time.
 Results are appended to ``docs/bench_default_design.json`` after every run (a rerun resumes)

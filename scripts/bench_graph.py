@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark of the node graph (issue 4, item 10); results go to a JSON file, one entry per run.
+"""Benchmark of the node graph; results go to a JSON file, one entry per run.
 
     nohup nice -n 5 .venv/bin/python scripts/bench_graph.py --out bench/graph.json > bench/graph.log 2>&1 &
     .venv/bin/python scripts/bench_graph.py --report bench/graph.json     # the BENCHMARKS.md table

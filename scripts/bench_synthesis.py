@@ -150,7 +150,7 @@ def _reproduction(method, n=40, folder="reproduction_lowrank"):
 
 
 def targets(data) -> list:
-    """The issue's speed targets beside what was measured (from this file and the N = 40
+    """The speed targets beside what was measured (from this file and the N = 40
     reproduction with the default K-step solver, ``docs/data/reproduction_lowrank``)."""
     def wall(key):
         r = data.get(key)

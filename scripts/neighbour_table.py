@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""The value of talking to neighbours (issue 3 item 8): diagonal vs tridiagonal (S) vs full K.
+"""The value of talking to neighbours: diagonal vs tridiagonal (S) vs full K.
 
 For N = 40 (paper model) and k_max in {1, 3, 10, 30, 100}, under the same box bound
 ``|k_ij| <= k_max``:

@@ -1,4 +1,4 @@
-"""Faults with real processes (item 9): a killed segment, --respawn, malformed messages, Ctrl-C.
+"""Faults with real processes: a killed segment, --respawn, malformed messages, Ctrl-C.
 
 The degraded loop after a segment dies: the simulator applies u_i = 0 and the neighbours drop
 their terms of segment i, i.e. K_deg = K with row i and column i (of K1 and of K2) zeroed.

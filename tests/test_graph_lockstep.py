@@ -1,7 +1,7 @@
 """Lockstep over real DDS reproduces the offline discrete closed loop; the bag holds the run.
 
 Reference: sim.simulate.simulate with the same K and dt (the offline loop x_k+1 = (Ad + Bd K) x_k);
-issue item 4 requires max |x_ros - x_offline| <= 1e-9 max |x| over 20 s of sim time for N >= 10.
+the requirement is max |x_ros - x_offline| <= 1e-9 max |x| over 20 s of sim time for N >= 10.
 """
 
 

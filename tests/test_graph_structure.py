@@ -1,4 +1,4 @@
-"""The live graph: decentralisation (item 8), loopback-only sockets (item 5), package builds (item 1)."""
+"""The live graph: decentralisation, loopback-only sockets, the package builds with colcon."""
 
 import json
 import os

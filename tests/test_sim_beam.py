@@ -97,7 +97,7 @@ def test_undamped_eigenvalues_on_imaginary_axis(bc, n):
 
 
 def test_orientation_numbers():
-    # issue 2: paper matrix omega_1 = 0.0642 rad/s at N = 40, exact cantilever 0.0938
+    # the paper's matrix: omega_1 = 0.0642 rad/s at N = 40, exact cantilever 0.0938
     assert natural_frequencies(ModelSpec(n=40))[0] == pytest.approx(0.0642, abs=5e-5)
     assert natural_frequencies(ModelSpec(n=40, bc="clamped"))[0] == pytest.approx(0.0938, abs=5e-5)
     assert cantilever_frequencies(BeamParams(), 1)[0] == pytest.approx(0.0938, abs=5e-5)

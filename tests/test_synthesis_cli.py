@@ -1,4 +1,4 @@
-"""The synthesis CLI and the check verb (issue 3 items 11, 12, 15, 16)."""
+"""The synthesis CLI and the check verb."""
 
 import json
 import math
@@ -187,7 +187,7 @@ DEFAULT_GAINS = ROOT / "ros2_ws/src/soft_arm/config/gains_n40"
 
 
 def test_default_gains_pass_check(capsys):
-    """Item 15: the committed N = 40 demo gains re-certify, stable at 100 Hz."""
+    """The committed N = 40 demo gains re-certify, stable at 100 Hz."""
     rc, err = _check(DEFAULT_GAINS, capsys, "--n", "40", "--rate", "100", "--bc", "paper")
     assert rc == 0, err
     rep = json.loads((DEFAULT_GAINS / "report.json").read_text())

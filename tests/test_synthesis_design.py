@@ -1,4 +1,4 @@
-"""Design methods (issue 3 items 2, 4, 7, 9, 10): structure kept, certified >= lower bound, gradients, radii."""
+"""Design methods: structure kept, certified >= lower bound, gradients, radii."""
 
 import math
 
@@ -118,7 +118,7 @@ def test_discrete_riccati_bound_below_every_structured_design():
 
 
 def test_spectral_radii():
-    """Orientation fact of issue 3: K = -[0.01 I, 0.01 I] is unstable sampled at 100 Hz for N = 60."""
+    """A fact to orient by: K = -[0.01 I, 0.01 I] is unstable sampled at 100 Hz for N = 60."""
     spec60 = ModelSpec(n=60)
     K = -0.01 * np.hstack([np.eye(60), np.eye(60)])
     r = spectral_radius_zoh(spec60, K, 0.01)
@@ -157,7 +157,7 @@ def test_delay_loop_matches_simulation():
 
 
 def test_settle_beats_best_diagonal_of_same_method():
-    """Item 9 at small N: the default method's tridiagonal K settles faster than its diagonal K."""
+    """At small N the default method's tridiagonal K settles faster than its diagonal K."""
     spec = ModelSpec(n=8)
     sc = criterion(spec)
     tri, _ = design(spec, "settle", n_random=0, maxiter=150)

@@ -1,4 +1,4 @@
-"""H-infinity norm (issue 3 items 1, 3): two methods agreeing, analytic cases, certificates, instability."""
+"""H-infinity norm: two methods agreeing, analytic cases, certificates, instability."""
 
 import math
 import warnings
@@ -78,7 +78,7 @@ def test_unstable_gives_inf_with_warning():
 
 
 def test_paper_plant_orientation_facts():
-    """Issue 3: sigma_max(D11) = 1; K = -[100 I, 100 I] gives 1.010, -[10 I, 10 I] gives 1.100 at N = 40."""
+    """The paper's plant: sigma_max(D11) = 1; K = -[100 I, 100 I] gives 1.010, -[10 I, 10 I] gives 1.100 at N = 40."""
     n = 40
     P = paper_plant(ModelSpec(n=n))
     assert np.linalg.norm(P.D11, 2) == pytest.approx(1.0, abs=1e-14)
@@ -91,7 +91,7 @@ def test_paper_plant_orientation_facts():
 
 
 def test_dropping_zero_columns_changes_nothing():
-    """Item 1: the 3N all-zero disturbance columns of (8) change neither the closed loop nor its norm."""
+    """The 3N all-zero disturbance columns of (8) change neither the closed loop nor its norm."""
     spec = ModelSpec(n=8)
     P, Pfull = paper_plant(spec), paper_plant(spec, drop_zero_columns=False)
     assert Pfull.B1.shape == (16, 32) and P.B1.shape == (16, 8)
