@@ -23,6 +23,8 @@ current step.
 from __future__ import annotations
 
 import math
+import numbers
+import operator
 from dataclasses import dataclass
 
 from arm.names import parse_segment_label
@@ -81,8 +83,27 @@ def stamp_of_step(k: int, dt_ns: int) -> tuple:
     return divmod(int(k) * int(dt_ns), 1_000_000_000)
 
 
+def _show(x, limit: int = 40) -> str:
+    """``repr(x)`` cut to ``limit`` characters: a message's content is quoted in drop notices, and a
+    flood of megabyte-long names must not become megabyte-long log lines."""
+    r = repr(x)
+    return r if len(r) <= limit else f"{r[:limit]}... ({len(r)} characters)"
+
+
 def step_of(stamp_ns: int, dt_ns: int) -> int:
-    """Step index of a stamp; raises MessageError if the stamp is not on the step grid."""
+    """Step index of a stamp; raises MessageError if the stamp is not an integer on the step grid."""
+    # An integer type only (numpy's too): a float stamp would give a float step index, and None or
+    # a string would fail in the comparison below with a TypeError.
+    if isinstance(stamp_ns, bool):
+        raise MessageError("stamp", f"{stamp_ns!r} is not an integer number of ns")
+    try:
+        stamp_ns = operator.index(stamp_ns)
+    except TypeError:
+        raise MessageError("stamp", f"{_show(stamp_ns)} is not an integer number of ns") from None
+    if not -2**63 <= stamp_ns < 2**63:
+        # A ROS time fits in int64 ns; the bound also keeps the message below printable (str() of
+        # an int of more than 4300 digits raises ValueError).
+        raise MessageError("stamp", f"a {stamp_ns.bit_length()}-bit stamp is outside the int64 range of a ROS time")
     if stamp_ns < 0:
         raise MessageError("stamp", f"{stamp_ns} ns is negative")
     k, r = divmod(stamp_ns, dt_ns)
@@ -93,7 +114,24 @@ def step_of(stamp_ns: int, dt_ns: int) -> int:
 
 def is_ready(kind: str, frame_id: str, position, velocity, effort) -> bool:
     """True for the start handshake (a command with frame_id ``ready`` and empty arrays)."""
-    return kind == "command" and frame_id == READY_FRAME and not position and not velocity and not effort
+    # len(), not truthiness: a numpy array of two or more entries has no truth value.
+    return (kind == "command" and frame_id == READY_FRAME
+            and len(position) == 0 and len(velocity) == 0 and len(effort) == 0)
+
+
+def _value(field: str, x) -> float:
+    """One array entry as a finite float, or MessageError ``nonfinite``."""
+    # Real numbers only: float() would also accept the string "1.5" and True, and raises
+    # TypeError (None) or OverflowError (an int beyond the double range) instead of a drop.
+    if isinstance(x, bool) or not isinstance(x, numbers.Real):
+        raise MessageError("nonfinite", f"{field} = {_show(x)} is not a number")
+    try:
+        v = float(x)
+    except OverflowError:
+        raise MessageError("nonfinite", f"{field} = {_show(x)} overflows a double") from None
+    if not math.isfinite(v):
+        raise MessageError("nonfinite", f"{field} = {v!r}")
+    return v
 
 
 def parse(kind: str, names, position, velocity, effort, stamp_ns: int, *, n: int, dt_ns: int,
@@ -123,22 +161,23 @@ def parse(kind: str, names, position, velocity, effort, stamp_ns: int, *, n: int
         raise ParameterError("kind", kind, f"must be one of {', '.join(KINDS)}")
     if len(names) != 1:
         raise MessageError("length", f"name has {len(names)} entries, expected 1")
+    label = names[0]
+    if not isinstance(label, str):
+        # bytes.removeprefix(str) raises TypeError in the label parser; only a str can be a label.
+        raise MessageError("name", f"{_show(label)} is not a string")
     try:
-        seg = parse_segment_label(names[0], n)
+        seg = parse_segment_label(label, n)
     except ParameterError:
-        raise MessageError("name", f"{names[0]!r} is not a segment label of this {n}-segment arm") from None
+        raise MessageError("name", f"{_show(label)} is not a segment label of this {n}-segment arm") from None
     if expected is not None and seg != expected:
-        raise MessageError("name", f"{names[0]!r} on the topic of segment {expected}")
+        raise MessageError("name", f"{_show(label)} on the topic of segment {expected}")
     arrays = {"position": position, "velocity": velocity, "effort": effort}
     vals = {}
     for field, arr in arrays.items():
         if field in _REQUIRED[kind]:
             if len(arr) != 1:
                 raise MessageError("length", f"{field} has {len(arr)} entries, expected 1")
-            x = float(arr[0])
-            if not math.isfinite(x):
-                raise MessageError("nonfinite", f"{field} = {x!r}")
-            vals[field] = x
+            vals[field] = _value(field, arr[0])
         elif len(arr):
             raise MessageError("length", f"{field} has {len(arr)} entries, expected none on a {kind}")
     k = step_of(stamp_ns, dt_ns)
