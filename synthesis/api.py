@@ -430,12 +430,19 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
         raise GainFileError(f1, "bc", f"{seg1.bc!r} differs from report.json's {spec.bc!r}")
     if seg1.method != rep["method"]:
         raise GainFileError(f1, "method", f"{seg1.method!r} differs from report.json's {rep['method']!r}")
-    if float(rep["rate_hz"]) != seg1.control_rate_hz:
-        raise GainFileError(rj, "rate_hz", f"{rep['rate_hz']!r} differs from the YAMLs' {seg1.control_rate_hz!r}")
+    rate = rep["rate_hz"]
+    # A number first: float() of a string or a list would raise instead of naming the entry.
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or float(rate) != seg1.control_rate_hz:
+        raise GainFileError(rj, "rate_hz", f"{rate!r} differs from the YAMLs' {seg1.control_rate_hz!r}")
     try:
         objective = Objective.from_dict(rep["objective"])
     except (ParameterError, AttributeError, TypeError) as e:
         raise GainFileError(rj, "objective", f"unreadable: {e}") from None
+    dt = objective.dt
+    if dt is not None and (isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt)
+                           or dt <= 0):
+        # Checked here so that the error names report.json, not only the evaluation that fails on it.
+        raise GainFileError(rj, "objective", f"dt={dt!r} is not a control period > 0 (s)")
     m = evaluate(spec, gs.K, objective, rate_hz=seg1.control_rate_hz)
     for key, rec in (("gamma_paper_plant", seg1.gamma_paper_plant), ("gamma_objective", seg1.gamma_objective)):
         want = m["gamma_paper_plant" if key == "gamma_paper_plant" else "gamma_certified"]

@@ -21,6 +21,9 @@ import io
 import json
 import math
 import os
+import reprlib
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -85,18 +88,45 @@ def _err(source, entry, reason):
     return GainFileError(source, entry, reason)
 
 
+# Values quoted in errors come from files anyone can edit: shown abridged, so that a YAML alias
+# bomb or a megabyte string cannot blow up the message, and always on one line (repr escapes
+# newlines).
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 3, 60, 60, 40
+
+
+def _show(v) -> str:
+    """Abridged one-line ``repr`` of a value read from a file."""
+    try:
+        return _REPR.repr(v)
+    except ValueError:     # an int beyond sys.get_int_max_str_digits() has no decimal repr
+        return f"<{type(v).__name__} too long to print>"
+
+
+def _entry(k) -> str:
+    """A mapping key as the entry of an error: as is when it is a short printable string."""
+    return k if isinstance(k, str) and k.isprintable() and 0 < len(k) <= 60 else _show(k)
+
+
+def _to_float(v, key, source) -> float:
+    try:
+        return float(v)
+    except OverflowError:  # an int beyond the double range
+        raise _err(source, key, f"{_show(v)} is not finite (beyond the double range)") from None
+
+
 def _int(p, key, source):
     v = p.get(key)
     if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-        raise _err(source, key, f"{v!r} is not an integer")
+        raise _err(source, key, f"{_show(v)} is not an integer")
     return int(v)
 
 
 def _float(p, key, source, *, allow_inf=False, positive=False):
     v = p.get(key)
     if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-        raise _err(source, key, f"{v!r} is not a number")
-    v = float(v)
+        raise _err(source, key, f"{_show(v)} is not a number")
+    v = _to_float(v, key, source)
     if math.isnan(v) or (math.isinf(v) and not allow_inf):
         raise _err(source, key, f"{v!r} is not finite")
     if positive and not v > 0:
@@ -129,32 +159,33 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
         raise _err(source, missing[0], "missing")
     unknown = [k for k in p if k not in PARAM_DESCRIPTIONS and k != "use_sim_time"]
     if unknown:
-        raise _err(source, unknown[0], "unknown parameter")
+        raise _err(source, _entry(unknown[0]), "unknown parameter")
     fv = _int(p, "format_version", source)
     if fv != FORMAT_VERSION:
-        raise _err(source, "format_version", f"{fv} is not supported (this reader: {FORMAT_VERSION})")
+        raise _err(source, "format_version", f"{_show(fv)} is not supported (this reader: {FORMAT_VERSION})")
     nn = _int(p, "n_segments", source)
     if nn < 4:
-        raise _err(source, "n_segments", f"{nn} must be >= 4")
+        raise _err(source, "n_segments", f"{_show(nn)} must be >= 4")
     if n is not None and nn != n:
-        raise _err(source, "n_segments", f"{nn} does not match N={n}")
+        raise _err(source, "n_segments", f"{_show(nn)} does not match N={n}")
     i = _int(p, "segment_index", source)
     if not 1 <= i <= nn:
-        raise _err(source, "segment_index", f"{i} is outside [1, {nn}]")
+        raise _err(source, "segment_index", f"{_show(i)} is outside [1, {_show(nn)}]")
     if index is not None and i != index:
         raise _err(source, "segment_index", f"{i} does not match the expected segment {index}")
     bands = {}
     for key in ("k_w", "k_v"):
         v = p[key]
         if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != 3:
-            raise _err(source, key, f"{v!r} must be a list of 3 numbers [left, self, right]")
+            raise _err(source, key, f"{_show(v)} must be a list of 3 numbers [left, self, right]")
         vals = []
         for s, x in enumerate(v):
             if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
-                raise _err(source, f"{key}[{s}]", f"{x!r} is not a number")
-            if not math.isfinite(float(x)):
+                raise _err(source, f"{key}[{s}]", f"{_show(x)} is not a number")
+            x = _to_float(x, f"{key}[{s}]", source)
+            if not math.isfinite(x):
                 raise _err(source, f"{key}[{s}]", f"{x!r} is not finite")
-            vals.append(float(x))
+            vals.append(x)
         if i == 1 and vals[0] != 0.0:
             raise _err(source, f"{key}[0]", f"{vals[0]!r}: segment 1 has no left neighbour, must be 0.0")
         if i == nn and vals[2] != 0.0:
@@ -163,15 +194,16 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
     rate = _float(p, "control_rate_hz", source, positive=True)
     bc = p["bc"]
     if bc not in BC_CHOICES:
-        raise _err(source, "bc", f"{bc!r} is not one of {', '.join(BC_CHOICES)}")
+        raise _err(source, "bc", f"{_show(bc)} is not one of {', '.join(BC_CHOICES)}")
     method = p["method"]
     if not isinstance(method, str) or not method:
-        raise _err(source, "method", f"{method!r} is not a non-empty string")
+        raise _err(source, "method", f"{_show(method)} is not a non-empty string")
     g_obj = _float(p, "gamma_objective", source, allow_inf=True)
     g_pap = _float(p, "gamma_paper_plant", source, allow_inf=True)
     h = p["model_hash"]
-    if not isinstance(h, str) or not h.startswith("sha256:") or len(h) != 71:
-        raise _err(source, "model_hash", f"{h!r} is not 'sha256:' followed by 64 hex digits")
+    if not (isinstance(h, str) and h.startswith("sha256:") and len(h) == 71
+            and all(c in "0123456789abcdef" for c in h[7:])):
+        raise _err(source, "model_hash", f"{_show(h)} is not 'sha256:' followed by 64 lowercase hex digits")
     return SegmentGains(i, nn, bands["k_w"], bands["k_v"], rate, bc, method, g_obj, g_pap, h, fv)
 
 
@@ -181,22 +213,67 @@ def segment_yaml(seg: SegmentGains) -> str:
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=1000)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping.
+
+    PyYAML keeps the last of two equal keys without a word; a file whose meaning depends on which
+    one a reader keeps (ROS 2's parameter parser is another reader) is refused instead.
+    """
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            self.flatten_mapping(node)
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    dup = key in seen
+                    seen.add(key)
+                except TypeError:  # unhashable: the base class reports it
+                    continue
+                if dup:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"{_entry(key)}: duplicate key", key_node.start_mark)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _yaml_reason(e: yaml.YAMLError) -> str:
+    """One line for a YAML error: the problem and where (PyYAML's own text spans several lines)."""
+    problem = getattr(e, "problem", None) or getattr(e, "context", None)
+    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+    if not problem:
+        return (str(e).splitlines() or [type(e).__name__])[0]
+    return f"{problem}" + (f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else "")
+
+
 def read_segment_file(path, *, n: int | None = None, index: int | None = None) -> SegmentGains:
     """Read and validate ``segment_NN.yaml``; the node key must match the file name."""
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise _err(path, "", f"cannot read: {str(e).splitlines()[0]}") from None
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise _err(path, "", f"cannot read: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise _err(path, "", f"cannot read: not UTF-8 text (byte {e.start})") from None
+    try:
+        doc = yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as e:
+        raise _err(path, "", f"not valid YAML: {_yaml_reason(e)}") from None
+    except RecursionError:  # PyYAML's composer recurses once per nesting level
+        raise _err(path, "", "not valid YAML: nested too deeply") from None
+    except (ValueError, OverflowError) as e:
+        # A scalar PyYAML resolves but cannot build: an int of more than 4300 digits, a date
+        # like 2001-13-45.
+        raise _err(path, "", f"not valid YAML: a value cannot be built ({(str(e).splitlines() or [''])[0][:120]})") from None
     if not isinstance(doc, dict) or len(doc) != 1:
         raise _err(path, "", "must hold exactly one node key '/arm/segment_NN'")
     key, body = next(iter(doc.items()))
     if not isinstance(body, dict) or "ros__parameters" not in body:
-        raise _err(path, str(key), "missing 'ros__parameters'")
+        raise _err(path, _entry(key), "missing 'ros__parameters'")
     seg = segment_from_params(body["ros__parameters"], str(path), n=n, index=index)
     want = segment_node_fqn(seg.segment_index, seg.n_segments)
     if key != want:
-        raise _err(path, str(key), f"node key does not match segment_index (expected {want!r})")
+        raise _err(path, _entry(key), f"node key does not match segment_index (expected {want!r})")
     if path.name != gain_file_name(seg.segment_index, seg.n_segments):
         raise _err(path, "", f"file name does not match the node key {want!r}")
     return seg
@@ -285,6 +362,22 @@ def _json_default(o):
     raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
 
 
+#: What reading a damaged or foreign K.npz can raise besides OSError: a missing array (KeyError),
+#: a bad header, pickled data or a short read (ValueError, EOFError), a damaged zip
+#: (BadZipFile, zlib.error, NotImplementedError for an unknown compression) or an array header
+#: asking for more memory than there is.
+_NPZ_ERRORS = (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError,
+               MemoryError)
+
+
+def _npz_reason(e) -> str:
+    if isinstance(e, KeyError):
+        return "no array 'K' in the archive"
+    if isinstance(e, MemoryError):
+        return "the array header asks for more memory than there is"
+    return (str(e).splitlines() or [type(e).__name__])[0][:200] or type(e).__name__
+
+
 def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
                   rate_hz: float | None = None, bc: str | None = None) -> GainSet:
     """Read a gain directory and verify every YAML against ``K.npz`` bit-exactly.
@@ -299,19 +392,33 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
         raise _err(path, "", "is not a gain directory")
     kfile = path / "K.npz"
     try:
-        with np.load(kfile) as z:
-            K = np.array(z["K"], dtype=float)
-    except (OSError, KeyError, ValueError) as e:
-        raise _err(kfile, "K", f"cannot read: {e}") from None
+        # allow_pickle=False: an object array must not run code from the file when loaded.
+        z = np.load(kfile, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ValueError("a single .npy array, not an .npz archive")
+        with z:
+            K = z["K"]
+    except _NPZ_ERRORS as e:
+        raise _err(kfile, "K", f"cannot read: {_npz_reason(e)}") from None
+    if not isinstance(K, np.ndarray):
+        # NpzFile hands back the raw bytes of a member that lacks the .npy magic
+        raise _err(kfile, "K", "cannot read: the member 'K' is not a .npy array")
+    if K.dtype.kind not in "fiu":
+        # complex would lose its imaginary part in the conversion, bool and strings are no gains
+        raise _err(kfile, "K", f"dtype {K.dtype.str} is not a real number type")
     try:
-        K = check_gain(K, n)
+        K = check_gain(np.array(K, dtype=float), n)
     except StructureError as e:
         raise _err(kfile, "K", str(e)) from None
     N = K.shape[0]
+    if N < 4:
+        raise _err(kfile, "K", f"N={N}: a gain file is for N >= 4 segments")
     try:
-        report = json.loads((path / "report.json").read_text())
-    except (OSError, ValueError) as e:
-        raise _err(path / "report.json", "", f"cannot read: {e}") from None
+        report = json.loads((path / "report.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as e:
+        # ValueError covers malformed JSON and bytes that are not UTF-8; RecursionError deep nesting.
+        reason = "nested too deeply" if isinstance(e, RecursionError) else (str(e).splitlines() or [""])[0]
+        raise _err(path / "report.json", "", f"cannot read: {reason}") from None
     expected = {gain_file_name(i, N) for i in range(1, N + 1)}
     present = {p.name for p in path.glob("segment_*.yaml")}
     for extra in sorted(present - expected):
@@ -337,6 +444,7 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
             first = segs[0]
             for key in ("model_hash", "control_rate_hz", "bc", "method", "gamma_objective", "gamma_paper_plant"):
                 if getattr(seg, key) != getattr(first, key):
-                    raise _err(f, key, f"{getattr(seg, key)!r} differs from segment 1's {getattr(first, key)!r}")
+                    raise _err(f, key, f"{_show(getattr(seg, key))} differs from segment 1's "
+                                       f"{_show(getattr(first, key))}")
         segs.append(seg)
     return GainSet(path=path, K=K, segments=segs, report=report)

@@ -27,6 +27,12 @@ N = 12
 DT = 10_000_000          # 100 Hz
 DTS = (DT, 33_333_333, 1, 1_000_000_000)
 
+def _huge_int(sign: int) -> int:
+    """A 5001-digit int, built on demand: hypothesis prints a strategy's constants when a test fails,
+    and a literal of more than 4300 digits cannot be printed."""
+    return sign * 10**5000
+
+
 # -- strategies ---------------------------------------------------------------------------------
 
 # A name: mostly labels of this arm (canonical or near misses), else any text or a non-string.
@@ -72,7 +78,7 @@ def arrays(draw):
 # A stamp: on the grid, off it, negative, huge, and non-integers (floats, NaN, numpy ints, None).
 stamps = st.one_of(
     st.integers(-5, 10**6).map(lambda k: k * DT),
-    st.integers(-2**70, 2**70), st.integers(-10**5000, 10**5000),
+    st.integers(-2**70, 2**70), st.sampled_from([1, -1]).map(_huge_int),
     st.integers(0, 10**4).map(lambda k: k * DT + 1),
     st.integers(0, 2**62).map(np.int64),
     st.floats(), st.none(), st.booleans(), st.text(max_size=4),
