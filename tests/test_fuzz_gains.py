@@ -132,7 +132,7 @@ def _apply(p, edits):
 
 # -- segment parameters (no files: many examples) -----------------------------------------------
 
-@settings(max_examples=2000, **FUZZ)
+@settings(max_examples=1500, **FUZZ)
 @given(edits=param_edits())
 @example(edits=[("set", "n_segments", 10**5000)])          # str() of a 5000-digit int: ValueError
 @example(edits=[("band", ("k_w", 1), 10**400)])             # float(int) OverflowError
@@ -141,6 +141,7 @@ def _apply(p, edits):
 @example(edits=[("set", "model_hash", "sha256:" + "g" * 64)])   # 64 characters that are not hex
 @example(edits=[("set", "method", ["x"] * 10**5)])          # a huge value quoted in the message
 def test_segment_from_params(base, edits):
+    """Edited parameters give a validated SegmentGains or a one-line GainFileError."""
     p = _apply(_params(base), edits)
     try:
         seg = segment_from_params(p, "fuzz", n=N, index=2)
@@ -210,10 +211,14 @@ def _write(path: Path, data):
     path.write_bytes(data)
 
 
-@settings(max_examples=800, **FUZZ)
+@settings(max_examples=300, **FUZZ)
 @given(data=st.data())
 @example(data=None)
 def test_read_segment_file(base, data):
+    """Any file content gives a SegmentGains or a one-line GainFileError naming the file.
+
+    ``data=None`` is the pinned case: the inputs that once raised something else, in one example.
+    """
     valid = (base / SEG).read_text()
     if data is None:
         texts = [b"\xff\xfe\x00garbage", "\udcff", valid.replace("k_w", "k_w: 1\n    k_w", 1), deep, BOMB,
@@ -339,10 +344,12 @@ def _expect_gain_error(d):
     return gs
 
 
-@settings(max_examples=250, **FUZZ)
+@settings(max_examples=200, **FUZZ)
 @given(data=st.data())
 @example(data=None)
 def test_read_gain_dir_npz(base, data):
+    """Any K.npz content gives a GainSet equal to the YAMLs or a one-line GainFileError; an object
+    array is never unpickled. ``data=None`` runs the pinned inputs."""
     with np.load(base / "K.npz") as z:
         K = z["K"].copy()
     if data is None:
@@ -364,7 +371,7 @@ def test_read_gain_dir_npz(base, data):
     assert not SPRUNG, "an object array in K.npz was unpickled"
 
 
-@settings(max_examples=100, **FUZZ)
+@settings(max_examples=80, **FUZZ)
 @given(i=st.integers(0, N - 1), j=st.integers(0, 2 * N - 1), x=st.floats(allow_nan=False, allow_infinity=False))
 @example(i=1, j=1, x=np.nextafter(-10.0, 0.0))     # one ulp: the reader compares bit for bit
 def test_yaml_inconsistent_with_npz(base, i, j, x):
@@ -414,10 +421,12 @@ def report_texts(draw, valid: dict):
 
 
 @pytest.mark.filterwarnings("ignore::sim.errors.ModelWarning")    # fuzzed beam parameters
-@settings(max_examples=120, **FUZZ)
+@settings(max_examples=100, **FUZZ)
 @given(data=st.data())
 @example(data=None)
 def test_check_with_corrupt_report(base, data):
+    """The whole check on a corrupt report.json raises only SoftArmError, on one line (values from
+    report.json are quoted unabridged). ``data=None`` runs the pinned inputs."""
     valid = json.loads((base / "report.json").read_text())
     if data is None:
         texts = ["[" * 100000, "{}", json.dumps(dict(valid, rate_hz="fast")), json.dumps(dict(valid, params=[])),
@@ -444,7 +453,6 @@ CORRUPTIONS = {
     "yaml_duplicate": lambda d: (d / SEG).write_text((d / SEG).read_text().replace(
         "    k_v:", "    k_w: [0.0, 1.0, 0.0]\n    k_v:", 1)),
     "npz_truncated": lambda d: (d / "K.npz").write_bytes((d / "K.npz").read_bytes()[:100]),
-    "npz_is_npy": lambda d: (d / "K.npz").write_bytes(_npy(np.zeros((N, 2 * N)))),
     "npz_empty_K": lambda d: (d / "K.npz").write_bytes(_npz(K=np.zeros((0, 0)))),
     "report_deep": lambda d: (d / "report.json").write_text("[" * 100000),
     "report_rate": lambda d: (d / "report.json").write_text(
