@@ -419,7 +419,9 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
         spec = ModelSpec(params=BeamParams.from_dict(rep["params"]), n=gs.n, bc=rep["bc"],
                          damping=rep["damping"], damping_model=rep["damping_model"])
     except ParameterError as e:
-        raise GainFileError(rj, e.field, e.reason) from None
+        # The field can be any key of report.json's params, a newline included: quoted unless printable.
+        field = e.field if isinstance(e.field, str) and e.field.isprintable() else repr(e.field)
+        raise GainFileError(rj, field, e.reason) from None
     seg1 = gs.segments[0]
     f1 = path / f"{seg1.label}.yaml"
     if seg1.model_hash != spec.hash:

@@ -434,7 +434,8 @@ def test_check_with_corrupt_report(base, data):
                  json.dumps(dict(valid, objective={"weights": 5})), json.dumps(dict(valid, damping=None)),
                  json.dumps(dict(valid, params=dict(valid["params"], E="5000"))),
                  json.dumps(dict(valid, objective=dict(valid["objective"], dt=-1.0))),
-                 json.dumps(dict(valid, objective=dict(valid["objective"], delay="no")))]
+                 json.dumps(dict(valid, objective=dict(valid["objective"], delay="no"))),
+                 json.dumps(dict(valid, params={"\r": None}))]          # a newline in the named entry
     else:
         texts = [data.draw(report_texts(valid))]
     with _Copy(base) as d:
