@@ -364,10 +364,10 @@ def _json_default(o):
 
 #: What reading a damaged or foreign K.npz can raise besides OSError: a missing array (KeyError),
 #: a bad header, pickled data or a short read (ValueError, EOFError), a damaged zip
-#: (BadZipFile, zlib.error, NotImplementedError for an unknown compression) or an array header
-#: asking for more memory than there is.
+#: (BadZipFile, zlib.error, NotImplementedError for an unknown compression, RuntimeError for a
+#: member flagged as encrypted) or an array header asking for more memory than there is.
 _NPZ_ERRORS = (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError,
-               MemoryError)
+               RuntimeError, MemoryError)
 
 
 def _npz_reason(e) -> str:

@@ -286,6 +286,13 @@ def _npy(a):
     return b.getvalue()
 
 
+def _encrypted_flag(npz: bytes) -> bytes:
+    """``npz`` with the encryption bit set in its first central-directory entry (zipfile then
+    raises RuntimeError: a byte flip the fuzzer found)."""
+    i = npz.rfind(b"PK\x01\x02") + 8
+    return npz[:i] + bytes([npz[i] | 1]) + npz[i + 1:]
+
+
 def _npy_header_only(shape):
     """A .npy header announcing ``shape`` (float64) followed by almost no data."""
     b = io.BytesIO()
@@ -358,7 +365,7 @@ def test_read_gain_dir_npz(base, data):
                  _npz(K=np.array([[_Trap()] * 8] * 4, dtype=object)), _npz(K=K.astype(bool)),
                  _npz(K=np.full((N, 2 * N), np.nan)), _npz(K=np.zeros((2, 4))),
                  _zip({"K.npy": _npy_header_only((10**6, 2 * 10**6))}), _zip({"K.npy": _npy_header_only((N, 2 * N))}),
-                 _zip({"K": b"not an array"})]
+                 _zip({"K": b"not an array"}), _encrypted_flag(_npz(K=K))]
     else:
         blobs = [data.draw(npz_bytes(K))]
     with _Copy(base) as d:
