@@ -11,13 +11,18 @@ from sim.errors import ParameterError
 
 __all__ = ["NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment_node_fqn",
            "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC",
-           "RESET_SERVICE", "KICK_SERVICE", "parse_segment_label"]
+           "RESET_SERVICE", "KICK_SERVICE", "parse_segment_label", "BRIDGE_NODE", "SCENE_TOPIC",
+           "STATUS_TOPIC", "DIAGNOSTICS_TOPIC"]
 
 NAMESPACE = "/arm"
 SIMULATOR_NODE = "beam_simulator"
 MARKER_TOPIC = "beam_marker"          # relative: /arm/beam_marker
 RESET_SERVICE = "beam_simulator/reset"  # std_srvs/Trigger, relative: /arm/beam_simulator/reset
 KICK_SERVICE = "beam_simulator/kick"    # std_srvs/Trigger
+BRIDGE_NODE = "foxglove_bridge"          # /arm/foxglove_bridge: the live view (docs/ARCHITECTURE.md)
+SCENE_TOPIC = "/arm/scene"               # foxglove.SceneUpdate (JSON), a Foxglove channel only
+STATUS_TOPIC = "/arm/status"             # softarm.Status (JSON), a Foxglove channel only
+DIAGNOSTICS_TOPIC = "/diagnostics"       # diagnostic_msgs/msg/DiagnosticArray
 
 
 def _check(i: int, n: int):

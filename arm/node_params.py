@@ -19,7 +19,7 @@ import math
 from sim.errors import ParameterError
 from sim.params import BC_CHOICES, DAMPING_MODELS, W_MAX, BeamParams
 
-__all__ = ["Param", "SEGMENT_PARAMS", "SIMULATOR_PARAMS", "validate", "validate_all", "defaults",
+__all__ = ["Param", "SEGMENT_PARAMS", "SIMULATOR_PARAMS", "BRIDGE_PARAMS", "validate", "validate_all", "defaults",
            "MODES", "EXECUTORS"]
 
 MODES = ("lockstep", "realtime")
@@ -159,6 +159,27 @@ SIMULATOR_PARAMS = (
     _f("w_max", W_MAX, "divergence bound: the run stops when any |w_i| exceeds it, m", lo=0.0, lo_open=True),
     _s("out_dir", "", "directory for run.npz, simulator.json and the bag ('' for none)"),
     Param("record_bag", "bool", True, "write the rosbag2/MCAP bag out_dir/bag (sensor, state, command, /clock, marker)"),
+    _s("executor", "events", "rclpy executor", choices=EXECUTORS),
+)
+
+
+#: The Foxglove bridge's parameters (``soft_arm.foxglove_bridge``; docs/ARCHITECTURE.md "Live view").
+BRIDGE_PARAMS = (
+    _s("host", "127.0.0.1", "address the WebSocket server binds to (loopback by default: the services are "
+       "open to any client that reaches the port)"),
+    _i("port", 8765, "TCP port of the WebSocket server (0: a free port, written to port_file)", lo=0, hi=65535),
+    _i("n_segments", 40, "number of segments N of the arm it shows", lo=3, hi=10000),
+    _f("control_rate_hz", 100.0, "control rate of the arm (step = /clock time // dt), Hz", lo=0.0, lo_open=True,
+       hi=1e6),
+    _f("u_scale", 10.0, "command magnitude shown as full colour in the scene, m/s^2", lo=0.0, lo_open=True),
+    _f("dead_after_s", 3.0, "wall time a segment's command may be missing, while others arrive, before the "
+       "scene and status call it dead, s", lo=0.0, lo_open=True, hi=3600.0),
+    _f("status_period_s", 0.5, "interval of the status channel while watched, s", lo=0.01, hi=3600.0),
+    _f("graph_poll_s", 1.0, "interval at which the graph is looked at for topics that appear or leave, s",
+       lo=0.05, hi=3600.0),
+    _f("service_timeout_s", 5.0, "wall time a service call may take before it fails, s", lo=0.0, lo_open=True,
+       hi=3600.0),
+    _s("port_file", "", "JSON file the bound host and port are written to once listening ('' for none)"),
     _s("executor", "events", "rclpy executor", choices=EXECUTORS),
 )
 

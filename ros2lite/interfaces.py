@@ -24,7 +24,7 @@ from pathlib import Path
 
 __all__ = ["PRIMITIVE_TYPES", "Field", "Constant", "normalize", "share_dirs", "find_definition",
            "definition_text", "parse_definition", "message_fields", "dependencies",
-           "complete_definition", "type_hash", "get_interface", "list_interfaces",
+           "complete_definition", "service_definitions", "type_hash", "get_interface", "list_interfaces",
            "DELIMITER"]
 
 PRIMITIVE_TYPES = frozenset({
@@ -248,6 +248,34 @@ def complete_definition(type_name: str) -> str:
     for dep in dependencies(full):
         parts.append(f"{DELIMITER}\nMSG: {dep}\n{definition_text(dep).rstrip(chr(10))}")
     return "\n".join(parts) + "\n"
+
+
+def service_definitions(type_name: str) -> tuple[str, str]:
+    """The ``ros2msg`` definitions of a service's request and response (as :func:`complete_definition`).
+
+    Each is the section's own text, then every message type it uses after the delimiter, so a
+    client that decodes ``ros2msg`` schemas (Foxglove) can encode a request and decode the answer.
+    """
+    full = normalize(type_name, "srv")
+    pkg = full.split("/")[0]
+    sections = _sections(full)
+    if len(sections) != 2:
+        raise ValueError(f"{full}: a service definition has two sections")
+    out = []
+    for text in sections:
+        body = text.strip("\n")
+        deps: list[str] = []
+
+        def visit(fields):
+            for f in fields:
+                if not f.is_primitive and f.base not in deps:
+                    deps.append(f.base)
+                    visit(message_fields(f.base))
+
+        visit(parse_definition(body, pkg)[0])
+        parts = [body] + [f"{DELIMITER}\nMSG: {d}\n{definition_text(d).rstrip(chr(10))}" for d in deps]
+        out.append("\n".join(parts).strip("\n") + "\n" if body or deps else "")
+    return out[0], out[1]
 
 
 def type_hash(type_name: str) -> str:

@@ -34,9 +34,11 @@ from spawner.supervise import child_setup, clean_shm, shm_snapshot, stop_all
 from sim.cli import add_model_arguments, spec_from_args
 from sim.errors import GainFileError, ParameterError, SoftArmError
 
-__all__ = ["main", "run", "build_parser", "default_gains_dir", "synthesis_command", "validate_flags", "check_gains"]
+__all__ = ["main", "run", "build_parser", "default_gains_dir", "synthesis_command", "validate_flags", "check_gains",
+           "parse_foxglove"]
 
 PROBE_S = 2.0
+DEFAULT_FOXGLOVE = "127.0.0.1:8765"
 #: The tool named in a run directory's output marker (``sim.outputs``).
 SPAWN_TOOL = "scripts/spawn.py"
 
@@ -90,6 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--use-sim-time", action="store_true",
                    help="segment nodes follow /clock (costs one more delivery per segment per step; their "
                         "logic uses the message stamps either way)")
+    p.add_argument("--foxglove", nargs="?", const=DEFAULT_FOXGLOVE, default=None, metavar="[HOST:]PORT",
+                   help=f"also start the Foxglove bridge: a WebSocket server for the Foxglove app (bare flag: "
+                        f"{DEFAULT_FOXGLOVE}; port 0 takes a free port and prints it; loopback unless HOST says "
+                        "otherwise, and its services are open to any client that reaches the port)")
     p.add_argument("--no-bag", action="store_true", help="do not record the bag")
     p.add_argument("--no-plot", action="store_true", help="do not write response.png")
     p.add_argument("--initial-condition", choices=("paper", "zero"), default="paper")
@@ -134,6 +140,30 @@ def validate_flags(args, spec) -> None:
         raise ParameterError("--wall-timeout", args.wall_timeout, "must be >= 0 s")
     if not 0 <= args.probe_timeout <= 60:
         raise ParameterError("--probe-timeout", args.probe_timeout, "must be in [0, 60] s")
+    if args.foxglove is not None:
+        parse_foxglove(args.foxglove)
+
+
+def parse_foxglove(text: str) -> tuple:
+    """``[HOST:]PORT`` -> (host, port), checked against the bridge's schema (``BRIDGE_PARAMS``).
+
+    A bare port binds 127.0.0.1. Raises ParameterError naming ``--foxglove``.
+    """
+    from arm.node_params import BRIDGE_PARAMS, validate
+    host, sep, port_text = str(text).rpartition(":")
+    host = host.strip("[]") if sep else "127.0.0.1"
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ParameterError("--foxglove", text, "must be [HOST:]PORT with an integer port") from None
+    if not host:
+        raise ParameterError("--foxglove", text, "HOST must not be empty (omit it for 127.0.0.1)")
+    try:
+        validate(BRIDGE_PARAMS, "port", port)
+        validate(BRIDGE_PARAMS, "host", host)
+    except ParameterError as e:
+        raise ParameterError("--foxglove", text, e.reason) from None
+    return host, port
 
 
 def check_gains(args, spec):
@@ -277,13 +307,29 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     status = 0
     failed = []
     try:
+        if g.bridge is not None:
+            g.bridge.start()
         g.sim.start()
         for p in g.segments:
             p.start()
         g.write_state("starting")
         t_running = None
+        bridge_url = None
         while stop["sig"] is None:
             time.sleep(0.05)
+            if g.bridge is not None and bridge_url is None and g.bridge_url() is not None:
+                bridge_url = g.bridge_url()
+                say(f"foxglove: {bridge_url} (subprotocol foxglove.sdk.v1)")
+            if g.bridge is not None and g.bridge.popen is not None and not g.bridge.signalled:
+                rc = g.bridge.poll()
+                if rc is not None:
+                    g.bridge.failures.append(rc)
+                    say(f"foxglove_bridge exited with status {rc}: {g.bridge.log_tail(1)}")
+                    if rc == 2 and t_running is None:
+                        failed.append(f"foxglove_bridge refused to start: {g.bridge.log_tail(1)}")
+                        stop["sig"] = "refused"
+                        break
+                    g.bridge.popen = None
             if t_running is None and (out / "started.json").exists():
                 t_running = time.time()
                 g.write_state("running")
@@ -315,7 +361,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 say(f"wall timeout of {args.wall_timeout} s: stopping")
                 break
     finally:
-        hung = stop_all([g.sim] + g.segments, log=say)
+        hung = stop_all(g.procs, log=say)
         for s, h in old.items():
             signal.signal(s, h)
         removed = clean_shm(shm_before)
@@ -323,6 +369,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     for p in g.segments:
         if p.failures:
             failed.append(f"{p.name} died {len(p.failures)} time(s) (exit status {p.failures})")
+    if g.bridge is not None and g.bridge.failures and not any(f.startswith("foxglove_bridge") for f in failed):
+        failed.append(f"foxglove_bridge exited with status {g.bridge.failures[0]} during the run (see its log)")
     if g.sim.popen and g.sim.popen.returncode not in (0, None) and g.sim.popen.returncode != -signal.SIGINT:
         if not any(f.startswith("beam_simulator") for f in failed):
             failed.append(f"beam_simulator ended with status {g.sim.popen.returncode}")

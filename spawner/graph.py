@@ -45,7 +45,7 @@ class Graph:
         self.n = n
         (out / "logs").mkdir(parents=True, exist_ok=True)
         (out / "stats").mkdir(exist_ok=True)
-        nproc = 1 + (n if args.layout == "process-per-segment" else 1)
+        nproc = 1 + (n if args.layout == "process-per-segment" else 1) + (1 if getattr(args, "foxglove", None) else 0)
         self.profile = write_profile(out / "fastdds.xml", args.domain_id, participants_for(nproc))
         self.client_env = client_env(self.profile, args.domain_id)
         env = dict(os.environ)
@@ -98,9 +98,25 @@ class Graph:
             argv += ["--params-file", str(extra.resolve())]
             self.segments.append(Proc("segments", argv, env, out / "logs"))
 
+        self.bridge = None
+        if getattr(args, "foxglove", None):
+            from spawner.cli import parse_foxglove
+            host, port = parse_foxglove(args.foxglove)
+            bridge_params = {"host": host, "port": port, "n_segments": n, "control_rate_hz": float(gains.rate_hz),
+                             "port_file": str((out / "foxglove.json").resolve()), "executor": args.executor}
+            self.bridge = Proc("foxglove_bridge", [py, "-m", "soft_arm.foxglove_bridge", "--ros-args"]
+                               + _params(bridge_params), env, out / "logs")
+
     @property
     def procs(self):
-        return [self.sim] + self.segments
+        return [self.sim] + self.segments + ([self.bridge] if self.bridge is not None else [])
+
+    def bridge_url(self):
+        """The bridge's ``ws://host:port`` once it listens (its port file), else None."""
+        try:
+            return json.loads((self.out / "foxglove.json").read_text())["url"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
 
     def export_lines(self) -> str:
         return "\n".join(f"export {k}={shlex.quote(v)}" for k, v in self.client_env.items()

@@ -36,6 +36,7 @@ setup(
         "console_scripts": [
             "segment_node = soft_arm.segment_node:main",
             "beam_simulator = soft_arm.beam_simulator:main",
+            "foxglove_bridge = soft_arm.foxglove_bridge:main",
         ],
     },
 )
