@@ -66,13 +66,13 @@ def find_real_ros2(path_env: str | None = None) -> str | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ros2lite.verbs import interface, node, param, service, topic
+    from ros2lite.verbs import daemon, interface, node, param, service, topic
     parser = argparse.ArgumentParser(
         prog="ros2", description="ros2 is an extensible command-line tool for ROS 2.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(title="Commands",
                                 metavar="Call `ros2 <command> -h` for more detailed usage.")
-    for module in (interface, node, param, service, topic):
+    for module in (daemon, interface, node, param, service, topic):
         module.register(sub)
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
     return parser

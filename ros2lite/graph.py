@@ -19,9 +19,11 @@ from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSPresetProfiles,
                        QoSReliabilityPolicy)
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
+from ros2lite.cliargs import add_qos_arguments, add_strategy_arguments, discovery_timeout, nonnegative_int  # noqa: F401
+
 __all__ = ["CliNode", "add_strategy_arguments", "add_qos_arguments", "qos_from_args",
            "absolute_name", "wait_for_graph", "node_names", "topic_names_and_types",
-           "service_names_and_types", "is_hidden"]
+           "service_names_and_types", "is_hidden", "live_node_names"]
 
 NODE_NAME_PREFIX = "_ros2cli"
 # Measured against a 10-segment arm in real time on a loaded 2-core machine: participants of a
@@ -38,7 +40,7 @@ EMPTY_WAIT_S = 3.0   # a graph with no other node is only believed after this lo
 # starting at once at load average 14 on 2 cores).
 TARGET_WAIT_S = 5.0
 TARGET_SETTLE_S = 2.0
-MAX_WAIT_S = float(os.environ.get("ROS2LITE_DISCOVERY_TIMEOUT", "15"))
+MAX_WAIT_S = discovery_timeout()
 _POLL_S = 0.05
 
 
@@ -52,17 +54,6 @@ def absolute_name(name: str) -> str:
     if not name:
         return name
     return name if name.startswith("/") else "/" + name
-
-
-def add_strategy_arguments(parser):
-    """ros2cli's node-strategy options; there is no daemon here, so ``--no-daemon`` is a no-op."""
-    parser.add_argument("--spin-time", type=float, default=0.5, metavar="SPIN_TIME",
-                        help="Minimum time in seconds to wait for discovery (default: 0.5; a "
-                             "query also waits until the graph has stopped changing)")
-    parser.add_argument("-s", "--use-sim-time", action="store_true",
-                        help="Enable ROS simulation time")
-    parser.add_argument("--no-daemon", action="store_true",
-                        help="Do not spawn nor use an already running daemon (always true here)")
 
 
 _PROFILES = {"system_default": QoSPresetProfiles.SYSTEM_DEFAULT,
@@ -87,37 +78,6 @@ _HISTORY = {"system_default": QoSHistoryPolicy.SYSTEM_DEFAULT,
             "keep_last": QoSHistoryPolicy.KEEP_LAST,
             "keep_all": QoSHistoryPolicy.KEEP_ALL,
             "unknown": QoSHistoryPolicy.UNKNOWN}
-
-
-def nonnegative_int(text):
-    """argparse type: an integer >= 0 (ros2cli's message for anything else)."""
-    import argparse
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError("value must be non-negative integer")
-    return value
-
-
-def add_qos_arguments(parser, entity: str, default_profile: str):
-    """ros2cli's ``--qos-*`` options for a publisher or subscription."""
-    parser.add_argument("--qos-profile", choices=list(_PROFILES), default=default_profile,
-                        help=f"Quality of service preset profile to {entity} with "
-                             f"(default: {default_profile})")
-    parser.add_argument("--qos-depth", metavar="N", type=nonnegative_int, default=None,
-                        help=f"Queue size setting to {entity} with (overrides depth value of "
-                             "--qos-profile option)")
-    parser.add_argument("--qos-history", choices=list(_HISTORY), default=None,
-                        help=f"History of samples setting to {entity} with (overrides history "
-                             "value of --qos-profile option)")
-    parser.add_argument("--qos-reliability", choices=list(_RELIABILITY), default=None,
-                        help=f"Quality of service reliability setting to {entity} with "
-                             "(overrides reliability value of --qos-profile option)")
-    parser.add_argument("--qos-durability", choices=list(_DURABILITY), default=None,
-                        help=f"Quality of service durability setting to {entity} with "
-                             "(overrides durability value of --qos-profile option)")
 
 
 def qos_overridden(args) -> bool:
@@ -192,6 +152,65 @@ def node_names(node, include_hidden: bool = False) -> list[str]:
         if include_hidden or not name.startswith("_"):
             out.append(full)
     return sorted(out)
+
+
+def _alive_locally(pid16: int) -> bool:
+    """Whether a process whose pid has these low 16 bits runs here (Fast DDS keeps 16 bits)."""
+    try:
+        return any(int(p) & 0xFFFF == pid16 for p in os.listdir("/proc") if p.isdigit())
+    except OSError:
+        return True
+
+
+def live_node_names(node, include_hidden: bool = False) -> list[str]:
+    """:func:`node_names` without the ghosts of killed processes on this host.
+
+    A process killed with SIGKILL never says goodbye: DDS keeps its participant, and its nodes,
+    until the lease runs out (20 s by default), so a segment restarted within that time is
+    listed twice. When a name appears more than once, the copies whose endpoints all belong to
+    a participant of this host (same host bytes of the GUID prefix as this node's) whose process
+    no longer exists (prefix bytes 4-5: the pid's low 16 bits) are left out. Unique names and
+    other hosts' participants are never touched.
+    """
+    names = node_names(node, include_hidden)
+    dup = {n for n in names if names.count(n) > 1}
+    if not dup:
+        return names
+    own_host = _own_host_bytes(node)
+    prefixes = {}
+    for topic, _ in node.get_topic_names_and_types():
+        for info in node.get_publishers_info_by_topic(topic) + node.get_subscriptions_info_by_topic(topic):
+            ns = info.node_namespace
+            full = (ns.rstrip("/") + "/" + info.node_name) if ns != "/" else "/" + info.node_name
+            if full in dup:
+                prefixes.setdefault(full, set()).add(bytes(info.endpoint_gid[:12]))
+    out = list(names)
+    for full in dup:
+        dead = [p for p in prefixes.get(full, ()) if own_host is not None and p[2:4] == own_host
+                and not _alive_locally(int.from_bytes(p[4:6], "little"))]
+        for _ in range(min(len(dead), names.count(full) - 1)):
+            out.remove(full)
+    return out
+
+
+_HOST = {}
+
+
+def _own_host_bytes(node):
+    """Host bytes of this process's GUID prefix (from a publisher it makes once, on a hidden topic)."""
+    if "b" not in _HOST:
+        try:
+            from std_msgs.msg import Empty
+            pub = node.create_publisher(Empty, "/_ros2cli_host_probe", 1)
+            for info in node.get_publishers_info_by_topic("/_ros2cli_host_probe"):
+                if info.node_name == node.get_name():
+                    _HOST["b"] = bytes(info.endpoint_gid[2:4])
+                    break
+            node.destroy_publisher(pub)
+        except Exception:  # noqa: BLE001  (no way to tell: keep every copy)
+            pass
+        _HOST.setdefault("b", None)
+    return _HOST["b"]
 
 
 def topic_names_and_types(node, include_hidden: bool = False) -> list[tuple[str, list[str]]]:

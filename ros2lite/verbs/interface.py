@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import sys
 
-from ros2lite import interfaces
+from ros2lite import cliargs
+
+interfaces = cliargs.lazy_module("ros2lite.interfaces")
 
 
 def register(sub):

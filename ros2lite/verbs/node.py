@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import sys
 
-from ros2lite import graph
+from ros2lite import cliargs, daemon
+
+graph = cliargs.lazy_module("ros2lite.graph")
 
 NONUNIQUE = ("WARNING: Be aware that there are nodes in the graph that share an exact name, "
              "which can have unintended side effects.")
@@ -18,7 +20,7 @@ def register(sub):
 
     v = verbs.add_parser("list", help="Output a list of available nodes",
                          description="Output a list of available nodes")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("-a", "--all", action="store_true", help="Display all nodes even hidden ones")
     v.add_argument("-c", "--count-nodes", action="store_true",
                    help="Only display the number of nodes discovered")
@@ -26,7 +28,7 @@ def register(sub):
 
     v = verbs.add_parser("info", help="Output information about a node",
                          description="Output information about a node")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("node_name", help="Fully qualified node name to request information")
     v.add_argument("--include-hidden", action="store_true",
                    help="Display hidden topics, services, and actions as well")
@@ -34,11 +36,15 @@ def register(sub):
 
 
 def node_list(args):
-    with graph.CliNode(args) as cli:
-        graph.wait_for_graph(cli)
-        names = graph.node_names(cli.node, include_hidden=args.all)
-        own = cli.node.get_fully_qualified_name()
-        names = [n for n in names if n != own]
+    snap = daemon.graph_snapshot(args)
+    if snap is not None:
+        names = snap["nodes_all" if args.all else "nodes"]
+    else:
+        with graph.CliNode(args) as cli:
+            graph.wait_for_graph(cli)
+            names = graph.live_node_names(cli.node, include_hidden=args.all)
+            own = cli.node.get_fully_qualified_name()
+            names = [n for n in names if n != own]
     if args.count_nodes:
         print(len(names))
     elif names:

@@ -7,7 +7,9 @@ import sys
 import yaml
 from rcl_interfaces.msg import ParameterType
 
-from ros2lite import graph
+from ros2lite import cliargs
+
+graph = cliargs.lazy_module("ros2lite.graph")
 
 _SERVICE_WAIT_S = 5.0
 _LABELS = {
@@ -40,7 +42,7 @@ def register(sub):
 
     v = verbs.add_parser("list", help="Output a list of available parameters",
                          description="Output a list of available parameters")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("node_name", nargs="?", help="Name of the ROS node")
     v.add_argument("--include-hidden-nodes", action="store_true",
                    help="Consider hidden nodes as well")
@@ -51,7 +53,7 @@ def register(sub):
     v.set_defaults(func=param_list)
 
     v = verbs.add_parser("get", help="Get parameter", description="Get parameter")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("node_name", help="Name of the ROS node")
     v.add_argument("--include-hidden-nodes", action="store_true",
                    help="Consider hidden nodes as well")
@@ -60,7 +62,7 @@ def register(sub):
     v.set_defaults(func=param_get)
 
     v = verbs.add_parser("set", help="Set parameter", description="Set parameter")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("node_name", help="Name of the ROS node")
     v.add_argument("--include-hidden-nodes", action="store_true",
                    help="Consider hidden nodes as well")
@@ -70,7 +72,7 @@ def register(sub):
 
     v = verbs.add_parser("dump", help="Show all of the parameters of a node in a YAML file format",
                          description="Show all of the parameters of a node in a YAML file format")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("node_name", help="Name of the ROS node")
     v.add_argument("--include-hidden-nodes", action="store_true",
                    help="Consider hidden nodes as well")

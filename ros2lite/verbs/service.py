@@ -6,8 +6,11 @@ import time
 
 import yaml
 
-from ros2lite import graph, interfaces
-from ros2lite.convert import set_message_fields
+from ros2lite import cliargs, daemon
+
+graph = cliargs.lazy_module("ros2lite.graph")
+convert = cliargs.lazy_module("ros2lite.convert")
+interfaces = cliargs.lazy_module("ros2lite.interfaces")
 
 
 def register(sub):
@@ -19,7 +22,7 @@ def register(sub):
 
     v = verbs.add_parser("list", help="Output a list of available services",
                          description="Output a list of available services")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("-t", "--show-types", action="store_true",
                    help="Additionally show the service type")
     v.add_argument("-c", "--count-services", action="store_true",
@@ -30,7 +33,7 @@ def register(sub):
 
     v = verbs.add_parser("type", help="Output a service's type",
                          description="Output a service's type")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("service_name", help="Name of the ROS service to get type (e.g. '/add_two_ints')")
     v.add_argument("--include-hidden-services", action="store_true",
                    help="Consider hidden services as well")
@@ -50,9 +53,13 @@ def register(sub):
 
 
 def service_list(args):
-    with graph.CliNode(args) as cli:
-        graph.wait_for_graph(cli)
-        services = graph.service_names_and_types(cli.node, args.include_hidden_services)
+    snap = daemon.graph_snapshot(args)
+    if snap is not None:
+        services = snap["services_all" if args.include_hidden_services else "services"]
+    else:
+        with graph.CliNode(args) as cli:
+            graph.wait_for_graph(cli)
+            services = graph.service_names_and_types(cli.node, args.include_hidden_services)
     if args.count_services:
         print(len(services))
         return 0
@@ -68,9 +75,13 @@ def service_type(args):
                 return t
         return None
 
-    with graph.CliNode(args) as cli:
-        graph.wait_for_graph(cli, until=lambda: lookup() is not None)
-        types = lookup()
+    snap = daemon.graph_snapshot(args)
+    if snap is not None:
+        types = dict(snap["services_all" if args.include_hidden_services else "services"]).get(args.service_name)
+    else:
+        with graph.CliNode(args) as cli:
+            graph.wait_for_graph(cli, until=lambda: lookup() is not None)
+            types = lookup()
     if types is None:
         return 1
     for t in types:
@@ -94,7 +105,7 @@ def service_call(args):
         return f"The passed value is not valid YAML: {exc}"
     request = srv.Request()
     try:
-        set_message_fields(request, values)
+        convert.set_message_fields(request, values)
     except Exception as exc:
         return f"Failed to populate field: {exc}"
     import rclpy

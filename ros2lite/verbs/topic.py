@@ -8,8 +8,11 @@ import time
 
 import yaml
 
-from ros2lite import graph, interfaces
-from ros2lite.convert import message_to_yaml, set_message_fields, is_message
+from ros2lite import cliargs, daemon
+
+graph = cliargs.lazy_module("ros2lite.graph")
+convert = cliargs.lazy_module("ros2lite.convert")
+interfaces = cliargs.lazy_module("ros2lite.interfaces")
 
 DEFAULT_TRUNCATE_LENGTH = 128
 DEFAULT_WINDOW_SIZE = 10000
@@ -46,7 +49,7 @@ def register(sub):
 
     v = verbs.add_parser("list", help="Output a list of available topics",
                          description="Output a list of available topics")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("-t", "--show-types", action="store_true",
                    help="Additionally show the topic type")
     v.add_argument("-c", "--count-topics", action="store_true",
@@ -57,7 +60,7 @@ def register(sub):
 
     v = verbs.add_parser("info", help="Print information about a topic",
                          description="Print information about a topic")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("topic_name", help="Name of the ROS topic to get info (e.g. '/chatter')")
     v.add_argument("-v", "--verbose", action="store_true",
                    help="Prints detailed information like the node name, node namespace, "
@@ -66,7 +69,7 @@ def register(sub):
     v.set_defaults(func=topic_info)
 
     v = verbs.add_parser("type", help="Print a topic's type", description="Print a topic's type")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("topic_name", help="Name of the ROS topic to get type (e.g. '/chatter')")
     v.add_argument("--include-hidden-topics", action="store_true",
                    help="Consider hidden topics as well")
@@ -74,11 +77,11 @@ def register(sub):
 
     v = verbs.add_parser("echo", help="Output messages from a topic",
                          description="Output messages from a topic")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("topic_name", help="Name of the ROS topic to listen to (e.g. '/chatter')")
     v.add_argument("message_type", nargs="?",
                    help="Type of the ROS message (e.g. 'std_msgs/msg/String')")
-    graph.add_qos_arguments(v, "subscribe", "sensor_data")
+    cliargs.add_qos_arguments(v, "subscribe", "sensor_data")
     v.add_argument("--field", type=str, default=None,
                    help="Echo a selected field of a message. Use '.' to select sub-fields. "
                         "For example, to echo the position field of a nav_msgs/msg/Odometry "
@@ -87,7 +90,7 @@ def register(sub):
                    help="Output all elements for arrays, bytes, and string with a length > "
                         "'--truncate-length', by default they are truncated after "
                         "'--truncate-length' elements with '...'")
-    v.add_argument("--truncate-length", "-l", type=graph.nonnegative_int, default=DEFAULT_TRUNCATE_LENGTH,
+    v.add_argument("--truncate-length", "-l", type=cliargs.nonnegative_int, default=DEFAULT_TRUNCATE_LENGTH,
                    help=f"The length to truncate arrays, bytes, and string to "
                         f"(default: {DEFAULT_TRUNCATE_LENGTH})")
     v.add_argument("--no-arr", action="store_true", help="Don't print array fields of messages")
@@ -107,7 +110,7 @@ def register(sub):
                     "the receiving rate on subscription, which might be affected by platform "
                     "resources and QoS configuration, and may not exactly match the "
                     "publisher's rate.")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("topic_name", help="Name of the ROS topic to listen to (e.g. '/chatter')")
     v.add_argument("--window", "-w", dest="window_size", type=_positive_int,
                    default=DEFAULT_WINDOW_SIZE, metavar="WINDOW",
@@ -120,7 +123,7 @@ def register(sub):
 
     v = verbs.add_parser("pub", help="Publish a message to a topic",
                          description="Publish a message to a topic")
-    graph.add_strategy_arguments(v)
+    cliargs.add_strategy_arguments(v)
     v.add_argument("topic_name", help="Name of the ROS topic to publish to (e.g. '/chatter')")
     v.add_argument("message_type", help="Type of the ROS message (e.g. 'std_msgs/String')")
     v.add_argument("values", nargs="?", default="{}",
@@ -132,9 +135,9 @@ def register(sub):
                    help="Only print every N-th published message (default: 1)")
     group = v.add_mutually_exclusive_group()
     group.add_argument("-1", "--once", action="store_true", help="Publish one message and exit")
-    group.add_argument("-t", "--times", type=graph.nonnegative_int, default=0,
+    group.add_argument("-t", "--times", type=cliargs.nonnegative_int, default=0,
                        help="Publish this number of times and then exit")
-    v.add_argument("-w", "--wait-matching-subscriptions", type=graph.nonnegative_int, default=None,
+    v.add_argument("-w", "--wait-matching-subscriptions", type=cliargs.nonnegative_int, default=None,
                    help="Wait until finding the specified number of matching subscriptions. "
                         "Defaults to 1 when using \"-1\"/\"--once\"/\"--times\", otherwise "
                         "defaults to 0.")
@@ -142,15 +145,19 @@ def register(sub):
                    help="Keep publishing node alive for N seconds after the last msg "
                         "(default: 0.1)")
     v.add_argument("-n", "--node-name", help="Name of the created publishing node")
-    graph.add_qos_arguments(v, "publish", "system_default")
+    cliargs.add_qos_arguments(v, "publish", "system_default")
     v.set_defaults(func=topic_pub)
 
 
 # -- list / info / type -------------------------------------------------------------------------
 def topic_list(args):
-    with graph.CliNode(args) as cli:
-        graph.wait_for_graph(cli)
-        topics = graph.topic_names_and_types(cli.node, args.include_hidden_topics)
+    snap = daemon.graph_snapshot(args)
+    if snap is not None:
+        topics = snap["topics_all" if args.include_hidden_topics else "topics"]
+    else:
+        with graph.CliNode(args) as cli:
+            graph.wait_for_graph(cli)
+            topics = graph.topic_names_and_types(cli.node, args.include_hidden_topics)
     if args.count_topics:
         print(len(topics))
         return 0
@@ -196,8 +203,12 @@ def topic_info(args):
 
 
 def topic_type(args):
-    with graph.CliNode(args) as cli:
-        types = _find_topic(cli, args.topic_name, args.include_hidden_topics)
+    snap = daemon.graph_snapshot(args)
+    if snap is not None:
+        types = dict(snap["topics_all" if args.include_hidden_topics else "topics"]).get(args.topic_name)
+    else:
+        with graph.CliNode(args) as cli:
+            types = _find_topic(cli, args.topic_name, args.include_hidden_topics)
     if types is None:
         return 1
     for t in types:
@@ -284,10 +295,10 @@ def topic_echo(args):
                         return
             if args.once:
                 state["done"] = True
-            if not is_message(sub):
+            if not convert.is_message(sub):
                 print(sub, end="\n---\n")
             else:
-                print(message_to_yaml(sub, truncate_length=truncate, no_arr=args.no_arr,
+                print(convert.message_to_yaml(sub, truncate_length=truncate, no_arr=args.no_arr,
                                       no_str=args.no_str, flow_style=args.flow_style),
                       end="---\n")
 
@@ -395,7 +406,7 @@ def topic_pub(args):
         return "The passed value needs to be a dictionary in YAML format"
     msg = msg_class()
     try:
-        set_message_fields(msg, values)
+        convert.set_message_fields(msg, values)
     except Exception as exc:
         return f"Failed to populate field: {exc}"
     times = 1 if args.once else args.times
