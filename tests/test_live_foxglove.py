@@ -455,7 +455,7 @@ def test_run_stays_exact_and_the_bag_holds_what_the_client_received(arm):
             m = ts.deserialize_cdr(raw, typ)
             stamp = m.clock if typ.endswith("Clock") else m.header.stamp
             key = (stamp.sec, stamp.nanosec)
-            if typ.endswith("JointState") and not (m.position or m.effort):
+            if typ.endswith("JointState") and not (len(m.position) or len(m.effort)):
                 continue    # the start handshake, which the bag does not keep
             assert key in bag_msgs, (topic, key)
             b = ts.deserialize_cdr(bag_msgs[key], typ)
