@@ -143,7 +143,12 @@ def test_no_daemon_bypasses_it_and_another_domain_gets_its_own(arm, ddir):
     assert _daemons(ddir) == []
     r, _ = _ros2(env, "node", "list")
     assert r.stdout.split() == NODES
-    other = _env(arm, ddir, ROS_DOMAIN_ID=str(DOMAIN + 1))
+    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
+    from soft_arm.dds import client_env, write_profile
+    # Another domain with its own loopback profile (the arm's profile names the arm's ports as
+    # initial peers, which would reach the arm whatever the domain id says).
+    prof = write_profile(Path(ddir) / "other.xml", DOMAIN + 1, 16)
+    other = _env(arm, ddir, **client_env(prof, DOMAIN + 1))
     r, _ = _ros2(other, "node", "list")
     assert r.returncode == 0 and r.stdout.split() == []   # nothing runs on that domain
     assert len(_daemons(ddir)) == 2
