@@ -91,8 +91,9 @@ def main(argv=None) -> int:
             return 2
     tmp = tempfile.TemporaryDirectory(prefix="bench-ros2cli-")
     profile = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 8)
+    # ROS2LITE_NO_DAEMON: this benchmark times a command's own discovery (the daemon: bench_live.py)
     env = {**os.environ, **client_env(profile, args.domain_id), "ROS2LITE_NO_DELEGATE": "1",
-           "PYTHONPATH": str(ROOT)}
+           "ROS2LITE_NO_DAEMON": "1", "PYTHONPATH": str(ROOT)}
     pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, str(args.rate)], env=env,
                            stdout=subprocess.PIPE, text=True)
     assert pub.stdout.readline().strip() == "ready"

@@ -15,3 +15,53 @@ import signal as _signal  # noqa: E402
 
 if _signal.getsignal(_signal.SIGINT) is _signal.SIG_IGN:
     _signal.signal(_signal.SIGINT, _signal.default_int_handler)
+
+
+import json as _json  # noqa: E402
+import shutil as _shutil  # noqa: E402
+import tempfile as _tempfile  # noqa: E402
+import time as _time  # noqa: E402
+from pathlib import Path as _Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_ros2_daemons():
+    """Every ``ros2`` daemon a test starts lives in a private directory and is ended with the session.
+
+    The listings of ``ros2`` start a daemon that would otherwise outlive the tests for its idle
+    time (10 min); removing its socket file ends it within a poll period.
+    """
+    d = _Path(_tempfile.mkdtemp(prefix="ros2lite-daemons-tests-"))
+    old = os.environ.get("ROS2LITE_DAEMON_DIR")
+    os.environ["ROS2LITE_DAEMON_DIR"] = str(d)
+    try:
+        yield d
+    finally:
+        pids = []
+        for info in d.glob("daemon-*.json"):
+            try:
+                pids.append(int(_json.loads(info.read_text())["pid"]))
+            except (OSError, ValueError, KeyError):
+                pass
+        for sock in d.glob("daemon-*.sock"):
+            sock.unlink(missing_ok=True)
+        t_end = _time.monotonic() + 5.0
+        for pid in pids:
+            while _time.monotonic() < t_end:
+                try:
+                    os.kill(pid, 0)
+                except ProcessLookupError:
+                    break
+                _time.sleep(0.05)
+            else:
+                try:
+                    os.kill(pid, _signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+        if old is None:
+            os.environ.pop("ROS2LITE_DAEMON_DIR", None)
+        else:
+            os.environ["ROS2LITE_DAEMON_DIR"] = old
+        _shutil.rmtree(d, ignore_errors=True)
