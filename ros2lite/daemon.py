@@ -37,6 +37,7 @@ _ENV_KEYS = ("ROS_DOMAIN_ID", "RMW_IMPLEMENTATION", "ROS_AUTOMATIC_DISCOVERY_RAN
              "ROS_LOCALHOST_ONLY", "ROS_DISCOVERY_SERVER", "ROS_SUPER_CLIENT")
 _PROFILE_KEYS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 START_TIMEOUT_S = 15.0
+SNAPSHOT_S = 0.25
 
 
 class DaemonError(RuntimeError):
@@ -303,12 +304,17 @@ class _Server:
         g = self.graph
         limit = g.MAX_WAIT_S
         idle = idle_s()
+        last_look = -1.0
         while True:
             self.cli.spin_once(0.02)
             now = time.monotonic()
-            snap = g._snapshot(self.node)
-            if snap != self.snap:
-                self.snap, self.last_change = snap, now
+            # Looking at the graph costs a few ms at N = 40: every SNAPSHOT_S while idle (a change
+            # is then seen at most that late), at every turn while a request waits.
+            if self.pending or now - last_look >= SNAPSHOT_S:
+                last_look = now
+                snap = g._snapshot(self.node)
+                if snap != self.snap:
+                    self.snap, self.last_change = snap, now
             self._accept()
             if self.pending:
                 ok = self.settled(now)

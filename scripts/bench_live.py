@@ -9,7 +9,8 @@ rounds of three configurations run back to back (so that a change of the machine
 all three alike): no bridge; the bridge with a client watching ``/arm/scene``, ``/arm/status``
 and the tip's state; the bridge with a client subscribed to every channel. The client is a
 plain WebSocket client (``websockets``) in its own process. Reports each run's steps/s
-(``summary.json``), the medians and the slowdowns against no bridge.
+(``summary.json``), the medians and the slowdowns against no bridge, and the bridge's share of
+the CPU time of all graph processes (a figure other jobs on the machine do not move).
 
 ``daemon``: against a running N-segment arm, ``ros2 node list`` (process start to exit) with
 the daemon (the first call, which starts it, reported apart) and with ``--no-daemon``; each
@@ -41,20 +42,69 @@ _CLIENT = textwrap.dedent("""
     async def main():
         async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
             chans = {}
-            while not chans:
-                m = json.loads(await ws.recv())
+            # the server may advertise in several messages: read until a quiet second
+            while True:
+                try:
+                    m = json.loads(await asyncio.wait_for(ws.recv(), 1.0))
+                except asyncio.TimeoutError:
+                    if chans:
+                        break
+                    continue
                 if m.get("op") == "advertise":
-                    chans = {c["topic"]: c["id"] for c in m["channels"]}
+                    chans.update({c["topic"]: c["id"] for c in m["channels"]})
             topics = sorted(chans) if want == "all" else want.split(",")
             await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                 {"id": i, "channelId": chans[t]} for i, t in enumerate(topics)]}))
             print("subscribed", len(topics), flush=True)
-            n = 0
-            while True:
-                m = await ws.recv()
-                n += 1
+            try:
+                while True:
+                    await ws.recv()
+            except websockets.ConnectionClosed:
+                pass   # the run ended and the bridge with it
     asyncio.run(main())
 """)
+
+
+def _cpu_s(pid):
+    """CPU time (user + system) of a live process, s; None once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class _CpuSampler:
+    """The last CPU time seen of each graph process (sampled every 0.25 s until they exit).
+
+    The machine is shared, so steps/s move with other jobs' load; CPU seconds spent by the
+    bridge per step do not, and say what the bridge costs the arm's cores.
+    """
+
+    def __init__(self, arm):
+        import threading
+        self.arm, self.last, self.stop = arm, {}, threading.Event()
+        self.t = threading.Thread(target=self.run, daemon=True)
+        self.t.start()
+
+    def run(self):
+        self.first = None
+        while not self.stop.is_set():
+            for name, pid in (self.arm.spawn_state().get("pids") or {}).items():
+                v = _cpu_s(pid) if pid else None
+                if v is not None:
+                    self.last[name] = v
+            if self.first is None and self.arm.running():
+                self.first = dict(self.last)   # start-up (imports, discovery) is not the stepping cost
+            time.sleep(0.25)
+
+    def result(self):
+        self.stop.set()
+        self.t.join()
+        first = self.first or {}
+        d = {k: v - first.get(k, 0.0) for k, v in self.last.items()}
+        return {"bridge_cpu_s": d.get("foxglove_bridge"),
+                "graph_cpu_s": sum(v for k, v in d.items() if k != "foxglove_bridge")}
 
 
 def _run_arm(n, duration, domain, bridge, watch):
@@ -77,7 +127,9 @@ def _run_arm(n, duration, domain, bridge, watch):
                     client = subprocess.Popen([sys.executable, "-c", _CLIENT, url, watch], stdout=subprocess.PIPE,
                                               text=True, start_new_session=True)
                     subscribed = int(client.stdout.readline().split()[1])
+            sampler = _CpuSampler(arm)
             rc = arm.wait(duration * 200 + 300)
+            cpu = sampler.result()
             if client is not None:
                 client.send_signal(signal.SIGINT)
                 client.kill()
@@ -86,7 +138,7 @@ def _run_arm(n, duration, domain, bridge, watch):
         if rc != 0:
             raise RuntimeError(f"run failed ({rc}): {s.get('status')} {s.get('reason')}")
         return {"steps_per_s": s["steps_per_s"], "rel_dev_offline": s["rel_dev_offline"], "subscribed": subscribed,
-                "load_avg_1m": os.getloadavg()[0]}
+                "load_avg_1m": os.getloadavg()[0], "steps": s["steps"], **cpu}
 
 
 def bench_bridge(args):
@@ -104,7 +156,9 @@ def bench_bridge(args):
             "median_steps_per_s": med,
             "slowdown_scene_status_tip": 1.0 - med["scene_status_tip"] / med["no_bridge"],
             "slowdown_every_channel": 1.0 - med["every_channel"] / med["no_bridge"],
-            "max_rel_dev_offline": max(x["rel_dev_offline"] for v in runs.values() for x in v)}
+            "max_rel_dev_offline": max(x["rel_dev_offline"] for v in runs.values() for x in v),
+            "bridge_cpu_share": {k: statistics.median(x["bridge_cpu_s"] / (x["bridge_cpu_s"] + x["graph_cpu_s"])
+                                                      for x in v) for k, v in runs.items() if k != "no_bridge"}}
 
 
 def _listing(env, *extra):

@@ -60,6 +60,7 @@ class Client:
         ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=10)
         c = cls(ws)
         await c.pump(until=lambda: c.info is not None and c.channels and c.services, timeout=10)
+        await c.pump(timeout=0.3)   # the server may advertise in several messages
         return c
 
     def _on(self, m):

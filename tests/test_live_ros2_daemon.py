@@ -220,3 +220,33 @@ def test_killed_node_leaves_within_the_lease_and_a_respawned_segment_is_listed_o
         if time.monotonic() > t_end:
             break
         time.sleep(1.0)
+
+
+def test_warm_daemon_lists_every_node_of_a_graph_right_after_it_starts(ddir):
+    """A daemon running before an arm starts lists all of the arm's nodes as soon as it runs."""
+    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
+    from soft_arm.dds import client_env, participants_for, write_profile
+    domain, n = DOMAIN + 2, 4
+    # The spawner writes this same profile for the arm (soft_arm.dds), so the daemon's key is the arm's.
+    with tempfile.TemporaryDirectory(prefix="softarm-daemon-warm-") as tmp:
+        out = Path(tmp) / "run"
+        out.mkdir()
+        prof = write_profile(out / "fastdds.xml", domain, participants_for(1 + n))
+        env = {**node_env(), **client_env(prof, domain), "ROS2LITE_NO_DELEGATE": "1", "ROS2LITE_DAEMON_DIR": str(ddir)}
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+        r, _ = _ros2(env, "node", "list")
+        assert r.returncode == 0 and r.stdout.split() == []
+        (out / "fastdds.xml").unlink()   # the spawner wants a new or empty run directory
+        out.rmdir()
+        with spawned_arm(n=n, domain_id=domain, mode="lockstep", duration=0, out_dir=out,
+                         extra_args=("--no-plot",)) as arm:
+            assert arm.proc.poll() is None
+            assert (out / "fastdds.xml").read_bytes() == prof_bytes(domain, n)
+            r, _ = _ros2(env, "node", "list")
+        assert r.stdout.split() == ["/arm/beam_simulator"] + [f"/arm/segment_{i:02d}" for i in range(1, n + 1)]
+        assert len(_daemons(ddir)) == 1, "the arm's profile gave another key"
+
+
+def prof_bytes(domain, n):
+    from soft_arm.dds import participants_for, profile_xml
+    return profile_xml(domain, participants_for(1 + n)).encode()
