@@ -46,7 +46,7 @@ from sim.errors import ParameterError, SoftArmError  # noqa: E402
 
 from soft_arm.runtime import declare_from_schema, make_executor, spin_once, teardown, write_json_atomic  # noqa: E402
 
-__all__ = ["FoxgloveBridge", "main"]
+__all__ = ["FoxgloveBridge", "main", "joint_state_effort"]
 
 #: Readers of the bridge: best effort, so a slow viewer never makes a writer of the arm wait or resend.
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -69,6 +69,43 @@ def _stamp_first(type_name: str) -> bool:
         return False
     return bool(fields) and fields[0].array is None and fields[0].base in (
         "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+
+
+def joint_state_effort(data):
+    """effort[0] of a CDR sensor_msgs/JointState, or None (empty effort, or not a whole message).
+
+    Walks the encoding (plain CDR: header stamp, frame_id, name[], position[], velocity[],
+    effort[]; alignment counted from the end of the 4-byte encapsulation header) without
+    building the message.
+    """
+    try:
+        if data[0] != 0 or data[1] not in (0, 1):
+            return None
+        fmt = "<" if data[1] == 1 else ">"
+        u32 = struct.Struct(fmt + "I").unpack_from
+
+        def align(off, a):
+            return 4 + -(-(off - 4) // a) * a
+        off = 12                                   # encapsulation + stamp (sec, nanosec)
+        off += 4 + u32(data, off)[0]               # frame_id
+        off = align(off, 4)
+        count = u32(data, off)[0]
+        off += 4
+        for _ in range(count):                     # name[]
+            off = align(off, 4)
+            off += 4 + u32(data, off)[0]
+        for _ in range(2):                         # position[], velocity[]
+            off = align(off, 4)
+            count = u32(data, off)[0]
+            off += 4
+            if count:
+                off = align(off, 8) + 8 * count
+        off = align(off, 4)
+        if u32(data, off)[0] == 0:
+            return None
+        return struct.unpack_from(fmt + "d", data, align(off + 4, 8))[0]
+    except (struct.error, IndexError):
+        return None
 
 
 class _Listener(ServerListener):
@@ -241,6 +278,15 @@ class FoxgloveBridge(Node):
         if ent is None:
             return
         ch, type_name, _, stamp_first = ent
+        watched = self.watched(topic)
+        if topic in self.cmd_topics:
+            # N per step while the scene is watched: read u_i straight from the CDR (a full
+            # deserialisation cost 0.1-0.3 ms here, several per cent of the arm's CPU at N = 40)
+            u = joint_state_effort(data)
+            if u is not None:
+                self.board.on_command(self.cmd_topics[topic], u, time.monotonic())
+            if not watched:
+                return
         try:
             data = bytes(data[:cdr_size(type_name, data)])
         except ValueError:
@@ -252,11 +298,6 @@ class FoxgloveBridge(Node):
         if topic == CLOCK_TOPIC and t_ns is not None:
             self.board.on_clock(t_ns)
             self.server.broadcast_time(t_ns)
-        elif topic in self.cmd_topics and topic in self.subs:
-            from sensor_msgs.msg import JointState
-            m = deserialize_message(data, JointState)
-            if m.effort and m.header.frame_id != "ready":
-                self.board.on_command(self.cmd_topics[topic], float(m.effort[0]), time.monotonic())
         elif topic == self.marker_topic:
             from visualization_msgs.msg import Marker
             mk = deserialize_message(data, Marker)
@@ -267,7 +308,7 @@ class FoxgloveBridge(Node):
             arr = deserialize_message(data, DiagnosticArray)
             self.board.on_diagnostics([(s.name, s.level, s.message, s.hardware_id, {kv.key: kv.value for kv in s.values})
                                        for s in arr.status])
-        if self.watched(topic):
+        if watched:
             ch.log(data, log_time=t_ns if t_ns is not None else self._now_ns())
 
     def _now_ns(self) -> int:
