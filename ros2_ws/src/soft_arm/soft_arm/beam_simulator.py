@@ -441,7 +441,11 @@ def main(argv=None) -> int:
     """Entry point of ``beam_simulator``: 0 done, 1 diverged, 2 refused parameters, 3 segments never ready."""
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
-    # SIGTERM ends the run like SIGINT: results and bag are written before exit.
+    # SIGINT and SIGTERM end the run by shutting the context down, never by an exception: a
+    # KeyboardInterrupt raised inside a bag write (the mcap writer mid-record) left a final chunk
+    # that rosbags could not read (seen once in a long lockstep run stopped by the spawner).
+    # The loops end at the next rclpy.ok(); results and bag are written before exit.
+    signal.signal(signal.SIGINT, _on_sigterm)
     signal.signal(signal.SIGTERM, _on_sigterm)
     node = None
     rc = 0
