@@ -145,6 +145,8 @@ def bench_bridge(args):
     tip = f"/arm/segment_{args.n:02d}/state"
     configs = {"no_bridge": (False, None), "scene_status_tip": (True, f"/arm/scene,/arm/status,{tip}"),
                "every_channel": (True, "all")}
+    if args.only:
+        configs = {k: v for k, v in configs.items() if k in args.only}
     runs = {k: [] for k in configs}
     for r in range(args.repeats):
         for name, (bridge, watch) in configs.items():
@@ -152,6 +154,10 @@ def bench_bridge(args):
             runs[name].append(res)
             print(f"round {r + 1} {name}: {res}", file=sys.stderr, flush=True)
     med = {k: statistics.median(x["steps_per_s"] for x in v) for k, v in runs.items()}
+    if set(runs) != set(configs) or "no_bridge" not in runs:
+        return {"what": "bridge", "n": args.n, "runs": runs, "median_steps_per_s": med,
+                "bridge_cpu_share": {k: statistics.median(x["bridge_cpu_s"] / (x["bridge_cpu_s"] + x["graph_cpu_s"])
+                                                          for x in v) for k, v in runs.items() if k != "no_bridge"}}
     return {"what": "bridge", "n": args.n, "duration_s": args.duration, "repeats": args.repeats, "runs": runs,
             "median_steps_per_s": med,
             "slowdown_scene_status_tip": 1.0 - med["scene_status_tip"] / med["no_bridge"],
@@ -212,6 +218,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=10.0, help="sim s per bridge run (default 10)")
     ap.add_argument("--repeats", type=int, default=None, help="rounds (bridge, default 2) or listings (daemon, default 7)")
     ap.add_argument("--domain-id", type=int, default=None)
+    ap.add_argument("--only", nargs="+", default=None, choices=("no_bridge", "scene_status_tip", "every_channel"),
+                    help="bridge: run only these configurations")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args(argv)
     if args.what == "bridge":

@@ -56,6 +56,7 @@ VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Rel
 MARKER_VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_TOPIC = "/clock"
+TICK_S = 0.01      # bookkeeping period: queued subscriptions and calls, graph poll, status
 TRIGGER = "std_srvs/srv/Trigger"
 _STAMP = {0: struct.Struct(">iI").unpack_from, 1: struct.Struct("<iI").unpack_from}
 
@@ -162,8 +163,9 @@ class FoxgloveBridge(Node):
         self.status_ch = Channel(STATUS_TOPIC, message_encoding="json", context=self.ctx,
                                  schema=Schema(name=STATUS_SCHEMA_NAME, encoding="jsonschema",
                                                data=json.dumps(STATUS_SCHEMA).encode()))
-        self.channels[self.scene.id()] = SCENE_TOPIC
-        self.channels[self.status_ch.id()] = STATUS_TOPIC
+        self.scene_id, self.status_id = self.scene.id(), self.status_ch.id()
+        self.channels[self.scene_id] = SCENE_TOPIC
+        self.channels[self.status_id] = STATUS_TOPIC
         for topic, type_name in fixed:
             self._advertise(topic, type_name, fixed=True)
         self._last_marker = None      # (points, thickness, t_ns)
@@ -198,24 +200,25 @@ class FoxgloveBridge(Node):
         schema = self._Schema(name=type_name, encoding="ros2msg",
                               data=self._interfaces.complete_definition(type_name).encode())
         ch = self._Channel(topic, message_encoding="cdr", schema=schema, context=self.ctx)
-        self.channels[ch.id()] = topic
-        self.by_topic[topic] = (ch, type_name, fixed, _stamp_first(type_name))
+        cid = ch.id()
+        self.channels[cid] = topic
+        self.by_topic[topic] = (ch, type_name, fixed, _stamp_first(type_name), cid)
 
     def _unadvertise(self, topic):
-        ch = self.by_topic.pop(topic)[0]
-        self.channels.pop(ch.id(), None)
-        self.watchers.pop(ch.id(), None)
+        ch, _, _, _, cid = self.by_topic.pop(topic)
+        self.channels.pop(cid, None)
+        self.watchers.pop(cid, None)
         ch.close()   # the SDK unadvertises it and ends its subscriptions
 
     def watched(self, topic) -> bool:
         ent = self.by_topic.get(topic)
-        return ent is not None and bool(self.watchers.get(ent[0].id()))
+        return ent is not None and bool(self.watchers.get(ent[4]))
 
     def _needed(self) -> set:
         """The ROS topics the watched channels need (empty while nobody watches anything)."""
         need = set()
-        scene = bool(self.watchers.get(self.scene.id()))
-        status = bool(self.watchers.get(self.status_ch.id()))
+        scene = bool(self.watchers.get(self.scene_id))
+        status = bool(self.watchers.get(self.status_id))
         for cid, who in self.watchers.items():
             if who and cid in self.channels and self.channels[cid] in self.by_topic:
                 need.add(self.channels[cid])
@@ -264,7 +267,7 @@ class FoxgloveBridge(Node):
                     self._advertise(topic, type_name, fixed=False)
                 except (LookupError, ValueError):
                     pass   # a type whose definition is not installed here cannot be shown
-        for topic, (_, _, fixed, _) in list(self.by_topic.items()):
+        for topic, (_, _, fixed, _, _) in list(self.by_topic.items()):
             if not fixed and topic not in seen:
                 self._unadvertise(topic)
         for topic in list(self.warned):
@@ -277,8 +280,8 @@ class FoxgloveBridge(Node):
         ent = self.by_topic.get(topic)
         if ent is None:
             return
-        ch, type_name, _, stamp_first = ent
-        watched = self.watched(topic)
+        ch, type_name, _, stamp_first, cid = ent
+        watched = bool(self.watchers.get(cid))
         if topic in self.cmd_topics:
             # N per step while the scene is watched: read u_i straight from the CDR (a full
             # deserialisation cost 0.1-0.3 ms here, several per cent of the arm's CPU at N = 40)
@@ -316,7 +319,7 @@ class FoxgloveBridge(Node):
         return self.board.clock_ns if self.board.clock_ns is not None else time.time_ns()
 
     def publish_scene(self) -> None:
-        if self._last_marker is None or not self.watchers.get(self.scene.id()):
+        if self._last_marker is None or not self.watchers.get(self.scene_id):
             return
         points, thickness, t_ns = self._last_marker
         if len(points) != self.n + 1:
@@ -326,7 +329,7 @@ class FoxgloveBridge(Node):
         self.scene.log(json.dumps(up).encode(), log_time=t_ns)
 
     def publish_status(self, now) -> None:
-        if self.watchers.get(self.status_ch.id()) and now - self._last_status >= float(self.p["status_period_s"]):
+        if self.watchers.get(self.status_id) and now - self._last_status >= float(self.p["status_period_s"]):
             self._last_status = now
             st = self.board.status(now)
             self.status_ch.log(json.dumps(st).encode(), log_time=self._now_ns())
@@ -399,7 +402,7 @@ class FoxgloveBridge(Node):
                 self._call(*item[1:])
         if changed:
             self.reconcile()
-            if self.watchers.get(self.scene.id()):
+            if self.watchers.get(self.scene_id):
                 self.publish_scene()
 
     def tick(self, now) -> None:
@@ -440,9 +443,13 @@ def main(argv=None) -> int:
         ex = make_executor(node.p["executor"])
         ex.add_node(node)
         log = node.get_logger()
+        last_tick = 0.0
         try:
             while spin_once(ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
-                node.tick(time.monotonic())
+                now = time.monotonic()
+                if now - last_tick >= TICK_S:   # not after every message: up to 40 per step arrive
+                    last_tick = now
+                    node.tick(now)
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
         return rc
