@@ -495,3 +495,36 @@ def test_bridge_refuses_bad_parameters_and_a_busy_port():
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "spawn.py"), "--n", "4", "--foxglove", "host:notaport"],
                        env=node_env(), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--foxglove" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_a_killed_segment_is_marked_dead_in_the_scene_and_the_status():
+    """SIGKILL one segment of a running arm: the scene greys it with a mark, the status lists it."""
+    with spawned_arm(n=N, domain_id=DOMAIN + 1, mode="realtime", duration=0,
+                     extra_args=("--foxglove", "127.0.0.1:0", "--no-plot")) as arm:
+        t0 = time.monotonic()
+        while not (arm.out_dir / "foxglove.json").exists():
+            assert time.monotonic() - t0 < 30, "the bridge never wrote its port file"
+            time.sleep(0.1)
+        url = json.loads((arm.out_dir / "foxglove.json").read_text())["url"]
+
+        async def go():
+            c = await Client.connect(url)
+            await c.subscribe(["/arm/scene", "/arm/status"])
+            await c.pump(until=lambda: c.data.get(0) and c.data.get(1), timeout=20)
+            alive = json.loads(c.data[0][-1][1])["entities"][0]
+            os.kill(arm.spawn_state()["pids"]["segment_03"], signal.SIGKILL)
+
+            def marked():
+                if not (c.data.get(0) and c.data.get(1)):
+                    return False
+                ent = json.loads(c.data[0][-1][1])["entities"][0]
+                return bool(ent["cubes"]) and json.loads(c.data[1][-1][1])["dead_segments"] == [3]
+            ok = await c.pump(until=marked, timeout=30)
+            await c.close()
+            return alive, ok, c
+        alive, ok, c = run(go())
+    assert alive["cubes"] == [] and all(ln["color"]["a"] == 1.0 for ln in alive["lines"])
+    assert ok, (json.loads(c.data[0][-1][1])["entities"][0]["texts"], json.loads(c.data[1][-1][1]))
+    ent = json.loads(c.data[0][-1][1])["entities"][0]
+    assert [t["text"] for t in ent["texts"]] == ["segment 3 dead"]
+    assert ent["lines"][2]["color"] == {"r": 0.25, "g": 0.25, "b": 0.25, "a": 1.0}
