@@ -235,20 +235,26 @@ def test_state_payload_decodes_with_rosbags_and_client_reconnects(arm):
         assert status["dead_segments"] == []
 
 
-def test_subscription_to_topic_without_publisher_answers_with_a_status(arm):
-    """Watching /diagnostics (no publisher here) gives a protocol warning naming it, and data goes on."""
+def test_diagnostics_channel_carries_the_segments_statuses(arm):
+    """/diagnostics is advertised with its schema and its payloads (the segments' statuses, with
+    their mode) decode with rosbags."""
     async def go():
         c = await Client.connect(arm.url)
-        await c.subscribe(["/diagnostics", "/clock"])
-        ok = await c.pump(until=lambda: any("/diagnostics" in t.get("message", "") for t in c.texts), timeout=10)
-        await c.pump(until=lambda: c.data.get(1), timeout=10)
+        await c.subscribe(["/diagnostics"])
+        ok = await c.pump(until=lambda: len(c.data.get(0, [])) >= N, timeout=20)
         await c.close()
         return ok, c
     ok, c = run(go())
     assert ok, c.texts
-    st = [t for t in c.texts if t.get("op") == "status"][0]
-    assert st["level"] == 1 and "no publisher" in st["message"]
-    assert c.data.get(1), "the other subscription stopped"
+    ch = c.channels["/diagnostics"]
+    assert ch["encoding"] == "cdr" and ch["schemaName"] == "diagnostic_msgs/msg/DiagnosticArray"
+    ts = _typestore()
+    seen = {}
+    for _, payload in c.data[0]:
+        m = ts.deserialize_cdr(payload, "diagnostic_msgs/msg/DiagnosticArray")
+        for st in m.status:
+            seen[st.hardware_id] = {kv.key: kv.value for kv in st.values}
+    assert len(seen) >= 2 and all(v["mode"] == "nominal" for v in seen.values()), seen
 
 
 def test_subscription_to_a_topic_that_left_the_graph(arm):

@@ -424,9 +424,8 @@ def main(argv=None) -> int:
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             rc = 0
         return rc
-    except Exception:  # noqa: BLE001  (a crash: its traceback goes to the log, the status says so)
-        traceback.print_exc()
-        rc = 1
+    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
+        rc = runtime.crash_status(rclpy.ok)
         return rc
     finally:
         if node is not None:

@@ -14,7 +14,6 @@ from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-import traceback  # noqa: E402
 
 import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
@@ -77,9 +76,8 @@ def main(argv=None) -> int:
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
         return rc
-    except Exception:  # noqa: BLE001  (a crash: traceback to the log, status 1)
-        traceback.print_exc()
-        rc = 1
+    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
+        rc = runtime.crash_status(rclpy.ok)
         return rc
     finally:
         teardown([node] if node is not None else [], rc)

@@ -26,7 +26,6 @@ import struct  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
-import traceback  # noqa: E402
 
 import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
@@ -453,9 +452,8 @@ def main(argv=None) -> int:
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
         return rc
-    except Exception:  # noqa: BLE001  (a crash: traceback in the log, status 1)
-        traceback.print_exc()
-        rc = 1
+    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
+        rc = runtime.crash_status(rclpy.ok)
         return rc
     finally:
         if node is not None:

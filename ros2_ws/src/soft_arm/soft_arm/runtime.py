@@ -24,7 +24,7 @@ from pathlib import Path  # noqa: E402
 # hang in teardown leaves a trace of where it was.
 faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
 
-__all__ = ["make_executor", "declare_from_schema", "write_json_atomic", "exit_soon", "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain"]
+__all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon", "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain"]
 
 
 def make_executor(kind: str, context=None):
@@ -60,6 +60,19 @@ def declare_from_schema(node, schema) -> dict:
         v = node.declare_parameter(p.name, p.default, d).value
         values[p.name] = list(v) if not isinstance(v, (str, int, float, bool, type(None))) else v
     return validate_all(schema, values, f"{node.get_fully_qualified_name()}: ")
+
+
+def crash_status(ok) -> int:
+    """The exit status of a node's main after an unexpected exception: 1 with the traceback in the
+    log, unless the context was already shut down (``ok()`` False): a stop signal that lands while
+    a publish or a spin is under way makes rclpy raise ("context is invalid"), and that is a
+    clean stop (0)."""
+    import traceback
+    if not ok():
+        print(f"stopped during an rclpy call: {sys.exc_info()[1]}", file=sys.stderr)
+        return 0
+    traceback.print_exc()
+    return 1
 
 
 def stamp_ns(stamp) -> int:

@@ -22,7 +22,6 @@ import argparse  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-import traceback  # noqa: E402
 
 import rclpy  # noqa: E402
 import rclpy.executors  # noqa: E402
@@ -267,9 +266,8 @@ def main(argv=None) -> int:
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
         return rc
-    except Exception:  # noqa: BLE001  (a crash: its traceback goes to the log, the status says so)
-        traceback.print_exc()
-        rc = 1
+    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
+        rc = runtime.crash_status(rclpy.ok)
         return rc
     finally:
         _write_stats(nodes)
