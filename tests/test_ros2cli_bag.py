@@ -8,6 +8,7 @@ wrote, which checks the ros2msg complete definition).
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import textwrap
@@ -285,3 +286,140 @@ def test_raw_subscription_bytes_make_a_readable_bag(tmp_path):
     # in publication order (keep-last-10 may drop some under load, never reorder or corrupt)
     assert all(b > a for a, b in zip(positions, positions[1:]))
     assert all(p == int(p) for p in positions)
+
+
+# -- interruptions and recovery ------------------------------------------------------------------
+# A sensor_msgs/JointState as CDR (little endian) with name ["segment_01"] and position [k], built by
+# hand so that the writer subprocesses below start without rclpy or a type store: stamp 0,
+# frame_id "", one name, one position at raw offset 44, no velocity or effort; 60 bytes in all.
+_JS_CDR = textwrap.dedent("""
+    import struct
+    def js_cdr(k):
+        return (b"\\x00\\x01\\x00\\x00" + struct.pack("<iII", 0, 0, 1) + b"\\x00\\x00\\x00\\x00"
+                + struct.pack("<II", 1, 11) + b"segment_01\\x00\\x00" + struct.pack("<I", 1)
+                + struct.pack("<d", float(k)) + struct.pack("<II", 0, 0))
+""")
+_scope: dict = {}
+exec(_JS_CDR, _scope)
+_js_cdr = _scope["js_cdr"]
+
+
+def _bag_positions(bag):
+    """(positions in the bag in log-time order, metadata.yaml's count, rosbags' count from the summary)."""
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    with Reader(bag) as r:
+        positions = [struct.unpack_from("<d", raw, 44)[0] for _, _, raw in r.messages()]
+        count = r.message_count
+    return positions, meta["message_count"], count
+
+
+def _check_mcap_file(path):
+    """Every record of the file parses and every chunk's CRC holds (the mcap package's own reader)."""
+    from mcap.stream_reader import StreamReader
+    with open(path, "rb") as f:
+        records = list(StreamReader(f, validate_crcs=True).records)
+    assert type(records[-1]).__name__ == "Footer"
+
+
+def test_hand_built_cdr_is_a_joint_state():
+    raw = _js_cdr(7)
+    assert cdr_size("sensor_msgs/msg/JointState", raw) == len(raw) == 60
+    msg = TYPESTORE.deserialize_cdr(raw, "sensor_msgs/msg/JointState")
+    assert list(msg.name) == ["segment_01"] and list(msg.position) == [7.0]
+    assert struct.unpack_from("<d", raw, 44)[0] == 7.0
+
+
+_INTERRUPTED_WRITER = _JS_CDR + textwrap.dedent("""
+    import json, mmap, signal, sys
+    from ros2lite.bag import BagWriter
+    signal.signal(signal.SIGTERM, lambda *a: sys.exit(143))   # SIGTERM as an exception, like SIGINT
+    with open(sys.argv[1], "r+b") as fh:      # the accepted count, readable even after a SIGKILL
+        accepted = mmap.mmap(fh.fileno(), 8)
+    for spec in json.loads(sys.argv[2]):
+        sys.stdin.readline()   # the go-ahead: the test has checked the previous bag
+        w = BagWriter(spec["path"], chunk_size=spec["chunk_size"], compression=spec["compression"])
+        w.add_topic("/arm/segment_01/state", "sensor_msgs/msg/JointState")
+        k = 0
+        try:
+            while True:        # busy, so that the signal lands inside write() most of the time
+                w.write("/arm/segment_01/state", js_cdr(k), 1000 * (k + 1))
+                k += 1
+                struct.pack_into("<Q", accepted, 0, k)
+                if k == 1:
+                    print("ready", flush=True)
+        except (KeyboardInterrupt, SystemExit):
+            pass
+        finally:
+            w.close()
+        print("closed", k, flush=True)
+""")
+
+
+@pytest.mark.timeout(120)
+def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_path):
+    """48 interrupts of busy writers in 8 subprocesses: 40 SIGINT or SIGTERM, 8 SIGKILL.
+
+    Each process writes up to 6 bags one after the other (random chunk size and compression) and
+    gets one signal per bag at a random moment. After SIGINT or SIGTERM the bag is closed within
+    the spawner's grace period (5 s) and holds every message whose write() returned, in order,
+    plus at most the one whose write() the signal cut short after its commit; metadata.yaml, the
+    MCAP summary and the messages agree, and every chunk passes its CRC. The sixth bag of each
+    process is SIGKILLed instead: it has no metadata.yaml, and after reindex it is readable and
+    holds the accepted messages but for at most one chunk's worth.
+    """
+    import random
+    from ros2lite.bag import reindex
+    rng = random.Random(20261215)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    record = 9 + 22 + 60      # bytes of one message record in a chunk
+    graceful = killed = 0
+    for proc_no in range(8):
+        counter = tmp_path / f"accepted_{proc_no}"
+        counter.write_bytes(bytes(8))
+        specs = [{"path": str(tmp_path / f"p{proc_no}_b{b}"), "chunk_size": rng.choice([600, 4096, 65536]),
+                  "compression": rng.choice(["zstd", "lz4", "none"])} for b in range(6)]
+        proc = subprocess.Popen([sys.executable, "-c", _INTERRUPTED_WRITER, str(counter), json.dumps(specs)],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+        try:
+            for b, spec in enumerate(specs):
+                proc.stdin.write("go\n")
+                proc.stdin.flush()
+                assert proc.stdout.readline().strip() == "ready"
+                time.sleep(rng.uniform(0.0, 0.08))
+                bag = Path(spec["path"])
+                mcap_file = bag / f"{bag.name}_0.mcap"
+                if b == 5:
+                    proc.kill()
+                    proc.wait(timeout=20)
+                    accepted = struct.unpack("<Q", counter.read_bytes())[0]
+                    assert not (bag / "metadata.yaml").exists()
+                    res = reindex(bag)
+                    positions, meta_count, count = _bag_positions(bag)
+                    assert meta_count == count == len(positions) == res.messages
+                    assert positions == [float(k) for k in range(len(positions))]
+                    # every complete chunk was handed to the OS: only the chunk in progress is lost
+                    assert accepted - spec["chunk_size"] // record - 1 <= len(positions) <= accepted + 1
+                    _check_mcap_file(mcap_file)
+                    killed += 1
+                    break
+                sig = rng.choice([signal.SIGINT, signal.SIGTERM])
+                t0 = time.monotonic()
+                proc.send_signal(sig)
+                line = proc.stdout.readline().split()
+                took = time.monotonic() - t0
+                assert line[:1] == ["closed"], line
+                accepted = int(line[1])
+                assert took < 5.0, f"bag closed {took:.1f} s after the signal"
+                positions, meta_count, count = _bag_positions(bag)
+                assert meta_count == count == len(positions)
+                # every write() that returned is in, and at most one more (committed, then cut short)
+                assert accepted <= len(positions) <= accepted + 1, (accepted, len(positions), sig)
+                assert positions == [float(k) for k in range(len(positions))]
+                assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", mcap_file.name]
+                _check_mcap_file(mcap_file)
+                graceful += 1
+        finally:
+            if proc.poll() is None:   # never leave a writer running after a failure
+                proc.kill()
+                proc.wait()
+    assert (graceful, killed) == (40, 8)
