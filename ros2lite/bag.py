@@ -208,6 +208,12 @@ _OP = {"header": 0x01, "footer": 0x02, "schema": 0x03, "channel": 0x04, "message
 # killed writer left no metadata.yaml
 _CUSTOM_DATA_RECORD = "rosbag2_custom_data"
 _COMPRESSION = {"zstd": "zstd", "lz4": "lz4", "none": ""}
+# libyaml's emitter writes the same text about 5x faster; close() runs within a stop grace period
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+def _yaml(data) -> str:
+    return yaml.dump(data, Dumper=_DUMPER, sort_keys=False, default_flow_style=False)
 
 
 def _record(rec) -> bytes:
@@ -381,7 +387,7 @@ def _file_end(start: int, info: dict, schemas: list, channels: list, chunks: lis
     chunk, attachment and metadata indexes, summary offsets), the footer and the closing magic.
     """
     meta = _record(Metadata(name="rosbag2", metadata={
-        "serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": _ROS_DISTRO}))
+        "serialized_metadata": _yaml(info), "ROS_DISTRO": _ROS_DISTRO}))
     metadata_indexes = list(metadata_indexes) + [MetadataIndex(offset=start, length=len(meta), name="rosbag2")]
     data_end = _record(DataEnd(data_section_crc=0))
     summary_start = start + len(meta) + len(data_end)
@@ -415,8 +421,7 @@ def _file_end(start: int, info: dict, schemas: list, channels: list, chunks: lis
 
 def _write_metadata_yaml(bag_dir: Path, info: dict) -> None:
     """metadata.yaml, atomically: a reader sees the old file, none, or the whole new one."""
-    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False,
-                          default_flow_style=False)
+    text = _yaml({"rosbag2_bagfile_information": info})
     fd, tmp = tempfile.mkstemp(prefix=".metadata.", suffix=".yaml.tmp", dir=bag_dir)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
@@ -483,6 +488,21 @@ class BagWriter:
         if self.path.exists():
             raise FileExistsError(f"Output folder '{self.path}' already exists.")
         self.path.mkdir(parents=True)
+        try:
+            self._start(custom_data, compression, chunk_size)
+        except BaseException:
+            # An exception here (a signal's KeyboardInterrupt too) leaves no half-made bag behind:
+            # the caller never got a writer that could close it.
+            f = getattr(self, "_file", None)
+            if f is not None:
+                f.close()
+            for child in self.path.iterdir():
+                child.unlink()
+            self.path.rmdir()
+            raise
+        _OPEN_WRITERS.add(self)
+
+    def _start(self, custom_data, compression, chunk_size):
         self.file_name = f"{self.path.name}_0.mcap"
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self._compression = _COMPRESSION[compression]
@@ -508,7 +528,6 @@ class BagWriter:
         self._closing = False            # close() has begun: no more writes
         self._file_done = False          # the MCAP file is complete and closed
         self._closed = False
-        _OPEN_WRITERS.add(self)
 
     # -- context manager --------------------------------------------------------------------
     def __enter__(self):

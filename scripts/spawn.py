@@ -594,10 +594,20 @@ def run(argv=None) -> int:
                 break
     finally:
         hung = stop_all([g.sim] + g.segments, log=say)
-        for s, h in old.items():
-            signal.signal(s, h)
         removed = clean_shm(shm_before)
         g.write_state("stopped")
+    # The stop handlers stay until the summary is written: a Ctrl-C that comes while the graph
+    # is already stopping must not kill the spawner before summary.json exists.
+    try:
+        return _finish(args, spec, gains, out, g, stop, say, t0=t0, hung=hung, removed=removed, failed=failed,
+                       status=status)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, status) -> int:
+    """After the stop: collect the failures, summarise the run, return the exit status."""
     for p in g.segments:
         if p.failures:
             failed.append(f"{p.name} died {len(p.failures)} time(s) (exit status {p.failures})")

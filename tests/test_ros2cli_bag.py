@@ -6,6 +6,7 @@ wrote, which checks the ros2msg complete definition).
 """
 
 import json
+from collections import Counter
 import os
 import signal
 import struct
@@ -423,3 +424,186 @@ def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_pat
                 proc.kill()
                 proc.wait()
     assert (graceful, killed) == (40, 8)
+
+
+# The writer's functions that change its state or its files; an exception inside any other
+# function (pure helpers, library code) is, for the writer, the same as one at its call.
+_STATEFUL = {"write", "_write_chunk", "close", "_write_metadata_yaml"}
+
+
+def _traced(fn, n):
+    """Run fn() with a KeyboardInterrupt raised at the n-th bytecode run in a _STATEFUL function.
+
+    Returns (whether it was raised, bytecodes seen).
+    """
+    import ros2lite.bag as mod
+    seen = [0]
+
+    def tracer(frame, event, arg):
+        if frame.f_code.co_filename != mod.__file__ or frame.f_code.co_name not in _STATEFUL:
+            return None
+        frame.f_trace_opcodes = True
+        if event == "opcode":
+            seen[0] += 1
+            if seen[0] == n:
+                raise KeyboardInterrupt   # sys.settrace then removes the tracer
+        return tracer
+    sys.settrace(tracer)
+    try:
+        fn()
+    except KeyboardInterrupt:
+        return True, seen[0]
+    finally:
+        sys.settrace(None)
+    return False, seen[0]
+
+
+def _quick_positions(bag):
+    """(positions, metadata.yaml count, summary count) with the mcap package's reader."""
+    from mcap.reader import make_reader
+    meta = yaml.load((bag / "metadata.yaml").read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    with open(bag / f"{bag.name}_0.mcap", "rb") as f:
+        r = make_reader(f)
+        count = r.get_summary().statistics.message_count
+        positions = [struct.unpack_from("<d", m.data, 44)[0] for _, _, m in r.iter_messages()]
+    return positions, meta["rosbag2_bagfile_information"]["message_count"], count
+
+
+@pytest.mark.timeout(300)
+def test_an_exception_at_any_bytecode_of_write_or_close_leaves_a_consistent_bag(tmp_path, monkeypatch):
+    """KeyboardInterrupt at each bytecode of a write() that writes a chunk, and of close().
+
+    write(): the caller catches it, writes one more message and closes; the bag holds the
+    messages before the interrupted one, that one or not, and the last. close(): a second
+    close() (as the atexit hook would call) completes the bag with every message. Each bag is
+    read with the mcap package's reader and checked against metadata.yaml and the summary; every
+    tenth also with rosbags and the CRC-validating stream reader.
+    """
+    import ros2lite.bag as mod
+    # metadata.yaml's fsync is what makes close() slow on a busy disk; durability is not what
+    # this test checks
+    monkeypatch.setattr(mod.os, "fsync", lambda fd: None)
+    record = 9 + 22 + 60
+    outcomes = Counter()
+    for phase in ("write", "close"):
+        n = 0
+        while True:
+            n += 1
+            bag = tmp_path / f"{phase}_{n}"
+            w = BagWriter(bag, chunk_size=2 * record)
+            w.add_topic("/arm/segment_01/state", "sensor_msgs/msg/JointState")
+            for k in range(4):      # chunks at the first and third; the fifth writes the next
+                w.write("/arm/segment_01/state", _js_cdr(k), 1000 * (k + 1))
+            chunks = len(w._chunks)
+            if phase == "write":
+                hit, _ = _traced(lambda: w.write("/arm/segment_01/state", _js_cdr(4), 5000), n)
+                if n == 1:
+                    assert len(w._chunks) == chunks   # interrupted at once: nothing written
+                if hit:             # the caller catches the interrupt and goes on
+                    w.write("/arm/segment_01/state", _js_cdr(5), 6000)
+                else:
+                    assert len(w._chunks) == chunks + 1   # the traced write wrote a chunk
+                w.close()
+            else:
+                hit, _ = _traced(w.close, n)
+                w.close()
+            check = _bag_positions if n % 10 == 0 else _quick_positions
+            positions, meta_count, count = check(bag)
+            assert meta_count == count == len(positions), (phase, n)
+            if phase == "write" and hit:
+                assert positions in ([0.0, 1.0, 2.0, 3.0, 5.0], [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]), n
+            else:
+                assert positions == [float(k) for k in range(5 if phase == "write" else 4)], (phase, n)
+            if n % 10 == 0:
+                _check_mcap_file(bag / f"{bag.name}_0.mcap")
+            outcomes[phase, hit] += 1
+            if not hit:     # n passed the last bytecode: every one has been tried
+                break
+    assert outcomes["write", True] > 100 and outcomes["close", True] > 100, outcomes
+    print(dict(outcomes))
+
+
+def test_an_interrupted_constructor_leaves_no_bag_directory(tmp_path, monkeypatch):
+    import ros2lite.bag as mod
+
+    def interrupted(rec):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(mod, "_record", interrupted)   # while the header is being written
+    with pytest.raises(KeyboardInterrupt):
+        BagWriter(tmp_path / "b")
+    assert not (tmp_path / "b").exists()
+
+
+def _bag_with_chunks(path, n=400, chunk_size=2000, **kw):
+    w = BagWriter(path, chunk_size=chunk_size, **kw)
+    w.add_topic("/arm/segment_01/state", "sensor_msgs/msg/JointState", qos_profiles_yaml())
+    for k in range(n):
+        w.write("/arm/segment_01/state", _js_cdr(k), 1000 * (k + 1))
+    return w
+
+
+def test_reindex_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
+    """A file cut anywhere in its data section (or cut and padded with zeros, as a torn write
+    can leave it) is rewritten with exactly the messages of the chunks that end before the cut."""
+    import random
+    from mcap.reader import make_reader
+    from ros2lite.bag import reindex
+    w = _bag_with_chunks(tmp_path / "full", custom_data={"model_hash": "sha256:abc"})
+    w.close()
+    data = (tmp_path / "full" / "full_0.mcap").read_bytes()
+    with open(tmp_path / "full" / "full_0.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    ends = sorted((c.chunk_start_offset + c.chunk_length, c.message_end_time) for c in summary.chunk_indexes)
+    data_end = summary.chunk_indexes[-1].chunk_start_offset + summary.chunk_indexes[-1].chunk_length
+    rng = random.Random(3)
+    cuts = sorted({e for e, _ in ends} | {e + 1 for e, _ in ends} | {e - 1 for e, _ in ends}
+                  | {rng.randrange(60, data_end) for _ in range(20)})
+    for i, cut in enumerate(cuts):
+        bag = tmp_path / f"cut{i}"
+        bag.mkdir()
+        tail = bytes(rng.choice([0, 4096])) if i % 2 else b""
+        (bag / "cut_0.mcap").write_bytes(data[:cut] + tail)
+        res = reindex(bag)
+        # the messages of every chunk that ends at or before the cut (log time k + 1 us)
+        want = max([t for e, t in ends if e <= cut], default=0) // 1000
+        positions, meta_count, count = _bag_positions(bag)
+        assert positions == [float(k) for k in range(want)], (cut, len(positions), want)
+        assert meta_count == count == res.messages == want and not res.complete
+        meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        assert meta["custom_data"] == {"model_hash": "sha256:abc"}      # from the file itself
+        if want:   # the topic's channel record travels in the first chunk
+            topic = meta["topics_with_message_count"][0]["topic_metadata"]
+            assert topic["offered_qos_profiles"] == qos_profiles_yaml()
+            assert topic["type"] == "sensor_msgs/msg/JointState"
+        _check_mcap_file(bag / "cut_0.mcap")
+        assert sorted(p.name for p in bag.iterdir()) == ["cut_0.mcap", "metadata.yaml"]
+
+
+def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path):
+    """``python -m ros2lite.bag reindex``: a writer's file as a SIGKILL leaves it is recovered,
+    a complete bag keeps every message, and a directory without a bag exits 2 with one line."""
+    import shutil
+    w = _bag_with_chunks(tmp_path / "live", n=300)
+    shutil.copytree(tmp_path / "live", tmp_path / "killed")    # what the OS holds at a SIGKILL
+    w.close()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "ros2lite.bag", "reindex"]
+    r = subprocess.run(cmd + [str(tmp_path / "killed")], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    positions, meta_count, _ = _bag_positions(tmp_path / "killed")
+    assert 0 < len(positions) < 300 and positions == [float(k) for k in range(len(positions))]
+    assert f"{len(positions)} messages in" in r.stdout and "incomplete chunk" in r.stdout
+
+    before = _bag_positions(tmp_path / "live")
+    r = subprocess.run(cmd + [str(tmp_path / "live")], capture_output=True, text=True, env=env)
+    assert r.returncode == 0 and "complete" in r.stdout, r.stderr
+    assert _bag_positions(tmp_path / "live") == before and len(before[0]) == 300
+    _check_mcap_file(tmp_path / "live" / "live_0.mcap")
+
+    (tmp_path / "empty").mkdir()
+    for bad in (tmp_path / "empty", tmp_path / "missing"):
+        r = subprocess.run(cmd + [str(bad)], capture_output=True, text=True, env=env)
+        assert r.returncode == 2 and r.stdout == "" and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    (tmp_path / "empty" / "x_0.mcap").write_bytes(b"not an mcap file")
+    r = subprocess.run(cmd + [str(tmp_path / "empty")], capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and "not an MCAP file" in r.stderr

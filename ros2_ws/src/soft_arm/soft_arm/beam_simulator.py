@@ -149,6 +149,14 @@ class BeamSimulator(Node):
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, KICK_SERVICE, self._on_kick)
 
+        self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
+        self.t_ready_wall = None
+        self.t_first_step_wall = None
+        self.t_start_wall = time.time()
+        self._sensor = JointState()
+        self._sensor.effort = []
+
+        # The bag last: nothing after its opening can fail and leave it unclosed.
         self.out = Path(p["out_dir"]) if p["out_dir"] else None
         self.bag = None
         self._bag_pending = []       # (topic, CDR bytes, t_ns) not yet written; see _bag_write
@@ -156,13 +164,14 @@ class BeamSimulator(Node):
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             if p["record_bag"]:
-                self._open_bag()
-        self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
-        self.t_ready_wall = None
-        self.t_first_step_wall = None
-        self.t_start_wall = time.time()
-        self._sensor = JointState()
-        self._sensor.effort = []
+                try:
+                    self._open_bag()
+                except BaseException:
+                    # e.g. the KeyboardInterrupt of an early SIGINT: main() never gets this node
+                    # to close its bag, so close it here (a valid bag with no messages)
+                    if self.bag is not None:
+                        self.bag.close()
+                    raise
 
     def _initial_state(self, p):
         n = self.spec.n
