@@ -2,7 +2,8 @@
 
 Each run is ``scripts/spawn.py --n N --mode lockstep --duration D`` (one process per segment,
 bag on) interrupted at a random moment (15 % of the runs while the graph starts, the others
-0 to 1.15 times the calibration run's stepping time after the first step), in one of four ways:
+0 to 1.15 times the stepping time after the first step; the stepping time is the median of the
+last five runs that ended by themselves, at first that of a calibration run), in one of four ways:
 
 * ``sigint`` / ``sigterm``: the signal to the spawner (Ctrl-C, ``kill``); it stops the graph
   (SIGINT, then SIGTERM, then SIGKILL after its grace period) and writes the summary;
@@ -38,6 +39,7 @@ import os
 import random
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -115,11 +117,11 @@ def check_bag(bag: Path, *, reindexed: bool, dt_ns: int, n: int, steps: int | No
 
 
 def one_run(i: int, args, rng: random.Random, gains: Path, t_started: float, t_stepping: float) -> dict:
-    from spawn import clean_shm, shm_snapshot
+    from spawn import shm_snapshot
     run = Path(args.out) / f"run_{i:04d}"
     kind = rng.choices(KINDS, WEIGHTS)[0]
     # 15 % while the graph starts (before and after the simulator opens its bag), the rest
-    # while it steps, stops or has ended (0 to 1.15 x the stepping time of the calibration run)
+    # while it steps, stops or has ended (0 to 1.15 x the current estimate of the stepping time)
     phase = "startup" if rng.random() < 0.15 else "stepping"
     delay = rng.uniform(0.3, max(0.5, t_started)) if phase == "startup" else rng.uniform(0.0, 1.15 * t_stepping)
     rec = {"run": i, "kind": kind, "phase": phase, "delay_s": round(delay, 3), "problems": []}
@@ -131,14 +133,27 @@ def one_run(i: int, args, rng: random.Random, gains: Path, t_started: float, t_s
     t0 = time.monotonic()
     sp = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     log.close()
+    try:
+        return _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
+    finally:
+        if sp.poll() is None:     # this script itself was stopped: stop the graph as Ctrl-C would
+            sp.send_signal(signal.SIGINT)
+            sp.wait()
+
+
+def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before) -> dict:
+    from spawn import clean_shm
     if phase == "stepping":       # the delay counts from the first step
         t_lim = time.monotonic() + 180
         while not (run / "started.json").exists() and sp.poll() is None and time.monotonic() < t_lim:
             time.sleep(0.02)
         rec["started_after_s"] = round(time.monotonic() - t0, 2)
+    t_first = time.monotonic()
     try:
         sp.wait(timeout=delay)
         rec["outcome"] = "completed"          # ended by itself before the signal
+        if phase == "stepping":
+            rec["stepping_s"] = round(time.monotonic() - t_first, 2)
     except subprocess.TimeoutExpired:
         rec["outcome"] = "interrupted"
         pids = _pids(run)
@@ -249,6 +264,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--keep", action="store_true", help="keep every run directory, not only failed ones")
     args = p.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *a: sys.exit(143))   # so that the graph of the run is stopped
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rng = random.Random(args.seed)
@@ -274,8 +290,12 @@ def main(argv=None) -> int:
                "seed": args.seed, "calibration_started_s": round(t_started, 2),
                "calibration_stepping_s": round(t_stepping, 2), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
                "runs": []}
+    seen = []    # stepping times of runs that ended by themselves: the load on the machine varies
     for i in range(args.runs):
-        rec = one_run(i, args, rng, gains, t_started, t_stepping)
+        estimate = statistics.median(seen[-5:]) if seen else t_stepping
+        rec = one_run(i, args, rng, gains, t_started, estimate)
+        if "stepping_s" in rec:
+            seen.append(rec["stepping_s"])
         results["runs"].append(rec)
         runs = results["runs"]
         results["done"] = len(runs)
