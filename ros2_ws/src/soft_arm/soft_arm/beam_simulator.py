@@ -167,8 +167,9 @@ class BeamSimulator(Node):
                 try:
                     self._open_bag()
                 except BaseException:
-                    # e.g. the KeyboardInterrupt of an early SIGINT: main() never gets this node
-                    # to close its bag, so close it here (a valid bag with no messages)
+                    # e.g. an RCLError once a stop signal has shut the context down: main()
+                    # never gets this node to close its bag, so close it here (a valid bag
+                    # with no messages)
                     if self.bag is not None:
                         self.bag.close()
                     raise
@@ -443,10 +444,10 @@ class BeamSimulator(Node):
             self.bag.close()
 
 
-def _on_sigterm(*_):
+def _on_stop_signal(*_):
     try:
         rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001  (already shut down by a SIGINT a moment earlier)
+    except Exception:  # noqa: BLE001  (already shut down by the other stop signal a moment earlier)
         pass
 
 
@@ -454,8 +455,12 @@ def main(argv=None) -> int:
     """Entry point of ``beam_simulator``: 0 done, 2 refused parameters, 3 segments never ready."""
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
-    # SIGTERM ends the run like SIGINT: results and bag are written before exit.
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    # SIGINT and SIGTERM shut the context down instead of raising: the run loop then ends at a
+    # step boundary, so the bag never holds a step's /clock without all of its sensors (a
+    # KeyboardInterrupt could surface between two of a step's bag writes). Results and bag are
+    # written before exit.
+    signal.signal(signal.SIGINT, _on_stop_signal)
+    signal.signal(signal.SIGTERM, _on_stop_signal)
     node = None
     rc = 0
     try:
