@@ -13,7 +13,8 @@ last five runs that ended by themselves, at first that of a calibration run), in
   and ``python -m ros2lite.bag reindex`` is the recovery step.
 
 A signal that comes after the run has ended by itself finds a completed run (outcome
-``completed``); one that comes before the simulator opened its bag leaves no bag (``no_bag``).
+``completed``); one that comes before the simulator opened its bag leaves no bag, and one that
+comes while its constructor runs an empty closed bag and no results.
 
 For every bag the check is: rosbags opens it; the message count of metadata.yaml, of the MCAP
 summary and of the messages read agree, per topic too; every message deserialises; the /clock
@@ -220,13 +221,15 @@ def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
     steps = sim_count = None
     if not reindexed:
         if sim is None:
-            rec["problems"].append("closed bag but no simulator.json")
+            # A stop during the simulator's constructor: it closes the bag it had just opened
+            # (no messages) and writes no results, so the spawner writes no summary either.
+            rec["simulator_constructed"] = False
         else:
             sim_count = sim.get("bag_messages")
             steps = int(np.load(run / "run.npz")["u"].shape[0])
             rec["steps"] = steps
         summary = run / "summary.json"
-        if kind in ("sigint", "sigterm") or rec["outcome"] == "completed":
+        if sim is not None and (kind in ("sigint", "sigterm") or rec["outcome"] == "completed"):
             if not summary.exists():
                 rec["problems"].append("no summary.json")
             else:
@@ -241,6 +244,8 @@ def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
                                     sim_count=sim_count)
         rec.update(facts)
         rec["problems"] += problems
+        if rec.get("simulator_constructed") is False and facts["messages"]:
+            rec["problems"].append("messages in the bag of a simulator that never finished its constructor")
     except Exception as e:  # noqa: BLE001  (an unreadable bag is the failure this script looks for)
         rec["problems"].append(f"unreadable bag: {type(e).__name__}: {e}")
     return _finish(rec, run, args)
