@@ -120,7 +120,8 @@ def check_bag(bag: Path, *, reindexed: bool, dt_ns: int, n: int, steps: int | No
 def one_run(i: int, args, rng: random.Random, gains: Path, t_started: float, t_stepping: float) -> dict:
     from spawn import shm_snapshot
     run = Path(args.out) / f"run_{i:04d}"
-    kind = rng.choices(KINDS, WEIGHTS)[0]
+    kinds = [k for k in KINDS if k in args.kinds]
+    kind = rng.choices(kinds, [w for k, w in zip(KINDS, WEIGHTS) if k in args.kinds])[0]
     # 15 % while the graph starts (before and after the simulator opens its bag), the rest
     # while it steps, stops or has ended (0 to 1.15 x the current estimate of the stepping time)
     phase = "startup" if rng.random() < 0.15 else "stepping"
@@ -268,7 +269,11 @@ def main(argv=None) -> int:
     p.add_argument("--domain-id", type=int, default=211)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--keep", action="store_true", help="keep every run directory, not only failed ones")
+    p.add_argument("--kinds", default=",".join(KINDS), help=f"interruptions to draw from (default {','.join(KINDS)})")
     args = p.parse_args(argv)
+    args.kinds = args.kinds.split(",")
+    if not args.kinds or set(args.kinds) - set(KINDS):
+        p.error(f"--kinds: choose from {','.join(KINDS)}")
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(143))   # so that the graph of the run is stopped
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -291,7 +296,7 @@ def main(argv=None) -> int:
     if sp.wait() != 0:
         raise SystemExit("the calibration run failed (see its logs)")
     t_stepping = time.monotonic() - t0 - t_started
-    results = {"command": " ".join([Path(PY).name, *sys.argv]), "n": args.n, "duration": args.duration,
+    results = {"command": " ".join([Path(PY).name, *sys.argv]), "n": args.n, "kinds": args.kinds, "duration": args.duration,
                "seed": args.seed, "calibration_started_s": round(t_started, 2),
                "calibration_stepping_s": round(t_stepping, 2), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
                "runs": []}
