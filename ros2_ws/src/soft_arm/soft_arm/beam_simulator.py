@@ -121,6 +121,14 @@ class BeamSimulator(Node):
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, KICK_SERVICE, self._on_kick)
 
+        self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
+        self.t_ready_wall = None
+        self.t_first_step_wall = None
+        self.t_start_wall = time.time()
+        self._sensor = JointState()
+        self._sensor.effort = []
+
+        # The bag last: nothing after its opening can fail and leave it unclosed.
         self.out = Path(p["out_dir"]) if p["out_dir"] else None
         self.bag = None
         self._bag_pending = []       # (topic, CDR bytes, t_ns) not yet written; see _bag_write
@@ -128,13 +136,15 @@ class BeamSimulator(Node):
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             if p["record_bag"]:
-                self._open_bag()
-        self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
-        self.t_ready_wall = None
-        self.t_first_step_wall = None
-        self.t_start_wall = time.time()
-        self._sensor = JointState()
-        self._sensor.effort = []
+                try:
+                    self._open_bag()
+                except BaseException:
+                    # e.g. an RCLError once a stop signal has shut the context down: main()
+                    # never gets this node to close its bag, so close it here (a valid bag
+                    # with no messages)
+                    if self.bag is not None:
+                        self.bag.close()
+                    raise
 
     def _initial_state(self, p):
         n = self.spec.n
@@ -390,10 +400,10 @@ class BeamSimulator(Node):
             self.bag.close()
 
 
-def _on_sigterm(*_):
+def _on_stop_signal(*_):
     try:
         rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001  (already shut down by a SIGINT a moment earlier)
+    except Exception:  # noqa: BLE001  (already shut down by the other stop signal a moment earlier)
         pass
 
 
@@ -402,12 +412,12 @@ def main(argv=None) -> int:
     parameters, 3 segments never ready."""
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv)
-    # SIGINT and SIGTERM end the run by shutting the context down, never by an exception: a
-    # KeyboardInterrupt raised inside a bag write (the mcap writer mid-record) left a final chunk
-    # that rosbags could not read (seen once in a long lockstep run stopped by the spawner).
-    # The loops end at the next rclpy.ok(); results and bag are written before exit.
-    signal.signal(signal.SIGINT, _on_sigterm)
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    # SIGINT and SIGTERM shut the context down instead of raising: the run loop then ends at a
+    # step boundary, so the bag never holds a step's /clock without all of its sensors (a
+    # KeyboardInterrupt could surface between two of a step's bag writes). Results and bag are
+    # written before exit.
+    signal.signal(signal.SIGINT, _on_stop_signal)
+    signal.signal(signal.SIGTERM, _on_stop_signal)
     node = None
     rc = 0
     try:
