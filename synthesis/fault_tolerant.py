@@ -34,7 +34,7 @@ import time
 import numpy as np
 import scipy.optimize
 
-from arm.degraded import FALLBACK_KEYS, dropped_terms_rows, row_kind, rows_in_force
+from arm.degraded import dropped_terms_rows, row_kind
 from synthesis.nonsmooth import eigen_excess
 from synthesis.scenarios import (DEFAULT_E_RANGE, TARGET_RHO, Scenario, ScenarioModels, scenario_set)
 from synthesis.structure import free_index

@@ -1,7 +1,6 @@
 """H-infinity norm: two methods agreeing, analytic cases, certificates, instability."""
 
 import math
-import warnings
 
 import numpy as np
 import pytest
