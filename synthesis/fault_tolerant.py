@@ -383,6 +383,7 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
     rho_o = max(models.rho(s, K, fb) for s in others)
     if rho_o > target:
         rho_o = joint([s for s in others if models.rho(s, K, fb) > target - ACTIVE_BAND], "joint (nominal loops)")
+        fb = {k: v.copy() for k, v in dropped_terms_rows(K).items()}     # the new K's rows, lost terms dropped
     bad = list(groups)
     if rho_o <= target:
         bad = repair_groups()
