@@ -43,6 +43,8 @@ __all__ = ["design_fault_tolerant", "robust_single_k", "fallback_entries", "scen
 
 #: The design aims at TARGET_RHO - DESIGN_MARGIN.
 DESIGN_MARGIN = 5e-4
+#: Weight of the scenario excess against the normalised settle costs in step 2b.
+MU_SETTLE = 1e7
 #: Rounds of step 3 at most.
 JOINT_ROUNDS = 3
 #: Step 3 optimises over the scenarios whose spectral radius is within this band of the target.
@@ -134,38 +136,59 @@ def _repair_group(models, scns, K, fb, variables, target, k_max, maxiter):
     return res.nfev
 
 
-def _improve_group(models, scns, K, fb, variables, target, k_max, maxiter, costs):
+def _improve_group(models, scns, K, fb, variables, target, k_max, maxiter, costs, starts):
     """Step 2b for one dead segment whose post-failure tip settles too slowly: L-BFGS-B over its
-    fallback entries on ``sum_E J_E / J_E(start) + MU sum_E excess_E`` (J_E the settle cost of
-    the degraded loop at E factor E, :meth:`synthesis.sampled.SettlingObjective.cost_of_gain`)."""
+    fallback entries on ``sum_E J_E / J_E(start) + MU_SETTLE sum_E excess_E`` (J_E the settle
+    cost of the degraded loop at E factor E, :meth:`synthesis.sampled.SettlingObjective.cost_of_gain`),
+    from each of ``starts`` (theta vectors: the repaired rows, the dropped-term rows); keeps the
+    result within the target whose slowest post-failure settling (simulated) is shortest, and
+    the current rows if none is better.
+
+    Returns
+    -------
+    int
+        Evaluations.
+    """
     def put(phi):
         for (key, r, c), x in zip(variables, phi):
             fb[key][r, c] = x
 
-    J0 = []
-    for s in scns:
-        J, _ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb), grad=False)
-        J0.append(J if math.isfinite(J) and J > 0 else 1.0)
-
-    def f(phi):
+    def score(phi):
         put(phi)
-        val, g = 0.0, np.zeros(len(variables))
-        for s, j0 in zip(scns, J0):
-            v, G, rho = scenario_excess(models, s, K, fb, target)
-            if rho >= 1.0:
-                return 1e6 * (1.0 + v), 1e6 * np.array([G[r, c] for _, r, c in variables])
-            J, GJ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb))
-            val += J / j0 + MU * v
-            g += np.array([GJ[r, c] / j0 + MU * G[r, c] for _, r, c in variables])
-        return val, g
+        if max(models.rho(s, K, fb) for s in scns) > target + 1e-4:
+            return math.inf
+        return max(models.response(s, K, fb)[0] for s in scns)
 
-    phi0 = np.array([fb[key][r, c] for key, r, c in variables])
-    res = scipy.optimize.minimize(f, phi0, jac=True, method="L-BFGS-B", bounds=[(-k_max, k_max)] * len(phi0),
-                                  options={"maxiter": maxiter})
-    put(res.x)
-    if max(models.rho(s, K, fb) for s in scns) > target + 1e-4:     # never leave a group worse off
+    phi_now = np.array([fb[key][r, c] for key, r, c in variables])
+    best = (score(phi_now), phi_now)
+    nfev = 0
+    for phi0 in starts:
         put(phi0)
-    return res.nfev
+        J0 = []
+        for s in scns:
+            J, _ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb), grad=False)
+            J0.append(J if math.isfinite(J) and J > 0 else 1.0)
+
+        def f(phi):
+            put(phi)
+            val, g = 0.0, np.zeros(len(variables))
+            for s, j0 in zip(scns, J0):
+                v, G, rho = scenario_excess(models, s, K, fb, target)
+                if rho >= 1.0:
+                    return 1e6 * (1.0 + v), 1e6 * np.array([G[r, c] for _, r, c in variables])
+                J, GJ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb))
+                val += J / j0 + MU_SETTLE * v
+                g += np.array([GJ[r, c] / j0 + MU_SETTLE * G[r, c] for _, r, c in variables])
+            return val, g
+
+        res = scipy.optimize.minimize(f, np.asarray(phi0, dtype=float), jac=True, method="L-BFGS-B",
+                                      bounds=[(-k_max, k_max)] * len(phi0), options={"maxiter": maxiter})
+        nfev += res.nfev
+        sc = score(res.x)
+        if sc < best[0]:
+            best = (sc, res.x.copy())
+    put(best[1])
+    return nfev
 
 
 def _worst(models, scns, K, fb):
@@ -414,7 +437,11 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
             for s in g:
                 if s.e_factor not in costs:
                     costs[s.e_factor] = SettlingObjective(models.spec_at(s.e_factor), dt, GainMap(n))
-            nfev += _improve_group(models, g, K, fb, _group_vars(n, j), target, k_max, maxiter, costs)
+            gv = _group_vars(n, j)
+            plain = dropped_terms_rows(K)
+            nfev += _improve_group(models, g, K, fb, gv, target, k_max, maxiter, costs,
+                                   [np.array([fb[k][r, c] for k, r, c in gv]),
+                                    np.array([plain[k][r, c] for k, r, c in gv])])
             slow.append((j, ts, max(models.response(s, K, fb)[0] for s in g)))
         info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": time.perf_counter() - t0})
         say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, {time.perf_counter() - t0:.1f} s")
