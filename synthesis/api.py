@@ -501,10 +501,14 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
     ft = metrics["fault_tolerance"]
     if method == "fault_tolerant" and not ft["required_ok"] and not force:
         w = ft["worst_required"]
-        hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method="fault_tolerant", seed=seed,
-                                       e_range=e_range)
-        where = f"a design exists with {hint}" if hint else \
-            "none was found at 2-8x the rate or with damping up to 0.01 s"
+        from synthesis.fault_tolerant import limit_hint
+        from synthesis.scenarios import DEFAULT_E_RANGE
+        where = limit_hint(spec, rate_hz, k_max, DEFAULT_E_RANGE if e_range is None else e_range)
+        if where is None:
+            hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method="fault_tolerant", seed=seed,
+                                           e_range=e_range)
+            where = f"one exists with {hint}" if hint else \
+                "none was found at 2-8x the rate or with damping up to 0.01 s"
         raise UnstableLoopError(
             f"the fault_tolerant design misses the target in scenario '{w['name']}' (spectral radius "
             f"{w['rho']:.6f} > {ft['target_rho']:g} at {rate_hz:g} Hz, without reconfiguration "

@@ -453,3 +453,40 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
     info["group_evaluations"] = int(nfev)
     info["wall_time_s"] = time.perf_counter() - t0
     return K, fb, info
+
+
+#: Where a fault-tolerant design exists for the default model (paper bc, Table I, no damping
+#: unless named), k_max 10, E range 0.5..2: N -> {"rate": (smallest rate on the grid 100 / 200 /
+#: 400 / 800 Hz at damping 0, its worst required spectral radius), "damping": (smallest
+#: Kelvin-Voigt damping on the grid 1e-4 / 1e-3 / 1e-2 s at 100 Hz, its worst)}; None where the
+#: grid has none. Measured by ``scripts/fault_tolerant_limits.py`` (``docs/fault_tolerant_limits.jsonl``,
+#: ``docs/FAULT_TOLERANCE.md``); at 100 Hz without damping N = 4 .. 40 need neither.
+LIMITS = {}
+
+
+def limit_hint(spec, rate_hz: float, k_max: float, e_range=DEFAULT_E_RANGE):
+    """The one-line hint of a refused design: the smallest rate or damping at which the grid found
+    a fault-tolerant design for this N (the next grid N above it), or None outside the grid's model.
+
+    Returns
+    -------
+    str or None
+    """
+    from sim.params import ModelSpec
+    if (spec.hash != ModelSpec(n=spec.n).hash or rate_hz != 100.0 or k_max != 10.0
+            or tuple(e_range) != tuple(DEFAULT_E_RANGE)):
+        return None
+    ns = sorted(n for n in LIMITS if n >= spec.n)
+    if not ns:
+        return None
+    g = LIMITS[ns[0]]
+    at = "" if ns[0] == spec.n else f" (grid N={ns[0]})"
+    parts = []
+    if g.get("rate"):
+        parts.append(f"--rate {g['rate'][0]:g} (worst scenario {g['rate'][1]:.6f})")
+    if g.get("damping"):
+        parts.append(f"--damping {g['damping'][0]:g} --damping-model kelvin_voigt at {rate_hz:g} Hz "
+                     f"(worst scenario {g['damping'][1]:.6f})")
+    if not parts:
+        return None
+    return "one exists with " + " or with ".join(parts) + at
