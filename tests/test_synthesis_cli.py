@@ -191,7 +191,8 @@ def test_default_gains_pass_check(capsys):
     rc, err = _check(DEFAULT_GAINS, capsys, "--n", "40", "--rate", "100", "--bc", "paper")
     assert rc == 0, err
     rep = json.loads((DEFAULT_GAINS / "report.json").read_text())
-    assert rep["method"] == "settle" and rep["spectral_radius_zoh"] < 1.0
+    assert rep["method"] == "fault_tolerant" and rep["spectral_radius_zoh"] < 1.0
+    assert rep["format_version"] == 2 and rep["fault_tolerance"]["required_ok"]
 
 
 def test_paper_method_through_cli(tmp_path, capsys):
