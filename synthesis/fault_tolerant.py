@@ -9,21 +9,24 @@ The method, in steps, each with exact gradients of the eigenvalue margins
 left/right eigenvectors of the scenario's closed loop):
 
 1. the nominal K of the default method ``settle`` (fastest tip settling, the reference);
-2. the fallback rows start as the nominal rows with the lost neighbour's terms dropped (the
+2. if a nominal loop (E factors, delay) misses the target, K moves: bounded L-BFGS-B over its
+   entries on ``J(K) / J(K_0) + MU * sum_s excess_s`` (J the settle cost of
+   :class:`synthesis.sampled.SettlingObjective`, ``excess_s = sum_i max(0, |lambda_i| -
+   target)^2``) over the scenarios within ``ACTIVE_BAND`` of the target;
+3. the fallback rows start as the nominal rows with the lost neighbour's terms dropped (the
    loop without reconfiguration). Dead segment j changes two rows only (``fallback_right`` of
    j-1, ``fallback_left`` of j+1, at most 8 entries), and these enter no other required
    scenario: each failing "dead j" group (its E factors together) is repaired alone by
-   bounded L-BFGS-B on ``sum_E sum_i max(0, |lambda_i| - target)^2``, an N-independent
-   number of unknowns per group;
-3. only if a required scenario is still above the target (a nominal, delay or E-range loop,
-   or a dead group the two rows cannot fix), the nominal K joins: L-BFGS-B over every entry
-   on ``J(K) / J(K_0) + mu * sum_s excess_s`` (J the settle cost of
-   :class:`synthesis.sampled.SettlingObjective`), then step 2 again;
-4. ``fallback_both`` of segment i (both neighbours dead: scenario "pair i-1+i+1", reported
-   only) minimises that pair's spectral radius over its two own entries.
+   bounded L-BFGS-B on its excess, an N-independent number of unknowns per group;
+4. if a group cannot be repaired by its two rows, step 2 again over every scenario near the
+   target (K and all fallback entries), then step 3 (at most ``JOINT_ROUNDS`` rounds);
+5. a group whose post-failure tip settling exceeds ``SETTLE_GOAL_S`` is tuned on its settle
+   costs plus ``MU_SETTLE`` times its excess, from two starts; the fastest within the target is kept;
+6. ``fallback_both`` of segment i minimises the spectral radius of the pair scenario
+   "i-1 + i+1" (reported only) over its two own entries.
 
-The design target is ``TARGET_RHO - margin`` so that the certified figures, recomputed from
-the written matrices, clear ``TARGET_RHO``.
+The design target is ``TARGET_RHO - DESIGN_MARGIN`` so that the certified figures, recomputed
+from the written matrices, clear ``TARGET_RHO``. Results and limits: ``docs/FAULT_TOLERANCE.md``.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ import time
 import numpy as np
 import scipy.optimize
 
-from arm.degraded import FALLBACK_KEYS, dropped_terms_rows, row_kind, rows_in_force
+from arm.degraded import dropped_terms_rows, row_kind
 from synthesis.nonsmooth import eigen_excess
 from synthesis.scenarios import (DEFAULT_E_RANGE, TARGET_RHO, Scenario, ScenarioModels, scenario_set)
 from synthesis.structure import free_index
