@@ -33,7 +33,7 @@ def design_parser() -> argparse.ArgumentParser:
     add_model_arguments(p)
     p.add_argument("--out", required=True, help="gain directory to write (replaced atomically)")
     p.add_argument("--method", default=DEFAULT_METHOD,
-                   help=f"{' | '.join(METHODS)} (default {DEFAULT_METHOD}: the default design of docs/SYNTHESIS.md)")
+                   help=f"{' | '.join(METHODS)} (default {DEFAULT_METHOD}: the default design, docs/FAULT_TOLERANCE.md)")
     p.add_argument("--k-max", type=float, default=DEFAULT_K_MAX,
                    help=f"bound |k_ij| <= k_max on every gain entry (default {DEFAULT_K_MAX:g})")
     p.add_argument("--weights", default=None,
