@@ -464,7 +464,9 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
 #: Kelvin-Voigt damping on the grid 1e-4 / 1e-3 / 1e-2 s at 100 Hz, its worst)}; None where the
 #: grid has none. Measured by ``scripts/fault_tolerant_limits.py`` (``docs/fault_tolerant_limits.jsonl``,
 #: ``docs/FAULT_TOLERANCE.md``); at 100 Hz without damping N = 4 .. 40 need neither.
-LIMITS = {}
+LIMITS = {
+    60: {"rate": (200.0, 0.996224), "damping": (1e-4, 0.982933)},
+}
 
 
 def limit_hint(spec, rate_hz: float, k_max: float, e_range=DEFAULT_E_RANGE):

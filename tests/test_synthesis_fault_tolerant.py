@@ -198,3 +198,13 @@ def test_check_full_and_e_range_flag(ft_dir, tmp_path, capsys):
                  "--quiet"]) == 2
     assert "E-range" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_refusal_hint_names_rate_and_damping():
+    from synthesis.fault_tolerant import LIMITS, limit_hint
+    n = min(LIMITS)
+    h = limit_hint(ModelSpec(n=n), 100.0, 10.0)
+    assert h.startswith("one exists with --rate ") and "--damping" in h and "\n" not in h
+    assert "grid N=" in limit_hint(ModelSpec(n=n - 1), 100.0, 10.0)
+    assert limit_hint(ModelSpec(n=n, bc="clamped"), 100.0, 10.0) is None      # outside the grid's model
+    assert limit_hint(ModelSpec(n=n), 100.0, 5.0) is None
