@@ -466,7 +466,7 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
 #: ``docs/FAULT_TOLERANCE.md``); at 100 Hz without damping N = 4 .. 40 need neither.
 LIMITS = {
     60: {"rate": (200.0, 0.996224), "damping": (1e-4, 0.982933)},
-    80: {"rate": None, "damping": (1e-4, 0.994078)},
+    80: {"rate": (400.0, 0.996864), "damping": (1e-4, 0.994078)},
 }
 
 
