@@ -339,6 +339,7 @@ def fault_tolerance(spec: ModelSpec, K, fallback=None, *, rate_hz: float = DEFAU
                                                  "tip_settling_s": ws0["tip_settling_no_reconfig_s"]}
     if pairs:
         pt = scenario_table(models, K, fallback, pair_scenarios(spec.n), responses=False)
+        pt = [{k: r[k] for k in ("name", "dead", "rho", "rho_no_reconfig")} for r in pt]
         out["pairs"] = pt
         if pt:
             p = max(pt, key=lambda r: r["rho"])
@@ -543,7 +544,7 @@ def _check_scenarios(path, rep, spec, gs, rate_hz, full):
         for row in ft["scenarios"] + ft.get("pairs", []):
             rec = recorded.get(row["name"])
             if rec is None:
-                if row["required"]:
+                if row.get("required", False):
                     raise GainFileError(rj, "scenarios", f"scenario '{row['name']}' missing")
                 continue
             for key in keys:
