@@ -492,10 +492,17 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
                                 f"({objective.describe()}); nothing written (--force writes it anyway)")
     if metrics["spectral_radius_zoh"] >= 1.0 and not force:
         alt = method if method in ("settle", "sampled", "fault_tolerant") else "settle"
-        hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
-                                       weights=weights if method == alt else None, seed=seed, e_range=e_range)
-        where = f"a stable design exists with {hint}" if hint else \
-            "no stable design was found at 2-8x the rate or with damping up to 0.01 s"
+        where = None
+        if alt == "fault_tolerant":
+            from synthesis.fault_tolerant import limit_hint
+            from synthesis.scenarios import DEFAULT_E_RANGE
+            where = limit_hint(spec, rate_hz, k_max, DEFAULT_E_RANGE if e_range is None else e_range)
+            where = None if where is None else "a fault-tolerant design " + where[len("one "):]
+        if where is None:
+            hint = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
+                                           weights=weights if method == alt else None, seed=seed, e_range=e_range)
+            where = f"a stable design exists with {hint}" if hint else \
+                "no stable design was found at 2-8x the rate or with damping up to 0.01 s"
         raise UnstableLoopError(
             f"the {method} design is unstable at {rate_hz:g} Hz (spectral radius "
             f"{metrics['spectral_radius_zoh']:.6f}); {where}; nothing written (--force writes it anyway)")
