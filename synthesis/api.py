@@ -345,6 +345,7 @@ def fault_tolerance(spec: ModelSpec, K, fallback=None, *, rate_hz: float = DEFAU
                                                  "tip_settling_s": ws0["tip_settling_no_reconfig_s"]}
     if pairs:
         pt = scenario_table(models, K, fallback, pair_scenarios(spec.n), responses=False)
+        pt = [{k: r[k] for k in ("name", "dead", "rho", "rho_no_reconfig")} for r in pt]
         out["pairs"] = pt
         if pt:
             p = max(pt, key=lambda r: r["rho"])
@@ -532,19 +533,30 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
                                 f"({objective.describe()}); nothing written (--force writes it anyway)")
     if metrics["spectral_radius_zoh"] >= 1.0 and not force:
         alt = method if method in ("settle", "sampled", "fault_tolerant") else DEFAULT_METHOD
-        hint, note = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
-                                             weights=weights if method == alt else None, seed=seed,
-                                             failed_method=method, e_range=e_range)
-        where = f"a stable design exists with {hint}" if hint else note
+        where = None
+        if method == "fault_tolerant":     # the grid of docs/FAULT_TOLERANCE.md knows its limits
+            from synthesis.fault_tolerant import limit_hint
+            from synthesis.scenarios import DEFAULT_E_RANGE
+            where = limit_hint(spec, rate_hz, k_max, DEFAULT_E_RANGE if e_range is None else e_range)
+            where = None if where is None else "a fault-tolerant design " + where[len("one "):]
+        if where is None:
+            hint, note = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method=alt,
+                                                 weights=weights if method == alt else None, seed=seed,
+                                                 failed_method=method, e_range=e_range)
+            where = f"a stable design exists with {hint}" if hint else note
         raise UnstableLoopError(
             f"the {method} design is unstable at {rate_hz:g} Hz (spectral radius "
             f"{metrics['spectral_radius_zoh']:.6f}); {where}; nothing written (--force writes it anyway)")
     ft = metrics["fault_tolerance"]
     if method == "fault_tolerant" and not ft["required_ok"] and not force:
         w = ft["worst_required"]
-        hint, note = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method="fault_tolerant",
-                                             seed=seed, e_range=e_range, failed_method="fault_tolerant")
-        where = f"a design exists with {hint}" if hint else note
+        from synthesis.fault_tolerant import limit_hint
+        from synthesis.scenarios import DEFAULT_E_RANGE
+        where = limit_hint(spec, rate_hz, k_max, DEFAULT_E_RANGE if e_range is None else e_range)
+        if where is None:
+            hint, note = find_stable_alternative(spec, k_max=k_max, rate_hz=rate_hz, method="fault_tolerant",
+                                                 seed=seed, e_range=e_range, failed_method="fault_tolerant")
+            where = f"one exists with {hint}" if hint else note
         raise UnstableLoopError(
             f"the fault_tolerant design misses the target in scenario '{w['name']}' (spectral radius "
             f"{w['rho']:.6f} > {ft['target_rho']:g} at {rate_hz:g} Hz, without reconfiguration "
@@ -579,7 +591,7 @@ def _check_scenarios(path, rep, spec, gs, rate_hz, full):
         for row in ft["scenarios"] + ft.get("pairs", []):
             rec = recorded.get(row["name"])
             if rec is None:
-                if row["required"]:
+                if row.get("required", False):
                     raise GainFileError(rj, "scenarios", f"scenario '{row['name']}' missing")
                 continue
             for key in keys:

@@ -9,21 +9,24 @@ The method, in steps, each with exact gradients of the eigenvalue margins
 left/right eigenvectors of the scenario's closed loop):
 
 1. the nominal K of the default method ``settle`` (fastest tip settling, the reference);
-2. the fallback rows start as the nominal rows with the lost neighbour's terms dropped (the
+2. if a nominal loop (E factors, delay) misses the target, K moves: bounded L-BFGS-B over its
+   entries on ``J(K) / J(K_0) + MU * sum_s excess_s`` (J the settle cost of
+   :class:`synthesis.sampled.SettlingObjective`, ``excess_s = sum_i max(0, |lambda_i| -
+   target)^2``) over the scenarios within ``ACTIVE_BAND`` of the target;
+3. the fallback rows start as the nominal rows with the lost neighbour's terms dropped (the
    loop without reconfiguration). Dead segment j changes two rows only (``fallback_right`` of
    j-1, ``fallback_left`` of j+1, at most 8 entries), and these enter no other required
    scenario: each failing "dead j" group (its E factors together) is repaired alone by
-   bounded L-BFGS-B on ``sum_E sum_i max(0, |lambda_i| - target)^2``, an N-independent
-   number of unknowns per group;
-3. only if a required scenario is still above the target (a nominal, delay or E-range loop,
-   or a dead group the two rows cannot fix), the nominal K joins: L-BFGS-B over every entry
-   on ``J(K) / J(K_0) + mu * sum_s excess_s`` (J the settle cost of
-   :class:`synthesis.sampled.SettlingObjective`), then step 2 again;
-4. ``fallback_both`` of segment i (both neighbours dead: scenario "pair i-1+i+1", reported
-   only) minimises that pair's spectral radius over its two own entries.
+   bounded L-BFGS-B on its excess, an N-independent number of unknowns per group;
+4. if a group cannot be repaired by its two rows, step 2 again over every scenario near the
+   target (K and all fallback entries), then step 3 (at most ``JOINT_ROUNDS`` rounds);
+5. a group whose post-failure tip settling exceeds ``SETTLE_GOAL_S`` is tuned on its settle
+   costs plus ``MU_SETTLE`` times its excess, from two starts; the fastest within the target is kept;
+6. ``fallback_both`` of segment i minimises the spectral radius of the pair scenario
+   "i-1 + i+1" (reported only) over its two own entries.
 
-The design target is ``TARGET_RHO - margin`` so that the certified figures, recomputed from
-the written matrices, clear ``TARGET_RHO``.
+The design target is ``TARGET_RHO - DESIGN_MARGIN`` so that the certified figures, recomputed
+from the written matrices, clear ``TARGET_RHO``. Results and limits: ``docs/FAULT_TOLERANCE.md``.
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ __all__ = ["design_fault_tolerant", "robust_single_k", "fallback_entries", "scen
 
 #: The design aims at TARGET_RHO - DESIGN_MARGIN.
 DESIGN_MARGIN = 5e-4
+#: Weight of the scenario excess against the normalised settle costs in step 2b.
+MU_SETTLE = 1e7
 #: Rounds of step 3 at most.
 JOINT_ROUNDS = 3
 #: Step 3 optimises over the scenarios whose spectral radius is within this band of the target.
@@ -134,38 +139,59 @@ def _repair_group(models, scns, K, fb, variables, target, k_max, maxiter):
     return res.nfev
 
 
-def _improve_group(models, scns, K, fb, variables, target, k_max, maxiter, costs):
+def _improve_group(models, scns, K, fb, variables, target, k_max, maxiter, costs, starts):
     """Step 2b for one dead segment whose post-failure tip settles too slowly: L-BFGS-B over its
-    fallback entries on ``sum_E J_E / J_E(start) + MU sum_E excess_E`` (J_E the settle cost of
-    the degraded loop at E factor E, :meth:`synthesis.sampled.SettlingObjective.cost_of_gain`)."""
+    fallback entries on ``sum_E J_E / J_E(start) + MU_SETTLE sum_E excess_E`` (J_E the settle
+    cost of the degraded loop at E factor E, :meth:`synthesis.sampled.SettlingObjective.cost_of_gain`),
+    from each of ``starts`` (theta vectors: the repaired rows, the dropped-term rows); keeps the
+    result within the target whose slowest post-failure settling (simulated) is shortest, and
+    the current rows if none is better.
+
+    Returns
+    -------
+    int
+        Evaluations.
+    """
     def put(phi):
         for (key, r, c), x in zip(variables, phi):
             fb[key][r, c] = x
 
-    J0 = []
-    for s in scns:
-        J, _ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb), grad=False)
-        J0.append(J if math.isfinite(J) and J > 0 else 1.0)
-
-    def f(phi):
+    def score(phi):
         put(phi)
-        val, g = 0.0, np.zeros(len(variables))
-        for s, j0 in zip(scns, J0):
-            v, G, rho = scenario_excess(models, s, K, fb, target)
-            if rho >= 1.0:
-                return 1e6 * (1.0 + v), 1e6 * np.array([G[r, c] for _, r, c in variables])
-            J, GJ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb))
-            val += J / j0 + MU * v
-            g += np.array([GJ[r, c] / j0 + MU * G[r, c] for _, r, c in variables])
-        return val, g
+        if max(models.rho(s, K, fb) for s in scns) > target + 1e-4:
+            return math.inf
+        return max(models.response(s, K, fb)[0] for s in scns)
 
-    phi0 = np.array([fb[key][r, c] for key, r, c in variables])
-    res = scipy.optimize.minimize(f, phi0, jac=True, method="L-BFGS-B", bounds=[(-k_max, k_max)] * len(phi0),
-                                  options={"maxiter": maxiter})
-    put(res.x)
-    if max(models.rho(s, K, fb) for s in scns) > target + 1e-4:     # never leave a group worse off
+    phi_now = np.array([fb[key][r, c] for key, r, c in variables])
+    best = (score(phi_now), phi_now)
+    nfev = 0
+    for phi0 in starts:
         put(phi0)
-    return res.nfev
+        J0 = []
+        for s in scns:
+            J, _ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb), grad=False)
+            J0.append(J if math.isfinite(J) and J > 0 else 1.0)
+
+        def f(phi):
+            put(phi)
+            val, g = 0.0, np.zeros(len(variables))
+            for s, j0 in zip(scns, J0):
+                v, G, rho = scenario_excess(models, s, K, fb, target)
+                if rho >= 1.0:
+                    return 1e6 * (1.0 + v), 1e6 * np.array([G[r, c] for _, r, c in variables])
+                J, GJ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb))
+                val += J / j0 + MU_SETTLE * v
+                g += np.array([GJ[r, c] / j0 + MU_SETTLE * G[r, c] for _, r, c in variables])
+            return val, g
+
+        res = scipy.optimize.minimize(f, np.asarray(phi0, dtype=float), jac=True, method="L-BFGS-B",
+                                      bounds=[(-k_max, k_max)] * len(phi0), options={"maxiter": maxiter})
+        nfev += res.nfev
+        sc = score(res.x)
+        if sc < best[0]:
+            best = (sc, res.x.copy())
+    put(best[1])
+    return nfev
 
 
 def _worst(models, scns, K, fb):
@@ -383,6 +409,7 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
     rho_o = max(models.rho(s, K, fb) for s in others)
     if rho_o > target:
         rho_o = joint([s for s in others if models.rho(s, K, fb) > target - ACTIVE_BAND], "joint (nominal loops)")
+        fb = {k: v.copy() for k, v in dropped_terms_rows(K).items()}     # the new K's rows, lost terms dropped
     bad = list(groups)
     if rho_o <= target:
         bad = repair_groups()
@@ -413,7 +440,11 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
             for s in g:
                 if s.e_factor not in costs:
                     costs[s.e_factor] = SettlingObjective(models.spec_at(s.e_factor), dt, GainMap(n))
-            nfev += _improve_group(models, g, K, fb, _group_vars(n, j), target, k_max, maxiter, costs)
+            gv = _group_vars(n, j)
+            plain = dropped_terms_rows(K)
+            nfev += _improve_group(models, g, K, fb, gv, target, k_max, maxiter, costs,
+                                   [np.array([fb[k][r, c] for k, r, c in gv]),
+                                    np.array([plain[k][r, c] for k, r, c in gv])])
             slow.append((j, ts, max(models.response(s, K, fb)[0] for s in g)))
         info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": time.perf_counter() - t0})
         say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, {time.perf_counter() - t0:.1f} s")
@@ -425,3 +456,43 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
     info["group_evaluations"] = int(nfev)
     info["wall_time_s"] = time.perf_counter() - t0
     return K, fb, info
+
+
+#: Where a fault-tolerant design exists for the default model (paper bc, Table I, no damping
+#: unless named), k_max 10, E range 0.5..2: N -> {"rate": (smallest rate on the grid 100 / 200 /
+#: 400 / 800 Hz at damping 0, its worst required spectral radius), "damping": (smallest
+#: Kelvin-Voigt damping on the grid 1e-4 / 1e-3 / 1e-2 s at 100 Hz, its worst)}; None where the
+#: grid has none. Measured by ``scripts/fault_tolerant_limits.py`` (``docs/fault_tolerant_limits.jsonl``,
+#: ``docs/FAULT_TOLERANCE.md``); at 100 Hz without damping N = 4 .. 40 need neither.
+LIMITS = {
+    60: {"rate": (200.0, 0.996224), "damping": (1e-4, 0.982933)},
+    80: {"rate": (400.0, 0.996864), "damping": (1e-4, 0.994078)},
+}
+
+
+def limit_hint(spec, rate_hz: float, k_max: float, e_range=DEFAULT_E_RANGE):
+    """The one-line hint of a refused design: the smallest rate or damping at which the grid found
+    a fault-tolerant design for this N (the next grid N above it), or None outside the grid's model.
+
+    Returns
+    -------
+    str or None
+    """
+    from sim.params import ModelSpec
+    if (spec.hash != ModelSpec(n=spec.n).hash or rate_hz != 100.0 or k_max != 10.0
+            or tuple(e_range) != tuple(DEFAULT_E_RANGE)):
+        return None
+    ns = sorted(n for n in LIMITS if n >= spec.n)
+    if not ns:
+        return None
+    g = LIMITS[ns[0]]
+    at = "" if ns[0] == spec.n else f" (grid N={ns[0]})"
+    parts = []
+    if g.get("rate"):
+        parts.append(f"--rate {g['rate'][0]:g} (worst scenario {g['rate'][1]:.6f})")
+    if g.get("damping"):
+        parts.append(f"--damping {g['damping'][0]:g} --damping-model kelvin_voigt at {rate_hz:g} Hz "
+                     f"(worst scenario {g['damping'][1]:.6f})")
+    if not parts:
+        return None
+    return "one exists with " + " or with ".join(parts) + at
