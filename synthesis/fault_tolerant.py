@@ -467,6 +467,7 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
 LIMITS = {
     60: {"rate": (200.0, 0.996224), "damping": (1e-4, 0.982933)},
     80: {"rate": (400.0, 0.996864), "damping": (1e-4, 0.994078)},
+    120: {"rate": None, "damping": (1e-4, 0.998300)},      # the benchmark's design; rate axis not run
 }
 
 
