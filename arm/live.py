@@ -213,7 +213,8 @@ class StatusBoard:
         """Keep the newest of each status: items (name, level, message, hardware_id, {key: value})."""
         for name, level, message, hw, values in statuses:
             self.diagnostics[str(name)] = {"name": str(name), "level": _level(level), "message": str(message),
-                                           "hardware_id": str(hw), "values": {str(k): str(v) for k, v in values.items()}}
+                                           "hardware_id": str(hw),
+                                           "values": {str(k): str(v) for k, v in values.items()}}
 
     def dead(self, now: float) -> list:
         """Segments reported dead on /diagnostics or whose command stopped while the others' arrive."""

@@ -205,8 +205,7 @@ class _Server:
     """The daemon's loop: one rclpy node, a settled view of the graph, requests over the socket."""
 
     def __init__(self, key: str):
-        import rclpy  # noqa: F401  (only the daemon process pays for rclpy)
-        from ros2lite import graph
+        from ros2lite import graph  # imports rclpy: only the daemon process pays for it
         self.graph = graph
         self.key = key
         self.sock_path = socket_path(key)
@@ -273,7 +272,8 @@ class _Server:
             self.last_request = time.monotonic()
             op = req.get("op")
             if req.get("v") != PROTOCOL_VERSION:
-                self._send(conn, {"ok": False, "error": f"protocol {req.get('v')!r}, this daemon speaks {PROTOCOL_VERSION}"})
+                self._send(conn, {"ok": False,
+                                  "error": f"protocol {req.get('v')!r}, this daemon speaks {PROTOCOL_VERSION}"})
             elif op == "status":
                 self._send(conn, {"ok": True, "pid": os.getpid(), "key": self.key, "age_s": time.monotonic() - self.t0,
                                   "parts": key_parts()})

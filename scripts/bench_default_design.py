@@ -59,7 +59,8 @@ def render(rows):
              "Wall time depends on what else runs on the machine (2 cores, shared); CPU time less so.", "",
              f"Command: `{COMMAND}`; machine: {platform.machine()}, {os.cpu_count()} cores, "
              f"Python {platform.python_version()}. Load average at the last run: {os.getloadavg()[0]:.1f}.", "",
-             "| N | runs | wall s (median) | CPU s (median) | exit | rho ZOH 100 Hz | settling s | max abs u | time limit hit |",
+             "| N | runs | wall s (median) | CPU s (median) | exit | rho ZOH 100 Hz | settling s | max abs u "
+             "| time limit hit |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for n in sorted({r["n"] for r in rows}):
         rs = [r for r in rows if r["n"] == n]

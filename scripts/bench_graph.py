@@ -36,8 +36,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
 from graph_fixtures import PY, SPAWN, gains_for, node_env  # noqa: E402
-from sim.atomic import atomic_file
-from sim.errors import SoftArmError
+from sim.atomic import atomic_file  # noqa: E402
+from sim.errors import SoftArmError  # noqa: E402
 
 LAYOUTS = ("process-per-segment", "one-process")
 
@@ -172,8 +172,10 @@ def report(path) -> str:
     # Runs marked "superseded" (measured before a change to the nodes) stay in the file as history
     # but are left out of the tables.
     runs = [r for r in _load(path) if not r.get("superseded")]
-    lines = ["| N | layout | steps/s (median of runs) | step latency median / p99 (ms) | published / deliveries per step "
-             "| first step after (s) | total RSS (MiB) | load avg before | max deviation from offline / max abs x | runs "
+    lines = ["| N | layout | steps/s (median of runs) | step latency median / p99 (ms) "
+             "| published / deliveries per step "
+             "| first step after (s) | total RSS (MiB) | load avg before | max deviation from offline / max abs x "
+             "| runs "
              "| stopped cleanly |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for n in sorted({r["n"] for r in runs if r["mode"] == "lockstep"}):
@@ -192,7 +194,8 @@ def report(path) -> str:
                          f"{_med(rs, 'loadavg_1min_before'):.1f} | "
                          f"{max(r.get('rel_dev_offline') or 0.0 for r in rs):.2g} | {len(rs)} | "
                          f"{sum(r.get('rc') == 0 for r in rs)} of {len(rs)} |")
-    lines += ["", "| N | rate (Hz) | steps | late periods | late fraction | missing commands | load avg before | result |",
+    lines += ["", "| N | rate (Hz) | steps | late periods | late fraction | missing commands | load avg before "
+              "| result |",
               "|---|---|---|---|---|---|---|---|"]
     for r in runs:
         if r["mode"] != "realtime":

@@ -216,7 +216,8 @@ def main(argv=None) -> int:
     ap.add_argument("what", choices=("bridge", "daemon"))
     ap.add_argument("--n", type=int, default=None, help="segments (default 40 for bridge, 10 for daemon)")
     ap.add_argument("--duration", type=float, default=10.0, help="sim s per bridge run (default 10)")
-    ap.add_argument("--repeats", type=int, default=None, help="rounds (bridge, default 2) or listings (daemon, default 7)")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="rounds (bridge, default 2) or listings (daemon, default 7)")
     ap.add_argument("--domain-id", type=int, default=None)
     ap.add_argument("--only", nargs="+", default=None, choices=("no_bridge", "scene_status_tip", "every_channel"),
                     help="bridge: run only these configurations")

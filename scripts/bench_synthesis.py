@@ -13,7 +13,8 @@ listed as skipped with that reason; each subprocess is killed after ``--budget``
 
 Cases: ``pstep_riccati`` (bounded-real P-step, fast), ``kstep`` (structured K-step SDP through
 cvxpy and CVXOPT), ``kstep_lowrank`` (the same SDP by the rank-2 Schur complement solver,
-``solver="lowrank"``, the default of Algorithms 1-3 and IV-A), ``pstep_sdp`` (the literal P-step SDP, solver "auto"), ``alg1``/``alg2``/``alg3``
+``solver="lowrank"``, the default of Algorithms 1-3 and IV-A), ``pstep_sdp`` (the literal P-step SDP,
+solver "auto"), ``alg1``/``alg2``/``alg3``
 (iterations from K0 = -[I I], at most 10), ``init`` (IV-A), ``nonsmooth`` (through
 ``python -m synthesis --method nonsmooth --force``: the whole command, imports and report
 included; its design time is the note), ``nonsmooth_1start`` (the same with ``--starts 0``).
@@ -36,7 +37,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 NS = (10, 20, 40, 80, 160)
-CASES = ("pstep_riccati", "kstep", "kstep_lowrank", "pstep_sdp", "alg1", "alg2", "alg3", "init", "nonsmooth", "nonsmooth_1start")
+CASES = ("pstep_riccati", "kstep", "kstep_lowrank", "pstep_sdp", "alg1", "alg2", "alg3", "init", "nonsmooth",
+         "nonsmooth_1start")
 SECTION = "## Synthesis"
 #: The commands that produced the committed results (the section quotes them).
 COMMANDS = ("nice -n 10 .venv/bin/python scripts/bench_synthesis.py "
@@ -191,13 +193,17 @@ def write_section(data, bench_md: Path, command: str):
     lines = [SECTION, "", "Commands (in this order; resumable, results in `docs/data/bench_synthesis.json`; "
              "`--report-only` rewrites this section from them):", ""] + [f"    {c}" for c in COMMANDS] + ["",
              "Machine: 2 cores; the committed rows were measured on 2026-12-13 between 05:40 and 07:14 UTC, "
-             "at most one other single-threaded job alongside (see the load column); run under `nice -n 10`. Wall time: median of 3 runs "
+             "at most one other single-threaded job alongside (see the load column); run under `nice -n 10`. "
+             "Wall time: median of 3 runs "
              "(1 when a run exceeds 60 s: column `runs`); peak RSS of the subprocess.", "",
              "gamma: for `pstep_riccati` and `pstep_sdp`, the gamma that the returned P certifies with K0 = -[I I] "
-             "(exact, from P: both columns must approach the norm of K0, 2.2486 at every N); for `kstep`, the exact LMI bound of the K-step's K with the Riccati P of K0; "
-             "for `alg*`, the certified norm after at most 10 iterations from K0 (K-steps by the default `lowrank` solver); for `init`, that of IV-A's K0. "
+             "(exact, from P: both columns must approach the norm of K0, 2.2486 at every N); "
+             "for `kstep`, the exact LMI bound of the K-step's K with the Riccati P of K0; "
+             "for `alg*`, the certified norm after at most 10 iterations from K0 "
+             "(K-steps by the default `lowrank` solver); for `init`, that of IV-A's K0. "
              "`pstep_riccati` includes the bisection for the interior margin (one Hamiltonian eigenvalue problem "
-             "per step) and the norm computation. Load: the 1-minute load average when the case ended. A load above about 2 means other work shared the 2 cores "
+             "per step) and the norm computation. Load: the 1-minute load average when the case ended. "
+             "A load above about 2 means other work shared the 2 cores "
              "(times are then upper bounds). `init` (IV-A) runs with its own budget (`--budget-init`, "
              "default 1800 s: its target is 15 min at N = 40).", "",
              "| case | N | BLAS threads | wall (s) | runs | peak RSS (MB) | gamma | load (1 min) | note |",

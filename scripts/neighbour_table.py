@@ -42,7 +42,7 @@ from synthesis.nonsmooth import GainMap, HinfObjective, diagonal_start, minimise
 from synthesis.plant import paper_plant  # noqa: E402
 from synthesis.sampled import SettlingObjective, spectral_radius_zoh  # noqa: E402
 from synthesis.structure import diagonal_mask, full_mask, structure_mask  # noqa: E402
-from sim.atomic import atomic_file
+from sim.atomic import atomic_file  # noqa: E402
 
 K_MAXES = (1.0, 3.0, 10.0, 30.0, 100.0)
 PATTERNS = ("diagonal", "tridiagonal", "full")

@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from sim.params import ModelSpec  # noqa: E402
 from sim.simulate import DEFAULT_DT, DEFAULT_T, paper_initial_condition, simulate, tip_settling_time, zoh  # noqa: E402
-from sim.atomic import atomic_file
+from sim.atomic import atomic_file  # noqa: E402
 
 PAPER_GAMMA = {"alg1": 1.42, "alg2": 1.05, "alg3": 2.31}
 LABEL = {"alg1": "Algorithm 1", "alg2": "Algorithm 2", "alg3": "Algorithm 3", "nonsmooth": "nonsmooth",
@@ -139,7 +139,8 @@ def compute(args, log):
             r.update(metrics(spec, plant, np.asarray(r["K"])))
         r.update({"method": method, "n": spec.n, "model_hash": spec.hash})
         _atomic_json(path, r)
-        log(f"{method}: done {json.dumps({k: r.get(k) for k in ('gamma_certified', 'max_abs_k', 'tip_settling_s', 'wall_time_s', 'unavailable')}, default=float)}")
+        keys = ('gamma_certified', 'max_abs_k', 'tip_settling_s', 'wall_time_s', 'unavailable')
+        log(f"{method}: done {json.dumps({k: r.get(k) for k in keys}, default=float)}")
 
 
 def gain_growth(data: Path, figs: Path, n=10, max_iter=30, log=print):

@@ -296,7 +296,8 @@ def main(argv=None) -> int:
     if sp.wait() != 0:
         raise SystemExit("the calibration run failed (see its logs)")
     t_stepping = time.monotonic() - t0 - t_started
-    results = {"command": " ".join([Path(PY).name, *sys.argv]), "n": args.n, "kinds": args.kinds, "duration": args.duration,
+    results = {"command": " ".join([Path(PY).name, *sys.argv]), "n": args.n, "kinds": args.kinds,
+               "duration": args.duration,
                "seed": args.seed, "calibration_started_s": round(t_started, 2),
                "calibration_stepping_s": round(t_stepping, 2), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
                "runs": []}

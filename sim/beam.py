@@ -142,7 +142,7 @@ def state_space(spec: ModelSpec):
     """
     n = spec.n
     Kst = stiffness(spec)
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741
     Z = np.zeros((n, n))
     A = np.block([[Z, I], [-Kst, -_damping_matrix(spec, Kst)]])
     B = np.vstack([Z, I])

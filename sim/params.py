@@ -74,7 +74,7 @@ class BeamParams:
     D: float = 0.05
     L: float = 1.0
     A_c: float = 19.6e-4
-    I: float = 30.7e-8
+    I: float = 30.7e-8  # noqa: E741
 
     def __post_init__(self):
         for f in dataclasses.fields(self):

@@ -21,7 +21,8 @@ from sim.errors import ParameterError, SolverError
 from sim.params import ModelSpec
 
 __all__ = ["zoh", "paper_initial_condition", "simulate", "simulate_ivp", "max_relative_difference",
-           "Trajectory", "tip_settling_time", "is_trajectory_npz", "is_trajectory_csv", "settling", "settling_text", "finite_max_abs", "SETTLING_FRACTION", "DEFAULT_DT", "DEFAULT_T"]
+           "Trajectory", "tip_settling_time", "is_trajectory_npz", "is_trajectory_csv", "settling", "settling_text",
+           "finite_max_abs", "SETTLING_FRACTION", "DEFAULT_DT", "DEFAULT_T"]
 
 #: Control period of the node graph and of every sampled check, s (100 Hz).
 DEFAULT_DT = 0.01

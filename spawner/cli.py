@@ -79,7 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--w-max", type=float, default=None,
                    help="divergence bound: the simulator stops the run when any |w_i| exceeds it, m (default 10)")
     p.add_argument("--probe-timeout", type=float, default=PROBE_S,
-                   help=f"how long to look for other arm nodes on the domain before starting, s (default {PROBE_S:g}; 0: skip)")
+                   help=f"how long to look for other arm nodes on the domain before starting, s "
+                        f"(default {PROBE_S:g}; 0: skip)")
     p.add_argument("--domain-id", type=int, default=0, help="ROS_DOMAIN_ID of the graph (default 0)")
     p.add_argument("--respawn", action="store_true", help="restart a segment process that dies")
     p.add_argument("--u-max", type=float, default=float("inf"), help="actuator limit |u_i|, m/s^2 (default none)")

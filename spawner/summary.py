@@ -67,7 +67,8 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["late_commands"] = _counts(sim.get("late", {}))
     s["missing_commands"] = _counts(sim.get("missing", {}))
     s["segments_declared_dead"] = sorted(int(k) for k in sim.get("deaths", {}))
-    s["dropped_at_simulator"] = {**sim.get("dropped", {}), **{f"malformed_{k}": v for k, v in sim.get("malformed", {}).items()}}
+    s["dropped_at_simulator"] = {**sim.get("dropped", {}),
+                                 **{f"malformed_{k}": v for k, v in sim.get("malformed", {}).items()}}
     drops, mal = {}, {}
     for st in seg_stats:
         for k, v in st.get("dropped", {}).items():
@@ -97,19 +98,24 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     def f(key, fmt=".3g", unit=""):
         v = s.get(key)
         return "n/a" if v is None else (format(v, fmt) + unit)
+    offline = {"settling_status": s.get("settling_status_offline"), "tip_settling_s": s.get("tip_settling_offline_s"),
+               "horizon_s": s.get("horizon_s")}
+    rows = ("fallback rows, reconfiguration on" if s["reconfigure"]
+            else "fallback rows, reconfiguration off" if s["fallback_rows"] else "no fallback rows")
     s["text"] = (
         f"summary: N={n} {args.mode} {args.layout}: {steps} steps ({f('sim_time_s', '.2f', ' s')} sim), "
         f"{f('steps_per_s', '.1f')} steps/s, step latency median {f('step_latency_ms_median', '.2f', ' ms')} "
         f"p99 {f('step_latency_ms_p99', '.2f', ' ms')}, first step after {f('time_to_first_step_s', '.1f', ' s')}\n"
         f"  status {s['status']}{': ' + s['reason'] if s['reason'] else ''}\n"
         f"  tip settling {settling_text(s) if steps else 'n/a'} (offline "
-        f"{settling_text({'settling_status': s.get('settling_status_offline'), 'tip_settling_s': s.get('tip_settling_offline_s'), 'horizon_s': s.get('horizon_s')}) if steps else 'n/a'}), "
-        f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
+        f"{settling_text(offline) if steps else 'n/a'}), "
+        f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, "
+        f"deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
         f"= {f('rel_dev_offline', '.3g')} x max|x|\n"
         f"  late periods {s['late_periods']} (late commands {s['late_commands']}), missing commands "
         f"{s['missing_commands']}, dead {s['segments_declared_dead']}, dropped: simulator "
         f"{s['dropped_at_simulator']} segments {drops} malformed {mal}, saturated steps {s['saturated_steps']}\n"
-        f"  rows: {'fallback rows, reconfiguration on' if s['reconfigure'] else 'fallback rows, reconfiguration off' if s['fallback_rows'] else 'no fallback rows'}; "
+        f"  rows: {rows}; "
         f"mode switches {s['mode_switches']}\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages), png {s.get('png')}, out {out}")
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})

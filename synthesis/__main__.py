@@ -53,14 +53,17 @@ def design_parser() -> argparse.ArgumentParser:
                    help="sampled design with the neighbours' terms one sample late")
     p.add_argument("--pattern", default="tridiagonal", help=f"{' | '.join(PATTERNS)} (default tridiagonal)")
     p.add_argument("--solver", default=None,
-                   help="LMI solver of alg1-3: auto (default: lowrank, then CVXOPT, CLARABEL, SCS), lowrank, CVXOPT, ...")
+                   help="LMI solver of alg1-3: auto (default: lowrank, then CVXOPT, CLARABEL, SCS), lowrank, "
+                        "CVXOPT, ...")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--starts", type=int, default=1, help="random starts besides the fixed ones (default 1)")
     p.add_argument("--maxiter", type=int, default=300, help="L-BFGS-B iterations per start (default 300)")
     p.add_argument("--select", default=None,
                    help="criterion | gamma: which iterate to return (default criterion for sampled, gamma otherwise)")
     p.add_argument("--time-limit", type=float, default=None,
-                   help="optional wall-time budget of the search, s (default: none, the iteration limits end it; when the budget runs out the best iterate so far is kept and the result depends on the machine's load)")
+                   help="optional wall-time budget of the search, s (default: none, the iteration limits end it; "
+                        "when the budget runs out the best iterate so far is kept and the result depends on the "
+                        "machine's load)")
     p.add_argument("--force", action="store_true", help="write gains even if unstable at the rate")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -98,7 +101,8 @@ def _design_main(argv):
     rep = run(spec, args.out, method=args.method, k_max=args.k_max, weights=args.weights, rate_hz=args.rate,
               delay=args.delay, pattern=args.pattern, solver=args.solver, seed=args.seed, n_random=args.starts,
               maxiter=args.maxiter, force=args.force, select=args.select,
-              max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit, figures=not args.no_figures, progress=prog, command=cmd,
+              max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit,
+              figures=not args.no_figures, progress=prog, command=cmd,
               e_range=None if args.e_range is None else parse_e_range(args.e_range), overwrite=args.overwrite)
     print(_summary(rep, args.out))
     return 0
@@ -115,7 +119,8 @@ def _effort(u) -> str:
 def _summary(rep, out) -> str:
     return (f"{out}: {rep['method']} N={rep['n']} bc={rep['bc']}  gamma {_fmt(rep['gamma_certified'])} "
             f"(centralised lower bound {_fmt(rep['gamma_lower_bound'])}, {rep['gamma_lower_bound_method']})  "
-            f"paper-plant gamma {_fmt(rep['gamma_paper_plant'])} (lower bound {_fmt(rep['gamma_paper_plant_lower_bound'])})  "
+            f"paper-plant gamma {_fmt(rep['gamma_paper_plant'])} "
+            f"(lower bound {_fmt(rep['gamma_paper_plant_lower_bound'])})  "
             f"rho_zoh {rep['spectral_radius_zoh']:.6f} rho_delay {rep['spectral_radius_zoh_delay']:.6f} "
             f"rho_one_dead {rep['spectral_radius_one_dead']:.6f} at {rep['rate_hz']:g} Hz  "
             f"settling {settling_text(rep)}  max|u| {_effort(rep['max_abs_u'])}  max|k| {rep['max_abs_k']:.3g}  "

@@ -105,7 +105,8 @@ def objective_for(method: str, *, weights=None, rate_hz: float = DEFAULT_RATE_HZ
     if method in ("sampled", "settle", "fault_tolerant"):
         return Objective(_weights(DEFAULT_WEIGHTS if weights is None else weights), 1.0 / rate_hz, delay)
     if delay:
-        raise ParameterError("delay", True, f"the neighbour delay applies to the sampled-loop methods (settle, sampled) only, not {method!r}")
+        raise ParameterError("delay", True, "the neighbour delay applies to the sampled-loop methods "
+                                            f"(settle, sampled) only, not {method!r}")
     if method == "nonsmooth":
         return Objective(_weights(weights), None)
     if weights not in (None, "paper"):
@@ -223,7 +224,8 @@ def design(spec: ModelSpec, method: str = DEFAULT_METHOD, *, k_max: float = DEFA
             from synthesis import paper
             paper_design = paper.design
         except (ImportError, AttributeError):
-            raise SoftArmError(f"method {method!r}: synthesis.paper.design is not available in this installation") from None
+            raise SoftArmError(f"method {method!r}: synthesis.paper.design is not available in this "
+                               "installation") from None
         opts = {"solver": solver, "seed": seed, "progress": progress}
         sig = inspect.signature(paper_design)
         takes_kw = any(p.kind == p.VAR_KEYWORD for p in sig.parameters.values())
@@ -239,11 +241,12 @@ def design(spec: ModelSpec, method: str = DEFAULT_METHOD, *, k_max: float = DEFA
         obj = HinfObjective.from_plant(plant, GainMap(spec.n, mask))
     else:
         obj = sampled_problem(plant, obj_def.dt, mask=mask, delay=delay)
-    cb = None
     label = "settling cost J/J(start)" if method == "settle" else "gamma"
     if progress is not None:
         def cb(si, it, g):
             progress(f"start {si} iteration {it}: {label} {g:.6g}")
+    else:
+        cb = None
     select = "gamma" if select is None else select
     if select not in SELECT_CHOICES:
         raise ParameterError("select", select, f"choose from {', '.join(SELECT_CHOICES)}")
@@ -662,7 +665,8 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     seg1 = gs.segments[0]
     f1 = path / f"{seg1.label}.yaml"
     if seg1.model_hash != spec.hash:
-        raise GainFileError(f1, "model_hash", f"{seg1.model_hash} is not the hash of the model in report.json ({spec.hash})")
+        raise GainFileError(f1, "model_hash",
+                            f"{seg1.model_hash} is not the hash of the model in report.json ({spec.hash})")
     if rep.get("model_hash") != spec.hash:
         raise GainFileError(rj, "model_hash", f"{rep.get('model_hash')!r} differs from the model's {spec.hash}")
     if seg1.bc != spec.bc:
@@ -705,7 +709,8 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
                                                    f"recomputed from K.npz ({m['settling_status']!r})")
     if m["spectral_radius_zoh"] >= 1.0 and not allow_unstable:
         raise UnstableLoopError(f"{path}: the closed loop is unstable at {seg1.control_rate_hz:g} Hz (spectral "
-                                f"radius {m['spectral_radius_zoh']:.6f}{', written with --force' if rep.get('forced') else ''}); "
+                                f"radius {m['spectral_radius_zoh']:.6f}"
+                                f"{', written with --force' if rep.get('forced') else ''}); "
                                 "refused (--allow-unstable accepts it)")
     try:
         m["fault_tolerance"], m["warning"] = _check_scenarios(path, rep, spec, gs, seg1.control_rate_hz, full)

@@ -34,7 +34,7 @@ import time
 import numpy as np
 import scipy.optimize
 
-from arm.degraded import FALLBACK_KEYS, dropped_terms_rows, row_kind, rows_in_force
+from arm.degraded import dropped_terms_rows, row_kind
 from synthesis.nonsmooth import eigen_excess
 from synthesis.scenarios import (DEFAULT_E_RANGE, TARGET_RHO, Scenario, ScenarioModels, scenario_set)
 from synthesis.structure import free_index
@@ -416,7 +416,8 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
             nfev += _improve_group(models, g, K, fb, _group_vars(n, j), target, k_max, maxiter, costs)
             slow.append((j, ts, max(models.response(s, K, fb)[0] for s in g)))
         info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": time.perf_counter() - t0})
-        say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, {time.perf_counter() - t0:.1f} s")
+        say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, "
+            f"{time.perf_counter() - t0:.1f} s")
     _ends(K, fb)
     both = _design_both(models, K, fb, k_max)
     _ends(K, fb)

@@ -323,7 +323,8 @@ def read_segment_file(path, *, n: int | None = None, index: int | None = None) -
     except (ValueError, OverflowError) as e:
         # A scalar PyYAML resolves but cannot build: an int of more than 4300 digits, a date
         # like 2001-13-45.
-        raise _err(path, "", f"not valid YAML: a value cannot be built ({(str(e).splitlines() or [''])[0][:120]})") from None
+        raise _err(path, "",
+                   f"not valid YAML: a value cannot be built ({(str(e).splitlines() or [''])[0][:120]})") from None
     if not isinstance(doc, dict) or len(doc) != 1:
         raise _err(path, "", "must hold exactly one node key '/arm/segment_NN'")
     key, body = next(iter(doc.items()))

@@ -30,7 +30,8 @@ import scipy.linalg
 
 from sim.errors import ParameterError, SolverError, UnstableLoopWarning
 
-__all__ = ["hamiltonian", "imaginary_axis_frequencies", "imaginary_eigen_frequencies", "HinfPeak", "hinf_norm", "hinf_norm_with_peak", "closed_loop_norm", "freq_response",
+__all__ = ["hamiltonian", "imaginary_axis_frequencies", "imaginary_eigen_frequencies", "HinfPeak", "hinf_norm",
+           "hinf_norm_with_peak", "closed_loop_norm", "freq_response",
            "sigma_max_curve", "is_stable", "bilinear_to_continuous", "METHODS"]
 
 METHODS = ("bbbs", "slycot")

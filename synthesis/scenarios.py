@@ -25,7 +25,8 @@ import numpy as np
 from arm.degraded import rows_in_force
 from sim.errors import ParameterError
 
-__all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "SETTLING_REFERENCE_S", "SETTLING_REFERENCE_FACTOR", "settling_reference", "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",
+__all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "SETTLING_REFERENCE_S", "SETTLING_REFERENCE_FACTOR", "settling_reference",
+           "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",
            "parse_e_range", "scenario_table", "worst_scenario"]
 
 #: Default Young's modulus range, as factors of E (``--E-range LO,HI``).

@@ -203,7 +203,8 @@ def check_fallback(K, fallback: dict, k_max: float | None = None) -> dict:
                             raise StructureError(f"{k}[{i + 1},{cc + 1}]={F[i, cc]!r}: the entry for the lost "
                                                  f"neighbour {c + 1} of segment {i + 1} must be exactly 0.0")
     for k, i, want, what in (("fallback_left", 0, K[0], "its nominal row (segment 1 has no left neighbour)"),
-                             ("fallback_right", n - 1, K[n - 1], f"its nominal row (segment {n} has no right neighbour)"),
+                             ("fallback_right", n - 1, K[n - 1],
+                              f"its nominal row (segment {n} has no right neighbour)"),
                              ("fallback_both", 0, out["fallback_right"][0], "its fallback_right row"),
                              ("fallback_both", n - 1, out["fallback_left"][n - 1], "its fallback_left row")):
         bad = np.nonzero(out[k][i] != want)[0]

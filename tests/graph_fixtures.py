@@ -43,7 +43,8 @@ __all__ = ["spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matri
 def node_env(extra=None) -> dict:
     """os.environ with the project and the package source on PYTHONPATH and BLAS pinned."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)]
+                                        + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env[v] = "1"
     env.update(extra or {})
@@ -73,7 +74,8 @@ def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) ->
     out = Path(out) if out else _GAIN_CACHE / f"handmade_n{n}_{spec.hash[7:19]}"
     out.parent.mkdir(parents=True, exist_ok=True)
     if not (out / "K.npz").exists():
-        write_gain_dir(out, handmade_gain_matrix(n) if K is None else K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz,
+        write_gain_dir(out, handmade_gain_matrix(n) if K is None else K, model_hash=spec.hash, bc=spec.bc,
+                       rate_hz=rate_hz,
                        method="handmade", gamma_objective=float("inf"), gamma_paper_plant=float("inf"),
                        report={"n": n, "method": "handmade", "note": "test gains, not certified"})
     return out

@@ -44,7 +44,8 @@ def test_status_counts_diagnostics_and_spots_a_silent_segment():
     assert st["step"] is None and st["late"] is None and st["dead_segments"] == []
     b.on_clock(5_220_000_000)
     b.on_diagnostics([("/arm/segment_01: lockstep", b"\x00", "ok", "", {"late": "2", "missing": "1"}),
-                      ("/arm/segment_03: lockstep", b"\x02", "neighbour silent", "", {"late": "3", "mode": "degraded"})])
+                      ("/arm/segment_03: lockstep", b"\x02", "neighbour silent", "",
+                       {"late": "3", "mode": "degraded"})])
     b.watch_commands(0.0)
     for t in (0.5, 1.0, 1.5, 2.0):
         for i in (1, 2, 3):

@@ -75,7 +75,8 @@ def test_with_reconfiguration_the_arm_recovers_from_a_dead_segment(tmp_path, gai
     nb = f"segment_{victim - 1:02d}" if victim > 1 else f"segment_{victim + 1:02d}"
     assert modes[nb] >= {"nominal"} and len(modes[nb]) >= 2, modes
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
-    assert any(t["topic_metadata"]["name"] == "/diagnostics" for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"])
+    assert any(t["topic_metadata"]["name"] == "/diagnostics"
+               for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"])
 
 
 def test_without_reconfiguration_the_same_failure_diverges(tmp_path, gains, victim):

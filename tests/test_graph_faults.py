@@ -131,7 +131,8 @@ INJECT = textwrap.dedent("""
     node = rclpy.create_node("injector", namespace="/test")
     q = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     now = {"k": None}
-    node.create_subscription(Clock, "/clock", lambda m: now.update(k=(m.clock.sec * 10**9 + m.clock.nanosec) // 10**7), 1)
+    node.create_subscription(Clock, "/clock",
+                             lambda m: now.update(k=(m.clock.sec * 10**9 + m.clock.nanosec) // 10**7), 1)
     st = node.create_publisher(JointState, "/arm/segment_03/state", q)
     cmd = node.create_publisher(JointState, "/arm/segment_03/command", q)
     t_end = time.monotonic() + 60

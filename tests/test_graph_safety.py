@@ -42,7 +42,8 @@ def unstable_gains(tmp_path_factory):
 
 
 BAD_FLAGS = [(("--u-max", 0), "--u-max=0.0"), (("--neighbour-timeout", 5), "--neighbour-timeout=5.0"),
-             (("--neighbour-timeout", -1), "--neighbour-timeout=-1.0"), (("--command-timeout", 0), "--command-timeout=0.0"),
+             (("--neighbour-timeout", -1), "--neighbour-timeout=-1.0"),
+             (("--command-timeout", 0), "--command-timeout=0.0"),
              (("--start-timeout", -1), "--start-timeout=-1.0"), (("--kick-segment", 99), "--kick-segment=99"),
              (("--kick-amplitude", "nan"), "--kick-amplitude=nan"), (("--w-max", 0), "--w-max=0.0"),
              (("--duration", -2), "--duration=-2.0"), (("--domain-id", 300), "--domain-id=300")]
@@ -109,7 +110,8 @@ def test_a_diverging_run_is_stopped_and_reported(tmp_path, unstable_gains):
 
 def test_two_arms_on_one_domain(tmp_path):
     g = gains_for(4)
-    with spawned_arm(n=4, domain_id=22, duration=0, out_dir=tmp_path / "first", extra_args=("--no-bag", "--no-plot")) as a:
+    with spawned_arm(n=4, domain_id=22, duration=0, out_dir=tmp_path / "first",
+                     extra_args=("--no-bag", "--no-plot")) as a:
         assert a.running()
         t0 = time.monotonic()
         line = _refused(_spawn("--n", 4, "--gains", g, "--skip-check", "--domain-id", 22, "--out", tmp_path / "second"))

@@ -115,7 +115,8 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
     assert not ro["successful"] and "read-only" in ro["reason"].lower(), ro
     assert ro["segment_index"] == 3 and any(v != 0.0 for v in ro["k_w"])
     sim = graph["beam_simulator"]
-    assert {f"/arm/segment_{i:02d}/sensor" for i in range(1, N + 1)} | {"/clock", "/arm/beam_marker"} <= set(sim["pubs"])
+    assert ({f"/arm/segment_{i:02d}/sensor" for i in range(1, N + 1)} | {"/clock", "/arm/beam_marker"}
+            <= set(sim["pubs"]))
     assert {f"/arm/segment_{i:02d}/command" for i in range(1, N + 1)} == _own(sim["subs"])
     assert {"/arm/beam_simulator/reset", "/arm/beam_simulator/kick"} <= set(sim["srvs"])
     # DDS on loopback: every UDP socket of every graph process is bound to 127.0.0.1.

@@ -172,7 +172,8 @@ def test_handshake_advertises_every_arm_topic_with_ros2msg_schemas(arm):
     assert "\n" + "=" * 80 + "\nMSG: std_msgs/msg/Header\n" in js and "MSG: builtin_interfaces/msg/Time" in js
     assert js.startswith("# This is a message that holds data to describe the state of a set of torque controlled")
     scene, status = c.channels["/arm/scene"], c.channels["/arm/status"]
-    assert (scene["encoding"], scene["schemaName"], scene["schemaEncoding"]) == ("json", "foxglove.SceneUpdate", "jsonschema")
+    assert ((scene["encoding"], scene["schemaName"], scene["schemaEncoding"])
+            == ("json", "foxglove.SceneUpdate", "jsonschema"))
     assert (status["encoding"], status["schemaName"]) == ("json", "softarm.Status")
     assert set(c.services) == {"/arm/beam_simulator/kick", "/arm/beam_simulator/reset"}
     assert c.services["/arm/beam_simulator/kick"]["type"] == "std_srvs/srv/Trigger"
@@ -321,7 +322,8 @@ def test_services_kick_bad_payload_and_a_client_that_leaves_mid_call(arm):
         await c.call("/arm/beam_simulator/kick", 1, bytes(req))
         await c.call("/arm/beam_simulator/kick", 2, b"bad")
         await c.call("/arm/beam_simulator/reset", 3, b"{}", encoding="json")
-        await c.pump(until=lambda: 1 in c.responses and len([t for t in c.texts if t.get("op") == "serviceCallFailure"]) >= 2,
+        await c.pump(until=lambda: 1 in c.responses
+                     and len([t for t in c.texts if t.get("op") == "serviceCallFailure"]) >= 2,
                      timeout=15)
         await c.close()
         leaver = await Client.connect(arm.url)
@@ -348,7 +350,8 @@ def test_services_kick_bad_payload_and_a_client_that_leaves_mid_call(arm):
 def test_layout_names_only_topics_and_paths_that_exist(arm):
     """Every topic and message path of the shipped layout (and of the N = 4 one) resolves."""
     from foxglove_layout import DEFAULT_OUT, layout
-    assert json.loads(DEFAULT_OUT.read_text()) == layout(40), "docs/foxglove_layout.json is not scripts/foxglove_layout.py's"
+    assert json.loads(DEFAULT_OUT.read_text()) == layout(40), \
+        "docs/foxglove_layout.json is not scripts/foxglove_layout.py's"
 
     async def go():
         c = await Client.connect(arm.url)

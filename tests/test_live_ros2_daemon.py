@@ -202,7 +202,8 @@ def test_killed_node_leaves_within_the_lease_and_a_respawned_segment_is_listed_o
             listings.append(names)
             if gone_after is None and "/arm/doomed" not in names:
                 gone_after = time.monotonic() - t_kill
-            if gone_after is not None and arm.spawn_state()["starts"]["segment_05"] > starts and "/arm/segment_05" in names:
+            if (gone_after is not None and arm.spawn_state()["starts"]["segment_05"] > starts
+                    and "/arm/segment_05" in names):
                 break
             time.sleep(0.5)
     finally:

@@ -1,7 +1,6 @@
 """The synthesis CLI and the check verb."""
 
 import json
-import math
 import os
 import shutil
 import subprocess

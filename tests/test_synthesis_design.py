@@ -8,15 +8,15 @@ import pytest
 from sim.errors import StructureError
 from sim.params import ModelSpec
 from sim.beam import state_space
-from sim.simulate import zoh, simulate
+from sim.simulate import zoh
 from synthesis import structure as st
 from synthesis.api import design, evaluate, criterion
 from synthesis.hinf import closed_loop_norm
-from synthesis.lower_bound import lmi_lower_bound, lower_bound, riccati_bound
+from synthesis.lower_bound import lmi_lower_bound, lower_bound
 from synthesis.nonsmooth import GainMap, HinfObjective, diagonal_start
 from synthesis.plant import Weights, paper_plant, weighted_plant
 from synthesis.sampled import (SettlingObjective, sampled_problem, spectral_radius_delay, spectral_radius_one_dead,
-                               spectral_radius_zoh, zoh_plant)
+                               spectral_radius_zoh)
 
 N = 6
 

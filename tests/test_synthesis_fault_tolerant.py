@@ -1,7 +1,6 @@
 """Fault tolerance: the degraded-loop mapping, the fallback-row format, the design and the check."""
 
 import json
-import math
 
 import numpy as np
 import pytest

@@ -1,7 +1,6 @@
 """H-infinity norm: two methods agreeing, analytic cases, certificates, instability."""
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -82,7 +81,7 @@ def test_paper_plant_orientation_facts():
     n = 40
     P = paper_plant(ModelSpec(n=n))
     assert np.linalg.norm(P.D11, 2) == pytest.approx(1.0, abs=1e-14)
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741
     g100 = closed_loop_norm(P, -100 * np.hstack([I, I]))
     g10 = closed_loop_norm(P, -10 * np.hstack([I, I]))
     assert round(g100, 3) == 1.010

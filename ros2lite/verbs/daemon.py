@@ -13,7 +13,8 @@ def register(sub):
     v = verbs.add_parser("start", help="Start the daemon if it isn't running",
                          description="Start the daemon if it isn't running")
     v.set_defaults(func=start)
-    v = verbs.add_parser("stop", help="Stop the daemon if it is running", description="Stop the daemon if it is running")
+    v = verbs.add_parser("stop", help="Stop the daemon if it is running",
+                         description="Stop the daemon if it is running")
     v.set_defaults(func=stop)
     v = verbs.add_parser("status", help="Output the status of the daemon",
                          description="Output the status of the daemon")

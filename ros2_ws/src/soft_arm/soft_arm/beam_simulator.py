@@ -180,7 +180,8 @@ class BeamSimulator(Node):
             for t in (sensor_topic(i, n), state_topic(i, n), command_topic(i, n)):
                 self.bag.add_topic(f"{NAMESPACE}/{t}", "sensor_msgs/msg/JointState", q)
         self.bag.add_topic("/clock", "rosgraph_msgs/msg/Clock", qos_profiles_yaml(CLOCK_QOS))
-        self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker", qos_profiles_yaml(MARKER_QOS))
+        self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker",
+                           qos_profiles_yaml(MARKER_QOS))
         self.bag.add_topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", qos_profiles_yaml(DIAGNOSTICS_QOS))
         # The segments' statuses (modes, counters) go in the bag too, stamped with the current step.
         self.diag_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
@@ -383,7 +384,8 @@ class BeamSimulator(Node):
                       model=np.array(self.spec.canonical()), dt=np.array(self.dt))
         atomic_file(self.out / "run.npz", lambda f: np.savez(f, **arrays))
         write_json_atomic(self.out / "simulator.json", {
-            "status": status, "run_status": self.run_status(status), "mode": self.mode, "n": n, "dt": self.dt, "steps": K,
+            "status": status, "run_status": self.run_status(status), "mode": self.mode, "n": n, "dt": self.dt,
+            "steps": K,
             "model_hash": self.spec.hash, "gains_dir": str(self.p["gains_dir"]),
             "t_start_wall": self.t_start_wall, "t_ready_wall": self.t_ready_wall,
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),

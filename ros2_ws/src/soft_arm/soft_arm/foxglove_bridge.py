@@ -150,10 +150,12 @@ class FoxgloveBridge(Node):
         self.watchers = {}            # channel id -> set of client ids
         self.subs = {}                # ros topic -> subscription
         self.warned = set()           # topics with a "no publisher" status out
-        fixed = [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"), (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker"),
+        fixed = [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"),
+                 (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker"),
                  (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray")]
         for i in range(1, n + 1):
-            fixed += [(f"{NAMESPACE}/{t(i, n)}", "sensor_msgs/msg/JointState") for t in (sensor_topic, state_topic, command_topic)]
+            fixed += [(f"{NAMESPACE}/{t(i, n)}", "sensor_msgs/msg/JointState")
+                      for t in (sensor_topic, state_topic, command_topic)]
         self.cmd_topics = {f"{NAMESPACE}/{command_topic(i, n)}": i for i in range(1, n + 1)}
         self.marker_topic = f"{NAMESPACE}/{MARKER_TOPIC}"
         self.scene = Channel(SCENE_TOPIC, message_encoding="json", context=self.ctx,
@@ -192,7 +194,8 @@ class FoxgloveBridge(Node):
         if p["port_file"]:
             write_json_atomic(p["port_file"], {"host": p["host"], "port": self.port, "url": self.url,
                                                "pid": os.getpid()})
-        self.get_logger().info(f"listening on {self.url} (subprotocol foxglove.sdk.v1), {len(self.by_topic)} ROS channels")
+        self.get_logger().info(f"listening on {self.url} (subprotocol foxglove.sdk.v1), "
+                               f"{len(self.by_topic)} ROS channels")
 
     # -- channels ---------------------------------------------------------------------------
     def _advertise(self, topic, type_name, fixed):
@@ -242,7 +245,8 @@ class FoxgloveBridge(Node):
             type_name = self.by_topic[topic][1]
             cls = self._interfaces.get_interface(type_name)
             qos = MARKER_VIEW_QOS if topic == self.marker_topic else VIEW_QOS
-            self.subs[topic] = self.create_subscription(cls, topic, lambda b, t=topic: self._on_raw(t, b), qos, raw=True)
+            self.subs[topic] = self.create_subscription(cls, topic, lambda b, t=topic: self._on_raw(t, b), qos,
+                                                        raw=True)
             if topic in self.cmd_topics and self.board.watch_since is None:
                 self.board.watch_commands(time.monotonic())
             if self.watched(topic) and self.count_publishers(topic) == 0:
@@ -308,7 +312,8 @@ class FoxgloveBridge(Node):
         elif topic == DIAGNOSTICS_TOPIC:
             from diagnostic_msgs.msg import DiagnosticArray
             arr = deserialize_message(data, DiagnosticArray)
-            self.board.on_diagnostics([(s.name, s.level, s.message, s.hardware_id, {kv.key: kv.value for kv in s.values})
+            self.board.on_diagnostics([(s.name, s.level, s.message, s.hardware_id,
+                                        {kv.key: kv.value for kv in s.values})
                                        for s in arr.status])
         if watched:
             ch.log(data, log_time=t_ns if t_ns is not None else self._now_ns())

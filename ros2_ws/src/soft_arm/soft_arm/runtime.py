@@ -24,7 +24,8 @@ from pathlib import Path  # noqa: E402
 # hang in teardown leaves a trace of where it was.
 faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
 
-__all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon", "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain"]
+__all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon",
+           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain"]
 
 
 def make_executor(kind: str, context=None):

@@ -35,12 +35,14 @@ from arm.degraded import MODE_FRAMES  # noqa: E402
 from arm.node_params import SEGMENT_PARAMS  # noqa: E402
 from arm.messages import READY_FRAME, dt_ns_of_rate, stamp_of_step  # noqa: E402
 from arm.segment import SegmentCore, Throttle  # noqa: E402
-from arm.names import DIAGNOSTICS_TOPIC, NAMESPACE, command_topic, segment_label, segment_node_fqn, sensor_topic, state_topic  # noqa: E402
+from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, command_topic, segment_label, segment_node_fqn,  # noqa: E402
+                       sensor_topic, state_topic)
 from sim.errors import GainFileError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
 from soft_arm.qos import DIAGNOSTICS_QOS, STEP_QOS  # noqa: E402
-from soft_arm.runtime import declare_from_schema, drain, make_executor, shutdown_watchdog, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
+from soft_arm.runtime import (declare_from_schema, drain, make_executor, shutdown_watchdog, spin_once,  # noqa: E402
+                              stamp_ns, teardown, write_json_atomic)
 
 __all__ = ["SegmentNode", "main"]
 
