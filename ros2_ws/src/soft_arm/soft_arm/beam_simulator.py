@@ -17,43 +17,42 @@ At exit (end of ``duration``, SIGINT or SIGTERM) it writes ``run.npz`` and ``sim
 
 from __future__ import annotations
 
-from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+import dataclasses
+import os
+import signal
+import sys
+import time
+import traceback
+from pathlib import Path
 
-import dataclasses  # noqa: E402
-import os  # noqa: E402
-import signal  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import traceback  # noqa: E402
-from pathlib import Path  # noqa: E402
+import numpy as np
+import rclpy
+import rclpy.executors
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
 
-import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-import rclpy.executors  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import Point  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-from visualization_msgs.msg import Marker  # noqa: E402
-
-from arm.node_params import SIMULATOR_PARAMS  # noqa: E402
-from arm.messages import dt_ns_of_rate, stamp_of_step  # noqa: E402
-from arm.segment import Throttle  # noqa: E402
-from arm.simulator import SimulatorCore  # noqa: E402
-from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,  # noqa: E402
+from arm.node_params import SIMULATOR_PARAMS
+from arm.messages import dt_ns_of_rate, stamp_of_step
+from arm.segment import Throttle
+from arm.simulator import SimulatorCore
+from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,
                        command_topic, segment_label, sensor_topic, state_topic)
-from sim.beam import node_positions, state_space  # noqa: E402
-from sim.errors import ModelMismatchError, ParameterError, SoftArmError  # noqa: E402
-from sim.atomic import atomic_file  # noqa: E402
-from sim.params import BeamParams, ModelSpec  # noqa: E402
-from sim.simulate import paper_initial_condition, zoh  # noqa: E402
-from synthesis.gains import read_gain_dir  # noqa: E402
+from sim.beam import node_positions, state_space
+from sim.errors import ModelMismatchError, ParameterError, SoftArmError
+from sim.atomic import atomic_file
+from sim.params import BeamParams, ModelSpec
+from sim.simulate import paper_initial_condition, zoh
+from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
-from soft_arm.runtime import declare_from_schema, drain, make_executor, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, STEP_QOS
+from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, spin_once, stamp_ns,
+                              teardown, write_json_atomic)
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
@@ -437,7 +436,7 @@ def main(argv=None) -> int:
             rc = 0
         return rc
     except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = runtime.crash_status(rclpy.ok)
+        rc = crash_status(rclpy.ok)
         return rc
     finally:
         if node is not None:

@@ -9,21 +9,19 @@ passed or on SIGINT, 2 on bad arguments, 1 on a crash.
 
 from __future__ import annotations
 
-from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+import argparse
+import sys
+import time
 
-import argparse  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
+import rclpy
+import rclpy.executors
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
 
-import rclpy  # noqa: E402
-import rclpy.executors  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-
-from arm.names import KICK_SERVICE, NAMESPACE  # noqa: E402
-from soft_arm.qos import CLOCK_QOS  # noqa: E402
-from soft_arm.runtime import spin_once, stamp_ns, teardown  # noqa: E402
+from arm.names import KICK_SERVICE, NAMESPACE
+from soft_arm.qos import CLOCK_QOS
+from soft_arm.runtime import crash_status, spin_once, stamp_ns, teardown
 
 
 class ClockWatch(Node):
@@ -77,7 +75,7 @@ def main(argv=None) -> int:
             pass
         return rc
     except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = runtime.crash_status(rclpy.ok)
+        rc = crash_status(rclpy.ok)
         return rc
     finally:
         teardown([node] if node is not None else [], rc)

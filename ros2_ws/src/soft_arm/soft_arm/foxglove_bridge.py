@@ -16,34 +16,33 @@ be bound, 1 a crash (traceback in the log).
 
 from __future__ import annotations
 
-from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+import json
+import os
+import queue
+import signal
+import struct
+import sys
+import threading
+import time
 
-import json  # noqa: E402
-import os  # noqa: E402
-import queue  # noqa: E402
-import signal  # noqa: E402
-import struct  # noqa: E402
-import sys  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
+import rclpy
+import rclpy.executors
+from foxglove.websocket import ServerListener
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 
-import rclpy  # noqa: E402
-import rclpy.executors  # noqa: E402
-from foxglove.websocket import ServerListener  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-
-from arm.live import (SCENE_SCHEMA, SCENE_SCHEMA_NAME, STATUS_SCHEMA, STATUS_SCHEMA_NAME,  # noqa: E402
+from arm.live import (SCENE_SCHEMA, SCENE_SCHEMA_NAME, STATUS_SCHEMA, STATUS_SCHEMA_NAME,
                       StatusBoard, scene_update)
-from arm.messages import dt_ns_of_rate  # noqa: E402
-from arm.names import (BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,  # noqa: E402
+from arm.messages import dt_ns_of_rate
+from arm.names import (BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
                        RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
-from arm.node_params import BRIDGE_PARAMS  # noqa: E402
-from ros2lite.bag import cdr_size  # noqa: E402
-from sim.errors import ParameterError, SoftArmError  # noqa: E402
+from arm.node_params import BRIDGE_PARAMS
+from ros2lite.bag import cdr_size
+from sim.errors import ParameterError, SoftArmError
 
-from soft_arm.runtime import declare_from_schema, make_executor, spin_once, teardown, write_json_atomic  # noqa: E402
+from soft_arm.runtime import (crash_status, declare_from_schema, make_executor, spin_once, teardown,
+                              write_json_atomic)
 
 __all__ = ["FoxgloveBridge", "main", "joint_state_effort"]
 
@@ -458,7 +457,7 @@ def main(argv=None) -> int:
             pass
         return rc
     except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = runtime.crash_status(rclpy.ok)
+        rc = crash_status(rclpy.ok)
         return rc
     finally:
         if node is not None:

@@ -7,17 +7,15 @@ Run by the spawner before it starts anything (with the graph's DDS environment),
 
 from __future__ import annotations
 
-from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+import argparse
+import json
+import sys
+import time
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
+import rclpy
+from rclpy.node import Node
 
-import rclpy  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-
-from arm.names import NAMESPACE, SIMULATOR_NODE  # noqa: E402
+from arm.names import NAMESPACE, SIMULATOR_NODE
 
 
 def arm_nodes(node: Node) -> list:

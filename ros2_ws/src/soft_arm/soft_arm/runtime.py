@@ -1,23 +1,19 @@
-"""Process plumbing shared by the node executables: BLAS pinning, executor loop, clean exit.
+"""Process plumbing shared by the node executables: executor loop, stack dumps, clean exit.
 
-Imported first by every node module: numpy's BLAS must be limited to one thread before numpy
-loads (41 processes with default threading thrash a 2-core machine).
+numpy's BLAS is pinned to one thread by the package (``soft_arm/__init__.py``), which runs before
+this module and every other one.
 """
 
 from __future__ import annotations
 
+import faulthandler
+import json
 import os
-
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = "1"
-
-import faulthandler  # noqa: E402
-import json  # noqa: E402
-import signal  # noqa: E402
-import sys  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
 
 # SIGUSR1 dumps every thread's Python stack to stderr (the node's log) from a C handler that does
 # not need the GIL: the spawner asks for it before it SIGKILLs a process that did not stop, so a

@@ -16,33 +16,31 @@ refused with one error line and exit status 2. Imports neither scipy nor cvxpy.
 
 from __future__ import annotations
 
-from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+import argparse
+import os
+import sys
+import time
 
-import argparse  # noqa: E402
-import os  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
+import rclpy
+import rclpy.executors
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
 
-import rclpy  # noqa: E402
-import rclpy.executors  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-
-from arm.control_law import SegmentLaw  # noqa: E402
-from arm.degraded import MODE_FRAMES  # noqa: E402
-from arm.node_params import SEGMENT_PARAMS  # noqa: E402
-from arm.messages import READY_FRAME, dt_ns_of_rate, stamp_of_step  # noqa: E402
-from arm.segment import SegmentCore, Throttle  # noqa: E402
-from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, command_topic, segment_label, segment_node_fqn,  # noqa: E402
+from arm.control_law import SegmentLaw
+from arm.degraded import MODE_FRAMES
+from arm.node_params import SEGMENT_PARAMS
+from arm.messages import READY_FRAME, dt_ns_of_rate, stamp_of_step
+from arm.segment import SegmentCore, Throttle
+from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, command_topic, segment_label, segment_node_fqn,
                        sensor_topic, state_topic)
-from sim.errors import GainFileError, SoftArmError  # noqa: E402
-from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
+from sim.errors import GainFileError, SoftArmError
+from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
-from soft_arm.qos import DIAGNOSTICS_QOS, STEP_QOS  # noqa: E402
-from soft_arm.runtime import (declare_from_schema, drain, make_executor, shutdown_watchdog, spin_once,  # noqa: E402
-                              stamp_ns, teardown, write_json_atomic)
+from soft_arm.qos import DIAGNOSTICS_QOS, STEP_QOS
+from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, shutdown_watchdog,
+                              spin_once, stamp_ns, teardown, write_json_atomic)
 
 __all__ = ["SegmentNode", "main"]
 
@@ -269,7 +267,7 @@ def main(argv=None) -> int:
             pass
         return rc
     except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = runtime.crash_status(rclpy.ok)
+        rc = crash_status(rclpy.ok)
         return rc
     finally:
         _write_stats(nodes)
