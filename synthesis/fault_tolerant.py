@@ -447,7 +447,8 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
                                     np.array([plain[k][r, c] for k, r, c in gv])])
             slow.append((j, ts, max(models.response(s, K, fb)[0] for s in g)))
         info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": time.perf_counter() - t0})
-        say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, {time.perf_counter() - t0:.1f} s")
+        say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, "
+            f"{time.perf_counter() - t0:.1f} s")
     _ends(K, fb)
     both = _design_both(models, K, fb, k_max)
     _ends(K, fb)

@@ -17,43 +17,42 @@ At exit (end of ``duration``, SIGINT or SIGTERM) it writes ``run.npz`` and ``sim
 
 from __future__ import annotations
 
-from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+import dataclasses
+import os
+import signal
+import sys
+import time
+import traceback
+from pathlib import Path
 
-import dataclasses  # noqa: E402
-import os  # noqa: E402
-import signal  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import traceback  # noqa: E402
-from pathlib import Path  # noqa: E402
+import numpy as np
+import rclpy
+import rclpy.executors
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
 
-import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-import rclpy.executors  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import Point  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-from visualization_msgs.msg import Marker  # noqa: E402
-
-from arm.node_params import SIMULATOR_PARAMS  # noqa: E402
-from arm.messages import dt_ns_of_rate, stamp_of_step  # noqa: E402
-from arm.segment import Throttle  # noqa: E402
-from arm.simulator import SimulatorCore  # noqa: E402
-from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,  # noqa: E402
+from arm.node_params import SIMULATOR_PARAMS
+from arm.messages import dt_ns_of_rate, stamp_of_step
+from arm.segment import Throttle
+from arm.simulator import SimulatorCore
+from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,
                        command_topic, segment_label, sensor_topic, state_topic)
-from sim.beam import node_positions, state_space  # noqa: E402
-from sim.errors import ModelMismatchError, ParameterError, SoftArmError  # noqa: E402
-from sim.atomic import atomic_file  # noqa: E402
-from sim.params import BeamParams, ModelSpec  # noqa: E402
-from sim.simulate import paper_initial_condition, zoh  # noqa: E402
-from synthesis.gains import read_gain_dir  # noqa: E402
+from sim.beam import node_positions, state_space
+from sim.errors import ModelMismatchError, ParameterError, SoftArmError
+from sim.atomic import atomic_file
+from sim.params import BeamParams, ModelSpec
+from sim.simulate import paper_initial_condition, zoh
+from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
-from soft_arm.runtime import declare_from_schema, drain, make_executor, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, STEP_QOS
+from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, spin_once, stamp_ns,
+                              teardown, write_json_atomic)
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
@@ -180,7 +179,8 @@ class BeamSimulator(Node):
             for t in (sensor_topic(i, n), state_topic(i, n), command_topic(i, n)):
                 self.bag.add_topic(f"{NAMESPACE}/{t}", "sensor_msgs/msg/JointState", q)
         self.bag.add_topic("/clock", "rosgraph_msgs/msg/Clock", qos_profiles_yaml(CLOCK_QOS))
-        self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker", qos_profiles_yaml(MARKER_QOS))
+        self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker",
+                           qos_profiles_yaml(MARKER_QOS))
         self.bag.add_topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", qos_profiles_yaml(DIAGNOSTICS_QOS))
         # The segments' statuses (modes, counters) go in the bag too, stamped with the current step.
         self.diag_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
@@ -383,7 +383,8 @@ class BeamSimulator(Node):
                       model=np.array(self.spec.canonical()), dt=np.array(self.dt))
         atomic_file(self.out / "run.npz", lambda f: np.savez(f, **arrays))
         write_json_atomic(self.out / "simulator.json", {
-            "status": status, "run_status": self.run_status(status), "mode": self.mode, "n": n, "dt": self.dt, "steps": K,
+            "status": status, "run_status": self.run_status(status), "mode": self.mode, "n": n, "dt": self.dt,
+            "steps": K,
             "model_hash": self.spec.hash, "gains_dir": str(self.p["gains_dir"]),
             "t_start_wall": self.t_start_wall, "t_ready_wall": self.t_ready_wall,
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),
@@ -435,7 +436,7 @@ def main(argv=None) -> int:
             rc = 0
         return rc
     except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = runtime.crash_status(rclpy.ok)
+        rc = crash_status(rclpy.ok)
         return rc
     finally:
         if node is not None:

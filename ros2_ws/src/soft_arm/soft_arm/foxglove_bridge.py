@@ -16,34 +16,33 @@ be bound, 1 a crash (traceback in the log).
 
 from __future__ import annotations
 
-from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+import json
+import os
+import queue
+import signal
+import struct
+import sys
+import threading
+import time
 
-import json  # noqa: E402
-import os  # noqa: E402
-import queue  # noqa: E402
-import signal  # noqa: E402
-import struct  # noqa: E402
-import sys  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
+import rclpy
+import rclpy.executors
+from foxglove.websocket import ServerListener
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 
-import rclpy  # noqa: E402
-import rclpy.executors  # noqa: E402
-from foxglove.websocket import ServerListener  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-
-from arm.live import (SCENE_SCHEMA, SCENE_SCHEMA_NAME, STATUS_SCHEMA, STATUS_SCHEMA_NAME,  # noqa: E402
+from arm.live import (SCENE_SCHEMA, SCENE_SCHEMA_NAME, STATUS_SCHEMA, STATUS_SCHEMA_NAME,
                       StatusBoard, scene_update)
-from arm.messages import dt_ns_of_rate  # noqa: E402
-from arm.names import (BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,  # noqa: E402
+from arm.messages import dt_ns_of_rate
+from arm.names import (BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
                        RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
-from arm.node_params import BRIDGE_PARAMS  # noqa: E402
-from ros2lite.bag import cdr_size  # noqa: E402
-from sim.errors import ParameterError, SoftArmError  # noqa: E402
+from arm.node_params import BRIDGE_PARAMS
+from ros2lite.bag import cdr_size
+from sim.errors import ParameterError, SoftArmError
 
-from soft_arm.runtime import declare_from_schema, make_executor, spin_once, teardown, write_json_atomic  # noqa: E402
+from soft_arm.runtime import (crash_status, declare_from_schema, make_executor, spin_once, teardown,
+                              write_json_atomic)
 
 __all__ = ["FoxgloveBridge", "main", "joint_state_effort"]
 
@@ -150,10 +149,12 @@ class FoxgloveBridge(Node):
         self.watchers = {}            # channel id -> set of client ids
         self.subs = {}                # ros topic -> subscription
         self.warned = set()           # topics with a "no publisher" status out
-        fixed = [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"), (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker"),
+        fixed = [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"),
+                 (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker"),
                  (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray")]
         for i in range(1, n + 1):
-            fixed += [(f"{NAMESPACE}/{t(i, n)}", "sensor_msgs/msg/JointState") for t in (sensor_topic, state_topic, command_topic)]
+            fixed += [(f"{NAMESPACE}/{t(i, n)}", "sensor_msgs/msg/JointState")
+                      for t in (sensor_topic, state_topic, command_topic)]
         self.cmd_topics = {f"{NAMESPACE}/{command_topic(i, n)}": i for i in range(1, n + 1)}
         self.marker_topic = f"{NAMESPACE}/{MARKER_TOPIC}"
         self.scene = Channel(SCENE_TOPIC, message_encoding="json", context=self.ctx,
@@ -192,7 +193,8 @@ class FoxgloveBridge(Node):
         if p["port_file"]:
             write_json_atomic(p["port_file"], {"host": p["host"], "port": self.port, "url": self.url,
                                                "pid": os.getpid()})
-        self.get_logger().info(f"listening on {self.url} (subprotocol foxglove.sdk.v1), {len(self.by_topic)} ROS channels")
+        self.get_logger().info(f"listening on {self.url} (subprotocol foxglove.sdk.v1), "
+                               f"{len(self.by_topic)} ROS channels")
 
     # -- channels ---------------------------------------------------------------------------
     def _advertise(self, topic, type_name, fixed):
@@ -242,7 +244,8 @@ class FoxgloveBridge(Node):
             type_name = self.by_topic[topic][1]
             cls = self._interfaces.get_interface(type_name)
             qos = MARKER_VIEW_QOS if topic == self.marker_topic else VIEW_QOS
-            self.subs[topic] = self.create_subscription(cls, topic, lambda b, t=topic: self._on_raw(t, b), qos, raw=True)
+            self.subs[topic] = self.create_subscription(cls, topic, lambda b, t=topic: self._on_raw(t, b), qos,
+                                                        raw=True)
             if topic in self.cmd_topics and self.board.watch_since is None:
                 self.board.watch_commands(time.monotonic())
             if self.watched(topic) and self.count_publishers(topic) == 0:
@@ -308,7 +311,8 @@ class FoxgloveBridge(Node):
         elif topic == DIAGNOSTICS_TOPIC:
             from diagnostic_msgs.msg import DiagnosticArray
             arr = deserialize_message(data, DiagnosticArray)
-            self.board.on_diagnostics([(s.name, s.level, s.message, s.hardware_id, {kv.key: kv.value for kv in s.values})
+            self.board.on_diagnostics([(s.name, s.level, s.message, s.hardware_id,
+                                        {kv.key: kv.value for kv in s.values})
                                        for s in arr.status])
         if watched:
             ch.log(data, log_time=t_ns if t_ns is not None else self._now_ns())
@@ -453,7 +457,7 @@ def main(argv=None) -> int:
             pass
         return rc
     except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = runtime.crash_status(rclpy.ok)
+        rc = crash_status(rclpy.ok)
         return rc
     finally:
         if node is not None:
