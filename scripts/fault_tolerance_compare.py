@@ -3,8 +3,9 @@ nominal and post-failure settling (docs/FAULT_TOLERANCE.md).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/fault_tolerance_compare.py 4,6,10,20,40
 """
-import sys, time, json
-import numpy as np
+import sys
+import time
+import json
 from sim.params import ModelSpec
 from sim.simulate import simulate
 from synthesis.fault_tolerant import robust_single_k

@@ -2,12 +2,15 @@
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/fault_tolerance_sweep.py 5,7,8,12,16,25,35
 """
-import sys, json, time
+import sys
+import json
+import time
 from sim.params import ModelSpec
 from synthesis.api import design, fault_tolerance
 from sim.simulate import simulate
 for n in map(int, sys.argv[1].split(",")):
-    spec = ModelSpec(n=n); c = time.process_time()
+    spec = ModelSpec(n=n)
+    c = time.process_time()
     res, _ = design(spec, "fault_tolerant")
     ft = fault_tolerance(spec, res.K, res.fallback, responses=True)
     K0 = design(spec, "settle")[0].K

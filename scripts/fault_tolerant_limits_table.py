@@ -2,8 +2,10 @@
 
     python3 scripts/fault_tolerant_limits_table.py docs/fault_tolerant_limits.jsonl
 """
-import json, sys, collections
-rows = [json.loads(l) for f in sys.argv[1:] for l in open(f) if l.strip()]
+import json
+import sys
+import collections
+rows = [json.loads(line) for f in sys.argv[1:] for line in open(f) if line.strip()]
 by = collections.defaultdict(list)
 for r in rows:
     by[r["n"]].append(r)
@@ -16,11 +18,14 @@ for n in sorted(by):
         if "error" in r:
             cell[key] = "error"
         else:
-            cell[key] = (("**%.5f**" if r["feasible"] else "%.5f (no)") % r["worst_rho"]) + f" ({r['design_wall_time_s']:.0f} s)"
+            rho = ("**%.5f**" if r["feasible"] else "%.5f (no)") % r["worst_rho"]
+            cell[key] = rho + f" ({r['design_wall_time_s']:.0f} s)"
     rates = [cell.get(("r", f), "-") for f in (100.0, 200.0, 400.0, 800.0)]
     damps = [cell.get(("d", t), "-") for t in (1e-4, 1e-3, 1e-2)]
-    fr = [f for f in (100.0, 200.0, 400.0, 800.0) if any(r["feasible"] and not r["damping"] and r["rate_hz"] == f for r in by[n])]
-    fd = [t for t in (1e-4, 1e-3, 1e-2) if any(r["feasible"] and r["damping"] == t and r["rate_hz"] == 100.0 for r in by[n])]
+    fr = [f for f in (100.0, 200.0, 400.0, 800.0)
+          if any(r["feasible"] and not r["damping"] and r["rate_hz"] == f for r in by[n])]
+    fd = [t for t in (1e-4, 1e-3, 1e-2)
+          if any(r["feasible"] and r["damping"] == t and r["rate_hz"] == 100.0 for r in by[n])]
     if fr and fr[0] == 100.0:
         s = "100 Hz, no damping needed"
     else:

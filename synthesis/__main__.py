@@ -38,7 +38,8 @@ def design_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true",
                    help="replace --out even if it holds files this tool did not write")
     p.add_argument("--method", default=DEFAULT_METHOD,
-                   help=f"{' | '.join(METHODS)} (default {DEFAULT_METHOD}: the default design, docs/FAULT_TOLERANCE.md)")
+                   help=f"{' | '.join(METHODS)} (default {DEFAULT_METHOD}: the default design, "
+                        "docs/FAULT_TOLERANCE.md)")
     p.add_argument("--k-max", type=float, default=DEFAULT_K_MAX,
                    help=f"bound |k_ij| <= k_max on every gain entry (default {DEFAULT_K_MAX:g})")
     p.add_argument("--weights", default=None,
