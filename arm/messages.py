@@ -29,7 +29,7 @@ from arm.names import parse_segment_label
 from sim.errors import MessageError, ParameterError
 
 __all__ = ["Reading", "parse", "is_ready", "stamp_to_ns", "step_of", "stamp_of_step", "dt_ns_of_rate",
-           "READY_FRAME", "KINDS", "DROP_REASONS"]
+           "READY_FRAME", "ready_frame", "ready_digest", "RUN_PHASES", "run_state_text", "parse_run_state", "KINDS", "DROP_REASONS"]
 
 READY_FRAME = "ready"
 KINDS = ("sensor", "state", "command")
@@ -92,8 +92,20 @@ def step_of(stamp_ns: int, dt_ns: int) -> int:
 
 
 def is_ready(kind: str, frame_id: str, position, velocity, effort) -> bool:
-    """True for the start handshake (a command with frame_id ``ready`` and empty arrays)."""
-    return kind == "command" and frame_id == READY_FRAME and not position and not velocity and not effort
+    """True for the start handshake (a command with frame_id ``ready`` or ``ready <gain digest>`` and
+    empty arrays)."""
+    return (kind == "command" and (frame_id == READY_FRAME or str(frame_id).startswith(READY_FRAME + " "))
+            and not position and not velocity and not effort)
+
+
+def ready_frame(digest: str = "") -> str:
+    """The handshake's frame_id: ``ready``, or ``ready sha256:<hex>`` carrying the gain digest."""
+    return f"{READY_FRAME} {digest}" if digest else READY_FRAME
+
+
+def ready_digest(frame_id: str) -> str:
+    """The gain digest a handshake carries ('' for a plain ``ready``)."""
+    return str(frame_id)[len(READY_FRAME) + 1:] if str(frame_id).startswith(READY_FRAME + " ") else ""
 
 
 def parse(kind: str, names, position, velocity, effort, stamp_ns: int, *, n: int, dt_ns: int,
@@ -143,3 +155,31 @@ def parse(kind: str, names, position, velocity, effort, stamp_ns: int, *, n: int
             raise MessageError("length", f"{field} has {len(arr)} entries, expected none on a {kind}")
     k = step_of(stamp_ns, dt_ns)
     return Reading(seg, k, vals.get("position"), vals.get("velocity"), vals.get("effort"))
+
+
+#: The phases of ``/arm/run_state`` (std_msgs/String ``data``): ``starting``, ``running``,
+#: ``finished at step K``, ``aborted: REASON``.
+RUN_PHASES = ("starting", "running", "finished", "aborted")
+
+
+def run_state_text(phase: str, step: int | None = None, reason: str = "") -> str:
+    """The ``data`` of a run-state message."""
+    if phase == "finished":
+        return f"finished at step {int(step)}"
+    if phase == "aborted":
+        return f"aborted: {reason or 'unknown reason'}"
+    if phase not in RUN_PHASES:
+        raise ValueError(f"phase={phase!r}: must be one of {', '.join(RUN_PHASES)}")
+    return phase
+
+
+def parse_run_state(text: str) -> tuple:
+    """``(phase, detail)`` of a run-state ``data``; phase None for anything malformed."""
+    text = str(text)
+    if text in ("starting", "running"):
+        return text, ""
+    if text.startswith("finished at step ") and text[17:].isdigit():
+        return "finished", text[17:]
+    if text.startswith("aborted: "):
+        return "aborted", text[9:]
+    return None, text[:80]

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from sim.errors import ParameterError
 
-__all__ = ["NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment_node_fqn",
+__all__ = ["parse_segment_list", "RUN_STATE_TOPIC", "NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment_node_fqn",
            "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC", "DIAGNOSTICS_TOPIC",
            "RESET_SERVICE", "KICK_SERVICE", "parse_segment_label"]
 
 NAMESPACE = "/arm"
 SIMULATOR_NODE = "beam_simulator"
 MARKER_TOPIC = "beam_marker"          # relative: /arm/beam_marker
+RUN_STATE_TOPIC = "run_state"           # relative: /arm/run_state (simulator -> every host)
 DIAGNOSTICS_TOPIC = "/diagnostics"     # absolute, as ROS 2's diagnostic tools expect
 RESET_SERVICE = "beam_simulator/reset"  # std_srvs/Trigger, relative: /arm/beam_simulator/reset
 KICK_SERVICE = "beam_simulator/kick"    # std_srvs/Trigger
@@ -73,3 +74,28 @@ def command_topic(i: int, n: int) -> str:
 def gain_file_name(i: int, n: int) -> str:
     """``segment_NN.yaml``."""
     return f"{segment_label(i, n)}.yaml"
+
+
+def parse_segment_list(text) -> list:
+    """The segment list grammar: ``3``, ``1-40`` or ``1,3,6-8`` -> sorted 1-based indices.
+
+    Shared by ``segment_node --segments`` and the deployment plan's ``segments`` key.
+
+    Raises
+    ------
+    ValueError
+        One line naming the text, for anything else (empty parts, downward ranges, 0).
+    """
+    if not isinstance(text, (str, int)) or isinstance(text, bool):
+        raise ValueError(f"{text!r}: expected N, A-B or a comma list of them (e.g. 1,3,6-8)")
+    text = str(text)
+    out = set()
+    for part in text.split(","):
+        a, sep, b = part.strip().partition("-")
+        if not (a.isascii() and a.isdigit()) or (sep and not (b.isascii() and b.isdigit())) or len(a) > 6 or len(b) > 6:
+            raise ValueError(f"{text!r}: expected N, A-B or a comma list of them (e.g. 1,3,6-8)")
+        lo, hi = int(a), int(b or a)
+        if lo < 1 or hi < lo:
+            raise ValueError(f"{text!r}: ranges run upwards from 1 (got {part.strip()!r})")
+        out.update(range(lo, hi + 1))
+    return sorted(out)

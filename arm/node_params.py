@@ -137,6 +137,12 @@ SEGMENT_PARAMS = (
        lo=1, hi=100000),
     _f("diagnostics_period_s", 1.0, "interval of the /diagnostics status (also sent at every mode switch), s",
        lo=0.0, lo_open=True, hi=3600.0),
+    _s("gain_digest", "", "sha256:<hex> of the gain set's K.npz, sent with the start handshake ('' for none)"),
+    _f("host_lost_timeout_s", 10.0, "wall time without a sensor and without the run state after which the "
+       "simulator host counts as lost: the node stops publishing and exits with status 5, s",
+       lo=0.0, lo_open=True, hi=86400.0),
+    _f("run_start_timeout_s", 0.0, "wall time to wait for the first run state or sensor before the simulator "
+       "host counts as lost, s (0: wait as long as it takes)", lo=0.0, hi=86400.0),
 )
 
 _BEAM_DOC = {"E": "Young's modulus, Pa", "rho": "density, kg/m^3", "D": "diameter, m", "L": "length, m",
@@ -166,6 +172,10 @@ SIMULATOR_PARAMS = (
     _s("out_dir", "", "directory for run.npz, simulator.json and the bag ('' for none)"),
     Param("record_bag", "bool", True, "write the rosbag2/MCAP bag out_dir/bag (sensor, state, command, /clock, marker)"),
     _s("executor", "events", "rclpy executor", choices=EXECUTORS),
+    _s("gain_digest", "", "sha256:<hex> of K.npz that every segment's start handshake must carry ('' for "
+       "no check); a mismatch aborts the run"),
+    _f("run_state_period_s", 1.0, "interval at which /arm/run_state is published again (the segments' "
+       "sign of a live simulator host), s", lo=0.0, lo_open=True, hi=3600.0),
 )
 
 

@@ -18,7 +18,7 @@ from collections import Counter
 
 from arm.degraded import MODE_FRAMES, ROW_CODES
 from arm.lockstep import CommandSteps
-from arm.messages import is_ready, parse
+from arm.messages import is_ready, parse, ready_digest
 from arm.segment import Notice
 from sim.errors import MessageError, ParameterError
 from sim.stepper import BeamStepper
@@ -61,10 +61,13 @@ class SimulatorCore:
         Velocity the kick adds, m/s.
     w_max : float
         Divergence bound on every |w_i|, m.
+    gain_digest : str
+        ``sha256:<hex>`` of the run's K.npz: a handshake carrying another digest is refused
+        (``refused``: segment -> the digest it carried); '' checks nothing.
     """
 
     def __init__(self, Ad, Bd, x0, *, dt_ns: int, mode: str, timeout: float, total_steps: int | None,
-                 kick_segment: int, kick_amplitude: float, w_max: float):
+                 kick_segment: int, kick_amplitude: float, w_max: float, gain_digest: str = ""):
         if mode not in MODES:
             raise ParameterError("mode", mode, f"must be one of {', '.join(MODES)}")
         if not timeout > 0:
@@ -79,6 +82,8 @@ class SimulatorCore:
         self.malformed = Counter()
         self.pending_revive = set()
         self.started = False
+        self.gain_digest = str(gain_digest)
+        self.refused = {}
         self._mode = {}                  # i -> row code of the command kept for the current step
         self.rec_rows = []               # per step: the N row codes (arm.degraded.ROW_CODES)
 
@@ -101,6 +106,15 @@ class SimulatorCore:
         from the next step on.
         """
         if is_ready("command", frame_id, position, velocity, effort):
+            digest = ready_digest(frame_id)
+            if self.gain_digest and digest != self.gain_digest:
+                # A segment running other gains would make the run some other loop than the one
+                # certified and replayed: refused (the node aborts the run).
+                if i not in self.refused:
+                    self.refused[i] = digest or "none"
+                    return (Notice("refused", f"segment {i} runs gains {digest or '(no digest)'}, this run's are "
+                                              f"{self.gain_digest}: refused"),)
+                return ()
             if not self.started:
                 self.cs.on_ready(i)
             return ()

@@ -10,7 +10,7 @@ exit status 2.
 __all__ = [
     "SoftArmError", "ParameterError", "ModelMismatchError", "StructureError",
     "GainFileError", "SolverError", "InfeasibleError", "MemoryBudgetError",
-    "UnstableLoopError", "UnstableLoopWarning", "ModelWarning", "MessageError", "OutputExistsError",
+    "UnstableLoopError", "UnstableLoopWarning", "ModelWarning", "MessageError", "OutputExistsError", "PlanError",
 ]
 
 
@@ -83,3 +83,15 @@ class MessageError(SoftArmError, ValueError):
         self.reason = reason
         self.detail = detail
         super().__init__(f"{reason}: {detail}")
+
+
+class PlanError(SoftArmError, ValueError):
+    """A deployment plan (``spawner.plan``) is malformed or does not fit this machine.
+
+    ``where`` names the plan file and the key (``hosts.a.segments``), ``reason`` says what is wrong.
+    """
+
+    def __init__(self, where, reason):
+        self.where = str(where)
+        self.reason = reason
+        super().__init__(f"{self.where}: {reason}")

@@ -65,8 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_model_arguments(p, n_default=40)
     p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")
     p.add_argument("--synthesize", action="store_true", help="design the gains first if the directory is missing")
-    p.add_argument("--duration", type=float, default=20.0, help="sim time to run, s (0: until stopped; default 20)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--duration", type=float, default=None, help="sim time to run, s (0: until stopped; default 20)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="stepping mode (default lockstep)")
+    p.add_argument("--plan", default=None, help="deployment plan (YAML): which host runs what; with --host")
+    p.add_argument("--host", default=None, help="this machine's host name in --plan")
     p.add_argument("--layout", choices=("process-per-segment", "one-process"), default="process-per-segment",
                    help="one process per segment (default, the faithful layout) or all segments in one process")
     p.add_argument("--out", default=None, help="run directory (default runs/<time>): new or empty; a directory "
@@ -214,6 +216,49 @@ def prepare_out(out: Path, overwrite: bool) -> None:
     write_marker(out, SPAWN_TOOL, [])
 
 
+def _run_id(args) -> str:
+    """The run id every host of one plan shares (sha256 of the plan file), '' without a plan."""
+    if args.plan_obj is None:
+        return ""
+    import hashlib
+    return hashlib.sha256(Path(args.plan).read_bytes()).hexdigest()[:16]
+
+
+def check_plan_gains(args, gains) -> None:
+    """The gain digest (sha256 of K.npz) against the plan's, and the rate; sets ``args.gain_digest``."""
+    from spawner.plan import gain_digest
+    args.gain_digest = gain_digest(gains.path)
+    plan = args.plan_obj
+    if plan is None:
+        return
+    if plan.gain_digest and plan.gain_digest != args.gain_digest:
+        raise GainFileError(gains.path / "K.npz", "", f"digest {args.gain_digest} differs from the plan's "
+                            f"gain_digest {plan.gain_digest}")
+    if plan.rate is not None and abs(plan.rate - gains.rate_hz) > 1e-9 * plan.rate:
+        raise GainFileError(gains.path, "control_rate_hz", f"{gains.rate_hz:g} Hz differs from the plan's rate "
+                            f"{plan.rate:g} Hz")
+
+
+def host_profile_kw(args, server_tools: bool = False) -> dict:
+    """Keyword arguments of ``soft_arm.dds.profile_xml`` for this host (empty without a plan)."""
+    plan, host = args.plan_obj, args.host_obj
+    if plan is None:
+        return {}
+    kw = {"address": host.address, "peers": plan.addresses, "shared_memory": plan.shared_memory}
+    if plan.discovery.mode == "server":
+        kw.update(server=(plan.server_host.address, plan.discovery.port), super_client=server_tools)
+        kw.pop("peers")
+    return kw
+
+
+def _mine(args) -> list:
+    """The arm nodes this spawner starts (the probe counts only these on a host of a plan)."""
+    from arm.names import segment_node_fqn
+    h = args.host_obj
+    out = [segment_node_fqn(i, args.n) for i in h.segments]
+    return out + (["/arm/beam_simulator"] if h.simulator else [])
+
+
 def _probe_start(args):
     """Start the graph probe with a throw-away DDS profile (nothing is written under --out)."""
     import tempfile
@@ -222,11 +267,12 @@ def _probe_start(args):
     if args.probe_timeout <= 0:
         return None
     tmp = tempfile.TemporaryDirectory(prefix="softarm-probe-")
-    prof = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 16)
+    prof = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 16 if args.plan_obj is None else
+                         _participants(args), **host_profile_kw(args, server_tools=True))
     env = dict(os.environ, **client_env(prof, args.domain_id))
     env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + (
         [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    proc = subprocess.Popen(probe_command(args.probe_timeout), env=env, stdout=subprocess.PIPE,
+    proc = subprocess.Popen(probe_command(args.probe_timeout, _mine(args) if args.plan_obj else None), env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True, start_new_session=True, preexec_fn=child_setup)
     return proc, tmp
 
@@ -251,6 +297,13 @@ def _probe_finish(probe, timeout: float) -> list:
     return found if isinstance(found, list) else []
 
 
+def _participants(args) -> int:
+    """Participant ids to list per peer address: the busiest host's processes plus spares."""
+    from soft_arm.dds import participants_for
+    per = args.layout == "process-per-segment"
+    return participants_for(max(args.plan_obj.processes_on(h.name, per) for h in args.plan_obj.hosts) + 1)
+
+
 def _busy(domain, why):
     from soft_arm.domain import DomainBusyError, lowest_free_domain
     free = lowest_free_domain(exclude={domain})
@@ -258,8 +311,56 @@ def _busy(domain, why):
     return DomainBusyError(f"ROS_DOMAIN_ID {domain} is in use by {why}; {alt}; nothing started")
 
 
+def _given(argv, flag: str) -> bool:
+    """True if ``flag`` is on the command line (``--flag V`` or ``--flag=V``)."""
+    return any(a == flag or a.startswith(flag + "=") for a in argv)
+
+
+def apply_plan(args, argv) -> None:
+    """Read ``--plan``, check ``--host`` and fold the plan into ``args`` (PlanError: exit 2).
+
+    The plan fixes N, the mode, the duration and the domain; flags may override the mode and the
+    duration on the simulator host only, and must agree with the plan on every other host.
+    """
+    from sim.errors import PlanError
+    from spawner.plan import check_host, read_plan
+    args.plan_obj = None
+    args.host_obj = None
+    if args.plan is None:
+        if args.host is not None:
+            raise PlanError("--host", "needs --plan")
+        args.mode = args.mode or "lockstep"
+        args.duration = 20.0 if args.duration is None else args.duration
+        return
+    if args.host is None:
+        raise PlanError("--plan", "needs --host NAME (this machine's host in the plan)")
+    plan = read_plan(args.plan)
+    host = check_host(plan, args.host)
+    args.plan_obj, args.host_obj = plan, host
+    if _given(argv, "--n") and args.n != plan.n:
+        raise PlanError(f"{plan.path}: n", f"the plan says {plan.n}, --n says {args.n}")
+    args.n = plan.n
+    for flag, key in (("--domain-id", "domain_id"),):
+        if _given(argv, flag) and getattr(args, key) != getattr(plan, key):
+            raise PlanError(f"{plan.path}: {key}", f"the plan says {getattr(plan, key)}, {flag} says {getattr(args, key)}")
+    args.domain_id = plan.domain_id
+    for flag, key in (("--mode", "mode"), ("--duration", "duration")):
+        v = getattr(args, key)
+        if v is not None and v != getattr(plan, key) and not host.simulator:
+            raise PlanError(f"{plan.path}: {key}", f"the plan says {getattr(plan, key)}, {flag} says {v} (flags may "
+                            f"override the plan on the simulator host {plan.simulator_host.name} only)")
+        if v is None:
+            setattr(args, key, getattr(plan, key))
+    if args.gains is None and plan.gains is not None:
+        args.gains = str((Path(plan.path).parent / plan.gains)) if not Path(plan.gains).is_absolute() else plan.gains
+    if not _given(argv, "--start-timeout"):
+        args.start_timeout = plan.start_timeout
+
+
 def run(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    apply_plan(args, argv)
     spec = spec_from_args(args)
     validate_flags(args, spec)
     say = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
@@ -267,15 +368,20 @@ def run(argv=None) -> int:
     from sim.outputs import check_dir_target
     check_dir_target(out, SPAWN_TOOL, overwrite=args.overwrite, replaceable=False)
     from soft_arm.domain import DomainLock
-    lock = DomainLock(args.domain_id, {"out": str(out.resolve())})
+    run_id = _run_id(args)
+    lock = DomainLock(args.domain_id, {"out": str(out.resolve()), "run_id": run_id,
+                                       "host": args.host if args.plan_obj else None})
     if not lock.try_acquire():
         h = lock.holder()
-        raise _busy(args.domain_id, f"another arm on this machine (spawner pid {h.get('pid', '?')}, "
-                                    f"run {h.get('out', '?')})")
+        # Two hosts of one plan in one network namespace are one run, not two arms.
+        if not (run_id and h.get("run_id") == run_id and h.get("host") != args.host):
+            raise _busy(args.domain_id, f"another arm on this machine (spawner pid {h.get('pid', '?')}, "
+                                        f"run {h.get('out', '?')})")
     try:
         probe = _probe_start(args)
         try:
             gains = check_gains(args, spec)
+            check_plan_gains(args, gains)
         finally:
             found = _probe_finish(probe, args.probe_timeout)
         if found:
@@ -286,11 +392,16 @@ def run(argv=None) -> int:
         lock.release()
 
 
+#: Segment node exit statuses that end a run on purpose (``soft_arm.segment_node``).
+RUN_FINISHED, RUN_ABORTED, HOST_LOST = 0, 4, 5
+
+
 def _run_graph(args, spec, gains, out: Path, say) -> int:
     prepare_out(out, args.overwrite)
     shm_before = shm_snapshot()
     g = Graph(args, spec, gains, out, log=say)
-    say(f"# graph of {spec.n} segments, {args.mode}, {args.layout}, domain {args.domain_id}; to look at it "
+    where = f", host {args.host} ({args.host_obj.address}) of plan {args.plan}" if args.plan_obj else ""
+    say(f"# graph of {spec.n} segments, {args.mode}, {args.layout}, domain {args.domain_id}{where}; to look at it "
         f"from another shell:\n{g.export_lines()}")
     stop = {"sig": None}
 
@@ -301,9 +412,14 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     status = 0
     failed = []
     injected = []
+    run_ends = {}            # segment process -> (status, line) of a run that ended for it
     watch = None
     try:
-        g.sim.start()
+        if g.discovery_server is not None:
+            g.discovery_server.start()
+            time.sleep(0.3)          # its port open before the first client looks for it
+        if g.sim is not None:
+            g.sim.start()
         for p in g.segments:
             p.start()
         watch = g.start_clock_watch()     # before the run starts, so it sees /clock from step 0
@@ -311,32 +427,40 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         t_running = None
         while stop["sig"] is None:
             time.sleep(0.05)
-            if t_running is None and (out / "started.json").exists():
+            if t_running is None and g.sim is not None and (out / "started.json").exists():
                 t_running = time.time()
                 g.write_state("running")
                 say(f"graph complete after {t_running - t0:.1f} s: running")
             if watch is not None:
                 for t_at, t_sim in watch.new_instants():
                     for seg in [sg for tk, sg in args.kill_plan if tk == t_at]:
-                        p = g.segments[seg - 1]
-                        if p.poll() is None:
+                        p = g.segment_proc(seg)
+                        if p is not None and p.poll() is None:
                             p.injected = True
                             os.killpg(p.pid, signal.SIGKILL)
                             injected.append({"segment": seg, "planned_s": t_at, "sim_time_s": t_sim})
                             say(f"{p.name} killed at sim time {t_sim:.2f} s (--kill {seg}@{t_at:g})")
-            rc = g.sim.poll()
+            rc = g.sim.poll() if g.sim is not None else None
             if rc is not None:
                 if rc != 0:
                     run_status = _sim_status(out)
                     failed.append(f"beam_simulator: {run_status}" if run_status and run_status.startswith("diverged")
                                   else f"beam_simulator exited with status {rc}: {g.sim.log_tail(3)}")
                 break
+            if g.discovery_server is not None and g.discovery_server.poll() is not None and not g.discovery_server.signalled:
+                failed.append(f"fast-discovery-server exited with status {g.discovery_server.poll()}: "
+                              f"{g.discovery_server.log_tail(1)}")
+                g.discovery_server.popen = None
             for p in g.segments:
                 rc = p.poll()
-                if rc is None or p.signalled:
+                if rc is None or p.signalled or p in run_ends:
                     continue
                 if getattr(p, "injected", False):
                     p.popen = None           # killed on purpose: not a failure
+                    continue
+                if rc in (RUN_FINISHED, RUN_ABORTED, HOST_LOST):
+                    # The run ended for this process (finished, aborted, or its simulator host lost).
+                    run_ends[p] = (rc, p.log_tail(1).split("]: ")[-1].strip())
                     continue
                 p.failures.append(rc)
                 if t_running is None and rc == 2:
@@ -350,11 +474,16 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 else:
                     say(f"{p.name} exited with status {rc}")
                     p.popen = None
+            if g.sim is None and g.segments and all(p.poll() is not None or p.popen is None for p in g.segments):
+                break                        # a segments host: every process has ended
             if args.wall_timeout and time.time() - t0 > args.wall_timeout:
                 say(f"wall timeout of {args.wall_timeout} s: stopping")
                 break
     finally:
-        hung = stop_all([g.sim] + g.segments + ([watch.proc] if watch is not None else []), log=say)
+        hung = stop_all(([g.sim] if g.sim is not None else []) + g.segments
+                        + ([watch.proc] if watch is not None else []), log=say)
+        if g.discovery_server is not None:
+            hung += stop_all([g.discovery_server], log=say)
         for s, h in old.items():
             signal.signal(s, h)
         removed = clean_shm(shm_before)
@@ -362,11 +491,11 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     for p in g.segments:
         if p.failures:
             failed.append(f"{p.name} died {len(p.failures)} time(s) (exit status {p.failures})")
-    if g.sim.popen and g.sim.popen.returncode not in (0, None) and g.sim.popen.returncode != -signal.SIGINT:
+    if g.sim is not None and g.sim.popen and g.sim.popen.returncode not in (0, None) and g.sim.popen.returncode != -signal.SIGINT:
         if not any(f.startswith("beam_simulator") for f in failed):
             failed.append(f"beam_simulator ended with status {g.sim.popen.returncode}")
     for p in g.procs:
-        if p.popen and p.popen.returncode not in (0, None) and not p.failures and p is not g.sim:
+        if p.popen and p.popen.returncode not in (0, None) and not p.failures and p is not g.sim and p not in run_ends:
             failed.append(f"{p.name} ended with status {p.popen.returncode} at stop")
     from soft_arm.runtime import write_json_atomic
     from sim.outputs import write_marker
@@ -377,6 +506,25 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         for f in failed:
             print(f"error: {f}", file=sys.stderr)
         return 2
+    lost = sorted({line for rc, line in run_ends.values() if rc == HOST_LOST})
+    aborted = sorted({line for rc, line in run_ends.values() if rc == RUN_ABORTED})
+    if g.sim is None:
+        # A segments host: its result is how the run ended for its processes.
+        if lost:
+            print("error: simulator host lost", file=sys.stderr, flush=True)
+            status = 1
+        elif aborted:
+            print(f"error: {aborted[0]}", file=sys.stderr, flush=True)
+            status = 1
+        elif stop["sig"] is None and not failed and run_ends:
+            say(f"host {args.host}: {next(iter(run_ends.values()))[1]}")
+        if failed:
+            status = 1
+        for f in failed:
+            print(f"error: {f}", file=sys.stderr)
+        _host_summary(args, out, g, t0, run_ends, failed, hung, removed, status)
+        write_marker(out, SPAWN_TOOL)
+        return status
     summary = None
     if (out / "run.npz").exists():
         summary = summarise(out, spec, gains, args, t_spawn=t0, hung=hung, shm_removed=removed, failed=failed,
@@ -388,14 +536,29 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                                                  "failed": failed, "n": spec.n})
         print(f"error: {reason}", file=sys.stderr)
         status = 1
-    write_marker(out, SPAWN_TOOL)
     for f in failed:
         print(f"error: {f}", file=sys.stderr)
     if failed:
         status = 1
+    if args.plan_obj is not None:
+        _host_summary(args, out, g, t0, run_ends, failed, hung, removed, status)
+    write_marker(out, SPAWN_TOOL)
     if stop["sig"] in (signal.SIGINT, signal.SIGTERM):
         say(f"stopped by signal {stop['sig']}")
     return status
+
+
+def _host_summary(args, out: Path, g, t0, run_ends, failed, hung, removed, status) -> None:
+    """``host_summary.json``: what this host of a plan ran and how it ended."""
+    from soft_arm.runtime import write_json_atomic
+    h = args.host_obj
+    write_json_atomic(out / "host_summary.json", {
+        "host": h.name, "address": h.address, "plan": str(args.plan), "run_id": _run_id(args),
+        "simulator": h.simulator, "recorder": h.recorder, "segments": list(h.segments), "status": status,
+        "run_end": sorted({line for _, line in run_ends.values()}), "failed": list(failed),
+        "exit_statuses": {p.name: (p.popen.returncode if p.popen else None) for p in g.procs},
+        "wall_time_s": time.time() - t0, "hung_at_stop": list(hung), "shm_files_removed": len(removed),
+        "gain_digest": getattr(args, "gain_digest", ""), "discovery": args.plan_obj.discovery.mode})
 
 
 def _sim_status(out: Path):

@@ -71,9 +71,30 @@ class Graph:
         self.n = n
         (out / "logs").mkdir(parents=True, exist_ok=True)
         (out / "stats").mkdir(exist_ok=True)
-        nproc = 1 + (n if args.layout == "process-per-segment" else 1)
-        self.profile = write_profile(out / "fastdds.xml", args.domain_id, participants_for(nproc))
+        plan, host = getattr(args, "plan_obj", None), getattr(args, "host_obj", None)
+        self.plan, self.host = plan, host
+        self.my_segments = list(host.segments) if host is not None else list(range(1, n + 1))
+        with_sim = host is None or host.simulator
+        per = args.layout == "process-per-segment"
+        if plan is None:
+            nproc = 1 + (n if per else 1)
+        else:
+            # One id range for every address: the busiest host's processes (+1: its discovery server).
+            nproc = max(plan.processes_on(h.name, per) for h in plan.hosts) + 1
+        from spawner.cli import host_profile_kw
+        self.profile = write_profile(out / "fastdds.xml", args.domain_id, participants_for(nproc),
+                                     **host_profile_kw(args))
         self.client_env = client_env(self.profile, args.domain_id)
+        # What a tool on this host needs to see the whole graph (server mode: a super client).
+        self.tools_env = dict(self.client_env)
+        self.discovery_server = None
+        if plan is not None and plan.discovery.mode == "server":
+            tools = write_profile(out / "fastdds_tools.xml", args.domain_id, participants_for(nproc),
+                                  **host_profile_kw(args, server_tools=True))
+            srv = plan.server_host
+            self.tools_env.update(client_env(tools, args.domain_id))
+            self.tools_env["ROS_DISCOVERY_SERVER"] = f"{srv.address}:{plan.discovery.port}"
+            self.tools_env["ROS_SUPER_CLIENT"] = "TRUE"
         env = dict(os.environ)
         env.update(self.client_env)
         env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + (
@@ -93,16 +114,30 @@ class Graph:
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
             **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
         }
-        self.sim = Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
+        if plan is not None and plan.discovery.mode == "server" and host.name == plan.discovery.server_host:
+            exe = Path(sys.executable).parent / "fast-discovery-server"
+            self.discovery_server = Proc("discovery_server", [str(exe if exe.exists() else "fast-discovery-server"),
+                                                              "-i", "0", "-l", host.address,
+                                                              "-p", str(plan.discovery.port)],
+                                         env, out / "logs")
+        sim_params["gain_digest"] = getattr(args, "gain_digest", "") if plan is not None else ""
+        self.sim = None if not with_sim else Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
                         + _params(sim_params), env, out / "logs")
         seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to),
                       "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps)}
+        if plan is not None:
+            seg_common.update(gain_digest=getattr(args, "gain_digest", ""),
+                              host_lost_timeout_s=float(plan.host_lost_timeout),
+                              run_start_timeout_s=float(args.start_timeout))
         if args.use_sim_time:
             seg_common["use_sim_time"] = True
         from arm.names import gain_file_name, segment_label
         self.segments = []
-        if args.layout == "process-per-segment":
-            for i in range(1, n + 1):
+        mine = self.my_segments
+        if not mine:
+            pass
+        elif args.layout == "process-per-segment":
+            for i in mine:
                 label = segment_label(i, n)
                 p = dict(seg_common, stats_file=str((out / "stats" / f"{label}.json").resolve()))
                 argv = [py, "-m", "soft_arm.segment_node", "--executor", args.executor, "--ros-args",
@@ -110,9 +145,9 @@ class Graph:
                         "--params-file", str((gains.path / gain_file_name(i, n)).resolve())] + _params(p)
                 self.segments.append(Proc(label, argv, env, out / "logs"))
         else:
-            argv = [py, "-m", "soft_arm.segment_node", "--segments", f"1-{n}", "--n", str(n),
+            argv = [py, "-m", "soft_arm.segment_node", "--segments", ",".join(map(str, mine)), "--n", str(n),
                     "--executor", args.executor, "--ros-args"]
-            for i in range(1, n + 1):
+            for i in mine:
                 argv += ["--params-file", str((gains.path / gain_file_name(i, n)).resolve())]
             # One stats file per node: rclpy applies a '-p' to every node of the process, so the
             # per-node file name comes from a params file.
@@ -120,7 +155,7 @@ class Graph:
             import yaml
             doc = {f"/arm/{segment_label(i, n)}": {"ros__parameters": dict(
                 seg_common, stats_file=str((out / 'stats' / f'{segment_label(i, n)}.json').resolve()))}
-                for i in range(1, n + 1)}
+                for i in mine}
             extra.write_text(yaml.safe_dump(doc, sort_keys=False))
             argv += ["--params-file", str(extra.resolve())]
             self.segments.append(Proc("segments", argv, env, out / "logs"))
@@ -137,17 +172,25 @@ class Graph:
 
     @property
     def procs(self):
-        return [self.sim] + self.segments
+        return ([self.sim] if self.sim is not None else []) + self.segments + (
+            [self.discovery_server] if self.discovery_server is not None else [])
+
+    def segment_proc(self, seg: int):
+        """The process of segment ``seg`` on this host (None if it runs elsewhere or shares a process)."""
+        if self.args.layout != "process-per-segment" or seg not in self.my_segments:
+            return None
+        return self.segments[self.my_segments.index(seg)]
 
     def export_lines(self) -> str:
-        return "\n".join(f"export {k}={shlex.quote(v)}" for k, v in self.client_env.items()
+        return "\n".join(f"export {k}={shlex.quote(v)}" for k, v in self.tools_env.items()
                          if k.startswith(("ROS_", "RMW_", "FASTRTPS_", "FASTDDS_")))
 
     def write_state(self, state: str):
         from soft_arm.runtime import write_json_atomic
         write_json_atomic(self.out / "spawn.json", {
             "state": state, "spawner_pid": os.getpid(), "n": self.n, "mode": self.args.mode,
-            "layout": self.args.layout, "domain_id": self.args.domain_id, "env": self.client_env,
+            "layout": self.args.layout, "domain_id": self.args.domain_id, "env": self.tools_env,
+            "host": self.host.name if self.host is not None else None,
             "gains_dir": str(self.gains.path.resolve()),
             "pids": {p.name: p.pid for p in self.procs}, "starts": {p.name: p.starts for p in self.procs}})
 

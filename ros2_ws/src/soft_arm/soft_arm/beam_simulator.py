@@ -36,14 +36,15 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker  # noqa: E402
 
 from arm.node_params import SIMULATOR_PARAMS  # noqa: E402
-from arm.messages import dt_ns_of_rate, stamp_of_step  # noqa: E402
+from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step  # noqa: E402
 from arm.segment import Throttle  # noqa: E402
 from arm.simulator import SimulatorCore  # noqa: E402
-from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, SIMULATOR_NODE,  # noqa: E402
+from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, RUN_STATE_TOPIC, SIMULATOR_NODE,  # noqa: E402
                        command_topic, segment_label, sensor_topic, state_topic)
 from sim.beam import node_positions, state_space  # noqa: E402
 from sim.errors import ModelMismatchError, ParameterError, SoftArmError  # noqa: E402
@@ -52,7 +53,7 @@ from sim.params import BeamParams, ModelSpec  # noqa: E402
 from sim.simulate import paper_initial_condition, zoh  # noqa: E402
 from synthesis.gains import read_gain_dir  # noqa: E402
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, STEP_QOS  # noqa: E402
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS  # noqa: E402
 from soft_arm.runtime import declare_from_schema, drain, make_executor, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
@@ -106,7 +107,7 @@ class BeamSimulator(Node):
                                   timeout=float(p["command_timeout_s"]),
                                   total_steps=int(round(dur / self.dt)) if dur > 0 else None,
                                   kick_segment=kick_segment, kick_amplitude=float(p["kick_amplitude"]),
-                                  w_max=float(p["w_max"]))
+                                  w_max=float(p["w_max"]), gain_digest=str(p["gain_digest"]))
         self.beam = self.core.beam
         self.positions = node_positions(self.spec)
         self.marker_every = int(p["marker_every"])
@@ -116,6 +117,10 @@ class BeamSimulator(Node):
         self.pub_sensor = [self.create_publisher(JointState, sensor_topic(i, n), STEP_QOS) for i in range(1, n + 1)]
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_marker = self.create_publisher(Marker, MARKER_TOPIC, MARKER_QOS)
+        self.pub_run_state = self.create_publisher(String, RUN_STATE_TOPIC, RUN_STATE_QOS)
+        self.run_state_period = float(p["run_state_period_s"])
+        self._run_state = None
+        self._run_state_at = None
         self.subs = [self.create_subscription(JointState, command_topic(i, n), lambda b, i=i: self._on_command(i, b),
                                               STEP_QOS, raw=True) for i in range(1, n + 1)]
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
@@ -276,6 +281,38 @@ class BeamSimulator(Node):
             if mk is not None:
                 self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
 
+    def publish_run_state(self, text=None, now=None):
+        """Publish the run state (``text``; None repeats the current one if its period has passed)."""
+        now = time.monotonic() if now is None else now
+        if text is None:
+            if self._run_state is None or now - self._run_state_at < self.run_state_period:
+                return
+            text = self._run_state
+        self._run_state, self._run_state_at = text, now
+        self.pub_run_state.publish(String(data=text))
+
+    def end_run_state(self, rc: int):
+        """The final run state, delivered (acknowledged) before the process goes on to exit."""
+        st = self.run_status(rc)
+        if st == "completed":
+            text = run_state_text("finished", self.k)
+        elif rc == 2 and self.core.refused:
+            text = run_state_text("aborted", reason=self.refusal_text())
+        else:
+            text = run_state_text("aborted", reason=st)
+        self.publish_run_state(text)
+        try:
+            from rclpy.duration import Duration
+            self.pub_run_state.wait_for_all_acked(Duration(seconds=2.0))
+        except Exception:  # noqa: BLE001  (the context may be shutting down: best effort)
+            pass
+        return text
+
+    def refusal_text(self) -> str:
+        i, d = next(iter(sorted(self.core.refused.items())))
+        return (f"gain digest mismatch: {self._labels[i - 1]} runs {d}, the simulator host {self.core.gain_digest}"
+                f"{f' ({len(self.core.refused)} segments)' if len(self.core.refused) > 1 else ''}")
+
     def _marker(self, sec, nsec, w):
         mk = Marker()
         mk.header.frame_id = "arm_base"
@@ -310,8 +347,13 @@ class BeamSimulator(Node):
         t_wait = time.monotonic()
         last_log = t_wait
         start_timeout = float(self.p["start_timeout_s"])
+        self.publish_run_state(run_state_text("starting"))
         while self._spin(ex, 0.02):
             now = time.monotonic()
+            self.publish_run_state(now=now)
+            if self.core.refused:
+                self.get_logger().error(f"refused: {self.refusal_text()}")
+                return 2
             if self.core.all_ready() and self.all_matched():
                 break
             if now - last_log > 2.0:
@@ -325,6 +367,7 @@ class BeamSimulator(Node):
         self.t_ready_wall = time.time()
         self.get_logger().info(f"all {self.n} segments ready: starting ({self.mode}, dt = {self.dt} s)")
         self.core.started = True
+        self.publish_run_state(run_state_text("running"))
         if self.out is not None:
             write_json_atomic(self.out / "started.json", {"t_ready_wall": self.t_ready_wall, "pid": os.getpid()})
         self.publish_step()
@@ -339,6 +382,7 @@ class BeamSimulator(Node):
                     if not self._spin(ex, 0.01):
                         break
                     now = time.monotonic()
+                    self.publish_run_state(now=now)
                     if core.timed_out(now):
                         drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued first
                         now = time.monotonic()
@@ -349,6 +393,8 @@ class BeamSimulator(Node):
                 while rclpy.ok():
                     tick = t0 + (self.k + 1) * self.dt
                     now = time.monotonic()
+                    if now - self._run_state_at >= self.run_state_period:
+                        self.publish_run_state(now=now)
                     if now >= tick:
                         if not self.core.cs.complete():
                             drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued
@@ -426,6 +472,11 @@ def main(argv=None) -> int:
         return rc
     finally:
         if node is not None:
+            try:
+                if node.context.ok():
+                    node.end_run_state(rc)
+            except Exception:  # noqa: BLE001  (the end of the run must still write its results)
+                traceback.print_exc()
             try:
                 node.write_results(rc)
             except Exception:  # noqa: BLE001

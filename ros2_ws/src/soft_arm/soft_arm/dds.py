@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = ["profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
-           "participants_for"]
+           "participants_for", "SERVER_PREFIX"]
 
 #: Participant ids whose ports stay inside the domain's 250-port block: 10 + 2 * 119 + 1 < 250.
 MAX_PARTICIPANT_ID = 119
@@ -32,54 +32,84 @@ def participants_for(n_processes: int, spare: int = 16) -> int:
     return min(MAX_PARTICIPANT_ID + 1, int(n_processes) + int(spare))
 
 
-def profile_xml(domain_id: int, n_participants: int) -> str:
-    """The XML text of the loopback profile (default participant profile).
+#: GUID prefix of ``fast-discovery-server -i 0`` (the tool's id 0), for the clients' server list.
+SERVER_PREFIX = "44.53.00.5f.45.50.52.4f.53.49.4d.41"
+
+
+def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.1", peers=None,
+                shared_memory: bool = True, server=None, super_client: bool = False) -> str:
+    """The XML text of the graph's profile (default participant profile).
 
     Parameters
     ----------
     domain_id : int
         ROS_DOMAIN_ID, 0..232.
     n_participants : int
-        Participant ids 0..n_participants-1 are listed as initial peers.
+        Participant ids 0..n_participants-1 of every peer address are listed as initial peers.
+    address : str
+        The one interface address the participants use (default loopback: the one-host graph;
+        a host of a deployment plan gives its plan address).
+    peers : list of str, optional
+        Addresses whose discovery ports are listed (default ``[address]``).
+    shared_memory : bool
+        Add the shared-memory transport (one host only: between hosts it would hide the links).
+    server : (str, int), optional
+        Address and port of a ``fast-discovery-server``: the participants are its clients
+        (``super_client``: super clients, which learn every endpoint: tools) instead of peers.
     """
     if not 0 <= int(domain_id) <= 232:
         raise ValueError(f"domain_id={domain_id!r}: must be in 0..232")
     n_participants = max(1, min(int(n_participants), MAX_PARTICIPANT_ID + 1))
-    peers = "\n".join(
-        f"            <locator><udpv4><address>127.0.0.1</address><port>{discovery_port(domain_id, p)}"
-        f"</port></udpv4></locator>" for p in range(n_participants))
+    peers = [address] if peers is None else list(peers)
+    peer_lines = "\n".join(
+        f"            <locator><udpv4><address>{a}</address><port>{discovery_port(domain_id, p)}"
+        f"</port></udpv4></locator>" for a in peers for p in range(n_participants))
+    shm_desc = ("      <transport_descriptor>\n        <transport_id>soft_arm_shm</transport_id>\n"
+                "        <type>SHM</type>\n      </transport_descriptor>\n") if shared_memory else ""
+    shm_use = "          <transport_id>soft_arm_shm</transport_id>\n" if shared_memory else ""
+    if server is None:
+        discovery = f"""          <initialPeersList>
+{peer_lines}
+          </initialPeersList>"""
+        what = f"{len(peers)} peer address(es) x {n_participants} participant ids"
+    else:
+        s_addr, s_port = server
+        discovery = f"""          <discovery_config>
+            <discoveryProtocol>{'SUPER_CLIENT' if super_client else 'CLIENT'}</discoveryProtocol>
+            <discoveryServersList>
+              <RemoteServer prefix="{SERVER_PREFIX}">
+                <metatrafficUnicastLocatorList>
+                  <locator><udpv4><address>{s_addr}</address><port>{int(s_port)}</port></udpv4></locator>
+                </metatrafficUnicastLocatorList>
+              </RemoteServer>
+            </discoveryServersList>
+          </discovery_config>"""
+        what = f"discovery server {s_addr}:{int(s_port)}"
     return f"""<?xml version="1.0" encoding="UTF-8" ?>
-<!-- Loopback-only discovery and transport for soft_arm (domain {int(domain_id)}, {n_participants} participant ids). -->
+<!-- soft_arm: UDPv4 on {address} only{' plus shared memory' if shared_memory else ''} (domain {int(domain_id)}, {what}). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
       <transport_descriptor>
         <transport_id>soft_arm_udp_loopback</transport_id>
         <type>UDPv4</type>
-        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+        <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
       </transport_descriptor>
-      <transport_descriptor>
-        <transport_id>soft_arm_shm</transport_id>
-        <type>SHM</type>
-      </transport_descriptor>
-    </transport_descriptors>
+{shm_desc}    </transport_descriptors>
     <participant profile_name="soft_arm_loopback" is_default_profile="true">
       <rtps>
         <userTransports>
           <transport_id>soft_arm_udp_loopback</transport_id>
-          <transport_id>soft_arm_shm</transport_id>
-        </userTransports>
+{shm_use}        </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
+{discovery}
           <metatrafficUnicastLocatorList>
-            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+            <locator><udpv4><address>{address}</address></udpv4></locator>
           </metatrafficUnicastLocatorList>
-          <initialPeersList>
-{peers}
-          </initialPeersList>
         </builtin>
         <defaultUnicastLocatorList>
-          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          <locator><udpv4><address>{address}</address></udpv4></locator>
         </defaultUnicastLocatorList>
       </rtps>
     </participant>
@@ -88,10 +118,10 @@ def profile_xml(domain_id: int, n_participants: int) -> str:
 """
 
 
-def write_profile(path, domain_id: int, n_participants: int) -> Path:
-    """Write the profile atomically (temp file + rename); returns the path."""
+def write_profile(path, domain_id: int, n_participants: int, **kw) -> Path:
+    """Write the profile atomically (temp file + rename); returns the path (``kw``: :func:`profile_xml`)."""
     path = Path(path)
-    text = profile_xml(domain_id, n_participants)
+    text = profile_xml(domain_id, n_participants, **kw)
     from sim.atomic import atomic_file
     return atomic_file(path, lambda f: f.write(text.encode()))
 

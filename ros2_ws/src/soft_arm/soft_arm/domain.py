@@ -108,6 +108,7 @@ def lowest_free_domain(exclude=()) -> int | None:
     return None
 
 
-def probe_command(timeout_s: float) -> list:
-    """The argv of the graph probe (run with the graph's DDS environment)."""
-    return [sys.executable, "-m", "soft_arm.probe", "--timeout", repr(float(timeout_s))]
+def probe_command(timeout_s: float, only=None) -> list:
+    """The argv of the graph probe (run with the graph's DDS environment; ``only``: count just these nodes)."""
+    return [sys.executable, "-m", "soft_arm.probe", "--timeout", repr(float(timeout_s))] + (
+        ["--only", *only] if only is not None else [])

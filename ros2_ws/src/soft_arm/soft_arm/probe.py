@@ -20,18 +20,22 @@ from rclpy.node import Node  # noqa: E402
 from arm.names import NAMESPACE, SIMULATOR_NODE  # noqa: E402
 
 
-def arm_nodes(node: Node) -> list:
-    """Fully qualified names of the arm's nodes visible to ``node``."""
+def arm_nodes(node: Node, only=None) -> list:
+    """Fully qualified names of the arm's nodes visible to ``node`` (``only``: just these names)."""
     found = []
     for name, ns in node.get_node_names_and_namespaces():
         if ns == NAMESPACE and (name.startswith("segment_") or name == SIMULATOR_NODE):
-            found.append(f"{ns}/{name}")
+            if only is None or f"{ns}/{name}" in only:
+                found.append(f"{ns}/{name}")
     return sorted(set(found))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="soft_arm.probe", description=__doc__.splitlines()[0])
     ap.add_argument("--timeout", type=float, default=2.0, help="how long to listen, s (default 2)")
+    ap.add_argument("--only", nargs="*", default=None,
+                    help="count only these nodes (a host of a deployment plan: the ones it is about to start; "
+                         "the other hosts' nodes of the same run are expected)")
     args, ros_args = ap.parse_known_args(sys.argv[1:] if argv is None else argv)
     found = []
     rclpy.init(args=["probe"] + ros_args)
@@ -40,7 +44,7 @@ def main(argv=None) -> int:
                                  enable_rosout=False, start_parameter_services=False)
         t_end = time.monotonic() + max(0.0, args.timeout)
         while time.monotonic() < t_end:
-            found = arm_nodes(node)
+            found = arm_nodes(node, None if args.only is None else set(args.only))
             if found:
                 break
             time.sleep(0.1)

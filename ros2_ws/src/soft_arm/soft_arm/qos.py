@@ -13,11 +13,14 @@
 * /diagnostics: RELIABLE + VOLATILE, KEEP_LAST 10 -- the QoS of ROS 2's diagnostic_updater, so
   its aggregator, ``ros2 topic echo`` and Foxglove read it; every status is repeated every
   ``diagnostics_period_s``, so nothing needs replaying to a late reader.
+* /arm/run_state: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- a host that joins late (or a
+  respawned segment) learns at once whether the run is starting, running, finished or aborted;
+  it is republished every ``run_state_period_s`` as the segments' sign of a live simulator host.
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS"]
+__all__ = ["STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS"]
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -27,3 +30,5 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Re
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+RUN_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -30,17 +30,18 @@ from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
 
 from arm.control_law import SegmentLaw  # noqa: E402
 from arm.degraded import MODE_FRAMES  # noqa: E402
 from arm.node_params import SEGMENT_PARAMS  # noqa: E402
-from arm.messages import READY_FRAME, dt_ns_of_rate, stamp_of_step  # noqa: E402
+from arm.messages import dt_ns_of_rate, parse_run_state, ready_frame, stamp_of_step  # noqa: E402
 from arm.segment import SegmentCore, Throttle  # noqa: E402
-from arm.names import DIAGNOSTICS_TOPIC, NAMESPACE, command_topic, segment_label, segment_node_fqn, sensor_topic, state_topic  # noqa: E402
+from arm.names import DIAGNOSTICS_TOPIC, NAMESPACE, RUN_STATE_TOPIC, command_topic, segment_label, segment_node_fqn, sensor_topic, state_topic  # noqa: E402
 from sim.errors import GainFileError, SoftArmError  # noqa: E402
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params  # noqa: E402
 
-from soft_arm.qos import DIAGNOSTICS_QOS, STEP_QOS  # noqa: E402
+from soft_arm.qos import DIAGNOSTICS_QOS, RUN_STATE_QOS, STEP_QOS  # noqa: E402
 from soft_arm.runtime import declare_from_schema, drain, make_executor, shutdown_watchdog, spin_once, stamp_ns, teardown, write_json_atomic  # noqa: E402
 
 __all__ = ["SegmentNode", "main"]
@@ -88,12 +89,20 @@ class SegmentNode(Node):
         self._diag_sent_at = None
         self._diag_mode = None
         self._ready_sent_at = None
+        self.gain_digest = str(p["gain_digest"])
+        self.host_lost_timeout = float(p["host_lost_timeout_s"])
+        self.run_start_timeout = float(p["run_start_timeout_s"])
+        self._t_created = time.monotonic()
+        self._alive_at = None        # last sensor or run state (the simulator host's signs of life)
+        self.run_phase = None
+        self.run_end = None          # (exit status, line) once the run has ended for this node
 
         self.pub_state = self.create_publisher(JointState, state_topic(self.index, self.n), STEP_QOS)
         self.pub_cmd = self.create_publisher(JointState, command_topic(self.index, self.n), STEP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self.sub_sensor = self.create_subscription(JointState, sensor_topic(self.index, self.n),
                                                    self._on_sensor, STEP_QOS)
+        self.sub_run_state = self.create_subscription(String, RUN_STATE_TOPIC, self._on_run_state, RUN_STATE_QOS)
         self.sub_nb = {}
         for j in self.law.neighbours():
             self.sub_nb[j] = self.create_subscription(
@@ -121,7 +130,7 @@ class SegmentNode(Node):
         if self.core.steps.current is None:
             if (self._ready_sent_at is None or now - self._ready_sent_at >= self.ready_resend) and self.matched():
                 m = JointState()
-                m.header.frame_id = READY_FRAME
+                m.header.frame_id = ready_frame(self.gain_digest)
                 m.name = [self.label]
                 self.pub_cmd.publish(m)
                 if self._ready_sent_at is None:
@@ -156,7 +165,32 @@ class SegmentNode(Node):
                 else:
                     self.get_logger().warning(note.text)
 
+    def _on_run_state(self, msg: String) -> None:
+        self._alive_at = time.monotonic()
+        phase, detail = parse_run_state(msg.data)
+        if phase is None:
+            if self.throttle.allow("run_state", self._alive_at):
+                self.get_logger().warning(f"malformed run state {detail!r}: ignored")
+            return
+        self.run_phase = phase
+        if self.run_end is None and phase == "finished":
+            self.run_end = (0, f"run finished at step {detail}")
+        elif self.run_end is None and phase == "aborted":
+            self.run_end = (4, f"run aborted: {detail}")
+
+    def check_host(self, now: float):
+        """The run's end for this node, or None: finished (0), aborted (4), simulator host lost (5)."""
+        if self.run_end is None:
+            if self._alive_at is None:
+                if self.run_start_timeout > 0 and now - self._t_created > self.run_start_timeout:
+                    self.run_end = (5, f"simulator host lost: no run state within {self.run_start_timeout:g} s")
+            elif now - self._alive_at > self.host_lost_timeout:
+                self.run_end = (5, f"simulator host lost: no sensor and no run state for "
+                                   f"{self.host_lost_timeout:g} s")
+        return self.run_end
+
     def _on_sensor(self, msg: JointState) -> None:
+        self._alive_at = time.monotonic()
         out, notes = self.core.on_sensor(msg.name, msg.position, msg.velocity, msg.effort,
                                          stamp_ns(msg.header.stamp), time.monotonic())
         self._report(notes)
@@ -190,7 +224,8 @@ class SegmentNode(Node):
 
     # -- results ----------------------------------------------------------------------------
     def stats(self) -> dict:
-        return {**self.core.stats(), "pid": os.getpid()}
+        end = {"run_end": self.run_end[1], "run_end_status": self.run_end[0]} if self.run_end else {}
+        return {**self.core.stats(), "pid": os.getpid(), **end}
 
     def write_stats(self) -> None:
         if self.stats_file:
@@ -198,20 +233,15 @@ class SegmentNode(Node):
 
 
 def parse_segments(text: str) -> list:
-    """The ``--segments`` grammar: ``3``, ``1-40`` or ``1,3,6-8`` -> sorted 1-based indices.
+    """The ``--segments`` grammar (``arm.names.parse_segment_list``) for argparse.
 
     Raises ``argparse.ArgumentTypeError`` (argparse prints it as one line, exit 2).
     """
-    out = set()
-    for part in text.split(","):
-        a, sep, b = part.strip().partition("-")
-        if not a.isdigit() or (sep and not b.isdigit()):
-            raise argparse.ArgumentTypeError(f"{text!r}: expected N, A-B or a comma list of them (e.g. 1,3,6-8)")
-        lo, hi = int(a), int(b or a)
-        if lo < 1 or hi < lo:
-            raise argparse.ArgumentTypeError(f"{text!r}: ranges run upwards from 1 (got {part.strip()!r})")
-        out.update(range(lo, hi + 1))
-    return sorted(out)
+    from arm.names import parse_segment_list
+    try:
+        return parse_segment_list(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _write_stats(nodes):
@@ -223,7 +253,8 @@ def _write_stats(nodes):
 
 
 def main(argv=None) -> int:
-    """Entry point of ``segment_node``: 0 clean stop (SIGINT included), 2 refused start, 1 crash."""
+    """Entry point of ``segment_node``: 0 clean stop (SIGINT included) or run finished, 2 refused start,
+    1 crash, 4 run aborted, 5 simulator host lost (``/arm/run_state``)."""
     argv = sys.argv if argv is None else argv
     from rclpy.utilities import remove_ros_args
     ap = argparse.ArgumentParser(prog="segment_node", description=__doc__.splitlines()[0])
@@ -264,6 +295,12 @@ def main(argv=None) -> int:
                         now = time.monotonic()
                     for nd in nodes:
                         nd.poll(now)
+                    ends = [e for e in (nd.check_host(now) for nd in nodes) if e is not None]
+                    if ends:
+                        # Publish nothing further; one line says why (the spawner reads it).
+                        rc, line = max(ends)
+                        (log.error if rc else log.info)(line)
+                        break
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
         return rc

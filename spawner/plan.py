@@ -1,0 +1,317 @@
+"""The deployment plan: which host runs what, and how the run goes (ROS-free).
+
+A plan is a YAML mapping (format frozen in docs/ARCHITECTURE.md, "Deployment plan")::
+
+    n: 10
+    hosts:
+      sim: {address: 10.213.0.1, simulator: true, recorder: true}
+      a:   {address: 10.213.0.2, segments: "1-5"}
+      b:   {address: 10.213.0.3, segments: "6-10"}
+    mode: lockstep            # optional keys, with their defaults
+    duration: 20.0
+    domain_id: 0
+    discovery: {mode: peers}  # or {mode: server, server_host: sim, port: 11811}
+    shared_memory: false
+
+:func:`read_plan` parses and validates the whole plan before anything starts; every error is a
+:class:`sim.errors.PlanError` with one line naming the file and the key. :func:`check_host`
+adds what only this machine can tell (the host's address exists here). Imports numpy-free
+standard library, ``yaml`` and ``arm.names`` only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import hashlib
+import ipaddress
+import math
+import re
+import socket
+from pathlib import Path
+
+from sim.errors import PlanError
+
+__all__ = ["Plan", "Host", "Discovery", "read_plan", "parse_plan", "check_host", "gain_digest",
+           "DEFAULT_SERVER_PORT", "DISCOVERY_MODES", "TOP_KEYS", "HOST_KEYS"]
+
+DEFAULT_SERVER_PORT = 11811
+DISCOVERY_MODES = ("peers", "server")
+TOP_KEYS = ("n", "hosts", "mode", "duration", "rate", "domain_id", "discovery", "shared_memory", "gains",
+            "gain_digest", "start_timeout", "host_lost_timeout")
+HOST_KEYS = ("address", "simulator", "recorder", "segments")
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
+_DIGEST = re.compile(r"^sha256:[0-9a-f]{64}$")
+#: A plan file larger than this is not a plan (and would only slow the reader down).
+MAX_PLAN_BYTES = 1 << 20
+
+
+@dataclasses.dataclass(frozen=True)
+class Host:
+    """One host of the plan: its name, address and what it runs (segments 1-based, sorted)."""
+
+    name: str
+    address: str
+    simulator: bool = False
+    recorder: bool = False
+    segments: tuple = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Discovery:
+    """How the participants find each other: unicast ``peers`` or a discovery ``server``."""
+
+    mode: str = "peers"
+    server_host: str | None = None
+    port: int = DEFAULT_SERVER_PORT
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A validated deployment plan (see the module docstring for the keys)."""
+
+    path: str
+    n: int
+    hosts: tuple
+    mode: str = "lockstep"
+    duration: float = 20.0
+    rate: float | None = None
+    domain_id: int = 0
+    discovery: Discovery = Discovery()
+    shared_memory: bool = False
+    gains: str | None = None
+    gain_digest: str | None = None
+    start_timeout: float = 120.0
+    host_lost_timeout: float = 10.0
+
+    def host(self, name: str) -> Host:
+        """The host called ``name`` (PlanError naming the hosts there are otherwise)."""
+        for h in self.hosts:
+            if h.name == name:
+                return h
+        raise PlanError(f"{self.path}: --host", f"{name!r} is not a host of the plan "
+                        f"(hosts: {', '.join(h.name for h in self.hosts)})")
+
+    @property
+    def simulator_host(self) -> Host:
+        return next(h for h in self.hosts if h.simulator)
+
+    @property
+    def recorder_host(self) -> Host:
+        return next((h for h in self.hosts if h.recorder), self.simulator_host)
+
+    @property
+    def server_host(self) -> Host | None:
+        return self.host(self.discovery.server_host) if self.discovery.mode == "server" else None
+
+    @property
+    def addresses(self) -> list:
+        return [h.address for h in self.hosts]
+
+    def processes_on(self, name: str, per_segment: bool = True) -> int:
+        """How many DDS participants the spawner of host ``name`` starts (for the peer list)."""
+        h = self.host(name)
+        segs = len(h.segments) if per_segment else (1 if h.segments else 0)
+        return segs + (1 if h.simulator else 0) + (1 if h.recorder else 0)
+
+
+def _bool(where, v):
+    if not isinstance(v, bool):
+        raise PlanError(where, f"{v!r}: must be true or false")
+    return v
+
+
+def _number(where, v, lo, hi, *, integer=False, lo_open=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+        raise PlanError(where, f"{v!r}: must be a{'n integer' if integer else ' number'}")
+    if isinstance(v, float) and not math.isfinite(v):
+        raise PlanError(where, f"{v!r}: must be finite")
+    if v < lo or v > hi or (lo_open and v == lo):
+        raise PlanError(where, f"{v!r}: must be in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
+    return v
+
+
+def _address(where, v):
+    if not isinstance(v, str):
+        raise PlanError(where, f"{v!r}: must be an IPv4 address such as 10.213.0.2")
+    try:
+        a = ipaddress.IPv4Address(v)
+    except ValueError:
+        raise PlanError(where, f"{v[:60]!r}: must be an IPv4 address such as 10.213.0.2") from None
+    if a.is_multicast or a.is_unspecified or a == ipaddress.IPv4Address("255.255.255.255"):
+        raise PlanError(where, f"{v!r}: must be a unicast address of the host")
+    return str(a)
+
+
+def parse_plan(doc, path: str = "plan") -> Plan:
+    """Validate a parsed plan (a mapping) and return the :class:`Plan`.
+
+    Raises
+    ------
+    PlanError
+        One line naming ``path``, the key and what is wrong.
+    """
+    from arm.names import parse_segment_list
+    from arm.node_params import MODES
+    from soft_arm.domain import MAX_DOMAIN_ID
+    if not isinstance(doc, dict):
+        raise PlanError(path, "a plan is a mapping with keys n and hosts")
+    for k in doc:
+        if k not in TOP_KEYS:
+            raise PlanError(f"{path}: {str(k)[:40]}", f"unknown key (keys: {', '.join(TOP_KEYS)})")
+    if "n" not in doc or "hosts" not in doc:
+        raise PlanError(path, f"missing key {'n' if 'n' not in doc else 'hosts'}")
+    n = _number(f"{path}: n", doc["n"], 3, 10000, integer=True)
+    hosts_doc = doc["hosts"]
+    if not isinstance(hosts_doc, dict) or not hosts_doc:
+        raise PlanError(f"{path}: hosts", "must map host names to {address: ..., ...}")
+    hosts, owner, seen_addr = [], {}, {}
+    for name, h in hosts_doc.items():
+        if not isinstance(name, str) or not _NAME.match(name):
+            raise PlanError(f"{path}: hosts", f"{str(name)[:40]!r}: a host name is a letter then up to 31 "
+                            "letters, digits, '_' or '-'")
+        w = f"{path}: hosts.{name}"
+        if not isinstance(h, dict):
+            raise PlanError(w, "must be a mapping {address: ..., simulator: ..., recorder: ..., segments: ...}")
+        for k in h:
+            if k not in HOST_KEYS:
+                raise PlanError(f"{w}.{str(k)[:40]}", f"unknown key (keys: {', '.join(HOST_KEYS)})")
+        if "address" not in h:
+            raise PlanError(w, "missing key address")
+        addr = _address(f"{w}.address", h["address"])
+        if addr in seen_addr:
+            raise PlanError(f"{w}.address", f"{addr} is also the address of host {seen_addr[addr]}")
+        seen_addr[addr] = name
+        sim = _bool(f"{w}.simulator", h.get("simulator", False))
+        rec = _bool(f"{w}.recorder", h.get("recorder", False))
+        segs = ()
+        if h.get("segments") is not None:
+            try:
+                segs = tuple(parse_segment_list(h["segments"]))
+            except ValueError as e:
+                raise PlanError(f"{w}.segments", str(e)) from None
+            if segs[-1] > n:
+                raise PlanError(f"{w}.segments", f"segment {segs[-1]} is beyond n = {n}")
+            for s in segs:
+                if s in owner:
+                    raise PlanError(f"{w}.segments", f"segment {s} is also on host {owner[s]}")
+                owner[s] = name
+        if not (sim or rec or segs):
+            raise PlanError(w, "runs nothing (give it segments, simulator: true or recorder: true)")
+        hosts.append(Host(name, addr, sim, rec, segs))
+    missing = [s for s in range(1, n + 1) if s not in owner]
+    if missing:
+        raise PlanError(f"{path}: hosts", f"segment {missing[0]} is on no host ({len(missing)} missing)")
+    sims = [h.name for h in hosts if h.simulator]
+    if len(sims) != 1:
+        raise PlanError(f"{path}: hosts", f"exactly one host has simulator: true (found {len(sims)})")
+    recs = [h.name for h in hosts if h.recorder]
+    if len(recs) > 1:
+        raise PlanError(f"{path}: hosts", f"at most one host has recorder: true (found {', '.join(recs)})")
+    kw = {}
+    if "mode" in doc:
+        if doc["mode"] not in MODES:
+            raise PlanError(f"{path}: mode", f"{doc['mode']!r}: must be one of {', '.join(MODES)}")
+        kw["mode"] = doc["mode"]
+    if "duration" in doc:
+        kw["duration"] = float(_number(f"{path}: duration", doc["duration"], 0, 1e7))
+    if "rate" in doc:
+        kw["rate"] = float(_number(f"{path}: rate", doc["rate"], 0, 1e5, lo_open=True))
+    if "domain_id" in doc:
+        kw["domain_id"] = _number(f"{path}: domain_id", doc["domain_id"], 0, MAX_DOMAIN_ID, integer=True)
+    if "start_timeout" in doc:
+        kw["start_timeout"] = float(_number(f"{path}: start_timeout", doc["start_timeout"], 0, 86400, lo_open=True))
+    if "host_lost_timeout" in doc:
+        kw["host_lost_timeout"] = float(_number(f"{path}: host_lost_timeout", doc["host_lost_timeout"], 0, 3600,
+                                                lo_open=True))
+    if "shared_memory" in doc:
+        kw["shared_memory"] = _bool(f"{path}: shared_memory", doc["shared_memory"])
+    if "gains" in doc:
+        if not isinstance(doc["gains"], str) or not doc["gains"]:
+            raise PlanError(f"{path}: gains", f"{doc['gains']!r}: must be a directory path")
+        kw["gains"] = doc["gains"]
+    if "gain_digest" in doc:
+        if not isinstance(doc["gain_digest"], str) or not _DIGEST.match(doc["gain_digest"]):
+            raise PlanError(f"{path}: gain_digest", f"{str(doc['gain_digest'])[:80]!r}: must be sha256:<64 hex "
+                            "digits> (the sha256 of K.npz)")
+        kw["gain_digest"] = doc["gain_digest"]
+    if "discovery" in doc:
+        d = doc["discovery"]
+        if not isinstance(d, dict):
+            raise PlanError(f"{path}: discovery", "must be a mapping {mode: peers | server, server_host, port}")
+        for k in d:
+            if k not in ("mode", "server_host", "port"):
+                raise PlanError(f"{path}: discovery.{str(k)[:40]}", "unknown key (keys: mode, server_host, port)")
+        mode = d.get("mode", "peers")
+        if mode not in DISCOVERY_MODES:
+            raise PlanError(f"{path}: discovery.mode", f"{mode!r}: must be one of {', '.join(DISCOVERY_MODES)}")
+        port = _number(f"{path}: discovery.port", d.get("port", DEFAULT_SERVER_PORT), 1024, 65535, integer=True)
+        server = d.get("server_host")
+        if mode == "server":
+            if server is None:
+                server = sims[0]
+            if not isinstance(server, str) or server not in hosts_doc:
+                raise PlanError(f"{path}: discovery.server_host", f"{str(server)[:40]!r}: must be a host of the plan")
+        elif server is not None:
+            raise PlanError(f"{path}: discovery.server_host", "only with mode: server")
+        kw["discovery"] = Discovery(mode, server, port)
+    return Plan(path=path, n=n, hosts=tuple(hosts), **kw)
+
+
+def read_plan(path) -> Plan:
+    """Read and validate a plan file (PlanError: one line naming the file and the key)."""
+    import yaml
+    p = Path(path)
+    try:
+        if p.stat().st_size > MAX_PLAN_BYTES:
+            raise PlanError(p, f"larger than {MAX_PLAN_BYTES} bytes: not a plan")
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise PlanError(p, f"cannot read: {getattr(e, 'strerror', None) or e}") from None
+    return parse_text(text, str(p))
+
+
+def parse_text(text: str, path: str = "plan") -> Plan:
+    """Parse YAML text as a plan (the fuzzed entry point of :func:`read_plan`)."""
+    import yaml
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise PlanError(path, f"not YAML{where}") from None
+    except (RecursionError, ValueError, TypeError, OverflowError):
+        raise PlanError(path, "not YAML") from None
+    return parse_plan(doc, path)
+
+
+def address_is_local(address: str) -> bool:
+    """True if ``address`` belongs to an interface of this machine (its network namespace)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind((address, 0))
+        return True
+    except OSError as e:
+        if e.errno == errno.EADDRNOTAVAIL:
+            return False
+        raise
+    finally:
+        s.close()
+
+
+def check_host(plan: Plan, name: str) -> Host:
+    """The host ``name`` of the plan, refused unless its address is on this machine."""
+    h = plan.host(name)
+    if not address_is_local(h.address):
+        raise PlanError(f"{plan.path}: hosts.{name}.address", f"{h.address} is not an address of this machine "
+                        "(run with the --host whose address this machine has)")
+    return h
+
+
+def gain_digest(gains_dir) -> str:
+    """``sha256:<hex>`` of a gain directory's ``K.npz`` (the source of truth of the gains)."""
+    h = hashlib.sha256()
+    with open(Path(gains_dir) / "K.npz", "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return "sha256:" + h.hexdigest()
