@@ -76,8 +76,10 @@ def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait()
             signal.signal(signal.SIGTERM, old)
+        time.sleep(0.5)
+        left = {name: len(hosts.pids(name)) for name in names}
         prefix = hosts.prefix
-    return {"status": {n: procs[n].returncode for n in names}, "bytes": bytes_, "default_route": default_routes,
+    return {"status": {n: procs[n].returncode for n in names}, "bytes": bytes_, "default_route": default_routes, "left_running": left,
             "prefix": prefix, "out": str(out)}
 
 

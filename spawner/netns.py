@@ -148,5 +148,9 @@ class NetnsHosts:
         rx, tx = (int(v) for v in r.stdout.split())
         return {"from_host": rx, "to_host": tx}
 
+    def pids(self, host: str) -> list:
+        """Processes still running inside the namespace of ``host``."""
+        return [int(p) for p in _ip("netns", "pids", self.ns(host), check=False).stdout.split()]
+
     def has_default_route(self, host: str) -> bool:
         return bool(_ip("-n", self.ns(host), "route", "show", "default", check=False).stdout.strip())

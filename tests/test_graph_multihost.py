@@ -75,6 +75,7 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
             seen[name] = _node_list(hosts, name, out)
     r = run_plan(plan, out, order=["a", "b", "sim"], on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
+    assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
     want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator"])
     for name in ("sim", "a", "b"):
         assert [x for x in seen[name] if x in want] == want, (name, seen[name])
@@ -135,6 +136,7 @@ def test_simulator_host_lost(tmp_path):
         when["down"] = time.monotonic()
     r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=["--skip-check", "--no-plot"], on_running=during)
     assert r["status"]["a"] == 1 and r["status"]["b"] == 1, r
+    assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
     for name in ("a", "b"):
         console = (out / f"{name}.console.log").read_text()
         assert console.count("simulator host lost") == 1, console
