@@ -20,7 +20,7 @@ from sim.errors import ParameterError
 from sim.params import BC_CHOICES, DAMPING_MODELS, W_MAX, BeamParams
 
 __all__ = ["Param", "SEGMENT_PARAMS", "SIMULATOR_PARAMS", "validate", "validate_all", "defaults",
-           "MODES", "EXECUTORS"]
+           "MODES", "EXECUTORS", "RECORDER_PARAMS"]
 
 MODES = ("lockstep", "realtime")
 EXECUTORS = ("events", "single")
@@ -143,6 +143,22 @@ SEGMENT_PARAMS = (
        lo=0.0, lo_open=True, hi=86400.0),
     _f("run_start_timeout_s", 0.0, "wall time to wait for the first run state or sensor before the simulator "
        "host counts as lost, s (0: wait as long as it takes)", lo=0.0, hi=86400.0),
+    Param("expect_recorder", "bool", False, "wait for the recorder's subscriptions (state, command) before the "
+          "start handshake, so the bag holds every step"),
+)
+
+#: The recorder's parameters (``soft_arm.recorder``: the arm's own ``ros2 bag record``).
+RECORDER_PARAMS = (
+    _i("n_segments", 40, "number of segments N (the topics recorded)", lo=3, hi=10000),
+    _s("out_dir", "", "the bag is written to out_dir/bag, the counts to out_dir/recorder.json"),
+    _s("compression", "zstd", "MCAP chunk compression", choices=("zstd", "lz4", "none")),
+    Param("count_from_start", "bool", False, "count samples sent before the first one received as gaps "
+          "(the spawner's recorder, matched before step 0)"),
+    _f("host_lost_timeout_s", 10.0, "wall time without the run state and /clock after which the simulator "
+       "host counts as lost (the bag is closed, exit status 5), s", lo=0.0, lo_open=True, hi=86400.0),
+    _f("run_start_timeout_s", 0.0, "wall time to wait for the first run state, s (0: as long as it takes)",
+       lo=0.0, hi=86400.0),
+    Param("stop_at_run_end", "bool", True, "close the bag and exit when /arm/run_state says finished or aborted"),
 )
 
 _BEAM_DOC = {"E": "Young's modulus, Pa", "rho": "density, kg/m^3", "D": "diameter, m", "L": "length, m",
@@ -174,6 +190,8 @@ SIMULATOR_PARAMS = (
     _s("executor", "events", "rclpy executor", choices=EXECUTORS),
     _s("gain_digest", "", "sha256:<hex> of K.npz that every segment's start handshake must carry ('' for "
        "no check); a mismatch aborts the run"),
+    Param("expect_recorder", "bool", False, "wait for the recorder's subscriptions (sensors, /clock) before "
+          "step 0, so the bag holds every step"),
     _f("run_state_period_s", 1.0, "interval at which /arm/run_state is published again (the segments' "
        "sign of a live simulator host), s", lo=0.0, lo_open=True, hi=3600.0),
 )

@@ -256,7 +256,8 @@ def _mine(args) -> list:
     from arm.names import segment_node_fqn
     h = args.host_obj
     out = [segment_node_fqn(i, args.n) for i in h.segments]
-    return out + (["/arm/beam_simulator"] if h.simulator else [])
+    rec = h.recorder or (h.simulator and not any(x.recorder for x in args.plan_obj.hosts))
+    return out + (["/arm/beam_simulator"] if h.simulator else []) + (["/arm/recorder"] if rec and not args.no_bag else [])
 
 
 def _probe_start(args):
@@ -418,6 +419,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         if g.discovery_server is not None:
             g.discovery_server.start()
             time.sleep(0.3)          # its port open before the first client looks for it
+        if g.recorder is not None:
+            g.recorder.start()       # first: the simulator and the segments wait for its readers
         if g.sim is not None:
             g.sim.start()
         for p in g.segments:
@@ -474,13 +477,27 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 else:
                     say(f"{p.name} exited with status {rc}")
                     p.popen = None
-            if g.sim is None and g.segments and all(p.poll() is not None or p.popen is None for p in g.segments):
-                break                        # a segments host: every process has ended
+            if g.recorder is not None and g.recorder.poll() is not None and g.recorder not in run_ends:
+                rc = g.recorder.poll()
+                if rc in (RUN_FINISHED, RUN_ABORTED, HOST_LOST):
+                    run_ends[g.recorder] = (rc, g.recorder.log_tail(2).splitlines()[0].split("]: ")[-1].strip())
+                elif not g.recorder.signalled:
+                    failed.append(f"recorder exited with status {rc}: {g.recorder.log_tail(1)}")
+                    g.recorder.popen = None
+            ended = [p for p in g.segments + ([g.recorder] if g.recorder is not None else [])]
+            if g.sim is None and ended and all(p.poll() is not None or p.popen is None for p in ended):
+                break                        # a host without the simulator: every process has ended
             if args.wall_timeout and time.time() - t0 > args.wall_timeout:
                 say(f"wall timeout of {args.wall_timeout} s: stopping")
                 break
     finally:
-        hung = stop_all(([g.sim] if g.sim is not None else []) + g.segments
+        if g.recorder is not None and g.recorder.poll() is None and g.sim is not None and g.sim.poll() is not None:
+            # The recorder closes the bag by itself once the run state says the run has ended.
+            t_rec = time.monotonic() + 15.0
+            while g.recorder.poll() is None and time.monotonic() < t_rec:
+                time.sleep(0.05)
+        hung = stop_all(([g.sim] if g.sim is not None else []) + g.segments + (
+                        [g.recorder] if g.recorder is not None else [])
                         + ([watch.proc] if watch is not None else []), log=say)
         if g.discovery_server is not None:
             hung += stop_all([g.discovery_server], log=say)

@@ -110,7 +110,8 @@ class Graph:
             "command_timeout_s": float(cmd_to), "start_timeout_s": float(args.start_timeout),
             "initial_condition": args.initial_condition, "kick_segment": args.kick_segment,
             "kick_amplitude": float(args.kick_amplitude), "out_dir": str(out.resolve()),
-            "record_bag": not args.no_bag, "executor": args.executor,
+            # The bag is the recorder's (its own process): the simulator subscribes to no state topic.
+            "record_bag": False, "expect_recorder": not args.no_bag, "executor": args.executor,
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
             **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
         }
@@ -125,6 +126,8 @@ class Graph:
                         + _params(sim_params), env, out / "logs")
         seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to),
                       "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps)}
+        if not args.no_bag:
+            seg_common["expect_recorder"] = True
         if plan is not None:
             seg_common.update(gain_digest=getattr(args, "gain_digest", ""),
                               host_lost_timeout_s=float(plan.host_lost_timeout),
@@ -132,6 +135,17 @@ class Graph:
         if args.use_sim_time:
             seg_common["use_sim_time"] = True
         from arm.names import gain_file_name, segment_label
+        records_here = (host is None or host.recorder or (host.simulator and not any(h.recorder for h in plan.hosts)))
+        self.recorder = None
+        if records_here and not args.no_bag:
+            rec = {"n_segments": n, "out_dir": str(out.resolve()),
+                   # zstd costs a few ms per 1 MB chunk; lz4 several times less (real time).
+                   "compression": "zstd" if args.mode == "lockstep" else "lz4", "count_from_start": True}
+            if plan is not None:
+                rec.update(host_lost_timeout_s=float(plan.host_lost_timeout),
+                           run_start_timeout_s=float(args.start_timeout))
+            self.recorder = Proc("recorder", [py, "-m", "soft_arm.recorder", "--ros-args"] + _params(rec),
+                                 env, out / "logs")
         self.segments = []
         mine = self.my_segments
         if not mine:
@@ -173,6 +187,7 @@ class Graph:
     @property
     def procs(self):
         return ([self.sim] if self.sim is not None else []) + self.segments + (
+            [self.recorder] if self.recorder is not None else []) + (
             [self.discovery_server] if self.discovery_server is not None else [])
 
     def segment_proc(self, seg: int):

@@ -88,6 +88,23 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["events"] = sim.get("events", [])
     s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
     s["bag_messages"] = sim.get("bag_messages", 0)
+    try:
+        rec = json.loads((out / "recorder.json").read_text())
+    except (OSError, ValueError):
+        rec = None
+    plan_obj = getattr(args, "plan_obj", None)
+    if rec is not None:
+        s["bag_messages"] = rec.get("bag_messages", 0)
+        s["recorder_gaps"] = rec.get("total_gaps")
+        s["recorder_gaps_by_topic"] = rec.get("gaps", {})
+    elif plan_obj is not None and not getattr(args, "no_bag", False):
+        # The bag is on the recorder's host, in the directory its spawner was given.
+        s["bag"] = f"on host {plan_obj.recorder_host.name} ({plan_obj.recorder_host.address}): <its --out>/bag"
+        s["recorder_gaps"] = None
+    if plan_obj is not None:
+        s["plan"] = str(args.plan)
+        s["hosts"] = {h.name: {"address": h.address, "segments": list(h.segments), "simulator": h.simulator,
+                               "recorder": h.recorder} for h in plan_obj.hosts}
     s["hung_at_stop"] = list(hung)
     s["shm_files_removed"] = len(shm_removed)
     s["failed"] = list(failed)
@@ -111,6 +128,6 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         f"{s['dropped_at_simulator']} segments {drops} malformed {mal}, saturated steps {s['saturated_steps']}\n"
         f"  rows: {'fallback rows, reconfiguration on' if s['reconfigure'] else 'fallback rows, reconfiguration off' if s['fallback_rows'] else 'no fallback rows'}; "
         f"mode switches {s['mode_switches']}\n"
-        f"  bag {s['bag']} ({s['bag_messages']} messages), png {s.get('png')}, out {out}")
+        f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), png {s.get('png')}, out {out}")
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})
     return s

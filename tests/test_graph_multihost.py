@@ -76,7 +76,7 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
     r = run_plan(plan, out, order=["a", "b", "sim"], on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
-    want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator"])
+    want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
     for name in ("sim", "a", "b"):
         assert [x for x in seen[name] if x in want] == want, (name, seen[name])
     # The data crossed the links: every host sent and received (shared memory is off) ...
@@ -97,24 +97,31 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
         assert hs["status"] == 0 and hs["host"] == name
     assert json.loads((out / "a" / "host_summary.json").read_text())["run_end"] == ["run finished at step 2000"]
     assert (out / "sim" / "bag" / "metadata.yaml").exists()
+    rec = json.loads((out / "sim" / "recorder.json").read_text())
+    assert rec["total_gaps"] == 0 and rec["received"]["/arm/segment_07/state"] == 2000, rec["gaps"]
+    assert s["recorder_gaps"] == 0
     assert (out / "a" / "logs" / "segment_01.log").exists() and not (out / "a" / "logs" / "beam_simulator.log").exists()
 
 
 def test_three_hosts_discovery_server_mode(tmp_path):
     from netns_hosts import run_plan
     gains = gains_for(10)
-    plan = _plan(tmp_path, 72, gains, duration=2.0, discovery={"mode": "server", "server_host": "sim"})
+    # Long enough for the node lists to finish while the graph is still up.
+    plan = _plan(tmp_path, 72, gains, duration=10.0, discovery={"mode": "server", "server_host": "sim"})
     out = tmp_path / "run"
     seen = {}
 
     def during(hosts, procs):
         assert _wait_started(out)
         seen["a"] = _node_list(hosts, "a", out)
+        seen["b"] = _node_list(hosts, "b", out)
     r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=["--skip-check", "--no-plot"], on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert "fast-discovery-server" in " ".join(json.loads((out / "sim" / "spawn.json").read_text())["pids"]) or \
         (out / "sim" / "logs" / "discovery_server.log").exists()
-    assert "/arm/beam_simulator" in seen["a"] and "/arm/segment_10" in seen["a"], seen
+    want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
+    assert seen["a"] == want and seen["b"] == want, seen
+    assert json.loads((out / "sim" / "recorder.json").read_text())["total_gaps"] == 0
     env = json.loads((out / "a" / "spawn.json").read_text())["env"]
     assert env["ROS_DISCOVERY_SERVER"] == "10.213.71.1:11811" and env["ROS_SUPER_CLIENT"] == "TRUE"
     s = json.loads((out / "sim" / "summary.json").read_text())

@@ -103,10 +103,12 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
         me = f"/arm/segment_{i:02d}"
         nb = [j for j in (i - 1, i + 1) if 1 <= j <= N]
         g = graph[f"segment_{i:02d}"]
-        assert _own(g["subs"]) == {f"{me}/sensor"} | {f"/arm/segment_{j:02d}/state" for j in nb}, g
+        # Its sensor, its neighbours' states, and the run state (the simulator host's signs of life).
+        assert _own(g["subs"]) == {f"{me}/sensor", "/arm/run_state"} | {f"/arm/segment_{j:02d}/state" for j in nb}, g
         assert _own(g["pubs"]) == {f"{me}/state", f"{me}/command"}, g
         assert set(g["types"]) <= {"rcl_interfaces/msg/Log", "rcl_interfaces/msg/ParameterEvent",
-                                   "sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock"}, g["types"]
+                                   "sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock",
+                                   "std_msgs/msg/String"}, g["types"]
         # Services: only ROS's own per-node services (parameters, type description).
         assert set(g["srvs"]) == {f"{me}/{s}" for s in NODE_SERVICES}, g["srvs"]
     ro = graph.pop("set_k_w")

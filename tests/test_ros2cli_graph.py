@@ -98,7 +98,7 @@ def _ok(res):
 def test_node_list_is_exactly_the_arm(results):
     lines = _ok(results["node_list"]).splitlines()
     assert lines == sorted(lines)
-    assert set(lines) == {"/arm/beam_simulator"} | {f"/arm/{s}" for s in SEGMENTS}
+    assert set(lines) == {"/arm/beam_simulator", "/arm/recorder"} | {f"/arm/{s}" for s in SEGMENTS}
 
 
 def test_topic_list_shows_the_contract_types(results):

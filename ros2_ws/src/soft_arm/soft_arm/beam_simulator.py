@@ -243,7 +243,12 @@ class BeamSimulator(Node):
 
     # -- stepping ---------------------------------------------------------------------------
     def all_matched(self) -> bool:
-        ok = all(pb.get_subscription_count() >= 1 for pb in self.pub_sensor)
+        # With the recorder in its own process, each sensor has two readers (segment, recorder)
+        # and /clock one: matched before step 0, so the bag holds every step.
+        want = 2 if self.p["expect_recorder"] else 1
+        ok = all(pb.get_subscription_count() >= want for pb in self.pub_sensor)
+        if self.p["expect_recorder"] and self.pub_clock.get_subscription_count() < 1:
+            return False
         return ok and all(s.get_publisher_count() >= 1 for s in self.state_subs)
 
     def publish_step(self):

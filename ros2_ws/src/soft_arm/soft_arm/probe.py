@@ -2,7 +2,7 @@
 
 Run by the spawner before it starts anything (with the graph's DDS environment), for at most
 ``--timeout`` seconds. Only the arm's own nodes count (``/arm/segment_NN``,
-``/arm/beam_simulator``): tools such as a CLI daemon or a bridge do not.
+``/arm/beam_simulator``, ``/arm/recorder``): tools such as a CLI daemon or a bridge do not.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ import time  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
-from arm.names import NAMESPACE, SIMULATOR_NODE  # noqa: E402
+from arm.names import NAMESPACE, RECORDER_NODE, SIMULATOR_NODE  # noqa: E402
 
 
 def arm_nodes(node: Node, only=None) -> list:
     """Fully qualified names of the arm's nodes visible to ``node`` (``only``: just these names)."""
     found = []
     for name, ns in node.get_node_names_and_namespaces():
-        if ns == NAMESPACE and (name.startswith("segment_") or name == SIMULATOR_NODE):
+        if ns == NAMESPACE and (name.startswith("segment_") or name in (SIMULATOR_NODE, RECORDER_NODE)):
             if only is None or f"{ns}/{name}" in only:
                 found.append(f"{ns}/{name}")
     return sorted(set(found))

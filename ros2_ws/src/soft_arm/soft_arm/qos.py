@@ -1,6 +1,6 @@
 """The QoS of every topic of the graph, chosen on purpose (see the table in docs/ARCHITECTURE.md).
 
-* sensor, state, command: RELIABLE + VOLATILE, KEEP_LAST 10. Lockstep waits for every message of a
+* sensor, state, command: RELIABLE + VOLATILE, KEEP_LAST 100 (``STEP_DEPTH``). Lockstep waits for every message of a
   step, so a lost sample would stall the arm until a timeout: reliable delivery is required. Only
   the current step (plus one of look-ahead) is ever useful, so history is short and nothing is
   replayed to late joiners (volatile): a restarted segment must start from the next sensor, not
@@ -20,9 +20,15 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS"]
+#: Writer history of the step topics. The segments need only the current step, but the
+#: recorder may fall behind by a burst of steps on a loaded machine: measured here with depth 10,
+#: about 10 of 200 samples per topic were overwritten before the recorder took them (lockstep
+#: at ~150 steps/s, load average 20 on 2 cores). 100 steps of history keep the bag whole.
+STEP_DEPTH = 100
 
-STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+__all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS"]
+
+STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)

@@ -90,6 +90,7 @@ class SegmentNode(Node):
         self._diag_mode = None
         self._ready_sent_at = None
         self.gain_digest = str(p["gain_digest"])
+        self.expect_recorder = bool(p["expect_recorder"])
         self.host_lost_timeout = float(p["host_lost_timeout_s"])
         self.run_start_timeout = float(p["run_start_timeout_s"])
         self._t_created = time.monotonic()
@@ -116,10 +117,11 @@ class SegmentNode(Node):
     # -- handshake ------------------------------------------------------------------------
     def matched(self) -> bool:
         """Own subscriptions see their publishers and own publishers see their readers."""
+        rec = 1 if self.expect_recorder else 0     # the recorder reads state and command too
         return (self.sub_sensor.get_publisher_count() >= 1
                 and all(s.get_publisher_count() >= 1 for s in self.sub_nb.values())
-                and self.pub_state.get_subscription_count() >= len(self.sub_nb)
-                and self.pub_cmd.get_subscription_count() >= 1)
+                and self.pub_state.get_subscription_count() >= len(self.sub_nb) + rec
+                and self.pub_cmd.get_subscription_count() >= 1 + rec)
 
     def timeout_due(self, now: float) -> bool:
         """A neighbour timeout would fire now (before queued messages are looked at)."""

@@ -1,0 +1,253 @@
+"""Recorder node ``/arm/recorder``: the arm's own ``ros2 bag record`` (rosbag2/MCAP).
+
+    python -m soft_arm.recorder --n 10 --out DIR [--from-start] [--compression lz4] [--ros-args ...]
+
+Subscribes (raw CDR, undeserialised) to every segment's sensor, state and command, ``/clock``,
+the beam marker, ``/diagnostics`` and ``/arm/run_state``, and writes them with
+``ros2lite.bag.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp of a stamped
+message (read from its CDR bytes), the newest ``/clock`` for the others. Counts every topic's
+gaps from the publication sequence numbers of rclpy's message info (``arm.recorder``) and
+writes them to ``DIR/recorder.json`` at exit. Ends (bag closed) when the run state says finished
+(exit 0) or aborted (exit 4), when the simulator host is lost (exit 5), or on SIGINT/SIGTERM (0).
+Started by the spawner on the plan's recorder host (one-host runs too); standalone on any
+machine of the graph.
+"""
+
+from __future__ import annotations
+
+from soft_arm import runtime  # noqa: F401  (pins BLAS before numpy loads)
+
+import argparse  # noqa: E402
+import signal  # noqa: E402
+import struct  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import rclpy  # noqa: E402
+import rclpy.executors  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import HistoryPolicy, QoSProfile  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from visualization_msgs.msg import Marker  # noqa: E402
+
+from arm.messages import parse_run_state  # noqa: E402
+from arm.names import (DIAGNOSTICS_TOPIC, MARKER_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC,  # noqa: E402
+                       command_topic, sensor_topic, state_topic)
+from arm.node_params import RECORDER_PARAMS  # noqa: E402
+from arm.recorder import GapCounter  # noqa: E402
+from sim.errors import SoftArmError  # noqa: E402
+
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS  # noqa: E402
+from soft_arm.runtime import declare_from_schema, make_executor, spin_once, teardown, write_json_atomic  # noqa: E402
+
+__all__ = ["Recorder", "main"]
+
+#: Reader history of every recorded topic (a few seconds of steps at 100 Hz).
+RECORDER_DEPTH = 1000
+_STAMP = struct.Struct("<iI")     # builtin_interfaces/Time right after the 4-byte CDR header
+
+
+def _stamp_ns(data: bytes):
+    """The header stamp (or Clock value) of a CDR message whose first field is a Time, ns."""
+    try:
+        sec, nsec = _STAMP.unpack_from(data, 4)
+    except struct.error:
+        return None
+    return sec * 1_000_000_000 + nsec
+
+
+class Recorder(Node):
+    """The recorder (see the module docstring)."""
+
+    def __init__(self, *, context=None):
+        super().__init__(RECORDER_NODE, namespace=NAMESPACE, context=context)
+        p = declare_from_schema(self, RECORDER_PARAMS)
+        self.p = p
+        n = self.n = int(p["n_segments"])
+        if not p["out_dir"]:
+            raise SoftArmError(f"{self.get_fully_qualified_name()}: out_dir='': the recorder needs a directory")
+        self.out = Path(p["out_dir"])
+        self.out.mkdir(parents=True, exist_ok=True)
+        from ros2lite.bag import BagWriter, qos_profiles_yaml
+        self.bag = BagWriter(self.out / "bag", compression=p["compression"] if p["compression"] != "none" else "none",
+                             custom_data={"recorder": f"{NAMESPACE}/{RECORDER_NODE}", "n": str(n)})
+        stamped = []
+        topics = []
+        for i in range(1, n + 1):
+            for t in (sensor_topic(i, n), state_topic(i, n), command_topic(i, n)):
+                topics.append((f"{NAMESPACE}/{t}", JointState, "sensor_msgs/msg/JointState", STEP_QOS, True))
+        topics += [("/clock", Clock, "rosgraph_msgs/msg/Clock", CLOCK_QOS, True),
+                   (f"{NAMESPACE}/{MARKER_TOPIC}", Marker, "visualization_msgs/msg/Marker", MARKER_QOS, True),
+                   (DIAGNOSTICS_TOPIC, DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS, False),
+                   (f"{NAMESPACE}/{RUN_STATE_TOPIC}", String, "std_msgs/msg/String", RUN_STATE_QOS, False)]
+        from rclpy.qos import DurabilityPolicy
+        volatile = {t for t, _, _, q, _ in topics if q.durability == DurabilityPolicy.VOLATILE}
+        self.gaps = GapCounter(from_start=volatile if p["count_from_start"] else False,
+                               single_writer={t for t, *_ in topics if t != DIAGNOSTICS_TOPIC},
+                               latest_only={t for t, _, _, q, _ in topics if q.depth == 1})
+        self.clock_ns = 0
+        self.run_end = None          # (exit status, line)
+        self.run_phase = None
+        self._alive_at = None
+        self._t0 = time.monotonic()
+        self.subs = []
+        self._takers = []
+        for name, typ, type_name, qos, has_stamp in topics:
+            self.bag.add_topic(name, type_name, qos_profiles_yaml(qos))
+            if has_stamp:
+                stamped.append(name)
+            # The writers' QoS, with a deep reader history: a burst the recorder has not taken yet
+            # waits in its queue instead of being overwritten (depth is not part of QoS matching).
+            deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDER_DEPTH, reliability=qos.reliability,
+                              durability=qos.durability)
+            cb = (lambda data, info, name=name, st=has_stamp: self._on(name, data, info, st))
+            self.subs.append(self.create_subscription(typ, name, cb, deep, raw=True))
+            self._takers.append((self.subs[-1], cb))
+        self.run_state_sub = self.create_subscription(String, RUN_STATE_TOPIC, self._on_run_state, RUN_STATE_QOS)
+
+    def _on(self, topic, data, info, has_stamp):
+        t = _stamp_ns(data) if has_stamp else None
+        if topic == "/clock" and t is not None:
+            self.clock_ns = max(self.clock_ns, t)
+            self._alive_at = time.monotonic()
+        lost = self.gaps.on_sample(topic, info.get("publication_sequence_number") if isinstance(info, dict) else None)
+        if lost:
+            self.get_logger().warning(f"{topic}: {lost} sample(s) lost before sequence number "
+                                      f"{info.get('publication_sequence_number')}", throttle_duration_sec=5.0)
+        self.bag.write(topic, data, self.clock_ns if t is None else t)
+
+    def sweep(self) -> int:
+        """Take every queued sample of every recorded topic directly; returns how many.
+
+        The executor dispatches one callback per ``spin_once`` at a cost of tens of microseconds
+        each, which at 3N samples per step fell behind the graph here; a sweep of direct takes
+        after each wake-up keeps up, and the executor is left to do the waiting.
+        """
+        took = 0
+        for sub, cb in self._takers:
+            while True:
+                with sub.handle:
+                    r = sub.handle.take_message(sub.msg_type, sub.raw)
+                if r is None:
+                    break
+                cb(r[0], r[1])
+                took += 1
+        return took
+
+    def _on_run_state(self, msg):
+        self._alive_at = time.monotonic()
+        phase, detail = parse_run_state(msg.data)
+        self.run_phase = phase
+        if not self.p["stop_at_run_end"] or self.run_end is not None:
+            return
+        if phase == "finished":
+            self.run_end = (0, f"run finished at step {detail}")
+        elif phase == "aborted":
+            self.run_end = (4, f"run aborted: {detail}")
+
+    def check_host(self, now: float):
+        if self.run_end is None:
+            if self._alive_at is None:
+                t = float(self.p["run_start_timeout_s"])
+                if t > 0 and now - self._t0 > t:
+                    self.run_end = (5, f"simulator host lost: no run state within {t:g} s")
+            elif now - self._alive_at > float(self.p["host_lost_timeout_s"]):
+                self.run_end = (5, f"simulator host lost: no /clock and no run state for "
+                                   f"{float(self.p['host_lost_timeout_s']):g} s")
+        return self.run_end
+
+    def close(self, status: int):
+        if not self.bag.closed:
+            self.bag.close()
+        write_json_atomic(self.out / "recorder.json", {
+            **self.gaps.report(), "status": status, "run_end": self.run_end[1] if self.run_end else "",
+            "bag": str(self.out / "bag"), "bag_messages": self.bag.message_count})
+
+
+def _on_sigterm(*_):
+    try:
+        rclpy.try_shutdown()
+    except Exception:  # noqa: BLE001
+        pass
+
+
+def main(argv=None) -> int:
+    """Entry point: 0 finished or stopped, 4 run aborted, 5 simulator host lost, 2 refused, 1 crash."""
+    argv = sys.argv if argv is None else argv
+    from rclpy.utilities import remove_ros_args
+    ap = argparse.ArgumentParser(prog="soft_arm.recorder", description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=None, help="number of segments (parameter n_segments)")
+    ap.add_argument("--out", default=None, help="directory: DIR/bag, DIR/recorder.json (parameter out_dir)")
+    ap.add_argument("--from-start", action="store_true", help="count samples before the first received as gaps")
+    ap.add_argument("--compression", choices=("zstd", "lz4", "none"), default=None)
+    ap.add_argument("--no-stop", action="store_true", help="keep recording after the run has ended")
+    a = ap.parse_args(remove_ros_args(argv)[1:])
+    extra = []
+    for flag, name, v in (("--n", "n_segments", a.n), ("--out", "out_dir", a.out), ("", "compression", a.compression)):
+        if v is not None:
+            extra += ["-p", f"{name}:={v}"]
+    if a.from_start:
+        extra += ["-p", "count_from_start:=true"]
+    if a.no_stop:
+        extra += ["-p", "stop_at_run_end:=false"]
+    # A second --ros-args block is allowed: the flags become parameters there.
+    rclpy.init(args=list(argv) + (["--ros-args", *extra] if extra else []))
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    node = None
+    rc = 0
+    try:
+        try:
+            node = Recorder()
+        except (SoftArmError, OSError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            rc = 2
+            return rc
+        # The SingleThreadedExecutor: rclpy's EventsExecutor gives no message info.
+        ex = make_executor("single")
+        ex.add_node(node)
+        log = node.get_logger()
+        log.info(f"recording {3 * node.n + 4} topics to {node.out / 'bag'}")
+        try:
+            while spin_once(ex, 0.05, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
+                while node.sweep():
+                    pass
+                end = node.check_host(time.monotonic())
+                if end is not None:
+                    # Take the backlog and what is still in flight (the last step's commands):
+                    # until nothing has come for 0.5 s (at most 60 s).
+                    t_cap = time.monotonic() + 60.0
+                    t_idle = time.monotonic()
+                    while time.monotonic() < t_cap and time.monotonic() - t_idle < 0.5 and rclpy.ok():
+                        if node.sweep():
+                            t_idle = time.monotonic()
+                        else:
+                            spin_once(ex, 0.05, rclpy.ok)
+                    rc = end[0]
+                    (log.error if rc else log.info)(end[1])
+                    break
+        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+            rc = 0
+        return rc
+    except Exception:  # noqa: BLE001
+        traceback.print_exc()
+        rc = 1
+        return rc
+    finally:
+        if node is not None:
+            try:
+                node.close(rc)
+                g = node.gaps.report()
+                print(f"recorder: {g['messages']} messages, {g['total_gaps']} gaps", file=sys.stderr, flush=True)
+            except Exception:  # noqa: BLE001
+                traceback.print_exc()
+                rc = rc or 1
+        teardown([node] if node is not None else [], rc)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
