@@ -101,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="segment nodes follow /clock (costs one more delivery per segment per step; their "
                         "logic uses the message stamps either way)")
     p.add_argument("--no-bag", action="store_true", help="do not record the bag")
+    # Benchmark only: the simulator writes the bag itself (the layout before the recorder node).
+    p.add_argument("--bag-in-simulator", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--no-plot", action="store_true", help="do not write response.png")
     p.add_argument("--initial-condition", choices=("paper", "zero"), default="paper")
     p.add_argument("--kick-segment", type=int, default=0, help="segment of the kick service (0: tip)")

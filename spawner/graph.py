@@ -111,7 +111,8 @@ class Graph:
             "initial_condition": args.initial_condition, "kick_segment": args.kick_segment,
             "kick_amplitude": float(args.kick_amplitude), "out_dir": str(out.resolve()),
             # The bag is the recorder's (its own process): the simulator subscribes to no state topic.
-            "record_bag": False, "expect_recorder": not args.no_bag, "executor": args.executor,
+            "record_bag": bool(args.bag_in_simulator and not args.no_bag),
+            "expect_recorder": not (args.no_bag or args.bag_in_simulator), "executor": args.executor,
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
             **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
         }
@@ -126,7 +127,7 @@ class Graph:
                         + _params(sim_params), env, out / "logs")
         seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to),
                       "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps)}
-        if not args.no_bag:
+        if not (args.no_bag or args.bag_in_simulator):
             seg_common["expect_recorder"] = True
         if plan is not None:
             seg_common.update(gain_digest=getattr(args, "gain_digest", ""),
@@ -137,7 +138,7 @@ class Graph:
         from arm.names import gain_file_name, segment_label
         records_here = (host is None or host.recorder or (host.simulator and not any(h.recorder for h in plan.hosts)))
         self.recorder = None
-        if records_here and not args.no_bag:
+        if records_here and not (args.no_bag or args.bag_in_simulator):
             rec = {"n_segments": n, "out_dir": str(out.resolve()),
                    # zstd costs a few ms per 1 MB chunk; lz4 several times less (real time).
                    "compression": "zstd" if args.mode == "lockstep" else "lz4", "count_from_start": True}

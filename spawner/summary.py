@@ -10,11 +10,43 @@ import numpy as np
 from spawner.plot import plot_response
 from spawner.replay import offline_replay
 
-__all__ = ["summarise"]
+__all__ = ["summarise", "outages"]
 
 
 def _counts(d):
     return int(sum(d.values())) if d else 0
+
+
+def outages(rows, dt: float, min_steps: int = 2) -> list:
+    """Intervals in which a segment's command did not arrive in time (row code ``zero``).
+
+    Parameters
+    ----------
+    rows : ndarray, shape (K, N)
+        ``run.npz`` ``rows`` (``arm.degraded.ROW_CODES``).
+    dt : float
+        Control period, s.
+    min_steps : int
+        Shorter runs of zeros (a single late step) are not an outage.
+
+    Returns
+    -------
+    list of dict
+        ``segment`` (1-based), ``lost_at_s`` (sim time of the first zeroed step), ``back_at_s``
+        (of the first step with its command again; None if it never came back), ``steps``.
+    """
+    from arm.degraded import ROW_CODES
+    zero = np.asarray(rows) == ROW_CODES["zero"]
+    found = []
+    for j in range(zero.shape[1]):
+        col = np.concatenate([[False], zero[:, j], [False]])
+        edges = np.flatnonzero(np.diff(col.astype(np.int8)))
+        for a, b in zip(edges[::2], edges[1::2]):
+            if b - a >= min_steps:
+                found.append({"segment": j + 1, "lost_at_s": round(float(a * dt), 9),
+                              "back_at_s": round(float(b * dt), 9) if b < zero.shape[0] else None,
+                              "steps": int(b - a)})
+    return sorted(found, key=lambda o: (o["lost_at_s"], o["segment"]))
 
 
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
@@ -67,6 +99,9 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["late_commands"] = _counts(sim.get("late", {}))
     s["missing_commands"] = _counts(sim.get("missing", {}))
     s["segments_declared_dead"] = sorted(int(k) for k in sim.get("deaths", {}))
+    rows = z["rows"] if "rows" in z.files else None
+    s["segment_outages"] = outages(rows, float(z["dt"])) if rows is not None and steps else []
+    s["segments_lost"] = sorted({o["segment"] for o in s["segment_outages"]})
     s["dropped_at_simulator"] = {**sim.get("dropped", {}), **{f"malformed_{k}": v for k, v in sim.get("malformed", {}).items()}}
     drops, mal = {}, {}
     for st in seg_stats:
@@ -126,7 +161,10 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         f"  late periods {s['late_periods']} (late commands {s['late_commands']}), missing commands "
         f"{s['missing_commands']}, dead {s['segments_declared_dead']}, dropped: simulator "
         f"{s['dropped_at_simulator']} segments {drops} malformed {mal}, saturated steps {s['saturated_steps']}\n"
-        f"  rows: {'fallback rows, reconfiguration on' if s['reconfigure'] else 'fallback rows, reconfiguration off' if s['fallback_rows'] else 'no fallback rows'}; "
+        + ("".join(f"  segment {o['segment']} lost at {o['lost_at_s']:.2f} s, "
+                   f"{'back at ' + format(o['back_at_s'], '.2f') + ' s' if o['back_at_s'] is not None else 'not back'}\n"
+                   for o in s["segment_outages"]))
+        + f"  rows: {'fallback rows, reconfiguration on' if s['reconfigure'] else 'fallback rows, reconfiguration off' if s['fallback_rows'] else 'no fallback rows'}; "
         f"mode switches {s['mode_switches']}\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), png {s.get('png')}, out {out}")
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})

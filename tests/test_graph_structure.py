@@ -105,10 +105,10 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
         g = graph[f"segment_{i:02d}"]
         # Its sensor, its neighbours' states, and the run state (the simulator host's signs of life).
         assert _own(g["subs"]) == {f"{me}/sensor", "/arm/run_state"} | {f"/arm/segment_{j:02d}/state" for j in nb}, g
-        assert _own(g["pubs"]) == {f"{me}/state", f"{me}/command"}, g
+        assert _own(g["pubs"]) == {f"{me}/state", f"{me}/command", "/diagnostics"}, g
         assert set(g["types"]) <= {"rcl_interfaces/msg/Log", "rcl_interfaces/msg/ParameterEvent",
                                    "sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock",
-                                   "std_msgs/msg/String"}, g["types"]
+                                   "std_msgs/msg/String", "diagnostic_msgs/msg/DiagnosticArray"}, g["types"]
         # Services: only ROS's own per-node services (parameters, type description).
         assert set(g["srvs"]) == {f"{me}/{s}" for s in NODE_SERVICES}, g["srvs"]
     ro = graph.pop("set_k_w")

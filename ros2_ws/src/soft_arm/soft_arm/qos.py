@@ -1,6 +1,6 @@
 """The QoS of every topic of the graph, chosen on purpose (see the table in docs/ARCHITECTURE.md).
 
-* sensor, state, command: RELIABLE + VOLATILE, KEEP_LAST 100 (``STEP_DEPTH``). Lockstep waits for every message of a
+* sensor, state, command: RELIABLE + VOLATILE, KEEP_LAST 1000 (``STEP_DEPTH``). Lockstep waits for every message of a
   step, so a lost sample would stall the arm until a timeout: reliable delivery is required. Only
   the current step (plus one of look-ahead) is ever useful, so history is short and nothing is
   replayed to late joiners (volatile): a restarted segment must start from the next sensor, not
@@ -23,8 +23,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: Writer history of the step topics. The segments need only the current step, but the
 #: recorder may fall behind by a burst of steps on a loaded machine: measured here with depth 10,
 #: about 10 of 200 samples per topic were overwritten before the recorder took them (lockstep
-#: at ~150 steps/s, load average 20 on 2 cores). 100 steps of history keep the bag whole.
-STEP_DEPTH = 100
+#: at ~150 steps/s, load average 20 on 2 cores), and with 100 still 661 of 62 000 in a 20 s run
+#: (the recorder process starved for about a second at a time). 1000 samples (about 10 s of
+#: steps) cover such stalls; they cost memory only (about 0.1 MB per writer).
+STEP_DEPTH = 1000
 
 __all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS"]
 

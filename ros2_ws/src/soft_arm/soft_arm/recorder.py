@@ -108,7 +108,7 @@ class Recorder(Node):
             cb = (lambda data, info, name=name, st=has_stamp: self._on(name, data, info, st))
             self.subs.append(self.create_subscription(typ, name, cb, deep, raw=True))
             self._takers.append((self.subs[-1], cb))
-        self.run_state_sub = self.create_subscription(String, RUN_STATE_TOPIC, self._on_run_state, RUN_STATE_QOS)
+        self._run_state_topic = f"{NAMESPACE}/{RUN_STATE_TOPIC}"
 
     def _on(self, topic, data, info, has_stamp):
         t = _stamp_ns(data) if has_stamp else None
@@ -120,6 +120,14 @@ class Recorder(Node):
             self.get_logger().warning(f"{topic}: {lost} sample(s) lost before sequence number "
                                       f"{info.get('publication_sequence_number')}", throttle_duration_sec=5.0)
         self.bag.write(topic, data, self.clock_ns if t is None else t)
+        if topic == self._run_state_topic:
+            # Parsed from the recorded bytes: one reader per topic (a second reader on the run
+            # state was seen never to match in discovery-server mode).
+            from rclpy.serialization import deserialize_message
+            try:
+                self._on_run_state(deserialize_message(data, String))
+            except Exception:  # noqa: BLE001  (a malformed run state is recorded, not fatal)
+                pass
 
     def sweep(self) -> int:
         """Take every queued sample of every recorded topic directly; returns how many.

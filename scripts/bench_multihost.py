@@ -1,0 +1,106 @@
+#!/usr/bin/env python3
+"""Benchmark: N = 40 on one host (recorder in its own process vs the bag in the simulator, both
+layouts) and across 2 and 4 namespace hosts (steps/s, first step, late fraction in real time).
+
+    sudo nohup .venv/bin/python scripts/bench_multihost.py --out bench/multihost.json > bench/multihost.log 2>&1 &
+
+One-host runs go inside one namespace made here (``sa-XXXX-one``), the multi-host ones through
+``scripts/netns_hosts.py``; every namespace is removed afterwards. Gains: the shipped N = 40 set
+(100 Hz). Each result is appended to ``--out`` as it comes (a JSON list).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from spawner.netns import NetnsHosts  # noqa: E402
+
+GAINS = ROOT / "ros2_ws" / "src" / "soft_arm" / "config" / "gains_n40"
+
+
+def _row(name, s, wall):
+    late = s.get("late_periods", 0)
+    steps = s.get("steps") or 0
+    return {"case": name, "mode": s.get("mode"), "layout": s.get("layout"), "steps": steps,
+            "steps_per_s": s.get("steps_per_s"), "first_step_s": s.get("time_to_first_step_s"),
+            "late_fraction": (late / steps) if steps else None, "status": s.get("status"),
+            "recorder_gaps": s.get("recorder_gaps"), "bag_messages": s.get("bag_messages"), "wall_s": wall}
+
+
+def one_host(tmp, mode, layout, bag_in_sim, duration, domain):
+    out = tmp / f"one-{mode}-{layout}-{'sim' if bag_in_sim else 'rec'}"
+    with NetnsHosts([("one", "10.213.90.1")]) as hosts:
+        argv = [sys.executable, str(ROOT / "scripts" / "spawn.py"), "--n", "40", "--gains", str(GAINS),
+                "--mode", mode, "--layout", layout, "--duration", str(duration), "--domain-id", str(domain),
+                "--out", str(out), "--no-plot", "--quiet"] + (["--bag-in-simulator"] if bag_in_sim else [])
+        t0 = time.time()
+        subprocess.run(hosts.exec_argv("one", argv), cwd=ROOT, capture_output=True, timeout=900)
+        wall = time.time() - t0
+    return json.loads((out / "summary.json").read_text()), wall
+
+
+def multi_host(tmp, k, mode, duration, domain):
+    from netns_hosts import run_plan
+    import yaml
+    per = 40 // k
+    hosts = {"h0": {"address": f"10.213.{91 + k}.1", "simulator": True, "recorder": True, "segments": f"1-{per}"}}
+    for i in range(1, k):
+        hosts[f"h{i}"] = {"address": f"10.213.{91 + k}.{i + 1}", "segments": f"{i * per + 1}-{(i + 1) * per}"}
+    plan = tmp / f"plan{k}-{mode}.yaml"
+    plan.write_text(yaml.safe_dump({"n": 40, "hosts": hosts, "mode": mode, "duration": duration,
+                                    "domain_id": domain, "gains": str(GAINS)}, sort_keys=False))
+    out = tmp / f"multi{k}-{mode}"
+    t0 = time.time()
+    r = run_plan(plan, out, spawn_args=["--no-plot", "--quiet"], timeout=900)
+    wall = time.time() - t0
+    s = json.loads((out / "h0" / "summary.json").read_text())
+    s["bytes"] = r["bytes"]
+    return s, wall
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--duration", type=float, default=5.0)
+    ap.add_argument("--cases", default="one,multi", help="one, multi or both (comma-separated)")
+    args = ap.parse_args(argv)
+    res = []
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save(row):
+        res.append(row)
+        out.write_text(json.dumps(res, indent=1))
+        print(json.dumps(row), flush=True)
+    with tempfile.TemporaryDirectory(prefix="softarm-bench-mh-") as tmp:
+        tmp = Path(tmp)
+        if "one" in args.cases:
+            for layout in ("process-per-segment", "one-process"):
+                for bag_in_sim in (False, True):
+                    s, wall = one_host(tmp, "lockstep", layout, bag_in_sim, args.duration, 80)
+                    save(_row(f"1 host, {'bag in simulator' if bag_in_sim else 'recorder process'}", s, wall))
+        if "multi" in args.cases:
+            for mode in ("lockstep", "realtime"):
+                if mode == "realtime":
+                    s, wall = one_host(tmp, mode, "process-per-segment", False, args.duration, 81)
+                    save(_row("1 host", s, wall))
+                for k in (2, 4):
+                    s, wall = multi_host(tmp, k, mode, args.duration, 82 + k)
+                    row = _row(f"{k} hosts", s, wall)
+                    row["link_bytes"] = s["bytes"]
+                    save(row)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
