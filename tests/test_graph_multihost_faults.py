@@ -61,5 +61,6 @@ def test_a_segments_host_link_goes_down_and_comes_back(tmp_path):
     rec = json.loads((out / "sim" / "recorder.json").read_text())
     kept = [t for t in rec["gaps"] if t.endswith("/sensor") or any(f"segment_{i:02d}/" in t for i in range(1, 6))]
     assert kept == [], rec["gaps"]
-    # Segment 5 used its fallback row while 6 was gone.
-    assert s["mode_switches"] >= 2
+    # Segment 5 (host a) used its fallback row while 6 was gone, and its nominal row again after.
+    st5 = json.loads((out / "a" / "stats" / "segment_05.json").read_text())
+    assert st5["switches"] >= 2 and st5["mode_steps"].get("right_lost", 0) > 0 and st5["mode"] == "nominal", st5

@@ -308,7 +308,9 @@ class BeamSimulator(Node):
         self.publish_run_state(text)
         try:
             from rclpy.duration import Duration
-            self.pub_run_state.wait_for_all_acked(Duration(seconds=2.0))
+            # The last sensors too: the recorder must get them before these writers go away.
+            for pub in [self.pub_run_state, self.pub_clock] + self.pub_sensor:
+                pub.wait_for_all_acked(Duration(seconds=2.0))
         except Exception:  # noqa: BLE001  (the context may be shutting down: best effort)
             pass
         return text

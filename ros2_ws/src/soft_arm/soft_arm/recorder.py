@@ -226,11 +226,12 @@ def main(argv=None) -> int:
                     pass
                 end = node.check_host(time.monotonic())
                 if end is not None:
-                    # Take the backlog and what is still in flight (the last step's commands):
-                    # until nothing has come for 0.5 s (at most 60 s).
+                    # Take the backlog and what is still in flight (the last step's commands, and
+                    # repairs of lost samples, which wait for the writers' next heartbeat): until
+                    # nothing has come for 2 s (at most 60 s).
                     t_cap = time.monotonic() + 60.0
                     t_idle = time.monotonic()
-                    while time.monotonic() < t_cap and time.monotonic() - t_idle < 0.5 and rclpy.ok():
+                    while time.monotonic() < t_cap and time.monotonic() - t_idle < 2.0 and rclpy.ok():
                         if node.sweep():
                             t_idle = time.monotonic()
                         else:

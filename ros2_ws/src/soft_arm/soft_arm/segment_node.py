@@ -302,6 +302,16 @@ def main(argv=None) -> int:
                         # Publish nothing further; one line says why (the spawner reads it).
                         rc, line = max(ends)
                         (log.error if rc else log.info)(line)
+                        if rc != 5:
+                            # The recorder must still get the last samples: a writer that exits
+                            # before its readers acknowledged takes the unrepaired ones with it.
+                            from rclpy.duration import Duration
+                            for nd in nodes:
+                                for pub in (nd.pub_state, nd.pub_cmd):
+                                    try:
+                                        pub.wait_for_all_acked(Duration(seconds=3.0))
+                                    except Exception:  # noqa: BLE001  (best effort at the end)
+                                        pass
                         break
         except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
             pass
