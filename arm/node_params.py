@@ -189,6 +189,12 @@ SIMULATOR_PARAMS = (
     Param("record_bag", "bool", True,
           "write the rosbag2/MCAP bag out_dir/bag (sensor, state, command, /clock, marker)"),
     _s("executor", "events", "rclpy executor", choices=EXECUTORS),
+    _s("gain_digest", "", "sha256:<hex> of K.npz that every segment's start handshake must carry ('' for "
+       "no check); a mismatch aborts the run"),
+    Param("expect_recorder", "bool", False, "wait for the recorder's subscriptions (sensors, /clock) before "
+          "step 0, so the bag holds every step"),
+    _f("run_state_period_s", 1.0, "interval at which /arm/run_state is published again (the segments' "
+       "sign of a live simulator host), s", lo=0.0, lo_open=True, hi=3600.0),
 )
 
 
@@ -210,12 +216,6 @@ BRIDGE_PARAMS = (
        hi=3600.0),
     _s("port_file", "", "JSON file the bound host and port are written to once listening ('' for none)"),
     _s("executor", "events", "rclpy executor", choices=EXECUTORS),
-    _s("gain_digest", "", "sha256:<hex> of K.npz that every segment's start handshake must carry ('' for "
-       "no check); a mismatch aborts the run"),
-    Param("expect_recorder", "bool", False, "wait for the recorder's subscriptions (sensors, /clock) before "
-          "step 0, so the bag holds every step"),
-    _f("run_state_period_s", 1.0, "interval at which /arm/run_state is published again (the segments' "
-       "sign of a live simulator host), s", lo=0.0, lo_open=True, hi=3600.0),
 )
 
 
