@@ -38,6 +38,7 @@ class SegmentSteps:
         self.done = False            # command for the current step sent
         self._nb = {j: {} for j in self.neighbours}   # j -> {step: (w, v)}
         self.dead = set()
+        self.wait_since = {}         # j -> wall time since its state has been awaited without a break
         self.drops = Counter()       # reason -> count
         self.deaths = Counter()      # neighbour -> times declared dead
         self.revivals = Counter()
@@ -47,6 +48,10 @@ class SegmentSteps:
         if self.current is not None and step <= self.current:
             self.drops["duplicate" if step == self.current else "stale"] += 1
             return False
+        # A neighbour still awaited when the next sensor comes keeps its waiting time: in real time
+        # a sensor comes every period, shorter than the timeout, which must still be able to fire.
+        carry = set(self.waiting_for())
+        self.wait_since = {j: (self.wait_since.get(j, now) if j in carry else now) for j in self.neighbours}
         self.current = step
         self.sensor = (w, v)
         self.sensor_time = now
@@ -102,14 +107,18 @@ class SegmentSteps:
         return self.current is not None and not self.done and not self.waiting_for()
 
     def expire(self, now: float, timeout: float) -> tuple:
-        """Declare dead the neighbours still missing ``timeout`` s after the current sensor."""
-        if self.current is None or self.done or now - self.sensor_time < timeout:
-            return ()
-        late = self.waiting_for()
+        """Declare dead the live neighbours awaited for ``timeout`` s or more without a break."""
+        late = self.overdue(now, timeout)
         for j in late:
             self.dead.add(j)
             self.deaths[j] += 1
         return late
+
+    def overdue(self, now: float, timeout: float) -> tuple:
+        """Live neighbours awaited for ``timeout`` s or more without a break (no side effect)."""
+        if self.current is None or self.done:
+            return ()
+        return tuple(j for j in self.waiting_for() if now - self.wait_since.get(j, self.sensor_time) >= timeout)
 
     def inputs(self):
         """(own (w, v), {neighbour: (w, v) or None}) for the current step."""

@@ -229,9 +229,7 @@ class SegmentCore:
 
     def timeout_due(self, now: float, timeout: float) -> bool:
         """A neighbour timeout of ``timeout`` s would fire at ``now`` (before queued messages are read)."""
-        st = self.steps
-        return (st.current is not None and not st.done and now - st.sensor_time >= timeout
-                and bool(st.waiting_for()))
+        return bool(self.steps.overdue(now, timeout))
 
     def expire(self, now: float, timeout: float):
         """Drop the terms of neighbours silent ``timeout`` s into the step.

@@ -549,8 +549,11 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
             t_rec = time.monotonic() + 15.0
             while g.recorder.poll() is None and time.monotonic() < t_rec:
                 time.sleep(0.05)
-        hung = stop_all([p for p in g.procs if p is not g.discovery_server]
+        # The recorder stops last, so that it takes what the others sent up to their end.
+        hung = stop_all([p for p in g.procs if p is not g.discovery_server and p is not g.recorder]
                         + ([watch.proc] if watch is not None else []), log=say)
+        if g.recorder is not None:
+            hung += stop_all([g.recorder], log=say)
         if g.discovery_server is not None:
             hung += stop_all([g.discovery_server], log=say)
         removed = clean_shm(shm_before)

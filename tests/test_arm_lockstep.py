@@ -113,3 +113,30 @@ def test_segment_revives_a_late_neighbour_that_caught_up():
     assert s.dead == set() and s.revivals[2] == 1                   # ...but caught up: revived
     s.on_sensor(3, 0.0, 0.0, now=1.1)
     assert s.waiting_for() == (2,)
+
+
+def test_a_neighbour_silent_across_steps_times_out_in_real_time():
+    """Sensors every 10 ms, neighbour timeout 50 ms: a neighbour that stays silent still expires
+    (its waiting time runs across steps), and one that answers each step never does."""
+    from arm.lockstep import SegmentSteps
+    st = SegmentSteps((1, 3))
+    t = 0.0
+    for k in range(4):                       # both neighbours answer: nothing overdue
+        st.on_sensor(k, 0.0, 0.0, t)
+        st.on_neighbour(1, k, 0.0, 0.0)
+        st.on_neighbour(3, k, 0.0, 0.0)
+        assert st.ready() and st.overdue(t + 0.009, 0.05) == ()
+        st.complete()
+        t += 0.01
+    t_silent = t
+    for k in range(4, 12):                   # neighbour 3 falls silent; sensors keep coming
+        st.on_sensor(k, 0.0, 0.0, t)
+        st.on_neighbour(1, k, 0.0, 0.0)
+        late = st.expire(t + 0.009, 0.05)
+        if t + 0.009 - t_silent >= 0.05:
+            assert late == (3,) and 3 in st.dead
+            break
+        assert late == ()
+        t += 0.01
+    else:
+        raise AssertionError("the silent neighbour never timed out")

@@ -461,12 +461,20 @@ def test_run_stays_exact_and_the_bag_holds_what_the_client_received(arm):
             m = ts.deserialize_cdr(raw, typ)
             stamp = m.clock if typ.endswith("Clock") else m.header.stamp
             bag_msgs[(stamp.sec, stamp.nanosec)] = raw
+        last = max(bag_msgs)
+        after_last = 0
         for raw in got:
             m = ts.deserialize_cdr(raw, typ)
             stamp = m.clock if typ.endswith("Clock") else m.header.stamp
             key = (stamp.sec, stamp.nanosec)
             if typ.endswith("JointState") and not (len(m.position) or len(m.effort)):
                 continue    # the start handshake, which the bag does not keep
+            if key > last:
+                # Sent while the graph stopped (the recorder's own stop races the last step):
+                # at most the final step may be missing from the bag, nothing before it.
+                after_last += 1
+                assert after_last <= 1, (topic, key, last)
+                continue
             assert key in bag_msgs, (topic, key)
             b = ts.deserialize_cdr(bag_msgs[key], typ)
             if typ.endswith("JointState"):
@@ -533,7 +541,8 @@ def test_a_killed_segment_is_marked_dead_in_the_scene_and_the_status():
             return alive, ok, c
         alive, ok, c = run(go())
     assert alive["cubes"] == [] and all(ln["color"]["a"] == 1.0 for ln in alive["lines"])
-    assert ok, (json.loads(c.data[0][-1][1])["entities"][0]["texts"], json.loads(c.data[1][-1][1]))
+    last = json.loads(c.data[1][-1][1])
+    assert ok, (json.loads(c.data[0][-1][1])["entities"][0]["texts"], last["dead_segments"], last["fallback_modes"])
     ent = json.loads(c.data[0][-1][1])["entities"][0]
     assert [t["text"] for t in ent["texts"]] == ["segment 3 dead"]
     assert ent["lines"][2]["color"] == {"r": 0.25, "g": 0.25, "b": 0.25, "a": 1.0}

@@ -24,7 +24,7 @@ from graph_fixtures import node_env, spawned_arm  # noqa: E402
 
 N = 10
 DOMAIN = 63           # live-view tests use 60-69 (docs/ARCHITECTURE.md)
-NODES = ["/arm/beam_simulator"] + [f"/arm/segment_{i:02d}" for i in range(1, N + 1)]
+NODES = ["/arm/beam_simulator", "/arm/recorder"] + [f"/arm/segment_{i:02d}" for i in range(1, N + 1)]
 LEASE_S = 20.0        # Fast DDS's default participant lease duration
 
 
@@ -244,7 +244,8 @@ def test_warm_daemon_lists_every_node_of_a_graph_right_after_it_starts(ddir):
             assert arm.proc.poll() is None
             assert (out / "fastdds.xml").read_bytes() == prof_bytes(domain, n)
             r, _ = _ros2(env, "node", "list")
-        assert r.stdout.split() == ["/arm/beam_simulator"] + [f"/arm/segment_{i:02d}" for i in range(1, n + 1)]
+        assert r.stdout.split() == (["/arm/beam_simulator", "/arm/recorder"]
+                                    + [f"/arm/segment_{i:02d}" for i in range(1, n + 1)])
         assert len(_daemons(ddir)) == 1, "the arm's profile gave another key"
 
 
