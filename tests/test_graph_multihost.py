@@ -49,7 +49,8 @@ def _wait_started(out: Path, timeout=120.0) -> bool:
 
 def _node_list(hosts, name, out: Path) -> list:
     env = node_env(json.loads((out / name / "spawn.json").read_text())["env"])
-    r = subprocess.run(hosts.exec_argv(name, [sys.executable, "-m", "ros2lite", "node", "list", "--no-daemon"]), env=env,
+    argv = [sys.executable, "-m", "ros2lite", "node", "list", "--no-daemon"]   # leaves no daemon behind
+    r = subprocess.run(hosts.exec_argv(name, argv), env=env,
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     return sorted(line.strip() for line in r.stdout.splitlines() if line.strip().startswith("/arm/"))
 
