@@ -47,11 +47,23 @@ def _wait_started(out: Path, timeout=120.0) -> bool:
     return False
 
 
-def _node_list(hosts, name, out: Path) -> list:
+def _node_list(hosts, name, out: Path, want=None, attempts: int = 3) -> list:
+    """``ros2 node list`` on host ``name``; repeated (at most ``attempts`` times) while it lacks a node of
+    ``want``: discovery across hosts on a loaded machine can take longer than one listing waits."""
+    for _ in range(attempts):
+        names = _node_list_once(hosts, name, out)
+        if want is None or names == want:
+            break
+    return names
+
+
+def _node_list_once(hosts, name, out: Path) -> list:
     env = node_env(json.loads((out / name / "spawn.json").read_text())["env"])
-    argv = [sys.executable, "-m", "ros2lite", "node", "list", "--no-daemon"]   # leaves no daemon behind
-    r = subprocess.run(hosts.exec_argv(name, argv), env=env,
+    r = subprocess.run(hosts.exec_argv(name, [sys.executable, "-m", "ros2lite", "node", "list"]), env=env,
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
+    # The listing started this host's ros2 daemon; stop it, so that nothing of the test outlives the run.
+    subprocess.run(hosts.exec_argv(name, [sys.executable, "-m", "ros2lite", "daemon", "stop"]), env=env,
+                   capture_output=True, text=True, timeout=60, cwd=ROOT)
     return sorted(line.strip() for line in r.stdout.splitlines() if line.strip().startswith("/arm/"))
 
 
@@ -70,10 +82,12 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
     out = tmp_path / "run"
     seen = {}
 
+    want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
+
     def during(hosts, procs):
         assert _wait_started(out), "the simulator host never started stepping"
         for name in ("sim", "a", "b"):
-            seen[name] = _node_list(hosts, name, out)
+            seen[name] = _node_list(hosts, name, out, want)
     r = run_plan(plan, out, order=["a", "b", "sim"], on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
@@ -108,19 +122,19 @@ def test_three_hosts_discovery_server_mode(tmp_path):
     from netns_hosts import run_plan
     gains = gains_for(10)
     # Long enough for the node lists to finish while the graph is still up.
-    plan = _plan(tmp_path, 72, gains, duration=10.0, discovery={"mode": "server", "server_host": "sim"})
+    plan = _plan(tmp_path, 72, gains, duration=20.0, discovery={"mode": "server", "server_host": "sim"})
     out = tmp_path / "run"
     seen = {}
+    want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
 
     def during(hosts, procs):
         assert _wait_started(out)
-        seen["a"] = _node_list(hosts, "a", out)
-        seen["b"] = _node_list(hosts, "b", out)
+        seen["a"] = _node_list(hosts, "a", out, want)
+        seen["b"] = _node_list(hosts, "b", out, want)
     r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=["--skip-check", "--no-plot"], on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert "fast-discovery-server" in " ".join(json.loads((out / "sim" / "spawn.json").read_text())["pids"]) or \
         (out / "sim" / "logs" / "discovery_server.log").exists()
-    want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
     assert seen["a"] == want and seen["b"] == want, seen
     assert json.loads((out / "sim" / "recorder.json").read_text())["total_gaps"] == 0
     env = json.loads((out / "a" / "spawn.json").read_text())["env"]

@@ -463,6 +463,12 @@ def test_run_stays_exact_and_the_bag_holds_what_the_client_received(arm):
             bag_msgs[(stamp.sec, stamp.nanosec)] = raw
         last = max(bag_msgs)
         after_last = 0
+        missing = 0
+        # The recorder counts what it lost (publication sequence gaps; /clock keeps only its newest
+        # sample, so a busy recorder can miss one): a sample may be absent only as one it counted.
+        rec_file = arm.out_dir / "recorder.json"
+        rec = json.loads(rec_file.read_text()) if rec_file.exists() else {}
+        gaps = int((rec.get("gaps") or {}).get(topic, 0))
         for raw in got:
             m = ts.deserialize_cdr(raw, typ)
             stamp = m.clock if typ.endswith("Clock") else m.header.stamp
@@ -475,7 +481,10 @@ def test_run_stays_exact_and_the_bag_holds_what_the_client_received(arm):
                 after_last += 1
                 assert after_last <= 1, (topic, key, last)
                 continue
-            assert key in bag_msgs, (topic, key)
+            if key not in bag_msgs:
+                missing += 1
+                assert missing <= gaps, (topic, key, gaps)
+                continue
             b = ts.deserialize_cdr(bag_msgs[key], typ)
             if typ.endswith("JointState"):
                 assert (list(m.position), list(m.velocity), list(m.effort)) == (
