@@ -452,7 +452,10 @@ def test_run_stays_exact_and_the_bag_holds_what_the_client_received(arm):
         want = [c for c in r.connections if c.topic in RECEIVED]
         for conn, t, raw in r.messages(connections=want):
             bag.setdefault(conn.topic, {})[bytes(raw)] = t
-    for topic in ("/arm/segment_02/state", "/arm/segment_04/command", "/clock"):
+    # The step topics (reliable, writer history STEP_DEPTH) must match sample by sample. /clock
+    # keeps only its newest sample in the writer, so a recorder that falls behind may miss one
+    # the client saw: it is not compared sample by sample.
+    for topic in ("/arm/segment_02/state", "/arm/segment_04/command"):
         got = RECEIVED.get(topic, [])
         assert got, topic
         typ = schemas[topic]
