@@ -14,6 +14,7 @@ numpy only.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 
 from arm.degraded import MODE_FRAMES, ROW_CODES
@@ -189,6 +190,16 @@ class SimulatorCore:
             self.cs.revive(i)
         self.pending_revive.clear()
         return Advance(events, tuple(notes), finished, diverged)
+
+    def applied(self) -> list:
+        """u_i applied over the last step [t_k-1, t_k), m/s^2, segments 1..N; nan where no command
+        came in (zero was applied) and all nan before the first step (what ``/arm/applied_commands``
+        carries)."""
+        if not self.beam.rec_u:
+            return [math.nan] * self.n
+        zero = ROW_CODES["zero"]
+        return [math.nan if r == zero else float(u)
+                for u, r in zip(self.beam.rec_u[-1].tolist(), self.rec_rows[-1])]
 
     # -- results --------------------------------------------------------------------------------
     def run_status(self, rc: int) -> str:

@@ -59,28 +59,3 @@ def test_status_counts_diagnostics_and_spots_a_silent_segment():
     assert b.commands == [pytest.approx(0.1), pytest.approx(0.2), pytest.approx(0.3), None]
     assert b.dead(10.0) == [3]                    # everyone silent: the arm is paused, not dead
     assert segment_of_name("/arm/segment_07") == 7 and segment_of_name("simulator") is None
-
-
-def test_effort_read_from_cdr_equals_the_deserialised_message():
-    """The bridge's CDR walk finds effort[0] of any JointState, and None for an empty or cut one."""
-    pytest.importorskip("rclpy")
-    import sys
-    from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros2_ws" / "src" / "soft_arm"))
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
-    from soft_arm.foxglove_bridge import joint_state_effort
-    from ros2lite.bag import cdr_size
-    for frame in ("", "ready", "abc"):
-        for names in ([], ["segment_07"], ["a", "segment_123456"]):
-            for pos in ([], [0.5], [1.0, 2.0, 3.0]):
-                m = JointState(name=names, position=pos, velocity=pos[:1], effort=[-2.75, 9.0])
-                m.header.frame_id = frame
-                m.header.stamp.sec, m.header.stamp.nanosec = 3, 50_000_000
-                b = serialize_message(m)
-                b = bytes(b[:cdr_size("sensor_msgs/msg/JointState", b)])
-                assert joint_state_effort(b) == -2.75, (frame, names, pos)
-                assert joint_state_effort(b[:-12]) is None   # cut inside effort[0]
-    m = JointState(name=["segment_01"])
-    m.header.frame_id = "ready"
-    assert joint_state_effort(bytes(serialize_message(m))) is None

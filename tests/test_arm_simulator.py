@@ -55,6 +55,19 @@ def test_lockstep_commands_reproduce_the_offline_loop():
     assert np.max(np.abs(core.beam.arrays(DT)["x"] - ref.x)) <= 1e-12 * np.max(np.abs(ref.x))
 
 
+def test_applied_commands_name_what_was_applied_and_nan_where_zero_replaced_a_missing_one():
+    n = 4
+    _, core = _core(n, timeout=1.0)
+    assert all(np.isnan(core.applied()))               # before the first step nothing was applied
+    _start(core)
+    for i in (1, 2, 4):
+        _cmd(core, i, 0, 0.25 * i, 0.1)
+    core.advance(1.0)                                  # segment 3 timed out: zero applied
+    got = core.applied()
+    assert got[:2] == [0.25, 0.5] and got[3] == 1.0 and np.isnan(got[2])
+    assert core.beam.rec_u[-1][2] == 0.0
+
+
 def test_a_silent_segment_gets_zero_after_the_timeout_and_is_revived():
     n = 4
     _, core = _core(n, timeout=1.0)

@@ -49,12 +49,26 @@ def test_lockstep_matches_offline_loop_n10_20s(tmp_path):
     ts = get_typestore(Stores.ROS2_JAZZY)
     counts = {}
     w3 = {}
+    applied = {}
     with Reader(arm.out_dir / "bag") as r:
         for c, t, raw in r.messages():
             counts[c.topic] = counts.get(c.topic, 0) + 1
-            if c.topic == "/arm/segment_03/state":
+            if c.topic in ("/arm/segment_03/state", "/arm/applied_commands"):
                 m = ts.deserialize_cdr(raw, c.msgtype)
-                w3[(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 10_000_000] = m.position[0]
+                k = (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 10_000_000
+                if c.topic == "/arm/applied_commands":
+                    applied[k] = m
+                else:
+                    w3[k] = m.position[0]
+    # With each marker (every 10 steps) the simulator names what it applied over the step before.
+    assert len(applied) >= 150 and set(applied) <= set(range(0, 2001, 10)), sorted(applied)[:5]
+    for k, m in applied.items():
+        assert list(m.name) == [f"segment_{i:02d}" for i in range(1, 11)]
+        assert np.array_equal(m.position, z["x"][k, :10]) and np.array_equal(m.velocity, z["x"][k, 10:])
+        if k == 0:
+            assert np.all(np.isnan(m.effort))
+        else:
+            assert np.array_equal(m.effort, z["u"][k - 1]), k
     # The recorder (its own process) accounts for every sample: what is not in the bag is counted
     # as a gap from the publication sequence numbers. Zero gaps is the aim, not yet met on a loaded
     # machine (BENCHMARKS.md "Recorder"): the invariant is checked, the gaps are reported.

@@ -161,6 +161,7 @@ def test_handshake_advertises_every_arm_topic_with_ros2msg_schemas(arm):
     assert c.info["op"] == "serverInfo"
     assert {"services", "time"} <= set(c.info["capabilities"])
     expected = {"/clock": "rosgraph_msgs/msg/Clock", "/arm/beam_marker": "visualization_msgs/msg/Marker",
+                "/arm/applied_commands": "sensor_msgs/msg/JointState",
                 "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
     for i in range(1, N + 1):
         for kind in ("sensor", "state", "command"):
@@ -189,7 +190,8 @@ def test_client_without_the_subprotocol_gets_http_400(arm):
 
 
 def test_no_ros_subscription_while_nobody_watches_then_on_demand(arm):
-    """The bridge holds no ROS subscription without a client; the scene brings marker and commands."""
+    """The bridge holds no ROS subscription without a client; the scene brings the marker and the
+    commands applied with it (two topics at the marker's rate, not the N command topics)."""
     assert _bridge_subscriptions(arm) == []
 
     async def go():
@@ -200,7 +202,7 @@ def test_no_ros_subscription_while_nobody_watches_then_on_demand(arm):
         await c.close()
         return c, subs
     c, subs = run(go())
-    assert subs == sorted(["/arm/beam_marker", "/clock"] + [f"/arm/segment_{i:02d}/command" for i in range(1, N + 1)])
+    assert subs == sorted(["/arm/beam_marker", "/arm/applied_commands", "/clock"])
     scene = json.loads(c.data[0][-1][1])
     ent = scene["entities"][0]
     assert ent["frame_id"] == "arm_base" and len(ent["lines"]) == N

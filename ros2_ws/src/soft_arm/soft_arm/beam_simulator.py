@@ -42,8 +42,8 @@ from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
 from arm.simulator import SimulatorCore
-from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, RUN_STATE_TOPIC,
-                       SIMULATOR_NODE, command_topic, segment_label, sensor_topic, state_topic)
+from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE,
+                       RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, segment_label, sensor_topic, state_topic)
 from sim.beam import node_positions, state_space
 from sim.errors import ModelMismatchError, ParameterError, SoftArmError
 from sim.atomic import atomic_file
@@ -116,6 +116,9 @@ class BeamSimulator(Node):
         self.pub_sensor = [self.create_publisher(JointState, sensor_topic(i, n), STEP_QOS) for i in range(1, n + 1)]
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_marker = self.create_publisher(Marker, MARKER_TOPIC, MARKER_QOS)
+        # With each marker, the commands that shaped it: one message for all N segments, so a
+        # viewer colours the beam without subscribing to N command topics at the full rate.
+        self.pub_applied = self.create_publisher(JointState, APPLIED_TOPIC, MARKER_QOS)
         self.pub_run_state = self.create_publisher(String, RUN_STATE_TOPIC, RUN_STATE_QOS)
         self.run_state_period = float(p["run_state_period_s"])
         self._run_state = None
@@ -185,6 +188,8 @@ class BeamSimulator(Node):
                 self.bag.add_topic(f"{NAMESPACE}/{t}", "sensor_msgs/msg/JointState", q)
         self.bag.add_topic("/clock", "rosgraph_msgs/msg/Clock", qos_profiles_yaml(CLOCK_QOS))
         self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker",
+                           qos_profiles_yaml(MARKER_QOS))
+        self.bag.add_topic(f"{NAMESPACE}/{APPLIED_TOPIC}", "sensor_msgs/msg/JointState",
                            qos_profiles_yaml(MARKER_QOS))
         self.bag.add_topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", qos_profiles_yaml(DIAGNOSTICS_QOS))
         # The segments' statuses (modes, counters) go in the bag too, stamped with the current step.
@@ -285,8 +290,11 @@ class BeamSimulator(Node):
         self.rec_pub_wall.append(time.monotonic())
         every = self.marker_every
         mk = self._marker(sec, nsec, x[:n]) if every > 0 and k % every == 0 else None
+        applied = None
         if mk is not None:
             self.pub_marker.publish(mk)
+            applied = self._applied(sec, nsec, x)
+            self.pub_applied.publish(applied)
         if self.bag is not None:
             # Step k-1's commands and states first, so the bag stays in time order.
             self.flush_bag()
@@ -295,6 +303,7 @@ class BeamSimulator(Node):
                 self.bag.write(self._sensor_names[i], sensors[i], t_ns)
             if mk is not None:
                 self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
+                self.bag.write(f"{NAMESPACE}/{APPLIED_TOPIC}", serialize_message(applied), t_ns)
 
     def publish_run_state(self, text=None, now=None):
         """Publish the run state (``text``; None repeats the current one if its period has passed)."""
@@ -329,6 +338,14 @@ class BeamSimulator(Node):
         i, d = next(iter(sorted(self.core.refused.items())))
         return (f"gain digest mismatch: {self._labels[i - 1]} runs {d}, the simulator host {self.core.gain_digest}"
                 f"{f' ({len(self.core.refused)} segments)' if len(self.core.refused) > 1 else ''}")
+
+    def _applied(self, sec, nsec, x):
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.name = self._labels
+        m.position, m.velocity = x[:self.n], x[self.n:]
+        m.effort = self.core.applied()
+        return m
 
     def _marker(self, sec, nsec, w):
         mk = Marker()

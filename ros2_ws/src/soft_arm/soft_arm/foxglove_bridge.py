@@ -17,6 +17,7 @@ be bound, 1 a crash (traceback in the log).
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import signal
@@ -35,7 +36,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from arm.live import (SCENE_SCHEMA, SCENE_SCHEMA_NAME, STATUS_SCHEMA, STATUS_SCHEMA_NAME,
                       StatusBoard, scene_update)
 from arm.messages import dt_ns_of_rate
-from arm.names import (BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
+from arm.names import (APPLIED_TOPIC, BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
                        RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
 from arm.node_params import BRIDGE_PARAMS
 from ros2lite.bag import cdr_size
@@ -44,7 +45,7 @@ from sim.errors import ParameterError, SoftArmError
 from soft_arm.runtime import (crash_status, declare_from_schema, make_executor, spin_once, teardown,
                               write_json_atomic)
 
-__all__ = ["FoxgloveBridge", "main", "joint_state_effort"]
+__all__ = ["FoxgloveBridge", "main"]
 
 #: Readers of the bridge: best effort, so a slow viewer never makes a writer of the arm wait or resend.
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -68,43 +69,6 @@ def _stamp_first(type_name: str) -> bool:
         return False
     return bool(fields) and fields[0].array is None and fields[0].base in (
         "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
-
-
-def joint_state_effort(data):
-    """effort[0] of a CDR sensor_msgs/JointState, or None (empty effort, or not a whole message).
-
-    Walks the encoding (plain CDR: header stamp, frame_id, name[], position[], velocity[],
-    effort[]; alignment counted from the end of the 4-byte encapsulation header) without
-    building the message.
-    """
-    try:
-        if data[0] != 0 or data[1] not in (0, 1):
-            return None
-        fmt = "<" if data[1] == 1 else ">"
-        u32 = struct.Struct(fmt + "I").unpack_from
-
-        def align(off, a):
-            return 4 + -(-(off - 4) // a) * a
-        off = 12                                   # encapsulation + stamp (sec, nanosec)
-        off += 4 + u32(data, off)[0]               # frame_id
-        off = align(off, 4)
-        count = u32(data, off)[0]
-        off += 4
-        for _ in range(count):                     # name[]
-            off = align(off, 4)
-            off += 4 + u32(data, off)[0]
-        for _ in range(2):                         # position[], velocity[]
-            off = align(off, 4)
-            count = u32(data, off)[0]
-            off += 4
-            if count:
-                off = align(off, 8) + 8 * count
-        off = align(off, 4)
-        if u32(data, off)[0] == 0:
-            return None
-        return struct.unpack_from(fmt + "d", data, align(off + 4, 8))[0]
-    except (struct.error, IndexError):
-        return None
 
 
 class _Listener(ServerListener):
@@ -151,12 +115,13 @@ class FoxgloveBridge(Node):
         self.warned = set()           # topics with a "no publisher" status out
         fixed = [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"),
                  (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker"),
+                 (f"{NAMESPACE}/{APPLIED_TOPIC}", "sensor_msgs/msg/JointState"),
                  (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray")]
         for i in range(1, n + 1):
             fixed += [(f"{NAMESPACE}/{t(i, n)}", "sensor_msgs/msg/JointState")
                       for t in (sensor_topic, state_topic, command_topic)]
-        self.cmd_topics = {f"{NAMESPACE}/{command_topic(i, n)}": i for i in range(1, n + 1)}
         self.marker_topic = f"{NAMESPACE}/{MARKER_TOPIC}"
+        self.applied_topic = f"{NAMESPACE}/{APPLIED_TOPIC}"
         self.scene = Channel(SCENE_TOPIC, message_encoding="json", context=self.ctx,
                              schema=Schema(name=SCENE_SCHEMA_NAME, encoding="jsonschema",
                                            data=json.dumps(SCENE_SCHEMA).encode()))
@@ -169,6 +134,8 @@ class FoxgloveBridge(Node):
         for topic, type_name in fixed:
             self._advertise(topic, type_name, fixed=True)
         self._last_marker = None      # (points, thickness, t_ns)
+        self._applied_ns = None       # sim time of the newest applied commands
+        self._scene_ns = None         # sim time of the newest scene sent
         self._last_status = 0.0
         self._last_poll = 0.0
         self.svc_clients = {}         # service name -> rclpy client
@@ -224,8 +191,9 @@ class FoxgloveBridge(Node):
             if who and cid in self.channels and self.channels[cid] in self.by_topic:
                 need.add(self.channels[cid])
         if scene:
-            need.add(self.marker_topic)
-            need.update(self.cmd_topics)
+            # The marker and the commands applied with it: two messages every marker_every
+            # steps, where the N command topics would be N per step.
+            need.update((self.marker_topic, self.applied_topic))
         if status:
             need.add(DIAGNOSTICS_TOPIC)
         if need or scene or status:
@@ -238,15 +206,15 @@ class FoxgloveBridge(Node):
         for topic in list(self.subs):
             if topic not in need:
                 self.destroy_subscription(self.subs.pop(topic))
-                if topic in self.cmd_topics and not any(t in self.subs for t in self.cmd_topics):
+                if topic == self.applied_topic:
                     self.board.watch_commands(None)
         for topic in sorted(need - set(self.subs)):
             type_name = self.by_topic[topic][1]
             cls = self._interfaces.get_interface(type_name)
-            qos = MARKER_VIEW_QOS if topic == self.marker_topic else VIEW_QOS
+            qos = MARKER_VIEW_QOS if topic in (self.marker_topic, self.applied_topic) else VIEW_QOS
             self.subs[topic] = self.create_subscription(cls, topic, lambda b, t=topic: self._on_raw(t, b), qos,
                                                         raw=True)
-            if topic in self.cmd_topics and self.board.watch_since is None:
+            if topic == self.applied_topic and self.board.watch_since is None:
                 self.board.watch_commands(time.monotonic())
             if self.watched(topic) and self.count_publishers(topic) == 0:
                 self._no_publisher(topic)
@@ -284,14 +252,6 @@ class FoxgloveBridge(Node):
             return
         ch, type_name, _, stamp_first, cid = ent
         watched = bool(self.watchers.get(cid))
-        if topic in self.cmd_topics:
-            # N per step while the scene is watched: read u_i straight from the CDR (a full
-            # deserialisation cost 0.1-0.3 ms here, several per cent of the arm's CPU at N = 40)
-            u = joint_state_effort(data)
-            if u is not None:
-                self.board.on_command(self.cmd_topics[topic], u, time.monotonic())
-            if not watched:
-                return
         try:
             data = bytes(data[:cdr_size(type_name, data)])
         except ValueError:
@@ -307,6 +267,14 @@ class FoxgloveBridge(Node):
             from visualization_msgs.msg import Marker
             mk = deserialize_message(data, Marker)
             self._last_marker = ([(p.x, p.y, p.z) for p in mk.points], float(mk.scale.x) or 0.01, t_ns or 0)
+            self.publish_scene()
+        elif topic == self.applied_topic:
+            from sensor_msgs.msg import JointState
+            now = time.monotonic()
+            for i, u in enumerate(deserialize_message(data, JointState).effort[:self.n], start=1):
+                if math.isfinite(u):    # nan: no command came in for that step (zero applied)
+                    self.board.on_command(i, u, now)
+            self._applied_ns = t_ns
             self.publish_scene()
         elif topic == DIAGNOSTICS_TOPIC:
             from diagnostic_msgs.msg import DiagnosticArray
@@ -325,8 +293,10 @@ class FoxgloveBridge(Node):
         if self._last_marker is None or not self.watchers.get(self.scene_id):
             return
         points, thickness, t_ns = self._last_marker
-        if len(points) != self.n + 1:
+        # once per marker, when the commands applied with it are in too (they follow it)
+        if len(points) != self.n + 1 or t_ns != self._applied_ns or t_ns == self._scene_ns:
             return
+        self._scene_ns = t_ns
         up = scene_update(points, self.board.commands, self.board.dead(time.monotonic()), thickness=thickness,
                           u_scale=float(self.p["u_scale"]), t_ns=t_ns)
         self.scene.log(json.dumps(up).encode(), log_time=t_ns)

@@ -8,8 +8,8 @@
   start handshake), which is what makes volatile safe at start-up.
 * /clock: RELIABLE + VOLATILE, KEEP_LAST 1 -- only the newest time matters; reliable writers also
   serve rclpy's best-effort /clock subscription (use_sim_time).
-* beam marker: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- RViz or Foxglove started later still
-  gets the current shape.
+* beam marker and applied commands: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- RViz or Foxglove
+  started later still gets the current shape and the commands that made it (``MARKER_QOS``).
 * /diagnostics: RELIABLE + VOLATILE, KEEP_LAST 10 -- the QoS of ROS 2's diagnostic_updater, so
   its aggregator, ``ros2 topic echo`` and Foxglove read it; every status is repeated every
   ``diagnostics_period_s``, so nothing needs replaying to a late reader.

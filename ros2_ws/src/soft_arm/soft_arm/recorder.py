@@ -3,7 +3,7 @@
     python -m soft_arm.recorder --n 10 --out DIR [--from-start] [--compression lz4] [--ros-args ...]
 
 Subscribes (raw CDR, undeserialised) to every segment's sensor, state and command, ``/clock``,
-the beam marker, ``/diagnostics`` and ``/arm/run_state``, and writes them with
+the beam marker and the applied commands, ``/diagnostics`` and ``/arm/run_state``, and writes them with
 ``ros2lite.bag.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp of a stamped
 message (read from its CDR bytes), the newest ``/clock`` for the others. Counts every topic's
 gaps from the publication sequence numbers of rclpy's message info (``arm.recorder``) and
@@ -34,7 +34,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
 from arm.messages import parse_run_state
-from arm.names import (DIAGNOSTICS_TOPIC, MARKER_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC,
+from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, MARKER_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC,
                        command_topic, sensor_topic, state_topic)
 from arm.node_params import RECORDER_PARAMS
 from arm.recorder import GapCounter
@@ -81,6 +81,7 @@ class Recorder(Node):
                 topics.append((f"{NAMESPACE}/{t}", JointState, "sensor_msgs/msg/JointState", STEP_QOS, True))
         topics += [("/clock", Clock, "rosgraph_msgs/msg/Clock", CLOCK_QOS, True),
                    (f"{NAMESPACE}/{MARKER_TOPIC}", Marker, "visualization_msgs/msg/Marker", MARKER_QOS, True),
+                   (f"{NAMESPACE}/{APPLIED_TOPIC}", JointState, "sensor_msgs/msg/JointState", MARKER_QOS, True),
                    (DIAGNOSTICS_TOPIC, DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS, False),
                    (f"{NAMESPACE}/{RUN_STATE_TOPIC}", String, "std_msgs/msg/String", RUN_STATE_QOS, False)]
         from rclpy.qos import DurabilityPolicy
