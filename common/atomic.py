@@ -52,9 +52,9 @@ def atomic_dir(out, tool: str | None = None):
 
     The parent directory must exist. If ``out`` exists it is swapped out and removed only
     after the new directory is in place; on any exception the temp directory is removed and
-    ``out`` is untouched. With ``tool``, the output marker (``sim.outputs.MARKER``, listing
+    ``out`` is untouched. With ``tool``, the output marker (``common.outputs.MARKER``, listing
     the entries written) is added before the rename. Whether ``out`` may be replaced at all
-    is the caller's decision (``sim.outputs.check_dir_target``), taken before any work.
+    is the caller's decision (``common.outputs.check_dir_target``), taken before any work.
     """
     out = Path(out)
     parent = out.parent if str(out.parent) else Path(".")
@@ -63,7 +63,7 @@ def atomic_dir(out, tool: str | None = None):
         os.chmod(tmp, 0o777 & ~_umask())
         yield tmp
         if tool is not None:
-            from sim.outputs import write_marker
+            from common.outputs import write_marker
             write_marker(tmp, tool)
         if out.exists():
             old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.", suffix=".old"))

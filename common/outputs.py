@@ -19,10 +19,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from sim.errors import OutputExistsError
+from common.errors import OutputExistsError
 
 __all__ = ["MARKER", "version", "marker_doc", "write_marker", "read_marker", "target_state",
-           "check_dir_target", "check_file_target"]
+           "check_dir_target", "check_file_target", "json_has_tool"]
 
 #: Name of the marker file every written output directory holds.
 MARKER = ".softarm.json"
