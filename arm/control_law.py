@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.errors import ParameterError
+from common.errors import ParameterError
 
 __all__ = ["SegmentLaw", "Command"]
 

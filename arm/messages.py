@@ -15,7 +15,7 @@ A command with ``header.frame_id == READY_FRAME`` and all arrays empty is the st
 the segment's subscriptions and publications have all matched.
 
 The node adapters pass plain Python sequences and integers; this module raises
-:class:`sim.errors.MessageError` with a short ``reason`` the nodes count drops by. Stale and
+:class:`common.errors.MessageError` with a short ``reason`` the nodes count drops by. Stale and
 far-future stamps are judged by the lockstep bookkeeping (:mod:`arm.lockstep`), which knows the
 current step.
 """
@@ -28,7 +28,7 @@ import operator
 from dataclasses import dataclass
 
 from arm.names import parse_segment_label
-from sim.errors import MessageError, ParameterError
+from common.errors import MessageError, ParameterError
 
 __all__ = ["Reading", "parse", "is_ready", "stamp_to_ns", "step_of", "stamp_of_step", "dt_ns_of_rate",
            "READY_FRAME", "ready_frame", "ready_digest", "RUN_PHASES", "run_state_text", "parse_run_state", "KINDS",

@@ -7,7 +7,7 @@ topics are relative to it.
 
 from __future__ import annotations
 
-from sim.errors import ParameterError
+from common.errors import ParameterError
 
 __all__ = ["NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment_node_fqn",
            "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC",

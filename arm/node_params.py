@@ -3,8 +3,8 @@
 In the spirit of ros2_controllers' parameter YAML (generate_parameter_library): every node
 parameter is declared from one :class:`Param` entry, with its description and its constraint
 (shown by ``ros2 param describe`` as ``additional_constraints``), and validated at configure
-time with a one-line :class:`sim.errors.ParameterError` naming it. The spawner validates its
-flags against the same entries before any process starts. Imports only ``sim.errors`` and
+time with a one-line :class:`common.errors.ParameterError` naming it. The spawner validates its
+flags against the same entries before any process starts. Imports only ``common.errors`` and
 ``sim.params``.
 
 The gain parameters of a segment (``k_w``, ``k_v``, ...) are not here: they belong to the
@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from sim.errors import ParameterError
+from common.errors import ParameterError
 from sim.params import BC_CHOICES, DAMPING_MODELS, W_MAX, BeamParams
 
 __all__ = ["Param", "SEGMENT_PARAMS", "SIMULATOR_PARAMS", "BRIDGE_PARAMS", "RECORDER_PARAMS", "validate",
@@ -161,9 +161,6 @@ RECORDER_PARAMS = (
     Param("stop_at_run_end", "bool", True, "close the bag and exit when /arm/run_state says finished or aborted"),
 )
 
-_BEAM_DOC = {"E": "Young's modulus, Pa", "rho": "density, kg/m^3", "D": "diameter, m", "L": "length, m",
-             "A_c": "cross-section area, m^2", "I": "area moment of inertia, m^4"}
-
 #: The beam simulator's parameters. Model parameters use ``sim.params`` names and SI units;
 #: their physical validation is ``sim.params.BeamParams`` (positivity, L >= 20 D ...).
 SIMULATOR_PARAMS = (
@@ -172,7 +169,7 @@ SIMULATOR_PARAMS = (
     _s("bc", "paper", "boundary conditions", choices=BC_CHOICES),
     _f("damping", 0.0, "structural damping (Kelvin-Voigt tau in s, or modal zeta)", lo=0.0),
     _s("damping_model", "kelvin_voigt", "damping model", choices=DAMPING_MODELS),
-    *(_f(f.name, f.default, _BEAM_DOC[f.name], lo=0.0, lo_open=True) for f in dataclasses.fields(BeamParams)),
+    *(_f(f.name, f.default, f.metadata["help"], lo=0.0, lo_open=True) for f in dataclasses.fields(BeamParams)),
     _s("mode", "lockstep", "stepping mode", choices=MODES),
     _f("duration", 20.0, "sim time to run, s (0: until stopped)", lo=0.0, hi=1e7),
     _f("command_timeout_s", 0.5, "wall time a command may be missing before the segment gets zero, s",

@@ -19,7 +19,7 @@ from typing import NamedTuple
 from arm.control_law import SegmentLaw
 from arm.lockstep import SegmentSteps
 from arm.messages import parse
-from sim.errors import MessageError, ParameterError
+from common.errors import MessageError, ParameterError
 
 __all__ = ["SegmentCore", "Notice", "Throttle", "StateOut", "CommandOut"]
 

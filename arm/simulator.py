@@ -20,7 +20,7 @@ from arm.degraded import MODE_FRAMES, ROW_CODES
 from arm.lockstep import CommandSteps
 from arm.messages import is_ready, parse, ready_digest
 from arm.segment import Notice
-from sim.errors import MessageError, ParameterError
+from common.errors import MessageError, ParameterError
 from sim.stepper import BeamStepper
 
 __all__ = ["SimulatorCore", "MODES", "Advance"]

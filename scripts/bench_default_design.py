@@ -25,7 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from sim.atomic import atomic_file
+from common.atomic import atomic_file
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "docs" / "bench_default_design.json"

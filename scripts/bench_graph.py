@@ -36,8 +36,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
 from graph_fixtures import PY, SPAWN, gains_for, node_env  # noqa: E402
-from sim.atomic import atomic_file  # noqa: E402
-from sim.errors import SoftArmError  # noqa: E402
+from common.atomic import atomic_file  # noqa: E402
+from common.errors import SoftArmError  # noqa: E402
 
 LAYOUTS = ("process-per-segment", "one-process")
 
@@ -111,7 +111,7 @@ def _is_results(path) -> bool:
 
 def _load(path):
     """Earlier results to resume from; a file that is not one refuses the run (it is not replaced)."""
-    from sim.outputs import check_file_target
+    from common.outputs import check_file_target
     check_file_target(path, _is_results, "scripts/bench_graph.py")
     try:
         return json.loads(Path(path).read_text())

@@ -78,8 +78,8 @@ def main(argv=None) -> int:
                     "file is replaced only if it is an earlier result of this benchmark)")
     args = ap.parse_args(argv)
     if args.out:
-        from sim.errors import OutputExistsError
-        from sim.outputs import check_file_target
+        from common.errors import OutputExistsError
+        from common.outputs import check_file_target
 
         def is_own(path):
             doc = json.loads(Path(path).read_text())
@@ -151,7 +151,7 @@ def main(argv=None) -> int:
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
-        from sim.atomic import atomic_file
+        from common.atomic import atomic_file
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         atomic_file(out, lambda f: f.write((text + "\n").encode()))

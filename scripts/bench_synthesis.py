@@ -31,7 +31,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from sim.atomic import atomic_file
+from common.atomic import atomic_file
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))

@@ -24,7 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim.atomic import atomic_file  # noqa: E402
+from common.atomic import atomic_file  # noqa: E402
 from spawner.faults import recovery_after_kick, worst_dead_segment  # noqa: E402
 
 

@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from sim.errors import UnstableLoopWarning  # noqa: E402
+from common.errors import UnstableLoopWarning  # noqa: E402
 from sim.params import ModelSpec  # noqa: E402
 from sim.simulate import simulate  # noqa: E402
 from synthesis.api import _starts  # noqa: E402
@@ -42,7 +42,7 @@ from synthesis.nonsmooth import GainMap, HinfObjective, diagonal_start, minimise
 from synthesis.plant import paper_plant  # noqa: E402
 from synthesis.sampled import SettlingObjective, spectral_radius_zoh  # noqa: E402
 from synthesis.structure import diagonal_mask, full_mask, structure_mask  # noqa: E402
-from sim.atomic import atomic_file  # noqa: E402
+from common.atomic import atomic_file  # noqa: E402
 
 K_MAXES = (1.0, 3.0, 10.0, 30.0, 100.0)
 PATTERNS = ("diagonal", "tridiagonal", "full")

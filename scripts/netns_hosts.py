@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sim.errors import SoftArmError  # noqa: E402
+from common.errors import SoftArmError  # noqa: E402
 from spawner.netns import NetnsHosts, available  # noqa: E402
 from spawner.plan import read_plan  # noqa: E402
 

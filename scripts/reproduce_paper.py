@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from sim.params import ModelSpec  # noqa: E402
 from sim.simulate import DEFAULT_DT, DEFAULT_T, paper_initial_condition, simulate, tip_settling_time, zoh  # noqa: E402
-from sim.atomic import atomic_file  # noqa: E402
+from common.atomic import atomic_file  # noqa: E402
 
 PAPER_GAMMA = {"alg1": 1.42, "alg2": 1.05, "alg3": 2.31}
 LABEL = {"alg1": "Algorithm 1", "alg2": "Algorithm 2", "alg3": "Algorithm 3", "nonsmooth": "nonsmooth",

@@ -21,8 +21,9 @@ import shlex
 import sys
 from pathlib import Path
 
-from sim.cli import ArgumentParser, add_model_arguments, run_main, spec_from_args
-from sim.errors import ParameterError
+from common.cli import ArgumentParser, run_main
+from common.errors import ParameterError
+from sim.cli import add_model_arguments, spec_from_args
 
 __all__ = ["main", "build_parser"]
 
@@ -135,7 +136,7 @@ def _simulate(args):
             raise ParameterError(name, str(pth), "is a directory")
     if out.resolve() == csv_path.resolve():
         raise ParameterError("csv", str(csv_path), "must differ from --out")
-    from sim.outputs import check_file_target
+    from common.outputs import check_file_target
     from sim.simulate import is_trajectory_csv, is_trajectory_npz
     check_file_target(out, is_trajectory_npz, "python -m sim simulate", overwrite=args.overwrite)
     check_file_target(csv_path, is_trajectory_csv, "python -m sim simulate", option="--csv", overwrite=args.overwrite)

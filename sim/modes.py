@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from sim.errors import ParameterError
+from common.errors import ParameterError
 from sim.params import BeamParams, ModelSpec
 
 __all__ = [

@@ -30,7 +30,7 @@ import numbers
 import warnings
 from pathlib import Path
 
-from sim.errors import ModelWarning, ParameterError
+from common.errors import ModelWarning, ParameterError
 
 __all__ = ["BeamParams", "ModelSpec", "BC_CHOICES", "DAMPING_MODELS", "model_hash", "W_MAX"]
 
@@ -69,12 +69,13 @@ class BeamParams:
         Area moment of inertia about the neutral axis, m^4.
     """
 
-    E: float = 5.0e3
-    rho: float = 1.1e3
-    D: float = 0.05
-    L: float = 1.0
-    A_c: float = 19.6e-4
-    I: float = 30.7e-8  # noqa: E741
+    # ``metadata["help"]`` is the one short description of each field (CLI flags, node parameters).
+    E: float = dataclasses.field(default=5.0e3, metadata={"help": "Young's modulus, Pa"})
+    rho: float = dataclasses.field(default=1.1e3, metadata={"help": "density, kg/m^3"})
+    D: float = dataclasses.field(default=0.05, metadata={"help": "diameter, m"})
+    L: float = dataclasses.field(default=1.0, metadata={"help": "length, m"})
+    A_c: float = dataclasses.field(default=19.6e-4, metadata={"help": "cross-section area, m^2"})
+    I: float = dataclasses.field(default=30.7e-8, metadata={"help": "area moment of inertia, m^4"})  # noqa: E741
 
     def __post_init__(self):
         for f in dataclasses.fields(self):

@@ -15,9 +15,9 @@ import math
 import numpy as np
 import scipy.linalg
 
-from sim.atomic import atomic_file
+from common.atomic import atomic_file
 from sim.beam import node_positions, state_space
-from sim.errors import ParameterError, SolverError
+from common.errors import ParameterError, SolverError
 from sim.params import ModelSpec
 
 __all__ = ["zoh", "paper_initial_condition", "simulate", "simulate_ivp", "max_relative_difference",

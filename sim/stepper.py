@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from sim.errors import ParameterError
+from common.errors import ParameterError
 
 __all__ = ["BeamStepper", "EVENT_CODES"]
 

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from sim.beam import natural_frequencies, node_positions
-from sim.atomic import atomic_dir
-from sim.errors import ParameterError
+from common.atomic import atomic_dir
+from common.errors import ParameterError
 from sim.modes import (cantilever_bc_residuals, cantilever_frequencies, paper_discrete_frequencies,
                        paper_eq15, paper_eq15_shape, paper_ic_solution, pinned_sliding_bc_residuals,
                        pinned_sliding_frequencies, project_initial_shape, static_load_shape)
@@ -352,12 +352,12 @@ def _plot_frequencies(table, path):
     plt.close(fig)
 
 
-#: The tool named in the report directory's output marker (``sim.outputs``).
+#: The tool named in the report directory's output marker (``common.outputs``).
 REPORT_TOOL = "python -m sim validate"
 
 
 def _atomic_dir(out, overwrite=False):
-    from sim.outputs import check_dir_target
+    from common.outputs import check_dir_target
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError("out", str(out), "exists and is not a directory")
@@ -383,7 +383,7 @@ def write_report(out, spec: ModelSpec, T: float = DEFAULT_T, dt: float = DEFAULT
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError("out", str(out), "exists and is not a directory")
-    from sim.outputs import check_dir_target
+    from common.outputs import check_dir_target
     check_dir_target(out, REPORT_TOOL, overwrite=overwrite)
     summary, arrays = validation_summary(spec, T, dt, n_modes, ns)
     if command:

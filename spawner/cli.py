@@ -32,14 +32,14 @@ from spawner.graph import Graph, timeouts
 from spawner.summary import summarise
 from spawner.supervise import child_setup, clean_shm, shm_snapshot, stop_all
 from sim.cli import add_model_arguments, spec_from_args
-from sim.errors import GainFileError, ParameterError, SoftArmError
+from common.errors import GainFileError, ParameterError, SoftArmError
 
 __all__ = ["main", "run", "build_parser", "default_gains_dir", "synthesis_command", "validate_flags", "check_gains",
            "parse_foxglove"]
 
 PROBE_S = 2.0
 DEFAULT_FOXGLOVE = "127.0.0.1:8765"
-#: The tool named in a run directory's output marker (``sim.outputs``).
+#: The tool named in a run directory's output marker (``common.outputs``).
 SPAWN_TOOL = "scripts/spawn.py"
 
 
@@ -62,7 +62,7 @@ def synthesis_command(spec, out) -> list:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sim.cli import ArgumentParser
+    from common.cli import ArgumentParser
     p = ArgumentParser(prog="spawn.py", description=__doc__.split("\n\n")[0])
     add_model_arguments(p, n_default=40)
     p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")
@@ -245,7 +245,7 @@ def prepare_out(out: Path, overwrite: bool) -> None:
         os.replace(out, old / "d")
         shutil.rmtree(old, ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
-    from sim.outputs import write_marker
+    from common.outputs import write_marker
     write_marker(out, SPAWN_TOOL, [])
 
 
@@ -358,7 +358,7 @@ def apply_plan(args, argv) -> None:
     The plan fixes N, the mode, the duration and the domain; flags may override the mode and the
     duration on the simulator host only, and must agree with the plan on every other host.
     """
-    from sim.errors import PlanError
+    from common.errors import PlanError
     from spawner.plan import check_host, read_plan
     args.plan_obj = None
     args.host_obj = None
@@ -402,7 +402,7 @@ def run(argv=None) -> int:
     validate_flags(args, spec)
     say = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
     out = Path(args.out) if args.out else ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S")
-    from sim.outputs import check_dir_target
+    from common.outputs import check_dir_target
     check_dir_target(out, SPAWN_TOOL, overwrite=args.overwrite, replaceable=False)
     from soft_arm.domain import DomainLock
     run_id = _run_id(args)
@@ -584,7 +584,7 @@ def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, 
         if p.popen and p.popen.returncode not in (0, None) and not p.failures and p is not g.sim and p not in run_ends:
             failed.append(f"{p.name} ended with status {p.popen.returncode} at stop")
     from soft_arm.runtime import write_json_atomic
-    from sim.outputs import write_marker
+    from common.outputs import write_marker
     if stop["sig"] == "refused":
         write_json_atomic(out / "summary.json", {"status": "refused", "reason": failed[0] if failed else "",
                                                  "failed": failed, "n": spec.n})

@@ -14,7 +14,7 @@ A plan is a YAML mapping (format frozen in docs/ARCHITECTURE.md, "Deployment pla
     shared_memory: false
 
 :func:`read_plan` parses and validates the whole plan before anything starts; every error is a
-:class:`sim.errors.PlanError` with one line naming the file and the key. :func:`check_host`
+:class:`common.errors.PlanError` with one line naming the file and the key. :func:`check_host`
 adds what only this machine can tell (the host's address exists here). Imports numpy-free
 standard library, ``yaml`` and ``arm.names`` only.
 """
@@ -30,7 +30,7 @@ import re
 import socket
 from pathlib import Path
 
-from sim.errors import PlanError
+from common.errors import PlanError
 
 __all__ = ["Plan", "Host", "Discovery", "read_plan", "parse_plan", "check_host", "gain_digest",
            "DEFAULT_SERVER_PORT", "DISCOVERY_MODES", "TOP_KEYS", "HOST_KEYS"]

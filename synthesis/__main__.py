@@ -10,8 +10,9 @@ import math
 import shlex
 import sys
 
-from sim.cli import add_model_arguments, run_main, spec_from_args
-from sim.errors import ParameterError
+from common.cli import run_main
+from common.errors import ParameterError
+from sim.cli import add_model_arguments, spec_from_args
 from sim.simulate import settling_text
 
 __all__ = ["main", "design_parser", "check_parser"]

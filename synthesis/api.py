@@ -20,7 +20,7 @@ import warnings
 
 import numpy as np
 
-from sim.errors import ParameterError, GainFileError, SoftArmError, UnstableLoopError, UnstableLoopWarning
+from common.errors import ParameterError, GainFileError, SoftArmError, UnstableLoopError, UnstableLoopWarning
 from sim.params import ModelSpec, BeamParams
 from synthesis.plant import Weights, paper_plant, weighted_plant
 from synthesis.structure import check_gain, diagonal_mask, structure_mask
@@ -519,7 +519,7 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
     parent = Path(out).parent if str(Path(out).parent) else Path(".")
     if not parent.is_dir():
         raise GainFileError(out, "", f"parent directory {str(parent)!r} does not exist")
-    from sim.outputs import check_dir_target
+    from common.outputs import check_dir_target
     from synthesis.gains import GAIN_DIR_TOOL
     check_dir_target(out, GAIN_DIR_TOOL, overwrite=overwrite)
     res, objective = design(spec, method, k_max=k_max, weights=weights, rate_hz=rate_hz, delay=delay,

@@ -33,9 +33,9 @@ import numpy as np
 import yaml
 
 from arm.names import gain_file_name, segment_label, segment_node_fqn
-from sim.atomic import atomic_dir
-from sim.outputs import check_dir_target
-from sim.errors import GainFileError, StructureError
+from common.atomic import atomic_dir
+from common.outputs import check_dir_target
+from common.errors import GainFileError, StructureError
 from sim.params import BC_CHOICES
 from synthesis.structure import check_fallback, check_gain, row_band
 
@@ -51,7 +51,7 @@ FALLBACK_PARAMS = {"fallback_left": ("k_w_left_lost", "k_v_left_lost"),
                    "fallback_right": ("k_w_right_lost", "k_v_right_lost"),
                    "fallback_both": ("k_w_both_lost", "k_v_both_lost")}
 
-#: The tool named in a gain directory's output marker (``sim.outputs``).
+#: The tool named in a gain directory's output marker (``common.outputs``).
 GAIN_DIR_TOOL = "python -m synthesis"
 
 #: Parameter names and descriptions, in file order; the segment node declares exactly these.
@@ -395,7 +395,7 @@ def write_gain_dir(out, K, *, model_hash: str, bc: str, rate_hz: float, method: 
     k_max : float, optional
         Bound every entry of a format-2 set must respect.
     overwrite : bool
-        Replace ``out`` even if it holds entries this tool did not write (``sim.outputs``).
+        Replace ``out`` even if it holds entries this tool did not write (``common.outputs``).
 
     Returns
     -------

@@ -16,7 +16,7 @@ bilinear transform ``z = (1 + s) / (1 - s)``, which preserves the norm exactly
 (``z = e^{j theta}`` <-> ``s = j tan(theta / 2)``); slycot takes them natively.
 
 An unstable (or marginally stable) system has an infinite H-infinity norm: the
-functions return ``inf`` and warn with :class:`sim.errors.UnstableLoopWarning`.
+functions return ``inf`` and warn with :class:`common.errors.UnstableLoopWarning`.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import warnings
 import numpy as np
 import scipy.linalg
 
-from sim.errors import ParameterError, SolverError, UnstableLoopWarning
+from common.errors import ParameterError, SolverError, UnstableLoopWarning
 
 __all__ = ["hamiltonian", "imaginary_axis_frequencies", "imaginary_eigen_frequencies", "HinfPeak", "hinf_norm",
            "hinf_norm_with_peak", "closed_loop_norm", "freq_response",

@@ -13,7 +13,7 @@ It is affine in (K, gamma) for fixed P and in (P, gamma) for fixed K, so::
 
 What is here (each solver call in the Constants / Variables / Objective /
 Constraints layout of dkpy's ``HinfSynLmi``; the solver status is checked every
-time, :class:`sim.errors.InfeasibleError` / :class:`sim.errors.SolverError`
+time, :class:`common.errors.InfeasibleError` / :class:`common.errors.SolverError`
 otherwise, and a diagnostics dict is returned):
 
 * :func:`lmi_gamma` -- the exact smallest gamma for which (10) holds with given
@@ -34,7 +34,7 @@ otherwise, and a diagnostics dict is returned):
 * :func:`controllability_p0` -- a solution of LMI (11) ``A'P + PA - BB' < 0``,
   ``P > 0``, in closed form around the beam's energy matrix, or by SDP.
 * :func:`estimate_memory` -- bytes a solver will need for an LMI of a given size;
-  every solver call refuses with :class:`sim.errors.MemoryBudgetError` stating
+  every solver call refuses with :class:`common.errors.MemoryBudgetError` stating
   the estimate when it does not fit.
 
 Strict inequalities are imposed with an explicit margin ``M <= -margin * I``
@@ -54,7 +54,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from sim.errors import InfeasibleError, MemoryBudgetError, ParameterError, SolverError
+from common.errors import InfeasibleError, MemoryBudgetError, ParameterError, SolverError
 
 __all__ = ["SOLVERS", "bmi_matrix", "gamma_min_affine", "lmi_gamma", "pstep_bounded_real",
            "pstep_sdp", "kstep", "controllability_p0", "estimate_memory", "memory_budget",

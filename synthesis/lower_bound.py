@@ -26,7 +26,7 @@ import warnings
 import numpy as np
 import scipy.linalg
 
-from sim.errors import ParameterError, SolverError, UnstableLoopWarning
+from common.errors import ParameterError, SolverError, UnstableLoopWarning
 from synthesis.hinf import hinf_norm
 
 __all__ = ["LowerBound", "riccati_bound", "lmi_lower_bound", "lower_bound"]

@@ -32,7 +32,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from sim.errors import ParameterError, UnstableLoopWarning
+from common.errors import ParameterError, UnstableLoopWarning
 from synthesis.hinf import hinf_norm_with_peak
 from synthesis.result import DesignResult, HistoryEntry
 from synthesis.structure import check_gain, free_index, structure_mask

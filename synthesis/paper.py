@@ -13,7 +13,7 @@ numbers: ``gamma_lmi``, the exact LMI bound of the current pair (P, K)
 always (the LMI is a certificate).
 
 Options (keyword arguments; every resolved value is recorded in
-``DesignResult.options``; an unknown name raises :class:`sim.errors.ParameterError`):
+``DesignResult.options``; an unknown name raises :class:`common.errors.ParameterError`):
 
 ==================  =========  ==============================================================
 option              default    meaning
@@ -58,7 +58,7 @@ import warnings
 
 import numpy as np
 
-from sim.errors import InfeasibleError, ParameterError, SolverError, UnstableLoopWarning
+from common.errors import InfeasibleError, ParameterError, SolverError, UnstableLoopWarning
 from synthesis import lmi
 from synthesis.result import DesignResult, HistoryEntry
 from synthesis.structure import check_gain, structure_mask

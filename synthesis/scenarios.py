@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from arm.degraded import rows_in_force
-from sim.errors import ParameterError
+from common.errors import ParameterError
 
 __all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "SETTLING_REFERENCE_S", "SETTLING_REFERENCE_FACTOR", "settling_reference",
            "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",

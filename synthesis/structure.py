@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.errors import StructureError
+from common.errors import StructureError
 
 __all__ = ["band_mask", "structure_mask", "free_index", "n_free", "pack", "unpack",
            "check_gain", "project", "row_band", "from_row_bands", "diagonal_mask", "full_mask",

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from arm.control_law import SegmentLaw
-from sim.errors import ParameterError
+from common.errors import ParameterError
 from synthesis.structure import row_band
 
 

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from arm.messages import dt_ns_of_rate, is_ready, parse, stamp_of_step, stamp_to_ns, step_of
-from sim.errors import MessageError
+from common.errors import MessageError
 
 DT = 10_000_000  # 100 Hz
 

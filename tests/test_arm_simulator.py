@@ -7,7 +7,7 @@ import pytest
 from arm.messages import READY_FRAME
 from arm.simulator import SimulatorCore
 from sim.beam import state_space
-from sim.errors import ParameterError
+from common.errors import ParameterError
 from sim.params import ModelSpec
 from sim.simulate import paper_initial_condition, simulate, zoh
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sim.beam import state_space
-from sim.errors import ParameterError
+from common.errors import ParameterError
 from sim.params import ModelSpec
 from sim.simulate import paper_initial_condition, simulate, zoh
 from sim.stepper import BeamStepper

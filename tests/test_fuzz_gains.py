@@ -1,7 +1,7 @@
 """Fuzzing of the gain directory reader (synthesis.gains) and of ``python -m synthesis check``.
 
 Property: a corrupt ``segment_NN.yaml``, ``K.npz`` or ``report.json`` makes the reader raise a
-:class:`sim.errors.SoftArmError` (a :class:`sim.errors.GainFileError` naming the file) with a
+:class:`common.errors.SoftArmError` (a :class:`common.errors.GainFileError` naming the file) with a
 one-line message -- never a KeyError, TypeError, zipfile.BadZipFile, a yaml or a decoding error --
 and the command line exits 2 with one line on stderr. Deterministic: ``derandomize=True`` and a
 fixed example count; failures found once are pinned with ``@example``.
@@ -24,7 +24,7 @@ import yaml
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from sim.errors import GainFileError, SoftArmError
+from common.errors import GainFileError, SoftArmError
 from synthesis.__main__ import main
 from synthesis.api import check
 from synthesis.gains import PARAM_DESCRIPTIONS, SegmentGains, read_gain_dir, read_segment_file, segment_from_params
@@ -434,7 +434,7 @@ def report_texts(draw, valid: dict):
                           st.sampled_from(["", "null", "[]", "NaN", "[" * 100000, "1" * 5000, "{\"n\": 4,"])))
 
 
-@pytest.mark.filterwarnings("ignore::sim.errors.ModelWarning")    # fuzzed beam parameters
+@pytest.mark.filterwarnings("ignore::common.errors.ModelWarning")    # fuzzed beam parameters
 @settings(max_examples=100, **FUZZ)
 @given(data=st.data())
 @example(data=None)

@@ -1,7 +1,7 @@
 """Fuzzing of message validation and the lockstep bookkeeping (arm.messages, arm.lockstep, arm.segment).
 
 Property: whatever arrives on a topic, validation either returns a :class:`arm.messages.Reading`
-of finite floats on the step grid or raises :class:`sim.errors.MessageError` with a reason from
+of finite floats on the step grid or raises :class:`common.errors.MessageError` with a reason from
 ``DROP_REASONS`` and a one-line message; nothing else escapes into a node callback. Deterministic:
 ``derandomize=True`` and a fixed example count, so every run tests the same inputs; failures
 found once are pinned with ``@example``.
@@ -19,7 +19,7 @@ from arm.lockstep import CommandSteps, SegmentSteps
 from arm.messages import DROP_REASONS, KINDS, Reading, is_ready, parse, step_of
 from arm.names import segment_label
 from arm.segment import Notice, SegmentCore
-from sim.errors import MessageError
+from common.errors import MessageError
 
 FUZZ = dict(derandomize=True, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 

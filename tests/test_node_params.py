@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from arm.node_params import SEGMENT_PARAMS, SIMULATOR_PARAMS, defaults, validate, validate_all
-from sim.errors import ParameterError, UnstableLoopError
+from common.errors import ParameterError, UnstableLoopError
 from sim.params import ModelSpec
 from sim.simulate import settling, settling_text
 from sim.stepper import BeamStepper

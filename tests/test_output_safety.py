@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.atomic import atomic_dir, atomic_file
-from sim.errors import OutputExistsError
-from sim.outputs import MARKER, check_dir_target, check_file_target, target_state, write_marker
+from common.atomic import atomic_dir, atomic_file
+from common.errors import OutputExistsError
+from common.outputs import MARKER, check_dir_target, check_file_target, target_state, write_marker
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable

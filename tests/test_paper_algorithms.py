@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sim.errors import ParameterError
+from common.errors import ParameterError
 from sim.params import ModelSpec
 from synthesis import lmi, paper
 from synthesis.hinf import closed_loop_norm

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sim.errors import InfeasibleError, MemoryBudgetError, ParameterError
+from common.errors import InfeasibleError, MemoryBudgetError, ParameterError
 from sim.params import ModelSpec
 from synthesis import lmi
 from synthesis.hinf import closed_loop_norm
@@ -209,7 +209,7 @@ def test_auto_kstep_uses_the_structured_solver():
 
 def test_lmi_steps_validate_their_inputs_at_the_boundary():
     """A trust region without its center, or a mis-shaped P / K_ref, is one ParameterError naming it."""
-    from sim.errors import ParameterError
+    from common.errors import ParameterError
     from sim.params import ModelSpec
     from synthesis import lmi
     from synthesis.plant import paper_plant

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from sim.errors import PlanError
+from common.errors import PlanError
 from spawner.plan import Plan, address_is_local, gain_digest, parse_plan, parse_text, read_plan
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim.beam import stencil
-from sim.errors import ModelWarning, ParameterError
+from common.errors import ModelWarning, ParameterError
 from sim.params import BeamParams, ModelSpec
 
 

@@ -7,7 +7,7 @@ import pytest
 import scipy.linalg
 
 from sim.beam import state_space
-from sim.errors import ParameterError
+from common.errors import ParameterError
 from sim.params import ModelSpec
 from sim.simulate import (DEFAULT_DT, Trajectory, max_relative_difference, paper_initial_condition, simulate,
                           simulate_ivp, tip_settling_time, zoh)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.errors import StructureError
+from common.errors import StructureError
 from sim.params import ModelSpec
 from sim.beam import state_space
 from sim.simulate import zoh

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from arm.degraded import dropped_terms_rows, row_band_in_force, row_kind, rows_in_force
-from sim.errors import GainFileError, StructureError
+from common.errors import GainFileError, StructureError
 from sim.params import ModelSpec
 from synthesis.__main__ import main
 from synthesis.fault_tolerant import fallback_entries, scenario_excess

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.errors import UnstableLoopWarning
+from common.errors import UnstableLoopWarning
 from sim.params import ModelSpec
 from sim.simulate import zoh
 from synthesis.hinf import hinf_norm, hinf_norm_with_peak, closed_loop_norm, sigma_max_curve

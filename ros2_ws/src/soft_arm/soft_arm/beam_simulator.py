@@ -45,8 +45,8 @@ from arm.simulator import SimulatorCore
 from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, RUN_STATE_TOPIC,
                        SIMULATOR_NODE, command_topic, segment_label, sensor_topic, state_topic)
 from sim.beam import node_positions, state_space
-from sim.errors import ModelMismatchError, ParameterError, SoftArmError
-from sim.atomic import atomic_file
+from common.errors import ModelMismatchError, ParameterError, SoftArmError
+from common.atomic import atomic_file
 from sim.params import BeamParams, ModelSpec
 from sim.simulate import paper_initial_condition, zoh
 from synthesis.gains import read_gain_dir

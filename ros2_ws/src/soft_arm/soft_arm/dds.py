@@ -133,7 +133,7 @@ def write_profile(path, domain_id: int, n_participants: int, **kw) -> Path:
     """Write the profile atomically (temp file + rename); returns the path (``kw``: :func:`profile_xml`)."""
     path = Path(path)
     text = profile_xml(domain_id, n_participants, **kw)
-    from sim.atomic import atomic_file
+    from common.atomic import atomic_file
     return atomic_file(path, lambda f: f.write(text.encode()))
 
 

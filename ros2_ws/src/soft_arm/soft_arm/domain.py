@@ -20,7 +20,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from sim.errors import SoftArmError
+from common.errors import SoftArmError
 
 __all__ = ["DomainLock", "DomainBusyError", "lowest_free_domain", "lock_dir", "probe_command", "MAX_DOMAIN_ID"]
 

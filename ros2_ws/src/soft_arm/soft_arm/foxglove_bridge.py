@@ -39,7 +39,7 @@ from arm.names import (BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPI
                        RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
 from arm.node_params import BRIDGE_PARAMS
 from ros2lite.bag import cdr_size
-from sim.errors import ParameterError, SoftArmError
+from common.errors import ParameterError, SoftArmError
 
 from soft_arm.runtime import (crash_status, declare_from_schema, make_executor, spin_once, teardown,
                               write_json_atomic)

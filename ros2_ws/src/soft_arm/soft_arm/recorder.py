@@ -38,7 +38,7 @@ from arm.names import (DIAGNOSTICS_TOPIC, MARKER_TOPIC, NAMESPACE, RECORDER_NODE
                        command_topic, sensor_topic, state_topic)
 from arm.node_params import RECORDER_PARAMS
 from arm.recorder import GapCounter
-from sim.errors import SoftArmError
+from common.errors import SoftArmError
 
 from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS
 from soft_arm.runtime import declare_from_schema, make_executor, spin_once, teardown, write_json_atomic

@@ -46,7 +46,7 @@ def declare_from_schema(node, schema) -> dict:
     Every parameter is read-only and dynamically typed (so that ``-p timeout:=1`` reaches the
     validator instead of an rclpy type error), with its description and constraint in the
     descriptor (``ros2 param describe``). Returns name -> validated value; raises
-    ``sim.errors.ParameterError`` naming the node and the first bad parameter.
+    ``common.errors.ParameterError`` naming the node and the first bad parameter.
     """
     from rcl_interfaces.msg import ParameterDescriptor
     from arm.node_params import validate_all
@@ -78,8 +78,8 @@ def stamp_ns(stamp) -> int:
 
 
 def write_json_atomic(path, data) -> None:
-    """Write JSON via a sibling temp file and rename (never half-written; ``sim.atomic``)."""
-    from sim.atomic import atomic_file
+    """Write JSON via a sibling temp file and rename (never half-written; ``common.atomic``)."""
+    from common.atomic import atomic_file
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(data, indent=1, sort_keys=True).encode()

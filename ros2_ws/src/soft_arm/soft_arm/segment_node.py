@@ -36,7 +36,7 @@ from arm.messages import dt_ns_of_rate, parse_run_state, ready_frame, stamp_of_s
 from arm.segment import SegmentCore, Throttle
 from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, RUN_STATE_TOPIC, command_topic, segment_label,
                        segment_node_fqn, sensor_topic, state_topic)
-from sim.errors import GainFileError, SoftArmError
+from common.errors import GainFileError, SoftArmError
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
 from soft_arm.qos import DIAGNOSTICS_QOS, RUN_STATE_QOS, STEP_QOS

@@ -1,0 +1,59 @@
+"""Generic command-line helpers: one-line usage errors and the error-to-exit-status mapping.
+
+Every CLI of the project parses with :class:`ArgumentParser` and runs its body through
+:func:`run_main`, so a bad value is one line on stderr with exit status 2 (the beam-model
+arguments shared by several CLIs are in :mod:`sim.cli`). Standard library only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from common.errors import SoftArmError
+
+__all__ = ["ArgumentParser", "run_main"]
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An ``argparse.ArgumentParser`` whose usage errors are one line on stderr, exit status 2.
+
+    (The stock parser prints the whole usage block first.) Sub-parsers made by
+    ``add_subparsers`` inherit the class.
+    """
+
+    def error(self, message):
+        self.exit(2, f"error: {self.prog}: {message}\n")
+
+
+def run_main(fn, argv=None) -> int:
+    """Run ``fn(argv)``; a SoftArmError becomes one line on stderr and exit status 2.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(argv) -> int | None``, the command's body.
+    argv : list of str, optional
+    """
+    try:
+        return int(fn(argv) or 0)
+    except SoftArmError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except ImportError as e:
+        from common.envcheck import missing_module_message
+        mod = fn.__module__
+        if mod == "__main__":
+            spec = getattr(sys.modules["__main__"], "__spec__", None)
+            mod = spec.name if spec is not None else "softarm"
+        print(missing_module_message(e, "python -m " + mod.split(".")[0]), file=sys.stderr)
+        return 2
+    except FileNotFoundError as e:
+        print(f"error: {e.filename}: no such file", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
