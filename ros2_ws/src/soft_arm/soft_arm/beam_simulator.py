@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 from rclpy.node import Node
@@ -45,15 +44,14 @@ from arm.simulator import SimulatorCore
 from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, RUN_STATE_TOPIC,
                        SIMULATOR_NODE, command_topic, segment_label, sensor_topic, state_topic)
 from sim.beam import node_positions, state_space
-from common.errors import ModelMismatchError, ParameterError, SoftArmError
+from common.errors import ModelMismatchError, ParameterError
 from common.atomic import atomic_file
 from sim.params import BeamParams, ModelSpec
 from sim.simulate import paper_initial_condition, zoh
 from synthesis.gains import read_gain_dir
 
 from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS
-from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, spin_once, stamp_ns,
-                              teardown, write_json_atomic)
+from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns, write_json_atomic
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
@@ -454,62 +452,35 @@ class BeamSimulator(Node):
             self.bag.close()
 
 
-def _on_stop_signal(*_):
+def _finish(run) -> None:
+    """The end of the run: its final run state, then the results and the bag (each step guarded)."""
+    node = run.node
     try:
-        rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001  (already shut down by the other stop signal a moment earlier)
-        pass
+        if node.context.ok():
+            node.end_run_state(run.rc)
+    except Exception:  # noqa: BLE001  (the end of the run must still write its results)
+        traceback.print_exc()
+    try:
+        node.write_results(run.rc)
+    except Exception:  # noqa: BLE001
+        traceback.print_exc()
+        run.rc = run.rc or 1
+    finally:
+        try:
+            node.close_bag()
+        except Exception:  # noqa: BLE001
+            traceback.print_exc()
+            run.rc = run.rc or 1
 
 
 def main(argv=None) -> int:
     """Entry point of ``beam_simulator``: 0 done or stopped, 1 diverged or crashed, 2 refused
     parameters, 3 segments never ready."""
-    argv = sys.argv if argv is None else argv
-    rclpy.init(args=argv)
     # SIGINT and SIGTERM shut the context down instead of raising: the run loop then ends at a
-    # step boundary, so the bag never holds a step's /clock without all of its sensors (a
-    # KeyboardInterrupt could surface between two of a step's bag writes). Results and bag are
-    # written before exit.
-    signal.signal(signal.SIGINT, _on_stop_signal)
-    signal.signal(signal.SIGTERM, _on_stop_signal)
-    node = None
-    rc = 0
-    try:
-        try:
-            node = BeamSimulator()
-        except (SoftArmError, OSError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            rc = 2
-            return rc
-        ex = make_executor(node.p["executor"])
-        ex.add_node(node)
-        try:
-            rc = node.run(ex)
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            rc = 0
-        return rc
-    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = crash_status(rclpy.ok)
-        return rc
-    finally:
-        if node is not None:
-            try:
-                if node.context.ok():
-                    node.end_run_state(rc)
-            except Exception:  # noqa: BLE001  (the end of the run must still write its results)
-                traceback.print_exc()
-            try:
-                node.write_results(rc)
-            except Exception:  # noqa: BLE001
-                traceback.print_exc()
-                rc = rc or 1
-            finally:
-                try:
-                    node.close_bag()
-                except Exception:  # noqa: BLE001
-                    traceback.print_exc()
-                    rc = rc or 1
-        teardown([node] if node is not None else [], rc)
+    # step boundary (a KeyboardInterrupt could surface between two of a step's bag writes).
+    return run_node(BeamSimulator, lambda run: run.node.run(run.ex), args=sys.argv if argv is None else argv,
+                    executor=lambda node: node.p["executor"], finish=_finish,
+                    stop_signals=(signal.SIGINT, signal.SIGTERM))
 
 
 if __name__ == "__main__":

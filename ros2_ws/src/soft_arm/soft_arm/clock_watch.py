@@ -14,14 +14,13 @@ import sys
 import time
 
 import rclpy
-import rclpy.executors
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from arm.names import KICK_SERVICE, NAMESPACE
 from soft_arm.qos import CLOCK_QOS
-from soft_arm.runtime import crash_status, spin_once, stamp_ns, teardown
+from soft_arm.runtime import run_node, spin_once, stamp_ns
 
 
 class ClockWatch(Node):
@@ -48,6 +47,15 @@ class ClockWatch(Node):
         return not self.pending_at and not self.pending_kick and all(f.done() for f in self._calls)
 
 
+def _spin(run) -> None:
+    node, ex = run.node, run.ex
+    while spin_once(ex, 0.05, rclpy.ok) and not node.done():
+        pass
+    t_end = time.monotonic() + 1.0    # let the last service response arrive
+    while time.monotonic() < t_end and not node.done() and spin_once(ex, 0.05, rclpy.ok):
+        pass
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="clock_watch", description=__doc__.splitlines()[0])
     ap.add_argument("--at", type=float, nargs="*", default=[], help="sim times to report, s")
@@ -57,28 +65,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(remove_ros_args(argv)[1:])
     if any(not t >= 0 for t in args.at + args.kick_at):
         ap.error("instants must be >= 0 s")
-    rclpy.init(args=argv)
-    node = None
-    rc = 0
-    try:
-        node = ClockWatch(args.at, args.kick_at)
-        from soft_arm.runtime import make_executor
-        ex = make_executor("single")
-        ex.add_node(node)
-        try:
-            while spin_once(ex, 0.05, rclpy.ok) and not node.done():
-                pass
-            t_end = time.monotonic() + 1.0    # let the last service response arrive
-            while time.monotonic() < t_end and not node.done() and spin_once(ex, 0.05, rclpy.ok):
-                pass
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            pass
-        return rc
-    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = crash_status(rclpy.ok)
-        return rc
-    finally:
-        teardown([node] if node is not None else [], rc)
+    return run_node(lambda: ClockWatch(args.at, args.kick_at), _spin, args=argv, executor="single")
 
 
 if __name__ == "__main__":

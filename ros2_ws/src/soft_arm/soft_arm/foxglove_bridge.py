@@ -26,7 +26,6 @@ import threading
 import time
 
 import rclpy
-import rclpy.executors
 from foxglove.websocket import ServerListener
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -39,10 +38,9 @@ from arm.names import (BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPI
                        RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
 from arm.node_params import BRIDGE_PARAMS
 from ros2lite.bag import cdr_size
-from common.errors import ParameterError, SoftArmError
+from common.errors import ParameterError
 
-from soft_arm.runtime import (crash_status, declare_from_schema, make_executor, spin_once, teardown,
-                              write_json_atomic)
+from soft_arm.runtime import declare_from_schema, run_node, spin_once, write_json_atomic
 
 __all__ = ["FoxgloveBridge", "main", "joint_state_effort"]
 
@@ -422,47 +420,22 @@ class FoxgloveBridge(Node):
             pass
 
 
-def _on_sigterm(*_):
-    try:
-        rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001  (already shut down by a SIGINT a moment earlier)
-        pass
+def _spin(run) -> None:
+    node = run.node
+    log = node.get_logger()
+    last_tick = 0.0
+    while spin_once(run.ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
+        now = time.monotonic()
+        if now - last_tick >= TICK_S:   # not after every message: up to 40 per step arrive
+            last_tick = now
+            node.tick(now)
 
 
 def main(argv=None) -> int:
     """Entry point of ``foxglove_bridge``: 0 stopped, 2 refused parameters or port, 1 crashed."""
-    argv = sys.argv if argv is None else argv
-    rclpy.init(args=argv)
-    signal.signal(signal.SIGTERM, _on_sigterm)
-    node = None
-    rc = 0
-    try:
-        try:
-            node = FoxgloveBridge()
-        except SoftArmError as e:
-            print(f"error: /{NAMESPACE.strip('/')}/{BRIDGE_NODE}: {e}", file=sys.stderr)
-            rc = 2
-            return rc
-        ex = make_executor(node.p["executor"])
-        ex.add_node(node)
-        log = node.get_logger()
-        last_tick = 0.0
-        try:
-            while spin_once(ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
-                now = time.monotonic()
-                if now - last_tick >= TICK_S:   # not after every message: up to 40 per step arrive
-                    last_tick = now
-                    node.tick(now)
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            pass
-        return rc
-    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = crash_status(rclpy.ok)
-        return rc
-    finally:
-        if node is not None:
-            node.close()
-        teardown([node] if node is not None else [], rc)
+    return run_node(FoxgloveBridge, _spin, args=sys.argv if argv is None else argv,
+                    executor=lambda node: node.p["executor"], finish=lambda run: run.node.close(),
+                    stop_signals=(signal.SIGTERM,), name=f"/{NAMESPACE.strip('/')}/{BRIDGE_NODE}")
 
 
 if __name__ == "__main__":

@@ -20,11 +20,9 @@ import signal
 import struct
 import sys
 import time
-import traceback
 from pathlib import Path
 
 import rclpy
-import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
@@ -41,7 +39,7 @@ from arm.recorder import GapCounter
 from common.errors import SoftArmError
 
 from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS
-from soft_arm.runtime import declare_from_schema, make_executor, spin_once, teardown, write_json_atomic
+from soft_arm.runtime import declare_from_schema, run_node, spin_once, write_json_atomic
 
 __all__ = ["Recorder", "main"]
 
@@ -176,11 +174,36 @@ class Recorder(Node):
             "bag": str(self.out / "bag"), "bag_messages": self.bag.message_count})
 
 
-def _on_sigterm(*_):
-    try:
-        rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001
-        pass
+def _spin(run) -> int:
+    node, ex = run.node, run.ex
+    log = node.get_logger()
+    log.info(f"recording {3 * node.n + 4} topics to {node.out / 'bag'}")
+    while spin_once(ex, 0.05, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
+        while node.sweep():
+            pass
+        end = node.check_host(time.monotonic())
+        if end is not None:
+            # Take the backlog and what is still in flight (the last step's commands, and
+            # repairs of lost samples, which wait for the writers' next heartbeat): until
+            # nothing has come for 2 s (at most 60 s).
+            t_cap = time.monotonic() + 60.0
+            t_idle = time.monotonic()
+            while time.monotonic() < t_cap and time.monotonic() - t_idle < 2.0 and rclpy.ok():
+                if node.sweep():
+                    t_idle = time.monotonic()
+                else:
+                    spin_once(ex, 0.05, rclpy.ok)
+            run.rc = end[0]
+            (log.error if run.rc else log.info)(end[1])
+            break
+    return run.rc
+
+
+def _finish(run) -> None:
+    """Close the bag and write ``recorder.json``, whatever ended the loop."""
+    run.node.close(run.rc)
+    g = run.node.gaps.report()
+    print(f"recorder: {g['messages']} messages, {g['total_gaps']} gaps", file=sys.stderr, flush=True)
 
 
 def main(argv=None) -> int:
@@ -203,58 +226,9 @@ def main(argv=None) -> int:
     if a.no_stop:
         extra += ["-p", "stop_at_run_end:=false"]
     # A second --ros-args block is allowed: the flags become parameters there.
-    rclpy.init(args=list(argv) + (["--ros-args", *extra] if extra else []))
-    signal.signal(signal.SIGTERM, _on_sigterm)
-    node = None
-    rc = 0
-    try:
-        try:
-            node = Recorder()
-        except (SoftArmError, OSError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            rc = 2
-            return rc
-        # The SingleThreadedExecutor: rclpy's EventsExecutor gives no message info.
-        ex = make_executor("single")
-        ex.add_node(node)
-        log = node.get_logger()
-        log.info(f"recording {3 * node.n + 4} topics to {node.out / 'bag'}")
-        try:
-            while spin_once(ex, 0.05, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
-                while node.sweep():
-                    pass
-                end = node.check_host(time.monotonic())
-                if end is not None:
-                    # Take the backlog and what is still in flight (the last step's commands, and
-                    # repairs of lost samples, which wait for the writers' next heartbeat): until
-                    # nothing has come for 2 s (at most 60 s).
-                    t_cap = time.monotonic() + 60.0
-                    t_idle = time.monotonic()
-                    while time.monotonic() < t_cap and time.monotonic() - t_idle < 2.0 and rclpy.ok():
-                        if node.sweep():
-                            t_idle = time.monotonic()
-                        else:
-                            spin_once(ex, 0.05, rclpy.ok)
-                    rc = end[0]
-                    (log.error if rc else log.info)(end[1])
-                    break
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            rc = 0
-        return rc
-    except Exception:  # noqa: BLE001
-        traceback.print_exc()
-        rc = 1
-        return rc
-    finally:
-        if node is not None:
-            try:
-                node.close(rc)
-                g = node.gaps.report()
-                print(f"recorder: {g['messages']} messages, {g['total_gaps']} gaps", file=sys.stderr, flush=True)
-            except Exception:  # noqa: BLE001
-                traceback.print_exc()
-                rc = rc or 1
-        teardown([node] if node is not None else [], rc)
+    # The SingleThreadedExecutor: rclpy's EventsExecutor gives no message info.
+    return run_node(Recorder, _spin, args=list(argv) + (["--ros-args", *extra] if extra else []),
+                    executor="single", finish=_finish, stop_signals=(signal.SIGTERM,))
 
 
 if __name__ == "__main__":

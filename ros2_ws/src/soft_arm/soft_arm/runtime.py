@@ -21,7 +21,8 @@ from pathlib import Path
 faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
 
 __all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon",
-           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain"]
+           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "NodeRun",
+           "run_node"]
 
 
 def make_executor(kind: str, context=None):
@@ -182,3 +183,108 @@ def drain(ex, max_events: int, ok) -> None:
     for _ in range(max_events):
         if not spin_once(ex, 0.0, ok):
             return
+
+
+def on_stop_signal(*_):
+    """Handler for SIGINT/SIGTERM that shuts the rclpy context down instead of raising.
+
+    The node's loop then ends where it next checks ``ok()`` (the simulator at a step boundary, so
+    the bag never holds a step's ``/clock`` without all of its sensors), and its results are
+    written before :func:`teardown`. rclpy's own SIGTERM handling would end the process at once.
+    """
+    import rclpy
+    try:
+        rclpy.try_shutdown()
+    except Exception:  # noqa: BLE001  (already shut down by the other stop signal a moment earlier)
+        pass
+
+
+class NodeRun:
+    """One node process under :func:`run_node`: its nodes, its executor and its exit status so far.
+
+    ``spin`` and ``finish`` may set :attr:`rc`; a stop signal or an interrupt keeps the value set.
+    """
+
+    def __init__(self):
+        self.nodes = []
+        self.ex = None
+        self.rc = 0
+
+    @property
+    def node(self):
+        """The first (usually the only) node."""
+        return self.nodes[0]
+
+
+def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_signals=(), name=None) -> int:
+    """The life of a node process: init, construct, spin, write results, tear down.
+
+    Parameters
+    ----------
+    factory : callable
+        ``factory()`` returns a node or an iterable of nodes. A generator is taken one node at a
+        time, so the nodes made before a refusal are still finished and destroyed.
+    spin : callable
+        ``spin(run: NodeRun) -> int | None``: the node's loop on ``run.ex``; returns the exit
+        status (None: keep ``run.rc``).
+    args : list of str, optional
+        The command line for ``rclpy.init``.
+    executor : str or callable
+        ``events`` or ``single`` (:func:`make_executor`), or ``executor(first_node)`` giving one.
+    finish : callable, optional
+        ``finish(run)`` writes the results once the loop has ended, however it ended (also after a
+        crash; not when no node was made), before :func:`teardown`. It may change ``run.rc``; an
+        exception in it is printed and makes the status at least 1.
+    stop_signals : tuple of signal numbers
+        Signals whose handler becomes :func:`on_stop_signal` (after ``rclpy.init``).
+    name : str, optional
+        Prefix of the refusal line (``error: NAME: reason``).
+
+    Returns
+    -------
+    int
+        The exit status: 0 a clean stop (SIGINT, a stop signal, or ``spin`` returned 0); 2 the
+        construction was refused (a ``SoftArmError`` or ``OSError``: one line on stderr); 1 a crash
+        (:func:`crash_status`: the traceback in the log); else what ``spin`` or ``finish`` set.
+        In practice :func:`teardown` ends the process with it (``os._exit``) before it returns.
+    """
+    import traceback
+
+    import rclpy
+    import rclpy.executors
+
+    from common.errors import SoftArmError
+    rclpy.init(args=args)
+    for sig in stop_signals:
+        signal.signal(sig, on_stop_signal)
+    run = NodeRun()
+    try:
+        try:
+            made = factory()
+            for nd in (made if isinstance(made, (list, tuple)) or hasattr(made, "__next__") else [made]):
+                run.nodes.append(nd)
+        except (SoftArmError, OSError) as e:
+            print(f"error: {name}: {e}" if name else f"error: {e}", file=sys.stderr)
+            run.rc = 2
+            return run.rc
+        run.ex = make_executor(executor(run.node) if callable(executor) else executor)
+        for nd in run.nodes:
+            run.ex.add_node(nd)
+        try:
+            rc = spin(run)
+            if rc is not None:
+                run.rc = int(rc)
+        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+            pass
+        return run.rc
+    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: crash_status)
+        run.rc = crash_status(rclpy.ok)
+        return run.rc
+    finally:
+        if finish is not None and run.nodes:
+            try:
+                finish(run)
+            except Exception:  # noqa: BLE001  (teardown must still run)
+                traceback.print_exc()
+                run.rc = run.rc or 1
+        teardown(run.nodes, run.rc)

@@ -22,7 +22,6 @@ import sys
 import time
 
 import rclpy
-import rclpy.executors
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -36,12 +35,12 @@ from arm.messages import dt_ns_of_rate, parse_run_state, ready_frame, stamp_of_s
 from arm.segment import SegmentCore, Throttle
 from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, RUN_STATE_TOPIC, command_topic, segment_label,
                        segment_node_fqn, sensor_topic, state_topic)
-from common.errors import GainFileError, SoftArmError
+from common.errors import GainFileError
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
 from soft_arm.qos import DIAGNOSTICS_QOS, RUN_STATE_QOS, STEP_QOS
-from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, shutdown_watchdog,
-                              spin_once, stamp_ns, teardown, write_json_atomic)
+from soft_arm.runtime import (declare_from_schema, drain, run_node, shutdown_watchdog, spin_once, stamp_ns,
+                              write_json_atomic)
 
 __all__ = ["SegmentNode", "main"]
 
@@ -253,6 +252,40 @@ def _write_stats(nodes):
             print(f"error: cannot write stats: {e}", file=sys.stderr)
 
 
+def _spin(run) -> int:
+    """The segments' loop: timeouts, polls, and the end of the run (``/arm/run_state``, host lost)."""
+    nodes, ex = run.nodes, run.ex
+    shutdown_watchdog(rclpy.ok, lambda: _write_stats(nodes), lambda: run.rc)
+    last_poll = 0.0
+    log = nodes[0].get_logger()
+    while spin_once(ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
+        now = time.monotonic()
+        if now - last_poll >= 0.01:
+            last_poll = now
+            if any(nd.timeout_due(now) for nd in nodes):
+                drain(ex, 4 * len(nodes) + 8, rclpy.ok)
+                now = time.monotonic()
+            for nd in nodes:
+                nd.poll(now)
+            ends = [e for e in (nd.check_host(now) for nd in nodes) if e is not None]
+            if ends:
+                # Publish nothing further; one line says why (the spawner reads it).
+                run.rc, line = max(ends)
+                (log.error if run.rc else log.info)(line)
+                if run.rc != 5:
+                    # The recorder must still get the last samples: a writer that exits
+                    # before its readers acknowledged takes the unrepaired ones with it.
+                    from rclpy.duration import Duration
+                    for nd in nodes:
+                        for pub in (nd.pub_state, nd.pub_cmd):
+                            try:
+                                pub.wait_for_all_acked(Duration(seconds=3.0))
+                            except Exception:  # noqa: BLE001  (best effort at the end)
+                                pass
+                break
+    return run.rc
+
+
 def main(argv=None) -> int:
     """Entry point of ``segment_node``: 0 clean stop (SIGINT included) or run finished, 2 refused start,
     1 crash, 4 run aborted, 5 simulator host lost (``/arm/run_state``)."""
@@ -269,58 +302,9 @@ def main(argv=None) -> int:
         ap.error("--segments needs --n")
     if args.segments and args.segments[-1] > args.n:
         ap.error(f"--segments {args.segments[-1]} is beyond --n {args.n}")
-    rclpy.init(args=argv)
-    nodes = []
-    rc = 0
-    try:
-        try:
-            for i in (args.segments or [None]):
-                nodes.append(SegmentNode(None if i is None else segment_label(i, args.n)))
-        except SoftArmError as e:
-            print(f"error: {e}", file=sys.stderr)
-            rc = 2
-            return rc
-        ex = make_executor(args.executor)
-        for nd in nodes:
-            ex.add_node(nd)
-        shutdown_watchdog(rclpy.ok, lambda: _write_stats(nodes), lambda: rc)
-        last_poll = 0.0
-        try:
-            log = nodes[0].get_logger()
-            while spin_once(ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
-                now = time.monotonic()
-                if now - last_poll >= 0.01:
-                    last_poll = now
-                    if any(nd.timeout_due(now) for nd in nodes):
-                        drain(ex, 4 * len(nodes) + 8, rclpy.ok)
-                        now = time.monotonic()
-                    for nd in nodes:
-                        nd.poll(now)
-                    ends = [e for e in (nd.check_host(now) for nd in nodes) if e is not None]
-                    if ends:
-                        # Publish nothing further; one line says why (the spawner reads it).
-                        rc, line = max(ends)
-                        (log.error if rc else log.info)(line)
-                        if rc != 5:
-                            # The recorder must still get the last samples: a writer that exits
-                            # before its readers acknowledged takes the unrepaired ones with it.
-                            from rclpy.duration import Duration
-                            for nd in nodes:
-                                for pub in (nd.pub_state, nd.pub_cmd):
-                                    try:
-                                        pub.wait_for_all_acked(Duration(seconds=3.0))
-                                    except Exception:  # noqa: BLE001  (best effort at the end)
-                                        pass
-                        break
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            pass
-        return rc
-    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = crash_status(rclpy.ok)
-        return rc
-    finally:
-        _write_stats(nodes)
-        teardown(nodes, rc)
+    return run_node(lambda: (SegmentNode(None if i is None else segment_label(i, args.n))
+                             for i in (args.segments or [None])),
+                    _spin, args=argv, executor=args.executor, finish=lambda run: _write_stats(run.nodes))
 
 
 if __name__ == "__main__":
