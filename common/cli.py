@@ -26,7 +26,7 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"error: {self.prog}: {message}\n")
 
 
-def run_main(fn, argv=None) -> int:
+def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
     """Run ``fn(argv)``; a SoftArmError becomes one line on stderr and exit status 2.
 
     Parameters
@@ -34,6 +34,8 @@ def run_main(fn, argv=None) -> int:
     fn : callable
         ``fn(argv) -> int | None``, the command's body.
     argv : list of str, optional
+    interrupted : str
+        The line printed on Ctrl-C (exit status 130).
     """
     try:
         return int(fn(argv) or 0)
@@ -55,5 +57,5 @@ def run_main(fn, argv=None) -> int:
         print(f"error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print(interrupted, file=sys.stderr)
         return 130

@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 import os
 
-__all__ = ["add_strategy_arguments", "add_qos_arguments", "nonnegative_int", "lazy_module",
+__all__ = ["add_command", "add_strategy_arguments", "add_qos_arguments", "nonnegative_int", "lazy_module",
            "discovery_timeout", "QOS_PROFILES", "QOS_RELIABILITY", "QOS_DURABILITY", "QOS_HISTORY"]
 
 # The names of ros2cli's --qos-* choices; ros2lite.graph maps them to rclpy's policies.
@@ -40,6 +40,13 @@ class _LazyModule:
 def lazy_module(name: str):
     """A stand-in for module ``name`` that imports it on first attribute access."""
     return _LazyModule(name)
+
+
+def add_command(sub, name: str, what: str):
+    """Register ``ros2 NAME`` (alone it prints its help); returns the sub-parsers of its verbs."""
+    p = sub.add_parser(name, help=what, description=what)
+    p.set_defaults(func=lambda args: p.print_help() or 0)
+    return p.add_subparsers(title="Commands", metavar=f"Call `ros2 {name} <command> -h` for more detailed usage.")
 
 
 def add_strategy_arguments(parser):

@@ -13,7 +13,6 @@ Exit status: 0 if every host exited 0, 1 otherwise, 2 bad input.
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import subprocess
@@ -24,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common.errors import SoftArmError  # noqa: E402
+from common.cli import ArgumentParser, run_main  # noqa: E402
 from spawner.netns import NetnsHosts, available  # noqa: E402
 from spawner.plan import read_plan  # noqa: E402
 
@@ -84,8 +83,8 @@ def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=
             "prefix": prefix, "out": str(out)}
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="netns_hosts.py", description=__doc__.splitlines()[0])
+def _main(argv) -> int:
+    ap = ArgumentParser(prog="netns_hosts.py", description=__doc__.splitlines()[0])
     ap.add_argument("plan")
     ap.add_argument("--out", required=True, help="directory; each host writes DIR/HOST")
     ap.add_argument("--order", default=None, help="start order of the hosts, comma-separated (default: plan order)")
@@ -98,17 +97,14 @@ def main(argv=None) -> int:
     if why:
         print(f"error: cannot make test hosts here: {why}", file=sys.stderr)
         return 2
-    try:
-        r = run_plan(args.plan, args.out, order=args.order.split(",") if args.order else None, spawn_args=extra,
-                     prefix=args.prefix, timeout=args.timeout)
-    except SoftArmError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: namespaces removed", file=sys.stderr)
-        return 130
+    r = run_plan(args.plan, args.out, order=args.order.split(",") if args.order else None, spawn_args=extra,
+                 prefix=args.prefix, timeout=args.timeout)
     print(json.dumps(r), flush=True)
     return 0 if all(v == 0 for v in r["status"].values()) else 1
+
+
+def main(argv=None) -> int:
+    return run_main(_main, argv, interrupted="interrupted: namespaces removed")
 
 
 if __name__ == "__main__":

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from ros2lite import daemon
+from ros2lite import cliargs, daemon
 
 
 def register(sub):
-    p = sub.add_parser("daemon", help="Various daemon related sub-commands",
-                       description="Various daemon related sub-commands")
-    p.set_defaults(func=lambda args: p.print_help() or 0)
-    verbs = p.add_subparsers(title="Commands", metavar="Call `ros2 daemon <command> -h` for more detailed usage.")
+    verbs = cliargs.add_command(sub, "daemon", "Various daemon related sub-commands")
     v = verbs.add_parser("start", help="Start the daemon if it isn't running",
                          description="Start the daemon if it isn't running")
     v.set_defaults(func=start)

@@ -10,11 +10,7 @@ interfaces = cliargs.lazy_module("ros2lite.interfaces")
 
 
 def register(sub):
-    p = sub.add_parser("interface", help="Show information about ROS interfaces",
-                       description="Show information about ROS interfaces")
-    p.set_defaults(func=lambda args: p.print_help() or 0)
-    verbs = p.add_subparsers(title="Commands",
-                             metavar="Call `ros2 interface <command> -h` for more detailed usage.")
+    verbs = cliargs.add_command(sub, "interface", "Show information about ROS interfaces")
 
     v = verbs.add_parser("show", help="Output the interface definition",
                          description="Output the interface definition")

@@ -13,10 +13,7 @@ NONUNIQUE = ("WARNING: Be aware that there are nodes in the graph that share an 
 
 
 def register(sub):
-    p = sub.add_parser("node", help="Various node related sub-commands",
-                       description="Various node related sub-commands")
-    verbs = p.add_subparsers(title="Commands", metavar="Call `ros2 node <command> -h` for more detailed usage.")
-    p.set_defaults(func=lambda args: p.print_help() or 0)
+    verbs = cliargs.add_command(sub, "node", "Various node related sub-commands")
 
     v = verbs.add_parser("list", help="Output a list of available nodes",
                          description="Output a list of available nodes")

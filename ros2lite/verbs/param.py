@@ -34,11 +34,7 @@ _TYPE_NAMES = {ParameterType.PARAMETER_NOT_SET: "not set", ParameterType.PARAMET
 
 
 def register(sub):
-    p = sub.add_parser("param", help="Various param related sub-commands",
-                       description="Various param related sub-commands")
-    p.set_defaults(func=lambda args: p.print_help() or 0)
-    verbs = p.add_subparsers(title="Commands",
-                             metavar="Call `ros2 param <command> -h` for more detailed usage.")
+    verbs = cliargs.add_command(sub, "param", "Various param related sub-commands")
 
     v = verbs.add_parser("list", help="Output a list of available parameters",
                          description="Output a list of available parameters")

@@ -6,7 +6,8 @@ import time
 
 import yaml
 
-from ros2lite import cliargs, daemon
+from ros2lite import cliargs
+from ros2lite.verbs import listing
 
 graph = cliargs.lazy_module("ros2lite.graph")
 convert = cliargs.lazy_module("ros2lite.convert")
@@ -14,30 +15,10 @@ interfaces = cliargs.lazy_module("ros2lite.interfaces")
 
 
 def register(sub):
-    p = sub.add_parser("service", help="Various service related sub-commands",
-                       description="Various service related sub-commands")
-    p.set_defaults(func=lambda args: p.print_help() or 0)
-    verbs = p.add_subparsers(title="Commands",
-                             metavar="Call `ros2 service <command> -h` for more detailed usage.")
+    verbs = cliargs.add_command(sub, "service", "Various service related sub-commands")
 
-    v = verbs.add_parser("list", help="Output a list of available services",
-                         description="Output a list of available services")
-    cliargs.add_strategy_arguments(v)
-    v.add_argument("-t", "--show-types", action="store_true",
-                   help="Additionally show the service type")
-    v.add_argument("-c", "--count-services", action="store_true",
-                   help="Only display the number of services discovered")
-    v.add_argument("--include-hidden-services", action="store_true",
-                   help="Consider hidden services as well")
-    v.set_defaults(func=service_list)
-
-    v = verbs.add_parser("type", help="Output a service's type",
-                         description="Output a service's type")
-    cliargs.add_strategy_arguments(v)
-    v.add_argument("service_name", help="Name of the ROS service to get type (e.g. '/add_two_ints')")
-    v.add_argument("--include-hidden-services", action="store_true",
-                   help="Consider hidden services as well")
-    v.set_defaults(func=service_type)
+    listing.add_list_verb(verbs, "service")
+    listing.add_type_verb(verbs, "service", "Output a service's type", "/add_two_ints")
 
     v = verbs.add_parser("call", help="Call a service", description="Call a service")
     v.add_argument("service_name",
@@ -50,43 +31,6 @@ def register(sub):
     v.add_argument("-r", "--rate", metavar="N", type=float,
                    help="Repeat the call at a specific rate in Hz")
     v.set_defaults(func=service_call)
-
-
-def service_list(args):
-    snap = daemon.graph_snapshot(args)
-    if snap is not None:
-        services = snap["services_all" if args.include_hidden_services else "services"]
-    else:
-        with graph.CliNode(args) as cli:
-            graph.wait_for_graph(cli)
-            services = graph.service_names_and_types(cli.node, args.include_hidden_services)
-    if args.count_services:
-        print(len(services))
-        return 0
-    for name, types in services:
-        print(f"{name} [{', '.join(types)}]" if args.show_types else name)
-    return 0
-
-
-def service_type(args):
-    def lookup():
-        for n, t in graph.service_names_and_types(cli.node, args.include_hidden_services):
-            if n == args.service_name:
-                return t
-        return None
-
-    snap = daemon.graph_snapshot(args)
-    if snap is not None:
-        types = dict(snap["services_all" if args.include_hidden_services else "services"]).get(args.service_name)
-    else:
-        with graph.CliNode(args) as cli:
-            graph.wait_for_graph(cli, until=lambda: lookup() is not None)
-            types = lookup()
-    if types is None:
-        return 1
-    for t in types:
-        print(t)
-    return 0
 
 
 def service_call(args):

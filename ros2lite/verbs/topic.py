@@ -8,7 +8,8 @@ import time
 
 import yaml
 
-from ros2lite import cliargs, daemon
+from ros2lite import cliargs
+from ros2lite.verbs import listing
 
 graph = cliargs.lazy_module("ros2lite.graph")
 convert = cliargs.lazy_module("ros2lite.convert")
@@ -41,22 +42,9 @@ def _positive_float(text):
 
 
 def register(sub):
-    p = sub.add_parser("topic", help="Various topic related sub-commands",
-                       description="Various topic related sub-commands")
-    p.set_defaults(func=lambda args: p.print_help() or 0)
-    verbs = p.add_subparsers(title="Commands",
-                             metavar="Call `ros2 topic <command> -h` for more detailed usage.")
+    verbs = cliargs.add_command(sub, "topic", "Various topic related sub-commands")
 
-    v = verbs.add_parser("list", help="Output a list of available topics",
-                         description="Output a list of available topics")
-    cliargs.add_strategy_arguments(v)
-    v.add_argument("-t", "--show-types", action="store_true",
-                   help="Additionally show the topic type")
-    v.add_argument("-c", "--count-topics", action="store_true",
-                   help="Only display the number of topics discovered")
-    v.add_argument("--include-hidden-topics", action="store_true",
-                   help="Consider hidden topics as well")
-    v.set_defaults(func=topic_list)
+    listing.add_list_verb(verbs, "topic")
 
     v = verbs.add_parser("info", help="Print information about a topic",
                          description="Print information about a topic")
@@ -68,12 +56,7 @@ def register(sub):
                         "and subscribers to this topic")
     v.set_defaults(func=topic_info)
 
-    v = verbs.add_parser("type", help="Print a topic's type", description="Print a topic's type")
-    cliargs.add_strategy_arguments(v)
-    v.add_argument("topic_name", help="Name of the ROS topic to get type (e.g. '/chatter')")
-    v.add_argument("--include-hidden-topics", action="store_true",
-                   help="Consider hidden topics as well")
-    v.set_defaults(func=topic_type)
+    listing.add_type_verb(verbs, "topic", "Print a topic's type", "/chatter")
 
     v = verbs.add_parser("echo", help="Output messages from a topic",
                          description="Output messages from a topic")
@@ -149,39 +132,12 @@ def register(sub):
     v.set_defaults(func=topic_pub)
 
 
-# -- list / info / type -------------------------------------------------------------------------
-def topic_list(args):
-    snap = daemon.graph_snapshot(args)
-    if snap is not None:
-        topics = snap["topics_all" if args.include_hidden_topics else "topics"]
-    else:
-        with graph.CliNode(args) as cli:
-            graph.wait_for_graph(cli)
-            topics = graph.topic_names_and_types(cli.node, args.include_hidden_topics)
-    if args.count_topics:
-        print(len(topics))
-        return 0
-    for name, types in topics:
-        print(f"{name} [{', '.join(types)}]" if args.show_types else name)
-    return 0
-
-
-def _find_topic(cli, name, include_hidden=True):
-    def lookup():
-        for n, t in graph.topic_names_and_types(cli.node, include_hidden):
-            if n == name:
-                return t
-        return None
-
-    graph.wait_for_graph(cli, until=lambda: lookup() is not None)
-    return lookup()
-
-
+# -- info ---------------------------------------------------------------------------------------
 def topic_info(args):
     name = args.topic_name
     with graph.CliNode(args) as cli:
         node = cli.node
-        types = _find_topic(cli, name)
+        types = listing.find_types(cli, "topic", name)
         if types is None:
             return f"Unknown topic '{name}'"
         # a topic first seen through a subscriber usually has a publisher still being discovered
@@ -199,20 +155,6 @@ def topic_info(args):
         if args.verbose:
             for info in subs:
                 print(info, end=end)
-    return 0
-
-
-def topic_type(args):
-    snap = daemon.graph_snapshot(args)
-    if snap is not None:
-        types = dict(snap["topics_all" if args.include_hidden_topics else "topics"]).get(args.topic_name)
-    else:
-        with graph.CliNode(args) as cli:
-            types = _find_topic(cli, args.topic_name, args.include_hidden_topics)
-    if types is None:
-        return 1
-    for t in types:
-        print(t)
     return 0
 
 
@@ -264,7 +206,7 @@ def topic_echo(args):
     with graph.CliNode(args) as cli:
         node = cli.node
         if args.message_type is None:
-            types = _find_topic(cli, args.topic_name)
+            types = listing.find_types(cli, "topic", args.topic_name)
             if not types:
                 return "Could not determine the type for the passed topic"
             if len(types) > 1:
@@ -277,7 +219,7 @@ def topic_echo(args):
             msg_class = _message_class(args.message_type)
             if msg_class is None:
                 return "The passed message type is invalid"
-            _find_topic(cli, args.topic_name)  # so that choose_qos sees the publishers
+            listing.find_types(cli, "topic", args.topic_name)  # so that choose_qos sees the publishers
         qos = choose_qos(node, args)
         state = {"done": False, "error": None}
 
@@ -366,7 +308,7 @@ def topic_hz(args):
     from rclpy.clock import Clock, ClockType
     with graph.CliNode(args) as cli:
         node = cli.node
-        types = _find_topic(cli, args.topic_name)
+        types = listing.find_types(cli, "topic", args.topic_name)
         if not types:
             print(f"WARNING: topic [{args.topic_name}] does not appear to be published yet")
             while not types:
