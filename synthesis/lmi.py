@@ -44,6 +44,7 @@ entry in cvxpy).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 import warnings
@@ -517,13 +518,13 @@ def _kstep_lowrank(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, m
     ``G_lin [theta; gamma] <= h_lin``), where ``G_i = u_i v_i' + v_i u_i'`` with
     ``u_i = Ub[:, rows_i]``, ``v_i = Vb[:, cols_i]``: each free gain entry moves the LMI by a
     rank-2 matrix. A generic solver forms ``tr(W G_i W G_j)`` from dense ``G_i`` (the cost that
-    dominates the cvxpy path, ~p n_lmi^3 per iteration); here, with the scaling's
+    dominates the cvxpy path, ~n_theta n_lmi^3 per iteration); here, with the scaling's
     ``S = rti rti'``, ``tr(G_i S G_j S) = 2 ((v_i'S u_j)(v_j'S u_i) + (v_i'S v_j)(u_i'S u_j))``
-    comes from three small products, ``O(n_lmi^3 + p^2)`` per iteration.
+    comes from three small products, ``O(n_lmi^3 + n_theta^2)`` per iteration.
 
     Returns
     -------
-    theta : ndarray, shape (p,)
+    theta : ndarray, shape (n_theta,)
     gamma : float
     info : dict
     """
@@ -531,23 +532,23 @@ def _kstep_lowrank(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, m
     from cvxopt import misc, solvers
 
     # Constants
-    nl = A0.shape[0]
-    p = rows.size
-    nx = p + 1
-    n_l = 0 if G_lin is None else G_lin.shape[0]
-    Gl = np.zeros((n_l, nx)) if G_lin is None else np.asarray(G_lin, float)
-    hl = np.zeros(n_l) if h_lin is None else np.asarray(h_lin, float)
+    n_lmi = A0.shape[0]
+    n_theta = rows.size
+    n_x = n_theta + 1
+    n_lin = 0 if G_lin is None else G_lin.shape[0]
+    Gl = np.zeros((n_lin, n_x)) if G_lin is None else np.asarray(G_lin, float)
+    hl = np.zeros(n_lin) if h_lin is None else np.asarray(h_lin, float)
     Gg = -_sym(B0)                                    # the LMI's gamma direction
-    h_s = -(_sym(A0) + margin * np.eye(nl))           # s = h - G x >= 0  <=>  LMI <= -margin I
-    dims = {"l": n_l, "q": [], "s": [nl]}
+    h_s = -(_sym(A0) + margin * np.eye(n_lmi))           # s = h - G x >= 0  <=>  LMI <= -margin I
+    dims = {"l": n_lin, "q": [], "s": [n_lmi]}
     h = cvxopt.matrix(np.concatenate([hl, h_s.ravel(order="F")]))
-    c = cvxopt.matrix(np.concatenate([np.zeros(p), [1.0]]))    # Objective: min gamma
+    c = cvxopt.matrix(np.concatenate([np.zeros(n_theta), [1.0]]))    # Objective: min gamma
 
     def lmi_of(x):
         Kt = np.zeros((Ub.shape[1], Vb.shape[1]))
-        Kt[rows, cols] = x[:p]
+        Kt[rows, cols] = x[:n_theta]
         Z = Ub @ Kt @ Vb.T
-        return Z + Z.T + x[p] * Gg
+        return Z + Z.T + x[n_theta] * Gg
 
     def lmi_adjoint(Z):
         Zs = np.tril(Z) + np.tril(Z, -1).T            # CVXOPT reads the lower triangle
@@ -560,7 +561,7 @@ def _kstep_lowrank(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, m
             out = np.concatenate([Gl @ xv, lmi_of(xv).ravel(order="F")])
         else:
             zv = np.asarray(x).ravel()
-            out = Gl.T @ zv[:n_l] + lmi_adjoint(zv[n_l:].reshape(nl, nl, order="F"))
+            out = Gl.T @ zv[:n_lin] + lmi_adjoint(zv[n_lin:].reshape(n_lmi, n_lmi, order="F"))
         yv = np.asarray(y).ravel()
         y[:] = cvxopt.matrix(alpha * out + beta * yv)
 
@@ -569,15 +570,15 @@ def _kstep_lowrank(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, m
         S = rti @ rti.T
         SU, SV = S @ Ub, S @ Vb
         SUU, SVV, SVU = Ub.T @ SU, Vb.T @ SV, Vb.T @ SU
-        H = np.empty((nx, nx))
-        H[:p, :p] = 2.0 * (SVU[np.ix_(cols, rows)] * SVU[np.ix_(cols, rows)].T
+        H = np.empty((n_x, n_x))
+        H[:n_theta, :n_theta] = 2.0 * (SVU[np.ix_(cols, rows)] * SVU[np.ix_(cols, rows)].T
                            + SVV[np.ix_(cols, cols)] * SUU[np.ix_(rows, rows)])
         Q = S @ Gg @ S
         hg = 2.0 * (Ub.T @ Q @ Vb)[rows, cols]
-        H[:p, p] = hg
-        H[p, :p] = hg
-        H[p, p] = np.sum(Gg * Q)
-        if n_l:
+        H[:n_theta, n_theta] = hg
+        H[n_theta, :n_theta] = hg
+        H[n_theta, n_theta] = np.sum(Gg * Q)
+        if n_lin:
             di = np.asarray(W["di"]).ravel()
             H += Gl.T @ ((di ** 2)[:, None] * Gl)
         try:
@@ -592,11 +593,11 @@ def _kstep_lowrank(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, m
             t = cvxopt.matrix(z)
             misc.scale(t, W, trans="T", inverse="I")
             misc.scale(t, W, inverse="I")
-            gt = cvxopt.matrix(0.0, (nx, 1))
+            gt = cvxopt.matrix(0.0, (n_x, 1))
             G(t, gt, trans="T")
             ux = solve(np.asarray(x).ravel() + np.asarray(gt).ravel())
             x[:] = cvxopt.matrix(ux)
-            gz = cvxopt.matrix(0.0, (n_l + nl * nl, 1))
+            gz = cvxopt.matrix(0.0, (n_lin + n_lmi * n_lmi, 1))
             G(cvxopt.matrix(ux), gz)
             r = gz - z
             misc.scale(r, W, trans="T", inverse="I")
@@ -621,7 +622,7 @@ def _kstep_lowrank(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, m
     info = {"solver": "lowrank", "status": "optimal" if status == "optimal" else "optimal_inaccurate",
             "solve_time_s": time.perf_counter() - t0, "solver_iterations": sol.get("iterations"),
             "gap": sol.get("gap"), "relative_gap": sol.get("relative gap"), "memory_estimate_bytes": None}
-    return x[:p], float(x[p]), info
+    return x[:n_theta], float(x[n_theta]), info
 
 
 def _equilibrated(A0, B0, N, U_cons, n):
@@ -631,39 +632,250 @@ def _equilibrated(A0, B0, N, U_cons, n):
     1e5 here) to O(1). Returns ``(A0s, B0s, Ub, Vb)`` with the LMI
     ``A0s - gamma B0s + Ub Ks Vb' + Vb Ks' Ub'``, Ks the constrained rows of K.
     """
-    dsc = 1.0 / np.sqrt(np.abs(np.diag(A0)) + np.diag(B0) + 1e-300)
-    A0s = dsc[:, None] * A0 * dsc[None, :]
-    B0s = dsc[:, None] * B0 * dsc[None, :]
-    Ub = dsc[:, None] * (N.T @ U_cons.T)              # (n_lmi, constrained rows)
-    Vb = (N[:n] * dsc[None, :]).T                     # (n_lmi, n)
+    scale = 1.0 / np.sqrt(np.abs(np.diag(A0)) + np.diag(B0) + 1e-300)
+    A0s = scale[:, None] * A0 * scale[None, :]
+    B0s = scale[:, None] * B0 * scale[None, :]
+    Ub = scale[:, None] * (N.T @ U_cons.T)              # (n_lmi, constrained rows)
+    Vb = (N[:n] * scale[None, :]).T                     # (n_lmi, n)
     return A0s, B0s, Ub, Vb
 
 
-def _kstep_lowrank_from(A0s, B0s, Ub, Vb, rows, cols, margin, gmin_d=None, trust=None):
-    """The linear constraints of the K-step as rows of G_lin, then :func:`_kstep_lowrank`."""
-    p = rows.size
+@dataclasses.dataclass(frozen=True)
+class _KStepLMI:
+    """The K-step's LMI at fixed P, with the unconstrained rows of K eliminated.
+
+    The decision variables are theta (the free entries of the constrained rows, in the order
+    of ``entry_rows``, ``entry_cols``) and gamma; the LMI is
+    ``N' (Psi0 + gamma J + sym(U_c' K_c V)) N <= -margin I`` (K_c the constrained rows), i.e.
+    ``A0s - gamma B0s + Ub K_c Vb' + Vb K_c' Ub' <= -margin I`` after :func:`_equilibrated`.
+
+    Attributes
+    ----------
+    n_states, n_inputs : int
+        n and m of the plant (K has shape (m, n)).
+    free_rows, constrained_rows : ndarray of int
+        Rows of K that are all free (eliminated) and those that are not.
+    entry_rows, entry_cols : ndarray of int, shape (n_theta,)
+        Free entries of ``K[constrained_rows]`` (row index within constrained_rows).
+    A0, B0 : ndarray, shape (n_lmi, n_lmi)
+        ``N' Psi0 N`` and ``N' (-J) N``, N a basis of ker U[free_rows] (identity without free rows).
+    A0s, B0s, Ub, Vb : ndarray
+        The equilibrated LMI (:func:`_equilibrated`); None without constrained rows.
+    gamma_floor : float or None
+        ``sigma_max(D11)``, the bound gamma must exceed once rows are eliminated; None otherwise.
+    trust_center : ndarray, shape (n_theta,), or None
+        K_ref at the free entries (trust region of problem (12)).
+    trust : float or None
+        Trust radius, entrywise.
+    """
+
+    n_states: int
+    n_inputs: int
+    free_rows: np.ndarray
+    constrained_rows: np.ndarray
+    entry_rows: np.ndarray
+    entry_cols: np.ndarray
+    A0: np.ndarray
+    B0: np.ndarray
+    A0s: np.ndarray | None
+    B0s: np.ndarray | None
+    Ub: np.ndarray | None
+    Vb: np.ndarray | None
+    gamma_floor: float | None
+    trust_center: np.ndarray | None
+    trust: float | None
+
+    @property
+    def n_lmi(self) -> int:
+        return int(self.A0.shape[0])
+
+    @property
+    def n_theta(self) -> int:
+        return int(self.entry_rows.size)
+
+    @property
+    def n_lin(self) -> int:
+        return 0 if self.trust is None else 2 * self.n_theta
+
+
+@dataclasses.dataclass(frozen=True)
+class _KStepOptions:
+    solver: str
+    margin: float
+    budget: float | None
+    solver_options: dict | None
+
+
+def _check_kstep_inputs(plant, P, mask, K_ref, trust, solver, margin):
+    """The boundary of :func:`kstep`: every argument's shape and value, named in the message.
+
+    Returns ``(P, mask, K_ref)`` as float / bool arrays (P symmetrised).
+    """
+    n, m = plant.A.shape[0], plant.B2.shape[1]
+    if solver not in SOLVERS:
+        raise ParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
+    if isinstance(margin, bool) or not isinstance(margin, (int, float, np.floating)) or not (0 <= margin < np.inf):
+        raise ParameterError("margin", margin, "must be a finite number >= 0")
+    P = np.asarray(P, float)
+    _check_shape("P", P, (n, n))
+    mask = np.asarray(mask, dtype=bool)
+    _check_shape("mask", mask, (m, n))
+    if trust is not None:
+        _check_trust(trust)
+        if K_ref is None:
+            raise ParameterError("trust", trust, "a trust region needs K_ref (the center), shape "
+                                                 f"({m}, {n})")
+        K_ref = np.asarray(K_ref, float)
+        _check_shape("K_ref", K_ref, (m, n))
+        if mask.all(axis=1).any():
+            raise ParameterError("trust", trust, "a trust region needs every row of K constrained")
+    return _sym(P), mask, K_ref
+
+
+def _kstep_lmi(plant, P, mask, K_ref, trust) -> _KStepLMI:
+    """The K-step's LMI for validated inputs: rows eliminated (projection lemma), equilibrated."""
+    A, B1, B2, C1, D11, D12 = plant.A, plant.B1, plant.B2, plant.C1, plant.D11, plant.D12
+    n, nw, m, nz = A.shape[0], B1.shape[1], B2.shape[1], C1.shape[0]
+    ntot = n + nw + nz
+    free_rows = np.nonzero(mask.all(axis=1))[0]
+    constrained_rows = np.nonzero(~mask.all(axis=1))[0]
+    Psi0 = bmi_layout(P, A, B1, C1, D11, np.zeros((nw, nw)), np.zeros((nz, nz)))
+    minus_J = np.zeros(ntot)
+    minus_J[n:] = 1.0
+    U = np.hstack([B2.T @ P, np.zeros((m, nw)), D12.T])
+    N = scipy.linalg.null_space(U[free_rows]) if free_rows.size else np.eye(ntot)
+    A0 = _sym(N.T @ Psi0 @ N)
+    B0 = _sym(N.T @ (minus_J[:, None] * N))
+    entry_rows, entry_cols = np.nonzero(mask[constrained_rows])
+    A0s = B0s = Ub = Vb = None
+    if constrained_rows.size:
+        A0s, B0s, Ub, Vb = _equilibrated(A0, B0, N, U[constrained_rows], n)
+    trust_center = None if trust is None else K_ref[constrained_rows][entry_rows, entry_cols]
+    return _KStepLMI(n_states=n, n_inputs=m, free_rows=free_rows, constrained_rows=constrained_rows,
+                     entry_rows=entry_rows, entry_cols=entry_cols, A0=A0, B0=B0, A0s=A0s, B0s=B0s, Ub=Ub,
+                     Vb=Vb, gamma_floor=_sigma_max(D11) if free_rows.size else None,
+                     trust_center=trust_center, trust=trust)
+
+
+def _kstep_eigen(problem, opts: _KStepOptions):
+    """Every row free: the smallest gamma is a generalised eigenvalue (no solver).
+
+    Returns ``(theta, gamma, gamma_completion, info)``: theta is empty, gamma_completion
+    the gamma, slightly above the infimum, at which the rows are recovered.
+    """
+    gamma = max(gamma_min_affine(problem.A0, problem.B0), problem.gamma_floor)
+    if not np.isfinite(gamma):
+        raise InfeasibleError("K-step: no K makes (10) feasible with this P (ker B2'P not dissipative)")
+    info = {"solver": "eigen", "n_vars": 1, "status": "optimal"}
+    return np.zeros(0), gamma, gamma * (1.0 + 1e-9) + opts.margin, info
+
+
+def _kstep_lowrank_path(problem, opts: _KStepOptions):
+    """The constrained rows by :func:`_kstep_lowrank` (linear constraints as rows of G_lin)."""
+    n_theta = problem.n_theta
     G_lin, h_lin = [], []
-    if gmin_d is not None:                            # gamma >= sigma_max(D11) + margin
-        G_lin.append(np.concatenate([np.zeros(p), [-1.0]])[None, :])
-        h_lin.append([-(gmin_d + margin)])
-    if trust is not None:                             # |theta - ref| <= trust, entrywise
-        ref, tr = trust
-        E = np.hstack([np.eye(p), np.zeros((p, 1))])
+    if problem.gamma_floor is not None:                  # gamma >= sigma_max(D11) + margin
+        G_lin.append(np.concatenate([np.zeros(n_theta), [-1.0]])[None, :])
+        h_lin.append([-(problem.gamma_floor + opts.margin)])
+    if problem.trust is not None:                        # |theta - ref| <= trust, entrywise
+        E = np.hstack([np.eye(n_theta), np.zeros((n_theta, 1))])
         G_lin += [E, -E]
-        h_lin += [tr + ref, tr - ref]
+        h_lin += [problem.trust + problem.trust_center, problem.trust - problem.trust_center]
     G_lin = np.vstack(G_lin) if G_lin else None
     h_lin = np.concatenate(h_lin) if h_lin else None
-    return _kstep_lowrank(A0s, B0s, Ub, Vb, rows, cols, margin, G_lin, h_lin)
+    theta, gamma, info = _kstep_lowrank(problem.A0s, problem.B0s, problem.Ub, problem.Vb, problem.entry_rows,
+                                        problem.entry_cols, opts.margin, G_lin, h_lin)
+    info["n_vars"] = n_theta + 1
+    return theta, gamma, gamma, info
+
+
+def _kstep_cvxpy_path(problem, opts: _KStepOptions):
+    """The constrained rows as a cvxpy SDP, solved by :func:`_solve` (solver chain of :func:`choose_solver`)."""
+    import cvxpy as cp
+    n, n_theta, n_lmi = problem.n_states, problem.n_theta, problem.n_lmi
+    n_cons = problem.constrained_rows.size
+    solvers = choose_solver("auto" if opts.solver == "lowrank" else opts.solver, n_lmi, n_theta + 1, problem.n_lin)
+    # Variables: the free entries of the constrained rows, and gamma
+    theta = cp.Variable(n_theta)
+    gamma = cp.Variable()
+    # K_c = sum_k theta_k e_{rows_k} e_{cols_k}': D N' U_c' K_c V N D = Ub K_c Vb'
+    flat = problem.entry_rows * n + problem.entry_cols
+    sel = scipy.sparse.csr_matrix((np.ones(n_theta), (flat, np.arange(n_theta))), shape=(n_cons * n, n_theta))
+    K_cons = cp.reshape(sel @ theta, (n_cons, n), order="C")
+    Z = problem.Ub @ K_cons @ problem.Vb.T
+    # Objective
+    objective = cp.Minimize(gamma)
+    # Constraints (the LMI written symmetric: Z + Z')
+    LMI = problem.A0s - gamma * problem.B0s + Z + Z.T
+    constraints = [LMI << -opts.margin * np.eye(n_lmi)]
+    if problem.gamma_floor is not None:
+        constraints.append(gamma >= problem.gamma_floor + opts.margin)
+    if problem.trust is not None:
+        center, radius = problem.trust_center, problem.trust
+        constraints += [theta - center <= radius, center - theta <= radius]
+    prob = cp.Problem(objective, constraints)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        info = _solve(prob, solvers, "K-step SDP", n_lmi, n_theta + 1, problem.n_lin, opts.budget,
+                      opts.solver_options)
+    info["n_vars"] = n_theta + 1
+    gamma_val = float(gamma.value)
+    return np.asarray(theta.value, float), gamma_val, gamma_val, info
+
+
+#: The K-step's solution paths; :func:`_kstep_path` picks one.
+_KSTEP_PATHS = {"eigen": _kstep_eigen, "lowrank": _kstep_lowrank_path, "cvxpy": _kstep_cvxpy_path}
+
+
+def _kstep_path(problem: _KStepLMI, solver: str) -> str:
+    """Which entry of :data:`_KSTEP_PATHS` solves this K-step first."""
+    if problem.constrained_rows.size == 0:
+        return "eigen"
+    if solver in ("lowrank", "auto"):
+        return "lowrank"
+    return "cvxpy"
+
+
+def _kstep_gain(plant, P, problem: _KStepLMI, theta, gamma_completion):
+    """K from theta (constrained rows) and the eliminated rows' completed square at gamma_completion."""
+    K = np.zeros((problem.n_inputs, problem.n_states))
+    cons, free = problem.constrained_rows, problem.free_rows
+    if cons.size:
+        K_cons = np.zeros((cons.size, problem.n_states))
+        K_cons[problem.entry_rows, problem.entry_cols] = theta
+        K[cons] = K_cons
+    if free.size:
+        # the eliminated rows: the matrix minimiser of the completed square
+        R, L = _completion_terms(plant, P, gamma_completion)
+        rhs = L[free]
+        if cons.size:
+            rhs = rhs + R[np.ix_(free, cons)] @ K[cons]
+        K[free] = -np.linalg.solve(R[np.ix_(free, free)], rhs)
+    return K
+
+
+def _kstep_solve(plant, P, problem, path: str, opts: _KStepOptions):
+    """One path of :data:`_KSTEP_PATHS`, the gain, and the exact LMI bound of (P, K)."""
+    theta, gamma, gamma_completion, info = _KSTEP_PATHS[path](problem, opts)
+    K = _kstep_gain(plant, P, problem, theta, gamma_completion)
+    info["gamma_lmi"] = lmi_gamma(plant, P, K)
+    if not np.isfinite(info["gamma_lmi"]):
+        raise SolverError(f"K-step: {info['solver']} returned ({info['status']}) a K for which (10) fails")
+    return K, gamma, info
 
 
 def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str = "auto",
           margin: float = DEFAULT_MARGIN, budget: float | None = None,
-          solver_options: dict | None = None, _lowrank: bool = True) -> tuple:
+          solver_options: dict | None = None) -> tuple:
     """The K-step: minimise gamma over K with pattern ``mask`` subject to (10), P fixed.
 
     Rows of ``mask`` that are all True (unconstrained) are eliminated exactly (projection
     lemma) and recovered by completing the square; the SDP runs over the free entries of
-    the constrained rows and gamma only. With every row unconstrained no solver is called.
+    the constrained rows and gamma only. With every row unconstrained no solver is called
+    (path "eigen"). Otherwise ``solver="lowrank"`` is the structured solver
+    :func:`_kstep_lowrank` alone; ``"auto"`` tries it first and, if it fails or its K
+    fails the exact check, the cvxpy chain of :func:`choose_solver`; any other name is that
+    cvxpy solver alone.
 
     Parameters
     ----------
@@ -673,11 +885,16 @@ def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str
         Where K may be non-zero (e.g. :func:`synthesis.structure.structure_mask`).
     K_ref, trust : optional
         Trust region of problem (12): ``|K - K_ref|_ij <= trust`` on every free entry
-        (entrywise L-infinity norm). Only for masks without unconstrained rows.
+        (entrywise L-infinity norm). Only for masks without unconstrained rows; K_ref of
+        shape (m, n).
     solver : str
         One of :data:`SOLVERS`.
     margin : float
-        Strictness margin: ``N' M N <= -margin I`` and ``gamma >= sigma_max(D11) + margin``.
+        Strictness margin, >= 0: ``N' M N <= -margin I`` and ``gamma >= sigma_max(D11) + margin``.
+    budget : float, optional
+        Memory budget of a cvxpy solve, bytes (default :func:`memory_budget`).
+    solver_options : dict, optional
+        Passed to a single named cvxpy solver.
 
     Returns
     -------
@@ -687,113 +904,25 @@ def kstep(plant, P, mask, *, K_ref=None, trust: float | None = None, solver: str
         The step's optimal gamma (solver value, or the exact eigenvalue when no solver ran).
     info : dict
         Solver diagnostics, ``gamma_lmi`` (:func:`lmi_gamma` of the returned K with P),
-        ``n_vars``, ``n_lmi``, ``free_rows``.
+        ``n_vars``, ``n_lmi``, ``free_rows``, ``time_s``; ``solvers_failed`` lists the
+        failures that led to the solver that answered.
     """
     t0 = time.perf_counter()
-    # Constants
-    P = _sym(np.asarray(P, float))
-    mask = np.asarray(mask, dtype=bool)
-    A, B1, B2, C1, D11, D12 = plant.A, plant.B1, plant.B2, plant.C1, plant.D11, plant.D12
-    n, nw, m, nz = A.shape[0], B1.shape[1], B2.shape[1], C1.shape[0]
-    ntot = n + nw + nz
-    _check_shape("P", P, (n, n))
-    _check_shape("mask", mask, (m, n))
-    if trust is not None:
-        _check_trust(trust)
-        if K_ref is None:
-            raise ParameterError("trust", trust, "a trust region needs K_ref (the center), shape "
-                                                 f"({m}, {n})")
-        _check_shape("K_ref", np.asarray(K_ref, float), (m, n))
-    free_rows = np.nonzero(mask.all(axis=1))[0]
-    cons_rows = np.nonzero(~mask.all(axis=1))[0]
-    if trust is not None and free_rows.size:
-        raise ParameterError("trust", trust, "a trust region needs every row of K constrained")
-    Psi0 = bmi_layout(P, A, B1, C1, D11, np.zeros((nw, nw)), np.zeros((nz, nz)))
-    Jn = np.zeros(ntot)
-    Jn[n:] = 1.0                                      # -J
-    U = np.hstack([B2.T @ P, np.zeros((m, nw)), D12.T])
-    if free_rows.size:
-        N = scipy.linalg.null_space(U[free_rows])
-    else:
-        N = np.eye(ntot)
-    gmin_d = _sigma_max(D11)
-    A0 = _sym(N.T @ Psi0 @ N)
-    B0 = _sym(N.T @ (Jn[:, None] * N))
-    info = {"free_rows": int(free_rows.size), "n_lmi": int(N.shape[1])}
-    K = np.zeros((m, n))
-    if cons_rows.size == 0:
-        g = max(gamma_min_affine(A0, B0), gmin_d)
-        if not np.isfinite(g):
-            raise InfeasibleError("K-step: no K makes (10) feasible with this P (ker B2'P not dissipative)")
-        gamma_val = g
-        g_rec = g * (1.0 + 1e-9) + margin
-        info.update({"solver": "eigen", "n_vars": 1, "status": "optimal"})
-    else:
-        rows, cols = np.nonzero(mask[cons_rows])
-        p = rows.size
-        n_lin = 0 if trust is None else 2 * p
-        th = None
-        A0s, B0s, Ub, Vb = _equilibrated(A0, B0, N, U[cons_rows], n)
-        if solver == "lowrank" or (solver == "auto" and _lowrank):
-            try:
-                th, gamma_val, sinfo = _kstep_lowrank_from(A0s, B0s, Ub, Vb, rows, cols, margin,
-                                                           gmin_d if free_rows.size else None,
-                                                           None if trust is None else
-                                                           (np.asarray(K_ref, float)[cons_rows][rows, cols], trust))
-                info.update(sinfo)
-            except SolverError as e:
-                if solver == "lowrank":
-                    raise
-                info["solvers_failed"] = [str(e)]
-    if cons_rows.size and th is None:
-        import cvxpy as cp
-        solver_r = choose_solver("auto" if solver == "lowrank" else solver, N.shape[1], p + 1, n_lin)
-        # Variables: the free entries of the constrained rows, and gamma
-        theta = cp.Variable(p)
-        gamma = cp.Variable()
-        # K_s = sum_k theta_k e_{rows_k} e_{cols_k}': D N' U_s' K_s V N D = Ub K_s Vb'
-        sel = scipy.sparse.csr_matrix((np.ones(p), (rows * n + cols, np.arange(p))), shape=(cons_rows.size * n, p))
-        Ks = cp.reshape(sel @ theta, (cons_rows.size, n), order="C")
-        Z = Ub @ Ks @ Vb.T                            # equilibrated (_equilibrated)
-        # Objective
-        objective = cp.Minimize(gamma)
-        # Constraints (the LMI written symmetric: Z + Z')
-        LMI = A0s - gamma * B0s + Z + Z.T
-        constraints = [LMI << -margin * np.eye(N.shape[1])]
-        if free_rows.size:
-            constraints.append(gamma >= gmin_d + margin)
-        if trust is not None:
-            ref = np.asarray(K_ref, float)[cons_rows][rows, cols]
-            constraints += [theta - ref <= trust, ref - theta <= trust]
-        prob = cp.Problem(objective, constraints)
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-            info.update(_solve(prob, solver_r, "K-step SDP", N.shape[1], p + 1, n_lin, budget,
-                               solver_options))
-        th = np.asarray(theta.value, float)
-        gamma_val = float(gamma.value)
-    if cons_rows.size:
-        info["n_vars"] = p + 1
-        Kc = np.zeros((cons_rows.size, n))
-        Kc[rows, cols] = th
-        K[cons_rows] = Kc
-        g_rec = gamma_val
-    if free_rows.size:
-        # recover the eliminated rows: the matrix minimiser of the completed square
-        R, L = _completion_terms(plant, P, g_rec)
-        rhs = L[free_rows]
-        if cons_rows.size:
-            rhs = rhs + R[np.ix_(free_rows, cons_rows)] @ K[cons_rows]
-        K[free_rows] = -np.linalg.solve(R[np.ix_(free_rows, free_rows)], rhs)
-    info["gamma_lmi"] = lmi_gamma(plant, P, K)
-    if not np.isfinite(info["gamma_lmi"]):
-        if info.get("solver") == "lowrank" and solver == "auto":
-            # the structured solver's point failed the exact check: the generic chain decides
-            return kstep(plant, P, mask, K_ref=K_ref, trust=trust, solver="auto", margin=margin,
-                         budget=budget, solver_options=solver_options, _lowrank=False)
-        raise SolverError(f"K-step: {info['solver']} returned ({info['status']}) a K for which (10) fails")
-    info["time_s"] = time.perf_counter() - t0
-    return K, gamma_val, info
+    P, mask, K_ref = _check_kstep_inputs(plant, P, mask, K_ref, trust, solver, margin)
+    problem = _kstep_lmi(plant, P, mask, K_ref, trust)
+    opts = _KStepOptions(solver=solver, margin=margin, budget=budget, solver_options=solver_options)
+    path = _kstep_path(problem, solver)
+    try:
+        K, gamma, info = _kstep_solve(plant, P, problem, path, opts)
+    except SolverError as e:
+        if not (path == "lowrank" and solver == "auto"):
+            raise
+        # the structured solver failed or its point failed the exact check: the generic chain decides
+        K, gamma, info = _kstep_solve(plant, P, problem, "cvxpy", opts)
+        info["solvers_failed"] = [str(e)] + list(info.get("solvers_failed", []))
+    info.update({"free_rows": int(problem.free_rows.size), "n_lmi": problem.n_lmi,
+                 "time_s": time.perf_counter() - t0})
+    return K, gamma, info
 
 
 # --------------------------------------------------------------------------- LMI (11)
