@@ -24,9 +24,11 @@ loop where the neighbours' terms act one sample late (``delay=True``, state
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
+from typing import Protocol
 
 import numpy as np
 import scipy.linalg
@@ -37,7 +39,7 @@ from synthesis.hinf import hinf_norm_with_peak
 from synthesis.result import DesignResult, HistoryEntry
 from synthesis.structure import check_gain, free_index, structure_mask
 
-__all__ = ["GainMap", "HinfObjective", "minimise", "PENALTY", "diagonal_start", "delay_augment",
+__all__ = ["GainMap", "HinfObjective", "SearchObjective", "minimise", "PENALTY", "diagonal_start", "delay_augment",
            "eigen_sensitivity", "eigen_excess"]
 
 #: Value scale of the instability penalty (far above any norm met here).
@@ -164,6 +166,44 @@ class GainMap:
         return Gaug[self.rows, self.aug_cols]
 
 
+class SearchObjective(Protocol):
+    """What :func:`minimise` needs of an objective (:class:`HinfObjective`,
+    :class:`synthesis.sampled.SettlingObjective`).
+
+    Attributes
+    ----------
+    gmap : GainMap
+    B2 : ndarray, shape (nx, m)
+        Control input matrix of the (possibly delay-augmented) loop ``A + B2 Kaug``.
+    dt : float or None
+        Sample period, s; None for a continuous loop.
+    method, tol
+        Norm (or cost) and accuracy used during the search, recorded in the result.
+    history_step : str
+        Label of the history entries (``<history_step>-start<i>``).
+    evaluations : int
+        Objective evaluations so far.
+    """
+
+    gmap: GainMap
+    B2: np.ndarray
+    dt: float | None
+    method: str
+    tol: float
+    history_step: str
+    evaluations: int
+
+    def closed_loop(self, theta) -> tuple: ...
+
+    def margin(self, Acl) -> float: ...
+
+    def set_scale(self, theta) -> None: ...
+
+    def value_grad(self, theta) -> tuple: ...
+
+    def certify(self, theta, method=None, tol=None) -> float: ...
+
+
 class HinfObjective:
     """``theta -> ||T_zw||_inf`` and its gradient, for a plant under ``u = K(theta) x``.
 
@@ -201,6 +241,11 @@ class HinfObjective:
             C1 = np.hstack([C1, np.zeros_like(C1)])
         self.A, self.B1, self.B2, self.C1, self.D11, self.D12 = A, B1, B2, C1, D11, D12
         self.evaluations = 0
+        #: Label of the history entries: L-BFGS-B iterates of gamma.
+        self.history_step = "lbfgs"
+
+    def set_scale(self, theta):
+        """Nothing to normalise: gamma is reported as it is (the interface of :class:`SearchObjective`)."""
 
     @classmethod
     def from_plant(cls, plant, gmap: GainMap, **kw):
@@ -295,17 +340,137 @@ def _stabilise(obj, theta, bounds, max_iter=300):
     return res.x, obj.margin(obj.closed_loop(res.x)[0])
 
 
-def minimise(obj: HinfObjective, k_max: float, *, starts=None, n_random: int = 2, seed: int = 0,
+@dataclasses.dataclass
+class _Search:
+    """What the multi-start search of :func:`minimise` carries from one start and iteration to the next.
+
+    Attributes
+    ----------
+    t0 : float
+        ``time.perf_counter()`` at the start of the search, s.
+    history : list of HistoryEntry
+    iterations : int
+        L-BFGS-B iterations over every finished start.
+    best_theta : ndarray or None
+        The lowest certified value's iterate so far, and ``best_value`` that value.
+    selected_theta : ndarray or None
+        The best iterate on ``select`` so far, and ``selected_score`` its score.
+    out_of_time : bool
+        The wall-time budget ran out (the remaining starts are skipped).
+    """
+
+    t0: float
+    history: list = dataclasses.field(default_factory=list)
+    iterations: int = 0
+    best_theta: np.ndarray | None = None
+    best_value: float = math.inf
+    selected_theta: np.ndarray | None = None
+    selected_score: tuple = (math.inf,)
+    out_of_time: bool = False
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+@dataclasses.dataclass
+class _StartState:
+    """One start's L-BFGS-B progress: iterations done and the last objective value."""
+
+    index: int
+    iteration: int = 0
+    value: float = math.inf
+
+
+def _check_minimise_inputs(k_max, n_random, maxiter, max_seconds):
+    """The boundary of :func:`minimise`: every argument's value, named in the message."""
+    if not (isinstance(k_max, (int, float)) and math.isfinite(k_max) and k_max > 0):
+        raise ParameterError("k_max", k_max, "must be a finite number > 0")
+    for name, value in (("n_random", n_random), ("maxiter", maxiter)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ParameterError(name, value, "must be an integer >= 0")
+    if max_seconds is not None and not (isinstance(max_seconds, (int, float)) and max_seconds > 0):
+        raise ParameterError("max_seconds", max_seconds, "must be a number > 0 (s) or None")
+
+
+def _initial_points(gmap: GainMap, k_max, starts, n_random, seed):
+    """The starts, clipped to the box: the given ones (default diagonal) and n_random perturbations."""
+    if starts is None:
+        k0 = min(1.0, k_max)
+        starts = [diagonal_start(gmap.n, gmap, k0, k0)]
+    points = []
+    for i, s in enumerate(starts):
+        s = np.asarray(s, dtype=float)
+        if s.shape != (gmap.p,):
+            raise ParameterError(f"starts[{i}]", s.shape, f"must have shape ({gmap.p},)")
+        points.append(np.clip(s, -k_max, k_max))
+    rng = np.random.default_rng(seed)
+    for _ in range(n_random):
+        points.append(np.clip(points[0] + 0.1 * k_max * rng.standard_normal(gmap.p), -k_max, k_max))
+    return points
+
+
+def _consider(search: _Search, gmap: GainMap, select, theta):
+    """Keep theta if it scores better on ``select`` than every iterate before it."""
+    score = select(gmap.K(theta))
+    score = score if isinstance(score, tuple) else (score,)
+    if score < search.selected_score:
+        search.selected_theta, search.selected_score = theta.copy(), score
+
+
+def _run_start(obj, search: _Search, start: _StartState, theta0, bounds, *, maxiter, gtol, progress, select,
+               max_seconds):
+    """One L-BFGS-B run from theta0; records history, the selection and the best certified iterate."""
+    obj.set_scale(theta0)
+
+    def fun(theta):
+        value, grad = obj.value_grad(theta)
+        start.value = value
+        return value, grad
+
+    def callback(theta):
+        start.iteration += 1
+        if select is not None:
+            _consider(search, obj.gmap, select, theta)
+        search.history.append(HistoryEntry(start.iteration, f"{obj.history_step}-start{start.index}", math.nan,
+                                           float(start.value), search.elapsed()))
+        if progress is not None:
+            progress(start.index, start.iteration, float(start.value))
+        if max_seconds is not None and search.elapsed() > max_seconds:
+            raise StopIteration
+
+    res = scipy.optimize.minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds, callback=callback,
+                                  options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-12})
+    search.iterations += start.iteration
+    if max_seconds is not None and search.elapsed() > max_seconds:
+        search.out_of_time = True
+    if select is not None:
+        _consider(search, obj.gmap, select, res.x)
+    value = obj.certify(res.x, method=obj.method, tol=obj.tol)
+    if value < search.best_value:
+        search.best_theta, search.best_value = res.x.copy(), value
+
+
+def _chosen(search: _Search, select):
+    """The iterate returned, and by what: the criterion's best if it found an admissible one, else the
+    lowest certified objective value."""
+    if select is not None and search.selected_theta is not None and math.isfinite(search.selected_score[0]):
+        return search.selected_theta, f"criterion (score {search.selected_score})"
+    return search.best_theta, "lowest objective value"
+
+
+def minimise(obj: SearchObjective, k_max: float, *, starts=None, n_random: int = 2, seed: int = 0,
              maxiter: int = 300, gtol: float = 1e-7, progress=None, method_name: str = "nonsmooth",
              extra_options: dict | None = None, select=None, max_seconds: float | None = None) -> DesignResult:
     """Bounded multi-start L-BFGS-B on ``obj``; returns the best certified iterate.
 
     Parameters
     ----------
-    obj : HinfObjective
+    obj : SearchObjective
+        :class:`HinfObjective`, :class:`synthesis.sampled.SettlingObjective`, or another
+        object with that interface.
     k_max : float
         Box bound ``|k_ij| <= k_max`` on every free entry.
-    starts : list of ndarray, optional
+    starts : list of ndarray, shape (p,) each, optional
         Initial theta vectors (clipped to the box); default a diagonal
         ``-[k I, k I]`` with ``k = min(1, k_max)``.
     n_random : int
@@ -321,7 +486,7 @@ def minimise(obj: HinfObjective, k_max: float, *, starts=None, n_random: int = 2
         scoring one is returned instead of the lowest gamma: the descent generates
         candidates, the criterion picks.
     max_seconds : float, optional
-        Wall-time budget of the search; the iterate reached when it runs out is kept and
+        Wall-time budget of the search, s; the iterate reached when it runs out is kept and
         the remaining starts are skipped (recorded in the options).
 
     Returns
@@ -329,80 +494,33 @@ def minimise(obj: HinfObjective, k_max: float, *, starts=None, n_random: int = 2
     DesignResult
         ``gamma_certified`` recomputed from the final K (dense BBBS).
     """
-    if not (isinstance(k_max, (int, float)) and math.isfinite(k_max) and k_max > 0):
-        raise ParameterError("k_max", k_max, "must be a finite number > 0")
-    t0 = time.perf_counter()
+    _check_minimise_inputs(k_max, n_random, maxiter, max_seconds)
+    search = _Search(t0=time.perf_counter())
     gmap = obj.gmap
     bounds = [(-k_max, k_max)] * gmap.p
-    if starts is None:
-        k0 = min(1.0, k_max)
-        starts = [diagonal_start(gmap.n, gmap, k0, k0)]
-    starts = [np.clip(np.asarray(s, dtype=float), -k_max, k_max) for s in starts]
-    rng = np.random.default_rng(seed)
-    for _ in range(n_random):
-        starts.append(np.clip(starts[0] + 0.1 * k_max * rng.standard_normal(gmap.p), -k_max, k_max))
-    history = []
-    best_theta, best_val, iters = None, math.inf, 0
-    sel = {"theta": None, "score": (math.inf,)}
-
-    def consider(t):
-        sc = select(gmap.K(t))
-        sc = sc if isinstance(sc, tuple) else (sc,)
-        if sc < sel["score"]:
-            sel["theta"], sel["score"] = t.copy(), sc
-    out_of_time = False
-    for si, th0 in enumerate(starts):
-        if out_of_time:
+    points = _initial_points(gmap, k_max, starts, n_random, seed)
+    for index, theta0 in enumerate(points):
+        if search.out_of_time:
             break
-        if obj.margin(obj.closed_loop(th0)[0]) >= 0:
-            th0, m = _stabilise(obj, th0, bounds)
-            if m >= 0:
+        if obj.margin(obj.closed_loop(theta0)[0]) >= 0:
+            theta0, margin = _stabilise(obj, theta0, bounds)
+            if margin >= 0:
                 continue
-        if hasattr(obj, "set_scale"):
-            obj.set_scale(th0)
-        state = {"it": 0, "f": math.inf}
-
-        def fun(t):
-            f, g = obj.value_grad(t)
-            state["f"] = f
-            return f, g
-
-        def cb(t):
-            state["it"] += 1
-            if select is not None:
-                consider(t)
-            history.append(HistoryEntry(state["it"], f"{getattr(obj, 'history_step', 'lbfgs')}-start{si}", math.nan,
-                                        float(state["f"]), time.perf_counter() - t0))
-            if progress is not None:
-                progress(si, state["it"], float(state["f"]))
-            if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
-                raise StopIteration
-
-        res = scipy.optimize.minimize(fun, th0, jac=True, method="L-BFGS-B", bounds=bounds, callback=cb,
-                                      options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-12})
-        iters += state["it"]
-        if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
-            out_of_time = True
-        if select is not None:
-            consider(res.x)
-        val = obj.certify(res.x, method=obj.method, tol=obj.tol)
-        if val < best_val:
-            best_theta, best_val = res.x.copy(), val
-    wall = time.perf_counter() - t0
-    if best_theta is None:
-        K = gmap.K(starts[0])
-        return DesignResult(K=K, method=method_name, gamma_certified=math.inf, iterations=iters, history=history,
-                            wall_time_s=wall, converged=False, message="no start could be stabilised")
-    selected = "lowest objective value"
-    if select is not None and sel["theta"] is not None and math.isfinite(sel["score"][0]):
-        best_theta, selected = sel["theta"], f"criterion (score {sel['score']})"
-    gamma = obj.certify(best_theta)
-    K = gmap.K(best_theta)
-    opts = {"k_max": float(k_max), "n_starts": len(starts), "seed": int(seed), "maxiter": int(maxiter),
+        _run_start(obj, search, _StartState(index), theta0, bounds, maxiter=maxiter, gtol=gtol, progress=progress,
+                   select=select, max_seconds=max_seconds)
+    wall = search.elapsed()
+    if search.best_theta is None:
+        return DesignResult(K=gmap.K(points[0]), method=method_name, gamma_certified=math.inf,
+                            iterations=search.iterations, history=search.history, wall_time_s=wall,
+                            converged=False, message="no start could be stabilised")
+    theta, selected = _chosen(search, select)
+    gamma = obj.certify(theta)
+    opts = {"k_max": float(k_max), "n_starts": len(points), "seed": int(seed), "maxiter": int(maxiter),
             "gtol": gtol, "search_norm": obj.method, "search_tol": obj.tol, "certify_norm": "bbbs",
             "certify_tol": 1e-9, "dt": obj.dt, "delay": gmap.delay, "n_free": int(gmap.p),
             "evaluations": int(obj.evaluations), "selected_by": selected, "max_seconds": max_seconds,
-            "stopped_by_time_limit": out_of_time}
+            "stopped_by_time_limit": search.out_of_time}
     opts.update(extra_options or {})
-    return DesignResult(K=K, method=method_name, gamma_certified=float(gamma), iterations=iters, history=history,
-                        wall_time_s=wall, options=opts, converged=math.isfinite(gamma))
+    return DesignResult(K=gmap.K(theta), method=method_name, gamma_certified=float(gamma),
+                        iterations=search.iterations, history=search.history, wall_time_s=wall, options=opts,
+                        converged=math.isfinite(gamma))
