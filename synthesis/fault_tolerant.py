@@ -117,29 +117,29 @@ def scenario_excess(models: ScenarioModels, scn: Scenario, K, fallback, target: 
     return v, G, rho
 
 
-def _repair_group(models, scns, K, fb, variables, target, k_max, maxiter):
+def _repair_group(models, scenarios, K, fallback, variables, target, k_max, maxiter):
     """Step 2 for one dead segment: L-BFGS-B over its fallback entries (K fixed)."""
     def put(phi):
         for (key, r, c), x in zip(variables, phi):
-            fb[key][r, c] = x
+            fallback[key][r, c] = x
 
     def f(phi):
         put(phi)
         val, g = 0.0, np.zeros(len(variables))
-        for s in scns:
-            v, G, _ = scenario_excess(models, s, K, fb, target)
+        for s in scenarios:
+            v, G, _ = scenario_excess(models, s, K, fallback, target)
             val += v
             g += np.array([G[r, c] for _, r, c in variables])
         return 1e6 * val, 1e6 * g
 
-    phi0 = np.array([fb[key][r, c] for key, r, c in variables])
+    phi0 = np.array([fallback[key][r, c] for key, r, c in variables])
     res = scipy.optimize.minimize(f, phi0, jac=True, method="L-BFGS-B", bounds=[(-k_max, k_max)] * len(phi0),
                                   options={"maxiter": maxiter, "ftol": 1e-15, "gtol": 1e-12})
     put(res.x)
     return res.nfev
 
 
-def _improve_group(models, scns, K, fb, variables, target, k_max, maxiter, costs, starts):
+def _improve_group(models, scenarios, K, fallback, variables, target, k_max, maxiter, costs, starts):
     """Step 2b for one dead segment whose post-failure tip settles too slowly: L-BFGS-B over its
     fallback entries on ``sum_E J_E / J_E(start) + MU_SETTLE sum_E excess_E`` (J_E the settle
     cost of the degraded loop at E factor E, :meth:`synthesis.sampled.SettlingObjective.cost_of_gain`),
@@ -154,32 +154,32 @@ def _improve_group(models, scns, K, fb, variables, target, k_max, maxiter, costs
     """
     def put(phi):
         for (key, r, c), x in zip(variables, phi):
-            fb[key][r, c] = x
+            fallback[key][r, c] = x
 
     def score(phi):
         put(phi)
-        if max(models.rho(s, K, fb) for s in scns) > target + 1e-4:
+        if max(models.rho(s, K, fallback) for s in scenarios) > target + 1e-4:
             return math.inf
-        return max(models.response(s, K, fb)[0] for s in scns)
+        return max(models.response(s, K, fallback)[0] for s in scenarios)
 
-    phi_now = np.array([fb[key][r, c] for key, r, c in variables])
+    phi_now = np.array([fallback[key][r, c] for key, r, c in variables])
     best = (score(phi_now), phi_now)
     nfev = 0
     for phi0 in starts:
         put(phi0)
         J0 = []
-        for s in scns:
-            J, _ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb), grad=False)
+        for s in scenarios:
+            J, _ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fallback), grad=False)
             J0.append(J if math.isfinite(J) and J > 0 else 1.0)
 
         def f(phi):
             put(phi)
             val, g = 0.0, np.zeros(len(variables))
-            for s, j0 in zip(scns, J0):
-                v, G, rho = scenario_excess(models, s, K, fb, target)
+            for s, j0 in zip(scenarios, J0):
+                v, G, rho = scenario_excess(models, s, K, fallback, target)
                 if rho >= 1.0:
                     return 1e6 * (1.0 + v), 1e6 * np.array([G[r, c] for _, r, c in variables])
-                J, GJ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fb))
+                J, GJ = costs[s.e_factor].cost_of_gain(models.gain(s, K, fallback))
                 val += J / j0 + MU_SETTLE * v
                 g += np.array([GJ[r, c] / j0 + MU_SETTLE * G[r, c] for _, r, c in variables])
             return val, g
@@ -194,38 +194,38 @@ def _improve_group(models, scns, K, fb, variables, target, k_max, maxiter, costs
     return nfev
 
 
-def _worst(models, scns, K, fb):
-    return max((models.rho(s, K, fb), s.name) for s in scns)
+def _worst(models, scenarios, K, fallback):
+    return max((models.rho(s, K, fallback), s.name) for s in scenarios)
 
 
-def _joint(models, scns, K, fb, target, k_max, settle_obj, maxiter, progress):
+def _joint(models, scenarios, K, fallback, target, k_max, settle_obj, maxiter, progress):
     """Step 3: nominal K and every fallback entry on the settle cost plus the scenario excess
-    (``fb`` None: K alone, the degraded loops dropping the lost terms from the nominal rows)."""
+    (``fallback`` None: K alone, the degraded loops dropping the lost terms from the nominal rows)."""
     n = K.shape[0]
     rows, cols = free_index(n)
-    fvars = []
-    if fb is not None:
+    fallback_vars = []
+    if fallback is not None:
         for j in range(1, n + 1):
-            fvars += _group_vars(n, j)
-    p = rows.size
+            fallback_vars += _group_vars(n, j)
+    n_theta = rows.size
 
     def unpack(z):
         Kz = np.zeros_like(K)
-        Kz[rows, cols] = z[:p]
-        if fb is not None:
-            for (key, r, c), x in zip(fvars, z[p:]):
-                fb[key][r, c] = x
-            _ends(Kz, fb)
+        Kz[rows, cols] = z[:n_theta]
+        if fallback is not None:
+            for (key, r, c), x in zip(fallback_vars, z[n_theta:]):
+                fallback[key][r, c] = x
+            _ends(Kz, fallback)
         return Kz
 
     def f(z):
         Kz = unpack(z)
-        J, gJ = settle_obj.value_grad(z[:p])
+        J, gJ = settle_obj.value_grad(z[:n_theta])
         g = np.zeros_like(z)
-        g[:p] = gJ
+        g[:n_theta] = gJ
         val = 0.0
-        for s in scns:
-            v, G, _ = scenario_excess(models, s, Kz, fb, target)
+        for s in scenarios:
+            v, G, _ = scenario_excess(models, s, Kz, fallback, target)
             if v == 0.0:
                 continue
             val += v
@@ -233,16 +233,16 @@ def _joint(models, scns, K, fb, target, k_max, settle_obj, maxiter, progress):
             Gn = np.zeros_like(G)
             for i in range(1, n + 1):
                 kind = "nominal" if s.delay else row_kind(i, n, s.dead)
-                if kind == "nominal" or (fb is None and kind != "dead"):
+                if kind == "nominal" or (fallback is None and kind != "dead"):
                     Gn[i - 1] = G[i - 1]
-            g[:p] += MU * Gn[rows, cols]
-            for q, (key, r, c) in enumerate(fvars):
+            g[:n_theta] += MU * Gn[rows, cols]
+            for q, (key, r, c) in enumerate(fallback_vars):
                 kind = row_kind(r + 1, n, s.dead) if s.dead else "nominal"
                 if {"fallback_left": "left_lost", "fallback_right": "right_lost"}[key] == kind:
-                    g[p + q] += MU * G[r, c]
+                    g[n_theta + q] += MU * G[r, c]
         return J + MU * val, g
 
-    z0 = np.concatenate([K[rows, cols], [fb[key][r, c] for key, r, c in fvars]])
+    z0 = np.concatenate([K[rows, cols], [fallback[key][r, c] for key, r, c in fallback_vars]])
     it = {"n": 0}
 
     def cb(z):
@@ -275,44 +275,44 @@ def robust_single_k(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RANGE, K
         K0 = design(spec, "settle", k_max=k_max, rate_hz=1.0 / dt, maxiter=maxiter)[0].K
     K = np.array(K0, dtype=float)
     models = ScenarioModels(spec, dt)
-    scns = scenario_set(n, e_range)
+    scenarios = scenario_set(n, e_range)
     target = TARGET_RHO - DESIGN_MARGIN
     done = 0
     for done in range(1, rounds + 1):
-        active = [s for s in scns if models.rho(s, K, None) > target - ACTIVE_BAND]
-        if max(models.rho(s, K, None) for s in scns) <= target:
+        active = [s for s in scenarios if models.rho(s, K, None) > target - ACTIVE_BAND]
+        if max(models.rho(s, K, None) for s in scenarios) <= target:
             done -= 1
             break
         obj = SettlingObjective(spec, dt, GainMap(n))
         obj.set_scale(GainMap(n).theta(K0))
         K, _ = _joint(models, active, K, None, target - 2e-4, k_max, obj, maxiter, None)
-    return K, {"worst_required": list(_worst(models, scns, K, None)), "rounds": done,
+    return K, {"worst_required": list(_worst(models, scenarios, K, None)), "rounds": done,
                "wall_time_s": time.perf_counter() - t0}
 
 
-def _ends(K, fb):
+def _ends(K, fallback):
     """The end conventions of :mod:`arm.degraded` (segment 1 has no left, N no right neighbour)."""
     n = K.shape[0]
-    fb["fallback_left"][0] = K[0]
-    fb["fallback_right"][n - 1] = K[n - 1]
-    fb["fallback_both"][0] = fb["fallback_right"][0]
-    fb["fallback_both"][n - 1] = fb["fallback_left"][n - 1]
+    fallback["fallback_left"][0] = K[0]
+    fallback["fallback_right"][n - 1] = K[n - 1]
+    fallback["fallback_both"][0] = fallback["fallback_right"][0]
+    fallback["fallback_both"][n - 1] = fallback["fallback_left"][n - 1]
 
 
-def _design_both(models, K, fb, k_max, maxiter=60):
+def _design_both(models, K, fallback, k_max, maxiter=60):
     """Step 4: fallback_both of segments 2..N-1 on their pair scenario (reported, not required)."""
     n = K.shape[0]
     out = {}
     for i in range(2, n):
         scn = Scenario(f"pair {i - 1}+{i + 1}", "pair", (i - 1, i + 1), 1.0, required=False)
         cols = fallback_entries(n, "fallback_both", i)
-        r0 = models.rho(scn, K, fb)
-        best = (r0, fb["fallback_both"][i - 1, cols].copy())
+        r0 = models.rho(scn, K, fallback)
+        best = (r0, fallback["fallback_both"][i - 1, cols].copy())
         target = r0 - 0.01
 
         def f(phi):
-            fb["fallback_both"][i - 1, cols] = phi
-            v, G, rho = scenario_excess(models, scn, K, fb, target)
+            fallback["fallback_both"][i - 1, cols] = phi
+            v, G, rho = scenario_excess(models, scn, K, fallback, target)
             if rho < best[0]:
                 best_update(rho, phi)
             return 1e6 * v, 1e6 * G[i - 1, cols]
@@ -322,7 +322,7 @@ def _design_both(models, K, fb, k_max, maxiter=60):
             best = (rho, np.array(phi, dtype=float))
         scipy.optimize.minimize(f, best[1].copy(), jac=True, method="L-BFGS-B",
                                 bounds=[(-k_max, k_max)] * len(cols), options={"maxiter": maxiter})
-        fb["fallback_both"][i - 1, cols] = best[1]
+        fallback["fallback_both"][i - 1, cols] = best[1]
         out[i] = best[0]
     return out
 
@@ -373,22 +373,22 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
         info["settle_wall_time_s"] = res.wall_time_s
         say(f"fault_tolerant: nominal settle design in {res.wall_time_s:.1f} s")
     K = np.array(K0, dtype=float)
-    fb = {k: v.copy() for k, v in dropped_terms_rows(K).items()}
+    fallback = {k: v.copy() for k, v in dropped_terms_rows(K).items()}
     models = ScenarioModels(spec, dt)
-    scns = scenario_set(n, e_range)
+    scenarios = scenario_set(n, e_range)
     target = TARGET_RHO - DESIGN_MARGIN
-    groups = {j: [s for s in scns if s.dead == (j,)] for j in range(1, n + 1)}
-    others = [s for s in scns if not s.dead]
+    groups = {j: [s for s in scenarios if s.dead == (j,)] for j in range(1, n + 1)}
+    others = [s for s in scenarios if not s.dead]
     nfev = 0
 
     def repair_groups():
         nonlocal nfev
         bad = []
         for j, g in groups.items():
-            if max(models.rho(s, K, fb) for s in g) <= target:
+            if max(models.rho(s, K, fallback) for s in g) <= target:
                 continue
-            nfev += _repair_group(models, g, K, fb, _group_vars(n, j), target, k_max, min(maxiter, 100))
-            if max(models.rho(s, K, fb) for s in g) > target:
+            nfev += _repair_group(models, g, K, fallback, _group_vars(n, j), target, k_max, min(maxiter, 100))
+            if max(models.rho(s, K, fallback) for s in g) > target:
                 bad.append(j)
         return bad
 
@@ -396,8 +396,8 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
         nonlocal K
         obj = SettlingObjective(spec, dt, GainMap(n))
         obj.set_scale(GainMap(n).theta(K0))
-        K, nit = _joint(models, active, K, fb, target - 2e-4, k_max, obj, maxiter, progress)
-        rho = max(models.rho(s, K, fb) for s in others)
+        K, nit = _joint(models, active, K, fallback, target - 2e-4, k_max, obj, maxiter, progress)
+        rho = max(models.rho(s, K, fallback) for s in others)
         info["steps"].append({"step": label, "iterations": nit, "active_scenarios": len(active),
                               "worst_nominal_delay_E": rho, "time_s": time.perf_counter() - t0})
         say(f"fault_tolerant: {label} ({nit} iterations, {len(active)} scenarios), worst nominal/delay/E "
@@ -406,10 +406,10 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
 
     # Step 3 first where the nominal loops themselves (E range, delay) miss the target: no
     # fallback row can help there.
-    rho_o = max(models.rho(s, K, fb) for s in others)
+    rho_o = max(models.rho(s, K, fallback) for s in others)
     if rho_o > target:
-        rho_o = joint([s for s in others if models.rho(s, K, fb) > target - ACTIVE_BAND], "joint (nominal loops)")
-        fb = {k: v.copy() for k, v in dropped_terms_rows(K).items()}     # the new K's rows, lost terms dropped
+        rho_o = joint([s for s in others if models.rho(s, K, fallback) > target - ACTIVE_BAND], "joint (nominal loops)")
+        fallback = {k: v.copy() for k, v in dropped_terms_rows(K).items()}     # the new K's rows, lost terms dropped
     bad = list(groups)
     if rho_o <= target:
         bad = repair_groups()
@@ -421,7 +421,8 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
             rounds += 1
             # Active set: the scenarios near or above the target; the rest are verified after the
             # round (and join the next one if they crossed).
-            rho_o = joint([s for s in scns if models.rho(s, K, fb) > target - ACTIVE_BAND], f"joint round {rounds}")
+            near = [s for s in scenarios if models.rho(s, K, fallback) > target - ACTIVE_BAND]
+            rho_o = joint(near, f"joint round {rounds}")
             bad = repair_groups()
             info["steps"][-1]["groups_failing_after"] = bad
             if rho_o > target:
@@ -434,7 +435,7 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
         for j, g in groups.items():
             if j in bad:
                 continue
-            ts = max(models.response(s, K, fb)[0] for s in g)
+            ts = max(models.response(s, K, fallback)[0] for s in g)
             if ts <= settle_goal:
                 continue
             for s in g:
@@ -442,21 +443,21 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
                     costs[s.e_factor] = SettlingObjective(models.spec_at(s.e_factor), dt, GainMap(n))
             gv = _group_vars(n, j)
             plain = dropped_terms_rows(K)
-            nfev += _improve_group(models, g, K, fb, gv, target, k_max, maxiter, costs,
-                                   [np.array([fb[k][r, c] for k, r, c in gv]),
+            nfev += _improve_group(models, g, K, fallback, gv, target, k_max, maxiter, costs,
+                                   [np.array([fallback[k][r, c] for k, r, c in gv]),
                                     np.array([plain[k][r, c] for k, r, c in gv])])
-            slow.append((j, ts, max(models.response(s, K, fb)[0] for s in g)))
+            slow.append((j, ts, max(models.response(s, K, fallback)[0] for s in g)))
         info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": time.perf_counter() - t0})
         say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, "
             f"{time.perf_counter() - t0:.1f} s")
-    _ends(K, fb)
-    both = _design_both(models, K, fb, k_max)
-    _ends(K, fb)
+    _ends(K, fallback)
+    both = _design_both(models, K, fallback, k_max)
+    _ends(K, fallback)
     info["pair_both_rho"] = {str(i): r for i, r in both.items()}
-    info["worst_required"] = list(_worst(models, scns, K, fb))
+    info["worst_required"] = list(_worst(models, scenarios, K, fallback))
     info["group_evaluations"] = int(nfev)
     info["wall_time_s"] = time.perf_counter() - t0
-    return K, fb, info
+    return K, fallback, info
 
 
 #: Where a fault-tolerant design exists for the default model (paper bc, Table I, no damping
