@@ -26,9 +26,8 @@ __all__ = ["CliNode", "add_strategy_arguments", "add_qos_arguments", "qos_from_a
            "service_names_and_types", "is_hidden", "live_node_names"]
 
 NODE_NAME_PREFIX = "_ros2cli"
-# Measured against a 10-segment arm in real time on a loaded 2-core machine: participants of a
-# running graph kept arriving up to 1.4 s apart during the first ~3 s of a fresh CLI process,
-# and a 2 s minimum still missed a node once at load average 37. Each participant re-announces
+# A fresh CLI process discovers a running graph in bursts, and a shorter minimum wait missed
+# nodes under load (measured: docs/CLI.md, "Discovery"). Each participant re-announces
 # itself every 3 s (Fast DDS's default announcement period), so after LIST_MIN_S every live
 # participant has had one periodic announcement to reach us even if its first reply was lost.
 # A listing is only trusted after LIST_MIN_S and a quiet graph for SETTLE_S.
@@ -36,8 +35,7 @@ LIST_MIN_S = 3.5
 SETTLE_S = 1.0
 EMPTY_WAIT_S = 3.0   # a graph with no other node is only believed after this long
 # A name the user asked for is expected to exist: it is declared missing only after a longer
-# wait (seen: a topic of a running arm not yet discovered after 3 s with five CLI processes
-# starting at once at load average 14 on 2 cores).
+# wait (BENCHMARKS.md, "Measurements behind the code": EMPTY_WAIT_S was too short for it once).
 TARGET_WAIT_S = 5.0
 TARGET_SETTLE_S = 2.0
 MAX_WAIT_S = discovery_timeout()

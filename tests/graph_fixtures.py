@@ -82,7 +82,7 @@ def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) ->
 
 
 def synthesized_gains(n: int) -> Path:
-    """Gains designed by ``python -m synthesis`` for N (cached per user; about 5 s at N = 10)."""
+    """Gains designed by ``python -m synthesis`` for N (cached per user)."""
     from sim.params import ModelSpec
     # Keyed by the model hash, the default method and the format, so a changed model or default
     # never meets stale cached gains.

@@ -85,7 +85,7 @@ def test_killed_segment_gets_zero_and_neighbours_drop_its_terms(tmp_path):
 def test_respawn_brings_a_killed_segment_back(tmp_path):
     with spawned_arm(n=N, domain_id=16, duration=12.0, out_dir=tmp_path / "run",
                      extra_args=("--respawn", "--no-bag", "--no-plot",
-                                 # shorter than a respawn (~2 s here), so the death is seen
+                                 # shorter than a respawn takes, so the death is seen
                                  "--command-timeout", "1.0", "--neighbour-timeout", "0.5")) as arm:
         _kill_segment(arm, f"segment_{DEAD:02d}", 1.0)
         rc = arm.wait(170)

@@ -100,8 +100,8 @@ def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.
     <!-- Reliable writers announce what they hold every 100 ms (Fast DDS default: 3 s), so a sample
          lost in transport (a socket or shared-memory buffer full while its reader was not
          scheduled) is asked for again within a fraction of a second, long before the writer's
-         history (1000 samples of a step topic) drops it: with 3 s, a run at ~300 steps/s lost
-         samples for good (the recorder counted them as gaps). -->
+         history (1000 samples of a step topic) drops it; with the default, fast runs lost samples
+         for good (BENCHMARKS.md, "Measurements behind the code"). -->
     <data_writer profile_name="soft_arm_writer" is_default_profile="true">
       <times>
         <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>

@@ -286,7 +286,7 @@ class FoxgloveBridge(Node):
         watched = bool(self.watchers.get(cid))
         if topic in self.cmd_topics:
             # N per step while the scene is watched: read u_i straight from the CDR (a full
-            # deserialisation cost 0.1-0.3 ms here, several per cent of the arm's CPU at N = 40)
+            # deserialisation costs a noticeable share of the arm's CPU: BENCHMARKS.md, Foxglove bridge)
             u = joint_state_effort(data)
             if u is not None:
                 self.board.on_command(self.cmd_topics[topic], u, time.monotonic())

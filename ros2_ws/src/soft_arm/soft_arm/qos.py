@@ -21,11 +21,9 @@
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Writer history of the step topics. The segments need only the current step, but the
-#: recorder may fall behind by a burst of steps on a loaded machine: measured here with depth 10,
-#: about 10 of 200 samples per topic were overwritten before the recorder took them (lockstep
-#: at ~150 steps/s, load average 20 on 2 cores), and with 100 still 661 of 62 000 in a 20 s run
-#: (the recorder process starved for about a second at a time). 1000 samples (about 10 s of
-#: steps) cover such stalls; they cost memory only (about 0.1 MB per writer).
+#: recorder may fall behind by a burst of steps on a loaded machine: with depths 10 and 100
+#: samples were overwritten before it took them (BENCHMARKS.md, "Measurements behind the code").
+#: 1000 samples cover such stalls; they cost memory only (about 0.1 MB per writer).
 STEP_DEPTH = 1000
 
 __all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS"]

@@ -175,9 +175,9 @@ def spin_once(ex, timeout_sec, ok, on_error=None) -> bool:
 def drain(ex, max_events: int, ok) -> None:
     """Run up to ``max_events`` callbacks that are already queued, without waiting.
 
-    Called before a timeout is declared: a process starved of CPU (measured here: stalls of
-    ~1 s at load average 40 on 2 cores) wakes up with the awaited messages already queued, and
-    must look at them before calling their sender silent.
+    Called before a timeout is declared: a process starved of CPU (BENCHMARKS.md, "Measurements
+    behind the code") wakes up with the awaited messages already queued, and must look at them
+    before calling their sender silent.
     """
     for _ in range(max_events):
         if not spin_once(ex, 0.0, ok):
