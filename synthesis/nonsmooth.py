@@ -216,9 +216,9 @@ class HinfObjective:
         Sample period of a discrete plant, s.
     method : {"bbbs", "slycot"}
         Norm used during the search. ``bbbs`` is warm-started at the peak frequencies of the
-        previous evaluations (:func:`synthesis.hinf.hinf_norm_with_peak` ``hints``): at N = 40,
-        29 ms per evaluation against 36 ms with AB13DD, and 1.5 instead of 2.1 Hamiltonian
-        tests per evaluation (docs/SYNTHESIS.md).
+        previous evaluations (:func:`synthesis.hinf.hinf_norm_with_peak` ``hints``), which
+        saves Hamiltonian tests and makes an evaluation cheaper than AB13DD's (measured in
+        docs/SYNTHESIS.md).
     tol : float
         Relative accuracy of the norm during the search.
     n_hints : int
