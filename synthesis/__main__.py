@@ -136,9 +136,14 @@ def _ft_summary(rep) -> str:
     s = (f"worst scenario {w['rho']:.6f} ('{w['name']}'; without reconfiguration {w0['rho']:.6f}, "
          f"'{w0['name']}')  ")
     if "worst_tip_settling" in ft:
-        s += (f"post-failure settling <= {ft['worst_tip_settling']['tip_settling_s']:.2f} s (without reconfiguration "
-              f"{ft['worst_tip_settling_no_reconfig']['tip_settling_s']:.2f} s)  ")
+        s += (f"worst post-failure settling {_worst_settling_text(ft['worst_tip_settling'])} (without "
+              f"reconfiguration {_worst_settling_text(ft['worst_tip_settling_no_reconfig'])})  ")
     return s
+
+
+def _worst_settling_text(w) -> str:
+    """``"1.07 s ('dead 36 E x2')"``, ``"not settled within 20 s (...)"`` or ``"unstable (...)"``."""
+    return f"{settling_text(w)} ('{w['name']}')"
 
 
 def _check_main(argv):
@@ -157,6 +162,9 @@ def _check_main(argv):
     if args.full:
         extra = (f"  without reconfiguration {ft['worst_required_no_reconfig']['rho']:.6f} "
                  f"('{ft['worst_required_no_reconfig']['name']}')")
+        if "worst_tip_settling" in ft:
+            extra += (f"  worst post-failure settling {_worst_settling_text(ft['worst_tip_settling'])}, without "
+                      f"reconfiguration {_worst_settling_text(ft['worst_tip_settling_no_reconfig'])}")
         if "worst_pair" in ft:
             extra += (f"  worst pair {ft['worst_pair']['rho']:.6f} ('{ft['worst_pair']['name']}', without "
                       f"reconfiguration {ft['worst_pair_no_reconfig']['rho']:.6f})")
@@ -171,8 +179,8 @@ def _check_main(argv):
 
 def _main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
-    # One BLAS thread: the problems are small (<= 320 x 320) and on a shared 2-core machine a
-    # 160 x 160 eigenvalue problem took 27 ms with one OpenBLAS thread and 76 ms with two.
+    # One BLAS thread: the problems are small (<= 320 x 320), and on a shared 2-core machine a
+    # second OpenBLAS thread makes them slower (docs/SYNTHESIS.md, "Threads").
     from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1):
         if argv and argv[0] == "check":

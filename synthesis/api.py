@@ -40,7 +40,7 @@ DEFAULT_WEIGHTS = "x=1,v=0.3,u=0.1"
 DEFAULT_RATE_HZ = 100.0
 #: Wall-time budget of the search (s) of the CLI. None: the search ends by its iteration
 #: limits only, so the same command gives the same gains whatever the machine's load
-#: (N <= 80 ends within 2 minutes on an unloaded machine, ``docs/BENCH_DEFAULT_DESIGN.md``).
+#: (design times: ``docs/BENCH_DEFAULT_DESIGN.md``).
 DEFAULT_MAX_SECONDS = None
 #: The report lists every non-adjacent pair of dead segments up to this N (beyond it: ``check --full``).
 PAIRS_IN_REPORT_MAX_N = 40
@@ -325,10 +325,12 @@ def fault_tolerance(spec: ModelSpec, K, fallback=None, *, rate_hz: float = DEFAU
         :func:`synthesis.scenarios.scenario_table`), ``worst_required`` and
         ``worst_required_no_reconfig`` (name, rho), ``required_ok`` (every required rho <=
         target with the rows in force), and with ``pairs``: ``pairs`` (rows) and
-        ``worst_pair``, ``worst_pair_no_reconfig``.
+        ``worst_pair``, ``worst_pair_no_reconfig``; with ``responses`` and ``no_reconfig``:
+        ``worst_tip_settling`` and ``worst_tip_settling_no_reconfig`` (name, settling_status,
+        tip_settling_s, horizon_s; :func:`synthesis.scenarios.worst_settling`).
     """
     from synthesis.scenarios import (DEFAULT_E_RANGE, TARGET_RHO, ScenarioModels, pair_scenarios, parse_e_range,
-                                     scenario_set, scenario_table)
+                                     scenario_set, scenario_table, worst_settling)
     e_range = parse_e_range(DEFAULT_E_RANGE if e_range is None else e_range)
     models = ScenarioModels(spec, 1.0 / rate_hz)
     tab = scenario_table(models, K, fallback, scenario_set(spec.n, e_range), responses=responses,
@@ -341,18 +343,15 @@ def fault_tolerance(spec: ModelSpec, K, fallback=None, *, rate_hz: float = DEFAU
         w0 = max(tab, key=lambda r: r["rho_no_reconfig"])
         out["worst_required_no_reconfig"] = {"name": w0["name"], "rho": w0["rho_no_reconfig"]}
     if responses and no_reconfig:
-        ws = max(tab, key=lambda r: r["tip_settling_s"])
-        ws0 = max(tab, key=lambda r: r["tip_settling_no_reconfig_s"])
-        out["worst_tip_settling"] = {"name": ws["name"], "tip_settling_s": ws["tip_settling_s"]}
-        out["worst_tip_settling_no_reconfig"] = {"name": ws0["name"],
-                                                 "tip_settling_s": ws0["tip_settling_no_reconfig_s"]}
+        out["worst_tip_settling"] = worst_settling(tab)
+        out["worst_tip_settling_no_reconfig"] = worst_settling(tab, "_no_reconfig")
     if pairs:
-        pt = scenario_table(models, K, fallback, pair_scenarios(spec.n), responses=False)
-        pt = [{k: r[k] for k in ("name", "dead", "rho", "rho_no_reconfig")} for r in pt]
-        out["pairs"] = pt
-        if pt:
-            p = max(pt, key=lambda r: r["rho"])
-            p0 = max(pt, key=lambda r: r["rho_no_reconfig"])
+        pair_rows = scenario_table(models, K, fallback, pair_scenarios(spec.n), responses=False)
+        pair_rows = [{k: r[k] for k in ("name", "dead", "rho", "rho_no_reconfig")} for r in pair_rows]
+        out["pairs"] = pair_rows
+        if pair_rows:
+            p = max(pair_rows, key=lambda r: r["rho"])
+            p0 = max(pair_rows, key=lambda r: r["rho_no_reconfig"])
             out["worst_pair"] = {"name": p["name"], "rho": p["rho"]}
             out["worst_pair_no_reconfig"] = {"name": p0["name"], "rho": p0["rho_no_reconfig"]}
     return out
@@ -473,7 +472,8 @@ def find_stable_alternative(spec: ModelSpec, *, k_max: float, rate_hz: float, we
 
 
 def _versions():
-    # Package metadata, not imports: importing python-control alone took 1.4 s.
+    # Package metadata, not imports: importing python-control is slow (BENCHMARKS.md, "Measurements
+    # behind the code").
     from importlib import metadata
     v = {"python": platform.python_version()}
     for mod in ("numpy", "scipy", "slycot", "control", "cvxpy"):
@@ -576,46 +576,62 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
     return report
 
 
-def _check_scenarios(path, rep, spec, gs, rate_hz, full):
+def _check_scenarios(path, rep, spec, gain_set, rate_hz, full):
     """The fault-scenario part of :func:`check`: (fault_tolerance dict, warning or None)."""
     from synthesis.scenarios import DEFAULT_E_RANGE, parse_e_range
-    rj = path / "report.json"
+    report_path = path / "report.json"
     try:
         e_range = parse_e_range(rep.get("e_range", DEFAULT_E_RANGE))
     except ParameterError as e:
-        raise GainFileError(rj, "e_range", e.reason) from None
-    ft = fault_tolerance(spec, gs.K, gs.fallback, rate_hz=rate_hz, e_range=e_range, responses=full, pairs=full,
-                         no_reconfig=full or gs.fallback is None)
+        raise GainFileError(report_path, "e_range", e.reason) from None
+    ft = fault_tolerance(spec, gain_set.K, gain_set.fallback, rate_hz=rate_hz, e_range=e_range, responses=full,
+                         pairs=full,
+                         no_reconfig=full or gain_set.fallback is None)
     recorded = {r.get("name"): r for r in rep.get("scenarios") or [] if isinstance(r, dict)}
     recorded.update({r.get("name"): r for r in rep.get("pairs") or [] if isinstance(r, dict)})
     if recorded:
         keys = ["rho"] + (["rho_no_reconfig", "tip_settling_s", "tip_settling_no_reconfig_s", "max_abs_u",
                            "max_abs_u_no_reconfig"] if full else [])
+        statuses = ["settling_status", "settling_status_no_reconfig"] if full else []
         for row in ft["scenarios"] + ft.get("pairs", []):
             rec = recorded.get(row["name"])
             if rec is None:
                 if row.get("required", False):
-                    raise GainFileError(rj, "scenarios", f"scenario '{row['name']}' missing")
+                    raise GainFileError(report_path, "scenarios", f"scenario '{row['name']}' missing")
                 continue
             for key in keys:
                 if key not in row or key not in rec:
                     continue
-                v = rec[key]
-                if not isinstance(v, (int, float)) or isinstance(v, bool) or not _close(float(v), row[key], 1e-9):
-                    raise GainFileError(rj, f"scenarios '{row['name']}' {key}",
-                                        f"{v!r} differs from the value recomputed from K.npz ({row[key]!r})")
+                if not _same_figure(rec[key], row[key]):
+                    raise GainFileError(report_path, f"scenarios '{row['name']}' {key}",
+                                        f"{rec[key]!r} differs from the value recomputed from K.npz ({row[key]!r})")
+            for key in statuses:
+                # a report written before the three-state scenario settling has no status: nothing to compare
+                if key in row and key in rec and rec[key] != row[key]:
+                    raise GainFileError(report_path, f"scenarios '{row['name']}' {key}",
+                                        f"{rec[key]!r} differs from the value recomputed from K.npz ({row[key]!r})")
     w = ft["worst_required"]
     if not ft["required_ok"]:
-        if gs.fallback is not None:
+        if gain_set.fallback is not None:
             raise GainFileError(path / "K.npz", f"scenario '{w['name']}'",
                                 f"spectral radius {w['rho']:.6f} > {ft['target_rho']:g} with the fallback rows "
                                 f"in force at {rate_hz:g} Hz")
         return ft, (f"warning: {path}: no fallback rows (format 1); worst scenario '{w['name']}' spectral radius "
                     f"{w['rho']:.6f} (target {ft['target_rho']:g})")
-    if gs.fallback is None:
+    if gain_set.fallback is None:
         return ft, (f"warning: {path}: no fallback rows (format 1); worst scenario '{w['name']}' spectral radius "
                     f"{w['rho']:.6f} (within the target {ft['target_rho']:g} without reconfiguration)")
     return ft, None
+
+
+def _same_figure(recorded, recomputed) -> bool:
+    """A recorded scenario figure against the recomputed one: both null (not settled, unstable), or
+    numbers within 1e-9 relative."""
+    if recorded is None or recomputed is None:
+        return recorded is None and recomputed is None
+    if not isinstance(recorded, (int, float)) or isinstance(recorded, bool):
+        return False
+    return _close(float(recorded), recomputed, 1e-9)
 
 
 def _close(a, b, rtol=GAMMA_RTOL):
@@ -657,30 +673,31 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     if rate_hz is not None:
         _check_rate(rate_hz, "--rate")
     path = Path(path)
-    gs = read_gain_dir(path, n=n, bc=bc, rate_hz=rate_hz)
-    rep = gs.report
-    rj = path / "report.json"
+    gain_set = read_gain_dir(path, n=n, bc=bc, rate_hz=rate_hz)
+    rep = gain_set.report
+    report_path = path / "report.json"
     if not isinstance(rep, dict):
-        raise GainFileError(rj, "", "is not a JSON object")
+        raise GainFileError(report_path, "", "is not a JSON object")
     for key in ("n", "bc", "params", "damping", "damping_model", "rate_hz", "objective", "method"):
         if key not in rep:
-            raise GainFileError(rj, key, "missing")
-    if rep["n"] != gs.n:
-        raise GainFileError(rj, "n", f"{rep['n']!r} differs from K.npz (N={gs.n})")
+            raise GainFileError(report_path, key, "missing")
+    if rep["n"] != gain_set.n:
+        raise GainFileError(report_path, "n", f"{rep['n']!r} differs from K.npz (N={gain_set.n})")
     try:
-        spec = ModelSpec(params=BeamParams.from_dict(rep["params"]), n=gs.n, bc=rep["bc"],
+        spec = ModelSpec(params=BeamParams.from_dict(rep["params"]), n=gain_set.n, bc=rep["bc"],
                          damping=rep["damping"], damping_model=rep["damping_model"])
     except ParameterError as e:
         # The field can be any key of report.json's params, a newline included: quoted unless printable.
         field = e.field if isinstance(e.field, str) and e.field.isprintable() else repr(e.field)
-        raise GainFileError(rj, field, e.reason) from None
-    seg1 = gs.segments[0]
+        raise GainFileError(report_path, field, e.reason) from None
+    seg1 = gain_set.segments[0]
     f1 = path / f"{seg1.label}.yaml"
     if seg1.model_hash != spec.hash:
         raise GainFileError(f1, "model_hash",
                             f"{seg1.model_hash} is not the hash of the model in report.json ({spec.hash})")
     if rep.get("model_hash") != spec.hash:
-        raise GainFileError(rj, "model_hash", f"{rep.get('model_hash')!r} differs from the model's {spec.hash}")
+        raise GainFileError(report_path, "model_hash",
+                            f"{rep.get('model_hash')!r} differs from the model's {spec.hash}")
     if seg1.bc != spec.bc:
         raise GainFileError(f1, "bc", f"{seg1.bc!r} differs from report.json's {spec.bc!r}")
     if seg1.method != rep["method"]:
@@ -688,17 +705,17 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     rate = rep["rate_hz"]
     # A number first: float() of a string or a list would raise instead of naming the entry.
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or float(rate) != seg1.control_rate_hz:
-        raise GainFileError(rj, "rate_hz", f"{rate!r} differs from the YAMLs' {seg1.control_rate_hz!r}")
+        raise GainFileError(report_path, "rate_hz", f"{rate!r} differs from the YAMLs' {seg1.control_rate_hz!r}")
     try:
         objective = Objective.from_dict(rep["objective"])
     except (ParameterError, AttributeError, TypeError) as e:
-        raise GainFileError(rj, "objective", f"unreadable: {e}") from None
+        raise GainFileError(report_path, "objective", f"unreadable: {e}") from None
     dt = objective.dt
     if dt is not None and (isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt)
                            or dt <= 0):
         # Checked here so that the error names report.json, not only the evaluation that fails on it.
-        raise GainFileError(rj, "objective", f"dt={dt!r} is not a control period > 0 (s)")
-    m = evaluate(spec, gs.K, objective, rate_hz=seg1.control_rate_hz)
+        raise GainFileError(report_path, "objective", f"dt={dt!r} is not a control period > 0 (s)")
+    m = evaluate(spec, gain_set.K, objective, rate_hz=seg1.control_rate_hz)
     for key, rec in (("gamma_paper_plant", seg1.gamma_paper_plant), ("gamma_objective", seg1.gamma_objective)):
         want = m["gamma_paper_plant" if key == "gamma_paper_plant" else "gamma_certified"]
         if not _close(rec, want):
@@ -706,18 +723,19 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     for key in ("gamma_paper_plant", "gamma_certified", "spectral_radius_zoh", "spectral_radius_zoh_delay",
                 "spectral_radius_one_dead", "max_abs_k", "tip_settling_s", "max_abs_u"):
         if key not in rep:
-            raise GainFileError(rj, key, "missing")
+            raise GainFileError(report_path, key, "missing")
         rec = rep[key]
         if key in ("tip_settling_s", "max_abs_u") and (rec is None or m[key] is None):
             if rec is not None or m[key] is not None:
-                raise GainFileError(rj, key, f"{rec!r} differs from the value recomputed from K.npz ({m[key]!r})")
+                raise GainFileError(report_path, key,
+                                    f"{rec!r} differs from the value recomputed from K.npz ({m[key]!r})")
             continue
         if not isinstance(rec, (int, float)) or isinstance(rec, bool):
-            raise GainFileError(rj, key, f"{rec!r} is not a number")
+            raise GainFileError(report_path, key, f"{rec!r} is not a number")
         if not _close(float(rec), m[key], 1e-6 if key.startswith("gamma") else 1e-9):
-            raise GainFileError(rj, key, f"{rec!r} differs from the value recomputed from K.npz ({m[key]!r})")
+            raise GainFileError(report_path, key, f"{rec!r} differs from the value recomputed from K.npz ({m[key]!r})")
     if rep.get("settling_status", m["settling_status"]) != m["settling_status"]:
-        raise GainFileError(rj, "settling_status", f"{rep['settling_status']!r} differs from the value "
+        raise GainFileError(report_path, "settling_status", f"{rep['settling_status']!r} differs from the value "
                                                    f"recomputed from K.npz ({m['settling_status']!r})")
     if m["spectral_radius_zoh"] >= 1.0 and not allow_unstable:
         raise UnstableLoopError(f"{path}: the closed loop is unstable at {seg1.control_rate_hz:g} Hz (spectral "
@@ -725,13 +743,13 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
                                 f"{', written with --force' if rep.get('forced') else ''}); "
                                 "refused (--allow-unstable accepts it)")
     try:
-        m["fault_tolerance"], m["warning"] = _check_scenarios(path, rep, spec, gs, seg1.control_rate_hz, full)
+        m["fault_tolerance"], m["warning"] = _check_scenarios(path, rep, spec, gain_set, seg1.control_rate_hz, full)
     except GainFileError as e:
         if not (allow_unstable and str(e.entry).startswith("scenario")):
             raise
         m["fault_tolerance"], m["warning"] = None, f"warning: {e} (accepted: --allow-unstable)"
-    m["n"] = gs.n
+    m["n"] = gain_set.n
     m["rate_hz"] = seg1.control_rate_hz
     m["method"] = rep["method"]
-    m["fallback_rows"] = gs.fallback is not None
+    m["fallback_rows"] = gain_set.fallback is not None
     return m

@@ -160,7 +160,7 @@ def _improve_group(models, scenarios, K, fallback, variables, target, k_max, max
         put(phi)
         if max(models.rho(s, K, fallback) for s in scenarios) > target + 1e-4:
             return math.inf
-        return max(models.response(s, K, fallback)[0] for s in scenarios)
+        return _slowest_settling(models, scenarios, K, fallback)
 
     phi_now = np.array([fallback[key][r, c] for key, r, c in variables])
     best = (score(phi_now), phi_now)
@@ -192,6 +192,22 @@ def _improve_group(models, scenarios, K, fallback, variables, target, k_max, max
             best = (sc, res.x.copy())
     put(best[1])
     return nfev
+
+
+def _slowest_settling(models, scenarios, K, fallback) -> float:
+    """The slowest post-failure tip settling over ``scenarios`` as one number the design compares:
+    the time (s) when settled, the horizon (s) when not settled within it, inf when unstable
+    (the three states of :meth:`synthesis.scenarios.ScenarioModels.response` in one order)."""
+    worst = 0.0
+    for s in scenarios:
+        r = models.response(s, K, fallback)
+        if r["settling_status"] == "settled":
+            worst = max(worst, r["tip_settling_s"])
+        elif r["settling_status"] == "not settled":
+            worst = max(worst, r["horizon_s"])
+        else:
+            return math.inf
+    return worst
 
 
 def _worst(models, scenarios, K, fallback):
@@ -435,7 +451,7 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
         for j, g in groups.items():
             if j in bad:
                 continue
-            ts = max(models.response(s, K, fallback)[0] for s in g)
+            ts = _slowest_settling(models, g, K, fallback)
             if ts <= settle_goal:
                 continue
             for s in g:
@@ -446,7 +462,7 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
             nfev += _improve_group(models, g, K, fallback, gv, target, k_max, maxiter, costs,
                                    [np.array([fallback[k][r, c] for k, r, c in gv]),
                                     np.array([plain[k][r, c] for k, r, c in gv])])
-            slow.append((j, ts, max(models.response(s, K, fallback)[0] for s in g)))
+            slow.append((j, ts, _slowest_settling(models, g, K, fallback)))
         info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": time.perf_counter() - t0})
         say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, "
             f"{time.perf_counter() - t0:.1f} s")

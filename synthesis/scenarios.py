@@ -27,7 +27,8 @@ from sim.errors import ParameterError
 
 __all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "SETTLING_REFERENCE_S", "SETTLING_REFERENCE_FACTOR", "settling_reference",
            "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",
-           "parse_e_range", "scenario_table", "worst_scenario"]
+           "parse_e_range", "scenario_table", "worst_scenario", "SCENARIO_HORIZON_S", "settling_order",
+           "worst_settling"]
 
 #: Default Young's modulus range, as factors of E (``--E-range LO,HI``).
 DEFAULT_E_RANGE = (0.5, 2.0)
@@ -38,6 +39,8 @@ TARGET_RHO = 0.999
 SETTLING_REFERENCE_S = {4: 0.86, 6: 0.40, 10: 0.38, 20: 0.41, 40: 0.43, 80: 1.66}
 #: Allowed nominal settling of the fault-tolerant design, as a factor of the reference.
 SETTLING_REFERENCE_FACTOR = 1.2
+#: Horizon of a scenario's response from eq. (14) (the failure at t = 0), s.
+SCENARIO_HORIZON_S = 20.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,19 +176,34 @@ class ScenarioModels:
         """Spectral radius of the scenario's loop."""
         return float(np.abs(np.linalg.eigvals(self.closed_loop(scn, K, fallback)[0])).max())
 
-    def response(self, scn: Scenario, K, fallback=None, T: float = 20.0):
-        """Tip settling (s) and max |u| (m/s^2) of the scenario's loop from eq. (14), the failure
-        (or the model change) at t = 0.
+    def response(self, scn: Scenario, K, fallback=None, T: float = SCENARIO_HORIZON_S, rho: float | None = None):
+        """Tip settling (three states) and max |u| (m/s^2) of the scenario's loop from eq. (14), the
+        failure (or the model change) at t = 0.
+
+        Parameters
+        ----------
+        scn : Scenario
+        K : ndarray, shape (N, 2N)
+        fallback : dict, optional
+        T : float
+            Horizon, s.
+        rho : float, optional
+            The loop's spectral radius if already known (:meth:`rho`).
 
         Returns
         -------
-        (float, float)
-            ``sim.simulate.tip_settling_time`` over [0, T] (inf if the tip never enters the 5 %
-            band for good) and max |u| over the horizon (inf if the loop diverges to overflow).
+        dict
+            :func:`sim.simulate.settling` over [0, T] (``settling_status`` settled / not settled /
+            unstable, ``tip_settling_s`` a number only when settled, ``horizon_s``) and
+            ``max_abs_u`` (None when unstable: rho >= 1 or the deflection leaves
+            ``sim.params.W_MAX``).
         """
-        from sim.simulate import paper_initial_condition, tip_settling_time
+        from sim.params import W_MAX
+        from sim.simulate import finite_max_abs, paper_initial_condition, settling
         n = self.spec.n
         Acl, _, Ka = self.closed_loop(scn, K, fallback)
+        if rho is None:
+            rho = float(np.abs(np.linalg.eigvals(Acl)).max())
         x0 = paper_initial_condition(self.spec)
         if scn.delay:
             x0 = np.concatenate([x0, x0])
@@ -196,10 +214,31 @@ class ScenarioModels:
             for k in range(steps):
                 X[k + 1] = Acl @ X[k]
             U = X @ Ka.T
-            umax = float(np.abs(U).max())
-        t = self.dt * np.arange(steps + 1)
-        ts = tip_settling_time(t, X[:, n - 1])
-        return ts, (umax if math.isfinite(umax) else math.inf)
+            w_peak = finite_max_abs(X[:, :n])
+        unstable = rho >= 1.0 or w_peak is None or w_peak > W_MAX
+        out = settling(self.dt * np.arange(steps + 1), X[:, n - 1], unstable=unstable)
+        out["max_abs_u"] = None if unstable else finite_max_abs(U)
+        return out
+
+
+def settling_order(status: str, tip_settling_s) -> tuple:
+    """Sort key of a settling figure, worst last: settled (by time) < not settled < unstable."""
+    if status == "settled" and tip_settling_s is not None:
+        return (0, float(tip_settling_s))
+    return (1 if status == "not settled" else 2, 0.0)
+
+
+def worst_settling(table, suffix: str = "") -> dict:
+    """The row of ``table`` with the worst post-failure settling (``suffix`` "" or "_no_reconfig").
+
+    Returns
+    -------
+    dict
+        ``name``, ``settling_status``, ``tip_settling_s`` (None unless settled), ``horizon_s``.
+    """
+    st, ts = "settling_status" + suffix, f"tip_settling{suffix}_s"
+    w = max(table, key=lambda r: settling_order(r[st], r[ts]))
+    return {"name": w["name"], "settling_status": w[st], "tip_settling_s": w[ts], "horizon_s": w["horizon_s"]}
 
 
 def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses: bool = True,
@@ -216,7 +255,7 @@ def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses:
         are the same loop).
     scenarios : list of Scenario
     responses : bool
-        Also simulate (20 s from eq. (14)) for the settling and max |u| columns.
+        Also simulate (:data:`SCENARIO_HORIZON_S` from eq. (14)) for the settling and max |u| columns.
     no_reconfig : bool
         Also the loops without reconfiguration (the ``..._no_reconfig`` columns).
 
@@ -224,8 +263,10 @@ def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses:
     -------
     list of dict
         Keys ``name, kind, dead, e_factor, required, rho, rho_no_reconfig`` and, with
-        ``responses``, ``tip_settling_s, tip_settling_no_reconfig_s, max_abs_u,
-        max_abs_u_no_reconfig``.
+        ``responses``, ``settling_status, tip_settling_s, max_abs_u`` and the same
+        ``settling_status_no_reconfig, tip_settling_no_reconfig_s, max_abs_u_no_reconfig``,
+        and ``horizon_s`` (three-state settling of :func:`sim.simulate.settling`:
+        ``tip_settling_s`` is null unless settled; ``max_abs_u`` null when unstable).
     """
     rows = []
     for s in scenarios:
@@ -237,11 +278,13 @@ def scenario_table(models: ScenarioModels, K, fallback, scenarios, *, responses:
             continue
         r["rho_no_reconfig"] = r["rho"] if same else models.rho(s, K, None)
         if responses:
-            r["tip_settling_s"], r["max_abs_u"] = models.response(s, K, fallback)
-            if same:
-                r["tip_settling_no_reconfig_s"], r["max_abs_u_no_reconfig"] = r["tip_settling_s"], r["max_abs_u"]
-            else:
-                r["tip_settling_no_reconfig_s"], r["max_abs_u_no_reconfig"] = models.response(s, K, None)
+            after = models.response(s, K, fallback, rho=r["rho"])
+            before = after if same else models.response(s, K, None, rho=r["rho_no_reconfig"])
+            r.update({"settling_status": after["settling_status"], "tip_settling_s": after["tip_settling_s"],
+                      "max_abs_u": after["max_abs_u"],
+                      "settling_status_no_reconfig": before["settling_status"],
+                      "tip_settling_no_reconfig_s": before["tip_settling_s"],
+                      "max_abs_u_no_reconfig": before["max_abs_u"], "horizon_s": after["horizon_s"]})
         rows.append(r)
     return rows
 
