@@ -333,27 +333,27 @@ def fault_tolerance(spec: ModelSpec, K, fallback=None, *, rate_hz: float = DEFAU
                                      scenario_set, scenario_table, worst_settling)
     e_range = parse_e_range(DEFAULT_E_RANGE if e_range is None else e_range)
     models = ScenarioModels(spec, 1.0 / rate_hz)
-    tab = scenario_table(models, K, fallback, scenario_set(spec.n, e_range), responses=responses,
+    table = scenario_table(models, K, fallback, scenario_set(spec.n, e_range), responses=responses,
                          no_reconfig=no_reconfig)
-    w = max(tab, key=lambda r: r["rho"])
-    out = {"e_range": list(e_range), "target_rho": TARGET_RHO, "scenarios": tab,
-           "worst_required": {"name": w["name"], "rho": w["rho"]},
-           "required_ok": bool(w["rho"] <= TARGET_RHO)}
+    worst = max(table, key=lambda r: r["rho"])
+    out = {"e_range": list(e_range), "target_rho": TARGET_RHO, "scenarios": table,
+           "worst_required": {"name": worst["name"], "rho": worst["rho"]},
+           "required_ok": bool(worst["rho"] <= TARGET_RHO)}
     if no_reconfig:
-        w0 = max(tab, key=lambda r: r["rho_no_reconfig"])
-        out["worst_required_no_reconfig"] = {"name": w0["name"], "rho": w0["rho_no_reconfig"]}
+        worst_before = max(table, key=lambda r: r["rho_no_reconfig"])
+        out["worst_required_no_reconfig"] = {"name": worst_before["name"], "rho": worst_before["rho_no_reconfig"]}
     if responses and no_reconfig:
-        out["worst_tip_settling"] = worst_settling(tab)
-        out["worst_tip_settling_no_reconfig"] = worst_settling(tab, "_no_reconfig")
+        out["worst_tip_settling"] = worst_settling(table)
+        out["worst_tip_settling_no_reconfig"] = worst_settling(table, "_no_reconfig")
     if pairs:
         pair_rows = scenario_table(models, K, fallback, pair_scenarios(spec.n), responses=False)
         pair_rows = [{k: r[k] for k in ("name", "dead", "rho", "rho_no_reconfig")} for r in pair_rows]
         out["pairs"] = pair_rows
         if pair_rows:
-            p = max(pair_rows, key=lambda r: r["rho"])
-            p0 = max(pair_rows, key=lambda r: r["rho_no_reconfig"])
-            out["worst_pair"] = {"name": p["name"], "rho": p["rho"]}
-            out["worst_pair_no_reconfig"] = {"name": p0["name"], "rho": p0["rho_no_reconfig"]}
+            pair = max(pair_rows, key=lambda r: r["rho"])
+            pair_before = max(pair_rows, key=lambda r: r["rho_no_reconfig"])
+            out["worst_pair"] = {"name": pair["name"], "rho": pair["rho"]}
+            out["worst_pair_no_reconfig"] = {"name": pair_before["name"], "rho": pair_before["rho_no_reconfig"]}
     return out
 
 

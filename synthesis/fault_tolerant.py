@@ -501,11 +501,11 @@ def limit_hint(spec, rate_hz: float, k_max: float, e_range=DEFAULT_E_RANGE):
     if (spec.hash != ModelSpec(n=spec.n).hash or rate_hz != 100.0 or k_max != 10.0
             or tuple(e_range) != tuple(DEFAULT_E_RANGE)):
         return None
-    ns = sorted(n for n in LIMITS if n >= spec.n)
-    if not ns:
+    grid_ns = sorted(n for n in LIMITS if n >= spec.n)
+    if not grid_ns:
         return None
-    g = LIMITS[ns[0]]
-    at = "" if ns[0] == spec.n else f" (grid N={ns[0]})"
+    g = LIMITS[grid_ns[0]]
+    at = "" if grid_ns[0] == spec.n else f" (grid N={grid_ns[0]})"
     parts = []
     if g.get("rate"):
         parts.append(f"--rate {g['rate'][0]:g} (worst scenario {g['rate'][1]:.6f})")

@@ -89,10 +89,10 @@ def eigen_sensitivity(lam, y, x, B, discrete: bool = True):
     ndarray, shape (m, nx)
         d margin / d K.
     """
-    dl = np.outer(B.T @ y.conj(), x) / (y.conj() @ x)
+    d_lambda = np.outer(B.T @ y.conj(), x) / (y.conj() @ x)
     if not discrete:
-        return dl.real
-    return (np.conj(lam) * dl).real / max(abs(lam), 1e-300)
+        return d_lambda.real
+    return (np.conj(lam) * d_lambda).real / max(abs(lam), 1e-300)
 
 
 def eigen_excess(Acl, B, target: float, discrete: bool = True, eig=None):
@@ -116,11 +116,11 @@ def eigen_excess(Acl, B, target: float, discrete: bool = True, eig=None):
     """
     lam, VL, VR = scipy.linalg.eig(Acl, left=True, right=True) if eig is None else eig
     m = np.abs(lam) if discrete else lam.real
-    ex = np.maximum(m - target, 0.0)
+    excess = np.maximum(m - target, 0.0)
     G = np.zeros((B.shape[1], Acl.shape[0]))
-    for k in np.nonzero(ex > 0)[0]:
-        G += 2.0 * ex[k] * eigen_sensitivity(lam[k], VL[:, k], VR[:, k], B, discrete)
-    return float(np.sum(ex ** 2)), G
+    for k in np.nonzero(excess > 0)[0]:
+        G += 2.0 * excess[k] * eigen_sensitivity(lam[k], VL[:, k], VR[:, k], B, discrete)
+    return float(np.sum(excess ** 2)), G
 
 
 class GainMap:
@@ -279,21 +279,21 @@ class HinfObjective:
             return PENALTY * (1.0 + max(m, 0.0)), PENALTY * g
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UnstableLoopWarning)
-            pk = hinf_norm_with_peak(Acl, B1, Ccl, D, method=self.method, tol=self.tol, dt=self.dt,
-                                     hints=self.hints)
-        self._remember(pk.omega)
-        if not math.isfinite(pk.gamma):
+            peak = hinf_norm_with_peak(Acl, B1, Ccl, D, method=self.method, tol=self.tol, dt=self.dt,
+                                       hints=self.hints)
+        self._remember(peak.omega)
+        if not math.isfinite(peak.gamma):
             m, g = self.margin_grad(theta)
             return PENALTY * (1.0 + max(m, 0.0)), PENALTY * g
-        if np.isinf(pk.point):
-            return pk.gamma, np.zeros(self.gmap.p)
-        M = pk.point * np.eye(Acl.shape[0]) - Acl
+        if np.isinf(peak.point):
+            return peak.gamma, np.zeros(self.gmap.p)
+        M = peak.point * np.eye(Acl.shape[0]) - Acl
         lu = scipy.linalg.lu_factor(M)
-        x = scipy.linalg.lu_solve(lu, B1 @ pk.v)
-        y = scipy.linalg.lu_solve(lu, Ccl.T @ pk.u.conj(), trans=1)   # y^T = u^H Ccl M^-1
-        a = self.D12.T @ pk.u.conj() + self.B2.T @ y                 # conj(a) in the notes above
+        x = scipy.linalg.lu_solve(lu, B1 @ peak.v)
+        y = scipy.linalg.lu_solve(lu, Ccl.T @ peak.u.conj(), trans=1)   # y^T = u^H Ccl M^-1
+        a = self.D12.T @ peak.u.conj() + self.B2.T @ y                 # conj(a) in the notes above
         G = np.real(np.outer(a, x))
-        return pk.gamma, self.gmap.grad(G)
+        return peak.gamma, self.gmap.grad(G)
 
     def _remember(self, w):
         if not (math.isfinite(w) and w > 0.0):
