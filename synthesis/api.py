@@ -602,6 +602,10 @@ def _check_scenarios(path, rep, spec, gain_set, rate_hz, full):
             for key in keys:
                 if key not in row or key not in rec:
                     continue
+                if row[key] is None and "settling_status" not in rec:
+                    # a report from before the three-state settling gave the horizon (and an effort) for a
+                    # loop that did not settle; its settled figures are still compared
+                    continue
                 if not _same_figure(rec[key], row[key]):
                     raise GainFileError(report_path, f"scenarios '{row['name']}' {key}",
                                         f"{rec[key]!r} differs from the value recomputed from K.npz ({row[key]!r})")

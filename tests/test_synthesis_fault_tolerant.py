@@ -207,3 +207,41 @@ def test_refusal_hint_names_rate_and_damping():
     assert "grid N=" in limit_hint(ModelSpec(n=n - 1), 100.0, 10.0)
     assert limit_hint(ModelSpec(n=n, bc="clamped"), 100.0, 10.0) is None      # outside the grid's model
     assert limit_hint(ModelSpec(n=n), 100.0, 5.0) is None
+
+
+def test_scenario_settling_has_three_states_in_the_report_and_check_full(ft_dir, tmp_path, capsys):
+    rep = json.loads((ft_dir / "report.json").read_text())
+    rows = rep["scenarios"]
+    for r in rows:
+        for suffix in ("", "_no_reconfig"):
+            status = r["settling_status" + suffix]
+            assert (r[f"tip_settling{suffix}_s"] is not None) == (status == "settled")
+            assert (status == "unstable") == (r["rho" + suffix] >= 1.0)
+    # without reconfiguration some single failure is unstable at this N: no time, no effort
+    assert any(r["settling_status_no_reconfig"] == "unstable" and r["max_abs_u_no_reconfig"] is None for r in rows)
+    assert rep["fault_tolerance"]["worst_tip_settling_no_reconfig"]["settling_status"] == "unstable"
+    assert main(["check", str(ft_dir), "--full"]) == 0
+    assert "worst post-failure settling" in capsys.readouterr().out
+    gs = read_gain_dir(ft_dir)
+    seg = gs.segments[0]
+
+    def written(name, report):
+        d = tmp_path / name
+        write_gain_dir(d, gs.K, model_hash=seg.model_hash, bc=seg.bc, rate_hz=seg.control_rate_hz,
+                       method=seg.method, gamma_objective=seg.gamma_objective,
+                       gamma_paper_plant=seg.gamma_paper_plant, report=report, fallback=gs.fallback, k_max=10.0)
+        return str(d)
+    # a recorded status that does not match is refused
+    wrong = json.loads(json.dumps(rep))
+    r = next(r for r in wrong["scenarios"] if r["settling_status_no_reconfig"] == "unstable")
+    r["settling_status_no_reconfig"] = "not settled"
+    assert main(["check", written("wrong", wrong), "--full"]) == 2
+    assert "settling_status_no_reconfig" in capsys.readouterr().err
+    # a report from before the status keys (the horizon for a loop that did not settle) still passes
+    old = json.loads(json.dumps(rep))
+    for r in old["scenarios"]:
+        for suffix in ("", "_no_reconfig"):
+            if r.pop("settling_status" + suffix) != "settled":
+                r[f"tip_settling{suffix}_s"], r["max_abs_u" + suffix] = 20.0, 1e300
+        r.pop("horizon_s")
+    assert main(["check", written("old", old), "--full"]) == 0
