@@ -700,6 +700,8 @@ class _KStepLMI:
 
 @dataclasses.dataclass(frozen=True)
 class _KStepOptions:
+    """The solver choices of one :func:`kstep` call (its arguments of the same names)."""
+
     solver: str
     margin: float
     budget: float | None
@@ -760,8 +762,9 @@ def _kstep_lmi(plant, P, mask, K_ref, trust) -> _KStepLMI:
 def _kstep_eigen(problem, opts: _KStepOptions):
     """Every row free: the smallest gamma is a generalised eigenvalue (no solver).
 
-    Returns ``(theta, gamma, gamma_completion, info)``: theta is empty, gamma_completion
-    the gamma, slightly above the infimum, at which the rows are recovered.
+    Returns ``(theta, gamma, gamma_completion, info)`` like every path of :data:`_KSTEP_PATHS`:
+    theta (the constrained rows' free entries) is empty here, gamma_completion the gamma,
+    slightly above the infimum, at which the eliminated rows are recovered.
     """
     gamma = max(gamma_min_affine(problem.A0, problem.B0), problem.gamma_floor)
     if not np.isfinite(gamma):
