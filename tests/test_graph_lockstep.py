@@ -60,15 +60,6 @@ def test_lockstep_matches_offline_loop_n10_20s(tmp_path):
                     applied[k] = m
                 else:
                     w3[k] = m.position[0]
-    # With each marker (every 10 steps) the simulator names what it applied over the step before.
-    assert len(applied) >= 150 and set(applied) <= set(range(0, 2001, 10)), sorted(applied)[:5]
-    for k, m in applied.items():
-        assert list(m.name) == [f"segment_{i:02d}" for i in range(1, 11)]
-        assert np.array_equal(m.position, z["x"][k, :10]) and np.array_equal(m.velocity, z["x"][k, 10:])
-        if k == 0:
-            assert np.all(np.isnan(m.effort))
-        else:
-            assert np.array_equal(m.effort, z["u"][k - 1]), k
     # The recorder (its own process) accounts for every sample: what is not in the bag is counted
     # as a gap from the publication sequence numbers. Zero gaps is the aim, not yet met on a loaded
     # machine (BENCHMARKS.md "Recorder"): the invariant is checked, the gaps are reported.
@@ -84,6 +75,17 @@ def test_lockstep_matches_offline_loop_n10_20s(tmp_path):
     assert s["recorder_gaps"] == rec["total_gaps"] and rec["total_gaps"] <= 0.01 * rec["messages"], rec["gaps"]
     for k, w in w3.items():
         assert w == z["x"][k, 2]
+    # With each marker (every 10 steps) the simulator names what it applied over the step before.
+    # Steps 0, 10, .., 1990; keep-last 1: a sample can only be missing if the recorder counted it superseded.
+    assert set(applied) <= set(range(0, 2000, 10)), sorted(applied)[:5]
+    assert len(applied) + rec["superseded"].get("/arm/applied_commands", 0) == 200
+    for k, m in applied.items():
+        assert list(m.name) == [f"segment_{i:02d}" for i in range(1, 11)]
+        assert np.array_equal(m.position, z["x"][k, :10]) and np.array_equal(m.velocity, z["x"][k, 10:])
+        if k == 0:
+            assert np.all(np.isnan(m.effort))
+        else:
+            assert np.array_equal(m.effort, z["u"][k - 1]), k
 
 
 def test_lockstep_one_process_layout_matches_offline_loop(tmp_path):
