@@ -21,7 +21,11 @@ from arm.lockstep import SegmentSteps
 from arm.messages import parse
 from sim.errors import MessageError, ParameterError
 
-__all__ = ["SegmentCore", "Notice", "Throttle", "StateOut", "CommandOut"]
+__all__ = ["SegmentCore", "Notice", "Throttle", "StateOut", "CommandOut", "RESULT_KEYS", "result_of_stats",
+           "result_of_status"]
+
+#: A segment's results as ``summary.json`` ``segment_results`` holds them (one entry per segment).
+RESULT_KEYS = ("commands", "saturated", "malformed", "dropped", "mode", "switches", "lost_neighbours")
 
 
 class Notice(NamedTuple):
@@ -285,4 +289,42 @@ class SegmentCore:
             "steps_with_dropped_terms": self.terms_dropped,
             "mode": self.mode, "switches": self.switches, "mode_steps": dict(self.mode_steps),
             "fallback_rows": self.has_fallback, "reconfigure": self.reconfigure,
+            "lost_neighbours": sorted(j for j, v in self.lost.items() if v),
         }
+
+
+def result_of_stats(stats: dict) -> dict:
+    """A segment's results (:data:`RESULT_KEYS`) from its stats file (:meth:`SegmentCore.stats`).
+
+    ``malformed`` and ``dropped`` are totals over their reasons, as its ``/diagnostics`` status
+    carries them; ``lost_neighbours`` is None in a stats file written before it had that key.
+    """
+    def total(v):
+        return int(sum(v.values())) if isinstance(v, dict) else int(v or 0)
+    lost = stats.get("lost_neighbours")
+    return {"commands": int(stats.get("commands", 0)), "saturated": int(stats.get("saturated", 0)),
+            "malformed": total(stats.get("malformed", {})), "dropped": total(stats.get("dropped", {})),
+            "mode": str(stats.get("mode", "nominal")), "switches": int(stats.get("switches", 0)),
+            "lost_neighbours": None if lost is None else [int(j) for j in lost]}
+
+
+def result_of_status(values: dict) -> dict:
+    """A segment's results (:data:`RESULT_KEYS`) from the ``values`` of its ``/diagnostics`` status.
+
+    ``values`` maps key -> string (diagnostic_msgs/KeyValue, :meth:`SegmentCore.diagnostic`). A
+    value that is missing or not a number is None: a status is data from the network.
+    """
+    def integer(k):
+        try:
+            return int(values[k])
+        except (KeyError, TypeError, ValueError):
+            return None
+    lost = values.get("lost_neighbours")
+    try:
+        lost = [int(j) for j in str(lost).split(",") if j.strip()] if lost is not None else None
+    except ValueError:
+        lost = None
+    mode = values.get("mode")
+    return {"commands": integer("commands"), "saturated": integer("saturated"), "malformed": integer("malformed"),
+            "dropped": integer("dropped"), "mode": str(mode)[:40] if mode is not None else None,
+            "switches": integer("switches"), "lost_neighbours": lost}

@@ -30,7 +30,7 @@ from pathlib import Path
 from spawner import CONFIG, PKG_SRC, ROOT
 from spawner.graph import Graph, timeouts
 from spawner.summary import summarise
-from spawner.supervise import child_setup, clean_shm, shm_snapshot, stop_all
+from spawner.supervise import ShmTracker, child_setup, stop_all
 from sim.cli import add_model_arguments, spec_from_args
 from sim.errors import GainFileError, ParameterError, SoftArmError
 
@@ -392,6 +392,8 @@ def apply_plan(args, argv) -> None:
         args.gains = str((Path(plan.path).parent / plan.gains)) if not Path(plan.gains).is_absolute() else plan.gains
     if not _given(argv, "--start-timeout"):
         args.start_timeout = plan.start_timeout
+    if args.foxglove is None and host.foxglove is not None:
+        args.foxglove = host.foxglove      # the bridge of the plan runs on this host
 
 
 def run(argv=None) -> int:
@@ -435,7 +437,7 @@ RUN_FINISHED, RUN_ABORTED, HOST_LOST = 0, 4, 5
 
 def _run_graph(args, spec, gains, out: Path, say) -> int:
     prepare_out(out, args.overwrite)
-    shm_before = shm_snapshot()
+    shm = ShmTracker()
     g = Graph(args, spec, gains, out, log=say)
     where = f", host {args.host} ({args.host_obj.address}) of plan {args.plan}" if args.plan_obj else ""
     say(f"# graph of {spec.n} segments, {args.mode}, {args.layout}, domain {args.domain_id}{where}; to look at it "
@@ -467,8 +469,13 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         g.write_state("starting")
         t_running = None
         bridge_url = None
+        shm_watched = 0.0
         while stop["sig"] is None:
             time.sleep(0.05)
+            if time.monotonic() - shm_watched >= 1.0:
+                # Which /dev/shm files are ours: what our processes map (the directory is shared).
+                shm_watched = time.monotonic()
+                shm.watch(_pids(g, watch))
             if g.bridge is not None and bridge_url is None and g.bridge_url() is not None:
                 bridge_url = g.bridge_url()
                 say(f"foxglove: {bridge_url} (subprotocol foxglove.sdk.v1)")
@@ -544,6 +551,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 say(f"wall timeout of {args.wall_timeout} s: stopping")
                 break
     finally:
+        shm.watch(_pids(g, watch))
         if g.recorder is not None and g.recorder.poll() is None and g.sim is not None and g.sim.poll() is not None:
             # The recorder closes the bag by itself once the run state says the run has ended.
             t_rec = time.monotonic() + 15.0
@@ -556,7 +564,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
             hung += stop_all([g.recorder], log=say)
         if g.discovery_server is not None:
             hung += stop_all([g.discovery_server], log=say)
-        removed = clean_shm(shm_before)
+        removed = shm.clean()
         g.write_state("stopped")
     # The stop handlers stay until the summary is written: a Ctrl-C that comes while the graph
     # is already stopping must not kill the spawner before summary.json exists.
@@ -566,6 +574,12 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+def _pids(g, watch) -> list:
+    """The processes of this host that are running now."""
+    procs = g.procs + ([watch.proc] if watch is not None else [])
+    return [p.pid for p in procs if p.popen is not None and p.poll() is None]
 
 
 def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, status, injected,

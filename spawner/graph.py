@@ -181,8 +181,10 @@ class Graph:
             host, port = parse_foxglove(args.foxglove)
             bridge_params = {"host": host, "port": port, "n_segments": n, "control_rate_hz": float(gains.rate_hz),
                              "port_file": str((out / "foxglove.json").resolve()), "executor": args.executor}
+            # The bridge lists the whole graph: in discovery-server mode only a super client sees it.
+            bridge_env = dict(env, **self.tools_env)
             self.bridge = Proc("foxglove_bridge", [py, "-m", "soft_arm.foxglove_bridge", "--ros-args"]
-                               + _params(bridge_params), env, out / "logs")
+                               + _params(bridge_params), bridge_env, out / "logs")
 
     def start_clock_watch(self):
         """Start the clock watch for the ``--kill`` / ``--kick-at`` instants (None if there are none)."""

@@ -5,7 +5,7 @@ A plan is a YAML mapping (format frozen in docs/ARCHITECTURE.md, "Deployment pla
     n: 10
     hosts:
       sim: {address: 10.213.0.1, simulator: true, recorder: true}
-      a:   {address: 10.213.0.2, segments: "1-5"}
+      a:   {address: 10.213.0.2, segments: "1-5", foxglove: "10.213.0.2:8765"}
       b:   {address: 10.213.0.3, segments: "6-10"}
     mode: lockstep            # optional keys, with their defaults
     duration: 20.0
@@ -30,7 +30,7 @@ import re
 import socket
 from pathlib import Path
 
-from sim.errors import PlanError
+from sim.errors import PlanError, SoftArmError
 
 __all__ = ["Plan", "Host", "Discovery", "read_plan", "parse_plan", "check_host", "gain_digest",
            "DEFAULT_SERVER_PORT", "DISCOVERY_MODES", "TOP_KEYS", "HOST_KEYS"]
@@ -39,7 +39,7 @@ DEFAULT_SERVER_PORT = 11811
 DISCOVERY_MODES = ("peers", "server")
 TOP_KEYS = ("n", "hosts", "mode", "duration", "rate", "domain_id", "discovery", "shared_memory", "gains",
             "gain_digest", "start_timeout", "host_lost_timeout")
-HOST_KEYS = ("address", "simulator", "recorder", "segments")
+HOST_KEYS = ("address", "simulator", "recorder", "segments", "foxglove")
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 _DIGEST = re.compile(r"^sha256:[0-9a-f]{64}$")
 #: A plan file larger than this is not a plan (and would only slow the reader down).
@@ -55,6 +55,8 @@ class Host:
     simulator: bool = False
     recorder: bool = False
     segments: tuple = ()
+    #: ``[HOST:]PORT`` of the Foxglove bridge this host starts (``spawn.py --foxglove``), None for none.
+    foxglove: str | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,7 +114,7 @@ class Plan:
         """How many DDS participants the spawner of host ``name`` starts (for the peer list)."""
         h = self.host(name)
         segs = len(h.segments) if per_segment else (1 if h.segments else 0)
-        return segs + (1 if h.simulator else 0) + (1 if h.recorder else 0)
+        return segs + (1 if h.simulator else 0) + (1 if h.recorder else 0) + (1 if h.foxglove else 0)
 
 
 def _bool(where, v):
@@ -141,6 +143,24 @@ def _address(where, v):
     if a.is_multicast or a.is_unspecified or a == ipaddress.IPv4Address("255.255.255.255"):
         raise PlanError(where, f"{v!r}: must be a unicast address of the host")
     return str(a)
+
+
+def _foxglove(where, v, address):
+    """A host's ``foxglove`` value: ``spawn.py --foxglove``'s ``[HOST:]PORT`` (an integer is a PORT).
+
+    HOST, when given, must be one the host can bind: its plan ``address``, 127.0.0.1 or 0.0.0.0.
+    """
+    from spawner.cli import parse_foxglove
+    if isinstance(v, bool) or not isinstance(v, (str, int)):
+        raise PlanError(where, f"{str(v)[:40]!r}: must be [HOST:]PORT, e.g. \"{address}:8765\" or 8765")
+    text = str(v)
+    try:
+        host, _ = parse_foxglove(text)
+    except SoftArmError as e:
+        raise PlanError(where, f"{text[:60]!r}: {getattr(e, 'reason', e)}") from None
+    if host not in (address, "127.0.0.1", "0.0.0.0"):
+        raise PlanError(where, f"{text[:60]!r}: HOST must be the host's address {address}, 127.0.0.1 or 0.0.0.0")
+    return text
 
 
 def parse_plan(doc, path: str = "plan") -> Plan:
@@ -196,9 +216,10 @@ def parse_plan(doc, path: str = "plan") -> Plan:
                 if s in owner:
                     raise PlanError(f"{w}.segments", f"segment {s} is also on host {owner[s]}")
                 owner[s] = name
-        if not (sim or rec or segs):
-            raise PlanError(w, "runs nothing (give it segments, simulator: true or recorder: true)")
-        hosts.append(Host(name, addr, sim, rec, segs))
+        fox = _foxglove(f"{w}.foxglove", h["foxglove"], addr) if h.get("foxglove") is not None else None
+        if not (sim or rec or segs or fox):
+            raise PlanError(w, "runs nothing (give it segments, simulator: true, recorder: true or foxglove)")
+        hosts.append(Host(name, addr, sim, rec, segs, fox))
     missing = [s for s in range(1, n + 1) if s not in owner]
     if missing:
         raise PlanError(f"{path}: hosts", f"segment {missing[0]} is on no host ({len(missing)} missing)")
@@ -208,6 +229,9 @@ def parse_plan(doc, path: str = "plan") -> Plan:
     recs = [h.name for h in hosts if h.recorder]
     if len(recs) > 1:
         raise PlanError(f"{path}: hosts", f"at most one host has recorder: true (found {', '.join(recs)})")
+    foxes = [h.name for h in hosts if h.foxglove]
+    if len(foxes) > 1:
+        raise PlanError(f"{path}: hosts", f"at most one host has foxglove (found {', '.join(foxes)})")
     kw = {}
     if "mode" in doc:
         if doc["mode"] not in MODES:

@@ -10,7 +10,7 @@ import numpy as np
 from spawner.plot import plot_response
 from spawner.replay import offline_replay
 
-__all__ = ["summarise", "outages"]
+__all__ = ["summarise", "outages", "segment_results"]
 
 
 def _counts(d):
@@ -47,6 +47,46 @@ def outages(rows, dt: float, min_steps: int = 2) -> list:
                               "back_at_s": round(float(b * dt), 9) if b < zero.shape[0] else None,
                               "steps": int(b - a)})
     return sorted(found, key=lambda o: (o["lost_at_s"], o["segment"]))
+
+
+def segment_results(n: int, seg_stats, statuses, plan=None) -> dict:
+    """Every segment's results: from its stats file when this host has it, else its last status.
+
+    Parameters
+    ----------
+    n : int
+        Number of segments.
+    seg_stats : list of dict
+        The stats files present on this host (``SegmentCore.stats``).
+    statuses : dict
+        ``simulator.json`` ``segment_status``: segment (str) -> the newest ``/diagnostics`` status
+        the simulator received from it (``values``, ``final``, ...).
+    plan : spawner.plan.Plan, optional
+        Names each segment's host.
+
+    Returns
+    -------
+    dict
+        segment (str, 1-based) -> ``source`` (``stats`` | ``diagnostics`` | ``none``), ``final``
+        (a status: the one sent at the segment's end; null otherwise), ``host`` (with a plan) and
+        the counters of ``arm.segment.RESULT_KEYS`` (null when not known).
+    """
+    from arm.segment import RESULT_KEYS, result_of_stats, result_of_status
+    by_seg = {int(st["segment"]): st for st in seg_stats if isinstance(st.get("segment"), int)}
+    host_of = {i: h.name for h in plan.hosts for i in h.segments} if plan is not None else {}
+    out = {}
+    for i in range(1, n + 1):
+        st = (statuses or {}).get(str(i))
+        if i in by_seg:
+            r = {"source": "stats", "final": None, **result_of_stats(by_seg[i])}
+        elif isinstance(st, dict) and isinstance(st.get("values"), dict):
+            r = {"source": "diagnostics", "final": bool(st.get("final")), **result_of_status(st["values"])}
+        else:
+            r = {"source": "none", "final": None, **{k: None for k in RESULT_KEYS}}
+        if plan is not None:
+            r["host"] = host_of.get(i)
+        out[str(i)] = r
+    return out
 
 
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
@@ -112,13 +152,16 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
             mal[k] = mal.get(k, 0) + v
     s["dropped_at_segments"] = drops
     s["malformed_at_segments"] = mal
-    s["saturated_steps"] = int(sum(st.get("saturated", 0) for st in seg_stats))
+    # Every segment, also those of other hosts (their last /diagnostics status).
+    res = s["segment_results"] = segment_results(n, seg_stats, sim.get("segment_status", {}),
+                                                 getattr(args, "plan_obj", None))
+    s["saturated_steps"] = int(sum(r["saturated"] or 0 for r in res.values()))
     s["reconfigure"] = not getattr(args, "no_reconfigure", False) and gains.fallback is not None
     s["fallback_rows"] = gains.fallback is not None
-    s["mode_switches"] = int(sum(st.get("switches", 0) for st in seg_stats))
+    s["mode_switches"] = int(sum(r["switches"] or 0 for r in res.values()))
     s["injected_kills"] = list(injected)
-    s["segments_off_nominal_at_end"] = sorted(st["segment"] for st in seg_stats
-                                              if st.get("mode", "nominal") != "nominal" and "segment" in st)
+    s["segments_off_nominal_at_end"] = sorted(int(i) for i, r in res.items() if r["mode"] not in ("nominal", None))
+    s["segments_without_results"] = sorted(int(i) for i, r in res.items() if r["source"] == "none")
     s["steps_with_dropped_neighbour_terms"] = int(sum(st.get("steps_with_dropped_terms", 0) for st in seg_stats))
     s["segment_stats_files"] = len(seg_stats)
     s["events"] = sim.get("events", [])

@@ -9,7 +9,8 @@ import signal
 import subprocess
 import time
 
-__all__ = ["Proc", "stop_all", "child_setup", "shm_snapshot", "clean_shm", "GRACE_S"]
+__all__ = ["Proc", "stop_all", "child_setup", "shm_snapshot", "clean_shm", "ShmTracker", "shm_companions",
+           "GRACE_S"]
 
 GRACE_S = 5.0
 
@@ -96,26 +97,36 @@ def stop_all(procs, grace=GRACE_S, log=print):
     return killed
 
 
+def _fastdds_name(name: str) -> bool:
+    return "fastrtps" in name or "fastdds" in name
+
+
+def _shm_paths_of(pid) -> set:
+    """Paths under /dev/shm that process ``pid`` maps or holds open (empty if it is gone)."""
+    used = set()
+    try:
+        with open(f"/proc/{pid}/maps") as f:
+            for line in f:
+                if "/dev/shm/" in line:
+                    used.add(line.split(None, 5)[-1].strip().removesuffix(" (deleted)"))
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                t = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if t.startswith("/dev/shm/"):
+                used.add(t)
+    except OSError:
+        pass
+    return used
+
+
 def _shm_in_use() -> set:
     """Paths under /dev/shm mapped or open by any process we can inspect."""
     used = set()
     for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/maps") as f:
-                for line in f:
-                    if "/dev/shm/" in line:
-                        used.add(line.split(None, 5)[-1].strip().removesuffix(" (deleted)"))
-            for fd in os.listdir(f"/proc/{pid}/fd"):
-                try:
-                    t = os.readlink(f"/proc/{pid}/fd/{fd}")
-                except OSError:
-                    continue
-                if t.startswith("/dev/shm/"):
-                    used.add(t)
-        except OSError:
-            continue
+        if pid.isdigit():
+            used |= _shm_paths_of(pid)
     return used
 
 
@@ -126,9 +137,61 @@ def shm_snapshot() -> set:
         return set()
 
 
-def clean_shm(before: set) -> list:
-    """Remove Fast DDS shared-memory files that appeared since ``before`` and nobody uses any more."""
-    new = [f for f in shm_snapshot() - before if "fastrtps" in f or "fastdds" in f]
+def shm_companions(name: str) -> set:
+    """The files Fast DDS's shared-memory transport makes next to segment or port file ``name``.
+
+    Fast DDS names a segment ``fastrtps_<hex>`` and a port ``fastrtps_port<id>`` (``fastdds_`` in
+    newer releases), each with an exclusive-lock file ``<name>_el`` (and a shared one ``<name>_sl``)
+    and a port's named semaphore ``sem.<name>_mutex``; a lock file is open only while its owner
+    holds the lock, so it may be seen unopened by the watch.
+    """
+    base = name.removeprefix("sem.").removesuffix("_mutex").removesuffix("_el").removesuffix("_sl")
+    return {base, f"{base}_el", f"{base}_sl", f"sem.{base}_mutex"}
+
+
+class ShmTracker:
+    """The Fast DDS files in /dev/shm that this spawner's own processes made.
+
+    /dev/shm is one directory for every network namespace of the machine, so test hosts (and any
+    other arm) share it; a file is this spawner's only if it appeared after :meth:`__init__` and
+    one of its processes mapped or held it open when :meth:`watch` looked (``/proc/PID/maps`` and
+    ``/proc/PID/fd``), or it is such a file's companion (:func:`shm_companions`). A file a child
+    made and let go between two looks is not known to be ours, and is left in place.
+    """
+
+    def __init__(self):
+        self.before = shm_snapshot()
+        self.seen = set()        # names (under /dev/shm) our processes mapped or held open
+
+    def watch(self, pids) -> None:
+        """Look at what the processes ``pids`` (ours, alive) map and hold open now."""
+        for pid in pids:
+            if pid is None:
+                continue
+            for path in _shm_paths_of(pid):
+                name = path.removeprefix("/dev/shm/")
+                if "/" not in name and _fastdds_name(name) and name not in self.before:
+                    self.seen.add(name)
+
+    def ours(self) -> set:
+        """Names of the files known to be this spawner's (seen, and their companions)."""
+        out = set()
+        for name in self.seen:
+            out |= shm_companions(name)
+        return out
+
+    def clean(self) -> list:
+        """Remove the files of :meth:`ours` that no process maps or holds open any more."""
+        return clean_shm(self.before, self.ours())
+
+
+def clean_shm(before: set, ours=None) -> list:
+    """Remove Fast DDS shared-memory files that appeared since ``before`` and nobody uses any more.
+
+    ``ours``: only these names (:class:`ShmTracker`); None takes every new file, which is right only
+    where nothing else on the machine uses Fast DDS (a tool cleaning up after a killed spawner).
+    """
+    new = [f for f in shm_snapshot() - before if _fastdds_name(f) and (ours is None or f in ours)]
     if not new:
         return []
     used = _shm_in_use()
@@ -142,4 +205,4 @@ def clean_shm(before: set) -> list:
             removed.append(f)
         except OSError:
             pass
-    return removed
+    return sorted(removed)

@@ -116,6 +116,19 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
     assert rec["total_gaps"] == 0 and rec["received"]["/arm/segment_07/state"] == 2000, rec["gaps"]
     assert s["recorder_gaps"] == 0
     assert (out / "a" / "logs" / "segment_01.log").exists() and not (out / "a" / "logs" / "beam_simulator.log").exists()
+    # The simulator host's summary has the results of all 10 segments: those of hosts a and b from
+    # their final /diagnostics statuses, equal to the stats files those hosts wrote.
+    from arm.segment import result_of_stats
+    res = s["segment_results"]
+    assert sorted(res, key=int) == [str(i) for i in range(1, 11)] and s["segments_without_results"] == [], res
+    for i in range(1, 11):
+        host = "a" if i <= 5 else "b"
+        r = res[str(i)]
+        assert r["source"] == "diagnostics" and r["final"] is True and r["host"] == host, (i, r)
+        own = result_of_stats(json.loads((out / host / "stats" / f"segment_{i:02d}.json").read_text()))
+        assert {k: r[k] for k in own} == own, (i, r, own)
+        assert r["commands"] == 2000 and r["mode"] == "nominal" and r["lost_neighbours"] == [], (i, r)
+    assert not (out / "sim" / "stats" / "segment_01.json").exists()
 
 
 def test_three_hosts_discovery_server_mode(tmp_path):

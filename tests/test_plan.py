@@ -73,6 +73,14 @@ def test_server_mode_defaults_to_the_simulator_host():
     (lambda d: d["hosts"]["a"].update(segments="5-1"), "hosts.a.segments", "upwards"),
     (lambda d: d.update(n=2), "n", "must be in [3"),
     (lambda d: d.pop("hosts"), "p.yaml", "missing key hosts"),
+    (lambda d: d["hosts"]["a"].update(foxglove="10.213.0.2:http"), "hosts.a.foxglove", "integer port"),
+    (lambda d: d["hosts"]["a"].update(foxglove=70000), "hosts.a.foxglove", "'70000'"),
+    (lambda d: d["hosts"]["a"].update(foxglove=True), "hosts.a.foxglove", "[HOST:]PORT"),
+    (lambda d: d["hosts"]["a"].update(foxglove=[8765]), "hosts.a.foxglove", "[HOST:]PORT"),
+    (lambda d: d["hosts"]["a"].update(foxglove=":8765"), "hosts.a.foxglove", "HOST must not be empty"),
+    (lambda d: d["hosts"]["a"].update(foxglove="10.213.0.3:8765"), "hosts.a.foxglove", "the host's address"),
+    (lambda d: (d["hosts"]["a"].update(foxglove=8765), d["hosts"]["b"].update(foxglove=8766)), "hosts",
+     "at most one host has foxglove (found a, b)"),
 ])
 def test_a_bad_plan_is_one_line_naming_the_key(mutate, where, words):
     d = _plan()
@@ -81,6 +89,19 @@ def test_a_bad_plan_is_one_line_naming_the_key(mutate, where, words):
         parse_plan(d, "p.yaml")
     msg = str(e.value)
     assert "\n" not in msg and msg.startswith("p.yaml") and where in msg and words in msg, msg
+
+
+def test_the_bridge_key_names_one_host_and_the_flags_grammar():
+    d = _plan()
+    d["hosts"]["a"]["foxglove"] = "10.213.0.2:0"
+    p = parse_plan(d, "p.yaml")
+    assert p.host("a").foxglove == "10.213.0.2:0" and p.host("sim").foxglove is None
+    assert p.processes_on("a") == 6           # the bridge is one more participant
+    d["hosts"]["a"]["foxglove"] = 8765        # a bare port: the flag's 127.0.0.1
+    assert parse_plan(d, "p.yaml").host("a").foxglove == "8765"
+    d["hosts"]["c"] = {"address": "10.213.0.4", "foxglove": "0.0.0.0:9000"}
+    d["hosts"]["a"].pop("foxglove")
+    assert parse_plan(d, "p.yaml").host("c").foxglove == "0.0.0.0:9000"   # a host with the bridge alone
 
 
 def test_read_plan_file_errors(tmp_path):
@@ -157,14 +178,16 @@ _values = st.recursive(_scalars, lambda c: st.one_of(st.lists(c, max_size=3),
                        max_leaves=8)
 _keys = st.sampled_from(["n", "hosts", "mode", "duration", "rate", "domain_id", "discovery", "shared_memory",
                          "gains", "gain_digest", "address", "segments", "simulator", "recorder", "port",
-                         "server_host", "zz"])
+                         "server_host", "foxglove", "zz"])
 
 
 def _mutated():
     host = st.fixed_dictionaries({}, optional={"address": st.one_of(_values, st.just("10.213.0.5")),
                                                "segments": st.one_of(_values, st.just("1-10")),
                                                "simulator": st.one_of(st.booleans(), _values),
-                                               "recorder": st.booleans()})
+                                               "recorder": st.booleans(),
+                                               "foxglove": st.one_of(_values, st.sampled_from(
+                                                   ["8765", "127.0.0.1:0", "10.213.0.5:8765", "x:1", ":1"]))})
     return st.fixed_dictionaries({}, optional={
         "n": st.one_of(st.integers(-1, 20), _values), "hosts": st.one_of(st.dictionaries(st.text(max_size=5), host,
                                                                                           max_size=3), _values),
@@ -182,6 +205,7 @@ def test_fuzz_plan_documents(doc):
     else:
         assert sorted(s for h in p.hosts for s in h.segments) == list(range(1, p.n + 1))
         assert sum(h.simulator for h in p.hosts) == 1
+        assert sum(h.foxglove is not None for h in p.hosts) <= 1
 
 
 @settings(derandomize=True, max_examples=300, deadline=None)

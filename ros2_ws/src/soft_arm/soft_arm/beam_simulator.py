@@ -43,7 +43,7 @@ from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
 from arm.simulator import SimulatorCore
 from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, RUN_STATE_TOPIC,
-                       SIMULATOR_NODE, command_topic, segment_label, sensor_topic, state_topic)
+                       SIMULATOR_NODE, command_topic, parse_segment_label, segment_label, sensor_topic, state_topic)
 from sim.beam import node_positions, state_space
 from sim.errors import ModelMismatchError, ParameterError, SoftArmError
 from sim.atomic import atomic_file
@@ -51,7 +51,7 @@ from sim.params import BeamParams, ModelSpec
 from sim.simulate import paper_initial_condition, zoh
 from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STATUS_READER_QOS, STEP_QOS
 from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, spin_once, stamp_ns,
                               teardown, write_json_atomic)
 
@@ -124,6 +124,12 @@ class BeamSimulator(Node):
                                               STEP_QOS, raw=True) for i in range(1, n + 1)]
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, KICK_SERVICE, self._on_kick)
+        # The segments' statuses: the results of segments whose stats files are on other hosts.
+        self.segment_status = {}     # segment index -> {"values", "level", "message", "final", "wall"}
+        self.final_status_timeout = float(p["final_status_timeout_s"])
+        self._ex = None
+        self.status_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_status,
+                                                   STATUS_READER_QOS, raw=True)
 
         self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
         self.t_ready_wall = None
@@ -237,6 +243,39 @@ class BeamSimulator(Node):
         self._report(self.core.on_command(i, msg.name, msg.position, msg.velocity, msg.effort, msg.header.frame_id,
                                           stamp_ns(msg.header.stamp), time.monotonic()))
 
+    def _on_status(self, data):
+        """Keep each segment's newest ``/diagnostics`` status (a final one is never replaced)."""
+        try:
+            msg = deserialize_message(data, DiagnosticArray)
+        except Exception:  # noqa: BLE001  (a payload that does not decode is nobody's result)
+            return
+        for st in msg.status:
+            try:
+                i = parse_segment_label(st.hardware_id, self.n)
+            except ParameterError:
+                continue
+            values = {kv.key[:40]: kv.value[:200] for kv in st.values[:32]}
+            old = self.segment_status.get(i)
+            if old is not None and old["final"]:
+                continue
+            self.segment_status[i] = {"values": values, "level": st.level[0] if st.level else None,
+                                      "message": st.message[:200], "final": values.get("final") == "true",
+                                      "wall": time.time()}
+
+    def collect_final_statuses(self) -> list:
+        """Spin until every segment alive at the end has sent its final status (bounded).
+
+        Waits for the segments that sent a status during the run and are not declared dead, at most
+        ``final_status_timeout_s``; returns the segments still without a final status.
+        """
+        def awaited():
+            return sorted(i for i, st in self.segment_status.items() if not st["final"] and i not in self.core.cs.dead)
+        t_end = time.monotonic() + self.final_status_timeout
+        while self._ex is not None and awaited() and time.monotonic() < t_end and self.context.ok():
+            if not self._spin(self._ex, 0.02):
+                break
+        return awaited()
+
     def _on_reset(self, request, response):
         self.beam.queue("reset")
         response.success = True
@@ -323,6 +362,14 @@ class BeamSimulator(Node):
                 pub.wait_for_all_acked(Duration(seconds=2.0))
         except Exception:  # noqa: BLE001  (the context may be shutting down: best effort)
             pass
+        try:
+            # The segments answer the final run state with their final status (their counters).
+            missing = self.collect_final_statuses()
+            if missing:
+                self.get_logger().warning(f"no final status from segments {missing} within "
+                                          f"{self.final_status_timeout:g} s")
+        except Exception:  # noqa: BLE001  (best effort: the results are written either way)
+            pass
         return text
 
     def refusal_text(self) -> str:
@@ -361,6 +408,7 @@ class BeamSimulator(Node):
 
     def run(self, ex) -> int:
         """Handshake, then step until the duration is reached. Returns the exit status."""
+        self._ex = ex
         t_wait = time.monotonic()
         last_log = t_wait
         start_timeout = float(self.p["start_timeout_s"])
@@ -443,6 +491,7 @@ class BeamSimulator(Node):
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),
             **self.core.counters(),
             "bag_messages": self.bag.message_count if self.bag is not None else 0,
+            "segment_status": {str(i): st for i, st in sorted(self.segment_status.items())},
         })
 
     def run_status(self, rc: int) -> str:

@@ -87,6 +87,7 @@ class SegmentNode(Node):
         self.diag_period = float(p["diagnostics_period_s"])
         self._diag_sent_at = None
         self._diag_mode = None
+        self._final_sent = False
         self._ready_sent_at = None
         self.gain_digest = str(p["gain_digest"])
         self.expect_recorder = bool(p["expect_recorder"])
@@ -145,9 +146,11 @@ class SegmentNode(Node):
                 or self.core.mode != self._diag_mode):
             self.publish_diagnostic(now)
 
-    def publish_diagnostic(self, now: float) -> None:
-        """The segment's status on /diagnostics (mode, switches, counters)."""
+    def publish_diagnostic(self, now: float, final: bool = False) -> None:
+        """The segment's status on /diagnostics (mode, switches, counters); ``final``: its last one."""
         level, message, values = self.core.diagnostic()
+        if final:
+            values = [*values, ("final", "true")]
         st = DiagnosticStatus(level=bytes([level]), name=f"{NAMESPACE.strip('/')}/{self.label}",
                               message=message, hardware_id=self.label,
                               values=[KeyValue(key=k, value=v) for k, v in values])
@@ -229,8 +232,24 @@ class SegmentNode(Node):
         return {**self.core.stats(), "pid": os.getpid(), **end}
 
     def write_stats(self) -> None:
+        """The stats file, then the same counters as the final ``/diagnostics`` status.
+
+        Called once the node has stopped spinning, so the two agree; the simulator host collects the
+        final status of segments whose stats file is on another host. Not sent once the context is
+        gone (a stop signal); not waited for when the simulator host is lost (nobody would answer).
+        """
         if self.stats_file:
             write_json_atomic(self.stats_file, self.stats())
+        if self._final_sent or not self.context.ok():
+            return
+        self._final_sent = True
+        try:
+            self.publish_diagnostic(time.monotonic(), final=True)
+            if self.run_end is None or self.run_end[0] != 5:
+                from rclpy.duration import Duration
+                self.pub_diag.wait_for_all_acked(Duration(seconds=2.0))
+        except Exception:  # noqa: BLE001  (a stop under way: the stats file is what counts here)
+            pass
 
 
 def parse_segments(text: str) -> list:

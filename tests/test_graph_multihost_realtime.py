@@ -1,0 +1,74 @@
+"""Real time across three test hosts (network namespaces): N = 10 at 50 Hz for 20 s of wall clock.
+
+Host ``sim`` runs the simulator and the recorder, ``a`` segments 1-5, ``b`` segments 6-10, shared
+memory off (every message between hosts crosses a veth link). The gains are designed for 50 Hz
+(the hand-made stable set of ``graph_fixtures`` written with a control rate of 50 Hz, so the plan's
+``rate`` and the gains agree). Pass: every host exits 0 and fewer than 1 % of the periods are late
+(a period with any command not in at its tick). The load average is in the failure message: the
+machine is shared, and a late period is a fact of the machine as much as of the graph.
+Skipped with a one-line reason where namespaces cannot be made. Domain 80.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from graph_fixtures import gains_for
+from spawner.netns import available
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+_WHY = available()
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
+              pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
+
+RATE_HZ = 50.0
+DURATION_S = 20.0
+MAX_LATE_FRACTION = 0.01
+
+
+def _gains_50hz() -> Path:
+    from sim.params import ModelSpec
+    spec = ModelSpec(n=10)
+    out = Path(tempfile.gettempdir()) / f"softarm-test-gains-{os.getuid()}" / f"handmade_n10_50hz_{spec.hash[7:19]}"
+    return gains_for(10, out, rate_hz=RATE_HZ)
+
+
+def test_three_hosts_real_time_50hz_under_one_percent_late(tmp_path):
+    from netns_hosts import run_plan
+    gains = _gains_50hz()
+    d = {"n": 10, "hosts": {"sim": {"address": "10.213.80.1", "simulator": True, "recorder": True},
+                            "a": {"address": "10.213.80.2", "segments": "1-5"},
+                            "b": {"address": "10.213.80.3", "segments": "6-10"}},
+         "mode": "realtime", "rate": RATE_HZ, "duration": DURATION_S, "domain_id": 80, "gains": str(gains)}
+    plan = tmp_path / "plan.yaml"
+    plan.write_text(yaml.safe_dump(d, sort_keys=False))
+    out = tmp_path / "run"
+    load_before = os.getloadavg()
+    r = run_plan(plan, out, order=["a", "b", "sim"], spawn_args=["--skip-check", "--no-plot"])
+    load_after = os.getloadavg()
+    assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
+    assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
+    z = np.load(out / "sim" / "run.npz")
+    steps = int(z["u"].shape[0])
+    assert steps == int(RATE_HZ * DURATION_S)
+    s = json.loads((out / "sim" / "summary.json").read_text())
+    assert s["status"] == "completed", s["status"]
+    late = int(np.count_nonzero(z["late"] + z["missing"]))
+    assert s["late_periods"] == late
+    # Wall clock: the run spans its duration (real time, not faster).
+    assert z["res_wall"][steps - 1] - z["pub_wall"][0] >= DURATION_S - 2.0 / RATE_HZ
+    print(f"real time across 3 hosts: {late} of {steps} periods late, load average {load_before[0]:.2f} -> "
+          f"{load_after[0]:.2f}")
+    assert late < MAX_LATE_FRACTION * steps, (
+        f"{late} of {steps} periods late ({late / steps:.2%}; at most {MAX_LATE_FRACTION:.0%}), "
+        f"late commands {s['late_commands']}, missing {s['missing_commands']}; load average before "
+        f"{load_before[0]:.2f} / after {load_after[0]:.2f} on {os.cpu_count()} cores")
