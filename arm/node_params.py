@@ -195,7 +195,7 @@ SIMULATOR_PARAMS = (
           "step 0, so the bag holds every step"),
     _f("run_state_period_s", 1.0, "interval at which /arm/run_state is published again (the segments' "
        "sign of a live simulator host), s", lo=0.0, lo_open=True, hi=3600.0),
-    _f("final_status_timeout_s", 3.0, "wall time to wait after the final run state for the final /diagnostics "
+    _f("final_status_timeout_s", 5.0, "wall time to wait after the final run state for the final /diagnostics "
        "status of every segment alive at the end, s (0: do not wait)", lo=0.0, hi=3600.0),
 )
 

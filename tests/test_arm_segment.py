@@ -193,3 +193,38 @@ def test_diagnostic_names_the_mode():
     import pytest as _pt
     with _pt.raises(Exception, match="recover_steps"):
         SegmentCore(SegmentLaw(KW, KV, 2, 3), DT, bands=BANDS, recover_steps=0)
+
+
+def test_the_status_and_the_stats_file_give_the_same_results():
+    from arm.segment import RESULT_KEYS, result_of_stats, result_of_status
+    c = ft_core()
+    _step(c, 0, 0.0)
+    _step(c, 1, 10.0, right=False)
+    c.on_sensor(["bogus"], [0.0], [0.0], [], 2 * DT, 10.0)     # one malformed sensor
+    from_status = result_of_status(dict(c.diagnostic()[2]))
+    from_stats = result_of_stats(c.stats())
+    assert tuple(from_stats) == RESULT_KEYS and from_status == from_stats, (from_status, from_stats)
+    assert from_stats["lost_neighbours"] == [3] and from_stats["mode"] == "right_lost" and from_stats["malformed"] == 1
+    # A status is network data: what is missing or not a number is None, never an exception.
+    bad = result_of_status({"commands": "x", "lost_neighbours": "1,a", "mode": "m" * 100})
+    assert bad["commands"] is None and bad["lost_neighbours"] is None and len(bad["mode"]) == 40
+    assert bad["switches"] is None
+
+
+def test_summary_segment_results_take_stats_then_statuses_then_none():
+    from spawner.plan import parse_plan
+    from spawner.summary import segment_results
+    plan = parse_plan({"n": 3, "hosts": {"s": {"address": "10.0.0.1", "simulator": True, "segments": "1"},
+                                         "a": {"address": "10.0.0.2", "segments": "2-3"}}}, "p")
+    stats = [{"segment": 1, "commands": 5, "saturated": 1, "malformed": {"name": 2}, "dropped": {"stale": 1},
+              "mode": "nominal", "switches": 0, "lost_neighbours": []}]
+    statuses = {"1": {"values": {"commands": "4"}, "final": False},
+                "2": {"values": {"commands": "5", "saturated": "0", "malformed": "0", "dropped": "3",
+                                 "mode": "left_lost", "switches": "1", "lost_neighbours": "1", "final": "true"},
+                      "final": True}}
+    r = segment_results(3, stats, statuses, plan)
+    assert r["1"] == {"source": "stats", "final": None, "commands": 5, "saturated": 1, "malformed": 2, "dropped": 1,
+                      "mode": "nominal", "switches": 0, "lost_neighbours": [], "host": "s"}
+    assert r["2"]["source"] == "diagnostics" and r["2"]["final"] is True and r["2"]["lost_neighbours"] == [1]
+    assert r["2"]["host"] == "a" and r["2"]["dropped"] == 3
+    assert r["3"]["source"] == "none" and r["3"]["commands"] is None and r["3"]["host"] == "a"
