@@ -3,7 +3,7 @@
 /dev/shm is one directory for every network namespace of the machine (test hosts, other arms):
 a Fast DDS-like file another process creates while the arm runs, and that nobody maps, must
 survive the spawner's cleanup; the files the arm's processes mapped are gone afterwards. One
-host, lockstep, N = 3. Domain 82.
+host, lockstep, N = 4. Domain 82.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def test_a_foreign_unmapped_file_survives_and_the_arms_own_files_go(tmp_path):
     foreign = f"/dev/shm/fastrtps_testforeign_{secrets.token_hex(6)}"
     mapped = set()
     try:
-        with spawned_arm(n=3, domain_id=82, duration=6.0, out_dir=tmp_path / "run",
+        with spawned_arm(n=4, domain_id=82, duration=6.0, out_dir=tmp_path / "run",
                          extra_args=("--no-plot",)) as arm:
             assert arm.running(), arm.output()
             with open(foreign, "wb") as f:     # made during the run by a process that is not the arm's
