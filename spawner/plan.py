@@ -217,8 +217,9 @@ def parse_plan(doc, path: str = "plan") -> Plan:
                     raise PlanError(f"{w}.segments", f"segment {s} is also on host {owner[s]}")
                 owner[s] = name
         fox = _foxglove(f"{w}.foxglove", h["foxglove"], addr) if h.get("foxglove") is not None else None
-        if not (sim or rec or segs or fox):
-            raise PlanError(w, "runs nothing (give it segments, simulator: true, recorder: true or foxglove)")
+        if not (sim or rec or segs):
+            # The bridge alone would not end with the run (it does not follow the run state).
+            raise PlanError(w, "runs nothing (give it segments, simulator: true or recorder: true)")
         hosts.append(Host(name, addr, sim, rec, segs, fox))
     missing = [s for s in range(1, n + 1) if s not in owner]
     if missing:

@@ -99,9 +99,13 @@ def test_the_bridge_key_names_one_host_and_the_flags_grammar():
     assert p.processes_on("a") == 6           # the bridge is one more participant
     d["hosts"]["a"]["foxglove"] = 8765        # a bare port: the flag's 127.0.0.1
     assert parse_plan(d, "p.yaml").host("a").foxglove == "8765"
-    d["hosts"]["c"] = {"address": "10.213.0.4", "foxglove": "0.0.0.0:9000"}
     d["hosts"]["a"].pop("foxglove")
-    assert parse_plan(d, "p.yaml").host("c").foxglove == "0.0.0.0:9000"   # a host with the bridge alone
+    d["hosts"]["sim"]["foxglove"] = "0.0.0.0:9000"
+    assert parse_plan(d, "p.yaml").host("sim").foxglove == "0.0.0.0:9000"
+    d["hosts"]["c"] = {"address": "10.213.0.4", "foxglove": 9001}      # the bridge alone is not a host's work
+    d["hosts"]["sim"].pop("foxglove")
+    with pytest.raises(PlanError, match="hosts.c: runs nothing"):
+        parse_plan(d, "p.yaml")
 
 
 def test_read_plan_file_errors(tmp_path):
