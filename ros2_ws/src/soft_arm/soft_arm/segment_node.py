@@ -45,6 +45,10 @@ from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_exe
 
 __all__ = ["SegmentNode", "main"]
 
+#: Wall time the final /diagnostics status may take to be acknowledged, for all nodes of a process, s.
+FINAL_ACK_S = 2.0
+
+
 class SegmentNode(Node):
     """One segment of the arm.
 
@@ -54,6 +58,8 @@ class SegmentNode(Node):
         Node name; None keeps the executable's (``-r __node:=segment_NN`` remaps it).
     context : rclpy.Context, optional
     """
+
+    _final_ack_until = None      # monotonic deadline of the final statuses' acknowledgement (write_stats)
 
     def __init__(self, name: str | None = None, *, context=None):
         super().__init__(name or "segment", namespace=NAMESPACE, context=context)
@@ -246,9 +252,16 @@ class SegmentNode(Node):
         try:
             self.publish_diagnostic(time.monotonic(), final=True)
             if self.run_end is None or self.run_end[0] != 5:
-                from rclpy.duration import Duration
-                self.pub_diag.wait_for_all_acked(Duration(seconds=2.0))
-        except Exception:  # noqa: BLE001  (a stop under way: the stats file is what counts here)
+                # One bound for all nodes of the process: a reader that went away without saying so
+                # (a process ended by os._exit) stays matched, and would cost each node the whole wait.
+                cls = type(self)
+                if cls._final_ack_until is None:
+                    cls._final_ack_until = time.monotonic() + FINAL_ACK_S
+                left = cls._final_ack_until - time.monotonic()
+                if left > 0:
+                    from rclpy.duration import Duration
+                    self.pub_diag.wait_for_all_acked(Duration(seconds=left))
+        except (Exception, KeyboardInterrupt):  # noqa: BLE001  (a stop under way: the stats file counts)
             pass
 
 
