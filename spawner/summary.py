@@ -215,7 +215,10 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                    + "\n"
                    for o in s["segment_outages"]))
         + f"  rows: {rows}; "
-        f"mode switches {s['mode_switches']}\n"
+        f"mode switches {s['mode_switches']}; segment results: "
+        + ", ".join(f"{sum(r['source'] == src for r in res.values())} {src}"
+                    for src in ("stats", "diagnostics", "none"))
+        + "\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), "
         f"png {s.get('png')}, out {out}")
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})
