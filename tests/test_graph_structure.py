@@ -118,7 +118,8 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
     sim = graph["beam_simulator"]
     assert ({f"/arm/segment_{i:02d}/sensor" for i in range(1, N + 1)} | {"/clock", "/arm/beam_marker"}
             <= set(sim["pubs"]))
-    assert {f"/arm/segment_{i:02d}/command" for i in range(1, N + 1)} == _own(sim["subs"])
+    # The commands, and the segments' statuses (their results, for segments of other hosts).
+    assert {f"/arm/segment_{i:02d}/command" for i in range(1, N + 1)} | {"/diagnostics"} == _own(sim["subs"])
     assert {"/arm/beam_simulator/reset", "/arm/beam_simulator/kick"} <= set(sim["srvs"])
     # DDS on loopback: every UDP socket of every graph process is bound to 127.0.0.1.
     assert len(bound) >= 2 * len(pids), bound
