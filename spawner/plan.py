@@ -163,6 +163,12 @@ def _foxglove(where, v, address):
     return text
 
 
+def _key(k) -> str:
+    """A key of the document as it may appear in a one-line message: cut, control characters escaped."""
+    text = str(k)[:40]
+    return text if text.isprintable() else repr(text)
+
+
 def parse_plan(doc, path: str = "plan") -> Plan:
     """Validate a parsed plan (a mapping) and return the :class:`Plan`.
 
@@ -178,7 +184,7 @@ def parse_plan(doc, path: str = "plan") -> Plan:
         raise PlanError(path, "a plan is a mapping with keys n and hosts")
     for k in doc:
         if k not in TOP_KEYS:
-            raise PlanError(f"{path}: {str(k)[:40]}", f"unknown key (keys: {', '.join(TOP_KEYS)})")
+            raise PlanError(f"{path}: {_key(k)}", f"unknown key (keys: {', '.join(TOP_KEYS)})")
     if "n" not in doc or "hosts" not in doc:
         raise PlanError(path, f"missing key {'n' if 'n' not in doc else 'hosts'}")
     n = _number(f"{path}: n", doc["n"], 3, 10000, integer=True)
@@ -195,7 +201,7 @@ def parse_plan(doc, path: str = "plan") -> Plan:
             raise PlanError(w, "must be a mapping {address: ..., simulator: ..., recorder: ..., segments: ...}")
         for k in h:
             if k not in HOST_KEYS:
-                raise PlanError(f"{w}.{str(k)[:40]}", f"unknown key (keys: {', '.join(HOST_KEYS)})")
+                raise PlanError(f"{w}.{_key(k)}", f"unknown key (keys: {', '.join(HOST_KEYS)})")
         if "address" not in h:
             raise PlanError(w, "missing key address")
         addr = _address(f"{w}.address", h["address"])
@@ -266,7 +272,7 @@ def parse_plan(doc, path: str = "plan") -> Plan:
             raise PlanError(f"{path}: discovery", "must be a mapping {mode: peers | server, server_host, port}")
         for k in d:
             if k not in ("mode", "server_host", "port"):
-                raise PlanError(f"{path}: discovery.{str(k)[:40]}", "unknown key (keys: mode, server_host, port)")
+                raise PlanError(f"{path}: discovery.{_key(k)}", "unknown key (keys: mode, server_host, port)")
         mode = d.get("mode", "peers")
         if mode not in DISCOVERY_MODES:
             raise PlanError(f"{path}: discovery.mode", f"{mode!r}: must be one of {', '.join(DISCOVERY_MODES)}")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from common.errors import PlanError
 from spawner.plan import Plan, address_is_local, gain_digest, parse_plan, parse_text, read_plan
@@ -201,6 +201,8 @@ def _mutated():
 
 @settings(derandomize=True, max_examples=300, deadline=None)
 @given(doc=st.one_of(_mutated(), st.dictionaries(_keys, _values, max_size=5), _values))
+@example(doc={"\n": 0})                                  # a key with a newline: still one line
+@example(doc={"n": 4, "hosts": {"a": {"address": "10.0.0.1", "segments": "1-4", "simulator": True, "x\ty": 1}}})
 def test_fuzz_plan_documents(doc):
     try:
         p = parse_plan(doc, "f.yaml")
