@@ -96,6 +96,12 @@ class SegmentSteps:
             self.dead.discard(j)
             self.revivals[j] += 1
 
+    def silence(self, j: int) -> None:
+        """Stop waiting for neighbour j and forget what it sent (its topic is not to be trusted now);
+        it is waited for again once it has caught up, as a dead neighbour is."""
+        self._nb[j].clear()
+        self.dead.add(j)
+
     def waiting_for(self) -> tuple:
         """Live neighbours whose state for the current step has not arrived."""
         if self.current is None or self.done:
@@ -169,6 +175,7 @@ class CommandSteps:
         self.missing = Counter()     # i -> periods with zero command
         self.deaths = Counter()
         self.step_started = None
+        self.blocked = set()         # segments whose command topic is not trusted now: zero, not waited for
 
     def on_ready(self, i: int):
         """Segment i announced that its subscriptions and publications have matched."""
@@ -209,7 +216,8 @@ class CommandSteps:
 
     def waiting_for(self) -> tuple:
         """Live segments whose command for the current step is missing."""
-        return tuple(i for i in range(1, self.n + 1) if i not in self.got and i not in self.dead)
+        return tuple(i for i in range(1, self.n + 1)
+                     if i not in self.got and i not in self.dead and i not in self.blocked)
 
     def complete(self) -> bool:
         return not self.waiting_for()
@@ -224,6 +232,10 @@ class CommandSteps:
         """
         u, late, missing = [0.0] * self.n, [], []
         for i in range(1, self.n + 1):
+            if i in self.blocked:
+                missing.append(i)
+                self.missing[i] += 1
+                continue
             if i in self.got:
                 u[i - 1] = self.got[i]
                 continue

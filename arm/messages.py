@@ -31,7 +31,8 @@ from arm.names import parse_segment_label
 from sim.errors import MessageError, ParameterError
 
 __all__ = ["Reading", "parse", "is_ready", "stamp_to_ns", "step_of", "stamp_of_step", "dt_ns_of_rate",
-           "READY_FRAME", "ready_frame", "ready_digest", "RUN_PHASES", "run_state_text", "parse_run_state", "KINDS",
+           "READY_FRAME", "ready_frame", "ready_digest", "parse_ready", "GID_KINDS",
+           "RUN_PHASES", "run_state_text", "parse_run_state", "KINDS",
            "DROP_REASONS"]
 
 READY_FRAME = "ready"
@@ -121,14 +122,59 @@ def is_ready(kind: str, frame_id: str, position, velocity, effort) -> bool:
             and len(position) == 0 and len(velocity) == 0 and len(effort) == 0)
 
 
-def ready_frame(digest: str = "") -> str:
-    """The handshake's frame_id: ``ready``, or ``ready sha256:<hex>`` carrying the gain digest."""
-    return f"{READY_FRAME} {digest}" if digest else READY_FRAME
+def ready_frame(digest: str = "", gids: dict | None = None) -> str:
+    """The handshake's frame_id: ``ready``, then the gain digest ``sha256:<hex>`` and the segment's
+    publisher GIDs ``state=<hex> command=<hex>`` when given (docs/ARCHITECTURE.md "Who may publish").
+
+    Parameters
+    ----------
+    digest : str
+        ``sha256:<hex>`` of K.npz, or '' for none.
+    gids : dict, optional
+        ``{"state": hex, "command": hex}``: the GIDs of the segment's own publishers; an empty
+        value is left out.
+    """
+    parts = [READY_FRAME] + ([digest] if digest else [])
+    for kind in GID_KINDS:
+        gid = (gids or {}).get(kind, "")
+        if gid:
+            if not _is_hex(gid):
+                raise ValueError(f"{kind} gid {_show(gid)} is not lowercase hex")
+            parts.append(f"{kind}={gid}")
+    return " ".join(parts)
+
+
+#: The publishers a segment announces in its handshake.
+GID_KINDS = ("state", "command")
+
+
+def _is_hex(text: str) -> bool:
+    return bool(text) and len(text) <= 64 and all(c in "0123456789abcdef" for c in text)
+
+
+def parse_ready(frame_id: str) -> tuple:
+    """``(digest, gids)`` of a handshake's frame_id (the one reader of the ready grammar).
+
+    ``digest`` is the ``sha256:<hex>`` token ('' for none), ``gids`` maps ``state`` / ``command`` to
+    the announced GID (only the kinds announced). A token that is neither is ignored (a newer
+    sender's); ``ready`` and ``ready sha256:<hex>`` parse with no GIDs.
+    """
+    text = str(frame_id)
+    if text != READY_FRAME and not text.startswith(READY_FRAME + " "):
+        return "", {}
+    digest, gids = "", {}
+    for tok in text[len(READY_FRAME):].split(" "):
+        key, eq, val = tok.partition("=")
+        if eq and key in GID_KINDS and _is_hex(val):
+            gids[key] = val
+        elif not eq and tok and not digest:
+            digest = tok
+    return digest, gids
 
 
 def ready_digest(frame_id: str) -> str:
     """The gain digest a handshake carries ('' for a plain ``ready``)."""
-    return str(frame_id)[len(READY_FRAME) + 1:] if str(frame_id).startswith(READY_FRAME + " ") else ""
+    return parse_ready(frame_id)[0]
 
 
 def _value(field: str, x) -> float:

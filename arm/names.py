@@ -12,13 +12,15 @@ from sim.errors import ParameterError
 __all__ = ["NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment_node_fqn",
            "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC",
            "RESET_SERVICE", "KICK_SERVICE", "parse_segment_label", "BRIDGE_NODE", "SCENE_TOPIC",
-           "STATUS_TOPIC", "DIAGNOSTICS_TOPIC", "parse_segment_list", "RUN_STATE_TOPIC", "RECORDER_NODE"]
+           "STATUS_TOPIC", "DIAGNOSTICS_TOPIC", "parse_segment_list", "RUN_STATE_TOPIC", "RECORDER_NODE",
+           "ROSTER_TOPIC"]
 
 NAMESPACE = "/arm"
 SIMULATOR_NODE = "beam_simulator"
 MARKER_TOPIC = "beam_marker"          # relative: /arm/beam_marker
 RECORDER_NODE = "recorder"               # /arm/recorder
 RUN_STATE_TOPIC = "run_state"           # relative: /arm/run_state (simulator -> every host)
+ROSTER_TOPIC = "roster"                 # relative: /arm/roster (simulator -> segments: who may publish)
 DIAGNOSTICS_TOPIC = "/diagnostics"     # absolute, as ROS 2's diagnostic tools expect
 RESET_SERVICE = "beam_simulator/reset"  # std_srvs/Trigger, relative: /arm/beam_simulator/reset
 KICK_SERVICE = "beam_simulator/kick"    # std_srvs/Trigger

@@ -4,8 +4,8 @@ In the spirit of ros2_controllers' parameter YAML (generate_parameter_library): 
 parameter is declared from one :class:`Param` entry, with its description and its constraint
 (shown by ``ros2 param describe`` as ``additional_constraints``), and validated at configure
 time with a one-line :class:`sim.errors.ParameterError` naming it. The spawner validates its
-flags against the same entries before any process starts. Imports only ``sim.errors`` and
-``sim.params``.
+flags against the same entries before any process starts. Imports only ``sim.errors``,
+``sim.params`` and ``arm.rogue`` (the ``--on-rogue`` choices).
 
 The gain parameters of a segment (``k_w``, ``k_v``, ...) are not here: they belong to the
 gain file format (``synthesis.gains``), which validates them.
@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from arm.rogue import ON_ROGUE
 from sim.errors import ParameterError
 from sim.params import BC_CHOICES, DAMPING_MODELS, W_MAX, BeamParams
 
@@ -145,6 +146,8 @@ SEGMENT_PARAMS = (
        "host counts as lost, s (0: wait as long as it takes)", lo=0.0, hi=86400.0),
     Param("expect_recorder", "bool", False, "wait for the recorder's subscriptions (state, command) before the "
           "start handshake, so the bag holds every step"),
+    _s("on_rogue", "fault", "a stranger's publisher on the own sensor topic (stop commanding) or a neighbour's "
+       "state topic (that neighbour is lost): fault acts, log only logs and counts", choices=ON_ROGUE),
 )
 
 #: The recorder's parameters (``soft_arm.recorder``: the arm's own ``ros2 bag record``).
@@ -195,6 +198,8 @@ SIMULATOR_PARAMS = (
           "step 0, so the bag holds every step"),
     _f("run_state_period_s", 1.0, "interval at which /arm/run_state is published again (the segments' "
        "sign of a live simulator host), s", lo=0.0, lo_open=True, hi=3600.0),
+    _s("on_rogue", "fault", "a stranger's publisher on a command topic: fault ignores that topic while it is "
+       "there (u = 0), log only logs and counts", choices=ON_ROGUE),
 )
 
 

@@ -19,9 +19,11 @@ from typing import NamedTuple
 from arm.control_law import SegmentLaw
 from arm.lockstep import SegmentSteps
 from arm.messages import parse
+from arm.names import NAMESPACE, sensor_topic, state_topic
+from arm.rogue import RogueWatch, parse_roster
 from sim.errors import MessageError, ParameterError
 
-__all__ = ["SegmentCore", "Notice", "Throttle", "StateOut", "CommandOut"]
+__all__ = ["SegmentCore", "Notice", "Throttle", "StateOut", "CommandOut", "rogue_notices"]
 
 
 class Notice(NamedTuple):
@@ -46,6 +48,21 @@ class CommandOut(NamedTuple):
     step: int
     u: float
     mode: str = "nominal"
+
+
+def rogue_notices(new, left, effects: dict) -> list:
+    """One notice (kind ``rogue``, never throttled) per rogue found or gone; ``effects`` maps an
+    action to the words that say what it does."""
+    notes = []
+    for r in new:
+        t = "?" if r.first_seen_s is None else f"{r.first_seen_s:.2f}"
+        notes.append(Notice("rogue", f"rogue publisher on {r.topic}: gid {r.gid}, node {r.node} (on the graph "
+                                     f"since sim time {t} s; {effects.get(r.action, 'logged only')})"))
+    for r in left:
+        t = "?" if r.left_s is None else f"{r.left_s:.2f}"
+        notes.append(Notice("rogue", f"rogue publisher on {r.topic} (gid {r.gid}) has left at sim time {t} s"
+                                     + ("" if r.action == "logged" else ": the topic is used again")))
+    return notes
 
 
 class Throttle:
@@ -91,10 +108,13 @@ class SegmentCore:
         Switch to the fallback rows (True) or only drop the lost terms (False).
     recover_steps : int
         On-time steps of a lost neighbour before the nominal row is used again (>= 1).
+    on_rogue : {"fault", "log"}
+        A rogue publisher on the own sensor topic (stop commanding) or a neighbour's state topic
+        (that neighbour is lost) is acted on, or only logged (docs/ARCHITECTURE.md "Who may publish").
     """
 
     def __init__(self, law: SegmentLaw, dt_ns: int, *, bands: dict | None = None, reconfigure: bool = True,
-                 recover_steps: int = 3):
+                 recover_steps: int = 3, on_rogue: str = "fault"):
         self.law = law
         self.index, self.n = law.index, law.n
         self.dt_ns = int(dt_ns)
@@ -116,6 +136,14 @@ class SegmentCore:
         self.switches = 0
         self.mode_steps = Counter()  # kind -> commands computed with it
         self._laws = {"nominal": law}
+        n = self.n
+        self._watched = {f"{NAMESPACE}/{sensor_topic(self.index, n)}": None,
+                         **{f"{NAMESPACE}/{state_topic(j, n)}": j for j in law.neighbours()}}
+        self.rogue_watch = RogueWatch(self._watched, on_rogue)
+        self.blocked = set()         # neighbours whose state topic has a rogue on it (fault)
+        self.sensor_blocked = False  # the own sensor topic has a rogue on it (fault): no commands
+        self.rogue_dropped = 0       # states ignored while a rogue was on their topic
+        self.rogue_skipped = 0       # steps without a command because of a rogue on the sensor topic
 
     def _malformed(self, where: str, e: MessageError) -> Notice:
         self.malformed[e.reason] += 1
@@ -146,6 +174,9 @@ class SegmentCore:
                       expected=j)
         except MessageError as e:
             return (self._malformed(f"segment {j} state", e),)
+        if j in self.blocked:
+            self.rogue_dropped += 1
+            return ()
         if not self.steps.on_neighbour(j, r.step, r.w, r.v):
             return (Notice("order", f"dropped state of segment {j} for step {r.step} (current {self.steps.current})"),)
         return ()
@@ -160,6 +191,12 @@ class SegmentCore:
         """
         st = self.steps
         if not st.ready():
+            return None, ()
+        if self.sensor_blocked:
+            # A stranger writes on our sensor topic: any reading may be its, so no command at all
+            # (the simulator applies zero once its timeout has passed).
+            st.complete()
+            self.rogue_skipped += 1
             return None, ()
         (w, v), nb = st.inputs()
         i = self.index
@@ -227,6 +264,43 @@ class SegmentCore:
             self.streak[j] = 0
         return self._set_mode(f"neighbour(s) {list(late)} lost")
 
+    # -- who may publish ----------------------------------------------------------------------
+    def watched_topics(self) -> list:
+        """Topics whose publishers the node lists at each look (own sensor, neighbours' states)."""
+        return list(self._watched)
+
+    def on_roster(self, text) -> tuple:
+        """A ``/arm/roster`` message; returns notices (one for a malformed roster, which is ignored)."""
+        try:
+            allowed, retired = parse_roster(text)
+        except ValueError as e:
+            return (Notice("roster", f"ignored roster: {e}"),)
+        self.rogue_watch.set_roster(allowed, retired)
+        return ()
+
+    def on_graph(self, listings: dict, now: float) -> tuple:
+        """A look at the graph (topic -> [(gid, node)]); returns notices. A rogue on a neighbour's
+        state topic makes it lost; on the own sensor topic the segment stops commanding (``fault``)."""
+        sim_s = None if self.steps.current is None else self.steps.current * self.dt_ns / 1e9
+        new, left = self.rogue_watch.observe(listings, now, sim_s)
+        if not new and not left:
+            return ()
+        faulted = self.rogue_watch.faulted_topics()
+        notes = rogue_notices(new, left, {"neighbour_lost": "that neighbour is treated as lost",
+                                          "stopped_commanding": "this segment stops commanding"})
+        for topic, j in self._watched.items():
+            if j is None:
+                self.sensor_blocked = topic in faulted
+            elif topic in faulted and j not in self.blocked:
+                self.blocked.add(j)
+                self.steps.silence(j)
+                notes.extend(self._lose((j,)))
+            elif topic not in faulted and j in self.blocked:
+                # Trusted again: it is waited for once it has caught up, and the nominal row comes
+                # back after recover_steps on-time steps, as for any lost neighbour.
+                self.blocked.discard(j)
+        return tuple(notes)
+
     def timeout_due(self, now: float, timeout: float) -> bool:
         """A neighbour timeout of ``timeout`` s would fire at ``now`` (before queued messages are read)."""
         return bool(self.steps.overdue(now, timeout))
@@ -258,7 +332,10 @@ class SegmentCore:
         (key, str) pairs: the mode, switches and counters (diagnostic_msgs/KeyValue).
         """
         lost = [j for j, v in self.lost.items() if v]
-        if not lost:
+        rogue_on = sorted(self.rogue_watch.active_topics())
+        if rogue_on:
+            level, msg = 1, f"rogue publisher on {', '.join(rogue_on)}"
+        elif not lost:
             level, msg = 0, "nominal row"
         elif self.reconfigure:
             level, msg = 1, f"neighbour(s) {lost} lost: fallback row {self.mode}"
@@ -270,7 +347,7 @@ class SegmentCore:
                   ("fallback_rows", str(self.has_fallback).lower()), ("reconfigure", str(self.reconfigure).lower()),
                   ("last_step", "" if st.current is None else str(st.current)), ("commands", str(self.commands)),
                   ("saturated", str(self.saturated)), ("malformed", str(sum(self.malformed.values()))),
-                  ("dropped", str(sum(st.drops.values())))]
+                  ("dropped", str(sum(st.drops.values()))), ("rogues", str(len(self.rogue_watch.rogues)))]
         return level, msg, values
 
     def stats(self) -> dict:
@@ -285,4 +362,6 @@ class SegmentCore:
             "steps_with_dropped_terms": self.terms_dropped,
             "mode": self.mode, "switches": self.switches, "mode_steps": dict(self.mode_steps),
             "fallback_rows": self.has_fallback, "reconfigure": self.reconfigure,
+            "rogues": self.rogue_watch.records(), "rogue_dropped": self.rogue_dropped,
+            "rogue_skipped_steps": self.rogue_skipped,
         }

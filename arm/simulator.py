@@ -18,8 +18,10 @@ from collections import Counter
 
 from arm.degraded import MODE_FRAMES, ROW_CODES
 from arm.lockstep import CommandSteps
-from arm.messages import is_ready, parse, ready_digest
-from arm.segment import Notice
+from arm.messages import is_ready, parse, parse_ready
+from arm.names import NAMESPACE, command_topic, state_topic
+from arm.rogue import Roster, RogueWatch
+from arm.segment import Notice, rogue_notices
 from sim.errors import MessageError, ParameterError
 from sim.stepper import BeamStepper
 
@@ -64,10 +66,14 @@ class SimulatorCore:
     gain_digest : str
         ``sha256:<hex>`` of the run's K.npz: a handshake carrying another digest is refused
         (``refused``: segment -> the digest it carried); '' checks nothing.
+    on_rogue : {"fault", "log"}
+        A rogue publisher on a command topic: ignore that topic while it is there (the segment
+        gets zero), or only log it (docs/ARCHITECTURE.md "Who may publish").
     """
 
     def __init__(self, Ad, Bd, x0, *, dt_ns: int, mode: str, timeout: float, total_steps: int | None,
-                 kick_segment: int, kick_amplitude: float, w_max: float, gain_digest: str = ""):
+                 kick_segment: int, kick_amplitude: float, w_max: float, gain_digest: str = "",
+                 on_rogue: str = "fault"):
         if mode not in MODES:
             raise ParameterError("mode", mode, f"must be one of {', '.join(MODES)}")
         if not timeout > 0:
@@ -86,6 +92,12 @@ class SimulatorCore:
         self.refused = {}
         self._mode = {}                  # i -> row code of the command kept for the current step
         self.rec_rows = []               # per step: the N row codes (arm.degraded.ROW_CODES)
+        n = self.n
+        self._cmd_topics = {f"{NAMESPACE}/{command_topic(i, n)}": i for i in range(1, n + 1)}
+        self.roster = Roster(n)
+        self.roster_changed = False      # the roster differs from the one last published
+        self.watch = RogueWatch(self._cmd_topics, on_rogue)
+        self.rogue_dropped = 0           # commands ignored while a rogue was on their topic
 
     @property
     def k(self) -> int:
@@ -106,7 +118,7 @@ class SimulatorCore:
         from the next step on.
         """
         if is_ready("command", frame_id, position, velocity, effort):
-            digest = ready_digest(frame_id)
+            digest, gids = parse_ready(frame_id)
             if self.gain_digest and digest != self.gain_digest:
                 # A segment running other gains would make the run some other loop than the one
                 # certified and replayed: refused (the node aborts the run).
@@ -117,6 +129,9 @@ class SimulatorCore:
                 return ()
             if not self.started:
                 self.cs.on_ready(i)
+            return self._announce(i, gids)
+        if i in self.cs.blocked:
+            self.rogue_dropped += 1
             return ()
         try:
             r = parse("command", names, position, velocity, effort, stamp_ns, n=self.n, dt_ns=self.dt_ns,
@@ -137,6 +152,61 @@ class SimulatorCore:
         if was_dead:
             return (Notice("revived", f"segment {i} is back at step {r.step}"),)
         return ()
+
+    # -- who may publish ------------------------------------------------------------------------
+    def set_own_publishers(self, gids: dict) -> None:
+        """The simulator's own sensor publishers (``{topic: gid}``) go into the roster."""
+        self.roster.announce(gids)
+        self.roster_changed = True
+
+    def _announce(self, i: int, gids: dict) -> tuple:
+        n = self.n
+        topics = {"state": f"{NAMESPACE}/{state_topic(i, n)}", "command": f"{NAMESPACE}/{command_topic(i, n)}"}
+        changes = self.roster.announce({topics[k]: g for k, g in gids.items()})
+        if not changes:
+            return ()
+        self.roster_changed = True
+        self._roster_to_watch()
+        if not self.started:
+            return ()
+        what = "; ".join(f"{t}: {old or '(none)'} -> {new}" for t, old, new in changes)
+        return (Notice("roster", f"segment {i} announced new publishers (respawned?): {what}; the old ones are "
+                                 "retired until they leave the graph"),)
+
+    def _roster_to_watch(self) -> None:
+        if self.started:
+            self.watch.set_roster(self.roster.allowed, self.roster.retired)
+
+    def start_watch(self) -> None:
+        """Step 0: the roster is complete (every handshake is in); judge the command topics from now on."""
+        self.started = True
+        self._roster_to_watch()
+
+    def watched_topics(self) -> list:
+        """Topics whose publishers the node lists at each look: the command topics, and those with
+        retired GIDs (to see them leave)."""
+        return sorted(set(self._cmd_topics) | set(self.roster.retired_topics()))
+
+    def on_graph(self, listings: dict, now: float) -> tuple:
+        """A look at the graph (topic -> [(gid, node)], every ``arm.rogue.POLL_S``); returns notices.
+
+        Retired GIDs that have left are forgotten (the roster changes); rogues on a command topic
+        block it (``fault``) until they leave.
+        """
+        notes = []
+        if self.roster.prune(listings):
+            self.roster_changed = True
+            self._roster_to_watch()
+        new, left = self.watch.observe(listings, now, self.k * self.dt_ns / 1e9)
+        faulted = self.watch.faulted_topics()
+        for r in new + left:
+            i = self._cmd_topics[r.topic]
+            if r.topic in faulted:
+                self.cs.blocked.add(i)
+            else:
+                self.cs.blocked.discard(i)
+        notes.extend(rogue_notices(new, left, {"ignored_command": "its commands are ignored: u = 0"}))
+        return tuple(notes)
 
     def undecodable(self, i: int, error) -> tuple:
         """A payload on segment i's command topic that did not decode; counted, never fatal."""
@@ -220,4 +290,5 @@ class SimulatorCore:
             # A late period: at least one command was not in at the tick (reused or zero).
             "late_periods": b.late_periods(), "missing_periods": b.missing_periods(),
             "events": [list(e) for e in b.events],
+            "rogues": self.watch.records(), "rogue_dropped": self.rogue_dropped,
         }

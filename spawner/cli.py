@@ -99,6 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="segments drop a lost neighbour's terms instead of switching to their fallback rows")
     p.add_argument("--recover-steps", type=int, default=3,
                    help="on-time steps of a lost neighbour before a segment returns to its nominal row (default 3)")
+    p.add_argument("--on-rogue", choices=("fault", "log"), default="fault",
+                   help="a stranger's publisher on a sensor, state or command topic (not in the roster, on the "
+                        "graph > 2 s): fault acts (its command topic ignored: u = 0; a state topic: that neighbour "
+                        "lost; a sensor topic: that segment stops commanding), log only logs (default fault)")
     p.add_argument("--executor", choices=("events", "single"), default="events")
     p.add_argument("--use-sim-time", action="store_true",
                    help="segment nodes follow /clock (costs one more delivery per segment per step; their "
@@ -138,7 +142,8 @@ def validate_flags(args, spec) -> None:
               (SIMULATOR_PARAMS, "start_timeout_s", "--start-timeout", args.start_timeout),
               (SIMULATOR_PARAMS, "kick_segment", "--kick-segment", args.kick_segment),
               (SIMULATOR_PARAMS, "kick_amplitude", "--kick-amplitude", args.kick_amplitude),
-              (SEGMENT_PARAMS, "recover_steps", "--recover-steps", args.recover_steps)]
+              (SEGMENT_PARAMS, "recover_steps", "--recover-steps", args.recover_steps),
+              (SEGMENT_PARAMS, "on_rogue", "--on-rogue", args.on_rogue)]
     if args.w_max is not None:
         checks.append((SIMULATOR_PARAMS, "w_max", "--w-max", args.w_max))
     for schema, name, flag, value in checks:

@@ -113,6 +113,7 @@ class Graph:
             # The bag is the recorder's (its own process): the simulator subscribes to no state topic.
             "record_bag": bool(args.bag_in_simulator and not args.no_bag),
             "expect_recorder": not (args.no_bag or args.bag_in_simulator), "executor": args.executor,
+            "on_rogue": getattr(args, "on_rogue", "fault"),
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
             **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
         }
@@ -126,7 +127,8 @@ class Graph:
         self.sim = None if not with_sim else Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
                         + _params(sim_params), env, out / "logs")
         seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to),
-                      "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps)}
+                      "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps),
+                      "on_rogue": getattr(args, "on_rogue", "fault")}
         if not (args.no_bag or args.bag_in_simulator):
             seg_common["expect_recorder"] = True
         if plan is not None:

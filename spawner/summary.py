@@ -10,7 +10,7 @@ import numpy as np
 from spawner.plot import plot_response
 from spawner.replay import offline_replay
 
-__all__ = ["summarise", "outages"]
+__all__ = ["summarise", "outages", "rogue_publishers"]
 
 
 def _counts(d):
@@ -47,6 +47,24 @@ def outages(rows, dt: float, min_steps: int = 2) -> list:
                               "back_at_s": round(float(b * dt), 9) if b < zero.shape[0] else None,
                               "steps": int(b - a)})
     return sorted(found, key=lambda o: (o["lost_at_s"], o["segment"]))
+
+
+def rogue_publishers(sim: dict, seg_stats) -> list:
+    """The rogues the simulator (``simulator.json``) and the segments (stats files) saw: one per topic
+    and GID, with the earliest ``first_seen_s`` (two neighbours see the same state topic)."""
+    found = {}
+    for r in list(sim.get("rogues", [])) + [r for st in seg_stats for r in st.get("rogues", [])]:
+        try:
+            key = (str(r["topic"]), str(r["gid"]))
+        except (KeyError, TypeError):
+            continue
+        rec = {"topic": key[0], "gid": key[1], "node": str(r.get("node", "")),
+               "first_seen_s": r.get("first_seen_s"), "action": str(r.get("action", ""))}
+        old = found.get(key)
+        t_new, t_old = rec["first_seen_s"], None if old is None else old["first_seen_s"]
+        if old is None or (t_new is not None and (t_old is None or t_new < t_old)):
+            found[key] = rec
+    return sorted(found.values(), key=lambda r: (r["first_seen_s"] is None, r["first_seen_s"] or 0.0, r["topic"]))
 
 
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
@@ -121,6 +139,8 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                                               if st.get("mode", "nominal") != "nominal" and "segment" in st)
     s["steps_with_dropped_neighbour_terms"] = int(sum(st.get("steps_with_dropped_terms", 0) for st in seg_stats))
     s["segment_stats_files"] = len(seg_stats)
+    s["rogue_publishers"] = rogue_publishers(sim, seg_stats)
+    s["rogue_count"] = len(s["rogue_publishers"])
     s["events"] = sim.get("events", [])
     s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
     s["bag_messages"] = sim.get("bag_messages", 0)
@@ -171,6 +191,9 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                    + ("back at " + format(o["back_at_s"], ".2f") + " s" if o["back_at_s"] is not None else "not back")
                    + "\n"
                    for o in s["segment_outages"]))
+        + "".join(f"  rogue publisher on {r['topic']}: gid {r['gid']}, node {r['node']}, first seen at "
+                  + ("?" if r["first_seen_s"] is None else format(r["first_seen_s"], ".2f"))
+                  + f" s, action {r['action']}\n" for r in s["rogue_publishers"])
         + f"  rows: {rows}; "
         f"mode switches {s['mode_switches']}\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), "

@@ -42,8 +42,9 @@ from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
 from arm.simulator import SimulatorCore
-from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, RUN_STATE_TOPIC,
-                       SIMULATOR_NODE, command_topic, segment_label, sensor_topic, state_topic)
+from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, ROSTER_TOPIC,
+                       RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, segment_label, sensor_topic, state_topic)
+from arm.rogue import POLL_S
 from sim.beam import node_positions, state_space
 from sim.errors import ModelMismatchError, ParameterError, SoftArmError
 from sim.atomic import atomic_file
@@ -51,7 +52,8 @@ from sim.params import BeamParams, ModelSpec
 from sim.simulate import paper_initial_condition, zoh
 from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.rogue_graph import listings, own_gid
 from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, spin_once, stamp_ns,
                               teardown, write_json_atomic)
 
@@ -106,7 +108,8 @@ class BeamSimulator(Node):
                                   timeout=float(p["command_timeout_s"]),
                                   total_steps=int(round(dur / self.dt)) if dur > 0 else None,
                                   kick_segment=kick_segment, kick_amplitude=float(p["kick_amplitude"]),
-                                  w_max=float(p["w_max"]), gain_digest=str(p["gain_digest"]))
+                                  w_max=float(p["w_max"]), gain_digest=str(p["gain_digest"]),
+                                  on_rogue=str(p["on_rogue"]))
         self.beam = self.core.beam
         self.positions = node_positions(self.spec)
         self.marker_every = int(p["marker_every"])
@@ -117,6 +120,10 @@ class BeamSimulator(Node):
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_marker = self.create_publisher(Marker, MARKER_TOPIC, MARKER_QOS)
         self.pub_run_state = self.create_publisher(String, RUN_STATE_TOPIC, RUN_STATE_QOS)
+        # Who may publish (docs/ARCHITECTURE.md): the own sensor writers first in the roster.
+        self.core.set_own_publishers({pb.topic_name: own_gid(self, pb.topic_name) for pb in self.pub_sensor})
+        self.pub_roster = self.create_publisher(String, ROSTER_TOPIC, ROSTER_QOS)
+        self._graph_at = -float("inf")
         self.run_state_period = float(p["run_state_period_s"])
         self._run_state = None
         self._run_state_at = None
@@ -218,8 +225,10 @@ class BeamSimulator(Node):
     def _report(self, notes):
         now = time.monotonic()
         for note in notes:
-            if note.kind in ("revived",) or note.kind.startswith("event_"):
+            if note.kind in ("revived", "roster") or note.kind.startswith("event_"):
                 self.get_logger().info(note.text)
+            elif note.kind == "rogue":      # once per rogue found or gone: never throttled
+                self.get_logger().warning(note.text)
             elif note.kind == "diverged":
                 self.get_logger().error(note.text)
             elif self.throttle.allow(note.kind, now):
@@ -295,6 +304,16 @@ class BeamSimulator(Node):
                 self.bag.write(self._sensor_names[i], sensors[i], t_ns)
             if mk is not None:
                 self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
+
+    def watch_graph(self, now: float) -> None:
+        """Every ``POLL_S``: the command topics' writers to the rogue watch; the roster when it changed."""
+        core = self.core
+        if now - self._graph_at >= POLL_S:
+            self._graph_at = now
+            self._report(core.on_graph(listings(self, core.watched_topics()), now))
+        if core.roster_changed and core.started:
+            core.roster_changed = False
+            self.pub_roster.publish(String(data=core.roster.text()))
 
     def publish_run_state(self, text=None, now=None):
         """Publish the run state (``text``; None repeats the current one if its period has passed)."""
@@ -383,7 +402,8 @@ class BeamSimulator(Node):
             return 0
         self.t_ready_wall = time.time()
         self.get_logger().info(f"all {self.n} segments ready: starting ({self.mode}, dt = {self.dt} s)")
-        self.core.started = True
+        self.core.start_watch()
+        self.watch_graph(time.monotonic())
         self.publish_run_state(run_state_text("running"))
         if self.out is not None:
             write_json_atomic(self.out / "started.json", {"t_ready_wall": self.t_ready_wall, "pid": os.getpid()})
@@ -400,6 +420,7 @@ class BeamSimulator(Node):
                         break
                     now = time.monotonic()
                     self.publish_run_state(now=now)
+                    self.watch_graph(now)
                     if core.timed_out(now):
                         drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued first
                         now = time.monotonic()
@@ -412,6 +433,9 @@ class BeamSimulator(Node):
                     now = time.monotonic()
                     if now - self._run_state_at >= self.run_state_period:
                         self.publish_run_state(now=now)
+                    if tick - now > 0.003:   # the graph look fits in the time left before the tick
+                        self.watch_graph(now)
+                        now = time.monotonic()
                     if now >= tick:
                         if not self.core.cs.complete():
                             drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued

@@ -28,7 +28,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: steps) cover such stalls; they cost memory only (about 0.1 MB per writer).
 STEP_DEPTH = 1000
 
-__all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS"]
+__all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS", "ROSTER_QOS"]
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -40,3 +40,5 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabil
                              durability=DurabilityPolicy.VOLATILE)
 RUN_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: /arm/roster: like the run state, a segment that starts (or restarts) later still gets the current one.
+ROSTER_QOS = RUN_STATE_QOS

@@ -34,12 +34,14 @@ from arm.degraded import MODE_FRAMES
 from arm.node_params import SEGMENT_PARAMS
 from arm.messages import dt_ns_of_rate, parse_run_state, ready_frame, stamp_of_step
 from arm.segment import SegmentCore, Throttle
-from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, RUN_STATE_TOPIC, command_topic, segment_label,
+from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, ROSTER_TOPIC, RUN_STATE_TOPIC, command_topic, segment_label,
                        segment_node_fqn, sensor_topic, state_topic)
+from arm.rogue import POLL_S
 from sim.errors import GainFileError, SoftArmError
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
-from soft_arm.qos import DIAGNOSTICS_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.qos import DIAGNOSTICS_QOS, ROSTER_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.rogue_graph import listings, own_gid
 from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, shutdown_watchdog,
                               spin_once, stamp_ns, teardown, write_json_atomic)
 
@@ -80,7 +82,7 @@ class SegmentNode(Node):
         self.stats_file = str(p["stats_file"])
         self.ready_resend = float(p["ready_resend_s"])
         self.core = SegmentCore(self.law, self.dt_ns, bands=g.bands(), reconfigure=bool(p["reconfigure"]),
-                                recover_steps=int(p["recover_steps"]))
+                                recover_steps=int(p["recover_steps"]), on_rogue=str(p["on_rogue"]))
         if not self.core.has_fallback:
             self.get_logger().info("no fallback rows (gain format 1): a lost neighbour's terms are dropped")
         self.throttle = Throttle(float(p["log_throttle_s"]))
@@ -103,6 +105,12 @@ class SegmentNode(Node):
         self.sub_sensor = self.create_subscription(JointState, sensor_topic(self.index, self.n),
                                                    self._on_sensor, STEP_QOS)
         self.sub_run_state = self.create_subscription(String, RUN_STATE_TOPIC, self._on_run_state, RUN_STATE_QOS)
+        # Who may publish (docs/ARCHITECTURE.md): the own writers' GIDs go with the handshake, the
+        # simulator's roster says whom to trust on the sensor and the neighbours' state topics.
+        self.gids = {"state": own_gid(self, self.pub_state.topic_name),
+                     "command": own_gid(self, self.pub_cmd.topic_name)}
+        self.sub_roster = self.create_subscription(String, ROSTER_TOPIC, self._on_roster, ROSTER_QOS)
+        self._graph_at = None
         self.sub_nb = {}
         for j in self.law.neighbours():
             self.sub_nb[j] = self.create_subscription(
@@ -130,8 +138,11 @@ class SegmentNode(Node):
         """Handshake until the first sensor; neighbour timeouts afterwards. Called from the spin loop."""
         if self.core.steps.current is None:
             if (self._ready_sent_at is None or now - self._ready_sent_at >= self.ready_resend) and self.matched():
+                for kind, pub in (("state", self.pub_state), ("command", self.pub_cmd)):
+                    if not self.gids[kind]:
+                        self.gids[kind] = own_gid(self, pub.topic_name)
                 m = JointState()
-                m.header.frame_id = ready_frame(self.gain_digest)
+                m.header.frame_id = ready_frame(self.gain_digest, self.gids)
                 m.name = [self.label]
                 self.pub_cmd.publish(m)
                 if self._ready_sent_at is None:
@@ -141,6 +152,10 @@ class SegmentNode(Node):
         out, notes = self.core.expire(now, self.nb_timeout)
         self._report(notes)
         self._publish_command(out)
+        if self.core.rogue_watch.known() and (self._graph_at is None or now - self._graph_at >= POLL_S):
+            self._graph_at = now
+            self._report(self.core.on_graph(listings(self, self.core.watched_topics()), now))
+            self._try_command()      # a neighbour lost to a rogue may complete the step
         if (self._diag_sent_at is None or now - self._diag_sent_at >= self.diag_period
                 or self.core.mode != self._diag_mode):
             self.publish_diagnostic(now)
@@ -160,7 +175,9 @@ class SegmentNode(Node):
     # -- callbacks: message in, core, message out -------------------------------------------
     def _report(self, notes) -> None:
         for note in notes:
-            if self.throttle.allow(note.kind, time.monotonic()):
+            if note.kind == "rogue":        # once per rogue found or gone: never throttled
+                self.get_logger().warning(note.text)
+            elif self.throttle.allow(note.kind, time.monotonic()):
                 if note.kind == "mode":     # rclpy: one severity per call site
                     self.get_logger().info(note.text)
                 else:
@@ -178,6 +195,9 @@ class SegmentNode(Node):
             self.run_end = (0, f"run finished at step {detail}")
         elif self.run_end is None and phase == "aborted":
             self.run_end = (4, f"run aborted: {detail}")
+
+    def _on_roster(self, msg: String) -> None:
+        self._report(self.core.on_roster(msg.data))
 
     def check_host(self, now: float):
         """The run's end for this node, or None: finished (0), aborted (4), simulator host lost (5)."""
