@@ -1,0 +1,175 @@
+"""A stranger's publisher on the arm's topics is detected and acted on (docs/ARCHITECTURE.md "Who may publish").
+
+One lockstep run at N = 6 (module scope): segment 6 is killed at 1 s of sim time and respawned by
+the spawner (its new publishers must raise no alarm); then a stranger process (a plain rclpy node)
+publishes JointState on ``/arm/segment_03/command`` for a few seconds, and afterwards another on
+``/arm/segment_04/state``. The test reads each stranger's GID from the graph API itself, in the
+stranger's process. With ``--on-rogue fault`` segment 3's command is zeroed while its stranger
+is there and segments 3 and 5 switch to their fallback rows while segment 4's stranger is there;
+a second, shorter run with ``--on-rogue log`` only logs.
+"""
+
+import json
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from graph_fixtures import PY, ROOT, node_env, spawned_arm
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
+
+N = 6
+STRANGER = r'''
+import sys, time
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from soft_arm.qos import STEP_QOS
+topic, label, secs = sys.argv[1], sys.argv[2], float(sys.argv[3])
+rclpy.init()
+node = Node("stranger")
+pub = node.create_publisher(JointState, topic, STEP_QOS)
+gid = ""
+for _ in range(200):
+    for info in node.get_publishers_info_by_topic(topic):
+        if info.node_name == "stranger":
+            gid = bytes(info.endpoint_gid).hex()
+    if gid:
+        break
+    time.sleep(0.01)
+print(gid, flush=True)
+m = JointState()
+m.name = [label]
+if topic.endswith("/command"):
+    m.effort = [50.0]
+else:
+    m.position, m.velocity = [0.5], [0.0]
+t_end = time.monotonic() + secs
+while time.monotonic() < t_end:
+    pub.publish(m)            # stamp 0: stale for the arm, so only the graph can tell it is there
+    time.sleep(0.05)
+node.destroy_publisher(pub)
+node.destroy_node()
+rclpy.shutdown()
+'''
+
+
+def _stranger(env, topic, label, secs):
+    """Run a stranger for ``secs`` wall s; returns its GID (hex) as the graph API named it."""
+    p = subprocess.Popen([PY, "-c", STRANGER, topic, label, str(secs)], cwd=ROOT, env=node_env(env),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = p.communicate(timeout=secs + 60)
+    assert p.returncode == 0, err[-2000:]
+    gid = out.strip().splitlines()[0] if out.strip() else ""
+    assert gid, err[-2000:]
+    return gid
+
+
+def _wait_for(pred, timeout, what):
+    t0 = time.monotonic()
+    while not pred():
+        assert time.monotonic() - t0 < timeout, what
+        time.sleep(0.1)
+
+
+def _run(domain, on_rogue, strangers, respawn=False):
+    extra = ["--on-rogue", on_rogue, "--no-plot", "--no-bag"]
+    if respawn:
+        extra += ["--kill", "6@1.0", "--respawn"]
+    with spawned_arm(n=N, domain_id=domain, duration=0, extra_args=extra) as arm:
+        assert arm.running(), arm.output()[1][-3000:]
+        log = arm.out_dir / "logs" / "beam_simulator.log"
+        if respawn:
+            # The respawned segment's new handshake has reached the simulator (the roster changed),
+            # then a while longer than the persistence with the old and new writers on the graph.
+            _wait_for(lambda: arm.spawn_state().get("starts", {}).get("segment_06", 0) >= 2, 30, "no respawn")
+            _wait_for(lambda: "segment 6 announced new publishers" in log.read_text(), 30, "no new handshake")
+            time.sleep(3.0)
+        gids = {topic: _stranger(arm.env, topic, label, secs) for topic, label, secs in strangers}
+        time.sleep(1.5)               # the last one has left and been seen leaving
+        assert arm.stop() == 0, arm.output()[1][-3000:]
+        out = arm.out_dir
+        return {"summary": arm.summary(), "gids": gids, "z": dict(np.load(out / "run.npz")),
+                "sim": json.loads((out / "simulator.json").read_text()), "stdout": arm.output()[0],
+                "stats": {f.stem: json.loads(f.read_text()) for f in (out / "stats").glob("*.json")},
+                "log": log.read_text()}
+
+
+CMD3, STATE4 = "/arm/segment_03/command", "/arm/segment_04/state"
+
+
+@pytest.fixture(scope="module")
+def fault_run():
+    return _run(30, "fault", [(CMD3, "segment_03", 4.0), (STATE4, "segment_04", 4.0)], respawn=True)
+
+
+def test_both_strangers_are_named_in_the_summary_and_nothing_else(fault_run):
+    s, gids = fault_run["summary"], fault_run["gids"]
+    found = {r["topic"]: r for r in s["rogue_publishers"]}
+    assert s["rogue_count"] == 2 and set(found) == {CMD3, STATE4}, s["rogue_publishers"]
+    for topic, gid in gids.items():
+        assert found[topic]["gid"] == gid and found[topic]["node"] == "/stranger"
+        assert found[topic]["first_seen_s"] is not None and found[topic]["first_seen_s"] > 1.0
+    assert found[CMD3]["action"] == "ignored_command" and found[STATE4]["action"] == "neighbour_lost"
+    # the printed summary names them
+    for topic, gid in gids.items():
+        assert f"rogue publisher on {topic}: gid {gid}" in fault_run["stdout"]
+    # logged once each (found, then gone)
+    log = fault_run["log"]
+    assert log.count(f"rogue publisher on {CMD3}: gid") == 1 and f"{CMD3} (gid {gids[CMD3]}) has left" in log
+
+
+def test_the_respawned_segment_raised_no_alarm(fault_run):
+    s = fault_run["summary"]
+    assert [k["segment"] for k in s["injected_kills"]] == [6]
+    assert not any("segment_06" in r["topic"] or "segment_05" in r["topic"] for r in s["rogue_publishers"])
+    assert "segment 6 announced new publishers" in fault_run["log"]
+
+
+def test_the_command_of_the_segment_with_a_stranger_on_its_topic_was_zeroed(fault_run):
+    z, sim = fault_run["z"], fault_run["sim"]
+    (r,) = sim["rogues"]
+    assert r["topic"] == CMD3 and r["left_s"] is not None and r["left_s"] > r["first_seen_s"]
+    dt = float(z["dt"])
+    rows, u = z["rows"], z["u"]
+    seen, left = int(round(r["first_seen_s"] / dt)), int(round(r["left_s"] / dt))
+    zero = rows[:, 2] == 4
+    # Before the stranger came segment 3 commanded; while it was there (from detection, 2 s of
+    # wall time after it was first seen, to its leaving) its command was zero; afterwards it is back.
+    assert not zero[:seen].any()
+    outage = [o for o in fault_run["summary"]["segment_outages"] if o["segment"] == 3]
+    assert len(outage) == 1 and outage[0]["lost_at_s"] >= r["first_seen_s"] and outage[0]["back_at_s"] is not None
+    a, b = int(round(outage[0]["lost_at_s"] / dt)), int(round(outage[0]["back_at_s"] / dt))
+    assert b - 2 <= left <= b + 2 and b - a >= 10
+    assert np.all(u[a:b, 2] == 0.0) and np.all(z["missing"][a:b] >= 1)
+    assert not zero[b + 5:].any()
+    assert sim["rogue_dropped"] >= 1
+
+
+def test_the_neighbours_of_the_segment_with_a_stranger_on_its_state_fell_back(fault_run):
+    z, stats = fault_run["z"], fault_run["stats"]
+    rows = z["rows"]
+    dt = float(z["dt"])
+    recs = {k: st["rogues"] for k, st in stats.items() if st.get("rogues")}
+    assert set(recs) == {"segment_03", "segment_05"}, recs     # the two that read segment 4's state
+    for st in recs.values():
+        assert [(r["topic"], r["action"]) for r in st] == [(STATE4, "neighbour_lost")]
+    r3, r5 = recs["segment_03"][0], recs["segment_05"][0]
+    for col, code, r in ((2, 2, r3), (4, 1, r5)):          # 3: right_lost, 5: left_lost
+        k0, k1 = int(round(r["first_seen_s"] / dt)), int(round(r["left_s"] / dt))
+        fell_back = np.flatnonzero(rows[:, col] == code)
+        assert len(fell_back) >= 10 and fell_back[0] >= k0 and fell_back[-1] <= k1 + 10, (col, k0, k1)
+    s = fault_run["summary"]
+    assert 3 not in s["segments_off_nominal_at_end"] and 5 not in s["segments_off_nominal_at_end"]
+
+
+def test_with_log_the_stranger_is_only_logged():
+    run = _run(31, "log", [(CMD3, "segment_03", 3.5)])
+    s = run["summary"]
+    assert s["rogue_count"] == 1
+    (r,) = s["rogue_publishers"]
+    assert r["topic"] == CMD3 and r["gid"] == run["gids"][CMD3] and r["action"] == "logged"
+    assert not (run["z"]["rows"][:, 2] == 4).any() and not any(o["segment"] == 3 for o in s["segment_outages"])
+    assert run["sim"]["rogue_dropped"] == 0
