@@ -140,8 +140,11 @@ class RogueWatch:
                     continue
                 seen.add(key)
                 if key in self._active:
+                    self._active[key].node = str(node)
                     continue
-                first = self._pending.setdefault(key, (now, sim_s, str(node)))
+                # The node's name follows its writer on the graph by a moment (another discovery
+                # message): the newest listing names it best.
+                first = self._pending[key] = self._pending.get(key, (now, sim_s))[:2] + (str(node),)
                 if now - first[0] > self.persist_s:
                     del self._pending[key]
                     r = Rogue(topic, gid, first[2], first[1],

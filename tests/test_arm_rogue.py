@@ -323,3 +323,12 @@ def test_with_log_the_simulator_keeps_using_the_topic():
     core.advance(3.0)
     assert core.rows()[-1].tolist() == [0, 0, 0, 0]
     assert core.counters()["rogues"][0]["action"] == "logged"
+
+
+def test_the_node_name_is_the_newest_the_graph_gave():
+    w = _watch()
+    w.observe({CMD3: [("ee", "?/?")]}, 0.0, 0.0)               # the writer is known before its node
+    (r,), _ = w.observe({CMD3: [("ee", "/stranger")]}, 2.5, 0.5)
+    assert r.node == "/stranger" and r.first_seen_s == 0.0
+    w.observe({CMD3: [("ee", "/renamed")]}, 3.0, 0.6)
+    assert w.records()[0]["node"] == "/renamed"

@@ -1,7 +1,8 @@
 """A stranger's publisher on the arm's topics is detected and acted on (docs/ARCHITECTURE.md "Who may publish").
 
-One lockstep run at N = 6 (module scope): segment 6 is killed at 1 s of sim time and respawned by
-the spawner (its new publishers must raise no alarm); then a stranger process (a plain rclpy node)
+One lockstep run at N = 6 (module scope): segment 6 is killed at 1 s of sim time (``--kill``) and
+started again by the test with the spawner's command line (the spawner restarts no segment it
+killed on purpose); its new publishers must raise no alarm; then a stranger process (a plain rclpy node)
 publishes JointState on ``/arm/segment_03/command`` for a few seconds, and afterwards another on
 ``/arm/segment_04/state``. The test reads each stranger's GID from the graph API itself, in the
 stranger's process. With ``--on-rogue fault`` segment 3's command is zeroed while its stranger
@@ -10,8 +11,11 @@ a second, shorter run with ``--on-rogue log`` only logs.
 """
 
 import json
+import os
+import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,22 +78,63 @@ def _wait_for(pred, timeout, what):
         time.sleep(0.1)
 
 
+def _process_of(arm, name, timeout=60.0):
+    """(argv, environment) of the spawner's process ``name``, read from /proc while it runs."""
+    t0 = time.monotonic()
+    while True:
+        pid = arm.spawn_state().get("pids", {}).get(name)
+        if pid:
+            try:
+                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[:-1]
+                env = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+                return pid, [a.decode() for a in argv], dict(e.decode().split("=", 1) for e in env if b"=" in e)
+            except OSError:
+                pass
+        assert time.monotonic() - t0 < timeout, f"no process {name}"
+        time.sleep(0.05)
+
+
+def _gone(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] == "Z"
+
+
 def _run(domain, on_rogue, strangers, respawn=False):
     extra = ["--on-rogue", on_rogue, "--no-plot", "--no-bag"]
     if respawn:
-        extra += ["--kill", "6@1.0", "--respawn"]
-    with spawned_arm(n=N, domain_id=domain, duration=0, extra_args=extra) as arm:
-        assert arm.running(), arm.output()[1][-3000:]
-        log = arm.out_dir / "logs" / "beam_simulator.log"
-        if respawn:
-            # The respawned segment's new handshake has reached the simulator (the roster changed),
-            # then a while longer than the persistence with the old and new writers on the graph.
-            _wait_for(lambda: arm.spawn_state().get("starts", {}).get("segment_06", 0) >= 2, 30, "no respawn")
-            _wait_for(lambda: "segment 6 announced new publishers" in log.read_text(), 30, "no new handshake")
-            time.sleep(3.0)
-        gids = {topic: _stranger(arm.env, topic, label, secs) for topic, label, secs in strangers}
-        time.sleep(1.5)               # the last one has left and been seen leaving
-        assert arm.stop() == 0, arm.output()[1][-3000:]
+        extra += ["--kill", "6@1.0"]
+    again = None
+    with spawned_arm(n=N, domain_id=domain, duration=0, extra_args=extra, wait_running=False) as arm:
+        try:
+            if respawn:
+                # The spawner does not restart a segment it killed on purpose: the test starts
+                # segment 6 again with the spawner's own command line and environment.
+                pid, argv, env = _process_of(arm, "segment_06")
+            _wait_for(arm.running, 90, "the arm is not running")
+            tools_env = dict(arm.spawn_state()["env"])     # the domain and DDS profile a client needs
+            log = arm.out_dir / "logs" / "beam_simulator.log"
+            if respawn:
+                _wait_for(lambda: _gone(pid), 30, "segment 6 was not killed")
+                again = subprocess.Popen(argv, env=env, cwd=ROOT, stdout=subprocess.DEVNULL,
+                                         stderr=open(arm.out_dir / "logs" / "segment_06_again.log", "w"))
+                # Its new handshake has reached the simulator (the roster changed); then longer than
+                # the persistence with the old writer (lease not expired) and the new one on the graph.
+                _wait_for(lambda: "segment 6 announced new publishers" in log.read_text(), 60, "no new handshake")
+                time.sleep(3.0)
+            gids = {topic: _stranger(tools_env, topic, label, secs) for topic, label, secs in strangers}
+            time.sleep(1.5)           # the last one has left and been seen leaving
+            assert arm.stop() == 0, arm.output()[1][-3000:]
+        finally:
+            if again is not None and again.poll() is None:
+                again.send_signal(signal.SIGINT)
+                try:
+                    again.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    again.kill()
+                    again.wait()
         out = arm.out_dir
         return {"summary": arm.summary(), "gids": gids, "z": dict(np.load(out / "run.npz")),
                 "sim": json.loads((out / "simulator.json").read_text()), "stdout": arm.output()[0],
@@ -110,7 +155,7 @@ def test_both_strangers_are_named_in_the_summary_and_nothing_else(fault_run):
     found = {r["topic"]: r for r in s["rogue_publishers"]}
     assert s["rogue_count"] == 2 and set(found) == {CMD3, STATE4}, s["rogue_publishers"]
     for topic, gid in gids.items():
-        assert found[topic]["gid"] == gid and found[topic]["node"] == "/stranger"
+        assert found[topic]["gid"] == gid and found[topic]["node"] == "/stranger", found[topic]
         assert found[topic]["first_seen_s"] is not None and found[topic]["first_seen_s"] > 1.0
     assert found[CMD3]["action"] == "ignored_command" and found[STATE4]["action"] == "neighbour_lost"
     # the printed summary names them
