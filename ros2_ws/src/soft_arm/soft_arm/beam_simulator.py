@@ -53,7 +53,7 @@ from sim.simulate import paper_initial_condition, zoh
 from synthesis.gains import read_gain_dir
 
 from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STEP_QOS
-from soft_arm.rogue_graph import listings, own_gid
+from soft_arm.rogue_graph import GraphLook, own_gid
 from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, spin_once, stamp_ns,
                               teardown, write_json_atomic)
 
@@ -124,6 +124,7 @@ class BeamSimulator(Node):
         self.core.set_own_publishers({pb.topic_name: own_gid(self, pb.topic_name) for pb in self.pub_sensor})
         self.pub_roster = self.create_publisher(String, ROSTER_TOPIC, ROSTER_QOS)
         self._graph_at = -float("inf")
+        self._look = GraphLook(self)
         self.run_state_period = float(p["run_state_period_s"])
         self._run_state = None
         self._run_state_at = None
@@ -310,7 +311,7 @@ class BeamSimulator(Node):
         core = self.core
         if now - self._graph_at >= POLL_S:
             self._graph_at = now
-            self._report(core.on_graph(listings(self, core.watched_topics()), now))
+            self._report(core.on_graph(self._look(core.watched_topics()), now))
         if core.roster_changed and core.started:
             core.roster_changed = False
             self.pub_roster.publish(String(data=core.roster.text()))

@@ -12,7 +12,7 @@ import time
 
 from arm.rogue import gid_hex
 
-__all__ = ["publishers_of", "listings", "own_gid"]
+__all__ = ["publishers_of", "listings", "own_gid", "GraphLook"]
 
 
 def publishers_of(node, topic: str) -> list:
@@ -27,6 +27,45 @@ def publishers_of(node, topic: str) -> list:
 def listings(node, topics) -> dict:
     """topic -> :func:`publishers_of` for every topic of ``topics``."""
     return {t: publishers_of(node, t) for t in topics}
+
+
+class GraphLook:
+    """Listings of many topics at a fraction of the cost: a topic is listed afresh when its writer
+    count changed since its last listing, and otherwise in turn, ``per_look`` topics per look.
+
+    Counting the writers of a topic costs a fraction of listing them; a stranger that joins raises
+    the count at once. One that takes the place of a writer that left within the same interval keeps
+    the count and is seen when its topic's turn comes (every ``len(topics) / per_look`` looks).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    per_look : int
+        Topics listed in turn at each look, besides those whose count changed.
+    """
+
+    def __init__(self, node, per_look: int = 4):
+        self.node = node
+        self.per_look = max(1, int(per_look))
+        self._count = {}
+        self._listing = {}
+        self._turn = 0
+
+    def __call__(self, topics) -> dict:
+        """topic -> [(gid, node)] for every topic of ``topics``."""
+        topics = list(topics)
+        if not topics:
+            return {}
+        turn = {topics[(self._turn + k) % len(topics)] for k in range(min(self.per_look, len(topics)))}
+        self._turn = (self._turn + self.per_look) % len(topics)
+        out = {}
+        for t in topics:
+            c = self.node.count_publishers(t)
+            if t in turn or self._count.get(t) != c or t not in self._listing:
+                self._listing[t] = publishers_of(self.node, t)
+                self._count[t] = c
+            out[t] = self._listing[t]
+        return out
 
 
 def own_gid(node, topic: str, wait_s: float = 0.0) -> str:

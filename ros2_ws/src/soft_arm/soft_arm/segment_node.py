@@ -41,7 +41,7 @@ from sim.errors import GainFileError, SoftArmError
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
 from soft_arm.qos import DIAGNOSTICS_QOS, ROSTER_QOS, RUN_STATE_QOS, STEP_QOS
-from soft_arm.rogue_graph import listings, own_gid
+from soft_arm.rogue_graph import GraphLook, own_gid
 from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, shutdown_watchdog,
                               spin_once, stamp_ns, teardown, write_json_atomic)
 
@@ -111,6 +111,7 @@ class SegmentNode(Node):
                      "command": own_gid(self, self.pub_cmd.topic_name)}
         self.sub_roster = self.create_subscription(String, ROSTER_TOPIC, self._on_roster, ROSTER_QOS)
         self._graph_at = None
+        self._look = GraphLook(self)
         self.sub_nb = {}
         for j in self.law.neighbours():
             self.sub_nb[j] = self.create_subscription(
@@ -154,7 +155,7 @@ class SegmentNode(Node):
         self._publish_command(out)
         if self.core.rogue_watch.known() and (self._graph_at is None or now - self._graph_at >= POLL_S):
             self._graph_at = now
-            self._report(self.core.on_graph(listings(self, self.core.watched_topics()), now))
+            self._report(self.core.on_graph(self._look(self.core.watched_topics()), now))
             self._try_command()      # a neighbour lost to a rogue may complete the step
         if (self._diag_sent_at is None or now - self._diag_sent_at >= self.diag_period
                 or self.core.mode != self._diag_mode):
