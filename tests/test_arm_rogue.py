@@ -332,3 +332,41 @@ def test_the_node_name_is_the_newest_the_graph_gave():
     assert r.node == "/stranger" and r.first_seen_s == 0.0
     w.observe({CMD3: [("ee", "/renamed")]}, 3.0, 0.6)
     assert w.records()[0]["node"] == "/renamed"
+
+
+# -- the graph look (soft_arm.rogue_graph.GraphLook, fed a stand-in for the node's graph API) ------
+class _Info:
+    def __init__(self, gid, name):
+        self.endpoint_gid, self.node_name, self.node_namespace = list(bytes.fromhex(gid)), name, "/"
+
+
+class _Graph:
+    def __init__(self, writers):
+        self.writers = writers           # topic -> [(gid, name)]
+        self.listed = []
+
+    def count_publishers(self, topic):
+        return len(self.writers.get(topic, []))
+
+    def get_publishers_info_by_topic(self, topic):
+        self.listed.append(topic)
+        return [_Info(g, nm) for g, nm in self.writers.get(topic, [])]
+
+
+def test_graph_look_lists_what_changed_at_once_and_the_rest_in_turn():
+    from soft_arm.rogue_graph import GraphLook
+    topics = [f"/t{i}" for i in range(6)]
+    g = _Graph({t: [("aa", "seg")] for t in topics})
+    look = GraphLook(g, per_look=2)
+    assert look(topics)["/t3"] == [("aa", "/seg")] and len(g.listed) == 6      # first look: everything
+    g.listed.clear()
+    look(topics)
+    assert len(g.listed) == 2                                                     # then two in turn
+    g.writers["/t5"] = [("aa", "seg"), ("ee", "stranger")]                       # a stranger joins
+    g.listed.clear()
+    out = look(topics)
+    assert "/t5" in g.listed and out["/t5"] == [("aa", "/seg"), ("ee", "/stranger")]
+    # a writer replaced within one look keeps the count: seen when its turn comes
+    g.writers["/t1"] = [("ff", "stranger")]
+    seen = [look(topics)["/t1"] for _ in range(3)]
+    assert ("ff", "/stranger") in seen[-1]

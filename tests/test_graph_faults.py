@@ -168,7 +168,10 @@ INJECT = textwrap.dedent("""
 
 
 def test_malformed_messages_are_dropped_counted_and_do_not_disturb_the_loop(tmp_path):
-    with spawned_arm(n=N, domain_id=17, duration=0, out_dir=tmp_path / "run", extra_args=("--no-plot",)) as arm:
+    # The injecting node is a stranger on segment 3's topics: --on-rogue log lets its messages through
+    # to the validation this test is about (with the default, fault, they would be ignored unread).
+    with spawned_arm(n=N, domain_id=17, duration=0, out_dir=tmp_path / "run",
+                     extra_args=("--no-plot", "--on-rogue", "log")) as arm:
         r = subprocess.run([PY, "-c", INJECT], env=node_env(arm.env), capture_output=True, text=True, timeout=90)
         assert r.returncode == 0 and "injected" in r.stdout, r.stderr
         time.sleep(0.5)

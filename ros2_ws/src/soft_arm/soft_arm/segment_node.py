@@ -111,7 +111,7 @@ class SegmentNode(Node):
                      "command": own_gid(self, self.pub_cmd.topic_name)}
         self.sub_roster = self.create_subscription(String, ROSTER_TOPIC, self._on_roster, ROSTER_QOS)
         self._graph_at = None
-        self._look = GraphLook(self)
+        self._look = GraphLook(self, per_look=1)     # three topics: counted each look, one listed in turn
         self.sub_nb = {}
         for j in self.law.neighbours():
             self.sub_nb[j] = self.create_subscription(
@@ -137,18 +137,24 @@ class SegmentNode(Node):
 
     def poll(self, now: float) -> None:
         """Handshake until the first sensor; neighbour timeouts afterwards. Called from the spin loop."""
-        if self.core.steps.current is None:
+        # The roster exists once the run has started: a node that sees it (or a sensor) before it
+        # sent its handshake was started mid-run (respawned).
+        running = self.core.steps.current is not None or self.core.rogue_watch.known()
+        if not running:
             if (self._ready_sent_at is None or now - self._ready_sent_at >= self.ready_resend) and self.matched():
-                for kind, pub in (("state", self.pub_state), ("command", self.pub_cmd)):
-                    if not self.gids[kind]:
-                        self.gids[kind] = own_gid(self, pub.topic_name)
-                m = JointState()
-                m.header.frame_id = ready_frame(self.gain_digest, self.gids)
-                m.name = [self.label]
-                self.pub_cmd.publish(m)
+                self._send_ready(now)
                 if self._ready_sent_at is None:
                     self.get_logger().info("ready: subscriptions and publications matched")
                 self._ready_sent_at = now
+            return
+        if self._ready_sent_at is None and self.pub_cmd.get_subscription_count() >= 1:
+            # Not needed to rejoin (the simulator waits for a segment again once it has caught
+            # up), but it announces this process's new writers as soon as the simulator can hear
+            # it, so that the old ones are retired rather than the new ones taken for strangers.
+            self._send_ready(now)
+            self._ready_sent_at = now
+            self.get_logger().info("joined a running arm: new publishers announced")
+        if self.core.steps.current is None:
             return
         out, notes = self.core.expire(now, self.nb_timeout)
         self._report(notes)
@@ -160,6 +166,16 @@ class SegmentNode(Node):
         if (self._diag_sent_at is None or now - self._diag_sent_at >= self.diag_period
                 or self.core.mode != self._diag_mode):
             self.publish_diagnostic(now)
+
+    def _send_ready(self, now: float) -> None:
+        """The handshake: the gain digest and this node's publisher GIDs (``arm.messages.ready_frame``)."""
+        for kind, pub in (("state", self.pub_state), ("command", self.pub_cmd)):
+            if not self.gids[kind]:
+                self.gids[kind] = own_gid(self, pub.topic_name)
+        m = JointState()
+        m.header.frame_id = ready_frame(self.gain_digest, self.gids)
+        m.name = [self.label]
+        self.pub_cmd.publish(m)
 
     def publish_diagnostic(self, now: float) -> None:
         """The segment's status on /diagnostics (mode, switches, counters)."""
