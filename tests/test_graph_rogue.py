@@ -61,7 +61,11 @@ rclpy.shutdown()
 
 
 def _stranger(env, topic, label, secs):
-    """Run a stranger for ``secs`` wall s; returns its GID (hex) as the graph API named it."""
+    """Run a stranger for ``secs`` wall s; returns its GID (hex) as the graph API named it.
+
+    The arm's nodes see it about a second after it is created (discovery), and count it after 2 s
+    more: ``secs`` = 6 leaves it about 3 s as a rogue.
+    """
     p = subprocess.Popen([PY, "-c", STRANGER, topic, label, str(secs)], cwd=ROOT, env=node_env(env),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     out, err = p.communicate(timeout=secs + 60)
@@ -147,7 +151,7 @@ CMD3, STATE4 = "/arm/segment_03/command", "/arm/segment_04/state"
 
 @pytest.fixture(scope="module")
 def fault_run():
-    return _run(30, "fault", [(CMD3, "segment_03", 4.0), (STATE4, "segment_04", 4.0)], respawn=True)
+    return _run(30, "fault", [(CMD3, "segment_03", 6.0), (STATE4, "segment_04", 6.0)], respawn=True)
 
 
 def test_both_strangers_are_named_in_the_summary_and_nothing_else(fault_run):
@@ -211,7 +215,7 @@ def test_the_neighbours_of_the_segment_with_a_stranger_on_its_state_fell_back(fa
 
 
 def test_with_log_the_stranger_is_only_logged():
-    run = _run(31, "log", [(CMD3, "segment_03", 3.5)])
+    run = _run(31, "log", [(CMD3, "segment_03", 6.0)])
     s = run["summary"]
     assert s["rogue_count"] == 1
     (r,) = s["rogue_publishers"]
