@@ -7,7 +7,7 @@ publishes JointState on ``/arm/segment_03/command`` for a few seconds, and after
 ``/arm/segment_04/state``. The test reads each stranger's GID from the graph API itself, in the
 stranger's process. With ``--on-rogue fault`` segment 3's command is zeroed while its stranger
 is there and segments 3 and 5 switch to their fallback rows while segment 4's stranger is there;
-a second, shorter run with ``--on-rogue log`` only logs.
+a second, shorter run with ``--on-rogue log`` only logs, and a third in real time zeroes the command.
 """
 
 import json
@@ -106,12 +106,12 @@ def _gone(pid):
     return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] == "Z"
 
 
-def _run(domain, on_rogue, strangers, respawn=False):
+def _run(domain, on_rogue, strangers, respawn=False, mode="lockstep"):
     extra = ["--on-rogue", on_rogue, "--no-plot", "--no-bag"]
     if respawn:
         extra += ["--kill", "6@1.0"]
     again = None
-    with spawned_arm(n=N, domain_id=domain, duration=0, extra_args=extra, wait_running=False) as arm:
+    with spawned_arm(n=N, domain_id=domain, mode=mode, duration=0, extra_args=extra, wait_running=False) as arm:
         try:
             if respawn:
                 # The spawner does not restart a segment it killed on purpose: the test starts
@@ -222,3 +222,15 @@ def test_with_log_the_stranger_is_only_logged():
     assert r["topic"] == CMD3 and r["gid"] == run["gids"][CMD3] and r["action"] == "logged"
     assert not (run["z"]["rows"][:, 2] == 4).any() and not any(o["segment"] == 3 for o in s["segment_outages"])
     assert run["sim"]["rogue_dropped"] == 0
+
+
+def test_in_real_time_too_the_command_is_zeroed_while_the_stranger_is_there():
+    # A simulator that falls behind real time (no slack before its ticks) must still look at the graph.
+    run = _run(32, "fault", [(CMD3, "segment_03", 6.0)], mode="realtime")
+    s = run["summary"]
+    (r,) = s["rogue_publishers"]
+    assert r["topic"] == CMD3 and r["gid"] == run["gids"][CMD3] and r["action"] == "ignored_command"
+    (rec,) = run["sim"]["rogues"]
+    outage = [o for o in s["segment_outages"] if o["segment"] == 3 and o["lost_at_s"] >= rec["first_seen_s"]]
+    assert len(outage) == 1 and outage[0]["back_at_s"] is not None, s["segment_outages"]
+    assert abs(outage[0]["back_at_s"] - rec["left_s"]) <= 0.05

@@ -434,7 +434,9 @@ class BeamSimulator(Node):
                     now = time.monotonic()
                     if now - self._run_state_at >= self.run_state_period:
                         self.publish_run_state(now=now)
-                    if tick - now > 0.003:   # the graph look fits in the time left before the tick
+                    # The graph look in the slack before a tick when there is one; a simulator that
+                    # is behind (no slack) still looks, once per two poll periods.
+                    if tick - now > 0.003 or now - self._graph_at >= 2 * POLL_S:
                         self.watch_graph(now)
                         now = time.monotonic()
                     if now >= tick:
