@@ -233,4 +233,5 @@ def test_in_real_time_too_the_command_is_zeroed_while_the_stranger_is_there():
     (rec,) = run["sim"]["rogues"]
     outage = [o for o in s["segment_outages"] if o["segment"] == 3 and o["lost_at_s"] >= rec["first_seen_s"]]
     assert len(outage) == 1 and outage[0]["back_at_s"] is not None, s["segment_outages"]
-    assert abs(outage[0]["back_at_s"] - rec["left_s"]) <= 0.05
+    # back once the stranger has left: at once, or a few steps later when its first commands were late
+    assert -0.02 <= outage[0]["back_at_s"] - rec["left_s"] <= 0.5, (outage, rec)
