@@ -13,7 +13,7 @@ __all__ = ["NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment
            "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC",
            "RESET_SERVICE", "KICK_SERVICE", "parse_segment_label", "BRIDGE_NODE", "SCENE_TOPIC",
            "STATUS_TOPIC", "DIAGNOSTICS_TOPIC", "parse_segment_list", "RUN_STATE_TOPIC", "RECORDER_NODE",
-           "APPLIED_TOPIC"]
+           "APPLIED_TOPIC", "ROSTER_TOPIC"]
 
 NAMESPACE = "/arm"
 SIMULATOR_NODE = "beam_simulator"
@@ -21,6 +21,7 @@ MARKER_TOPIC = "beam_marker"          # relative: /arm/beam_marker
 APPLIED_TOPIC = "applied_commands"   # relative: /arm/applied_commands (with the marker: u applied per segment)
 RECORDER_NODE = "recorder"               # /arm/recorder
 RUN_STATE_TOPIC = "run_state"           # relative: /arm/run_state (simulator -> every host)
+ROSTER_TOPIC = "roster"                 # relative: /arm/roster (simulator -> segments: who may publish)
 DIAGNOSTICS_TOPIC = "/diagnostics"     # absolute, as ROS 2's diagnostic tools expect
 RESET_SERVICE = "beam_simulator/reset"  # std_srvs/Trigger, relative: /arm/beam_simulator/reset
 KICK_SERVICE = "beam_simulator/kick"    # std_srvs/Trigger

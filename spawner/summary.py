@@ -10,7 +10,7 @@ import numpy as np
 from spawner.plot import plot_response
 from spawner.replay import offline_replay
 
-__all__ = ["summarise", "outages", "segment_results"]
+__all__ = ["summarise", "outages", "segment_results", "rogue_publishers"]
 
 
 def _counts(d):
@@ -89,6 +89,24 @@ def segment_results(n: int, seg_stats, statuses, plan=None) -> dict:
     return out
 
 
+def rogue_publishers(sim: dict, seg_stats) -> list:
+    """The rogues the simulator (``simulator.json``) and the segments (stats files) saw: one per topic
+    and GID, with the earliest ``first_seen_s`` (two neighbours see the same state topic)."""
+    found = {}
+    for r in list(sim.get("rogues", [])) + [r for st in seg_stats for r in st.get("rogues", [])]:
+        try:
+            key = (str(r["topic"]), str(r["gid"]))
+        except (KeyError, TypeError):
+            continue
+        rec = {"topic": key[0], "gid": key[1], "node": str(r.get("node", "")),
+               "first_seen_s": r.get("first_seen_s"), "action": str(r.get("action", ""))}
+        old = found.get(key)
+        t_new, t_old = rec["first_seen_s"], None if old is None else old["first_seen_s"]
+        if old is None or (t_new is not None and (t_old is None or t_new < t_old)):
+            found[key] = rec
+    return sorted(found.values(), key=lambda r: (r["first_seen_s"] is None, r["first_seen_s"] or 0.0, r["topic"]))
+
+
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
               injected=()) -> dict:
     """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
@@ -164,6 +182,8 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["segments_without_results"] = sorted(int(i) for i, r in res.items() if r["source"] == "none")
     s["steps_with_dropped_neighbour_terms"] = int(sum(st.get("steps_with_dropped_terms", 0) for st in seg_stats))
     s["segment_stats_files"] = len(seg_stats)
+    s["rogue_publishers"] = rogue_publishers(sim, seg_stats)
+    s["rogue_count"] = len(s["rogue_publishers"])
     s["events"] = sim.get("events", [])
     s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
     s["bag_messages"] = sim.get("bag_messages", 0)
@@ -214,6 +234,9 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                    + ("back at " + format(o["back_at_s"], ".2f") + " s" if o["back_at_s"] is not None else "not back")
                    + "\n"
                    for o in s["segment_outages"]))
+        + "".join(f"  rogue publisher on {r['topic']}: gid {r['gid']}, node {r['node']}, first seen at "
+                  + ("?" if r["first_seen_s"] is None else format(r["first_seen_s"], ".2f"))
+                  + f" s, action {r['action']}\n" for r in s["rogue_publishers"])
         + f"  rows: {rows}; "
         f"mode switches {s['mode_switches']}; segment results: "
         + ", ".join(f"{sum(r['source'] == src for r in res.values())} {src}"

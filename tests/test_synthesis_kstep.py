@@ -10,7 +10,7 @@ and every row in S ("S"), each with the low-rank solver and with CVXOPT through 
 import numpy as np
 import pytest
 
-from sim.errors import ParameterError, SolverError
+from common.errors import ParameterError, SolverError
 from sim.params import ModelSpec
 from synthesis import lmi
 from synthesis.plant import paper_plant

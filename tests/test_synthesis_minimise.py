@@ -11,7 +11,7 @@ settling cost of the 100 Hz ZOH loop.
 import numpy as np
 import pytest
 
-from sim.errors import ParameterError
+from common.errors import ParameterError
 from sim.params import ModelSpec
 from synthesis.nonsmooth import GainMap, HinfObjective, SearchObjective, minimise
 from synthesis.plant import paper_plant

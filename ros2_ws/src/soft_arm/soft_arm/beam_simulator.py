@@ -42,8 +42,9 @@ from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
 from arm.simulator import SimulatorCore
 from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE,
-                       RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label, segment_label, sensor_topic,
-                       state_topic)
+                       ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
+                       segment_label, sensor_topic, state_topic)
+from arm.rogue import POLL_S
 from sim.beam import node_positions, state_space
 from common.errors import ModelMismatchError, ParameterError
 from common.atomic import atomic_file
@@ -51,7 +52,8 @@ from sim.params import BeamParams, ModelSpec
 from sim.simulate import paper_initial_condition, zoh
 from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STATUS_READER_QOS, STEP_QOS
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS, STEP_QOS
+from soft_arm.rogue_graph import GraphLook, own_gid
 from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns, write_json_atomic
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
@@ -105,7 +107,8 @@ class BeamSimulator(Node):
                                   timeout=float(p["command_timeout_s"]),
                                   total_steps=int(round(dur / self.dt)) if dur > 0 else None,
                                   kick_segment=kick_segment, kick_amplitude=float(p["kick_amplitude"]),
-                                  w_max=float(p["w_max"]), gain_digest=str(p["gain_digest"]))
+                                  w_max=float(p["w_max"]), gain_digest=str(p["gain_digest"]),
+                                  on_rogue=str(p["on_rogue"]))
         self.beam = self.core.beam
         self.positions = node_positions(self.spec)
         self.marker_every = int(p["marker_every"])
@@ -119,6 +122,11 @@ class BeamSimulator(Node):
         # viewer colours the beam without subscribing to N command topics at the full rate.
         self.pub_applied = self.create_publisher(JointState, APPLIED_TOPIC, MARKER_QOS)
         self.pub_run_state = self.create_publisher(String, RUN_STATE_TOPIC, RUN_STATE_QOS)
+        # Who may publish (docs/ARCHITECTURE.md): the own sensor writers first in the roster.
+        self.core.set_own_publishers({pb.topic_name: own_gid(self, pb.topic_name) for pb in self.pub_sensor})
+        self.pub_roster = self.create_publisher(String, ROSTER_TOPIC, ROSTER_QOS)
+        self._graph_at = -float("inf")
+        self._look = GraphLook(self)
         self.run_state_period = float(p["run_state_period_s"])
         self._run_state = None
         self._run_state_at = None
@@ -228,8 +236,10 @@ class BeamSimulator(Node):
     def _report(self, notes):
         now = time.monotonic()
         for note in notes:
-            if note.kind in ("revived",) or note.kind.startswith("event_"):
+            if note.kind in ("revived", "roster") or note.kind.startswith("event_"):
                 self.get_logger().info(note.text)
+            elif note.kind == "rogue":      # once per rogue found or gone: never throttled
+                self.get_logger().warning(note.text)
             elif note.kind == "diverged":
                 self.get_logger().error(note.text)
             elif self.throttle.allow(note.kind, now):
@@ -343,6 +353,16 @@ class BeamSimulator(Node):
                 self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
                 self.bag.write(f"{NAMESPACE}/{APPLIED_TOPIC}", serialize_message(applied), t_ns)
 
+    def watch_graph(self, now: float) -> None:
+        """Every ``POLL_S``: the command topics' writers to the rogue watch; the roster when it changed."""
+        core = self.core
+        if now - self._graph_at >= POLL_S:
+            self._graph_at = now
+            self._report(core.on_graph(self._look(core.watched_topics()), now))
+        if core.roster_changed and core.started:
+            core.roster_changed = False
+            self.pub_roster.publish(String(data=core.roster.text()))
+
     def publish_run_state(self, text=None, now=None):
         """Publish the run state (``text``; None repeats the current one if its period has passed)."""
         now = time.monotonic() if now is None else now
@@ -447,7 +467,8 @@ class BeamSimulator(Node):
             return 0
         self.t_ready_wall = time.time()
         self.get_logger().info(f"all {self.n} segments ready: starting ({self.mode}, dt = {self.dt} s)")
-        self.core.started = True
+        self.core.start_watch()
+        self.watch_graph(time.monotonic())
         self.publish_run_state(run_state_text("running"))
         if self.out is not None:
             write_json_atomic(self.out / "started.json", {"t_ready_wall": self.t_ready_wall, "pid": os.getpid()})
@@ -464,6 +485,7 @@ class BeamSimulator(Node):
                         break
                     now = time.monotonic()
                     self.publish_run_state(now=now)
+                    self.watch_graph(now)
                     if core.timed_out(now):
                         drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued first
                         now = time.monotonic()
@@ -476,6 +498,11 @@ class BeamSimulator(Node):
                     now = time.monotonic()
                     if now - self._run_state_at >= self.run_state_period:
                         self.publish_run_state(now=now)
+                    # The graph look in the slack before a tick when there is one; a simulator that
+                    # is behind (no slack) still looks, once per two poll periods.
+                    if tick - now > 0.003 or now - self._graph_at >= 2 * POLL_S:
+                        self.watch_graph(now)
+                        now = time.monotonic()
                     if now >= tick:
                         if not self.core.cs.complete():
                             drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued

@@ -27,7 +27,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 STEP_DEPTH = 1000
 
 __all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS",
-           "STATUS_READER_QOS"]
+           "STATUS_READER_QOS", "ROSTER_QOS"]
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -43,3 +43,5 @@ RUN_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability
 #: final statuses of every segment, arriving together at the end, overwrite none of each other.
 STATUS_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.VOLATILE)
+#: /arm/roster: like the run state, a segment that starts (or restarts) later still gets the current one.
+ROSTER_QOS = RUN_STATE_QOS

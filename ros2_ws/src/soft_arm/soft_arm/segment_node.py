@@ -33,12 +33,14 @@ from arm.degraded import MODE_FRAMES
 from arm.node_params import SEGMENT_PARAMS
 from arm.messages import dt_ns_of_rate, parse_run_state, ready_frame, stamp_of_step
 from arm.segment import SegmentCore, Throttle
-from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, RUN_STATE_TOPIC, command_topic, segment_label,
+from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, ROSTER_TOPIC, RUN_STATE_TOPIC, command_topic, segment_label,
                        segment_node_fqn, sensor_topic, state_topic)
+from arm.rogue import POLL_S
 from common.errors import GainFileError
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
-from soft_arm.qos import DIAGNOSTICS_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.qos import DIAGNOSTICS_QOS, ROSTER_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.rogue_graph import GraphLook, own_gid
 from soft_arm.runtime import (declare_from_schema, drain, run_node, shutdown_watchdog, spin_once, stamp_ns,
                               write_json_atomic)
 
@@ -85,7 +87,7 @@ class SegmentNode(Node):
         self.stats_file = str(p["stats_file"])
         self.ready_resend = float(p["ready_resend_s"])
         self.core = SegmentCore(self.law, self.dt_ns, bands=g.bands(), reconfigure=bool(p["reconfigure"]),
-                                recover_steps=int(p["recover_steps"]))
+                                recover_steps=int(p["recover_steps"]), on_rogue=str(p["on_rogue"]))
         if not self.core.has_fallback:
             self.get_logger().info("no fallback rows (gain format 1): a lost neighbour's terms are dropped")
         self.throttle = Throttle(float(p["log_throttle_s"]))
@@ -109,6 +111,13 @@ class SegmentNode(Node):
         self.sub_sensor = self.create_subscription(JointState, sensor_topic(self.index, self.n),
                                                    self._on_sensor, STEP_QOS)
         self.sub_run_state = self.create_subscription(String, RUN_STATE_TOPIC, self._on_run_state, RUN_STATE_QOS)
+        # Who may publish (docs/ARCHITECTURE.md): the own writers' GIDs go with the handshake, the
+        # simulator's roster says whom to trust on the sensor and the neighbours' state topics.
+        self.gids = {"state": own_gid(self, self.pub_state.topic_name),
+                     "command": own_gid(self, self.pub_cmd.topic_name)}
+        self.sub_roster = self.create_subscription(String, ROSTER_TOPIC, self._on_roster, ROSTER_QOS)
+        self._graph_at = None
+        self._look = GraphLook(self, per_look=1)     # three topics: counted each look, one listed in turn
         self.sub_nb = {}
         for j in self.law.neighbours():
             self.sub_nb[j] = self.create_subscription(
@@ -134,22 +143,45 @@ class SegmentNode(Node):
 
     def poll(self, now: float) -> None:
         """Handshake until the first sensor; neighbour timeouts afterwards. Called from the spin loop."""
-        if self.core.steps.current is None:
+        # The roster exists once the run has started: a node that sees it (or a sensor) before it
+        # sent its handshake was started mid-run (respawned).
+        running = self.core.steps.current is not None or self.core.rogue_watch.known()
+        if not running:
             if (self._ready_sent_at is None or now - self._ready_sent_at >= self.ready_resend) and self.matched():
-                m = JointState()
-                m.header.frame_id = ready_frame(self.gain_digest)
-                m.name = [self.label]
-                self.pub_cmd.publish(m)
+                self._send_ready(now)
                 if self._ready_sent_at is None:
                     self.get_logger().info("ready: subscriptions and publications matched")
                 self._ready_sent_at = now
             return
+        if self._ready_sent_at is None and self.pub_cmd.get_subscription_count() >= 1:
+            # Not needed to rejoin (the simulator waits for a segment again once it has caught
+            # up), but it announces this process's new writers as soon as the simulator can hear
+            # it, so that the old ones are retired rather than the new ones taken for strangers.
+            self._send_ready(now)
+            self._ready_sent_at = now
+            self.get_logger().info("joined a running arm: new publishers announced")
+        if self.core.steps.current is None:
+            return
         out, notes = self.core.expire(now, self.nb_timeout)
         self._report(notes)
         self._publish_command(out)
+        if self.core.rogue_watch.known() and (self._graph_at is None or now - self._graph_at >= POLL_S):
+            self._graph_at = now
+            self._report(self.core.on_graph(self._look(self.core.watched_topics()), now))
+            self._try_command()      # a neighbour lost to a rogue may complete the step
         if (self._diag_sent_at is None or now - self._diag_sent_at >= self.diag_period
                 or self.core.mode != self._diag_mode):
             self.publish_diagnostic(now)
+
+    def _send_ready(self, now: float) -> None:
+        """The handshake: the gain digest and this node's publisher GIDs (``arm.messages.ready_frame``)."""
+        for kind, pub in (("state", self.pub_state), ("command", self.pub_cmd)):
+            if not self.gids[kind]:
+                self.gids[kind] = own_gid(self, pub.topic_name)
+        m = JointState()
+        m.header.frame_id = ready_frame(self.gain_digest, self.gids)
+        m.name = [self.label]
+        self.pub_cmd.publish(m)
 
     def publish_diagnostic(self, now: float, final: bool = False) -> None:
         """The segment's status on /diagnostics (mode, switches, counters); ``final``: its last one."""
@@ -168,7 +200,9 @@ class SegmentNode(Node):
     # -- callbacks: message in, core, message out -------------------------------------------
     def _report(self, notes) -> None:
         for note in notes:
-            if self.throttle.allow(note.kind, time.monotonic()):
+            if note.kind == "rogue":        # once per rogue found or gone: never throttled
+                self.get_logger().warning(note.text)
+            elif self.throttle.allow(note.kind, time.monotonic()):
                 if note.kind == "mode":     # rclpy: one severity per call site
                     self.get_logger().info(note.text)
                 else:
@@ -186,6 +220,9 @@ class SegmentNode(Node):
             self.run_end = (0, f"run finished at step {detail}")
         elif self.run_end is None and phase == "aborted":
             self.run_end = (4, f"run aborted: {detail}")
+
+    def _on_roster(self, msg: String) -> None:
+        self._report(self.core.on_roster(msg.data))
 
     def check_host(self, now: float):
         """The run's end for this node, or None: finished (0), aborted (4), simulator host lost (5)."""
