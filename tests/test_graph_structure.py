@@ -103,8 +103,9 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
         me = f"/arm/segment_{i:02d}"
         nb = [j for j in (i - 1, i + 1) if 1 <= j <= N]
         g = graph[f"segment_{i:02d}"]
-        # Its sensor, its neighbours' states, and the run state (the simulator host's signs of life).
-        assert _own(g["subs"]) == ({f"{me}/sensor", "/arm/run_state"}
+        # Its sensor, its neighbours' states, the run state (the simulator host's signs of life) and
+        # the roster (who may publish on the topics it reads).
+        assert _own(g["subs"]) == ({f"{me}/sensor", "/arm/run_state", "/arm/roster"}
                                    | {f"/arm/segment_{j:02d}/state" for j in nb}), g
         assert _own(g["pubs"]) == {f"{me}/state", f"{me}/command", "/diagnostics"}, g
         assert set(g["types"]) <= {"rcl_interfaces/msg/Log", "rcl_interfaces/msg/ParameterEvent",
@@ -116,8 +117,8 @@ def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
     assert not ro["successful"] and "read-only" in ro["reason"].lower(), ro
     assert ro["segment_index"] == 3 and any(v != 0.0 for v in ro["k_w"])
     sim = graph["beam_simulator"]
-    assert ({f"/arm/segment_{i:02d}/sensor" for i in range(1, N + 1)} | {"/clock", "/arm/beam_marker"}
-            <= set(sim["pubs"]))
+    assert ({f"/arm/segment_{i:02d}/sensor" for i in range(1, N + 1)}
+            | {"/clock", "/arm/beam_marker", "/arm/applied_commands", "/arm/roster"} <= set(sim["pubs"]))
     # The commands, and the segments' statuses (their results, for segments of other hosts).
     assert {f"/arm/segment_{i:02d}/command" for i in range(1, N + 1)} | {"/diagnostics"} == _own(sim["subs"])
     assert {"/arm/beam_simulator/reset", "/arm/beam_simulator/kick"} <= set(sim["srvs"])
