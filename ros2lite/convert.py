@@ -21,7 +21,7 @@ import sys
 import numpy
 import yaml
 
-from ros2lite import interfaces
+from rosio import interfaces
 
 __all__ = ["message_to_ordereddict", "message_to_yaml", "set_message_fields", "is_message"]
 

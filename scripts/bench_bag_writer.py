@@ -1,4 +1,4 @@
-"""CPU time per message of the bag writer (ros2lite.bag), optionally against another version of it.
+"""CPU time per message of the bag writer (rosio.bag), optionally against another version of it.
 
 Writes 50 000 JointState messages (CDR bytes as a raw subscription delivers them, 60 bytes,
 spread over 40 topics as the simulator's N = 40 bag) into a zstd bag with 1 MB chunks and closes
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     p.add_argument("--compare-with", type=Path, default=None, help="another bag.py to time the same way")
     p.add_argument("--reps", type=int, default=6)
     args = p.parse_args(argv)
-    from ros2lite import bag
+    from rosio import bag
     versions = {"this": bag}
     if args.compare_with:
         versions["other"] = _load(args.compare_with, "other_bag")

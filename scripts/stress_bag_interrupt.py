@@ -10,7 +10,7 @@ last five runs that ended by themselves, at first that of a calibration run), in
 * ``kill_spawner``: SIGKILL to the spawner; its children get SIGTERM from PR_SET_PDEATHSIG and
   the simulator still closes the bag;
 * ``kill_simulator``: SIGKILL to the simulator itself; the bag has no summary or metadata.yaml,
-  and ``python -m ros2lite.bag reindex`` is the recovery step.
+  and ``python -m rosio.bag reindex`` is the recovery step.
 
 A signal that comes after the run has ended by itself finds a completed run (outcome
 ``completed``); one that comes before the simulator opened its bag leaves no bag, and one that
@@ -212,7 +212,7 @@ def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
     if reindexed and not (kind == "kill_simulator" and rec["outcome"] == "interrupted"):
         rec["problems"].append("no metadata.yaml although the simulator was not SIGKILLed")
     if reindexed:
-        r = subprocess.run([PY, "-m", "ros2lite.bag", "reindex", str(bag)], capture_output=True, text=True,
+        r = subprocess.run([PY, "-m", "rosio.bag", "reindex", str(bag)], capture_output=True, text=True,
                            cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
         rec["reindex"] = r.stdout.strip() or r.stderr.strip()
         if r.returncode != 0:

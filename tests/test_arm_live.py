@@ -70,7 +70,7 @@ def test_effort_read_from_cdr_equals_the_deserialised_message():
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
     from soft_arm.foxglove_bridge import joint_state_effort
-    from ros2lite.bag import cdr_size
+    from rosio.bag import cdr_size
     for frame in ("", "ready", "abc"):
         for names in ([], ["segment_07"], ["a", "segment_123456"]):
             for pos in ([], [0.5], [1.0, 2.0, 3.0]):

@@ -501,7 +501,7 @@ def test_run_stays_exact_and_the_bag_holds_what_the_client_received(arm):
         for sch, ch, _ in make_reader(f).iter_messages(topics=["/arm/segment_01/state"]):
             ch_schema = sch.data.decode()
             break
-    from ros2lite.interfaces import complete_definition
+    from rosio.interfaces import complete_definition
     assert ch_schema == complete_definition("sensor_msgs/msg/JointState")
 
 

@@ -1,4 +1,4 @@
-"""The rosbag2/MCAP writer (ros2lite.bag) and the interface loader it shares with the CLI.
+"""The rosbag2/MCAP writer (rosio.bag) and the interface loader it shares with the CLI.
 
 Every bag is read back by two independent readers: ``rosbags`` (rosbag2 directory + its own
 CDR deserialiser with the Jazzy type store) and ``mcap_ros2`` (decoding with the schema text we
@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ros2lite import interfaces
-from ros2lite.bag import BagWriter, cdr_size, qos_profiles_yaml
+from rosio import interfaces
+from rosio.bag import BagWriter, cdr_size, qos_profiles_yaml
 
 from rosbags.rosbag2 import Reader  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
@@ -170,7 +170,7 @@ def test_bad_use_is_refused(tmp_path):
 
 _WRITER_LOOP = textwrap.dedent("""
     import sys, time
-    from ros2lite.bag import BagWriter
+    from rosio.bag import BagWriter
     from sensor_msgs.msg import JointState
     close = sys.argv[2] == "with"
     w = BagWriter(sys.argv[1])
@@ -248,7 +248,7 @@ _RECORDER = textwrap.dedent("""
     import sys, time
     import rclpy
     from sensor_msgs.msg import JointState
-    from ros2lite.bag import BagWriter, qos_profiles_yaml
+    from rosio.bag import BagWriter, qos_profiles_yaml
     rclpy.init()
     node = rclpy.create_node("bag_test_recorder")
     with BagWriter(sys.argv[1]) as bag:
@@ -332,7 +332,7 @@ def test_hand_built_cdr_is_a_joint_state():
 
 _INTERRUPTED_WRITER = _JS_CDR + textwrap.dedent("""
     import json, mmap, signal, sys
-    from ros2lite.bag import BagWriter
+    from rosio.bag import BagWriter
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(143))   # SIGTERM as an exception, like SIGINT
     with open(sys.argv[1], "r+b") as fh:      # the accepted count, readable even after a SIGKILL
         accepted = mmap.mmap(fh.fileno(), 8)
@@ -369,7 +369,7 @@ def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_pat
     holds the accepted messages but for at most one chunk's worth.
     """
     import random
-    from ros2lite.bag import reindex
+    from rosio.bag import reindex
     rng = random.Random(20261215)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     record = 9 + 22 + 60      # bytes of one message record in a chunk
@@ -436,7 +436,7 @@ def _traced(fn, n):
 
     Returns (whether it was raised, bytecodes seen).
     """
-    import ros2lite.bag as mod
+    import rosio.bag as mod
     seen = [0]
 
     def tracer(frame, event, arg):
@@ -479,7 +479,7 @@ def test_an_exception_at_any_bytecode_of_write_or_close_leaves_a_consistent_bag(
     read with the mcap package's reader and checked against metadata.yaml and the summary; every
     tenth also with rosbags and the CRC-validating stream reader.
     """
-    import ros2lite.bag as mod
+    import rosio.bag as mod
     # metadata.yaml's fsync is what makes close() slow on a busy disk; durability is not what
     # this test checks
     monkeypatch.setattr(mod.os, "fsync", lambda fd: None)
@@ -524,7 +524,7 @@ def test_an_exception_at_any_bytecode_of_write_or_close_leaves_a_consistent_bag(
 
 
 def test_an_interrupted_constructor_leaves_no_bag_directory(tmp_path, monkeypatch):
-    import ros2lite.bag as mod
+    import rosio.bag as mod
 
     def interrupted(rec):
         raise KeyboardInterrupt
@@ -547,7 +547,7 @@ def test_reindex_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
     can leave it) is rewritten with exactly the messages of the chunks that end before the cut."""
     import random
     from mcap.reader import make_reader
-    from ros2lite.bag import reindex
+    from rosio.bag import reindex
     w = _bag_with_chunks(tmp_path / "full", custom_data={"model_hash": "sha256:abc"})
     w.close()
     data = (tmp_path / "full" / "full_0.mcap").read_bytes()
@@ -580,14 +580,14 @@ def test_reindex_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
 
 
 def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path):
-    """``python -m ros2lite.bag reindex``: a writer's file as a SIGKILL leaves it is recovered,
+    """``python -m rosio.bag reindex``: a writer's file as a SIGKILL leaves it is recovered,
     a complete bag keeps every message, and a directory without a bag exits 2 with one line."""
     import shutil
     w = _bag_with_chunks(tmp_path / "live", n=300)
     shutil.copytree(tmp_path / "live", tmp_path / "killed")    # what the OS holds at a SIGKILL
     w.close()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "ros2lite.bag", "reindex"]
+    cmd = [sys.executable, "-m", "rosio.bag", "reindex"]
     r = subprocess.run(cmd + [str(tmp_path / "killed")], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     positions, meta_count, _ = _bag_positions(tmp_path / "killed")
@@ -607,3 +607,20 @@ def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path):
     (tmp_path / "empty" / "x_0.mcap").write_bytes(b"not an mcap file")
     r = subprocess.run(cmd + [str(tmp_path / "empty")], capture_output=True, text=True, env=env)
     assert r.returncode == 2 and "not an MCAP file" in r.stderr
+
+
+def test_the_earlier_reindex_command_name_still_recovers_a_killed_bag(tmp_path):
+    """``python -m ros2lite.bag reindex DIR`` (the name before rosio) runs the same command."""
+    import shutil
+    w = _bag_with_chunks(tmp_path / "live", n=300)
+    shutil.copytree(tmp_path / "live", tmp_path / "killed")
+    w.close()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "ros2lite.bag", "reindex"]
+    r = subprocess.run(cmd + [str(tmp_path / "killed")], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    positions, _, _ = _bag_positions(tmp_path / "killed")
+    assert 0 < len(positions) < 300 and positions == [float(k) for k in range(len(positions))]
+    assert f"{len(positions)} messages in" in r.stdout and "incomplete chunk" in r.stdout
+    r = subprocess.run(cmd + [str(tmp_path / "missing")], capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and r.stdout == "" and len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -13,7 +13,7 @@ import numpy
 import pytest
 import yaml
 
-from ros2lite import interfaces
+from rosio import interfaces
 from ros2lite.__main__ import build_parser, find_real_ros2
 from ros2lite.convert import message_to_yaml, set_message_fields
 
@@ -182,7 +182,7 @@ def test_set_message_fields_converts_like_ros2cli():
 
 
 def test_one_loader_for_cli_and_bag():
-    import ros2lite.bag as bag
+    import rosio.bag as bag
     assert bag.interfaces is interfaces
     assert "sensor_msgs/msg/JointState" in interfaces.list_interfaces("msg")
     assert "std_srvs/srv/Trigger" in interfaces.list_interfaces("srv")

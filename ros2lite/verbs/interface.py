@@ -1,4 +1,4 @@
-"""``ros2 interface show|list`` from the installed definition files (ros2lite.interfaces)."""
+"""``ros2 interface show|list`` from the installed definition files (rosio.interfaces)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import sys
 
 from ros2lite import cliargs
 
-interfaces = cliargs.lazy_module("ros2lite.interfaces")
+interfaces = cliargs.lazy_module("rosio.interfaces")
 
 
 def register(sub):

@@ -12,7 +12,7 @@ from ros2lite import cliargs, daemon
 
 graph = cliargs.lazy_module("ros2lite.graph")
 convert = cliargs.lazy_module("ros2lite.convert")
-interfaces = cliargs.lazy_module("ros2lite.interfaces")
+interfaces = cliargs.lazy_module("rosio.interfaces")
 
 DEFAULT_TRUNCATE_LENGTH = 128
 DEFAULT_WINDOW_SIZE = 10000

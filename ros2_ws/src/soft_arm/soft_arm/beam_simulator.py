@@ -172,7 +172,7 @@ class BeamSimulator(Node):
 
     # -- bag --------------------------------------------------------------------------------
     def _open_bag(self):
-        from ros2lite.bag import BagWriter, qos_profiles_yaml
+        from rosio.bag import BagWriter, qos_profiles_yaml
         n = self.n
         # zstd (rosbag2's MCAP default) compresses a 1 MB chunk in a few ms, which shows up as late
         # periods in real time; lz4 is several times cheaper.

@@ -38,7 +38,7 @@ from arm.messages import dt_ns_of_rate
 from arm.names import (BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
                        RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
 from arm.node_params import BRIDGE_PARAMS
-from ros2lite.bag import cdr_size
+from rosio.bag import cdr_size
 from sim.errors import ParameterError, SoftArmError
 
 from soft_arm.runtime import (crash_status, declare_from_schema, make_executor, spin_once, teardown,
@@ -61,7 +61,7 @@ _STAMP = {0: struct.Struct(">iI").unpack_from, 1: struct.Struct("<iI").unpack_fr
 
 def _stamp_first(type_name: str) -> bool:
     """Whether the type's first field is a Header or a Time, so its CDR starts with the stamp."""
-    from ros2lite.interfaces import message_fields
+    from rosio.interfaces import message_fields
     try:
         fields = message_fields(type_name)
     except (LookupError, ValueError):
@@ -134,7 +134,7 @@ class FoxgloveBridge(Node):
         import foxglove
         from foxglove import Channel, MessageSchema, Schema, Service, ServiceSchema
         from foxglove.websocket import Capability
-        from ros2lite import interfaces
+        from rosio import interfaces
         self._fx, self._interfaces = foxglove, interfaces
         self._Channel, self._Schema = Channel, Schema
         p = declare_from_schema(self, BRIDGE_PARAMS)

@@ -4,7 +4,7 @@
 
 Subscribes (raw CDR, undeserialised) to every segment's sensor, state and command, ``/clock``,
 the beam marker, ``/diagnostics`` and ``/arm/run_state``, and writes them with
-``ros2lite.bag.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp of a stamped
+``rosio.bag.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp of a stamped
 message (read from its CDR bytes), the newest ``/clock`` for the others. Counts every topic's
 gaps from the publication sequence numbers of rclpy's message info (``arm.recorder``) and
 writes them to ``DIR/recorder.json`` at exit. Ends (bag closed) when the run state says finished
@@ -71,7 +71,7 @@ class Recorder(Node):
             raise SoftArmError(f"{self.get_fully_qualified_name()}: out_dir='': the recorder needs a directory")
         self.out = Path(p["out_dir"])
         self.out.mkdir(parents=True, exist_ok=True)
-        from ros2lite.bag import BagWriter, qos_profiles_yaml
+        from rosio.bag import BagWriter, qos_profiles_yaml
         self.bag = BagWriter(self.out / "bag", compression=p["compression"] if p["compression"] != "none" else "none",
                              custom_data={"recorder": f"{NAMESPACE}/{RECORDER_NODE}", "n": str(n)})
         stamped = []

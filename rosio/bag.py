@@ -4,7 +4,7 @@ The layout is the one ``ros2 bag record -s mcap`` (Jazzy, metadata version 8) pr
 ``ros2 bag info``, Foxglove, ``rosbags`` and the ``mcap`` tools read it:
 
 * MCAP profile ``ros2``; one schema per type, encoding ``ros2msg``, data = the complete message
-  definition (:func:`ros2lite.interfaces.complete_definition`); one channel per topic, message
+  definition (:func:`rosio.interfaces.complete_definition`); one channel per topic, message
   encoding ``cdr``, channel metadata ``offered_qos_profiles`` and ``topic_type_hash``;
 * chunked data (zstd or lz4), a message index after every chunk, and at close a ``rosbag2``
   metadata record, the summary section (schemas, channels, statistics, chunk and metadata
@@ -32,7 +32,7 @@ that must survive SIGTERM convert it into an exception (e.g.
 
 After a SIGKILL (or a power cut) no summary, footer or ``metadata.yaml`` exists. Every chunk is
 handed to the operating system as soon as it is complete (no fsync), so the file then holds every
-complete chunk, possibly followed by part of one. :func:`reindex` (``python -m ros2lite.bag
+complete chunk, possibly followed by part of one. :func:`reindex` (``python -m rosio.bag
 reindex DIR``) rewrites the MCAP file from its complete chunks and writes ``metadata.yaml``; the
 messages of the chunk in progress (at most ``chunk_size`` bytes of records) are lost.
 """
@@ -59,7 +59,7 @@ from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Metadata
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap_ros2 import __version__ as _MCAP_ROS2_VERSION
 
-from ros2lite import interfaces
+from rosio import interfaces
 
 __all__ = ["BagWriter", "qos_profiles_yaml", "cdr_size", "reindex", "ReindexResult", "METADATA_VERSION"]
 
@@ -512,7 +512,7 @@ class BagWriter:
         self._topics: dict[str, _Topic] = {}
         self._metadata_indexes: list[MetadataIndex] = []
         head = _MAGIC + _record(Header(profile="ros2",
-                                       library=f"ros2lite mcap-ros2-support/{_MCAP_ROS2_VERSION}"))
+                                       library=f"rosio mcap-ros2-support/{_MCAP_ROS2_VERSION}"))
         if self.custom_data:
             rec = _record(Metadata(name=_CUSTOM_DATA_RECORD, metadata=self.custom_data))
             self._metadata_indexes.append(MetadataIndex(offset=len(head), length=len(rec),
@@ -870,7 +870,7 @@ def reindex(path) -> ReindexResult:
 
     # The new file: header, custom data, every schema and channel unchunked (so that each chunk's
     # channels come before it even when they were in a chunk now dropped), the kept chunks.
-    parts = [_MAGIC, _record(header or Header(profile="ros2", library="ros2lite reindex"))]
+    parts = [_MAGIC, _record(header or Header(profile="ros2", library="rosio reindex"))]
     custom_data = dict((old or {}).get("custom_data") or custom or {})
     metadata_indexes = []
     if custom_data:
@@ -910,10 +910,10 @@ def reindex(path) -> ReindexResult:
 
 
 def main(argv=None) -> int:
-    """``python -m ros2lite.bag reindex DIR``: 0 done, 2 not a bag (one line on stderr)."""
+    """``python -m rosio.bag reindex DIR``: 0 done, 2 not a bag (one line on stderr)."""
     parser = argparse.ArgumentParser(
-        prog="python -m ros2lite.bag",
-        description="Tools for the rosbag2/MCAP bags ros2lite writes.")
+        prog="python -m rosio.bag",
+        description="Tools for the rosbag2/MCAP bags rosio writes.")
     verbs = parser.add_subparsers(dest="verb", required=True)
     r = verbs.add_parser("reindex", help="make a bag whose writer was killed readable again: rewrite "
                                          "its MCAP file from the complete chunks and write metadata.yaml")
