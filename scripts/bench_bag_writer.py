@@ -239,9 +239,11 @@ def main(argv=None) -> int:
     med = {k: statistics.median(v) for k, v in res.items()}
     first = next(iter(med))
     for k, v in res.items():
+        # the ratio within one repetition: the writers ran back to back, under about the same load
+        ratio = statistics.median(x / y for x, y in zip(v, res[first]))
         print(f"{k}: {min(v):.2f} us/msg best, {med[k]:.2f} median of {len(v)} "
-              f"({1e6 / (med[k] * MSGS_PER_STEP_N40):.0f} steps/s of an N = 40 bag; "
-              f"median {med[k] / med[first]:.2f} x {first})")
+              f"({1e6 / (med[k] * MSGS_PER_STEP_N40):.0f} steps/s of an N = 40 bag); "
+              f"{ratio:.2f} x {first} (median of the per-repetition ratios)")
     return 0
 
 
