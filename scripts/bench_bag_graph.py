@@ -3,8 +3,8 @@
 The recorder node is not changed: for the ``mcap`` runs a ``sitecustomize`` module on the
 children's ``PYTHONPATH`` replaces ``rosio.bag.BagWriter`` by ``McapLibraryWriter`` of
 ``scripts/bench_bag_writer.py`` (the same bag, its records written by ``mcap.writer.Writer``).
-Runs alternate between the writers; each is ``scripts/spawn.py`` with the flags given here, and
-its ``summary.json`` gives steps/s. Results in JSON (rewritten after every run). Usage::
+Runs alternate between the writers (rosio, mcap, mcap, rosio, ...); each is ``scripts/spawn.py``
+with the flags given here, and its ``summary.json`` gives steps/s. Results in JSON (rewritten after every run). Usage::
 
     python scripts/bench_bag_graph.py --out out/bench_bag_graph --runs 3 --n 40 --duration 5
 """
@@ -52,7 +52,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as site:
         (Path(site) / "sitecustomize.py").write_text(SITECUSTOMIZE)
         for k in range(args.runs):
-            for writer in ("rosio", "mcap"):
+            # ABBA order: a load that rises or falls during the benchmark favours neither writer
+            for writer in (("rosio", "mcap") if k % 2 == 0 else ("mcap", "rosio")):
                 env = dict(os.environ)
                 if writer == "mcap":
                     env["PYTHONPATH"] = os.pathsep.join([site] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
