@@ -3,9 +3,9 @@
 In the spirit of ros2_controllers' parameter YAML (generate_parameter_library): every node
 parameter is declared from one :class:`Param` entry, with its description and its constraint
 (shown by ``ros2 param describe`` as ``additional_constraints``), and validated at configure
-time with a one-line :class:`sim.errors.ParameterError` naming it. The spawner validates its
-flags against the same entries before any process starts. Imports only ``sim.errors`` and
-``sim.params``.
+time with a one-line :class:`common.errors.ParameterError` naming it. The spawner validates its
+flags against the same entries before any process starts. Imports only ``common.errors``,
+``sim.params`` and ``arm.rogue`` (the ``--on-rogue`` choices).
 
 The gain parameters of a segment (``k_w``, ``k_v``, ...) are not here: they belong to the
 gain file format (``synthesis.gains``), which validates them.
@@ -16,7 +16,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from sim.errors import ParameterError
+from arm.rogue import ON_ROGUE
+from common.errors import ParameterError
 from sim.params import BC_CHOICES, DAMPING_MODELS, W_MAX, BeamParams
 
 __all__ = ["Param", "SEGMENT_PARAMS", "SIMULATOR_PARAMS", "BRIDGE_PARAMS", "RECORDER_PARAMS", "validate",
@@ -145,6 +146,8 @@ SEGMENT_PARAMS = (
        "host counts as lost, s (0: wait as long as it takes)", lo=0.0, hi=86400.0),
     Param("expect_recorder", "bool", False, "wait for the recorder's subscriptions (state, command) before the "
           "start handshake, so the bag holds every step"),
+    _s("on_rogue", "fault", "a stranger's publisher on the own sensor topic (stop commanding) or a neighbour's "
+       "state topic (that neighbour is lost): fault acts, log only logs and counts", choices=ON_ROGUE),
 )
 
 #: The recorder's parameters (``soft_arm.recorder``: the arm's own ``ros2 bag record``).
@@ -161,9 +164,6 @@ RECORDER_PARAMS = (
     Param("stop_at_run_end", "bool", True, "close the bag and exit when /arm/run_state says finished or aborted"),
 )
 
-_BEAM_DOC = {"E": "Young's modulus, Pa", "rho": "density, kg/m^3", "D": "diameter, m", "L": "length, m",
-             "A_c": "cross-section area, m^2", "I": "area moment of inertia, m^4"}
-
 #: The beam simulator's parameters. Model parameters use ``sim.params`` names and SI units;
 #: their physical validation is ``sim.params.BeamParams`` (positivity, L >= 20 D ...).
 SIMULATOR_PARAMS = (
@@ -172,7 +172,7 @@ SIMULATOR_PARAMS = (
     _s("bc", "paper", "boundary conditions", choices=BC_CHOICES),
     _f("damping", 0.0, "structural damping (Kelvin-Voigt tau in s, or modal zeta)", lo=0.0),
     _s("damping_model", "kelvin_voigt", "damping model", choices=DAMPING_MODELS),
-    *(_f(f.name, f.default, _BEAM_DOC[f.name], lo=0.0, lo_open=True) for f in dataclasses.fields(BeamParams)),
+    *(_f(f.name, f.default, f.metadata["help"], lo=0.0, lo_open=True) for f in dataclasses.fields(BeamParams)),
     _s("mode", "lockstep", "stepping mode", choices=MODES),
     _f("duration", 20.0, "sim time to run, s (0: until stopped)", lo=0.0, hi=1e7),
     _f("command_timeout_s", 0.5, "wall time a command may be missing before the segment gets zero, s",
@@ -195,6 +195,10 @@ SIMULATOR_PARAMS = (
           "step 0, so the bag holds every step"),
     _f("run_state_period_s", 1.0, "interval at which /arm/run_state is published again (the segments' "
        "sign of a live simulator host), s", lo=0.0, lo_open=True, hi=3600.0),
+    _f("final_status_timeout_s", 5.0, "wall time to wait after the final run state for the final /diagnostics "
+       "status of every segment alive at the end, s (0: do not wait)", lo=0.0, hi=3600.0),
+    _s("on_rogue", "fault", "a stranger's publisher on a command topic: fault ignores that topic while it is "
+       "there (u = 0), log only logs and counts", choices=ON_ROGUE),
 )
 
 

@@ -30,16 +30,16 @@ from pathlib import Path
 from spawner import CONFIG, PKG_SRC, ROOT
 from spawner.graph import Graph, timeouts
 from spawner.summary import summarise
-from spawner.supervise import child_setup, clean_shm, shm_snapshot, stop_all
+from spawner.supervise import ShmTracker, child_setup, stop_all
 from sim.cli import add_model_arguments, spec_from_args
-from sim.errors import GainFileError, ParameterError, SoftArmError
+from common.errors import GainFileError, ParameterError, SoftArmError
 
 __all__ = ["main", "run", "build_parser", "default_gains_dir", "synthesis_command", "validate_flags", "check_gains",
            "parse_foxglove"]
 
 PROBE_S = 2.0
 DEFAULT_FOXGLOVE = "127.0.0.1:8765"
-#: The tool named in a run directory's output marker (``sim.outputs``).
+#: The tool named in a run directory's output marker (``common.outputs``).
 SPAWN_TOOL = "scripts/spawn.py"
 
 
@@ -62,7 +62,7 @@ def synthesis_command(spec, out) -> list:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sim.cli import ArgumentParser
+    from common.cli import ArgumentParser
     p = ArgumentParser(prog="spawn.py", description=__doc__.split("\n\n")[0])
     add_model_arguments(p, n_default=40)
     p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")
@@ -99,6 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="segments drop a lost neighbour's terms instead of switching to their fallback rows")
     p.add_argument("--recover-steps", type=int, default=3,
                    help="on-time steps of a lost neighbour before a segment returns to its nominal row (default 3)")
+    p.add_argument("--on-rogue", choices=("fault", "log"), default="fault",
+                   help="a stranger's publisher on a sensor, state or command topic (not in the roster, on the "
+                        "graph > 2 s): fault acts (its command topic ignored: u = 0; a state topic: that neighbour "
+                        "lost; a sensor topic: that segment stops commanding), log only logs (default fault)")
     p.add_argument("--executor", choices=("events", "single"), default="events")
     p.add_argument("--use-sim-time", action="store_true",
                    help="segment nodes follow /clock (costs one more delivery per segment per step; their "
@@ -138,7 +142,8 @@ def validate_flags(args, spec) -> None:
               (SIMULATOR_PARAMS, "start_timeout_s", "--start-timeout", args.start_timeout),
               (SIMULATOR_PARAMS, "kick_segment", "--kick-segment", args.kick_segment),
               (SIMULATOR_PARAMS, "kick_amplitude", "--kick-amplitude", args.kick_amplitude),
-              (SEGMENT_PARAMS, "recover_steps", "--recover-steps", args.recover_steps)]
+              (SEGMENT_PARAMS, "recover_steps", "--recover-steps", args.recover_steps),
+              (SEGMENT_PARAMS, "on_rogue", "--on-rogue", args.on_rogue)]
     if args.w_max is not None:
         checks.append((SIMULATOR_PARAMS, "w_max", "--w-max", args.w_max))
     for schema, name, flag, value in checks:
@@ -245,7 +250,7 @@ def prepare_out(out: Path, overwrite: bool) -> None:
         os.replace(out, old / "d")
         shutil.rmtree(old, ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
-    from sim.outputs import write_marker
+    from common.outputs import write_marker
     write_marker(out, SPAWN_TOOL, [])
 
 
@@ -358,7 +363,7 @@ def apply_plan(args, argv) -> None:
     The plan fixes N, the mode, the duration and the domain; flags may override the mode and the
     duration on the simulator host only, and must agree with the plan on every other host.
     """
-    from sim.errors import PlanError
+    from common.errors import PlanError
     from spawner.plan import check_host, read_plan
     args.plan_obj = None
     args.host_obj = None
@@ -392,6 +397,8 @@ def apply_plan(args, argv) -> None:
         args.gains = str((Path(plan.path).parent / plan.gains)) if not Path(plan.gains).is_absolute() else plan.gains
     if not _given(argv, "--start-timeout"):
         args.start_timeout = plan.start_timeout
+    if args.foxglove is None and host.foxglove is not None:
+        args.foxglove = host.foxglove      # the bridge of the plan runs on this host
 
 
 def run(argv=None) -> int:
@@ -402,7 +409,7 @@ def run(argv=None) -> int:
     validate_flags(args, spec)
     say = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
     out = Path(args.out) if args.out else ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S")
-    from sim.outputs import check_dir_target
+    from common.outputs import check_dir_target
     check_dir_target(out, SPAWN_TOOL, overwrite=args.overwrite, replaceable=False)
     from soft_arm.domain import DomainLock
     run_id = _run_id(args)
@@ -435,7 +442,7 @@ RUN_FINISHED, RUN_ABORTED, HOST_LOST = 0, 4, 5
 
 def _run_graph(args, spec, gains, out: Path, say) -> int:
     prepare_out(out, args.overwrite)
-    shm_before = shm_snapshot()
+    shm = ShmTracker()
     g = Graph(args, spec, gains, out, log=say)
     where = f", host {args.host} ({args.host_obj.address}) of plan {args.plan}" if args.plan_obj else ""
     say(f"# graph of {spec.n} segments, {args.mode}, {args.layout}, domain {args.domain_id}{where}; to look at it "
@@ -467,8 +474,13 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         g.write_state("starting")
         t_running = None
         bridge_url = None
+        shm_watched = 0.0
         while stop["sig"] is None:
             time.sleep(0.05)
+            if time.monotonic() - shm_watched >= 1.0:
+                # Which /dev/shm files are ours: what our processes map (the directory is shared).
+                shm_watched = time.monotonic()
+                shm.watch(_pids(g, watch))
             if g.bridge is not None and bridge_url is None and g.bridge_url() is not None:
                 bridge_url = g.bridge_url()
                 say(f"foxglove: {bridge_url} (subprotocol foxglove.sdk.v1)")
@@ -544,6 +556,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 say(f"wall timeout of {args.wall_timeout} s: stopping")
                 break
     finally:
+        shm.watch(_pids(g, watch))
         if g.recorder is not None and g.recorder.poll() is None and g.sim is not None and g.sim.poll() is not None:
             # The recorder closes the bag by itself once the run state says the run has ended.
             t_rec = time.monotonic() + 15.0
@@ -556,7 +569,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
             hung += stop_all([g.recorder], log=say)
         if g.discovery_server is not None:
             hung += stop_all([g.discovery_server], log=say)
-        removed = clean_shm(shm_before)
+        removed = shm.clean()
         g.write_state("stopped")
     # The stop handlers stay until the summary is written: a Ctrl-C that comes while the graph
     # is already stopping must not kill the spawner before summary.json exists.
@@ -566,6 +579,12 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+def _pids(g, watch) -> list:
+    """The processes of this host that are running now."""
+    procs = g.procs + ([watch.proc] if watch is not None else [])
+    return [p.pid for p in procs if p.popen is not None and p.poll() is None]
 
 
 def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, status, injected,
@@ -584,7 +603,7 @@ def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, 
         if p.popen and p.popen.returncode not in (0, None) and not p.failures and p is not g.sim and p not in run_ends:
             failed.append(f"{p.name} ended with status {p.popen.returncode} at stop")
     from soft_arm.runtime import write_json_atomic
-    from sim.outputs import write_marker
+    from common.outputs import write_marker
     if stop["sig"] == "refused":
         write_json_atomic(out / "summary.json", {"status": "refused", "reason": failed[0] if failed else "",
                                                  "failed": failed, "n": spec.n})

@@ -10,7 +10,7 @@ import numpy as np
 from spawner.plot import plot_response
 from spawner.replay import offline_replay
 
-__all__ = ["summarise", "outages"]
+__all__ = ["summarise", "outages", "segment_results", "rogue_publishers"]
 
 
 def _counts(d):
@@ -47,6 +47,64 @@ def outages(rows, dt: float, min_steps: int = 2) -> list:
                               "back_at_s": round(float(b * dt), 9) if b < zero.shape[0] else None,
                               "steps": int(b - a)})
     return sorted(found, key=lambda o: (o["lost_at_s"], o["segment"]))
+
+
+def segment_results(n: int, seg_stats, statuses, plan=None) -> dict:
+    """Every segment's results: from its stats file when this host has it, else its last status.
+
+    Parameters
+    ----------
+    n : int
+        Number of segments.
+    seg_stats : list of dict
+        The stats files present on this host (``SegmentCore.stats``).
+    statuses : dict
+        ``simulator.json`` ``segment_status``: segment (str) -> the newest ``/diagnostics`` status
+        the simulator received from it (``values``, ``final``, ...).
+    plan : spawner.plan.Plan, optional
+        Names each segment's host.
+
+    Returns
+    -------
+    dict
+        segment (str, 1-based) -> ``source`` (``stats`` | ``diagnostics`` | ``none``), ``final``
+        (a status: the one sent at the segment's end; null otherwise), ``host`` (with a plan) and
+        the counters of ``arm.segment.RESULT_KEYS`` (null when not known).
+    """
+    from arm.segment import RESULT_KEYS, result_of_stats, result_of_status
+    by_seg = {int(st["segment"]): st for st in seg_stats if isinstance(st.get("segment"), int)}
+    host_of = {i: h.name for h in plan.hosts for i in h.segments} if plan is not None else {}
+    out = {}
+    for i in range(1, n + 1):
+        st = (statuses or {}).get(str(i))
+        if i in by_seg:
+            r = {"source": "stats", "final": None, **result_of_stats(by_seg[i])}
+        elif isinstance(st, dict) and isinstance(st.get("values"), dict):
+            r = {"source": "diagnostics", "final": bool(st.get("final")), **result_of_status(st["values"])}
+        else:
+            r = {"source": "none", "final": None, **{k: None for k in RESULT_KEYS}}
+        if plan is not None:
+            r["host"] = host_of.get(i)
+        out[str(i)] = r
+    return out
+
+
+def rogue_publishers(sim: dict, seg_stats) -> list:
+    """The rogues the simulator (``simulator.json``) and the segments (stats files) saw: one per topic
+    and GID, with the earliest ``first_seen_s`` (two neighbours see the same state topic)."""
+    found = {}
+    for r in list(sim.get("rogues", [])) + [r for st in seg_stats for r in st.get("rogues", [])]:
+        try:
+            key = (str(r["topic"]), str(r["gid"]))
+        except (KeyError, TypeError):
+            continue
+        rec = {"topic": key[0], "gid": key[1], "node": str(r.get("node", "")),
+               "first_seen_s": r.get("first_seen_s"), "action": str(r.get("action", ""))}
+        old = found.get(key)
+        t_new, t_old = rec["first_seen_s"], None if old is None else old["first_seen_s"]
+        if old is None or (t_new is not None and (t_old is None or t_new < t_old)):
+            found[key] = rec
+    return sorted(found.values(), key=lambda r: (r["first_seen_s"] is None, r["first_seen_s"] or 0.0, r["topic"]))
 
 
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
@@ -112,15 +170,20 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
             mal[k] = mal.get(k, 0) + v
     s["dropped_at_segments"] = drops
     s["malformed_at_segments"] = mal
-    s["saturated_steps"] = int(sum(st.get("saturated", 0) for st in seg_stats))
+    # Every segment, also those of other hosts (their last /diagnostics status).
+    res = s["segment_results"] = segment_results(n, seg_stats, sim.get("segment_status", {}),
+                                                 getattr(args, "plan_obj", None))
+    s["saturated_steps"] = int(sum(r["saturated"] or 0 for r in res.values()))
     s["reconfigure"] = not getattr(args, "no_reconfigure", False) and gains.fallback is not None
     s["fallback_rows"] = gains.fallback is not None
-    s["mode_switches"] = int(sum(st.get("switches", 0) for st in seg_stats))
+    s["mode_switches"] = int(sum(r["switches"] or 0 for r in res.values()))
     s["injected_kills"] = list(injected)
-    s["segments_off_nominal_at_end"] = sorted(st["segment"] for st in seg_stats
-                                              if st.get("mode", "nominal") != "nominal" and "segment" in st)
+    s["segments_off_nominal_at_end"] = sorted(int(i) for i, r in res.items() if r["mode"] not in ("nominal", None))
+    s["segments_without_results"] = sorted(int(i) for i, r in res.items() if r["source"] == "none")
     s["steps_with_dropped_neighbour_terms"] = int(sum(st.get("steps_with_dropped_terms", 0) for st in seg_stats))
     s["segment_stats_files"] = len(seg_stats)
+    s["rogue_publishers"] = rogue_publishers(sim, seg_stats)
+    s["rogue_count"] = len(s["rogue_publishers"])
     s["events"] = sim.get("events", [])
     s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
     s["bag_messages"] = sim.get("bag_messages", 0)
@@ -171,8 +234,14 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                    + ("back at " + format(o["back_at_s"], ".2f") + " s" if o["back_at_s"] is not None else "not back")
                    + "\n"
                    for o in s["segment_outages"]))
+        + "".join(f"  rogue publisher on {r['topic']}: gid {r['gid']}, node {r['node']}, first seen at "
+                  + ("?" if r["first_seen_s"] is None else format(r["first_seen_s"], ".2f"))
+                  + f" s, action {r['action']}\n" for r in s["rogue_publishers"])
         + f"  rows: {rows}; "
-        f"mode switches {s['mode_switches']}\n"
+        f"mode switches {s['mode_switches']}; segment results: "
+        + ", ".join(f"{sum(r['source'] == src for r in res.values())} {src}"
+                    for src in ("stats", "diagnostics", "none"))
+        + "\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), "
         f"png {s.get('png')}, out {out}")
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})

@@ -85,7 +85,7 @@ def test_killed_segment_gets_zero_and_neighbours_drop_its_terms(tmp_path):
 def test_respawn_brings_a_killed_segment_back(tmp_path):
     with spawned_arm(n=N, domain_id=16, duration=12.0, out_dir=tmp_path / "run",
                      extra_args=("--respawn", "--no-bag", "--no-plot",
-                                 # shorter than a respawn (~2 s here), so the death is seen
+                                 # shorter than a respawn takes, so the death is seen
                                  "--command-timeout", "1.0", "--neighbour-timeout", "0.5")) as arm:
         _kill_segment(arm, f"segment_{DEAD:02d}", 1.0)
         rc = arm.wait(170)
@@ -168,7 +168,10 @@ INJECT = textwrap.dedent("""
 
 
 def test_malformed_messages_are_dropped_counted_and_do_not_disturb_the_loop(tmp_path):
-    with spawned_arm(n=N, domain_id=17, duration=0, out_dir=tmp_path / "run", extra_args=("--no-plot",)) as arm:
+    # The injecting node is a stranger on segment 3's topics: --on-rogue log lets its messages through
+    # to the validation this test is about (with the default, fault, they would be ignored unread).
+    with spawned_arm(n=N, domain_id=17, duration=0, out_dir=tmp_path / "run",
+                     extra_args=("--no-plot", "--on-rogue", "log")) as arm:
         r = subprocess.run([PY, "-c", INJECT], env=node_env(arm.env), capture_output=True, text=True, timeout=90)
         assert r.returncode == 0 and "injected" in r.stdout, r.stderr
         time.sleep(0.5)

@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 from rclpy.node import Node
@@ -42,18 +41,20 @@ from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
 from arm.simulator import SimulatorCore
-from arm.names import (DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE, RUN_STATE_TOPIC,
-                       SIMULATOR_NODE, command_topic, segment_label, sensor_topic, state_topic)
+from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE,
+                       ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
+                       segment_label, sensor_topic, state_topic)
+from arm.rogue import POLL_S
 from sim.beam import node_positions, state_space
-from sim.errors import ModelMismatchError, ParameterError, SoftArmError
-from sim.atomic import atomic_file
+from common.errors import ModelMismatchError, ParameterError
+from common.atomic import atomic_file
 from sim.params import BeamParams, ModelSpec
 from sim.simulate import paper_initial_condition, zoh
 from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS
-from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, spin_once, stamp_ns,
-                              teardown, write_json_atomic)
+from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS, STEP_QOS
+from soft_arm.rogue_graph import GraphLook, own_gid
+from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns, write_json_atomic
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
@@ -106,7 +107,8 @@ class BeamSimulator(Node):
                                   timeout=float(p["command_timeout_s"]),
                                   total_steps=int(round(dur / self.dt)) if dur > 0 else None,
                                   kick_segment=kick_segment, kick_amplitude=float(p["kick_amplitude"]),
-                                  w_max=float(p["w_max"]), gain_digest=str(p["gain_digest"]))
+                                  w_max=float(p["w_max"]), gain_digest=str(p["gain_digest"]),
+                                  on_rogue=str(p["on_rogue"]))
         self.beam = self.core.beam
         self.positions = node_positions(self.spec)
         self.marker_every = int(p["marker_every"])
@@ -116,7 +118,15 @@ class BeamSimulator(Node):
         self.pub_sensor = [self.create_publisher(JointState, sensor_topic(i, n), STEP_QOS) for i in range(1, n + 1)]
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_marker = self.create_publisher(Marker, MARKER_TOPIC, MARKER_QOS)
+        # With each marker, the commands that shaped it: one message for all N segments, so a
+        # viewer colours the beam without subscribing to N command topics at the full rate.
+        self.pub_applied = self.create_publisher(JointState, APPLIED_TOPIC, MARKER_QOS)
         self.pub_run_state = self.create_publisher(String, RUN_STATE_TOPIC, RUN_STATE_QOS)
+        # Who may publish (docs/ARCHITECTURE.md): the own sensor writers first in the roster.
+        self.core.set_own_publishers({pb.topic_name: own_gid(self, pb.topic_name) for pb in self.pub_sensor})
+        self.pub_roster = self.create_publisher(String, ROSTER_TOPIC, ROSTER_QOS)
+        self._graph_at = -float("inf")
+        self._look = GraphLook(self)
         self.run_state_period = float(p["run_state_period_s"])
         self._run_state = None
         self._run_state_at = None
@@ -124,6 +134,12 @@ class BeamSimulator(Node):
                                               STEP_QOS, raw=True) for i in range(1, n + 1)]
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, KICK_SERVICE, self._on_kick)
+        # The segments' statuses: the results of segments whose stats files are on other hosts.
+        self.segment_status = {}     # segment index -> {"values", "level", "message", "final", "wall"}
+        self.final_status_timeout = float(p["final_status_timeout_s"])
+        self._ex = None
+        self.status_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_status,
+                                                   STATUS_READER_QOS, raw=True)
 
         self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
         self.t_ready_wall = None
@@ -186,6 +202,8 @@ class BeamSimulator(Node):
         self.bag.add_topic("/clock", "rosgraph_msgs/msg/Clock", qos_profiles_yaml(CLOCK_QOS))
         self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker",
                            qos_profiles_yaml(MARKER_QOS))
+        self.bag.add_topic(f"{NAMESPACE}/{APPLIED_TOPIC}", "sensor_msgs/msg/JointState",
+                           qos_profiles_yaml(MARKER_QOS))
         self.bag.add_topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", qos_profiles_yaml(DIAGNOSTICS_QOS))
         # The segments' statuses (modes, counters) go in the bag too, stamped with the current step.
         self.diag_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
@@ -218,8 +236,10 @@ class BeamSimulator(Node):
     def _report(self, notes):
         now = time.monotonic()
         for note in notes:
-            if note.kind in ("revived",) or note.kind.startswith("event_"):
+            if note.kind in ("revived", "roster") or note.kind.startswith("event_"):
                 self.get_logger().info(note.text)
+            elif note.kind == "rogue":      # once per rogue found or gone: never throttled
+                self.get_logger().warning(note.text)
             elif note.kind == "diverged":
                 self.get_logger().error(note.text)
             elif self.throttle.allow(note.kind, now):
@@ -236,6 +256,39 @@ class BeamSimulator(Node):
             return
         self._report(self.core.on_command(i, msg.name, msg.position, msg.velocity, msg.effort, msg.header.frame_id,
                                           stamp_ns(msg.header.stamp), time.monotonic()))
+
+    def _on_status(self, data):
+        """Keep each segment's newest ``/diagnostics`` status (a final one is never replaced)."""
+        try:
+            msg = deserialize_message(data, DiagnosticArray)
+        except Exception:  # noqa: BLE001  (a payload that does not decode is nobody's result)
+            return
+        for st in msg.status:
+            try:
+                i = parse_segment_label(st.hardware_id, self.n)
+            except ParameterError:
+                continue
+            values = {kv.key[:40]: kv.value[:200] for kv in st.values[:32]}
+            old = self.segment_status.get(i)
+            if old is not None and old["final"]:
+                continue
+            self.segment_status[i] = {"values": values, "level": st.level[0] if st.level else None,
+                                      "message": st.message[:200], "final": values.get("final") == "true",
+                                      "wall": time.time()}
+
+    def collect_final_statuses(self) -> list:
+        """Spin until every segment alive at the end has sent its final status (bounded).
+
+        Waits for the segments that sent a status during the run and are not declared dead, at most
+        ``final_status_timeout_s``; returns the segments still without a final status.
+        """
+        def awaited():
+            return sorted(i for i, st in self.segment_status.items() if not st["final"] and i not in self.core.cs.dead)
+        t_end = time.monotonic() + self.final_status_timeout
+        while self._ex is not None and awaited() and time.monotonic() < t_end and self.context.ok():
+            if not self._spin(self._ex, 0.02):
+                break
+        return awaited()
 
     def _on_reset(self, request, response):
         self.beam.queue("reset")
@@ -285,8 +338,11 @@ class BeamSimulator(Node):
         self.rec_pub_wall.append(time.monotonic())
         every = self.marker_every
         mk = self._marker(sec, nsec, x[:n]) if every > 0 and k % every == 0 else None
+        applied = None
         if mk is not None:
             self.pub_marker.publish(mk)
+            applied = self._applied(sec, nsec, x)
+            self.pub_applied.publish(applied)
         if self.bag is not None:
             # Step k-1's commands and states first, so the bag stays in time order.
             self.flush_bag()
@@ -295,6 +351,17 @@ class BeamSimulator(Node):
                 self.bag.write(self._sensor_names[i], sensors[i], t_ns)
             if mk is not None:
                 self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
+                self.bag.write(f"{NAMESPACE}/{APPLIED_TOPIC}", serialize_message(applied), t_ns)
+
+    def watch_graph(self, now: float) -> None:
+        """Every ``POLL_S``: the command topics' writers to the rogue watch; the roster when it changed."""
+        core = self.core
+        if now - self._graph_at >= POLL_S:
+            self._graph_at = now
+            self._report(core.on_graph(self._look(core.watched_topics()), now))
+        if core.roster_changed and core.started:
+            core.roster_changed = False
+            self.pub_roster.publish(String(data=core.roster.text()))
 
     def publish_run_state(self, text=None, now=None):
         """Publish the run state (``text``; None repeats the current one if its period has passed)."""
@@ -323,12 +390,28 @@ class BeamSimulator(Node):
                 pub.wait_for_all_acked(Duration(seconds=2.0))
         except Exception:  # noqa: BLE001  (the context may be shutting down: best effort)
             pass
+        try:
+            # The segments answer the final run state with their final status (their counters).
+            missing = self.collect_final_statuses()
+            if missing:
+                self.get_logger().warning(f"no final status from segments {missing} within "
+                                          f"{self.final_status_timeout:g} s")
+        except Exception:  # noqa: BLE001  (best effort: the results are written either way)
+            pass
         return text
 
     def refusal_text(self) -> str:
         i, d = next(iter(sorted(self.core.refused.items())))
         return (f"gain digest mismatch: {self._labels[i - 1]} runs {d}, the simulator host {self.core.gain_digest}"
                 f"{f' ({len(self.core.refused)} segments)' if len(self.core.refused) > 1 else ''}")
+
+    def _applied(self, sec, nsec, x):
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.name = self._labels
+        m.position, m.velocity = x[:self.n], x[self.n:]
+        m.effort = self.core.applied()
+        return m
 
     def _marker(self, sec, nsec, w):
         mk = Marker()
@@ -361,6 +444,7 @@ class BeamSimulator(Node):
 
     def run(self, ex) -> int:
         """Handshake, then step until the duration is reached. Returns the exit status."""
+        self._ex = ex
         t_wait = time.monotonic()
         last_log = t_wait
         start_timeout = float(self.p["start_timeout_s"])
@@ -383,7 +467,8 @@ class BeamSimulator(Node):
             return 0
         self.t_ready_wall = time.time()
         self.get_logger().info(f"all {self.n} segments ready: starting ({self.mode}, dt = {self.dt} s)")
-        self.core.started = True
+        self.core.start_watch()
+        self.watch_graph(time.monotonic())
         self.publish_run_state(run_state_text("running"))
         if self.out is not None:
             write_json_atomic(self.out / "started.json", {"t_ready_wall": self.t_ready_wall, "pid": os.getpid()})
@@ -400,6 +485,7 @@ class BeamSimulator(Node):
                         break
                     now = time.monotonic()
                     self.publish_run_state(now=now)
+                    self.watch_graph(now)
                     if core.timed_out(now):
                         drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued first
                         now = time.monotonic()
@@ -412,6 +498,11 @@ class BeamSimulator(Node):
                     now = time.monotonic()
                     if now - self._run_state_at >= self.run_state_period:
                         self.publish_run_state(now=now)
+                    # The graph look in the slack before a tick when there is one; a simulator that
+                    # is behind (no slack) still looks, once per two poll periods.
+                    if tick - now > 0.003 or now - self._graph_at >= 2 * POLL_S:
+                        self.watch_graph(now)
+                        now = time.monotonic()
                     if now >= tick:
                         if not self.core.cs.complete():
                             drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued
@@ -443,6 +534,7 @@ class BeamSimulator(Node):
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),
             **self.core.counters(),
             "bag_messages": self.bag.message_count if self.bag is not None else 0,
+            "segment_status": {str(i): st for i, st in sorted(self.segment_status.items())},
         })
 
     def run_status(self, rc: int) -> str:
@@ -454,62 +546,35 @@ class BeamSimulator(Node):
             self.bag.close()
 
 
-def _on_stop_signal(*_):
+def _finish(run) -> None:
+    """The end of the run: its final run state, then the results and the bag (each step guarded)."""
+    node = run.node
     try:
-        rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001  (already shut down by the other stop signal a moment earlier)
-        pass
+        if node.context.ok():
+            node.end_run_state(run.rc)
+    except Exception:  # noqa: BLE001  (the end of the run must still write its results)
+        traceback.print_exc()
+    try:
+        node.write_results(run.rc)
+    except Exception:  # noqa: BLE001
+        traceback.print_exc()
+        run.rc = run.rc or 1
+    finally:
+        try:
+            node.close_bag()
+        except Exception:  # noqa: BLE001
+            traceback.print_exc()
+            run.rc = run.rc or 1
 
 
 def main(argv=None) -> int:
     """Entry point of ``beam_simulator``: 0 done or stopped, 1 diverged or crashed, 2 refused
     parameters, 3 segments never ready."""
-    argv = sys.argv if argv is None else argv
-    rclpy.init(args=argv)
     # SIGINT and SIGTERM shut the context down instead of raising: the run loop then ends at a
-    # step boundary, so the bag never holds a step's /clock without all of its sensors (a
-    # KeyboardInterrupt could surface between two of a step's bag writes). Results and bag are
-    # written before exit.
-    signal.signal(signal.SIGINT, _on_stop_signal)
-    signal.signal(signal.SIGTERM, _on_stop_signal)
-    node = None
-    rc = 0
-    try:
-        try:
-            node = BeamSimulator()
-        except (SoftArmError, OSError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            rc = 2
-            return rc
-        ex = make_executor(node.p["executor"])
-        ex.add_node(node)
-        try:
-            rc = node.run(ex)
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            rc = 0
-        return rc
-    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = crash_status(rclpy.ok)
-        return rc
-    finally:
-        if node is not None:
-            try:
-                if node.context.ok():
-                    node.end_run_state(rc)
-            except Exception:  # noqa: BLE001  (the end of the run must still write its results)
-                traceback.print_exc()
-            try:
-                node.write_results(rc)
-            except Exception:  # noqa: BLE001
-                traceback.print_exc()
-                rc = rc or 1
-            finally:
-                try:
-                    node.close_bag()
-                except Exception:  # noqa: BLE001
-                    traceback.print_exc()
-                    rc = rc or 1
-        teardown([node] if node is not None else [], rc)
+    # step boundary (a KeyboardInterrupt could surface between two of a step's bag writes).
+    return run_node(BeamSimulator, lambda run: run.node.run(run.ex), args=sys.argv if argv is None else argv,
+                    executor=lambda node: node.p["executor"], finish=_finish,
+                    stop_signals=(signal.SIGINT, signal.SIGTERM))
 
 
 if __name__ == "__main__":

@@ -8,8 +8,8 @@
   start handshake), which is what makes volatile safe at start-up.
 * /clock: RELIABLE + VOLATILE, KEEP_LAST 1 -- only the newest time matters; reliable writers also
   serve rclpy's best-effort /clock subscription (use_sim_time).
-* beam marker: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- RViz or Foxglove started later still
-  gets the current shape.
+* beam marker and applied commands: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- RViz or Foxglove
+  started later still gets the current shape and the commands that made it (``MARKER_QOS``).
 * /diagnostics: RELIABLE + VOLATILE, KEEP_LAST 10 -- the QoS of ROS 2's diagnostic_updater, so
   its aggregator, ``ros2 topic echo`` and Foxglove read it; every status is repeated every
   ``diagnostics_period_s``, so nothing needs replaying to a late reader.
@@ -21,14 +21,13 @@
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Writer history of the step topics. The segments need only the current step, but the
-#: recorder may fall behind by a burst of steps on a loaded machine: measured here with depth 10,
-#: about 10 of 200 samples per topic were overwritten before the recorder took them (lockstep
-#: at ~150 steps/s, load average 20 on 2 cores), and with 100 still 661 of 62 000 in a 20 s run
-#: (the recorder process starved for about a second at a time). 1000 samples (about 10 s of
-#: steps) cover such stalls; they cost memory only (about 0.1 MB per writer).
+#: recorder may fall behind by a burst of steps on a loaded machine: with depths 10 and 100
+#: samples were overwritten before it took them (BENCHMARKS.md, "Measurements behind the code").
+#: 1000 samples cover such stalls; they cost memory only (about 0.1 MB per writer).
 STEP_DEPTH = 1000
 
-__all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS"]
+__all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS",
+           "STATUS_READER_QOS", "ROSTER_QOS"]
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -40,3 +39,9 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabil
                              durability=DurabilityPolicy.VOLATILE)
 RUN_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The simulator's reader of /diagnostics: one history for all N writers, so deep enough that the
+#: final statuses of every segment, arriving together at the end, overwrite none of each other.
+STATUS_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+#: /arm/roster: like the run state, a segment that starts (or restarts) later still gets the current one.
+ROSTER_QOS = RUN_STATE_QOS

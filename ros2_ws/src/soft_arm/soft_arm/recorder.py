@@ -3,7 +3,7 @@
     python -m soft_arm.recorder --n 10 --out DIR [--from-start] [--compression lz4] [--ros-args ...]
 
 Subscribes (raw CDR, undeserialised) to every segment's sensor, state and command, ``/clock``,
-the beam marker, ``/diagnostics`` and ``/arm/run_state``, and writes them with
+the beam marker and the applied commands, ``/diagnostics`` and ``/arm/run_state``, and writes them with
 ``rosio.bag.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp of a stamped
 message (read from its CDR bytes), the newest ``/clock`` for the others. Counts every topic's
 gaps from the publication sequence numbers of rclpy's message info (``arm.recorder``) and
@@ -20,11 +20,9 @@ import signal
 import struct
 import sys
 import time
-import traceback
 from pathlib import Path
 
 import rclpy
-import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
@@ -34,14 +32,14 @@ from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
 from arm.messages import parse_run_state
-from arm.names import (DIAGNOSTICS_TOPIC, MARKER_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC,
+from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, MARKER_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC,
                        command_topic, sensor_topic, state_topic)
 from arm.node_params import RECORDER_PARAMS
 from arm.recorder import GapCounter
-from sim.errors import SoftArmError
+from common.errors import SoftArmError
 
 from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS
-from soft_arm.runtime import declare_from_schema, make_executor, spin_once, teardown, write_json_atomic
+from soft_arm.runtime import declare_from_schema, run_node, spin_once, write_json_atomic
 
 __all__ = ["Recorder", "main"]
 
@@ -81,6 +79,7 @@ class Recorder(Node):
                 topics.append((f"{NAMESPACE}/{t}", JointState, "sensor_msgs/msg/JointState", STEP_QOS, True))
         topics += [("/clock", Clock, "rosgraph_msgs/msg/Clock", CLOCK_QOS, True),
                    (f"{NAMESPACE}/{MARKER_TOPIC}", Marker, "visualization_msgs/msg/Marker", MARKER_QOS, True),
+                   (f"{NAMESPACE}/{APPLIED_TOPIC}", JointState, "sensor_msgs/msg/JointState", MARKER_QOS, True),
                    (DIAGNOSTICS_TOPIC, DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS, False),
                    (f"{NAMESPACE}/{RUN_STATE_TOPIC}", String, "std_msgs/msg/String", RUN_STATE_QOS, False)]
         from rclpy.qos import DurabilityPolicy
@@ -176,11 +175,36 @@ class Recorder(Node):
             "bag": str(self.out / "bag"), "bag_messages": self.bag.message_count})
 
 
-def _on_sigterm(*_):
-    try:
-        rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001
-        pass
+def _spin(run) -> int:
+    node, ex = run.node, run.ex
+    log = node.get_logger()
+    log.info(f"recording {3 * node.n + 4} topics to {node.out / 'bag'}")
+    while spin_once(ex, 0.05, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
+        while node.sweep():
+            pass
+        end = node.check_host(time.monotonic())
+        if end is not None:
+            # Take the backlog and what is still in flight (the last step's commands, and
+            # repairs of lost samples, which wait for the writers' next heartbeat): until
+            # nothing has come for 2 s (at most 60 s).
+            t_cap = time.monotonic() + 60.0
+            t_idle = time.monotonic()
+            while time.monotonic() < t_cap and time.monotonic() - t_idle < 2.0 and rclpy.ok():
+                if node.sweep():
+                    t_idle = time.monotonic()
+                else:
+                    spin_once(ex, 0.05, rclpy.ok)
+            run.rc = end[0]
+            (log.error if run.rc else log.info)(end[1])
+            break
+    return run.rc
+
+
+def _finish(run) -> None:
+    """Close the bag and write ``recorder.json``, whatever ended the loop."""
+    run.node.close(run.rc)
+    g = run.node.gaps.report()
+    print(f"recorder: {g['messages']} messages, {g['total_gaps']} gaps", file=sys.stderr, flush=True)
 
 
 def main(argv=None) -> int:
@@ -203,58 +227,9 @@ def main(argv=None) -> int:
     if a.no_stop:
         extra += ["-p", "stop_at_run_end:=false"]
     # A second --ros-args block is allowed: the flags become parameters there.
-    rclpy.init(args=list(argv) + (["--ros-args", *extra] if extra else []))
-    signal.signal(signal.SIGTERM, _on_sigterm)
-    node = None
-    rc = 0
-    try:
-        try:
-            node = Recorder()
-        except (SoftArmError, OSError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            rc = 2
-            return rc
-        # The SingleThreadedExecutor: rclpy's EventsExecutor gives no message info.
-        ex = make_executor("single")
-        ex.add_node(node)
-        log = node.get_logger()
-        log.info(f"recording {3 * node.n + 4} topics to {node.out / 'bag'}")
-        try:
-            while spin_once(ex, 0.05, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
-                while node.sweep():
-                    pass
-                end = node.check_host(time.monotonic())
-                if end is not None:
-                    # Take the backlog and what is still in flight (the last step's commands, and
-                    # repairs of lost samples, which wait for the writers' next heartbeat): until
-                    # nothing has come for 2 s (at most 60 s).
-                    t_cap = time.monotonic() + 60.0
-                    t_idle = time.monotonic()
-                    while time.monotonic() < t_cap and time.monotonic() - t_idle < 2.0 and rclpy.ok():
-                        if node.sweep():
-                            t_idle = time.monotonic()
-                        else:
-                            spin_once(ex, 0.05, rclpy.ok)
-                    rc = end[0]
-                    (log.error if rc else log.info)(end[1])
-                    break
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            rc = 0
-        return rc
-    except Exception:  # noqa: BLE001
-        traceback.print_exc()
-        rc = 1
-        return rc
-    finally:
-        if node is not None:
-            try:
-                node.close(rc)
-                g = node.gaps.report()
-                print(f"recorder: {g['messages']} messages, {g['total_gaps']} gaps", file=sys.stderr, flush=True)
-            except Exception:  # noqa: BLE001
-                traceback.print_exc()
-                rc = rc or 1
-        teardown([node] if node is not None else [], rc)
+    # The SingleThreadedExecutor: rclpy's EventsExecutor gives no message info.
+    return run_node(Recorder, _spin, args=list(argv) + (["--ros-args", *extra] if extra else []),
+                    executor="single", finish=_finish, stop_signals=(signal.SIGTERM,))
 
 
 if __name__ == "__main__":

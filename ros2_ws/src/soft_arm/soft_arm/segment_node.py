@@ -22,7 +22,6 @@ import sys
 import time
 
 import rclpy
-import rclpy.executors
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -34,16 +33,22 @@ from arm.degraded import MODE_FRAMES
 from arm.node_params import SEGMENT_PARAMS
 from arm.messages import dt_ns_of_rate, parse_run_state, ready_frame, stamp_of_step
 from arm.segment import SegmentCore, Throttle
-from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, RUN_STATE_TOPIC, command_topic, segment_label,
+from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, ROSTER_TOPIC, RUN_STATE_TOPIC, command_topic, segment_label,
                        segment_node_fqn, sensor_topic, state_topic)
-from sim.errors import GainFileError, SoftArmError
+from arm.rogue import POLL_S
+from common.errors import GainFileError
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
-from soft_arm.qos import DIAGNOSTICS_QOS, RUN_STATE_QOS, STEP_QOS
-from soft_arm.runtime import (crash_status, declare_from_schema, drain, make_executor, shutdown_watchdog,
-                              spin_once, stamp_ns, teardown, write_json_atomic)
+from soft_arm.qos import DIAGNOSTICS_QOS, ROSTER_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.rogue_graph import GraphLook, own_gid
+from soft_arm.runtime import (declare_from_schema, drain, run_node, shutdown_watchdog, spin_once, stamp_ns,
+                              write_json_atomic)
 
 __all__ = ["SegmentNode", "main"]
+
+#: Wall time the final /diagnostics status may take to be acknowledged, for all nodes of a process, s.
+FINAL_ACK_S = 2.0
+
 
 class SegmentNode(Node):
     """One segment of the arm.
@@ -54,6 +59,8 @@ class SegmentNode(Node):
         Node name; None keeps the executable's (``-r __node:=segment_NN`` remaps it).
     context : rclpy.Context, optional
     """
+
+    _final_ack_until = None      # monotonic deadline of the final statuses' acknowledgement (write_stats)
 
     def __init__(self, name: str | None = None, *, context=None):
         super().__init__(name or "segment", namespace=NAMESPACE, context=context)
@@ -80,13 +87,14 @@ class SegmentNode(Node):
         self.stats_file = str(p["stats_file"])
         self.ready_resend = float(p["ready_resend_s"])
         self.core = SegmentCore(self.law, self.dt_ns, bands=g.bands(), reconfigure=bool(p["reconfigure"]),
-                                recover_steps=int(p["recover_steps"]))
+                                recover_steps=int(p["recover_steps"]), on_rogue=str(p["on_rogue"]))
         if not self.core.has_fallback:
             self.get_logger().info("no fallback rows (gain format 1): a lost neighbour's terms are dropped")
         self.throttle = Throttle(float(p["log_throttle_s"]))
         self.diag_period = float(p["diagnostics_period_s"])
         self._diag_sent_at = None
         self._diag_mode = None
+        self._final_sent = False
         self._ready_sent_at = None
         self.gain_digest = str(p["gain_digest"])
         self.expect_recorder = bool(p["expect_recorder"])
@@ -103,6 +111,13 @@ class SegmentNode(Node):
         self.sub_sensor = self.create_subscription(JointState, sensor_topic(self.index, self.n),
                                                    self._on_sensor, STEP_QOS)
         self.sub_run_state = self.create_subscription(String, RUN_STATE_TOPIC, self._on_run_state, RUN_STATE_QOS)
+        # Who may publish (docs/ARCHITECTURE.md): the own writers' GIDs go with the handshake, the
+        # simulator's roster says whom to trust on the sensor and the neighbours' state topics.
+        self.gids = {"state": own_gid(self, self.pub_state.topic_name),
+                     "command": own_gid(self, self.pub_cmd.topic_name)}
+        self.sub_roster = self.create_subscription(String, ROSTER_TOPIC, self._on_roster, ROSTER_QOS)
+        self._graph_at = None
+        self._look = GraphLook(self, per_look=1)     # three topics: counted each look, one listed in turn
         self.sub_nb = {}
         for j in self.law.neighbours():
             self.sub_nb[j] = self.create_subscription(
@@ -128,26 +143,51 @@ class SegmentNode(Node):
 
     def poll(self, now: float) -> None:
         """Handshake until the first sensor; neighbour timeouts afterwards. Called from the spin loop."""
-        if self.core.steps.current is None:
+        # The roster exists once the run has started: a node that sees it (or a sensor) before it
+        # sent its handshake was started mid-run (respawned).
+        running = self.core.steps.current is not None or self.core.rogue_watch.known()
+        if not running:
             if (self._ready_sent_at is None or now - self._ready_sent_at >= self.ready_resend) and self.matched():
-                m = JointState()
-                m.header.frame_id = ready_frame(self.gain_digest)
-                m.name = [self.label]
-                self.pub_cmd.publish(m)
+                self._send_ready(now)
                 if self._ready_sent_at is None:
                     self.get_logger().info("ready: subscriptions and publications matched")
                 self._ready_sent_at = now
             return
+        if self._ready_sent_at is None and self.pub_cmd.get_subscription_count() >= 1:
+            # Not needed to rejoin (the simulator waits for a segment again once it has caught
+            # up), but it announces this process's new writers as soon as the simulator can hear
+            # it, so that the old ones are retired rather than the new ones taken for strangers.
+            self._send_ready(now)
+            self._ready_sent_at = now
+            self.get_logger().info("joined a running arm: new publishers announced")
+        if self.core.steps.current is None:
+            return
         out, notes = self.core.expire(now, self.nb_timeout)
         self._report(notes)
         self._publish_command(out)
+        if self.core.rogue_watch.known() and (self._graph_at is None or now - self._graph_at >= POLL_S):
+            self._graph_at = now
+            self._report(self.core.on_graph(self._look(self.core.watched_topics()), now))
+            self._try_command()      # a neighbour lost to a rogue may complete the step
         if (self._diag_sent_at is None or now - self._diag_sent_at >= self.diag_period
                 or self.core.mode != self._diag_mode):
             self.publish_diagnostic(now)
 
-    def publish_diagnostic(self, now: float) -> None:
-        """The segment's status on /diagnostics (mode, switches, counters)."""
+    def _send_ready(self, now: float) -> None:
+        """The handshake: the gain digest and this node's publisher GIDs (``arm.messages.ready_frame``)."""
+        for kind, pub in (("state", self.pub_state), ("command", self.pub_cmd)):
+            if not self.gids[kind]:
+                self.gids[kind] = own_gid(self, pub.topic_name)
+        m = JointState()
+        m.header.frame_id = ready_frame(self.gain_digest, self.gids)
+        m.name = [self.label]
+        self.pub_cmd.publish(m)
+
+    def publish_diagnostic(self, now: float, final: bool = False) -> None:
+        """The segment's status on /diagnostics (mode, switches, counters); ``final``: its last one."""
         level, message, values = self.core.diagnostic()
+        if final:
+            values = [*values, ("final", "true")]
         st = DiagnosticStatus(level=bytes([level]), name=f"{NAMESPACE.strip('/')}/{self.label}",
                               message=message, hardware_id=self.label,
                               values=[KeyValue(key=k, value=v) for k, v in values])
@@ -160,7 +200,9 @@ class SegmentNode(Node):
     # -- callbacks: message in, core, message out -------------------------------------------
     def _report(self, notes) -> None:
         for note in notes:
-            if self.throttle.allow(note.kind, time.monotonic()):
+            if note.kind == "rogue":        # once per rogue found or gone: never throttled
+                self.get_logger().warning(note.text)
+            elif self.throttle.allow(note.kind, time.monotonic()):
                 if note.kind == "mode":     # rclpy: one severity per call site
                     self.get_logger().info(note.text)
                 else:
@@ -178,6 +220,9 @@ class SegmentNode(Node):
             self.run_end = (0, f"run finished at step {detail}")
         elif self.run_end is None and phase == "aborted":
             self.run_end = (4, f"run aborted: {detail}")
+
+    def _on_roster(self, msg: String) -> None:
+        self._report(self.core.on_roster(msg.data))
 
     def check_host(self, now: float):
         """The run's end for this node, or None: finished (0), aborted (4), simulator host lost (5)."""
@@ -229,8 +274,31 @@ class SegmentNode(Node):
         return {**self.core.stats(), "pid": os.getpid(), **end}
 
     def write_stats(self) -> None:
+        """The stats file, then the same counters as the final ``/diagnostics`` status.
+
+        Called once the node has stopped spinning, so the two agree; the simulator host collects the
+        final status of segments whose stats file is on another host. Not sent once the context is
+        gone (a stop signal); not waited for when the simulator host is lost (nobody would answer).
+        """
         if self.stats_file:
             write_json_atomic(self.stats_file, self.stats())
+        if self._final_sent or not self.context.ok():
+            return
+        self._final_sent = True
+        try:
+            self.publish_diagnostic(time.monotonic(), final=True)
+            if self.run_end is None or self.run_end[0] != 5:
+                # One bound for all nodes of the process: a reader that went away without saying so
+                # (a process ended by os._exit) stays matched, and would cost each node the whole wait.
+                cls = type(self)
+                if cls._final_ack_until is None:
+                    cls._final_ack_until = time.monotonic() + FINAL_ACK_S
+                left = cls._final_ack_until - time.monotonic()
+                if left > 0:
+                    from rclpy.duration import Duration
+                    self.pub_diag.wait_for_all_acked(Duration(seconds=left))
+        except (Exception, KeyboardInterrupt):  # noqa: BLE001  (a stop under way: the stats file counts)
+            pass
 
 
 def parse_segments(text: str) -> list:
@@ -253,6 +321,40 @@ def _write_stats(nodes):
             print(f"error: cannot write stats: {e}", file=sys.stderr)
 
 
+def _spin(run) -> int:
+    """The segments' loop: timeouts, polls, and the end of the run (``/arm/run_state``, host lost)."""
+    nodes, ex = run.nodes, run.ex
+    shutdown_watchdog(rclpy.ok, lambda: _write_stats(nodes), lambda: run.rc)
+    last_poll = 0.0
+    log = nodes[0].get_logger()
+    while spin_once(ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
+        now = time.monotonic()
+        if now - last_poll >= 0.01:
+            last_poll = now
+            if any(nd.timeout_due(now) for nd in nodes):
+                drain(ex, 4 * len(nodes) + 8, rclpy.ok)
+                now = time.monotonic()
+            for nd in nodes:
+                nd.poll(now)
+            ends = [e for e in (nd.check_host(now) for nd in nodes) if e is not None]
+            if ends:
+                # Publish nothing further; one line says why (the spawner reads it).
+                run.rc, line = max(ends)
+                (log.error if run.rc else log.info)(line)
+                if run.rc != 5:
+                    # The recorder must still get the last samples: a writer that exits
+                    # before its readers acknowledged takes the unrepaired ones with it.
+                    from rclpy.duration import Duration
+                    for nd in nodes:
+                        for pub in (nd.pub_state, nd.pub_cmd):
+                            try:
+                                pub.wait_for_all_acked(Duration(seconds=3.0))
+                            except Exception:  # noqa: BLE001  (best effort at the end)
+                                pass
+                break
+    return run.rc
+
+
 def main(argv=None) -> int:
     """Entry point of ``segment_node``: 0 clean stop (SIGINT included) or run finished, 2 refused start,
     1 crash, 4 run aborted, 5 simulator host lost (``/arm/run_state``)."""
@@ -269,58 +371,9 @@ def main(argv=None) -> int:
         ap.error("--segments needs --n")
     if args.segments and args.segments[-1] > args.n:
         ap.error(f"--segments {args.segments[-1]} is beyond --n {args.n}")
-    rclpy.init(args=argv)
-    nodes = []
-    rc = 0
-    try:
-        try:
-            for i in (args.segments or [None]):
-                nodes.append(SegmentNode(None if i is None else segment_label(i, args.n)))
-        except SoftArmError as e:
-            print(f"error: {e}", file=sys.stderr)
-            rc = 2
-            return rc
-        ex = make_executor(args.executor)
-        for nd in nodes:
-            ex.add_node(nd)
-        shutdown_watchdog(rclpy.ok, lambda: _write_stats(nodes), lambda: rc)
-        last_poll = 0.0
-        try:
-            log = nodes[0].get_logger()
-            while spin_once(ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
-                now = time.monotonic()
-                if now - last_poll >= 0.01:
-                    last_poll = now
-                    if any(nd.timeout_due(now) for nd in nodes):
-                        drain(ex, 4 * len(nodes) + 8, rclpy.ok)
-                        now = time.monotonic()
-                    for nd in nodes:
-                        nd.poll(now)
-                    ends = [e for e in (nd.check_host(now) for nd in nodes) if e is not None]
-                    if ends:
-                        # Publish nothing further; one line says why (the spawner reads it).
-                        rc, line = max(ends)
-                        (log.error if rc else log.info)(line)
-                        if rc != 5:
-                            # The recorder must still get the last samples: a writer that exits
-                            # before its readers acknowledged takes the unrepaired ones with it.
-                            from rclpy.duration import Duration
-                            for nd in nodes:
-                                for pub in (nd.pub_state, nd.pub_cmd):
-                                    try:
-                                        pub.wait_for_all_acked(Duration(seconds=3.0))
-                                    except Exception:  # noqa: BLE001  (best effort at the end)
-                                        pass
-                        break
-        except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-            pass
-        return rc
-    except Exception:  # noqa: BLE001  (a crash, or a stop under an rclpy call: runtime.crash_status)
-        rc = crash_status(rclpy.ok)
-        return rc
-    finally:
-        _write_stats(nodes)
-        teardown(nodes, rc)
+    return run_node(lambda: (SegmentNode(None if i is None else segment_label(i, args.n))
+                             for i in (args.segments or [None])),
+                    _spin, args=argv, executor=args.executor, finish=lambda run: _write_stats(run.nodes))
 
 
 if __name__ == "__main__":
