@@ -11,7 +11,7 @@ from ros2lite.verbs import listing
 
 graph = cliargs.lazy_module("ros2lite.graph")
 convert = cliargs.lazy_module("ros2lite.convert")
-interfaces = cliargs.lazy_module("ros2lite.interfaces")
+interfaces = cliargs.lazy_module("rosio.interfaces")
 
 
 def register(sub):
