@@ -49,7 +49,18 @@ def _load(path: Path, name: str):
     return mod
 
 
-class McapLibraryWriter:
+class _Closing:
+    """``with`` support for the library writers: closed on leaving the block."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+class McapLibraryWriter(_Closing):
     """rosio.bag's bag, its records written by ``mcap.writer.Writer`` (benchmark and comparison only).
 
     Not interruption-safe (see docs/ARCHITECTURE.md, "The bag under interruption").
@@ -114,15 +125,8 @@ class McapLibraryWriter:
         bag._write_metadata_yaml(self.path, info)
         self.closed = True
 
-    def __enter__(self):
-        return self
 
-    def __exit__(self, *exc):
-        self.close()
-        return False
-
-
-class RosbagsWriter:
+class RosbagsWriter(_Closing):
     """The same messages through ``rosbags.rosbag2.Writer`` (benchmark and comparison only)."""
 
     def __init__(self, path, *, compression: str = "zstd", chunk_size: int = 1024 * 1024, custom_data=None):
@@ -166,13 +170,6 @@ class RosbagsWriter:
         if not self.closed:
             self._w.close()
             self.closed = True
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
 
 
 def _writers(names, compare_with):

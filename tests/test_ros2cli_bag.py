@@ -579,15 +579,17 @@ def test_reindex_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
         assert sorted(p.name for p in bag.iterdir()) == ["cut_0.mcap", "metadata.yaml"]
 
 
-def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path):
-    """``python -m rosio.bag reindex``: a writer's file as a SIGKILL leaves it is recovered,
-    a complete bag keeps every message, and a directory without a bag exits 2 with one line."""
+@pytest.mark.parametrize("module", ["rosio.bag", "ros2lite.bag"])
+def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path, module):
+    """``python -m rosio.bag reindex`` (and ``ros2lite.bag``, its earlier name): a writer's file as a
+    SIGKILL leaves it is recovered, a complete bag keeps every message, and a directory without a
+    bag exits 2 with one line."""
     import shutil
     w = _bag_with_chunks(tmp_path / "live", n=300)
     shutil.copytree(tmp_path / "live", tmp_path / "killed")    # what the OS holds at a SIGKILL
     w.close()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "rosio.bag", "reindex"]
+    cmd = [sys.executable, "-m", module, "reindex"]
     r = subprocess.run(cmd + [str(tmp_path / "killed")], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     positions, meta_count, _ = _bag_positions(tmp_path / "killed")
@@ -607,20 +609,3 @@ def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path):
     (tmp_path / "empty" / "x_0.mcap").write_bytes(b"not an mcap file")
     r = subprocess.run(cmd + [str(tmp_path / "empty")], capture_output=True, text=True, env=env)
     assert r.returncode == 2 and "not an MCAP file" in r.stderr
-
-
-def test_the_earlier_reindex_command_name_still_recovers_a_killed_bag(tmp_path):
-    """``python -m ros2lite.bag reindex DIR`` (the name before rosio) runs the same command."""
-    import shutil
-    w = _bag_with_chunks(tmp_path / "live", n=300)
-    shutil.copytree(tmp_path / "live", tmp_path / "killed")
-    w.close()
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "ros2lite.bag", "reindex"]
-    r = subprocess.run(cmd + [str(tmp_path / "killed")], capture_output=True, text=True, env=env)
-    assert r.returncode == 0, r.stderr
-    positions, _, _ = _bag_positions(tmp_path / "killed")
-    assert 0 < len(positions) < 300 and positions == [float(k) for k in range(len(positions))]
-    assert f"{len(positions)} messages in" in r.stdout and "incomplete chunk" in r.stdout
-    r = subprocess.run(cmd + [str(tmp_path / "missing")], capture_output=True, text=True, env=env)
-    assert r.returncode == 2 and r.stdout == "" and len(r.stderr.strip().splitlines()) == 1, r.stderr
