@@ -85,7 +85,7 @@ class SimulatorCore:
         self.mode = mode
         self.timeout = float(timeout)
         self.total_steps = total_steps
-        self.cs = CommandSteps(self.n)
+        self.command_steps = CommandSteps(self.n)
         self.malformed = Counter()
         self.pending_revive = set()
         self.started = False
@@ -129,9 +129,9 @@ class SimulatorCore:
                                               f"{self.gain_digest}: refused"),)
                 return ()
             if not self.started:
-                self.cs.on_ready(i)
+                self.command_steps.on_ready(i)
             return self._announce(i, gids)
-        if i in self.cs.blocked:
+        if i in self.command_steps.blocked:
             self.rogue_dropped += 1
             return ()
         try:
@@ -144,11 +144,12 @@ class SimulatorCore:
             self.malformed[e.reason] += 1
             return (Notice("malformed", f"dropped malformed command on segment {i}: {e.detail} "
                                         f"(malformed so far: {dict(self.malformed)})"),)
-        was_dead = i in self.cs.dead
-        if not self.cs.on_command(i, r.step, r.u, now):
-            if was_dead and self.cs.step is not None and r.step >= self.cs.step - 1:
+        steps = self.command_steps
+        was_dead = i in steps.dead
+        if not steps.on_command(i, r.step, r.u, now):
+            if was_dead and steps.step is not None and r.step >= steps.step - 1:
                 self.pending_revive.add(i)
-            return (Notice("order", f"dropped command of segment {i} for step {r.step} (current {self.cs.step})"),)
+            return (Notice("order", f"dropped command of segment {i} for step {r.step} (current {steps.step})"),)
         self._mode[i] = code
         if was_dead:
             return (Notice("revived", f"segment {i} is back at step {r.step}"),)
@@ -203,9 +204,9 @@ class SimulatorCore:
         for r in new + left:
             i = self._cmd_topics[r.topic]
             if r.topic in faulted:
-                self.cs.blocked.add(i)
+                self.command_steps.blocked.add(i)
             else:
-                self.cs.blocked.discard(i)
+                self.command_steps.blocked.discard(i)
         notes.extend(rogue_notices(new, left, {"ignored_command": "its commands are ignored: u = 0"}))
         return tuple(notes)
 
@@ -217,29 +218,29 @@ class SimulatorCore:
     # -- the start ------------------------------------------------------------------------------
     def all_ready(self) -> bool:
         """Every segment has sent the handshake."""
-        return len(self.cs.ready) == self.n
+        return len(self.command_steps.ready) == self.n
 
     def not_ready(self) -> list:
         """Segments that have not sent the handshake."""
-        return [i for i in range(1, self.n + 1) if i not in self.cs.ready]
+        return [i for i in range(1, self.n + 1) if i not in self.command_steps.ready]
 
     def begin(self, now: float) -> None:
         """The sensors of the current step were published; collect its commands."""
-        self.cs.begin(self.k, now)
+        self.command_steps.begin(self.k, now)
         self._mode = {}
 
     # -- stepping -------------------------------------------------------------------------------
     def due(self, now: float) -> bool:
         """Lockstep: the step can be applied (all live commands in, or the timeout has passed)."""
-        return self.cs.complete() or now - self.cs.step_started >= self.timeout
+        return self.command_steps.complete() or now - self.command_steps.step_started >= self.timeout
 
     def timed_out(self, now: float) -> bool:
         """Lockstep: the current step is past its timeout with commands still missing."""
-        return not self.cs.complete() and now - self.cs.step_started >= self.timeout
+        return not self.command_steps.complete() and now - self.command_steps.step_started >= self.timeout
 
     def advance(self, now: float) -> Advance:
         """Apply the resolved commands of step k, the queued events, and move to k+1."""
-        out = self.cs.resolve(now, self.timeout, reuse_last=(self.mode == "realtime"))
+        out = self.command_steps.resolve(now, self.timeout, reuse_last=(self.mode == "realtime"))
         notes = []
         if out.missing:
             notes.append(Notice("missing", f"step {self.k}: no command from segment(s) {list(out.missing)} "
@@ -257,7 +258,7 @@ class SimulatorCore:
                                             "stopping"))
         finished = self.total_steps is not None and self.k >= self.total_steps
         for i in self.pending_revive:
-            self.cs.revive(i)
+            self.command_steps.revive(i)
         self.pending_revive.clear()
         return Advance(events, tuple(notes), finished, diverged)
 
@@ -292,12 +293,12 @@ class SimulatorCore:
 
     def counters(self) -> dict:
         """The run's counters for ``simulator.json``."""
-        cs, b = self.cs, self.beam
+        steps, b = self.command_steps, self.beam
         return {
-            "malformed": dict(self.malformed), "dropped": dict(cs.drops),
-            "late": {str(k): v for k, v in cs.late.items()},
-            "missing": {str(k): v for k, v in cs.missing.items()},
-            "deaths": {str(k): v for k, v in cs.deaths.items()},
+            "malformed": dict(self.malformed), "dropped": dict(steps.drops),
+            "late": {str(k): v for k, v in steps.late.items()},
+            "missing": {str(k): v for k, v in steps.missing.items()},
+            "deaths": {str(k): v for k, v in steps.deaths.items()},
             # A late period: at least one command was not in at the tick (reused or zero).
             "late_periods": b.late_periods(), "missing_periods": b.missing_periods(),
             "events": [list(e) for e in b.events],

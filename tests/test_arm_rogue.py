@@ -283,7 +283,7 @@ def test_the_simulator_ignores_a_command_topic_with_a_rogue_and_zeroes_that_segm
     notes = core.on_graph(_sim_listing([("ee", "/evil")]), PERSIST_S + 0.1)
     assert len(notes) == 1 and "ee" in notes[0].text and "u = 0" in notes[0].text
     _cmds(core, 3.0)
-    assert core.cs.complete()                     # segment 3 is not waited for
+    assert core.command_steps.complete()                     # segment 3 is not waited for
     core.advance(3.0)
     assert core.rows()[-1].tolist() == [0, 0, 4, 0] and core.rogue_dropped == 1
     assert core.beam.arrays(0.01)["u"][-1][2] == 0.0
@@ -318,7 +318,7 @@ def test_with_log_the_simulator_keeps_using_the_topic():
     core = _sim("log")
     core.on_graph(_sim_listing([("ee", "/evil")]), 0.0)
     core.on_graph(_sim_listing([("ee", "/evil")]), 2.5)
-    assert core.cs.blocked == set()
+    assert core.command_steps.blocked == set()
     _cmds(core, 3.0)
     core.advance(3.0)
     assert core.rows()[-1].tolist() == [0, 0, 0, 0]

@@ -77,7 +77,7 @@ def test_a_silent_segment_gets_zero_after_the_timeout_and_is_revived():
     assert not core.due(0.5) and core.timed_out(1.0) and core.due(1.0)
     a = core.advance(1.0)
     assert [nt.kind for nt in a.notes] == ["missing"]
-    assert core.beam.rec_u[-1].tolist() == [1.0, 1.0, 0.0, 1.0] and 3 in core.cs.dead
+    assert core.beam.rec_u[-1].tolist() == [1.0, 1.0, 0.0, 1.0] and 3 in core.command_steps.dead
     core.begin(1.0)
     for i in (1, 2, 4):
         _cmd(core, i, 1, 1.0, 1.1)
@@ -87,7 +87,7 @@ def test_a_silent_segment_gets_zero_after_the_timeout_and_is_revived():
     core.advance(1.2)
     assert core.beam.rec_u[-1][2] == 0.0       # step 1 still ran without it (zero, counted missing)
     core.begin(1.2)
-    assert 3 not in core.cs.dead and not core.due(1.3)
+    assert 3 not in core.command_steps.dead and not core.due(1.3)
     assert [nt.kind for nt in _cmd(core, 3, 2, 2.0, 1.3)] == []
     assert core.counters()["deaths"] == {"3": 1} and core.counters()["missing"] == {"3": 2}
 

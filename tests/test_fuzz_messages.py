@@ -238,22 +238,22 @@ def test_segment_core_survives_any_traffic(seq):
 def test_command_steps_bookkeeping(seq):
     """The simulator's side: any order of commands, steps and timeouts gives N commands per resolve,
     each segment either got, late or missing, and only known drop reasons."""
-    cs = CommandSteps(4)
+    steps = CommandSteps(4)
     for ev in seq:
         if ev[0] == "begin":
-            cs.begin(ev[1], ev[2])
+            steps.begin(ev[1], ev[2])
         elif ev[0] == "cmd":
-            cs.on_command(*ev[1:])
+            steps.on_command(*ev[1:])
         elif ev[0] == "resolve":
-            out = cs.resolve(ev[1], 0.5, reuse_last=ev[2])
+            out = steps.resolve(ev[1], 0.5, reuse_last=ev[2])
             assert len(out.u) == 4
-            got = set(cs.got)
+            got = set(steps.got)
             assert got.isdisjoint(out.late) and got.isdisjoint(out.missing)
             assert got | set(out.late) | set(out.missing) == {1, 2, 3, 4}
-            assert set(out.missing) <= cs.dead
+            assert set(out.missing) <= steps.dead
         else:
-            cs.revive(ev[1])
-    assert set(cs.drops) <= set(DROP_REASONS)
+            steps.revive(ev[1])
+    assert set(steps.drops) <= set(DROP_REASONS)
 
 
 @settings(max_examples=400, **FUZZ)

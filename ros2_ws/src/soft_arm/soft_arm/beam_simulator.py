@@ -283,7 +283,8 @@ class BeamSimulator(Node):
         ``final_status_timeout_s``; returns the segments still without a final status.
         """
         def awaited():
-            return sorted(i for i, st in self.segment_status.items() if not st["final"] and i not in self.core.cs.dead)
+            dead = self.core.command_steps.dead
+            return sorted(i for i, st in self.segment_status.items() if not st["final"] and i not in dead)
         t_end = time.monotonic() + self.final_status_timeout
         while self._ex is not None and awaited() and time.monotonic() < t_end and self.context.ok():
             if not self._spin(self._ex, 0.02):
@@ -478,7 +479,7 @@ class BeamSimulator(Node):
             if self.mode == "lockstep":
                 core = self.core
                 while rclpy.ok():
-                    if core.cs.complete():
+                    if core.command_steps.complete():
                         self.advance(time.monotonic())
                         continue
                     if not self._spin(ex, 0.01):
@@ -504,7 +505,7 @@ class BeamSimulator(Node):
                         self.watch_graph(now)
                         now = time.monotonic()
                     if now >= tick:
-                        if not self.core.cs.complete():
+                        if not self.core.command_steps.complete():
                             drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued
                         self.advance(time.monotonic())
                         continue

@@ -119,11 +119,11 @@ def teardown(nodes, code: int, grace_s: float = 3.0) -> None:
     exit_soon(code, grace_s)
     faulthandler.dump_traceback_later(grace_s + 2.0, exit=True, file=sys.stderr)
     import rclpy
-    for nd in nodes:
+    for node in nodes:
         try:
-            nd.destroy_node()
+            node.destroy_node()
         except Exception as e:  # noqa: BLE001  (teardown must reach os._exit)
-            print(f"warning: destroying {getattr(nd, 'get_name', lambda: '?')()}: {e}", file=sys.stderr)
+            print(f"warning: destroying {getattr(node, 'get_name', lambda: '?')()}: {e}", file=sys.stderr)
     try:
         rclpy.try_shutdown()
     except Exception:  # noqa: BLE001  (the signal handler shut the context down first)
@@ -261,15 +261,15 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
     try:
         try:
             made = factory()
-            for nd in (made if isinstance(made, (list, tuple)) or hasattr(made, "__next__") else [made]):
-                run.nodes.append(nd)
+            for node in (made if isinstance(made, (list, tuple)) or hasattr(made, "__next__") else [made]):
+                run.nodes.append(node)
         except (SoftArmError, OSError) as e:
             print(f"error: {name}: {e}" if name else f"error: {e}", file=sys.stderr)
             run.rc = 2
             return run.rc
         run.ex = make_executor(executor(run.node) if callable(executor) else executor)
-        for nd in run.nodes:
-            run.ex.add_node(nd)
+        for node in run.nodes:
+            run.ex.add_node(node)
         try:
             rc = spin(run)
             if rc is not None:

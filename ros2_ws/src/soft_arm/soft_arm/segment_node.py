@@ -314,9 +314,9 @@ def parse_segments(text: str) -> list:
 
 
 def _write_stats(nodes):
-    for nd in nodes:
+    for node in nodes:
         try:
-            nd.write_stats()
+            node.write_stats()
         except OSError as e:
             print(f"error: cannot write stats: {e}", file=sys.stderr)
 
@@ -331,12 +331,12 @@ def _spin(run) -> int:
         now = time.monotonic()
         if now - last_poll >= 0.01:
             last_poll = now
-            if any(nd.timeout_due(now) for nd in nodes):
+            if any(node.timeout_due(now) for node in nodes):
                 drain(ex, 4 * len(nodes) + 8, rclpy.ok)
                 now = time.monotonic()
-            for nd in nodes:
-                nd.poll(now)
-            ends = [e for e in (nd.check_host(now) for nd in nodes) if e is not None]
+            for node in nodes:
+                node.poll(now)
+            ends = [e for e in (node.check_host(now) for node in nodes) if e is not None]
             if ends:
                 # Publish nothing further; one line says why (the spawner reads it).
                 run.rc, line = max(ends)
@@ -345,8 +345,8 @@ def _spin(run) -> int:
                     # The recorder must still get the last samples: a writer that exits
                     # before its readers acknowledged takes the unrepaired ones with it.
                     from rclpy.duration import Duration
-                    for nd in nodes:
-                        for pub in (nd.pub_state, nd.pub_cmd):
+                    for node in nodes:
+                        for pub in (node.pub_state, node.pub_cmd):
                             try:
                                 pub.wait_for_all_acked(Duration(seconds=3.0))
                             except Exception:  # noqa: BLE001  (best effort at the end)
