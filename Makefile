@@ -15,7 +15,10 @@ $(STAMP): pyproject.toml Makefile $(PKG_SRC)
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 'setuptools>=64,<80' wheel
 	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test]'
-	@if [ -f $(PKG)/setup.py ]; then $(BIN)/python -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps ./$(PKG); fi
+	@# The ROS package is built from a copy, so setuptools leaves no build/ or egg-info in the tree.
+	@tmp=$$(mktemp -d) && cp -r $(PKG) $$tmp/ && rm -rf $$tmp/$(notdir $(PKG))/build $$tmp/$(notdir $(PKG))/*.egg-info && \
+	  $(BIN)/python -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps \
+	  $$tmp/$(notdir $(PKG)); rc=$$?; rm -rf $$tmp; exit $$rc
 	@touch $@
 
 # The 40-segment arm with the shipped gains, 20 s of sim time in lockstep; prints the summary.
@@ -30,4 +33,4 @@ test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 clean:
-	rm -rf out build ros2_ws/build ros2_ws/install ros2_ws/log
+	rm -rf out build ros2_ws/build ros2_ws/install ros2_ws/log $(PKG)/build $(PKG)/*.egg-info

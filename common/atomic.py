@@ -9,12 +9,13 @@ not the 0600 / 0700 of ``tempfile``. Standard library only.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_file", "atomic_dir"]
+__all__ = ["atomic_file", "atomic_dir", "write_json_atomic"]
 
 
 def _umask() -> int:
@@ -44,6 +45,17 @@ def atomic_file(path, writer) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def write_json_atomic(path, data) -> Path:
+    """Write ``data`` as JSON (indent 1, sorted keys) to ``path`` with :func:`atomic_file`.
+
+    The parent directory is created if missing.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(data, indent=1, sort_keys=True).encode()
+    return atomic_file(path, lambda f: f.write(text))
 
 
 @contextlib.contextmanager

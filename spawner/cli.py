@@ -602,7 +602,7 @@ def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, 
     for p in g.procs:
         if p.popen and p.popen.returncode not in (0, None) and not p.failures and p is not g.sim and p not in run_ends:
             failed.append(f"{p.name} ended with status {p.popen.returncode} at stop")
-    from soft_arm.runtime import write_json_atomic
+    from common.atomic import write_json_atomic
     from common.outputs import write_marker
     if stop["sig"] == "refused":
         write_json_atomic(out / "summary.json", {"status": "refused", "reason": failed[0] if failed else "",
@@ -655,7 +655,7 @@ def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, 
 
 def _host_summary(args, out: Path, g, t0, run_ends, failed, hung, removed, status) -> None:
     """``host_summary.json``: what this host of a plan ran and how it ended."""
-    from soft_arm.runtime import write_json_atomic
+    from common.atomic import write_json_atomic
     h = args.host_obj
     write_json_atomic(out / "host_summary.json", {
         "host": h.name, "address": h.address, "plan": str(args.plan), "run_id": _run_id(args),

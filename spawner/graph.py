@@ -223,7 +223,7 @@ class Graph:
                          if k.startswith(("ROS_", "RMW_", "FASTRTPS_", "FASTDDS_")))
 
     def write_state(self, state: str):
-        from soft_arm.runtime import write_json_atomic
+        from common.atomic import write_json_atomic
         write_json_atomic(self.out / "spawn.json", {
             "state": state, "spawner_pid": os.getpid(), "n": self.n, "mode": self.args.mode,
             "layout": self.args.layout, "domain_id": self.args.domain_id, "env": self.tools_env,

@@ -111,7 +111,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
               injected=()) -> dict:
     """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
     from sim.simulate import finite_max_abs, settling, settling_text
-    from soft_arm.runtime import write_json_atomic
+    from common.atomic import write_json_atomic
     out = Path(out)
     z = np.load(out / "run.npz")
     t, x, u = z["t"], z["x"], z["u"]

@@ -65,3 +65,11 @@ def _private_ros2_daemons():
         else:
             os.environ["ROS2LITE_DAEMON_DIR"] = old
         _shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture
+def domain_id():
+    """A DDS domain id leased for this test alone (no other test run or arm of the machine has it)."""
+    from graph_fixtures import domain_lease
+    with domain_lease() as d:
+        yield d

@@ -9,7 +9,10 @@ does not finish in time). Use it from other test modules, e.g.::
     with spawned_arm(n=10, domain_id=41, duration=0) as arm:
         subprocess.run(["ros2", "node", "list"], env={**os.environ, **arm.env})
 
-Signature (kept stable): ``spawned_arm(n=10, domain_id=..., mode="lockstep"|"realtime",
+``domain_id=None`` (the default) leases a free domain id for the arm (:func:`domain_lease`), so
+two test runs on one machine never share a domain; pass an id only where the id is the subject.
+
+Signature (kept stable): ``spawned_arm(n=10, domain_id=None, mode="lockstep"|"realtime",
 duration=..., extra_args=(), gains_dir=None, out_dir=None, wait_running=True, start_timeout=90)``.
 The handle has ``.env`` (the variables a client needs: ROS_DOMAIN_ID, RMW_IMPLEMENTATION,
 FASTRTPS_DEFAULT_PROFILES_FILE, ROS_AUTOMATIC_DISCOVERY_RANGE, ...), ``.gains_dir``,
@@ -37,7 +40,19 @@ PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
 PY = sys.executable
 _GAIN_CACHE = Path(tempfile.gettempdir()) / f"softarm-test-gains-{os.getuid()}"
 
-__all__ = ["spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matrix", "ArmHandle", "node_env"]
+__all__ = ["spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matrix", "ArmHandle", "node_env",
+           "domain_lease"]
+
+
+@contextlib.contextmanager
+def domain_lease():
+    """A DDS domain id no other test run or arm of this machine uses, held for the ``with`` block."""
+    from soft_arm.domain import lease_domain
+    lease = lease_domain(owner={"by": "tests", "pid": os.getpid()})
+    try:
+        yield lease.domain_id
+    finally:
+        lease.release()
 
 
 def node_env(extra=None) -> dict:
@@ -145,10 +160,16 @@ class ArmHandle:
 
 
 @contextlib.contextmanager
-def spawned_arm(n: int = 10, domain_id: int = 10, mode: str = "lockstep", duration: float = 2.0,
+def spawned_arm(n: int = 10, domain_id: int | None = None, mode: str = "lockstep", duration: float = 2.0,
                 extra_args=(), gains_dir=None, out_dir=None, wait_running: bool = True,
                 start_timeout: float = 90.0):
     """Spawn an arm with scripts/spawn.py; yields an :class:`ArmHandle`; stops it on exit."""
+    if domain_id is None:
+        with domain_lease() as d:
+            with spawned_arm(n, d, mode, duration, extra_args, gains_dir, out_dir, wait_running,
+                             start_timeout) as arm:
+                yield arm
+        return
     tmp = None
     if out_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix=f"softarm-run-n{n}-")

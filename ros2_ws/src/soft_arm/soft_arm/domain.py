@@ -22,7 +22,8 @@ from pathlib import Path
 
 from common.errors import SoftArmError
 
-__all__ = ["DomainLock", "DomainBusyError", "lowest_free_domain", "lock_dir", "probe_command", "MAX_DOMAIN_ID"]
+__all__ = ["DomainLock", "DomainBusyError", "DomainLease", "lease_domain", "lowest_free_domain", "lock_dir",
+           "probe_command", "MAX_DOMAIN_ID"]
 
 MAX_DOMAIN_ID = 232
 
@@ -106,6 +107,38 @@ def lowest_free_domain(exclude=()) -> int | None:
             lk.release()
             return d
     return None
+
+
+class DomainLease(DomainLock):
+    """A claim on a domain id for a future arm, separate from the arm's own :class:`DomainLock`.
+
+    Test suites and benchmarks that start several arms hand each a domain from
+    :func:`lease_domain`: the lease (``lease-<netns>-<d>.lock``) keeps two such processes of one
+    machine, e.g. two test runs at once, from picking the same id, while the spawner they start
+    still takes the domain's own lock.
+    """
+
+    def __init__(self, domain_id: int, owner: dict | None = None):
+        super().__init__(domain_id, owner)
+        self.path = lock_dir() / f"lease-{_netns()}-{self.domain_id}.lock"
+
+
+def lease_domain(first: int = 100, last: int = MAX_DOMAIN_ID, owner: dict | None = None) -> DomainLease:
+    """Lease the lowest domain id in [first, last] that no lease and no running arm holds.
+
+    Returns the held :class:`DomainLease` (release it, or let the process exit). Raises
+    :class:`DomainBusyError` if every id in the range is taken.
+    """
+    for d in range(int(first), int(last) + 1):
+        lease = DomainLease(d, owner)
+        if not lease.try_acquire():
+            continue
+        arm = DomainLock(d)
+        if arm.try_acquire():
+            arm.release()
+            return lease
+        lease.release()
+    raise DomainBusyError(f"every domain id in [{first}, {last}] is leased or runs an arm on this machine")
 
 
 def probe_command(timeout_s: float, only=None) -> list:

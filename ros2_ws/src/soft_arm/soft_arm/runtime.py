@@ -7,18 +7,13 @@ this module and every other one.
 from __future__ import annotations
 
 import faulthandler
-import json
 import os
 import signal
 import sys
 import threading
 import time
-from pathlib import Path
 
-# SIGUSR1 dumps every thread's Python stack to stderr (the node's log) from a C handler that does
-# not need the GIL: the spawner asks for it before it SIGKILLs a process that did not stop, so a
-# hang in teardown leaves a trace of where it was.
-faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
+from common.atomic import write_json_atomic  # noqa: F401  (the nodes' results files)
 
 __all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon",
            "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "NodeRun",
@@ -76,15 +71,6 @@ def crash_status(ok) -> int:
 def stamp_ns(stamp) -> int:
     """builtin_interfaces/Time as integer nanoseconds."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def write_json_atomic(path, data) -> None:
-    """Write JSON via a sibling temp file and rename (never half-written; ``common.atomic``)."""
-    from common.atomic import atomic_file
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(data, indent=1, sort_keys=True).encode()
-    atomic_file(path, lambda f: f.write(text))
 
 
 def exit_soon(code: int, grace_s: float = 3.0) -> None:
@@ -254,6 +240,10 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
     import rclpy.executors
 
     from common.errors import SoftArmError
+    # SIGUSR1 dumps every thread's Python stack to stderr (the node's log) from a C handler that
+    # does not need the GIL: the spawner asks for it before it SIGKILLs a process that did not
+    # stop, so a hang in teardown leaves a trace of where it was.
+    faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
     rclpy.init(args=args)
     for sig in stop_signals:
         signal.signal(sig, on_stop_signal)
