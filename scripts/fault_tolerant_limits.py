@@ -25,12 +25,13 @@ NS = (4, 6, 10, 20, 40, 60, 80, 120, 160)
 
 def one(n, rate, tau, settle_budget):
     from sim.params import ModelSpec
+    from synthesis.api import design
     from synthesis.fault_tolerant import design_fault_tolerant
     from synthesis.scenarios import TARGET_RHO, ScenarioModels, scenario_set, scenario_table
     spec = ModelSpec(n=n, damping=tau, damping_model="kelvin_voigt")
     t0 = time.perf_counter()
-    K, fb, info = design_fault_tolerant(spec, 1.0 / rate, k_max=10.0,
-                                        settle_kwargs={"max_seconds": settle_budget} if settle_budget else None)
+    K0 = design(spec, "settle", k_max=10.0, rate_hz=rate, max_seconds=settle_budget or None)[0].K
+    K, fb, info = design_fault_tolerant(spec, 1.0 / rate, k_max=10.0, K0=K0)
     wall = time.perf_counter() - t0
     tab = scenario_table(ScenarioModels(spec, 1.0 / rate), K, fb, scenario_set(n), responses=False)
     worst = max(tab, key=lambda r: r["rho"])

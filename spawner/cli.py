@@ -31,6 +31,8 @@ from spawner import CONFIG, PKG_SRC, ROOT
 from spawner.graph import Graph, timeouts
 from spawner.summary import summarise
 from spawner.supervise import ShmTracker, child_setup, stop_all
+from spawner.flags import parse_foxglove
+from spawner.plan import profile_kw
 from sim.cli import add_model_arguments, spec_from_args
 from common.errors import GainFileError, ParameterError, SoftArmError
 
@@ -178,26 +180,6 @@ def validate_flags(args, spec) -> None:
         parse_foxglove(args.foxglove)
 
 
-def parse_foxglove(text: str) -> tuple:
-    """``[HOST:]PORT`` -> (host, port), checked against the bridge's schema (``BRIDGE_PARAMS``).
-
-    A bare port binds 127.0.0.1. Raises ParameterError naming ``--foxglove``.
-    """
-    from arm.node_params import BRIDGE_PARAMS, validate
-    host, sep, port_text = str(text).rpartition(":")
-    host = host.strip("[]") if sep else "127.0.0.1"
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise ParameterError("--foxglove", text, "must be [HOST:]PORT with an integer port") from None
-    if not host:
-        raise ParameterError("--foxglove", text, "HOST must not be empty (omit it for 127.0.0.1)")
-    try:
-        validate(BRIDGE_PARAMS, "port", port)
-        validate(BRIDGE_PARAMS, "host", host)
-    except ParameterError as e:
-        raise ParameterError("--foxglove", text, e.reason) from None
-    return host, port
 
 
 def check_gains(args, spec):
@@ -279,14 +261,7 @@ def check_plan_gains(args, gains) -> None:
 
 def host_profile_kw(args, server_tools: bool = False) -> dict:
     """Keyword arguments of ``soft_arm.dds.profile_xml`` for this host (empty without a plan)."""
-    plan, host = args.plan_obj, args.host_obj
-    if plan is None:
-        return {}
-    kw = {"address": host.address, "peers": plan.addresses, "shared_memory": plan.shared_memory}
-    if plan.discovery.mode == "server":
-        kw.update(server=(plan.server_host.address, plan.discovery.port), super_client=server_tools)
-        kw.pop("peers")
-    return kw
+    return profile_kw(args.plan_obj, args.host_obj, server_tools)
 
 
 def _mine(args) -> list:

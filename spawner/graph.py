@@ -81,16 +81,16 @@ class Graph:
         else:
             # One id range for every address: the busiest host's processes (+1: its discovery server).
             nproc = max(plan.processes_on(h.name, per) for h in plan.hosts) + 2
-        from spawner.cli import host_profile_kw
+        from spawner.plan import profile_kw
         self.profile = write_profile(out / "fastdds.xml", args.domain_id, participants_for(nproc),
-                                     **host_profile_kw(args))
+                                     **profile_kw(args.plan_obj, args.host_obj))
         self.client_env = client_env(self.profile, args.domain_id)
         # What a tool on this host needs to see the whole graph (server mode: a super client).
         self.tools_env = dict(self.client_env)
         self.discovery_server = None
         if plan is not None and plan.discovery.mode == "server":
             tools = write_profile(out / "fastdds_tools.xml", args.domain_id, participants_for(nproc),
-                                  **host_profile_kw(args, server_tools=True))
+                                  **profile_kw(args.plan_obj, args.host_obj, server_tools=True))
             srv = plan.server_host
             self.tools_env.update(client_env(tools, args.domain_id))
             self.tools_env["ROS_DISCOVERY_SERVER"] = f"{srv.address}:{plan.discovery.port}"
@@ -179,7 +179,7 @@ class Graph:
 
         self.bridge = None
         if getattr(args, "foxglove", None):
-            from spawner.cli import parse_foxglove
+            from spawner.flags import parse_foxglove
             host, port = parse_foxglove(args.foxglove)
             bridge_params = {"host": host, "port": port, "n_segments": n, "control_rate_hz": float(gains.rate_hz),
                              "port_file": str((out / "foxglove.json").resolve()), "executor": args.executor}

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from common.errors import PlanError, SoftArmError
 
-__all__ = ["Plan", "Host", "Discovery", "read_plan", "parse_plan", "check_host", "gain_digest",
+__all__ = ["Plan", "Host", "Discovery", "read_plan", "parse_plan", "check_host", "gain_digest", "profile_kw",
            "DEFAULT_SERVER_PORT", "DISCOVERY_MODES", "TOP_KEYS", "HOST_KEYS"]
 
 DEFAULT_SERVER_PORT = 11811
@@ -150,7 +150,7 @@ def _foxglove(where, v, address):
 
     HOST, when given, must be one the host can bind: its plan ``address``, 127.0.0.1 or 0.0.0.0.
     """
-    from spawner.cli import parse_foxglove
+    from spawner.flags import parse_foxglove
     if isinstance(v, bool) or not isinstance(v, (str, int)):
         raise PlanError(where, f"{str(v)[:40]!r}: must be [HOST:]PORT, e.g. \"{address}:8765\" or 8765")
     text = str(v)
@@ -336,6 +336,20 @@ def check_host(plan: Plan, name: str) -> Host:
         raise PlanError(f"{plan.path}: hosts.{name}.address", f"{h.address} is not an address of this machine "
                         "(run with the --host whose address this machine has)")
     return h
+
+
+def profile_kw(plan: Plan | None, host: Host | None, server_tools: bool = False) -> dict:
+    """Keyword arguments of ``soft_arm.dds.profile_xml`` for ``host`` of ``plan`` (empty without a plan).
+
+    ``server_tools``: the profile of a tool on the host in discovery-server mode (a super client).
+    """
+    if plan is None:
+        return {}
+    kw = {"address": host.address, "peers": plan.addresses, "shared_memory": plan.shared_memory}
+    if plan.discovery.mode == "server":
+        kw.update(server=(plan.server_host.address, plan.discovery.port), super_client=server_tools)
+        kw.pop("peers")
+    return kw
 
 
 def gain_digest(gains_dir) -> str:

@@ -270,11 +270,12 @@ def _joint(models, scenarios, K, fallback, target, k_max, settle_obj, maxiter, p
     return unpack(res.x), res.nit
 
 
-def robust_single_k(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RANGE, K0=None, maxiter: int = 300,
+def robust_single_k(spec, dt: float, *, k_max: float, K0, e_range=DEFAULT_E_RANGE, maxiter: int = 300,
                     rounds: int = JOINT_ROUNDS):
     """The alternative to fallback rows: one K for every required scenario, the degraded loops
     dropping the lost terms (no reconfiguration). L-BFGS-B over K on the settle cost plus the
-    scenario excess (the joint step without fallback entries), from ``K0`` (default: settle).
+    scenario excess (the joint step without fallback entries), from ``K0`` (e.g. the ``settle``
+    design of :func:`synthesis.api.design`, which calls this module: hence the start is given).
 
     Returns
     -------
@@ -286,9 +287,6 @@ def robust_single_k(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RANGE, K
     from synthesis.sampled import SettlingObjective
     t0 = time.perf_counter()
     n = spec.n
-    if K0 is None:
-        from synthesis.api import design
-        K0 = design(spec, "settle", k_max=k_max, rate_hz=1.0 / dt, maxiter=maxiter)[0].K
     K = np.array(K0, dtype=float)
     models = ScenarioModels(spec, dt)
     scenarios = scenario_set(n, e_range)
@@ -343,9 +341,8 @@ def _design_both(models, K, fallback, k_max, maxiter=60):
     return out
 
 
-def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RANGE, K0=None, seed: int = 0,
-                          maxiter: int = 300, progress=None, settle_kwargs: dict | None = None,
-                          settle_goal: float | None = SETTLE_GOAL_S):
+def design_fault_tolerant(spec, dt: float, *, k_max: float, K0, e_range=DEFAULT_E_RANGE,
+                          maxiter: int = 300, progress=None, settle_goal: float | None = SETTLE_GOAL_S):
     """Design the nominal K and the fallback rows (the steps of the module docstring).
 
     Parameters
@@ -357,8 +354,9 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
         Bound on every entry of K and of the fallback rows.
     e_range : (float, float)
         Young's modulus factors LO, HI.
-    K0 : ndarray, shape (N, 2N), optional
-        Nominal start; default the ``settle`` design.
+    K0 : ndarray, shape (N, 2N)
+        Nominal start: the ``settle`` design of :func:`synthesis.api.design` (method
+        ``fault_tolerant`` there runs it first; this module stays below the dispatch).
     maxiter : int
         L-BFGS-B iterations per step.
     progress : callable, optional
@@ -381,13 +379,6 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, e_range=DEFAULT_E_RA
     n = spec.n
     say = progress or (lambda s: None)
     info = {"steps": []}
-    if K0 is None:
-        from synthesis.api import design
-        res, _ = design(spec, "settle", k_max=k_max, rate_hz=1.0 / dt, seed=seed, maxiter=maxiter,
-                        **(settle_kwargs or {}))
-        K0 = res.K
-        info["settle_wall_time_s"] = res.wall_time_s
-        say(f"fault_tolerant: nominal settle design in {res.wall_time_s:.1f} s")
     K = np.array(K0, dtype=float)
     fallback = {k: v.copy() for k, v in dropped_terms_rows(K).items()}
     models = ScenarioModels(spec, dt)

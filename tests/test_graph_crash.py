@@ -72,9 +72,9 @@ def _spawn(out, env, domain):
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=180)
 
 
-def test_a_crashing_segment_exits_1_and_the_spawner_names_it(tmp_path, crash_env):
+def test_a_crashing_segment_exits_1_and_the_spawner_names_it(tmp_path, crash_env, domain_id):
     out = tmp_path / "run"
-    r = _spawn(out, crash_env("segment_03"), 23)
+    r = _spawn(out, crash_env("segment_03"), domain_id)
     assert r.returncode == 1, r.stderr[-2000:]
     assert "segment_03" in r.stderr and "status [1]" in r.stderr, r.stderr[-2000:]
     log = (out / "logs" / "segment_03.log").read_text()
@@ -85,9 +85,9 @@ def test_a_crashing_segment_exits_1_and_the_spawner_names_it(tmp_path, crash_env
         assert "Traceback" not in (out / "logs" / f"{other}.log").read_text()
 
 
-def test_a_crashing_simulator_exits_1_and_the_spawner_says_so(tmp_path, crash_env):
+def test_a_crashing_simulator_exits_1_and_the_spawner_says_so(tmp_path, crash_env, domain_id):
     out = tmp_path / "run"
-    r = _spawn(out, crash_env("soft_arm.beam_simulator"), 24)
+    r = _spawn(out, crash_env("soft_arm.beam_simulator"), domain_id)
     assert r.returncode == 1, r.stderr[-2000:]
     assert "beam_simulator" in r.stderr and "status 1" in r.stderr
     log = (out / "logs" / "beam_simulator.log").read_text()

@@ -16,12 +16,12 @@ def _spawn(*args, timeout=120):
                           text=True, timeout=timeout)
 
 
-def test_demo_path_n10_2s(tmp_path):
+def test_demo_path_n10_2s(tmp_path, domain_id):
     out = tmp_path / "demo"
     r = _spawn("--n", 10, "--duration", 2, "--mode", "lockstep", "--out", out, "--gains", synthesized_gains(10),
-               "--domain-id", 13)
+               "--domain-id", domain_id)
     assert r.returncode == 0, r.stderr
-    assert "export ROS_DOMAIN_ID=13" in r.stdout and "export FASTRTPS_DEFAULT_PROFILES_FILE=" in r.stdout
+    assert f"export ROS_DOMAIN_ID={domain_id}" in r.stdout and "export FASTRTPS_DEFAULT_PROFILES_FILE=" in r.stdout
     assert "summary: N=10 lockstep process-per-segment: 200 steps" in r.stdout
     assert "tip settling" in r.stdout and "deviation from offline" in r.stdout
     for f in ("bag/metadata.yaml", "bag/bag_0.mcap", "response.png", "summary.json", "run.npz", "fastdds.xml"):
@@ -30,7 +30,7 @@ def test_demo_path_n10_2s(tmp_path):
     assert meta["storage_identifier"] == "mcap" and meta["message_count"] > 3 * 10 * 200
     assert (out / "response.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The same --out is refused: nothing is overwritten.
-    r2 = _spawn("--n", 10, "--duration", 2, "--out", out, "--gains", synthesized_gains(10), "--domain-id", 13)
+    r2 = _spawn("--n", 10, "--duration", 2, "--out", out, "--gains", synthesized_gains(10), "--domain-id", domain_id)
     assert r2.returncode == 2 and "already holds a run" in r2.stderr
 
 

@@ -42,9 +42,9 @@ def _run(tmp, gains, victim, domain, *extra, duration=13.0):
     return r, out, json.loads((out / "summary.json").read_text())
 
 
-def test_with_reconfiguration_the_arm_recovers_from_a_dead_segment(tmp_path, gains, victim):
+def test_with_reconfiguration_the_arm_recovers_from_a_dead_segment(tmp_path, gains, victim, domain_id):
     from spawner.faults import recovery_after_kick
-    r, out, s = _run(tmp_path, gains, victim, 25)
+    r, out, s = _run(tmp_path, gains, victim, domain_id)
     assert r.returncode == 0, r.stderr[-3000:]
     assert s["status"] == "completed" and s["reconfigure"] and s["fallback_rows"]
     kill = s["injected_kills"]
@@ -79,8 +79,8 @@ def test_with_reconfiguration_the_arm_recovers_from_a_dead_segment(tmp_path, gai
                for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"])
 
 
-def test_without_reconfiguration_the_same_failure_diverges(tmp_path, gains, victim):
-    r, out, s = _run(tmp_path, gains, victim, 26, "--no-reconfigure", "--no-bag", duration=30.0)
+def test_without_reconfiguration_the_same_failure_diverges(tmp_path, gains, victim, domain_id):
+    r, out, s = _run(tmp_path, gains, victim, domain_id, "--no-reconfigure", "--no-bag", duration=30.0)
     assert r.returncode == 1, r.stderr[-3000:]
     assert s["status"].startswith("diverged at step ") and not s["reconfigure"]
     assert s["settling_status"] == "unstable" and s["steps"] < 3000

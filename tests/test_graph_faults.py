@@ -53,7 +53,7 @@ def _stats(out, label):
 
 
 def test_killed_segment_gets_zero_and_neighbours_drop_its_terms(tmp_path):
-    with spawned_arm(n=N, domain_id=15, duration=8.0, out_dir=tmp_path / "run",
+    with spawned_arm(n=N, duration=8.0, out_dir=tmp_path / "run",
                      extra_args=("--no-bag", "--no-plot")) as arm:
         _kill_segment(arm, f"segment_{DEAD:02d}", 1.0)
         rc = arm.wait(150)
@@ -83,7 +83,7 @@ def test_killed_segment_gets_zero_and_neighbours_drop_its_terms(tmp_path):
 
 
 def test_respawn_brings_a_killed_segment_back(tmp_path):
-    with spawned_arm(n=N, domain_id=16, duration=12.0, out_dir=tmp_path / "run",
+    with spawned_arm(n=N, duration=12.0, out_dir=tmp_path / "run",
                      extra_args=("--respawn", "--no-bag", "--no-plot",
                                  # shorter than a respawn takes, so the death is seen
                                  "--command-timeout", "1.0", "--neighbour-timeout", "0.5")) as arm:
@@ -170,7 +170,7 @@ INJECT = textwrap.dedent("""
 def test_malformed_messages_are_dropped_counted_and_do_not_disturb_the_loop(tmp_path):
     # The injecting node is a stranger on segment 3's topics: --on-rogue log lets its messages through
     # to the validation this test is about (with the default, fault, they would be ignored unread).
-    with spawned_arm(n=N, domain_id=17, duration=0, out_dir=tmp_path / "run",
+    with spawned_arm(n=N, duration=0, out_dir=tmp_path / "run",
                      extra_args=("--no-plot", "--on-rogue", "log")) as arm:
         r = subprocess.run([PY, "-c", INJECT], env=node_env(arm.env), capture_output=True, text=True, timeout=90)
         assert r.returncode == 0 and "injected" in r.stdout, r.stderr
@@ -210,7 +210,7 @@ SERVICES = textwrap.dedent("""
 
 
 def test_ctrl_c_leaves_a_complete_bag_and_services_act_exactly(tmp_path):
-    with spawned_arm(n=N, domain_id=18, duration=0, out_dir=tmp_path / "run", extra_args=("--no-plot",)) as arm:
+    with spawned_arm(n=N, duration=0, out_dir=tmp_path / "run", extra_args=("--no-plot",)) as arm:
         r = subprocess.run([PY, "-c", SERVICES, "kick", "reset"], env=node_env(arm.env), capture_output=True,
                            text=True, timeout=90)
         assert r.returncode == 0, r.stderr
@@ -244,7 +244,7 @@ def test_ctrl_c_leaves_a_complete_bag_and_services_act_exactly(tmp_path):
 def test_sigusr1_dumps_the_stacks_and_a_stop_is_clean(tmp_path):
     """SIGUSR1 (sent by the spawner before a SIGKILL) writes every thread's stack into the node's
     log without disturbing it; the stop after it needs no SIGKILL and every process exits 0."""
-    with spawned_arm(n=4, domain_id=19, duration=0, out_dir=tmp_path / "run",
+    with spawned_arm(n=4, duration=0, out_dir=tmp_path / "run",
                      extra_args=("--no-bag", "--no-plot")) as arm:
         pid = arm.spawn_state()["pids"]["segment_02"]
         log = arm.out_dir / "logs" / "segment_02.log"

@@ -28,7 +28,7 @@ def _offline_deviation(out_dir, gains_dir, n):
 
 def test_lockstep_matches_offline_loop_n10_20s(tmp_path):
     gains = synthesized_gains(10)
-    with spawned_arm(n=10, domain_id=10, duration=20.0, gains_dir=gains, out_dir=tmp_path / "run") as arm:
+    with spawned_arm(n=10, duration=20.0, gains_dir=gains, out_dir=tmp_path / "run") as arm:
         rc = arm.wait(200)
     out, err = arm.output()
     assert rc == 0, err
@@ -90,7 +90,7 @@ def test_lockstep_matches_offline_loop_n10_20s(tmp_path):
 
 def test_lockstep_one_process_layout_matches_offline_loop(tmp_path):
     gains = gains_for(12)
-    with spawned_arm(n=12, domain_id=11, duration=20.0, gains_dir=None, out_dir=tmp_path / "run",
+    with spawned_arm(n=12, duration=20.0, gains_dir=None, out_dir=tmp_path / "run",
                      extra_args=("--layout", "one-process", "--no-bag", "--no-plot")) as arm:
         rc = arm.wait(200)
     out, err = arm.output()

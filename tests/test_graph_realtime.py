@@ -20,7 +20,7 @@ DT = 1.0 / RATE_HZ
 
 def test_realtime_runs_at_wall_clock_rate_and_counts_late_periods(tmp_path):
     gains = gains_for(10, tmp_path / "gains", rate_hz=RATE_HZ)
-    with spawned_arm(n=10, domain_id=14, mode="realtime", duration=3.0, out_dir=tmp_path / "run",
+    with spawned_arm(n=10, mode="realtime", duration=3.0, out_dir=tmp_path / "run",
                      gains_dir=gains, extra_args=("--no-plot", "--skip-check")) as arm:
         rc = arm.wait(90)
     out, err = arm.output()

@@ -30,7 +30,7 @@ def test_a_foreign_unmapped_file_survives_and_the_arms_own_files_go(tmp_path):
     foreign = f"/dev/shm/fastrtps_testforeign_{secrets.token_hex(6)}"
     mapped = set()
     try:
-        with spawned_arm(n=4, domain_id=82, duration=6.0, out_dir=tmp_path / "run",
+        with spawned_arm(n=4, duration=6.0, out_dir=tmp_path / "run",
                          extra_args=("--no-plot",)) as arm:
             assert arm.running(), arm.output()
             with open(foreign, "wb") as f:     # made during the run by a process that is not the arm's

@@ -92,7 +92,7 @@ def _own(topics):
 
 
 def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
-    with spawned_arm(n=N, domain_id=12, duration=0, extra_args=("--no-bag", "--no-plot")) as arm:
+    with spawned_arm(n=N, duration=0, extra_args=("--no-bag", "--no-plot")) as arm:
         r = subprocess.run([PY, "-c", QUERY, str(N)], env=node_env(arm.env), capture_output=True, text=True,
                            timeout=60)
         assert r.returncode == 0, r.stderr

@@ -1,0 +1,244 @@
+"""The dependency table of docs/ARCHITECTURE.md, enforced on every import of the code base.
+
+Every ``import`` statement is read from the source (the AST), function-local ones included, so a
+cycle cannot hide inside a function. Two kinds of checks:
+
+- per package, the imports the table forbids (project packages above it, ROS, heavy libraries);
+- no import cycle between the project's modules (a module-level graph over all packages).
+
+A function-local import is allowed (for a heavy optional dependency, or to keep ``import X``
+light), but it counts like any other import here.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NODE_PKG = ROOT / "ros2_ws" / "src" / "soft_arm"
+
+#: package -> its source directory
+PACKAGES = {
+    "common": ROOT / "common",
+    "sim": ROOT / "sim",
+    "arm": ROOT / "arm",
+    "synthesis": ROOT / "synthesis",
+    "rosio": ROOT / "rosio",
+    "ros2lite": ROOT / "ros2lite",
+    "spawner": ROOT / "spawner",
+    "soft_arm": NODE_PKG / "soft_arm",
+}
+
+#: ROS client libraries and generated message packages
+ROS = {"rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs", "visualization_msgs",
+       "diagnostic_msgs", "builtin_interfaces", "rosgraph_msgs", "std_srvs", "rmw", "rosidl_runtime_py",
+       "action_msgs", "ament_index_python"}
+PROJECT = set(PACKAGES)
+TEST_ONLY = {"graph_fixtures", "netns_hosts", "foxglove_layout", "conftest"}
+
+#: package -> top-level names it never imports (docs/ARCHITECTURE.md, "Dependencies point one way")
+FORBIDDEN = {
+    "common": (PROJECT - {"common"}) | ROS | {"numpy", "scipy", "cvxpy", "yaml", "matplotlib"},
+    "sim": {"synthesis", "arm", "rosio", "ros2lite", "spawner", "soft_arm", "cvxpy"} | ROS,
+    "arm": {"synthesis", "rosio", "ros2lite", "spawner", "soft_arm", "scipy", "cvxpy", "matplotlib"} | ROS,
+    "synthesis": {"rosio", "ros2lite", "spawner", "soft_arm"} | ROS,
+    "rosio": {"sim", "arm", "synthesis", "ros2lite", "spawner", "soft_arm"},
+    "ros2lite": {"sim", "synthesis", "spawner"},
+    "soft_arm": {"spawner", "ros2lite", "cvxpy"},
+    "spawner": set(),
+}
+
+
+def _modules():
+    """(dotted module name, path) of every module of the project's packages."""
+    for pkg, d in PACKAGES.items():
+        for path in sorted(d.rglob("*.py")):
+            if "build" in path.relative_to(d).parts:
+                continue
+            rel = path.relative_to(d.parent).with_suffix("")
+            parts = list(rel.parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            yield ".".join(parts), path
+
+
+def _imports(mod: str, path: Path):
+    """(imported dotted name, line, at module level?) of every import in the file."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    top_level = {id(n) for n in tree.body}
+    # An import under `if TYPE_CHECKING:` or try/except at module level is still module level.
+    for n in tree.body:
+        if isinstance(n, (ast.If, ast.Try)):
+            top_level |= {id(c) for c in ast.walk(n)}
+    is_pkg = path.name == "__init__.py"
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, node.lineno, id(node) in top_level
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+                base = base[:len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module
+            yield target, node.lineno, id(node) in top_level
+            # `from pkg import submodule` imports the submodule
+            for a in node.names:
+                yield f"{target}.{a.name}", node.lineno, id(node) in top_level
+
+
+MODULES = dict(_modules())
+
+
+def _resolve(name: str):
+    """The project module an imported name refers to (the longest known prefix), or None."""
+    parts = name.split(".")
+    for k in range(len(parts), 0, -1):
+        cand = ".".join(parts[:k])
+        if cand in MODULES:
+            return cand
+    return None
+
+
+def test_the_walk_finds_every_package():
+    for pkg in PACKAGES:
+        assert pkg in MODULES, pkg
+    assert len(MODULES) > 80
+
+
+@pytest.mark.parametrize("pkg", sorted(PACKAGES))
+def test_no_package_imports_what_the_table_forbids(pkg):
+    bad = []
+    for mod, path in MODULES.items():
+        if mod.split(".")[0] != pkg:
+            continue
+        for name, line, _ in _imports(mod, path):
+            top = name.split(".")[0]
+            if top in FORBIDDEN[pkg] or top in TEST_ONLY:
+                bad.append(f"{path.relative_to(ROOT)}:{line}: imports {name}")
+    assert not bad, "\n".join(sorted(set(bad)))
+
+
+def test_rosio_imports_rclpy_only_inside_functions():
+    bad = [f"{p.relative_to(ROOT)}:{line}: {name}" for m, p in MODULES.items() if m.startswith("rosio")
+           for name, line, top in _imports(m, p) if name.split(".")[0] in ROS and top]
+    assert not bad, "\n".join(bad)
+
+
+def test_synthesis_gains_and_structure_import_only_numpy_and_yaml():
+    """What a node loads to read its gains: no scipy, cvxpy or control (module-level imports, transitively)."""
+    import sys
+    for start in ("synthesis.gains", "synthesis.structure"):
+        seen, todo, third = set(), [start], set()
+        while todo:
+            m = todo.pop()
+            if m in seen:
+                continue
+            seen.add(m)
+            for name, _, top in _imports(m, MODULES[m]):
+                if not top:
+                    continue
+                t = _resolve(name)
+                if t is not None:
+                    todo.append(t)
+                    # importing pkg.sub runs pkg/__init__ first
+                    todo.extend(p for p in (".".join(t.split(".")[:k]) for k in range(1, t.count(".") + 1))
+                                if p in MODULES)
+                elif name.split(".")[0] not in sys.stdlib_module_names and name.split(".")[0] != "__future__":
+                    third.add(name.split(".")[0])
+        assert third <= {"numpy", "yaml"}, (start, sorted(third), sorted(seen))
+
+
+def _graph():
+    g = {m: set() for m in MODULES}
+    for mod, path in MODULES.items():
+        for name, _, _ in _imports(mod, path):
+            t = _resolve(name)
+            if t is None or t == mod:
+                continue
+            # Importing a package's submodule runs the package's __init__ first, but the
+            # package's own __init__ importing its submodules is not a dependency of the
+            # submodule on the package: only the named target counts.
+            g[mod].add(t)
+    return g
+
+
+def _cycles(g):
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(g[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    import sys
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 10000))
+    try:
+        for v in sorted(g):
+            if v not in index:
+                visit(v)
+    finally:
+        sys.setrecursionlimit(old)
+    return out
+
+
+def _without_package_inits(g):
+    """The graph without the edges from a package's ``__init__`` to its own submodules.
+
+    ``pkg/__init__.py`` re-exporting ``pkg.sub`` while ``pkg.sub`` imports ``pkg.other`` is not a
+    cycle a reader has to hold in mind: the edge from a package to its children is structural.
+    """
+    return {m: {t for t in ts if not (MODULES[m].name == "__init__.py" and t.startswith(m + "."))}
+            for m, ts in g.items()}
+
+
+def test_no_import_cycle_between_modules():
+    cycles = _cycles(_without_package_inits(_graph()))
+    assert not cycles, "import cycles (function-local imports included):\n" + "\n".join(
+        " <-> ".join(c) for c in cycles)
+
+
+def test_package_dependencies_point_one_way():
+    g = _without_package_inits(_graph())
+    pg = {p: set() for p in PACKAGES}
+    for m, ts in g.items():
+        for t in ts:
+            a, b = m.split(".")[0], t.split(".")[0]
+            if a != b:
+                pg[a].add(b)
+    cycles = _cycles(pg)
+    assert not cycles, cycles
+
+
+def test_the_checker_sees_a_cycle_and_a_function_local_import(tmp_path):
+    """The checks can fail: a cycle closed by an import inside a function is found."""
+    g = {"a": {"b"}, "b": {"a"}, "c": set()}
+    assert _cycles(g) == [["a", "b"]]
+    src = tmp_path / "m.py"
+    src.write_text("import os\n\ndef f():\n    from sim import params\n")
+    found = list(_imports("pkg.m", src))
+    assert ("sim", 4, False) in found and ("os", 1, True) in found
