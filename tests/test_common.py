@@ -1,5 +1,5 @@
-"""The shared infrastructure package ``common``: its old homes in ``sim`` re-export it, and it
-depends on nothing else of the project."""
+"""The shared infrastructure package ``common``: the one home of what it holds, depending on
+nothing else of the project."""
 
 import importlib
 import subprocess
@@ -11,22 +11,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("name", ["errors", "atomic", "outputs"])
-def test_sim_modules_reexport_the_same_objects(name):
-    new = importlib.import_module(f"common.{name}")
-    old = importlib.import_module(f"sim.{name}")
-    assert old.__all__ == new.__all__ and new.__all__
-    for attr in new.__all__:
-        assert getattr(old, attr) is getattr(new, attr), f"sim.{name}.{attr}"
-
-
-def test_an_error_raised_through_one_name_is_caught_through_the_other():
-    import common.errors
-    import sim.errors
-    with pytest.raises(sim.errors.ParameterError):
-        raise common.errors.ParameterError("E", -1.0, "must be finite and > 0")
-    with pytest.raises(common.errors.SoftArmError):
-        raise sim.errors.PlanError("plan.yaml: n", "must be an integer")
+@pytest.mark.parametrize("old", ["sim.errors", "sim.atomic", "sim.outputs", "ros2lite.bag"])
+def test_the_removed_compatibility_names_are_gone(old):
+    """Removed in 0.2.0 (CHANGELOG.md): one home per concept, no second name for it."""
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module(old)
 
 
 def test_common_imports_no_other_package_of_the_project():

@@ -579,17 +579,15 @@ def test_reindex_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
         assert sorted(p.name for p in bag.iterdir()) == ["cut_0.mcap", "metadata.yaml"]
 
 
-@pytest.mark.parametrize("module", ["rosio.bag", "ros2lite.bag"])
-def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path, module):
-    """``python -m rosio.bag reindex`` (and ``ros2lite.bag``, its earlier name): a writer's file as a
-    SIGKILL leaves it is recovered, a complete bag keeps every message, and a directory without a
-    bag exits 2 with one line."""
+def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path):
+    """``python -m rosio.bag reindex``: a writer's file as a SIGKILL leaves it is recovered, a
+    complete bag keeps every message, and a directory without a bag exits 2 with one line."""
     import shutil
     w = _bag_with_chunks(tmp_path / "live", n=300)
     shutil.copytree(tmp_path / "live", tmp_path / "killed")    # what the OS holds at a SIGKILL
     w.close()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", module, "reindex"]
+    cmd = [sys.executable, "-m", "rosio.bag", "reindex"]
     r = subprocess.run(cmd + [str(tmp_path / "killed")], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     positions, meta_count, _ = _bag_positions(tmp_path / "killed")
