@@ -11,6 +11,7 @@ does not finish in time). Use it from other test modules, e.g.::
 
 ``domain_id=None`` (the default) leases a free domain id for the arm (:func:`domain_lease`), so
 two test runs on one machine never share a domain; pass an id only where the id is the subject.
+The graph probe is off (``--probe-timeout 0``) unless ``extra_args`` sets it.
 
 Signature (kept stable): ``spawned_arm(n=10, domain_id=None, mode="lockstep"|"realtime",
 duration=..., extra_args=(), gains_dir=None, out_dir=None, wait_running=True, start_timeout=90)``.
@@ -41,7 +42,20 @@ PY = sys.executable
 _GAIN_CACHE = Path(tempfile.gettempdir()) / f"softarm-test-gains-{os.getuid()}"
 
 __all__ = ["spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matrix", "ArmHandle", "node_env",
-           "domain_lease"]
+           "domain_lease", "spawn_in_process"]
+
+
+def spawn_in_process(capsys, *args):
+    """``spawner.cli.main(args)`` in the test process, as a CompletedProcess (for refusals).
+
+    A refusal happens before any child process starts, so the spawner's own ``main`` in-process
+    gives the same status and the same one line on stderr as ``scripts/spawn.py`` (which only
+    calls it) at a fraction of a subprocess's start-up.
+    """
+    from spawner.cli import main
+    rc = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(["scripts/spawn.py", *map(str, args)], rc, out, err)
 
 
 @contextlib.contextmanager
@@ -178,6 +192,10 @@ def spawned_arm(n: int = 10, domain_id: int | None = None, mode: str = "lockstep
     if gains_dir is None:
         gains_dir = gains_for(n)
         extra_args = ("--skip-check",) + tuple(extra_args)
+    if not any(str(a).startswith("--probe-timeout") for a in extra_args):
+        # The leased domain is free on this machine; the 2 s look for other machines' arms on it
+        # is the subject of its own tests (test_graph_safety), not of every graph test.
+        extra_args = ("--probe-timeout", "0") + tuple(extra_args)
     argv = [PY, str(SPAWN), "--n", str(n), "--gains", str(gains_dir), "--mode", mode, "--duration", str(duration),
             "--domain-id", str(domain_id), "--out", str(out_dir), *map(str, extra_args)]
     proc = subprocess.Popen(argv, cwd=ROOT, env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,

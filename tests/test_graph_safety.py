@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from graph_fixtures import PY, ROOT, SPAWN, gains_for, node_env, spawned_arm
+from graph_fixtures import PY, ROOT, SPAWN, gains_for, node_env, spawn_in_process, spawned_arm
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
@@ -50,9 +50,16 @@ BAD_FLAGS = [(("--u-max", 0), "--u-max=0.0"), (("--neighbour-timeout", 5), "--ne
 
 
 @pytest.mark.parametrize("flags,needle", BAD_FLAGS)
-def test_a_bad_flag_is_refused_before_anything_starts(tmp_path, flags, needle):
-    r = _spawn("--n", 4, "--gains", gains_for(4), "--skip-check", "--out", tmp_path / "o", *flags, timeout=60)
+def test_a_bad_flag_is_refused_before_anything_starts(tmp_path, capsys, flags, needle):
+    r = spawn_in_process(capsys, "--n", 4, "--gains", gains_for(4), "--skip-check", "--out", tmp_path / "o", *flags)
     assert needle in _refused(r)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_bad_flag_is_refused_by_the_command_too(tmp_path):
+    """The same refusal through scripts/spawn.py (the entry point users run)."""
+    r = _spawn("--n", 4, "--gains", gains_for(4), "--skip-check", "--out", tmp_path / "o", "--u-max", 0, timeout=60)
+    assert "--u-max=0.0" in _refused(r)
     assert not (tmp_path / "o").exists()
 
 
@@ -130,9 +137,9 @@ def test_two_arms_on_one_domain(tmp_path):
     assert s["dropped_at_simulator"] == {} and s["dropped_at_segments"] == {}
 
 
-def test_the_spawner_never_replaces_a_run_or_a_users_directory(tmp_path):
+def test_the_spawner_never_replaces_a_run_or_a_users_directory(tmp_path, capsys):
     user = tmp_path / "mine"
     user.mkdir()
     (user / "notes.txt").write_text("keep")
-    line = _refused(_spawn("--n", 4, "--gains", gains_for(4), "--skip-check", "--out", user, timeout=60))
+    line = _refused(spawn_in_process(capsys, "--n", 4, "--gains", gains_for(4), "--skip-check", "--out", user))
     assert "notes.txt" in line and sorted(p.name for p in user.iterdir()) == ["notes.txt"]
