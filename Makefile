@@ -8,7 +8,7 @@ PKG := ros2_ws/src/soft_arm
 PKG_SRC := $(shell find $(PKG) -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.npz' -o -name '*.json' \) -not -path '*/build/*' 2>/dev/null) $(wildcard $(PKG)/resource/*)
 PYTEST_ARGS ?=
 
-.PHONY: demo test validate venv clean
+.PHONY: demo test check validate venv clean
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml Makefile $(PKG_SRC)
@@ -29,8 +29,14 @@ demo: $(STAMP)
 validate: $(STAMP)
 	$(BIN)/python -m sim validate --out out/validation
 
+# Everything CI runs (tests marked slow included); the 25 slowest tests are listed at the end.
 test: $(STAMP)
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest --durations=25 $(PYTEST_ARGS)
+
+# The quick tier for iteration (a few minutes): the tests that start no ROS node and are not
+# slow, the linter and the dependency checks among them, and one small graph over DDS.
+check: $(STAMP)
+	$(BIN)/python -m pytest -q -m "(not ros and not slow) or quick" $(PYTEST_ARGS)
 
 clean:
 	rm -rf out build ros2_ws/build ros2_ws/install ros2_ws/log $(PKG)/build $(PKG)/*.egg-info

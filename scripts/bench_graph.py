@@ -14,7 +14,7 @@ Measures, by spawning real graphs with scripts/spawn.py:
   N = 40 run ``--rt-duration`` s (default 60) with < 1 % late periods.
 
 Every run is appended to the JSON as soon as it ends (a rerun skips the runs already there), so
-the benchmark can be interrupted and resumed. Hand-made stable gains (tests/graph_fixtures.py)
+the benchmark can be interrupted and resumed. Hand-made stable gains (spawner/harness.py)
 are used: timing does not depend on the values of K.
 """
 
@@ -32,10 +32,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
-from graph_fixtures import PY, SPAWN, gains_for, node_env  # noqa: E402
+from spawner.harness import PY, SPAWN, gains_for, node_env  # noqa: E402
 from common.atomic import atomic_file  # noqa: E402
 from common.errors import SoftArmError  # noqa: E402
 

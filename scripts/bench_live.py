@@ -33,8 +33,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-from graph_fixtures import node_env, spawned_arm  # noqa: E402
+sys.path.insert(0, str(ROOT))
+from spawner.harness import node_env, spawned_arm  # noqa: E402
 
 _CLIENT = textwrap.dedent("""
     import asyncio, json, sys, websockets

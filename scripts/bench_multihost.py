@@ -50,7 +50,7 @@ def one_host(tmp, mode, layout, bag_in_sim, duration, domain):
 
 
 def multi_host(tmp, k, mode, duration, domain):
-    from netns_hosts import run_plan
+    from spawner.netns import run_plan
     import yaml
     per = 40 // k
     hosts = {"h0": {"address": f"10.213.{91 + k}.1", "simulator": True, "recorder": True, "segments": f"1-{per}"}}

@@ -5,7 +5,7 @@
 
 Hosts as ``tests/test_graph_multihost_realtime.py``: ``sim`` (simulator, recorder), ``a``
 (segments 1-5), ``b`` (6-10), shared memory off, 20 s of wall clock per rate, hand-made stable
-gains written for each rate (``tests/graph_fixtures.gains_for``). One JSON line per rate: late
+gains written for each rate (``spawner.harness.gains_for``). One JSON line per rate: late
 periods, step latency (sensors out -> step resolved), the load average before and after.
 """
 
@@ -18,15 +18,14 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT, ROOT / "scripts", ROOT / "tests"):
-    sys.path.insert(0, str(p))
+sys.path.insert(0, str(ROOT))
 
 
 def main(argv=None) -> int:
     import numpy as np
     import yaml
-    from graph_fixtures import gains_for
-    from netns_hosts import run_plan
+    from spawner.harness import gains_for
+    from spawner.netns import run_plan
     from sim.params import ModelSpec
     rates = [float(x) for x in (sys.argv[1:] if argv is None else argv)] or [50.0]
     spec = ModelSpec(n=10)

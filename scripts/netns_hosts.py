@@ -14,73 +14,14 @@ Exit status: 0 if every host exited 0, 1 otherwise, 2 bad input.
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.cli import ArgumentParser, run_main  # noqa: E402
-from spawner.netns import NetnsHosts, available  # noqa: E402
-from spawner.plan import read_plan  # noqa: E402
-
-
-def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=600.0, on_running=None,
-             stagger_s=1.0) -> dict:
-    """Run a plan across namespaces; returns ``{"status": {host: rc}, "bytes": {host: {...}}, ...}``.
-
-    ``on_running(hosts, procs)`` (optional) is called once every spawner is started, inside the
-    namespaces' lifetime (the fault tests take links down from there).
-    """
-    plan = read_plan(plan_path)
-    names = [h.name for h in plan.hosts]
-    order = list(order or names)
-    out = Path(out)
-    procs = {}
-    with NetnsHosts([(h.name, h.address) for h in plan.hosts], prefix=prefix) as hosts:
-        def on_term(*_):
-            raise KeyboardInterrupt()
-        old = signal.signal(signal.SIGTERM, on_term)   # SIGINT raises KeyboardInterrupt already
-        try:
-            for i, name in enumerate(order):
-                if i:
-                    time.sleep(stagger_s)
-                argv = hosts.exec_argv(name, [sys.executable, str(ROOT / "scripts" / "spawn.py"), "--plan",
-                                              str(Path(plan_path).resolve()), "--host", name, "--out",
-                                              str((out / name).resolve()), *spawn_args])
-                (out).mkdir(parents=True, exist_ok=True)
-                log = open(out / f"{name}.console.log", "wb")
-                procs[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                               start_new_session=True, cwd=ROOT)
-                log.close()
-            if on_running is not None:
-                on_running(hosts, procs)
-            t_end = time.monotonic() + timeout
-            while any(p.poll() is None for p in procs.values()) and time.monotonic() < t_end:
-                time.sleep(0.2)
-            bytes_ = {name: hosts.link_bytes(name) for name in names}
-            default_routes = {name: hosts.has_default_route(name) for name in names}
-        finally:
-            for p in procs.values():
-                if p.poll() is None:
-                    p.send_signal(signal.SIGINT)
-            for p in procs.values():
-                try:
-                    p.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    import os
-                    os.killpg(p.pid, signal.SIGKILL)
-                    p.wait()
-            signal.signal(signal.SIGTERM, old)
-        time.sleep(0.5)
-        left = {name: len(hosts.pids(name)) for name in names}
-        prefix = hosts.prefix
-    return {"status": {n: procs[n].returncode for n in names}, "bytes": bytes_, "default_route": default_routes,
-            "left_running": left,
-            "prefix": prefix, "out": str(out)}
+from spawner.netns import available, run_plan  # noqa: E402,F401  (run_plan: also imported from here)
 
 
 def _main(argv) -> int:

@@ -12,6 +12,7 @@ get that directory on their ``PYTHONPATH``.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -21,4 +22,10 @@ CONFIG = PKG_SRC / "config"
 if str(PKG_SRC) not in sys.path:
     sys.path.insert(0, str(PKG_SRC))
 
-__all__ = ["ROOT", "PKG_SRC", "CONFIG"]
+__all__ = ["ROOT", "PKG_SRC", "CONFIG", "child_pythonpath"]
+
+
+def child_pythonpath(existing: str | None = None) -> str:
+    """The ``PYTHONPATH`` of a process the spawner (or a test) starts: the package source, the
+    project, then ``existing``."""
+    return os.pathsep.join([str(PKG_SRC), str(ROOT)] + ([existing] if existing else []))

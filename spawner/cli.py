@@ -27,7 +27,7 @@ import sys
 import time
 from pathlib import Path
 
-from spawner import CONFIG, PKG_SRC, ROOT
+from spawner import CONFIG, ROOT, child_pythonpath
 from spawner.graph import Graph, timeouts
 from spawner.summary import summarise
 from spawner.supervise import ShmTracker, child_setup, stop_all
@@ -285,8 +285,7 @@ def _probe_start(args):
     prof = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 16 if args.plan_obj is None else
                          _participants(args), **host_profile_kw(args, server_tools=True))
     env = dict(os.environ, **client_env(prof, args.domain_id))
-    env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + (
-        [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
     proc = subprocess.Popen(probe_command(args.probe_timeout, _mine(args) if args.plan_obj else None), env=env,
                             stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True, start_new_session=True, preexec_fn=child_setup)

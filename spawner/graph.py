@@ -9,7 +9,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from spawner import PKG_SRC, ROOT
+from spawner import child_pythonpath
 from spawner.supervise import Proc
 
 __all__ = ["Graph", "timeouts", "ClockWatchProc"]
@@ -97,8 +97,7 @@ class Graph:
             self.tools_env["ROS_SUPER_CLIENT"] = "TRUE"
         env = dict(os.environ)
         env.update(self.client_env)
-        env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + (
-            [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
         env["PYTHONUNBUFFERED"] = "1"
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.env = env

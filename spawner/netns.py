@@ -9,7 +9,8 @@ that exist only there. Every namespace it made is deleted on exit (deleting a na
 its veth ends), also on an exception or a signal (the context manager and :func:`cleanup_prefix`).
 
 Byte counters of the switch-side veth ends (``link_bytes``) prove that data crossed the links;
-``set_link(host, up)`` takes a host's link down and up for the fault tests.
+``set_link(host, up)`` takes a host's link down and up for the fault tests. :func:`run_plan`
+runs a deployment plan across such hosts (``scripts/netns_hosts.py`` is its command).
 
 Needs root and ``ip netns``; :func:`available` says why not otherwise (the tests skip with it).
 """
@@ -19,10 +20,17 @@ from __future__ import annotations
 import os
 import random
 import shutil
+import signal
 import string
 import subprocess
+import sys
+import time
+from pathlib import Path
 
-__all__ = ["NetnsHosts", "available", "cleanup_prefix", "random_prefix"]
+from spawner import ROOT
+from spawner.plan import read_plan
+
+__all__ = ["NetnsHosts", "available", "cleanup_prefix", "random_prefix", "run_plan"]
 
 
 def _ip(*args, check=True):
@@ -153,3 +161,58 @@ class NetnsHosts:
 
     def has_default_route(self, host: str) -> bool:
         return bool(_ip("-n", self.ns(host), "route", "show", "default", check=False).stdout.strip())
+
+
+def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=600.0, on_running=None,
+             stagger_s=1.0) -> dict:
+    """Run a plan across namespaces; returns ``{"status": {host: rc}, "bytes": {host: {...}}, ...}``.
+
+    ``on_running(hosts, procs)`` (optional) is called once every spawner is started, inside the
+    namespaces' lifetime (the fault tests take links down from there).
+    """
+    spawn_script = ROOT / "scripts" / "spawn.py"
+    plan = read_plan(plan_path)
+    names = [h.name for h in plan.hosts]
+    order = list(order or names)
+    out = Path(out)
+    procs = {}
+    with NetnsHosts([(h.name, h.address) for h in plan.hosts], prefix=prefix) as hosts:
+        def on_term(*_):
+            raise KeyboardInterrupt()
+        old = signal.signal(signal.SIGTERM, on_term)   # SIGINT raises KeyboardInterrupt already
+        try:
+            for i, name in enumerate(order):
+                if i:
+                    time.sleep(stagger_s)
+                argv = hosts.exec_argv(name, [sys.executable, str(spawn_script), "--plan",
+                                              str(Path(plan_path).resolve()), "--host", name, "--out",
+                                              str((out / name).resolve()), *spawn_args])
+                (out).mkdir(parents=True, exist_ok=True)
+                log = open(out / f"{name}.console.log", "wb")
+                procs[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                               start_new_session=True, cwd=ROOT)
+                log.close()
+            if on_running is not None:
+                on_running(hosts, procs)
+            t_end = time.monotonic() + timeout
+            while any(p.poll() is None for p in procs.values()) and time.monotonic() < t_end:
+                time.sleep(0.2)
+            bytes_ = {name: hosts.link_bytes(name) for name in names}
+            default_routes = {name: hosts.has_default_route(name) for name in names}
+        finally:
+            for p in procs.values():
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+            for p in procs.values():
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
+            signal.signal(signal.SIGTERM, old)
+        time.sleep(0.5)
+        left = {name: len(hosts.pids(name)) for name in names}
+        prefix = hosts.prefix
+    return {"status": {n: procs[n].returncode for n in names}, "bytes": bytes_, "default_route": default_routes,
+            "left_running": left,
+            "prefix": prefix, "out": str(out)}

@@ -4,8 +4,10 @@ import os
 
 # Two cores: competing OpenBLAS threads made small eigenvalue problems 10-25x slower here.
 # Child processes (nodes, CLIs) inherit these.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from common.blas import one_thread_env as _one_thread_env  # noqa: E402
+
+for _var, _value in _one_thread_env().items():
+    os.environ.setdefault(_var, _value)
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 # A shell that starts a job in the background (`make test &`) leaves SIGINT ignored, and an

@@ -37,7 +37,8 @@ ROS = {"rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs", "v
        "diagnostic_msgs", "builtin_interfaces", "rosgraph_msgs", "std_srvs", "rmw", "rosidl_runtime_py",
        "action_msgs", "ament_index_python"}
 PROJECT = set(PACKAGES)
-TEST_ONLY = {"graph_fixtures", "netns_hosts", "foxglove_layout", "conftest"}
+#: modules of tests/ and scripts/: the packages never import them (shared code lives in a package)
+TEST_ONLY = {"graph_fixtures", "netns_hosts", "foxglove_layout", "conftest", "spawn", "tests", "scripts"}
 
 #: package -> top-level names it never imports (docs/ARCHITECTURE.md, "Dependencies point one way")
 FORBIDDEN = {
@@ -232,6 +233,17 @@ def test_package_dependencies_point_one_way():
                 pg[a].add(b)
     cycles = _cycles(pg)
     assert not cycles, cycles
+
+
+def test_tests_and_scripts_share_code_only_through_the_packages():
+    """No ``sys.path`` edit reaches into tests/ from scripts/, or into scripts/ from tests/."""
+    bad = []
+    for d, other in (("scripts", "tests"), ("tests", "scripts")):
+        for path in sorted((ROOT / d).glob("*.py")):
+            for no, line in enumerate(path.read_text().splitlines(), 1):
+                if "sys.path" in line and (f'"{other}"' in line or f"'{other}'" in line):
+                    bad.append(f"{path.relative_to(ROOT)}:{no}")
+    assert not bad, bad
 
 
 def test_the_checker_sees_a_cycle_and_a_function_local_import(tmp_path):

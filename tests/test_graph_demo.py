@@ -55,7 +55,8 @@ def test_bad_gain_set_is_refused_by_the_check_verb(tmp_path, capsys):
 
 
 def test_wrong_model_is_refused(tmp_path, capsys):
-    r = spawn_in_process(capsys, "--n", 10, "--gains", synthesized_gains(10), "--E", 6000.0, "--out", tmp_path / "o", "--skip-check")
+    r = spawn_in_process(capsys, "--n", 10, "--gains", synthesized_gains(10), "--E", 6000.0, "--out", tmp_path / "o",
+                         "--skip-check")
     assert r.returncode == 2 and "model_hash" in r.stderr
 
 

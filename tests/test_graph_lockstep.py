@@ -88,6 +88,7 @@ def test_lockstep_matches_offline_loop_n10_20s(tmp_path):
             assert np.array_equal(m.effort, z["u"][k - 1]), k
 
 
+@pytest.mark.quick
 def test_lockstep_one_process_layout_matches_offline_loop(tmp_path):
     gains = gains_for(12)
     with spawned_arm(n=12, duration=20.0, gains_dir=None, out_dir=tmp_path / "run",

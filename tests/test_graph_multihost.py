@@ -22,7 +22,6 @@ from graph_fixtures import gains_for, node_env, synthesized_gains
 from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
 _WHY = available()
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
@@ -73,7 +72,7 @@ def _ns_gone(prefix: str) -> bool:
 
 
 def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_path):
-    from netns_hosts import run_plan
+    from spawner.netns import run_plan
     from sim.params import ModelSpec
     from sim.simulate import simulate
     from synthesis.gains import read_gain_dir
@@ -132,7 +131,7 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
 
 
 def test_three_hosts_discovery_server_mode(tmp_path):
-    from netns_hosts import run_plan
+    from spawner.netns import run_plan
     gains = gains_for(10)
     # Long enough for the node lists to finish while the graph is still up.
     plan = _plan(tmp_path, 72, gains, duration=20.0, discovery={"mode": "server", "server_host": "sim"})
@@ -158,7 +157,7 @@ def test_three_hosts_discovery_server_mode(tmp_path):
 
 
 def test_simulator_host_lost(tmp_path):
-    from netns_hosts import run_plan
+    from spawner.netns import run_plan
     gains = gains_for(10)
     plan = _plan(tmp_path, 73, gains, duration=8.0, host_lost_timeout=3.0)
     out = tmp_path / "run"

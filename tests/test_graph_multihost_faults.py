@@ -11,7 +11,6 @@ Skipped with a one-line reason where namespaces cannot be made. Domain 74.
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -22,14 +21,13 @@ from graph_fixtures import synthesized_gains
 from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
 _WHY = available()
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
 
 def test_a_segments_host_link_goes_down_and_comes_back(tmp_path):
-    from netns_hosts import run_plan
+    from spawner.netns import run_plan
     gains = synthesized_gains(10)
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.74.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.74.2", "segments": "1-5"},

@@ -27,7 +27,6 @@ from graph_fixtures import gains_for, node_env
 from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
 _WHY = available()
 pytest.importorskip("websockets")
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
@@ -66,7 +65,7 @@ def _gains_50hz() -> Path:
 
 
 def test_the_bridge_on_a_segments_host_sees_every_host(tmp_path):
-    from netns_hosts import run_plan
+    from spawner.netns import run_plan
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.81.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.81.2", "segments": "1-5", "foxglove": "10.213.81.2:0"},
                             "b": {"address": "10.213.81.3", "segments": "6-10"}},

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import tempfile
 from pathlib import Path
 
@@ -27,7 +26,6 @@ from graph_fixtures import gains_for
 from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
 _WHY = available()
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
@@ -46,7 +44,7 @@ def _gains_at_rate() -> Path:
 
 
 def test_three_hosts_real_time_20hz_under_one_percent_late(tmp_path):
-    from netns_hosts import run_plan
+    from spawner.netns import run_plan
     gains = _gains_at_rate()
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.80.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.80.2", "segments": "1-5"},

@@ -22,7 +22,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(ROOT / "scripts"))
 from graph_fixtures import node_env, spawned_arm  # noqa: E402
 
 websockets = pytest.importorskip("websockets")
@@ -351,9 +350,9 @@ def test_services_kick_bad_payload_and_a_client_that_leaves_mid_call(arm):
 
 def test_layout_names_only_topics_and_paths_that_exist(arm):
     """Every topic and message path of the shipped layout (and of the N = 4 one) resolves."""
-    from foxglove_layout import DEFAULT_OUT, layout
-    assert json.loads(DEFAULT_OUT.read_text()) == layout(40), \
-        "docs/foxglove_layout.json is not scripts/foxglove_layout.py's"
+    from arm.foxglove_layout import layout
+    assert json.loads((ROOT / "docs" / "foxglove_layout.json").read_text()) == layout(40), \
+        "docs/foxglove_layout.json is not what scripts/foxglove_layout.py writes"
 
     async def go():
         c = await Client.connect(arm.url)

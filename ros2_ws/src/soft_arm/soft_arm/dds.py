@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from common.blas import one_thread_env
+
 __all__ = ["profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
            "participants_for", "SERVER_PREFIX"]
 
@@ -148,9 +150,7 @@ def client_env(profile_path, domain_id: int) -> dict:
         # (measured: UDP sockets bound on 0.0.0.0 and on eth0). SUBNET leaves the profile alone,
         # and the profile allows 127.0.0.1 and shared memory only.
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
-        "OPENBLAS_NUM_THREADS": "1",
-        "OMP_NUM_THREADS": "1",
-        "MKL_NUM_THREADS": "1",
+        **one_thread_env(),
     }
 
 
