@@ -96,15 +96,18 @@ def test_a_crashing_simulator_exits_1_and_the_spawner_says_so(tmp_path, crash_en
     assert s["status"].startswith("failed") and "beam_simulator" in s["reason"]
 
 
-def test_segments_grammar_is_checked_by_argparse():
+def test_segments_grammar_is_checked_by_argparse(capsys):
+    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
+    from soft_arm.segment_node import main, parse_segments
+    # argparse refuses before any ROS start: the node's own main, in this process.
     for bad in ("x", "3-1", "0", "1,,2", "2-"):
-        r = subprocess.run([PY, "-m", "soft_arm.segment_node", "--segments", bad, "--n", "10"], cwd=ROOT,
-                           env=node_env(), capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2 and "--segments" in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
+        with pytest.raises(SystemExit) as e:
+            main(["segment_node", "--segments", bad, "--n", "10"])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and "--segments" in err and "Traceback" not in err, (bad, err)
+    # The same through the command (exit status 2 from the process).
     r = subprocess.run([PY, "-m", "soft_arm.segment_node", "--segments", "1-12", "--n", "10"], cwd=ROOT,
                        env=node_env(), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "beyond --n 10" in r.stderr
-    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
-    from soft_arm.segment_node import parse_segments
     assert parse_segments("3") == [3] and parse_segments("1,3,6-8") == [1, 3, 6, 7, 8]
     assert parse_segments("1-40") == list(range(1, 41))

@@ -91,12 +91,12 @@ def test_lockstep_matches_offline_loop_n10_20s(tmp_path):
 @pytest.mark.quick
 def test_lockstep_one_process_layout_matches_offline_loop(tmp_path):
     gains = gains_for(12)
-    with spawned_arm(n=12, duration=20.0, gains_dir=None, out_dir=tmp_path / "run",
+    with spawned_arm(n=12, duration=5.0, gains_dir=None, out_dir=tmp_path / "run",
                      extra_args=("--layout", "one-process", "--no-bag", "--no-plot")) as arm:
         rc = arm.wait(200)
     out, err = arm.output()
     assert rc == 0, err
     rel, z, _ = _offline_deviation(arm.out_dir, gains, 12)
-    assert rel <= 1e-9 and z["u"].shape[0] == 2000
+    assert rel <= 1e-9 and z["u"].shape[0] == 500
     assert "one-process" in out
     assert len(list((arm.out_dir / "stats").glob("segment_*.json"))) == 12

@@ -26,6 +26,13 @@ _WHY = available()
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
+# The graph probe looks for other machines' arms on the domain: not the subject here.
+SPAWN_ARGS = ["--skip-check", "--no-plot", "--probe-timeout", "0"]
+NO_PROBE = ["--probe-timeout", "0"]
+#: The lockstep run across hosts: 1000 steps at 100 Hz (exactness over every step is the subject,
+#: not settling; the one-host test covers 20 s).
+DURATION_S, STEPS = 10.0, 1000
+
 
 def _plan(tmp_path, domain, gains, **extra):
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.71.1", "simulator": True, "recorder": True},
@@ -77,7 +84,7 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
     from sim.simulate import simulate
     from synthesis.gains import read_gain_dir
     gains = synthesized_gains(10)
-    plan = _plan(tmp_path, 71, gains, duration=20.0)
+    plan = _plan(tmp_path, 71, gains, duration=DURATION_S)
     out = tmp_path / "run"
     seen = {}
 
@@ -87,7 +94,7 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
         assert _wait_started(out), "the simulator host never started stepping"
         for name in ("sim", "a", "b"):
             seen[name] = _node_list(hosts, name, out, want)
-    r = run_plan(plan, out, order=["a", "b", "sim"], on_running=during)
+    r = run_plan(plan, out, order=["a", "b", "sim"], spawn_args=NO_PROBE, on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
     want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
@@ -102,17 +109,17 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
     z = np.load(out / "sim" / "run.npz")
     K = read_gain_dir(gains, n=10).K
     ref = simulate(ModelSpec(n=10), K, dt=float(z["dt"]), T=z["u"].shape[0] * float(z["dt"]))
-    assert z["u"].shape[0] == 2000
+    assert z["u"].shape[0] == STEPS
     assert float(np.max(np.abs(z["x"] - ref.x))) <= 1e-9 * float(np.max(np.abs(ref.x)))
     s = json.loads((out / "sim" / "summary.json").read_text())
     assert s["status"] == "completed" and s["missing_commands"] == 0 and s["late_periods"] == 0
     for name in ("sim", "a", "b"):
         hs = json.loads((out / name / "host_summary.json").read_text())
         assert hs["status"] == 0 and hs["host"] == name
-    assert json.loads((out / "a" / "host_summary.json").read_text())["run_end"] == ["run finished at step 2000"]
+    assert json.loads((out / "a" / "host_summary.json").read_text())["run_end"] == [f"run finished at step {STEPS}"]
     assert (out / "sim" / "bag" / "metadata.yaml").exists()
     rec = json.loads((out / "sim" / "recorder.json").read_text())
-    assert rec["total_gaps"] == 0 and rec["received"]["/arm/segment_07/state"] == 2000, rec["gaps"]
+    assert rec["total_gaps"] == 0 and rec["received"]["/arm/segment_07/state"] == STEPS, rec["gaps"]
     assert s["recorder_gaps"] == 0
     assert (out / "a" / "logs" / "segment_01.log").exists() and not (out / "a" / "logs" / "beam_simulator.log").exists()
     # The simulator host's summary has the results of all 10 segments: those of hosts a and b from
@@ -126,7 +133,7 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
         assert r["source"] == "diagnostics" and r["final"] is True and r["host"] == host, (i, r)
         own = result_of_stats(json.loads((out / host / "stats" / f"segment_{i:02d}.json").read_text()))
         assert {k: r[k] for k in own} == own, (i, r, own)
-        assert r["commands"] == 2000 and r["mode"] == "nominal" and r["lost_neighbours"] == [], (i, r)
+        assert r["commands"] == STEPS and r["mode"] == "nominal" and r["lost_neighbours"] == [], (i, r)
     assert not (out / "sim" / "stats" / "segment_01.json").exists()
 
 
@@ -143,7 +150,7 @@ def test_three_hosts_discovery_server_mode(tmp_path):
         assert _wait_started(out)
         seen["a"] = _node_list(hosts, "a", out, want)
         seen["b"] = _node_list(hosts, "b", out, want)
-    r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=["--skip-check", "--no-plot"], on_running=during)
+    r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=SPAWN_ARGS, on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert "fast-discovery-server" in " ".join(json.loads((out / "sim" / "spawn.json").read_text())["pids"]) or \
         (out / "sim" / "logs" / "discovery_server.log").exists()
@@ -168,7 +175,7 @@ def test_simulator_host_lost(tmp_path):
         time.sleep(1.0)
         hosts.set_link("sim", False)          # the simulator host drops off the network
         when["down"] = time.monotonic()
-    r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=["--skip-check", "--no-plot"], on_running=during)
+    r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=SPAWN_ARGS, on_running=during)
     assert r["status"]["a"] == 1 and r["status"]["b"] == 1, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
     for name in ("a", "b"):

@@ -25,6 +25,9 @@ _WHY = available()
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
+# The graph probe looks for other machines' arms on the domain: not the subject here.
+NO_PROBE = ["--probe-timeout", "0"]
+
 
 def test_a_segments_host_link_goes_down_and_comes_back(tmp_path):
     from spawner.netns import run_plan
@@ -45,7 +48,7 @@ def test_a_segments_host_link_goes_down_and_comes_back(tmp_path):
         hosts.set_link("b", False)
         time.sleep(4.0)
         hosts.set_link("b", True)
-    r = run_plan(plan, out, order=["sim", "a", "b"], on_running=during)
+    r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=NO_PROBE, on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
     s = json.loads((out / "sim" / "summary.json").read_text())

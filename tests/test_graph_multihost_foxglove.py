@@ -32,6 +32,9 @@ pytest.importorskip("websockets")
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
+# The graph probe looks for other machines' arms on the domain: not the subject here.
+SPAWN_ARGS = ["--skip-check", "--no-plot", "--probe-timeout", "0"]
+
 # Inside the namespace: connect, wait for the topics, subscribe to segment 8's state, print one JSON line.
 CLIENT = textwrap.dedent("""
     import asyncio, json, sys, time
@@ -87,7 +90,7 @@ def test_the_bridge_on_a_segments_host_sees_every_host(tmp_path):
                                                  "/arm/segment_08/state"]),
                            env=node_env(), capture_output=True, text=True, timeout=120, cwd=ROOT)
         seen["client"] = r
-    r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=["--skip-check", "--no-plot"], on_running=during)
+    r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=SPAWN_ARGS, on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
     assert seen["port_file"]["host"] == "10.213.81.2", seen["port_file"]

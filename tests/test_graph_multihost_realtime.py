@@ -30,6 +30,9 @@ _WHY = available()
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
+# The graph probe looks for other machines' arms on the domain: not the subject here.
+SPAWN_ARGS = ["--skip-check", "--no-plot", "--probe-timeout", "0"]
+
 RATE_HZ = 20.0
 DURATION_S = 20.0
 MAX_LATE_FRACTION = 0.01
@@ -54,7 +57,7 @@ def test_three_hosts_real_time_20hz_under_one_percent_late(tmp_path):
     plan.write_text(yaml.safe_dump(d, sort_keys=False))
     out = tmp_path / "run"
     load_before = os.getloadavg()
-    r = run_plan(plan, out, order=["a", "b", "sim"], spawn_args=["--skip-check", "--no-plot"])
+    r = run_plan(plan, out, order=["a", "b", "sim"], spawn_args=SPAWN_ARGS)
     load_after = os.getloadavg()
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
