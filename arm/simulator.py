@@ -2,8 +2,8 @@
 
 :class:`SimulatorCore` joins what the beam simulator node needs between its subscriptions and
 its publishers -- command validation (:mod:`arm.messages`), the collection of the N commands
-(:class:`arm.lockstep.CommandSteps`), the beam itself (:class:`sim.stepper.BeamStepper`, given
-the ZOH matrices the node computes with :mod:`sim`), the timeouts, the reset/kick events, the
+(:class:`arm.lockstep.CommandSteps`), the beam itself (:class:`sim.stepper.BeamStepper` around
+the plant the node builds with ``sim.plant.make_plant``), the timeouts, the reset/kick events, the
 divergence bound and the end of the run -- so the node only converts messages and publishes.
 Methods return :class:`arm.segment.Notice` tuples to log through one
 :class:`arm.segment.Throttle`, as the segment's core does.
@@ -47,10 +47,11 @@ class SimulatorCore:
 
     Parameters
     ----------
-    Ad, Bd : ndarray, shapes (2N, 2N), (2N, N)
-        ZOH matrices of one control period.
-    x0 : ndarray, shape (2N,)
-        Initial state [w (m); w_dot (m/s)].
+    plant : a plant of the protocol in :mod:`sim.stepper`, or ndarray Ad (2N, 2N)
+        The simulated arm (``sim.plant.make_plant``: linear or Cosserat rod); or the ZOH
+        matrices ``Ad, Bd`` of one control period and ``x0`` (the linear beam as matrices).
+    Bd, x0 : ndarray, shapes (2N, N), (2N,), optional
+        With ``plant`` = Ad only.
     dt_ns : int
         Control period, ns.
     mode : {"lockstep", "realtime"}
@@ -72,14 +73,14 @@ class SimulatorCore:
         gets zero), or only log it (docs/ARCHITECTURE.md "Who may publish").
     """
 
-    def __init__(self, Ad, Bd, x0, *, dt_ns: int, mode: str, timeout: float, total_steps: int | None,
+    def __init__(self, plant, Bd=None, x0=None, *, dt_ns: int, mode: str, timeout: float, total_steps: int | None,
                  kick_segment: int, kick_amplitude: float, w_max: float, gain_digest: str = "",
                  on_rogue: str = "fault"):
         if mode not in MODES:
             raise ParameterError("mode", mode, f"must be one of {', '.join(MODES)}")
         if not timeout > 0:
             raise ParameterError("command_timeout_s", timeout, "must be > 0 (s)")
-        self.beam = BeamStepper(Ad, Bd, x0, kick_segment, kick_amplitude, w_max=w_max)
+        self.beam = BeamStepper(plant, Bd, x0, kick_segment, kick_amplitude, w_max=w_max)
         self.n = self.beam.n
         self.dt_ns = int(dt_ns)
         self.mode = mode

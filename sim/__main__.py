@@ -6,10 +6,12 @@ Verbs
     The validation report (:mod:`sim.validation`): Fig. 2 for both stencils against
     the exact cantilever, eq. (15) against the paper's matrix, the natural-frequency
     table with observed orders; prints the table.
-``simulate --out FILE.npz [--K K.npz] [--dt] [--T]``
-    Offline open-loop (no ``--K``) or closed-loop ``u_k = K x_k`` simulation with the
-    exact zero-order hold, from the initial condition (14); writes ``FILE.npz`` and a
-    CSV (default ``FILE.csv``) atomically and prints the tip settling time.
+``simulate --out FILE.npz [--K K.npz] [--dt] [--T] [--plant linear|cosserat] [--initial-condition ...]``
+    Offline open-loop (no ``--K``) or closed-loop ``u_k = K x_k`` simulation of the linear beam
+    (exact zero-order hold) or the Cosserat rod (:mod:`sim.rod`), from eq. (14) or a tip-load
+    shape, in an environment (gravity, fluid, drag: the rod); writes ``FILE.npz`` (t, x, u, model,
+    plant, status) and a CSV (default ``FILE.csv``) atomically and prints the tip settling time.
+    A run that crosses ``--w-max`` stops there, is written with its status and exits 1.
 
 Bad input: one line on stderr naming the value, exit status 2, nothing written.
 """
@@ -23,7 +25,7 @@ from pathlib import Path
 
 from common.cli import ArgumentParser, run_main
 from common.errors import ParameterError
-from sim.cli import add_model_arguments, spec_from_args
+from sim.cli import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
 
 __all__ = ["main", "build_parser"]
 
@@ -59,7 +61,10 @@ def build_parser() -> ArgumentParser:
     s.add_argument("--K", default=None, help="gain: .npz file with array K (N x 2N), or a gain directory")
     s.add_argument("--dt", type=float, default=None, help="control period, s (default 0.01)")
     s.add_argument("--T", type=float, default=None, help="horizon, s (default 20)")
+    s.add_argument("--w-max", type=float, default=None,
+                   help="divergence bound on every |w_i|, m: the run stops there and exits 1 (default 10)")
     add_model_arguments(s)
+    add_plant_arguments(s)
     return p
 
 
@@ -140,10 +145,36 @@ def _simulate(args):
     from sim.simulate import is_trajectory_csv, is_trajectory_npz
     check_file_target(out, is_trajectory_npz, "python -m sim simulate", overwrite=args.overwrite)
     check_file_target(csv_path, is_trajectory_csv, "python -m sim simulate", option="--csv", overwrite=args.overwrite)
-    with np.errstate(over="ignore", invalid="ignore"):
-        traj = simulate(spec, K, dt=dt, T=T)
-    if not np.all(np.isfinite(traj.x)):
-        raise ParameterError("K", args.K, "the closed loop diverged to non-finite values; nothing written")
+    from sim.params import W_MAX
+    w_max = W_MAX if args.w_max is None else _positive("w-max", args.w_max)
+    kind, ic, amplitude, env, rod = plant_from_args(args)
+    import json
+
+    from sim.plant import closed_loop, initial_state, make_plant
+    from sim.simulate import Trajectory
+    if kind == "linear":
+        make_plant("linear", spec, dt, initial_condition=ic, amplitude=amplitude, environment=env, rod=rod)
+        x0 = None if (ic == "paper" and amplitude is None) else initial_state(spec, ic, amplitude)
+        with np.errstate(over="ignore", invalid="ignore"):
+            traj = simulate(spec, K, dt=dt, T=T, x0=x0)
+        record = {"kind": "linear", "discretisation": "exact ZOH", "dt": dt, "initial_condition": ic,
+                  "amplitude": amplitude}
+        with np.errstate(invalid="ignore"):
+            over = np.nonzero(~np.all(np.abs(traj.x[:, :spec.n]) <= w_max, axis=1))[0]
+        status = "completed"
+        if over.size:
+            k = int(over[0])
+            traj = Trajectory(t=traj.t[:k + 1], x=traj.x[:k + 1], u=traj.u[:k + 1], spec=spec)
+            status = f"diverged at step {k}"
+    else:
+        plant = make_plant("cosserat", spec, dt, initial_condition=ic, amplitude=amplitude, environment=env,
+                           rod=rod)
+        steps = int(round(T / dt))
+        X, U, status = closed_loop(plant, K, steps, w_max)
+        traj = Trajectory(t=dt * np.arange(X.shape[0]), x=X, u=U, spec=spec)
+        record = plant.record()
+    record["status"] = status
+    traj.extra = {"plant": np.array(json.dumps(record, sort_keys=True)), "status": np.array(status)}
     # both files are written under temporary names first, then renamed into place
     tmps = []
     try:
@@ -158,7 +189,6 @@ def _simulate(args):
         for tmp in tmps:
             if os.path.exists(tmp):
                 os.unlink(tmp)
-    from sim.params import W_MAX
     from sim.simulate import finite_max_abs, settling, settling_text
     rho = None
     if K is not None:
@@ -168,16 +198,22 @@ def _simulate(args):
         Ad, Bd = zoh(A, B, dt)
         rho = float(np.abs(np.linalg.eigvals(Ad + Bd @ K)).max())
     w_peak = finite_max_abs(traj.x[:, :spec.n])
-    unstable = (rho is not None and rho >= 1.0) or w_peak is None or w_peak > W_MAX
+    diverged = status != "completed"
+    unstable = (kind == "linear" and rho is not None and rho >= 1.0) or w_peak is None or diverged
     st = settling(traj.t, traj.w_tip, unstable=unstable)
     u_peak = None if unstable else finite_max_abs(traj.u)
     loop = "open loop" if K is None else f"closed loop (K from {args.K})"
-    rho_text = "" if rho is None else f", spectral radius {rho:.6f}"
-    print(f"N={spec.n} bc={spec.bc} {loop}, dt={dt:g} s, T={T:g} s{rho_text}: tip settling {settling_text(st)} "
-          f"(last t with |w_tip| >= 5% of |w_tip(0)|), max |u| "
-          f"{'n/a (unstable)' if u_peak is None else format(u_peak, '.3g') + ' m/s^2'}")
+    rho_text = "" if rho is None else f", spectral radius of the linear ZOH loop {rho:.6f}"
+    what = "linear beam" if kind == "linear" else (f"Cosserat rod ({record['elements']} elements, "
+                                                    f"{record['substeps']} steps of {record['dt_internal'] * 1e3:.3g} "
+                                                    "ms per period)")
+    print(f"N={spec.n} bc={spec.bc} plant: {what}, {loop}, dt={dt:g} s, T={T:g} s{rho_text}: tip settling "
+          f"{settling_text(st)} (last t with |w_tip| >= 5% of |w_tip(0)|), max |u| "
+          f"{'n/a (unstable)' if u_peak is None else format(u_peak, '.3g') + ' m/s^2'}; {status}")
+    if diverged:
+        print(f"{status}: max |w_i| exceeded w_max = {w_max:g} m; the run stops there", file=sys.stderr)
     print(f"wrote {out} and {csv_path}")
-    return 0
+    return 1 if diverged else 0
 
 
 def _main(argv):

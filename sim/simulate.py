@@ -104,9 +104,12 @@ class Trajectory:
     def settling_time(self) -> float:
         return tip_settling_time(self.t, self.w_tip)
 
+    #: More arrays for the .npz (``plant``, ``status`` of ``python -m sim simulate``).
+    extra = None
+
     def save_npz(self, path):
         atomic_file(path, lambda f: np.savez(f, t=self.t, x=self.x, u=self.u,
-                                         model=np.array(self.spec.canonical())))
+                                         model=np.array(self.spec.canonical()), **(self.extra or {})))
 
     def save_csv(self, path):
         n = self.spec.n

@@ -1,0 +1,311 @@
+"""The plants behind the simulator: the linear exact-ZOH beam and the Cosserat rod, one protocol.
+
+The protocol (``n``, ``dt``, ``x0``, ``x``, ``step(u, switch=None)``, ``reset()``,
+``kick(segment, amplitude)``, ``record()``) is documented in :mod:`sim.stepper`, which the
+simulator's protocol in ``arm/`` uses without scipy. This module builds plants:
+
+* :class:`LinearPlant`: the semi-discrete beam of :mod:`sim.beam`, exact zero-order hold at the
+  control period (``Ad x + Bd u``, bit for bit what the simulator did before the protocol); with
+  switch times, the period is cut at the sorted distinct switch times and each sub-interval is the
+  exact ZOH of its length (matrices cached per length), so the result is exact for the linear
+  plant whatever the times;
+* :func:`make_plant`: ``"linear"`` or ``"cosserat"`` (:class:`sim.rod.CosseratPlant`, PyElastica)
+  from a :class:`sim.params.ModelSpec`, the control period, the initial state and the
+  :class:`Environment`; :func:`plant_from_record` rebuilds the plant of a run (``run.npz``
+  ``plant``) for the offline replay;
+* the initial shapes both plants can take (:func:`initial_state`: ``paper`` | ``tip-load`` |
+  ``zero``, amplitude = tip deflection, m).
+
+Environment (rod only; the linear model is the paper's weightless arm in vacuum): gravity
+(lab frame, in the plane), a fluid's density (buoyancy and added mass) and Morison drag; the
+formulas are in docs/NONLINEAR.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+
+from common.errors import ParameterError
+from sim.params import ModelSpec
+from sim.stepper import check_switch
+
+__all__ = ["PLANTS", "INITIAL_CONDITIONS", "ENVIRONMENTS", "Environment", "LinearPlant", "make_plant",
+           "plant_from_record", "initial_state", "linear_tip_load_shape", "parse_gravity"]
+
+PLANTS = ("linear", "cosserat")
+INITIAL_CONDITIONS = ("paper", "tip-load", "zero")
+
+
+@dataclasses.dataclass(frozen=True)
+class Environment:
+    """What surrounds the rod (defaults: the paper's weightless arm in vacuum).
+
+    Attributes
+    ----------
+    gravity : tuple of float
+        (g_x, g_y), m/s^2, lab frame: x along the undeformed arm (root to tip), y transverse.
+    fluid_density : float
+        rho_f, kg/m^3 (0: none). Buoyancy -rho_f A g per length; added mass C_a rho_f A per length.
+    added_mass : float
+        C_a (1.0: potential flow about a circular cylinder); used only with a fluid.
+    drag : float
+        Morison drag coefficient C_d on the normal velocity (0: none; 1.2 a cylinder at
+        Re ~ 1e3-1e5): force per length -1/2 rho_f C_d D |v_n| v_n.
+    """
+
+    gravity: tuple = (0.0, 0.0)
+    fluid_density: float = 0.0
+    added_mass: float = 1.0
+    drag: float = 0.0
+
+    def __post_init__(self):
+        g = tuple(float(v) for v in self.gravity)
+        if len(g) != 2 or not all(math.isfinite(v) for v in g):
+            raise ParameterError("gravity", self.gravity, "must be two finite numbers GX,GY (m/s^2)")
+        object.__setattr__(self, "gravity", g)
+        for name in ("fluid_density", "added_mass", "drag"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ParameterError(name.replace("_", "-"), v, "must be a finite number >= 0")
+            object.__setattr__(self, name, float(v))
+        if self.drag > 0 and self.fluid_density == 0:
+            raise ParameterError("drag", self.drag, "Morison drag needs a fluid: give --fluid-density")
+
+    @property
+    def is_vacuum(self) -> bool:
+        """No gravity and no fluid: the paper's weightless arm."""
+        return self.gravity == (0.0, 0.0) and self.fluid_density == 0.0
+
+    def to_dict(self) -> dict:
+        return {"gravity": list(self.gravity), "fluid_density": self.fluid_density,
+                "added_mass": self.added_mass, "drag": self.drag}
+
+
+#: Named environments (``--environment``): the hydrogel arm in fresh water (its weight less the
+#: buoyancy, added mass, drag), a density-matched fluid (neutrally buoyant), and none.
+ENVIRONMENTS = {
+    "vacuum": Environment(),
+    "water": Environment(gravity=(0.0, -9.81), fluid_density=1000.0, added_mass=1.0, drag=1.2),
+    "matched-water": Environment(gravity=(0.0, -9.81), fluid_density=1100.0, added_mass=1.0, drag=1.2),
+}
+
+
+def parse_gravity(text: str) -> tuple:
+    """``"GX,GY"`` (m/s^2) -> (gx, gy); a bad value is a ParameterError naming it."""
+    try:
+        parts = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        raise ParameterError("gravity", text, "must be GX,GY in m/s^2 (e.g. 0,-9.81)") from None
+    if len(parts) != 2 or not all(math.isfinite(v) for v in parts):
+        raise ParameterError("gravity", text, "must be GX,GY in m/s^2 (e.g. 0,-9.81)")
+    return tuple(parts)
+
+
+class LinearPlant:
+    """The linear beam (:mod:`sim.beam`) with the exact zero-order hold, switch times included.
+
+    Parameters
+    ----------
+    spec : ModelSpec
+    dt : float
+        Control period, s.
+    x0 : ndarray, shape (2N,)
+        Initial state [w (m); w_dot (m/s)].
+    """
+
+    kind = "linear"
+
+    def __init__(self, spec: ModelSpec, dt: float, x0):
+        from sim.beam import state_space
+        from sim.simulate import zoh
+        self.spec = spec
+        self.n = n = spec.n
+        self.dt = float(dt)
+        self.A, self.B, _, _ = state_space(spec)
+        self.Ad, self.Bd = zoh(self.A, self.B, self.dt)
+        self.x0 = np.array(x0, dtype=float)
+        if self.x0.shape != (2 * n,):
+            raise ParameterError("x0", self.x0.shape, f"initial state must have shape ({2 * n},)")
+        self.x = self.x0.copy()
+        self.u_held = np.zeros(n)
+        self._sub = {}
+
+    def _zoh(self, length: float):
+        key = round(length * 1e12)
+        m = self._sub.get(key)
+        if m is None:
+            from sim.simulate import zoh
+            m = self._sub[key] = zoh(self.A, self.B, length)
+        return m
+
+    def step(self, u, switch=None):
+        """One control period with ``u`` (N,) held (from ``switch[i]`` on for segment i)."""
+        u = np.asarray(u, dtype=float)
+        s = check_switch(switch, self.n, self.dt)
+        if s is None:
+            self.x = self.Ad @ self.x + self.Bd @ u
+        else:
+            # Cut the period at the distinct switch times; on each piece the input is constant.
+            cuts = sorted({float(t) for t in s if 0.0 < t < self.dt})
+            x, t0 = self.x, 0.0
+            for t1 in cuts + [self.dt]:
+                cur = np.where(s <= t0, u, self.u_held)
+                Ad, Bd = self._zoh(t1 - t0)
+                x = Ad @ x + Bd @ cur
+                t0 = t1
+            self.x = x
+        self.u_held = u
+        return self.x
+
+    def reset(self):
+        self.x = self.x0.copy()
+
+    def kick(self, segment: int, amplitude: float):
+        self.x[self.n + segment - 1] += amplitude
+
+    def record(self) -> dict:
+        return {"kind": "linear", "discretisation": "exact ZOH", "dt": self.dt}
+
+
+def linear_tip_load_shape(spec: ModelSpec) -> np.ndarray:
+    """The linear model's static deflection under a tip force, normalised to w_N = 1 (N,).
+
+    Solves ``(b^2 / h^4) A_h w = e_N`` (the static balance of eq. (6) with the load on node N)
+    for the model's own stencil; for ``bc=clamped`` this is the cubic x^2 (3L - x) / (2 L^3) at
+    the nodes (the exact static cantilever, to round-off).
+    """
+    from sim.beam import state_space
+    A, _, _, _ = state_space(spec)
+    n = spec.n
+    stiff = -A[n:, :n]
+    e = np.zeros(n)
+    e[-1] = 1.0
+    w = np.linalg.solve(stiff, e)
+    return w / w[-1]
+
+
+def initial_state(spec: ModelSpec, kind: str = "paper", amplitude: float | None = None) -> np.ndarray:
+    """Initial state (2N,) of the linear model, zero velocity.
+
+    ``paper``: eq. (14) times ``amplitude`` (default 1: the paper's, tip deflection -1 m);
+    ``tip-load``: the static shape under a tip force with tip deflection ``amplitude`` m (default
+    1 mm); ``zero``: at rest.
+    """
+    from sim.simulate import paper_initial_condition
+    if kind not in INITIAL_CONDITIONS:
+        raise ParameterError("initial-condition", kind, f"must be one of {', '.join(INITIAL_CONDITIONS)}")
+    if amplitude is not None and (not math.isfinite(amplitude)):
+        raise ParameterError("amplitude", amplitude, "must be a finite tip deflection, m")
+    n = spec.n
+    if kind == "paper":
+        x = paper_initial_condition(spec)
+        return x if amplitude is None else x * float(amplitude)
+    if kind == "zero":
+        return np.zeros(2 * n)
+    a = 1e-3 if amplitude is None else float(amplitude)
+    return np.concatenate([a * linear_tip_load_shape(spec), np.zeros(n)])
+
+
+def make_plant(kind: str, spec: ModelSpec, dt: float, *, initial_condition: str = "paper",
+               amplitude: float | None = None, x0=None, environment: Environment | None = None,
+               rod: dict | None = None):
+    """The plant ``kind`` (``linear`` | ``cosserat``) of the model ``spec`` at control period dt.
+
+    Parameters
+    ----------
+    kind : {"linear", "cosserat"}
+    spec : ModelSpec
+        The arm (material, N, damping). ``spec.bc`` names the linear stencil; the rod is always
+        clamped-free.
+    dt : float
+        Control period, s.
+    initial_condition, amplitude
+        See :func:`initial_state` (the rod: :meth:`sim.rod.CosseratPlant.shape_state`).
+    x0 : ndarray, shape (2N,), optional
+        An explicit initial state (the linear plant only).
+    environment : Environment, optional
+        The rod's surroundings (the linear plant refuses anything but vacuum).
+    rod : dict, optional
+        Keyword options of :class:`sim.rod.CosseratPlant` (``elements_per_segment``, ``margin``,
+        ``shear_modulus``).
+    """
+    env = environment or Environment()
+    if kind not in PLANTS:
+        raise ParameterError("plant", kind, f"must be one of {', '.join(PLANTS)}")
+    if kind == "linear":
+        if not env.is_vacuum or env.drag:
+            raise ParameterError("plant", kind, "gravity, a fluid and drag act on the Cosserat rod only "
+                                 "(the linear model is the paper's weightless arm): use --plant cosserat")
+        if rod:
+            raise ParameterError("plant", kind, "rod options need --plant cosserat")
+        if x0 is None:
+            x0 = initial_state(spec, initial_condition, amplitude)
+        return LinearPlant(spec, dt, x0)
+    from sim.rod import CosseratPlant
+    if x0 is not None:
+        raise ParameterError("x0", "given", "the rod starts from a named shape (--initial-condition), not a "
+                             "state vector")
+    return CosseratPlant(spec, dt, initial_condition=initial_condition, amplitude=amplitude, environment=env,
+                         **(rod or {}))
+
+
+def plant_from_record(record, spec: ModelSpec, dt: float, x0=None):
+    """The plant a run used, from its ``run.npz`` ``plant`` record (JSON text or dict)."""
+    r = json.loads(str(record)) if not isinstance(record, dict) else record
+    kind = r.get("kind", "linear")
+    if kind == "linear":
+        return LinearPlant(spec, dt, x0)
+    env = Environment(**{k: (tuple(v) if k == "gravity" else v) for k, v in r["environment"].items()})
+    return make_plant("cosserat", spec, dt, initial_condition=r["initial_condition"], amplitude=r["amplitude"],
+                      environment=env, rod={"elements_per_segment": r["elements_per_segment"],
+                                            "margin": r["margin"], "shear_modulus": r["shear_modulus"]})
+
+
+def closed_loop(plant, K=None, steps: int = 1, w_max: float | None = None, rows_gain=None):
+    """Run ``plant`` under the sampled feedback u_k = K x_k (open loop if K is None).
+
+    Parameters
+    ----------
+    plant : a plant (protocol of :mod:`sim.stepper`)
+    K : ndarray, shape (N, 2N), optional
+    steps : int
+        Control periods to run.
+    w_max : float, optional
+        Divergence bound, m (default ``sim.params.W_MAX``): the run stops after the first step
+        at which some |w_i| exceeds it (or is not finite).
+    rows_gain : callable, optional
+        k -> the gain of step k (overrides K; the offline replay of a run with fallback rows).
+
+    Returns
+    -------
+    X : ndarray, shape (K'+1, 2N)
+        States at t_0 .. t_K' (K' = steps, or the step at which the run diverged).
+    U : ndarray, shape (K'+1, N)
+        u_k applied over [t_k, t_k+1) (the last row: K x_K', as :class:`sim.simulate.Trajectory`).
+    status : str
+        ``completed`` or ``diverged at step k``.
+    """
+    from sim.params import W_MAX
+    n = plant.n
+    w_max = W_MAX if w_max is None else float(w_max)
+    K = np.zeros((n, 2 * n)) if K is None else np.asarray(K, dtype=float)
+    X = [np.array(plant.x, dtype=float)]
+    U = []
+    status = "completed"
+    for k in range(steps):
+        G = K if rows_gain is None else rows_gain(k)
+        u = G @ X[-1]
+        U.append(u)
+        X.append(np.array(plant.step(u), dtype=float))
+        if not np.all(np.abs(X[-1][:n]) <= w_max):
+            status = f"diverged at step {k + 1}"
+            break
+    X = np.array(X)
+    G = K if rows_gain is None else rows_gain(min(len(U), steps - 1))
+    with np.errstate(over="ignore", invalid="ignore"):
+        U.append(G @ X[-1])
+    return X, np.array(U), status

@@ -1,0 +1,463 @@
+"""The arm as a geometrically exact Cosserat rod (PyElastica), behind the plant protocol.
+
+:class:`CosseratPlant` is the soft arm without the linear model's small-deflection, weightless
+assumptions: a planar, clamped-free Cosserat rod (bending, shear, stretch) with Table I's
+material, integrated by PyElastica's position Verlet. It offers the protocol of
+:mod:`sim.stepper`, so the simulator node, ``python -m sim simulate`` and the offline replay use
+it as they use the linear beam. docs/NONLINEAR.md has the model, the resolution study and the
+validation.
+
+Mapping to the segmented arm (so both plants see the same thing at small amplitude):
+
+* state: w_i, w_t,i = lab-frame y displacement and velocity of the material point s_i = i L / N
+  (linear interpolation between the two rod nodes around it);
+* input: u_i (m/s^2) is a lab-frame y force u_i m_i, m_i = rho A_c h (h/2 for the tip: the linear
+  model's lumped mass of node i), spread over node i's share of the rod, s in ((i - 1/2) h,
+  (i + 1/2) h] (the tip: ((N - 1/2) h, L]), in proportion to the rod nodes' masses; the kick
+  likewise adds a velocity to the rod nodes of that share;
+* the clamp: PyElastica holds the first element (its root node and its directors), which makes
+  the rod ~dl/2 shorter in effect (omega_1 about +0.9 dl / L); the rod therefore starts
+  ``clamp_offset`` elements behind s = 0 (default 1/2), measured in the resolution study;
+* the internal step: the period is cut into the fewest equal steps below ``margin`` x the
+  stability bound dl / c (c = sqrt(E / rho), the axial wave speed; measured bound ~0.7-1 dl / c).
+
+numba compiles PyElastica's kernels at the first step (~15-20 s); they are cached on disk in
+``$SOFTARM_NUMBA_CACHE`` (default ``~/.cache/softarm/numba``, shared by every run).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from common.errors import ParameterError
+from sim.params import ModelSpec
+from sim.stepper import check_switch
+
+__all__ = ["CosseratPlant", "numba_cache_dir", "DEFAULT_ELEMENTS_PER_SEGMENT", "DEFAULT_MARGIN",
+           "elastica_tip_load", "warm_up"]
+
+#: Elements per segment (the resolution study of docs/NONLINEAR.md), capped below by MIN_ELEMENTS.
+DEFAULT_ELEMENTS_PER_SEGMENT = 4
+MIN_ELEMENTS = 80
+#: Internal time step as a fraction of the stability bound dl / c.
+DEFAULT_MARGIN = 0.5
+#: The rod's extent behind the clamp point s = 0, in elements (the clamp holds the first element).
+DEFAULT_CLAMP_OFFSET = 0.5
+
+
+def numba_cache_dir() -> Path:
+    """The persistent numba cache of the rod's kernels (``SOFTARM_NUMBA_CACHE`` or ~/.cache/softarm/numba)."""
+    d = os.environ.get("SOFTARM_NUMBA_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "softarm", "numba")
+    return Path(d)
+
+
+def _import_elastica():
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_CACHE_DIR", str(numba_cache_dir()))
+    os.makedirs(os.environ.get("NUMBA_CACHE_DIR", str(numba_cache_dir())), exist_ok=True)
+    import elastica
+    return elastica
+
+
+def _cache_is_warm() -> bool:
+    d = Path(os.environ.get("NUMBA_CACHE_DIR") or numba_cache_dir())
+    return d.is_dir() and any(d.rglob("*.nbi"))
+
+
+def elastica_tip_load(L: float, EI: float, tip: float, n: int = 2001):
+    """The exact inextensible elastica of a cantilever under a transverse tip force.
+
+    theta'' = -(F / EI) cos(theta), theta(0) = 0, theta'(L) = 0 (a force F along +y at the tip,
+    the rod along +x at the root; the force keeps its direction); F is found so that the tip
+    deflection y(L) = ``tip``. Shooting on theta'(0), then on F (y(L) grows with F, stays < L).
+
+    Returns
+    -------
+    s, x, y, theta : ndarray, shape (n,)
+        Arc length, lab coordinates (m) and tangent angle (rad) along the rod.
+    F : float
+        Tip force, N.
+    """
+    import scipy.integrate
+    import scipy.optimize
+
+    if not abs(tip) < L:
+        raise ParameterError("amplitude", tip, f"a clamped inextensible rod's tip deflection is < L = {L:g} m")
+    sgn = 1.0 if tip >= 0 else -1.0
+    a = abs(tip)
+    s = np.linspace(0.0, L, n)
+    if a == 0:
+        return s, s.copy(), np.zeros(n), np.zeros(n), 0.0
+    opts = dict(rtol=1e-11, atol=1e-14, method="DOP853")
+
+    def shoot(F, t_eval=None):
+        def rhs(_s, y):
+            return [y[1], -(F / EI) * math.cos(y[0]), math.cos(y[0]), math.sin(y[0])]
+
+        def end_moment(k0):
+            return scipy.integrate.solve_ivp(rhs, (0.0, L), [0.0, k0, 0.0, 0.0], **opts).y[1, -1]
+        k0 = scipy.optimize.brentq(end_moment, 0.0, F * L / EI * (1 + 1e-9), xtol=1e-16, rtol=1e-14)
+        return scipy.integrate.solve_ivp(rhs, (0.0, L), [0.0, k0, 0.0, 0.0], t_eval=t_eval, **opts)
+
+    def miss(F):
+        return shoot(F).y[3, -1] - a
+    lo = hi = 3.0 * EI * a / L ** 3            # the linear estimate: the elastica needs more
+    while miss(hi) < 0:
+        lo, hi = hi, 2.0 * hi
+    if miss(lo) > 0:
+        lo = 0.0
+    F = lo if lo > 0 and miss(lo) == 0 else scipy.optimize.brentq(miss, lo, hi, xtol=1e-18, rtol=1e-13)
+    sol = shoot(F, t_eval=s)
+    th, x, y = sol.y[0], sol.y[2], sol.y[3]
+    return s, x, sgn * y, sgn * th, sgn * F
+
+
+class CosseratPlant:
+    """The planar clamped-free Cosserat rod of the arm (PyElastica), plant protocol.
+
+    Parameters
+    ----------
+    spec : ModelSpec
+        Material (E, rho, A_c, I, L, D), N and damping (``kelvin_voigt``: tau s, an internal
+        couple tau EI d(kappa)/dt; ``modal``: zeta as a mass-proportional damper matched at the
+        exact omega_1, ratio zeta omega_1 / omega_k at higher modes). ``bc`` is not used: the rod is
+        clamped-free.
+    dt : float
+        Control period, s.
+    initial_condition : {"paper", "tip-load", "zero"}
+    amplitude : float, optional
+        Tip deflection of the initial shape, m (``tip-load`` default 1 mm; ``paper`` default 1:
+        refused, the rod cannot take it).
+    environment : sim.plant.Environment
+    elements_per_segment : int, optional
+        Rod elements per segment (default: ``DEFAULT_ELEMENTS_PER_SEGMENT``, at least
+        ``MIN_ELEMENTS`` in all).
+    margin : float
+        Internal step / stability bound (0, 1].
+    shear_modulus : float, optional
+        G, Pa (default E / 3, incompressible).
+    clamp_offset : float
+        Rod elements behind the clamp point (see the module text).
+    """
+
+    kind = "cosserat"
+
+    def __init__(self, spec: ModelSpec, dt: float, *, initial_condition: str = "tip-load",
+                 amplitude: float | None = None, environment=None, elements_per_segment: int | None = None,
+                 margin: float = DEFAULT_MARGIN, shear_modulus: float | None = None,
+                 clamp_offset: float = DEFAULT_CLAMP_OFFSET):
+        from sim.plant import Environment, INITIAL_CONDITIONS
+        self.spec = spec
+        self.n = n = spec.n
+        self.dt = float(dt)
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ParameterError("dt", dt, "control period must be > 0 (s)")
+        if initial_condition not in INITIAL_CONDITIONS:
+            raise ParameterError("initial-condition", initial_condition,
+                                 f"must be one of {', '.join(INITIAL_CONDITIONS)}")
+        self.env = environment or Environment()
+        p = spec.params
+        if elements_per_segment is None:
+            elements_per_segment = max(DEFAULT_ELEMENTS_PER_SEGMENT, math.ceil(MIN_ELEMENTS / n))
+        m = elements_per_segment
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
+            raise ParameterError("elements-per-segment", m, "must be an integer >= 1")
+        if not (isinstance(margin, (int, float)) and 0 < margin <= 1):
+            raise ParameterError("margin", margin, "must be in (0, 1]")
+        G = p.E / 3.0 if shear_modulus is None else float(shear_modulus)
+        if not (math.isfinite(G) and G > 0):
+            raise ParameterError("shear-modulus", shear_modulus, "must be > 0 (Pa)")
+        self.m, self.margin, self.G, self.clamp_offset = int(m), float(margin), G, float(clamp_offset)
+        self.initial_condition, self.amplitude = initial_condition, amplitude
+        h = spec.h
+        # m N elements of length dl, from s = -clamp_offset dl (behind the clamp point) to s = L.
+        self.n_elem = self.m * n
+        self.dl = dl = p.L / (self.n_elem - self.clamp_offset)
+        length = self.n_elem * dl
+        s0 = -self.clamp_offset * dl
+        self.s_nodes = s0 + dl * np.arange(self.n_elem + 1)       # reference arc length of each node
+        self.s_points = h * np.arange(1, n + 1)
+        # Stability of the explicit step: the fastest axial/shear wave over one element, and the
+        # shear-rotation oscillation of an element (sqrt(alpha G A / (rho I)), alpha = 27/28 in
+        # PyElastica), each with the Verlet limit omega dt < 2 (wave: dt < dl / c).
+        c_wave = math.sqrt(max(p.E, G) / p.rho)
+        w_rot = math.sqrt(27.0 / 28.0 * G * p.A_c / (p.rho * p.I))
+        self.dt_bound = min(dl / c_wave, 2.0 / w_rot)
+        self.substeps = max(1, math.ceil(self.dt / (self.margin * self.dt_bound)))
+        self.dt_internal = self.dt / self.substeps
+
+        ea = _import_elastica()
+        BufferForce, EnvForce = _forcing_classes()
+        warm = _cache_is_warm()
+        rho_eff = p.rho + self.env.added_mass * self.env.fluid_density
+        radius = math.sqrt(p.A_c / math.pi)
+
+        class _Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
+            pass
+
+        sim = _Sim()
+        rod = ea.CosseratRod.straight_rod(
+            self.n_elem, np.array([s0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]),
+            length, radius, rho_eff, youngs_modulus=p.E, shear_modulus=G)
+        # Table I's I (the printed value) instead of the circle's A^2 / (4 pi).
+        i_circle = radius ** 4 * math.pi / 4
+        rod.bend_matrix[0, 0, :] *= p.I / i_circle
+        rod.bend_matrix[1, 1, :] *= p.I / i_circle
+        sim.append(rod)
+        sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
+        # The input: lab-frame forces through a buffer the forcing object holds.
+        self._force = np.zeros((3, self.n_elem + 1))
+        sim.add_forcing_to(rod).using(BufferForce, buffer=self._force)
+        g = np.array([self.env.gravity[0], self.env.gravity[1], 0.0])
+        self._weight = bool(np.any(g))
+        self._kv = spec.damping if (spec.damping > 0 and spec.damping_model == "kelvin_voigt") else 0.0
+        self._drag = 0.5 * self.env.fluid_density * self.env.drag * p.D if self.env.drag > 0 else 0.0
+        if self._weight or self._kv or self._drag:
+            sim.add_forcing_to(rod).using(EnvForce, plant=self, gravity=g)
+        if spec.damping > 0 and spec.damping_model == "modal":
+            from sim.modes import cantilever_frequencies
+            w1 = float(cantilever_frequencies(p, 1)[0])
+            sim.dampen(rod).using(ea.AnalyticalLinearDamper, damping_constant=2.0 * spec.damping * w1,
+                                  time_step=self.dt_internal)
+        sim.finalize()
+        self.sim, self.rod = sim, rod
+        self.stepper = ea.PositionVerlet()
+        self.t = 0.0
+        self.node_mass = np.array(rod.mass)            # with the added mass
+        self.dry_mass = self.node_mass * (p.rho / rho_eff)
+        # Which segment's share each node belongs to (0: none, near the root), and the interpolation.
+        share = np.floor(self.s_nodes / h + 0.5).astype(int)
+        share[self.s_nodes <= 0.5 * h + 1e-12 * h] = 0
+        share = np.clip(share, 0, n)
+        self._share = share
+        lumped = p.rho * p.A_c * h * np.ones(n)
+        lumped[-1] *= 0.5
+        self._lumped = lumped
+        # force on node j for u_i: u_i m_i * (node mass / share mass), dry masses (the actuator's force)
+        w = np.zeros((n, self.n_elem + 1))
+        for i in range(1, n + 1):
+            sel = share == i
+            w[i - 1, sel] = self.dry_mass[sel] / self.dry_mass[sel].sum() * lumped[i - 1]
+        self._input_map = w                            # (N, nodes): y force per unit u
+        self._kick_sel = [np.nonzero(share == i)[0] for i in range(1, n + 1)]
+        j = np.searchsorted(self.s_nodes, self.s_points) - 1
+        j = np.clip(j, 0, self.n_elem - 1)
+        self._ij = j
+        self._fr = (self.s_points - self.s_nodes[j]) / dl
+        self.u_held = np.zeros(n)
+        self.first_step_s = None
+        self._announce = not warm
+        self._set_shape()
+        self._saved = [np.array(a, copy=True) for a in self._state_arrays()]
+        self.x0 = self._readout()
+        self.x = self.x0.copy()
+
+    # -- the initial shape -------------------------------------------------------------------
+    def _set_shape(self):
+        p = self.spec.params
+        kind, a = self.initial_condition, self.amplitude
+        if kind == "zero":
+            return
+        if kind == "tip-load":
+            a = 1e-3 if a is None else float(a)
+            sg, _x, _y, th, _F = elastica_tip_load(p.L, p.E * p.I, a, n=8001)
+        else:  # paper
+            sg, th = self._paper_angles(a)
+        self._lay(sg, th)
+
+    def _paper_angles(self, a):
+        """The clamped part of eq. (14) on the inextensible rod (docs/NONLINEAR.md): its projection g
+        on the first four exact cantilever modes, scaled to tip deflection ``a`` (default 1, the
+        paper's), laid so that the material point s is displaced by a g(s) (tangent angle
+        arcsin(a g'(s)); refused where |a g'| reaches 1)."""
+        from sim.modes import cantilever_mode, cantilever_roots
+        p = self.spec.params
+        amp = 1.0 if a is None else float(a)
+        xs = np.linspace(0.0, p.L, 8001)
+        phi = cantilever_mode(cantilever_roots(4), xs, p.L)   # (4, len) exact cantilever modes
+        f = np.sin(1.5 * np.pi * xs / p.L)
+        coef = np.trapezoid(phi * f, xs, axis=1) / np.trapezoid(phi * phi, xs, axis=1)
+        g = coef @ phi
+        g = g / abs(g[-1])                                  # |tip| 1, the sign of (14) (-1)
+        dg = np.gradient(g, xs)
+        if np.max(np.abs(amp * dg)) >= 0.999:
+            raise ParameterError("amplitude", amp, f"the rod cannot take the clamped part of eq. (14) at this "
+                                 f"amplitude (slope {np.max(np.abs(amp * dg)):.2f} >= 1): at most "
+                                 f"{0.999 / np.max(np.abs(dg)):.3f} m")
+        return xs, np.arcsin(amp * dg)
+
+    def _lay(self, sg, theta):
+        """Lay the rod at rest along the tangent angle theta(s) (on the grid sg, s >= 0); the clamped
+        first element stays straight, so the part behind s = 0 is the straight root."""
+        import scipy.integrate
+        xg = scipy.integrate.cumulative_trapezoid(np.cos(theta), sg, initial=0.0)
+        yg = scipy.integrate.cumulative_trapezoid(np.sin(theta), sg, initial=0.0)
+        sn = self.s_nodes
+        pos = self.rod.position_collection
+        pos[0, :] = np.where(sn <= 0, sn, np.interp(np.clip(sn, 0, None), sg, xg))
+        pos[1, :] = np.where(sn <= 0, 0.0, np.interp(np.clip(sn, 0, None), sg, yg))
+        pos[1, :2] = 0.0                                    # the clamped element: along x
+        d = np.diff(pos[:2], axis=1)
+        ang = np.arctan2(d[1], d[0])
+        ang[0] = 0.0
+        c, s = np.cos(ang), np.sin(ang)
+        D = self.rod.director_collection
+        # d1 = z (the normal of the plane), d3 = the tangent (c, s, 0), d2 = d3 x d1 = (s, -c, 0)
+        D[0, :, :] = 0.0
+        D[0, 2, :] = 1.0
+        D[1, 0, :], D[1, 1, :], D[1, 2, :] = s, -c, 0.0
+        D[2, 0, :], D[2, 1, :], D[2, 2, :] = c, s, 0.0
+
+    # -- the protocol ------------------------------------------------------------------------
+    def _state_arrays(self):
+        r = self.rod
+        return (r.position_collection, r.velocity_collection, r.director_collection, r.omega_collection,
+                r.acceleration_collection, r.alpha_collection)
+
+    def _readout(self) -> np.ndarray:
+        r = self.rod
+        j, f = self._ij, self._fr
+        y, v = r.position_collection[1], r.velocity_collection[1]
+        w = (1 - f) * y[j] + f * y[j + 1]
+        wt = (1 - f) * v[j] + f * v[j + 1]
+        return np.concatenate([w, wt])
+
+    def _advance(self, u, duration):
+        nsub = max(1, int(round(duration / self.dt_internal)))
+        h = duration / nsub
+        self._force[1, :] = u @ self._input_map
+        st, sim = self.stepper, self.sim
+        t = self.t
+        for _ in range(nsub):
+            t = st.step(sim, t, h)
+        self.t = float(t)
+
+    def step(self, u, switch=None):
+        """One control period with ``u`` (N,) held (from ``switch[i]`` on for segment i)."""
+        import time
+        u = np.asarray(u, dtype=float)
+        s = check_switch(switch, self.n, self.dt)
+        if self.first_step_s is None:
+            if self._announce:
+                print(f"compiling the Cosserat rod's numba kernels (first start; ~20 s, cached in "
+                      f"{os.environ.get('NUMBA_CACHE_DIR')})", file=sys.stderr, flush=True)
+            t0 = time.perf_counter()
+        if s is None:
+            self._advance(u, self.dt)
+        else:
+            cuts = sorted({float(t) for t in s if 0.0 < t < self.dt})
+            t0s = 0.0
+            for t1 in cuts + [self.dt]:
+                self._advance(np.where(s <= t0s, u, self.u_held), t1 - t0s)
+                t0s = t1
+        if self.first_step_s is None:
+            self.first_step_s = time.perf_counter() - t0
+        self.u_held = u
+        self.x = self._readout()
+        return self.x
+
+    def reset(self):
+        for a, b in zip(self._state_arrays(), self._saved):
+            a[...] = b                                     # in place: the arrays are views of one block
+        self.x = self._readout()
+
+    def kick(self, segment: int, amplitude: float):
+        self.rod.velocity_collection[1, self._kick_sel[segment - 1]] += amplitude
+        self.x = self._readout()
+
+    def out_of_plane(self) -> float:
+        """Largest |z| of any node, m (planar motion: stays 0)."""
+        return float(np.max(np.abs(self.rod.position_collection[2])))
+
+    def record(self) -> dict:
+        return {"kind": "cosserat", "elements": self.n_elem, "elements_per_segment": self.m,
+                "element_length_m": self.dl, "clamp_offset": self.clamp_offset, "margin": self.margin,
+                "dt": self.dt, "dt_internal": self.dt_internal, "substeps": self.substeps,
+                "dt_stability_bound": self.dt_bound, "shear_modulus": self.G,
+                "initial_condition": self.initial_condition, "amplitude": self.amplitude,
+                "environment": self.env.to_dict(),
+                "damping": {"value": self.spec.damping, "model": self.spec.damping_model},
+                "integrator": "elastica.PositionVerlet", "elastica_version": _version()}
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("pyelastica")
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
+_CLASSES = []
+
+
+def _forcing_classes():
+    if _CLASSES:
+        return _CLASSES
+    ea = _import_elastica()
+
+    class BufferForce(ea.NoForces):
+        """Adds the plant's force buffer (lab frame, (3, nodes), N) to the rod's external forces."""
+
+        def __init__(self, buffer):
+            super().__init__()
+            self.buffer = buffer
+
+        def apply_forces(self, system, time=0.0):
+            system.external_forces[...] += self.buffer
+
+    class Environment(ea.NoForces):
+        """Weight less buoyancy, Morison drag and the Kelvin-Voigt couple (docs/NONLINEAR.md)."""
+
+        def __init__(self, plant, gravity):
+            super().__init__()
+            self.plant = plant
+            p = plant.spec.params
+            rho_f = plant.env.fluid_density
+            # (rho - rho_f) A per length times g, on the dry node masses
+            self.weight = np.outer(gravity, plant.dry_mass * (1.0 - rho_f / p.rho)) if np.any(gravity) else None
+            self.kv = plant._kv * p.E * p.I
+            self.drag = plant._drag
+            lengths = np.full(plant.n_elem + 1, plant.dl)
+            lengths[0] = lengths[-1] = 0.5 * plant.dl
+            self.lengths = lengths
+
+        def apply_forces(self, system, time=0.0):
+            if self.weight is not None:
+                system.external_forces[...] += self.weight
+            if self.drag:
+                v = system.velocity_collection
+                t = system.tangents
+                tn = np.zeros_like(v)
+                tn[:, :-1] += t
+                tn[:, 1:] += t
+                tn /= np.linalg.norm(tn, axis=0)
+                vn = v - np.sum(v * tn, axis=0) * tn
+                system.external_forces[...] -= self.drag * self.lengths * np.linalg.norm(vn, axis=0) * vn
+
+        def apply_torques(self, system, time=0.0):
+            if self.kv:
+                om = system.omega_collection[0]
+                c = self.kv * np.diff(om) / system.rest_voronoi_lengths
+                tq = np.zeros_like(om)
+                tq[:-1] += c
+                tq[1:] -= c
+                system.external_torques[0] += tq
+
+    _CLASSES[:] = [BufferForce, Environment]
+    return _CLASSES
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) the rod's kernels on a small rod; returns the wall time, s."""
+    import time
+    from sim.params import ModelSpec as _M
+    t0 = time.perf_counter()
+    CosseratPlant(_M(n=4), 0.01, initial_condition="zero", elements_per_segment=5).step(np.zeros(4))
+    return time.perf_counter() - t0
