@@ -34,7 +34,8 @@ from sim.params import ModelSpec
 from sim.stepper import check_switch
 
 __all__ = ["PLANTS", "INITIAL_CONDITIONS", "ENVIRONMENTS", "Environment", "LinearPlant", "make_plant",
-           "plant_from_record", "initial_state", "linear_tip_load_shape", "parse_gravity"]
+           "plant_from_record", "initial_state", "check_plant_options", "closed_loop", "linear_tip_load_shape",
+           "parse_gravity"]
 
 PLANTS = ("linear", "cosserat")
 INITIAL_CONDITIONS = ("paper", "tip-load", "zero")
@@ -210,6 +211,33 @@ def initial_state(spec: ModelSpec, kind: str = "paper", amplitude: float | None 
     return np.concatenate([a * linear_tip_load_shape(spec), np.zeros(n)])
 
 
+def check_plant_options(kind: str, spec: ModelSpec, initial_condition: str, amplitude, environment=None,
+                        rod=None) -> None:
+    """The cheap checks of :func:`make_plant` (no rod built): a bad option is a ParameterError naming it."""
+    env = environment or Environment()
+    if kind not in PLANTS:
+        raise ParameterError("plant", kind, f"must be one of {', '.join(PLANTS)}")
+    if initial_condition not in INITIAL_CONDITIONS:
+        raise ParameterError("initial-condition", initial_condition,
+                             f"must be one of {', '.join(INITIAL_CONDITIONS)}")
+    if kind == "linear":
+        if not env.is_vacuum:
+            raise ParameterError("plant", kind, "gravity and a fluid act on the Cosserat rod only (the linear "
+                                 "model is the paper's weightless arm): use --plant cosserat")
+        if rod:
+            raise ParameterError("plant", kind, "rod options (elements per segment) need --plant cosserat")
+        return
+    if initial_condition == "paper":
+        from sim.rod import paper_rod_angles
+        paper_rod_angles(spec.params.L, amplitude)
+    elif initial_condition == "tip-load" and amplitude is not None and not abs(amplitude) < spec.params.L:
+        raise ParameterError("amplitude", amplitude,
+                             f"a clamped inextensible rod's tip deflection is < L = {spec.params.L:g} m")
+    m = (rod or {}).get("elements_per_segment")
+    if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
+        raise ParameterError("elements-per-segment", m, "must be an integer >= 1")
+
+
 def make_plant(kind: str, spec: ModelSpec, dt: float, *, initial_condition: str = "paper",
                amplitude: float | None = None, x0=None, environment: Environment | None = None,
                rod: dict | None = None):
@@ -234,14 +262,8 @@ def make_plant(kind: str, spec: ModelSpec, dt: float, *, initial_condition: str 
         ``shear_modulus``).
     """
     env = environment or Environment()
-    if kind not in PLANTS:
-        raise ParameterError("plant", kind, f"must be one of {', '.join(PLANTS)}")
+    check_plant_options(kind, spec, initial_condition, amplitude, env, rod)
     if kind == "linear":
-        if not env.is_vacuum or env.drag:
-            raise ParameterError("plant", kind, "gravity, a fluid and drag act on the Cosserat rod only "
-                                 "(the linear model is the paper's weightless arm): use --plant cosserat")
-        if rod:
-            raise ParameterError("plant", kind, "rod options need --plant cosserat")
         if x0 is None:
             x0 = initial_state(spec, initial_condition, amplitude)
         return LinearPlant(spec, dt, x0)

@@ -118,6 +118,34 @@ def elastica_tip_load(L: float, EI: float, tip: float, n: int = 2001):
     return s, x, sgn * y, sgn * th, sgn * F
 
 
+def paper_rod_angles(L: float, amplitude: float | None):
+    """The clamped part of eq. (14) on the inextensible rod (docs/NONLINEAR.md): the projection g of
+    sin(3 pi s / 2L) on the first four exact cantilever modes, scaled to tip deflection
+    ``amplitude`` (default 1, the paper's; the sign of (14), tip at -amplitude), laid so that the
+    material point s is displaced by amplitude g(s): tangent angle arcsin(amplitude g'(s)).
+    Refused (ParameterError) where |amplitude g'| reaches 1.
+
+    Returns
+    -------
+    s, theta : ndarray
+        Arc-length grid (m) and tangent angle (rad).
+    """
+    from sim.modes import cantilever_mode, cantilever_roots
+    amp = 1.0 if amplitude is None else float(amplitude)
+    xs = np.linspace(0.0, L, 8001)
+    phi = cantilever_mode(cantilever_roots(4), xs, L)      # (4, len) exact cantilever modes
+    f = np.sin(1.5 * np.pi * xs / L)
+    coef = np.trapezoid(phi * f, xs, axis=1) / np.trapezoid(phi * phi, xs, axis=1)
+    g = coef @ phi
+    g = g / abs(g[-1])
+    dg = np.gradient(g, xs)
+    if np.max(np.abs(amp * dg)) >= 0.999:
+        raise ParameterError("amplitude", amp, f"the rod cannot take the clamped part of eq. (14) at this "
+                             f"amplitude (max slope {np.max(np.abs(amp * dg)):.2f} >= 1): at most "
+                             f"{0.999 / np.max(np.abs(dg)):.3f} m")
+    return xs, np.arcsin(amp * dg)
+
+
 class CosseratPlant:
     """The planar clamped-free Cosserat rod of the arm (PyElastica), plant protocol.
 
@@ -223,7 +251,7 @@ class CosseratPlant:
         if spec.damping > 0 and spec.damping_model == "modal":
             from sim.modes import cantilever_frequencies
             w1 = float(cantilever_frequencies(p, 1)[0])
-            sim.dampen(rod).using(ea.AnalyticalLinearDamper, damping_constant=2.0 * spec.damping * w1,
+            sim.dampen(rod).using(ea.AnalyticalLinearDamper, uniform_damping_constant=2.0 * spec.damping * w1,
                                   time_step=self.dt_internal)
         sim.finalize()
         self.sim, self.rod = sim, rod
@@ -251,6 +279,8 @@ class CosseratPlant:
         self._ij = j
         self._fr = (self.s_points - self.s_nodes[j]) / dl
         self.u_held = np.zeros(n)
+        #: A lab-frame y force on the tip node, N, held with the inputs (static checks; 0 in use).
+        self.tip_force = 0.0
         self.first_step_s = None
         self._announce = not warm
         self._set_shape()
@@ -272,25 +302,7 @@ class CosseratPlant:
         self._lay(sg, th)
 
     def _paper_angles(self, a):
-        """The clamped part of eq. (14) on the inextensible rod (docs/NONLINEAR.md): its projection g
-        on the first four exact cantilever modes, scaled to tip deflection ``a`` (default 1, the
-        paper's), laid so that the material point s is displaced by a g(s) (tangent angle
-        arcsin(a g'(s)); refused where |a g'| reaches 1)."""
-        from sim.modes import cantilever_mode, cantilever_roots
-        p = self.spec.params
-        amp = 1.0 if a is None else float(a)
-        xs = np.linspace(0.0, p.L, 8001)
-        phi = cantilever_mode(cantilever_roots(4), xs, p.L)   # (4, len) exact cantilever modes
-        f = np.sin(1.5 * np.pi * xs / p.L)
-        coef = np.trapezoid(phi * f, xs, axis=1) / np.trapezoid(phi * phi, xs, axis=1)
-        g = coef @ phi
-        g = g / abs(g[-1])                                  # |tip| 1, the sign of (14) (-1)
-        dg = np.gradient(g, xs)
-        if np.max(np.abs(amp * dg)) >= 0.999:
-            raise ParameterError("amplitude", amp, f"the rod cannot take the clamped part of eq. (14) at this "
-                                 f"amplitude (slope {np.max(np.abs(amp * dg)):.2f} >= 1): at most "
-                                 f"{0.999 / np.max(np.abs(dg)):.3f} m")
-        return xs, np.arcsin(amp * dg)
+        return paper_rod_angles(self.spec.params.L, a)
 
     def _lay(self, sg, theta):
         """Lay the rod at rest along the tangent angle theta(s) (on the grid sg, s >= 0); the clamped
@@ -332,6 +344,7 @@ class CosseratPlant:
         nsub = max(1, int(round(duration / self.dt_internal)))
         h = duration / nsub
         self._force[1, :] = u @ self._input_map
+        self._force[1, -1] += self.tip_force
         st, sim = self.stepper, self.sim
         t = self.t
         for _ in range(nsub):

@@ -115,7 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     # Benchmark only: the simulator writes the bag itself (the layout before the recorder node).
     p.add_argument("--bag-in-simulator", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--no-plot", action="store_true", help="do not write response.png")
-    p.add_argument("--initial-condition", choices=("paper", "zero"), default="paper")
+    from sim.cli import add_plant_arguments
+    add_plant_arguments(p)
     p.add_argument("--kick-segment", type=int, default=0, help="segment of the kick service (0: tip)")
     p.add_argument("--kick-amplitude", type=float, default=0.1, help="kick service velocity step, m/s")
     p.add_argument("--start-timeout", type=float, default=120.0, help="wall time for the graph to come up, s")
@@ -146,6 +147,13 @@ def validate_flags(args, spec) -> None:
               (SEGMENT_PARAMS, "on_rogue", "--on-rogue", args.on_rogue)]
     if args.w_max is not None:
         checks.append((SIMULATOR_PARAMS, "w_max", "--w-max", args.w_max))
+    from sim.cli import plant_from_args
+    from sim.plant import check_plant_options
+    from spawner.graph import plant_params
+    kind, ic, amplitude, env, rod = plant_from_args(args)
+    check_plant_options(kind, spec, ic, amplitude, env, rod)
+    checks.extend((SIMULATOR_PARAMS, name, "--" + name.replace("_", "-"), value)
+                  for name, value in plant_params(args).items())
     for schema, name, flag, value in checks:
         try:
             validate(schema, name, value)

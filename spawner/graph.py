@@ -108,7 +108,7 @@ class Graph:
             "gains_dir": str(gains.path.resolve()), "n_segments": n, "bc": spec.bc, "damping": spec.damping,
             "damping_model": spec.damping_model, "mode": args.mode, "duration": float(args.duration),
             "command_timeout_s": float(cmd_to), "start_timeout_s": float(args.start_timeout),
-            "initial_condition": args.initial_condition, "kick_segment": args.kick_segment,
+            "kick_segment": args.kick_segment,
             "kick_amplitude": float(args.kick_amplitude), "out_dir": str(out.resolve()),
             # The bag is the recorder's (its own process): the simulator subscribes to no state topic.
             "record_bag": bool(args.bag_in_simulator and not args.no_bag),
@@ -116,6 +116,7 @@ class Graph:
             "on_rogue": getattr(args, "on_rogue", "fault"),
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
             **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
+            **plant_params(args),
         }
         if plan is not None and plan.discovery.mode == "server" and host.name == plan.discovery.server_host:
             exe = Path(sys.executable).parent / "fast-discovery-server"
@@ -245,3 +246,13 @@ def _params(d: dict) -> list:
             s = str(v)
         out += ["-p", f"{k}:={s}"]
     return out
+
+
+def plant_params(args) -> dict:
+    """The simulator's plant parameters (``arm.node_params.SIMULATOR_PARAMS``) from the spawner's plant flags."""
+    from sim.cli import plant_from_args
+    kind, ic, amplitude, env, rod = plant_from_args(args)
+    return {"plant": kind, "initial_condition": ic, "amplitude": 0.0 if amplitude is None else float(amplitude),
+            "gravity": [float(v) for v in env.gravity], "fluid_density": env.fluid_density,
+            "added_mass": env.added_mass, "drag": env.drag,
+            "elements_per_segment": int(rod.get("elements_per_segment", 0))}

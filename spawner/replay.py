@@ -10,7 +10,7 @@ from sim.stepper import EVENT_CODES
 __all__ = ["offline_replay"]
 
 
-def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None):
+def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None, plant=None):
     """The offline discrete closed loop over the same steps and events as a run.
 
     Parameters
@@ -32,6 +32,10 @@ def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None):
         (``arm.degraded.gain_of_rows``: fallback rows, dropped terms, zero for a missing command).
     fallback : dict, optional
         The fallback matrices the segments applied (None: they dropped the lost terms).
+    plant : str or dict, optional
+        The run's ``run.npz`` ``plant`` record: a Cosserat rod run is replayed on the same rod
+        (``sim.plant.plant_from_record``), step by step with the gain of each step's rows, so the
+        deviation compares the graph with its own plant; None or linear: the linear beam.
 
     Returns
     -------
@@ -39,6 +43,11 @@ def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None):
     """
     n = spec.n
     x0 = np.asarray(x0, dtype=float)
+    if plant is not None:
+        import json
+        rec = json.loads(str(plant)) if not isinstance(plant, dict) else plant
+        if rec.get("kind") == "cosserat":
+            return _on_plant(spec, K, dt, steps, events, rows, fallback, rec)
     if rows is not None and np.any(np.asarray(rows)[:steps] != ROW_CODES["nominal"]):
         return _switched(spec, K, dt, steps, x0, events, np.asarray(rows)[:steps], fallback)
     from sim.simulate import simulate
@@ -87,4 +96,32 @@ def _switched(spec, K, dt, steps, x0, events, rows, fallback):
         X[k + 1] = Acl @ X[k]
         if k + 1 in ev_steps:
             X[k + 1] = _apply_events(X[k + 1].copy(), events, k + 1, x0, n)
+    return X
+
+
+def _on_plant(spec, K, dt, steps, events, rows, fallback, record):
+    """The closed loop on the run's own (nonlinear) plant, events applied as the simulator does."""
+    from sim.plant import plant_from_record
+    n = spec.n
+    p = plant_from_record(record, spec, dt)
+    rows = None if rows is None else np.asarray(rows)[:steps]
+    cache = {}
+    X = np.empty((steps + 1, 2 * n))
+    X[0] = p.x
+    for k in range(steps):
+        if rows is None:
+            G = K
+        else:
+            key = rows[k].tobytes()
+            G = cache.get(key)
+            if G is None:
+                G = cache[key] = gain_of_rows(K, rows[k], fallback)
+        p.step(G @ X[k])
+        for e in events:
+            if int(e[0]) == k + 1:
+                if int(e[1]) == EVENT_CODES["reset"]:
+                    p.reset()
+                else:
+                    p.kick(int(e[2]), float(e[3]))
+        X[k + 1] = p.x
     return X

@@ -133,7 +133,8 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         reconfigure = not getattr(args, "no_reconfigure", False)
         X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"],
                                rows=z["rows"] if "rows" in z.files else None,
-                               fallback=gains.fallback if reconfigure else None)
+                               fallback=gains.fallback if reconfigure else None,
+                               plant=z["plant"] if "plant" in z.files else None)
         scale = float(np.max(np.abs(X_off)))
         s["max_abs_dev_offline"] = float(np.max(np.abs(x[: steps + 1] - X_off)))
         s["rel_dev_offline"] = s["max_abs_dev_offline"] / scale if scale > 0 else float("nan")

@@ -65,3 +65,10 @@ def _private_ros2_daemons():
         else:
             os.environ["ROS2LITE_DAEMON_DIR"] = old
         _shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def rod_compiled():
+    """The Cosserat rod's numba kernels, compiled (or loaded from the persistent cache) once per session."""
+    from sim.rod import warm_up
+    return warm_up()

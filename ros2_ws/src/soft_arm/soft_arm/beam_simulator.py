@@ -1,7 +1,8 @@
 """Beam simulator node: stands in for the physical arm.
 
-Integrates the semi-discrete beam with the exact zero-order hold of ``sim.simulate.zoh`` at the
-control period of the gains, publishes every segment's ``segment_NN/sensor`` and ``/clock``,
+Integrates the arm's plant (``plant``: the semi-discrete beam with the exact zero-order hold, or
+the Cosserat rod of ``sim.rod``; ``sim.plant.make_plant``) at the control period of the gains,
+publishes every segment's ``segment_NN/sensor`` and ``/clock``,
 collects the N ``segment_NN/command`` topics, and publishes the beam shape as a
 visualization_msgs/Marker line strip. Refuses gains whose model hash differs from its own model.
 
@@ -45,11 +46,11 @@ from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TO
                        ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
                        segment_label, sensor_topic, state_topic)
 from arm.rogue import POLL_S
-from sim.beam import node_positions, state_space
+from sim.beam import node_positions
 from common.errors import ModelMismatchError, ParameterError
 from common.atomic import atomic_file
 from sim.params import BeamParams, ModelSpec
-from sim.simulate import paper_initial_condition, zoh
+from sim.plant import Environment, make_plant
 from synthesis.gains import read_gain_dir
 
 from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS, STEP_QOS
@@ -99,11 +100,11 @@ class BeamSimulator(Node):
         self.dt_ns = dt_ns_of_rate(self.rate)
         self.mode = p["mode"]
         dur = float(p["duration"])
-        A, B, _, _ = state_space(self.spec)
+        self.plant = self._make_plant(p)
         kick_segment = int(p["kick_segment"]) or n
         if not 1 <= kick_segment <= n:
             raise ParameterError("kick_segment", kick_segment, f"must be in [1, {n}] (0: the tip)")
-        self.core = SimulatorCore(*zoh(A, B, self.dt), self._initial_state(p), dt_ns=self.dt_ns, mode=self.mode,
+        self.core = SimulatorCore(self.plant, dt_ns=self.dt_ns, mode=self.mode,
                                   timeout=float(p["command_timeout_s"]),
                                   total_steps=int(round(dur / self.dt)) if dur > 0 else None,
                                   kick_segment=kick_segment, kick_amplitude=float(p["kick_amplitude"]),
@@ -166,20 +167,21 @@ class BeamSimulator(Node):
                         self.bag.close()
                     raise
 
-    def _initial_state(self, p):
+    def _make_plant(self, p):
+        """The plant of parameter ``plant`` (``sim.plant.make_plant``) with its initial shape and environment."""
         n = self.spec.n
         x0 = [float(v) for v in p["x0"]]
+        amplitude = float(p["amplitude"]) or None
+        env = Environment(gravity=tuple(p["gravity"]), fluid_density=float(p["fluid_density"]),
+                          added_mass=float(p["added_mass"]), drag=float(p["drag"]))
+        rod = {"elements_per_segment": int(p["elements_per_segment"])} if int(p["elements_per_segment"]) else {}
+        x = None
         if x0 != [0.0]:
             x = np.asarray(x0, dtype=float)
             if x.shape != (2 * n,) or not np.all(np.isfinite(x)):
                 raise ParameterError("x0", len(x0), f"must be {2 * n} finite values [w; w_dot]")
-            return x
-        ic = p["initial_condition"]
-        if ic == "paper":
-            return paper_initial_condition(self.spec)
-        if ic == "zero":
-            return np.zeros(2 * n)
-        raise ParameterError("initial_condition", ic, "must be paper or zero (or give x0)")
+        return make_plant(p["plant"], self.spec, self.dt, initial_condition=p["initial_condition"],
+                          amplitude=amplitude, x0=x, environment=env, rod=rod)
 
     @property
     def k(self) -> int:
@@ -530,7 +532,8 @@ class BeamSimulator(Node):
         write_json_atomic(self.out / "simulator.json", {
             "status": status, "run_status": self.run_status(status), "mode": self.mode, "n": n, "dt": self.dt,
             "steps": K,
-            "model_hash": self.spec.hash, "gains_dir": str(self.p["gains_dir"]),
+            "model_hash": self.spec.hash, "gains_dir": str(self.p["gains_dir"]), "plant": self.plant.record(),
+            "plant_first_step_s": getattr(self.plant, "first_step_s", None),
             "t_start_wall": self.t_start_wall, "t_ready_wall": self.t_ready_wall,
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),
             **self.core.counters(),

@@ -1,0 +1,168 @@
+"""The Cosserat rod plant (sim.rod) against the exact cantilever, the linear loop and the elastica.
+
+numba compiles PyElastica's kernels once per session (fixture ``rod_compiled``, persistent cache).
+"""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from common.errors import ParameterError
+from sim.params import ModelSpec
+from sim.plant import LinearPlant, closed_loop, initial_state, make_plant
+from sim.rod import elastica_tip_load
+from sim.rod_check import plant_frequencies
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def _timoshenko(spec, k, G=None):
+    """First-order shear and rotary-inertia factor of the k-th cantilever frequency (alpha = 27/28)."""
+    from sim.modes import cantilever_roots
+    p = spec.params
+    G = p.E / 3 if G is None else G
+    beta = cantilever_roots(k)[k - 1] / p.L
+    return 1.0 - 0.5 * beta ** 2 * p.I / p.A_c * (1.0 + p.E / (27 / 28 * G))
+
+
+@pytest.mark.parametrize("n", [20, 40])
+def test_small_amplitude_frequencies_match_the_exact_cantilever(rod_compiled, n):
+    # Released from a 1 mm tip load; omega_k fitted to the modal coordinates over 70 s.
+    spec = ModelSpec(n=n, bc="clamped")
+    rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3)
+    f = plant_frequencies(rod, spec, 70.0)
+    (w1, e1), (w2, e2) = f[1], f[2]
+    assert abs(w1 / e1 - 1) <= 0.01, w1 / e1 - 1
+    assert abs(w2 / e2 - 1) <= 0.015, w2 / e2 - 1
+    # What is left is the shear and rotary inertia of a thick soft rod (G = E/3): the first-order
+    # Timoshenko factor accounts for it to within 0.5 %.
+    assert abs(w2 / (e2 * _timoshenko(spec, 2)) - 1) <= 0.005
+    assert rod.out_of_plane() == 0.0
+
+
+def test_a_stiffer_shear_rod_moves_towards_euler_bernoulli_as_timoshenko_says(rod_compiled):
+    spec = ModelSpec(n=20, bc="clamped")
+    G = 10 * spec.params.E
+    rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3,
+                     rod={"shear_modulus": G})
+    f = plant_frequencies(rod, spec, 70.0)
+    for k in (1, 2):
+        assert abs(f[k][0] / f[k][1] - 1) <= 0.006, (k, f[k])
+        assert abs(f[k][0] / (f[k][1] * _timoshenko(spec, k, G)) - 1) <= 0.004, (k, f[k])
+
+
+def test_closed_loop_on_the_rod_follows_the_linear_loop_at_small_amplitude(rod_compiled):
+    n = 20
+    spec = ModelSpec(n=n, bc="clamped")
+    K = np.hstack([-10.0 * np.eye(n) - np.eye(n, k=1) - np.eye(n, k=-1),
+                   -10.0 * np.eye(n) - 0.5 * (np.eye(n, k=1) + np.eye(n, k=-1))])
+    X = {}
+    for kind in ("linear", "cosserat"):
+        X[kind], U, status = closed_loop(make_plant(kind, spec, 0.01, initial_condition="tip-load",
+                                                    amplitude=1e-3), K, 500)
+        assert status == "completed"
+    peak = np.max(np.abs(X["linear"][:, :n]))
+    assert abs(np.max(np.abs(X["cosserat"][:, :n])) / peak - 1) <= 0.05
+    assert np.max(np.abs(X["cosserat"][:, :n] - X["linear"][:, :n])) <= 0.05 * peak
+
+
+def test_static_large_deflection_matches_the_elastica(rod_compiled):
+    # A held tip force from the exact elastica for |w(L)| = 0.3 L; the damped rod settles on it.
+    spec = ModelSpec(n=10, bc="clamped", damping=1.0, damping_model="modal")
+    p = spec.params
+    s, x, y, th, F = elastica_tip_load(p.L, p.E * p.I, 0.3)
+    assert F > 3 * p.E * p.I * 0.3 / p.L ** 3          # stiffer than linear
+    rod = make_plant("cosserat", spec, 0.1, initial_condition="zero")
+    rod.tip_force = F
+    for _ in range(1000):
+        rod.step(np.zeros(spec.n))
+    tip = rod.rod.position_collection[:2, -1]
+    assert tip[1] == pytest.approx(y[-1], rel=0.01)
+    assert tip[0] == pytest.approx(x[-1], rel=0.01)
+    assert abs(rod.x[spec.n - 1] - 0.3) <= 0.003
+
+
+def test_elastica_reference_against_the_classical_table():
+    # Bisshopp-Drucker: alpha = F L^2 / EI = 1 gives a tip deflection of 0.3017 L.
+    EI = 1.0
+    lo = elastica_tip_load(1.0, EI, 0.3017)[4]
+    assert lo == pytest.approx(1.0, rel=2e-3)
+    with pytest.raises(ParameterError, match="amplitude"):
+        elastica_tip_load(1.0, EI, 1.0)
+
+
+def test_reset_kick_and_switch_times_on_the_rod(rod_compiled):
+    spec = ModelSpec(n=10)
+    rod = make_plant("cosserat", spec, 0.01, initial_condition="tip-load", amplitude=1e-2)
+    x0 = rod.x.copy()
+    u1, u2 = np.full(10, 0.5), np.full(10, -0.5)
+    a = rod.step(u1).copy()
+    rod.reset()
+    np.testing.assert_array_equal(rod.x, x0)
+    np.testing.assert_array_equal(rod.step(u1), a)             # the reset restored everything
+    b = rod.step(u2, switch=np.full(10, 0.01)).copy()          # switching at dt: u1 held all period
+    rod.reset()
+    rod.step(u1)
+    np.testing.assert_array_equal(rod.step(u1), b)
+    v = rod.x[10 + 2]
+    rod.kick(3, 0.2)
+    assert rod.x[10 + 2] == pytest.approx(v + 0.2, abs=1e-12)    # the whole share of segment 3 moves
+    with pytest.raises(ParameterError, match="switch"):
+        rod.step(u1, switch=np.full(10, 0.02))
+
+
+def test_linear_switch_times_are_exact_and_zero_switch_is_bit_identical():
+    import scipy.integrate
+    spec = ModelSpec(n=6)
+    x0 = initial_state(spec, "tip-load", 1e-2)
+    a, b = LinearPlant(spec, 0.01, x0), LinearPlant(spec, 0.01, x0)
+    u0, u = np.linspace(-1, 1, 6), np.linspace(2, -3, 6)
+    a.step(u0)
+    b.step(u0)
+    np.testing.assert_array_equal(a.step(u), b.step(u, switch=np.zeros(6)))
+    sw = np.array([0.0, 0.001, 0.004, 0.004, 0.0099, 0.01])
+    b.step(u0)                                                 # hold u0 as the previous command
+    x_start = b.x.copy()
+    got = b.step(u, switch=sw)
+    A, B = b.A, b.B
+    ref = x_start
+    cuts = [0.0, 0.001, 0.004, 0.0099, 0.01]
+    for t0, t1 in zip(cuts[:-1], cuts[1:]):
+        ref = scipy.integrate.solve_ivp(lambda t, x: A @ x + B @ np.where(sw <= t0, u, u0), (t0, t1), ref,
+                                        rtol=1e-12, atol=1e-15, method="DOP853").y[:, -1]
+    assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
+
+
+def test_diverging_rod_run_stops_at_w_max_is_written_and_exits_1(tmp_path, rod_compiled):
+    n = 10
+    K = np.hstack([50.0 * np.eye(n), np.zeros((n, n))])     # positive feedback: the arm runs away
+    np.savez(tmp_path / "K.npz", K=K)
+    out = tmp_path / "run.npz"
+    r = subprocess.run([sys.executable, "-m", "sim", "simulate", "--n", str(n), "--K", str(tmp_path / "K.npz"),
+                        "--plant", "cosserat", "--initial-condition", "tip-load", "--T", "5", "--w-max", "0.05",
+                        "--out", str(out)], capture_output=True, text=True, timeout=200)
+    assert r.returncode == 1, r.stderr
+    z = np.load(out)
+    st = str(z["status"])
+    assert st.startswith("diverged at step ") and json.loads(str(z["plant"]))["status"] == st
+    k = int(st.rsplit(" ", 1)[1])
+    assert z["x"].shape[0] == k + 1 < 501
+    assert np.max(np.abs(z["x"][-1, :n])) > 0.05 >= np.max(np.abs(z["x"][-2, :n]))
+    assert "unstable" in r.stdout and "diverged" in r.stderr
+
+
+def test_rod_refuses_what_it_cannot_take(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "sim", "simulate", "--n", "10", "--plant", "cosserat",
+                        "--out", str(tmp_path / "r.npz")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "amplitude" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r.npz").exists()
+    r = subprocess.run([sys.executable, "-m", "sim", "simulate", "--n", "10", "--gravity", "0,-9.81",
+                        "--out", str(tmp_path / "r.npz")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "cosserat" in r.stderr
+    with pytest.raises(ParameterError, match="tip deflection"):
+        make_plant("cosserat", ModelSpec(n=10), 0.01, initial_condition="tip-load", amplitude=1.2)
+    assert math.isfinite(make_plant("linear", ModelSpec(n=10), 0.01).x[0])
