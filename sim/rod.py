@@ -217,6 +217,9 @@ class CosseratPlant:
         c_wave = math.sqrt(max(p.E, G) / p.rho)
         w_rot = math.sqrt(27.0 / 28.0 * G * p.A_c / (p.rho * p.I))
         self.dt_bound = min(dl / c_wave, 2.0 / w_rot)
+        if spec.damping > 0 and spec.damping_model == "kelvin_voigt":
+            # the explicit internal-damping couple: tau omega_max^2 dt < 2, omega_max = 2 c / dl
+            self.dt_bound = min(self.dt_bound, 2.0 / (spec.damping * (2.0 * math.sqrt(p.E / p.rho) / dl) ** 2))
         self.substeps = max(1, math.ceil(self.dt / (self.margin * self.dt_bound)))
         self.dt_internal = self.dt / self.substeps
 
@@ -237,6 +240,8 @@ class CosseratPlant:
         i_circle = radius ** 4 * math.pi / 4
         rod.bend_matrix[0, 0, :] *= p.I / i_circle
         rod.bend_matrix[1, 1, :] *= p.I / i_circle
+        self.node_mass = np.array(rod.mass)            # with the added mass
+        self.dry_mass = self.node_mass * (p.rho / rho_eff)
         sim.append(rod)
         sim.constrain(rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,))
         # The input: lab-frame forces through a buffer the forcing object holds.
@@ -257,8 +262,6 @@ class CosseratPlant:
         self.sim, self.rod = sim, rod
         self.stepper = ea.PositionVerlet()
         self.t = 0.0
-        self.node_mass = np.array(rod.mass)            # with the added mass
-        self.dry_mass = self.node_mass * (p.rho / rho_eff)
         # Which segment's share each node belongs to (0: none, near the root), and the interpolation.
         share = np.floor(self.s_nodes / h + 0.5).astype(int)
         share[self.s_nodes <= 0.5 * h + 1e-12 * h] = 0
