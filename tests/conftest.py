@@ -75,3 +75,10 @@ def domain_id():
     from graph_fixtures import domain_lease
     with domain_lease() as d:
         yield d
+
+
+@pytest.fixture(scope="session")
+def rod_compiled():
+    """The Cosserat rod's numba kernels, compiled (or loaded from the persistent cache) once per session."""
+    from sim.rod import warm_up
+    return warm_up()
