@@ -30,7 +30,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01):
     from sim.params import W_MAX
-    from sim.plant import ENVIRONMENTS, make_plant
+    from sim.environment import ENVIRONMENTS
+    from sim.plant import make_plant
     from sim.simulate import finite_max_abs, settling
     n = spec.n
     L = spec.params.L

@@ -43,7 +43,7 @@ def spec_from_args(args) -> ModelSpec:
 
 def add_plant_arguments(p: argparse.ArgumentParser, *, initial_choices=None) -> None:
     """Add the plant, initial-shape and environment flags (``sim.plant``; docs/NONLINEAR.md)."""
-    from sim.plant import ENVIRONMENTS, INITIAL_CONDITIONS, PLANTS
+    from sim.environment import ENVIRONMENTS, INITIAL_CONDITIONS, PLANTS
     g = p.add_argument_group("plant and environment (not part of the gains' model hash)")
     g.add_argument("--plant", default="linear", help=f"{' | '.join(PLANTS)}: the linear exact-ZOH beam, or the "
                    "Cosserat rod (PyElastica; always clamped-free, --bc names the gains' design model) "
@@ -72,7 +72,7 @@ def plant_from_args(args):
     import math
 
     from common.errors import ParameterError
-    from sim.plant import ENVIRONMENTS, INITIAL_CONDITIONS, PLANTS, Environment, parse_gravity
+    from sim.environment import ENVIRONMENTS, INITIAL_CONDITIONS, PLANTS, Environment, parse_gravity
     if args.plant not in PLANTS:
         raise ParameterError("plant", args.plant, f"must be one of {', '.join(PLANTS)}")
     if args.initial_condition not in INITIAL_CONDITIONS:

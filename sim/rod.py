@@ -36,6 +36,7 @@ import numpy as np
 
 from common.errors import ParameterError
 from sim.params import ModelSpec
+from sim.environment import INITIAL_CONDITIONS, Environment
 from sim.stepper import check_switch
 
 __all__ = ["CosseratPlant", "numba_cache_dir", "DEFAULT_ELEMENTS_PER_SEGMENT", "DEFAULT_MARGIN",
@@ -162,7 +163,7 @@ class CosseratPlant:
     amplitude : float, optional
         Tip deflection of the initial shape, m (``tip-load`` default 1 mm; ``paper`` default 1:
         refused, the rod cannot take it).
-    environment : sim.plant.Environment
+    environment : sim.environment.Environment
     elements_per_segment : int, optional
         Rod elements per segment (default: ``DEFAULT_ELEMENTS_PER_SEGMENT``, at least
         ``MIN_ELEMENTS`` in all).
@@ -180,7 +181,6 @@ class CosseratPlant:
                  amplitude: float | None = None, environment=None, elements_per_segment: int | None = None,
                  margin: float = DEFAULT_MARGIN, shear_modulus: float | None = None,
                  clamp_offset: float = DEFAULT_CLAMP_OFFSET):
-        from sim.plant import Environment, INITIAL_CONDITIONS
         self.spec = spec
         self.n = n = spec.n
         self.dt = float(dt)

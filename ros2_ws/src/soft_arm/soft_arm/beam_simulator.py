@@ -50,7 +50,8 @@ from sim.beam import node_positions
 from common.errors import ModelMismatchError, ParameterError
 from common.atomic import atomic_file
 from sim.params import BeamParams, ModelSpec
-from sim.plant import Environment, make_plant
+from sim.environment import Environment
+from sim.plant import make_plant
 from synthesis.gains import read_gain_dir
 
 from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS, STEP_QOS
