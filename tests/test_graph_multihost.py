@@ -3,7 +3,7 @@
 Every host runs ``scripts/spawn.py --plan PLAN --host NAME`` inside its own namespace
 (``scripts/netns_hosts.py``); shared memory is off, so every message between hosts crosses a
 veth link, and the links' byte counters show it. Skipped with a one-line reason where
-namespaces cannot be made (not root, no ``ip netns``). Domains 70-89.
+namespaces cannot be made (not root, no ``ip netns``).
 """
 
 from __future__ import annotations

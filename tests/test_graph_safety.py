@@ -101,9 +101,9 @@ def test_an_unstable_set_is_refused_before_any_process(tmp_path, unstable_gains)
         assert not (tmp_path / "o").exists()
 
 
-def test_a_diverging_run_is_stopped_and_reported(tmp_path, unstable_gains):
+def test_a_diverging_run_is_stopped_and_reported(tmp_path, unstable_gains, domain_id):
     out = tmp_path / "run"
-    r = _spawn("--n", 4, "--gains", unstable_gains, "--allow-unstable", "--duration", 20, "--domain-id", 20,
+    r = _spawn("--n", 4, "--gains", unstable_gains, "--allow-unstable", "--duration", 20, "--domain-id", domain_id,
                "--out", out, "--no-plot", timeout=180)
     assert r.returncode == 1, r.stderr[-2000:]
     s = json.loads((out / "summary.json").read_text())
@@ -115,22 +115,24 @@ def test_a_diverging_run_is_stopped_and_reported(tmp_path, unstable_gains):
     assert "diverged at step" in r.stderr and "status diverged" in r.stdout
 
 
-def test_two_arms_on_one_domain(tmp_path):
+def test_two_arms_on_one_domain(tmp_path, domain_id):
+    d = domain_id
     g = gains_for(4)
-    with spawned_arm(n=4, domain_id=22, duration=0, out_dir=tmp_path / "first",
-                     extra_args=("--no-bag", "--no-plot")) as a:
+    with spawned_arm(n=4, domain_id=d, duration=0, out_dir=tmp_path / "first",
+                     extra_args=("--no-bag", "--no-plot", "--layout", "one-process")) as a:
         assert a.running()
         t0 = time.monotonic()
-        line = _refused(_spawn("--n", 4, "--gains", g, "--skip-check", "--domain-id", 22, "--out", tmp_path / "second"))
-        assert "ROS_DOMAIN_ID 22" in line and "another arm on this machine" in line and "lowest free domain is" in line
+        line = _refused(_spawn("--n", 4, "--gains", g, "--skip-check", "--domain-id", d, "--out", tmp_path / "second"))
+        assert f"ROS_DOMAIN_ID {d}" in line and "another arm on this machine" in line
+        assert "lowest free domain is" in line
         assert time.monotonic() - t0 < 30 and not (tmp_path / "second").exists()
         # Another machine's arm holds no lock here: the graph probe finds its nodes.
         env = node_env({"SOFTARM_LOCK_DIR": str(tmp_path / "locks_of_another_machine")})
-        line = _refused(_spawn("--n", 4, "--gains", g, "--skip-check", "--domain-id", 22, "--out", tmp_path / "third",
+        line = _refused(_spawn("--n", 4, "--gains", g, "--skip-check", "--domain-id", d, "--out", tmp_path / "third",
                                env=env))
-        assert "ROS_DOMAIN_ID 22" in line and "/arm/" in line and not (tmp_path / "third").exists()
+        assert f"ROS_DOMAIN_ID {d}" in line and "/arm/" in line and not (tmp_path / "third").exists()
         free = int(line.split("the lowest free domain is ")[1].split()[0])
-        assert free != 22
+        assert free != d
         assert a.proc.poll() is None                       # the first arm was not disturbed
     assert a.proc.returncode == 0, a.output()[1][-2000:]
     s = a.summary()

@@ -3,7 +3,7 @@
 The client is a plain WebSocket client (``websockets``, subprotocol ``foxglove.sdk.v1``) that
 speaks the protocol's JSON and binary frames itself; CDR payloads are decoded with ``rosbags``
 and schemas compared with the bag's MCAP records, so none of the project's code judges the
-project's output. One lockstep arm (N = 4, domain 60) serves the whole module; the last test
+project's output. One lockstep arm (N = 4) serves the whole module; the last test
 stops it and compares what the client received with what the bag holds.
 """
 
@@ -29,7 +29,6 @@ websockets = pytest.importorskip("websockets")
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 N = 4
-DOMAIN = 60             # live-view tests use 60-69 (docs/ARCHITECTURE.md)
 SUBPROTOCOL = "foxglove.sdk.v1"
 OP_MESSAGE_DATA, OP_TIME, OP_SERVICE_RESPONSE = 1, 2, 3
 OP_CLIENT_SERVICE_CALL = 2
@@ -129,7 +128,7 @@ def run(coro):
 
 @pytest.fixture(scope="module")
 def arm():
-    with spawned_arm(n=N, domain_id=DOMAIN, mode="lockstep", duration=0,
+    with spawned_arm(n=N, mode="lockstep", duration=0,
                      extra_args=("--foxglove", "127.0.0.1:0", "--no-plot")) as handle:
         assert handle.proc.poll() is None, handle.output()
         t0 = time.monotonic()
@@ -506,10 +505,10 @@ def test_run_stays_exact_and_the_bag_holds_what_the_client_received(arm):
     assert ch_schema == complete_definition("sensor_msgs/msg/JointState")
 
 
-def test_bridge_refuses_bad_parameters_and_a_busy_port():
+def test_bridge_refuses_bad_parameters_and_a_busy_port(domain_id):
     """Bad parameters or a port in use: one error line and exit status 2, nothing left running."""
     import socket
-    env = node_env({"ROS_DOMAIN_ID": str(DOMAIN + 1), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    env = node_env({"ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
     r = subprocess.run([sys.executable, "-m", "soft_arm.foxglove_bridge", "--ros-args", "-p", "port:=70000"],
                        env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr
@@ -529,7 +528,7 @@ def test_bridge_refuses_bad_parameters_and_a_busy_port():
 
 def test_a_killed_segment_is_marked_dead_in_the_scene_and_the_status():
     """SIGKILL one segment of a running arm: the scene greys it with a mark, the status lists it."""
-    with spawned_arm(n=N, domain_id=DOMAIN + 1, mode="realtime", duration=0,
+    with spawned_arm(n=N, mode="realtime", duration=0,
                      extra_args=("--foxglove", "127.0.0.1:0", "--no-plot")) as arm:
         t0 = time.monotonic()
         while not (arm.out_dir / "foxglove.json").exists():

@@ -20,10 +20,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from graph_fixtures import node_env, spawned_arm  # noqa: E402
+from graph_fixtures import domain_lease, node_env, spawned_arm  # noqa: E402
 
 N = 10
-DOMAIN = 63           # live-view tests use 60-69 (docs/ARCHITECTURE.md)
 NODES = ["/arm/beam_simulator", "/arm/recorder"] + [f"/arm/segment_{i:02d}" for i in range(1, N + 1)]
 LEASE_S = 20.0        # Fast DDS's default participant lease duration
 
@@ -49,7 +48,7 @@ def test_key_follows_what_decides_the_view_and_nothing_else(tmp_path):
 
 @pytest.fixture(scope="module")
 def arm():
-    with spawned_arm(n=N, domain_id=DOMAIN, mode="lockstep", duration=0, extra_args=("--respawn", "--no-plot")) as h:
+    with spawned_arm(n=N, mode="lockstep", duration=0, extra_args=("--respawn", "--no-plot")) as h:
         assert h.proc.poll() is None, h.output()
         yield h
 
@@ -147,9 +146,10 @@ def test_no_daemon_bypasses_it_and_another_domain_gets_its_own(arm, ddir):
     from soft_arm.dds import client_env, write_profile
     # Another domain with its own loopback profile (the arm's profile names the arm's ports as
     # initial peers, which would reach the arm whatever the domain id says).
-    prof = write_profile(Path(ddir) / "other.xml", DOMAIN + 1, 16)
-    other = _env(arm, ddir, **client_env(prof, DOMAIN + 1))
-    r, _ = _ros2(other, "node", "list")
+    with domain_lease() as free:
+        prof = write_profile(Path(ddir) / "other.xml", free, 16)
+        other = _env(arm, ddir, **client_env(prof, free))
+        r, _ = _ros2(other, "node", "list")
     assert r.returncode == 0 and r.stdout.split() == []   # nothing runs on that domain
     assert len(_daemons(ddir)) == 2
 
@@ -223,11 +223,11 @@ def test_killed_node_leaves_within_the_lease_and_a_respawned_segment_is_listed_o
         time.sleep(1.0)
 
 
-def test_warm_daemon_lists_every_node_of_a_graph_right_after_it_starts(ddir):
+def test_warm_daemon_lists_every_node_of_a_graph_right_after_it_starts(ddir, domain_id):
     """A daemon running before an arm starts lists all of the arm's nodes as soon as it runs."""
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
     from soft_arm.dds import client_env, participants_for, write_profile
-    domain, n = DOMAIN + 2, 4
+    domain, n = domain_id, 4
     # The spawner writes this same profile for the arm (soft_arm.dds), so the daemon's key is the arm's.
     with tempfile.TemporaryDirectory(prefix="softarm-daemon-warm-") as tmp:
         out = Path(tmp) / "run"

@@ -267,11 +267,11 @@ _RECORDER = textwrap.dedent("""
 
 @pytest.mark.ros
 @pytest.mark.timeout(120)
-def test_raw_subscription_bytes_make_a_readable_bag(tmp_path):
+def test_raw_subscription_bytes_make_a_readable_bag(tmp_path, domain_id):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
     from soft_arm.dds import client_env, write_profile
-    profile = write_profile(tmp_path / "fastdds.xml", 46, 8)   # ros2 CLI test domains: 40-59
-    env = {**os.environ, **client_env(profile, 46), "PYTHONPATH": str(ROOT)}
+    profile = write_profile(tmp_path / "fastdds.xml", domain_id, 8)
+    env = {**os.environ, **client_env(profile, domain_id), "PYTHONPATH": str(ROOT)}
     pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER], env=env)
     try:
         rec = subprocess.run([sys.executable, "-c", _RECORDER, str(tmp_path / "wire")], env=env,

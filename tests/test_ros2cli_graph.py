@@ -26,7 +26,6 @@ from graph_fixtures import spawned_arm  # noqa: E402
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
 N = 4
-DOMAIN = 44           # ros2 CLI tests use 40-59 (docs/ARCHITECTURE.md)
 DT_NS = 10_000_000    # 100 Hz default control rate: stamps are k * dt_ns
 SEGMENTS = [f"segment_{i:02d}" for i in range(1, N + 1)]
 
@@ -70,7 +69,7 @@ QUERIES = {
 
 @pytest.fixture(scope="module")
 def arm():
-    with spawned_arm(n=N, domain_id=DOMAIN, mode="realtime", duration=0) as handle:
+    with spawned_arm(n=N, mode="realtime", duration=0) as handle:
         assert handle.proc.poll() is None, handle.output()
         yield handle
 
