@@ -31,6 +31,7 @@ from the written matrices, clear ``TARGET_RHO``. Results and limits: ``docs/FAUL
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -341,6 +342,131 @@ def _design_both(models, K, fallback, k_max, maxiter=60):
     return out
 
 
+@dataclasses.dataclass
+class _Design:
+    """The state of one fault-tolerant design as its steps change it (K, fallback rows, log)."""
+
+    spec: object
+    dt: float
+    k_max: float
+    maxiter: int
+    models: ScenarioModels
+    scenarios: list
+    target: float
+    K0: np.ndarray
+    K: np.ndarray
+    fallback: dict
+    say: object
+    progress: object
+    t0: float = dataclasses.field(default_factory=time.perf_counter)
+    info: dict = dataclasses.field(default_factory=lambda: {"steps": []})
+    nfev: int = 0
+
+    @property
+    def n(self) -> int:
+        return self.spec.n
+
+    @property
+    def groups(self) -> dict:
+        """Dead segment j -> its one-dead scenarios."""
+        return {j: [s for s in self.scenarios if s.dead == (j,)] for j in range(1, self.n + 1)}
+
+    @property
+    def others(self) -> list:
+        """The scenarios without a dead segment (nominal, delay, E range)."""
+        return [s for s in self.scenarios if not s.dead]
+
+    def rho(self, scenarios) -> float:
+        return max(self.models.rho(s, self.K, self.fallback) for s in scenarios)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+def _repair_groups(d: _Design) -> list:
+    """Step 2: each dead segment's fallback rows repaired where its scenarios miss the target;
+    returns the segments whose scenarios still miss it."""
+    bad = []
+    for j, g in d.groups.items():
+        if d.rho(g) <= d.target:
+            continue
+        d.nfev += _repair_group(d.models, g, d.K, d.fallback, _group_vars(d.n, j), d.target, d.k_max,
+                                min(d.maxiter, 100))
+        if d.rho(g) > d.target:
+            bad.append(j)
+    return bad
+
+
+def _joint_step(d: _Design, active: list, label: str) -> float:
+    """Step 3: K (and the fallback entries) on the settle cost plus the active scenarios' excess;
+    returns the worst nominal/delay/E radius after it."""
+    from synthesis.nonsmooth import GainMap
+    from synthesis.sampled import SettlingObjective
+    obj = SettlingObjective(d.spec, d.dt, GainMap(d.n))
+    obj.set_scale(GainMap(d.n).theta(d.K0))
+    d.K, nit = _joint(d.models, active, d.K, d.fallback, d.target - 2e-4, d.k_max, obj, d.maxiter, d.progress)
+    rho = d.rho(d.others)
+    d.info["steps"].append({"step": label, "iterations": nit, "active_scenarios": len(active),
+                            "worst_nominal_delay_E": rho, "time_s": d.elapsed()})
+    d.say(f"fault_tolerant: {label} ({nit} iterations, {len(active)} scenarios), worst nominal/delay/E "
+          f"{rho:.6f}, {d.elapsed():.1f} s")
+    return rho
+
+
+def _rows_and_rounds(d: _Design) -> list:
+    """Steps 3 (where the nominal loops miss), 2 and the joint rounds; returns the failing groups."""
+    # Step 3 first where the nominal loops themselves (E range, delay) miss the target: no
+    # fallback row can help there.
+    rho_o = d.rho(d.others)
+    if rho_o > d.target:
+        rho_o = _joint_step(d, [s for s in d.others if d.models.rho(s, d.K, d.fallback) > d.target - ACTIVE_BAND],
+                            "joint (nominal loops)")
+        d.fallback = {k: v.copy() for k, v in dropped_terms_rows(d.K).items()}   # the new K's rows, lost terms dropped
+    if rho_o > d.target:
+        d.info["steps"].append({"step": "fallback rows", "skipped": "a nominal loop misses the target"})
+        return list(d.groups)
+    bad = _repair_groups(d)
+    d.info["steps"].append({"step": "fallback rows", "groups_failing_after": bad, "time_s": d.elapsed()})
+    d.say(f"fault_tolerant: fallback rows, groups still failing {bad}, {d.elapsed():.1f} s")
+    rounds = 0
+    while bad and rounds < JOINT_ROUNDS:
+        rounds += 1
+        # Active set: the scenarios near or above the target; the rest are verified after the
+        # round (and join the next one if they crossed).
+        near = [s for s in d.scenarios if d.models.rho(s, d.K, d.fallback) > d.target - ACTIVE_BAND]
+        rho_o = _joint_step(d, near, f"joint round {rounds}")
+        bad = _repair_groups(d)
+        d.info["steps"][-1]["groups_failing_after"] = bad
+        if rho_o > d.target:
+            break
+    return bad
+
+
+def _post_failure_settling(d: _Design, bad: list, settle_goal: float) -> None:
+    """Step 2b: a dead segment's fallback rows tuned for settling where it exceeds the goal."""
+    from synthesis.nonsmooth import GainMap
+    from synthesis.sampled import SettlingObjective
+    costs = {}
+    slow = []
+    for j, g in d.groups.items():
+        if j in bad:
+            continue
+        ts = _slowest_settling(d.models, g, d.K, d.fallback)
+        if ts <= settle_goal:
+            continue
+        for s in g:
+            if s.e_factor not in costs:
+                costs[s.e_factor] = SettlingObjective(d.models.spec_at(s.e_factor), d.dt, GainMap(d.n))
+        gv = _group_vars(d.n, j)
+        plain = dropped_terms_rows(d.K)
+        d.nfev += _improve_group(d.models, g, d.K, d.fallback, gv, d.target, d.k_max, d.maxiter, costs,
+                                 [np.array([d.fallback[k][r, c] for k, r, c in gv]),
+                                  np.array([plain[k][r, c] for k, r, c in gv])])
+        slow.append((j, ts, _slowest_settling(d.models, g, d.K, d.fallback)))
+    d.info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": d.elapsed()})
+    d.say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, {d.elapsed():.1f} s")
+
+
 def design_fault_tolerant(spec, dt: float, *, k_max: float, K0, e_range=DEFAULT_E_RANGE,
                           maxiter: int = 300, progress=None, settle_goal: float | None = SETTLE_GOAL_S):
     """Design the nominal K and the fallback rows (the steps of the module docstring).
@@ -373,98 +499,22 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, K0, e_range=DEFAULT_
     info : dict
         Timings, evaluations, which steps ran, the worst required scenario at the design target.
     """
-    from synthesis.nonsmooth import GainMap
-    from synthesis.sampled import SettlingObjective
-    t0 = time.perf_counter()
-    n = spec.n
-    say = progress or (lambda s: None)
-    info = {"steps": []}
     K = np.array(K0, dtype=float)
-    fallback = {k: v.copy() for k, v in dropped_terms_rows(K).items()}
-    models = ScenarioModels(spec, dt)
-    scenarios = scenario_set(n, e_range)
-    target = TARGET_RHO - DESIGN_MARGIN
-    groups = {j: [s for s in scenarios if s.dead == (j,)] for j in range(1, n + 1)}
-    others = [s for s in scenarios if not s.dead]
-    nfev = 0
-
-    def repair_groups():
-        nonlocal nfev
-        bad = []
-        for j, g in groups.items():
-            if max(models.rho(s, K, fallback) for s in g) <= target:
-                continue
-            nfev += _repair_group(models, g, K, fallback, _group_vars(n, j), target, k_max, min(maxiter, 100))
-            if max(models.rho(s, K, fallback) for s in g) > target:
-                bad.append(j)
-        return bad
-
-    def joint(active, label):
-        nonlocal K
-        obj = SettlingObjective(spec, dt, GainMap(n))
-        obj.set_scale(GainMap(n).theta(K0))
-        K, nit = _joint(models, active, K, fallback, target - 2e-4, k_max, obj, maxiter, progress)
-        rho = max(models.rho(s, K, fallback) for s in others)
-        info["steps"].append({"step": label, "iterations": nit, "active_scenarios": len(active),
-                              "worst_nominal_delay_E": rho, "time_s": time.perf_counter() - t0})
-        say(f"fault_tolerant: {label} ({nit} iterations, {len(active)} scenarios), worst nominal/delay/E "
-            f"{rho:.6f}, {time.perf_counter() - t0:.1f} s")
-        return rho
-
-    # Step 3 first where the nominal loops themselves (E range, delay) miss the target: no
-    # fallback row can help there.
-    rho_o = max(models.rho(s, K, fallback) for s in others)
-    if rho_o > target:
-        rho_o = joint([s for s in others if models.rho(s, K, fallback) > target - ACTIVE_BAND], "joint (nominal loops)")
-        fallback = {k: v.copy() for k, v in dropped_terms_rows(K).items()}     # the new K's rows, lost terms dropped
-    bad = list(groups)
-    if rho_o <= target:
-        bad = repair_groups()
-        info["steps"].append({"step": "fallback rows", "groups_failing_after": bad,
-                              "time_s": time.perf_counter() - t0})
-        say(f"fault_tolerant: fallback rows, groups still failing {bad}, {time.perf_counter() - t0:.1f} s")
-        rounds = 0
-        while bad and rounds < JOINT_ROUNDS:
-            rounds += 1
-            # Active set: the scenarios near or above the target; the rest are verified after the
-            # round (and join the next one if they crossed).
-            near = [s for s in scenarios if models.rho(s, K, fallback) > target - ACTIVE_BAND]
-            rho_o = joint(near, f"joint round {rounds}")
-            bad = repair_groups()
-            info["steps"][-1]["groups_failing_after"] = bad
-            if rho_o > target:
-                break
-    else:
-        info["steps"].append({"step": "fallback rows", "skipped": "a nominal loop misses the target"})
+    d = _Design(spec=spec, dt=dt, k_max=k_max, maxiter=maxiter, models=ScenarioModels(spec, dt),
+                scenarios=scenario_set(spec.n, e_range), target=TARGET_RHO - DESIGN_MARGIN, K0=K0, K=K,
+                fallback={k: v.copy() for k, v in dropped_terms_rows(K).items()},
+                say=progress or (lambda s: None), progress=progress)
+    bad = _rows_and_rounds(d)
     if settle_goal is not None:
-        costs = {}
-        slow = []
-        for j, g in groups.items():
-            if j in bad:
-                continue
-            ts = _slowest_settling(models, g, K, fallback)
-            if ts <= settle_goal:
-                continue
-            for s in g:
-                if s.e_factor not in costs:
-                    costs[s.e_factor] = SettlingObjective(models.spec_at(s.e_factor), dt, GainMap(n))
-            gv = _group_vars(n, j)
-            plain = dropped_terms_rows(K)
-            nfev += _improve_group(models, g, K, fallback, gv, target, k_max, maxiter, costs,
-                                   [np.array([fallback[k][r, c] for k, r, c in gv]),
-                                    np.array([plain[k][r, c] for k, r, c in gv])])
-            slow.append((j, ts, _slowest_settling(models, g, K, fallback)))
-        info["steps"].append({"step": "post-failure settling", "groups": slow, "time_s": time.perf_counter() - t0})
-        say(f"fault_tolerant: post-failure settling improved for {len(slow)} segments, "
-            f"{time.perf_counter() - t0:.1f} s")
-    _ends(K, fallback)
-    both = _design_both(models, K, fallback, k_max)
-    _ends(K, fallback)
-    info["pair_both_rho"] = {str(i): r for i, r in both.items()}
-    info["worst_required"] = list(_worst(models, scenarios, K, fallback))
-    info["group_evaluations"] = int(nfev)
-    info["wall_time_s"] = time.perf_counter() - t0
-    return K, fallback, info
+        _post_failure_settling(d, bad, settle_goal)
+    _ends(d.K, d.fallback)
+    both = _design_both(d.models, d.K, d.fallback, k_max)
+    _ends(d.K, d.fallback)
+    d.info["pair_both_rho"] = {str(i): r for i, r in both.items()}
+    d.info["worst_required"] = list(_worst(d.models, d.scenarios, d.K, d.fallback))
+    d.info["group_evaluations"] = int(d.nfev)
+    d.info["wall_time_s"] = d.elapsed()
+    return d.K, d.fallback, d.info
 
 
 #: Where a fault-tolerant design exists for the default model (paper bc, Table I, no damping
