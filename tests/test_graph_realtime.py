@@ -2,7 +2,7 @@
 
 The arm runs at 25 Hz with gains written for that rate: a rate the 10-segment graph (and the
 recorder) keeps on a 2-core machine with room to spare, so the test is about the clock, not the
-machine's speed. (The rate reached with < 1 % late periods is a benchmark, scripts/bench_graph.py,
+machine's speed. (The rate reached with < 1 % late periods is a benchmark, scripts/bench/graph.py,
 not a test.)
 """
 

@@ -1,9 +1,9 @@
 """Benchmark of the synthesis steps and methods over N; writes the "## Synthesis" section of BENCHMARKS.md.
 
-Usage (long: run in the background; resumable, results in docs/data/bench_synthesis.json)::
+Usage (long: run in the background; resumable, results in scripts/bench/results/synthesis.json)::
 
-    nohup nice -n 10 .venv/bin/python scripts/bench_synthesis.py > docs/data/bench_synthesis.log 2>&1 &
-    .venv/bin/python scripts/bench_synthesis.py --report-only     # rewrite the section from the JSON
+    nohup nice -n 10 .venv/bin/python scripts/bench/synthesis.py > scripts/bench/results/synthesis.log 2>&1 &
+    .venv/bin/python scripts/bench/synthesis.py --report-only     # rewrite the section from the JSON
 
 Every case runs in a fresh subprocess (peak RSS = that process's ru_maxrss) with BLAS pinned by
 threadpoolctl to ``--threads`` threads; wall time is the median of 3 runs (1 run when the first
@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 from common.atomic import atomic_file
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 NS = (10, 20, 40, 80, 160)
@@ -41,12 +41,12 @@ CASES = ("pstep_riccati", "kstep", "kstep_lowrank", "pstep_sdp", "alg1", "alg2",
          "nonsmooth_1start")
 SECTION = "## Synthesis"
 #: The commands that produced the committed results (the section quotes them).
-COMMANDS = ("nice -n 10 .venv/bin/python scripts/bench_synthesis.py "
+COMMANDS = ("nice -n 10 .venv/bin/python scripts/bench/synthesis.py "
             "--cases pstep_riccati,kstep,kstep_lowrank,pstep_sdp,alg1,alg2,alg3,init --threads 1",
-            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases pstep_riccati,kstep,kstep_lowrank "
+            "nice -n 10 .venv/bin/python scripts/bench/synthesis.py --cases pstep_riccati,kstep,kstep_lowrank "
             "--ns 10,20,40 --threads 2",
-            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases nonsmooth,nonsmooth_1start --threads 1",
-            "nice -n 10 .venv/bin/python scripts/bench_synthesis.py --cases nonsmooth --ns 160 --threads 1 "
+            "nice -n 10 .venv/bin/python scripts/bench/synthesis.py --cases nonsmooth,nonsmooth_1start --threads 1",
+            "nice -n 10 .venv/bin/python scripts/bench/synthesis.py --cases nonsmooth --ns 160 --threads 1 "
             "--budget 1800    # after removing the skipped nonsmooth/160 row")
 
 
@@ -190,7 +190,7 @@ def targets(data) -> list:
 
 
 def write_section(data, bench_md: Path, command: str):
-    lines = [SECTION, "", "Commands (in this order; resumable, results in `docs/data/bench_synthesis.json`; "
+    lines = [SECTION, "", "Commands (in this order; resumable, results in `scripts/bench/results/synthesis.json`; "
              "`--report-only` rewrites this section from them):", ""] + [f"    {c}" for c in COMMANDS] + ["",
              "Machine: 2 cores; the committed rows were measured on 2026-12-13 between 05:40 and 07:14 UTC, "
              "at most one other single-threaded job alongside (see the load column); run under `nice -n 10`. "
@@ -256,7 +256,7 @@ def main(argv=None):
     p.add_argument("--budget", type=float, default=600.0, help="seconds per subprocess (default 600)")
     p.add_argument("--budget-init", type=float, default=1800.0,
                    help="seconds per subprocess for the case init (IV-A; default 1800)")
-    p.add_argument("--data", default=str(ROOT / "docs" / "data" / "bench_synthesis.json"))
+    p.add_argument("--data", default=str(ROOT / "scripts" / "bench" / "results" / "synthesis.json"))
     p.add_argument("--bench-md", default=str(ROOT / "BENCHMARKS.md"))
     p.add_argument("--report-only", action="store_true")
     args = p.parse_args(argv)
@@ -274,7 +274,7 @@ def main(argv=None):
     path = Path(args.data)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = json.loads(path.read_text()) if path.exists() else {}
-    command = "nice -n 10 .venv/bin/python scripts/bench_synthesis.py " + " ".join(
+    command = "nice -n 10 .venv/bin/python scripts/bench/synthesis.py " + " ".join(
         a for a in (argv if argv is not None else sys.argv[1:]) if a != "--report-only")
     if not args.report_only:
         for case in cases:

@@ -6,7 +6,7 @@ at spectral radius <= 0.999), and at 100 Hz for the Kelvin-Voigt damping 0, 1e-4
 (ascending, likewise). Every figure is recomputed from the final matrices. One JSON line per
 design is appended to the output as it finishes.
 
-    OPENBLAS_NUM_THREADS=1 nohup .venv/bin/python scripts/fault_tolerant_limits.py \
+    OPENBLAS_NUM_THREADS=1 nohup .venv/bin/python scripts/bench/fault_tolerant_limits.py \
         --out docs/fault_tolerant_limits.jsonl &
 """
 

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Benchmarks of the live view: the Foxglove bridge's cost and the ``ros2`` daemon's speed.
 
-    .venv/bin/python scripts/bench_live.py bridge [--n 40] [--duration 10] [--repeats 2] [--domain-id 66]
-    .venv/bin/python scripts/bench_live.py daemon [--n 10] [--repeats 7] [--domain-id 67]
+    .venv/bin/python scripts/bench/live.py bridge [--n 40] [--duration 10] [--repeats 2] [--domain-id 66]
+    .venv/bin/python scripts/bench/live.py daemon [--n 10] [--repeats 7] [--domain-id 67]
 
 ``bridge``: the N-segment arm in lockstep (bag on), ``--duration`` s of sim time per run, in
 rounds of three configurations run back to back (so that a change of the machine's load hits
@@ -32,7 +32,7 @@ import textwrap
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 from spawner.harness import node_env, spawned_arm  # noqa: E402
 

@@ -4,7 +4,7 @@ For N = 10, 20, 40 at the default resolution: median wall time of one ``step`` (
 interleaved in rounds so that both see the same load), the rod's internal steps, and the time to
 build the plant and take its first step in a fresh process with a warm numba cache.
 
-    nice -n 19 .venv/bin/python scripts/bench_rod.py [--periods 200] [--rounds 5]
+    nice -n 19 .venv/bin/python scripts/bench/rod.py [--periods 200] [--rounds 5]
 """
 
 from __future__ import annotations

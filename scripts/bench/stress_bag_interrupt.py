@@ -26,7 +26,7 @@ chunk in progress may end within a step). No process of a run may outlive it.
 
 Results go to ``--results`` (JSON, rewritten after every run). Usage::
 
-    python scripts/stress_bag_interrupt.py --runs 200 --out out/stress_bag --results out/stress_bag/results.json
+    python scripts/bench/stress_bag_interrupt.py --runs 200 --out out/stress_bag --results out/stress_bag/results.json
 
 Run it where no other graph shares the DDS domain (``--domain-id``, default 211), e.g. in a
 network namespace of its own.
@@ -50,9 +50,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
-sys.path.insert(0, str(ROOT / "scripts"))
+sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
 
 KINDS = ("sigint", "sigterm", "kill_spawner", "kill_simulator")
@@ -118,7 +118,7 @@ def check_bag(bag: Path, *, reindexed: bool, dt_ns: int, n: int, steps: int | No
 
 
 def one_run(i: int, args, rng: random.Random, gains: Path, t_started: float, t_stepping: float) -> dict:
-    from spawn import shm_snapshot
+    from spawner.supervise import shm_snapshot
     run = Path(args.out) / f"run_{i:04d}"
     kinds = [k for k in KINDS if k in args.kinds]
     kind = rng.choices(kinds, [w for k, w in zip(KINDS, WEIGHTS) if k in args.kinds])[0]
@@ -144,7 +144,7 @@ def one_run(i: int, args, rng: random.Random, gains: Path, t_started: float, t_s
 
 
 def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before) -> dict:
-    from spawn import clean_shm
+    from spawner.supervise import clean_shm
     if phase == "stepping":       # the delay counts from the first step
         t_lim = time.monotonic() + 180
         while not (run / "started.json").exists() and sp.poll() is None and time.monotonic() < t_lim:

@@ -4,12 +4,12 @@
 Target: within 2 minutes, stable at 100 Hz. Each N is run as the user runs
 it (a fresh process, defaults only); wall time and CPU time (user + system of the child) are
 recorded, median of ``--repeats`` runs, with the design's spectral radius and settling time.
-Results are appended to ``docs/bench_default_design.json`` after every run (a rerun resumes)
+Results are appended to ``scripts/bench/results/default_design.json`` after every run (a rerun resumes)
 and ``docs/BENCH_DEFAULT_DESIGN.md`` is rewritten.
 
 Usage (from the repository root)::
 
-    OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/bench_default_design.py &
+    OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/bench/default_design.py &
 """
 
 from __future__ import annotations
@@ -27,10 +27,10 @@ import time
 from pathlib import Path
 from common.atomic import atomic_file
 
-ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "docs" / "bench_default_design.json"
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT / "scripts" / "bench" / "results" / "default_design.json"
 MD = ROOT / "docs" / "BENCH_DEFAULT_DESIGN.md"
-COMMAND = "OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/bench_default_design.py &"
+COMMAND = "OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/bench/default_design.py &"
 
 
 def one(n):

@@ -5,8 +5,8 @@ For each N: the design through ``synthesis.api.design`` (the CLI's defaults: k_m
 and without reconfiguration, the nominal tip settling; every figure recomputed from the final
 matrices. Results are appended to the JSON-lines output as each design finishes.
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench_fault_tolerant.py --n 10,20,40,80,160 \\
-        --rate 100 --out docs/bench_fault_tolerant.jsonl
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python scripts/bench/fault_tolerant.py --n 10,20,40,80,160 \\
+        --rate 100 --out scripts/bench/results/fault_tolerant.jsonl
 
 ``--case N:RATE:DAMPING`` adds a design at a given rate (Hz) and Kelvin-Voigt damping (s).
 """

@@ -15,7 +15,7 @@ an N = 40 bag (121.1 messages per step) if writing the bag were all a step did. 
 Before timing, one bag of each writer is read back with rosbags and compared message by message
 (topic, log time, CDR bytes). Usage::
 
-    python scripts/bench_bag_writer.py [--writers rosio,mcap,rosbags] [--compare-with OLD_BAG_PY] [--reps 6]
+    python scripts/bench/bag_writer.py [--writers rosio,mcap,rosbags] [--compare-with OLD_BAG_PY] [--reps 6]
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 MSGS_PER_STEP_N40 = 121.1   # N sensors + N states + N commands + /clock + a marker every 10 steps
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark: real time at N = 10 across three namespace hosts, one rate after another.
 
-    sudo nohup .venv/bin/python scripts/bench_multihost_realtime.py 50 25 20 > bench/multihost_rt.log 2>&1 &
+    sudo nohup .venv/bin/python scripts/bench/multihost_realtime.py 50 25 20 > scripts/bench/results/multihost_rt.log 2>&1 &
 
 Hosts as ``tests/test_graph_multihost_realtime.py``: ``sim`` (simulator, recorder), ``a``
 (segments 1-5), ``b`` (6-10), shared memory off, 20 s of wall clock per rate, hand-made stable
@@ -17,7 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 

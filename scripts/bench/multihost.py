@@ -2,7 +2,7 @@
 """Benchmark: N = 40 on one host (recorder in its own process vs the bag in the simulator, both
 layouts) and across 2 and 4 namespace hosts (steps/s, first step, late fraction in real time).
 
-    sudo nohup .venv/bin/python scripts/bench_multihost.py --out bench/multihost.json > bench/multihost.log 2>&1 &
+    sudo nohup .venv/bin/python scripts/bench/multihost.py --out scripts/bench/results/multihost.json > scripts/bench/results/multihost.log 2>&1 &
 
 One-host runs go inside one namespace made here (``sa-XXXX-one``), the multi-host ones through
 ``scripts/netns_hosts.py``; every namespace is removed afterwards. Gains: the shipped N = 40 set
@@ -19,9 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
 
 from spawner.netns import NetnsHosts  # noqa: E402
 

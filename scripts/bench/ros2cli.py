@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Benchmark of the ``ros2`` CLI (ros2lite): ``topic hz`` accuracy and command latency.
 
-    .venv/bin/python scripts/bench_ros2cli.py [--rate 100] [--seconds 20] [--window 200]
-        [--repeats 5] [--domain-id 48] [--out bench/ros2cli.json]
+    .venv/bin/python scripts/bench/ros2cli.py [--rate 100] [--seconds 20] [--window 200]
+        [--repeats 5] [--domain-id 48] [--out scripts/bench/results/ros2cli.json]
 
 A publisher process sends std_msgs/String at ``--rate`` Hz and records when it sent each
 message (its true rate). ``ros2 topic hz`` runs against it for
@@ -29,7 +29,7 @@ import textwrap
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
 sys.path.insert(0, str(PKG_SRC))
 from soft_arm.dds import client_env, write_profile  # noqa: E402
@@ -83,21 +83,21 @@ def main(argv=None) -> int:
 
         def is_own(path):
             doc = json.loads(Path(path).read_text())
-            return isinstance(doc, dict) and str(doc.get("command", "")).startswith("scripts/bench_ros2cli.py")
+            return isinstance(doc, dict) and str(doc.get("command", "")).startswith("scripts/bench/ros2cli.py")
         try:
-            check_file_target(args.out, is_own, "scripts/bench_ros2cli.py")
+            check_file_target(args.out, is_own, "scripts/bench/ros2cli.py")
         except OutputExistsError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
     tmp = tempfile.TemporaryDirectory(prefix="bench-ros2cli-")
     profile = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 8)
-    # ROS2LITE_NO_DAEMON: this benchmark times a command's own discovery (the daemon: bench_live.py)
+    # ROS2LITE_NO_DAEMON: this benchmark times a command's own discovery (the daemon: bench/live.py)
     env = {**os.environ, **client_env(profile, args.domain_id), "ROS2LITE_NO_DELEGATE": "1",
            "ROS2LITE_NO_DAEMON": "1", "PYTHONPATH": str(ROOT)}
     pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, str(args.rate)], env=env,
                            stdout=subprocess.PIPE, text=True)
     assert pub.stdout.readline().strip() == "ready"
-    result = {"command": "scripts/bench_ros2cli.py " + " ".join(sys.argv[1:] if argv is None else argv),
+    result = {"command": "scripts/bench/ros2cli.py " + " ".join(sys.argv[1:] if argv is None else argv),
               "publisher_rate_hz": args.rate}
     try:
         # hz: stamp each report line on arrival (CLOCK_MONOTONIC is shared by all processes)

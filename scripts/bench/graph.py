@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Benchmark of the node graph; results go to a JSON file, one entry per run.
 
-    nohup nice -n 5 .venv/bin/python scripts/bench_graph.py --out bench/graph.json > bench/graph.log 2>&1 &
-    .venv/bin/python scripts/bench_graph.py --report bench/graph.json     # the BENCHMARKS.md table
+    nohup nice -n 5 .venv/bin/python scripts/bench/graph.py --out scripts/bench/results/graph.json > scripts/bench/results/graph.log 2>&1 &
+    .venv/bin/python scripts/bench/graph.py --report scripts/bench/results/graph.json     # the BENCHMARKS.md table
 
 Measures, by spawning real graphs with scripts/spawn.py:
 
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from spawner.harness import PY, SPAWN, gains_for, node_env  # noqa: E402
@@ -111,7 +111,7 @@ def _is_results(path) -> bool:
 def _load(path):
     """Earlier results to resume from; a file that is not one refuses the run (it is not replaced)."""
     from common.outputs import check_file_target
-    check_file_target(path, _is_results, "scripts/bench_graph.py")
+    check_file_target(path, _is_results, "scripts/bench/graph.py")
     try:
         return json.loads(Path(path).read_text())
     except OSError:
@@ -209,7 +209,7 @@ def report(path) -> str:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(ROOT / "bench" / "graph.json"))
+    ap.add_argument("--out", default=str(ROOT / "scripts" / "bench" / "results" / "graph.json"))
     ap.add_argument("--report", default=None, help="print the Markdown tables of a results file and exit")
     ap.add_argument("--n", type=int, nargs="+", default=[10, 20, 40])
     ap.add_argument("--reps", type=int, default=3)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Cost of one look at the graph for the rogue watch: N command topics listed, counted, or both.
 
-    python scripts/bench_graph_look.py --n 40 --repeat 200
+    python scripts/bench/graph_look.py --n 40 --repeat 200
 
 One node with N publishers (its own graph cache: the listings are local calls, as in the
 simulator); prints the wall-time median and 99th percentile of each way of looking and its mean CPU time
@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT / "ros2_ws" / "src" / "soft_arm"), str(ROOT)]
 
 

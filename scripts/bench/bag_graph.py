@@ -2,11 +2,11 @@
 
 The recorder node is not changed: for the ``mcap`` runs a ``sitecustomize`` module on the
 children's ``PYTHONPATH`` replaces ``rosio.bag.BagWriter`` by ``McapLibraryWriter`` of
-``scripts/bench_bag_writer.py`` (the same bag, its records written by ``mcap.writer.Writer``).
+``scripts/bench/bag_writer.py`` (the same bag, its records written by ``mcap.writer.Writer``).
 Runs alternate between the writers (rosio, mcap, mcap, rosio, ...); each is ``scripts/spawn.py``
 with the flags given here, and its ``summary.json`` gives steps/s. Results in JSON (rewritten after every run). Usage::
 
-    python scripts/bench_bag_graph.py --out out/bench_bag_graph --runs 3 --n 40 --duration 5
+    python scripts/bench/bag_graph.py --out out/bench_bag_graph --runs 3 --n 40 --duration 5
 """
 
 from __future__ import annotations
@@ -21,13 +21,13 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SITECUSTOMIZE = f"""
 import sys
-sys.path.insert(0, {str(ROOT / 'scripts')!r})
-import bench_bag_writer
+sys.path.insert(0, {str(ROOT / 'scripts' / 'bench')!r})
+import bag_writer
 import rosio.bag
-rosio.bag.BagWriter = bench_bag_writer.McapLibraryWriter
+rosio.bag.BagWriter = bag_writer.McapLibraryWriter
 """
 
 
