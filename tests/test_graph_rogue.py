@@ -151,7 +151,7 @@ CMD3, STATE4 = "/arm/segment_03/command", "/arm/segment_04/state"
 
 @pytest.fixture(scope="module")
 def fault_run():
-    return _run(30, "fault", [(CMD3, "segment_03", 6.0), (STATE4, "segment_04", 6.0)], respawn=True)
+    return _run(None, "fault", [(CMD3, "segment_03", 6.0), (STATE4, "segment_04", 6.0)], respawn=True)
 
 
 def test_both_strangers_are_named_in_the_summary_and_nothing_else(fault_run):
@@ -215,7 +215,7 @@ def test_the_neighbours_of_the_segment_with_a_stranger_on_its_state_fell_back(fa
 
 
 def test_with_log_the_stranger_is_only_logged():
-    run = _run(31, "log", [(CMD3, "segment_03", 6.0)])
+    run = _run(None, "log", [(CMD3, "segment_03", 6.0)])
     s = run["summary"]
     assert s["rogue_count"] == 1
     (r,) = s["rogue_publishers"]
@@ -226,7 +226,7 @@ def test_with_log_the_stranger_is_only_logged():
 
 def test_in_real_time_too_the_command_is_zeroed_while_the_stranger_is_there():
     # A simulator that falls behind real time (no slack before its ticks) must still look at the graph.
-    run = _run(32, "fault", [(CMD3, "segment_03", 6.0)], mode="realtime")
+    run = _run(None, "fault", [(CMD3, "segment_03", 6.0)], mode="realtime")
     s = run["summary"]
     (r,) = s["rogue_publishers"]
     assert r["topic"] == CMD3 and r["gid"] == run["gids"][CMD3] and r["action"] == "ignored_command"
