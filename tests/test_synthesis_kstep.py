@@ -1,10 +1,31 @@
 """The K-step's solution paths (eigen, low-rank, cvxpy) and its boundary checks.
 
-The reference gains below were computed by ``synthesis.lmi.kstep`` as it stood before it was
-split into one function per path (commit 2b06ad3, ``OPENBLAS_NUM_THREADS=1``), on the N = 4
-paper plant: P0 of the energy method, the unstructured K-step with P0 (path "eigen"), the
-bounded-real P of that K (delta 1e-2, interior 0.9), then rows 3..4 constrained to S ("mixed")
-and every row in S ("S"), each with the low-rank solver and with CVXOPT through cvxpy.
+The problem: the N = 4 paper plant, P0 of the energy method, the unstructured K-step with P0
+(path "eigen"), the bounded-real P of that K (delta 1e-2, interior 0.9), then rows 3..4
+constrained to S ("mixed") and every row in S ("S"), each with the low-rank solver and with
+CVXOPT through cvxpy.
+
+Where the pinned numbers come from and what they can hold to. They were computed by
+``synthesis.lmi.kstep`` as it stood before it was split into one function per path (commit
+2b06ad3, ``OPENBLAS_NUM_THREADS=1``). That the split changed nothing was checked on one machine
+in one run (AMD EPYC family 23 model 49): the old and the new ``kstep`` with one P gave
+bit-identical K and gamma on every path. Across processors (that machine and the one that wrote
+the numbers) and OpenBLAS kernels (``OPENBLAS_CORETYPE=Haswell``, ``=SandyBridge``):
+
+* P0 and the eigen path (closed form: a symmetric eigenvalue problem and a linear solve) move by
+  at most 1.1e-13 relative: pinned to 1e-9.
+* The bounded-real Riccati P (``scipy.linalg.solve_continuous_are`` at eta = 0.9 eta_max, close
+  to where the equation stops being solvable) moves by up to 1.7e-8 relative for bit-identical
+  inputs. This is the stage that moves; with one P (bit-identical) the K-step's K moves by
+  2.4e-11 across kernels, and its two solvers agree to 1.6e-11.
+* The K-step is sensitive to P (the optimum moves along a flat direction of gamma): K moved
+  616 times P's relative motion (up to 7e-6 of max |K|), the optimal gamma 1e-2 times it (5e-11).
+
+So a constrained K is checked by what defines it: zero outside the mask, the exact LMI bound of
+(P, K) recomputed here (``lmi_gamma``) a certificate that flips at that bound +- 1e-9, the
+solver's gamma just above it (by the margin), both solvers agreeing with each other within the run
+(same P) to 1e-8 of max |K|, and the pinned gamma to the solver's accuracy (CVXOPT's stopping rule,
+relative gap 1e-6). The pinned K is kept to 1e-4 of max |K|: 616 times the P motion is 1e-5.
 """
 
 import numpy as np
@@ -17,7 +38,15 @@ from synthesis.plant import paper_plant
 from synthesis.structure import structure_mask
 
 N = 4
-#: name -> (gamma, K) from the K-step before the split (see the module docstring)
+#: closed form (eigen path): moves <= 1.1e-13 across processors and kernels
+EIGEN_RTOL = 1e-9
+#: an SDP's optimal gamma, to the solver's accuracy (CVXOPT stops at a relative gap of 1e-6)
+GAMMA_RTOL = 1e-6
+#: a constrained K behind the Riccati P: 616 x P's motion (<= 1.7e-8) is 1e-5 of max |K|
+K_RTOL = 1e-4
+#: the two solvers on one P (measured 1.6e-11 of max |K|)
+AGREE_RTOL = 1e-8
+#: name -> (gamma, K) from the K-step before the split (see the module docstring for the tolerances)
 REFERENCE = {
     "eigen": (1006.3009467979529, [
         [-125.78768059671897, -0.0, -0.0, -0.0,
@@ -81,11 +110,43 @@ def problem():
     return pl, P0, P
 
 
+def _mask(pattern):
+    return lmi.row_masks(range(2, N), N) if pattern == "mixed" else structure_mask(N)
+
+
+def _rel(K, K_ref):
+    K_ref = np.asarray(K_ref, float)
+    return np.abs(K - K_ref).max() / np.abs(K_ref).max()
+
+
 def _assert_reference(name, K, gamma):
+    """The eigen path: closed form, pinned to EIGEN_RTOL."""
     g_ref, K_ref = REFERENCE[name]
-    K_ref = np.array(K_ref)
-    assert np.abs(K - K_ref).max() <= 1e-9 * np.abs(K_ref).max(), name
-    assert gamma == pytest.approx(g_ref, rel=1e-9)
+    assert _rel(K, K_ref) <= EIGEN_RTOL, name
+    assert gamma == pytest.approx(g_ref, rel=EIGEN_RTOL)
+
+
+def _assert_defining_properties(pl, P, pattern, K, gamma, info):
+    """A constrained K-step's answer is what its SDP defines (see the module docstring)."""
+    mask = _mask(pattern)
+    assert np.all(K[~mask] == 0.0)
+    g_exact = lmi.lmi_gamma(pl, P, K)
+    assert g_exact == info["gamma_lmi"]
+    top = lambda g: np.linalg.eigvalsh(lmi.bmi_matrix(pl, P, K, g)).max()  # noqa: E731
+    assert top(g_exact * (1 + 1e-9)) < 0.0 < top(g_exact * (1 - 1e-9))    # (10) holds just above it only
+    assert top(gamma) < 0.0                                                 # and at the solver's gamma
+    assert g_exact < gamma <= g_exact + 2 * lmi.DEFAULT_MARGIN * gamma      # by the margin, no more
+    g_ref = REFERENCE[f"{pattern}_lowrank"][0]
+    assert gamma == pytest.approx(g_ref, rel=GAMMA_RTOL)
+    assert _rel(K, REFERENCE[f"{pattern}_{info['solver']}"][1]) <= K_RTOL
+
+
+@pytest.fixture(scope="module")
+def both_solvers(problem):
+    """pattern -> solver -> K of that solver on the fixture's P (one run, one P)."""
+    pl, _, P = problem
+    return {pattern: {s: lmi.kstep(pl, P, _mask(pattern), solver=s)[0] for s in ("lowrank", "CVXOPT")}
+            for pattern in ("mixed", "S")}
 
 
 def test_every_row_free_is_the_eigen_path_and_gives_the_reference_gain(problem):
@@ -97,24 +158,25 @@ def test_every_row_free_is_the_eigen_path_and_gives_the_reference_gain(problem):
 
 @pytest.mark.parametrize("solver", ["lowrank", "CVXOPT"])
 @pytest.mark.parametrize("pattern", ["mixed", "S"])
-def test_constrained_rows_give_the_reference_gain(problem, solver, pattern):
+def test_constrained_rows_give_the_gain_their_sdp_defines(problem, both_solvers, solver, pattern):
     pl, _, P = problem
-    mask = lmi.row_masks(range(2, N), N) if pattern == "mixed" else structure_mask(N)
-    K, gamma, info = lmi.kstep(pl, P, mask, solver=solver)
+    K, gamma, info = lmi.kstep(pl, P, _mask(pattern), solver=solver)
     assert info["solver"] == solver
     assert info["free_rows"] == (2 if pattern == "mixed" else 0)
-    assert np.all(K[~mask] == 0.0) and np.isfinite(info["gamma_lmi"])
-    _assert_reference(f"{pattern}_{solver}", K, gamma)
+    _assert_defining_properties(pl, P, pattern, K, gamma, info)
+    other = both_solvers[pattern]["CVXOPT" if solver == "lowrank" else "lowrank"]
+    assert _rel(K, other) <= AGREE_RTOL
 
 
-def test_auto_takes_the_lowrank_path_first(problem):
+def test_auto_takes_the_lowrank_path_first(problem, both_solvers):
     pl, _, P = problem
     K, gamma, info = lmi.kstep(pl, P, structure_mask(N))
     assert info["solver"] == "lowrank"
-    _assert_reference("S_lowrank", K, gamma)
+    _assert_defining_properties(pl, P, "S", K, gamma, info)
+    assert _rel(K, both_solvers["S"]["lowrank"]) <= AGREE_RTOL
 
 
-def test_auto_falls_back_to_the_cvxpy_chain_when_the_lowrank_solver_fails(problem, monkeypatch):
+def test_auto_falls_back_to_the_cvxpy_chain_when_the_lowrank_solver_fails(problem, both_solvers, monkeypatch):
     pl, _, P = problem
 
     def fails(*args, **kwargs):
@@ -123,12 +185,13 @@ def test_auto_falls_back_to_the_cvxpy_chain_when_the_lowrank_solver_fails(proble
     K, gamma, info = lmi.kstep(pl, P, structure_mask(N))
     assert info["solver"] == "CVXOPT"
     assert info["solvers_failed"][0] == "K-step SDP: lowrank failed: made to fail"
-    _assert_reference("S_CVXOPT", K, gamma)
+    _assert_defining_properties(pl, P, "S", K, gamma, info)
+    assert _rel(K, both_solvers["S"]["CVXOPT"]) <= AGREE_RTOL
     with pytest.raises(SolverError, match="made to fail"):
         lmi.kstep(pl, P, structure_mask(N), solver="lowrank")
 
 
-def test_auto_falls_back_when_the_lowrank_point_fails_the_exact_check(problem, monkeypatch):
+def test_auto_falls_back_when_the_lowrank_point_fails_the_exact_check(problem, both_solvers, monkeypatch):
     pl, _, P = problem
     real = lmi._kstep_lowrank
 
@@ -138,7 +201,8 @@ def test_auto_falls_back_when_the_lowrank_point_fails_the_exact_check(problem, m
     monkeypatch.setattr(lmi, "_kstep_lowrank", far_off)
     K, gamma, info = lmi.kstep(pl, P, structure_mask(N))
     assert info["solver"] == "CVXOPT" and "(10) fails" in info["solvers_failed"][0]
-    _assert_reference("S_CVXOPT", K, gamma)
+    _assert_defining_properties(pl, P, "S", K, gamma, info)
+    assert _rel(K, both_solvers["S"]["CVXOPT"]) <= AGREE_RTOL
 
 
 @pytest.mark.parametrize("kwargs, name, text", [
