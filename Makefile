@@ -7,14 +7,17 @@ STAMP := $(VENV)/.installed
 PKG := ros2_ws/src/soft_arm
 PKG_SRC := $(shell find $(PKG) -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.npz' -o -name '*.json' \) -not -path '*/build/*' 2>/dev/null) $(wildcard $(PKG)/resource/*)
 PYTEST_ARGS ?=
+# The exact versions the suite passed with (pyproject.toml keeps the ranges); `make lock` renews it.
+CONSTRAINTS := constraints.txt
+FREEZE := $(BIN)/python -m pip freeze --disable-pip-version-check --exclude-editable --exclude soft_arm
 
-.PHONY: demo test validate venv clean
+.PHONY: demo test validate venv clean info lock
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml Makefile $(PKG_SRC)
+$(STAMP): pyproject.toml $(CONSTRAINTS) Makefile $(PKG_SRC)
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 'setuptools>=64,<80' wheel
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test]'
+	$(BIN)/python -m pip install -q --disable-pip-version-check -c $(CONSTRAINTS) -e '.[test]'
 	@if [ -f $(PKG)/setup.py ]; then $(BIN)/python -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps ./$(PKG); fi
 	@touch $@
 
@@ -28,6 +31,21 @@ validate: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# What the tests run on: processor (family, model), BLAS kernels of numpy, scipy and cvxopt, versions.
+info: $(STAMP)
+	@$(BIN)/python scripts/machine_info.py
+
+# Renew constraints.txt on purpose: a new .venv from pyproject.toml's ranges alone (the newest
+# versions the index has), the whole suite on it, and constraints.txt replaced only if it passed.
+lock:
+	rm -rf $(VENV)
+	$(MAKE) $(STAMP) CONSTRAINTS=/dev/null
+	$(FREEZE) > $(CONSTRAINTS).new
+	$(BIN)/python scripts/machine_info.py
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	mv $(CONSTRAINTS).new $(CONSTRAINTS)
+	@touch $(STAMP)
 
 clean:
 	rm -rf out build ros2_ws/build ros2_ws/install ros2_ws/log

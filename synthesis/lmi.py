@@ -146,12 +146,15 @@ def _solve(prob, solvers, what: str, n_lmi: int, n_vars: int, n_lin: int = 0,
            budget: float | None = None, solver_options: dict | None = None) -> dict:
     """Solve with the first solver of ``solvers`` that succeeds (memory check before each).
 
-    Raises the last solver's error if all fail; InfeasibleError is raised at once.
+    A solver that fails (an error, a status other than optimal / optimal_inaccurate, a memory
+    estimate over the budget) hands over to the next; the answer's ``solvers_failed`` lists
+    their messages. InfeasibleError is raised at once (another solver would not make the LMI
+    feasible). If every solver fails: a lone solver's own error, else a SolverError (a
+    MemoryBudgetError if every one was over the budget) naming each solver and its status.
     """
-    errors = []
+    errors, kinds = [], []
     budget = memory_budget() if budget is None else float(budget)
-    for k, solver in enumerate(solvers):
-        last = k == len(solvers) - 1
+    for solver in solvers:
         try:
             info = _solve_one(prob, solver, what, n_lmi, n_vars, n_lin, budget,
                               solver_options if len(solvers) == 1 else None)
@@ -160,10 +163,42 @@ def _solve(prob, solvers, what: str, n_lmi: int, n_vars: int, n_lin: int = 0,
         except InfeasibleError:
             raise
         except (SolverError, MemoryBudgetError) as e:
-            errors.append(str(e))
-            if last:
+            if len(solvers) == 1:
                 raise
-    raise SolverError(f"{what}: no solver")  # pragma: no cover
+            errors.append(str(e))
+            kinds.append(type(e))
+    if not errors:
+        raise SolverError(f"{what}: no solver to try")
+    cls = MemoryBudgetError if all(k is MemoryBudgetError for k in kinds) else SolverError
+    raise cls(f"{what}: every solver failed ({'; '.join(errors)})")
+
+
+def _raw_status(raw) -> str | None:
+    """The solver's own status word in cvxpy's raw result (Clarabel's ``status``, CVXOPT's
+    ``"status"``, SCS's ``info["status"]``), or None."""
+    st = getattr(raw, "status", None)
+    if st is None and isinstance(raw, dict):
+        st = raw.get("status")
+        if st is None and isinstance(raw.get("info"), dict):
+            st = raw["info"].get("status")
+    return None if st is None else str(st)
+
+
+def _cvxpy_solve(prob, solver: str, what: str, opts: dict) -> None:
+    """``prob.solve(solver=solver, **opts)`` in its three public steps, so that a solver error
+    names the solver's own status (cvxpy maps every failing one to 'solver_error')."""
+    import cvxpy as cp
+    data, chain, inverse = prob.get_problem_data(solver, solver_opts=opts)
+    try:
+        raw = chain.solve_via_data(prob, data, False, False, opts)
+    except cp.error.SolverError as e:
+        raise SolverError(f"{what}: {solver} failed: {e}") from None
+    try:
+        prob.unpack_results(raw, chain, inverse)
+    except cp.error.SolverError:
+        own = _raw_status(raw)
+        note = "" if own == cp.SOLVER_ERROR else f" (cvxpy: {cp.SOLVER_ERROR!r})"
+        raise SolverError(f"{what}: {solver} failed with status {own!r}{note}") from None
 
 
 def _solve_one(prob, solver: str, what: str, n_lmi: int, n_vars: int, n_lin: int,
@@ -184,10 +219,7 @@ def _solve_one(prob, solver: str, what: str, n_lmi: int, n_vars: int, n_lin: int
         opts.setdefault("max_iters", 20000)
         opts.setdefault("eps", 1e-7)
     t0 = time.perf_counter()
-    try:
-        prob.solve(solver=solver, **opts)
-    except cp.error.SolverError as e:
-        raise SolverError(f"{what}: {solver} failed: {e}") from None
+    _cvxpy_solve(prob, solver, what, opts)
     dt = time.perf_counter() - t0
     status = prob.status
     if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):

@@ -13,8 +13,9 @@
   bound (``K = -k [I, I]`` gives 1.010 at k = 100 and tends to 1). The bound is
   ``sigma_max(D11)``; :func:`lmi_lower_bound` (small N) checks it independently.
 * :func:`lmi_lower_bound`: the convex LMI of the bounded-real lemma in
-  ``Y = P^-1``, ``W = K Y`` through cvxpy, for small N (its dense SDP does not
-  fit in memory at N = 40).
+  ``Y = P^-1``, ``W = K Y`` through cvxpy and the solver chain of
+  :func:`synthesis.lmi.choose_solver`, for small N (its dense SDP does not fit in
+  memory at N = 40).
 """
 
 from __future__ import annotations
@@ -46,12 +47,15 @@ class LowerBound:
         A centralised gain achieving ``gamma_achieved`` (Riccati method).
     gamma_achieved : float
         Certified norm of that K (``>= gamma``, within the bisection tolerance).
+    info : dict
+        Solver diagnostics of the ``lmi`` method (solver, status, ``solvers_failed``); empty otherwise.
     """
 
     gamma: float
     method: str
     K: np.ndarray | None = None
     gamma_achieved: float = math.nan
+    info: dict = dataclasses.field(default_factory=dict)
 
 
 def _central_gain(A, B1, B2, C1, D12, gamma, dt):
@@ -127,28 +131,63 @@ def riccati_bound(A, B1, B2, C1, D11, D12, *, dt=None, rtol=1e-4, gamma_hi=None)
                       K=Kbest, gamma_achieved=float(gbest))
 
 
-def lmi_lower_bound(plant, *, solver: str = "CLARABEL", eps: float = 1e-7) -> LowerBound:
+def lmi_lower_bound(plant, *, solver: str = "auto", eps: float = 1e-7,
+                    budget: float | None = None) -> LowerBound:
     """Convex bounded-real LMI over every K: minimise gamma over ``Y > 0, W`` (K = W Y^-1).
 
     ``[[A Y + Y A' + B2 W + W' B2', B1, (C1 Y + D12 W)'], [B1', -g I, D11'], [C1 Y + D12 W, D11, -g I]] < 0``.
     For small N only (dense SDP of size 2N + nw + nz).
+
+    Parameters
+    ----------
+    plant : RegulatorPlant
+    solver : str
+        One of :data:`synthesis.lmi.SOLVERS` except ``"lowrank"``. ``"auto"`` is the chain of
+        :func:`synthesis.lmi.choose_solver` (CVXOPT, Clarabel where it fits, SCS): the next
+        solver answers when one fails. On the paper's plant the infimum (1) is approached only as
+        K grows without bound, and whether Clarabel stops with a numerical error there depends
+        on the processor's BLAS kernel.
+    eps : float
+        Margin of the strict inequalities.
+    budget : float, optional
+        Memory budget of a solve, bytes (default :func:`synthesis.lmi.memory_budget`).
+
+    Returns
+    -------
+    LowerBound
+        ``method="lmi"``; ``info`` has the solver that answered, its status and
+        ``solvers_failed``.
+
+    Raises
+    ------
+    SolverError
+        Every solver of the chain failed; the message names each solver and its status.
     """
     import cvxpy as cp
+
+    from synthesis.lmi import _solve, choose_solver
+    if solver == "lowrank":
+        raise ParameterError("solver", solver, "the structured K-step solver does not solve this LMI; "
+                                               "use auto or a cvxpy solver")
     A, B1, B2, C1, D11, D12 = plant.A, plant.B1, plant.B2, plant.C1, plant.D11, plant.D12
     n, nw, m, nz = A.shape[0], B1.shape[1], B2.shape[1], C1.shape[0]
+    k = n + nw + nz
+    n_vars = n * (n + 1) // 2 + m * n + 1
+    solvers = choose_solver(solver, k, n_vars)
+    # Variables
     Y = cp.Variable((n, n), symmetric=True)
     W = cp.Variable((m, n))
     g = cp.Variable()
+    # Constraints (the LMI written symmetric)
     M11 = A @ Y + Y @ A.T + B2 @ W + W.T @ B2.T
     M31 = C1 @ Y + D12 @ W
     M = cp.bmat([[M11, B1, M31.T], [B1.T, -g * np.eye(nw), D11.T], [M31, D11, -g * np.eye(nz)]])
     Ms = 0.5 * (M + M.T)
-    k = n + nw + nz
     prob = cp.Problem(cp.Minimize(g), [Y >> eps * np.eye(n), Ms << -eps * np.eye(k)])
-    prob.solve(solver=solver)
-    if prob.status not in ("optimal", "optimal_inaccurate"):
-        raise SolverError(f"LMI lower bound: solver {solver} returned status {prob.status}")
-    return LowerBound(gamma=float(g.value), method="lmi")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        info = _solve(prob, solvers, "LMI lower bound", k, n_vars, 0, budget)
+    return LowerBound(gamma=float(g.value), method="lmi", info=info)
 
 
 def lower_bound(plant, *, dt=None, gamma_hi=None) -> LowerBound:

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from common.errors import InfeasibleError, MemoryBudgetError, ParameterError
+from common.errors import InfeasibleError, MemoryBudgetError, ParameterError, SolverError
 from sim.params import ModelSpec
 from synthesis import lmi
 from synthesis.hinf import closed_loop_norm
@@ -153,6 +153,15 @@ def test_memory_estimate_and_refusal():
         lmi.kstep(pl, P, structure_mask(6), solver="CLARABEL", budget=1e3)
     with pytest.raises(ParameterError):
         lmi.kstep(pl, P, structure_mask(6), solver="NOPE")
+
+
+def test_a_failing_solver_is_named_with_its_status():
+    pl = _plant(6)
+    P, _, _ = lmi.pstep_bounded_real(pl, _diag_K(6, 1.0), delta=0.05, interior=0.5)
+    with pytest.raises(SolverError, match=r"K-step SDP: CVXOPT failed with status '\w+'"):
+        lmi.kstep(pl, P, structure_mask(6), solver="CVXOPT", solver_options={"max_iters": 1})
+    with pytest.raises(SolverError, match="K-step SDP: CLARABEL returned status 'user_limit'"):
+        lmi.kstep(pl, P, structure_mask(6), solver="CLARABEL", solver_options={"max_iter": 1})
 
 
 @pytest.mark.parametrize("kw", [{}, {"bc": "clamped"}, {"damping": 0.01}])

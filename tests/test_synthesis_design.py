@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from common.errors import StructureError
+from common.errors import SolverError, StructureError
 from sim.params import ModelSpec
 from sim.beam import state_space
 from sim.simulate import zoh
@@ -99,11 +99,39 @@ def test_lower_bounds_two_ways():
     # the central gain achieves the bound (to the bisection tolerance)
     assert ric.gamma <= ric.gamma_achieved <= ric.gamma * (1 + 2e-4)
     assert lower_bound(paper_plant(spec)).gamma == pytest.approx(1.0, abs=1e-15)
-    assert lmi_lower_bound(paper_plant(spec)).gamma == pytest.approx(1.0, abs=1e-4)
+    # The SDP's infimum is not attained (K unbounded): on some BLAS kernels Clarabel stops there
+    # with InsufficientProgress; the chain (lmi.choose_solver) answers with another solver.
+    lb_paper = lmi_lower_bound(paper_plant(spec))
+    assert lb_paper.gamma == pytest.approx(1.0, abs=1e-4)
+    assert lb_paper.info["status"] in ("optimal", "optimal_inaccurate")
     # the diagonal sequence -k[I, I] approaches the bound 1 from above
     P = paper_plant(spec)
     g = [closed_loop_norm(P, -k * np.hstack([np.eye(N), np.eye(N)])) for k in (10, 100, 1000)]
     assert g[0] > g[1] > g[2] > 1.0 and g[2] - 1.0 < 2e-3
+
+
+def test_lmi_lower_bound_goes_down_its_solver_chain_and_names_every_failure(monkeypatch):
+    from synthesis import lmi as lmi_mod
+    W = weighted_plant(ModelSpec(n=4), Weights(1.0, 0.5, 0.2))
+    real = lmi_mod._solve_one
+    failing = set()
+
+    def solve_one(prob, solver, what, *args):
+        if solver in failing:
+            raise SolverError(f"{what}: {solver} failed with status 'made to fail'")
+        return real(prob, solver, what, *args)
+    monkeypatch.setattr(lmi_mod, "_solve_one", solve_one)
+    failing.add("CVXOPT")
+    lb = lmi_lower_bound(W)
+    assert lb.info["solver"] == "CLARABEL"
+    assert lb.info["solvers_failed"] == ["LMI lower bound: CVXOPT failed with status 'made to fail'"]
+    assert lb.gamma == pytest.approx(lower_bound(W).gamma, rel=1e-3)
+    failing.update({"CLARABEL", "SCS"})
+    with pytest.raises(SolverError, match="every solver failed") as e:
+        lmi_lower_bound(W)
+    assert all(f"{s} failed with status 'made to fail'" in str(e.value) for s in ("CVXOPT", "CLARABEL", "SCS"))
+    with pytest.raises(SolverError, match="CLARABEL failed with status 'made to fail'"):
+        lmi_lower_bound(W, solver="CLARABEL")          # a named solver alone: its own error
 
 
 def test_discrete_riccati_bound_below_every_structured_design():
