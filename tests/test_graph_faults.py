@@ -82,12 +82,48 @@ def test_killed_segment_gets_zero_and_neighbours_drop_its_terms(tmp_path):
     assert max(np.max(np.abs(x[k + 1] - Afull @ x[k])) for k in tail) > 1e3 * err_deg
 
 
+#: timeouts of the respawn test (s): the simulator's for a command, a segment's for a neighbour's state
+RESPAWN_CMD_TIMEOUT, RESPAWN_NB_TIMEOUT = 1.0, 0.5
+#: a bound on waiting for an event the timeouts make happen in (timeout sum) s on a quiet machine:
+#: that many times the sum, for a loaded one (it only decides failure when the event never comes)
+LOAD_ALLOWANCE = 20.0
+
+
+def _wait_for(what, bound_s, done):
+    """Poll ``done()`` every 50 ms until true; fail naming ``what`` after ``bound_s`` s."""
+    t_end = time.monotonic() + bound_s
+    while not done():
+        assert time.monotonic() < t_end, f"{what}: not within {bound_s:g} s"
+        time.sleep(0.05)
+
+
+def _log_has(arm, name, text):
+    path = arm.out_dir / "logs" / f"{name}.log"
+    return path.exists() and text in path.read_text(errors="replace")
+
+
 def test_respawn_brings_a_killed_segment_back(tmp_path):
+    # The segment is first stopped (SIGSTOP), so it is silent for as long as the test needs: both
+    # neighbours must wait for its state and declare it dead, and the simulator must miss its
+    # command, however loaded the machine. Then it is killed, the spawner restarts it, and it
+    # comes back. Each wait is for its event, bounded from the timeouts (see LOAD_ALLOWANCE).
     with spawned_arm(n=N, domain_id=16, duration=12.0, out_dir=tmp_path / "run",
                      extra_args=("--respawn", "--no-bag", "--no-plot",
-                                 # shorter than a respawn takes, so the death is seen
-                                 "--command-timeout", "1.0", "--neighbour-timeout", "0.5")) as arm:
-        _kill_segment(arm, f"segment_{DEAD:02d}", 1.0)
+                                 "--command-timeout", str(RESPAWN_CMD_TIMEOUT),
+                                 "--neighbour-timeout", str(RESPAWN_NB_TIMEOUT))) as arm:
+        pid = arm.spawn_state()["pids"][f"segment_{DEAD:02d}"]
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            seen = LOAD_ALLOWANCE * (RESPAWN_CMD_TIMEOUT + RESPAWN_NB_TIMEOUT)
+            for j in (DEAD - 1, DEAD + 1):
+                _wait_for(f"segment_{j:02d} declares {DEAD} dead", seen,
+                          lambda: _log_has(arm, f"segment_{j:02d}", f"neighbour(s) [{DEAD}] silent for"))
+            _wait_for("the simulator misses its command", seen,
+                      lambda: _log_has(arm, "beam_simulator", f"no command from segment(s) [{DEAD}]"))
+        finally:
+            os.kill(pid, signal.SIGKILL)
+        # a restart is a process start: the fixture's bound for the whole arm's start
+        _wait_for(f"segment {DEAD} back", 90.0, lambda: _log_has(arm, "beam_simulator", f"segment {DEAD} is back"))
         rc = arm.wait(170)
     out, err = arm.output()
     assert "respawning" in out, out
@@ -95,29 +131,28 @@ def test_respawn_brings_a_killed_segment_back(tmp_path):
     assert state["starts"][f"segment_{DEAD:02d}"] == 2
     z = np.load(arm.out_dir / "run.npz")
     assert z["u"].shape[0] == 1200
+    assert z["missing"].max() == 1                     # no other segment was ever missed: no false death
     miss = np.nonzero(z["missing"])[0]
     assert miss.size > 0, "the killed segment was never missed"
     k_back = int(miss[-1]) + 1
-    assert k_back < 1150, "the segment did not come back"
     assert np.all(z["u"][k_back + 5:, DEAD - 1] != 0.0)
-    # A neighbour records the death only if it waited longer than its timeout for the dead
-    # segment's state: one that received the last state before the kill (SIGKILL can land
-    # between the deliveries to the two readers) and the respawned one's next state in time
-    # never had to drop its terms. At least one neighbour does, and every death is undone.
+    # Both neighbours waited for the stopped segment's state, declared it dead once, and took it
+    # back once it spoke again.
     deaths, revivals = [], []
     for j in (DEAD - 1, DEAD + 1):
         st = _stats(arm.out_dir, f"segment_{j:02d}")
         deaths.append(st["neighbour_deaths"].get(str(DEAD), 0))
         revivals.append(st["neighbour_revivals"].get(str(DEAD), 0))
-    assert max(deaths) == 1 and deaths == revivals, (deaths, revivals)
+    assert deaths == revivals == [1, 1], (deaths, revivals)
     # The full loop again at the end (once the restarted process has caught up with the graph).
     K = read_gain_dir(gains_for(N), n=N).K
     Acl = _closed_loop(K, float(z["dt"]))
     x = z["x"]
     err = np.array([np.max(np.abs(x[k + 1] - Acl @ x[k])) for k in range(1200)])
     exact = err <= 1e-12 * np.abs(x).max()
-    assert not exact[k_back - 10:k_back].all()               # degraded while it was dead
-    assert exact[1000:].all(), np.nonzero(~exact)[0][-5:]
+    assert not exact[max(0, k_back - 10):k_back].all()         # degraded while it was dead
+    assert k_back + 150 < 1200, f"segment {DEAD} back only at step {k_back}"
+    assert exact[k_back + 50:].all(), np.nonzero(~exact)[0][-5:]
     assert rc == 1
 
 
