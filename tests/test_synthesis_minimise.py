@@ -5,7 +5,11 @@ functions.
 The reference values were computed by ``minimise`` as it stood before the split (commit
 2b06ad3, ``OPENBLAS_NUM_THREADS=1``): N = 4, k_max 10, one random start besides the diagonal
 one, 15 L-BFGS-B iterations per start; the H-infinity objective of the paper plant and the
-settling cost of the 100 Hz ZOH loop.
+settling cost of the 100 Hz ZOH loop. Across processors and OpenBLAS kernels (an AMD EPYC family 23
+model 49 with its own, ``OPENBLAS_CORETYPE=Haswell`` and ``=SandyBridge``, against the machine that
+wrote them) the search's theta moved by at most 2.4e-11 of max |theta| and its certified value by
+1.1e-11 relative: the 15 L-BFGS-B iterations do not amplify rounding here, so 1e-9 holds with a
+margin of 40.
 """
 
 import numpy as np
