@@ -25,18 +25,40 @@ QUERY = textwrap.dedent("""
     node = rclpy.create_node("graph_probe", namespace="/probe")
     n = int(sys.argv[1])
     names = [f"segment_{i:02d}" for i in range(1, n + 1)] + ["beam_simulator"]
+    SERVICES = sys.argv[2].split(",")
     out = {}
-    deadline = time.monotonic() + 20
+
+    def lists(nm):
+        return (node.get_subscriber_names_and_types_by_node(nm, "/arm"),
+                node.get_publisher_names_and_types_by_node(nm, "/arm"),
+                node.get_service_names_and_types_by_node(nm, "/arm"))
+
+    def discovered(nm):
+        # Wait for discovery to bring in what the test expects (it then checks the lists exactly;
+        # an endpoint that never comes fails there, after the deadline).
+        subs, pubs, srvs = ({t for t, _ in x} for x in lists(nm))
+        me = f"/arm/{nm}"
+        if nm == "beam_simulator":
+            need_s = {f"/arm/segment_{j:02d}/command" for j in range(1, n + 1)} | {"/diagnostics"}
+            need_p = ({f"/arm/segment_{j:02d}/sensor" for j in range(1, n + 1)}
+                      | {"/clock", "/arm/beam_marker", "/arm/applied_commands", "/arm/roster"})
+            need_v = {f"{me}/reset", f"{me}/kick"}
+        else:
+            i = int(nm.split("_")[1])
+            need_s = ({f"{me}/sensor", "/arm/run_state", "/arm/roster"}
+                      | {f"/arm/segment_{j:02d}/state" for j in (i - 1, i + 1) if 1 <= j <= n})
+            need_p = {f"{me}/state", f"{me}/command", "/diagnostics"}
+            need_v = {f"{me}/{s}" for s in SERVICES}
+        return need_s <= subs and need_p <= pubs and need_v <= srvs
+
+    deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.2)
         have = {nm for nm, ns in node.get_node_names_and_namespaces() if ns == "/arm"}
-        if set(names) <= have:
+        if set(names) <= have and all(discovered(nm) for nm in names):
             break
-    time.sleep(1.0)
     for nm in names:
-        subs = node.get_subscriber_names_and_types_by_node(nm, "/arm")
-        pubs = node.get_publisher_names_and_types_by_node(nm, "/arm")
-        srvs = node.get_service_names_and_types_by_node(nm, "/arm")
+        subs, pubs, srvs = lists(nm)
         out[nm] = {"subs": sorted(t for t, _ in subs), "pubs": sorted(t for t, _ in pubs),
                    "types": sorted({ty for _, tys in subs + pubs for ty in tys}),
                    "srvs": sorted(s for s, _ in srvs)}
@@ -93,8 +115,8 @@ def _own(topics):
 
 def test_each_segment_talks_only_to_its_neighbours_and_stays_on_loopback():
     with spawned_arm(n=N, domain_id=12, duration=0, extra_args=("--no-bag", "--no-plot")) as arm:
-        r = subprocess.run([PY, "-c", QUERY, str(N)], env=node_env(arm.env), capture_output=True, text=True,
-                           timeout=60)
+        r = subprocess.run([PY, "-c", QUERY, str(N), ",".join(NODE_SERVICES)], env=node_env(arm.env),
+                           capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
         graph = json.loads(r.stdout)
         pids = [p for p in arm.spawn_state()["pids"].values() if p]
