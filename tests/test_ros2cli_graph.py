@@ -302,9 +302,8 @@ def test_pub_times_at_a_rate_then_ctrl_c_of_an_endless_pub(arm):
         _stop(listener)
     p = _popen(arm, "topic", "pub", "-r", "50", "/ros2lite_test/other", "std_msgs/msg/String")
     assert p.stdout.readline().strip() == "publisher: beginning loop"
-    time.sleep(0.5)
+    first = p.stdout.readline()                     # it is publishing (the pytest timeout bounds the wait)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=20)
     assert p.returncode == signal.SIGINT and "Traceback" not in err, err  # ros2cli: rc = signal.SIGINT
-    # (the lines read before communicate() stay in the text buffer, so look for any later one)
-    assert re.search(r"publishing #\d+: std_msgs\.msg\.String\(data=''\)", out), out
+    assert re.match(r"publishing #1: std_msgs\.msg\.String\(data=''\)", first), first + out
