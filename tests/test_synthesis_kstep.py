@@ -21,11 +21,12 @@ the numbers) and OpenBLAS kernels (``OPENBLAS_CORETYPE=Haswell``, ``=SandyBridge
 * The K-step is sensitive to P (the optimum moves along a flat direction of gamma): K moved
   616 times P's relative motion (up to 7e-6 of max |K|), the optimal gamma 1e-2 times it (5e-11).
 
-So a constrained K is checked by what defines it: zero outside the mask, the exact LMI bound of
-(P, K) recomputed here (``lmi_gamma``) a certificate that flips at that bound +- 1e-9, the
-solver's gamma just above it (by the margin), both solvers agreeing with each other within the run
-(same P) to 1e-8 of max |K|, and the pinned gamma to the solver's accuracy (CVXOPT's stopping rule,
-relative gap 1e-6). The pinned K is kept to 1e-4 of max |K|: 616 times the P motion is 1e-5.
+So a constrained K is checked by what defines it: zero outside the mask; the exact LMI bound of
+(P, K) recomputed here (``lmi_gamma``), with (10) holding at that bound + 1e-9 and failing at
+- 1e-9; the solver's gamma just above it (by the margin); both solvers agreeing with each other
+within the run (same P) to 1e-8 of max |K|; the pinned gamma to the solver's accuracy (CVXOPT's
+stopping rule, relative gap 1e-6). The pinned K is kept to 1e-4 of max |K|: 616 times the P motion
+is 1e-5.
 """
 
 import numpy as np
