@@ -83,7 +83,8 @@ def test_killed_segment_gets_zero_and_neighbours_drop_its_terms(tmp_path):
 
 
 #: timeouts of the respawn test (s): the simulator's for a command, a segment's for a neighbour's state
-RESPAWN_CMD_TIMEOUT, RESPAWN_NB_TIMEOUT = 1.0, 0.5
+#: (the lockstep defaults, long enough that a live process on a loaded machine is not taken for dead)
+RESPAWN_CMD_TIMEOUT, RESPAWN_NB_TIMEOUT = 2.0, 1.0
 #: a bound on waiting for an event the timeouts make happen in (timeout sum) s on a quiet machine:
 #: that many times the sum, for a loaded one (it only decides failure when the event never comes)
 LOAD_ALLOWANCE = 20.0
@@ -131,6 +132,7 @@ def test_respawn_brings_a_killed_segment_back(tmp_path):
     assert state["starts"][f"segment_{DEAD:02d}"] == 2
     z = np.load(arm.out_dir / "run.npz")
     assert z["u"].shape[0] == 1200
+    assert arm.summary()["segments_declared_dead"] == [DEAD], arm.summary()["segments_declared_dead"]
     assert z["missing"].max() == 1                     # no other segment was ever missed: no false death
     miss = np.nonzero(z["missing"])[0]
     assert miss.size > 0, "the killed segment was never missed"
