@@ -7,18 +7,23 @@ STAMP := $(VENV)/.installed
 PKG := ros2_ws/src/soft_arm
 PKG_SRC := $(shell find $(PKG) -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.npz' -o -name '*.json' \) -not -path '*/build/*' 2>/dev/null) $(wildcard $(PKG)/resource/*)
 PYTEST_ARGS ?=
+# The exact versions the suite passed with (pyproject.toml keeps the ranges); `make lock` renews it.
+CONSTRAINTS := constraints.txt
+FREEZE := $(BIN)/python -m pip freeze --disable-pip-version-check --exclude-editable --exclude soft_arm
 
-.PHONY: demo test check validate venv clean
+.PHONY: demo test check validate venv clean info lock
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml Makefile $(PKG_SRC)
+$(STAMP): pyproject.toml $(CONSTRAINTS) Makefile $(PKG_SRC)
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 'setuptools>=64,<80' wheel
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[test]'
+	$(BIN)/python -m pip install -q --disable-pip-version-check -c $(CONSTRAINTS) -e '.[test]'
 	@# The ROS package is built from a copy, so setuptools leaves no build/ or egg-info in the tree.
 	@tmp=$$(mktemp -d) && cp -r $(PKG) $$tmp/ && rm -rf $$tmp/$(notdir $(PKG))/build $$tmp/$(notdir $(PKG))/*.egg-info && \
 	  $(BIN)/python -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps \
 	  $$tmp/$(notdir $(PKG)); rc=$$?; rm -rf $$tmp; exit $$rc
+	@# The Cosserat rod's numba kernels into their persistent cache (compiled once per machine).
+	$(BIN)/python -m sim warm-cache
 	@touch $@
 
 # The 40-segment arm with the shipped gains, 20 s of sim time in lockstep; prints the summary.
@@ -37,6 +42,21 @@ test: $(STAMP)
 # slow, the linter and the dependency checks among them, and one small graph over DDS.
 check: $(STAMP)
 	$(BIN)/python -m pytest -q -m "(not ros and not slow) or quick" $(PYTEST_ARGS)
+
+# What the tests run on: processor (family, model), BLAS kernels of numpy, scipy and cvxopt, versions.
+info: $(STAMP)
+	@$(BIN)/python scripts/machine_info.py
+
+# Renew constraints.txt on purpose: a new .venv from pyproject.toml's ranges alone (the newest
+# versions the index has), the whole suite on it, and constraints.txt replaced only if it passed.
+lock:
+	rm -rf $(VENV)
+	$(MAKE) $(STAMP) CONSTRAINTS=/dev/null
+	$(FREEZE) > $(CONSTRAINTS).new
+	$(BIN)/python scripts/machine_info.py
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	mv $(CONSTRAINTS).new $(CONSTRAINTS)
+	@touch $(STAMP)
 
 clean:
 	rm -rf out build ros2_ws/build ros2_ws/install ros2_ws/log $(PKG)/build $(PKG)/*.egg-info
