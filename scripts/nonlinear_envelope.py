@@ -10,7 +10,7 @@ and prints the markdown table from OUT.
     nohup nice -n 19 .venv/bin/python scripts/nonlinear_envelope.py --gains DIR --out FILE.jsonl \
         [--amplitudes 0.001,0.01,0.1,0.3,0.6] [--e-factors 1] [--environments vacuum,matched-water,water] \
         [--u-max 30] [--T 20] &
-    .venv/bin/python scripts/nonlinear_envelope.py --plot FILE.jsonl [--png docs/figures/nonlinear_envelope.png]
+    .venv/bin/python scripts/nonlinear_envelope.py --plot FILE.jsonl [FILE2.jsonl ...] [--png docs/figures/nonlinear_envelope.png]
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01):
+def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01, shape="tip-load"):
     from sim.params import W_MAX
     from sim.plant import ENVIRONMENTS, make_plant
     from sim.simulate import finite_max_abs, settling
@@ -37,12 +37,12 @@ def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01):
     sat = (lambda u: np.clip(u, -u_max, u_max)) if math.isfinite(u_max) else (lambda u: u)
     steps = int(round(T / dt))
     rod_spec = spec.replace(params=dataclasses.replace(spec.params, E=spec.params.E * e_factor))
-    out = {"n": n, "bc": spec.bc, "amplitude_over_L": amplitude, "e_factor": e_factor, "environment": env_name,
+    out = {"n": n, "bc": spec.bc, "initial_condition": shape, "amplitude_over_L": amplitude, "e_factor": e_factor, "environment": env_name,
            "u_max": u_max, "T": T}
     res = {}
     for kind, sp, env in (("linear", spec, ENVIRONMENTS["vacuum"]), ("cosserat", rod_spec, ENVIRONMENTS[env_name])):
         t0 = time.perf_counter()
-        p = make_plant(kind, sp, dt, initial_condition="tip-load", amplitude=amplitude * L, environment=env)
+        p = make_plant(kind, sp, dt, initial_condition=shape, amplitude=amplitude * L, environment=env)
         X = [np.array(p.x)]
         U = []
         status = "completed"
@@ -70,51 +70,124 @@ def _fmt(v):
     return "-" if v is None else f"{v:.3g}"
 
 
-def plot(path, png):
+def _cell(c):
+    """One case of the rod's closed loop: tip settling time, s, or its three-state status."""
+    if c["settling_status"] == "settled":
+        return f"{c['tip_settling_s']:.3g}"
+    return "unstable" if c["settling_status"] == "unstable" else "n.s."
+
+
+def _design(r):
+    return f"N={r['n']} bc={r['bc']}"
+
+
+def _load(paths):
+    rows = []
+    for path in paths:
+        rows += [json.loads(line) for line in open(path) if line.strip()]
+    for r in rows:
+        r.setdefault("initial_condition", "tip-load")
+    return rows
+
+
+ENV_ORDER = ("vacuum", "matched-water", "water")
+
+
+def plot(paths, png):
+    """Draw the envelope of one or more designs (one data file each) and print the tables."""
+    import matplotlib
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    rows = [json.loads(line) for line in open(path) if line.strip()]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    keys = sorted({(r["environment"], r["u_max"], r["e_factor"]) for r in rows})
-    for env, umax, ef in keys:
-        sel = sorted((r for r in rows if (r["environment"], r["u_max"], r["e_factor"]) == (env, umax, ef)),
-                     key=lambda r: r["amplitude_over_L"])
-        a = [r["amplitude_over_L"] for r in sel]
-        ts = [r["cosserat"]["tip_settling_s"] if r["cosserat"]["tip_settling_s"] is not None else np.nan for r in sel]
-        dev = [r["deviation_from_linear"] for r in sel]
-        lab = f"{env}, u_max {umax:g}, E x{ef:g}"
-        axes[0].semilogx(a, ts, "o-", label=lab)
-        axes[1].loglog(a, dev, "o-", label=lab)
-    axes[0].set_xlabel("initial tip deflection |w(L)| / L (tip load)")
-    axes[0].set_ylabel("rod closed loop: tip settling time, s (gap: not settled / unstable)")
-    axes[1].set_xlabel("initial tip deflection |w(L)| / L (tip load)")
-    axes[1].set_ylabel("max |w_rod - w_linear| / max |w_linear|")
-    axes[1].legend(fontsize=7)
-    fig.suptitle(f"Shipped gains (N={rows[0]['n']}, bc={rows[0]['bc']}) on the Cosserat rod, T = {rows[0]['T']:g} s")
-    fig.tight_layout()
+    rows = _load(paths)
+    designs = sorted({_design(r) for r in rows}, key=lambda d: ("clamped" in d, d))   # the shipped design first
+    envs = [e for e in ENV_ORDER if any(r["environment"] == e for r in rows)]
+    fig, axes = plt.subplots(len(designs), len(envs), figsize=(4.2 * len(envs), 3.3 * len(designs)),
+                             squeeze=False, sharex=True, sharey=True)
+    T = max(r["T"] for r in rows)
+    colors = {10.0: "tab:red", 30.0: "tab:blue", 100.0: "tab:green"}
+    styles = {0.5: ":", 1.0: "-", 2.0: "--"}
+    for i, d in enumerate(designs):
+        for j, env in enumerate(envs):
+            ax = axes[i][j]
+            sel = [r for r in rows if _design(r) == d and r["environment"] == env]
+            for ic, mk in (("tip-load", "o"), ("paper", "*")):
+                for umax, ef in sorted({(r["u_max"], r["e_factor"]) for r in sel if r["initial_condition"] == ic}):
+                    cs = sorted((r for r in sel if (r["initial_condition"], r["u_max"], r["e_factor"]) == (ic, umax, ef)),
+                                key=lambda r: r["amplitude_over_L"])
+                    a = np.array([r["amplitude_over_L"] for r in cs])
+                    ts = np.array([r["cosserat"]["tip_settling_s"] if r["cosserat"]["settling_status"] == "settled"
+                                   else np.nan for r in cs], dtype=float)
+                    lab = (f"u_max {umax:g}, E x{ef:g}" if ic == "tip-load" else f"paper shape, u_max {umax:g}, E x{ef:g}")
+                    col = colors.get(umax, "k") if ic == "tip-load" else "k"
+                    ax.semilogx(a, ts, marker=mk, ls=styles.get(ef, "-"), color=col, ms=4 if ic == "tip-load" else 8,
+                                label=lab)
+                    bad = np.isnan(ts)
+                    if bad.any():
+                        ax.semilogx(a[bad], np.full(bad.sum(), T * 1.02), "x", color=col, ms=7)
+            ax.set_title(f"{d}, {env}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            if i == len(designs) - 1:
+                ax.set_xlabel("initial tip deflection |w(L)| / L")
+            if j == 0:
+                ax.set_ylabel(f"rod tip settling, s (x at {T:g}: not settled)")
+    seen = {}
+    for ax in axes.flat:
+        for hd, lb in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lb, hd)
+    fig.legend(list(seen.values()), list(seen.keys()), fontsize=6, loc="center right")
+    fig.suptitle(f"Closed loop u = clip(K x, u_max) on the Cosserat rod (5 % band of |w_tip(0)|, T = {T:g} s); "
+                 "colour: u_max (m/s^2), line: E factor; *: the paper's shape (its clamped part)", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 0.85, 0.95))
     tmp = png + ".tmp.png"
     fig.savefig(tmp, dpi=110)
     os.replace(tmp, png)
-    print("| \\|w(L)\\|/L | E | environment | u_max | rod settling | rod tip settling, s | rod max \\|u\\| | linear "
-          "settling, s | deviation from linear |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for r in sorted(rows, key=lambda r: (r["environment"], r["u_max"], r["e_factor"], r["amplitude_over_L"])):
-        c, li = r["cosserat"], r["linear"]
-        print(f"| {r['amplitude_over_L']:g} | x{r['e_factor']:g} | {r['environment']} | {r['u_max']:g} | "
-              f"{c['settling_status']} | {_fmt(c['tip_settling_s'])} | {_fmt(c['max_abs_u'])} | "
-              f"{_fmt(li['tip_settling_s'])} | {r['deviation_from_linear']:.3g} |")
+    amps = sorted({r["amplitude_over_L"] for r in rows if r["initial_condition"] == "tip-load"})
+    print("Tip load. Rod tip settling time, s, per initial |w(L)|/L (n.s.: not settled within T; unstable: "
+          "diverged); max |u| (m/s^2) and deviation from the linear prediction at the largest and smallest load.\n")
+    print("| design | environment | E | u_max | " + " | ".join(f"{a:g}" for a in amps)
+          + f" | max \\|u\\| at {amps[-1]:g} | deviation at {amps[0]:g} / {amps[-1]:g} | linear settling, s |")
+    print("|" + "---|" * (7 + len(amps)))
+    key = lambda r: (_design(r), ENV_ORDER.index(r["environment"]), r["e_factor"], r["u_max"])
+    tip = [r for r in rows if r["initial_condition"] == "tip-load"]
+    for k in sorted({key(r) for r in tip}):
+        cs = {r["amplitude_over_L"]: r for r in tip if key(r) == k}
+        big, small = cs.get(amps[-1]), cs.get(amps[0])
+        cells = [_cell(cs[a]["cosserat"]) if a in cs else "" for a in amps]
+        any_r = next(iter(cs.values()))
+        dev_s = f"{small['deviation_from_linear']:.3g}" if small else ""
+        dev_b = f"{big['deviation_from_linear']:.3g}" if big else ""
+        u_b = _fmt(big["cosserat"]["max_abs_u"]) if big else ""
+        print(f"| {k[0]} | {any_r['environment']} | x{k[2]:g} | {k[3]:g} | " + " | ".join(cells)
+              + f" | {u_b} | {dev_s} / {dev_b} | {_fmt(any_r['linear']['tip_settling_s'])} |")
+    pap = [r for r in rows if r["initial_condition"] == "paper"]
+    if pap:
+        print("\nThe paper's shape (eq. 14; on the rod its clamped part). Rod tip settling, s / max |u| / deviation "
+              "from the linear loop from eq. (14) itself.\n")
+        pa = sorted({r["amplitude_over_L"] for r in pap})
+        print("| design | environment | E | u_max | " + " | ".join(f"{a:g}" for a in pa) + " |")
+        print("|" + "---|" * (4 + len(pa)))
+        for k in sorted({key(r) for r in pap}):
+            cs = {r["amplitude_over_L"]: r for r in pap if key(r) == k}
+            any_r = next(iter(cs.values()))
+            cells = [f"{_cell(cs[a]['cosserat'])} / {_fmt(cs[a]['cosserat']['max_abs_u'])} / "
+                     f"{cs[a]['deviation_from_linear']:.3g}" if a in cs else "" for a in pa]
+            print(f"| {k[0]} | {any_r['environment']} | x{k[2]:g} | {k[3]:g} | " + " | ".join(cells) + " |")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--gains")
     ap.add_argument("--out")
-    ap.add_argument("--plot", default=None)
+    ap.add_argument("--plot", default=None, nargs="+", metavar="FILE.jsonl",
+                    help="draw the figure and print the tables from these data files (one per design)")
     ap.add_argument("--png", default="docs/figures/nonlinear_envelope.png")
     ap.add_argument("--amplitudes", default="0.001,0.01,0.1,0.3,0.6")
     ap.add_argument("--e-factors", default="1")
     ap.add_argument("--environments", default="vacuum,matched-water,water")
     ap.add_argument("--u-max", default="30")
     ap.add_argument("--T", type=float, default=20.0)
+    ap.add_argument("--initial-condition", default="tip-load",
+                    help="tip-load (default) | paper (its clamped part on the rod; amplitudes up to 0.229 L)")
     args = ap.parse_args(argv)
     if args.plot:
         return plot(args.plot, args.png)
@@ -127,14 +200,15 @@ def main(argv=None):
     if os.path.exists(args.out):
         for line in open(args.out):
             r = json.loads(line)
-            done.add((r["amplitude_over_L"], r["e_factor"], r["environment"], r["u_max"]))
+            done.add((r.get("initial_condition", "tip-load"), r["amplitude_over_L"], r["e_factor"], r["environment"],
+                      r["u_max"]))
     for env in args.environments.split(","):
         for umax in (float(v) for v in args.u_max.split(",")):
             for ef in (float(v) for v in args.e_factors.split(",")):
                 for a in (float(v) for v in args.amplitudes.split(",")):
-                    if (a, ef, env, umax) in done:
+                    if (args.initial_condition, a, ef, env, umax) in done:
                         continue
-                    r = run_case(spec, gs.K, a, ef, env, umax, args.T)
+                    r = run_case(spec, gs.K, a, ef, env, umax, args.T, shape=args.initial_condition)
                     with open(args.out, "a") as f:
                         f.write(json.dumps(r) + "\n")
                     print(json.dumps(r), flush=True)

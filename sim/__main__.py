@@ -12,6 +12,11 @@ Verbs
     shape, in an environment (gravity, fluid, drag: the rod); writes ``FILE.npz`` (t, x, u, model,
     plant, status) and a CSV (default ``FILE.csv``) atomically and prints the tip settling time.
     A run that crosses ``--w-max`` stops there, is written with its status and exits 1.
+``warm-cache``
+    Compile the Cosserat rod's numba kernels into the persistent cache (``$SOFTARM_NUMBA_CACHE``,
+    default ``~/.cache/softarm/numba``) so that no later run pays the first compile (~80 s cold on
+    two loaded cores); prints the cache directory, its state before and the wall time. A warm
+    cache makes it a ~2-5 s no-op. The build step (``make venv``) calls it.
 
 Bad input: one line on stderr naming the value, exit status 2, nothing written.
 """
@@ -38,7 +43,7 @@ def _positive(name, v):
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m sim", description="Semi-discrete beam model of the segmented soft arm.")
-    sub = p.add_subparsers(dest="verb", required=True, metavar="{validate,simulate}")
+    sub = p.add_subparsers(dest="verb", required=True, metavar="{validate,simulate,warm-cache}")
 
     v = sub.add_parser("validate", help="validation report: Fig. 2, frequency table (PNG, JSON, markdown)",
                        description="Fig. 2 of the paper for both stencils (bc=paper and bc=clamped) against the "
@@ -52,6 +57,11 @@ def build_parser() -> ArgumentParser:
     v.add_argument("--dt", type=float, default=0.01, help="output sample period of Fig. 2, s (default 0.01)")
     v.add_argument("--modes", type=int, default=None, help="modes of the exact series (default 4000)")
     add_model_arguments(v)
+
+    sub.add_parser("warm-cache", help="compile the Cosserat rod's numba kernels into the persistent cache",
+                   description="Compile (or load) the Cosserat rod's numba kernels on two small rods (bare; in "
+                               "water with modal damping) so that every later run starts warm; the cache is "
+                               "$SOFTARM_NUMBA_CACHE (default ~/.cache/softarm/numba).")
 
     s = sub.add_parser("simulate", help="offline open/closed-loop simulation (exact ZOH)")
     s.add_argument("--out", required=True, help="trajectory .npz path (t, x, u, model)")
@@ -216,10 +226,26 @@ def _simulate(args):
     return 1 if diverged else 0
 
 
+def _warm_cache():
+    import os
+    from sim.rod import cache_files, numba_cache_dir, warm_up
+    d = os.environ.get("NUMBA_CACHE_DIR") or str(numba_cache_dir())
+    before = cache_files()
+    print(f"numba cache of the Cosserat rod: {d} ({'warm' if before else 'cold'}, {before} kernels cached); "
+          f"{'loading' if before else 'compiling (~80 s on two loaded cores)'} ...", flush=True)
+    wall = warm_up()
+    after = cache_files()
+    print(f"rod kernels ready in {wall:.1f} s: {after} kernels cached ({after - before} new) in "
+          f"{os.environ.get('NUMBA_CACHE_DIR', d)}")
+    return 0
+
+
 def _main(argv):
     args = build_parser().parse_args(argv)
     if args.verb == "validate":
         return _validate(args, argv)
+    if args.verb == "warm-cache":
+        return _warm_cache()
     return _simulate(args)
 
 

@@ -39,7 +39,7 @@ from sim.params import ModelSpec
 from sim.stepper import check_switch
 
 __all__ = ["CosseratPlant", "numba_cache_dir", "DEFAULT_ELEMENTS_PER_SEGMENT", "DEFAULT_MARGIN",
-           "elastica_tip_load", "warm_up"]
+           "elastica_tip_load", "warm_up", "cache_files"]
 
 #: Elements per segment (the resolution study of docs/NONLINEAR.md), capped below by MIN_ELEMENTS.
 DEFAULT_ELEMENTS_PER_SEGMENT = 4
@@ -471,9 +471,24 @@ def _forcing_classes():
 
 
 def warm_up() -> float:
-    """Compile (or load from the cache) the rod's kernels on a small rod; returns the wall time, s."""
+    """Compile (or load from the cache) the rod's kernels on small rods; returns the wall time, s.
+
+    Two rods of 20 elements take one control period each: a bare one (vacuum, no damping) and one
+    in water with modal damping (``AnalyticalLinearDamper``), so that every kernel a plant of any
+    size, environment or damping uses is in the persistent cache afterwards (numba's cache is keyed
+    by the argument types, not the array sizes).
+    """
     import time
     from sim.params import ModelSpec as _M
+    from sim.plant import ENVIRONMENTS
     t0 = time.perf_counter()
     CosseratPlant(_M(n=4), 0.01, initial_condition="zero", elements_per_segment=5).step(np.zeros(4))
+    CosseratPlant(_M(n=4, damping=0.1, damping_model="modal"), 0.01, initial_condition="tip-load",
+                  environment=ENVIRONMENTS["water"], elements_per_segment=5).step(np.zeros(4))
     return time.perf_counter() - t0
+
+
+def cache_files() -> int:
+    """Number of numba index files (one per cached kernel) in the rod's cache directory."""
+    d = Path(os.environ.get("NUMBA_CACHE_DIR") or numba_cache_dir())
+    return sum(1 for _ in d.rglob("*.nbi")) if d.is_dir() else 0
