@@ -21,7 +21,7 @@ Mapping to the segmented arm (so both plants see the same thing at small amplitu
 * the internal step: the period is cut into the fewest equal steps below ``margin`` x the
   stability bound dl / c (c = sqrt(E / rho), the axial wave speed; measured bound ~0.7-1 dl / c).
 
-numba compiles PyElastica's kernels at the first step (~15-20 s); they are cached on disk in
+numba compiles PyElastica's kernels at the first start (~80 s cold on two loaded cores); they are cached in
 ``$SOFTARM_NUMBA_CACHE`` (default ``~/.cache/softarm/numba``, shared by every run).
 """
 
@@ -361,8 +361,8 @@ class CosseratPlant:
         s = check_switch(switch, self.n, self.dt)
         if self.first_step_s is None:
             if self._announce:
-                print(f"compiling the Cosserat rod's numba kernels (first start; ~20 s, cached in "
-                      f"{os.environ.get('NUMBA_CACHE_DIR')})", file=sys.stderr, flush=True)
+                print(f"compiling the Cosserat rod's numba kernels (first start; up to ~80 s on two loaded cores, "
+                      f"cached in {os.environ.get('NUMBA_CACHE_DIR')})", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
         if s is None:
             self._advance(u, self.dt)

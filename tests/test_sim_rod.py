@@ -5,6 +5,7 @@ numba compiles PyElastica's kernels once per session (fixture ``rod_compiled``, 
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -37,9 +38,12 @@ def test_small_amplitude_frequencies_match_the_exact_cantilever(rod_compiled, n)
     f = plant_frequencies(rod, spec, 70.0)
     (w1, e1), (w2, e2) = f[1], f[2]
     assert abs(w1 / e1 - 1) <= 0.01, w1 / e1 - 1
-    assert abs(w2 / e2 - 1) <= 0.015, w2 / e2 - 1
-    # What is left is the shear and rotary inertia of a thick soft rod (G = E/3): the first-order
-    # Timoshenko factor accounts for it to within 0.5 %.
+    # omega_2 is NOT within 1 % of the exact Euler-Bernoulli cantilever: it is 1.04-1.07 % below
+    # it (measured at N = 20 and 40), because the hydrogel rod is thick and soft in shear
+    # (D/L = 0.05, G = E/3): shear and rotary inertia, which Euler-Bernoulli leaves out, not
+    # discretisation (the result does not change with the resolution, docs/NONLINEAR.md).
+    assert -0.015 <= w2 / e2 - 1 <= -0.005, w2 / e2 - 1
+    # The first-order Timoshenko factor (-0.71 % for mode 2) accounts for it to within 0.5 %.
     assert abs(w2 / (e2 * _timoshenko(spec, 2)) - 1) <= 0.005
     assert rod.out_of_plane() == 0.0
 
@@ -166,3 +170,13 @@ def test_rod_refuses_what_it_cannot_take(tmp_path):
     with pytest.raises(ParameterError, match="tip deflection"):
         make_plant("cosserat", ModelSpec(n=10), 0.01, initial_condition="tip-load", amplitude=1.2)
     assert math.isfinite(make_plant("linear", ModelSpec(n=10), 0.01).x[0])
+
+
+def test_warm_cache_command_reports_the_cache_and_its_kernels(rod_compiled, capsys):
+    from sim.__main__ import main
+    from sim.rod import cache_files, numba_cache_dir
+    assert main(["warm-cache"]) == 0
+    out = capsys.readouterr().out
+    assert "numba cache of the Cosserat rod" in out and "rod kernels ready in" in out
+    assert cache_files() > 0 and f"{cache_files()} kernels cached (0 new)" in out     # warm: nothing recompiled
+    assert str(os.environ.get("NUMBA_CACHE_DIR") or numba_cache_dir()) in out
