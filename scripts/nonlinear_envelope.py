@@ -10,7 +10,8 @@ and prints the markdown table from OUT.
     nohup nice -n 19 .venv/bin/python scripts/nonlinear_envelope.py --gains DIR --out FILE.jsonl \
         [--amplitudes 0.001,0.01,0.1,0.3,0.6] [--e-factors 1] [--environments vacuum,matched-water,water] \
         [--u-max 30] [--T 20] &
-    .venv/bin/python scripts/nonlinear_envelope.py --plot FILE.jsonl [FILE2.jsonl ...] [--png docs/figures/nonlinear_envelope.png]
+    .venv/bin/python scripts/nonlinear_envelope.py --plot FILE.jsonl [FILE2.jsonl ...] \
+        [--png docs/figures/nonlinear_envelope.png]
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01, shape="t
     sat = (lambda u: np.clip(u, -u_max, u_max)) if math.isfinite(u_max) else (lambda u: u)
     steps = int(round(T / dt))
     rod_spec = spec.replace(params=dataclasses.replace(spec.params, E=spec.params.E * e_factor))
-    out = {"n": n, "bc": spec.bc, "initial_condition": shape, "amplitude_over_L": amplitude, "e_factor": e_factor, "environment": env_name,
+    out = {"n": n, "bc": spec.bc, "initial_condition": shape, "amplitude_over_L": amplitude, "e_factor": e_factor,
+           "environment": env_name,
            "u_max": u_max, "T": T}
     res = {}
     for kind, sp, env in (("linear", spec, ENVIRONMENTS["vacuum"]), ("cosserat", rod_spec, ENVIRONMENTS[env_name])):
@@ -112,12 +114,13 @@ def plot(paths, png):
             sel = [r for r in rows if _design(r) == d and r["environment"] == env]
             for ic, mk in (("tip-load", "o"), ("paper", "*")):
                 for umax, ef in sorted({(r["u_max"], r["e_factor"]) for r in sel if r["initial_condition"] == ic}):
-                    cs = sorted((r for r in sel if (r["initial_condition"], r["u_max"], r["e_factor"]) == (ic, umax, ef)),
+                    cs = sorted((r for r in sel
+                                 if (r["initial_condition"], r["u_max"], r["e_factor"]) == (ic, umax, ef)),
                                 key=lambda r: r["amplitude_over_L"])
                     a = np.array([r["amplitude_over_L"] for r in cs])
                     ts = np.array([r["cosserat"]["tip_settling_s"] if r["cosserat"]["settling_status"] == "settled"
                                    else np.nan for r in cs], dtype=float)
-                    lab = (f"u_max {umax:g}, E x{ef:g}" if ic == "tip-load" else f"paper shape, u_max {umax:g}, E x{ef:g}")
+                    lab = ("" if ic == "tip-load" else "paper shape, ") + f"u_max {umax:g}, E x{ef:g}"
                     col = colors.get(umax, "k") if ic == "tip-load" else "k"
                     ax.semilogx(a, ts, marker=mk, ls=styles.get(ef, "-"), color=col, ms=4 if ic == "tip-load" else 8,
                                 label=lab)
@@ -147,7 +150,9 @@ def plot(paths, png):
     print("| design | environment | E | u_max | " + " | ".join(f"{a:g}" for a in amps)
           + f" | max \\|u\\| at {amps[-1]:g} | deviation at {amps[0]:g} / {amps[-1]:g} | linear settling, s |")
     print("|" + "---|" * (7 + len(amps)))
-    key = lambda r: (_design(r), ENV_ORDER.index(r["environment"]), r["e_factor"], r["u_max"])
+    def key(r):
+        return _design(r), ENV_ORDER.index(r["environment"]), r["e_factor"], r["u_max"]
+
     tip = [r for r in rows if r["initial_condition"] == "tip-load"]
     for k in sorted({key(r) for r in tip}):
         cs = {r["amplitude_over_L"]: r for r in tip if key(r) == k}
