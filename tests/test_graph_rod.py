@@ -52,7 +52,7 @@ def test_a_segment_killed_on_the_rod_falls_back_and_the_rod_settles(tmp_path, ro
     from spawner.replay import offline_replay
     from synthesis.gains import read_gain_dir
     from graph_fixtures import PY, SPAWN, synthesized_gains
-    n, T, kill_s = 10, 5.0, 0.5
+    n, T, kill_s = 10, 3.5, 0.5
     gains = synthesized_gains(n)
     victim, rho_no, rho = worst_dead_segment(gains)
     assert rho_no > 1.0 > rho, (victim, rho_no, rho)
@@ -72,7 +72,7 @@ def test_a_segment_killed_on_the_rod_falls_back_and_the_rod_settles(tmp_path, ro
     assert '"kind": "cosserat"' in str(z["plant"])
     rows = z["rows"]
     assert np.all(rows[-1, victim - 1] == 4)                     # the dead one: zero
-    assert s["settling_status"] == "settled" and s["tip_settling_s"] <= 4.0, s
+    assert s["settling_status"] == "settled" and s["tip_settling_s"] <= 3.0, s
     assert s["rel_dev_offline"] <= 1e-9                          # the switched loop, replayed on the rod
     # The fallback rows are what saves it: the same rows with the lost terms dropped do not settle.
     gs = read_gain_dir(gains)
