@@ -23,7 +23,7 @@ def test_lockstep_on_the_rod_equals_sim_simulate(tmp_path, rod_compiled):
     gains = gains_for(n)
     flags = ["--plant", "cosserat", "--initial-condition", "tip-load", "--amplitude", "0.01"]
     with spawned_arm(n=n, domain_id=12, duration=T, gains_dir=gains, out_dir=tmp_path / "run",
-                     extra_args=("--skip-check", *flags)) as arm:
+                     extra_args=("--skip-check", "--no-bag", *flags)) as arm:
         rc = arm.wait(250)
     out, err = arm.output()
     assert rc == 0, err
