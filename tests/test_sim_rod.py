@@ -53,7 +53,8 @@ def test_a_stiffer_shear_rod_moves_towards_euler_bernoulli_as_timoshenko_says(ro
     G = 10 * spec.params.E
     rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3,
                      rod={"shear_modulus": G})
-    # Mode 2 only (where shear matters: the Timoshenko factor is -0.03 % for mode 1 at G = 10 E), fitted over 25 s (2.3 periods).
+    # Mode 2 only (where shear matters: the Timoshenko factor is -0.03 % for mode 1 at G = 10 E),
+    # fitted over 25 s (2.3 periods).
     f = plant_frequencies(rod, spec, 25.0, modes=(2,))
     assert abs(f[2][0] / f[2][1] - 1) <= 0.006, f[2]
     assert abs(f[2][0] / (f[2][1] * _timoshenko(spec, 2, G)) - 1) <= 0.004, f[2]
