@@ -36,7 +36,7 @@ import numpy as np
 
 from common.errors import ParameterError
 from sim.params import ModelSpec
-from sim.environment import INITIAL_CONDITIONS, Environment
+from sim.environment import ENVIRONMENTS, INITIAL_CONDITIONS, Environment
 from sim.stepper import check_switch
 
 __all__ = ["CosseratPlant", "numba_cache_dir", "DEFAULT_ELEMENTS_PER_SEGMENT", "DEFAULT_MARGIN",
@@ -480,7 +480,6 @@ def warm_up() -> float:
     """
     import time
     from sim.params import ModelSpec as _M
-    from sim.plant import ENVIRONMENTS
     t0 = time.perf_counter()
     CosseratPlant(_M(n=4), 0.01, initial_condition="zero", elements_per_segment=5).step(np.zeros(4))
     CosseratPlant(_M(n=4, damping=0.1, damping_model="modal"), 0.01, initial_condition="tip-load",
