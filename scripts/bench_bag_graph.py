@@ -1,7 +1,7 @@
-"""Steps/s of a lockstep graph with the recorder writing through rosio.bag or through mcap's Writer.
+"""Steps/s of a lockstep graph with the recorder writing through rosio.writer or through mcap's Writer.
 
 The recorder node is not changed: for the ``mcap`` runs a ``sitecustomize`` module on the
-children's ``PYTHONPATH`` replaces ``rosio.bag.BagWriter`` by ``McapLibraryWriter`` of
+children's ``PYTHONPATH`` replaces ``rosio.writer.BagWriter`` by ``McapLibraryWriter`` of
 ``scripts/bench_bag_writer.py`` (the same bag, its records written by ``mcap.writer.Writer``).
 Runs alternate between the writers (rosio, mcap, mcap, rosio, ...); each is ``scripts/spawn.py``
 with the flags given here, and its ``summary.json`` gives steps/s. Results in JSON (rewritten after every run). Usage::
@@ -26,8 +26,8 @@ SITECUSTOMIZE = f"""
 import sys
 sys.path.insert(0, {str(ROOT / 'scripts')!r})
 import bench_bag_writer
-import rosio.bag
-rosio.bag.BagWriter = bench_bag_writer.McapLibraryWriter
+import rosio.writer
+rosio.writer.BagWriter = bench_bag_writer.McapLibraryWriter
 """
 
 

@@ -1,4 +1,4 @@
-"""CPU time per message of the bag writer (rosio.bag), against the libraries' writers or another version.
+"""CPU time per message of the bag writer (rosio.writer), against the libraries' writers or another version.
 
 Writes 50 000 JointState messages (CDR bytes as a raw subscription delivers them, 60 bytes,
 spread over 40 topics as the simulator's N = 40 bag) into a zstd bag with 1 MB chunks and closes
@@ -6,9 +6,9 @@ it; reports process CPU time per message (wall time on a shared machine measures
 best and the median of ``--reps`` repetitions, writers interleaved, and what that is in steps/s of
 an N = 40 bag (121.1 messages per step) if writing the bag were all a step did. Writers:
 
-* ``rosio``: :class:`rosio.bag.BagWriter`;
+* ``rosio``: :class:`rosio.writer.BagWriter`;
 * ``mcap``: the same records through ``mcap.writer.Writer`` (schemas, channels with rosbag2's
-  channel metadata, the ``rosbag2`` and custom-data metadata records; metadata.yaml from rosio.bag);
+  channel metadata, the ``rosbag2`` and custom-data metadata records; metadata.yaml from rosio.metadata);
 * ``rosbags``: ``rosbags.rosbag2.Writer`` (version 8, MCAP storage, zstd), metadata.yaml its own;
 * ``other``: ``--compare-with OLD_BAG_PY`` timed the same way.
 
@@ -61,15 +61,16 @@ class _Closing:
 
 
 class McapLibraryWriter(_Closing):
-    """rosio.bag's bag, its records written by ``mcap.writer.Writer`` (benchmark and comparison only).
+    """rosio.writer's bag, its records written by ``mcap.writer.Writer`` (benchmark and comparison only).
 
     Not interruption-safe (see docs/ARCHITECTURE.md, "The bag under interruption").
     """
 
     def __init__(self, path, *, compression: str = "zstd", chunk_size: int = 1024 * 1024, custom_data=None):
         from mcap.writer import CompressionType, Writer
-        from rosio import bag
-        self._bag = bag
+        from rosio import metadata
+        from rosio.cdr import cdr_size
+        self._cdr_size = cdr_size
         self.path = Path(path)
         self.path.mkdir(parents=True)
         self.file_name = f"{self.path.name}_0.mcap"
@@ -79,7 +80,7 @@ class McapLibraryWriter(_Closing):
         self._w = Writer(self._file, chunk_size=chunk_size, compression=kind)
         self._w.start(profile="ros2", library="rosio-bench mcap-python")
         if self.custom_data:
-            self._w.add_metadata(bag._CUSTOM_DATA_RECORD, self.custom_data)
+            self._w.add_metadata(metadata.CUSTOM_DATA_RECORD, self.custom_data)
         self._schemas: dict = {}
         self._topics: dict = {}   # name -> [channel id, type, qos, hash, count, t_min, t_max]
         self.closed = False
@@ -100,7 +101,7 @@ class McapLibraryWriter(_Closing):
 
     def write(self, topic, data, t_ns=None):
         tp = self._topics[topic]
-        end = self._bag.cdr_size(tp[1], data)
+        end = self._cdr_size(tp[1], data)
         t = time.time_ns() if t_ns is None else int(t_ns)
         self._w.add_message(tp[0], t, bytes(data[:end]), t, tp[4] & 0xFFFFFFFF)
         tp[4] += 1
@@ -114,15 +115,16 @@ class McapLibraryWriter(_Closing):
     def close(self):
         if self.closed:
             return
-        bag = self._bag
+        from rosio import metadata
         lo = [tp[5] for tp in self._topics.values() if tp[5] is not None]
         hi = [tp[6] for tp in self._topics.values() if tp[6] is not None]
-        info = bag._bag_info(self.file_name, [(n, tp[1], tp[2], tp[3], tp[4]) for n, tp in self._topics.items()],
+        info = metadata.bag_info(self.file_name, [(n, tp[1], tp[2], tp[3], tp[4]) for n, tp in self._topics.items()],
                              min(lo) if lo else None, max(hi) if hi else None, self.custom_data)
-        self._w.add_metadata("rosbag2", {"serialized_metadata": bag._yaml(info), "ROS_DISTRO": bag._ROS_DISTRO})
+        record = metadata.rosbag2_record(info)
+        self._w.add_metadata(record.name, record.metadata)
         self._w.finish()
         self._file.close()
-        bag._write_metadata_yaml(self.path, info)
+        metadata.write_metadata_yaml(self.path, info)
         self.closed = True
 
 
@@ -132,8 +134,8 @@ class RosbagsWriter(_Closing):
     def __init__(self, path, *, compression: str = "zstd", chunk_size: int = 1024 * 1024, custom_data=None):
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-        from rosio import bag
-        self._bag = bag
+        from rosio.cdr import cdr_size
+        self._cdr_size = cdr_size
         if chunk_size != 1024 * 1024:
             raise ValueError("rosbags' MCAP writer has a fixed chunk size of 1 MiB")
         self._w = Writer(path, version=8, storage_plugin=StoragePlugin.MCAP)
@@ -159,7 +161,7 @@ class RosbagsWriter(_Closing):
 
     def write(self, topic, data, t_ns=None):
         conn, full = self._conns[topic]
-        end = self._bag.cdr_size(full, data)
+        end = self._cdr_size(full, data)
         self._w.write(conn, time.time_ns() if t_ns is None else int(t_ns), data[:end])
 
     @property
@@ -173,8 +175,8 @@ class RosbagsWriter(_Closing):
 
 
 def _writers(names, compare_with):
-    from rosio import bag
-    known = {"rosio": bag.BagWriter, "mcap": McapLibraryWriter, "rosbags": RosbagsWriter}
+    from rosio.writer import BagWriter
+    known = {"rosio": BagWriter, "mcap": McapLibraryWriter, "rosbags": RosbagsWriter}
     out = {}
     for n in names:
         if n not in known:

@@ -130,6 +130,32 @@ def test_rosio_imports_rclpy_only_inside_functions():
     assert not bad, "\n".join(bad)
 
 
+#: rosio module -> the rosio modules it may import (docs/ARCHITECTURE.md, "Dependencies point one
+#: way"): the records, the metadata and the CDR sizing below the writer and the recovery, the
+#: command on top; nothing imports the command.
+ROSIO_LAYERS = {
+    "rosio.interfaces": set(),
+    "rosio.cdr": {"rosio.interfaces"},
+    "rosio.mcap_records": set(),
+    "rosio.metadata": set(),
+    "rosio.writer": {"rosio.interfaces", "rosio.cdr", "rosio.mcap_records", "rosio.metadata"},
+    "rosio.reindex": {"rosio.mcap_records", "rosio.metadata"},
+    "rosio.bag": {"rosio.reindex"},
+}
+
+
+def test_rosio_modules_are_layered_as_the_table_says():
+    rosio = {m for m in MODULES if m.startswith("rosio.")}
+    assert rosio == set(ROSIO_LAYERS), sorted(rosio ^ set(ROSIO_LAYERS))
+    bad = []
+    for mod in sorted(rosio):
+        for name, line, _ in _imports(mod, MODULES[mod]):
+            t = _resolve(name)
+            if t is not None and t.startswith("rosio.") and t != mod and t not in ROSIO_LAYERS[mod]:
+                bad.append(f"{MODULES[mod].relative_to(ROOT)}:{line}: imports {t}")
+    assert not bad, "\n".join(sorted(set(bad)))
+
+
 def test_synthesis_gains_and_structure_import_only_numpy_and_yaml():
     """What a node loads to read its gains: no scipy, cvxpy or control (module-level imports, transitively)."""
     import sys

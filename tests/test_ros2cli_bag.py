@@ -1,4 +1,5 @@
-"""The rosbag2/MCAP writer (rosio.bag) and the interface loader it shares with the CLI.
+"""The rosbag2/MCAP writer (rosio.writer and the rosio modules it uses, rosio.reindex) and the
+interface loader it shares with the CLI.
 
 Every bag is read back by two independent readers: ``rosbags`` (rosbag2 directory + its own
 CDR deserialiser with the Jazzy type store) and ``mcap_ros2`` (decoding with the schema text we
@@ -20,7 +21,11 @@ import pytest
 import yaml
 
 from rosio import interfaces
-from rosio.bag import BagWriter, cdr_size, qos_profiles_yaml
+from rosio import metadata as metadata_module
+from rosio import writer as writer_module
+from rosio.cdr import cdr_size
+from rosio.metadata import qos_profiles_yaml
+from rosio.writer import BagWriter
 
 from rosbags.rosbag2 import Reader  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
@@ -170,7 +175,7 @@ def test_bad_use_is_refused(tmp_path):
 
 _WRITER_LOOP = textwrap.dedent("""
     import sys, time
-    from rosio.bag import BagWriter
+    from rosio.writer import BagWriter
     from sensor_msgs.msg import JointState
     close = sys.argv[2] == "with"
     w = BagWriter(sys.argv[1])
@@ -248,7 +253,8 @@ _RECORDER = textwrap.dedent("""
     import sys, time
     import rclpy
     from sensor_msgs.msg import JointState
-    from rosio.bag import BagWriter, qos_profiles_yaml
+    from rosio.metadata import qos_profiles_yaml
+    from rosio.writer import BagWriter
     rclpy.init()
     node = rclpy.create_node("bag_test_recorder")
     with BagWriter(sys.argv[1]) as bag:
@@ -332,7 +338,7 @@ def test_hand_built_cdr_is_a_joint_state():
 
 _INTERRUPTED_WRITER = _JS_CDR + textwrap.dedent("""
     import json, mmap, signal, sys
-    from rosio.bag import BagWriter
+    from rosio.writer import BagWriter
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(143))   # SIGTERM as an exception, like SIGINT
     with open(sys.argv[1], "r+b") as fh:      # the accepted count, readable even after a SIGKILL
         accepted = mmap.mmap(fh.fileno(), 8)
@@ -369,7 +375,7 @@ def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_pat
     holds the accepted messages but for at most one chunk's worth.
     """
     import random
-    from rosio.bag import reindex
+    from rosio.reindex import reindex
     rng = random.Random(20261215)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     record = 9 + 22 + 60      # bytes of one message record in a chunk
@@ -426,22 +432,25 @@ def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_pat
     assert (graceful, killed) == (40, 8)
 
 
-# The writer's functions that change its state or its files; an exception inside any other
-# function (pure helpers, library code) is, for the writer, the same as one at its call.
-_STATEFUL = {"write", "_write_chunk", "close", "_write_metadata_yaml"}
+# The writer's functions that change its state or its files, (module file, name); an exception
+# inside any other function (pure helpers, library code) is, for the writer, the same as one at its call.
+_STATEFUL = {(writer_module.__file__, "write"), (writer_module.__file__, "_write_chunk"),
+             (writer_module.__file__, "close"), (metadata_module.__file__, "write_metadata_yaml")}
 
 
-def _traced(fn, n):
+def _traced(fn, n, entered=None):
     """Run fn() with a KeyboardInterrupt raised at the n-th bytecode run in a _STATEFUL function.
 
-    Returns (whether it was raised, bytecodes seen).
+    Returns (whether it was raised, bytecodes seen); adds the _STATEFUL functions run to ``entered``.
     """
-    import rosio.bag as mod
     seen = [0]
 
     def tracer(frame, event, arg):
-        if frame.f_code.co_filename != mod.__file__ or frame.f_code.co_name not in _STATEFUL:
+        where = (frame.f_code.co_filename, frame.f_code.co_name)
+        if where not in _STATEFUL:
             return None
+        if entered is not None:
+            entered.add(where)
         frame.f_trace_opcodes = True
         if event == "opcode":
             seen[0] += 1
@@ -479,12 +488,12 @@ def test_an_exception_at_any_bytecode_of_write_or_close_leaves_a_consistent_bag(
     read with the mcap package's reader and checked against metadata.yaml and the summary; every
     tenth also with rosbags and the CRC-validating stream reader.
     """
-    import rosio.bag as mod
     # metadata.yaml's fsync is what makes close() slow on a busy disk; durability is not what
     # this test checks
-    monkeypatch.setattr(mod.os, "fsync", lambda fd: None)
+    monkeypatch.setattr(metadata_module.os, "fsync", lambda fd: None)
     record = 9 + 22 + 60
     outcomes = Counter()
+    entered = set()
     for phase in ("write", "close"):
         n = 0
         while True:
@@ -496,7 +505,7 @@ def test_an_exception_at_any_bytecode_of_write_or_close_leaves_a_consistent_bag(
                 w.write("/arm/segment_01/state", _js_cdr(k), 1000 * (k + 1))
             chunks = len(w._chunks)
             if phase == "write":
-                hit, _ = _traced(lambda: w.write("/arm/segment_01/state", _js_cdr(4), 5000), n)
+                hit, _ = _traced(lambda: w.write("/arm/segment_01/state", _js_cdr(4), 5000), n, entered)
                 if n == 1:
                     assert len(w._chunks) == chunks   # interrupted at once: nothing written
                 if hit:             # the caller catches the interrupt and goes on
@@ -505,7 +514,7 @@ def test_an_exception_at_any_bytecode_of_write_or_close_leaves_a_consistent_bag(
                     assert len(w._chunks) == chunks + 1   # the traced write wrote a chunk
                 w.close()
             else:
-                hit, _ = _traced(w.close, n)
+                hit, _ = _traced(w.close, n, entered)
                 w.close()
             check = _bag_positions if n % 10 == 0 else _quick_positions
             positions, meta_count, count = check(bag)
@@ -520,15 +529,14 @@ def test_an_exception_at_any_bytecode_of_write_or_close_leaves_a_consistent_bag(
             if not hit:     # n passed the last bytecode: every one has been tried
                 break
     assert outcomes["write", True] > 100 and outcomes["close", True] > 100, outcomes
+    assert entered == _STATEFUL, entered   # every stateful function was reached by the tracer
     print(dict(outcomes))
 
 
 def test_an_interrupted_constructor_leaves_no_bag_directory(tmp_path, monkeypatch):
-    import rosio.bag as mod
-
     def interrupted(rec):
         raise KeyboardInterrupt
-    monkeypatch.setattr(mod, "_record", interrupted)   # while the header is being written
+    monkeypatch.setattr(writer_module, "record_bytes", interrupted)   # while the header is being written
     with pytest.raises(KeyboardInterrupt):
         BagWriter(tmp_path / "b")
     assert not (tmp_path / "b").exists()
@@ -547,7 +555,7 @@ def test_reindex_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
     can leave it) is rewritten with exactly the messages of the chunks that end before the cut."""
     import random
     from mcap.reader import make_reader
-    from rosio.bag import reindex
+    from rosio.reindex import reindex
     w = _bag_with_chunks(tmp_path / "full", custom_data={"model_hash": "sha256:abc"})
     w.close()
     data = (tmp_path / "full" / "full_0.mcap").read_bytes()

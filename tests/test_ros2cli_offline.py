@@ -182,8 +182,9 @@ def test_set_message_fields_converts_like_ros2cli():
 
 
 def test_one_loader_for_cli_and_bag():
-    import rosio.bag as bag
-    assert bag.interfaces is interfaces
+    import rosio.cdr
+    import rosio.writer
+    assert rosio.writer.interfaces is interfaces and rosio.cdr.interfaces is interfaces
     assert "sensor_msgs/msg/JointState" in interfaces.list_interfaces("msg")
     assert "std_srvs/srv/Trigger" in interfaces.list_interfaces("srv")
     assert interfaces.get_interface("std_srvs/srv/Trigger").__name__ == "Trigger"

@@ -1,8 +1,8 @@
-"""rosio.bag against references: the bag the writer wrote before it moved, and rosbags' own writer.
+"""rosio's bag writer against references: the bag the writer wrote before it moved, and rosbags' own writer.
 
 ``tests/data/bag_reference/ref`` was written by the writer as it was in ``ros2lite/bag.py`` (commit
 2b06ad3, before the move to rosio) with :func:`write_reference_messages`; this test writes the same
-messages with :mod:`rosio.bag` and with ``rosbags.rosbag2.Writer`` and reads all of them with rosbags.
+messages with :mod:`rosio.writer` and with ``rosbags.rosbag2.Writer`` and reads all of them with rosbags.
 To write the reference again (only for an intended format change)::
 
     .venv/bin/python tests/test_rosio_bag.py --old-writer-from 2b06ad3 tests/data/bag_reference/ref
@@ -93,11 +93,12 @@ def _marker(k, stamp):
         mesh_file=M["visualization_msgs/msg/MeshFile"](filename="", data=no_bytes), mesh_use_embedded_materials=False)
 
 
-def write_reference_messages(bag_module, path):
-    """Write :func:`reference_messages` with ``bag_module.BagWriter`` (small chunks: several of them)."""
-    with bag_module.BagWriter(path, chunk_size=4096, custom_data={"model_hash": "sha256:0123", "run": "ref"}) as w:
+def write_reference_messages(writer_class, qos_profiles_yaml, path):
+    """Write :func:`reference_messages` with ``writer_class`` (small chunks: several of them), the
+    topics' QoS text from ``qos_profiles_yaml``."""
+    with writer_class(path, chunk_size=4096, custom_data={"model_hash": "sha256:0123", "run": "ref"}) as w:
         for topic, type_name in TOPICS:
-            qos = _QOS_BEST_EFFORT if topic == "/arm/run_state" else bag_module.qos_profiles_yaml()
+            qos = _QOS_BEST_EFFORT if topic == "/arm/run_state" else qos_profiles_yaml()
             w.add_topic(topic, type_name, qos)
         for topic, t, raw in reference_messages():
             w.write(topic, raw, t)
@@ -120,9 +121,10 @@ def _records(mcap_file):
 
 
 def test_the_moved_writer_writes_the_reference_bag_message_by_message(tmp_path):
-    from rosio import bag
+    from rosio.metadata import qos_profiles_yaml
+    from rosio.writer import BagWriter
     new = tmp_path / "ref"
-    write_reference_messages(bag, new)
+    write_reference_messages(BagWriter, qos_profiles_yaml, new)
     ref_msgs, ref_conns, ref_meta = _read(REFERENCE)
     msgs, conns, meta = _read(new)
     assert len(ref_msgs) == len(reference_messages()) == 240 * 3 + 24 + 6
@@ -161,9 +163,12 @@ def test_metadata_yaml_matches_what_rosbags_writes_for_the_same_messages(tmp_pat
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
     from rosbags.rosbag2.metadata import parse_qos
-    from rosio import bag, interfaces
+    from rosio import interfaces
+    from rosio.cdr import cdr_size
+    from rosio.metadata import qos_profiles_yaml
+    from rosio.writer import BagWriter
     ours = tmp_path / "ours"
-    write_reference_messages(bag, ours)
+    write_reference_messages(BagWriter, qos_profiles_yaml, ours)
     theirs = tmp_path / "theirs"
     w = Writer(theirs, version=8, storage_plugin=StoragePlugin.MCAP)
     w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
@@ -172,12 +177,12 @@ def test_metadata_yaml_matches_what_rosbags_writes_for_the_same_messages(tmp_pat
     with w:
         conns = {}
         for topic, type_name in TOPICS:
-            qos = _QOS_BEST_EFFORT if topic == "/arm/run_state" else bag.qos_profiles_yaml()
+            qos = _QOS_BEST_EFFORT if topic == "/arm/run_state" else qos_profiles_yaml()
             conns[topic] = w.add_connection(topic, type_name, msgdef=interfaces.complete_definition(type_name),
                                             rihs01=interfaces.type_hash(type_name),
                                             offered_qos_profiles=parse_qos(qos))
         for topic, t, raw in reference_messages():
-            w.write(conns[topic], t, raw[:bag.cdr_size(dict(TOPICS)[topic], raw)])
+            w.write(conns[topic], t, raw[:cdr_size(dict(TOPICS)[topic], raw)])
     m_ours, c_ours, meta_ours = _read(ours)
     m_theirs, c_theirs, meta_theirs = _read(theirs)
     assert m_ours == m_theirs and c_ours == c_theirs   # qos compared as rosbags parses it
@@ -193,8 +198,9 @@ def test_metadata_yaml_matches_what_rosbags_writes_for_the_same_messages(tmp_pat
 
 def test_metadata_has_exactly_the_fields_of_rosbags_metadata_types(tmp_path):
     from rosbags.rosbag2.metadata import FileInformation, Metadata, TopicMetadata, TopicWithMessageCount
-    from rosio import bag
-    write_reference_messages(bag, tmp_path / "b")
+    from rosio.metadata import qos_profiles_yaml
+    from rosio.writer import BagWriter
+    write_reference_messages(BagWriter, qos_profiles_yaml, tmp_path / "b")
     meta = yaml.safe_load((tmp_path / "b" / "metadata.yaml").read_text())
     assert list(meta) == ["rosbag2_bagfile_information"]
     info = meta["rosbag2_bagfile_information"]
@@ -211,16 +217,17 @@ def test_metadata_has_exactly_the_fields_of_rosbags_metadata_types(tmp_path):
 def test_rosio_needs_no_rclpy_for_bytes():
     """The recorder and the bridge get rclpy from elsewhere; rosio itself imports it only to
     serialise a message object."""
-    code = ("import sys, tempfile, pathlib; from rosio import bag, interfaces\n"
+    code = ("import sys, tempfile, pathlib; from rosio import interfaces, writer\n"
             "d = pathlib.Path(tempfile.mkdtemp()) / 'b'\n"
-            "with bag.BagWriter(d) as w:\n"
+            "with writer.BagWriter(d) as w:\n"
             "    w.add_topic('/s', 'std_msgs/msg/String')\n"
             "    w.write('/s', b'\\x00\\x01\\x00\\x00' + (3).to_bytes(4, 'little') + b'ab\\x00', 5)\n"
             "interfaces.complete_definition('sensor_msgs/msg/JointState')\n"
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosio')))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "['rosio', 'rosio.bag', 'rosio.interfaces']"
+    assert r.stdout.strip() == ("['rosio', 'rosio.cdr', 'rosio.interfaces', 'rosio.mcap_records', "
+                                "'rosio.metadata', 'rosio.writer']")
 
 
 def _write_with_old_writer(commit: str, out: Path) -> None:
@@ -240,7 +247,7 @@ def _write_with_old_writer(commit: str, out: Path) -> None:
             del sys.modules[m]
         old = importlib.import_module("ros2lite.bag")
         assert old.__file__.startswith(d), old.__file__
-        write_reference_messages(old, out)
+        write_reference_messages(old.BagWriter, old.qos_profiles_yaml, out)
 
 
 if __name__ == "__main__":

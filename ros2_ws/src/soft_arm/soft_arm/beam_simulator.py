@@ -191,7 +191,8 @@ class BeamSimulator(Node):
 
     # -- bag --------------------------------------------------------------------------------
     def _open_bag(self):
-        from rosio.bag import BagWriter, qos_profiles_yaml
+        from rosio.metadata import qos_profiles_yaml
+        from rosio.writer import BagWriter
         n = self.n
         # zstd (rosbag2's MCAP default) compresses a 1 MB chunk in a few ms, which shows up as late
         # periods in real time; lz4 is several times cheaper.

@@ -38,7 +38,7 @@ from arm.messages import dt_ns_of_rate
 from arm.names import (APPLIED_TOPIC, BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
                        RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
 from arm.node_params import BRIDGE_PARAMS
-from rosio.bag import cdr_size
+from rosio.cdr import cdr_size
 from common.errors import ParameterError
 
 from soft_arm.runtime import declare_from_schema, run_node, spin_once, write_json_atomic

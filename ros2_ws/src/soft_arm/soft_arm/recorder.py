@@ -69,7 +69,8 @@ class Recorder(Node):
             raise SoftArmError(f"{self.get_fully_qualified_name()}: out_dir='': the recorder needs a directory")
         self.out = Path(p["out_dir"])
         self.out.mkdir(parents=True, exist_ok=True)
-        from rosio.bag import BagWriter, qos_profiles_yaml
+        from rosio.metadata import qos_profiles_yaml
+        from rosio.writer import BagWriter
         self.bag = BagWriter(self.out / "bag", compression=p["compression"] if p["compression"] != "none" else "none",
                              custom_data={"recorder": f"{NAMESPACE}/{RECORDER_NODE}", "n": str(n)})
         stamped = []
