@@ -158,7 +158,7 @@ def _unshifted(rec, shift):
     return rec
 
 def test_metadata_yaml_matches_what_rosbags_writes_for_the_same_messages(tmp_path):
-    """rosbags' rosbag2 writer (v8, MCAP) and rosio.bag: the same metadata.yaml but for the fields
+    """rosbags' rosbag2 writer (v8, MCAP) and rosio.writer: the same metadata.yaml but for the fields
     that name the writer, and the same messages for rosbags' reader."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
