@@ -42,6 +42,9 @@ class SegmentSteps:
         self.drops = Counter()       # reason -> count
         self.deaths = Counter()      # neighbour -> times declared dead
         self.revivals = Counter()
+        self.heard = {}              # j -> wall time of its newest sample of any kind (real time)
+        self.newest = {}             # j -> (step, w, v) of the newest state it sent (real time: held)
+        self.started_at = None       # wall time of the first own sensor
 
     def on_sensor(self, step: int, w: float, v: float, now: float) -> bool:
         """Own sensor for ``step``; True if it starts a new step (then publish the state)."""
@@ -50,6 +53,8 @@ class SegmentSteps:
             return False
         # A neighbour still awaited when the next sensor comes keeps its waiting time: in real time
         # a sensor comes every period, shorter than the timeout, which must still be able to fire.
+        if self.started_at is None:
+            self.started_at = now
         carry = set(self.waiting_for())
         self.wait_since = {j: (self.wait_since.get(j, now) if j in carry else now) for j in self.neighbours}
         self.current = step
@@ -61,11 +66,16 @@ class SegmentSteps:
                 del buf[s]
         return True
 
-    def on_neighbour(self, j: int, step: int, w: float, v: float) -> bool:
-        """Neighbour j's state for ``step``; True if kept."""
+    def on_neighbour(self, j: int, step: int, w: float, v: float, now: float | None = None) -> bool:
+        """Neighbour j's state for ``step`` (received at wall time ``now``, s); True if kept."""
         if j not in self._nb:
             self.drops["name"] += 1
             return False
+        if now is not None:
+            self.heard[j] = now
+        old = self.newest.get(j)
+        if old is None or step > old[0]:
+            self.newest[j] = (step, w, v)
         buf = self._nb[j]
         if self.current is None:
             # Not started (or just respawned mid-run): keep the two newest steps.
@@ -130,6 +140,30 @@ class SegmentSteps:
         """(own (w, v), {neighbour: (w, v) or None}) for the current step."""
         return self.sensor, {j: self._nb[j].get(self.current) for j in self.neighbours}
 
+    def held(self, j: int):
+        """Neighbour j's newest state for a step before the current one, (w, v), or None (real time:
+        what a late neighbour's terms use)."""
+        old = self.newest.get(j)
+        if old is None or self.current is None or old[0] > self.current:
+            return None
+        return old[1], old[2]
+
+    def silent(self, j: int, now: float, timeout: float) -> bool:
+        """Real time: nothing came from neighbour j for ``timeout`` s (counted from the first own
+        sensor when it never spoke)."""
+        since = self.heard.get(j)
+        if since is None or (self.started_at is not None and since < self.started_at):
+            since = self.started_at
+        return since is not None and now - since >= timeout
+
+    def declare_dead(self, j: int) -> bool:
+        """Neighbour j is lost (not waited for until it catches up); True if it was live."""
+        if j in self.dead:
+            return False
+        self.dead.add(j)
+        self.deaths[j] += 1
+        return True
+
     def complete(self):
         """The command for the current step was sent."""
         self.done = True
@@ -176,6 +210,8 @@ class CommandSteps:
         self.deaths = Counter()
         self.step_started = None
         self.blocked = set()         # segments whose command topic is not trusted now: zero, not waited for
+        self.started_at = None       # wall time step 0's sensors went out
+        self.heard = {}              # i -> wall time of the newest sample of any kind on its command topic
 
     def on_ready(self, i: int):
         """Segment i announced that its subscriptions and publications have matched."""
@@ -183,6 +219,8 @@ class CommandSteps:
 
     def begin(self, step: int, now: float):
         """The sensors for ``step`` were published; collect its commands."""
+        if self.step is None:
+            self.started_at = now
         self.step = step
         self.got = {}
         self.step_started = now
@@ -193,6 +231,7 @@ class CommandSteps:
         A command for an earlier step is dropped as stale, but it still counts as the segment's
         newest command for real-time reuse (it is the latest u the segment computed).
         """
+        self.heard[i] = now
         if self.step is None or step < self.step:
             self.drops["stale"] += 1
             last = self.last.get(i)
@@ -209,6 +248,68 @@ class CommandSteps:
         self.last[i] = (u, now, step)
         self.dead.discard(i)
         return True
+
+    def heard_from(self, i: int, now: float) -> None:
+        """A sample of any kind (the handshake, a malformed one) came on segment i's command topic."""
+        self.heard[i] = now
+
+    def silent(self, i: int, now: float, timeout: float) -> bool:
+        """Real time: nothing came on segment i's topic for ``timeout`` s (counted from step 0's start
+        when nothing ever came)."""
+        since = self.heard.get(i)
+        if since is None or (self.started_at is not None and since < self.started_at):
+            since = self.started_at if self.started_at is not None else now
+        return now - since >= timeout
+
+    def declare_dead(self, i: int) -> bool:
+        """Segment i is dead (lease expired, or silent): zero until it speaks again; True if it was live."""
+        if i in self.dead:
+            return False
+        self.dead.add(i)
+        self.deaths[i] += 1
+        return True
+
+    def hold(self, now: float, timeout: float, gone=()) -> StepOutcome:
+        """Real time: the N commands of the current step at its tick.
+
+        A live segment whose command is not in gets its newest command held (0 before its first:
+        late); a segment is declared dead (zero, missing) only when its participant left or its
+        lease expired (``gone``) or nothing came on its topic for ``timeout`` s
+        (docs/ARCHITECTURE.md, "late is not dead").
+        """
+        u, late, missing = [0.0] * self.n, [], []
+        for i in range(1, self.n + 1):
+            if i in self.blocked:
+                missing.append(i)
+                self.missing[i] += 1
+                continue
+            if i in self.got:
+                u[i - 1] = self.got[i]
+                continue
+            if i not in self.dead and (i in gone or self.silent(i, now, timeout)):
+                self.declare_dead(i)
+            if i in self.dead:
+                missing.append(i)
+                self.missing[i] += 1
+                continue
+            last = self.last.get(i)
+            u[i - 1] = last[0] if last is not None else 0.0
+            late.append(i)
+            self.late[i] += 1
+        return StepOutcome(u, tuple(late), tuple(missing))
+
+    def held(self) -> StepOutcome:
+        """Real time, an overrun step: every live segment's newest command, zero for the dead and
+        blocked ones (counted missing); nothing counted late (no tick was served)."""
+        u, missing = [0.0] * self.n, []
+        for i in range(1, self.n + 1):
+            if i in self.blocked or i in self.dead:
+                missing.append(i)
+                self.missing[i] += 1
+                continue
+            last = self.last.get(i)
+            u[i - 1] = last[0] if last is not None else 0.0
+        return StepOutcome(u, (), tuple(missing))
 
     def revive(self, i: int):
         """Wait for segment i again from the next step on (it announced itself after a restart)."""

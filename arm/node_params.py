@@ -126,8 +126,13 @@ def _s(name, default, description, **kw):
 #: A segment node's own parameters (its gains come from the gain file).
 SEGMENT_PARAMS = (
     _f("u_max", math.inf, "actuator limit |u_i| <= u_max, m/s^2 (inf: none)", lo=0.0, lo_open=True, allow_inf=True),
-    _f("neighbour_timeout_s", 0.2, "wall time a neighbour may stay silent within a step before its terms "
-       "are dropped, s", lo=0.0, lo_open=True, hi=3600.0),
+    _f("neighbour_timeout_s", 0.2, "lockstep: wall time a neighbour may stay silent within a step before it "
+       "is lost; real time: wall time without any sample from it before it is lost, s", lo=0.0, lo_open=True,
+       hi=3600.0),
+    _s("mode", "lockstep", "stepping mode of the arm (the simulator's): lockstep waits for the neighbours, "
+       "realtime sends the command at the neighbour deadline", choices=MODES),
+    _f("neighbour_deadline_periods", 0.6, "real time: the command goes out this many control periods after "
+       "the own sensor arrived, with a late neighbour's newest state", lo=0.0, lo_open=True, hi=1.0),
     _s("stats_file", "", "JSON file the counters are written to at exit ('' for none)"),
     _f("log_throttle_s", 5.0, "minimum interval between repeated warnings of one kind, s", lo=0.0, hi=3600.0),
     _f("ready_resend_s", 1.0, "interval of the start handshake until the first sensor arrives, s",
@@ -175,7 +180,8 @@ SIMULATOR_PARAMS = (
     *(_f(f.name, f.default, f.metadata["help"], lo=0.0, lo_open=True) for f in dataclasses.fields(BeamParams)),
     _s("mode", "lockstep", "stepping mode", choices=MODES),
     _f("duration", 20.0, "sim time to run, s (0: until stopped)", lo=0.0, hi=1e7),
-    _f("command_timeout_s", 0.5, "wall time a command may be missing before the segment gets zero, s",
+    _f("command_timeout_s", 0.5, "lockstep: wall time a command may be missing before the segment gets zero; "
+       "real time: wall time without any sample on its command topic before it is declared dead, s",
        lo=0.0, lo_open=True, hi=3600.0),
     _f("start_timeout_s", 120.0, "wall time to wait for all N segments to be ready, s", lo=0.0, lo_open=True,
        hi=86400.0),

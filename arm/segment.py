@@ -118,7 +118,8 @@ class SegmentCore:
     """
 
     def __init__(self, law: SegmentLaw, dt_ns: int, *, bands: dict | None = None, reconfigure: bool = True,
-                 recover_steps: int = 3, on_rogue: str = "fault"):
+                 recover_steps: int = 3, on_rogue: str = "fault", realtime: bool = False,
+                 neighbour_deadline_periods: float = 0.6):
         self.law = law
         self.index, self.n = law.index, law.n
         self.dt_ns = int(dt_ns)
@@ -148,6 +149,14 @@ class SegmentCore:
         self.sensor_blocked = False  # the own sensor topic has a rogue on it (fault): no commands
         self.rogue_dropped = 0       # states ignored while a rogue was on their topic
         self.rogue_skipped = 0       # steps without a command because of a rogue on the sensor topic
+        # Real time (docs/ARCHITECTURE.md, "late is not dead"): the neighbour deadline is relative to
+        # the own sensor's arrival; a late neighbour's newest state is used, it is not lost.
+        self.realtime = bool(realtime)
+        if not 0.0 < float(neighbour_deadline_periods) <= 1.0:
+            raise ParameterError("neighbour_deadline_periods", neighbour_deadline_periods, "must be in (0, 1]")
+        self.deadline_s = float(neighbour_deadline_periods) * self.dt_ns / 1e9
+        self.late_neighbour_steps = 0   # commands sent at the deadline with a neighbour's state not in
+        self._late = ()
 
     def _malformed(self, where: str, e: MessageError) -> Notice:
         self.malformed[e.reason] += 1
@@ -171,8 +180,9 @@ class SegmentCore:
             return None, (Notice("order", f"dropped sensor for step {r.step} (current {self.steps.current})"),)
         return StateOut(r.step, r.w, r.v), ()
 
-    def on_neighbour(self, j: int, names, position, velocity, effort, stamp_ns: int):
-        """Neighbour j's state message; returns the notices (one if it was dropped, else none)."""
+    def on_neighbour(self, j: int, names, position, velocity, effort, stamp_ns: int, now: float | None = None):
+        """Neighbour j's state message (received at ``now``, s); returns the notices (one if it was
+        dropped, else none)."""
         try:
             r = parse("state", names, position, velocity, effort, stamp_ns, n=self.n, dt_ns=self.dt_ns,
                       expected=j)
@@ -181,7 +191,9 @@ class SegmentCore:
         if j in self.blocked:
             self.rogue_dropped += 1
             return ()
-        if not self.steps.on_neighbour(j, r.step, r.w, r.v):
+        if not self.steps.on_neighbour(j, r.step, r.w, r.v, now):
+            if self.realtime and r.step == self.steps.current:
+                return ()       # in after the deadline: late, used as the held state of the next step
             return (Notice("order", f"dropped state of segment {j} for step {r.step} (current {self.steps.current})"),)
         return ()
 
@@ -203,6 +215,10 @@ class SegmentCore:
             self.rogue_skipped += 1
             return None, ()
         (w, v), nb = st.inputs()
+        return self._command(w, v, nb)
+
+    def _command(self, w, v, nb):
+        st = self.steps
         i = self.index
         notes = list(self._update_mode(nb))
         law = self._law(self.mode)
@@ -220,6 +236,68 @@ class SegmentCore:
             notes.append(Notice("saturated", f"|u| = {abs(c.u_raw):.3g} m/s^2 > u_max = {self.law.u_max:g}: "
                                              f"saturated ({self.saturated} steps so far)"))
         return CommandOut(st.current, c.u, self.mode), tuple(notes)
+
+    # -- real time ----------------------------------------------------------------------------
+    def deadline(self):
+        """Real time: wall time (s) by which the current step's command goes out, or None."""
+        st = self.steps
+        if not self.realtime or st.current is None or st.done:
+            return None
+        return st.sensor_time + self.deadline_s
+
+    def at_deadline(self, now: float):
+        """Real time: the deadline has passed; the command goes out with the late neighbours' newest
+        states (their terms stay in the nominal row: one sample late is the certified ``delay``).
+
+        Returns
+        -------
+        (CommandOut or None, tuple of Notice)
+        """
+        d = self.deadline()
+        if d is None or now < d:
+            return None, ()
+        st = self.steps
+        late = st.waiting_for()
+        if not late:
+            return self.try_command()
+        if self.sensor_blocked:
+            return self.try_command()
+        (w, v), nb = st.inputs()
+        for j in late:
+            nb[j] = st.held(j)
+        self.late_neighbour_steps += 1
+        self._late = late
+        try:
+            out, notes = self._command(w, v, nb)
+        finally:
+            self._late = ()
+        return out, (Notice("late_neighbour", f"step {st.current}: state of neighbour(s) {list(late)} not in "
+                                               f"{self.deadline_s * 1e3:.1f} ms after the own sensor: their newest "
+                                               f"one used ({self.late_neighbour_steps} steps so far)"),) + notes
+
+    def check_silence(self, now: float, timeout: float, gone=()):
+        """Real time: a neighbour is lost only when its writer left the graph (``gone``: lease expired)
+        or nothing came from it for ``timeout`` s; then the fallback row (a mode switch).
+
+        Returns
+        -------
+        (CommandOut or None, tuple of Notice)
+        """
+        st = self.steps
+        if not self.realtime or st.current is None:
+            return None, ()
+        lost = tuple(j for j in st.neighbours if j not in st.dead and j not in self.blocked
+                     and (j in gone or st.silent(j, now, timeout)))
+        if not lost:
+            return None, ()
+        for j in lost:
+            st.declare_dead(j)
+        what = "switching to the fallback row" if self.reconfigure else "dropping their terms until they speak again"
+        note = Notice("silent", f"neighbour(s) {list(lost)} silent for {timeout} s or gone from the graph at step "
+                                f"{st.current}: {what}")
+        switch = self._lose(lost)
+        out, more = self.try_command()
+        return out, (note,) + switch + more
 
     # -- reconfiguration ----------------------------------------------------------------------
     def _law(self, kind: str) -> SegmentLaw:
@@ -248,6 +326,9 @@ class SegmentCore:
         """Before a command: count on-time neighbours; a lost one returns after ``recover_steps``."""
         back = []
         for j, data in nb.items():
+            if j in self._late:
+                self.streak[j] = 0       # late: not on time, not lost either
+                continue
             if data is None:
                 self.streak[j] = 0
                 if not self.reconfigure:
@@ -368,7 +449,7 @@ class SegmentCore:
             "fallback_rows": self.has_fallback, "reconfigure": self.reconfigure,
             "lost_neighbours": sorted(j for j, v in self.lost.items() if v),
             "rogues": self.rogue_watch.records(), "rogue_dropped": self.rogue_dropped,
-            "rogue_skipped_steps": self.rogue_skipped,
+            "rogue_skipped_steps": self.rogue_skipped, "late_neighbour_steps": self.late_neighbour_steps,
         }
 
 

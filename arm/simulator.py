@@ -99,6 +99,7 @@ class SimulatorCore:
         self.roster_changed = False      # the roster differs from the one last published
         self.watch = RogueWatch(self._cmd_topics, on_rogue)
         self.rogue_dropped = 0           # commands ignored while a rogue was on their topic
+        self.rec_overrun = []            # per step: stepped by the real-time overrun policy (no sensors out)
 
     @property
     def k(self) -> int:
@@ -118,6 +119,7 @@ class SimulatorCore:
         dropped, and a dead segment that has caught up to within one step is waited for again
         from the next step on.
         """
+        self.command_steps.heard_from(i, now)
         if is_ready("command", frame_id, position, velocity, effort):
             digest, gids = parse_ready(frame_id)
             if self.gain_digest and digest != self.gain_digest:
@@ -238,16 +240,43 @@ class SimulatorCore:
         """Lockstep: the current step is past its timeout with commands still missing."""
         return not self.command_steps.complete() and now - self.command_steps.step_started >= self.timeout
 
-    def advance(self, now: float) -> Advance:
-        """Apply the resolved commands of step k, the queued events, and move to k+1."""
-        out = self.command_steps.resolve(now, self.timeout, reuse_last=(self.mode == "realtime"))
+    def advance(self, now: float, gone=()) -> Advance:
+        """Apply the resolved commands of step k, the queued events, and move to k+1.
+
+        Lockstep: the live commands are in, or the timeout has passed (the silent ones get zero and
+        are declared dead). Real time, at the tick: a command not in is held (late); ``gone``
+        (segments whose command writer left the graph: lease expired) and segments silent for the
+        timeout are declared dead (docs/ARCHITECTURE.md, "late is not dead").
+        """
+        steps = self.command_steps
+        if self.mode == "realtime":
+            dead_before = set(steps.dead)
+            out = steps.hold(now, self.timeout, gone)
+            newly = sorted(set(out.missing) & (steps.dead - dead_before))
+        else:
+            out = steps.resolve(now, self.timeout, reuse_last=False)
+            newly = list(out.missing)
+        return self._step(out, now, newly, overrun=False)
+
+    def overrun(self, now: float) -> Advance:
+        """Real time: one step past its tick stepped with the held commands (no sensors published)."""
+        return self._step(self.command_steps.held(), now, (), overrun=True)
+
+    def _step(self, out, now, newly, overrun) -> Advance:
         notes = []
-        if out.missing:
-            notes.append(Notice("missing", f"step {self.k}: no command from segment(s) {list(out.missing)} "
-                                           f"within {self.timeout} s: applying zero"))
+        if newly:
+            why = ("silent for " + f"{self.timeout} s or left the graph" if self.mode == "realtime"
+                   else f"no command within {self.timeout} s")
+            notes.append(Notice("missing", f"step {self.k}: segment(s) {list(newly)} declared dead ({why}): "
+                                           "applying zero"))
         late, missing = set(out.late), set(out.missing)
-        self.rec_rows.append([ROW_CODES["zero"] if i in missing else ROW_CODES["reused"] if i in late
-                              else self._mode.get(i, 0) for i in range(1, self.n + 1)])
+        zero, reused = ROW_CODES["zero"], ROW_CODES["reused"]
+        if overrun:
+            self.rec_rows.append([zero if i in missing else reused for i in range(1, self.n + 1)])
+        else:
+            self.rec_rows.append([zero if i in missing else reused if i in late
+                                  else self._mode.get(i, 0) for i in range(1, self.n + 1)])
+        self.rec_overrun.append(bool(overrun))
         events = self.beam.step(out.u, len(out.late), len(out.missing), now)
         for ev in events:
             notes.append(Notice(f"event_{ev}", f"{ev} applied at step {self.k}"))
@@ -286,6 +315,11 @@ class SimulatorCore:
             return f"interrupted at step {self.k}"
         return "completed"
 
+    def overruns(self):
+        """Per step taken: stepped by the overrun policy, shape (K,) bool."""
+        import numpy as np
+        return np.array(self.rec_overrun, dtype=bool)
+
     def rows(self):
         """The row codes of every step taken, shape (K, N) int8 (``arm.degraded.ROW_CODES``)."""
         import numpy as np
@@ -299,8 +333,10 @@ class SimulatorCore:
             "late": {str(k): v for k, v in steps.late.items()},
             "missing": {str(k): v for k, v in steps.missing.items()},
             "deaths": {str(k): v for k, v in steps.deaths.items()},
-            # A late period: at least one command was not in at the tick (reused or zero).
-            "late_periods": b.late_periods(), "missing_periods": b.missing_periods(),
+            # docs/ARCHITECTURE.md, "Counters": a late period is a tick with a held command (overrun
+            # steps hold commands too, but serve no tick).
+            "late_periods": int(sum(1 for n_late in b.rec_late if n_late)),
+            "overruns": int(sum(self.rec_overrun)), "missing_periods": b.missing_periods(),
             "events": [list(e) for e in b.events],
             "rogues": self.watch.records(), "rogue_dropped": self.rogue_dropped,
         }

@@ -87,10 +87,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--respawn", action="store_true", help="restart a segment process that dies")
     p.add_argument("--u-max", type=float, default=float("inf"), help="actuator limit |u_i|, m/s^2 (default none)")
     p.add_argument("--command-timeout", type=float, default=None,
-                   help="simulator's wait for a command, s (default 2.0 lockstep, 0.1 realtime)")
+                   help="lockstep: simulator's wait for a command; realtime: silence after which a segment is "
+                        "declared dead, s (default 2.0 lockstep, 0.5 realtime)")
     p.add_argument("--neighbour-timeout", type=float, default=None,
-                   help="segment's wait for a neighbour, s (default 1.0 lockstep, 0.05 realtime; "
+                   help="lockstep: segment's wait for a neighbour; realtime: silence after which a neighbour is "
+                        "lost, s (default 1.0 lockstep, 0.4 realtime; "
                         "must be shorter than --command-timeout)")
+    p.add_argument("--lease", type=float, default=None,
+                   help="DDS participant liveliness lease, s: a peer not heard from for that long is gone (real time: "
+                        "a dead segment or a lost neighbour); default 3")
     p.add_argument("--kill", action="append", default=[], metavar="SEG@T",
                    help="fault injection: SIGKILL segment SEG's process when sim time reaches T s (repeatable)")
     p.add_argument("--kick-at", action="append", type=float, default=[], metavar="T",
@@ -153,6 +158,8 @@ def validate_flags(args, spec) -> None:
             raise ParameterError(flag, value, e.reason) from None
     if not nb_to < cmd_to:
         raise ParameterError("--neighbour-timeout", nb_to, f"must be shorter than --command-timeout ({cmd_to})")
+    if args.lease is not None and not 0.1 <= args.lease <= 3600:
+        raise ParameterError("--lease", args.lease, "must be in [0.1, 3600] s")
     if args.kick_segment > spec.n:
         raise ParameterError("--kick-segment", args.kick_segment, f"must be in [0, {spec.n}] (0: the tip)")
     if not (args.wall_timeout >= 0 and args.wall_timeout < 1e7):
@@ -280,9 +287,10 @@ def check_plan_gains(args, gains) -> None:
 def host_profile_kw(args, server_tools: bool = False) -> dict:
     """Keyword arguments of ``soft_arm.dds.profile_xml`` for this host (empty without a plan)."""
     plan, host = args.plan_obj, args.host_obj
+    lease = {"lease_s": float(args.lease)} if getattr(args, "lease", None) is not None else {}
     if plan is None:
-        return {}
-    kw = {"address": host.address, "peers": plan.addresses, "shared_memory": plan.shared_memory}
+        return lease
+    kw = {"address": host.address, "peers": plan.addresses, "shared_memory": plan.shared_memory, **lease}
     if plan.discovery.mode == "server":
         kw.update(server=(plan.server_host.address, plan.discovery.port), super_client=server_tools)
         kw.pop("peers")

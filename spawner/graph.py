@@ -46,8 +46,10 @@ def timeouts(args) -> tuple:
     lockstep = args.mode == "lockstep"
     # Lockstep timeouts are generous: on a loaded 2-core machine a neighbour was measured 0.2 s late
     # (which made a segment drop its terms for 72 steps of a demo run); a real death costs them once.
-    cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.1)
-    nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.05)
+    # Real time: silence of S seconds (or an expired lease) is the only death; late is not dead
+    # (docs/ARCHITECTURE.md, "Real time"): a segment stopped for 0.2 s is late, one killed is dead.
+    cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.5)
+    nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.4)
     return cmd_to, nb_to
 
 
@@ -126,7 +128,7 @@ class Graph:
         sim_params["gain_digest"] = getattr(args, "gain_digest", "") if plan is not None else ""
         self.sim = None if not with_sim else Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
                         + _params(sim_params), env, out / "logs")
-        seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to),
+        seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to), "mode": args.mode,
                       "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps),
                       "on_rogue": getattr(args, "on_rogue", "fault")}
         if not (args.no_bag or args.bag_in_simulator):

@@ -107,6 +107,22 @@ def rogue_publishers(sim: dict, seg_stats) -> list:
     return sorted(found.values(), key=lambda r: (r["first_seen_s"] is None, r["first_seen_s"] or 0.0, r["topic"]))
 
 
+def cpu_per_step(steps: int, sim: dict, seg_stats, out) -> dict:
+    """CPU time per step (ms) of the simulator, the segment processes (median, max) and the recorder,
+    from each process's own CPU clock over the run (``cpu_s`` of its results); None where not known."""
+    def per(v):
+        return None if v is None or not steps else float(v) / steps * 1e3
+    segs = [per(st.get("cpu_s")) for st in seg_stats if st.get("cpu_s") is not None]
+    try:
+        rec = json.loads((Path(out) / "recorder.json").read_text()).get("cpu_s")
+    except (OSError, ValueError, AttributeError):
+        rec = None
+    # One process hosts all segments with --layout one-process: every stats file holds its CPU.
+    pids = {st.get("pid") for st in seg_stats if st.get("cpu_s") is not None}
+    return {"simulator": per(sim.get("cpu_s")), "segments_median": float(np.median(segs)) if segs else None,
+            "segments_max": max(segs) if segs else None, "segment_processes": len(pids), "recorder": per(rec)}
+
+
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
               injected=()) -> dict:
     """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
@@ -145,9 +161,10 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         s["settling_status_offline"] = st_off["settling_status"]
         s["max_abs_u"] = finite_max_abs(u)
         pub, res = z["pub_wall"], z["res_wall"]
-        lat = res[:steps] - pub[:steps]
-        s["step_latency_ms_median"] = float(np.median(lat) * 1e3)
-        s["step_latency_ms_p99"] = float(np.percentile(lat, 99) * 1e3)
+        lat = res[:steps] - pub[:steps]     # nan for real-time overrun steps (no sensors published)
+        lat = lat[np.isfinite(lat)]
+        s["step_latency_ms_median"] = float(np.median(lat) * 1e3) if lat.size else None
+        s["step_latency_ms_p99"] = float(np.percentile(lat, 99) * 1e3) if lat.size else None
         span = res[steps - 1] - pub[0]
         s["steps_per_s"] = float(steps / span) if span > 0 else float("nan")
     if sim.get("t_first_step_wall"):
@@ -156,6 +173,8 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["missing_periods"] = sim.get("missing_periods", 0)
     s["late_commands"] = _counts(sim.get("late", {}))
     s["missing_commands"] = _counts(sim.get("missing", {}))
+    s["overruns"] = int(sim.get("overruns", 0))
+    s["late_neighbour_steps"] = None   # set from the stats files below
     s["segments_declared_dead"] = sorted(int(k) for k in sim.get("deaths", {}))
     run_rows = z["rows"] if "rows" in z.files else None
     s["segment_outages"] = outages(run_rows, float(z["dt"])) if run_rows is not None and steps else []
@@ -182,6 +201,8 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["segments_without_results"] = sorted(int(i) for i, r in res.items() if r["source"] == "none")
     s["steps_with_dropped_neighbour_terms"] = int(sum(st.get("steps_with_dropped_terms", 0) for st in seg_stats))
     s["segment_stats_files"] = len(seg_stats)
+    s["late_neighbour_steps"] = int(sum(st.get("late_neighbour_steps", 0) for st in seg_stats))
+    s["cpu_ms_per_step"] = cpu_per_step(steps, sim, seg_stats, out)
     s["rogue_publishers"] = rogue_publishers(sim, seg_stats)
     s["rogue_count"] = len(s["rogue_publishers"])
     s["events"] = sim.get("events", [])
@@ -227,7 +248,8 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, "
         f"deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
         f"= {f('rel_dev_offline', '.3g')} x max|x|\n"
-        f"  late periods {s['late_periods']} (late commands {s['late_commands']}), missing commands "
+        f"  late periods {s['late_periods']} (late commands {s['late_commands']}), overruns {s['overruns']}, "
+        f"late neighbour steps {s['late_neighbour_steps']}, missing commands "
         f"{s['missing_commands']}, dead {s['segments_declared_dead']}, dropped: simulator "
         f"{s['dropped_at_simulator']} segments {drops} malformed {mal}, saturated steps {s['saturated_steps']}\n"
         + ("".join(f"  segment {o['segment']} lost at {o['lost_at_s']:.2f} s, "

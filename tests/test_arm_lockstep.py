@@ -83,19 +83,30 @@ def test_simulator_lockstep_missing_segment_gets_zero_and_is_not_waited_for():
     assert dict(c.missing) == {2: 2} and dict(c.deaths) == {2: 1}
 
 
-def test_simulator_realtime_reuses_recent_command_as_late():
-    c = CommandSteps(2)
+def test_simulator_realtime_holds_a_late_command_and_declares_death_only_after_silence():
+    """Late is not dead: a command not in at the tick is held; a segment is dead only after S s
+    without any sample on its topic, or when its writer left the graph (``gone``)."""
+    c = CommandSteps(3)
     c.begin(0, now=0.0)
     c.on_command(1, 0, 1.0, now=0.001)
     c.on_command(2, 0, 2.0, now=0.001)
-    c.resolve(now=0.01, timeout=0.1, reuse_last=True)
-    c.begin(1, now=0.01)
-    c.on_command(1, 1, 1.5, now=0.012)
-    out = c.resolve(now=0.02, timeout=0.1, reuse_last=True)
-    assert out.u == [1.5, 2.0] and out.late == (2,) and out.missing == ()
-    c.begin(2, now=0.02)
-    out = c.resolve(now=0.2, timeout=0.1, reuse_last=True)
-    assert out.u == [0.0, 0.0] and set(out.missing) == {1, 2}
+    out = c.hold(now=0.01, timeout=0.5)                  # 3 never sent: held 0, late, not dead
+    assert out.u == [1.0, 2.0, 0.0] and out.late == (3,) and out.missing == () and c.dead == set()
+    t = 0.01
+    for k in range(1, 30):                               # 2 stopped for 0.29 s: held, late
+        c.begin(k, now=t)
+        c.on_command(1, k, 1.5, now=t + 0.001)
+        c.on_command(3, k, 3.0, now=t + 0.001)
+        t += 0.01
+        out = c.hold(now=t, timeout=0.5)
+        assert out.u == [1.5, 2.0, 3.0] and out.late == (2,) and out.missing == ()
+    assert c.dead == set() and c.late[2] == 29
+    c.begin(30, now=t)
+    c.on_command(1, 30, 1.5, now=t)
+    out = c.hold(now=0.52, timeout=0.5, gone=(3,))       # 2 silent for 0.519 s; 3 left the graph
+    assert out.u == [1.5, 0.0, 0.0] and set(out.missing) == {2, 3} and dict(c.deaths) == {2: 1, 3: 1}
+    out = c.held()                                       # an overrun step: held, the dead get zero
+    assert out.u == [1.5, 0.0, 0.0] and out.late == () and set(out.missing) == {2, 3}
 
 
 def test_segment_revives_a_late_neighbour_that_caught_up():

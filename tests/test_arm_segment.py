@@ -228,3 +228,69 @@ def test_summary_segment_results_take_stats_then_statuses_then_none():
     assert r["2"]["source"] == "diagnostics" and r["2"]["final"] is True and r["2"]["lost_neighbours"] == [1]
     assert r["2"]["host"] == "a" and r["2"]["dropped"] == 3
     assert r["3"]["source"] == "none" and r["3"]["commands"] is None and r["3"]["host"] == "a"
+
+
+# -- real time: late is not dead (docs/ARCHITECTURE.md, "Real time") ----------------------------
+def rt_core(recover=3):
+    return SegmentCore(SegmentLaw(KW, KV, 2, 3), DT, bands=BANDS, recover_steps=recover, realtime=True,
+                       neighbour_deadline_periods=0.6)
+
+
+def rt_state(c, j, k, w, now):
+    return c.on_neighbour(j, lab(j), [w], [0.0], [], k * DT, now)
+
+
+def test_realtime_deadline_is_relative_to_the_own_sensor_and_a_late_neighbour_uses_its_newest_state():
+    c = rt_core()
+    sensor(c, 0, 1.0, 0.0, now=0.0)
+    rt_state(c, 1, 0, 0.5, 0.001)
+    rt_state(c, 3, 0, 0.25, 0.002)
+    out, _ = c.try_command()
+    assert out.step == 0 and out.mode == "nominal"
+    sensor(c, 1, 1.0, 0.0, now=0.013)                      # the sensor came 3 ms late: the deadline follows it
+    rt_state(c, 1, 1, 0.5, 0.014)
+    assert c.deadline() == pytest.approx(0.013 + 0.006)
+    assert c.at_deadline(0.0185) == (None, ())              # before the deadline: nothing
+    out, notes = c.at_deadline(0.019)                       # neighbour 3's state for step 1 not in
+    # its newest state (step 0, w = 0.25) in the nominal row: one sample late, not lost
+    assert out.step == 1 and out.mode == "nominal" and out.u == -1.0 * 0.5 - 10.0 * 1.0 - 1.0 * 0.25
+    assert notes[0].kind == "late_neighbour" and c.late_neighbour_steps == 1 and c.switches == 0
+    assert rt_state(c, 3, 1, 0.3, 0.020) == ()              # in after the deadline: no order notice
+    assert c.stats()["late_neighbour_steps"] == 1
+
+
+def test_realtime_a_neighbour_stopped_for_0_2_s_is_late_not_lost_and_a_silent_one_is_lost():
+    c = rt_core()
+    t = 0.0
+    for k in range(40):                                     # neighbour 3 silent from 0.1 s to 0.3 s
+        sensor(c, k, 1.0, 0.0, now=t)
+        rt_state(c, 1, k, 0.5, t + 0.001)
+        if not 10 <= k < 30:
+            rt_state(c, 3, k, 0.25, t + 0.002)
+        out, _ = c.try_command()
+        if out is None:
+            out, _ = c.check_silence(t + 0.006, 0.4)
+            assert out is None
+            out, _ = c.at_deadline(t + 0.006)
+        assert out is not None and out.mode == "nominal"
+        t += 0.01
+    assert c.switches == 0 and c.late_neighbour_steps == 20 and c.steps.dead == set()
+    # Silent for 0.4 s: lost (fallback row); a writer that left the graph (lease expired): at once.
+    for k in range(40, 90):
+        sensor(c, k, 1.0, 0.0, now=t)
+        rt_state(c, 1, k, 0.5, t + 0.001)
+        out, _ = c.try_command()
+        if out is None:
+            out, _ = c.check_silence(t + 0.006, 0.4)
+        if out is None:
+            out, _ = c.at_deadline(t + 0.006)
+        t += 0.01
+        if out.mode != "nominal":
+            break
+    assert out.mode == "right_lost" and c.switches == 1 and 3 in c.steps.dead
+    assert (t - 0.4) == pytest.approx(0.4, abs=0.015)     # 0.4 s after its last state (step 39)
+    c2 = rt_core()
+    sensor(c2, 0, 1.0, 0.0, now=0.0)
+    rt_state(c2, 3, 0, 0.25, 0.001)
+    out, notes = c2.check_silence(0.002, 0.4, gone=(1,))
+    assert out.mode == "left_lost" and notes[0].kind == "silent"

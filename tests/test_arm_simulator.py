@@ -132,3 +132,26 @@ def test_events_and_statuses():
         _core(4, mode="fast")
     with pytest.raises(ParameterError, match="command_timeout_s"):
         _core(4, timeout=0.0)
+
+
+def test_realtime_overrun_steps_hold_the_commands_and_are_not_late_periods():
+    spec, core = _core(n=4, mode="realtime", timeout=0.5)
+    _start(core)
+    core.begin(0.0)
+    for i in (1, 2, 3):
+        _cmd(core, i, 0, 0.1 * i, 0.001)
+    a = core.advance(0.01)                               # segment 4 late: held (0 before its first)
+    assert not a.finished and core.k == 1
+    core.begin(0.01)
+    for i in (1, 2, 3, 4):
+        _cmd(core, i, 1, 0.2 * i, 0.011)
+    core.advance(0.02)
+    core.overrun(0.035)
+    core.overrun(0.035)
+    c = core.counters()
+    assert core.k == 4 and c["late_periods"] == 1 and c["overruns"] == 2 and c["missing"] == {}
+    assert core.overruns().tolist() == [False, False, True, True]
+    rows = core.rows()
+    assert rows[0].tolist() == [0, 0, 0, 5] and rows[2].tolist() == [5, 5, 5, 5]
+    u = np.array(core.beam.rec_u)
+    assert np.array_equal(u[2], u[1]) and np.array_equal(u[3], u[1])     # the held commands

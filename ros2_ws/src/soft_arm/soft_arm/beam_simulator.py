@@ -52,7 +52,8 @@ from sim.params import BeamParams, ModelSpec
 from sim.simulate import paper_initial_condition, zoh
 from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS, STEP_QOS
+from soft_arm.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS,
+                          step_qos)
 from soft_arm.rogue_graph import GraphLook, own_gid
 from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns, write_json_atomic
 
@@ -115,6 +116,11 @@ class BeamSimulator(Node):
         self._labels = [segment_label(i, n) for i in range(1, n + 1)]
         self.throttle = Throttle(5.0)
 
+        STEP_QOS = self.step_qos = step_qos(self.mode)
+        self.callbacks = 0           # callbacks run (drain stops at the first spin that ran none)
+        self.cpu_at_start = None     # process CPU time at step 0, s
+        self._gone_at = -1.0
+        self._gone = ()
         self.pub_sensor = [self.create_publisher(JointState, sensor_topic(i, n), STEP_QOS) for i in range(1, n + 1)]
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_marker = self.create_publisher(Marker, MARKER_TOPIC, MARKER_QOS)
@@ -195,6 +201,7 @@ class BeamSimulator(Node):
         self.bag = BagWriter(self.out / "bag", compression="zstd" if self.mode == "lockstep" else "lz4",
                              custom_data={"model_hash": self.spec.hash, "mode": self.mode,
                                           "gains_dir": str(self.p["gains_dir"])})
+        STEP_QOS = self.step_qos
         q = qos_profiles_yaml(STEP_QOS)
         for i in range(1, n + 1):
             for t in (sensor_topic(i, n), state_topic(i, n), command_topic(i, n)):
@@ -246,6 +253,7 @@ class BeamSimulator(Node):
                 self.get_logger().warning(note.text)
 
     def _on_command(self, i, data):
+        self.callbacks += 1
         self._bag_write(self._cmd_names[i - 1] if self.bag is not None else None, data)
         try:
             msg = deserialize_message(data, JointState)
@@ -259,6 +267,7 @@ class BeamSimulator(Node):
 
     def _on_status(self, data):
         """Keep each segment's newest ``/diagnostics`` status (a final one is never replaced)."""
+        self.callbacks += 1
         try:
             msg = deserialize_message(data, DiagnosticArray)
         except Exception:  # noqa: BLE001  (a payload that does not decode is nobody's result)
@@ -429,15 +438,31 @@ class BeamSimulator(Node):
                                                     for px, wi in zip(self.positions, w)]
         return mk
 
-    def advance(self, now):
-        """Apply the resolved commands of step k and move to k+1 (the core decides)."""
-        a = self.core.advance(now)
-        self._report(a.notes)
+    def advance(self, now, overruns: int = 0):
+        """Apply the resolved commands of step k and move to k+1 (the core decides); real time: then
+        ``overruns`` steps past their ticks with the held commands, and one sensor publication."""
+        a = self.core.advance(now, self.gone(now) if self.mode == "realtime" else ())
+        self._check(a)
+        for _ in range(overruns):
+            self._check(self.core.overrun(now))
+            self.rec_pub_wall.append(float("nan"))   # no sensors for an overrun step
+        self.publish_step()
+
+    def _check(self, a):
+        if a.notes:
+            self._report(a.notes)
         if a.diverged:
             raise _Diverged()
         if a.finished:
             raise _Stop()
-        self.publish_step()
+
+    def gone(self, now) -> tuple:
+        """Segments whose command writer is no longer matched (left, or its lease expired); looked
+        at every 50 ms (N rcl calls), not at every tick."""
+        if now - self._gone_at >= 0.05:
+            self._gone_at = now
+            self._gone = tuple(i for i, s in enumerate(self.subs, 1) if s.get_publisher_count() == 0)
+        return self._gone
 
     def _spin(self, ex, timeout):
         return spin_once(ex, timeout, rclpy.ok,
@@ -473,6 +498,7 @@ class BeamSimulator(Node):
         self.publish_run_state(run_state_text("running"))
         if self.out is not None:
             write_json_atomic(self.out / "started.json", {"t_ready_wall": self.t_ready_wall, "pid": os.getpid()})
+        self.cpu_at_start = time.process_time()
         self.publish_step()
         self.t_first_step_wall = time.time()
         try:
@@ -488,14 +514,17 @@ class BeamSimulator(Node):
                     self.publish_run_state(now=now)
                     self.watch_graph(now)
                     if core.timed_out(now):
-                        drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued first
+                        drain(ex, 3 * self.n + 8, rclpy.ok, lambda: self.callbacks)   # what is queued first
                         now = time.monotonic()
                     if core.due(now):
                         self.advance(now)
             else:
-                t0 = time.monotonic()
+                # Ticks on absolute deadlines t0 + j dt (docs/ARCHITECTURE.md, "Real time").
+                t0 = self.rec_pub_wall[0]
+                dt = self.dt
+                count = lambda: self.callbacks    # noqa: E731
                 while rclpy.ok():
-                    tick = t0 + (self.k + 1) * self.dt
+                    tick = t0 + (self.k + 1) * dt
                     now = time.monotonic()
                     if now - self._run_state_at >= self.run_state_period:
                         self.publish_run_state(now=now)
@@ -506,8 +535,11 @@ class BeamSimulator(Node):
                         now = time.monotonic()
                     if now >= tick:
                         if not self.core.command_steps.complete():
-                            drain(ex, 3 * self.n + 8, rclpy.ok)   # take what is already queued
-                        self.advance(time.monotonic())
+                            drain(ex, 3 * self.n + 8, rclpy.ok, count)   # take what is already queued
+                            now = time.monotonic()
+                        # More than half a period late: the ticks already past are overruns.
+                        reached = int(round((now - t0) / dt))
+                        self.advance(now, max(0, reached - self.k - 1) if now - tick > 0.5 * dt else 0)
                         continue
                     if not self._spin(ex, tick - now):
                         break
@@ -524,7 +556,8 @@ class BeamSimulator(Node):
         self.flush_bag()
         n = self.n
         K = self.beam.steps
-        arrays = dict(self.beam.arrays(self.dt), rows=self.core.rows(), pub_wall=np.array(self.rec_pub_wall[:K + 1]),
+        arrays = dict(self.beam.arrays(self.dt), rows=self.core.rows(), overrun=self.core.overruns(),
+                      pub_wall=np.array(self.rec_pub_wall[:K + 1]),
                       model=np.array(self.spec.canonical()), dt=np.array(self.dt))
         atomic_file(self.out / "run.npz", lambda f: np.savez(f, **arrays))
         write_json_atomic(self.out / "simulator.json", {
@@ -535,6 +568,8 @@ class BeamSimulator(Node):
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),
             **self.core.counters(),
             "bag_messages": self.bag.message_count if self.bag is not None else 0,
+            # CPU of the whole process (its DDS threads too) from step 0 on, from its own clock.
+            "cpu_s": None if self.cpu_at_start is None else time.process_time() - self.cpu_at_start,
             "segment_status": {str(i): st for i, st in sorted(self.segment_status.items())},
         })
 

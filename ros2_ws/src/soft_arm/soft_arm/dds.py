@@ -15,11 +15,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
+__all__ = ["DEFAULT_LEASE_S", "profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
            "participants_for", "SERVER_PREFIX"]
 
 #: Participant ids whose ports stay inside the domain's 250-port block: 10 + 2 * 119 + 1 < 250.
 MAX_PARTICIPANT_ID = 119
+
+
+#: Participant liveliness lease of the graph's profile, s (docs/ARCHITECTURE.md, "Real time").
+DEFAULT_LEASE_S = 3.0
+
+
+def _duration(tag: str, s: float) -> str:
+    sec = int(s)
+    return f"            <{tag}><sec>{sec}</sec><nanosec>{int(round((s - sec) * 1e9))}</nanosec></{tag}>"
 
 
 def discovery_port(domain_id: int, participant_id: int) -> int:
@@ -37,7 +46,8 @@ SERVER_PREFIX = "44.53.00.5f.45.50.52.4f.53.49.4d.41"
 
 
 def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.1", peers=None,
-                shared_memory: bool = True, server=None, super_client: bool = False) -> str:
+                shared_memory: bool = True, server=None, super_client: bool = False,
+                lease_s: float = DEFAULT_LEASE_S) -> str:
     """The XML text of the graph's profile (default participant profile).
 
     Parameters
@@ -56,7 +66,14 @@ def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.
     server : (str, int), optional
         Address and port of a ``fast-discovery-server``: the participants are its clients
         (``super_client``: super clients, which learn every endpoint: tools) instead of peers.
+    lease_s : float
+        Participant liveliness lease, s (announced every ``lease_s / 3``): a participant not heard
+        from for that long is dropped with its endpoints, which is how a real-time node learns that
+        a killed or cut-off peer is gone (Fast DDS's default, 20 s, is too long for that).
     """
+    if not 0.1 <= float(lease_s) <= 3600:
+        raise ValueError(f"lease_s={lease_s!r}: must be in [0.1, 3600] s")
+    lease = _duration("leaseDuration", float(lease_s)) + "\n" + _duration("leaseAnnouncement", float(lease_s) / 3)
     if not 0 <= int(domain_id) <= 232:
         raise ValueError(f"domain_id={domain_id!r}: must be in 0..232")
     n_participants = max(1, min(int(n_participants), MAX_PARTICIPANT_ID + 1))
@@ -68,7 +85,10 @@ def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.
                 "        <type>SHM</type>\n      </transport_descriptor>\n") if shared_memory else ""
     shm_use = "          <transport_id>soft_arm_shm</transport_id>\n" if shared_memory else ""
     if server is None:
-        discovery = f"""          <initialPeersList>
+        discovery = f"""          <discovery_config>
+{lease}
+          </discovery_config>
+          <initialPeersList>
 {peer_lines}
           </initialPeersList>"""
         what = f"{len(peers)} peer address(es) x {n_participants} participant ids"
@@ -83,6 +103,7 @@ def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.
                 </metatrafficUnicastLocatorList>
               </RemoteServer>
             </discoveryServersList>
+{lease}
           </discovery_config>"""
         what = f"discovery server {s_addr}:{int(s_port)}"
     shm_note = ' plus shared memory' if shared_memory else ''

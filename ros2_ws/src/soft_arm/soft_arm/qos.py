@@ -6,6 +6,10 @@
   replayed to late joiners (volatile): a restarted segment must start from the next sensor, not
   from stale data. Writers publish only after they have matched their expected readers (the
   start handshake), which is what makes volatile safe at start-up.
+* sensor, state, command in real time: RELIABLE + VOLATILE, KEEP_LAST 2 (``STEP_QOS_REALTIME``) --
+  only the newest sample matters; a node that fell behind takes the newest state instead of working
+  through a backlog. Still RELIABLE, so every reader that matches the lockstep writers matches.
+  :func:`step_qos` picks the profile of a mode.
 * /clock: RELIABLE + VOLATILE, KEEP_LAST 1 -- only the newest time matters; reliable writers also
   serve rclpy's best-effort /clock subscription (use_sim_time).
 * beam marker and applied commands: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- RViz or Foxglove
@@ -26,11 +30,24 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: 1000 samples cover such stalls; they cost memory only (about 0.1 MB per writer).
 STEP_DEPTH = 1000
 
-__all__ = ["STEP_DEPTH", "STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS",
+__all__ = ["STEP_DEPTH", "STEP_QOS", "STEP_QOS_REALTIME", "step_qos", "RECORDER_STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS",
            "STATUS_READER_QOS", "ROSTER_QOS"]
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+#: Real time: the newest sample matters (docs/ARCHITECTURE.md, QoS table).
+STEP_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+#: The recorder's readers of the step topics in either mode: a deep reader history, since it may be
+#: starved for a while and every sample it was sent must stay until it takes it.
+RECORDER_STEP_QOS = STEP_QOS
+
+
+def step_qos(mode: str) -> QoSProfile:
+    """The QoS of the sensor, state and command topics in ``mode`` (``lockstep`` or ``realtime``)."""
+    return STEP_QOS_REALTIME if mode == "realtime" else STEP_QOS
+
+
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,

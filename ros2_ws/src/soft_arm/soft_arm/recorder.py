@@ -88,6 +88,7 @@ class Recorder(Node):
                                single_writer={t for t, *_ in topics if t != DIAGNOSTICS_TOPIC},
                                latest_only={t for t, _, _, q, _ in topics if q.depth == 1})
         self.clock_ns = 0
+        self.cpu_at_start = None     # process CPU time at the first /clock (step 0), s
         self.run_end = None          # (exit status, line)
         self.run_phase = None
         self._alive_at = None
@@ -111,6 +112,8 @@ class Recorder(Node):
     def _on(self, topic, data, info, has_stamp):
         t = _stamp_ns(data) if has_stamp else None
         if topic == "/clock" and t is not None:
+            if self.cpu_at_start is None:
+                self.cpu_at_start = time.process_time()
             self.clock_ns = max(self.clock_ns, t)
             self._alive_at = time.monotonic()
         lost = self.gaps.on_sample(topic, info.get("publication_sequence_number") if isinstance(info, dict) else None)
@@ -172,7 +175,9 @@ class Recorder(Node):
             self.bag.close()
         write_json_atomic(self.out / "recorder.json", {
             **self.gaps.report(), "status": status, "run_end": self.run_end[1] if self.run_end else "",
-            "bag": str(self.out / "bag"), "bag_messages": self.bag.message_count})
+            "bag": str(self.out / "bag"), "bag_messages": self.bag.message_count,
+            # CPU of the whole process from step 0 on, from its own clock (summary: per step).
+            "cpu_s": None if self.cpu_at_start is None else time.process_time() - self.cpu_at_start})
 
 
 def _spin(run) -> int:

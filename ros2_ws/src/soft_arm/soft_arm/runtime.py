@@ -173,16 +173,31 @@ def spin_once(ex, timeout_sec, ok, on_error=None) -> bool:
     return ok()
 
 
-def drain(ex, max_events: int, ok) -> None:
+def drain(ex, max_events: int, ok, count=None) -> None:
     """Run up to ``max_events`` callbacks that are already queued, without waiting.
 
     Called before a timeout is declared: a process starved of CPU (BENCHMARKS.md, "Measurements
     behind the code") wakes up with the awaited messages already queued, and must look at them
-    before calling their sender silent.
+    before calling their sender silent. ``count()`` (callbacks run so far) stops it at the first
+    spin that ran none: an empty queue costs one spin, not ``max_events``.
     """
+    seen = None if count is None else count()
     for _ in range(max_events):
         if not spin_once(ex, 0.0, ok):
             return
+        if count is not None:
+            now = count()
+            if now == seen:
+                return
+            seen = now
+
+
+def _shutdown_context():
+    import rclpy
+    try:
+        rclpy.try_shutdown()
+    except Exception:  # noqa: BLE001  (already shut down by the other stop signal a moment earlier)
+        pass
 
 
 def on_stop_signal(*_):
@@ -191,12 +206,14 @@ def on_stop_signal(*_):
     The node's loop then ends where it next checks ``ok()`` (the simulator at a step boundary, so
     the bag never holds a step's ``/clock`` without all of its sensors), and its results are
     written before :func:`teardown`. rclpy's own SIGTERM handling would end the process at once.
+
+    The shutdown runs on a thread of its own, never in the handler: the handler runs on the main
+    thread between two bytecodes, possibly while that thread holds the context's non-reentrant
+    lock (inside ``Context.ok()``), and ``try_shutdown`` takes the same lock, so calling it here
+    deadlocked the process (seen once). The thread waits for the lock until the main thread has
+    let it go.
     """
-    import rclpy
-    try:
-        rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001  (already shut down by the other stop signal a moment earlier)
-        pass
+    threading.Thread(target=_shutdown_context, name="stop-signal", daemon=True).start()
 
 
 class NodeRun:

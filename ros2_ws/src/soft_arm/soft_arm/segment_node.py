@@ -39,7 +39,7 @@ from arm.rogue import POLL_S
 from common.errors import GainFileError
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
-from soft_arm.qos import DIAGNOSTICS_QOS, ROSTER_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.qos import DIAGNOSTICS_QOS, ROSTER_QOS, RUN_STATE_QOS, step_qos
 from soft_arm.rogue_graph import GraphLook, own_gid
 from soft_arm.runtime import (declare_from_schema, drain, run_node, shutdown_watchdog, spin_once, stamp_ns,
                               write_json_atomic)
@@ -86,8 +86,15 @@ class SegmentNode(Node):
         self.nb_timeout = float(p["neighbour_timeout_s"])
         self.stats_file = str(p["stats_file"])
         self.ready_resend = float(p["ready_resend_s"])
+        self.realtime = p["mode"] == "realtime"
         self.core = SegmentCore(self.law, self.dt_ns, bands=g.bands(), reconfigure=bool(p["reconfigure"]),
-                                recover_steps=int(p["recover_steps"]), on_rogue=str(p["on_rogue"]))
+                                recover_steps=int(p["recover_steps"]), on_rogue=str(p["on_rogue"]),
+                                realtime=self.realtime,
+                                neighbour_deadline_periods=float(p["neighbour_deadline_periods"]))
+        self._gone_at = -1.0         # last look at the neighbours' writers (real time: lease expired?)
+        self._gone = ()
+        self.callbacks = 0           # callbacks run (drain stops at the first spin that ran none)
+        self.cpu_at_start = None     # process CPU time at the first sensor, s
         if not self.core.has_fallback:
             self.get_logger().info("no fallback rows (gain format 1): a lost neighbour's terms are dropped")
         self.throttle = Throttle(float(p["log_throttle_s"]))
@@ -105,6 +112,7 @@ class SegmentNode(Node):
         self.run_phase = None
         self.run_end = None          # (exit status, line) once the run has ended for this node
 
+        STEP_QOS = step_qos(p["mode"])
         self.pub_state = self.create_publisher(JointState, state_topic(self.index, self.n), STEP_QOS)
         self.pub_cmd = self.create_publisher(JointState, command_topic(self.index, self.n), STEP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
@@ -138,8 +146,31 @@ class SegmentNode(Node):
                 and self.pub_cmd.get_subscription_count() >= 1 + rec)
 
     def timeout_due(self, now: float) -> bool:
-        """A neighbour timeout would fire now (before queued messages are looked at)."""
+        """A neighbour timeout (lockstep) or the neighbour deadline (real time) would fire now, before
+        queued messages are looked at."""
+        if self.realtime:
+            d = self.core.deadline()
+            return d is not None and now >= d
         return self.core.timeout_due(now, self.nb_timeout)
+
+    def deadline(self):
+        """Real time: wall time of the current step's neighbour deadline, or None."""
+        return self.core.deadline()
+
+    def on_deadline(self, now: float) -> None:
+        """Real time: the neighbour deadline has passed: the command goes out with what is in."""
+        out, notes = self.core.at_deadline(now)
+        self._publish_command(out)
+        if notes:
+            self._report(notes)
+
+    def _gone_neighbours(self, now: float) -> tuple:
+        # A neighbour whose state writer is no longer matched: it left, or its participant's lease
+        # expired. Looked at every 50 ms (two rcl calls), not every step.
+        if now - self._gone_at >= 0.05:
+            self._gone_at = now
+            self._gone = tuple(j for j, s in self.sub_nb.items() if s.get_publisher_count() == 0)
+        return self._gone
 
     def poll(self, now: float) -> None:
         """Handshake until the first sensor; neighbour timeouts afterwards. Called from the spin loop."""
@@ -162,8 +193,12 @@ class SegmentNode(Node):
             self.get_logger().info("joined a running arm: new publishers announced")
         if self.core.steps.current is None:
             return
-        out, notes = self.core.expire(now, self.nb_timeout)
-        self._report(notes)
+        if self.realtime:
+            out, notes = self.core.check_silence(now, self.nb_timeout, self._gone_neighbours(now))
+        else:
+            out, notes = self.core.expire(now, self.nb_timeout)
+        if notes:
+            self._report(notes)
         self._publish_command(out)
         if self.core.rogue_watch.known() and (self._graph_at is None or now - self._graph_at >= POLL_S):
             self._graph_at = now
@@ -236,10 +271,14 @@ class SegmentNode(Node):
         return self.run_end
 
     def _on_sensor(self, msg: JointState) -> None:
-        self._alive_at = time.monotonic()
+        self.callbacks += 1
+        self._alive_at = now = time.monotonic()
+        if self.cpu_at_start is None:
+            self.cpu_at_start = time.process_time()
         out, notes = self.core.on_sensor(msg.name, msg.position, msg.velocity, msg.effort,
-                                         stamp_ns(msg.header.stamp), time.monotonic())
-        self._report(notes)
+                                         stamp_ns(msg.header.stamp), now)
+        if notes:
+            self._report(notes)
         if out is None:
             return
         s = self._state
@@ -250,14 +289,18 @@ class SegmentNode(Node):
         self._try_command()
 
     def _on_neighbour(self, j: int, msg: JointState) -> None:
-        self._report(self.core.on_neighbour(j, msg.name, msg.position, msg.velocity, msg.effort,
-                                            stamp_ns(msg.header.stamp)))
+        self.callbacks += 1
+        notes = self.core.on_neighbour(j, msg.name, msg.position, msg.velocity, msg.effort,
+                                       stamp_ns(msg.header.stamp), time.monotonic())
+        if notes:
+            self._report(notes)
         self._try_command()
 
     def _try_command(self) -> None:
         out, notes = self.core.try_command()
         self._publish_command(out)
-        self._report(notes)
+        if notes:
+            self._report(notes)
 
     def _publish_command(self, out) -> None:
         if out is None:
@@ -271,7 +314,9 @@ class SegmentNode(Node):
     # -- results ----------------------------------------------------------------------------
     def stats(self) -> dict:
         end = {"run_end": self.run_end[1], "run_end_status": self.run_end[0]} if self.run_end else {}
-        return {**self.core.stats(), "pid": os.getpid(), **end}
+        # CPU of the whole process (its DDS threads too) from the first sensor on, from its own clock.
+        cpu = None if self.cpu_at_start is None else time.process_time() - self.cpu_at_start
+        return {**self.core.stats(), "pid": os.getpid(), "cpu_s": cpu, **end}
 
     def write_stats(self) -> None:
         """The stats file, then the same counters as the final ``/diagnostics`` status.
@@ -327,12 +372,31 @@ def _spin(run) -> int:
     shutdown_watchdog(rclpy.ok, lambda: _write_stats(nodes), lambda: run.rc)
     last_poll = 0.0
     log = nodes[0].get_logger()
-    while spin_once(ex, 0.02, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
+    realtime = any(node.realtime for node in nodes)
+
+    def count():
+        return sum(node.callbacks for node in nodes)
+    while True:
+        wait = 0.02
+        if realtime:
+            # Wake at the nearest neighbour deadline (real time), not at the next poll.
+            ds = [d for d in (node.deadline() for node in nodes) if d is not None]
+            if ds:
+                wait = min(wait, max(0.0, min(ds) - time.monotonic()))
+        if not spin_once(ex, wait, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
+            break
         now = time.monotonic()
+        if realtime:
+            due = [node for node in nodes if node.timeout_due(now)]
+            if due:
+                drain(ex, 4 * len(nodes) + 8, rclpy.ok, count)   # what is queued first
+                now = time.monotonic()
+                for node in due:
+                    node.on_deadline(now)
         if now - last_poll >= 0.01:
             last_poll = now
-            if any(node.timeout_due(now) for node in nodes):
-                drain(ex, 4 * len(nodes) + 8, rclpy.ok)
+            if not realtime and any(node.timeout_due(now) for node in nodes):
+                drain(ex, 4 * len(nodes) + 8, rclpy.ok, count)
                 now = time.monotonic()
             for node in nodes:
                 node.poll(now)
