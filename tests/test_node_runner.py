@@ -118,3 +118,44 @@ def test_an_interrupt_keeps_the_status_set_so_far():
     ''')
     assert rc == 5, err
     assert out == ["finish ['a'] rc=5 ok=True", "destroyed a"]
+
+
+TIGHT_LOOP = textwrap.dedent('''
+    import signal, sys
+    import rclpy
+    from soft_arm.runtime import on_stop_signal
+    rclpy.init()
+    signal.signal(signal.SIGINT, on_stop_signal)
+    print("ready", flush=True)
+    while rclpy.ok():          # the main thread is inside Context.ok(), holding its lock, most of the time
+        pass
+    print("stopped", flush=True)
+''')
+
+
+def test_a_stop_signal_during_a_tight_ok_loop_never_deadlocks():
+    """SIGINT lands while the main thread holds the context's lock in ``ok()``: the handler must not
+    take that lock on the signalled thread. (A handler that calls ``rclpy.try_shutdown`` itself hung
+    in 10 of 15 such rounds here.)"""
+    import random
+    import signal
+    import time
+    rng = random.Random(7)
+    hung = []
+    for r in range(8):
+        p = subprocess.Popen([PY, "-c", TIGHT_LOOP], cwd=ROOT, env=node_env(), stdout=subprocess.PIPE, text=True)
+        try:
+            assert p.stdout.readline().strip() == "ready"
+            time.sleep(rng.uniform(0.0, 0.02))
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                hung.append(r)
+                continue
+            assert p.returncode == 0 and p.stdout.read().strip() == "stopped"
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert hung == [], f"rounds {hung} deadlocked after SIGINT"
