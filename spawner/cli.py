@@ -482,13 +482,24 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         g.write_state("starting")
         t_running = None
         bridge_url = None
+        shm_looked = {}          # pid -> looked at its /dev/shm files since it matched
         shm_watched = 0.0
         while stop["sig"] is None:
             time.sleep(0.05)
-            if time.monotonic() - shm_watched >= 1.0:
-                # Which /dev/shm files are ours: what our processes map (the directory is shared).
-                shm_watched = time.monotonic()
+            # Which /dev/shm files are ours: what our processes map (the directory is shared).
+            # Reading /proc of every child costs the loop CPU, so each child is looked at once a
+            # second until the graph is complete, then once when it has matched (2 s later; a
+            # respawned one 2 s after its start), before a deliberate kill and at the stop.
+            now_m = time.monotonic()
+            if t_running is None and now_m - shm_watched >= 1.0:
+                shm_watched = now_m
                 shm.watch(_pids(g, watch))
+            elif t_running is not None:
+                for pid in _pids(g, watch):
+                    first = shm_looked.setdefault(pid, now_m)
+                    if first is not True and now_m - first >= 2.0:
+                        shm.watch([pid])
+                        shm_looked[pid] = True
             if g.bridge is not None and bridge_url is None and g.bridge_url() is not None:
                 bridge_url = g.bridge_url()
                 say(f"foxglove: {bridge_url} (subprotocol foxglove.sdk.v1)")
@@ -511,6 +522,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                     for seg in [sg for tk, sg in args.kill_plan if tk == t_at]:
                         p = g.segment_proc(seg)
                         if p is not None and p.poll() is None:
+                            shm.watch([p.pid])       # its shared-memory files, before they are orphaned
                             p.injected = True
                             os.killpg(p.pid, signal.SIGKILL)
                             injected.append({"segment": seg, "planned_s": t_at, "sim_time_s": t_sim})

@@ -37,7 +37,22 @@ PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
 PY = sys.executable
 _GAIN_CACHE = Path(tempfile.gettempdir()) / f"softarm-test-gains-{os.getuid()}"
 
-__all__ = ["spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matrix", "ArmHandle", "node_env"]
+__all__ = ["plant_replay_dev", "spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matrix", "ArmHandle", "node_env"]
+
+
+def plant_replay_dev(z, n: int, dt: float) -> float:
+    """max |x_{k+1} - (Ad x_k + Bd u_k)| / max |x| of a run.npz (steps followed by an event left
+    out): the beam driven by the commands the simulator says it applied (run.npz ``u``)."""
+    from sim.beam import state_space
+    from sim.params import ModelSpec
+    from sim.simulate import zoh
+    A, B, _, _ = state_space(ModelSpec(n=n))
+    Ad, Bd = zoh(A, B, dt)
+    x = z["x"]
+    pred = x[:-1] @ Ad.T + z["u"] @ Bd.T
+    ev = {int(e[0]) for e in z["events"]}
+    keep = np.array([k + 1 not in ev for k in range(len(pred))], dtype=bool)
+    return float(np.max(np.abs(pred[keep] - x[1:][keep])) / np.max(np.abs(x)))
 
 
 def node_env(extra=None) -> dict:

@@ -4,7 +4,11 @@ At N = 10 with the default (fault-tolerant) gains, the segment whose loop withou
 reconfiguration is the most unstable is killed (SIGKILL of its process) at 1 s of sim time and
 the tip is kicked at 2 s. With reconfiguration the tip is back within 5 % of the kick's peak
 within 10 s, and the lockstep run equals the offline switched loop; with ``--no-reconfigure``
-the same run diverges and the simulator's divergence bound ends it.
+the same run diverges and the simulator's divergence bound ends it. In real time at 100 Hz the
+same kill and kick end the same way: the victim is declared dead (and nobody else), its
+neighbours switch to their fallback rows, the tip recovers, and the beam is exactly the plant
+driven by the commands the simulator applied (the offline switched loop is not the reference
+there: real-time commands use states up to a sample late).
 """
 
 import json
@@ -13,7 +17,7 @@ import subprocess
 import pytest
 import yaml
 
-from graph_fixtures import PY, ROOT, SPAWN, node_env, synthesized_gains
+from graph_fixtures import PY, ROOT, SPAWN, node_env, plant_replay_dev, synthesized_gains
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 
@@ -85,3 +89,25 @@ def test_without_reconfiguration_the_same_failure_diverges(tmp_path, gains, vict
     assert s["status"].startswith("diverged at step ") and not s["reconfigure"]
     assert s["settling_status"] == "unstable" and s["steps"] < 3000
     assert s["rel_dev_offline"] <= 1e-9                  # the dropped-terms loop, replayed offline
+
+
+def test_in_real_time_the_arm_recovers_from_a_dead_segment(tmp_path, gains, victim):
+    import numpy as np
+    from spawner.faults import recovery_after_kick
+    r, out, s = _run(tmp_path, gains, victim, 27, "--mode", "realtime", "--no-bag")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert s["status"] == "completed" and s["mode"] == "realtime" and s["steps"] == 1300
+    kill = s["injected_kills"]
+    assert len(kill) == 1 and kill[0]["segment"] == victim
+    assert s["segments_declared_dead"] == [victim]
+    z = np.load(out / "run.npz")
+    assert plant_replay_dev(z, 10, 0.01) <= 1e-9
+    rec = recovery_after_kick(out / "run.npz", KICK_S)
+    assert rec["recovered_after_s"] is not None and rec["recovered_after_s"] <= 10.0, rec
+    rows = z["rows"]
+    k = int(round(kill[0]["sim_time_s"] / 0.01)) + 150
+    if victim > 1:
+        assert rows[k, victim - 2] == 2                  # the left neighbour: right_lost
+    if victim < 10:
+        assert rows[k, victim] == 1                      # the right neighbour: left_lost
+    assert rows[k, victim - 1] == 4

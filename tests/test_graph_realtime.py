@@ -1,42 +1,96 @@
-"""Real-time mode: the simulator steps at wall-clock rate and accounts for every late command.
+"""Real time at the design rate: the simulator keeps its own clock and late is not dead.
 
-The arm runs at 25 Hz with gains written for that rate: a rate the 10-segment graph (and the
-recorder) keeps on a 2-core machine with room to spare, so the test is about the clock, not the
-machine's speed. (The rate reached with < 1 % late periods is a benchmark, scripts/bench_graph.py,
-not a test.)
+N = 10 at 100 Hz (the rate the gains are designed for), bag on, on whatever load the machine
+carries: what must hold under load is asserted (ticks on absolute deadlines, the loop goes on,
+every step accounted for as on time, late or overrun, no false death, the run is the plant driven
+by the commands it applied); the rates reached are benchmarks (scripts/bench_realtime.py,
+BENCHMARKS.md), not tests.
 """
+
+import os
+import signal
+import time
 
 import numpy as np
 import pytest
 
-from graph_fixtures import gains_for, spawned_arm
+from graph_fixtures import plant_replay_dev, spawned_arm, synthesized_gains
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
+
+DT = 0.01
+N = 10
 
 
-RATE_HZ = 25.0
-DT = 1.0 / RATE_HZ
+@pytest.fixture(scope="module")
+def gains():
+    return synthesized_gains(N)
 
 
-def test_realtime_runs_at_wall_clock_rate_and_counts_late_periods(tmp_path):
-    gains = gains_for(10, tmp_path / "gains", rate_hz=RATE_HZ)
-    with spawned_arm(n=10, domain_id=14, mode="realtime", duration=3.0, out_dir=tmp_path / "run",
-                     gains_dir=gains, extra_args=("--no-plot", "--skip-check")) as arm:
-        rc = arm.wait(90)
+def _check_clock(z, s, steps):
+    assert z["u"].shape[0] == steps
+    over = z["overrun"]
+    assert over.shape == (steps,)
+    pub, res = z["pub_wall"], z["res_wall"]
+    # Absolute deadlines: step k is resolved no earlier than its tick t0 + (k+1) dt, never ahead of
+    # the wall clock (behind it only when starved: then late periods or overruns say so).
+    ticks = pub[0] + DT * np.arange(1, steps + 1)
+    assert np.all(res[~over] >= ticks[~over] - 1e-3)
+    # An overrun step serves no tick (its sensors never went out): stepped at the nearest tick.
+    assert np.all(res[over] >= ticks[over] - DT / 2 - 1e-3)
+    # Overrun steps publish no sensors (pub_wall nan), every other step does once.
+    assert np.array_equal(np.isnan(pub[:steps]), over)
+    # The counters as docs/ARCHITECTURE.md defines them.
+    assert s["late_periods"] == int(np.count_nonzero(z["late"][~over]))
+    assert s["overruns"] == int(over.sum())
+    assert s["late_commands"] == int(z["late"].sum()) and s["missing_commands"] == int(z["missing"].sum())
+    assert plant_replay_dev(z, N, DT) <= 1e-9                     # nothing lost between commands and the beam
+    cpu = s["cpu_ms_per_step"]
+    assert cpu["simulator"] > 0 and cpu["segments_median"] > 0 and cpu["segment_processes"] == N
+
+
+def test_realtime_at_100_hz_keeps_its_clock_and_declares_no_false_death(tmp_path, gains):
+    with spawned_arm(n=N, domain_id=14, mode="realtime", duration=4.0, out_dir=tmp_path / "run",
+                     gains_dir=gains, extra_args=("--no-plot",)) as arm:
+        rc = arm.wait(100)
     out, err = arm.output()
-    assert rc == 0, err
+    assert rc == 0, err[-3000:]
     z = np.load(arm.out_dir / "run.npz")
-    assert z["u"].shape[0] == 75
-    period = np.median(np.diff(z["res_wall"]))
-    assert period == pytest.approx(DT, rel=0.2)               # 25 Hz of wall clock
-    # Never ahead of the wall clock: step k is resolved no earlier than its tick t0 + (k+1) dt.
-    # (Behind it only when the machine is starved of CPU; that shows as late periods.)
-    ticks = z["pub_wall"][0] + DT * np.arange(1, 76)
-    assert np.all(z["res_wall"] >= ticks - 1e-3)
-    assert z["res_wall"][-1] - z["pub_wall"][0] >= 2.999
     s = arm.summary()
-    assert s["late_periods"] == int(np.count_nonzero(z["late"] + z["missing"]))
-    assert s["late_commands"] == int(z["late"].sum())
-    assert s["missing_commands"] == int(z["missing"].sum())
-    assert np.all(z["late"] + z["missing"] <= 10)
-    assert "summary: N=10 realtime" in out
+    _check_clock(z, s, 400)
+    assert z["res_wall"][-1] - z["pub_wall"][0] >= 3.999             # 4 s of sim time took >= 4 s of wall
+    # Load makes steps late, never a segment dead: no fault was injected.
+    assert s["segments_declared_dead"] == [] and s["missing_commands"] == 0 and s["mode_switches"] == 0
+    assert s["status"] == "completed" and "summary: N=10 realtime" in out
+    assert "overruns" in out and "late neighbour steps" in out
+
+
+def test_realtime_a_stopped_segment_is_late_and_a_killed_one_is_dead(tmp_path, gains):
+    STOPPED, KILLED = 3, 7
+    with spawned_arm(n=N, domain_id=15, mode="realtime", duration=5.0, out_dir=tmp_path / "run",
+                     gains_dir=gains, extra_args=("--no-plot", "--no-bag")) as arm:
+        pids = arm.spawn_state()["pids"]
+        time.sleep(1.0)
+        os.kill(pids[f"segment_{STOPPED:02d}"], signal.SIGSTOP)        # 0.2 s: late, not dead
+        time.sleep(0.2)
+        os.kill(pids[f"segment_{STOPPED:02d}"], signal.SIGCONT)
+        time.sleep(1.0)
+        os.kill(pids[f"segment_{KILLED:02d}"], signal.SIGKILL)         # dead within the silence S
+        rc = arm.wait(100)
+    out, err = arm.output()
+    assert rc == 0, err[-3000:]
+    z = np.load(arm.out_dir / "run.npz")
+    s = arm.summary()
+    _check_clock(z, s, 500)
+    assert s["segments_declared_dead"] == [KILLED], s["segments_declared_dead"]
+    late = z["rows"][:, STOPPED - 1] == 5
+    assert late.sum() >= 10                                           # its commands were held while stopped
+    assert s["late_neighbour_steps"] >= 10                            # its neighbours used its newest state
+    rows = z["rows"]
+    k_dead = int(np.argmax(rows[:, KILLED - 1] == 4))
+    assert k_dead > 0 and np.all(rows[k_dead:, KILLED - 1] == 4)     # zero from its death on
+    end = rows[-20:]
+    assert np.all(end[:, KILLED - 2] == 2) and np.all(end[:, KILLED] == 1)   # neighbours: fallback rows
+    # The stopped segment's neighbours never switched rows: only the killed one's did.
+    assert np.all(rows[:, STOPPED - 2] != 2) and np.all(rows[:, STOPPED] != 1)
+    assert s["mode_switches"] == 2
