@@ -192,6 +192,8 @@ SIMULATOR_PARAMS = (
     _i("marker_every", 10, "publish the beam marker every this many steps (0: never)", lo=0, hi=1000000),
     _f("w_max", W_MAX, "divergence bound: the run stops when any |w_i| exceeds it, m", lo=0.0, lo_open=True),
     _s("out_dir", "", "directory for run.npz, simulator.json and the bag ('' for none)"),
+    _s("progress_file", "", "JSON file rewritten once a second with the step, late periods, overruns and "
+       "fallback steps (the spawner's progress line on a terminal; '' for none)"),
     Param("record_bag", "bool", True,
           "write the rosbag2/MCAP bag out_dir/bag (sensor, state, command, /clock, marker)"),
     _s("executor", "events", "rclpy executor", choices=EXECUTORS),

@@ -100,6 +100,7 @@ class SimulatorCore:
         self.watch = RogueWatch(self._cmd_topics, on_rogue)
         self.rogue_dropped = 0           # commands ignored while a rogue was on their topic
         self.rec_overrun = []            # per step: stepped by the real-time overrun policy (no sensors out)
+        self.fallback_steps = 0          # steps with some segment's command computed with a fallback row
 
     @property
     def k(self) -> int:
@@ -277,6 +278,8 @@ class SimulatorCore:
             self.rec_rows.append([zero if i in missing else reused if i in late
                                   else self._mode.get(i, 0) for i in range(1, self.n + 1)])
         self.rec_overrun.append(bool(overrun))
+        if any(0 < c < zero for c in self.rec_rows[-1]):
+            self.fallback_steps += 1
         events = self.beam.step(out.u, len(out.late), len(out.missing), now)
         for ev in events:
             notes.append(Notice(f"event_{ev}", f"{ev} applied at step {self.k}"))

@@ -415,7 +415,19 @@ def run(argv=None) -> int:
     apply_plan(args, argv)
     spec = spec_from_args(args)
     validate_flags(args, spec)
-    say = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
+    # A live progress line on a terminal only: nothing extra when stdout is not a TTY or with
+    # --quiet, so the lines tools read stay as they are.
+    args.progress = bool(not args.quiet and sys.stdout.isatty())
+    progress = Progress() if args.progress else None
+    if args.quiet:
+        say = (lambda *a, **k: None)
+    elif progress is not None:
+        def say(*a, **k):
+            progress.clear()
+            print(*a, **k, flush=True)
+    else:
+        say = (lambda *a, **k: print(*a, **k, flush=True))
+    args.progress_line = progress
     out = Path(args.out) if args.out else ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S")
     from common.outputs import check_dir_target
     check_dir_target(out, SPAWN_TOOL, overwrite=args.overwrite, replaceable=False)
@@ -513,6 +525,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                         stop["sig"] = "refused"
                         break
                     g.bridge.popen = None
+            if args.progress_line is not None and t_running is not None:
+                args.progress_line.show(out / "progress.json")
             if t_running is None and g.sim is not None and (out / "started.json").exists():
                 t_running = time.time()
                 g.write_state("running")
@@ -601,6 +615,45 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
             signal.signal(sig, handler)
 
 
+class Progress:
+    """The live line on a terminal: step k of K, steps/s, late periods, overruns, fallback steps, ETA
+    (from the simulator's ``progress.json``, rewritten once a second)."""
+
+    def __init__(self):
+        self.shown = False
+        self._last = None        # (wall, step) of the previous reading
+        self._at = 0.0
+
+    def show(self, path) -> None:
+        now = time.monotonic()
+        if now - self._at < 1.0:
+            return
+        self._at = now
+        try:
+            p = json.loads(Path(path).read_text())
+            k, total, wall = int(p["step"]), p.get("total_steps"), float(p["wall"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return
+        rate = None
+        if self._last is not None and wall > self._last[0]:
+            rate = (k - self._last[1]) / (wall - self._last[0])
+        self._last = (wall, k)
+        of = f" of {total}" if total else ""
+        eta = f", ETA {(total - k) / rate:.0f} s" if total and rate else ""
+        line = (f"step {k}{of}" + (f", {rate:.1f} steps/s" if rate is not None else "")
+                + f", late {p.get('late_periods', 0)}, overruns {p.get('overruns', 0)}, "
+                  f"fallback steps {p.get('fallback_steps', 0)}{eta}")
+        sys.stdout.write("\r\033[K" + line)
+        sys.stdout.flush()
+        self.shown = True
+
+    def clear(self) -> None:
+        if self.shown:
+            sys.stdout.write("\r\033[K")
+            sys.stdout.flush()
+            self.shown = False
+
+
 def _pids(g, watch) -> list:
     """The processes of this host that are running now."""
     procs = g.procs + ([watch.proc] if watch is not None else [])
@@ -610,6 +663,8 @@ def _pids(g, watch) -> list:
 def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, status, injected,
             run_ends) -> int:
     """After the stop: collect the failures, summarise the run, return the exit status."""
+    if getattr(args, "progress_line", None) is not None:
+        args.progress_line.clear()
     for p in g.segments:
         if p.failures:
             failed.append(f"{p.name} died {len(p.failures)} time(s) (exit status {p.failures})")

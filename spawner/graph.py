@@ -116,6 +116,7 @@ class Graph:
             "record_bag": bool(args.bag_in_simulator and not args.no_bag),
             "expect_recorder": not (args.no_bag or args.bag_in_simulator), "executor": args.executor,
             "on_rogue": getattr(args, "on_rogue", "fault"),
+            **({"progress_file": str((out / "progress.json").resolve())} if getattr(args, "progress", False) else {}),
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
             **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
         }

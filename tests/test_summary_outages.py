@@ -17,3 +17,26 @@ def test_outages_name_the_segment_and_the_sim_times():
         {"segment": 3, "lost_at_s": 0.08, "back_at_s": None, "steps": 2}]
     assert outages(rows, 0.01, min_steps=1)[0] == {"segment": 2, "lost_at_s": 0.02, "back_at_s": 0.05, "steps": 3}
     assert outages(np.zeros((5, 4), dtype=np.int8), 0.01) == []
+
+
+def test_the_progress_line_reads_the_simulators_progress_file(tmp_path, capsys):
+    import json
+    from spawner.cli import Progress
+    f = tmp_path / "progress.json"
+    pr = Progress()
+    pr.show(f)                                            # no file yet: nothing shown
+    assert capsys.readouterr().out == "" and not pr.shown
+    f.write_text(json.dumps({"step": 100, "total_steps": 1000, "late_periods": 2, "overruns": 1,
+                             "fallback_steps": 0, "wall": 10.0}))
+    pr._at = 0.0                                          # once a second: the next second
+    pr.show(f)
+    out = capsys.readouterr().out
+    assert out.startswith("\r\x1b[K") and "step 100 of 1000, late 2, overruns 1, fallback steps 0" in out
+    f.write_text(json.dumps({"step": 200, "total_steps": 1000, "late_periods": 2, "overruns": 1,
+                             "fallback_steps": 5, "wall": 11.0}))
+    pr._at = 0.0
+    pr.show(f)
+    out = capsys.readouterr().out
+    assert "step 200 of 1000, 100.0 steps/s" in out and "fallback steps 5, ETA 8 s" in out
+    pr.clear()
+    assert capsys.readouterr().out == "\r\x1b[K" and not pr.shown

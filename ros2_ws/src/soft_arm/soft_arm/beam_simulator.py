@@ -121,6 +121,8 @@ class BeamSimulator(Node):
         self.cpu_at_start = None     # process CPU time at step 0, s
         self._gone_at = -1.0
         self._gone = ()
+        self._progress = str(p["progress_file"])
+        self._progress_at = -1.0
         self.pub_sensor = [self.create_publisher(JointState, sensor_topic(i, n), STEP_QOS) for i in range(1, n + 1)]
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_marker = self.create_publisher(Marker, MARKER_TOPIC, MARKER_QOS)
@@ -438,6 +440,24 @@ class BeamSimulator(Node):
                                                     for px, wi in zip(self.positions, w)]
         return mk
 
+    def progress(self, now) -> None:
+        """Once a second, the run's progress to ``progress_file`` (temp file, rename; no fsync: it
+        is a display, rewritten a second later)."""
+        if not self._progress or now - self._progress_at < 1.0:
+            return
+        self._progress_at = now
+        c = self.core
+        text = (f'{{"step": {self.k}, "total_steps": {c.total_steps if c.total_steps is not None else "null"}, '
+                f'"late_periods": {sum(1 for v in self.beam.rec_late if v)}, "overruns": {sum(c.rec_overrun)}, '
+                f'"fallback_steps": {c.fallback_steps}, "wall": {time.time():.3f}}}')
+        try:
+            tmp = self._progress + ".tmp"
+            with open(tmp, "w") as f:
+                f.write(text)
+            os.replace(tmp, self._progress)
+        except OSError:
+            self._progress = ""      # a display only: never a reason to stop
+
     def advance(self, now, overruns: int = 0):
         """Apply the resolved commands of step k and move to k+1 (the core decides); real time: then
         ``overruns`` steps past their ticks with the held commands, and one sensor publication."""
@@ -513,6 +533,7 @@ class BeamSimulator(Node):
                     now = time.monotonic()
                     self.publish_run_state(now=now)
                     self.watch_graph(now)
+                    self.progress(now)
                     if core.timed_out(now):
                         drain(ex, 3 * self.n + 8, rclpy.ok, lambda: self.callbacks)   # what is queued first
                         now = time.monotonic()
@@ -528,6 +549,7 @@ class BeamSimulator(Node):
                     now = time.monotonic()
                     if now - self._run_state_at >= self.run_state_period:
                         self.publish_run_state(now=now)
+                        self.progress(now)
                     # The graph look in the slack before a tick when there is one; a simulator that
                     # is behind (no slack) still looks, once per two poll periods.
                     if tick - now > 0.003 or now - self._graph_at >= 2 * POLL_S:
