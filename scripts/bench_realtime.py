@@ -43,11 +43,12 @@ def gains(n: int, work: Path) -> Path:
     return out
 
 
-def run_one(tree: Path, n: int, duration: float, g: Path, work: Path, domain: int, bag: bool) -> dict:
+def run_one(tree: Path, n: int, duration: float, g: Path, work: Path, domain: int, bag: bool,
+            lock: bool = True) -> dict:
     out = work / f"run_{tree.name}_{time.time_ns()}"
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["PYTHONPATH"] = os.pathsep.join([str(tree / "ros2_ws/src/soft_arm"), str(tree)])
-    argv = ["flock", LOCK, sys.executable, str(tree / "scripts/spawn.py"), "--n", str(n), "--gains", str(g),
+    argv = (["flock", LOCK] if lock else []) + [sys.executable, str(tree / "scripts/spawn.py"), "--n", str(n), "--gains", str(g),
             "--mode", "realtime", "--duration", str(duration), "--domain-id", str(domain), "--out", str(out),
             "--no-plot", "--quiet"] + ([] if bag else ["--no-bag"])
     t0 = time.time()
@@ -100,6 +101,8 @@ def main() -> int:
     ap.add_argument("--domain-id", type=int, default=30)
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "realtime.json")
     ap.add_argument("--report", type=Path, default=None)
+    ap.add_argument("--no-lock", action="store_true",
+                    help="do not take the graph lock per run (the whole benchmark already runs under it)")
     a = ap.parse_args()
     if a.report is not None:
         print(report(a.report))
@@ -110,7 +113,7 @@ def main() -> int:
     trees = [ROOT] + ([a.base.resolve()] if a.base else [])
     for i in range(a.runs):
         for tree in (trees if i % 2 == 0 else trees[::-1]):
-            r = run_one(tree, a.n, a.duration, g, work, a.domain_id, not a.no_bag)
+            r = run_one(tree, a.n, a.duration, g, work, a.domain_id, not a.no_bag, lock=not a.no_lock)
             print(json.dumps(r), flush=True)
             with open(a.out, "a") as f:
                 f.write(json.dumps(r) + "\n")

@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep: segment's wait for a neighbour; realtime: silence after which a neighbour is "
                         "lost, s (default 1.0 lockstep, 0.4 realtime; "
                         "must be shorter than --command-timeout)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="P",
+                   help="run the simulator and the segments SCHED_FIFO at priority P (1-99), the recorder and the "
+                        "spawner at nice +10 (real time; needs root or CAP_SYS_NICE: otherwise one warning line)")
     p.add_argument("--lease", type=float, default=None,
                    help="DDS participant liveliness lease, s: a peer not heard from for that long is gone (real time: "
                         "a dead segment or a lost neighbour); default 3")
@@ -158,6 +161,8 @@ def validate_flags(args, spec) -> None:
             raise ParameterError(flag, value, e.reason) from None
     if not nb_to < cmd_to:
         raise ParameterError("--neighbour-timeout", nb_to, f"must be shorter than --command-timeout ({cmd_to})")
+    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
+        raise ParameterError("--rt-priority", args.rt_priority, "must be in [1, 99]")
     if args.lease is not None and not 0.1 <= args.lease <= 3600:
         raise ParameterError("--lease", args.lease, "must be in [0.1, 3600] s")
     if args.kick_segment > spec.n:
@@ -419,14 +424,12 @@ def run(argv=None) -> int:
     # --quiet, so the lines tools read stay as they are.
     args.progress = bool(not args.quiet and sys.stdout.isatty())
     progress = Progress() if args.progress else None
-    if args.quiet:
-        say = (lambda *a, **k: None)
-    elif progress is not None:
-        def say(*a, **k):
+    def say(*a, **k):
+        if args.quiet:
+            return
+        if progress is not None:
             progress.clear()
-            print(*a, **k, flush=True)
-    else:
-        say = (lambda *a, **k: print(*a, **k, flush=True))
+        print(*a, **k, flush=True)
     args.progress_line = progress
     out = Path(args.out) if args.out else ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S")
     from common.outputs import check_dir_target
@@ -479,6 +482,18 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     run_ends = {}            # segment process -> (status, line) of a run that ended for it
     watch = None
     try:
+        if args.rt_priority is not None:
+            from spawner.supervise import check_rt_priority
+            why = check_rt_priority(args.rt_priority)
+            if why:
+                print(f"warning: --rt-priority {args.rt_priority}: {why}; running at normal priority",
+                      file=sys.stderr, flush=True)
+            else:
+                for p in ([g.sim] if g.sim is not None else []) + g.segments:
+                    p.sched = ("fifo", args.rt_priority)
+                if g.recorder is not None:
+                    g.recorder.sched = ("nice", 10)
+                os.nice(10)          # the spawner too: below the loop
         if g.discovery_server is not None:
             g.discovery_server.start()
             time.sleep(0.3)          # its port open before the first client looks for it

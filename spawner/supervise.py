@@ -9,7 +9,8 @@ import signal
 import subprocess
 import time
 
-__all__ = ["Proc", "stop_all", "child_setup", "shm_snapshot", "clean_shm", "ShmTracker", "shm_companions",
+__all__ = ["Proc", "stop_all", "child_setup", "check_rt_priority",
+           "shm_snapshot", "clean_shm", "ShmTracker", "shm_companions",
            "GRACE_S"]
 
 GRACE_S = 5.0
@@ -17,14 +18,36 @@ GRACE_S = 5.0
 _libc = None
 
 
-def child_setup():
-    """In the child: die with the spawner (no orphans even if the spawner is SIGKILLed)."""
+def child_setup(sched=None):
+    """In the child: die with the spawner (no orphans even if the spawner is SIGKILLed); then its
+    scheduling (``sched``: ``("fifo", priority)`` or ``("nice", increment)``), set before the exec
+    so that every thread the process starts later (DDS's) inherits it."""
     global _libc
     try:
         _libc = _libc or ctypes.CDLL("libc.so.6", use_errno=True)
         _libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except OSError:
         pass
+    if sched is not None:
+        try:
+            if sched[0] == "fifo":
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(sched[1])))
+            else:
+                os.nice(int(sched[1]))
+        except OSError:
+            pass        # checked by the spawner beforehand (check_rt_priority): one line there
+
+
+def check_rt_priority(priority: int) -> str:
+    """'' if this process may use SCHED_FIFO at ``priority``, else the reason (one line)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except PermissionError:
+        return "SCHED_FIFO is not permitted here (EPERM: needs root or CAP_SYS_NICE, or an rtprio limit)"
+    except OSError as e:
+        return f"SCHED_FIFO failed: {e}"
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return ""
 
 
 class Proc:
@@ -36,13 +59,15 @@ class Proc:
         self.starts = 0
         self.failures = []       # exit codes of unexpected exits
         self.signalled = False   # we asked it to stop
+        self.sched = None        # child_setup's scheduling (--rt-priority)
 
     def start(self):
         self.starts += 1
         suffix = "" if self.starts == 1 else f".{self.starts}"
         log = open(self.log_dir / f"{self.name}{suffix}.log", "wb")
         self.popen = subprocess.Popen(self.argv, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                      stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=child_setup)
+                                      stdin=subprocess.DEVNULL, start_new_session=True,
+                                      preexec_fn=lambda: child_setup(self.sched))
         log.close()
         return self
 

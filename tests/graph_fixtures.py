@@ -37,7 +37,8 @@ PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
 PY = sys.executable
 _GAIN_CACHE = Path(tempfile.gettempdir()) / f"softarm-test-gains-{os.getuid()}"
 
-__all__ = ["plant_replay_dev", "spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matrix", "ArmHandle", "node_env"]
+__all__ = ["plant_replay_dev",
+           "spawned_arm", "gains_for", "synthesized_gains", "handmade_gain_matrix", "ArmHandle", "node_env"]
 
 
 def plant_replay_dev(z, n: int, dt: float) -> float:

@@ -65,8 +65,10 @@ def test_three_hosts_real_time_20hz_under_one_percent_late(tmp_path):
     assert steps == int(RATE_HZ * DURATION_S)
     s = json.loads((out / "sim" / "summary.json").read_text())
     assert s["status"] == "completed", s["status"]
-    late = int(np.count_nonzero(z["late"] + z["missing"]))
-    assert s["late_periods"] == late
+    # docs/ARCHITECTURE.md "Counters": a late period is a tick with a held command (overruns excluded).
+    late = int(np.count_nonzero(z["late"][~z["overrun"]]))
+    assert s["late_periods"] == late and s["overruns"] == int(z["overrun"].sum())
+    assert s["segments_declared_dead"] == [] and s["missing_commands"] == 0
     # Wall clock: the run spans its duration (real time, not faster).
     assert z["res_wall"][steps - 1] - z["pub_wall"][0] >= DURATION_S - 2.0 / RATE_HZ
     print(f"real time across 3 hosts: {late} of {steps} periods late, load average {load_before[0]:.2f} -> "

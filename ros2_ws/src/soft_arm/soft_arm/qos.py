@@ -30,7 +30,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: 1000 samples cover such stalls; they cost memory only (about 0.1 MB per writer).
 STEP_DEPTH = 1000
 
-__all__ = ["STEP_DEPTH", "STEP_QOS", "STEP_QOS_REALTIME", "step_qos", "RECORDER_STEP_QOS", "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS",
+__all__ = ["STEP_DEPTH", "STEP_QOS", "STEP_QOS_REALTIME", "step_qos", "RECORDER_STEP_QOS",
+           "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS",
            "STATUS_READER_QOS", "ROSTER_QOS"]
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
