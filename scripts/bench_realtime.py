@@ -48,9 +48,10 @@ def run_one(tree: Path, n: int, duration: float, g: Path, work: Path, domain: in
     out = work / f"run_{tree.name}_{time.time_ns()}"
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["PYTHONPATH"] = os.pathsep.join([str(tree / "ros2_ws/src/soft_arm"), str(tree)])
-    argv = (["flock", LOCK] if lock else []) + [sys.executable, str(tree / "scripts/spawn.py"), "--n", str(n), "--gains", str(g),
-            "--mode", "realtime", "--duration", str(duration), "--domain-id", str(domain), "--out", str(out),
-            "--no-plot", "--quiet"] + ([] if bag else ["--no-bag"])
+    argv = (["flock", LOCK] if lock else []) + [
+        sys.executable, str(tree / "scripts/spawn.py"), "--n", str(n), "--gains", str(g),
+        "--mode", "realtime", "--duration", str(duration), "--domain-id", str(domain), "--out", str(out),
+        "--no-plot", "--quiet"] + ([] if bag else ["--no-bag"])
     t0 = time.time()
     p = subprocess.run(argv, cwd=tree, env=env, capture_output=True, text=True)
     load = os.getloadavg()    # just after the lock was taken would be better; the run's end is next best
@@ -58,7 +59,8 @@ def run_one(tree: Path, n: int, duration: float, g: Path, work: Path, domain: in
         s = json.loads((out / "summary.json").read_text())
     except (OSError, ValueError):
         s = {}
-    r = {"tree": str(tree), "n": n, "duration": duration, "bag": bag, "rc": p.returncode,
+    r = {"tree": str(tree), "n": n, "duration": duration, "bag": bag,
+         "rc": p.returncode,
          "wall_s": time.time() - t0, "loadavg_after": load, **{k: s.get(k) for k in KEYS}}
     if p.returncode != 0:
         r["stderr"] = p.stderr[-600:]
