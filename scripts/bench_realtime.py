@@ -97,6 +97,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", type=Path, help="the other checkout (e.g. a worktree at 738353c)")
     ap.add_argument("--n", type=int, default=10)
+    ap.add_argument("--gains", type=Path, default=None, help="gain directory (default: designed once for --n)")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--no-bag", action="store_true")
@@ -110,7 +111,7 @@ def main() -> int:
         print(report(a.report))
         return 0
     work = Path(tempfile.mkdtemp(prefix="bench-realtime-"))
-    g = gains(a.n, work)
+    g = a.gains.resolve() if a.gains else gains(a.n, work)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     trees = [ROOT] + ([a.base.resolve()] if a.base else [])
     for i in range(a.runs):
