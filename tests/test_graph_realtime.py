@@ -78,7 +78,8 @@ def test_realtime_a_stopped_segment_is_late_and_a_killed_one_is_dead(tmp_path, g
         os.kill(pids[f"segment_{KILLED:02d}"], signal.SIGKILL)         # dead within the silence S
         rc = arm.wait(100)
     out, err = arm.output()
-    assert rc == 0, err[-3000:]
+    assert rc == 1, err[-3000:]                                       # a node failed: the killed one only
+    assert f"segment_{KILLED:02d} died" in err and f"segment_{STOPPED:02d} died" not in err
     z = np.load(arm.out_dir / "run.npz")
     s = arm.summary()
     _check_clock(z, s, 500)
