@@ -27,7 +27,7 @@ def gains():
     return synthesized_gains(N)
 
 
-def _check_clock(z, s, steps):
+def _check_clock(z, s, steps, processes=N):
     assert z["u"].shape[0] == steps
     over = z["overrun"]
     assert over.shape == (steps,)
@@ -46,7 +46,7 @@ def _check_clock(z, s, steps):
     assert s["late_commands"] == int(z["late"].sum()) and s["missing_commands"] == int(z["missing"].sum())
     assert plant_replay_dev(z, N, DT) <= 1e-9                     # nothing lost between commands and the beam
     cpu = s["cpu_ms_per_step"]
-    assert cpu["simulator"] > 0 and cpu["segments_median"] > 0 and cpu["segment_processes"] == N
+    assert cpu["simulator"] > 0 and cpu["segments_median"] > 0 and cpu["segment_processes"] == processes
 
 
 def test_realtime_at_100_hz_keeps_its_clock_and_declares_no_false_death(tmp_path, gains):
@@ -82,7 +82,7 @@ def test_realtime_a_stopped_segment_is_late_and_a_killed_one_is_dead(tmp_path, g
     assert f"segment_{KILLED:02d} died" in err and f"segment_{STOPPED:02d} died" not in err
     z = np.load(arm.out_dir / "run.npz")
     s = arm.summary()
-    _check_clock(z, s, 500)
+    _check_clock(z, s, 500, processes=N - 1)                          # the killed one wrote no stats
     assert s["segments_declared_dead"] == [KILLED], s["segments_declared_dead"]
     late = z["rows"][:, STOPPED - 1] == 5
     assert late.sum() >= 10                                           # its commands were held while stopped
