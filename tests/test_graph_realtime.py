@@ -90,8 +90,10 @@ def test_realtime_a_stopped_segment_is_late_and_a_killed_one_is_dead(tmp_path, g
     rows = z["rows"]
     k_dead = int(np.argmax(rows[:, KILLED - 1] == 4))
     assert k_dead > 0 and np.all(rows[k_dead:, KILLED - 1] == 4)     # zero from its death on
-    end = rows[-20:]
-    assert np.all(end[:, KILLED - 2] == 2) and np.all(end[:, KILLED] == 1)   # neighbours: fallback rows
+    # Its neighbours: fallback rows (code 5: a late command of theirs held, computed with that row).
+    end = rows[-50:]
+    assert np.all(np.isin(end[:, KILLED - 2], (2, 5))) and np.mean(end[:, KILLED - 2] == 2) > 0.5
+    assert np.all(np.isin(end[:, KILLED], (1, 5))) and np.mean(end[:, KILLED] == 1) > 0.5
     # The stopped segment's neighbours never switched rows: only the killed one's did.
-    assert np.all(rows[:, STOPPED - 2] != 2) and np.all(rows[:, STOPPED] != 1)
+    assert np.all(np.isin(rows[:, STOPPED - 2], (0, 5))) and np.all(np.isin(rows[:, STOPPED], (0, 5)))
     assert s["mode_switches"] == 2
