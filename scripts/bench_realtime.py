@@ -75,12 +75,12 @@ def report(path: Path) -> str:
     for r in rows:
         groups.setdefault((r["tree"], r["n"], r["bag"]), []).append(r)
     for (tree, n, bag), rs in groups.items():
-        def med(key, f=lambda v: v):
-            vals = [f(r) for r in rs if r.get(key) is not None]
+        def med(key, f=None):
+            vals = [f(r) if f is not None else r.get(key) for r in rs if r.get(key) is not None]
             vals = [v for v in vals if v is not None]
             return float(np.median(vals)) if vals else float("nan")
         late = med("late_periods", lambda r: 100.0 * r["late_periods"] / r["steps"] if r.get("steps") else None)
-        over = med("steps", lambda r: 100.0 * (r.get("overruns") or 0) / r["steps"] if r.get("steps") else None)
+        over = med("overruns", lambda r: 100.0 * r["overruns"] / r["steps"] if r.get("steps") else None)
         cpu = [r.get("cpu_ms_per_step") for r in rs if r.get("cpu_ms_per_step")]
         cpu_txt = ("n/a" if not cpu else ", ".join(
             f"{np.median([c[k] for c in cpu if c.get(k) is not None]):.2f}" if any(c.get(k) is not None for c in cpu)
