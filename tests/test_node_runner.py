@@ -159,3 +159,26 @@ def test_a_stop_signal_during_a_tight_ok_loop_never_deadlocks():
                 p.kill()
                 p.wait()
     assert hung == [], f"rounds {hung} deadlocked after SIGINT"
+
+
+def test_drain_stops_at_the_first_spin_that_ran_no_callback():
+    from soft_arm.runtime import drain
+
+    class Ex:
+        def __init__(self, queued):
+            self.queued, self.spins, self.ran = queued, 0, 0
+
+        def spin_once(self, timeout_sec):
+            self.spins += 1
+            if self.queued:
+                self.queued -= 1
+                self.ran += 1
+    ex = Ex(3)
+    drain(ex, 50, lambda: True, lambda: ex.ran)
+    assert (ex.ran, ex.spins) == (3, 4)              # three callbacks, then one empty spin
+    ex = Ex(100)
+    drain(ex, 10, lambda: True, lambda: ex.ran)
+    assert ex.spins == 10                            # bounded
+    ex = Ex(0)
+    drain(ex, 10, lambda: True)                      # without a count: every spin, as before
+    assert ex.spins == 10
