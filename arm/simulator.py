@@ -101,6 +101,8 @@ class SimulatorCore:
         self.rogue_dropped = 0           # commands ignored while a rogue was on their topic
         self.rec_overrun = []            # per step: stepped by the real-time overrun policy (no sensors out)
         self.fallback_steps = 0          # steps with some segment's command computed with a fallback row
+        self.late_ticks = 0              # late periods: ticks with a held command (overruns excluded)
+        self.overrun_steps = 0
 
     @property
     def k(self) -> int:
@@ -278,6 +280,8 @@ class SimulatorCore:
             self.rec_rows.append([zero if i in missing else reused if i in late
                                   else self._mode.get(i, 0) for i in range(1, self.n + 1)])
         self.rec_overrun.append(bool(overrun))
+        self.overrun_steps += bool(overrun)
+        self.late_ticks += bool(out.late) and not overrun
         if any(0 < c < zero for c in self.rec_rows[-1]):
             self.fallback_steps += 1
         events = self.beam.step(out.u, len(out.late), len(out.missing), now)
@@ -338,8 +342,7 @@ class SimulatorCore:
             "deaths": {str(k): v for k, v in steps.deaths.items()},
             # docs/ARCHITECTURE.md, "Counters": a late period is a tick with a held command (overrun
             # steps hold commands too, but serve no tick).
-            "late_periods": int(sum(1 for n_late in b.rec_late if n_late)),
-            "overruns": int(sum(self.rec_overrun)), "missing_periods": b.missing_periods(),
+            "late_periods": self.late_ticks, "overruns": self.overrun_steps, "missing_periods": b.missing_periods(),
             "events": [list(e) for e in b.events],
             "rogues": self.watch.records(), "rogue_dropped": self.rogue_dropped,
         }

@@ -448,7 +448,7 @@ class BeamSimulator(Node):
         self._progress_at = now
         c = self.core
         text = (f'{{"step": {self.k}, "total_steps": {c.total_steps if c.total_steps is not None else "null"}, '
-                f'"late_periods": {sum(1 for v in self.beam.rec_late if v)}, "overruns": {sum(c.rec_overrun)}, '
+                f'"late_periods": {c.late_ticks}, "overruns": {c.overrun_steps}, '
                 f'"fallback_steps": {c.fallback_steps}, "wall": {time.time():.3f}}}')
         try:
             tmp = self._progress + ".tmp"
