@@ -89,10 +89,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--respawn", action="store_true", help="restart a segment process that dies")
     p.add_argument("--u-max", type=float, default=float("inf"), help="actuator limit |u_i|, m/s^2 (default none)")
     p.add_argument("--command-timeout", type=float, default=None,
-                   help="simulator's wait for a command, s (default 2.0 lockstep, 0.1 realtime)")
+                   help="lockstep: simulator's wait for a command; realtime: silence after which a segment is "
+                        "declared dead, s (default 2.0 lockstep, 0.5 realtime)")
     p.add_argument("--neighbour-timeout", type=float, default=None,
-                   help="segment's wait for a neighbour, s (default 1.0 lockstep, 0.05 realtime; "
+                   help="lockstep: segment's wait for a neighbour; realtime: silence after which a neighbour is "
+                        "lost, s (default 1.0 lockstep, 0.4 realtime; "
                         "must be shorter than --command-timeout)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="P",
+                   help="run the simulator and the segments SCHED_FIFO at priority P (1-99), the recorder and the "
+                        "spawner at nice +10 (real time; needs root or CAP_SYS_NICE: otherwise one warning line)")
+    p.add_argument("--lease", type=float, default=None,
+                   help="DDS participant liveliness lease, s: a peer not heard from for that long is gone (real time: "
+                        "a dead segment or a lost neighbour); default 3")
     p.add_argument("--kill", action="append", default=[], metavar="SEG@T",
                    help="fault injection: SIGKILL segment SEG's process when sim time reaches T s (repeatable)")
     p.add_argument("--kick-at", action="append", type=float, default=[], metavar="T",
@@ -163,6 +171,10 @@ def validate_flags(args, spec) -> None:
             raise ParameterError(flag, value, e.reason) from None
     if not nb_to < cmd_to:
         raise ParameterError("--neighbour-timeout", nb_to, f"must be shorter than --command-timeout ({cmd_to})")
+    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
+        raise ParameterError("--rt-priority", args.rt_priority, "must be in [1, 99]")
+    if args.lease is not None and not 0.1 <= args.lease <= 3600:
+        raise ParameterError("--lease", args.lease, "must be in [0.1, 3600] s")
     if args.kick_segment > spec.n:
         raise ParameterError("--kick-segment", args.kick_segment, f"must be in [0, {spec.n}] (0: the tip)")
     if not (args.wall_timeout >= 0 and args.wall_timeout < 1e7):
@@ -269,7 +281,7 @@ def check_plan_gains(args, gains) -> None:
 
 def host_profile_kw(args, server_tools: bool = False) -> dict:
     """Keyword arguments of ``soft_arm.dds.profile_xml`` for this host (empty without a plan)."""
-    return profile_kw(args.plan_obj, args.host_obj, server_tools)
+    return profile_kw(args.plan_obj, args.host_obj, server_tools, lease_s=getattr(args, "lease", None))
 
 
 def _mine(args) -> list:
@@ -389,7 +401,17 @@ def run(argv=None) -> int:
     apply_plan(args, argv)
     spec = spec_from_args(args)
     validate_flags(args, spec)
-    say = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
+    # A live progress line on a terminal only: nothing extra when stdout is not a TTY or with
+    # --quiet, so the lines tools read stay as they are.
+    args.progress = bool(not args.quiet and sys.stdout.isatty())
+    progress = Progress() if args.progress else None
+    def say(*a, **k):
+        if args.quiet:
+            return
+        if progress is not None:
+            progress.clear()
+        print(*a, **k, flush=True)
+    args.progress_line = progress
     out = Path(args.out) if args.out else ROOT / "runs" / time.strftime("%Y%m%d-%H%M%S")
     from common.outputs import check_dir_target
     check_dir_target(out, SPAWN_TOOL, overwrite=args.overwrite, replaceable=False)
@@ -441,6 +463,18 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     run_ends = {}            # segment process -> (status, line) of a run that ended for it
     watch = None
     try:
+        if args.rt_priority is not None:
+            from spawner.supervise import check_rt_priority
+            why = check_rt_priority(args.rt_priority)
+            if why:
+                print(f"warning: --rt-priority {args.rt_priority}: {why}; running at normal priority",
+                      file=sys.stderr, flush=True)
+            else:
+                for p in ([g.sim] if g.sim is not None else []) + g.segments:
+                    p.sched = ("fifo", args.rt_priority)
+                if g.recorder is not None:
+                    g.recorder.sched = ("nice", 10)
+                os.nice(10)          # the spawner too: below the loop
         if g.discovery_server is not None:
             g.discovery_server.start()
             time.sleep(0.3)          # its port open before the first client looks for it
@@ -456,13 +490,24 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         g.write_state("starting")
         t_running = None
         bridge_url = None
+        shm_looked = {}          # pid -> looked at its /dev/shm files since it matched
         shm_watched = 0.0
         while stop["sig"] is None:
             time.sleep(0.05)
-            if time.monotonic() - shm_watched >= 1.0:
-                # Which /dev/shm files are ours: what our processes map (the directory is shared).
-                shm_watched = time.monotonic()
+            # Which /dev/shm files are ours: what our processes map (the directory is shared).
+            # Reading /proc of every child costs the loop CPU, so each child is looked at once a
+            # second until the graph is complete, then once when it has matched (2 s later; a
+            # respawned one 2 s after its start), before a deliberate kill and at the stop.
+            now_m = time.monotonic()
+            if t_running is None and now_m - shm_watched >= 1.0:
+                shm_watched = now_m
                 shm.watch(_pids(g, watch))
+            elif t_running is not None:
+                for pid in _pids(g, watch):
+                    first = shm_looked.setdefault(pid, now_m)
+                    if first is not True and now_m - first >= 2.0:
+                        shm.watch([pid])
+                        shm_looked[pid] = True
             if g.bridge is not None and bridge_url is None and g.bridge_url() is not None:
                 bridge_url = g.bridge_url()
                 say(f"foxglove: {bridge_url} (subprotocol foxglove.sdk.v1)")
@@ -476,6 +521,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                         stop["sig"] = "refused"
                         break
                     g.bridge.popen = None
+            if args.progress_line is not None and t_running is not None:
+                args.progress_line.show(out / "progress.json")
             if t_running is None and g.sim is not None and (out / "started.json").exists():
                 t_running = time.time()
                 g.write_state("running")
@@ -485,6 +532,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                     for seg in [sg for tk, sg in args.kill_plan if tk == t_at]:
                         p = g.segment_proc(seg)
                         if p is not None and p.poll() is None:
+                            shm.watch([p.pid])       # its shared-memory files, before they are orphaned
                             p.injected = True
                             os.killpg(p.pid, signal.SIGKILL)
                             injected.append({"segment": seg, "planned_s": t_at, "sim_time_s": t_sim})
@@ -563,6 +611,45 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
             signal.signal(sig, handler)
 
 
+class Progress:
+    """The live line on a terminal: step k of K, steps/s, late periods, overruns, fallback steps, ETA
+    (from the simulator's ``progress.json``, rewritten once a second)."""
+
+    def __init__(self):
+        self.shown = False
+        self._last = None        # (wall, step) of the previous reading
+        self._at = 0.0
+
+    def show(self, path) -> None:
+        now = time.monotonic()
+        if now - self._at < 1.0:
+            return
+        self._at = now
+        try:
+            p = json.loads(Path(path).read_text())
+            k, total, wall = int(p["step"]), p.get("total_steps"), float(p["wall"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return
+        rate = None
+        if self._last is not None and wall > self._last[0]:
+            rate = (k - self._last[1]) / (wall - self._last[0])
+        self._last = (wall, k)
+        of = f" of {total}" if total else ""
+        eta = f", ETA {(total - k) / rate:.0f} s" if total and rate else ""
+        line = (f"step {k}{of}" + (f", {rate:.1f} steps/s" if rate is not None else "")
+                + f", late {p.get('late_periods', 0)}, overruns {p.get('overruns', 0)}, "
+                  f"fallback steps {p.get('fallback_steps', 0)}{eta}")
+        sys.stdout.write("\r\033[K" + line)
+        sys.stdout.flush()
+        self.shown = True
+
+    def clear(self) -> None:
+        if self.shown:
+            sys.stdout.write("\r\033[K")
+            sys.stdout.flush()
+            self.shown = False
+
+
 def _pids(g, watch) -> list:
     """The processes of this host that are running now."""
     procs = g.procs + ([watch.proc] if watch is not None else [])
@@ -572,6 +659,8 @@ def _pids(g, watch) -> list:
 def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, status, injected,
             run_ends) -> int:
     """After the stop: collect the failures, summarise the run, return the exit status."""
+    if getattr(args, "progress_line", None) is not None:
+        args.progress_line.clear()
     for p in g.segments:
         if p.failures:
             failed.append(f"{p.name} died {len(p.failures)} time(s) (exit status {p.failures})")

@@ -46,8 +46,10 @@ def timeouts(args) -> tuple:
     lockstep = args.mode == "lockstep"
     # Lockstep timeouts are generous: on a loaded 2-core machine a neighbour was measured 0.2 s late
     # (which made a segment drop its terms for 72 steps of a demo run); a real death costs them once.
-    cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.1)
-    nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.05)
+    # Real time: silence of S seconds (or an expired lease) is the only death; late is not dead
+    # (docs/ARCHITECTURE.md, "Real time"): a segment stopped for 0.2 s is late, one killed is dead.
+    cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.5)
+    nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.4)
     return cmd_to, nb_to
 
 
@@ -83,14 +85,15 @@ class Graph:
             nproc = max(plan.processes_on(h.name, per) for h in plan.hosts) + 2
         from spawner.plan import profile_kw
         self.profile = write_profile(out / "fastdds.xml", args.domain_id, participants_for(nproc),
-                                     **profile_kw(args.plan_obj, args.host_obj))
+                                     **profile_kw(args.plan_obj, args.host_obj, lease_s=getattr(args, "lease", None)))
         self.client_env = client_env(self.profile, args.domain_id)
         # What a tool on this host needs to see the whole graph (server mode: a super client).
         self.tools_env = dict(self.client_env)
         self.discovery_server = None
         if plan is not None and plan.discovery.mode == "server":
             tools = write_profile(out / "fastdds_tools.xml", args.domain_id, participants_for(nproc),
-                                  **profile_kw(args.plan_obj, args.host_obj, server_tools=True))
+                                  **profile_kw(args.plan_obj, args.host_obj, server_tools=True,
+                                             lease_s=getattr(args, "lease", None)))
             srv = plan.server_host
             self.tools_env.update(client_env(tools, args.domain_id))
             self.tools_env["ROS_DISCOVERY_SERVER"] = f"{srv.address}:{plan.discovery.port}"
@@ -113,6 +116,7 @@ class Graph:
             "record_bag": bool(args.bag_in_simulator and not args.no_bag),
             "expect_recorder": not (args.no_bag or args.bag_in_simulator), "executor": args.executor,
             "on_rogue": getattr(args, "on_rogue", "fault"),
+            **({"progress_file": str((out / "progress.json").resolve())} if getattr(args, "progress", False) else {}),
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
             **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
             **plant_params(args),
@@ -126,7 +130,7 @@ class Graph:
         sim_params["gain_digest"] = getattr(args, "gain_digest", "") if plan is not None else ""
         self.sim = None if not with_sim else Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
                         + _params(sim_params), env, out / "logs")
-        seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to),
+        seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to), "mode": args.mode,
                       "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps),
                       "on_rogue": getattr(args, "on_rogue", "fault")}
         if not (args.no_bag or args.bag_in_simulator):

@@ -338,14 +338,17 @@ def check_host(plan: Plan, name: str) -> Host:
     return h
 
 
-def profile_kw(plan: Plan | None, host: Host | None, server_tools: bool = False) -> dict:
-    """Keyword arguments of ``soft_arm.dds.profile_xml`` for ``host`` of ``plan`` (empty without a plan).
+def profile_kw(plan: Plan | None, host: Host | None, server_tools: bool = False, lease_s: float | None = None) -> dict:
+    """Keyword arguments of ``soft_arm.dds.profile_xml`` for ``host`` of ``plan`` (only the lease
+    without a plan).
 
     ``server_tools``: the profile of a tool on the host in discovery-server mode (a super client).
+    ``lease_s``: the participants' DDS lease, s (None: the profile's default).
     """
+    lease = {"lease_s": float(lease_s)} if lease_s is not None else {}
     if plan is None:
-        return {}
-    kw = {"address": host.address, "peers": plan.addresses, "shared_memory": plan.shared_memory}
+        return lease
+    kw = {"address": host.address, "peers": plan.addresses, "shared_memory": plan.shared_memory, **lease}
     if plan.discovery.mode == "server":
         kw.update(server=(plan.server_host.address, plan.discovery.port), super_client=server_tools)
         kw.pop("peers")
