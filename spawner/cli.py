@@ -456,6 +456,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     status = 0
     failed = []
     injected = []
+    respawned = []           # segments restarted after an unrequested death (--respawn)
     run_ends = {}            # segment process -> (status, line) of a run that ended for it
     watch = None
     try:
@@ -537,6 +538,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                     break
                 if args.respawn:
                     say(f"{p.name} exited with status {rc}: respawning")
+                    if args.layout == "process-per-segment":
+                        respawned.append(g.my_segments[g.segments.index(p)])
                     p.start()
                     g.write_state("running" if t_running else "starting")
                 else:
@@ -575,7 +578,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     # is already stopping must not kill the spawner before summary.json exists.
     try:
         return _finish(args, spec, gains, out, g, stop, say, t0=t0, hung=hung, removed=removed, failed=failed,
-                       status=status, injected=injected, run_ends=run_ends)
+                       status=status, injected=injected, run_ends=run_ends, respawned=respawned)
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
@@ -588,7 +591,7 @@ def _pids(g, watch) -> list:
 
 
 def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, status, injected,
-            run_ends) -> int:
+            run_ends, respawned=()) -> int:
     """After the stop: collect the failures, summarise the run, return the exit status."""
     for p in g.segments:
         if p.failures:
@@ -633,7 +636,7 @@ def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, 
     summary = None
     if (out / "run.npz").exists():
         summary = summarise(out, spec, gains, args, t_spawn=t0, hung=hung, shm_removed=removed, failed=failed,
-                            plot=not args.no_plot, injected=injected)
+                            plot=not args.no_plot, injected=injected, respawned=respawned)
         print(summary["text"], flush=True)
     else:
         reason = "the simulator wrote no run.npz (see logs)"

@@ -10,6 +10,35 @@ import numpy as np
 __all__ = ["plot_response"]
 
 
+_EVENT_STYLE = {"kill": ("tab:red", "kill"), "kick": ("tab:green", "kick"), "respawn": ("tab:blue", "respawn"),
+                "reset": ("0.4", "reset")}
+
+
+def _affected(events, n: int) -> set:
+    """0-based indices of the segments an event touches: a killed or respawned one and its neighbours,
+    a kicked one."""
+    out = set()
+    for e in events:
+        j = e.get("segment")
+        if j is None:
+            continue
+        out.add(j - 1)
+        if e["kind"] in ("kill", "respawn"):
+            out.update(i for i in (j - 2, j) if 0 <= i < n)
+    return out
+
+
+def _mark_events(ax, events) -> None:
+    """A vertical line per event, labelled with its kind and segment."""
+    for e in events:
+        if e.get("t_s") is None:
+            continue
+        color, word = _EVENT_STYLE.get(e["kind"], ("k", e["kind"]))
+        ax.axvline(e["t_s"], color=color, lw=0.8, ls=":")
+        ax.annotate(f"{word}" + (f" {e['segment']}" if e.get("segment") else ""), (e["t_s"], 1.0),
+                    xycoords=("data", "axes fraction"), fontsize=7, color=color, rotation=90, va="top", ha="right")
+
+
 def plot_response(path, t, x, u, x_off, spec, s):
     """Closed-loop response in the style of the paper's Figs. 3b-5b: w(x_j, t), tip, commands."""
     import matplotlib
@@ -44,12 +73,18 @@ def plot_response(path, t, x, u, x_off, spec, s):
     ax3.set_title(f"tip settling: {settling_text(s)}")
     ax3.legend(fontsize=8)
     ax4 = fig.add_subplot(2, 2, 4)
-    for i in sorted({0, n // 4, n // 2, 3 * n // 4, n - 1}):
-        ax4.plot(t[:-1], u[:, i], lw=0.8, label=f"u_{i + 1}")
+    events = s.get("events") or []
+    affected = _affected(events, n)
+    shown = sorted(affected | ({0, n // 4, n // 2, 3 * n // 4, n - 1} if len(affected) < 4 else set()))
+    for i in shown:
+        ax4.plot(t[:-1], u[:, i], lw=1.2 if i in affected else 0.7,
+                 label=f"u_{i + 1}" + (" (event)" if i in affected else ""))
     ax4.set_xlabel("t (s)")
     ax4.set_ylabel("u (m/s^2)")
-    ax4.set_title("commands")
-    ax4.legend(fontsize=8)
+    ax4.set_title("commands the simulator applied" + (", segments of the events in bold" if affected else ""))
+    ax4.legend(fontsize=7, ncol=2)
+    for ax in (ax3, ax4):
+        _mark_events(ax, events)
     fig.tight_layout()
     tmp = Path(path).with_name("." + Path(path).name + ".tmp.png")
     fig.savefig(tmp, dpi=90)

@@ -108,7 +108,7 @@ def rogue_publishers(sim: dict, seg_stats) -> list:
 
 
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
-              injected=()) -> dict:
+              injected=(), respawned=()) -> dict:
     """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
     from sim.simulate import finite_max_abs, settling, settling_text
     from soft_arm.runtime import write_json_atomic
@@ -184,7 +184,11 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["segment_stats_files"] = len(seg_stats)
     s["rogue_publishers"] = rogue_publishers(sim, seg_stats)
     s["rogue_count"] = len(s["rogue_publishers"])
-    s["events"] = sim.get("events", [])
+    from spawner.faults import event_text, run_events
+    s["events"] = (run_events(z["events"], float(z["dt"]), t[: steps + 1], x[: steps + 1, n - 1], injected=injected,
+                              respawned=respawned, outages=s["segment_outages"],
+                              diverged=str(sim.get("run_status", "")).startswith("diverged"))
+                   if steps else [])
     s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
     s["bag_messages"] = sim.get("bag_messages", 0)
     try:
@@ -222,7 +226,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         f"{f('steps_per_s', '.1f')} steps/s, step latency median {f('step_latency_ms_median', '.2f', ' ms')} "
         f"p99 {f('step_latency_ms_p99', '.2f', ' ms')}, first step after {f('time_to_first_step_s', '.1f', ' s')}\n"
         f"  status {s['status']}{': ' + s['reason'] if s['reason'] else ''}\n"
-        f"  tip settling {settling_text(s) if steps else 'n/a'} (offline "
+        f"  tip settling from the initial condition {settling_text(s) if steps else 'n/a'} (offline "
         f"{settling_text(offline) if steps else 'n/a'}), "
         f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, "
         f"deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
@@ -234,6 +238,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                    + ("back at " + format(o["back_at_s"], ".2f") + " s" if o["back_at_s"] is not None else "not back")
                    + "\n"
                    for o in s["segment_outages"]))
+        + "".join(f"  event: {event_text(e)}\n" for e in s["events"])
         + "".join(f"  rogue publisher on {r['topic']}: gid {r['gid']}, node {r['node']}, first seen at "
                   + ("?" if r["first_seen_s"] is None else format(r["first_seen_s"], ".2f"))
                   + f" s, action {r['action']}\n" for r in s["rogue_publishers"])

@@ -118,15 +118,25 @@ def _effort(u) -> str:
     return "n/a (unstable)" if u is None else format(u, ".3g")
 
 
+def _radii(m) -> str:
+    """The labelled spectral radii (``synthesis.scenarios.radii_text``), or the three plain loops of a
+    report without a scenario table."""
+    from synthesis.scenarios import radii_text
+    if m.get("radii"):
+        return radii_text(m["radii"])
+    return (f"spectral radii: nominal {m['spectral_radius_zoh']:.6f}, delay {m['spectral_radius_zoh_delay']:.6f}, "
+            f"one dead without fallback rows {m['spectral_radius_one_dead']:.6f}")
+
+
 def _summary(rep, out) -> str:
+    conv = "converged" if rep.get("converged") else f"not converged ({rep.get('message', '')})"
     return (f"{out}: {rep['method']} N={rep['n']} bc={rep['bc']}  gamma {_fmt(rep['gamma_certified'])} "
             f"(centralised lower bound {_fmt(rep['gamma_lower_bound'])}, {rep['gamma_lower_bound_method']})  "
             f"paper-plant gamma {_fmt(rep['gamma_paper_plant'])} "
             f"(lower bound {_fmt(rep['gamma_paper_plant_lower_bound'])})  "
-            f"rho_zoh {rep['spectral_radius_zoh']:.6f} rho_delay {rep['spectral_radius_zoh_delay']:.6f} "
-            f"rho_one_dead {rep['spectral_radius_one_dead']:.6f} at {rep['rate_hz']:g} Hz  "
+            f"at {rep['rate_hz']:g} Hz {_radii(rep)}  "
             f"settling {settling_text(rep)}  max|u| {_effort(rep['max_abs_u'])}  max|k| {rep['max_abs_k']:.3g}  "
-            + _ft_summary(rep) + f"{rep['wall_time_s']:.1f} s")
+            + _ft_summary(rep) + f"search {conv}  {rep['wall_time_s']:.1f} s")
 
 
 def _ft_summary(rep) -> str:
@@ -134,8 +144,7 @@ def _ft_summary(rep) -> str:
     if not ft:
         return ""
     w, w0 = ft["worst_required"], ft["worst_required_no_reconfig"]
-    s = (f"worst scenario {w['rho']:.6f} ('{w['name']}'; without reconfiguration {w0['rho']:.6f}, "
-         f"'{w0['name']}')  ")
+    s = (f"worst scenario without reconfiguration {w0['rho']:.6f} ('{w0['name']}')  ")
     if "worst_tip_settling" in ft:
         s += (f"worst post-failure settling {_worst_settling_text(ft['worst_tip_settling'])} (without "
               f"reconfiguration {_worst_settling_text(ft['worst_tip_settling_no_reconfig'])})  ")
@@ -170,10 +179,8 @@ def _check_main(argv):
             extra += (f"  worst pair {ft['worst_pair']['rho']:.6f} ('{ft['worst_pair']['name']}', without "
                       f"reconfiguration {ft['worst_pair_no_reconfig']['rho']:.6f})")
     print(f"{args.dir}: OK  N={m['n']} {m['method']}  gamma_objective {_fmt(m['gamma_certified'])}  "
-          f"gamma_paper_plant {_fmt(m['gamma_paper_plant'])}  rho_zoh {m['spectral_radius_zoh']:.6f} "
-          f"rho_delay {m['spectral_radius_zoh_delay']:.6f} rho_one_dead {m['spectral_radius_one_dead']:.6f} "
-          f"at {m['rate_hz']:g} Hz  settling {settling_text(m)}  worst scenario {w['rho']:.6f} "
-          f"('{w['name']}', {len(ft['scenarios'])} required, "
+          f"gamma_paper_plant {_fmt(m['gamma_paper_plant'])}  at {m['rate_hz']:g} Hz {_radii(m)}  "
+          f"settling {settling_text(m)}  ({len(ft['scenarios'])} required scenarios, "
           f"{'fallback rows' if m['fallback_rows'] else 'no fallback rows'}){extra}")
     return 0
 

@@ -291,6 +291,9 @@ def _design_fault_tolerant(spec, *, k_max, weights, rate_hz, delay, pattern, see
                                 "over the target spectral radius (synthesis.fault_tolerant)")
     res.K = K
     res.fallback = fb
+    # converged stays the settle stage's (L-BFGS-B's own test in every start); the fault-tolerant
+    # stage is judged by its scenarios (report "fault_tolerance", "required_ok").
+    res.message = f"settle stage: {res.message}"
     res.method = "fault_tolerant"
     res.wall_time_s = time.perf_counter() - t0
     res.gamma_certified = obj_def.gamma(spec, K)
@@ -756,4 +759,28 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     m["rate_hz"] = seg1.control_rate_hz
     m["method"] = rep["method"]
     m["fallback_rows"] = gain_set.fallback is not None
+    if m["fault_tolerance"] is not None:
+        from synthesis.scenarios import loop_radii
+        m["radii"] = loop_radii(m["fault_tolerance"]["scenarios"], rho_zoh=m["spectral_radius_zoh"],
+                                rho_delay=m["spectral_radius_zoh_delay"], rho_one_dead=m["spectral_radius_one_dead"],
+                                one_dead_segment=m["one_dead_worst_segment"], fallback_rows=m["fallback_rows"])
+        _check_radii(report_path, rep, m["radii"])
     return m
+
+
+def _check_radii(report_path, rep, radii) -> None:
+    """report.json's ``radii`` (where it has them) against the recomputed ones."""
+    recorded = rep.get("radii")
+    if not isinstance(recorded, dict):
+        return
+    for k, v in radii.items():
+        r = recorded.get(k)
+        if (v is None) != (r is None):
+            raise GainFileError(report_path, f"radii {k}", f"{r!r} differs from the value recomputed from K.npz "
+                                                           f"({v!r})")
+        if v is None:
+            continue
+        if (not isinstance(r, dict) or r.get("scenario") != v["scenario"]
+                or not _same_figure(r.get("rho"), v["rho"])):
+            raise GainFileError(report_path, f"radii {k}", f"{r!r} differs from the value recomputed from K.npz "
+                                                           f"(rho {v['rho']!r}, '{v['scenario']}')")

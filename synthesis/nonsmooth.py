@@ -199,6 +199,11 @@ class SearchObjective(Protocol):
 
     def set_scale(self, theta) -> None: ...
 
+    def history_fields(self, value: float) -> dict:
+        """Named content of the history entry of an iterate with search value ``value``
+        (:data:`synthesis.result.HISTORY_QUANTITIES`)."""
+        ...
+
     def value_grad(self, theta) -> tuple: ...
 
     def certify(self, theta, method=None, tol=None) -> float: ...
@@ -246,6 +251,11 @@ class HinfObjective:
 
     def set_scale(self, theta):
         """Nothing to normalise: gamma is reported as it is (the interface of :class:`SearchObjective`)."""
+
+    def history_fields(self, value: float) -> dict:
+        """The history entry's content for an iterate whose search value is ``value``: its gamma by
+        the search norm (inf where the iterate was penalised as unstable)."""
+        return {"gamma_search": math.inf if value >= PENALTY else value}
 
     @classmethod
     def from_plant(cls, plant, gmap: GainMap, **kw):
@@ -367,6 +377,7 @@ class _Search:
     selected_theta: np.ndarray | None = None
     selected_score: tuple = (math.inf,)
     out_of_time: bool = False
+    stops: list = dataclasses.field(default_factory=list)
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
@@ -431,8 +442,9 @@ def _run_start(obj, search: _Search, start: _StartState, theta0, bounds, *, maxi
         start.iteration += 1
         if select is not None:
             _consider(search, obj.gmap, select, theta)
-        search.history.append(HistoryEntry(start.iteration, f"{obj.history_step}-start{start.index}", math.nan,
-                                           float(start.value), search.elapsed()))
+        search.history.append(HistoryEntry(start.iteration, f"{obj.history_step}-start{start.index}",
+                                           wall_time_s=search.elapsed(), start=start.index,
+                                           **obj.history_fields(float(start.value))))
         if progress is not None:
             progress(start.index, start.iteration, float(start.value))
         if max_seconds is not None and search.elapsed() > max_seconds:
@@ -443,6 +455,11 @@ def _run_start(obj, search: _Search, start: _StartState, theta0, bounds, *, maxi
     search.iterations += start.iteration
     if max_seconds is not None and search.elapsed() > max_seconds:
         search.out_of_time = True
+    # L-BFGS-B's own test: status 0 is convergence (pgtol or the relative reduction of f); 1 the
+    # iteration or evaluation limit; 99 our time budget (StopIteration in the callback).
+    message = "wall-time budget reached" if res.status == 99 else str(res.message)
+    search.stops.append({"start": start.index, "iterations": start.iteration, "converged": res.status == 0,
+                         "message": message})
     if select is not None:
         _consider(search, obj.gmap, select, res.x)
     value = obj.certify(res.x, method=obj.method, tol=obj.tol)
@@ -513,14 +530,24 @@ def minimise(obj: SearchObjective, k_max: float, *, starts=None, n_random: int =
         return DesignResult(K=gmap.K(points[0]), method=method_name, gamma_certified=math.inf,
                             iterations=search.iterations, history=search.history, wall_time_s=wall,
                             converged=False, message="no start could be stabilised")
+    converged, message = _stopped(search)
     theta, selected = _chosen(search, select)
     gamma = obj.certify(theta)
     opts = {"k_max": float(k_max), "n_starts": len(points), "seed": int(seed), "maxiter": int(maxiter),
             "gtol": gtol, "search_norm": obj.method, "search_tol": obj.tol, "certify_norm": "bbbs",
             "certify_tol": 1e-9, "dt": obj.dt, "delay": gmap.delay, "n_free": int(gmap.p),
             "evaluations": int(obj.evaluations), "selected_by": selected, "max_seconds": max_seconds,
-            "stopped_by_time_limit": search.out_of_time}
+            "stopped_by_time_limit": search.out_of_time, "starts_stopped": search.stops}
     opts.update(extra_options or {})
     return DesignResult(K=gmap.K(theta), method=method_name, gamma_certified=float(gamma),
                         iterations=search.iterations, history=search.history, wall_time_s=wall, options=opts,
-                        converged=math.isfinite(gamma))
+                        converged=converged and math.isfinite(gamma), message=message)
+
+
+def _stopped(search: _Search):
+    """(converged, message): every run start passed L-BFGS-B's convergence test; why each stopped."""
+    ok = bool(search.stops) and all(s["converged"] for s in search.stops) and not search.out_of_time
+    parts = [f"start {s['start']}: {s['message']} after {s['iterations']} iterations" for s in search.stops]
+    if search.out_of_time:
+        parts.append("remaining starts skipped (wall-time budget)")
+    return ok, "; ".join(parts)

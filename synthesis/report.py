@@ -17,6 +17,17 @@ REPORT_KEYS = ("format_version", "n", "bc", "damping", "damping_model", "method"
                "horizon_s", "max_abs_u", "max_abs_k", "wall_time_s", "iterations", "options", "versions", "model_hash")
 
 
+def _history_fields(res) -> dict:
+    """What each content field of ``history`` holds, for the fields this method's entries carry."""
+    from synthesis.result import HISTORY_QUANTITIES
+    present = {k for h in res.history for k in h.to_dict()}
+    out = {k: v for k, v in HISTORY_QUANTITIES.items() if k in present}
+    if res.method == "fault_tolerant" and out:
+        out["note"] = ("the entries are the settle stage's iterations (the nominal design); the fault-tolerant "
+                       "stage after it is in options.fault_tolerant.steps")
+    return out
+
+
 def _num(x):
     if x is None:
         return None
@@ -34,7 +45,7 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
     segments, spectral radii, or None where not computed) and ``fault_tolerance`` (the worst
     rows, ``required_ok``, the nominal settling against the reference).
     """
-    from synthesis.scenarios import settling_reference
+    from synthesis.scenarios import loop_radii, settling_reference
     ft = metrics.get("fault_tolerance")
     rep = {
         "format_version": 2 if res.fallback is not None else 1,
@@ -75,9 +86,7 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
         "forced": bool(forced or metrics["spectral_radius_zoh"] >= 1.0),
         "options": res.options,
         "history": [h.to_dict() for h in res.history],
-        "history_value": ("gamma_certified of each history entry holds the settling cost J / J(start) of "
-                          "the iterate (the settle method's objective), not a gamma"
-                          if res.method == "settle" else "certified H-inf norm of each iterate's objective"),
+        "history_fields": _history_fields(res),
         "versions": versions,
         "model_hash": spec.hash,
         "command": command,
@@ -93,6 +102,11 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
         ts = metrics["tip_settling_s"]
         summary["tip_settling_vs_reference"] = (None if ref is None or ts is None else ts / ref)
         rep["fault_tolerance"] = summary
+        rep["radii"] = loop_radii(ft["scenarios"], rho_zoh=metrics["spectral_radius_zoh"],
+                                  rho_delay=metrics["spectral_radius_zoh_delay"],
+                                  rho_one_dead=metrics["spectral_radius_one_dead"],
+                                  one_dead_segment=metrics["one_dead_worst_segment"],
+                                  fallback_rows=res.fallback is not None)
     return rep
 
 
@@ -102,6 +116,52 @@ def _png(fig) -> bytes:
     import matplotlib.pyplot as plt
     plt.close(fig)
     return b.getvalue()
+
+
+def _convergence(ax, spec, res, K, objective, rate_hz):
+    """Draw the convergence figure: each start's curve of the quantity its history holds, the
+    final design's value of that quantity, and the final certified gamma in the title."""
+    h = [e.to_dict() for e in res.history]
+    final_gamma = objective.gamma(spec, K)
+    if any("settling_cost" in e for e in h):
+        key, ylabel = "settling_cost", "settling cost J of the iterate (ZOH loop, eq. (14))"
+        what = "settle design's search: time-weighted settling cost J (not a gamma)"
+        from synthesis.nonsmooth import GainMap
+        from synthesis.sampled import SettlingObjective
+        final = SettlingObjective(spec, 1.0 / rate_hz, GainMap(spec.n)).certify(GainMap(spec.n).theta(K))
+        final_label = f"J of the final K = {final:.4g}"
+        ax.set_yscale("log")
+    elif any("gamma_search" in e for e in h):
+        key, ylabel = "gamma_search", "H-inf norm of the iterate's objective"
+        what = "H-inf norm of the objective plant of each iterate (search norm)"
+        final, final_label = final_gamma, f"certified gamma of the final K = {final_gamma:.6g}"
+    else:
+        key, ylabel = "gamma_certified", "gamma"
+        what = "certified H-inf norm of each half-step's K (and its LMI bound)"
+        final, final_label = final_gamma, f"certified gamma of the final K = {final_gamma:.6g}"
+    starts = sorted({e.get("start") for e in h if key in e}, key=lambda v: -1 if v is None else v)
+    for st in starts:
+        pts = [(e["iteration"], e[key]) for e in h if e.get("start") == st and key in e]
+        if key == "gamma_certified":
+            pts = list(enumerate(e[key] for e in h if key in e))
+        x = np.array([p[0] for p in pts], dtype=float)
+        y = np.array([p[1] for p in pts], dtype=float)
+        ok = np.isfinite(y) & (y < 1e5)
+        ax.plot(x[ok], y[ok], ".-", ms=2, lw=0.8, label=(f"start {st}" if st is not None else ylabel))
+    if key == "gamma_certified":
+        gl = np.array([e.get("gamma_lmi", math.nan) for e in h], dtype=float)
+        if np.isfinite(gl).any():
+            ax.plot(np.arange(len(h))[np.isfinite(gl)], gl[np.isfinite(gl)], "x", ms=4,
+                    label="LMI bound of the iterate")
+    if final is not None and math.isfinite(final):
+        ax.axhline(final, color="k", lw=0.8, ls="--", label=final_label)
+    ax.set_xlabel("iteration within its start" if starts and starts[0] is not None else "half-step, in order")
+    ax.set_ylabel(ylabel, fontsize=8)
+    conv = "converged" if res.converged else "not converged"
+    ax.set_title(f"{res.method}: {what}\nfinal K: certified gamma_objective {final_gamma:.6g} "
+                 f"({objective.describe()}); {conv}", fontsize=7)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, which="both")
 
 
 def figure_files(spec, res, K, objective, rate_hz) -> dict:
@@ -114,28 +174,9 @@ def figure_files(spec, res, K, objective, rate_hz) -> dict:
     from synthesis.plant import paper_plant
     from synthesis.sampled import zoh_plant
     files = {}
-    # convergence
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    h = res.history
-    if h:
-        x = np.arange(1, len(h) + 1)
-        gc = np.array([e.gamma_certified for e in h], dtype=float)
-        gl = np.array([e.gamma_lmi for e in h], dtype=float)
-        ok = np.isfinite(gc) & (gc < 1e5)
-        settle = res.method == "settle"
-        ax.plot(x[ok], gc[ok], ".-", ms=3, label="settling cost J / J(start) of the iterate" if settle
-                else "certified H-inf norm of the iterate")
-        if settle:
-            ax.set_yscale("log")
-        if np.isfinite(gl).any():
-            ax.plot(x[np.isfinite(gl)], gl[np.isfinite(gl)], "x", ms=4, label="LMI bound of the iterate")
-        ax.set_xlabel("iteration (all starts, in order)")
-    settle = res.method == "settle"
-    ax.set_ylabel("J / J(start)" if settle else "gamma")
-    ax.set_title(f"{res.method}: " + ("time-weighted settling cost of the ZOH loop" if settle
-                                      else objective.describe()), fontsize=8)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+    # convergence: what the search minimised, per start on one scale, with the final design marked
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    _convergence(ax, spec, res, K, objective, rate_hz)
     files["convergence.png"] = _png(fig)
     # sigma_max over frequency
     plant = objective.plant(spec)

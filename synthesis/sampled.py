@@ -148,7 +148,7 @@ class SettlingObjective:
         self.A, self.B2, self.Q, self.X0 = Ad, Bd, Q, X0
         self.R = r * np.eye(n)
         self.gmap, self.dt, self.method, self.tol = gmap, dt, "lyapunov", 0.0
-        #: History entries of this objective hold J / J(start), not a gamma (see report "history_value").
+        #: History entries of this objective hold the settling cost J and J / J(start), not a gamma.
         self.history_step = "settle-cost"
         self.weights = {"q_tip": q_tip, "q_w": q_w, "q_v": q_v, "r": r, "eps": eps}
         self.evaluations = 0
@@ -158,6 +158,14 @@ class SettlingObjective:
         """Normalise J by its value at a (stable) start, so that the penalty dominates."""
         J = self.certify(theta)
         self.scale = J if math.isfinite(J) and J > 0 else 1.0
+
+    def history_fields(self, value: float) -> dict:
+        """J of the iterate (one scale for every start) and J / J(start); inf where the iterate was
+        penalised as unstable."""
+        from synthesis.nonsmooth import PENALTY
+        if value >= PENALTY:
+            return {"settling_cost": math.inf, "settling_cost_ratio": math.inf}
+        return {"settling_cost": value * self.scale, "settling_cost_ratio": value}
 
     def closed_loop(self, theta):
         Ka = self.gmap.Kaug(theta)

@@ -28,7 +28,7 @@ from common.errors import ParameterError
 __all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "SETTLING_REFERENCE_S", "SETTLING_REFERENCE_FACTOR", "settling_reference",
            "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",
            "parse_e_range", "scenario_table", "worst_scenario", "SCENARIO_HORIZON_S", "settling_order",
-           "worst_settling"]
+           "worst_settling", "RADIUS_LOOPS", "loop_radii", "radii_text"]
 
 #: Default Young's modulus range, as factors of E (``--E-range LO,HI``).
 DEFAULT_E_RANGE = (0.5, 2.0)
@@ -293,3 +293,80 @@ def worst_scenario(table, key: str = "rho", required: bool = True):
     """The row with the largest ``key`` among the (required) scenarios, or None."""
     rows = [r for r in table if r["required"]] if required else list(table)
     return max(rows, key=lambda r: r[key]) if rows else None
+
+
+#: The spectral radii a gain set is summed up by, one per loop (key -> what the loop is). Every
+#: check line, report and quoted figure names its radius by one of these keys.
+RADIUS_LOOPS = {
+    "nominal": "nominal ZOH loop (E x1, every segment alive)",
+    "delay": "nominal rows, the neighbours' states one sample late",
+    "e_range": "nominal rows, Young's modulus at the E range's ends",
+    "one_dead_fallback_rows": "one segment dead (E x1), its neighbours on their fallback rows",
+    "one_dead_no_fallback_rows": "one segment dead (E x1), its neighbours only drop its terms (no fallback rows)",
+    "one_dead_e_range_fallback_rows": "one segment dead at the E range's ends, fallback rows in force",
+    "worst_required": "the worst required scenario (any of the above with the rows in force)",
+}
+
+#: Short labels of :data:`RADIUS_LOOPS` for one-line output.
+_SHORT = {"nominal": "nominal", "delay": "delay", "e_range": "E range",
+          "one_dead_fallback_rows": "one dead with fallback rows",
+          "one_dead_no_fallback_rows": "one dead without fallback rows",
+          "one_dead_e_range_fallback_rows": "one dead at E range ends with fallback rows",
+          "worst_required": "worst required"}
+
+
+def loop_radii(table, *, rho_zoh: float, rho_delay: float, rho_one_dead: float, one_dead_segment: int,
+               fallback_rows: bool) -> dict:
+    """The radii of :data:`RADIUS_LOOPS`, each with the scenario that gives it.
+
+    Parameters
+    ----------
+    table : list of dict
+        Rows of :func:`scenario_table` (required scenarios).
+    rho_zoh, rho_delay, rho_one_dead : float
+        ``spectral_radius_zoh``, ``..._zoh_delay``, ``..._one_dead`` (lost terms dropped).
+    one_dead_segment : int
+        The segment (1-based) of ``rho_one_dead``.
+    fallback_rows : bool
+        The set has fallback rows; without, the fallback-row loops are None.
+
+    Returns
+    -------
+    dict
+        key -> ``{"rho": float, "scenario": str, "loop": str}`` or None where the loop does not
+        exist (no fallback rows, no E range).
+    """
+    def worst(rows):
+        if not rows:
+            return None
+        r = max(rows, key=lambda r: r["rho"])
+        return {"rho": r["rho"], "scenario": r["name"]}
+
+    req = [r for r in table if r.get("required", True)]
+    out = {
+        "nominal": {"rho": rho_zoh, "scenario": "nominal"},
+        "delay": {"rho": rho_delay, "scenario": "delay"},
+        "e_range": worst([r for r in req if r["kind"] == "nominal" and r["e_factor"] != 1.0]),
+        "one_dead_fallback_rows": (worst([r for r in req if r["kind"] == "dead" and r["e_factor"] == 1.0])
+                                   if fallback_rows else None),
+        "one_dead_no_fallback_rows": {"rho": rho_one_dead, "scenario": f"dead {one_dead_segment}"},
+        "one_dead_e_range_fallback_rows": (worst([r for r in req if r["kind"] == "dead" and r["e_factor"] != 1.0])
+                                           if fallback_rows else None),
+        "worst_required": worst(req),
+    }
+    for k, v in out.items():
+        if v is not None:
+            v["loop"] = RADIUS_LOOPS[k]
+    return out
+
+
+def radii_text(radii: dict) -> str:
+    """One line: ``spectral radii: nominal 0.971250, delay ..., one dead with fallback rows 0.9937 ('dead 9'), ...``."""
+    parts = []
+    for k in RADIUS_LOOPS:
+        v = radii.get(k)
+        if v is None:
+            continue
+        where = "" if v["scenario"] in ("nominal", "delay") else f" ('{v['scenario']}')"
+        parts.append(f"{_SHORT[k]} {v['rho']:.6f}{where}")
+    return "spectral radii: " + ", ".join(parts)

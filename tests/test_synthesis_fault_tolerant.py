@@ -155,13 +155,14 @@ def test_design_n6_meets_every_required_scenario(ft_dir):
 def test_check_passes_and_refuses_tampered_set(ft_dir, tmp_path, capsys):
     assert main(["check", str(ft_dir)]) == 0
     out = capsys.readouterr().out
-    assert "fallback rows" in out and "worst scenario" in out
+    assert "fallback rows" in out and "worst required" in out and "one dead with fallback rows" in out
     # the same K with the fallback rows replaced by the dropped-term rows (a valid format-2 set that
     # fails a single failure), its report without the recorded scenario table
     gs = read_gain_dir(ft_dir)
     rep = dict(gs.report)
     rep.pop("scenarios")
     rep.pop("pairs", None)
+    rep.pop("radii")          # recorded from the scenario table, which this report no longer has
     seg = gs.segments[0]
     bad = tmp_path / "tampered"
     write_gain_dir(bad, gs.K, model_hash=seg.model_hash, bc=seg.bc, rate_hz=seg.control_rate_hz,

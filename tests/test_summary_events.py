@@ -1,0 +1,62 @@
+"""A fault run's events as named records: kill, kick (with its recovery in three states), respawn."""
+
+import numpy as np
+
+from spawner.faults import RECOVERY_FRACTION, event_text, kick_recovery, run_events
+from spawner.plot import _affected
+
+DT = 0.01
+
+
+def _decay(kick_k, steps=1000, tau=0.3, peak=0.02):
+    t = np.arange(steps + 1) * DT
+    w = np.zeros_like(t)
+    after = t >= kick_k * DT
+    w[after] = peak * np.exp(-(t[after] - kick_k * DT) / tau) * np.cos(8 * (t[after] - kick_k * DT))
+    return t, w
+
+
+def test_kick_recovery_three_states():
+    t, w = _decay(200)
+    r = kick_recovery(t, w, 200)
+    assert r["recovery_status"] == "recovered" and r["peak_m"] == 0.02
+    # the last time |w| >= 5 % of the peak: exp(-s / 0.3) |cos(8 s)| = 0.05
+    s = np.arange(0, 8, DT)
+    env = np.abs(np.exp(-s / 0.3) * np.cos(8 * s))
+    assert abs(r["recovery_s"] - s[np.nonzero(env >= RECOVERY_FRACTION)[0][-1]]) < 1e-9
+    # a window that ends before the tip is back: not recovered within it
+    r2 = kick_recovery(t, w, 200, end=250)
+    assert r2["recovery_status"] == "not recovered" and r2["recovery_s"] is None
+    assert abs(r2["horizon_s"] - 0.49) < 1e-9
+    r3 = kick_recovery(t, w, 200, unstable=True)
+    assert r3["recovery_status"] == "unstable" and r3["recovery_s"] is None
+
+
+def test_run_events_are_named_records_in_time_order():
+    t, w = _decay(200)
+    sim_events = np.array([[200, 1, 10, 0.1]])
+    injected = [{"segment": 9, "planned_s": 1.0, "sim_time_s": 1.02}]
+    outages = [{"segment": 9, "lost_at_s": 1.05, "back_at_s": 4.5, "steps": 345}]
+    ev = run_events(sim_events, DT, t, w, injected=injected, respawned=[9], outages=outages)
+    assert [e["kind"] for e in ev] == ["kill", "kick", "respawn"]
+    kill, kick, resp = ev
+    assert kill == {"kind": "kill", "t_s": 1.02, "segment": 9, "requested": True, "planned_s": 1.0}
+    assert kick["t_s"] == 2.0 and kick["segment"] == 10 and kick["amplitude_m_s"] == 0.1
+    assert kick["recovery_status"] == "recovered" and kick["recovery_s"] == kick_recovery(t, w, 200)["recovery_s"]
+    assert resp["t_s"] == 4.5 and resp["segment"] == 9
+    assert "kill of segment 9 at 1.02 s (requested" in event_text(kill)
+    assert event_text(kick).startswith("kick of 0.1 m/s on segment 10 at 2.00 s: tip back within 5 %")
+    assert "respawn of segment 9" in event_text(resp)
+
+
+def test_diverged_run_makes_the_last_kick_unstable_and_a_reset_is_named():
+    t, w = _decay(200)
+    ev = run_events(np.array([[100, 0, 0, 0.0], [200, 1, 10, 0.1]]), DT, t, w, diverged=True)
+    assert ev[0] == {"kind": "reset", "t_s": 1.0, "segment": None, "step": 100}
+    assert ev[1]["recovery_status"] == "unstable"
+    assert "tip unstable" in event_text(ev[1])
+
+
+def test_plot_marks_the_segments_of_the_events():
+    ev = [{"kind": "kill", "segment": 9, "t_s": 1.0}, {"kind": "kick", "segment": 10, "t_s": 2.0}]
+    assert _affected(ev, 10) == {7, 8, 9}
