@@ -6,7 +6,9 @@ Exit status 0 on success, 2 on bad input or a refused/failed computation (one li
 from __future__ import annotations
 
 import argparse
+import os
 import math
+import re
 import shlex
 import sys
 
@@ -23,6 +25,57 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise ParameterError("command line", message, f"see {self.prog} --help")
+
+
+#: Without -v and off a terminal, every this many iterations gets a progress line.
+PROGRESS_EVERY = 50
+_ITERATION = re.compile(r"iteration (\d+)")
+
+
+class Progress:
+    """Progress of a design for a person: every line goes to the full log; stderr gets the stage lines
+    and, for the iterations, one updating line on a terminal, every :data:`PROGRESS_EVERY`th one
+    elsewhere, or each with ``verbose``.
+
+    Parameters
+    ----------
+    stream : file
+        Where progress is shown (stderr).
+    verbose : bool
+    tty : bool, optional
+        Whether ``stream`` is a terminal (default: ``stream.isatty()``).
+    """
+
+    def __init__(self, stream, verbose: bool = False, tty: bool | None = None):
+        self.stream, self.verbose = stream, verbose
+        self.tty = stream.isatty() if tty is None else tty
+        self.lines = []
+        self._status = False
+
+    def __call__(self, line: str) -> None:
+        self.lines.append(line)
+        m = _ITERATION.search(line)
+        if self.verbose:
+            print(line, file=self.stream, flush=True)
+        elif m is None:
+            self.clear()
+            print(line, file=self.stream, flush=True)
+        elif self.tty:
+            self.stream.write("\r\x1b[K" + line[: 150])
+            self.stream.flush()
+            self._status = True
+        elif int(m.group(1)) % PROGRESS_EVERY == 0:
+            print(line, file=self.stream, flush=True)
+
+    def clear(self) -> None:
+        """End the updating line (before other output)."""
+        if self._status:
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+            self._status = False
+
+    def log_bytes(self) -> bytes:
+        return ("\n".join(self.lines) + "\n").encode()
 
 
 def design_parser() -> argparse.ArgumentParser:
@@ -68,7 +121,10 @@ def design_parser() -> argparse.ArgumentParser:
                         "machine's load)")
     p.add_argument("--force", action="store_true", help="write gains even if unstable at the rate")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--quiet", action="store_true", help="no progress at all (the result line only)")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="a progress line for every iteration (default: one updating line on a terminal, "
+                        f"else every {PROGRESS_EVERY}th iteration; the full log is always in OUT/synthesis.log)")
     return p
 
 
@@ -98,15 +154,21 @@ def _design_main(argv):
     from synthesis.scenarios import parse_e_range
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError("--time-limit", args.time_limit, "must be > 0 (s)")
-    prog = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    prog = Progress(sys.stderr, verbose=args.verbose)
+    if args.quiet:
+        prog.stream = open(os.devnull, "w")
     cmd = "python -m synthesis " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     rep = run(spec, args.out, method=args.method, k_max=args.k_max, weights=args.weights, rate_hz=args.rate,
               delay=args.delay, pattern=args.pattern, solver=args.solver, seed=args.seed, n_random=args.starts,
               maxiter=args.maxiter, force=args.force, select=args.select,
               max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit,
               figures=not args.no_figures, progress=prog, command=cmd,
-              e_range=None if args.e_range is None else parse_e_range(args.e_range), overwrite=args.overwrite)
-    print(_summary(rep, args.out))
+              e_range=None if args.e_range is None else parse_e_range(args.e_range), overwrite=args.overwrite,
+              log=prog.log_bytes)
+    prog.clear()
+    if not args.quiet:
+        print(f"full log: {os.path.join(args.out, 'synthesis.log')}", file=sys.stderr, flush=True)
+    print(_summary(rep, args.out), flush=True)
     return 0
 
 

@@ -491,9 +491,10 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
         rate_hz: float = DEFAULT_RATE_HZ, delay: bool = False, pattern: str = "tridiagonal",
         solver: str | None = None, seed: int = 0, n_random: int = 1, maxiter: int = 300, force: bool = False,
         select: str | None = None, max_seconds: float | None = DEFAULT_MAX_SECONDS, figures: bool = True,
-        progress=None, command: str | None = None, e_range=None, overwrite: bool = False) -> dict:
+        progress=None, command: str | None = None, e_range=None, overwrite: bool = False, log=None) -> dict:
     """Design, evaluate, refuse if unstable at the rate (unless ``force``), and write the gain directory.
 
+    ``log``, a callable returning bytes, is written as ``synthesis.log`` (the full progress log).
     ``e_range`` (LO, HI factors of E) sets the scenarios of the report (and of the
     ``fault_tolerant`` design); the report holds the scenario table of every design. A
     ``fault_tolerant`` design with a required scenario above the target spectral radius is
@@ -573,6 +574,8 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
                           wall_time_s=time.perf_counter() - t0, versions=_versions(), command=command,
                           pattern=pattern)
     files = figure_files(spec, res, K, objective, rate_hz) if figures else {}
+    if log is not None:
+        files["synthesis.log"] = log()
     write_gain_dir(out, K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz, method=method,
                    gamma_objective=metrics["gamma_certified"], gamma_paper_plant=metrics["gamma_paper_plant"],
                    report=report, files=files, fallback=res.fallback, k_max=k_max, overwrite=overwrite)

@@ -116,3 +116,31 @@ def test_check_labels_each_radius_and_catches_a_wrong_one(design, tmp_path, caps
 def test_convergence_figure_is_written(design):
     out, _ = design
     assert (out / "convergence.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_progress_is_quiet_by_default_and_the_full_log_is_kept():
+    import io
+    from synthesis.__main__ import PROGRESS_EVERY, Progress
+    lines = [f"start 0 iteration {i}: settling cost J/J(start) {1 / i:.6g}" for i in range(1, 201)]
+    lines.insert(100, "fault_tolerant: fallback rows, groups still failing [], 1.1 s")
+    for tty, verbose, shown in ((False, False, 200 // PROGRESS_EVERY + 1), (False, True, 201)):
+        s = io.StringIO()
+        p = Progress(s, verbose=verbose, tty=tty)
+        for line in lines:
+            p(line)
+        assert len(s.getvalue().splitlines()) == shown
+        assert p.log_bytes().decode().splitlines() == lines
+    s = io.StringIO()
+    p = Progress(s, tty=True)
+    for line in lines:
+        p(line)
+    p.clear()
+    out = s.getvalue()
+    assert out.count("\n") == 1 and out.count("\r") > 200 and out.endswith("\r\x1b[K")   # one updating line
+
+
+def test_design_prints_the_result_last_and_writes_the_log(design, capsys):
+    out, _ = design
+    log = (out / "synthesis.log").read_text().splitlines()
+    assert sum("iteration" in line for line in log) >= 80              # every iteration of both starts
+    assert main(["check", str(out)]) == 0                              # the log is part of the set
