@@ -11,6 +11,7 @@ __all__ = [
     "SoftArmError", "ParameterError", "ModelMismatchError", "StructureError",
     "GainFileError", "SolverError", "InfeasibleError", "MemoryBudgetError",
     "UnstableLoopError", "UnstableLoopWarning", "ModelWarning", "MessageError", "OutputExistsError", "PlanError",
+    "UsageError",
 ]
 
 
@@ -26,6 +27,10 @@ class ParameterError(SoftArmError, ValueError):
         self.value = value
         self.reason = reason
         super().__init__(f"{field}={value!r}: {reason}")
+
+
+class UsageError(SoftArmError, ValueError):
+    """A command line argparse refuses; the message is argparse's own (``argument --n: invalid int value: 'x'``)."""
 
 
 class ModelMismatchError(SoftArmError, ValueError):

@@ -44,8 +44,11 @@ SPAWN_TOOL = "scripts/spawn.py"
 
 
 def default_gains_dir(n: int) -> Path:
-    """Where the shipped gains for N segments live: ``ros2_ws/src/soft_arm/config/gains_nN``."""
-    return CONFIG / f"gains_n{n}"
+    """The gains a run without ``--gains`` uses: the shipped ``ros2_ws/src/soft_arm/config/gains_nN``
+    if there is such a set, else ``out/gains_nN`` (where ``--synthesize`` designs them: outside the
+    package's source tree, which the next ``make`` would install)."""
+    shipped = CONFIG / f"gains_n{n}"
+    return shipped if shipped.is_dir() else ROOT / "out" / f"gains_n{n}"
 
 
 def synthesis_command(spec, out) -> list:
@@ -66,7 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="spawn.py", description=__doc__.split("\n\n")[0])
     add_model_arguments(p, n_default=40)
     p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")
-    p.add_argument("--synthesize", action="store_true", help="design the gains first if the directory is missing")
+    p.add_argument("--synthesize", action="store_true",
+                   help="design the gains first if there are none for N (into out/gains_nN, outside the source "
+                        "tree; later runs find them there)")
     p.add_argument("--duration", type=float, default=None, help="sim time to run, s (0: until stopped; default 20)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="stepping mode (default lockstep)")
     p.add_argument("--plan", default=None, help="deployment plan (YAML): which host runs what; with --host")
@@ -84,7 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"how long to look for other arm nodes on the domain before starting, s "
                         f"(default {PROBE_S:g}; 0: skip)")
     p.add_argument("--domain-id", type=int, default=0, help="ROS_DOMAIN_ID of the graph (default 0)")
-    p.add_argument("--respawn", action="store_true", help="restart a segment process that dies")
+    p.add_argument("--respawn", action="store_true",
+                   help="restart a segment process that dies unrequested (the run still exits 1)")
     p.add_argument("--u-max", type=float, default=float("inf"), help="actuator limit |u_i|, m/s^2 (default none)")
     p.add_argument("--command-timeout", type=float, default=None,
                    help="simulator's wait for a command, s (default 2.0 lockstep, 0.1 realtime)")
@@ -103,7 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a stranger's publisher on a sensor, state or command topic (not in the roster, on the "
                         "graph > 2 s): fault acts (its command topic ignored: u = 0; a state topic: that neighbour "
                         "lost; a sensor topic: that segment stops commanding), log only logs (default fault)")
-    p.add_argument("--executor", choices=("events", "single"), default="events")
+    p.add_argument("--executor", choices=("events", "single"), default="events",
+                   help="rclpy executor of every node: events (rclpy.experimental.EventsExecutor, default) or "
+                        "single (SingleThreadedExecutor)")
     p.add_argument("--use-sim-time", action="store_true",
                    help="segment nodes follow /clock (costs one more delivery per segment per step; their "
                         "logic uses the message stamps either way)")
@@ -115,11 +123,14 @@ def build_parser() -> argparse.ArgumentParser:
     # Benchmark only: the simulator writes the bag itself (the layout before the recorder node).
     p.add_argument("--bag-in-simulator", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--no-plot", action="store_true", help="do not write response.png")
-    p.add_argument("--initial-condition", choices=("paper", "zero"), default="paper")
-    p.add_argument("--kick-segment", type=int, default=0, help="segment of the kick service (0: tip)")
-    p.add_argument("--kick-amplitude", type=float, default=0.1, help="kick service velocity step, m/s")
-    p.add_argument("--start-timeout", type=float, default=120.0, help="wall time for the graph to come up, s")
-    p.add_argument("--wall-timeout", type=float, default=0.0, help="stop after this wall time, s (0: none)")
+    p.add_argument("--initial-condition", choices=("paper", "zero"), default="paper",
+                   help="initial state of the beam: paper (eq. (14), default) or zero (at rest)")
+    p.add_argument("--kick-segment", type=int, default=0, help="segment of the kick service (default 0: the tip)")
+    p.add_argument("--kick-amplitude", type=float, default=0.1,
+                   help="kick service velocity step, m/s (default 0.1)")
+    p.add_argument("--start-timeout", type=float, default=120.0,
+                   help="wall time for the graph to come up, s (default 120)")
+    p.add_argument("--wall-timeout", type=float, default=0.0, help="stop after this wall time, s (default 0: none)")
     p.add_argument("--skip-check", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true", help="summary only")
     return p
@@ -175,7 +186,21 @@ def validate_flags(args, spec) -> None:
     if not 0 <= args.probe_timeout <= 60:
         raise ParameterError("--probe-timeout", args.probe_timeout, "must be in [0, 60] s")
     if args.foxglove is not None:
-        parse_foxglove(args.foxglove)
+        host, _ = parse_foxglove(args.foxglove)
+        _check_bindable(host, args.foxglove)
+
+
+def _check_bindable(host: str, text: str) -> None:
+    """The bridge's address must be one of this machine's (checked by binding a free port on it), so
+    that a wrong one is refused before anything starts."""
+    import socket
+    try:
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as sk:
+            sk.bind((host, 0))
+    except OSError as e:
+        raise ParameterError("--foxglove", text, f"cannot listen on {host}: {e.strerror or e} (not an address of "
+                                                 "this machine?)") from None
 
 
 def parse_foxglove(text: str) -> tuple:
@@ -209,6 +234,7 @@ def check_gains(args, spec):
         if not args.synthesize:
             raise GainFileError(path, "", "no gain directory for this N; make it with: "
                                 + " ".join(shlex.quote(c) for c in cmd) + "  (or pass --synthesize)")
+        path.parent.mkdir(parents=True, exist_ok=True)
         print(f"synthesising gains: {' '.join(shlex.quote(c) for c in cmd)}", flush=True)
         r = subprocess.run(cmd)
         if r.returncode != 0:
@@ -677,7 +703,38 @@ def _sim_status(out: Path):
         return None
 
 
+class _PipeSafe:
+    """stdout that survives its reader going away (``spawn.py ... | head``): after a broken pipe the
+    rest of the output is dropped, and the run goes on to its summary.json and its normal stop."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._drop()
+            return len(text)
+
+    def flush(self):
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._drop()
+
+    def _drop(self):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, self._stream.fileno())     # the interpreter's own flush at exit must not fail
+        os.close(devnull)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None) -> int:
+    if not isinstance(sys.stdout, _PipeSafe):
+        sys.stdout = _PipeSafe(sys.stdout)
     try:
         return run(argv)
     except SoftArmError as e:

@@ -13,7 +13,7 @@ import shlex
 import sys
 
 from common.cli import run_main
-from common.errors import ParameterError
+from common.errors import ParameterError, UsageError
 from sim.cli import add_model_arguments, spec_from_args
 from sim.simulate import settling_text
 
@@ -24,7 +24,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse that raises ParameterError (one line, exit 2 through run_main) instead of exiting."""
 
     def error(self, message):
-        raise ParameterError("command line", message, f"see {self.prog} --help")
+        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
 #: Without -v and off a terminal, every this many iterations gets a progress line.
@@ -220,6 +220,8 @@ def _worst_settling_text(w) -> str:
 
 def _check_main(argv):
     args = check_parser().parse_args(argv)
+    if args.n is not None and args.n < 4:
+        raise ParameterError("--n", args.n, "number of segments must be an integer >= 4")
     from synthesis.api import check
     m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate, full=args.full, allow_unstable=args.allow_unstable)
     if m.get("warning"):

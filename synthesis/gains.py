@@ -473,8 +473,10 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
         Naming the first file and entry that is wrong.
     """
     path = Path(path)
+    if not path.exists():
+        raise _err(path, "", "no such directory")
     if not path.is_dir():
-        raise _err(path, "", "is not a gain directory")
+        raise _err(path, "", "is not a directory (a gain directory holds K.npz and segment_NN.yaml)")
     kfile = path / "K.npz"
     try:
         # allow_pickle=False: an object array must not run code from the file when loaded.

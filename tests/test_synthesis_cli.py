@@ -179,7 +179,20 @@ def test_console_entry_point_exit_code(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.run([sys.executable, "-m", "synthesis", "check", str(tmp_path / "nothing")],
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
-    assert p.returncode == 2 and "is not a gain directory" in p.stderr
+    assert p.returncode == 2 and "nothing: no such directory" in p.stderr
+    (tmp_path / "file").write_text("")
+    p = subprocess.run([sys.executable, "-m", "synthesis", "check", str(tmp_path / "file")],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert p.returncode == 2 and "file: is not a directory" in p.stderr
+
+
+def test_check_n_out_of_range_and_argparse_errors(gain_dir, capsys):
+    rc, err = _check(gain_dir, capsys, "--n", "-3")
+    assert rc == 2 and "--n=-3: number of segments must be an integer >= 4" in err and "rows" not in err
+    rc = main(["--n", "abc", "--out", "x"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.strip() == ("error: python -m synthesis: argument --n: invalid int value: 'abc' "
+                                       "(see python -m synthesis --help)")
 
 
 DEFAULT_GAINS = ROOT / "ros2_ws/src/soft_arm/config/gains_n40"

@@ -1,0 +1,52 @@
+"""Small promises of the spawner's command line, checked without starting a graph."""
+
+import io
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from spawner.cli import CONFIG, ROOT, _PipeSafe, build_parser, default_gains_dir
+
+SPAWN = ROOT / "scripts" / "spawn.py"
+
+
+def test_every_flag_has_help_and_says_its_default():
+    p = build_parser()
+    for a in p._actions:
+        if a.help == "==SUPPRESS==" or not a.option_strings or a.dest == "help":
+            continue
+        assert a.help, a.option_strings
+        if a.default not in (None, False, [], "==SUPPRESS==") and not isinstance(a.default, bool):
+            assert "default" in a.help or "(0:" in a.help, (a.option_strings, a.help)
+
+
+def test_a_foxglove_address_not_on_this_machine_is_refused_before_anything_starts(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, str(SPAWN), "--n", "10", "--foxglove", "192.0.2.1:8765", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(err) == 1 and "--foxglove='192.0.2.1:8765'" in err[0], r.stderr
+    assert "cannot listen on 192.0.2.1" in err[0]
+    assert not out.exists()
+
+
+def test_synthesized_gains_go_outside_the_source_tree():
+    assert default_gains_dir(40) == CONFIG / "gains_n40"                 # shipped
+    assert not (CONFIG / "gains_n13").exists()
+    assert default_gains_dir(13) == ROOT / "out" / "gains_n13"
+
+
+def test_stdout_survives_a_closed_pipe():
+    r, w = os.pipe()
+    os.close(r)
+    stream = io.TextIOWrapper(io.FileIO(w, "w"), line_buffering=True)
+    safe = _PipeSafe(stream)
+    safe.write("first line\n")            # the reader is gone: dropped, no BrokenPipeError
+    safe.write("summary\n")
+    safe.flush()
+    stream.close()
+
+
