@@ -67,7 +67,8 @@ def find_real_ros2(path_env: str | None = None) -> str | None:
 
 def build_parser() -> argparse.ArgumentParser:
     from ros2lite.verbs import daemon, interface, node, param, service, topic
-    parser = argparse.ArgumentParser(
+    from ros2lite.cliargs import Parser
+    parser = Parser(
         prog="ros2", description="ros2 is an extensible command-line tool for ROS 2.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(title="Commands",

@@ -7,10 +7,12 @@ Building the parser must stay cheap, because a listing answered by the daemon
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import os
+import re
 
-__all__ = ["add_command", "add_strategy_arguments", "add_qos_arguments", "nonnegative_int", "lazy_module",
+__all__ = ["Parser", "add_command", "add_strategy_arguments", "add_qos_arguments", "nonnegative_int", "lazy_module",
            "discovery_timeout", "QOS_PROFILES", "QOS_RELIABILITY", "QOS_DURABILITY", "QOS_HISTORY"]
 
 # The names of ros2cli's --qos-* choices; ros2lite.graph maps them to rclpy's policies.
@@ -19,6 +21,17 @@ QOS_PROFILES = ("system_default", "sensor_data", "services_default", "parameters
 QOS_RELIABILITY = ("system_default", "reliable", "best_effort", "best_available", "unknown")
 QOS_DURABILITY = ("system_default", "transient_local", "volatile", "best_available", "unknown")
 QOS_HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse as ros2cli uses it, with one fix to its errors: a verb argparse does not know is named
+    ``command`` (the stock message names it by the help metavar, "argument Call `ros2 param
+    <command> -h` for more detailed usage.: invalid choice: ..."). Usage and exit status 2 as argparse."""
+
+    _METAVAR = re.compile(r"argument Call `ros2 [^`]*` for more detailed usage\.: ")
+
+    def error(self, message):
+        super().error(self._METAVAR.sub("argument command: ", message))
 
 
 def discovery_timeout() -> float:

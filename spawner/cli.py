@@ -73,7 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="design the gains first if there are none for N (into out/gains_nN, outside the source "
                         "tree; later runs find them there)")
     p.add_argument("--duration", type=float, default=None, help="sim time to run, s (0: until stopped; default 20)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="stepping mode (default lockstep)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default=None,
+                   help="stepping mode (default lockstep: a step as soon as every segment answered); realtime "
+                        "paces the simulator by the wall clock at the gains' control rate (control_rate_hz of "
+                        "the gain files, set by python -m synthesis --rate; the shipped sets: 100 Hz) and warns "
+                        "at the end when the run did not keep it")
     p.add_argument("--plan", default=None, help="deployment plan (YAML): which host runs what; with --host")
     p.add_argument("--host", default=None, help="this machine's host name in --plan")
     p.add_argument("--layout", choices=("process-per-segment", "one-process"), default="process-per-segment",

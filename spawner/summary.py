@@ -211,6 +211,10 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["hung_at_stop"] = list(hung)
     s["shm_files_removed"] = len(shm_removed)
     s["failed"] = list(failed)
+    if args.mode == "realtime":
+        from spawner.realtime import realtime_warning
+        s["realtime_warning"] = realtime_warning(n=n, layout=args.layout, rate_hz=gains.rate_hz, steps=steps,
+                                                 steps_per_s=s.get("steps_per_s"), late_periods=s["late_periods"])
     if plot and steps:
         s["png"] = str(plot_response(out / "response.png", t[: steps + 1], x[: steps + 1], u, X_off, spec, s))
 
@@ -248,6 +252,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                     for src in ("stats", "diagnostics", "none"))
         + "\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), "
-        f"png {s.get('png')}, out {out}")
+        f"png {s.get('png')}, out {out}"
+        + (f"\n{s['realtime_warning']}" if s.get("realtime_warning") else ""))
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})
     return s

@@ -65,6 +65,8 @@ QUERIES = {
     "echo_best_effort": ("topic", "echo", "/arm/segment_04/state", "sensor_msgs/msg/JointState",
                          "--once", "--qos-reliability", "best_effort", "--field", "header.stamp"),
     "param_list": ("param", "list", "/arm/segment_02"),
+    "param_describe": ("param", "describe", "/arm/segment_02", "k_w", "neighbour_timeout_s"),
+    "param_set_read_only": ("param", "set", "/arm/segment_02", "neighbour_timeout_s", "0.5"),
 }
 
 
@@ -187,6 +189,24 @@ def test_errors_as_ros2cli(results, key, message):
     assert rc == 1
     assert err.strip() == message
     assert out == ""
+
+
+def test_param_describe_prints_the_schema_as_ros2cli(results):
+    from arm.node_params import SEGMENT_PARAMS
+    from synthesis.gains import PARAM_DESCRIPTIONS
+    p = next(q for q in SEGMENT_PARAMS if q.name == "neighbour_timeout_s")
+    out = _ok(results["param_describe"]).splitlines()
+    assert out[0] == "Parameter name: k_w" and out[1].startswith("  Type: ")
+    assert out[2] == f"  Description: {PARAM_DESCRIPTIONS['k_w']}"
+    assert out[3:5] == ["  Constraints:", "    Read only: true"]
+    i = out.index("Parameter name: neighbour_timeout_s")
+    assert out[i + 2] == f"  Description: {p.description}"
+    assert f"    Additional constraints: {p.constraint()}" in out[i:]
+
+
+def test_a_failed_param_set_exits_non_zero(results):
+    rc, out, err = results["param_set_read_only"]
+    assert rc == 1 and out == "" and err.startswith("Setting parameter failed"), (rc, out, err)
 
 
 def test_hz_reports_a_rate_and_ctrl_c_ends_it(arm):

@@ -1,4 +1,4 @@
-"""``ros2 param list|get|set|dump`` through rclpy's parameter client."""
+"""``ros2 param list|get|set|describe|dump`` through rclpy's parameter client."""
 
 from __future__ import annotations
 
@@ -65,6 +65,15 @@ def register(sub):
     v.add_argument("parameter_name", help="Name of the parameter")
     v.add_argument("value", help="Value of the parameter")
     v.set_defaults(func=param_set)
+
+    v = verbs.add_parser("describe", help="Show descriptive information about declared parameters",
+                         description="Show descriptive information about declared parameters")
+    cliargs.add_strategy_arguments(v)
+    v.add_argument("node_name", help="Name of the ROS node")
+    v.add_argument("--include-hidden-nodes", action="store_true",
+                   help="Consider hidden nodes as well")
+    v.add_argument("parameter_names", nargs="+", help="Names of the parameters")
+    v.set_defaults(func=param_describe)
 
     v = verbs.add_parser("dump", help="Show all of the parameters of a node in a YAML file format",
                          description="Show all of the parameters of a node in a YAML file format")
@@ -192,8 +201,40 @@ def param_set(args):
         msg = "Set parameter successful"
         print(msg + (": " + result.reason if result.reason else ""))
     else:
-        msg = "Setting parameter failed"
-        print(msg + (": " + result.reason if result.reason else ""), file=sys.stderr)
+        # ros2cli prints this and exits 0; a failed set exits 1 here, so that a script notices.
+        return "Setting parameter failed" + (": " + result.reason if result.reason else "")
+    return 0
+
+
+def describe_lines(descriptor) -> list:
+    """The lines ros2cli's ``param describe`` prints for one ParameterDescriptor."""
+    out = [f"Parameter name: {descriptor.name}",
+           f"  Type: {_TYPE_NAMES.get(descriptor.type, 'unknown type')}"]
+    if descriptor.description:
+        out.append(f"  Description: {descriptor.description}")
+    out.append("  Constraints:")
+    if descriptor.read_only:
+        out.append("    Read only: true")
+    ranges = list(descriptor.floating_point_range) + list(descriptor.integer_range)
+    if ranges:
+        r = ranges[0]
+        out += [f"    Min value: {r.from_value}", f"    Max value: {r.to_value}"]
+        if r.step:
+            out.append(f"    Step: {r.step}")
+    if descriptor.additional_constraints:
+        out.append(f"    Additional constraints: {descriptor.additional_constraints}")
+    return out
+
+
+def param_describe(args):
+    target = graph.absolute_name(args.node_name)
+    with graph.CliNode(args) as cli:
+        client, error = _connect(cli, target, args.include_hidden_nodes)
+        if error:
+            return error
+        descriptors = _call(cli, client.describe_parameters(args.parameter_names)).descriptors
+    for d in descriptors:
+        print("\n".join(describe_lines(d)))
     return 0
 
 
