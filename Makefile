@@ -8,7 +8,7 @@ PKG := ros2_ws/src/soft_arm
 PKG_SRC := $(shell find $(PKG) -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.npz' -o -name '*.json' \) -not -path '*/build/*' 2>/dev/null) $(wildcard $(PKG)/resource/*)
 PYTEST_ARGS ?=
 
-.PHONY: demo test validate venv clean
+.PHONY: demo test validate venv clean docs
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml Makefile $(PKG_SRC)
@@ -22,6 +22,11 @@ $(STAMP): pyproject.toml Makefile $(PKG_SRC)
 demo: $(STAMP)
 	rm -rf out/demo
 	$(BIN)/python scripts/spawn.py --n 40 --duration 20 --mode lockstep --out out/demo
+
+# What the README and the docs quote from a design or a run, regenerated (DEMO=1: also the demo's
+# console block, with date and machine; it runs the demo). tests/test_docs.py checks them.
+docs: $(STAMP)
+	$(BIN)/python scripts/make_docs.py $(if $(DEMO),--demo,)
 
 validate: $(STAMP)
 	$(BIN)/python -m sim validate --out out/validation

@@ -1,0 +1,117 @@
+"""The README and docs against the tools: every documented command and flag exists, every quoted
+figure of a design equals its source (``make docs`` regenerates them)."""
+
+import json
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def _parsers():
+    from ros2lite.__main__ import build_parser as ros2_parser
+    from sim.__main__ import build_parser as sim_parser
+    from spawner.cli import build_parser as spawn_parser
+    from synthesis.__main__ import check_parser, design_parser
+    return {"spawn": spawn_parser(), "synthesis": design_parser(), "synthesis check": check_parser(),
+            "ros2": ros2_parser(), "sim": sim_parser()}
+
+
+_CMD = re.compile(r"(scripts/spawn\.py|python -m synthesis check|python -m synthesis|python -m sim|^\$ ros2|`ros2)"
+                  r"([^`\n]*)", re.M)
+
+
+def _commands():
+    """(doc, tool, argument words) of every command line in the docs."""
+    found = []
+    for doc in DOCS:
+        for m in _CMD.finditer(doc.read_text()):
+            head, rest = m.group(1), m.group(2)
+            tool = {"scripts/spawn.py": "spawn", "python -m synthesis check": "synthesis check",
+                    "python -m synthesis": "synthesis", "python -m sim": "sim"}.get(head, "ros2")
+            rest = rest.split("#")[0].split("|")[0]
+            try:
+                words = shlex.split(rest.replace("...", ""))
+            except ValueError:
+                words = rest.split()
+            found.append((doc.name, tool, words))
+    return found
+
+
+def _options(parser):
+    import argparse
+    out = set()
+    for a in parser._actions:
+        out.update(a.option_strings)
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sub in a.choices.items():
+                out.update(_options(sub))
+    return out
+
+
+def _subcommand(parser, words):
+    """Follow the verbs in ``words`` down the sub-parsers; returns (parser, path) or raises KeyError."""
+    import argparse
+    path = []
+    for w in words:
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if not subs or w.startswith("-"):
+            break
+        if w not in subs[0].choices:
+            if path:      # a positional argument of the verb
+                break
+            raise KeyError(w)
+        parser = subs[0].choices[w]
+        path.append(w)
+    return parser, path
+
+
+def test_every_documented_flag_and_verb_exists():
+    parsers = _parsers()
+    missing = []
+    for doc, tool, words in _commands():
+        if tool == "sim" and words and words[0] in ("simulate", "validate"):
+            continue                      # the sim CLI's verbs are checked by tests/test_sim_cli.py
+        parser = parsers[tool]
+        if tool == "ros2":
+            # ros2cli's own commands of a full install (bag, security, ...) are named too; the
+            # project's command families are checked verb by verb
+            if not words or words[0] not in ("node", "topic", "param", "service", "interface", "daemon"):
+                continue
+            try:
+                parser, _ = _subcommand(parser, words)
+            except KeyError as e:
+                missing.append((doc, "ros2 " + " ".join(words), f"verb {e}"))
+                continue
+        opts = _options(parser)
+        for w in words:
+            flag = w.split("=")[0]
+            if re.fullmatch(r"--[a-zA-Z][\w-]*|-[a-zA-Z]", flag) and flag not in opts:
+                missing.append((doc, tool + " " + " ".join(words), flag))
+    assert not missing, missing
+
+
+def test_the_flag_check_can_fail():
+    parsers = _parsers()
+    assert "--kill" in _options(parsers["spawn"]) and "--no-such-flag" not in _options(parsers["spawn"])
+    with pytest.raises(KeyError):
+        _subcommand(parsers["ros2"], ["nonsense"])
+    parser, path = _subcommand(parsers["ros2"], ["param", "describe", "/arm/segment_07", "k_w"])
+    assert path == ["param", "describe"] and "--include-hidden-nodes" in _options(parser)
+
+
+def test_quoted_design_figures_equal_their_source():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    QUOTES, quoted_values = mod.QUOTES, mod.quoted_values
+    for doc, values in quoted_values().items():
+        text = (ROOT / doc).read_text()
+        for label, value in values:
+            assert value in text, (doc, label, value)
+    assert QUOTES
