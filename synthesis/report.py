@@ -131,6 +131,11 @@ def _convergence(ax, spec, res, K, objective, rate_hz):
         final = SettlingObjective(spec, 1.0 / rate_hz, GainMap(spec.n)).certify(GainMap(spec.n).theta(K))
         final_label = f"J of the final K = {final:.4g}"
         ax.set_yscale("log")
+    elif any("settling_cost_ratio" in e for e in h):
+        key, ylabel = "settling_cost_ratio", "J of the iterate / J of its start"
+        what = "settle design's search: settling cost J / J(start), each start on its own scale (not a gamma)"
+        final, final_label = None, ""
+        ax.set_yscale("log")
     elif any("gamma_search" in e for e in h):
         key, ylabel = "gamma_search", "H-inf norm of the iterate's objective"
         what = "H-inf norm of the objective plant of each iterate (search norm)"

@@ -47,6 +47,10 @@ def test_writes_complete_directory(gain_dir):
         assert k in rep, k
     assert rep["method"] == "fault_tolerant" and rep["n"] == N and rep["rate_hz"] == 100.0
     assert rep["format_version"] == 2 and rep["fault_tolerance"]["required_ok"]
+    # the report's labelled radii were compared with K.npz by the check; the history says what it holds
+    assert set(rep["radii"]) >= {"nominal", "one_dead_fallback_rows", "one_dead_no_fallback_rows"}
+    assert all("gamma_certified" not in h and "settling_cost_ratio" in h for h in rep["history"])
+    assert rep["converged"] is False and "ITERATIONS REACHED LIMIT" in rep["message"]
     assert rep["spectral_radius_zoh"] < 1.0
     assert rep["gamma_certified"] >= rep["gamma_lower_bound"]
     assert rep["gamma_paper_plant"] >= rep["gamma_paper_plant_lower_bound"] == 1.0
