@@ -53,6 +53,14 @@ def test_with_reconfiguration_the_arm_recovers_from_a_dead_segment(tmp_path, gai
     assert s["rel_dev_offline"] <= 1e-9                  # the switched loop, replayed offline
     rec = recovery_after_kick(out / "run.npz", KICK_S)
     assert rec["recovered_after_s"] is not None and rec["recovered_after_s"] <= 10.0, rec
+    # the summary names both events, the kick with the same recovery
+    ev = {e["kind"]: e for e in s["events"]}
+    assert set(ev) == {"kill", "kick"}, s["events"]
+    assert ev["kill"]["segment"] == victim and ev["kill"]["requested"] and ev["kill"]["t_s"] == kill[0]["sim_time_s"]
+    assert ev["kick"]["recovery_status"] == "recovered"
+    # the same instant of recovery (the kick lands a step or more after the call at KICK_S)
+    assert abs(ev["kick"]["t_s"] + ev["kick"]["recovery_s"] - (KICK_S + rec["recovered_after_s"])) <= 1e-6
+    assert f"event: kill of segment {victim} at" in r.stdout and "event: kick of 0.1 m/s on segment 10" in r.stdout
     # The neighbours switched (and were told by the stats); the rows are in run.npz and in the bag.
     import numpy as np
     rows = np.load(out / "run.npz")["rows"]
@@ -84,4 +92,6 @@ def test_without_reconfiguration_the_same_failure_diverges(tmp_path, gains, vict
     assert r.returncode == 1, r.stderr[-3000:]
     assert s["status"].startswith("diverged at step ") and not s["reconfigure"]
     assert s["settling_status"] == "unstable" and s["steps"] < 3000
+    kick = [e for e in s["events"] if e["kind"] == "kick"]
+    assert kick and kick[0]["recovery_status"] == "unstable" and kick[0]["recovery_s"] is None
     assert s["rel_dev_offline"] <= 1e-9                  # the dropped-terms loop, replayed offline

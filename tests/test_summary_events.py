@@ -73,3 +73,18 @@ def test_realtime_warning_names_both_rates_and_the_benchmark():
     # on rate but late: warned too; an N the benchmark has not measured says so
     w = realtime_warning(n=7, layout="one-process", rate_hz=20.0, steps=1000, steps_per_s=20.0, late_periods=11)
     assert "1.1 %" in w and "no real-time rate for N=7 one-process" in w
+
+
+def test_response_figure_with_events(tmp_path):
+    from sim.params import ModelSpec
+    from spawner.plot import plot_response
+    n = 10
+    t = np.arange(301) * DT
+    x = np.zeros((301, 2 * n))
+    x[:, n - 1] = np.exp(-t)
+    u = np.zeros((300, n))
+    ev = [{"kind": "kill", "segment": 9, "t_s": 1.0}, {"kind": "kick", "segment": 10, "t_s": 2.0},
+          {"kind": "respawn", "segment": 9, "t_s": None}]
+    s = {"settling_status": "settled", "tip_settling_s": 0.5, "horizon_s": 3.0, "events": ev}
+    p = plot_response(tmp_path / "r.png", t, x, u, x, ModelSpec(n=n), s)
+    assert p.read_bytes()[:4] == b"\x89PNG"
