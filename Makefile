@@ -24,9 +24,10 @@ demo: $(STAMP)
 	$(BIN)/python scripts/spawn.py --n 40 --duration 20 --mode lockstep --out out/demo
 
 # What the README and the docs quote from a design or a run, regenerated (DEMO=1: also the demo's
-# console block, with date and machine; it runs the demo). tests/test_docs.py checks them.
+# console block, with date and machine, and the ros2 listings of a running arm; it runs graphs).
+# tests/test_docs.py checks them.
 docs: $(STAMP)
-	$(BIN)/python scripts/make_docs.py $(if $(DEMO),--demo,)
+	$(BIN)/python scripts/make_docs.py $(if $(DEMO),--demo --listings,)
 
 validate: $(STAMP)
 	$(BIN)/python -m sim validate --out out/validation

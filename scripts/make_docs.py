@@ -3,6 +3,7 @@
 
     python scripts/make_docs.py            # the figures quoted from designs' data (quick)
     python scripts/make_docs.py --demo     # also the `make demo` console block (runs the demo, ~4 min)
+    python scripts/make_docs.py --listings # also the `ros2 node list` / `ros2 topic list -t` blocks (N = 40)
 
 Each quoted figure (:data:`QUOTES`) is read from its source file and written into the document
 where its pattern matches; ``tests/test_docs.py`` fails when a document and its source disagree.
@@ -92,15 +93,76 @@ def write_demo() -> None:
     readme.write_text(text)
 
 
+def _elide(lines, keep_first: int = 2) -> list:
+    """A listing as the README shows it: everything but the segments, of which the first ones, an
+    ellipsis and the last."""
+    seg = [i for i, line in enumerate(lines) if re.search(r"/segment_\d+", line)]
+    if len(seg) <= keep_first + 2:
+        return list(lines)
+    first_seg = re.search(r"/segment_\d+", lines[seg[0]]).group(0)
+    head = [i for i in seg if first_seg in lines[i]]
+    shown = set(seg[:keep_first]) if len(head) < keep_first else set(head)
+    out, gap = [], False
+    for i, line in enumerate(lines):
+        if i in seg and i not in shown and i != seg[-1]:
+            if not gap:
+                out.append("...")
+                gap = True
+            continue
+        out.append(line)
+    return out
+
+
+def write_listings(n: int = 40, domain: int = 101) -> None:
+    """Start the arm, run the README's `ros2` listings against it, put their output in the README."""
+    import os
+    import signal
+    import tempfile
+    tmp = Path(tempfile.mkdtemp(prefix="softarm-docs-"))
+    spawn = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "spawn.py"), "--n", str(n), "--duration", "0",
+                              "--domain-id", str(domain), "--out", str(tmp / "inspect40")], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    env = dict(os.environ)
+    try:
+        for line in spawn.stdout:
+            m = re.match(r"export (\w+)=(.*)", line.strip())
+            if m:
+                env[m.group(1)] = m.group(2).strip("'")
+            if line.startswith("graph complete after"):
+                break
+        ros2 = str(Path(sys.executable).parent / "ros2")
+        outs = {}
+        for cmd in (["node", "list"], ["topic", "list", "-t"]):
+            t0 = time.monotonic()
+            r = subprocess.run([ros2, *cmd], env=env, capture_output=True, text=True, timeout=120)
+            outs[" ".join(cmd)] = (r.stdout.splitlines(), time.monotonic() - t0)
+    finally:
+        os.killpg(spawn.pid, signal.SIGINT)
+        spawn.wait(timeout=60)
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    for cmd, (lines, wall) in outs.items():
+        m = re.search(rf"\$ ros2 {re.escape(cmd)}\n((?:[^\n]+\n)+)\n", text)
+        if m is None:
+            raise SystemExit(f"error: README.md: no block for `ros2 {cmd}`")
+        text = text[:m.start(1)] + "\n".join(_elide(lines)) + "\n" + text[m.end(1):]
+        print(f"ros2 {cmd}: {len(lines)} lines, {wall:.1f} s (first call against the running arm)")
+    readme.write_text(text)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--demo", action="store_true", help="also run the demo and regenerate its console block")
+    ap.add_argument("--listings", action="store_true",
+                    help="also start the 40-segment arm and regenerate the README's ros2 node / topic listings")
     a = ap.parse_args(argv)
     for doc, label, old, new in write_quotes():
         print(f"{doc}: {label}: {old} -> {new}")
     if a.demo:
         write_demo()
         print("README.md: the demo's console block regenerated")
+    if a.listings:
+        write_listings()
     return 0
 
 

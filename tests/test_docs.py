@@ -115,3 +115,14 @@ def test_quoted_design_figures_equal_their_source():
         for label, value in values:
             assert value in text, (doc, label, value)
     assert QUOTES
+
+
+def test_listings_are_elided_like_the_readme():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    nodes = ["/arm/beam_simulator", "/arm/recorder"] + [f"/arm/segment_{i:02d}" for i in range(1, 41)]
+    assert mod._elide(nodes) == ["/arm/beam_simulator", "/arm/recorder", "/arm/segment_01", "/arm/segment_02",
+                                 "...", "/arm/segment_40"]
+    assert mod._elide(nodes[:4]) == nodes[:4]
