@@ -489,6 +489,7 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     respawned = []           # segments restarted after an unrequested death (--respawn)
     run_ends = {}            # segment process -> (status, line) of a run that ended for it
     watch = None
+    cli_daemon = None
     try:
         if g.discovery_server is not None:
             g.discovery_server.start()
@@ -529,6 +530,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 t_running = time.time()
                 g.write_state("running")
                 say(f"graph complete after {t_running - t0:.1f} s: running")
+                if args.duration == 0:
+                    cli_daemon = _cli_daemon(g, "start")
             if watch is not None:
                 for t_at, t_sim in watch.new_instants():
                     for seg in [sg for tk, sg in args.kill_plan if tk == t_at]:
@@ -604,6 +607,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
             hung += stop_all([g.discovery_server], log=say)
         removed = shm.clean()
         g.write_state("stopped")
+        if cli_daemon is not None:
+            _cli_daemon(g, "stop", wait=True)
     # The stop handlers stay until the summary is written: a Ctrl-C that comes while the graph
     # is already stopping must not kill the spawner before summary.json exists.
     try:
@@ -612,6 +617,26 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+def _cli_daemon(g, verb: str, wait: bool = False):
+    """``ros2 daemon start|stop`` in the environment of the printed export lines.
+
+    A run until Ctrl-C (``--duration 0``) is there to be looked at: its daemon is started as soon
+    as the graph is complete, so that it has discovered the graph by the time a second shell asks
+    (a fresh ``ros2`` process must wait for discovery to settle, 3.5 s at least, docs/CLI.md); it
+    is stopped with the run.
+    """
+    env = dict(os.environ, **g.tools_env)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    p = subprocess.Popen([sys.executable, "-m", "ros2lite", "daemon", verb], cwd=ROOT, env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    if wait:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    return p
 
 
 def _pids(g, watch) -> list:

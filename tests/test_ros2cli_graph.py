@@ -204,6 +204,13 @@ def test_param_describe_prints_the_schema_as_ros2cli(results):
     assert f"    Additional constraints: {p.constraint()}" in out[i:]
 
 
+def test_a_run_until_stopped_has_its_daemon_warm(arm):
+    """--duration 0 starts the ros2 daemon of the export lines' environment once the graph is up, so
+    the first listing from a second shell is answered from a settled view."""
+    rc, out, err = _run(arm, "daemon", "status")
+    assert rc == 0 and out.startswith("The daemon is running"), (rc, out, err)
+
+
 def test_a_failed_param_set_exits_non_zero(results):
     rc, out, err = results["param_set_read_only"]
     assert rc == 1 and out == "" and err.startswith("Setting parameter failed"), (rc, out, err)
