@@ -13,12 +13,13 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 def test_a_run_piped_into_head_ends_normally(tmp_path):
     out = tmp_path / "run"
     spawn = subprocess.Popen([PY, str(SPAWN), "--n", "4", "--gains", str(gains_for(4)), "--duration", "1",
-                              "--domain-id", "27", "--out", str(out), "--no-bag", "--no-plot"],
+                              "--domain-id", "27", "--out", str(out), "--no-bag", "--no-plot", "--skip-check"],
                              cwd=ROOT, env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     first = spawn.stdout.readline()            # `| head -1`
     spawn.stdout.close()
-    _, err = spawn.communicate(timeout=150)
-    assert first.startswith(b"gains: ") or first.startswith(b"# graph"), first
+    err = spawn.stderr.read()
+    spawn.wait(timeout=150)
+    assert first.startswith(b"# graph"), (first, err.decode()[-2000:])
     assert spawn.returncode == 0, err.decode()[-2000:]
     assert b"BrokenPipe" not in err
     s = json.loads((out / "summary.json").read_text())
