@@ -149,7 +149,8 @@ def run_events(sim_events, dt: float, t, w_tip, *, injected=(), respawned=(), ou
                      "requested": True, "planned_s": float(kill["planned_s"])})
     used = set()
     for seg in respawned:
-        back = [j for j, o in enumerate(outages) if o["segment"] == seg and j not in used and o["back_at_s"] is not None]
+        back = [j for j, o in enumerate(outages)
+                if o["segment"] == seg and j not in used and o["back_at_s"] is not None]
         t_s = None
         if back:
             used.add(back[0])
@@ -164,11 +165,13 @@ def event_text(e: dict) -> str:
     from sim.simulate import settling_text
     at = "?" if e["t_s"] is None else f"{e['t_s']:.2f} s"
     if e["kind"] == "kill":
-        return f"kill of segment {e['segment']} at {at} ({'requested, --kill' if e.get('requested') else 'unrequested'})"
+        how = "requested, --kill" if e.get("requested") else "unrequested"
+        return f"kill of segment {e['segment']} at {at} ({how})"
     if e["kind"] == "kick":
         st = e["recovery_status"]
         if st == "recovered":
-            rec = f"tip back within {RECOVERY_FRACTION * 100:g} % of its peak {e['peak_m']:.3g} m {e['recovery_s']:.2f} s after it"
+            rec = (f"tip back within {RECOVERY_FRACTION * 100:g} % of its peak {e['peak_m']:.3g} m "
+                   f"{e['recovery_s']:.2f} s after it")
         else:
             rec = settling_text({"settling_status": "not settled" if st == "not recovered" else "unstable",
                                  "horizon_s": e["horizon_s"]}).replace("settled", "recovered")

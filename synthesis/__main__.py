@@ -205,7 +205,7 @@ def _ft_summary(rep) -> str:
     ft = rep.get("fault_tolerance")
     if not ft:
         return ""
-    w, w0 = ft["worst_required"], ft["worst_required_no_reconfig"]
+    w0 = ft["worst_required_no_reconfig"]
     s = (f"worst scenario without reconfiguration {w0['rho']:.6f} ('{w0['name']}')  ")
     if "worst_tip_settling" in ft:
         s += (f"worst post-failure settling {_worst_settling_text(ft['worst_tip_settling'])} (without "
@@ -231,7 +231,6 @@ def _check_main(argv):
         print(f"{args.dir}: ACCEPTED (unstable)  N={m['n']} {m['method']}  rho_zoh {m['spectral_radius_zoh']:.6f} "
               f"at {m['rate_hz']:g} Hz  settling {settling_text(m)}")
         return 0
-    w = ft["worst_required"]
     extra = ""
     if args.full:
         extra = (f"  without reconfiguration {ft['worst_required_no_reconfig']['rho']:.6f} "

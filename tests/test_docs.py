@@ -1,7 +1,6 @@
 """The README and docs against the tools: every documented command and flag exists, every quoted
 figure of a design equals its source (``make docs`` regenerates them)."""
 
-import json
 import re
 import shlex
 from pathlib import Path

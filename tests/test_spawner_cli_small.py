@@ -4,9 +4,7 @@ import io
 import os
 import subprocess
 import sys
-from pathlib import Path
 
-import pytest
 
 from spawner.cli import CONFIG, ROOT, _PipeSafe, build_parser, default_gains_dir
 
