@@ -94,6 +94,12 @@ def write_demo() -> None:
              f"{time.strftime('%Y-%m-%d', time.gmtime())}, {machine()}, {wall:.0f} s wall, exit status "
              f"{r.returncode}):\n\n```console\n$ make demo\n")
     text = text[:head.start()] + stamp + out + "\n" + text[end:]
+    up = re.search(r"graph complete after ([0-9.]+) s", out)
+    timing = re.compile(r"`make demo` takes about [^\n]*\n[^\n]*?(?:lockstep steps|measured it)\)\.")
+    if up and timing.search(text):
+        text = timing.sub(f"`make demo` takes about {wall / 60:.0f} min on this machine ({float(up.group(1)):.0f} s "
+                          "until all\n41 processes are up and matched, then 2000 lockstep steps; `make docs DEMO=1` "
+                          "measured it).", text, count=1)
     readme.write_text(text)
 
 
