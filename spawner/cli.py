@@ -520,11 +520,11 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 rc = g.bridge.poll()
                 if rc is not None:
                     g.bridge.failures.append(rc)
-                    say(f"foxglove_bridge exited with status {rc}: {g.bridge.log_tail(1)}")
-                    if rc == 2 and t_running is None:
+                    if rc == 2 and t_running is None:      # reported once, as the error line at the end
                         failed.append(f"foxglove_bridge refused to start: {g.bridge.log_tail(1)}")
                         stop["sig"] = "refused"
                         break
+                    say(f"foxglove_bridge exited with status {rc}: {g.bridge.log_tail(1)}")
                     g.bridge.popen = None
             if t_running is None and g.sim is not None and (out / "started.json").exists():
                 t_running = time.time()
