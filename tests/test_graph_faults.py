@@ -221,7 +221,11 @@ def test_ctrl_c_leaves_a_complete_bag_and_services_act_exactly(tmp_path):
     out, err = arm.output()
     assert rc == 0, err
     s = arm.summary()
-    assert [e[1] for e in s["events"]] == [1, 0]  # kick, then reset
+    assert [e["kind"] for e in s["events"]] == ["kick", "reset"]
+    kick, reset = s["events"]
+    assert kick["segment"] == N and reset["segment"] is None and kick["t_s"] < reset["t_s"]
+    # the reset ends the kick's window: the tip cannot be back in 0.5 s, and the record says so
+    assert kick["recovery_status"] == "not recovered" and kick["recovery_s"] is None
     assert s["rel_dev_offline"] <= 1e-9            # the offline replay with the same events
     steps = s["steps"]
     assert steps > 50
