@@ -136,7 +136,7 @@ def run_events(sim_events, dt: float, t, w_tip, *, injected=(), respawned=(), ou
         k = int(e[0])
         if kind == "kick":
             nxt = [s for s in steps[i + 1:] if s > k]
-            end = min(nxt[0] + 1, len(t)) if nxt else len(t)
+            end = min(nxt[0], len(t)) if nxt else len(t)      # the next event's state is not this kick's
             rec = {"kind": "kick", "t_s": round(k * dt, 9), "segment": int(e[2]), "amplitude_m_s": float(e[3]),
                    "step": k}
             rec.update(kick_recovery(t, w_tip, min(k, len(t) - 1), end=end,
