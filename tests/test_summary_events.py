@@ -88,3 +88,10 @@ def test_response_figure_with_events(tmp_path):
     s = {"settling_status": "settled", "tip_settling_s": 0.5, "horizon_s": 3.0, "events": ev}
     p = plot_response(tmp_path / "r.png", t, x, u, x, ModelSpec(n=n), s)
     assert p.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_kick_window_ends_before_the_next_event():
+    t, w = _decay(200)
+    w[250:] = 1.0                 # a reset at step 250 puts the beam back to a large deflection
+    ev = run_events(np.array([[200, 1, 10, 0.1], [250, 0, 0, 0.0]]), DT, t, w)
+    assert abs(ev[0]["horizon_s"] - 0.49) < 1e-9 and ev[0]["peak_m"] == 0.02
