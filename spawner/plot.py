@@ -70,7 +70,11 @@ def plot_response(path, t, x, u, x_off, spec, s):
     ax3.set_xlabel("t (s)")
     ax3.set_ylabel("tip w_N (m)")
     from sim.simulate import settling_text
-    ax3.set_title(f"tip settling: {settling_text(s)}")
+    kicks = [e for e in s.get("events") or [] if e["kind"] == "kick"]
+    rec = "".join(f"; kick at {e['t_s']:.2f} s: "
+                  + (f"back in {e['recovery_s']:.2f} s" if e.get("recovery_s") is not None
+                     else e.get("recovery_status", "?")) for e in kicks[:2])
+    ax3.set_title(f"tip settling from x0: {settling_text(s)}{rec}", fontsize=9)
     ax3.legend(fontsize=8)
     ax4 = fig.add_subplot(2, 2, 4)
     events = s.get("events") or []
@@ -81,7 +85,7 @@ def plot_response(path, t, x, u, x_off, spec, s):
                  label=f"u_{i + 1}" + (" (event)" if i in affected else ""))
     ax4.set_xlabel("t (s)")
     ax4.set_ylabel("u (m/s^2)")
-    ax4.set_title("commands the simulator applied" + (", segments of the events in bold" if affected else ""))
+    ax4.set_title("commands applied" + (" (bold: segments of the events)" if affected else ""))
     ax4.legend(fontsize=7, ncol=2)
     for ax in (ax3, ax4):
         _mark_events(ax, events)
