@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The first ``ros2 node list`` from a second shell against a running arm (``--duration 0``).
 
-    .venv/bin/python scripts/bench_first_call.py [--n 10] [--delay 6] [--repeats 3] [--domain-id 49]
+    .venv/bin/python scripts/bench_first_call.py [--n 40] [--gains DIR] [--delay 6] [--repeats 3] [--domain-id 49]
 
 Starts the arm until stopped, reads its export lines, waits ``--delay`` s after "graph complete"
 (the time a person takes to paste the exports), then times, alternating, a fresh ``ros2 node
@@ -29,7 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--n", type=int, default=10)
+    ap.add_argument("--n", type=int, default=40)
+    ap.add_argument("--gains", default=None, help="gain directory (default: the shipped set for N)")
     ap.add_argument("--delay", type=float, default=6.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--domain-id", type=int, default=49)
@@ -37,7 +38,8 @@ def main(argv=None) -> int:
     load = open("/proc/loadavg").read().split()[:3]
     tmp = Path(tempfile.mkdtemp(prefix="softarm-first-call-"))
     spawn = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "spawn.py"), "--n", str(a.n), "--duration", "0",
-                              "--domain-id", str(a.domain_id), "--out", str(tmp / "run"), "--no-bag"], cwd=ROOT,
+                              "--domain-id", str(a.domain_id), "--out", str(tmp / "run"), "--no-bag",
+                              *(["--gains", a.gains] if a.gains else [])], cwd=ROOT,
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     env = {k: v for k, v in os.environ.items() if k != "ROS2LITE_NO_DAEMON"}
     env["ROS2LITE_NO_DELEGATE"] = "1"
@@ -51,6 +53,8 @@ def main(argv=None) -> int:
                 env[m.group(1)] = m.group(2).strip("'")
             if line.startswith("graph complete after"):
                 break
+        else:
+            raise SystemExit(f"error: the arm did not start (spawn.py exit status {spawn.wait()})")
         time.sleep(a.delay)
         for i in range(a.repeats):
             for kind, extra in (("daemon", []), ("no_daemon", ["--no-daemon"])):

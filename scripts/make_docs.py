@@ -140,6 +140,9 @@ def write_listings(n: int = 40, domain: int = 101) -> None:
                 env[m.group(1)] = m.group(2).strip("'")
             if line.startswith("graph complete after"):
                 break
+        else:
+            raise SystemExit(f"error: the arm did not start (spawn.py exit status {spawn.wait()})")
+        time.sleep(6.0)          # a person pasting the export lines; the spawner's daemon settles meanwhile
         ros2 = str(Path(sys.executable).parent / "ros2")
         outs = {}
         for cmd in (["node", "list"], ["topic", "list", "-t"]):
