@@ -34,6 +34,12 @@ QUOTES = [
      ("rho_one_dead",), ".4f", r"one-dead spectral radius ([0-9.]+) with the fallback\s+rows"),
     ("docs/FAULT_TOLERANCE.md", "segment 9 dead, no fallback rows: spectral radius", "docs/data/fault_demo.json",
      ("rho_one_dead_no_reconfig",), ".4f", r"with the fallback\s+rows, ([0-9.]+) without"),
+    ("README.md", "default design N=40: tip settling", "ros2_ws/src/soft_arm/config/gains_n40/report.json",
+     ("tip_settling_s",), ".2f", r"the default \| \*\*([0-9.]+) s\*\*"),
+    ("README.md", "default design N=40: max |u|", "ros2_ws/src/soft_arm/config/gains_n40/report.json",
+     ("max_abs_u",), ".1f", r"the default \| \*\*[0-9.]+ s\*\* \| ([0-9.]+) m/s\^2"),
+    ("README.md", "default design N=40: nominal spectral radius", "ros2_ws/src/soft_arm/config/gains_n40/report.json",
+     ("radii", "nominal", "rho"), ".4f", r"the default \| \*\*[0-9.]+ s\*\* \| [0-9.]+ m/s\^2 \| ([0-9.]+) \|"),
     ("README.md", "fault demo: recovery after the kick", "docs/data/fault_demo.json",
      ("runs", "reconfigure", "recovered_after_s"), ".2f",
      r"the\s+tip is back within 5 % of the kick's peak ([0-9.]+) s after the kick"),
@@ -52,6 +58,18 @@ def quoted_values() -> dict:
     for doc, label, src, path, fmt, _ in QUOTES:
         value = _get(json.loads((ROOT / src).read_text()), path)
         out.setdefault(doc, []).append((label, format(value, fmt)))
+    return out
+
+
+def mismatches() -> list:
+    """(document, label, quoted, source value) of every quote whose document disagrees with its source
+    (quoted None: the pattern is not found)."""
+    out = []
+    for doc, label, src, path, fmt, pattern in QUOTES:
+        want = format(_get(json.loads((ROOT / src).read_text()), path), fmt)
+        m = re.search(pattern, (ROOT / doc).read_text())
+        if m is None or m.group(1) != want:
+            out.append((doc, label, None if m is None else m.group(1), want))
     return out
 
 

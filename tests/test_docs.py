@@ -1,6 +1,7 @@
 """The README and docs against the tools: every documented command and flag exists, every quoted
 figure of a design equals its source (``make docs`` regenerates them)."""
 
+import json
 import re
 import shlex
 from pathlib import Path
@@ -103,17 +104,31 @@ def test_the_flag_check_can_fail():
     assert path == ["param", "describe"] and "--include-hidden-nodes" in _options(parser)
 
 
-def test_quoted_design_figures_equal_their_source():
+def _make_docs():
     import importlib.util
     spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    QUOTES, quoted_values = mod.QUOTES, mod.quoted_values
-    for doc, values in quoted_values().items():
-        text = (ROOT / doc).read_text()
-        for label, value in values:
-            assert value in text, (doc, label, value)
-    assert QUOTES
+    return mod
+
+
+def test_quoted_design_figures_equal_their_source():
+    mod = _make_docs()
+    assert len(mod.QUOTES) >= 8
+    assert mod.mismatches() == []
+
+
+def test_a_changed_quote_is_found(tmp_path, monkeypatch):
+    mod = _make_docs()
+    (tmp_path / "docs" / "data").mkdir(parents=True)
+    (tmp_path / "docs" / "data" / "fault_demo.json").write_text(json.dumps({"rho_one_dead": 0.99372}))
+    (tmp_path / "README.md").write_text("has spectral radius 0.9938 at 100 Hz with its\n"
+                                        "neighbours on their fallback rows")
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    monkeypatch.setattr(mod, "QUOTES", mod.QUOTES[:1])
+    assert mod.mismatches() == [("README.md", mod.QUOTES[0][1], "0.9938", "0.9937")]
+    mod.write_quotes()
+    assert mod.mismatches() == []
 
 
 def test_listings_are_elided_like_the_readme():
