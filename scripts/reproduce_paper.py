@@ -211,8 +211,9 @@ def report(args, log):
         if h:
             fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
             x = np.arange(len(h))
-            gl = np.array([e["gamma_lmi"] for e in h])
-            gc = np.array([e["gamma_certified"] for e in h])
+            # a history entry holds only the quantities its step computed (synthesis.result.HistoryEntry)
+            gl = np.array([e.get("gamma_lmi", np.nan) for e in h], dtype=float)
+            gc = np.array([e.get("gamma_certified", np.nan) for e in h], dtype=float)
             a1.semilogy(x, gl - 1, ".-", label="LMI bound of the iterate (10), gamma_lmi - 1")
             a1.semilogy(x, gc - 1, ".-", label="certified closed-loop norm, gamma - 1")
             ninit = sum(1 for e in h if e["iteration"] == 0)
