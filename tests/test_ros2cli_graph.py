@@ -196,11 +196,11 @@ def test_param_describe_prints_the_schema_as_ros2cli(results):
     from synthesis.gains import PARAM_DESCRIPTIONS
     p = next(q for q in SEGMENT_PARAMS if q.name == "neighbour_timeout_s")
     out = _ok(results["param_describe"]).splitlines()
-    assert out[0] == "Parameter name: k_w" and out[1].startswith("  Type: ")
+    assert out[0] == "Parameter name: k_w" and out[1] == "  Type: double array"
     assert out[2] == f"  Description: {PARAM_DESCRIPTIONS['k_w']}"
     assert out[3:5] == ["  Constraints:", "    Read only: true"]
     i = out.index("Parameter name: neighbour_timeout_s")
-    assert out[i + 2] == f"  Description: {p.description}"
+    assert out[i + 1] == "  Type: double" and out[i + 2] == f"  Description: {p.description}"
     assert f"    Additional constraints: {p.constraint()}" in out[i:]
 
 

@@ -189,3 +189,17 @@ def test_one_loader_for_cli_and_bag():
     assert interfaces.get_interface("std_srvs/srv/Trigger").__name__ == "Trigger"
     with pytest.raises(ValueError):
         interfaces.normalize("a/b/c/d")
+
+
+def test_describe_lines_as_ros2cli():
+    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+    from ros2lite.verbs.param import describe_lines
+    d = ParameterDescriptor(name="u_max", type=ParameterType.PARAMETER_DOUBLE, description="actuator limit",
+                            read_only=True, additional_constraints="in (0, inf]",
+                            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=5.0, step=0.0)])
+    assert describe_lines(d) == ["Parameter name: u_max", "  Type: double", "  Description: actuator limit",
+                                 "  Constraints:", "    Read only: true", "    Min value: 0.0", "    Max value: 5.0",
+                                 "    Additional constraints: in (0, inf]"]
+    dyn = ParameterDescriptor(name="k_w", dynamic_typing=True)
+    assert describe_lines(dyn)[1:] == ["  Type: not set", "  Constraints:"]
+    assert describe_lines(dyn, ParameterType.PARAMETER_DOUBLE_ARRAY)[1] == "  Type: double array"

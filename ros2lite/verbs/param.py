@@ -206,10 +206,18 @@ def param_set(args):
     return 0
 
 
-def describe_lines(descriptor) -> list:
-    """The lines ros2cli's ``param describe`` prints for one ParameterDescriptor."""
+def describe_lines(descriptor, value_type=None) -> list:
+    """The lines ros2cli's ``param describe`` prints for one ParameterDescriptor.
+
+    A dynamically typed parameter (the arm's nodes declare theirs so, for their own validator)
+    has no type in its descriptor; ``value_type`` (the ParameterType of its current value) is
+    shown then, where ros2cli would print "not set".
+    """
+    t = descriptor.type
+    if t == ParameterType.PARAMETER_NOT_SET and value_type is not None:
+        t = value_type
     out = [f"Parameter name: {descriptor.name}",
-           f"  Type: {_TYPE_NAMES.get(descriptor.type, 'unknown type')}"]
+           f"  Type: {_TYPE_NAMES.get(t, 'unknown type')}"]
     if descriptor.description:
         out.append(f"  Description: {descriptor.description}")
     out.append("  Constraints:")
@@ -233,8 +241,11 @@ def param_describe(args):
         if error:
             return error
         descriptors = _call(cli, client.describe_parameters(args.parameter_names)).descriptors
+        untyped = [d.name for d in descriptors if d.type == ParameterType.PARAMETER_NOT_SET]
+        values = _call(cli, client.get_parameters(untyped)).values if untyped else []
+    types = {name: v.type for name, v in zip(untyped, values)}
     for d in descriptors:
-        print("\n".join(describe_lines(d)))
+        print("\n".join(describe_lines(d, types.get(d.name))))
     return 0
 
 
