@@ -11,7 +11,7 @@ PYTEST_ARGS ?=
 CONSTRAINTS := constraints.txt
 FREEZE := $(BIN)/python -m pip freeze --disable-pip-version-check --exclude-editable --exclude soft_arm
 
-.PHONY: demo test check validate venv clean info lock
+.PHONY: demo test check validate venv clean info lock docs
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml $(CONSTRAINTS) Makefile $(PKG_SRC)
@@ -30,6 +30,12 @@ $(STAMP): pyproject.toml $(CONSTRAINTS) Makefile $(PKG_SRC)
 demo: $(STAMP)
 	rm -rf out/demo
 	$(BIN)/python scripts/spawn.py --n 40 --duration 20 --mode lockstep --out out/demo
+
+# What the README and the docs quote from a design or a run, regenerated (DEMO=1: also the demo's
+# console block, with date and machine, and the ros2 listings of a running arm; it runs graphs).
+# tests/test_docs.py checks them.
+docs: $(STAMP)
+	$(BIN)/python scripts/make_docs.py $(if $(DEMO),--demo --listings,)
 
 validate: $(STAMP)
 	$(BIN)/python -m sim validate --out out/validation

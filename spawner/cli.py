@@ -46,8 +46,11 @@ SPAWN_TOOL = "scripts/spawn.py"
 
 
 def default_gains_dir(n: int) -> Path:
-    """Where the shipped gains for N segments live: ``ros2_ws/src/soft_arm/config/gains_nN``."""
-    return CONFIG / f"gains_n{n}"
+    """The gains a run without ``--gains`` uses: the shipped ``ros2_ws/src/soft_arm/config/gains_nN``
+    if there is such a set, else ``out/gains_nN`` (where ``--synthesize`` designs them: outside the
+    package's source tree, which the next ``make`` would install)."""
+    shipped = CONFIG / f"gains_n{n}"
+    return shipped if shipped.is_dir() else ROOT / "out" / f"gains_n{n}"
 
 
 def synthesis_command(spec, out) -> list:
@@ -68,9 +71,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="spawn.py", description=__doc__.split("\n\n")[0])
     add_model_arguments(p, n_default=40)
     p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")
-    p.add_argument("--synthesize", action="store_true", help="design the gains first if the directory is missing")
+    p.add_argument("--synthesize", action="store_true",
+                   help="design the gains first if there are none for N (into out/gains_nN, outside the source "
+                        "tree; later runs find them there)")
     p.add_argument("--duration", type=float, default=None, help="sim time to run, s (0: until stopped; default 20)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default=None, help="stepping mode (default lockstep)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default=None,
+                   help="stepping mode (default lockstep: a step as soon as every segment answered); realtime "
+                        "paces the simulator by the wall clock at the gains' control rate (control_rate_hz of "
+                        "the gain files, set by python -m synthesis --rate; the shipped sets: 100 Hz) and warns "
+                        "at the end when the run did not keep it")
     p.add_argument("--plan", default=None, help="deployment plan (YAML): which host runs what; with --host")
     p.add_argument("--host", default=None, help="this machine's host name in --plan")
     p.add_argument("--layout", choices=("process-per-segment", "one-process"), default="process-per-segment",
@@ -86,7 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"how long to look for other arm nodes on the domain before starting, s "
                         f"(default {PROBE_S:g}; 0: skip)")
     p.add_argument("--domain-id", type=int, default=0, help="ROS_DOMAIN_ID of the graph (default 0)")
-    p.add_argument("--respawn", action="store_true", help="restart a segment process that dies")
+    p.add_argument("--respawn", action="store_true",
+                   help="restart a segment process that dies unrequested (the run still exits 1)")
     p.add_argument("--u-max", type=float, default=float("inf"), help="actuator limit |u_i|, m/s^2 (default none)")
     p.add_argument("--command-timeout", type=float, default=None,
                    help="lockstep: simulator's wait for a command; realtime: silence after which a segment is "
@@ -113,7 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a stranger's publisher on a sensor, state or command topic (not in the roster, on the "
                         "graph > 2 s): fault acts (its command topic ignored: u = 0; a state topic: that neighbour "
                         "lost; a sensor topic: that segment stops commanding), log only logs (default fault)")
-    p.add_argument("--executor", choices=("events", "single"), default="events")
+    p.add_argument("--executor", choices=("events", "single"), default="events",
+                   help="rclpy executor of every node: events (rclpy.experimental.EventsExecutor, default) or "
+                        "single (SingleThreadedExecutor)")
     p.add_argument("--use-sim-time", action="store_true",
                    help="segment nodes follow /clock (costs one more delivery per segment per step; their "
                         "logic uses the message stamps either way)")
@@ -127,10 +139,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plot", action="store_true", help="do not write response.png")
     from sim.cli import add_plant_arguments
     add_plant_arguments(p)
-    p.add_argument("--kick-segment", type=int, default=0, help="segment of the kick service (0: tip)")
-    p.add_argument("--kick-amplitude", type=float, default=0.1, help="kick service velocity step, m/s")
-    p.add_argument("--start-timeout", type=float, default=120.0, help="wall time for the graph to come up, s")
-    p.add_argument("--wall-timeout", type=float, default=0.0, help="stop after this wall time, s (0: none)")
+    p.add_argument("--kick-segment", type=int, default=0, help="segment of the kick service (default 0: the tip)")
+    p.add_argument("--kick-amplitude", type=float, default=0.1,
+                   help="kick service velocity step, m/s (default 0.1)")
+    p.add_argument("--start-timeout", type=float, default=120.0,
+                   help="wall time for the graph to come up, s (default 120)")
+    p.add_argument("--wall-timeout", type=float, default=0.0, help="stop after this wall time, s (default 0: none)")
     p.add_argument("--skip-check", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true", help="summary only")
     return p
@@ -197,7 +211,21 @@ def validate_flags(args, spec) -> None:
     if not 0 <= args.probe_timeout <= 60:
         raise ParameterError("--probe-timeout", args.probe_timeout, "must be in [0, 60] s")
     if args.foxglove is not None:
-        parse_foxglove(args.foxglove)
+        host, _ = parse_foxglove(args.foxglove)
+        _check_bindable(host, args.foxglove)
+
+
+def _check_bindable(host: str, text: str) -> None:
+    """The bridge's address must be one of this machine's (checked by binding a free port on it), so
+    that a wrong one is refused before anything starts."""
+    import socket
+    try:
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as sk:
+            sk.bind((host, 0))
+    except OSError as e:
+        raise ParameterError("--foxglove", text, f"cannot listen on {host}: {e.strerror or e} (not an address of "
+                                                 "this machine?)") from None
 
 
 
@@ -211,6 +239,7 @@ def check_gains(args, spec):
         if not args.synthesize:
             raise GainFileError(path, "", "no gain directory for this N; make it with: "
                                 + " ".join(shlex.quote(c) for c in cmd) + "  (or pass --synthesize)")
+        path.parent.mkdir(parents=True, exist_ok=True)
         print(f"synthesising gains: {' '.join(shlex.quote(c) for c in cmd)}", flush=True)
         r = subprocess.run(cmd)
         if r.returncode != 0:
@@ -460,8 +489,10 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
     status = 0
     failed = []
     injected = []
+    respawned = []           # segments restarted after an unrequested death (--respawn)
     run_ends = {}            # segment process -> (status, line) of a run that ended for it
     watch = None
+    cli_daemon = None
     try:
         if args.rt_priority is not None:
             from spawner.supervise import check_rt_priority
@@ -515,11 +546,11 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 rc = g.bridge.poll()
                 if rc is not None:
                     g.bridge.failures.append(rc)
-                    say(f"foxglove_bridge exited with status {rc}: {g.bridge.log_tail(1)}")
-                    if rc == 2 and t_running is None:
+                    if rc == 2 and t_running is None:      # reported once, as the error line at the end
                         failed.append(f"foxglove_bridge refused to start: {g.bridge.log_tail(1)}")
                         stop["sig"] = "refused"
                         break
+                    say(f"foxglove_bridge exited with status {rc}: {g.bridge.log_tail(1)}")
                     g.bridge.popen = None
             if args.progress_line is not None and t_running is not None:
                 args.progress_line.show(out / "progress.json")
@@ -527,6 +558,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                 t_running = time.time()
                 g.write_state("running")
                 say(f"graph complete after {t_running - t0:.1f} s: running")
+                if args.duration == 0:
+                    cli_daemon = _cli_daemon(g, "start")
             if watch is not None:
                 for t_at, t_sim in watch.new_instants():
                     for seg in [sg for tk, sg in args.kill_plan if tk == t_at]:
@@ -567,6 +600,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
                     break
                 if args.respawn:
                     say(f"{p.name} exited with status {rc}: respawning")
+                    if args.layout == "process-per-segment":
+                        respawned.append(g.my_segments[g.segments.index(p)])
                     p.start()
                     g.write_state("running" if t_running else "starting")
                 else:
@@ -601,11 +636,13 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
             hung += stop_all([g.discovery_server], log=say)
         removed = shm.clean()
         g.write_state("stopped")
+        if cli_daemon is not None:
+            _cli_daemon(g, "stop", wait=True)
     # The stop handlers stay until the summary is written: a Ctrl-C that comes while the graph
     # is already stopping must not kill the spawner before summary.json exists.
     try:
         return _finish(args, spec, gains, out, g, stop, say, t0=t0, hung=hung, removed=removed, failed=failed,
-                       status=status, injected=injected, run_ends=run_ends)
+                       status=status, injected=injected, run_ends=run_ends, respawned=respawned)
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
@@ -650,6 +687,26 @@ class Progress:
             self.shown = False
 
 
+def _cli_daemon(g, verb: str, wait: bool = False):
+    """``ros2 daemon start|stop`` in the environment of the printed export lines.
+
+    A run until Ctrl-C (``--duration 0``) is there to be looked at: its daemon is started as soon
+    as the graph is complete, so that it has discovered the graph by the time a second shell asks
+    (a fresh ``ros2`` process must wait for discovery to settle, 3.5 s at least, docs/CLI.md); it
+    is stopped with the run.
+    """
+    env = dict(os.environ, **g.tools_env)
+    env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
+    p = subprocess.Popen([sys.executable, "-m", "ros2lite", "daemon", verb], cwd=ROOT, env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    if wait:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    return p
+
+
 def _pids(g, watch) -> list:
     """The processes of this host that are running now."""
     procs = g.procs + ([watch.proc] if watch is not None else [])
@@ -657,7 +714,7 @@ def _pids(g, watch) -> list:
 
 
 def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, status, injected,
-            run_ends) -> int:
+            run_ends, respawned=()) -> int:
     """After the stop: collect the failures, summarise the run, return the exit status."""
     if getattr(args, "progress_line", None) is not None:
         args.progress_line.clear()
@@ -704,7 +761,7 @@ def _finish(args, spec, gains, out, g, stop, say, *, t0, hung, removed, failed, 
     summary = None
     if (out / "run.npz").exists():
         summary = summarise(out, spec, gains, args, t_spawn=t0, hung=hung, shm_removed=removed, failed=failed,
-                            plot=not args.no_plot, injected=injected)
+                            plot=not args.no_plot, injected=injected, respawned=respawned)
         print(summary["text"], flush=True)
     else:
         reason = "the simulator wrote no run.npz (see logs)"
@@ -745,7 +802,38 @@ def _sim_status(out: Path):
         return None
 
 
+class _PipeSafe:
+    """stdout that survives its reader going away (``spawn.py ... | head``): after a broken pipe the
+    rest of the output is dropped, and the run goes on to its summary.json and its normal stop."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._drop()
+            return len(text)
+
+    def flush(self):
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._drop()
+
+    def _drop(self):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, self._stream.fileno())     # the interpreter's own flush at exit must not fail
+        os.close(devnull)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None) -> int:
+    if not isinstance(sys.stdout, _PipeSafe):
+        sys.stdout = _PipeSafe(sys.stdout)
     try:
         return run(argv)
     except SoftArmError as e:

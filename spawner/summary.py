@@ -124,7 +124,7 @@ def cpu_per_step(steps: int, sim: dict, seg_stats, out) -> dict:
 
 
 def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
-              injected=()) -> dict:
+              injected=(), respawned=()) -> dict:
     """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
     from sim.simulate import finite_max_abs, settling, settling_text
     from common.atomic import write_json_atomic
@@ -206,7 +206,11 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["cpu_ms_per_step"] = cpu_per_step(steps, sim, seg_stats, out)
     s["rogue_publishers"] = rogue_publishers(sim, seg_stats)
     s["rogue_count"] = len(s["rogue_publishers"])
-    s["events"] = sim.get("events", [])
+    from spawner.faults import event_text, run_events
+    s["events"] = (run_events(z["events"], float(z["dt"]), t[: steps + 1], x[: steps + 1, n - 1], injected=injected,
+                              respawned=respawned, outages=s["segment_outages"],
+                              diverged=str(sim.get("run_status", "")).startswith("diverged"))
+                   if steps else [])
     s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
     s["bag_messages"] = sim.get("bag_messages", 0)
     try:
@@ -229,6 +233,10 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["hung_at_stop"] = list(hung)
     s["shm_files_removed"] = len(shm_removed)
     s["failed"] = list(failed)
+    if args.mode == "realtime":
+        from spawner.realtime import realtime_warning
+        s["realtime_warning"] = realtime_warning(n=n, layout=args.layout, rate_hz=gains.rate_hz, steps=steps,
+                                                 steps_per_s=s.get("steps_per_s"), late_periods=s["late_periods"])
     if plot and steps:
         s["png"] = str(plot_response(out / "response.png", t[: steps + 1], x[: steps + 1], u, X_off, spec, s))
 
@@ -244,7 +252,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         f"{f('steps_per_s', '.1f')} steps/s, step latency median {f('step_latency_ms_median', '.2f', ' ms')} "
         f"p99 {f('step_latency_ms_p99', '.2f', ' ms')}, first step after {f('time_to_first_step_s', '.1f', ' s')}\n"
         f"  status {s['status']}{': ' + s['reason'] if s['reason'] else ''}\n"
-        f"  tip settling {settling_text(s) if steps else 'n/a'} (offline "
+        f"  tip settling from the initial condition {settling_text(s) if steps else 'n/a'} (offline "
         f"{settling_text(offline) if steps else 'n/a'}), "
         f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, "
         f"deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
@@ -257,6 +265,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                    + ("back at " + format(o["back_at_s"], ".2f") + " s" if o["back_at_s"] is not None else "not back")
                    + "\n"
                    for o in s["segment_outages"]))
+        + "".join(f"  event: {event_text(e)}\n" for e in s["events"])
         + "".join(f"  rogue publisher on {r['topic']}: gid {r['gid']}, node {r['node']}, first seen at "
                   + ("?" if r["first_seen_s"] is None else format(r["first_seen_s"], ".2f"))
                   + f" s, action {r['action']}\n" for r in s["rogue_publishers"])
@@ -266,6 +275,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                     for src in ("stats", "diagnostics", "none"))
         + "\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), "
-        f"png {s.get('png')}, out {out}")
+        f"png {s.get('png')}, out {out}"
+        + (f"\n{s['realtime_warning']}" if s.get("realtime_warning") else ""))
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})
     return s

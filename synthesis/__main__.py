@@ -6,12 +6,14 @@ Exit status 0 on success, 2 on bad input or a refused/failed computation (one li
 from __future__ import annotations
 
 import argparse
+import os
 import math
+import re
 import shlex
 import sys
 
 from common.cli import run_main
-from common.errors import ParameterError
+from common.errors import ParameterError, UsageError
 from sim.cli import add_model_arguments, spec_from_args
 from sim.simulate import settling_text
 
@@ -22,7 +24,58 @@ class _Parser(argparse.ArgumentParser):
     """argparse that raises ParameterError (one line, exit 2 through run_main) instead of exiting."""
 
     def error(self, message):
-        raise ParameterError("command line", message, f"see {self.prog} --help")
+        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+#: Without -v and off a terminal, every this many iterations gets a progress line.
+PROGRESS_EVERY = 50
+_ITERATION = re.compile(r"iteration (\d+)")
+
+
+class Progress:
+    """Progress of a design for a person: every line goes to the full log; stderr gets the stage lines
+    and, for the iterations, one updating line on a terminal, every :data:`PROGRESS_EVERY`th one
+    elsewhere, or each with ``verbose``.
+
+    Parameters
+    ----------
+    stream : file
+        Where progress is shown (stderr).
+    verbose : bool
+    tty : bool, optional
+        Whether ``stream`` is a terminal (default: ``stream.isatty()``).
+    """
+
+    def __init__(self, stream, verbose: bool = False, tty: bool | None = None):
+        self.stream, self.verbose = stream, verbose
+        self.tty = stream.isatty() if tty is None else tty
+        self.lines = []
+        self._status = False
+
+    def __call__(self, line: str) -> None:
+        self.lines.append(line)
+        m = _ITERATION.search(line)
+        if self.verbose:
+            print(line, file=self.stream, flush=True)
+        elif m is None:
+            self.clear()
+            print(line, file=self.stream, flush=True)
+        elif self.tty:
+            self.stream.write("\r\x1b[K" + line[: 150])
+            self.stream.flush()
+            self._status = True
+        elif int(m.group(1)) % PROGRESS_EVERY == 0:
+            print(line, file=self.stream, flush=True)
+
+    def clear(self) -> None:
+        """End the updating line (before other output)."""
+        if self._status:
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+            self._status = False
+
+    def log_bytes(self) -> bytes:
+        return ("\n".join(self.lines) + "\n").encode()
 
 
 def design_parser() -> argparse.ArgumentParser:
@@ -68,7 +121,10 @@ def design_parser() -> argparse.ArgumentParser:
                         "machine's load)")
     p.add_argument("--force", action="store_true", help="write gains even if unstable at the rate")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--quiet", action="store_true", help="no progress at all (the result line only)")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="a progress line for every iteration (default: one updating line on a terminal, "
+                        f"else every {PROGRESS_EVERY}th iteration; the full log is always in OUT/synthesis.log)")
     return p
 
 
@@ -98,15 +154,21 @@ def _design_main(argv):
     from synthesis.scenarios import parse_e_range
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError("--time-limit", args.time_limit, "must be > 0 (s)")
-    prog = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    prog = Progress(sys.stderr, verbose=args.verbose)
+    if args.quiet:
+        prog.stream = open(os.devnull, "w")
     cmd = "python -m synthesis " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     rep = run(spec, args.out, method=args.method, k_max=args.k_max, weights=args.weights, rate_hz=args.rate,
               delay=args.delay, pattern=args.pattern, solver=args.solver, seed=args.seed, n_random=args.starts,
               maxiter=args.maxiter, force=args.force, select=args.select,
               max_seconds=DEFAULT_MAX_SECONDS if args.time_limit is None else args.time_limit,
               figures=not args.no_figures, progress=prog, command=cmd,
-              e_range=None if args.e_range is None else parse_e_range(args.e_range), overwrite=args.overwrite)
-    print(_summary(rep, args.out))
+              e_range=None if args.e_range is None else parse_e_range(args.e_range), overwrite=args.overwrite,
+              log=prog.log_bytes)
+    prog.clear()
+    if not args.quiet:
+        print(f"full log: {os.path.join(args.out, 'synthesis.log')}", file=sys.stderr, flush=True)
+    print(_summary(rep, args.out), flush=True)
     return 0
 
 
@@ -118,24 +180,33 @@ def _effort(u) -> str:
     return "n/a (unstable)" if u is None else format(u, ".3g")
 
 
+def _radii(m) -> str:
+    """The labelled spectral radii (``synthesis.scenarios.radii_text``), or the three plain loops of a
+    report without a scenario table."""
+    from synthesis.scenarios import radii_text
+    if m.get("radii"):
+        return radii_text(m["radii"])
+    return (f"spectral radii: nominal {m['spectral_radius_zoh']:.6f}, delay {m['spectral_radius_zoh_delay']:.6f}, "
+            f"one dead without fallback rows {m['spectral_radius_one_dead']:.6f}")
+
+
 def _summary(rep, out) -> str:
+    conv = "converged" if rep.get("converged") else f"not converged ({rep.get('message', '')})"
     return (f"{out}: {rep['method']} N={rep['n']} bc={rep['bc']}  gamma {_fmt(rep['gamma_certified'])} "
             f"(centralised lower bound {_fmt(rep['gamma_lower_bound'])}, {rep['gamma_lower_bound_method']})  "
             f"paper-plant gamma {_fmt(rep['gamma_paper_plant'])} "
             f"(lower bound {_fmt(rep['gamma_paper_plant_lower_bound'])})  "
-            f"rho_zoh {rep['spectral_radius_zoh']:.6f} rho_delay {rep['spectral_radius_zoh_delay']:.6f} "
-            f"rho_one_dead {rep['spectral_radius_one_dead']:.6f} at {rep['rate_hz']:g} Hz  "
+            f"at {rep['rate_hz']:g} Hz {_radii(rep)}  "
             f"settling {settling_text(rep)}  max|u| {_effort(rep['max_abs_u'])}  max|k| {rep['max_abs_k']:.3g}  "
-            + _ft_summary(rep) + f"{rep['wall_time_s']:.1f} s")
+            + _ft_summary(rep) + f"search {conv}  {rep['wall_time_s']:.1f} s")
 
 
 def _ft_summary(rep) -> str:
     ft = rep.get("fault_tolerance")
     if not ft:
         return ""
-    w, w0 = ft["worst_required"], ft["worst_required_no_reconfig"]
-    s = (f"worst scenario {w['rho']:.6f} ('{w['name']}'; without reconfiguration {w0['rho']:.6f}, "
-         f"'{w0['name']}')  ")
+    w0 = ft["worst_required_no_reconfig"]
+    s = (f"worst scenario without reconfiguration {w0['rho']:.6f} ('{w0['name']}')  ")
     if "worst_tip_settling" in ft:
         s += (f"worst post-failure settling {_worst_settling_text(ft['worst_tip_settling'])} (without "
               f"reconfiguration {_worst_settling_text(ft['worst_tip_settling_no_reconfig'])})  ")
@@ -149,6 +220,8 @@ def _worst_settling_text(w) -> str:
 
 def _check_main(argv):
     args = check_parser().parse_args(argv)
+    if args.n is not None and args.n < 4:
+        raise ParameterError("--n", args.n, "number of segments must be an integer >= 4")
     from synthesis.api import check
     m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate, full=args.full, allow_unstable=args.allow_unstable)
     if m.get("warning"):
@@ -158,7 +231,6 @@ def _check_main(argv):
         print(f"{args.dir}: ACCEPTED (unstable)  N={m['n']} {m['method']}  rho_zoh {m['spectral_radius_zoh']:.6f} "
               f"at {m['rate_hz']:g} Hz  settling {settling_text(m)}")
         return 0
-    w = ft["worst_required"]
     extra = ""
     if args.full:
         extra = (f"  without reconfiguration {ft['worst_required_no_reconfig']['rho']:.6f} "
@@ -170,10 +242,8 @@ def _check_main(argv):
             extra += (f"  worst pair {ft['worst_pair']['rho']:.6f} ('{ft['worst_pair']['name']}', without "
                       f"reconfiguration {ft['worst_pair_no_reconfig']['rho']:.6f})")
     print(f"{args.dir}: OK  N={m['n']} {m['method']}  gamma_objective {_fmt(m['gamma_certified'])}  "
-          f"gamma_paper_plant {_fmt(m['gamma_paper_plant'])}  rho_zoh {m['spectral_radius_zoh']:.6f} "
-          f"rho_delay {m['spectral_radius_zoh_delay']:.6f} rho_one_dead {m['spectral_radius_one_dead']:.6f} "
-          f"at {m['rate_hz']:g} Hz  settling {settling_text(m)}  worst scenario {w['rho']:.6f} "
-          f"('{w['name']}', {len(ft['scenarios'])} required, "
+          f"gamma_paper_plant {_fmt(m['gamma_paper_plant'])}  at {m['rate_hz']:g} Hz {_radii(m)}  "
+          f"settling {settling_text(m)}  ({len(ft['scenarios'])} required scenarios, "
           f"{'fallback rows' if m['fallback_rows'] else 'no fallback rows'}){extra}")
     return 0
 

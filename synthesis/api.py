@@ -291,6 +291,9 @@ def _design_fault_tolerant(spec, *, k_max, weights, rate_hz, delay, pattern, see
                                 "over the target spectral radius (synthesis.fault_tolerant)")
     res.K = K
     res.fallback = fb
+    # converged stays the settle stage's (L-BFGS-B's own test in every start); the fault-tolerant
+    # stage is judged by its scenarios (report "fault_tolerance", "required_ok").
+    res.message = f"settle stage: {res.message}"
     res.method = "fault_tolerant"
     res.wall_time_s = time.perf_counter() - t0
     res.gamma_certified = obj_def.gamma(spec, K)
@@ -488,9 +491,10 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
         rate_hz: float = DEFAULT_RATE_HZ, delay: bool = False, pattern: str = "tridiagonal",
         solver: str | None = None, seed: int = 0, n_random: int = 1, maxiter: int = 300, force: bool = False,
         select: str | None = None, max_seconds: float | None = DEFAULT_MAX_SECONDS, figures: bool = True,
-        progress=None, command: str | None = None, e_range=None, overwrite: bool = False) -> dict:
+        progress=None, command: str | None = None, e_range=None, overwrite: bool = False, log=None) -> dict:
     """Design, evaluate, refuse if unstable at the rate (unless ``force``), and write the gain directory.
 
+    ``log``, a callable returning bytes, is written as ``synthesis.log`` (the full progress log).
     ``e_range`` (LO, HI factors of E) sets the scenarios of the report (and of the
     ``fault_tolerant`` design); the report holds the scenario table of every design. A
     ``fault_tolerant`` design with a required scenario above the target spectral radius is
@@ -570,6 +574,8 @@ def run(spec: ModelSpec, out, *, method: str = DEFAULT_METHOD, k_max: float = DE
                           wall_time_s=time.perf_counter() - t0, versions=_versions(), command=command,
                           pattern=pattern)
     files = figure_files(spec, res, K, objective, rate_hz) if figures else {}
+    if log is not None:
+        files["synthesis.log"] = log()
     write_gain_dir(out, K, model_hash=spec.hash, bc=spec.bc, rate_hz=rate_hz, method=method,
                    gamma_objective=metrics["gamma_certified"], gamma_paper_plant=metrics["gamma_paper_plant"],
                    report=report, files=files, fallback=res.fallback, k_max=k_max, overwrite=overwrite)
@@ -756,4 +762,28 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     m["rate_hz"] = seg1.control_rate_hz
     m["method"] = rep["method"]
     m["fallback_rows"] = gain_set.fallback is not None
+    if m["fault_tolerance"] is not None:
+        from synthesis.scenarios import loop_radii
+        m["radii"] = loop_radii(m["fault_tolerance"]["scenarios"], rho_zoh=m["spectral_radius_zoh"],
+                                rho_delay=m["spectral_radius_zoh_delay"], rho_one_dead=m["spectral_radius_one_dead"],
+                                one_dead_segment=m["one_dead_worst_segment"], fallback_rows=m["fallback_rows"])
+        _check_radii(report_path, rep, m["radii"])
     return m
+
+
+def _check_radii(report_path, rep, radii) -> None:
+    """report.json's ``radii`` (where it has them) against the recomputed ones."""
+    recorded = rep.get("radii")
+    if not isinstance(recorded, dict):
+        return
+    for k, v in radii.items():
+        r = recorded.get(k)
+        if (v is None) != (r is None):
+            raise GainFileError(report_path, f"radii {k}", f"{r!r} differs from the value recomputed from K.npz "
+                                                           f"({v!r})")
+        if v is None:
+            continue
+        if (not isinstance(r, dict) or r.get("scenario") != v["scenario"]
+                or not _same_figure(r.get("rho"), v["rho"])):
+            raise GainFileError(report_path, f"radii {k}", f"{r!r} differs from the value recomputed from K.npz "
+                                                           f"(rho {v['rho']!r}, '{v['scenario']}')")

@@ -47,6 +47,10 @@ def test_writes_complete_directory(gain_dir):
         assert k in rep, k
     assert rep["method"] == "fault_tolerant" and rep["n"] == N and rep["rate_hz"] == 100.0
     assert rep["format_version"] == 2 and rep["fault_tolerance"]["required_ok"]
+    # the report's labelled radii were compared with K.npz by the check; the history says what it holds
+    assert set(rep["radii"]) >= {"nominal", "one_dead_fallback_rows", "one_dead_no_fallback_rows"}
+    assert all("gamma_certified" not in h and "settling_cost_ratio" in h for h in rep["history"])
+    assert rep["converged"] is False and "ITERATIONS REACHED LIMIT" in rep["message"]
     assert rep["spectral_radius_zoh"] < 1.0
     assert rep["gamma_certified"] >= rep["gamma_lower_bound"]
     assert rep["gamma_paper_plant"] >= rep["gamma_paper_plant_lower_bound"] == 1.0
@@ -179,7 +183,20 @@ def test_console_entry_point_exit_code(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.run([sys.executable, "-m", "synthesis", "check", str(tmp_path / "nothing")],
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
-    assert p.returncode == 2 and "is not a gain directory" in p.stderr
+    assert p.returncode == 2 and "nothing: no such directory" in p.stderr
+    (tmp_path / "file").write_text("")
+    p = subprocess.run([sys.executable, "-m", "synthesis", "check", str(tmp_path / "file")],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert p.returncode == 2 and "file: is not a directory" in p.stderr
+
+
+def test_check_n_out_of_range_and_argparse_errors(gain_dir, capsys):
+    rc, err = _check(gain_dir, capsys, "--n", "-3")
+    assert rc == 2 and "--n=-3: number of segments must be an integer >= 4" in err and "rows" not in err
+    rc = main(["--n", "abc", "--out", "x"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.strip() == ("error: python -m synthesis: argument --n: invalid int value: 'abc' "
+                                       "(see python -m synthesis --help)")
 
 
 DEFAULT_GAINS = ROOT / "ros2_ws/src/soft_arm/config/gains_n40"

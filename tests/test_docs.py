@@ -1,0 +1,142 @@
+"""The README and docs against the tools: every documented command and flag exists, every quoted
+figure of a design equals its source (``make docs`` regenerates them)."""
+
+import json
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def _parsers():
+    from ros2lite.__main__ import build_parser as ros2_parser
+    from sim.__main__ import build_parser as sim_parser
+    from spawner.cli import build_parser as spawn_parser
+    from synthesis.__main__ import check_parser, design_parser
+    return {"spawn": spawn_parser(), "synthesis": design_parser(), "synthesis check": check_parser(),
+            "ros2": ros2_parser(), "sim": sim_parser()}
+
+
+_CMD = re.compile(r"(scripts/spawn\.py|python -m synthesis check|python -m synthesis|python -m sim|^\$ ros2|`ros2)"
+                  r"([^`\n]*)", re.M)
+
+
+def _commands():
+    """(doc, tool, argument words) of every command line in the docs."""
+    found = []
+    for doc in DOCS:
+        for m in _CMD.finditer(doc.read_text()):
+            head, rest = m.group(1), m.group(2)
+            tool = {"scripts/spawn.py": "spawn", "python -m synthesis check": "synthesis check",
+                    "python -m synthesis": "synthesis", "python -m sim": "sim"}.get(head, "ros2")
+            rest = rest.split("#")[0].split("|")[0]
+            try:
+                words = shlex.split(rest.replace("...", ""))
+            except ValueError:
+                words = rest.split()
+            found.append((doc.name, tool, words))
+    return found
+
+
+def _options(parser):
+    import argparse
+    out = set()
+    for a in parser._actions:
+        out.update(a.option_strings)
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sub in a.choices.items():
+                out.update(_options(sub))
+    return out
+
+
+def _subcommand(parser, words):
+    """Follow the verbs in ``words`` down the sub-parsers; returns (parser, path) or raises KeyError."""
+    import argparse
+    path = []
+    for w in words:
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if not subs or w.startswith("-"):
+            break
+        if w not in subs[0].choices:
+            if path:      # a positional argument of the verb
+                break
+            raise KeyError(w)
+        parser = subs[0].choices[w]
+        path.append(w)
+    return parser, path
+
+
+def test_every_documented_flag_and_verb_exists():
+    parsers = _parsers()
+    missing = []
+    for doc, tool, words in _commands():
+        if tool == "sim" and words and words[0] in ("simulate", "validate"):
+            continue                      # the sim CLI's verbs are checked by tests/test_sim_cli.py
+        parser = parsers[tool]
+        if tool == "ros2":
+            # ros2cli's own commands of a full install (bag, security, ...) are named too; the
+            # project's command families are checked verb by verb
+            if not words or words[0] not in ("node", "topic", "param", "service", "interface", "daemon"):
+                continue
+            try:
+                parser, _ = _subcommand(parser, words)
+            except KeyError as e:
+                missing.append((doc, "ros2 " + " ".join(words), f"verb {e}"))
+                continue
+        opts = _options(parser)
+        for w in words:
+            flag = w.split("=")[0]
+            if re.fullmatch(r"--[a-zA-Z][\w-]*|-[a-zA-Z]", flag) and flag not in opts:
+                missing.append((doc, tool + " " + " ".join(words), flag))
+    assert not missing, missing
+
+
+def test_the_flag_check_can_fail():
+    parsers = _parsers()
+    assert "--kill" in _options(parsers["spawn"]) and "--no-such-flag" not in _options(parsers["spawn"])
+    with pytest.raises(KeyError):
+        _subcommand(parsers["ros2"], ["nonsense"])
+    parser, path = _subcommand(parsers["ros2"], ["param", "describe", "/arm/segment_07", "k_w"])
+    assert path == ["param", "describe"] and "--include-hidden-nodes" in _options(parser)
+
+
+def _make_docs():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_quoted_design_figures_equal_their_source():
+    mod = _make_docs()
+    assert len(mod.QUOTES) >= 8
+    assert mod.mismatches() == []
+
+
+def test_a_changed_quote_is_found(tmp_path, monkeypatch):
+    mod = _make_docs()
+    (tmp_path / "docs" / "data").mkdir(parents=True)
+    (tmp_path / "docs" / "data" / "fault_demo.json").write_text(json.dumps({"rho_one_dead": 0.99372}))
+    (tmp_path / "README.md").write_text("has spectral radius 0.9938 at 100 Hz with its\n"
+                                        "neighbours on their fallback rows")
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    monkeypatch.setattr(mod, "QUOTES", mod.QUOTES[:1])
+    assert mod.mismatches() == [("README.md", mod.QUOTES[0][1], "0.9938", "0.9937")]
+    mod.write_quotes()
+    assert mod.mismatches() == []
+
+
+def test_listings_are_elided_like_the_readme():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    nodes = ["/arm/beam_simulator", "/arm/recorder"] + [f"/arm/segment_{i:02d}" for i in range(1, 41)]
+    assert mod._elide(nodes) == ["/arm/beam_simulator", "/arm/recorder", "/arm/segment_01", "/arm/segment_02",
+                                 "...", "/arm/segment_40"]
+    assert mod._elide(nodes[:4]) == nodes[:4]
