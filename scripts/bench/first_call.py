@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The first ``ros2 node list`` from a second shell against a running arm (``--duration 0``).
 
-    .venv/bin/python scripts/bench_first_call.py [--n 40] [--gains DIR] [--delay 6] [--repeats 3] [--domain-id 49]
+    .venv/bin/python scripts/bench/first_call.py [--n 40] [--gains DIR] [--delay 6] [--repeats 3] [--domain-id 49]
 
 Starts the arm until stopped, reads its export lines, waits ``--delay`` s after "graph complete"
 (the time a person takes to paste the exports), then times, alternating, a fresh ``ros2 node
@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def main(argv=None) -> int:
