@@ -307,9 +307,13 @@ def _probe_start(args):
     if args.probe_timeout <= 0:
         return None
     tmp = tempfile.TemporaryDirectory(prefix="softarm-probe-")
-    prof = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 16 if args.plan_obj is None else
-                         _participants(args), **host_profile_kw(args, server_tools=True))
-    env = dict(os.environ, **client_env(prof, args.domain_id))
+    if args.plan_obj is not None and args.plan_obj.security == "tls":
+        from spawner.tls import client_files, strip_env
+        env = strip_env(dict(os.environ, **client_files(args.plan_obj, args.host, Path(tmp.name), args.domain_id)))
+    else:
+        prof = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 16 if args.plan_obj is None else
+                             _participants(args), **host_profile_kw(args, server_tools=True))
+        env = dict(os.environ, **client_env(prof, args.domain_id))
     env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)] + (
         [env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     proc = subprocess.Popen(probe_command(args.probe_timeout, _mine(args) if args.plan_obj else None), env=env,
@@ -399,6 +403,9 @@ def apply_plan(args, argv) -> None:
         args.start_timeout = plan.start_timeout
     if args.foxglove is None and host.foxglove is not None:
         args.foxglove = host.foxglove      # the bridge of the plan runs on this host
+    if plan.security == "tls":
+        from spawner.tls import preflight
+        preflight(plan, host.name)         # exit 2 naming the host: Fast DDS would fail silently
 
 
 def run(argv=None) -> int:
@@ -471,6 +478,8 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         for p in g.segments:
             p.start()
         watch = g.start_clock_watch()     # before the run starts, so it sees /clock from step 0
+        from spawner.tls import start_listen_check
+        start_listen_check(g, failed, say)
         g.write_state("starting")
         t_running = None
         bridge_url = None

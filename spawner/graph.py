@@ -187,6 +187,9 @@ class Graph:
             bridge_env = dict(env, **self.tools_env)
             self.bridge = Proc("foxglove_bridge", [py, "-m", "soft_arm.foxglove_bridge", "--ros-args"]
                                + _params(bridge_params), bridge_env, out / "logs")
+        if plan is not None and plan.security == "tls":
+            from spawner.tls import apply
+            apply(self)            # every process its own TLS listening profile (spawner.tls)
 
     def start_clock_watch(self):
         """Start the clock watch for the ``--kill`` / ``--kick-at`` instants (None if there are none)."""
@@ -220,7 +223,7 @@ class Graph:
 
     def export_lines(self) -> str:
         return "\n".join(f"export {k}={shlex.quote(v)}" for k, v in self.tools_env.items()
-                         if k.startswith(("ROS_", "RMW_", "FASTRTPS_", "FASTDDS_")))
+                         if k.startswith(("ROS_", "RMW_", "FASTRTPS_", "FASTDDS_", "OPENSSL_CONF")))
 
     def write_state(self, state: str):
         from soft_arm.runtime import write_json_atomic

@@ -12,6 +12,7 @@ A plan is a YAML mapping (format frozen in docs/ARCHITECTURE.md, "Deployment pla
     domain_id: 0
     discovery: {mode: peers}  # or {mode: server, server_host: sim, port: 11811}
     shared_memory: false
+    security: none            # or tls, with certs: DIR and ca_sha256: <64 hex> (spawner.tls)
 
 :func:`read_plan` parses and validates the whole plan before anything starts; every error is a
 :class:`common.errors.PlanError` with one line naming the file and the key. :func:`check_host`
@@ -33,13 +34,17 @@ from pathlib import Path
 from common.errors import PlanError, SoftArmError
 
 __all__ = ["Plan", "Host", "Discovery", "read_plan", "parse_plan", "check_host", "gain_digest",
-           "DEFAULT_SERVER_PORT", "DISCOVERY_MODES", "TOP_KEYS", "HOST_KEYS"]
+           "DEFAULT_SERVER_PORT", "DISCOVERY_MODES", "TOP_KEYS", "HOST_KEYS", "SECURITY_MODES", "DEFAULT_TLS_PORT"]
 
 DEFAULT_SERVER_PORT = 11811
 DISCOVERY_MODES = ("peers", "server")
+SECURITY_MODES = ("none", "tls")
+#: First TLS listening port of a host (below Linux's ephemeral range 32768-60999).
+DEFAULT_TLS_PORT = 27100
 TOP_KEYS = ("n", "hosts", "mode", "duration", "rate", "domain_id", "discovery", "shared_memory", "gains",
-            "gain_digest", "start_timeout", "host_lost_timeout")
-HOST_KEYS = ("address", "simulator", "recorder", "segments", "foxglove")
+            "gain_digest", "start_timeout", "host_lost_timeout", "security", "certs", "ca_sha256")
+HOST_KEYS = ("address", "simulator", "recorder", "segments", "foxglove", "tls_port")
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 _DIGEST = re.compile(r"^sha256:[0-9a-f]{64}$")
 #: A plan file larger than this is not a plan (and would only slow the reader down).
@@ -57,6 +62,8 @@ class Host:
     segments: tuple = ()
     #: ``[HOST:]PORT`` of the Foxglove bridge this host starts (``spawn.py --foxglove``), None for none.
     foxglove: str | None = None
+    #: First of the host's TLS listening ports (``security: tls``; ``spawner.tls.host_ports``).
+    tls_port: int = DEFAULT_TLS_PORT
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +92,12 @@ class Plan:
     gain_digest: str | None = None
     start_timeout: float = 120.0
     host_lost_timeout: float = 10.0
+    #: ``none`` or ``tls`` (Fast DDS TLS over TCP between every pair of processes; ``spawner.tls``).
+    security: str = "none"
+    #: Certificate directory (``python -m spawner certs``), resolved against the plan file's directory.
+    certs: str | None = None
+    #: SHA-256 of the CA certificate's DER form, 64 lower-case hex digits.
+    ca_sha256: str | None = None
 
     def host(self, name: str) -> Host:
         """The host called ``name`` (PlanError naming the hosts there are otherwise)."""
@@ -115,6 +128,19 @@ class Plan:
         h = self.host(name)
         segs = len(h.segments) if per_segment else (1 if h.segments else 0)
         return segs + (1 if h.simulator else 0) + (1 if h.recorder else 0) + (1 if h.foxglove else 0)
+
+    def records_on(self, name: str) -> bool:
+        """True if host ``name`` runs the recorder (its ``recorder`` key, else the simulator host)."""
+        h = self.host(name)
+        return h.recorder or (h.simulator and not any(x.recorder for x in self.hosts))
+
+    @property
+    def certs_dir(self) -> Path | None:
+        """``certs`` as a path (relative to the plan file's directory), None without it."""
+        if self.certs is None:
+            return None
+        p = Path(self.certs)
+        return p if p.is_absolute() else Path(self.path).parent / p
 
 
 def _bool(where, v):
@@ -226,7 +252,8 @@ def parse_plan(doc, path: str = "plan") -> Plan:
         if not (sim or rec or segs):
             # The bridge alone would not end with the run (it does not follow the run state).
             raise PlanError(w, "runs nothing (give it segments, simulator: true or recorder: true)")
-        hosts.append(Host(name, addr, sim, rec, segs, fox))
+        tls_port = _number(f"{w}.tls_port", h.get("tls_port", DEFAULT_TLS_PORT), 1024, 65535, integer=True)
+        hosts.append(Host(name, addr, sim, rec, segs, fox, tls_port))
     missing = [s for s in range(1, n + 1) if s not in owner]
     if missing:
         raise PlanError(f"{path}: hosts", f"segment {missing[0]} is on no host ({len(missing)} missing)")
@@ -286,7 +313,47 @@ def parse_plan(doc, path: str = "plan") -> Plan:
         elif server is not None:
             raise PlanError(f"{path}: discovery.server_host", "only with mode: server")
         kw["discovery"] = Discovery(mode, server, port)
-    return Plan(path=path, n=n, hosts=tuple(hosts), **kw)
+    _security(doc, path, kw)
+    plan = Plan(path=path, n=n, hosts=tuple(hosts), **kw)
+    if plan.security == "tls":
+        from spawner.tls import host_ports
+        for h in plan.hosts:
+            ports = host_ports(plan, h.name)
+            if max(ports.values()) > 65535:
+                raise PlanError(f"{path}: hosts.{h.name}.tls_port", f"{h.tls_port}: the host's {len(ports)} "
+                                f"listening ports {h.tls_port}..{h.tls_port + len(ports) - 1} pass 65535")
+    return plan
+
+
+def _security(doc, path, kw) -> None:
+    """The keys ``security``, ``certs`` and ``ca_sha256`` into ``kw`` (``certs`` and ``ca_sha256`` are
+    read with ``security: none`` too, and unused: switching TLS off is a one-line change)."""
+    sec = doc.get("security", "none")
+    if sec not in SECURITY_MODES:
+        raise PlanError(f"{path}: security", f"{str(sec)[:40]!r}: must be one of {', '.join(SECURITY_MODES)}")
+    kw["security"] = sec
+    if "certs" in doc:
+        if not isinstance(doc["certs"], str) or not doc["certs"]:
+            raise PlanError(f"{path}: certs", f"{str(doc['certs'])[:60]!r}: must be a directory path "
+                            "(python -m spawner certs --plan PLAN --out DIR makes it)")
+        kw["certs"] = doc["certs"]
+    if "ca_sha256" in doc:
+        v = doc["ca_sha256"]
+        if not isinstance(v, str) or not _SHA256.match(v):
+            raise PlanError(f"{path}: ca_sha256", f"{str(v)[:80]!r}: must be 64 lower-case hex digits (the SHA-256 "
+                            "of the CA certificate's DER form, printed by python -m spawner certs)")
+        kw["ca_sha256"] = v
+    if sec != "tls":
+        return
+    if "certs" not in kw:
+        raise PlanError(f"{path}: certs", "missing: security: tls needs certs: DIR (python -m spawner certs "
+                        "--plan PLAN --out DIR makes it)")
+    if kw.get("shared_memory"):
+        raise PlanError(f"{path}: shared_memory", "true: refused with security: tls (shared memory is not encrypted "
+                        "and bypasses the TLS links)")
+    if kw.get("discovery", Discovery()).mode == "server":
+        raise PlanError(f"{path}: discovery.mode", "server: refused with security: tls (fast-discovery-server "
+                        "speaks UDP only)")
 
 
 def read_plan(path) -> Plan:

@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = ["profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
-           "participants_for", "SERVER_PREFIX"]
+           "participants_for", "SERVER_PREFIX", "tls_profile_xml", "TLS_OPTIONS"]
 
 #: Participant ids whose ports stay inside the domain's 250-port block: 10 + 2 * 119 + 1 < 250.
 MAX_PARTICIPANT_ID = 119
@@ -122,6 +122,86 @@ def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.
         <defaultUnicastLocatorList>
           <locator><udpv4><address>{address}</address></udpv4></locator>
         </defaultUnicastLocatorList>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+
+#: OpenSSL options of every TLS context: TLS 1.2 or newer, no compression (CRIME).
+TLS_OPTIONS = ("DEFAULT_WORKAROUNDS", "NO_COMPRESSION", "NO_SSLV2", "NO_SSLV3", "NO_TLSV1", "NO_TLSV1_1")
+
+_WRITER_PROFILE = """    <data_writer profile_name="soft_arm_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
+"""
+
+
+def _xml_text(v) -> str:
+    from xml.sax.saxutils import escape
+    return escape(str(v))
+
+
+def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, key, ca) -> str:
+    """The profile of one participant of a ``security: tls`` plan: Fast DDS TLS over TCPv4 only.
+
+    Parameters
+    ----------
+    domain_id : int
+        ROS_DOMAIN_ID (written in the comment; TCP locators carry the physical port).
+    address : str
+        The host's plan address: the interface the transport uses (same-host traffic goes to it too).
+    listen_port : int or None
+        The TCP port this participant accepts connections on; None: client-only (tools).
+    peers : list of (str, int)
+        ``(address, port)`` of every listening participant this one connects to.
+    cert, key, ca : path-like
+        The host's certificate chain, private key and CA certificate (PEM).
+
+    No UDP, no shared memory, builtin transports off; no fixed ``handshake_role`` (the side that
+    opens a connection is decided by addresses and ports). ``verify_mode`` VERIFY_PEER applies to
+    the connecting side; the accepting side's demand for a certificate comes from the process's
+    ``OPENSSL_CONF`` (``spawner.tls.openssl_conf_text``).
+    """
+    if not 0 <= int(domain_id) <= 232:
+        raise ValueError(f"domain_id={domain_id!r}: must be in 0..232")
+    listen = (f"        <listening_ports><port>{int(listen_port)}</port></listening_ports>\n"
+              if listen_port is not None else "")
+    peer_lines = "\n".join(
+        f"            <locator><tcpv4><address>{a}</address><physical_port>{int(p)}</physical_port></tcpv4></locator>"
+        for a, p in peers)
+    options = "".join(f"<option>{o}</option>" for o in TLS_OPTIONS)
+    role = f"listening on {address}:{int(listen_port)}" if listen_port is not None else "client only"
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- soft_arm: TLS over TCPv4 only, {role} (domain {int(domain_id)}, {len(peers)} peers). -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>soft_arm_tls</transport_id>
+        <type>TCPv4</type>
+        <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
+{listen}        <tls>
+          <private_key_file>{_xml_text(key)}</private_key_file>
+          <cert_chain_file>{_xml_text(cert)}</cert_chain_file>
+          <verify_file>{_xml_text(ca)}</verify_file>
+          <verify_mode><verify>VERIFY_PEER</verify><verify>VERIFY_FAIL_IF_NO_PEER_CERT</verify></verify_mode>
+          <options>{options}</options>
+        </tls>
+      </transport_descriptor>
+    </transport_descriptors>
+{_WRITER_PROFILE}    <participant profile_name="soft_arm_tls" is_default_profile="true">
+      <rtps>
+        <userTransports><transport_id>soft_arm_tls</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <initialPeersList>
+{peer_lines}
+          </initialPeersList>
+        </builtin>
       </rtps>
     </participant>
   </profiles>
