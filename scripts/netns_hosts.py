@@ -29,18 +29,23 @@ from spawner.plan import read_plan  # noqa: E402
 
 
 def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=600.0, on_running=None,
-             stagger_s=1.0) -> dict:
+             stagger_s=1.0, extra_hosts=(), on_created=None) -> dict:
     """Run a plan across namespaces; returns ``{"status": {host: rc}, "bytes": {host: {...}}, ...}``.
 
     ``on_running(hosts, procs)`` (optional) is called once every spawner is started, inside the
-    namespaces' lifetime (the fault tests take links down from there).
+    namespaces' lifetime (the fault tests take links down from there). ``extra_hosts``: more
+    ``(name, address)`` namespaces on the same switch that run no spawner (strangers of the
+    security tests); ``on_created(hosts)`` is called once the namespaces exist, before any spawner
+    starts (a capture on the links).
     """
     plan = read_plan(plan_path)
     names = [h.name for h in plan.hosts]
     order = list(order or names)
     out = Path(out)
     procs = {}
-    with NetnsHosts([(h.name, h.address) for h in plan.hosts], prefix=prefix) as hosts:
+    with NetnsHosts([(h.name, h.address) for h in plan.hosts] + list(extra_hosts), prefix=prefix) as hosts:
+        if on_created is not None:
+            on_created(hosts)
         def on_term(*_):
             raise KeyboardInterrupt()
         old = signal.signal(signal.SIGTERM, on_term)   # SIGINT raises KeyboardInterrupt already

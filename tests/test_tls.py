@@ -266,3 +266,40 @@ def test_profiles_are_tls_tcp_only_and_the_env_adds_no_transport(made):
     assert not set(UNENCRYPTED_ENV) & set(env)
     conf = openssl_conf_text()
     assert "VerifyMode = Peer,Require" in conf and "MinProtocol = TLSv1.2" in conf
+
+
+def _spawn(args, tmp_path):
+    from graph_fixtures import node_env
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "spawn.py"), *args], capture_output=True, text=True,
+                          cwd=ROOT, env=node_env(), timeout=120)
+
+
+@pytest.mark.parametrize("change, words", [(_expired, "cert.pem: expired on"), (_foreign_all, "(a foreign CA)")])
+def test_spawner_refuses_a_host_with_an_expired_or_foreign_certificate_before_its_start(made, tmp_path, change,
+                                                                                       words):
+    """Host a of the plan is this machine (127.0.0.1): the refusal comes before any DDS or file."""
+    tmp, plan = made
+    d = tmp_path / "certs"
+    for h in ("sim", "a", "b"):
+        _copy_host(tmp / "certs" / h, d / h)
+    change(d / "a", tmp)
+    doc = _doc(ca_sha256=plan.ca_sha256)
+    doc["hosts"]["a"]["address"] = "127.0.0.1"
+    f = tmp_path / "plan.yaml"
+    f.write_text(yaml.safe_dump(doc, sort_keys=False))
+    out = tmp_path / "run"
+    r = _spawn(["--plan", str(f), "--host", "a", "--out", str(out), "--skip-check"], tmp_path)
+    assert r.returncode == 2, r.stdout + r.stderr
+    line = r.stderr.strip()
+    assert line.startswith("error: host a: ") and words in line and "\n" not in line, line
+    assert not out.exists() and r.stdout == ""
+
+
+def test_spawner_refuses_tls_with_shared_memory_in_one_line(tmp_path):
+    doc = _doc(shared_memory=True)
+    doc["hosts"]["a"]["address"] = "127.0.0.1"
+    f = tmp_path / "plan.yaml"
+    f.write_text(yaml.safe_dump(doc, sort_keys=False))
+    r = _spawn(["--plan", str(f), "--host", "a", "--out", str(tmp_path / "run")], tmp_path)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "shared_memory: true: refused with security: tls" in r.stderr

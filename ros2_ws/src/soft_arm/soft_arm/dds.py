@@ -159,7 +159,8 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
     peers : list of (str, int)
         ``(address, port)`` of every listening participant this one connects to.
     cert, key, ca : path-like
-        The host's certificate chain, private key and CA certificate (PEM).
+        The host's certificate chain, private key and CA certificate (PEM); ``cert`` None: the
+        participant shows no certificate (a stranger of the tests: refused by every arm process).
 
     No UDP, no shared memory, builtin transports off; no fixed ``handshake_role`` (the side that
     opens a connection is decided by addresses and ports). ``verify_mode`` VERIFY_PEER applies to
@@ -173,6 +174,8 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
     peer_lines = "\n".join(
         f"            <locator><tcpv4><address>{a}</address><physical_port>{int(p)}</physical_port></tcpv4></locator>"
         for a, p in peers)
+    own = "" if cert is None else (f"          <private_key_file>{_xml_text(key)}</private_key_file>\n"
+                                   f"          <cert_chain_file>{_xml_text(cert)}</cert_chain_file>\n")
     options = "".join(f"<option>{o}</option>" for o in TLS_OPTIONS)
     role = f"listening on {address}:{int(listen_port)}" if listen_port is not None else "client only"
     return f"""<?xml version="1.0" encoding="UTF-8" ?>
@@ -185,9 +188,7 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
         <type>TCPv4</type>
         <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
 {listen}        <tls>
-          <private_key_file>{_xml_text(key)}</private_key_file>
-          <cert_chain_file>{_xml_text(cert)}</cert_chain_file>
-          <verify_file>{_xml_text(ca)}</verify_file>
+{own}          <verify_file>{_xml_text(ca)}</verify_file>
           <verify_mode><verify>VERIFY_PEER</verify><verify>VERIFY_FAIL_IF_NO_PEER_CERT</verify></verify_mode>
           <options>{options}</options>
         </tls>

@@ -1,0 +1,307 @@
+"""The arm across three TLS hosts (network namespaces), with strangers in a fourth (plan ``security: tls``).
+
+One shared run (module scope): simulator host; segments 1-5; segments 6-10, lockstep, every process
+on Fast DDS TLS over TCP (docs/ARCHITECTURE.md "Links between hosts: TLS"), ``--on-rogue log``.
+Before any spawner starts, raw packet captures (AF_PACKET, in Python: no tcpdump needed) run on
+the switch (every link) and inside host ``a`` (its loopback too: same-host traffic). While the arm
+runs, four strangers in namespace ``x`` connect to every arm port: one with a certificate of the
+plan's CA (the test's own control: it must see the arm, receive a state topic, and be flagged by
+the rogue watch), one with a certificate of another CA, one with none, and a plain UDP participant:
+they must see no arm node or topic, receive nothing, and the rogue watch must not see them.
+Skipped with a one-line reason where namespaces cannot be made. Domain 76.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from graph_fixtures import PY, node_env, synthesized_gains
+from spawner.netns import available
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+_WHY = available()
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
+              pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
+
+DOMAIN = 76
+ADDR = {"sim": "10.213.76.1", "a": "10.213.76.2", "b": "10.213.76.3"}
+STRANGER_ADDR = "10.213.76.9"
+STRANGER_S = 30.0
+#: Bytes of the arm's traffic that plain RTPS carries in clear: topic and node names.
+MARKERS = [b"segment_07", b"rt/arm/", b"beam_simulator"]
+CONTROL_MARK = b"softarm-capture-control segment_07"
+
+CAPTURE = r'''
+import json, signal, socket, struct, sys
+out, hosts, markers = sys.argv[1], set(sys.argv[2].split(",")), [m.encode() for m in sys.argv[3].split(",")]
+s = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(0x0003))   # every frame, every interface
+s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 24)
+s.settimeout(0.2)
+c = {"frames": 0, "ipv4": 0, "tcp_from_hosts": 0, "udp_from_hosts": 0, "udp_other": 0, "udp_ports_from_hosts": [],
+     "marker_hits_from_hosts": {m.decode(): 0 for m in markers}, "marker_hits_other": {m.decode(): 0 for m in markers},
+     "ipv6_udp": 0, "tls_records_from_hosts": 0}
+stop = []
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+print("ready", flush=True)
+while not stop:
+    try:
+        f = s.recv(65535)
+    except socket.timeout:
+        continue
+    except InterruptedError:
+        continue
+    c["frames"] += 1
+    if len(f) < 34:
+        continue
+    etype = struct.unpack("!H", f[12:14])[0]
+    if etype == 0x86DD and len(f) > 20 and f[20] == 17:
+        c["ipv6_udp"] += 1
+        continue
+    if etype != 0x0800:
+        continue
+    c["ipv4"] += 1
+    ip = f[14:]
+    ihl = (ip[0] & 0x0F) * 4
+    proto, src = ip[9], socket.inet_ntoa(ip[12:16])
+    payload = ip[ihl:]
+    mine = src in hosts
+    if proto == 6 and mine:
+        c["tcp_from_hosts"] += 1
+        off = (payload[12] >> 4) * 4 if len(payload) > 12 else 0
+        if payload[off:off + 1] == b"\x17":          # a TLS application-data record starts here
+            c["tls_records_from_hosts"] += 1
+    if proto == 17:
+        if mine:
+            c["udp_from_hosts"] += 1
+            if len(c["udp_ports_from_hosts"]) < 20:
+                c["udp_ports_from_hosts"].append(struct.unpack("!HH", payload[:4]))
+        else:
+            c["udp_other"] += 1
+    for m in markers:
+        if m in payload:
+            c["marker_hits_from_hosts" if mine else "marker_hits_other"][m.decode()] += 1
+json.dump(c, open(out, "w"))
+'''
+
+STRANGER = r'''
+import json, sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from soft_arm.qos import STEP_QOS
+name, secs = sys.argv[1], float(sys.argv[2])
+rclpy.init()
+node = Node(name)
+got = []
+node.create_subscription(JointState, "/arm/segment_07/state", lambda m: got.append(1), qos_profile_sensor_data)
+pub = node.create_publisher(JointState, "/arm/segment_03/command", STEP_QOS)
+m = JointState()
+m.name = ["segment_03"]
+m.effort = [50.0]                # stamp 0: stale for the arm (never applied), the graph alone tells it is there
+nodes, topics = set(), set()
+t_end = time.monotonic() + secs
+first = None
+while time.monotonic() < t_end:
+    pub.publish(m)
+    rclpy.spin_once(node, timeout_sec=0.05)
+    nodes |= {f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces() if ns.startswith("/arm")}
+    topics |= {t for t, _ in node.get_topic_names_and_types() if t.startswith("/arm/") and t != "/arm/segment_03/command"
+               and t != "/arm/segment_07/state"}
+    if got and first is None:
+        first = secs - (t_end - time.monotonic())
+print(json.dumps({"name": name, "nodes": sorted(nodes), "topics": sorted(topics), "samples": len(got),
+                  "first_sample_s": first}), flush=True)
+node.destroy_node()
+rclpy.shutdown()
+'''
+
+
+def _plan(tmp_path, gains, certs, digest):
+    d = {"n": 10, "hosts": {"sim": {"address": ADDR["sim"], "simulator": True, "recorder": True},
+                            "a": {"address": ADDR["a"], "segments": "1-5"},
+                            "b": {"address": ADDR["b"], "segments": "6-10", "tls_port": 27300}},
+         "domain_id": DOMAIN, "gains": str(gains), "duration": 10.0, "security": "tls", "certs": str(certs),
+         "ca_sha256": digest}
+    f = tmp_path / "plan.yaml"
+    f.write_text(yaml.safe_dump(d, sort_keys=False))
+    return f
+
+
+def _stranger_envs(tmp_path, plan, certs: Path, foreign: Path) -> dict:
+    """The four strangers' environments (profiles written under tmp_path/strangers)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+    from soft_arm.dds import client_env, profile_xml, tls_profile_xml
+    from spawner.tls import all_listeners, issue, openssl_conf_text, strip_env, write_host_files
+    d = tmp_path / "strangers"
+    (d / "ok").mkdir(parents=True)
+    ca_key = serialization.load_pem_private_key((certs / "ca" / "ca.key").read_bytes(), None)
+    ca = x509.load_pem_x509_certificate((certs / "ca" / "ca.pem").read_bytes())
+    write_host_files(d / "ok", ca, *issue(ca_key, ca, "x", STRANGER_ADDR, 1.0))
+    conf = d / "openssl.cnf"
+    conf.write_text(openssl_conf_text())
+    peers = all_listeners(plan)
+    envs = {}
+    for name, cdir, with_cert in (("stranger_ok", d / "ok", True), ("stranger_foreign", foreign / "a", True),
+                                  ("stranger_nocert", certs / "a", False)):
+        xml = d / f"{name}.xml"
+        xml.write_text(tls_profile_xml(DOMAIN, address=STRANGER_ADDR, listen_port=None, peers=peers,
+                                       cert=(cdir / "cert.pem") if with_cert else None,
+                                       key=(cdir / "key.pem") if with_cert else None, ca=cdir / "ca.pem"))
+        envs[name] = strip_env(node_env({**client_env(xml, DOMAIN), "OPENSSL_CONF": str(conf)}))
+    # A plain participant as the arm would be without TLS: UDP to every host address.
+    xml = d / "stranger_udp.xml"
+    xml.write_text(profile_xml(DOMAIN, 24, address=STRANGER_ADDR, peers=list(ADDR.values()), shared_memory=False))
+    envs["stranger_udp"] = strip_env(node_env(client_env(xml, DOMAIN)))
+    return envs
+
+
+def _wait_started(out: Path, timeout=150.0) -> bool:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if (out / "sim" / "started.json").exists():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+@pytest.fixture(scope="module")
+def tls_run(tmp_path_factory):
+    from netns_hosts import run_plan
+    from spawner.plan import read_plan
+    from spawner.tls import make_certs
+    tmp = tmp_path_factory.mktemp("tls_hosts")
+    gains = synthesized_gains(10)
+    first = _plan(tmp, gains, tmp / "certs", "0" * 64)
+    digest = make_certs(read_plan(first), tmp / "certs")
+    make_certs(read_plan(first), tmp / "foreign")
+    plan_file = _plan(tmp, gains, tmp / "certs", digest)
+    plan = read_plan(plan_file)
+    envs = _stranger_envs(tmp, plan, tmp / "certs", tmp / "foreign")
+    out = tmp / "run"
+    out.mkdir()
+    res = {"strangers": {}, "node_list": None}
+    caps, strangers = {}, {}
+
+    def on_created(hosts):
+        for where in ("sw", "a"):
+            argv = [PY, "-c", CAPTURE, str(tmp / f"capture_{where}.json"), ",".join(ADDR.values()), ",".join(
+                m.decode() for m in MARKERS + [CONTROL_MARK])]
+            ns = hosts.sw if where == "sw" else hosts.ns("a")
+            caps[where] = subprocess.Popen(["ip", "netns", "exec", ns, *argv], stdout=subprocess.PIPE, text=True)
+            assert caps[where].stdout.readline().strip() == "ready"
+
+    def during(hosts, procs):
+        for name, env in envs.items():
+            strangers[name] = subprocess.Popen(hosts.exec_argv("x", [PY, "-c", STRANGER, name, str(STRANGER_S)]),
+                                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                               cwd=ROOT)
+        # The capture's own control: a datagram with a marker, from the stranger's namespace.
+        subprocess.run(hosts.exec_argv("x", [PY, "-c", "import socket,sys; socket.socket(socket.AF_INET, "
+                                             "socket.SOCK_DGRAM).sendto(sys.argv[1].encode(), (sys.argv[2], 9))",
+                                             CONTROL_MARK.decode(), ADDR["b"]]), check=True)
+        res["started"] = _wait_started(out)
+        # ros2 on a TLS host, through the client-only profile of its export lines.
+        if res["started"]:
+            env = node_env(json.loads((out / "a" / "spawn.json").read_text())["env"])
+            r = subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list"]), env=env,
+                               capture_output=True, text=True, timeout=90, cwd=ROOT)
+            subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "daemon", "stop"]), env=env,
+                           capture_output=True, text=True, timeout=60, cwd=ROOT)
+            res["node_list"] = sorted(x.strip() for x in r.stdout.splitlines() if x.strip().startswith("/arm/"))
+        for name, p in strangers.items():
+            o, e = p.communicate(timeout=STRANGER_S + 90)
+            res["strangers"][name] = (p.returncode, o, e[-1500:])
+
+    try:
+        r = run_plan(plan_file, out, order=["a", "b", "sim"], spawn_args=["--skip-check", "--no-plot", "--on-rogue",
+                                                                            "log"],
+                     extra_hosts=[("x", STRANGER_ADDR)], on_created=on_created, on_running=during)
+    finally:
+        for p in list(caps.values()) + list(strangers.values()):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in caps.values():
+            p.wait(timeout=30)
+    res["run"] = r
+    for where in caps:
+        res[f"capture_{where}"] = json.loads((tmp / f"capture_{where}.json").read_text())
+    return tmp, out, gains, res
+
+
+def test_three_tls_hosts_lockstep_equals_offline(tls_run):
+    from sim.params import ModelSpec
+    from sim.simulate import simulate
+    from synthesis.gains import read_gain_dir
+    tmp, out, gains, res = tls_run
+    r = res["run"]
+    assert res["started"], "the simulator host never started stepping"
+    assert r["status"] == {"sim": 0, "a": 0, "b": 0}, (r, (out / "a.console.log").read_text()[-2000:])
+    assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
+    for name in ("sim", "a", "b"):
+        assert r["bytes"][name]["from_host"] > 100_000 and r["bytes"][name]["to_host"] > 100_000, r["bytes"]
+    z = np.load(out / "sim" / "run.npz")
+    K = read_gain_dir(gains, n=10).K
+    ref = simulate(ModelSpec(n=10), K, dt=float(z["dt"]), T=z["u"].shape[0] * float(z["dt"]))
+    assert z["u"].shape[0] == 1000
+    assert float(np.max(np.abs(z["x"] - ref.x))) <= 1e-9 * float(np.max(np.abs(ref.x)))
+    s = json.loads((out / "sim" / "summary.json").read_text())
+    assert s["status"] == "completed" and s["missing_commands"] == 0, s
+    rec = json.loads((out / "sim" / "recorder.json").read_text())
+    assert rec["total_gaps"] == 0 and rec["received"]["/arm/segment_07/state"] == 1000, rec["gaps"]
+    # Every process had its own TLS profile and OpenSSL config, on its port by role.
+    prof = (out / "b" / "tls" / "segment_06.xml").read_text()
+    assert "<port>27300</port>" in prof and "udpv4" not in prof.lower()
+    assert (out / "b" / "tls" / "segment_06.cnf").read_text().count("VerifyMode = Peer,Require") == 1
+    env = json.loads((out / "a" / "spawn.json").read_text())["env"]
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("/tls/client.xml") and env["OPENSSL_CONF"].endswith(".cnf")
+    assert "<listening_ports>" not in (out / "a" / "fastdds.xml").read_text()
+
+
+def test_ros2_on_a_tls_host_sees_the_arm(tls_run):
+    _, _, _, res = tls_run
+    want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
+    assert [x for x in res["node_list"] if x in want] == want, res["node_list"]
+
+
+def test_only_a_certificate_of_the_plans_ca_joins(tls_run):
+    _, out, _, res = tls_run
+    st = {}
+    for name, (rc, o, e) in res["strangers"].items():
+        assert rc == 0, (name, e)
+        st[name] = json.loads(o.strip().splitlines()[-1])
+    ok = st["stranger_ok"]
+    # The control: a certificate of the plan's CA sees the arm and receives its state ...
+    assert "/arm/beam_simulator" in ok["nodes"] and "/arm/segment_07" in ok["nodes"], ok
+    assert ok["samples"] > 0, ok
+    # ... and the others see nothing and receive nothing.
+    for name in ("stranger_foreign", "stranger_nocert", "stranger_udp"):
+        assert st[name]["nodes"] == [] and st[name]["topics"] == [] and st[name]["samples"] == 0, st[name]
+    # The rogue watch saw the control's publisher on the command topic, and no one else.
+    s = json.loads((out / "sim" / "summary.json").read_text())
+    assert {r["node"] for r in s["rogue_publishers"]} == {"/stranger_ok"}, s["rogue_publishers"]
+
+
+def test_the_links_carry_no_udp_and_no_clear_text(tls_run):
+    _, _, _, res = tls_run
+    for where in ("sw", "a"):
+        c = res[f"capture_{where}"]
+        # The capture works: it saw the hosts' TCP, TLS records among it ...
+        assert c["tcp_from_hosts"] > 1000 and c["tls_records_from_hosts"] > 100, (where, c)
+        # ... no UDP from any host, and none of the names plain RTPS carries in clear.
+        assert c["udp_from_hosts"] == 0, (where, c)
+        assert all(v == 0 for v in c["marker_hits_from_hosts"].values()), (where, c)
+    # The switch saw the control datagram from the stranger's namespace (the parser finds a marker).
+    c = res["capture_sw"]
+    assert c["marker_hits_other"][CONTROL_MARK.decode()] >= 1 and c["udp_other"] >= 1, c
