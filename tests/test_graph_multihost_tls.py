@@ -116,8 +116,8 @@ while time.monotonic() < t_end:
     pub.publish(m)
     rclpy.spin_once(node, timeout_sec=0.05)
     nodes |= {f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces() if ns.startswith("/arm")}
-    topics |= {t for t, _ in node.get_topic_names_and_types() if t.startswith("/arm/") and t != "/arm/segment_03/command"
-               and t != "/arm/segment_07/state"}
+    own = ("/arm/segment_03/command", "/arm/segment_07/state")
+    topics |= {t for t, _ in node.get_topic_names_and_types() if t.startswith("/arm/") and t not in own}
     if got and first is None:
         first = secs - (t_end - time.monotonic())
 print(json.dumps({"name": name, "nodes": sorted(nodes), "topics": sorted(topics), "samples": len(got),
