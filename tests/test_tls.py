@@ -303,3 +303,56 @@ def test_spawner_refuses_tls_with_shared_memory_in_one_line(tmp_path):
     r = _spawn(["--plan", str(f), "--host", "a", "--out", str(tmp_path / "run")], tmp_path)
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "shared_memory: true: refused with security: tls" in r.stderr
+
+
+def test_every_process_of_a_tls_host_gets_its_own_profile_conf_and_a_clean_env(made, tmp_path, monkeypatch):
+    """The Graph of host a (127.0.0.1 here), built but not started: what each child would get."""
+    from graph_fixtures import gains_for
+    from sim.cli import spec_from_args
+    from spawner.cli import apply_plan, build_parser
+    from spawner.graph import Graph
+    from synthesis.gains import read_gain_dir
+    tmp, plan = made
+    d = tmp_path / "certs"
+    for h in ("sim", "a", "b"):
+        _copy_host(tmp / "certs" / h, d / h)
+    doc = _doc(ca_sha256=plan.ca_sha256)
+    doc["hosts"]["a"]["address"] = "127.0.0.1"
+    doc["hosts"]["a"]["tls_port"] = 27150
+    f = tmp_path / "plan.yaml"
+    f.write_text(yaml.safe_dump(doc, sort_keys=False))
+    for v in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"):
+        monkeypatch.setenv(v, "1")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    argv = ["--plan", str(f), "--host", "a"]
+    args = build_parser().parse_args(argv)
+    apply_plan(args, argv)
+    spec = spec_from_args(args)
+    from spawner.cli import validate_flags
+    validate_flags(args, spec)
+    gains = read_gain_dir(gains_for(10), n=10)
+    out = tmp_path / "run"
+    g = Graph(args, spec, gains, out, log=lambda *a, **k: None)
+    assert [p.name for p in g.procs] == [f"segment_{i:02d}" for i in range(1, 6)]
+    assert g.tls_ports == {f"segment_{i:02d}": 27149 + i for i in range(1, 6)}
+    seen = set()
+    from types import SimpleNamespace
+    # The clock watch is started with g.env (not started here: this test runs no DDS process).
+    for p in g.procs + [SimpleNamespace(name="clock_watch", env=g.env)]:
+        prof = Path(p.env["FASTRTPS_DEFAULT_PROFILES_FILE"])
+        assert prof.parent == out / "tls" and prof.name == f"{p.name}.xml" and prof not in seen
+        seen.add(prof)
+        text = prof.read_text()
+        port = g.tls_ports.get(p.name, 27155)              # the clock watch: the host's last port
+        assert f"<listening_ports><port>{port}</port></listening_ports>" in text, p.name
+        # Every other arm process of the plan is a peer; this one is not its own.
+        assert text.count("<physical_port>") == 3 + 6 + 7 - 1
+        assert f"<address>127.0.0.1</address><physical_port>{port}</physical_port>" not in text
+        assert Path(p.env["OPENSSL_CONF"]) == out / "tls" / f"{p.name}.cnf"
+        assert not {"ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"} & set(p.env)
+        assert p.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+    # The tools: client-only, in the export lines and spawn.json.
+    assert g.tools_env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str((out / "tls" / "client.xml").resolve())
+    assert "listening_ports" not in (out / "tls" / "client.xml").read_text()
+    assert "export OPENSSL_CONF=" in g.export_lines() and "ROS_LOCALHOST_ONLY" not in g.export_lines()
+    assert (out / "fastdds.xml").read_text() == (out / "tls" / "client.xml").read_text()
