@@ -3,7 +3,9 @@
 Modules: :mod:`spawner.cli` (flags, checks, the run), :mod:`spawner.supervise` (child
 processes, stop, /dev/shm), :mod:`spawner.graph` (the processes of one arm and their
 environment), :mod:`spawner.replay` (the offline loop a run is compared with),
-:mod:`spawner.summary` (``summary.json``), :mod:`spawner.plot` (``response.png``).
+:mod:`spawner.summary` (``summary.json``), :mod:`spawner.plot` (``response.png``),
+:mod:`spawner.plan` (the deployment plan), :mod:`spawner.tls` (a plan's TLS links and
+certificates; ``python -m spawner certs``).
 
 The ROS package's source (``ros2_ws/src/soft_arm``) goes first on ``sys.path``: the spawner
 must use the same ``soft_arm`` code (DDS profile, domain lock) as the nodes it starts, which
