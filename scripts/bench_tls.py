@@ -6,7 +6,7 @@
 Hosts ``sim`` (simulator, recorder), ``a`` (segments 1-5), ``b`` (segments 6-10) as network
 namespaces (``scripts/netns_hosts.py``). Per repeat, interleaved: lockstep without and with TLS
 (steps/s, wall time to the first step), then real time at the gains' 100 Hz without and with TLS
-(late fraction). Gains: the tests' hand-made stabilising N = 10 set at 100 Hz
+(late fraction, ``--realtime-rate``, default 20 Hz). Gains: the tests' hand-made stabilising N = 10 sets
 (``graph_fixtures.gains_for``). Each row is appended to ``--out`` as it comes, with
 ``/proc/loadavg`` before the run; the summary prints medians and with/without ratios.
 """
@@ -29,27 +29,32 @@ import spawner  # noqa: E402,F401
 
 
 
-def _gains() -> Path:
+def _gains(rate_hz: float) -> Path:
+    import os
     sys.path.insert(0, str(ROOT / "tests"))
     from graph_fixtures import gains_for
-    return gains_for(10)
+    from sim.params import ModelSpec
+    return gains_for(10, Path(tempfile.gettempdir()) / f"softarm-test-gains-{os.getuid()}"
+                     / f"handmade_n10_{rate_hz:g}hz_{ModelSpec(n=10).hash[7:19]}", rate_hz=rate_hz)
 
 
-def _plan(tmp: Path, security: str, mode: str, duration: float, domain: int, certs: Path, digest: str) -> Path:
+def _plan(tmp: Path, security: str, mode: str, duration: float, domain: int, certs: Path, digest: str,
+          rate_hz: float = 100.0) -> Path:
     import yaml
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.77.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.77.2", "segments": "1-5"},
                             "b": {"address": "10.213.77.3", "segments": "6-10"}},
-         "mode": mode, "duration": duration, "domain_id": domain, "gains": str(_gains()),
+         "mode": mode, "duration": duration, "domain_id": domain, "gains": str(_gains(rate_hz)),
          "security": security, "certs": str(certs), "ca_sha256": digest}
     f = tmp / f"plan-{security}-{mode}.yaml"
     f.write_text(yaml.safe_dump(d, sort_keys=False))
     return f
 
 
-def run_case(tmp: Path, k: int, security: str, mode: str, duration: float, certs: Path, digest: str) -> dict:
+def run_case(tmp: Path, k: int, security: str, mode: str, duration: float, certs: Path, digest: str,
+             rate_hz: float) -> dict:
     from netns_hosts import run_plan
-    plan = _plan(tmp, security, mode, duration, 77, certs, digest)
+    plan = _plan(tmp, security, mode, duration, 77, certs, digest, rate_hz)
     out = tmp / f"run-{k}-{security}-{mode}"
     load = Path("/proc/loadavg").read_text().split()[:3]
     t0 = time.time()
@@ -65,7 +70,8 @@ def run_case(tmp: Path, k: int, security: str, mode: str, duration: float, certs
         steps = int(np.load(out / "sim" / "run.npz")["u"].shape[0])
     except (OSError, ValueError, KeyError):
         steps = 0
-    return {"repeat": k, "security": security, "mode": mode, "status": s.get("status"), "exit": r["status"],
+    return {"repeat": k, "security": security, "mode": mode, "rate_hz": rate_hz, "status": s.get("status"),
+            "exit": r["status"],
             "steps": steps, "steps_per_s": s.get("steps_per_s"), "first_step_s": s.get("time_to_first_step_s"),
             "step_latency_ms_median": s.get("step_latency_ms_median"),
             "late_fraction": (s.get("late_periods", 0) / steps) if steps else None,
@@ -85,6 +91,9 @@ def main(argv=None) -> int:
     ap.add_argument("--lockstep-duration", type=float, default=10.0, help="sim s of each lockstep run")
     ap.add_argument("--realtime-duration", type=float, default=10.0, help="sim s of each real-time run")
     ap.add_argument("--modes", default="lockstep,realtime")
+    ap.add_argument("--realtime-rate", type=float, default=20.0,
+                    help="control rate of the real-time runs, Hz (20: what three hosts on 2 cores hold; "
+                         "BENCHMARKS.md, 'Real time at N = 10 across three hosts')")
     args = ap.parse_args(argv)
     import signal
 
@@ -105,7 +114,8 @@ def main(argv=None) -> int:
                 dur = args.lockstep_duration if mode == "lockstep" else args.realtime_duration
                 # Interleaved, alternating which goes first, so drifting load hits both alike.
                 for security in (("none", "tls") if k % 2 == 0 else ("tls", "none")):
-                    row = run_case(tmp, k, security, mode, dur, certs, digest)
+                    rate = 100.0 if mode == "lockstep" else args.realtime_rate
+                    row = run_case(tmp, k, security, mode, dur, certs, digest, rate)
                     rows.append(row)
                     out.write_text(json.dumps(rows, indent=1))
                     print(json.dumps(row), flush=True)
