@@ -28,7 +28,7 @@ from pathlib import Path
 
 from common.errors import PlanError, SoftArmError
 
-__all__ = ["TlsError", "host_ports", "all_listeners", "make_certs", "ca_sha256_of", "preflight", "apply",
+__all__ = ["TlsError", "host_ports", "all_listeners", "peers_of", "make_certs", "ca_sha256_of", "preflight", "apply",
            "client_files", "strip_env", "openssl_conf_text", "start_listen_check", "listening_ports",
            "UNENCRYPTED_ENV", "CLOCK_WATCH", "BRIDGE"]
 
@@ -64,8 +64,28 @@ def host_ports(plan, name: str) -> dict:
 
 
 def all_listeners(plan) -> list:
-    """``(address, port)`` of every arm process of the plan (the initial peers of every participant)."""
+    """``(address, port)`` of every arm process of the plan (the initial peers of a client-only tool)."""
     return [(h.address, p) for h in plan.hosts for p in host_ports(plan, h.name).values()]
+
+
+def _ip(address: str) -> tuple:
+    return tuple(int(x) for x in address.split("."))
+
+
+def peers_of(plan, address: str, port) -> list:
+    """The initial peers of the participant listening on ``address:port`` (None: a client-only one).
+
+    Exactly one side of each pair of listening participants opens the connection, the side Fast DDS
+    2.14.5 itself picks once it has discovered the other (``TCPTransportInterface::OpenOutputChannel``):
+    the lower listening port, or, for equal ports, the lower address. Measured: when both sides of a
+    pair list each other, both connect at once, each drops the other's connection, and the pair
+    never discovers each other (clients, which only connect, were unaffected). A client-only
+    participant connects to every listener.
+    """
+    every = all_listeners(plan)
+    if port is None:
+        return every
+    return [(a, q) for a, q in every if q > port or (q == port and _ip(a) > _ip(address))]
 
 
 # --- certificates ------------------------------------------------------------------------------------------
@@ -337,7 +357,6 @@ def apply(graph) -> None:
     d.mkdir(exist_ok=True)
     files = {k: p.resolve() for k, p in host_files(plan, host.name).items()}
     ports = host_ports(plan, host.name)
-    peers = all_listeners(plan)
     domain = graph.args.domain_id
     tools = client_files(plan, host.name, d, domain)
     _write(out / "fastdds.xml", Path(tools["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text())
@@ -349,7 +368,7 @@ def apply(graph) -> None:
         # One process of several segments listens on its first segment's port.
         port = ports.get(p.name) or ports[_first_segment_label(graph)]
         xml = _write(d / f"{p.name}.xml", tls_profile_xml(
-            domain, address=host.address, listen_port=port, peers=[x for x in peers if x != (host.address, port)],
+            domain, address=host.address, listen_port=port, peers=peers_of(plan, host.address, port),
             cert=files["cert"], key=files["key"], ca=files["ca"]))
         conf = _write(d / f"{p.name}.cnf", openssl_conf_text())
         env = strip_env(dict(p.env, **client_env(xml, domain)))
@@ -358,7 +377,7 @@ def apply(graph) -> None:
         graph.tls_ports[p.name] = port
     cw = ports[CLOCK_WATCH]
     xml = _write(d / f"{CLOCK_WATCH}.xml", tls_profile_xml(
-        domain, address=host.address, listen_port=cw, peers=[x for x in peers if x != (host.address, cw)],
+        domain, address=host.address, listen_port=cw, peers=peers_of(plan, host.address, cw),
         cert=files["cert"], key=files["key"], ca=files["ca"]))
     conf = _write(d / f"{CLOCK_WATCH}.cnf", openssl_conf_text())
     graph.env = dict(graph.env, **client_env(xml, domain), OPENSSL_CONF=str(conf.resolve()))

@@ -87,6 +87,25 @@ def test_ports_are_assigned_by_role_from_the_plan():
                                                          "clock_watch": 27102}
 
 
+def test_each_pair_of_listeners_is_connected_from_exactly_one_side():
+    from spawner.tls import all_listeners, peers_of
+    d = _doc()
+    d["hosts"]["a"]["tls_port"] = 27102            # overlapping ranges: equal ports on different hosts
+    p = parse_plan(d, "p.yaml")
+    every = all_listeners(p)
+    assert len(set(every)) == len(every) == 16
+    for x in every:
+        for y in every:
+            if x != y:
+                assert (y in peers_of(p, *x)) != (x in peers_of(p, *y)), (x, y)
+    # The one that connects: the lower port, or for equal ports the lower address.
+    assert ("10.213.0.3", 27102) in peers_of(p, "10.213.0.1", 27102)
+    assert ("10.213.0.1", 27102) not in peers_of(p, "10.213.0.3", 27102)
+    assert ("10.213.0.1", 27101) in peers_of(p, "10.213.0.3", 27100)
+    # A client-only participant (a tool) connects to all.
+    assert peers_of(p, "10.213.0.9", None) == every
+
+
 def _write_plan(tmp_path, **over) -> Path:
     f = tmp_path / "plan.yaml"
     f.write_text(yaml.safe_dump(_doc(**over), sort_keys=False))
@@ -345,8 +364,9 @@ def test_every_process_of_a_tls_host_gets_its_own_profile_conf_and_a_clean_env(m
         text = prof.read_text()
         port = g.tls_ports.get(p.name, 27155)              # the clock watch: the host's last port
         assert f"<listening_ports><port>{port}</port></listening_ports>" in text, p.name
-        # Every other arm process of the plan is a peer; this one is not its own.
-        assert text.count("<physical_port>") == 3 + 6 + 7 - 1
+        # Its peers are those it opens the connection to (higher ports here: those of host a).
+        from spawner.tls import peers_of
+        assert text.count("<physical_port>") == len(peers_of(g.plan, "127.0.0.1", port)) == 27155 - port
         assert f"<address>127.0.0.1</address><physical_port>{port}</physical_port>" not in text
         assert Path(p.env["OPENSSL_CONF"]) == out / "tls" / f"{p.name}.cnf"
         assert not {"ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"} & set(p.env)
