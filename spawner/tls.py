@@ -21,6 +21,7 @@ from __future__ import annotations
 import datetime
 import hashlib
 import os
+import signal
 import socket
 import threading
 import time
@@ -408,8 +409,9 @@ def start_listen_check(graph, failed: list, say, timeout: float = 60.0):
     """Check in the background that every running process of ``graph`` listens on its TLS port.
 
     A process alive ``timeout`` s after the start without its port (a failed bind, TLS files
-    Fast DDS could not load) is a failure: one line appended to ``failed`` and printed. Returns
-    the thread (None without TLS).
+    Fast DDS could not load, a profile it refused and replaced by its default UDP one) is a
+    failure: one line appended to ``failed`` and printed, and the process is killed (it is off
+    the TLS links). Returns the thread (None without TLS).
     """
     ports = getattr(graph, "tls_ports", None)
     if not ports:
@@ -425,9 +427,17 @@ def start_listen_check(graph, failed: list, say, timeout: float = 60.0):
                 if p.name in waiting and (waiting[p.name] in up or p.poll() is not None or p.popen is None):
                     waiting.pop(p.name)
         for name, port in waiting.items():
-            line = f"host {graph.host.name}: {name} does not listen on {graph.host.address}:{port} after {timeout:g} s"
+            # Off the TLS links (a profile Fast DDS refused falls back to its default UDP one): stopped.
+            line = (f"host {graph.host.name}: {name} does not listen on {graph.host.address}:{port} after "
+                    f"{timeout:g} s: stopped")
             failed.append(line)
             say(f"error: {line}")
+            for p in graph.procs:
+                if p.name == name and p.popen is not None and p.poll() is None:
+                    try:
+                        os.killpg(p.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
 
     t = threading.Thread(target=run, name="tls-listen-check", daemon=True)
     t.start()

@@ -276,6 +276,10 @@ def test_profiles_are_tls_tcp_only_and_the_env_adds_no_transport(made):
     assert root.find(".//d:tls/d:verify_file", ns).text == "/c/ca.pem"
     assert "udpv4" not in xml.lower() and "SHM" not in xml and "handshake_role" not in xml
     assert [x.text for x in root.iterfind(".//d:initialPeersList//d:physical_port", ns)] == ["27100"]
+    # The highest listener connects to no one: no (empty, refused) initialPeersList at all.
+    last = tls_profile_xml(3, address="10.213.0.2", listen_port=27100, peers=[], cert="c", key="k", ca="a")
+    assert "initialPeersList" not in last and "<builtin>" not in last
+    ET.fromstring(last)
     client = tls_profile_xml(3, address="10.213.0.2", listen_port=None, peers=[("10.213.0.1", 27100)],
                              cert="c", key="k", ca="a")
     assert "listening_ports" not in client

@@ -176,6 +176,10 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
         for a, p in peers)
     own = "" if cert is None else (f"          <private_key_file>{_xml_text(key)}</private_key_file>\n"
                                    f"          <cert_chain_file>{_xml_text(cert)}</cert_chain_file>\n")
+    # Fast DDS refuses an empty <initialPeersList> (and then falls back to its default UDP profile):
+    # a participant that connects to no one (the highest port) has none.
+    builtin = (f"        <builtin>\n          <initialPeersList>\n{peer_lines}\n          </initialPeersList>\n"
+               f"        </builtin>\n") if peers else ""
     options = "".join(f"<option>{o}</option>" for o in TLS_OPTIONS)
     role = f"listening on {address}:{int(listen_port)}" if listen_port is not None else "client only"
     return f"""<?xml version="1.0" encoding="UTF-8" ?>
@@ -198,12 +202,7 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
       <rtps>
         <userTransports><transport_id>soft_arm_tls</transport_id></userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
-        <builtin>
-          <initialPeersList>
-{peer_lines}
-          </initialPeersList>
-        </builtin>
-      </rtps>
+{builtin}      </rtps>
     </participant>
   </profiles>
 </dds>
