@@ -29,14 +29,15 @@ from spawner.plan import read_plan  # noqa: E402
 
 
 def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=600.0, on_running=None,
-             stagger_s=1.0, extra_hosts=(), on_created=None) -> dict:
+             stagger_s=1.0, extra_hosts=(), on_created=None, on_finished=None) -> dict:
     """Run a plan across namespaces; returns ``{"status": {host: rc}, "bytes": {host: {...}}, ...}``.
 
     ``on_running(hosts, procs)`` (optional) is called once every spawner is started, inside the
     namespaces' lifetime (the fault tests take links down from there). ``extra_hosts``: more
     ``(name, address)`` namespaces on the same switch that run no spawner (strangers of the
     security tests); ``on_created(hosts)`` is called once the namespaces exist, before any spawner
-    starts (a capture on the links).
+    starts, and ``on_finished(hosts)`` once every spawner has ended, before the leftovers are
+    counted (a capture on the links, from before the start until after the run).
     """
     plan = read_plan(plan_path)
     names = [h.name for h in plan.hosts]
@@ -80,6 +81,8 @@ def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait()
             signal.signal(signal.SIGTERM, old)
+        if on_finished is not None:
+            on_finished(hosts)
         time.sleep(0.5)
         left = {name: len(hosts.pids(name)) for name in names}
         prefix = hosts.prefix

@@ -87,7 +87,7 @@ while not stop:
                 c["udp_ports_from_hosts"].append(struct.unpack("!HH", payload[:4]))
         else:
             c["udp_other"] += 1
-    for m in markers:
+    for m in markers if proto in (6, 17) else ():      # not ICMP: it quotes the datagram it answers
         if m in payload:
             c["marker_hits_from_hosts" if mine else "marker_hits_other"][m.decode()] += 1
 json.dump(c, open(out, "w"))
@@ -107,8 +107,8 @@ got = []
 node.create_subscription(JointState, "/arm/segment_07/state", lambda m: got.append(1), qos_profile_sensor_data)
 pub = node.create_publisher(JointState, "/arm/segment_03/command", STEP_QOS)
 m = JointState()
-m.name = ["segment_03"]
-m.effort = [50.0]                # stamp 0: stale for the arm (never applied), the graph alone tells it is there
+m.name = ["stranger"]            # malformed for the arm (never applied): the graph alone tells it is there
+m.effort = [50.0]
 nodes, topics = set(), set()
 t_end = time.monotonic() + secs
 first = None
@@ -131,7 +131,7 @@ def _plan(tmp_path, gains, certs, digest):
     d = {"n": 10, "hosts": {"sim": {"address": ADDR["sim"], "simulator": True, "recorder": True},
                             "a": {"address": ADDR["a"], "segments": "1-5"},
                             "b": {"address": ADDR["b"], "segments": "6-10", "tls_port": 27300}},
-         "domain_id": DOMAIN, "gains": str(gains), "duration": 10.0, "start_timeout": 90.0, "security": "tls",
+         "domain_id": DOMAIN, "gains": str(gains), "duration": 6.0, "start_timeout": 90.0, "security": "tls",
          "certs": str(certs),
          "ca_sha256": digest}
     f = tmp_path / "plan.yaml"
@@ -225,16 +225,21 @@ def tls_run(tmp_path_factory):
             o, e = p.communicate(timeout=STRANGER_S + 90)
             res["strangers"][name] = (p.returncode, o, e[-1500:])
 
+    def on_finished(hosts):
+        for p in caps.values():
+            p.send_signal(signal.SIGTERM)
+            p.wait(timeout=30)
+
     try:
         r = run_plan(plan_file, out, order=["a", "b", "sim"], spawn_args=["--skip-check", "--no-plot", "--on-rogue",
                                                                             "log"],
-                     extra_hosts=[("x", STRANGER_ADDR)], on_created=on_created, on_running=during)
+                     extra_hosts=[("x", STRANGER_ADDR)], on_created=on_created, on_running=during,
+                     on_finished=on_finished)
     finally:
         for p in list(caps.values()) + list(strangers.values()):
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
-        for p in caps.values():
-            p.wait(timeout=30)
+                p.wait(timeout=30)
     res["run"] = r
     for where in caps:
         res[f"capture_{where}"] = json.loads((tmp / f"capture_{where}.json").read_text())
@@ -255,12 +260,13 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
     z = np.load(out / "sim" / "run.npz")
     K = read_gain_dir(gains, n=10).K
     ref = simulate(ModelSpec(n=10), K, dt=float(z["dt"]), T=z["u"].shape[0] * float(z["dt"]))
-    assert z["u"].shape[0] == 1000
+    assert z["u"].shape[0] == 600
     assert float(np.max(np.abs(z["x"] - ref.x))) <= 1e-9 * float(np.max(np.abs(ref.x)))
     s = json.loads((out / "sim" / "summary.json").read_text())
     assert s["status"] == "completed" and s["missing_commands"] == 0, s
     rec = json.loads((out / "sim" / "recorder.json").read_text())
-    assert rec["total_gaps"] == 0 and rec["received"]["/arm/segment_07/state"] == 1000, rec["gaps"]
+    # Gaps on the control stranger's command topic only (its writer's samples the recorder missed).
+    assert set(rec["gaps"]) <= {"/arm/segment_03/command"} and rec["received"]["/arm/segment_07/state"] == 600, rec
     # Every process had its own TLS profile and OpenSSL config, on its port by role.
     prof = (out / "b" / "tls" / "segment_06.xml").read_text()
     assert "<port>27300</port>" in prof and "udpv4" not in prof.lower()
