@@ -78,10 +78,11 @@ def peers_of(plan, address: str, port) -> list:
 
     Exactly one side of each pair of listening participants opens the connection, the side Fast DDS
     2.14.5 itself picks once it has discovered the other (``TCPTransportInterface::OpenOutputChannel``):
-    the lower listening port, or, for equal ports, the lower address. Measured: when both sides of a
-    pair list each other, both connect at once, each drops the other's connection, and the pair
-    never discovers each other (clients, which only connect, were unaffected). A client-only
-    participant connects to every listener.
+    the lower listening port, or, for equal ports, the lower address. Measured (two namespace hosts,
+    three listening and five client-only participants): with every listener listing every other,
+    no pair of listeners ever discovered each other (each logged reset handshakes) while the
+    clients saw them all; with this rule the listeners' samples arrived, the first after ~3.4 s.
+    A client-only participant connects to every listener.
     """
     every = all_listeners(plan)
     if port is None:
