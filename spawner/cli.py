@@ -672,7 +672,8 @@ def _host_summary(args, out: Path, g, t0, run_ends, failed, hung, removed, statu
         "run_end": sorted({line for _, line in run_ends.values()}), "failed": list(failed),
         "exit_statuses": {p.name: (p.popen.returncode if p.popen else None) for p in g.procs},
         "wall_time_s": time.time() - t0, "hung_at_stop": list(hung), "shm_files_removed": len(removed),
-        "gain_digest": getattr(args, "gain_digest", ""), "discovery": args.plan_obj.discovery.mode})
+        "gain_digest": getattr(args, "gain_digest", ""), "discovery": args.plan_obj.discovery.mode,
+        "security": args.plan_obj.security})
 
 
 def _sim_status(out: Path):

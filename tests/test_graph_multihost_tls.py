@@ -271,6 +271,7 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
     prof = (out / "b" / "tls" / "segment_06.xml").read_text()
     assert "<port>27300</port>" in prof and "udpv4" not in prof.lower()
     assert (out / "b" / "tls" / "segment_06.cnf").read_text().count("VerifyMode = Peer,Require") == 1
+    assert json.loads((out / "b" / "host_summary.json").read_text())["security"] == "tls"
     env = json.loads((out / "a" / "spawn.json").read_text())["env"]
     assert env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("/tls/client.xml") and env["OPENSSL_CONF"].endswith(".cnf")
     assert "<listening_ports>" not in (out / "a" / "fastdds.xml").read_text()
