@@ -109,18 +109,21 @@ pub = node.create_publisher(JointState, "/arm/segment_03/command", STEP_QOS)
 m = JointState()
 m.name = ["stranger"]            # malformed for the arm (never applied): the graph alone tells it is there
 m.effort = [50.0]
-nodes, topics = set(), set()
+nodes, topics, gid = set(), set(), ""
 t_end = time.monotonic() + secs
 first = None
 while time.monotonic() < t_end:
     pub.publish(m)
     rclpy.spin_once(node, timeout_sec=0.05)
+    if not gid:
+        gid = next((bytes(i.endpoint_gid).hex() for i in node.get_publishers_info_by_topic("/arm/segment_03/command")
+                    if i.node_name == name), "")
     nodes |= {f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces() if ns.startswith("/arm")}
     own = ("/arm/segment_03/command", "/arm/segment_07/state")
     topics |= {t for t, _ in node.get_topic_names_and_types() if t.startswith("/arm/") and t not in own}
     if got and first is None:
         first = secs - (t_end - time.monotonic())
-print(json.dumps({"name": name, "nodes": sorted(nodes), "topics": sorted(topics), "samples": len(got),
+print(json.dumps({"name": name, "gid": gid, "nodes": sorted(nodes), "topics": sorted(topics), "samples": len(got),
                   "first_sample_s": first}), flush=True)
 node.destroy_node()
 rclpy.shutdown()
@@ -216,11 +219,14 @@ def tls_run(tmp_path_factory):
         # ros2 on a TLS host, through the client-only profile of its export lines.
         if res["started"]:
             env = node_env(json.loads((out / "a" / "spawn.json").read_text())["env"])
-            r = subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list"]), env=env,
-                               capture_output=True, text=True, timeout=90, cwd=ROOT)
-            subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "daemon", "stop"]), env=env,
-                           capture_output=True, text=True, timeout=60, cwd=ROOT)
-            res["node_list"] = sorted(x.strip() for x in r.stdout.splitlines() if x.strip().startswith("/arm/"))
+            for _ in range(2):
+                # Discovery over TLS takes a few seconds per connection: a longer spin than on UDP.
+                r = subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list", "--no-daemon",
+                                                         "--spin-time", "8"]), env=env,
+                                   capture_output=True, text=True, timeout=90, cwd=ROOT)
+                res["node_list"] = sorted(x.strip() for x in r.stdout.splitlines() if x.strip().startswith("/arm/"))
+                if len(res["node_list"]) >= 12:
+                    break
         for name, p in strangers.items():
             o, e = p.communicate(timeout=STRANGER_S + 90)
             res["strangers"][name] = (p.returncode, o, e[-1500:])
@@ -298,7 +304,10 @@ def test_only_a_certificate_of_the_plans_ca_joins(tls_run):
         assert st[name]["nodes"] == [] and st[name]["topics"] == [] and st[name]["samples"] == 0, st[name]
     # The rogue watch saw the control's publisher on the command topic, and no one else.
     s = json.loads((out / "sim" / "summary.json").read_text())
-    assert {r["node"] for r in s["rogue_publishers"]} == {"/stranger_ok"}, s["rogue_publishers"]
+    # (Its node name may not have arrived yet when the watch first saw the writer: the GID names it.)
+    assert ok["gid"] and [r["gid"] for r in s["rogue_publishers"]] == [ok["gid"]], (ok, s["rogue_publishers"])
+    for name in ("stranger_foreign", "stranger_nocert", "stranger_udp"):
+        assert st[name]["gid"] not in [r["gid"] for r in s["rogue_publishers"]]
 
 
 def test_the_links_carry_no_udp_and_no_clear_text(tls_run):

@@ -163,7 +163,9 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
         participant shows no certificate (a stranger of the tests: refused by every arm process).
 
     No UDP, no shared memory, builtin transports off; no fixed ``handshake_role`` (the side that
-    opens a connection is decided by addresses and ports). ``verify_mode`` VERIFY_PEER applies to
+    opens a connection is decided by addresses and ports). TCP_NODELAY on: with Nagle's algorithm a
+    step's small messages waited for the peer's delayed acknowledgement (lockstep step latency
+    median 49 ms against 8 ms over UDP, BENCHMARKS.md "TLS links"). ``verify_mode`` VERIFY_PEER applies to
     the connecting side; the accepting side's demand for a certificate comes from the process's
     ``OPENSSL_CONF`` (``spawner.tls.openssl_conf_text``).
     """
@@ -191,6 +193,7 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
         <transport_id>soft_arm_tls</transport_id>
         <type>TCPv4</type>
         <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
+        <enable_tcp_nodelay>true</enable_tcp_nodelay>
 {listen}        <tls>
 {own}          <verify_file>{_xml_text(ca)}</verify_file>
           <verify_mode><verify>VERIFY_PEER</verify><verify>VERIFY_FAIL_IF_NO_PEER_CERT</verify></verify_mode>
