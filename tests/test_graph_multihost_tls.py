@@ -134,7 +134,8 @@ def _plan(tmp_path, gains, certs, digest):
     d = {"n": 10, "hosts": {"sim": {"address": ADDR["sim"], "simulator": True, "recorder": True},
                             "a": {"address": ADDR["a"], "segments": "1-5"},
                             "b": {"address": ADDR["b"], "segments": "6-10", "tls_port": 27300}},
-         "domain_id": DOMAIN, "gains": str(gains), "duration": 6.0, "start_timeout": 90.0, "security": "tls",
+         "domain_id": DOMAIN, "gains": str(gains), "duration": 6.0, "start_timeout": 90.0, "host_lost_timeout": 30.0,
+         "security": "tls",
          "certs": str(certs),
          "ca_sha256": digest}
     f = tmp_path / "plan.yaml"
