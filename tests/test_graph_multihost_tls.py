@@ -238,8 +238,11 @@ def tls_run(tmp_path_factory):
             p.wait(timeout=30)
 
     try:
-        r = run_plan(plan_file, out, order=["a", "b", "sim"], spawn_args=["--skip-check", "--no-plot", "--on-rogue",
-                                                                            "log"],
+        # Lockstep waits generous enough for a loaded machine (measured: a neighbour's state 1 s late at
+        # step 8 with the captures and strangers running, which switched three segments to fallback rows).
+        r = run_plan(plan_file, out, order=["a", "b", "sim"],
+                     spawn_args=["--skip-check", "--no-plot", "--on-rogue", "log", "--neighbour-timeout", "5",
+                                 "--command-timeout", "10"],
                      extra_hosts=[("x", STRANGER_ADDR)], on_created=on_created, on_running=during,
                      on_finished=on_finished)
     finally:
@@ -270,7 +273,7 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
     assert z["u"].shape[0] == 600
     assert float(np.max(np.abs(z["x"] - ref.x))) <= 1e-9 * float(np.max(np.abs(ref.x)))
     s = json.loads((out / "sim" / "summary.json").read_text())
-    assert s["status"] == "completed" and s["missing_commands"] == 0, s
+    assert s["status"] == "completed" and s["missing_commands"] == 0 and s["mode_switches"] == 0, s
     rec = json.loads((out / "sim" / "recorder.json").read_text())
     # Gaps on the control stranger's command topic only (its writer's samples the recorder missed).
     assert set(rec["gaps"]) <= {"/arm/segment_03/command"} and rec["received"]["/arm/segment_07/state"] == 600, rec
