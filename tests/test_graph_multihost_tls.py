@@ -216,18 +216,19 @@ def tls_run(tmp_path_factory):
         subprocess.run(hosts.exec_argv("x", [PY, "-c", "import socket,sys; socket.socket(socket.AF_INET, "
                                              "socket.SOCK_DGRAM).sendto(sys.argv[1].encode(), (sys.argv[2], 9))",
                                              CONTROL_MARK.decode(), ADDR["b"]]), check=True)
+        # ros2 on a TLS host, through the client-only profile of its export lines: started with the
+        # graph and listing for 30 s (a TLS handshake per arm process before it is seen; measured: 8 s
+        # after the first step was not always enough on the loaded machine).
+        t_end = time.monotonic() + 60
+        while not (out / "a" / "spawn.json").exists() and time.monotonic() < t_end:
+            time.sleep(0.2)
+        env = node_env(json.loads((out / "a" / "spawn.json").read_text())["env"])
+        lister = subprocess.Popen(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list", "--no-daemon",
+                                                        "--spin-time", "30"]), env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True, cwd=ROOT)
         res["started"] = _wait_started(out)
-        # ros2 on a TLS host, through the client-only profile of its export lines.
-        if res["started"]:
-            env = node_env(json.loads((out / "a" / "spawn.json").read_text())["env"])
-            for _ in range(2):
-                # Discovery over TLS takes a few seconds per connection: a longer spin than on UDP.
-                r = subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list", "--no-daemon",
-                                                         "--spin-time", "8"]), env=env,
-                                   capture_output=True, text=True, timeout=90, cwd=ROOT)
-                res["node_list"] = sorted(x.strip() for x in r.stdout.splitlines() if x.strip().startswith("/arm/"))
-                if len(res["node_list"]) >= 12:
-                    break
+        o, _ = lister.communicate(timeout=120)
+        res["node_list"] = sorted(x.strip() for x in o.splitlines() if x.strip().startswith("/arm/"))
         for name, p in strangers.items():
             o, e = p.communicate(timeout=STRANGER_S + 90)
             res["strangers"][name] = (p.returncode, o, e[-1500:])
