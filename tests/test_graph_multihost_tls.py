@@ -36,7 +36,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
 DOMAIN = 76
 ADDR = {"sim": "10.213.76.1", "a": "10.213.76.2", "b": "10.213.76.3"}
 STRANGER_ADDR = "10.213.76.9"
-STRANGER_S = 30.0
+#: At most this long (wall s); the strangers stop when the run has ended (a stop file).
+STRANGER_S = 150.0
 #: Bytes of the arm's traffic that plain RTPS carries in clear: topic and node names.
 MARKERS = [b"segment_07", b"rt/arm/", b"beam_simulator"]
 CONTROL_MARK = b"softarm-capture-control segment_07"
@@ -100,7 +101,8 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from soft_arm.qos import STEP_QOS
-name, secs = sys.argv[1], float(sys.argv[2])
+import os
+name, secs, stop_file = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 rclpy.init()
 node = Node(name)
 got = []
@@ -112,7 +114,7 @@ m.effort = [50.0]
 nodes, topics, gid = set(), set(), ""
 t_end = time.monotonic() + secs
 first = None
-while time.monotonic() < t_end:
+while time.monotonic() < t_end and not os.path.exists(stop_file):
     pub.publish(m)
     rclpy.spin_once(node, timeout_sec=0.05)
     if not gid:
@@ -134,7 +136,7 @@ def _plan(tmp_path, gains, certs, digest):
     d = {"n": 10, "hosts": {"sim": {"address": ADDR["sim"], "simulator": True, "recorder": True},
                             "a": {"address": ADDR["a"], "segments": "1-5"},
                             "b": {"address": ADDR["b"], "segments": "6-10", "tls_port": 27300}},
-         "domain_id": DOMAIN, "gains": str(gains), "duration": 6.0, "start_timeout": 90.0, "host_lost_timeout": 30.0,
+         "domain_id": DOMAIN, "gains": str(gains), "duration": 10.0, "start_timeout": 90.0, "host_lost_timeout": 30.0,
          "security": "tls",
          "certs": str(certs),
          "ca_sha256": digest}
@@ -209,31 +211,29 @@ def tls_run(tmp_path_factory):
 
     def during(hosts, procs):
         for name, env in envs.items():
-            strangers[name] = subprocess.Popen(hosts.exec_argv("x", [PY, "-c", STRANGER, name, str(STRANGER_S)]),
+            strangers[name] = subprocess.Popen(hosts.exec_argv("x", [PY, "-c", STRANGER, name, str(STRANGER_S),
+                                                                     str(tmp / "strangers_stop")]),
                                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                                cwd=ROOT)
         # The capture's own control: a datagram with a marker, from the stranger's namespace.
         subprocess.run(hosts.exec_argv("x", [PY, "-c", "import socket,sys; socket.socket(socket.AF_INET, "
                                              "socket.SOCK_DGRAM).sendto(sys.argv[1].encode(), (sys.argv[2], 9))",
                                              CONTROL_MARK.decode(), ADDR["b"]]), check=True)
-        # ros2 on a TLS host, through the client-only profile of its export lines: started with the
-        # graph and listing for 30 s (a TLS handshake per arm process before it is seen; measured: 8 s
-        # after the first step was not always enough on the loaded machine).
-        t_end = time.monotonic() + 60
-        while not (out / "a" / "spawn.json").exists() and time.monotonic() < t_end:
-            time.sleep(0.2)
-        env = node_env(json.loads((out / "a" / "spawn.json").read_text())["env"])
-        lister = subprocess.Popen(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list", "--no-daemon",
-                                                        "--spin-time", "30"]), env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True, cwd=ROOT)
         res["started"] = _wait_started(out)
-        o, _ = lister.communicate(timeout=120)
-        res["node_list"] = sorted(x.strip() for x in o.splitlines() if x.strip().startswith("/arm/"))
-        for name, p in strangers.items():
-            o, e = p.communicate(timeout=STRANGER_S + 90)
-            res["strangers"][name] = (p.returncode, o, e[-1500:])
+        # ros2 on a TLS host, through the client-only profile of its export lines, once the graph is
+        # complete (a TLS handshake per arm process before it is seen; measured: 8 s of listing was
+        # not always enough on the loaded machine).
+        env = node_env(json.loads((out / "a" / "spawn.json").read_text())["env"])
+        r = subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list", "--no-daemon",
+                                                 "--spin-time", "15"]), env=env, capture_output=True, text=True,
+                           timeout=120, cwd=ROOT)
+        res["node_list"] = sorted(x.strip() for x in r.stdout.splitlines() if x.strip().startswith("/arm/"))
 
     def on_finished(hosts):
+        (tmp / "strangers_stop").touch()          # the run has ended: the strangers report
+        for name, p in strangers.items():
+            o, e = p.communicate(timeout=90)
+            res["strangers"][name] = (p.returncode, o, e[-1500:])
         for p in caps.values():
             p.send_signal(signal.SIGTERM)
             p.wait(timeout=30)
@@ -271,13 +271,13 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
     z = np.load(out / "sim" / "run.npz")
     K = read_gain_dir(gains, n=10).K
     ref = simulate(ModelSpec(n=10), K, dt=float(z["dt"]), T=z["u"].shape[0] * float(z["dt"]))
-    assert z["u"].shape[0] == 600
+    assert z["u"].shape[0] == 1000
     assert float(np.max(np.abs(z["x"] - ref.x))) <= 1e-9 * float(np.max(np.abs(ref.x)))
     s = json.loads((out / "sim" / "summary.json").read_text())
     assert s["status"] == "completed" and s["missing_commands"] == 0 and s["mode_switches"] == 0, s
     rec = json.loads((out / "sim" / "recorder.json").read_text())
     # Gaps on the control stranger's command topic only (its writer's samples the recorder missed).
-    assert set(rec["gaps"]) <= {"/arm/segment_03/command"} and rec["received"]["/arm/segment_07/state"] == 600, rec
+    assert set(rec["gaps"]) <= {"/arm/segment_03/command"} and rec["received"]["/arm/segment_07/state"] == 1000, rec
     # Every process had its own TLS profile and OpenSSL config, on its port by role.
     prof = (out / "b" / "tls" / "segment_06.xml").read_text()
     assert "<port>27300</port>" in prof and "udpv4" not in prof.lower()
