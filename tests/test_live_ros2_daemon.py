@@ -22,6 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from graph_fixtures import domain_lease, node_env, spawned_arm  # noqa: E402
 
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
+
 N = 10
 NODES = ["/arm/beam_simulator", "/arm/recorder"] + [f"/arm/segment_{i:02d}" for i in range(1, N + 1)]
 LEASE_S = 20.0        # Fast DDS's default participant lease duration
