@@ -2,7 +2,7 @@
 
 The Foxglove bridge (``soft_arm.foxglove_bridge``) only converts messages; the pictures and
 the counts are made here, so they are tested without a graph. Contracts (channel names, the
-status schema) are in docs/ARCHITECTURE.md, "Live view". Imports nothing beyond the standard
+status schema) are in docs/GRAPH.md, "Live view". Imports nothing beyond the standard
 library and ``arm.names``.
 """
 

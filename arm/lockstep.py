@@ -275,7 +275,7 @@ class CommandSteps:
         A live segment whose command is not in gets its newest command held (0 before its first:
         late); a segment is declared dead (zero, missing) only when its participant left or its
         lease expired (``gone``) or nothing came on its topic for ``timeout`` s
-        (docs/ARCHITECTURE.md, "late is not dead").
+        (docs/GRAPH.md, "late is not dead").
         """
         u, late, missing = [0.0] * self.n, [], []
         for i in range(1, self.n + 1):

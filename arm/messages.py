@@ -124,7 +124,7 @@ def is_ready(kind: str, frame_id: str, position, velocity, effort) -> bool:
 
 def ready_frame(digest: str = "", gids: dict | None = None) -> str:
     """The handshake's frame_id: ``ready``, then the gain digest ``sha256:<hex>`` and the segment's
-    publisher GIDs ``state=<hex> command=<hex>`` when given (docs/ARCHITECTURE.md "Who may publish").
+    publisher GIDs ``state=<hex> command=<hex>`` when given (docs/GRAPH.md "Who may publish").
 
     Parameters
     ----------

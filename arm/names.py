@@ -25,7 +25,7 @@ ROSTER_TOPIC = "roster"                 # relative: /arm/roster (simulator -> se
 DIAGNOSTICS_TOPIC = "/diagnostics"     # absolute, as ROS 2's diagnostic tools expect
 RESET_SERVICE = "beam_simulator/reset"  # std_srvs/Trigger, relative: /arm/beam_simulator/reset
 KICK_SERVICE = "beam_simulator/kick"    # std_srvs/Trigger
-BRIDGE_NODE = "foxglove_bridge"          # /arm/foxglove_bridge: the live view (docs/ARCHITECTURE.md)
+BRIDGE_NODE = "foxglove_bridge"          # /arm/foxglove_bridge: the live view (docs/GRAPH.md)
 SCENE_TOPIC = "/arm/scene"               # foxglove.SceneUpdate (JSON), a Foxglove channel only
 STATUS_TOPIC = "/arm/status"             # softarm.Status (JSON), a Foxglove channel only
 

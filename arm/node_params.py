@@ -222,7 +222,7 @@ SIMULATOR_PARAMS = (
 )
 
 
-#: The Foxglove bridge's parameters (``soft_arm.foxglove_bridge``; docs/ARCHITECTURE.md "Live view").
+#: The Foxglove bridge's parameters (``soft_arm.foxglove_bridge``; docs/GRAPH.md "Live view").
 BRIDGE_PARAMS = (
     _s("host", "127.0.0.1", "address the WebSocket server binds to (loopback by default: the services are "
        "open to any client that reaches the port)"),

@@ -10,7 +10,7 @@ and decides: a publisher that is neither allowed nor retired on its topic and st
 :data:`PERSIST_S` is a rogue, reported once, and acted on until it leaves.
 
 Times are seconds on a monotonic wall clock (persistence), and sim time (``first_seen_s``,
-``left_s``) for the report. docs/ARCHITECTURE.md "Who may publish" is the contract.
+``left_s``) for the report. docs/GRAPH.md "Who may publish" is the contract.
 """
 
 from __future__ import annotations

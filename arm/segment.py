@@ -114,7 +114,7 @@ class SegmentCore:
         On-time steps of a lost neighbour before the nominal row is used again (>= 1).
     on_rogue : {"fault", "log"}
         A rogue publisher on the own sensor topic (stop commanding) or a neighbour's state topic
-        (that neighbour is lost) is acted on, or only logged (docs/ARCHITECTURE.md "Who may publish").
+        (that neighbour is lost) is acted on, or only logged (docs/GRAPH.md "Who may publish").
     """
 
     def __init__(self, law: SegmentLaw, dt_ns: int, *, bands: dict | None = None, reconfigure: bool = True,
@@ -149,7 +149,7 @@ class SegmentCore:
         self.sensor_blocked = False  # the own sensor topic has a rogue on it (fault): no commands
         self.rogue_dropped = 0       # states ignored while a rogue was on their topic
         self.rogue_skipped = 0       # steps without a command because of a rogue on the sensor topic
-        # Real time (docs/ARCHITECTURE.md, "late is not dead"): the neighbour deadline is relative to
+        # Real time (docs/GRAPH.md, "late is not dead"): the neighbour deadline is relative to
         # the own sensor's arrival; a late neighbour's newest state is used, it is not lost.
         self.realtime = bool(realtime)
         if not 0.0 < float(neighbour_deadline_periods) <= 1.0:

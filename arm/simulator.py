@@ -70,7 +70,7 @@ class SimulatorCore:
         (``refused``: segment -> the digest it carried); '' checks nothing.
     on_rogue : {"fault", "log"}
         A rogue publisher on a command topic: ignore that topic while it is there (the segment
-        gets zero), or only log it (docs/ARCHITECTURE.md "Who may publish").
+        gets zero), or only log it (docs/GRAPH.md "Who may publish").
     """
 
     def __init__(self, plant, Bd=None, x0=None, *, dt_ns: int, mode: str, timeout: float, total_steps: int | None,
@@ -250,7 +250,7 @@ class SimulatorCore:
         Lockstep: the live commands are in, or the timeout has passed (the silent ones get zero and
         are declared dead). Real time, at the tick: a command not in is held (late); ``gone``
         (segments whose command writer left the graph: lease expired) and segments silent for the
-        timeout are declared dead (docs/ARCHITECTURE.md, "late is not dead").
+        timeout are declared dead (docs/GRAPH.md, "late is not dead").
         """
         steps = self.command_steps
         if self.mode == "realtime":
@@ -341,7 +341,7 @@ class SimulatorCore:
             "late": {str(k): v for k, v in steps.late.items()},
             "missing": {str(k): v for k, v in steps.missing.items()},
             "deaths": {str(k): v for k, v in steps.deaths.items()},
-            # docs/ARCHITECTURE.md, "Counters": a late period is a tick with a held command (overrun
+            # docs/GRAPH.md, "Counters": a late period is a tick with a held command (overrun
             # steps hold commands too, but serve no tick).
             "late_periods": self.late_ticks, "overruns": self.overrun_steps, "missing_periods": b.missing_periods(),
             "events": [list(e) for e in b.events],

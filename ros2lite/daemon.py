@@ -14,7 +14,7 @@ node and its graph cache; this module does the same for ros2lite:
   socket file is removed.
 
 The client side imports only the standard library: a listing through the daemon never loads
-rclpy. Contracts (key, socket path, protocol): docs/ARCHITECTURE.md, "The ros2 daemon".
+rclpy. Contracts (key, socket path, protocol): docs/GRAPH.md, "The ros2 daemon".
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The semi-discrete Euler-Bernoulli beam: stencil matrices and state space (eq. 3-7).
 
-Two boundary-condition variants, see also ``docs/ARCHITECTURE.md``:
+Two boundary-condition variants, see also ``docs/MODEL.md`` ("The models' contracts as built"):
 
 ``bc="paper"`` -- eq. (5) exactly as printed. Its ghost points are
     ``w_-1 = -w_1`` (odd reflection: zero *moment*, a pinned root, not zero slope)

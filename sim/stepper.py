@@ -1,6 +1,6 @@
 """The simulator's beam, ROS-free: the plant protocol and one step per resolved set of commands.
 
-The **plant protocol** (docs/ARCHITECTURE.md "Plants") is what every simulated arm offers, the
+The **plant protocol** (docs/MODEL.md "Plants") is what every simulated arm offers, the
 linear exact-ZOH beam (:class:`MatrixPlant` here, :class:`sim.plant.LinearPlant` with switch
 times) and the Cosserat rod (:class:`sim.rod.CosseratPlant`) alike:
 

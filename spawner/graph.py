@@ -47,7 +47,7 @@ def timeouts(args) -> tuple:
     # Lockstep timeouts are generous: on a loaded 2-core machine a neighbour was measured 0.2 s late
     # (which made a segment drop its terms for 72 steps of a demo run); a real death costs them once.
     # Real time: silence of S seconds (or an expired lease) is the only death; late is not dead
-    # (docs/ARCHITECTURE.md, "Real time"): a segment stopped for 0.2 s is late, one killed is dead.
+    # (docs/GRAPH.md, "Real time"): a segment stopped for 0.2 s is late, one killed is dead.
     cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.5)
     nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.4)
     return cmd_to, nb_to

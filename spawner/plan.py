@@ -1,6 +1,6 @@
 """The deployment plan: which host runs what, and how the run goes (ROS-free).
 
-A plan is a YAML mapping (format frozen in docs/ARCHITECTURE.md, "Deployment plan")::
+A plan is a YAML mapping (format frozen in docs/GRAPH.md, "Deployment plan")::
 
     n: 10
     hosts:

@@ -1,6 +1,6 @@
 """Mutually authenticated, encrypted links: Fast DDS TLS over TCP for a plan with ``security: tls``.
 
-One job per function, the plan's TLS side (format frozen in docs/ARCHITECTURE.md, "Links between
+One job per function, the plan's TLS side (format frozen in docs/GRAPH.md, "Links between
 hosts: TLS"):
 
 * :func:`host_ports` - the listening port of every arm process of a host, by role;

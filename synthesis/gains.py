@@ -8,7 +8,7 @@ A gain directory holds
 * ``segment_NN.yaml`` -- one ROS 2 parameter file per segment (node key
   ``/arm/segment_NN``), the segment's row band of K1 and K2 (format 2: and of each fallback
   matrix, ``k_w_left_lost`` ... ``k_v_both_lost``);
-* ``report.json`` -- the synthesis report (see ``docs/ARCHITECTURE.md``);
+* ``report.json`` -- the synthesis report (see ``docs/FORMATS.md``);
 * figures (PNG).
 
 It is written atomically: a sibling temporary directory is filled and renamed

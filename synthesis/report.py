@@ -10,7 +10,7 @@ import numpy as np
 
 __all__ = ["build_report", "figure_files", "REPORT_KEYS"]
 
-#: Keys every report.json holds (docs/ARCHITECTURE.md), besides the extras documented there.
+#: Keys every report.json holds (docs/FORMATS.md), besides the extras documented there.
 REPORT_KEYS = ("format_version", "n", "bc", "damping", "damping_model", "method", "weights", "gamma_certified",
                "gamma_paper_plant", "gamma_lower_bound", "gamma_lmi", "k_max", "rate_hz", "spectral_radius_zoh",
                "spectral_radius_zoh_delay", "spectral_radius_one_dead", "tip_settling_s", "settling_status",

@@ -1,5 +1,5 @@
 """Who may publish: the ready-frame grammar, the roster, the rogue bookkeeping (arm.rogue) and what the
-segment's and the simulator's cores do about a rogue (docs/ARCHITECTURE.md "Who may publish")."""
+segment's and the simulator's cores do about a rogue (docs/GRAPH.md "Who may publish")."""
 
 import json
 

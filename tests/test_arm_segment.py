@@ -230,7 +230,7 @@ def test_summary_segment_results_take_stats_then_statuses_then_none():
     assert r["3"]["source"] == "none" and r["3"]["commands"] is None and r["3"]["host"] == "a"
 
 
-# -- real time: late is not dead (docs/ARCHITECTURE.md, "Real time") ----------------------------
+# -- real time: late is not dead (docs/GRAPH.md, "Real time") ----------------------------
 def rt_core(recover=3):
     return SegmentCore(SegmentLaw(KW, KV, 2, 3), DT, bands=BANDS, recover_steps=recover, realtime=True,
                        neighbour_deadline_periods=0.6)

@@ -5,7 +5,7 @@ import pytest
 
 def test_the_dds_profile_carries_the_participant_lease_in_both_discovery_modes():
     """The lease is what tells a real-time node that a killed or cut-off peer is gone
-    (docs/ARCHITECTURE.md, "Real time"): written in peer and in server mode, validated."""
+    (docs/GRAPH.md, "Real time"): written in peer and in server mode, validated."""
     import xml.etree.ElementTree as ET
     from soft_arm.dds import DEFAULT_LEASE_S, profile_xml
     ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}

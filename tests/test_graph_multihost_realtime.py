@@ -66,7 +66,7 @@ def test_three_hosts_real_time_20hz_under_one_percent_late(tmp_path):
     assert steps == int(RATE_HZ * DURATION_S)
     s = json.loads((out / "sim" / "summary.json").read_text())
     assert s["status"] == "completed", s["status"]
-    # docs/ARCHITECTURE.md "Counters": a late period is a tick with a held command (overruns excluded).
+    # docs/GRAPH.md "Counters": a late period is a tick with a held command (overruns excluded).
     late = int(np.count_nonzero(z["late"][~z["overrun"]]))
     assert s["late_periods"] == late and s["overruns"] == int(z["overrun"].sum())
     assert s["segments_declared_dead"] == [] and s["missing_commands"] == 0

@@ -1,7 +1,7 @@
 """The arm across three TLS hosts (network namespaces), with strangers in a fourth (plan ``security: tls``).
 
 One shared run (module scope): simulator host; segments 1-5; segments 6-10, lockstep, every process
-on Fast DDS TLS over TCP (docs/ARCHITECTURE.md "Links between hosts: TLS"), ``--on-rogue log``.
+on Fast DDS TLS over TCP (docs/GRAPH.md "Links between hosts: TLS"), ``--on-rogue log``.
 Before any spawner starts, raw packet captures (AF_PACKET, in Python: no tcpdump needed) run on
 the switch (every link) and inside host ``a`` (its loopback too: same-host traffic). While the arm
 runs, four strangers in namespace ``x`` connect to every arm port: one with a certificate of the

@@ -40,7 +40,7 @@ def _check_clock(z, s, steps, processes=N):
     assert np.all(res[over] >= ticks[over] - DT / 2 - 1e-3)
     # Overrun steps publish no sensors (pub_wall nan), every other step does once.
     assert np.array_equal(np.isnan(pub[:steps]), over)
-    # The counters as docs/ARCHITECTURE.md defines them.
+    # The counters as docs/GRAPH.md defines them.
     assert s["late_periods"] == int(np.count_nonzero(z["late"][~over]))
     assert s["overruns"] == int(over.sum())
     assert s["late_commands"] == int(z["late"].sum()) and s["missing_commands"] == int(z["missing"].sum())

@@ -1,4 +1,4 @@
-"""A stranger's publisher on the arm's topics is detected and acted on (docs/ARCHITECTURE.md "Who may publish").
+"""A stranger's publisher on the arm's topics is detected and acted on (docs/GRAPH.md "Who may publish").
 
 One lockstep run at N = 6 (module scope): segment 6 is killed at 1 s of sim time (``--kill``) and
 started again by the test with the spawner's command line (the spawner restarts no segment it

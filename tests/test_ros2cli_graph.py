@@ -126,7 +126,7 @@ def test_echo_once_prints_one_yaml_state(results):
     assert len(msg["position"]) == 1 and isinstance(msg["position"][0], float)
     assert len(msg["velocity"]) == 1 and isinstance(msg["velocity"][0], float)
     stamp_ns = msg["header"]["stamp"]["sec"] * 1_000_000_000 + msg["header"]["stamp"]["nanosec"]
-    assert stamp_ns > 0 and stamp_ns % DT_NS == 0   # stamp = k * dt_ns (ARCHITECTURE.md)
+    assert stamp_ns > 0 and stamp_ns % DT_NS == 0   # stamp = k * dt_ns (GRAPH.md)
 
 
 def test_param_get_returns_the_gain_file_values(arm, results):

@@ -63,7 +63,7 @@ class _Closing:
 class McapLibraryWriter(_Closing):
     """rosio.writer's bag, its records written by ``mcap.writer.Writer`` (benchmark and comparison only).
 
-    Not interruption-safe (see docs/ARCHITECTURE.md, "The bag under interruption").
+    Not interruption-safe (see docs/GRAPH.md, "The bag under interruption").
     """
 
     def __init__(self, path, *, compression: str = "zstd", chunk_size: int = 1024 * 1024, custom_data=None):

@@ -132,7 +132,7 @@ class BeamSimulator(Node):
         # viewer colours the beam without subscribing to N command topics at the full rate.
         self.pub_applied = self.create_publisher(JointState, APPLIED_TOPIC, MARKER_QOS)
         self.pub_run_state = self.create_publisher(String, RUN_STATE_TOPIC, RUN_STATE_QOS)
-        # Who may publish (docs/ARCHITECTURE.md): the own sensor writers first in the roster.
+        # Who may publish (docs/GRAPH.md): the own sensor writers first in the roster.
         self.core.set_own_publishers({pb.topic_name: own_gid(self, pb.topic_name) for pb in self.pub_sensor})
         self.pub_roster = self.create_publisher(String, ROSTER_TOPIC, ROSTER_QOS)
         self._graph_at = -float("inf")
@@ -544,7 +544,7 @@ class BeamSimulator(Node):
                     if core.due(now):
                         self.advance(now)
             else:
-                # Ticks on absolute deadlines t0 + j dt (docs/ARCHITECTURE.md, "Real time").
+                # Ticks on absolute deadlines t0 + j dt (docs/GRAPH.md, "Real time").
                 t0 = self.rec_pub_wall[0]
                 dt = self.dt
                 count = lambda: self.callbacks    # noqa: E731

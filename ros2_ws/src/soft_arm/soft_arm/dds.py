@@ -24,7 +24,7 @@ __all__ = ["DEFAULT_LEASE_S", "profile_xml", "write_profile", "client_env", "dis
 MAX_PARTICIPANT_ID = 119
 
 
-#: Participant liveliness lease of the graph's profile, s (docs/ARCHITECTURE.md, "Real time").
+#: Participant liveliness lease of the graph's profile, s (docs/GRAPH.md, "Real time").
 DEFAULT_LEASE_S = 3.0
 
 

@@ -6,7 +6,7 @@ A foxglove-sdk WebSocket server (subprotocol ``foxglove.sdk.v1``) that advertise
 topics as ``cdr`` channels with ``ros2msg`` schemas (so Foxglove's own ROS panels decode them),
 a 3D scene (``/arm/scene``, foxglove.SceneUpdate) and a status channel (``/arm/status``), and
 offers the simulator's kick and reset as protocol services. ROS subscriptions exist only while
-a client watches a channel that needs them. Names and schemas: docs/ARCHITECTURE.md, "Live view".
+a client watches a channel that needs them. Names and schemas: docs/GRAPH.md, "Live view".
 
 The SDK calls the listener and the service handlers on its own threads; they only queue work
 for the main thread, which owns every rclpy object (rclpy is not thread-safe).

@@ -1,4 +1,4 @@
-"""The QoS of every topic of the graph, chosen on purpose (see the table in docs/ARCHITECTURE.md).
+"""The QoS of every topic of the graph, chosen on purpose (see the table in docs/GRAPH.md).
 
 * sensor, state, command: RELIABLE + VOLATILE, KEEP_LAST 1000 (``STEP_DEPTH``). Lockstep waits for every message of a
   step, so a lost sample would stall the arm until a timeout: reliable delivery is required. Only
@@ -36,7 +36,7 @@ __all__ = ["STEP_DEPTH", "STEP_QOS", "STEP_QOS_REALTIME", "step_qos", "RECORDER_
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-#: Real time: the newest sample matters (docs/ARCHITECTURE.md, QoS table).
+#: Real time: the newest sample matters (docs/GRAPH.md, QoS table).
 STEP_QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.VOLATILE)
 #: The recorder's readers of the step topics in either mode: a deep reader history, since it may be

@@ -119,7 +119,7 @@ class SegmentNode(Node):
         self.sub_sensor = self.create_subscription(JointState, sensor_topic(self.index, self.n),
                                                    self._on_sensor, STEP_QOS)
         self.sub_run_state = self.create_subscription(String, RUN_STATE_TOPIC, self._on_run_state, RUN_STATE_QOS)
-        # Who may publish (docs/ARCHITECTURE.md): the own writers' GIDs go with the handshake, the
+        # Who may publish (docs/GRAPH.md): the own writers' GIDs go with the handshake, the
         # simulator's roster says whom to trust on the sensor and the neighbours' state topics.
         self.gids = {"state": own_gid(self, self.pub_state.topic_name),
                      "command": own_gid(self, self.pub_cmd.topic_name)}
