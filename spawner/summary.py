@@ -112,7 +112,7 @@ def cpu_per_step(steps: int, sim: dict, seg_stats, out) -> dict:
     from each process's own CPU clock over the run (``cpu_s`` of its results); None where not known."""
     def per(v):
         return None if v is None or not steps else float(v) / steps * 1e3
-    segs = [per(st.get("cpu_s")) for st in seg_stats if st.get("cpu_s") is not None]
+    segs = [v for v in (per(st.get("cpu_s")) for st in seg_stats) if v is not None]   # none at 0 steps
     try:
         rec = json.loads((Path(out) / "recorder.json").read_text()).get("cpu_s")
     except (OSError, ValueError, AttributeError):

@@ -31,7 +31,7 @@ SITECUSTOMIZE = textwrap.dedent('''
                     raise ZeroDivisionError("injected crash in the sensor callback")
                 mod.SegmentCore.on_sensor = boom
             elif mod.__name__ == "arm.simulator":
-                def boom(self, now):
+                def boom(self, *args):
                     raise ZeroDivisionError("injected crash in the simulator step")
                 mod.SimulatorCore.advance = boom
 

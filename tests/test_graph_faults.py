@@ -120,7 +120,7 @@ def test_respawn_brings_a_killed_segment_back(tmp_path):
                 _wait_for(f"segment_{j:02d} declares {DEAD} dead", seen,
                           lambda: _log_has(arm, f"segment_{j:02d}", f"neighbour(s) [{DEAD}] silent for"))
             _wait_for("the simulator misses its command", seen,
-                      lambda: _log_has(arm, "beam_simulator", f"no command from segment(s) [{DEAD}]"))
+                      lambda: _log_has(arm, "beam_simulator", f"segment(s) [{DEAD}] declared dead"))
         finally:
             os.kill(pid, signal.SIGKILL)
         # a restart is a process start: the fixture's bound for the whole arm's start
