@@ -23,15 +23,15 @@ from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
 _WHY = available()
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
 # The graph probe looks for other machines' arms on the domain: not the subject here.
 SPAWN_ARGS = ["--skip-check", "--no-plot", "--probe-timeout", "0"]
 NO_PROBE = ["--probe-timeout", "0"]
-#: The lockstep run across hosts: 1000 steps at 100 Hz (exactness over every step is the subject,
-#: not settling; the one-host test covers 20 s).
-DURATION_S, STEPS = 10.0, 1000
+#: The lockstep run across hosts: 2000 steps at 100 Hz, long enough for the three hosts' node
+#: listings to finish while the graph is up.
+DURATION_S, STEPS = 20.0, 2000
 
 
 def _plan(tmp_path, domain, gains, **extra):

@@ -468,8 +468,9 @@ class BeamSimulator(Node):
         a = self.core.advance(now, self.gone(now) if self.mode == "realtime" else ())
         self._check(a)
         for _ in range(overruns):
-            self._check(self.core.overrun(now))
+            # Recorded first: the overrun that ends the run must still have its entry.
             self.rec_pub_wall.append(float("nan"))   # no sensors for an overrun step
+            self._check(self.core.overrun(now))
         self.publish_step()
 
     def _check(self, a):
