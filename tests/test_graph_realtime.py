@@ -58,7 +58,8 @@ def test_realtime_at_100_hz_keeps_its_clock_and_declares_no_false_death(tmp_path
     z = np.load(arm.out_dir / "run.npz")
     s = arm.summary()
     _check_clock(z, s, 400)
-    assert z["res_wall"][-1] - z["pub_wall"][0] >= 3.999             # 4 s of sim time took >= 4 s of wall
+    # 4 s of sim time took 4 s of wall, less the half period an overrun last step may be early.
+    assert z["res_wall"][-1] - z["pub_wall"][0] >= 4.0 - DT / 2 - 1e-3
     # Load makes steps late, never a segment dead: no fault was injected.
     assert s["segments_declared_dead"] == [] and s["missing_commands"] == 0 and s["mode_switches"] == 0
     assert s["status"] == "completed" and "summary: N=10 realtime" in out
