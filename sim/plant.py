@@ -31,13 +31,16 @@ import numpy as np
 from common.errors import ParameterError
 from sim.params import ModelSpec
 from sim.environment import INITIAL_CONDITIONS, PLANTS, Environment
-from sim.stepper import check_switch
+from sim.stepper import MatrixPlant, check_switch
 
 __all__ = ["LinearPlant", "make_plant", "plant_from_record", "initial_state", "check_plant_options", "closed_loop",
            "linear_tip_load_shape"]
 
-class LinearPlant:
+class LinearPlant(MatrixPlant):
     """The linear beam (:mod:`sim.beam`) with the exact zero-order hold, switch times included.
+
+    A :class:`sim.stepper.MatrixPlant` whose matrices come from the model (its ``reset``, ``kick``
+    are that plant's), which can also discretise the sub-intervals of a period.
 
     Parameters
     ----------
@@ -54,15 +57,12 @@ class LinearPlant:
         from sim.beam import state_space
         from sim.simulate import zoh
         self.spec = spec
-        self.n = n = spec.n
-        self.dt = float(dt)
+        n = spec.n
+        x0 = np.array(x0, dtype=float)
+        if x0.shape != (2 * n,):
+            raise ParameterError("x0", x0.shape, f"initial state must have shape ({2 * n},)")
         self.A, self.B, _, _ = state_space(spec)
-        self.Ad, self.Bd = zoh(self.A, self.B, self.dt)
-        self.x0 = np.array(x0, dtype=float)
-        if self.x0.shape != (2 * n,):
-            raise ParameterError("x0", self.x0.shape, f"initial state must have shape ({2 * n},)")
-        self.x = self.x0.copy()
-        self.u_held = np.zeros(n)
+        super().__init__(*zoh(self.A, self.B, float(dt)), x0, float(dt))
         self._sub = {}
 
     def _zoh(self, length: float):
@@ -91,12 +91,6 @@ class LinearPlant:
             self.x = x
         self.u_held = u
         return self.x
-
-    def reset(self):
-        self.x = self.x0.copy()
-
-    def kick(self, segment: int, amplitude: float):
-        self.x[self.n + segment - 1] += amplitude
 
     def record(self) -> dict:
         return {"kind": "linear", "discretisation": "exact ZOH", "dt": self.dt}
