@@ -14,6 +14,7 @@ import os
 import time
 
 import rclpy
+import rclpy.executors
 import rclpy.signals
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSPresetProfiles, QoSProfile,
                        QoSReliabilityPolicy)
@@ -112,6 +113,7 @@ class CliNode:
         self._sim_time = bool(getattr(args, "use_sim_time", False))
         self.spin_time = float(getattr(args, "spin_time", 0.5) or 0.0)
         self.node = None
+        self.executor = None
 
     def __enter__(self):
         if not rclpy.ok():
@@ -124,10 +126,17 @@ class CliNode:
             params = [rclpy.parameter.Parameter("use_sim_time", rclpy.Parameter.Type.BOOL, True)]
         self.node = rclpy.create_node(self._name, start_parameter_services=False,
                                       enable_rosout=False, parameter_overrides=params)
+        # The command's own executor, made here: rclpy makes its global one at the first spin, and
+        # a Ctrl-C inside that constructor left a half-built executor whose __del__ printed a
+        # traceback (an endless ``topic pub`` spins first right after "beginning loop").
+        self.executor = rclpy.executors.SingleThreadedExecutor()
+        self.executor.add_node(self.node)
         return self
 
     def __exit__(self, *exc):
         try:
+            if self.executor is not None:
+                self.executor.shutdown(timeout_sec=0.0)
             if self.node is not None:
                 self.node.destroy_node()
         finally:
@@ -139,7 +148,7 @@ class CliNode:
         return False
 
     def spin_once(self, timeout_sec: float = 0.1):
-        rclpy.spin_once(self.node, timeout_sec=timeout_sec)
+        self.executor.spin_once(timeout_sec=timeout_sec)
 
 
 def node_names(node, include_hidden: bool = False) -> list[str]:

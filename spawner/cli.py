@@ -478,6 +478,7 @@ def run(argv=None) -> int:
 
 #: Segment node exit statuses that end a run on purpose (``soft_arm.segment_node``).
 RUN_FINISHED, RUN_ABORTED, HOST_LOST = 0, 4, 5
+SHM_LOOK_S = 0.25        # s between two looks at a child's /dev/shm files once the graph runs
 
 
 def _run_graph(args, spec, gains, out: Path, say) -> int:
@@ -530,24 +531,24 @@ def _run_graph(args, spec, gains, out: Path, say) -> int:
         g.write_state("starting")
         t_running = None
         bridge_url = None
-        shm_looked = {}          # pid -> looked at its /dev/shm files since it matched
+        shm_next = []            # pids still to look at in this round (after the graph is complete)
         shm_watched = 0.0
         while stop["sig"] is None:
             time.sleep(0.05)
             # Which /dev/shm files are ours: what our processes map (the directory is shared).
-            # Reading /proc of every child costs the loop CPU, so each child is looked at once a
-            # second until the graph is complete, then once when it has matched (2 s later; a
-            # respawned one 2 s after its start), before a deliberate kill and at the stop.
+            # Every child is looked at once a second until the graph is complete; then, as one
+            # look costs the loop ~1 ms, one child every 0.25 s in turn (a participant made late,
+            # e.g. a respawn, is still seen), and every child before a deliberate kill and at the stop.
             now_m = time.monotonic()
             if t_running is None and now_m - shm_watched >= 1.0:
                 shm_watched = now_m
                 shm.watch(_pids(g, watch))
-            elif t_running is not None:
-                for pid in _pids(g, watch):
-                    first = shm_looked.setdefault(pid, now_m)
-                    if first is not True and now_m - first >= 2.0:
-                        shm.watch([pid])
-                        shm_looked[pid] = True
+            elif t_running is not None and now_m - shm_watched >= SHM_LOOK_S:
+                shm_watched = now_m
+                if not shm_next:
+                    shm_next = _pids(g, watch)
+                if shm_next:
+                    shm.watch([shm_next.pop()])
             if g.bridge is not None and bridge_url is None and g.bridge_url() is not None:
                 bridge_url = g.bridge_url()
                 say(f"foxglove: {bridge_url} (subprotocol foxglove.sdk.v1)")

@@ -15,7 +15,7 @@ import time
 import pytest
 
 from graph_fixtures import spawned_arm
-from spawner.supervise import ShmTracker, _shm_paths_of, shm_companions
+from spawner.supervise import ShmTracker, _shm_paths_of, shm_companions, shm_snapshot
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
@@ -29,6 +29,7 @@ def test_shm_companions_follow_fast_dds_naming():
 def test_a_foreign_unmapped_file_survives_and_the_arms_own_files_go(tmp_path):
     foreign = f"/dev/shm/fastrtps_testforeign_{secrets.token_hex(6)}"
     mapped = set()
+    before = shm_snapshot()      # a file left by an earlier run may be mapped again: not the arm's own
     try:
         with spawned_arm(n=4, duration=6.0, out_dir=tmp_path / "run",
                          extra_args=("--no-plot",)) as arm:
@@ -51,7 +52,7 @@ def test_a_foreign_unmapped_file_survives_and_the_arms_own_files_go(tmp_path):
         # still maps: a port file is shared by every participant of a domain.
         from spawner.supervise import _shm_in_use
         used = {p.removeprefix("/dev/shm/") for p in _shm_in_use()}
-        left = sorted(f for f in mapped if os.path.exists(f"/dev/shm/{f}") and f not in used)
+        left = sorted(f for f in mapped - before if os.path.exists(f"/dev/shm/{f}") and f not in used)
         assert left == [], left
         assert s["shm_files_removed"] >= 1, s["shm_files_removed"]
     finally:

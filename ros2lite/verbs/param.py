@@ -111,8 +111,7 @@ def _connect(cli, target, include_hidden):
 
 
 def _call(cli, future):
-    import rclpy
-    rclpy.spin_until_future_complete(cli.node, future, timeout_sec=_SERVICE_WAIT_S)
+    cli.executor.spin_until_future_complete(future, timeout_sec=_SERVICE_WAIT_S)
     if not future.done():
         raise RuntimeError("Timed out waiting for the parameter service response")
     if future.exception() is not None:

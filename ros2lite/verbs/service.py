@@ -64,7 +64,7 @@ def service_call(args):
             last = time.monotonic()
             future = client.call_async(request)
             while not future.done():  # short waits, so that Ctrl-C is seen promptly
-                rclpy.spin_until_future_complete(cli.node, future, timeout_sec=0.1)
+                cli.executor.spin_until_future_complete(future, timeout_sec=0.1)
             if future.result() is None:
                 return f"Exception while calling service: {future.exception()!r}"
             print("response:\n%r\n" % future.result())

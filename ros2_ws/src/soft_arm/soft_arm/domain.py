@@ -124,20 +124,39 @@ class DomainLease(DomainLock):
 
 
 def lease_domain(first: int = 100, last: int = MAX_DOMAIN_ID, owner: dict | None = None) -> DomainLease:
-    """Lease the lowest domain id in [first, last] that no lease and no running arm holds.
+    """Lease the next domain id in [first, last] that no lease and no running arm holds.
 
+    The ids are taken in turn (the search starts after the id this machine leased last, and wraps),
+    not lowest first: a process of the previous arm that is still going away (a participant lease
+    not yet expired, a port file's stale entries) is then on another domain than the next arm.
     Returns the held :class:`DomainLease` (release it, or let the process exit). Raises
     :class:`DomainBusyError` if every id in the range is taken.
     """
-    for d in range(int(first), int(last) + 1):
-        lease = DomainLease(d, owner)
-        if not lease.try_acquire():
-            continue
-        arm = DomainLock(d)
-        if arm.try_acquire():
-            arm.release()
-            return lease
-        lease.release()
+    first, last = int(first), int(last)
+    ids = list(range(first, last + 1))
+    turn = lock_dir() / f"lease-{_netns()}-next"
+    fd = os.open(turn, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)      # one leaser at a time reads and moves the turn
+        try:
+            start = int(os.read(fd, 16).decode() or first)
+        except ValueError:
+            start = first
+        k = ids.index(start) if start in ids else 0
+        for d in ids[k:] + ids[:k]:
+            lease = DomainLease(d, owner)
+            if not lease.try_acquire():
+                continue
+            arm = DomainLock(d)
+            if arm.try_acquire():
+                arm.release()
+                os.lseek(fd, 0, os.SEEK_SET)
+                os.ftruncate(fd, 0)
+                os.write(fd, str(d + 1 if d < last else first).encode())
+                return lease
+            lease.release()
+    finally:
+        os.close(fd)
     raise DomainBusyError(f"every domain id in [{first}, {last}] is leased or runs an arm on this machine")
 
 
