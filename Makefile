@@ -40,9 +40,12 @@ docs: $(STAMP)
 validate: $(STAMP)
 	$(BIN)/python -m sim validate --out out/validation
 
-# Everything CI runs (tests marked slow included); the 25 slowest tests are listed at the end.
+# Everything CI runs (tests marked slow included), on TEST_JOBS workers, one test module at a
+# time per worker (tests/machine_share.py: the namespace modules one after another, a real-time
+# module alone); the 25 slowest tests are listed at the end. TEST_JOBS=0: one process.
+TEST_JOBS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest --durations=25 $(PYTEST_ARGS)
+	$(BIN)/python -m pytest --durations=25 $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadscope --no-loadscope-reorder) $(PYTEST_ARGS)
 
 # The quick tier for iteration (a few minutes): the tests that start no ROS node and are not
 # slow, the linter and the dependency checks among them, and one small graph over DDS.

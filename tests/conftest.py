@@ -82,3 +82,38 @@ def rod_compiled():
     """The Cosserat rod's numba kernels, compiled (or loaded from the persistent cache) once per session."""
     from sim.rod import warm_up
     return warm_up()
+
+
+# -- two workers (make test: pytest-xdist) ------------------------------------------------------
+import machine_share as _share  # noqa: E402
+
+_module_share = None
+
+
+def pytest_xdist_make_scheduler(config, log):
+    if config.getvalue("dist") == "loadscope":
+        return _share.module_scheduler(config, log)
+    return None
+
+
+def pytest_itemcollected(item):
+    _share.check_netns_name(item)
+
+
+def pytest_collection_modifyitems(config, items):
+    if _share.parallel():
+        _share.order(items)
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_protocol(item, nextitem):
+    global _module_share
+    if _share.parallel():
+        if _module_share is None:
+            _module_share = _share.ModuleShare(os.environ.get("PYTEST_XDIST_TESTRUNUID", "run"))
+        _module_share.enter(item)
+    yield
+    if _module_share is not None and (nextitem is None or nextitem.nodeid.split("::", 1)[0]
+                                      != item.nodeid.split("::", 1)[0]):
+        _module_share.leave()
+

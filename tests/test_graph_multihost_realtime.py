@@ -27,7 +27,7 @@ from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
 _WHY = available()
-pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(400),
+pytestmark = [pytest.mark.ros, pytest.mark.netns, pytest.mark.quiet, pytest.mark.slow, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
 # The graph probe looks for other machines' arms on the domain: not the subject here.

@@ -29,7 +29,7 @@ from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
 _WHY = available()
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
+pytestmark = [pytest.mark.ros, pytest.mark.netns, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}"),
               # Known defect, not yet fixed: the TLS graph does not always come up (a pair of listening
               # processes that never connects: "segments [7] not ready after 90 s" in one run of six here,

@@ -10,10 +10,11 @@ from graph_fixtures import PY, ROOT, SPAWN, gains_for, node_env
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
 
-def test_a_run_piped_into_head_ends_normally(tmp_path):
+def test_a_run_piped_into_head_ends_normally(tmp_path, domain_id):
     out = tmp_path / "run"
     spawn = subprocess.Popen([PY, str(SPAWN), "--n", "4", "--gains", str(gains_for(4)), "--duration", "1",
-                              "--domain-id", "27", "--out", str(out), "--no-bag", "--no-plot", "--skip-check"],
+                              "--domain-id", str(domain_id), "--out", str(out), "--no-bag", "--no-plot",
+                              "--skip-check"],
                              cwd=ROOT, env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     first = spawn.stdout.readline()            # `| head -1`
     spawn.stdout.close()

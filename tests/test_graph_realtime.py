@@ -16,7 +16,7 @@ import pytest
 
 from graph_fixtures import plant_replay_dev, spawned_arm, synthesized_gains
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
+pytestmark = [pytest.mark.ros, pytest.mark.quiet, pytest.mark.timeout(150)]
 
 DT = 0.01
 N = 10

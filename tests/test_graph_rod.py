@@ -41,7 +41,7 @@ def test_lockstep_on_the_rod_equals_sim_simulate(tmp_path, rod_compiled):
     assert s["status"] == "completed" and s["rel_dev_offline"] <= 1e-9
 
 
-def test_a_segment_killed_on_the_rod_falls_back_and_the_rod_settles(tmp_path, rod_compiled):
+def test_a_segment_killed_on_the_rod_falls_back_and_the_rod_settles(tmp_path, rod_compiled, domain_id):
     """SIGKILL of the worst segment at 0.5 s (the one whose loss without reconfiguration is unstable
     on the linear model) on the rod plant: its neighbours switch to their fallback rows, the rod
     still settles from a 1 cm tip load, and the summary's replay of the switched loop on the rod
@@ -58,7 +58,7 @@ def test_a_segment_killed_on_the_rod_falls_back_and_the_rod_settles(tmp_path, ro
     assert rho_no > 1.0 > rho, (victim, rho_no, rho)
     out = tmp_path / "run"
     r = subprocess.run([PY, str(SPAWN), "--n", str(n), "--gains", str(gains), "--duration", str(T),
-                        "--domain-id", "13", "--out", str(out), "--no-plot", "--no-bag",
+                        "--domain-id", str(domain_id), "--out", str(out), "--no-plot", "--no-bag",
                         "--plant", "cosserat", "--initial-condition", "tip-load", "--amplitude", "0.01",
                         "--kill", f"{victim}@{kill_s}"], cwd=ROOT, env=node_env(), capture_output=True, text=True,
                        timeout=250)
