@@ -123,9 +123,9 @@ def test_an_interrupt_keeps_the_status_set_so_far():
 TIGHT_LOOP = textwrap.dedent('''
     import signal, sys
     import rclpy
-    from soft_arm.runtime import on_stop_signal
+    from soft_arm.runtime import install_stop_signals
     rclpy.init()
-    signal.signal(signal.SIGINT, on_stop_signal)
+    install_stop_signals((signal.SIGINT,))
     print("ready", flush=True)
     while rclpy.ok():          # the main thread is inside Context.ok(), holding its lock, most of the time
         pass

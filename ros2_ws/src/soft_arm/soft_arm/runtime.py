@@ -16,8 +16,8 @@ import time
 from common.atomic import write_json_atomic  # noqa: F401  (the nodes' results files)
 
 __all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon",
-           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "NodeRun",
-           "run_node"]
+           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "install_stop_signals",
+           "NodeRun", "run_node"]
 
 
 def make_executor(kind: str, context=None):
@@ -202,6 +202,34 @@ def on_stop_signal(*_):
     threading.Thread(target=_shutdown_context, name="stop-signal", daemon=True).start()
 
 
+def install_stop_signals(signals) -> None:
+    """Make ``signals`` stop the node: :func:`on_stop_signal` as their handler, and a watcher.
+
+    The Python handler alone is not enough: with the main thread in rclpy's calls back to back
+    (``while rclpy.ok(): ...``), a SIGINT was seen never to reach it (about 1 round in 40 beside
+    two busy processes; the interpreter never ran the pending handler, with or without rclpy's own
+    signal handling). The C-level handler still writes the signal's number to Python's wakeup fd,
+    so a daemon thread blocked on that pipe starts the same shutdown. Main thread only.
+    """
+    wanted = {int(s) for s in signals}
+    if not wanted:
+        return
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    for sig in wanted:
+        signal.signal(sig, on_stop_signal)
+
+    def watch():
+        while True:
+            data = os.read(r, 64)
+            if not data:
+                return
+            if wanted & set(data):
+                _shutdown_context()
+    threading.Thread(target=watch, name="stop-signal-watch", daemon=True).start()
+
+
 class NodeRun:
     """One node process under :func:`run_node`: its nodes, its executor and its exit status so far.
 
@@ -262,8 +290,7 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
     # stop, so a hang in teardown leaves a trace of where it was.
     faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
     rclpy.init(args=args)
-    for sig in stop_signals:
-        signal.signal(sig, on_stop_signal)
+    install_stop_signals(stop_signals)
     run = NodeRun()
     try:
         try:
