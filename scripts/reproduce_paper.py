@@ -279,7 +279,7 @@ def main(argv=None):
     p.add_argument("--doc", default=str(ROOT / "docs" / "REPRODUCTION.md"))
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--solver", default="auto",
-                   help="LMI solver of the K-steps (synthesis.lmi.SOLVERS; default auto = lowrank first)")
+                   help="LMI solver of the K-steps (synthesis.sdp.SOLVERS; default auto = lowrank first)")
     p.add_argument("--tag", default="table",
                    help="the table goes between <!-- TAG:start --> and <!-- TAG:end --> of --doc")
     p.add_argument("--max-time", type=float, default=1800.0,

@@ -14,7 +14,7 @@
   ``sigma_max(D11)``; :func:`lmi_lower_bound` (small N) checks it independently.
 * :func:`lmi_lower_bound`: the convex LMI of the bounded-real lemma in
   ``Y = P^-1``, ``W = K Y`` through cvxpy and the solver chain of
-  :func:`synthesis.lmi.choose_solver`, for small N (its dense SDP does not fit in
+  :func:`synthesis.sdp.choose_solver`, for small N (its dense SDP does not fit in
   memory at N = 40).
 """
 
@@ -29,6 +29,7 @@ import scipy.linalg
 
 from common.errors import ParameterError, SolverError, UnstableLoopWarning
 from synthesis.hinf import hinf_norm
+from synthesis.sdp import choose_solver, solve_sdp
 
 __all__ = ["LowerBound", "riccati_bound", "lmi_lower_bound", "lower_bound"]
 
@@ -142,15 +143,15 @@ def lmi_lower_bound(plant, *, solver: str = "auto", eps: float = 1e-7,
     ----------
     plant : RegulatorPlant
     solver : str
-        One of :data:`synthesis.lmi.SOLVERS` except ``"lowrank"``. ``"auto"`` is the chain of
-        :func:`synthesis.lmi.choose_solver` (CVXOPT, Clarabel where it fits, SCS): the next
+        One of :data:`synthesis.sdp.SOLVERS` except ``"lowrank"``. ``"auto"`` is the chain of
+        :func:`synthesis.sdp.choose_solver` (CVXOPT, Clarabel where it fits, SCS): the next
         solver answers when one fails. On the paper's plant the infimum (1) is approached only as
         K grows without bound, and whether Clarabel stops with a numerical error there depends
         on the processor's BLAS kernel.
     eps : float
         Margin of the strict inequalities.
     budget : float, optional
-        Memory budget of a solve, bytes (default :func:`synthesis.lmi.memory_budget`).
+        Memory budget of a solve, bytes (default :func:`synthesis.sdp.memory_budget`).
 
     Returns
     -------
@@ -163,9 +164,8 @@ def lmi_lower_bound(plant, *, solver: str = "auto", eps: float = 1e-7,
     SolverError
         Every solver of the chain failed; the message names each solver and its status.
     """
-    import cvxpy as cp
+    import cvxpy as cp      # heavy (about 1 s): only this bound needs it
 
-    from synthesis.lmi import _solve, choose_solver
     if solver == "lowrank":
         raise ParameterError("solver", solver, "the structured K-step solver does not solve this LMI; "
                                                "use auto or a cvxpy solver")
@@ -186,7 +186,7 @@ def lmi_lower_bound(plant, *, solver: str = "auto", eps: float = 1e-7,
     prob = cp.Problem(cp.Minimize(g), [Y >> eps * np.eye(n), Ms << -eps * np.eye(k)])
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-        info = _solve(prob, solvers, "LMI lower bound", k, n_vars, 0, budget)
+        info = solve_sdp(prob, solvers, "LMI lower bound", k, n_vars, 0, budget)
     return LowerBound(gamma=float(g.value), method="lmi", info=info)
 
 

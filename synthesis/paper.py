@@ -7,7 +7,7 @@ three algorithms share one initialisation, as in the paper).
 
 Every half-step is recorded as a :class:`synthesis.result.HistoryEntry` with two
 numbers: ``gamma_lmi``, the exact LMI bound of the current pair (P, K)
-(:func:`synthesis.lmi.lmi_gamma`: what the paper plots in Figs. 3a-5a), and
+(:func:`synthesis.bmi.lmi_gamma`: what the paper plots in Figs. 3a-5a), and
 ``gamma_certified``, the closed-loop H-infinity norm of the current K
 (:func:`synthesis.hinf.closed_loop_norm`). ``gamma_certified <= gamma_lmi``
 always (the LMI is a certificate).
@@ -25,7 +25,7 @@ margin              1e-7       strict LMIs as ``M <= -margin I``
 pstep               "riccati"  P-step: "riccati" (bounded-real lemma, exact) or "sdp" (literal)
 riccati_delta       1e-2       P from the Riccati equation at (1 + delta) ||T_zw(K)||_inf
 riccati_interior    0.9        ... with the margin eta = interior * eta_max (see
-                               synthesis.lmi.pstep_bounded_real: eta = 0 stalls the K-step)
+                               synthesis.pstep.pstep_bounded_real: eta = 0 stalls the K-step)
 eps                 1e-3       stop when |gamma_k - gamma_k-1| < eps (gamma_k: P-step value)
 max_iter            30         iteration cap (alg3: 200)
 max_time_s          None       wall-time cap of the iterations, s
@@ -59,7 +59,11 @@ import warnings
 import numpy as np
 
 from common.errors import InfeasibleError, ParameterError, SolverError, UnstableLoopWarning
-from synthesis import lmi
+from synthesis.bmi import DEFAULT_MARGIN, lmi_gamma
+from synthesis.controllability import controllability_p0
+from synthesis.kstep import kstep, row_masks
+from synthesis.pstep import pstep_bounded_real, pstep_sdp
+from synthesis.sdp import SOLVERS
 from synthesis.result import DesignResult, HistoryEntry
 from synthesis.structure import check_gain, structure_mask
 
@@ -68,7 +72,7 @@ __all__ = ["design", "initialise", "start_from", "InitResult", "METHODS", "DEFAU
 METHODS = ("alg1", "alg2", "alg3")
 
 DEFAULTS = {
-    "solver": "auto", "margin": lmi.DEFAULT_MARGIN, "pstep": "riccati", "riccati_delta": 1e-2, "riccati_interior": 0.9,
+    "solver": "auto", "margin": DEFAULT_MARGIN, "pstep": "riccati", "riccati_delta": 1e-2, "riccati_interior": 0.9,
     "eps": 1e-3, "max_iter": None, "max_time_s": None, "alpha": 0.5, "eps1": 0.5, "eps2": 0.05,
     "p0": "energy", "p0_eps": 0.25, "p0_t_factor": 2.0, "p0_scale": 1.0, "init": None, "start_K": None,
     "safeguard": True, "init_max_delta": 100.0, "memory_budget": None, "progress": None, "seed": 0,
@@ -137,7 +141,7 @@ def _resolve(method: str, options: dict) -> dict:
               ("init_max_delta", o["init_max_delta"] > 0, "must be > 0"),
               ("p0_scale", 0 < o["p0_scale"] <= 1, "must be in (0, 1]: (11) is kept only by scaling down"),
               ("pstep", o["pstep"] in ("riccati", "sdp"), "must be 'riccati' or 'sdp'"),
-              ("solver", o["solver"] in lmi.SOLVERS, f"must be one of {', '.join(lmi.SOLVERS)}")]
+              ("solver", o["solver"] in SOLVERS, f"must be one of {', '.join(SOLVERS)}")]
     if o["max_time_s"] is not None:
         checks.append(("max_time_s", o["max_time_s"] > 0, "must be > 0"))
     for name, ok, why in checks:
@@ -160,7 +164,7 @@ class _Recorder:
             return closed_loop_norm(self.plant, K)
 
     def add(self, it, step, P, K, gamma_cert=None, gamma_lmi=None):
-        gl = lmi.lmi_gamma(self.plant, P, K) if gamma_lmi is None else gamma_lmi
+        gl = lmi_gamma(self.plant, P, K) if gamma_lmi is None else gamma_lmi
         gc = self.norm(K) if gamma_cert is None else gamma_cert
         e = HistoryEntry(iteration=it, step=step, gamma_lmi=float(gl), gamma_certified=float(gc),
                          wall_time_s=time.perf_counter() - self.t0)
@@ -175,28 +179,28 @@ class _Recorder:
 def _pstep(plant, K, o, P_ref=None, trust=None):
     """P-step; returns (P, gamma_value, certified norm or None)."""
     if o["pstep"] == "riccati" and trust is None:
-        P, g, info = lmi.pstep_bounded_real(plant, K, delta=o["riccati_delta"],
+        P, g, info = pstep_bounded_real(plant, K, delta=o["riccati_delta"],
                                                 interior=o["riccati_interior"])
         return P, g, g
     if o["pstep"] == "riccati":
         # Algorithm 3, problem (13): move from P_ref towards the bounded-real P* as far as the
         # trust region allows. Exact when P* is inside it; otherwise the best point of that
         # segment (the LMI bound is convex in P and smallest at P*).
-        Ps, g, _ = lmi.pstep_bounded_real(plant, K, delta=o["riccati_delta"],
+        Ps, g, _ = pstep_bounded_real(plant, K, delta=o["riccati_delta"],
                                                 interior=o["riccati_interior"])
         dP = Ps - P_ref
         big = float(np.abs(dP).max())
         t = 1.0 if big <= trust else trust / big
         P = P_ref + t * dP
-        return P, lmi.lmi_gamma(plant, P, K), g
-    P, _, info = lmi.pstep_sdp(plant, K, solver=o["solver"], margin=o["margin"], P_ref=P_ref, trust=trust,
+        return P, lmi_gamma(plant, P, K), g
+    P, _, info = pstep_sdp(plant, K, solver=o["solver"], margin=o["margin"], P_ref=P_ref, trust=trust,
                                budget=o["memory_budget"])
     # the bound this P certifies, not the solver's objective (a first-order solver's can lie below it)
     return P, info["gamma_lmi"], None
 
 
 def _kstep(plant, P, mask, o, K_ref=None, trust=None):
-    return lmi.kstep(plant, P, mask, K_ref=K_ref, trust=trust, solver=o["solver"], margin=o["margin"],
+    return kstep(plant, P, mask, K_ref=K_ref, trust=trust, solver=o["solver"], margin=o["margin"],
                      budget=o["memory_budget"])
 
 
@@ -216,7 +220,7 @@ def initialise(plant, **options) -> InitResult:
     t0 = time.perf_counter()
     rec = _Recorder(plant, t0, o["progress"])
     n = plant.B2.shape[1]
-    P0, p0info = lmi.controllability_p0(plant, method=o["p0"], eps=o["p0_eps"], t_factor=o["p0_t_factor"],
+    P0, p0info = controllability_p0(plant, method=o["p0"], eps=o["p0_eps"], t_factor=o["p0_t_factor"],
                                         solver=o["solver"], budget=o["memory_budget"])
     P = o["p0_scale"] * P0
     K, _, _ = _kstep(plant, P, np.ones((n, 2 * n), dtype=bool), o)
@@ -225,7 +229,7 @@ def initialise(plant, **options) -> InitResult:
     rec.add(0, "init-P", P, K, gamma_cert=gc)
     backoffs = []
     for r in range(n - 1, -1, -1):
-        mask = lmi.row_masks(range(r, n), n)
+        mask = row_masks(range(r, n), n)
         delta = o["riccati_delta"]
         while True:
             try:
@@ -310,12 +314,12 @@ def design(plant, method: str, **options) -> DesignResult:
     rejected = 0
     for it in range(1, o["max_iter"] + 1):
         # K-step
-        g_cur = lmi.lmi_gamma(plant, P, K)
+        g_cur = lmi_gamma(plant, P, K)
         if method == "alg3":
             Kn, _, _ = _kstep(plant, P, S, o, K_ref=K, trust=o["eps1"])
         else:
             Kn, _, _ = _kstep(plant, P, S, o)
-        g_new = lmi.lmi_gamma(plant, P, Kn)
+        g_new = lmi_gamma(plant, P, Kn)
         if o["safeguard"] and g_new > g_cur:
             rejected += 1
             Kn = K
@@ -341,7 +345,7 @@ def design(plant, method: str, **options) -> DesignResult:
     else:
         message = f"stopped at max_iter={o['max_iter']}"
     gamma_cert = rec.norm(K)
-    gamma_lmi = lmi.lmi_gamma(plant, P, K)
+    gamma_lmi = lmi_gamma(plant, P, K)
     if not np.isfinite(gamma_cert):
         raise InfeasibleError(f"{method}: final closed loop is unstable")
     rec_opts = {k: v for k, v in o.items() if k not in _NOT_RECORDED}

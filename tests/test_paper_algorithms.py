@@ -5,7 +5,9 @@ import pytest
 
 from common.errors import ParameterError
 from sim.params import ModelSpec
-from synthesis import lmi, paper
+from synthesis import paper
+from synthesis.controllability import controllability_p0
+from synthesis.kstep import kstep
 from synthesis.hinf import closed_loop_norm
 from synthesis.plant import paper_plant
 from synthesis.structure import check_gain, structure_mask
@@ -125,10 +127,10 @@ def test_init_roundtrip(tmp_path, init):
 
 def test_p0_scale_barely_changes_the_unstructured_kstep(plant):
     """(11) is kept by P -> tP (t <= 1); the unstructured K-step's K hardly depends on t."""
-    P0, _ = lmi.controllability_p0(plant)
+    P0, _ = controllability_p0(plant)
     full = np.ones((N, 2 * N), dtype=bool)
-    Ka, ga, _ = lmi.kstep(plant, P0, full)
-    Kb, gb, _ = lmi.kstep(plant, 0.01 * P0, full)
+    Ka, ga, _ = kstep(plant, P0, full)
+    Kb, gb, _ = kstep(plant, 0.01 * P0, full)
     assert gb > 10 * ga                     # the LMI bound scales like 1/t
     assert np.abs(Ka - Kb).max() <= 1e-3 * np.abs(Ka).max()
 

@@ -100,7 +100,7 @@ def test_lower_bounds_two_ways():
     assert ric.gamma <= ric.gamma_achieved <= ric.gamma * (1 + 2e-4)
     assert lower_bound(paper_plant(spec)).gamma == pytest.approx(1.0, abs=1e-15)
     # The SDP's infimum is not attained (K unbounded): on some BLAS kernels Clarabel stops there
-    # with InsufficientProgress; the chain (lmi.choose_solver) answers with another solver.
+    # with InsufficientProgress; the chain (synthesis.sdp.choose_solver) answers with another solver.
     lb_paper = lmi_lower_bound(paper_plant(spec))
     assert lb_paper.gamma == pytest.approx(1.0, abs=1e-4)
     assert lb_paper.info["status"] in ("optimal", "optimal_inaccurate")
@@ -111,16 +111,16 @@ def test_lower_bounds_two_ways():
 
 
 def test_lmi_lower_bound_goes_down_its_solver_chain_and_names_every_failure(monkeypatch):
-    from synthesis import lmi as lmi_mod
+    from synthesis import sdp
     W = weighted_plant(ModelSpec(n=4), Weights(1.0, 0.5, 0.2))
-    real = lmi_mod._solve_one
+    real = sdp._solve_one
     failing = set()
 
     def solve_one(prob, solver, what, *args):
         if solver in failing:
             raise SolverError(f"{what}: {solver} failed with status 'made to fail'")
         return real(prob, solver, what, *args)
-    monkeypatch.setattr(lmi_mod, "_solve_one", solve_one)
+    monkeypatch.setattr(sdp, "_solve_one", solve_one)
     failing.add("CVXOPT")
     lb = lmi_lower_bound(W)
     assert lb.info["solver"] == "CLARABEL"

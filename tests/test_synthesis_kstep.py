@@ -6,7 +6,7 @@ constrained to S ("mixed") and every row in S ("S"), each with the low-rank solv
 CVXOPT through cvxpy.
 
 Where the pinned numbers come from and what they can hold to. They were computed by
-``synthesis.lmi.kstep`` as it stood before it was split into one function per path (commit
+``synthesis.kstep`` as it stood before it was split into one function per path (commit
 2b06ad3, ``OPENBLAS_NUM_THREADS=1``). That the split changed nothing was checked on one machine
 in one run (AMD EPYC family 23 model 49): the old and the new ``kstep`` with one P gave
 bit-identical K and gamma on every path. Across processors (that machine and the one that wrote
@@ -34,7 +34,11 @@ import pytest
 
 from common.errors import ParameterError, SolverError
 from sim.params import ModelSpec
-from synthesis import lmi
+from synthesis import lowrank
+from synthesis.bmi import DEFAULT_MARGIN, bmi_matrix, lmi_gamma
+from synthesis.controllability import controllability_p0
+from synthesis.kstep import kstep, row_masks
+from synthesis.pstep import pstep_bounded_real
 from synthesis.plant import paper_plant
 from synthesis.structure import structure_mask
 
@@ -105,14 +109,14 @@ REFERENCE = {
 @pytest.fixture(scope="module")
 def problem():
     pl = paper_plant(ModelSpec(n=N))
-    P0, _ = lmi.controllability_p0(pl)
-    K_free, _, _ = lmi.kstep(pl, P0, np.ones((N, 2 * N), dtype=bool))
-    P, _, _ = lmi.pstep_bounded_real(pl, K_free, delta=1e-2, interior=0.9)
+    P0, _ = controllability_p0(pl)
+    K_free, _, _ = kstep(pl, P0, np.ones((N, 2 * N), dtype=bool))
+    P, _, _ = pstep_bounded_real(pl, K_free, delta=1e-2, interior=0.9)
     return pl, P0, P
 
 
 def _mask(pattern):
-    return lmi.row_masks(range(2, N), N) if pattern == "mixed" else structure_mask(N)
+    return row_masks(range(2, N), N) if pattern == "mixed" else structure_mask(N)
 
 
 def _rel(K, K_ref):
@@ -131,12 +135,12 @@ def _assert_defining_properties(pl, P, pattern, K, gamma, info):
     """A constrained K-step's answer is what its SDP defines (see the module docstring)."""
     mask = _mask(pattern)
     assert np.all(K[~mask] == 0.0)
-    g_exact = lmi.lmi_gamma(pl, P, K)
+    g_exact = lmi_gamma(pl, P, K)
     assert g_exact == info["gamma_lmi"]
-    top = lambda g: np.linalg.eigvalsh(lmi.bmi_matrix(pl, P, K, g)).max()  # noqa: E731
+    top = lambda g: np.linalg.eigvalsh(bmi_matrix(pl, P, K, g)).max()  # noqa: E731
     assert top(g_exact * (1 + 1e-9)) < 0.0 < top(g_exact * (1 - 1e-9))    # (10) holds just above it only
     assert top(gamma) < 0.0                                                 # and at the solver's gamma
-    assert g_exact < gamma <= g_exact + 2 * lmi.DEFAULT_MARGIN * gamma      # by the margin, no more
+    assert g_exact < gamma <= g_exact + 2 * DEFAULT_MARGIN * gamma      # by the margin, no more
     g_ref = REFERENCE[f"{pattern}_lowrank"][0]
     assert gamma == pytest.approx(g_ref, rel=GAMMA_RTOL)
     assert _rel(K, REFERENCE[f"{pattern}_{info['solver']}"][1]) <= K_RTOL
@@ -146,13 +150,13 @@ def _assert_defining_properties(pl, P, pattern, K, gamma, info):
 def both_solvers(problem):
     """pattern -> solver -> K of that solver on the fixture's P (one run, one P)."""
     pl, _, P = problem
-    return {pattern: {s: lmi.kstep(pl, P, _mask(pattern), solver=s)[0] for s in ("lowrank", "CVXOPT")}
+    return {pattern: {s: kstep(pl, P, _mask(pattern), solver=s)[0] for s in ("lowrank", "CVXOPT")}
             for pattern in ("mixed", "S")}
 
 
 def test_every_row_free_is_the_eigen_path_and_gives_the_reference_gain(problem):
     pl, P0, _ = problem
-    K, gamma, info = lmi.kstep(pl, P0, np.ones((N, 2 * N), dtype=bool))
+    K, gamma, info = kstep(pl, P0, np.ones((N, 2 * N), dtype=bool))
     assert info["solver"] == "eigen" and info["n_vars"] == 1 and info["free_rows"] == N
     _assert_reference("eigen", K, gamma)
 
@@ -161,7 +165,7 @@ def test_every_row_free_is_the_eigen_path_and_gives_the_reference_gain(problem):
 @pytest.mark.parametrize("pattern", ["mixed", "S"])
 def test_constrained_rows_give_the_gain_their_sdp_defines(problem, both_solvers, solver, pattern):
     pl, _, P = problem
-    K, gamma, info = lmi.kstep(pl, P, _mask(pattern), solver=solver)
+    K, gamma, info = kstep(pl, P, _mask(pattern), solver=solver)
     assert info["solver"] == solver
     assert info["free_rows"] == (2 if pattern == "mixed" else 0)
     _assert_defining_properties(pl, P, pattern, K, gamma, info)
@@ -171,7 +175,7 @@ def test_constrained_rows_give_the_gain_their_sdp_defines(problem, both_solvers,
 
 def test_auto_takes_the_lowrank_path_first(problem, both_solvers):
     pl, _, P = problem
-    K, gamma, info = lmi.kstep(pl, P, structure_mask(N))
+    K, gamma, info = kstep(pl, P, structure_mask(N))
     assert info["solver"] == "lowrank"
     _assert_defining_properties(pl, P, "S", K, gamma, info)
     assert _rel(K, both_solvers["S"]["lowrank"]) <= AGREE_RTOL
@@ -182,25 +186,25 @@ def test_auto_falls_back_to_the_cvxpy_chain_when_the_lowrank_solver_fails(proble
 
     def fails(*args, **kwargs):
         raise SolverError("K-step SDP: lowrank failed: made to fail")
-    monkeypatch.setattr(lmi, "_kstep_lowrank", fails)
-    K, gamma, info = lmi.kstep(pl, P, structure_mask(N))
+    monkeypatch.setattr(lowrank, "lowrank_sdp", fails)
+    K, gamma, info = kstep(pl, P, structure_mask(N))
     assert info["solver"] == "CVXOPT"
     assert info["solvers_failed"][0] == "K-step SDP: lowrank failed: made to fail"
     _assert_defining_properties(pl, P, "S", K, gamma, info)
     assert _rel(K, both_solvers["S"]["CVXOPT"]) <= AGREE_RTOL
     with pytest.raises(SolverError, match="made to fail"):
-        lmi.kstep(pl, P, structure_mask(N), solver="lowrank")
+        kstep(pl, P, structure_mask(N), solver="lowrank")
 
 
 def test_auto_falls_back_when_the_lowrank_point_fails_the_exact_check(problem, both_solvers, monkeypatch):
     pl, _, P = problem
-    real = lmi._kstep_lowrank
+    real = lowrank.lowrank_sdp
 
     def far_off(*args, **kwargs):
         theta, gamma, info = real(*args, **kwargs)
         return -10.0 * theta, gamma, info          # positive feedback: (10) cannot hold
-    monkeypatch.setattr(lmi, "_kstep_lowrank", far_off)
-    K, gamma, info = lmi.kstep(pl, P, structure_mask(N))
+    monkeypatch.setattr(lowrank, "lowrank_sdp", far_off)
+    K, gamma, info = kstep(pl, P, structure_mask(N))
     assert info["solver"] == "CVXOPT" and "(10) fails" in info["solvers_failed"][0]
     _assert_defining_properties(pl, P, "S", K, gamma, info)
     assert _rel(K, both_solvers["S"]["CVXOPT"]) <= AGREE_RTOL
@@ -222,5 +226,5 @@ def test_bad_input_is_refused_at_the_boundary_with_its_name(problem, kwargs, nam
     args = {"P": P, "mask": structure_mask(N)}
     args.update(kwargs)
     with pytest.raises(ParameterError) as e:
-        lmi.kstep(pl, args.pop("P"), args.pop("mask"), **args)
+        kstep(pl, args.pop("P"), args.pop("mask"), **args)
     assert e.value.field == name and text in str(e.value)

@@ -54,7 +54,9 @@ def worker(case: str, n: int, threads: int) -> dict:
     from threadpoolctl import threadpool_limits
     import numpy as np
     from sim.params import ModelSpec
-    from synthesis import lmi, paper
+    from synthesis import paper
+    from synthesis.kstep import kstep
+    from synthesis.pstep import pstep_bounded_real, pstep_sdp
     from synthesis.plant import paper_plant
     from synthesis.structure import structure_mask
     spec = ModelSpec(n=n)
@@ -63,16 +65,16 @@ def worker(case: str, n: int, threads: int) -> dict:
     out = {}
     with threadpool_limits(limits=threads):
         if case in ("kstep", "kstep_lowrank"):
-            P, _, _ = lmi.pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
+            P, _, _ = pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
         t0 = time.perf_counter()
         if case == "pstep_riccati":
-            P, g, info = lmi.pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
+            P, g, info = pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
             out["gamma"] = g
         elif case in ("kstep", "kstep_lowrank"):
-            K, g, info = lmi.kstep(plant, P, structure_mask(n), solver="CVXOPT" if case == "kstep" else "lowrank")
+            K, g, info = kstep(plant, P, structure_mask(n), solver="CVXOPT" if case == "kstep" else "lowrank")
             out["gamma"] = info["gamma_lmi"]
         elif case == "pstep_sdp":
-            P, g, info = lmi.pstep_sdp(plant, K0, solver="auto")
+            P, g, info = pstep_sdp(plant, K0, solver="auto")
             # The gamma that the returned P certifies, not the solver's objective value (a
             # first-order solver's can be far off: SCS reported 1.56 at N = 40 against 2.2486).
             out["gamma"] = info["gamma_lmi"]
