@@ -36,7 +36,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from common.errors import UnstableLoopWarning  # noqa: E402
 from sim.params import ModelSpec  # noqa: E402
 from sim.simulate import simulate  # noqa: E402
-from synthesis.api import _starts  # noqa: E402
+from synthesis.design import search_starts  # noqa: E402
 from synthesis.hinf import closed_loop_norm  # noqa: E402
 from synthesis.nonsmooth import GainMap, HinfObjective, diagonal_start, minimise  # noqa: E402
 from synthesis.plant import paper_plant  # noqa: E402
@@ -72,7 +72,7 @@ def run_one(spec, kind, pattern, k_max, prev_K, seed, maxiter, hinf_random=1):
         n_random = hinf_random
     else:
         obj = SettlingObjective(spec, 0.01, gm)
-        starts = _starts(spec, gm, k_max, "settle")
+        starts = search_starts(spec, gm, k_max, "settle")
         n_random = 1
     if prev_K is not None:
         starts.insert(0, np.asarray(prev_K)[mask])

@@ -62,11 +62,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dir", help="gain directory")
     a = ap.parse_args(argv)
-    from synthesis.api import Objective, PAIRS_IN_REPORT_MAX_N, _versions, evaluate
+    from synthesis.evaluation import evaluate
     from synthesis.gains import read_gain_dir, write_gain_dir
     from synthesis.lower_bound import lower_bound
+    from synthesis.objective import Objective
     from synthesis.plant import paper_plant
     from synthesis.report import build_report, figure_files
+    from synthesis.run import PAIRS_IN_REPORT_MAX_N, package_versions
     path = Path(a.dir)
     gs = read_gain_dir(path)
     old = gs.report
@@ -86,11 +88,11 @@ def main(argv=None) -> int:
     lb = lower_bound(objective.plant(spec), dt=objective.dt, gamma_hi=metrics["gamma_certified"])
     lb_paper = lower_bound(paper_plant(spec))
     rep = build_report(spec, res, objective, metrics, lb=lb, lb_paper=lb_paper, k_max=float(old["k_max"]),
-                       rate_hz=rate, wall_time_s=float(old["wall_time_s"]), versions=old.get("versions") or _versions(),
-                       command=old.get("command"), pattern=old.get("pattern", "tridiagonal"),
-                       forced=bool(old.get("forced")))
+                       rate_hz=rate, wall_time_s=float(old["wall_time_s"]),
+                       versions=old.get("versions") or package_versions(), command=old.get("command"),
+                       pattern=old.get("pattern", "tridiagonal"), forced=bool(old.get("forced")))
     rep["refreshed_by"] = "python scripts/refresh_gain_report.py " + str(a.dir)
-    rep["refreshed_versions"] = _versions()
+    rep["refreshed_versions"] = package_versions()
     seg = gs.segments[0]
     files = figure_files(spec, res, gs.K, objective, rate)
     write_gain_dir(path, gs.K, model_hash=seg.model_hash, bc=seg.bc, rate_hz=seg.control_rate_hz, method=seg.method,

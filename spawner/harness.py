@@ -116,7 +116,7 @@ def synthesized_gains(n: int) -> Path:
     from sim.params import ModelSpec
     # Keyed by the model hash, the default method and the format, so a changed model or default
     # never meets stale cached gains.
-    from synthesis.api import DEFAULT_METHOD
+    from synthesis.defaults import DEFAULT_METHOD
     from synthesis.gains import FORMAT_VERSION
     out = _GAIN_CACHE / f"synth_n{n}_{DEFAULT_METHOD}_f{FORMAT_VERSION}_{ModelSpec(n=n).hash[7:19]}"
     if not (out / "K.npz").exists():

@@ -16,6 +16,8 @@ from common.cli import run_main
 from common.errors import ParameterError, UsageError
 from sim.cli import add_model_arguments, spec_from_args
 from sim.simulate import settling_text
+from synthesis.defaults import (DEFAULT_K_MAX, DEFAULT_MAX_SECONDS, DEFAULT_METHOD, DEFAULT_RATE_HZ, DEFAULT_WEIGHTS,
+                                METHODS, PATTERNS)
 
 __all__ = ["main", "design_parser", "check_parser"]
 
@@ -79,8 +81,6 @@ class Progress:
 
 
 def design_parser() -> argparse.ArgumentParser:
-    from synthesis.api import (DEFAULT_K_MAX, DEFAULT_METHOD, DEFAULT_RATE_HZ, DEFAULT_WEIGHTS, METHODS,
-                               PATTERNS)
     p = _Parser(prog="python -m synthesis",
                 description="Design tridiagonal state-feedback gains for the segmented arm and write a gain "
                             "directory (segment_NN.yaml, K.npz, report.json, PNG). "
@@ -150,7 +150,8 @@ def _design_main(argv):
         if v < 0 or (name == "maxiter" and v == 0):
             raise ParameterError(f"--{name}", v, "must be a positive integer")
     spec = spec_from_args(args)
-    from synthesis.api import DEFAULT_MAX_SECONDS, run
+    # imported here: the design modules add about 0.3 s, which --help and a usage error do not pay
+    from synthesis.run import run
     from synthesis.scenarios import parse_e_range
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError("--time-limit", args.time_limit, "must be > 0 (s)")
@@ -222,7 +223,8 @@ def _check_main(argv):
     args = check_parser().parse_args(argv)
     if args.n is not None and args.n < 4:
         raise ParameterError("--n", args.n, "number of segments must be an integer >= 4")
-    from synthesis.api import check
+    # imported here: the evaluation modules add about 0.3 s, which --help and a usage error do not pay
+    from synthesis.check import check
     m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate, full=args.full, allow_unstable=args.allow_unstable)
     if m.get("warning"):
         print(m["warning"], file=sys.stderr)

@@ -276,7 +276,7 @@ def robust_single_k(spec, dt: float, *, k_max: float, K0, e_range=DEFAULT_E_RANG
     """The alternative to fallback rows: one K for every required scenario, the degraded loops
     dropping the lost terms (no reconfiguration). L-BFGS-B over K on the settle cost plus the
     scenario excess (the joint step without fallback entries), from ``K0`` (e.g. the ``settle``
-    design of :func:`synthesis.api.design`, which calls this module: hence the start is given).
+    design of :func:`synthesis.design.design`, which calls this module: hence the start is given).
 
     Returns
     -------
@@ -481,7 +481,7 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, K0, e_range=DEFAULT_
     e_range : (float, float)
         Young's modulus factors LO, HI.
     K0 : ndarray, shape (N, 2N)
-        Nominal start: the ``settle`` design of :func:`synthesis.api.design` (method
+        Nominal start: the ``settle`` design of :func:`synthesis.design.design` (method
         ``fault_tolerant`` there runs it first; this module stays below the dispatch).
     maxiter : int
         L-BFGS-B iterations per step.

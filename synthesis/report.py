@@ -39,7 +39,7 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
                  command=None, pattern="tridiagonal", forced=False) -> dict:
     """The report dict (JSON-serialisable; every figure recomputed from the final matrices in ``metrics``).
 
-    With ``metrics["fault_tolerance"]`` (:func:`synthesis.api.fault_tolerance`) it adds
+    With ``metrics["fault_tolerance"]`` (:func:`synthesis.evaluation.fault_tolerance`) it adds
     ``e_range``, ``scenarios`` (one row per required scenario: ``rho``, ``tip_settling_s``,
     ``max_abs_u`` with the rows in force, and the same ``..._no_reconfig``), ``pairs`` (two dead
     segments, spectral radii, or None where not computed) and ``fault_tolerance`` (the worst

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 
 from common.errors import GainFileError, SoftArmError
 from synthesis.__main__ import main
-from synthesis.api import check
+from synthesis.check import check
 from synthesis.gains import PARAM_DESCRIPTIONS, SegmentGains, read_gain_dir, read_segment_file, segment_from_params
 
 FUZZ = dict(derandomize=True, deadline=None, database=None, suppress_health_check=list(HealthCheck))

@@ -81,7 +81,7 @@ def test_stepper_flags_divergence_past_w_max():
 
 
 def test_evaluate_reports_an_unstable_loop_without_nan():
-    from synthesis.api import loop_response
+    from synthesis.evaluation import loop_response
     spec = ModelSpec(n=4)
     K = -4000.0 * np.hstack([np.eye(4), np.eye(4)])        # far beyond what 100 Hz allows
     r = loop_response(spec, K, 0.01)
@@ -93,7 +93,8 @@ def test_evaluate_reports_an_unstable_loop_without_nan():
 def test_unstable_refusal_names_a_setting_it_designed_and_checked(tmp_path):
     """alg1 at N = 4 is unstable at 100 Hz; the default method at the same rate is not, and the
     message says so with the figures of the design it made."""
-    from synthesis.api import DEFAULT_METHOD, run
+    from synthesis.defaults import DEFAULT_METHOD
+    from synthesis.run import run
     with pytest.raises(UnstableLoopError) as e:
         run(ModelSpec(n=4), tmp_path / "g", method="alg1", figures=False)
     msg = str(e.value)

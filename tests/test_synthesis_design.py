@@ -10,7 +10,8 @@ from sim.params import ModelSpec
 from sim.beam import state_space
 from sim.simulate import zoh
 from synthesis import structure as st
-from synthesis.api import design, evaluate, criterion
+from synthesis.design import criterion, design
+from synthesis.evaluation import evaluate
 from synthesis.hinf import closed_loop_norm
 from synthesis.lower_bound import lmi_lower_bound, lower_bound
 from synthesis.nonsmooth import GainMap, HinfObjective, diagonal_start
@@ -213,3 +214,22 @@ def test_weighted_plant_and_weights_syntax():
     for bad in ("x=1,q=2", "x=a", "x=-1", "x=0,v=0"):
         with pytest.raises(ValueError):
             Weights.parse(bad)
+
+
+def test_the_python_api_gathers_each_public_name_from_its_home():
+    """``synthesis.api`` defines nothing: every name of its ``__all__`` is the object of the module
+    whose job it is (docs/ARCHITECTURE.md, one home per concept)."""
+    import importlib
+    import synthesis.api as api
+    homes = {"defaults": ("METHODS", "PATTERNS", "DEFAULT_METHOD", "DEFAULT_K_MAX", "DEFAULT_WEIGHTS",
+                          "DEFAULT_RATE_HZ"),
+             "objective": ("Objective", "objective_for"), "design": ("design",), "evaluation": ("evaluate",),
+             "run": ("run", "find_stable_alternative"), "check": ("check",)}
+    seen = []
+    for mod, names in homes.items():
+        home = importlib.import_module(f"synthesis.{mod}")
+        for name in names:
+            assert getattr(api, name) is getattr(home, name), name
+            assert name in home.__all__, (mod, name)
+            seen.append(name)
+    assert sorted(seen) == sorted(api.__all__)

@@ -10,7 +10,7 @@ import pytest
 
 from sim.params import ModelSpec
 from sim.simulate import paper_initial_condition, tip_settling_time
-from synthesis.api import fault_tolerance
+from synthesis.evaluation import fault_tolerance
 from synthesis.scenarios import (SCENARIO_HORIZON_S, ScenarioModels, scenario_set, scenario_table, settling_order,
                                  worst_settling)
 

@@ -23,7 +23,8 @@ from common.cli import ArgumentParser, run_main  # noqa: E402
 def sweep(n: int) -> dict:
     from sim.params import ModelSpec
     from sim.simulate import simulate
-    from synthesis.api import design, fault_tolerance
+    from synthesis.design import design
+    from synthesis.evaluation import fault_tolerance
     spec = ModelSpec(n=n)
     c = time.process_time()
     res, _ = design(spec, "fault_tolerant")
@@ -37,7 +38,8 @@ def sweep(n: int) -> dict:
 def compare(n: int) -> dict:
     from sim.params import ModelSpec
     from sim.simulate import simulate
-    from synthesis.api import design, fault_tolerance
+    from synthesis.design import design
+    from synthesis.evaluation import fault_tolerance
     from synthesis.fault_tolerant import robust_single_k
     spec = ModelSpec(n=n)
     K0 = design(spec, "settle")[0].K

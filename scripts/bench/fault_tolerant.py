@@ -1,6 +1,6 @@
 """Time the fault-tolerant design (method ``fault_tolerant``) over N; cost-vs-N table.
 
-For each N: the design through ``synthesis.api.design`` (the CLI's defaults: k_max 10, E range
+For each N: the design through ``synthesis.design.design`` (the CLI's defaults: k_max 10, E range
 0.5..2, seed 0), wall and CPU time, the worst required scenario with the fallback rows in force
 and without reconfiguration, the nominal tip settling; every figure recomputed from the final
 matrices. Results are appended to the JSON-lines output as each design finishes.
@@ -23,7 +23,8 @@ from threadpoolctl import threadpool_limits
 
 def one(n, rate, tau):
     from sim.params import ModelSpec
-    from synthesis.api import design, fault_tolerance
+    from synthesis.design import design
+    from synthesis.evaluation import fault_tolerance
     from sim.simulate import simulate
     spec = ModelSpec(n=n, damping=tau, damping_model="kelvin_voigt")
     w0, c0 = time.perf_counter(), time.process_time()

@@ -25,7 +25,7 @@ NS = (4, 6, 10, 20, 40, 60, 80, 120, 160)
 
 def one(n, rate, tau, settle_budget):
     from sim.params import ModelSpec
-    from synthesis.api import design
+    from synthesis.design import design
     from synthesis.fault_tolerant import design_fault_tolerant
     from synthesis.scenarios import TARGET_RHO, ScenarioModels, scenario_set, scenario_table
     spec = ModelSpec(n=n, damping=tau, damping_model="kelvin_voigt")
