@@ -156,6 +156,35 @@ def test_rosio_modules_are_layered_as_the_table_says():
     assert not bad, "\n".join(sorted(set(bad)))
 
 
+#: synthesis pipeline module -> the pipeline modules it may import (docs/ARCHITECTURE.md, "Dependencies
+#: point one way"): defaults, then objectives, design and evaluation, then the run and the check verb,
+#: the public API and the command on top. The other synthesis modules (plant, norms, LMI steps,
+#: designs, scenarios, gains, report) import none of them.
+SYNTHESIS_PIPELINE = {
+    "synthesis.defaults": set(),
+    "synthesis.objective": {"synthesis.defaults"},
+    "synthesis.design": {"synthesis.defaults", "synthesis.objective"},
+    "synthesis.evaluation": {"synthesis.defaults", "synthesis.objective"},
+    "synthesis.run": {"synthesis.defaults", "synthesis.design", "synthesis.evaluation"},
+    "synthesis.check": {"synthesis.evaluation", "synthesis.objective"},
+    "synthesis.api": {"synthesis.defaults", "synthesis.objective", "synthesis.design", "synthesis.evaluation",
+                      "synthesis.run", "synthesis.check"},
+    "synthesis.__main__": {"synthesis.defaults", "synthesis.run", "synthesis.check"},
+}
+
+
+def test_synthesis_pipeline_is_layered_as_the_table_says():
+    assert set(SYNTHESIS_PIPELINE) <= set(MODULES), sorted(set(SYNTHESIS_PIPELINE) - set(MODULES))
+    bad = []
+    for mod in sorted(m for m in MODULES if m.startswith("synthesis.")):
+        allowed = SYNTHESIS_PIPELINE.get(mod, set())
+        for name, line, _ in _imports(mod, MODULES[mod]):
+            t = _resolve(name)
+            if t in SYNTHESIS_PIPELINE and t != mod and t not in allowed:
+                bad.append(f"{MODULES[mod].relative_to(ROOT)}:{line}: imports {t}")
+    assert not bad, "\n".join(sorted(set(bad)))
+
+
 def test_synthesis_gains_and_structure_import_only_numpy_and_yaml():
     """What a node loads to read its gains: no scipy, cvxpy or control (module-level imports, transitively)."""
     import sys
