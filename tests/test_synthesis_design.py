@@ -10,7 +10,8 @@ from sim.params import ModelSpec
 from sim.beam import state_space
 from sim.simulate import zoh
 from synthesis import structure as st
-from synthesis.api import design, evaluate, criterion
+from synthesis.design import criterion, design
+from synthesis.evaluation import evaluate
 from synthesis.hinf import closed_loop_norm
 from synthesis.lower_bound import lmi_lower_bound, lower_bound
 from synthesis.nonsmooth import GainMap, HinfObjective, diagonal_start
@@ -100,7 +101,7 @@ def test_lower_bounds_two_ways():
     assert ric.gamma <= ric.gamma_achieved <= ric.gamma * (1 + 2e-4)
     assert lower_bound(paper_plant(spec)).gamma == pytest.approx(1.0, abs=1e-15)
     # The SDP's infimum is not attained (K unbounded): on some BLAS kernels Clarabel stops there
-    # with InsufficientProgress; the chain (lmi.choose_solver) answers with another solver.
+    # with InsufficientProgress; the chain (synthesis.sdp.choose_solver) answers with another solver.
     lb_paper = lmi_lower_bound(paper_plant(spec))
     assert lb_paper.gamma == pytest.approx(1.0, abs=1e-4)
     assert lb_paper.info["status"] in ("optimal", "optimal_inaccurate")
@@ -111,16 +112,16 @@ def test_lower_bounds_two_ways():
 
 
 def test_lmi_lower_bound_goes_down_its_solver_chain_and_names_every_failure(monkeypatch):
-    from synthesis import lmi as lmi_mod
+    from synthesis import sdp
     W = weighted_plant(ModelSpec(n=4), Weights(1.0, 0.5, 0.2))
-    real = lmi_mod._solve_one
+    real = sdp._solve_one
     failing = set()
 
     def solve_one(prob, solver, what, *args):
         if solver in failing:
             raise SolverError(f"{what}: {solver} failed with status 'made to fail'")
         return real(prob, solver, what, *args)
-    monkeypatch.setattr(lmi_mod, "_solve_one", solve_one)
+    monkeypatch.setattr(sdp, "_solve_one", solve_one)
     failing.add("CVXOPT")
     lb = lmi_lower_bound(W)
     assert lb.info["solver"] == "CLARABEL"
@@ -213,3 +214,22 @@ def test_weighted_plant_and_weights_syntax():
     for bad in ("x=1,q=2", "x=a", "x=-1", "x=0,v=0"):
         with pytest.raises(ValueError):
             Weights.parse(bad)
+
+
+def test_the_python_api_gathers_each_public_name_from_its_home():
+    """``synthesis.api`` defines nothing: every name of its ``__all__`` is the object of the module
+    whose job it is (docs/ARCHITECTURE.md, one home per concept)."""
+    import importlib
+    import synthesis.api as api
+    homes = {"defaults": ("METHODS", "PATTERNS", "DEFAULT_METHOD", "DEFAULT_K_MAX", "DEFAULT_WEIGHTS",
+                          "DEFAULT_RATE_HZ"),
+             "objective": ("Objective", "objective_for"), "design": ("design",), "evaluation": ("evaluate",),
+             "run": ("run", "find_stable_alternative"), "check": ("check",)}
+    seen = []
+    for mod, names in homes.items():
+        home = importlib.import_module(f"synthesis.{mod}")
+        for name in names:
+            assert getattr(api, name) is getattr(home, name), name
+            assert name in home.__all__, (mod, name)
+            seen.append(name)
+    assert sorted(seen) == sorted(api.__all__)
