@@ -19,7 +19,7 @@ import yaml
 
 from graph_fixtures import PY, ROOT, SPAWN, node_env, plant_replay_dev, synthesized_gains
 
-pytestmark = [pytest.mark.ros, pytest.mark.quiet, pytest.mark.timeout(400)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 
 KILL_S, KICK_S = 1.0, 2.0
 

@@ -22,7 +22,7 @@ import pytest
 
 from graph_fixtures import PY, ROOT, node_env, spawned_arm
 
-pytestmark = [pytest.mark.ros, pytest.mark.quiet, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
 N = 6
 STRANGER = r'''
