@@ -206,8 +206,6 @@ SIMULATOR_PARAMS = (
     _s("out_dir", "", "directory for run.npz, simulator.json and the bag ('' for none)"),
     _s("progress_file", "", "JSON file rewritten once a second with the step, late periods, overruns and "
        "fallback steps (the spawner's progress line on a terminal; '' for none)"),
-    Param("record_bag", "bool", True,
-          "write the rosbag2/MCAP bag out_dir/bag (sensor, state, command, /clock, marker)"),
     _s("executor", "events", "rclpy executor", choices=EXECUTORS),
     _s("gain_digest", "", "sha256:<hex> of K.npz that every segment's start handshake must carry ('' for "
        "no check); a mismatch aborts the run"),

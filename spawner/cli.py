@@ -134,8 +134,6 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{DEFAULT_FOXGLOVE}; port 0 takes a free port and prints it; loopback unless HOST says "
                         "otherwise, and its services are open to any client that reaches the port)")
     p.add_argument("--no-bag", action="store_true", help="do not record the bag")
-    # Benchmark only: the simulator writes the bag itself (the layout before the recorder node).
-    p.add_argument("--bag-in-simulator", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--no-plot", action="store_true", help="do not write response.png")
     from sim.cli import add_plant_arguments
     add_plant_arguments(p)

@@ -113,8 +113,7 @@ class Graph:
             "kick_segment": args.kick_segment,
             "kick_amplitude": float(args.kick_amplitude), "out_dir": str(out.resolve()),
             # The bag is the recorder's (its own process): the simulator subscribes to no state topic.
-            "record_bag": bool(args.bag_in_simulator and not args.no_bag),
-            "expect_recorder": not (args.no_bag or args.bag_in_simulator), "executor": args.executor,
+            "expect_recorder": not args.no_bag, "executor": args.executor,
             "on_rogue": getattr(args, "on_rogue", "fault"),
             **({"progress_file": str((out / "progress.json").resolve())} if getattr(args, "progress", False) else {}),
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
@@ -133,7 +132,7 @@ class Graph:
         seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to), "mode": args.mode,
                       "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps),
                       "on_rogue": getattr(args, "on_rogue", "fault")}
-        if not (args.no_bag or args.bag_in_simulator):
+        if not args.no_bag:
             seg_common["expect_recorder"] = True
         if plan is not None:
             seg_common.update(gain_digest=getattr(args, "gain_digest", ""),
@@ -144,7 +143,7 @@ class Graph:
         from arm.names import gain_file_name, segment_label
         records_here = (host is None or host.recorder or (host.simulator and not any(h.recorder for h in plan.hosts)))
         self.recorder = None
-        if records_here and not (args.no_bag or args.bag_in_simulator):
+        if records_here and not args.no_bag:
             rec = {"n_segments": n, "out_dir": str(out.resolve()),
                    # zstd costs a few ms per 1 MB chunk; lz4 several times less (real time).
                    "compression": "zstd" if args.mode == "lockstep" else "lz4", "count_from_start": True}

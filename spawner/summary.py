@@ -212,7 +212,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
                               diverged=str(sim.get("run_status", "")).startswith("diverged"))
                    if steps else [])
     s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
-    s["bag_messages"] = sim.get("bag_messages", 0)
+    s["bag_messages"] = 0          # the recorder's count (recorder.json) when this host has it
     try:
         rec = json.loads((out / "recorder.json").read_text())
     except (OSError, ValueError):

@@ -20,7 +20,7 @@ BAD = [
     (SIMULATOR_PARAMS, "marker_every", -1), (SIMULATOR_PARAMS, "marker_every", 2.5),
     (SIMULATOR_PARAMS, "kick_amplitude", math.nan), (SIMULATOR_PARAMS, "kick_amplitude", 1e9),
     (SIMULATOR_PARAMS, "mode", "fast"), (SIMULATOR_PARAMS, "bc", "hinged"), (SIMULATOR_PARAMS, "w_max", 0.0),
-    (SIMULATOR_PARAMS, "record_bag", 1), (SIMULATOR_PARAMS, "n_segments", True),
+    (SIMULATOR_PARAMS, "expect_recorder", 1), (SIMULATOR_PARAMS, "n_segments", True),
     (SIMULATOR_PARAMS, "x0", ["a"]), (SIMULATOR_PARAMS, "x0", [math.inf]), (SIMULATOR_PARAMS, "E", 0.0),
 ]
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Benchmark: N = 40 on one host (recorder in its own process vs the bag in the simulator, both
-layouts) and across 2 and 4 namespace hosts (steps/s, first step, late fraction in real time).
+"""Benchmark: N = 40 on one host (the recorder in its own process, both layouts) and across 2 and 4
+namespace hosts (steps/s, first step, late fraction in real time).
 
     sudo nohup .venv/bin/python scripts/bench/multihost.py --out scripts/bench/results/multihost.json > scripts/bench/results/multihost.log 2>&1 &
 
@@ -36,12 +36,12 @@ def _row(name, s, wall):
             "recorder_gaps": s.get("recorder_gaps"), "bag_messages": s.get("bag_messages"), "wall_s": wall}
 
 
-def one_host(tmp, mode, layout, bag_in_sim, duration, domain):
-    out = tmp / f"one-{mode}-{layout}-{'sim' if bag_in_sim else 'rec'}"
+def one_host(tmp, mode, layout, duration, domain):
+    out = tmp / f"one-{mode}-{layout}"
     with NetnsHosts([("one", "10.213.90.1")]) as hosts:
         argv = [sys.executable, str(ROOT / "scripts" / "spawn.py"), "--n", "40", "--gains", str(GAINS),
                 "--mode", mode, "--layout", layout, "--duration", str(duration), "--domain-id", str(domain),
-                "--out", str(out), "--no-plot", "--quiet"] + (["--bag-in-simulator"] if bag_in_sim else [])
+                "--out", str(out), "--no-plot", "--quiet"]
         t0 = time.time()
         subprocess.run(hosts.exec_argv("one", argv), cwd=ROOT, capture_output=True, timeout=900)
         wall = time.time() - t0
@@ -90,13 +90,12 @@ def main(argv=None) -> int:
         tmp = Path(tmp)
         if "one" in args.cases:
             for layout in ("process-per-segment", "one-process"):
-                for bag_in_sim in (False, True):
-                    s, wall = one_host(tmp, "lockstep", layout, bag_in_sim, args.duration, 80)
-                    save(_row(f"1 host, {'bag in simulator' if bag_in_sim else 'recorder process'}", s, wall))
+                s, wall = one_host(tmp, "lockstep", layout, args.duration, 80)
+                save(_row("1 host, recorder process", s, wall))
         if "multi" in args.cases:
             for mode in ("lockstep", "realtime"):
                 if mode == "realtime":
-                    s, wall = one_host(tmp, mode, "process-per-segment", False, args.duration, 81)
+                    s, wall = one_host(tmp, mode, "process-per-segment", args.duration, 81)
                     save(_row("1 host", s, wall))
                 for k in (2, 4):
                     s, wall = multi_host(tmp, k, mode, args.duration, 82 + k)

@@ -19,7 +19,7 @@ comes while its constructor runs an empty closed bag and no results.
 For every bag the check is: rosbags opens it; the message count of metadata.yaml, of the MCAP
 summary and of the messages read agree, per topic too; every message deserialises; the /clock
 stamps are 0, dt, 2 dt, ... without a gap; every segment has one sensor message per /clock
-message; for a closed bag, the simulator's own count (simulator.json and summary.json
+message; for a closed bag, the recorder's own count (recorder.json and summary.json
 ``bag_messages``) equals the bag's and the /clock count is the number of steps in run.npz or one
 more; for a reindexed bag, the segments' sensor counts are within one of the /clock count (the
 chunk in progress may end within a step). No process of a run may outlive it.
@@ -113,7 +113,7 @@ def check_bag(bag: Path, *, reindexed: bool, dt_ns: int, n: int, steps: int | No
     if steps is not None and nc not in (steps, steps + 1):
         problems.append(f"{nc} /clock messages for {steps} steps in run.npz")
     if sim_count is not None and sim_count != total:
-        problems.append(f"simulator counted {sim_count} bag messages, the bag holds {total}")
+        problems.append(f"the recorder counted {sim_count} bag messages, the bag holds {total}")
     return {"messages": total, "clock": nc}, problems
 
 
@@ -226,7 +226,10 @@ def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
             # (no messages) and writes no results, so the spawner writes no summary either.
             rec["simulator_constructed"] = False
         else:
-            sim_count = sim.get("bag_messages")
+            try:        # the bag's writer is the recorder (its own process)
+                sim_count = json.loads((run / "recorder.json").read_text()).get("bag_messages")
+            except (OSError, ValueError):
+                sim_count = None
             steps = int(np.load(run / "run.npz")["u"].shape[0])
             rec["steps"] = steps
         summary = run / "summary.json"
@@ -237,7 +240,7 @@ def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
                 s = json.loads(summary.read_text())
                 if s.get("bag_messages") != sim_count:
                     rec["problems"].append(f"summary.json bag_messages {s.get('bag_messages')} != "
-                                           f"simulator.json {sim_count}")
+                                           f"recorder.json {sim_count}")
                 if s.get("hung_at_stop"):
                     rec["problems"].append(f"needed SIGKILL at stop: {s['hung_at_stop']}")
     try:

@@ -13,7 +13,8 @@ rate and reuses a late command (or applies zero past the timeout). Services (std
 ``beam_simulator/kick`` (adds ``kick_amplitude`` m/s to segment ``kick_segment``'s velocity).
 
 At exit (end of ``duration``, SIGINT or SIGTERM) it writes ``run.npz`` and ``simulator.json`` to
-``out_dir`` and closes the rosbag2/MCAP bag, so an interrupted run still leaves complete files.
+``out_dir``, so an interrupted run still leaves complete files. The bag is the recorder's
+(``soft_arm.recorder``, its own process).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from arm.segment import Throttle
 from arm.simulator import SimulatorCore
 from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE,
                        ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
-                       segment_label, sensor_topic, state_topic)
+                       segment_label, sensor_topic)
 from arm.rogue import POLL_S
 from sim.beam import node_positions
 from common.errors import ModelMismatchError, ParameterError
@@ -54,8 +55,7 @@ from sim.environment import Environment
 from sim.plant import make_plant
 from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS,
-                          step_qos)
+from soft_arm.qos import CLOCK_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS, step_qos
 from soft_arm.rogue_graph import GraphLook, own_gid
 from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns, write_json_atomic
 
@@ -158,23 +158,9 @@ class BeamSimulator(Node):
         self._sensor = JointState()
         self._sensor.effort = []
 
-        # The bag last: nothing after its opening can fail and leave it unclosed.
         self.out = Path(p["out_dir"]) if p["out_dir"] else None
-        self.bag = None
-        self._bag_pending = []       # (topic, CDR bytes, t_ns) not yet written; see _bag_write
-        self.state_subs = []
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
-            if p["record_bag"]:
-                try:
-                    self._open_bag()
-                except BaseException:
-                    # e.g. an RCLError once a stop signal has shut the context down: main()
-                    # never gets this node to close its bag, so close it here (a valid bag
-                    # with no messages)
-                    if self.bag is not None:
-                        self.bag.close()
-                    raise
 
     def _make_plant(self, p):
         """The plant of parameter ``plant`` (``sim.plant.make_plant``) with its initial shape and environment."""
@@ -197,54 +183,6 @@ class BeamSimulator(Node):
         """Current step (sim time t_k = k dt)."""
         return self.beam.k
 
-    # -- bag --------------------------------------------------------------------------------
-    def _open_bag(self):
-        from rosio.metadata import qos_profiles_yaml
-        from rosio.writer import BagWriter
-        n = self.n
-        # zstd (rosbag2's MCAP default) compresses a 1 MB chunk in a few ms, which shows up as late
-        # periods in real time; lz4 is several times cheaper.
-        self.bag = BagWriter(self.out / "bag", compression="zstd" if self.mode == "lockstep" else "lz4",
-                             custom_data={"model_hash": self.spec.hash, "mode": self.mode,
-                                          "gains_dir": str(self.p["gains_dir"])})
-        STEP_QOS = self.step_qos
-        q = qos_profiles_yaml(STEP_QOS)
-        for i in range(1, n + 1):
-            for t in (sensor_topic(i, n), state_topic(i, n), command_topic(i, n)):
-                self.bag.add_topic(f"{NAMESPACE}/{t}", "sensor_msgs/msg/JointState", q)
-        self.bag.add_topic("/clock", "rosgraph_msgs/msg/Clock", qos_profiles_yaml(CLOCK_QOS))
-        self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker",
-                           qos_profiles_yaml(MARKER_QOS))
-        self.bag.add_topic(f"{NAMESPACE}/{APPLIED_TOPIC}", "sensor_msgs/msg/JointState",
-                           qos_profiles_yaml(MARKER_QOS))
-        self.bag.add_topic(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", qos_profiles_yaml(DIAGNOSTICS_QOS))
-        # The segments' statuses (modes, counters) go in the bag too, stamped with the current step.
-        self.diag_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
-                                                 lambda b: self._bag_write(DIAGNOSTICS_TOPIC, b),
-                                                 DIAGNOSTICS_QOS, raw=True)
-        # The states go to the neighbours only; one raw (undeserialised) subscription each puts them in the bag.
-        self._state_names = [f"{NAMESPACE}/{state_topic(i, n)}" for i in range(1, n + 1)]
-        self._cmd_names = [f"{NAMESPACE}/{command_topic(i, n)}" for i in range(1, n + 1)]
-        self._sensor_names = [f"{NAMESPACE}/{sensor_topic(i, n)}" for i in range(1, n + 1)]
-        self.state_subs = [self.create_subscription(JointState, state_topic(i, n),
-                                                    lambda b, i=i: self._bag_write(self._state_names[i - 1], b),
-                                                    STEP_QOS, raw=True) for i in range(1, n + 1)]
-
-    def _bag_write(self, topic, data, t_ns=None):
-        # Commands and state copies arrive while the segments wait for the step to resolve: only
-        # queue them here, and write them after the next sensors are out (flush_bag), so that the
-        # bag's cost overlaps the segments' work instead of lengthening every step.
-        if self.bag is not None:
-            self._bag_pending.append((topic, data, self.k * self.dt_ns if t_ns is None else t_ns))
-
-    def flush_bag(self):
-        """Write the queued command and state copies to the bag (in arrival order)."""
-        if self._bag_pending and self.bag is not None and not self.bag.closed:
-            w = self.bag.write
-            for topic, data, t_ns in self._bag_pending:
-                w(topic, data, t_ns)
-        self._bag_pending.clear()
-
     # -- callbacks --------------------------------------------------------------------------
     def _report(self, notes):
         now = time.monotonic()
@@ -260,7 +198,6 @@ class BeamSimulator(Node):
 
     def _on_command(self, i, data):
         self.callbacks += 1
-        self._bag_write(self._cmd_names[i - 1] if self.bag is not None else None, data)
         try:
             msg = deserialize_message(data, JointState)
         except Exception as e:  # a CDR payload that does not decode must not kill the simulator
@@ -328,20 +265,18 @@ class BeamSimulator(Node):
         ok = all(pb.get_subscription_count() >= want for pb in self.pub_sensor)
         if self.p["expect_recorder"] and self.pub_clock.get_subscription_count() < 1:
             return False
-        return ok and all(s.get_publisher_count() >= 1 for s in self.state_subs)
+        return ok
 
     def publish_step(self):
         """/clock, the N sensors and (every few steps) the marker for the current step k."""
         k, n = self.k, self.n
         sec, nsec = stamp_of_step(k, self.dt_ns)
-        t_ns = k * self.dt_ns
         c = Clock()
         c.clock.sec, c.clock.nanosec = sec, nsec
         self.pub_clock.publish(c)
         m = self._sensor
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         x = self.beam.x.tolist()
-        sensors = []
         # The sensors go out first: every segment waits for its own, everything else can follow.
         for i in range(n):
             m.name = [self._labels[i]]
@@ -349,25 +284,13 @@ class BeamSimulator(Node):
             m.velocity = [x[n + i]]
             data = serialize_message(m)
             self.pub_sensor[i].publish(data)
-            sensors.append(data)
         self.core.begin(time.monotonic())
         self.rec_pub_wall.append(time.monotonic())
         every = self.marker_every
         mk = self._marker(sec, nsec, x[:n]) if every > 0 and k % every == 0 else None
-        applied = None
         if mk is not None:
             self.pub_marker.publish(mk)
-            applied = self._applied(sec, nsec, x)
-            self.pub_applied.publish(applied)
-        if self.bag is not None:
-            # Step k-1's commands and states first, so the bag stays in time order.
-            self.flush_bag()
-            self.bag.write("/clock", serialize_message(c), t_ns)
-            for i in range(n):
-                self.bag.write(self._sensor_names[i], sensors[i], t_ns)
-            if mk is not None:
-                self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
-                self.bag.write(f"{NAMESPACE}/{APPLIED_TOPIC}", serialize_message(applied), t_ns)
+            self.pub_applied.publish(self._applied(sec, nsec, x))
 
     def watch_graph(self, now: float) -> None:
         """Every ``POLL_S``: the command topics' writers to the rogue watch; the roster when it changed."""
@@ -580,7 +503,6 @@ class BeamSimulator(Node):
     def write_results(self, status: int):
         if self.out is None:
             return
-        self.flush_bag()
         n = self.n
         K = self.beam.steps
         arrays = dict(self.beam.arrays(self.dt), rows=self.core.rows(), overrun=self.core.overruns(),
@@ -595,7 +517,6 @@ class BeamSimulator(Node):
             "t_start_wall": self.t_start_wall, "t_ready_wall": self.t_ready_wall,
             "t_first_step_wall": self.t_first_step_wall, "t_end_wall": time.time(),
             **self.core.counters(),
-            "bag_messages": self.bag.message_count if self.bag is not None else 0,
             # CPU of the whole process (its DDS threads too) from step 0 on, from its own clock.
             "cpu_s": None if self.cpu_at_start is None else time.process_time() - self.cpu_at_start,
             "segment_status": {str(i): st for i, st in sorted(self.segment_status.items())},
@@ -604,14 +525,9 @@ class BeamSimulator(Node):
     def run_status(self, rc: int) -> str:
         return self.core.run_status(rc)
 
-    def close_bag(self):
-        if self.bag is not None:
-            self.flush_bag()
-            self.bag.close()
-
 
 def _finish(run) -> None:
-    """The end of the run: its final run state, then the results and the bag (each step guarded)."""
+    """The end of the run: its final run state, then the results (each step guarded)."""
     node = run.node
     try:
         if node.context.ok():
@@ -623,19 +539,13 @@ def _finish(run) -> None:
     except Exception:  # noqa: BLE001
         traceback.print_exc()
         run.rc = run.rc or 1
-    finally:
-        try:
-            node.close_bag()
-        except Exception:  # noqa: BLE001
-            traceback.print_exc()
-            run.rc = run.rc or 1
 
 
 def main(argv=None) -> int:
     """Entry point of ``beam_simulator``: 0 done or stopped, 1 diverged or crashed, 2 refused
     parameters, 3 segments never ready."""
     # SIGINT and SIGTERM shut the context down instead of raising: the run loop then ends at a
-    # step boundary (a KeyboardInterrupt could surface between two of a step's bag writes).
+    # step boundary (a KeyboardInterrupt could surface in the middle of a step).
     return run_node(BeamSimulator, lambda run: run.node.run(run.ex), args=sys.argv if argv is None else argv,
                     executor=lambda node: node.p["executor"], finish=_finish,
                     stop_signals=(signal.SIGINT, signal.SIGTERM))
