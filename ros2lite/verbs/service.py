@@ -52,7 +52,6 @@ def service_call(args):
         convert.set_message_fields(request, values)
     except Exception as exc:
         return f"Failed to populate field: {exc}"
-    import rclpy
     with graph.CliNode(args) as cli:
         client = cli.node.create_client(srv, args.service_name)
         if not client.wait_for_service(timeout_sec=1.0):
