@@ -4,7 +4,7 @@
     python scripts/spawn.py --n 40 --duration 20            # lockstep, shipped gains, domain 0
     python scripts/spawn.py --n 10 --gains DIR --mode realtime --duration 5 --out runs/rt
 
-The implementation is the package :mod:`spawner` (``spawner.cli``); ``--help`` lists the flags.
+The implementation is the package :mod:`spawner` (``spawner.cli.main``); ``--help`` lists the flags.
 Exit status: 0 success, 2 bad input or a refused start (one line naming it; nothing written),
 1 the run ended but a node failed or the arm diverged.
 """

@@ -1,6 +1,6 @@
 """Values of the spawner's flags that more than the command line reads (a plan, the graph).
 
-Pure parsing and validation, no ROS: :mod:`spawner.cli` (the flags), :mod:`spawner.plan` (the
+Pure parsing and validation, no ROS: :mod:`spawner.settings` (the flags), :mod:`spawner.plan` (the
 same values in a deployment plan) and :mod:`spawner.graph` all call it.
 """
 

@@ -10,9 +10,11 @@ import sys
 from pathlib import Path
 
 from spawner import child_pythonpath
+from spawner.flags import parse_foxglove
+from spawner.plan import profile_kw
 from spawner.supervise import Proc
 
-__all__ = ["Graph", "timeouts", "ClockWatchProc"]
+__all__ = ["Graph", "ClockWatchProc"]
 
 
 class ClockWatchProc:
@@ -41,61 +43,62 @@ class ClockWatchProc:
         return out
 
 
-def timeouts(args) -> tuple:
-    """(command timeout, neighbour timeout), s: the flags or the mode's defaults."""
-    lockstep = args.mode == "lockstep"
-    # Lockstep timeouts are generous: on a loaded 2-core machine a neighbour was measured 0.2 s late
-    # (which made a segment drop its terms for 72 steps of a demo run); a real death costs them once.
-    # Real time: silence of S seconds (or an expired lease) is the only death; late is not dead
-    # (docs/GRAPH.md, "Real time"): a segment stopped for 0.2 s is late, one killed is dead.
-    cmd_to = args.command_timeout if args.command_timeout is not None else (2.0 if lockstep else 0.5)
-    nb_to = args.neighbour_timeout if args.neighbour_timeout is not None else (1.0 if lockstep else 0.4)
-    return cmd_to, nb_to
-
-
 class Graph:
-    """The processes of one arm and their environment (the Python API behind the CLI).
+    """The processes of one arm on this host and their environment (the Python API behind the CLI).
+
+    Built, not started: the run loop (:mod:`spawner.runloop`) starts and stops the processes.
 
     Parameters
     ----------
-    args : argparse.Namespace
-        Parsed :func:`build_parser` arguments.
+    settings : spawner.settings.Settings
+        The checked run (``settings.out`` is the run directory).
     spec : ModelSpec
     gains : GainSet
-    out : Path
-        Run directory.
+    log : callable
+        Prints one line (the spawner's ``say``).
+    gain_digest : str
+        ``sha256:<hex>`` of the gains' K.npz (``spawner.preflight.check_plan_gains``): the start
+        handshake of a plan's segments carries it.
     """
 
-    def __init__(self, args, spec, gains, out: Path, log=print):
-        from soft_arm.dds import client_env, participants_for, write_profile
-        self.args, self.spec, self.gains, self.out, self.log = args, spec, gains, out, log
-        n = spec.n
-        self.n = n
+    def __init__(self, settings, spec, gains, log=print, gain_digest: str = ""):
+        self.settings, self.spec, self.gains, self.log = settings, spec, gains, log
+        self.out = out = settings.out
+        self.n = spec.n
         (out / "logs").mkdir(parents=True, exist_ok=True)
         (out / "stats").mkdir(exist_ok=True)
-        plan, host = getattr(args, "plan_obj", None), getattr(args, "host_obj", None)
-        self.plan, self.host = plan, host
-        self.my_segments = list(host.segments) if host is not None else list(range(1, n + 1))
-        with_sim = host is None or host.simulator
-        per = args.layout == "process-per-segment"
+        self.plan, self.host = settings.plan, settings.host
+        self.my_segments = list(self.host.segments) if self.host is not None else list(range(1, self.n + 1))
+        self.gain_digest = gain_digest if self.plan is not None else ""
+        self._environment()
+        self.discovery_server = self._discovery_server()
+        self.sim = self._simulator() if self.host is None or self.host.simulator else None
+        self.recorder = self._recorder() if settings.records_here else None
+        self.segments = self._segments()
+        self.bridge = self._bridge() if settings.foxglove else None
+        if self.plan is not None and self.plan.security == "tls":
+            from spawner.tls import apply
+            apply(self)            # every process its own TLS listening profile (spawner.tls)
+
+    def _environment(self):
+        """The DDS profiles and the environments of the children (``env``) and of a tool (``tools_env``)."""
+        from soft_arm.dds import client_env, participants_for, write_profile
+        s, plan, out = self.settings, self.plan, self.out
         if plan is None:
-            nproc = 1 + (n if per else 1) + (1 if getattr(args, "foxglove", None) else 0)
+            nproc = 1 + (self.n if s.per_segment else 1) + (1 if s.foxglove else 0)
         else:
             # One id range for every address: the busiest host's processes (+1: its discovery server).
-            nproc = max(plan.processes_on(h.name, per) for h in plan.hosts) + 2
-        from spawner.plan import profile_kw
-        self.profile = write_profile(out / "fastdds.xml", args.domain_id, participants_for(nproc),
-                                     **profile_kw(args.plan_obj, args.host_obj, lease_s=getattr(args, "lease", None)))
-        self.client_env = client_env(self.profile, args.domain_id)
+            nproc = max(plan.processes_on(h.name, s.per_segment) for h in plan.hosts) + 2
+        self.profile = write_profile(out / "fastdds.xml", s.domain_id, participants_for(nproc),
+                                     **profile_kw(plan, self.host, lease_s=s.lease))
+        self.client_env = client_env(self.profile, s.domain_id)
         # What a tool on this host needs to see the whole graph (server mode: a super client).
         self.tools_env = dict(self.client_env)
-        self.discovery_server = None
         if plan is not None and plan.discovery.mode == "server":
-            tools = write_profile(out / "fastdds_tools.xml", args.domain_id, participants_for(nproc),
-                                  **profile_kw(args.plan_obj, args.host_obj, server_tools=True,
-                                             lease_s=getattr(args, "lease", None)))
+            tools = write_profile(out / "fastdds_tools.xml", s.domain_id, participants_for(nproc),
+                                  **profile_kw(plan, self.host, server_tools=True, lease_s=s.lease))
             srv = plan.server_host
-            self.tools_env.update(client_env(tools, args.domain_id))
+            self.tools_env.update(client_env(tools, s.domain_id))
             self.tools_env["ROS_DISCOVERY_SERVER"] = f"{srv.address}:{plan.discovery.port}"
             self.tools_env["ROS_SUPER_CLIENT"] = "TRUE"
         env = dict(os.environ)
@@ -104,100 +107,106 @@ class Graph:
         env["PYTHONUNBUFFERED"] = "1"
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.env = env
-        cmd_to, nb_to = timeouts(args)
-        py = sys.executable
-        sim_params = {
-            "gains_dir": str(gains.path.resolve()), "n_segments": n, "bc": spec.bc, "damping": spec.damping,
-            "damping_model": spec.damping_model, "mode": args.mode, "duration": float(args.duration),
-            "command_timeout_s": float(cmd_to), "start_timeout_s": float(args.start_timeout),
-            "kick_segment": args.kick_segment,
-            "kick_amplitude": float(args.kick_amplitude), "out_dir": str(out.resolve()),
+
+    def _discovery_server(self):
+        """The fast-discovery-server of a plan in server mode, on its server host (None elsewhere)."""
+        plan, host = self.plan, self.host
+        if plan is None or plan.discovery.mode != "server" or host.name != plan.discovery.server_host:
+            return None
+        exe = Path(sys.executable).parent / "fast-discovery-server"
+        return Proc("discovery_server", [str(exe if exe.exists() else "fast-discovery-server"), "-i", "0",
+                                         "-l", host.address, "-p", str(plan.discovery.port)],
+                    self.env, self.out / "logs")
+
+    def _simulator(self):
+        s, spec, out = self.settings, self.spec, self.out
+        params = {
+            "gains_dir": str(self.gains.path.resolve()), "n_segments": self.n, "bc": spec.bc,
+            "damping": spec.damping, "damping_model": spec.damping_model, "mode": s.mode,
+            "duration": float(s.duration), "command_timeout_s": float(s.command_timeout),
+            "start_timeout_s": float(s.start_timeout), "kick_segment": s.kick_segment,
+            "kick_amplitude": float(s.kick_amplitude), "out_dir": str(out.resolve()),
             # The bag is the recorder's (its own process): the simulator subscribes to no state topic.
-            "expect_recorder": not args.no_bag, "executor": args.executor,
-            "on_rogue": getattr(args, "on_rogue", "fault"),
-            **({"progress_file": str((out / "progress.json").resolve())} if getattr(args, "progress", False) else {}),
+            "expect_recorder": s.bag, "executor": s.executor, "on_rogue": s.on_rogue,
+            **({"progress_file": str((out / "progress.json").resolve())} if s.progress else {}),
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
-            **({"w_max": float(args.w_max)} if args.w_max is not None else {}),
-            **plant_params(args),
+            **({"w_max": float(s.w_max)} if s.w_max is not None else {}),
+            **s.plant,
+            "gain_digest": self.gain_digest,
         }
-        if plan is not None and plan.discovery.mode == "server" and host.name == plan.discovery.server_host:
-            exe = Path(sys.executable).parent / "fast-discovery-server"
-            self.discovery_server = Proc("discovery_server", [str(exe if exe.exists() else "fast-discovery-server"),
-                                                              "-i", "0", "-l", host.address,
-                                                              "-p", str(plan.discovery.port)],
-                                         env, out / "logs")
-        sim_params["gain_digest"] = getattr(args, "gain_digest", "") if plan is not None else ""
-        self.sim = None if not with_sim else Proc("beam_simulator", [py, "-m", "soft_arm.beam_simulator", "--ros-args"]
-                        + _params(sim_params), env, out / "logs")
-        seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to), "mode": args.mode,
-                      "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps),
-                      "on_rogue": getattr(args, "on_rogue", "fault")}
-        if not args.no_bag:
-            seg_common["expect_recorder"] = True
-        if plan is not None:
-            seg_common.update(gain_digest=getattr(args, "gain_digest", ""),
-                              host_lost_timeout_s=float(plan.host_lost_timeout),
-                              run_start_timeout_s=float(args.start_timeout))
-        if args.use_sim_time:
-            seg_common["use_sim_time"] = True
+        return Proc("beam_simulator", [sys.executable, "-m", "soft_arm.beam_simulator", "--ros-args"]
+                    + _params(params), self.env, out / "logs")
+
+    def _recorder(self):
+        s, out = self.settings, self.out
+        rec = {"n_segments": self.n, "out_dir": str(out.resolve()),
+               # zstd costs a few ms per 1 MB chunk; lz4 several times less (real time).
+               "compression": "zstd" if s.mode == "lockstep" else "lz4", "count_from_start": True}
+        if self.plan is not None:
+            rec.update(host_lost_timeout_s=float(self.plan.host_lost_timeout),
+                       run_start_timeout_s=float(s.start_timeout))
+        return Proc("recorder", [sys.executable, "-m", "soft_arm.recorder", "--ros-args"] + _params(rec),
+                    self.env, out / "logs")
+
+    def _segment_params(self) -> dict:
+        """The parameters every segment node of this host gets (besides its gain file)."""
+        s = self.settings
+        p = {"u_max": float(s.u_max), "neighbour_timeout_s": float(s.neighbour_timeout), "mode": s.mode,
+             "reconfigure": s.reconfigure, "recover_steps": int(s.recover_steps), "on_rogue": s.on_rogue}
+        if s.bag:
+            p["expect_recorder"] = True
+        if self.plan is not None:
+            p.update(gain_digest=self.gain_digest, host_lost_timeout_s=float(self.plan.host_lost_timeout),
+                     run_start_timeout_s=float(s.start_timeout))
+        if s.use_sim_time:
+            p["use_sim_time"] = True
+        return p
+
+    def _segments(self) -> list:
+        """One process per segment of this host, or one process of all of them (``--layout one-process``)."""
         from arm.names import gain_file_name, segment_label
-        records_here = (host is None or host.recorder or (host.simulator and not any(h.recorder for h in plan.hosts)))
-        self.recorder = None
-        if records_here and not args.no_bag:
-            rec = {"n_segments": n, "out_dir": str(out.resolve()),
-                   # zstd costs a few ms per 1 MB chunk; lz4 several times less (real time).
-                   "compression": "zstd" if args.mode == "lockstep" else "lz4", "count_from_start": True}
-            if plan is not None:
-                rec.update(host_lost_timeout_s=float(plan.host_lost_timeout),
-                           run_start_timeout_s=float(args.start_timeout))
-            self.recorder = Proc("recorder", [py, "-m", "soft_arm.recorder", "--ros-args"] + _params(rec),
-                                 env, out / "logs")
-        self.segments = []
-        mine = self.my_segments
+        s, n, out, mine = self.settings, self.n, self.out, self.my_segments
         if not mine:
-            pass
-        elif args.layout == "process-per-segment":
+            return []
+        common = self._segment_params()
+        py, gains = sys.executable, self.gains.path
+
+        def stats(i):
+            return str((out / "stats" / f"{segment_label(i, n)}.json").resolve())
+        if s.per_segment:
+            procs = []
             for i in mine:
                 label = segment_label(i, n)
-                p = dict(seg_common, stats_file=str((out / "stats" / f"{label}.json").resolve()))
-                argv = [py, "-m", "soft_arm.segment_node", "--executor", args.executor, "--ros-args",
+                argv = [py, "-m", "soft_arm.segment_node", "--executor", s.executor, "--ros-args",
                         "-r", f"__node:={label}", "-r", "__ns:=/arm",
-                        "--params-file", str((gains.path / gain_file_name(i, n)).resolve())] + _params(p)
-                self.segments.append(Proc(label, argv, env, out / "logs"))
-        else:
-            argv = [py, "-m", "soft_arm.segment_node", "--segments", ",".join(map(str, mine)), "--n", str(n),
-                    "--executor", args.executor, "--ros-args"]
-            for i in mine:
-                argv += ["--params-file", str((gains.path / gain_file_name(i, n)).resolve())]
-            # One stats file per node: rclpy applies a '-p' to every node of the process, so the
-            # per-node file name comes from a params file.
-            extra = out / "segment_params.yaml"
-            import yaml
-            doc = {f"/arm/{segment_label(i, n)}": {"ros__parameters": dict(
-                seg_common, stats_file=str((out / 'stats' / f'{segment_label(i, n)}.json').resolve()))}
-                for i in mine}
-            extra.write_text(yaml.safe_dump(doc, sort_keys=False))
-            argv += ["--params-file", str(extra.resolve())]
-            self.segments.append(Proc("segments", argv, env, out / "logs"))
+                        "--params-file", str((gains / gain_file_name(i, n)).resolve())]
+                procs.append(Proc(label, argv + _params(dict(common, stats_file=stats(i))), self.env, out / "logs"))
+            return procs
+        argv = [py, "-m", "soft_arm.segment_node", "--segments", ",".join(map(str, mine)), "--n", str(n),
+                "--executor", s.executor, "--ros-args"]
+        for i in mine:
+            argv += ["--params-file", str((gains / gain_file_name(i, n)).resolve())]
+        # One stats file per node: rclpy applies a '-p' to every node of the process, so the
+        # per-node file name comes from a params file.
+        extra = out / "segment_params.yaml"
+        import yaml
+        doc = {f"/arm/{segment_label(i, n)}": {"ros__parameters": dict(common, stats_file=stats(i))} for i in mine}
+        extra.write_text(yaml.safe_dump(doc, sort_keys=False))
+        argv += ["--params-file", str(extra.resolve())]
+        return [Proc("segments", argv, self.env, out / "logs")]
 
-        self.bridge = None
-        if getattr(args, "foxglove", None):
-            from spawner.flags import parse_foxglove
-            host, port = parse_foxglove(args.foxglove)
-            bridge_params = {"host": host, "port": port, "n_segments": n, "control_rate_hz": float(gains.rate_hz),
-                             "port_file": str((out / "foxglove.json").resolve()), "executor": args.executor}
-            # The bridge lists the whole graph: in discovery-server mode only a super client sees it.
-            bridge_env = dict(env, **self.tools_env)
-            self.bridge = Proc("foxglove_bridge", [py, "-m", "soft_arm.foxglove_bridge", "--ros-args"]
-                               + _params(bridge_params), bridge_env, out / "logs")
-        if plan is not None and plan.security == "tls":
-            from spawner.tls import apply
-            apply(self)            # every process its own TLS listening profile (spawner.tls)
+    def _bridge(self):
+        host, port = parse_foxglove(self.settings.foxglove)
+        params = {"host": host, "port": port, "n_segments": self.n, "control_rate_hz": float(self.gains.rate_hz),
+                  "port_file": str((self.out / "foxglove.json").resolve()), "executor": self.settings.executor}
+        # The bridge lists the whole graph: in discovery-server mode only a super client sees it.
+        return Proc("foxglove_bridge", [sys.executable, "-m", "soft_arm.foxglove_bridge", "--ros-args"]
+                    + _params(params), dict(self.env, **self.tools_env), self.out / "logs")
 
     def start_clock_watch(self):
         """Start the clock watch for the ``--kill`` / ``--kick-at`` instants (None if there are none)."""
-        at = sorted({t for t, _ in getattr(self.args, "kill_plan", [])})
-        kicks = list(getattr(self.args, "kick_at", []))
+        at = sorted({t for t, _ in self.settings.kills})
+        kicks = list(self.settings.kick_at)
         if not at and not kicks:
             return None
         argv = [sys.executable, "-m", "soft_arm.clock_watch", "--at", *map(repr, at), "--kick-at",
@@ -220,7 +229,7 @@ class Graph:
 
     def segment_proc(self, seg: int):
         """The process of segment ``seg`` on this host (None if it runs elsewhere or shares a process)."""
-        if self.args.layout != "process-per-segment" or seg not in self.my_segments:
+        if not self.settings.per_segment or seg not in self.my_segments:
             return None
         return self.segments[self.my_segments.index(seg)]
 
@@ -231,8 +240,8 @@ class Graph:
     def write_state(self, state: str):
         from common.atomic import write_json_atomic
         write_json_atomic(self.out / "spawn.json", {
-            "state": state, "spawner_pid": os.getpid(), "n": self.n, "mode": self.args.mode,
-            "layout": self.args.layout, "domain_id": self.args.domain_id, "env": self.tools_env,
+            "state": state, "spawner_pid": os.getpid(), "n": self.n, "mode": self.settings.mode,
+            "layout": self.settings.layout, "domain_id": self.settings.domain_id, "env": self.tools_env,
             "host": self.host.name if self.host is not None else None,
             "gains_dir": str(self.gains.path.resolve()),
             "pids": {p.name: p.pid for p in self.procs}, "starts": {p.name: p.starts for p in self.procs}})
@@ -251,13 +260,3 @@ def _params(d: dict) -> list:
             s = str(v)
         out += ["-p", f"{k}:={s}"]
     return out
-
-
-def plant_params(args) -> dict:
-    """The simulator's plant parameters (``arm.node_params.SIMULATOR_PARAMS``) from the spawner's plant flags."""
-    from sim.cli import plant_from_args
-    kind, ic, amplitude, env, rod = plant_from_args(args)
-    return {"plant": kind, "initial_condition": ic, "amplitude": 0.0 if amplitude is None else float(amplitude),
-            "gravity": [float(v) for v in env.gravity], "fluid_density": env.fluid_density,
-            "added_mass": env.added_mass, "drag": env.drag,
-            "elements_per_segment": int(rod.get("elements_per_segment", 0))}

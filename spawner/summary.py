@@ -123,9 +123,12 @@ def cpu_per_step(steps: int, sim: dict, seg_stats, out) -> dict:
             "segments_max": max(segs) if segs else None, "segment_processes": len(pids), "recorder": per(rec)}
 
 
-def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
+def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
               injected=(), respawned=()) -> dict:
-    """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png."""
+    """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png.
+
+    ``settings``: the run's :class:`spawner.settings.Settings` (mode, layout, reconfiguration, plan, bag).
+    """
     from sim.simulate import finite_max_abs, settling, settling_text
     from common.atomic import write_json_atomic
     out = Path(out)
@@ -143,10 +146,11 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     run_status = sim.get("run_status", "completed")
     s = {"status": "failed" if failed and run_status == "completed" else run_status,
          "reason": "" if not failed or failed[0] == f"beam_simulator: {run_status}" else failed[0],
-         "n": n, "mode": args.mode, "layout": args.layout, "steps": int(steps), "sim_time_s": float(steps * z["dt"]),
+         "n": n, "mode": settings.mode, "layout": settings.layout, "steps": int(steps),
+         "sim_time_s": float(steps * z["dt"]),
          "dt_s": float(z["dt"]), "gains_dir": str(gains.path), "model_hash": spec.hash}
     if steps:
-        reconfigure = not getattr(args, "no_reconfigure", False)
+        reconfigure = settings.reconfigure
         X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"],
                                rows=z["rows"] if "rows" in z.files else None,
                                fallback=gains.fallback if reconfigure else None,
@@ -191,10 +195,9 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     s["dropped_at_segments"] = drops
     s["malformed_at_segments"] = mal
     # Every segment, also those of other hosts (their last /diagnostics status).
-    res = s["segment_results"] = segment_results(n, seg_stats, sim.get("segment_status", {}),
-                                                 getattr(args, "plan_obj", None))
+    res = s["segment_results"] = segment_results(n, seg_stats, sim.get("segment_status", {}), settings.plan)
     s["saturated_steps"] = int(sum(r["saturated"] or 0 for r in res.values()))
-    s["reconfigure"] = not getattr(args, "no_reconfigure", False) and gains.fallback is not None
+    s["reconfigure"] = settings.reconfigure and gains.fallback is not None
     s["fallback_rows"] = gains.fallback is not None
     s["mode_switches"] = int(sum(r["switches"] or 0 for r in res.values()))
     s["injected_kills"] = list(injected)
@@ -217,25 +220,25 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
         rec = json.loads((out / "recorder.json").read_text())
     except (OSError, ValueError):
         rec = None
-    plan_obj = getattr(args, "plan_obj", None)
+    plan_obj = settings.plan
     if rec is not None:
         s["bag_messages"] = rec.get("bag_messages", 0)
         s["recorder_gaps"] = rec.get("total_gaps")
         s["recorder_gaps_by_topic"] = rec.get("gaps", {})
-    elif plan_obj is not None and not getattr(args, "no_bag", False):
+    elif plan_obj is not None and settings.bag:
         # The bag is on the recorder's host, in the directory its spawner was given.
         s["bag"] = f"on host {plan_obj.recorder_host.name} ({plan_obj.recorder_host.address}): <its --out>/bag"
         s["recorder_gaps"] = None
     if plan_obj is not None:
-        s["plan"] = str(args.plan)
+        s["plan"] = str(settings.plan_path)
         s["hosts"] = {h.name: {"address": h.address, "segments": list(h.segments), "simulator": h.simulator,
                                "recorder": h.recorder} for h in plan_obj.hosts}
     s["hung_at_stop"] = list(hung)
     s["shm_files_removed"] = len(shm_removed)
     s["failed"] = list(failed)
-    if args.mode == "realtime":
+    if settings.mode == "realtime":
         from spawner.realtime import realtime_warning
-        s["realtime_warning"] = realtime_warning(n=n, layout=args.layout, rate_hz=gains.rate_hz, steps=steps,
+        s["realtime_warning"] = realtime_warning(n=n, layout=settings.layout, rate_hz=gains.rate_hz, steps=steps,
                                                  steps_per_s=s.get("steps_per_s"), late_periods=s["late_periods"])
     if plot and steps:
         s["png"] = str(plot_response(out / "response.png", t[: steps + 1], x[: steps + 1], u, X_off, spec, s))
@@ -248,7 +251,7 @@ def summarise(out, spec, gains, args, *, t_spawn, hung=(), shm_removed=(), faile
     rows = ("fallback rows, reconfiguration on" if s["reconfigure"]
             else "fallback rows, reconfiguration off" if s["fallback_rows"] else "no fallback rows")
     s["text"] = (
-        f"summary: N={n} {args.mode} {args.layout}: {steps} steps ({f('sim_time_s', '.2f', ' s')} sim), "
+        f"summary: N={n} {settings.mode} {settings.layout}: {steps} steps ({f('sim_time_s', '.2f', ' s')} sim), "
         f"{f('steps_per_s', '.1f')} steps/s, step latency median {f('step_latency_ms_median', '.2f', ' ms')} "
         f"p99 {f('step_latency_ms_p99', '.2f', ' ms')}, first step after {f('time_to_first_step_s', '.1f', ' s')}\n"
         f"  status {s['status']}{': ' + s['reason'] if s['reason'] else ''}\n"

@@ -359,7 +359,7 @@ def apply(graph) -> None:
     d.mkdir(exist_ok=True)
     files = {k: p.resolve() for k, p in host_files(plan, host.name).items()}
     ports = host_ports(plan, host.name)
-    domain = graph.args.domain_id
+    domain = graph.settings.domain_id
     tools = client_files(plan, host.name, d, domain)
     _write(out / "fastdds.xml", Path(tools["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text())
     graph.client_env = dict(tools)

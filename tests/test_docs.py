@@ -15,7 +15,7 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 def _parsers():
     from ros2lite.__main__ import build_parser as ros2_parser
     from sim.__main__ import build_parser as sim_parser
-    from spawner.cli import build_parser as spawn_parser
+    from spawner.settings import build_parser as spawn_parser
     from synthesis.__main__ import check_parser, design_parser
     return {"spawn": spawn_parser(), "synthesis": design_parser(), "synthesis check": check_parser(),
             "ros2": ros2_parser(), "sim": sim_parser()}

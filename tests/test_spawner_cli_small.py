@@ -6,7 +6,10 @@ import subprocess
 import sys
 
 
-from spawner.cli import CONFIG, ROOT, _PipeSafe, build_parser, default_gains_dir
+from spawner import CONFIG, ROOT
+from spawner.cli import _PipeSafe
+from spawner.preflight import default_gains_dir
+from spawner.settings import build_parser
 
 SPAWN = ROOT / "scripts" / "spawn.py"
 

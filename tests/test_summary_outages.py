@@ -21,7 +21,7 @@ def test_outages_name_the_segment_and_the_sim_times():
 
 def test_the_progress_line_reads_the_simulators_progress_file(tmp_path, capsys):
     import json
-    from spawner.cli import Progress
+    from spawner.progress import Progress
     f = tmp_path / "progress.json"
     pr = Progress()
     pr.show(f)                                            # no file yet: nothing shown

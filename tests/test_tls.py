@@ -331,9 +331,8 @@ def test_spawner_refuses_tls_with_shared_memory_in_one_line(tmp_path):
 def test_every_process_of_a_tls_host_gets_its_own_profile_conf_and_a_clean_env(made, tmp_path, monkeypatch):
     """The Graph of host a (127.0.0.1 here), built but not started: what each child would get."""
     from graph_fixtures import gains_for
-    from sim.cli import spec_from_args
-    from spawner.cli import apply_plan, build_parser
     from spawner.graph import Graph
+    from spawner.settings import read_settings
     from synthesis.gains import read_gain_dir
     tmp, plan = made
     d = tmp_path / "certs"
@@ -347,15 +346,10 @@ def test_every_process_of_a_tls_host_gets_its_own_profile_conf_and_a_clean_env(m
     for v in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"):
         monkeypatch.setenv(v, "1")
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    argv = ["--plan", str(f), "--host", "a"]
-    args = build_parser().parse_args(argv)
-    apply_plan(args, argv)
-    spec = spec_from_args(args)
-    from spawner.cli import validate_flags
-    validate_flags(args, spec)
-    gains = read_gain_dir(gains_for(10), n=10)
     out = tmp_path / "run"
-    g = Graph(args, spec, gains, out, log=lambda *a, **k: None)
+    settings, spec = read_settings(["--plan", str(f), "--host", "a", "--out", str(out)])
+    gains = read_gain_dir(gains_for(10), n=10)
+    g = Graph(settings, spec, gains, log=lambda *a, **k: None)
     assert [p.name for p in g.procs] == [f"segment_{i:02d}" for i in range(1, 6)]
     assert g.tls_ports == {f"segment_{i:02d}": 27149 + i for i in range(1, 6)}
     seen = set()
