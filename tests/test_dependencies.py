@@ -156,6 +156,24 @@ def test_rosio_modules_are_layered_as_the_table_says():
     assert not bad, "\n".join(sorted(set(bad)))
 
 
+#: The spawner's steps of a run, lowest first (docs/ARCHITECTURE.md, code map): each imports only
+#: steps before it; ``spawner.cli`` (``main``) is on top and nothing in the package imports it.
+SPAWNER_STEPS = ["spawner.settings", "spawner.preflight", "spawner.graph", "spawner.finish", "spawner.runloop",
+                 "spawner.cli"]
+
+
+def test_spawner_steps_import_only_the_steps_before_them():
+    bad = []
+    for k, mod in enumerate(SPAWNER_STEPS):
+        later = set(SPAWNER_STEPS[k + 1:])
+        for name, line, _ in _imports(mod, MODULES[mod]):
+            if _resolve(name) in later:
+                bad.append(f"{MODULES[mod].relative_to(ROOT)}:{line}: imports {_resolve(name)}")
+    users = [m for m, p in MODULES.items() if m.startswith("spawner.") and m != "spawner.harness"
+             and any(_resolve(n) == "spawner.cli" for n, _, _ in _imports(m, p))]
+    assert not bad and not users, "\n".join(sorted(set(bad))) + f"\nimport spawner.cli: {users}"
+
+
 def test_synthesis_gains_and_structure_import_only_numpy_and_yaml():
     """What a node loads to read its gains: no scipy, cvxpy or control (module-level imports, transitively)."""
     import sys
