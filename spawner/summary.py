@@ -220,19 +220,19 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
         rec = json.loads((out / "recorder.json").read_text())
     except (OSError, ValueError):
         rec = None
-    plan_obj = settings.plan
+    plan = settings.plan
     if rec is not None:
         s["bag_messages"] = rec.get("bag_messages", 0)
         s["recorder_gaps"] = rec.get("total_gaps")
         s["recorder_gaps_by_topic"] = rec.get("gaps", {})
-    elif plan_obj is not None and settings.bag:
+    elif plan is not None and settings.bag:
         # The bag is on the recorder's host, in the directory its spawner was given.
-        s["bag"] = f"on host {plan_obj.recorder_host.name} ({plan_obj.recorder_host.address}): <its --out>/bag"
+        s["bag"] = f"on host {plan.recorder_host.name} ({plan.recorder_host.address}): <its --out>/bag"
         s["recorder_gaps"] = None
-    if plan_obj is not None:
+    if plan is not None:
         s["plan"] = str(settings.plan_path)
         s["hosts"] = {h.name: {"address": h.address, "segments": list(h.segments), "simulator": h.simulator,
-                               "recorder": h.recorder} for h in plan_obj.hosts}
+                               "recorder": h.recorder} for h in plan.hosts}
     s["hung_at_stop"] = list(hung)
     s["shm_files_removed"] = len(shm_removed)
     s["failed"] = list(failed)

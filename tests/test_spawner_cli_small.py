@@ -51,3 +51,22 @@ def test_stdout_survives_a_closed_pipe():
     stream.close()
 
 
+
+
+def test_the_settings_are_checked_once_and_frozen(tmp_path):
+    import dataclasses
+    import pytest
+    from common.errors import ParameterError
+    from spawner.settings import read_settings
+    s, spec = read_settings(["--n", "10", "--kill", "3@1.5", "--kill", "7@0", "--no-bag", "--out", str(tmp_path / "r")],
+                            tty=True)
+    assert spec.n == s.n == 10 and s.mode == "lockstep" and s.duration == 20.0 and s.out == tmp_path / "r"
+    assert s.kills == ((1.5, 3), (0.0, 7)) and (s.command_timeout, s.neighbour_timeout) == (2.0, 1.0)
+    assert s.plan is None and s.host is None and not s.bag and not s.records_here and s.progress
+    assert s.plant["plant"] == "linear"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.mode = "realtime"
+    rt, _ = read_settings(["--n", "10", "--mode", "realtime", "--quiet"], tty=True)
+    assert (rt.command_timeout, rt.neighbour_timeout) == (0.5, 0.4) and rt.records_here and not rt.progress
+    with pytest.raises(ParameterError, match="--kill"):
+        read_settings(["--n", "10", "--kill", "3@1", "--layout", "one-process"])
