@@ -192,6 +192,43 @@ def _value(field: str, x) -> float:
     return v
 
 
+_LABELS = {}     # (label, n) -> segment index: the labels parse_segment_label accepted
+
+
+def _parse_fast(kind, names, position, velocity, effort, stamp_ns, n, dt_ns, expected):
+    """:func:`parse` of a well-formed message (a label seen before, float entries, a stamp on the grid),
+    or None: then the general path judges it (the same checks, in its order, with its errors)."""
+    if type(stamp_ns) is not int or len(names) != 1:
+        return None
+    label = names[0]
+    if type(label) is not str:
+        return None
+    seg = _LABELS.get((label, n))
+    if seg is None or (expected is not None and seg != expected):
+        return None
+    if kind == "command":
+        if len(effort) != 1 or len(position) or len(velocity):
+            return None
+        w = v = None
+        u = effort[0]
+        if type(u) is not float or not math.isfinite(u):
+            return None
+    elif kind == "sensor" or kind == "state":
+        if len(position) != 1 or len(velocity) != 1 or len(effort):
+            return None
+        w, v, u = position[0], velocity[0], None
+        if type(w) is not float or type(v) is not float or not math.isfinite(w) or not math.isfinite(v):
+            return None
+    else:
+        return None
+    if not 0 <= stamp_ns < 2**63:
+        return None
+    k, rem = divmod(stamp_ns, dt_ns)
+    if rem:
+        return None
+    return Reading(seg, k, w, v, u)
+
+
 def parse(kind: str, names, position, velocity, effort, stamp_ns: int, *, n: int, dt_ns: int,
           expected: int | None = None) -> Reading:
     """Validate one message of ``kind`` and return its content.
@@ -215,6 +252,9 @@ def parse(kind: str, names, position, velocity, effort, stamp_ns: int, *, n: int
     MessageError
         ``reason`` in ``name``, ``length``, ``nonfinite``, ``stamp``.
     """
+    r = _parse_fast(kind, names, position, velocity, effort, stamp_ns, n, dt_ns, expected)
+    if r is not None:
+        return r
     if kind not in _REQUIRED:
         raise ParameterError("kind", kind, f"must be one of {', '.join(KINDS)}")
     if len(names) != 1:
@@ -227,6 +267,8 @@ def parse(kind: str, names, position, velocity, effort, stamp_ns: int, *, n: int
         seg = parse_segment_label(label, n)
     except ParameterError:
         raise MessageError("name", f"{_show(label)} is not a segment label of this {n}-segment arm") from None
+    if len(_LABELS) < 4096:
+        _LABELS[(label, n)] = seg
     if expected is not None and seg != expected:
         raise MessageError("name", f"{_show(label)} on the topic of segment {expected}")
     arrays = {"position": position, "velocity": velocity, "effort": effort}
