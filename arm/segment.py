@@ -163,6 +163,13 @@ class SegmentCore:
         return Notice("malformed", f"dropped malformed message on {where}: {e.detail} "
                                    f"(malformed so far: {dict(self.malformed)})")
 
+    def undecodable(self, where: str, error) -> Notice:
+        """A payload on ``where`` (the sensor or a neighbour's state topic) that does not decode as a
+        JointState: counted as malformed (reason ``decode``, as the simulator counts one), never fatal."""
+        self.malformed["decode"] += 1
+        return Notice("malformed", f"undecodable message on {where}: {str(error)[:80]} "
+                                   f"(malformed so far: {dict(self.malformed)})")
+
     def on_sensor(self, names, position, velocity, effort, stamp_ns: int, now: float):
         """Own sensor message (JointState arrays and stamp in ns) received at ``now`` (s).
 

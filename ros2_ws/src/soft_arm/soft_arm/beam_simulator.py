@@ -41,6 +41,7 @@ from visualization_msgs.msg import Marker
 from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
+from arm.wire import decode_joint_state, encode_joint_state
 from arm.simulator import SimulatorCore
 from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE,
                        ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
@@ -155,8 +156,7 @@ class BeamSimulator(Node):
         self.t_ready_wall = None
         self.t_first_step_wall = None
         self.t_start_wall = time.time()
-        self._sensor = JointState()
-        self._sensor.effort = []
+        self._label_tuples = [(label,) for label in self._labels]
 
         # The bag last: nothing after its opening can fail and leave it unclosed.
         self.out = Path(p["out_dir"]) if p["out_dir"] else None
@@ -260,8 +260,15 @@ class BeamSimulator(Node):
 
     def _on_command(self, i, data):
         self.callbacks += 1
-        self._bag_write(self._cmd_names[i - 1] if self.bag is not None else None, data)
-        try:
+        if self.bag is not None:
+            self._bag_write(self._cmd_names[i - 1], data)
+        f = decode_joint_state(data)     # arm.wire: the bytes read directly (rclpy's objects cost more)
+        if f is not None:
+            notes = self.core.on_command(i, f[3], f[4], f[5], f[6], f[2], f.stamp_ns, time.monotonic())
+            if notes:
+                self._report(notes)
+            return
+        try:        # a payload arm.wire does not read exactly: rclpy's reading, as before
             msg = deserialize_message(data, JointState)
         except Exception as e:  # a CDR payload that does not decode must not kill the simulator
             if not self.context.ok():
@@ -338,16 +345,13 @@ class BeamSimulator(Node):
         c = Clock()
         c.clock.sec, c.clock.nanosec = sec, nsec
         self.pub_clock.publish(c)
-        m = self._sensor
-        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         x = self.beam.x.tolist()
         sensors = []
+        names = self._label_tuples
         # The sensors go out first: every segment waits for its own, everything else can follow.
+        # CDR bytes written directly (arm.wire), as rclpy's serializer would write them.
         for i in range(n):
-            m.name = [self._labels[i]]
-            m.position = [x[i]]
-            m.velocity = [x[n + i]]
-            data = serialize_message(m)
+            data = encode_joint_state(sec, nsec, "", names[i], (x[i],), (x[n + i],), ())
             self.pub_sensor[i].publish(data)
             sensors.append(data)
         self.core.begin(time.monotonic())

@@ -24,6 +24,7 @@ import time
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -33,6 +34,7 @@ from arm.degraded import MODE_FRAMES
 from arm.node_params import SEGMENT_PARAMS
 from arm.messages import dt_ns_of_rate, parse_run_state, ready_frame, stamp_of_step
 from arm.segment import SegmentCore, Throttle
+from arm.wire import decode_joint_state, encode_joint_state
 from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, ROSTER_TOPIC, RUN_STATE_TOPIC, command_topic, segment_label,
                        segment_node_fqn, sensor_topic, state_topic)
 from arm.rogue import POLL_S
@@ -116,8 +118,10 @@ class SegmentNode(Node):
         self.pub_state = self.create_publisher(JointState, state_topic(self.index, self.n), STEP_QOS)
         self.pub_cmd = self.create_publisher(JointState, command_topic(self.index, self.n), STEP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        # The step topics are taken and published as CDR bytes (arm.wire): rclpy's conversion to
+        # and from message objects cost more per step than the rest of the callback.
         self.sub_sensor = self.create_subscription(JointState, sensor_topic(self.index, self.n),
-                                                   self._on_sensor, STEP_QOS)
+                                                   self._on_sensor, STEP_QOS, raw=True)
         self.sub_run_state = self.create_subscription(String, RUN_STATE_TOPIC, self._on_run_state, RUN_STATE_QOS)
         # Who may publish (docs/GRAPH.md): the own writers' GIDs go with the handshake, the
         # simulator's roster says whom to trust on the sensor and the neighbours' state topics.
@@ -129,12 +133,8 @@ class SegmentNode(Node):
         self.sub_nb = {}
         for j in self.law.neighbours():
             self.sub_nb[j] = self.create_subscription(
-                JointState, state_topic(j, self.n), lambda m, j=j: self._on_neighbour(j, m), STEP_QOS)
-        # Pre-built messages: only the numbers and the stamp change from step to step.
-        self._state = JointState()
-        self._state.name = [self.label]
-        self._cmd = JointState()
-        self._cmd.name = [self.label]
+                JointState, state_topic(j, self.n), lambda m, j=j: self._on_neighbour(j, m), STEP_QOS, raw=True)
+        self._names = (self.label,)
 
     # -- handshake ------------------------------------------------------------------------
     def matched(self) -> bool:
@@ -270,28 +270,42 @@ class SegmentNode(Node):
                                    f"{self.host_lost_timeout:g} s")
         return self.run_end
 
-    def _on_sensor(self, msg: JointState) -> None:
+    def _fields(self, data: bytes, where: str):
+        """(name, position, velocity, effort, stamp ns) of a step topic's sample, or None (reported)."""
+        f = decode_joint_state(data)
+        if f is not None:
+            return f[3], f[4], f[5], f[6], f.stamp_ns
+        try:        # a payload arm.wire does not read exactly: rclpy's reading, as before
+            m = deserialize_message(data, JointState)
+        except Exception as e:  # noqa: BLE001  (a payload that does not decode must not stop the segment)
+            if self.context.ok():
+                self._report((self.core.undecodable(where, e),))
+            return None
+        return m.name, m.position, m.velocity, m.effort, stamp_ns(m.header.stamp)
+
+    def _on_sensor(self, data: bytes) -> None:
         self.callbacks += 1
         self._alive_at = now = time.monotonic()
         if self.cpu_at_start is None:
             self.cpu_at_start = time.process_time()
-        out, notes = self.core.on_sensor(msg.name, msg.position, msg.velocity, msg.effort,
-                                         stamp_ns(msg.header.stamp), now)
+        f = self._fields(data, "sensor")
+        if f is None:
+            return
+        out, notes = self.core.on_sensor(*f, now)
         if notes:
             self._report(notes)
         if out is None:
             return
-        s = self._state
-        s.header.stamp.sec, s.header.stamp.nanosec = stamp_of_step(out.step, self.dt_ns)
-        s.position = [out.w]
-        s.velocity = [out.v]
-        self.pub_state.publish(s)
+        sec, nsec = stamp_of_step(out.step, self.dt_ns)
+        self.pub_state.publish(encode_joint_state(sec, nsec, "", self._names, (out.w,), (out.v,), ()))
         self._try_command()
 
-    def _on_neighbour(self, j: int, msg: JointState) -> None:
+    def _on_neighbour(self, j: int, data: bytes) -> None:
         self.callbacks += 1
-        notes = self.core.on_neighbour(j, msg.name, msg.position, msg.velocity, msg.effort,
-                                       stamp_ns(msg.header.stamp), time.monotonic())
+        f = self._fields(data, f"segment {j} state")
+        if f is None:
+            return
+        notes = self.core.on_neighbour(j, *f, time.monotonic())
         if notes:
             self._report(notes)
         self._try_command()
@@ -305,11 +319,9 @@ class SegmentNode(Node):
     def _publish_command(self, out) -> None:
         if out is None:
             return
-        m = self._cmd
-        m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(out.step, self.dt_ns)
-        m.header.frame_id = MODE_FRAMES[out.mode]     # the row it was computed with
-        m.effort = [out.u]
-        self.pub_cmd.publish(m)
+        sec, nsec = stamp_of_step(out.step, self.dt_ns)
+        # frame_id: the row it was computed with
+        self.pub_cmd.publish(encode_joint_state(sec, nsec, MODE_FRAMES[out.mode], self._names, (), (), (out.u,)))
 
     # -- results ----------------------------------------------------------------------------
     def stats(self) -> dict:
