@@ -51,3 +51,28 @@ def test_ready_handshake():
     assert not is_ready("command", "ready", [], [], [0.0])
     assert not is_ready("state", "ready", [], [], [])
     assert not is_ready("command", "", [], [], [])
+
+
+def test_the_fast_path_reads_as_the_general_path():
+    # The first message of a label goes the general path (and teaches the fast path the label); the
+    # same message again may go the fast path: the same Reading, or the same error.
+    import math as _m
+    import random as _r
+    from arm import messages as M
+    rng = _r.Random(3)
+    values = [0.25, -1e-300, 7.0, _m.nan, _m.inf, 1, True, "0.5", None, 2**1100]
+    labels = ["segment_03", "segment_3", "segment_04", b"segment_03", "segment_11"]
+    for _ in range(3000):
+        M._LABELS.clear()
+        kind = rng.choice(["sensor", "state", "command"])
+        names = [rng.choice(labels)] if rng.random() < 0.9 else []
+        arrs = [[rng.choice(values) for _ in range(rng.choice([0, 1, 1, 1, 2]))] for _ in range(3)]
+        stamp = rng.choice([30_000_000, 30_000_001, -10_000_000, 2**63, True, 5.0 * 10_000_000, 0])
+        expected = rng.choice([None, 3, 4])
+        out = []
+        for _ in range(2):
+            try:
+                out.append(M.parse(kind, names, *arrs, stamp, n=10, dt_ns=10_000_000, expected=expected))
+            except Exception as e:  # noqa: BLE001
+                out.append((type(e), getattr(e, "reason", None), str(e)))
+        assert out[0] == out[1]
