@@ -39,8 +39,10 @@ print((time.process_time() - t0) / N * 1e6)
 
 def once(tree: Path) -> float:
     env = dict(os.environ, PYTHONPATH=str(tree))
+    # cwd = the tree: ``-c`` puts the working directory first on sys.path, before PYTHONPATH (run
+    # from another checkout, both "trees" would otherwise import the same code).
     return float(subprocess.run([sys.executable, "-c", CODE], env=env, capture_output=True, text=True,
-                                check=True).stdout)
+                                check=True, cwd=tree).stdout)
 
 
 def main() -> int:
