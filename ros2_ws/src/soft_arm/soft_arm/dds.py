@@ -18,7 +18,8 @@ from pathlib import Path
 from common.blas import one_thread_env
 
 __all__ = ["DEFAULT_LEASE_S", "profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
-           "participants_for", "SERVER_PREFIX", "tls_profile_xml", "TLS_OPTIONS"]
+           "participants_for", "SERVER_PREFIX", "tls_profile_xml", "TLS_OPTIONS", "TLS_RETRY_PAUSE_S",
+           "profile_uses_tls"]
 
 #: Participant ids whose ports stay inside the domain's 250-port block: 10 + 2 * 119 + 1 < 250.
 MAX_PARTICIPANT_ID = 119
@@ -154,6 +155,26 @@ def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.
 
 #: OpenSSL options of every TLS context: TLS 1.2 or newer, no compression (CRIME).
 TLS_OPTIONS = ("DEFAULT_WORKAROUNDS", "NO_COMPRESSION", "NO_SSLV2", "NO_SSLV3", "NO_TLSV1", "NO_TLSV1_1")
+
+#: Fast DDS 2.14.5 sleeps this long in its TCP transport's one I/O thread after a failed TLS
+#: handshake of a connection it opened (``TCPChannelResourceSecure::connect``: "Retry, but after a
+#: big while"), and the transport's destructor joins that thread. A peer that is itself tearing
+#: down when this process reconnects to it (to send its own dispose) fails the handshake, so a TLS
+#: process's teardown may take this much longer: ``soft_arm.runtime.teardown`` allows it.
+TLS_RETRY_PAUSE_S = 5.0
+
+
+def profile_uses_tls(env=None) -> bool:
+    """True if the Fast DDS profile file named in ``env`` (default ``os.environ``) has a ``<tls>`` transport."""
+    import os
+    path = (os.environ if env is None else env).get("FASTRTPS_DEFAULT_PROFILES_FILE")
+    if not path:
+        return False
+    try:
+        return "<tls>" in Path(path).read_text(errors="replace")
+    except OSError:
+        return False
+
 
 _WRITER_PROFILE = """    <data_writer profile_name="soft_arm_writer" is_default_profile="true">
       <times>

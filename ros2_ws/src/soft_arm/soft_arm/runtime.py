@@ -103,7 +103,13 @@ def teardown(nodes, code: int, grace_s: float = 3.0) -> None:
         except (ValueError, OSError):   # not the main thread
             pass
     exit_soon(code, grace_s)
-    faulthandler.dump_traceback_later(grace_s + 2.0, exit=True, file=sys.stderr)
+    # The C watchdog (a hang that holds the GIL, in rclpy's context shutdown) allows a TLS
+    # transport's pause after a failed handshake (soft_arm.dds.TLS_RETRY_PAUSE_S): measured, 2 of
+    # 14 three-host TLS runs ended a segment with status 1 here ("Handshake failed: Connection
+    # reset by peer" in its log, then this watchdog at 5 s), after a complete run.
+    from soft_arm.dds import TLS_RETRY_PAUSE_S, profile_uses_tls
+    faulthandler.dump_traceback_later(grace_s + 2.0 + (TLS_RETRY_PAUSE_S + 1.0 if profile_uses_tls() else 0.0),
+                                      exit=True, file=sys.stderr)
     import rclpy
     for node in nodes:
         try:
