@@ -291,6 +291,20 @@ def test_profiles_are_tls_tcp_only_and_the_env_adds_no_transport(made):
     assert "VerifyMode = Peer,Require" in conf and "MinProtocol = TLSv1.2" in conf
 
 
+def test_a_tls_process_is_told_from_its_profile_for_its_teardown_allowance(tmp_path):
+    # soft_arm.runtime.teardown allows a TLS process Fast DDS's pause after a failed handshake.
+    from soft_arm.dds import TLS_RETRY_PAUSE_S, profile_uses_tls, profile_xml, tls_profile_xml
+    tls = tmp_path / "tls.xml"
+    tls.write_text(tls_profile_xml(3, address="10.213.0.2", listen_port=27100, peers=[], cert="c", key="k", ca="a"))
+    udp = tmp_path / "udp.xml"
+    udp.write_text(profile_xml(3, 4))
+    assert profile_uses_tls({"FASTRTPS_DEFAULT_PROFILES_FILE": str(tls)})
+    assert not profile_uses_tls({"FASTRTPS_DEFAULT_PROFILES_FILE": str(udp)})
+    assert not profile_uses_tls({"FASTRTPS_DEFAULT_PROFILES_FILE": str(tmp_path / "missing.xml")})
+    assert not profile_uses_tls({})
+    assert TLS_RETRY_PAUSE_S == 5.0            # Fast DDS 2.14.5, TCPChannelResourceSecure::connect
+
+
 def _spawn(args, tmp_path):
     from graph_fixtures import node_env
     return subprocess.run([sys.executable, str(ROOT / "scripts" / "spawn.py"), *args], capture_output=True, text=True,
