@@ -159,8 +159,8 @@ TLS_OPTIONS = ("DEFAULT_WORKAROUNDS", "NO_COMPRESSION", "NO_SSLV2", "NO_SSLV3", 
 #: Fast DDS 2.14.5 sleeps this long in its TCP transport's one I/O thread after a failed TLS
 #: handshake of a connection it opened (``TCPChannelResourceSecure::connect``: "Retry, but after a
 #: big while"), and the transport's destructor joins that thread. A peer that is itself tearing
-#: down when this process reconnects to it (to send its own dispose) fails the handshake, so a TLS
-#: process's teardown may take this much longer: ``soft_arm.runtime.teardown`` allows it.
+#: down when this process reconnects to it fails the handshake, so a TLS process's teardown may
+#: take this much longer: ``soft_arm.runtime.teardown`` allows it.
 TLS_RETRY_PAUSE_S = 5.0
 
 
