@@ -3,20 +3,24 @@
 One shared run (module scope): simulator host; segments 1-5; segments 6-10, lockstep, every process
 on Fast DDS TLS over TCP (docs/GRAPH.md "Links between hosts: TLS"), ``--on-rogue log``.
 Before any spawner starts, raw packet captures (AF_PACKET, in Python: no tcpdump needed) run on
-the switch (every link) and inside host ``a`` (its loopback too: same-host traffic). While the arm
-runs, four strangers in namespace ``x`` connect to every arm port: one with a certificate of the
-plan's CA (the test's own control: it must see the arm, receive a state topic, and be flagged by
-the rogue watch), one with a certificate of another CA, one with none, and a plain UDP participant:
-they must see no arm node or topic, receive nothing, and the rogue watch must not see them.
+the switch (every link) and inside host ``a`` (its loopback too: same-host traffic). Once the arm
+steps, four strangers in namespace ``x`` connect to every arm port: first one with a certificate of
+the plan's CA (the test's own control: it must see the arm, receive a state topic, and be flagged
+by the rogue watch) while ``ros2 node list`` runs on host ``a``; once the control has joined, one
+with a certificate of another CA, one with none, and a plain UDP participant, while the arm still
+runs: they must see no arm node or topic, receive nothing, and the rogue watch must not see them.
+(Not from the start: a stranger whose handshakes fail holds the listening ports it reaches, which
+delays every later connection to them; availability is not what TLS gives, README "Security
+model".)
 Skipped with a one-line reason where namespaces cannot be made. Domain 76.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -29,19 +33,17 @@ from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
 _WHY = available()
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(400),
-              pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}"),
-              # Known defect, not yet fixed: the TLS graph does not always come up (a pair of listening
-              # processes that never connects: "segments [7] not ready after 90 s" in one run of six here,
-              # one TLS run of four in BENCHMARKS.md "TLS links"). Opt in until it is fixed.
-              pytest.mark.skipif(os.environ.get("SOFTARM_TLS_NETNS") != "1",
-                                 reason="TLS graph start not yet reliable; SOFTARM_TLS_NETNS=1 runs it")]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(400),
+              pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
 DOMAIN = 76
 ADDR = {"sim": "10.213.76.1", "a": "10.213.76.2", "b": "10.213.76.3"}
 STRANGER_ADDR = "10.213.76.9"
 #: At most this long (wall s); the strangers stop when the run has ended (a stop file).
 STRANGER_S = 150.0
+#: ros2 node list's spin time on a TLS host, s; how long the control stranger may take to join, s.
+LIST_S = 10.0
+JOIN_S = 30.0
 #: Bytes of the arm's traffic that plain RTPS carries in clear: topic and node names.
 MARKERS = [b"segment_07", b"rt/arm/", b"beam_simulator"]
 CONTROL_MARK = b"softarm-capture-control segment_07"
@@ -117,7 +119,7 @@ m.name = ["stranger"]            # malformed for the arm (never applied): the gr
 m.effort = [50.0]
 nodes, topics, gid = set(), set(), ""
 t_end = time.monotonic() + secs
-first = None
+first, joined = None, False
 while time.monotonic() < t_end and not os.path.exists(stop_file):
     pub.publish(m)
     rclpy.spin_once(node, timeout_sec=0.05)
@@ -129,6 +131,9 @@ while time.monotonic() < t_end and not os.path.exists(stop_file):
     topics |= {t for t, _ in node.get_topic_names_and_types() if t.startswith("/arm/") and t not in own}
     if got and first is None:
         first = secs - (t_end - time.monotonic())
+    if not joined and first is not None and gid and {"/arm/beam_simulator", "/arm/segment_07"} <= nodes:
+        print("joined", flush=True)          # the test starts the other strangers then
+        joined = True
 print(json.dumps({"name": name, "gid": gid, "nodes": sorted(nodes), "topics": sorted(topics), "samples": len(got),
                   "first_sample_s": first}), flush=True)
 node.destroy_node()
@@ -178,6 +183,34 @@ def _stranger_envs(tmp_path, plan, certs: Path, foreign: Path) -> dict:
     return envs
 
 
+def _wait_line(p, want: str, timeout: float) -> bool:
+    """Read ``p.stdout`` until a line ``want`` (True) or ``timeout`` s or its end (False)."""
+    import select
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        ready, _, _ = select.select([p.stdout], [], [], max(0.0, t_end - time.monotonic()))
+        if not ready:
+            break
+        line = p.stdout.readline()
+        if not line:
+            return False
+        if line.strip() == want:
+            return True
+    return False
+
+
+def _stop_strangers_at_the_end(out: Path, stop_file: Path, timeout=300.0) -> None:
+    """Touch the strangers' stop file once the segment hosts have ended (the run is over).
+
+    Not later: the recorder takes what is still in flight until nothing has come for 2 s, and the
+    control stranger publishes every 50 ms until it stops.
+    """
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end and not all((out / h / "host_summary.json").exists() for h in ("a", "b")):
+        time.sleep(0.2)
+    stop_file.touch()
+
+
 def _wait_started(out: Path, timeout=150.0) -> bool:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
@@ -213,25 +246,35 @@ def tls_run(tmp_path_factory):
             caps[where] = subprocess.Popen(["ip", "netns", "exec", ns, *argv], stdout=subprocess.PIPE, text=True)
             assert caps[where].stdout.readline().strip() == "ready"
 
+    def start_stranger(hosts, name):
+        strangers[name] = subprocess.Popen(hosts.exec_argv("x", [PY, "-c", STRANGER, name, str(STRANGER_S),
+                                                                 str(tmp / "strangers_stop")]),
+                                           env=envs[name], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                           cwd=ROOT)
+
     def during(hosts, procs):
-        for name, env in envs.items():
-            strangers[name] = subprocess.Popen(hosts.exec_argv("x", [PY, "-c", STRANGER, name, str(STRANGER_S),
-                                                                     str(tmp / "strangers_stop")]),
-                                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                               cwd=ROOT)
         # The capture's own control: a datagram with a marker, from the stranger's namespace.
         subprocess.run(hosts.exec_argv("x", [PY, "-c", "import socket,sys; socket.socket(socket.AF_INET, "
                                              "socket.SOCK_DGRAM).sendto(sys.argv[1].encode(), (sys.argv[2], 9))",
                                              CONTROL_MARK.decode(), ADDR["b"]]), check=True)
         res["started"] = _wait_started(out)
-        # ros2 on a TLS host, through the client-only profile of its export lines, once the graph is
-        # complete (a TLS handshake per arm process before it is seen; measured: 8 s of listing was
-        # not always enough on the loaded machine).
+        # Once the arm is up: the control stranger and ros2 on a TLS host (both need the arm's
+        # listening ports), then, once the control has joined, the other strangers. A stranger
+        # whose handshakes fail holds the listening ports it reaches (no handshake timeout in Fast
+        # DDS 2.14.5, one handshake at a time per port: docs/GRAPH.md "Links between hosts: TLS");
+        # started with the arm, they delayed its first step to 24 s and once kept it from starting.
+        start_stranger(hosts, "stranger_ok")
         env = node_env(json.loads((out / "a" / "spawn.json").read_text())["env"])
         r = subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list", "--no-daemon",
-                                                 "--spin-time", "15"]), env=env, capture_output=True, text=True,
-                           timeout=120, cwd=ROOT)
+                                                 "--spin-time", str(LIST_S)]), env=env, capture_output=True,
+                           text=True, timeout=120, cwd=ROOT)
         res["node_list"] = sorted(x.strip() for x in r.stdout.splitlines() if x.strip().startswith("/arm/"))
+        res["control_joined"] = _wait_line(strangers["stranger_ok"], "joined", JOIN_S)
+        for name in ("stranger_foreign", "stranger_nocert", "stranger_udp"):
+            start_stranger(hosts, name)
+        # They must meet the running arm: its run has not ended (the simulator writes its summary at the end).
+        res["rogues_while_running"] = not (out / "sim" / "summary.json").exists()
+        threading.Thread(target=_stop_strangers_at_the_end, args=(out, tmp / "strangers_stop"), daemon=True).start()
 
     def on_finished(hosts):
         (tmp / "strangers_stop").touch()          # the run has ended: the strangers report
@@ -305,6 +348,7 @@ def test_only_a_certificate_of_the_plans_ca_joins(tls_run):
         assert rc == 0, (name, e)
         st[name] = json.loads(o.strip().splitlines()[-1])
     ok = st["stranger_ok"]
+    assert res["control_joined"] and res["rogues_while_running"], res
     # The control: a certificate of the plan's CA sees the arm and receives its state ...
     assert "/arm/beam_simulator" in ok["nodes"] and "/arm/segment_07" in ok["nodes"], ok
     assert ok["samples"] > 0, ok
