@@ -5,7 +5,8 @@
         --out scripts/bench/results/tls_start.json --starts 20 > scripts/bench/results/tls_start.log 2>&1 &
 
 The plan of tests/test_graph_multihost_tls.py (hosts ``sim``: simulator + recorder, ``a``: segments
-1-5, ``b``: segments 6-10 with ``tls_port`` 27300) as network namespaces, lockstep for
+1-5, ``b``: segments 6-10 with ``tls_port`` 27300; ``--same-ports``: every host from 27100, the plan of
+``scripts/bench/tls.py``) as network namespaces, lockstep for
 ``--duration`` s of simulated time, hosts started in the order a, b, sim a second apart. A start
 counts as connected if the simulator stepped to the end (summary ``completed``: every segment
 was ready, which needs every pair of processes connected); a clean exit, if every host also
@@ -34,11 +35,13 @@ import spawner  # noqa: E402,F401
 ADDR = {"sim": "10.213.78.1", "a": "10.213.78.2", "b": "10.213.78.3"}
 
 
-def _plan(tmp: Path, gains: Path, certs: Path, digest: str, duration: float, start_timeout: float) -> Path:
+def _plan(tmp: Path, gains: Path, certs: Path, digest: str, duration: float, start_timeout: float,
+          same_ports: bool = False) -> Path:
     import yaml
+    b = {"address": ADDR["b"], "segments": "6-10"} if same_ports else {"address": ADDR["b"], "segments": "6-10",
+                                                                        "tls_port": 27300}
     d = {"n": 10, "hosts": {"sim": {"address": ADDR["sim"], "simulator": True, "recorder": True},
-                            "a": {"address": ADDR["a"], "segments": "1-5"},
-                            "b": {"address": ADDR["b"], "segments": "6-10", "tls_port": 27300}},
+                            "a": {"address": ADDR["a"], "segments": "1-5"}, "b": b},
          "domain_id": 78, "gains": str(gains), "duration": duration, "start_timeout": start_timeout,
          "security": "tls", "certs": str(certs), "ca_sha256": digest}
     f = tmp / "plan.yaml"
@@ -121,6 +124,9 @@ def main(argv=None) -> int:
     ap.add_argument("--start-timeout", type=float, default=60.0, help="plan start_timeout, s")
     ap.add_argument("--snapshot-s", type=float, default=40.0,
                     help="wall s after the spawners start at which a start not yet running is looked at")
+    ap.add_argument("--same-ports", action="store_true",
+                    help="every host's ports from the default tls_port 27100 (scripts/bench/tls.py's plan): pairs of "
+                         "equal ports on two hosts, opened by the lower address")
     ap.add_argument("--keep", default=None, help="keep the run directories under this directory")
     args = ap.parse_args(argv)
     import signal
@@ -140,7 +146,7 @@ def main(argv=None) -> int:
         certs = tmp / "certs"
         gains = gains_for(10)
         digest = make_certs(read_plan(_plan(tmp, gains, certs, "0" * 64, 1.0, 60.0)), certs)
-        plan_file = _plan(tmp, gains, certs, digest, args.duration, args.start_timeout)
+        plan_file = _plan(tmp, gains, certs, digest, args.duration, args.start_timeout, args.same_ports)
         for k in range(args.starts):
             row = run_start(tmp, k, plan_file, args.snapshot_s)
             rows.append(row)
