@@ -41,8 +41,11 @@ ADDR = {"sim": "10.213.76.1", "a": "10.213.76.2", "b": "10.213.76.3"}
 STRANGER_ADDR = "10.213.76.9"
 #: At most this long (wall s); the strangers stop when the run has ended (a stop file).
 STRANGER_S = 150.0
+#: Steps of the run (100 Hz gains: 8 s of simulated time), enough for the strangers to meet the
+#: running arm after the listing, few enough for each test of the module to take under 60 s here.
+STEPS = 800
 #: ros2 node list's spin time on a TLS host, s; how long the control stranger may take to join, s.
-LIST_S = 10.0
+LIST_S = 8.0
 JOIN_S = 30.0
 #: Bytes of the arm's traffic that plain RTPS carries in clear: topic and node names.
 MARKERS = [b"segment_07", b"rt/arm/", b"beam_simulator"]
@@ -145,7 +148,8 @@ def _plan(tmp_path, gains, certs, digest):
     d = {"n": 10, "hosts": {"sim": {"address": ADDR["sim"], "simulator": True, "recorder": True},
                             "a": {"address": ADDR["a"], "segments": "1-5"},
                             "b": {"address": ADDR["b"], "segments": "6-10", "tls_port": 27300}},
-         "domain_id": DOMAIN, "gains": str(gains), "duration": 10.0, "start_timeout": 90.0, "host_lost_timeout": 30.0,
+         "domain_id": DOMAIN, "gains": str(gains), "duration": STEPS / 100,
+         "start_timeout": 90.0, "host_lost_timeout": 30.0,
          "security": "tls",
          "certs": str(certs),
          "ca_sha256": digest}
@@ -318,13 +322,13 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
     z = np.load(out / "sim" / "run.npz")
     K = read_gain_dir(gains, n=10).K
     ref = simulate(ModelSpec(n=10), K, dt=float(z["dt"]), T=z["u"].shape[0] * float(z["dt"]))
-    assert z["u"].shape[0] == 1000
+    assert z["u"].shape[0] == STEPS
     assert float(np.max(np.abs(z["x"] - ref.x))) <= 1e-9 * float(np.max(np.abs(ref.x)))
     s = json.loads((out / "sim" / "summary.json").read_text())
     assert s["status"] == "completed" and s["missing_commands"] == 0 and s["mode_switches"] == 0, s
     rec = json.loads((out / "sim" / "recorder.json").read_text())
     # Gaps on the control stranger's command topic only (its writer's samples the recorder missed).
-    assert set(rec["gaps"]) <= {"/arm/segment_03/command"} and rec["received"]["/arm/segment_07/state"] == 1000, rec
+    assert set(rec["gaps"]) <= {"/arm/segment_03/command"} and rec["received"]["/arm/segment_07/state"] == STEPS, rec
     # Every process had its own TLS profile and OpenSSL config, on its port by role.
     prof = (out / "b" / "tls" / "segment_06.xml").read_text()
     assert "<port>27300</port>" in prof and "udpv4" not in prof.lower()
