@@ -2,13 +2,15 @@
 
 The format is what the Foxglove app exports and imports ("Import from file"): panel configs by
 id and the split tree. Its 3D panel shows ``/arm/beam_marker`` (so it works on a recorded bag
-too) and ``/arm/scene`` (live only); the plots use the header stamps, which are sim time both
-live and in the bag. ``scripts/foxglove_layout.py`` writes it (``docs/foxglove_layout.json``).
+too) and ``/arm/scene`` (live only); the plots read ``/arm/joint_states`` (the whole arm per step,
+what the bag holds by default: the tip's w and w_dot, and u_i applied over the step before each
+stamp) by header stamp, which is sim time both live and in the bag. ``scripts/foxglove_layout.py``
+writes it (``docs/foxglove_layout.json``).
 """
 
 from __future__ import annotations
 
-from arm.names import MARKER_TOPIC, NAMESPACE, SCENE_TOPIC, STATUS_TOPIC, command_topic, state_topic
+from arm.names import JOINT_STATES_TOPIC, MARKER_TOPIC, NAMESPACE, SCENE_TOPIC, STATUS_TOPIC
 
 __all__ = ["layout", "plotted_segments"]
 
@@ -21,7 +23,7 @@ def plotted_segments(n: int) -> list:
 def layout(n: int) -> dict:
     """The layout for an N-segment arm (a JSON-ready dict)."""
     marker = f"{NAMESPACE}/{MARKER_TOPIC}"
-    tip = f"{NAMESPACE}/{state_topic(n, n)}"
+    joints = f"{NAMESPACE}/{JOINT_STATES_TOPIC}"
     three_d = {
         "followTf": "arm_base",
         "followMode": "follow-pose",
@@ -33,13 +35,13 @@ def layout(n: int) -> dict:
         "topics": {marker: {"visible": True}, SCENE_TOPIC: {"visible": True}},
     }
     tip_plot = {"title": "tip", "showLegend": True, "xAxisVal": "timestamp", "paths": [
-        {"value": f"{tip}.position[0]", "enabled": True, "timestampMethod": "headerStamp",
+        {"value": f"{joints}.position[{n - 1}]", "enabled": True, "timestampMethod": "headerStamp",
          "label": f"tip w_{n} (m)"},
-        {"value": f"{tip}.velocity[0]", "enabled": False, "timestampMethod": "headerStamp",
+        {"value": f"{joints}.velocity[{n - 1}]", "enabled": False, "timestampMethod": "headerStamp",
          "label": f"tip w_dot_{n} (m/s)"}]}
     cmd_plot = {"title": "commands", "showLegend": True, "xAxisVal": "timestamp", "paths": [
-        {"value": f"{NAMESPACE}/{command_topic(i, n)}.effort[0]", "enabled": True, "timestampMethod": "headerStamp",
-         "label": f"u_{i} (m/s^2)"} for i in plotted_segments(n)]}
+        {"value": f"{joints}.effort[{i - 1}]", "enabled": True, "timestampMethod": "headerStamp",
+         "label": f"u_{i} applied (m/s^2)"} for i in plotted_segments(n)]}
     status = {"topicPath": STATUS_TOPIC}
     return {
         "configById": {"3D!beam": three_d, "Plot!tip": tip_plot, "Plot!commands": cmd_plot, "Table!status": status},

@@ -13,12 +13,13 @@ __all__ = ["NAMESPACE", "SIMULATOR_NODE", "pad_width", "segment_label", "segment
            "sensor_topic", "state_topic", "command_topic", "gain_file_name", "MARKER_TOPIC",
            "RESET_SERVICE", "KICK_SERVICE", "parse_segment_label", "BRIDGE_NODE", "SCENE_TOPIC",
            "STATUS_TOPIC", "DIAGNOSTICS_TOPIC", "parse_segment_list", "RUN_STATE_TOPIC", "RECORDER_NODE",
-           "APPLIED_TOPIC", "ROSTER_TOPIC"]
+           "APPLIED_TOPIC", "ROSTER_TOPIC", "JOINT_STATES_TOPIC"]
 
 NAMESPACE = "/arm"
 SIMULATOR_NODE = "beam_simulator"
 MARKER_TOPIC = "beam_marker"          # relative: /arm/beam_marker
 APPLIED_TOPIC = "applied_commands"   # relative: /arm/applied_commands (with the marker: u applied per segment)
+JOINT_STATES_TOPIC = "joint_states"  # relative: /arm/joint_states (every step: the whole arm, the run's record)
 RECORDER_NODE = "recorder"               # /arm/recorder
 RUN_STATE_TOPIC = "run_state"           # relative: /arm/run_state (simulator -> every host)
 ROSTER_TOPIC = "roster"                 # relative: /arm/roster (simulator -> segments: who may publish)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from arm.recorder import RECORD_CHOICES
 from arm.rogue import ON_ROGUE
 from common.errors import ParameterError
 from sim.params import BC_CHOICES, DAMPING_MODELS, W_MAX, BeamParams
@@ -160,6 +161,11 @@ RECORDER_PARAMS = (
     _i("n_segments", 40, "number of segments N (the topics recorded)", lo=3, hi=10000),
     _s("out_dir", "", "the bag is written to out_dir/bag, the counts to out_dir/recorder.json"),
     _s("compression", "zstd", "MCAP chunk compression", choices=("zstd", "lz4", "none")),
+    _f("control_rate_hz", 0.0, "the run's control rate, for the step gaps of /arm/joint_states, Hz (0: from the "
+       "stamps)", lo=0.0, hi=1e6),
+    _s("record", "aggregate", "aggregate: /arm/joint_states, /clock, /diagnostics, the run state, the roster and "
+       "the marker; all: also every segment's sensor, state and command and the applied commands",
+       choices=RECORD_CHOICES),
     Param("count_from_start", "bool", False, "count samples sent before the first one received as gaps "
           "(the spawner's recorder, matched before step 0)"),
     _f("host_lost_timeout_s", 10.0, "wall time without the run state and /clock after which the simulator "
@@ -211,8 +217,11 @@ SIMULATOR_PARAMS = (
     _s("executor", "events", "rclpy executor", choices=EXECUTORS),
     _s("gain_digest", "", "sha256:<hex> of K.npz that every segment's start handshake must carry ('' for "
        "no check); a mismatch aborts the run"),
-    Param("expect_recorder", "bool", False, "wait for the recorder's subscriptions (sensors, /clock) before "
-          "step 0, so the bag holds every step"),
+    Param("expect_recorder", "bool", False, "wait for the recorder's subscriptions (/arm/joint_states, /clock; "
+          "with recorder_records all also the sensors) before step 0, so the bag holds every step"),
+    _s("recorder_records", "aggregate", "what the expected recorder records (its parameter record): aggregate "
+       "(/arm/joint_states and the run's few topics) or all (also every sensor, state and command)",
+       choices=RECORD_CHOICES),
     _f("run_state_period_s", 1.0, "interval at which /arm/run_state is published again (the segments' "
        "sign of a live simulator host), s", lo=0.0, lo_open=True, hi=3600.0),
     _f("final_status_timeout_s", 5.0, "wall time to wait after the final run state for the final /diagnostics "

@@ -1,4 +1,13 @@
-"""What the recorder counts: received messages and sequence-number gaps per topic (ROS-free).
+"""What the recorder records and counts: its topics, received messages and gaps per topic (ROS-free).
+
+:func:`recorded_topics` lists the topics of each ``record`` choice (docs/GRAPH.md "The
+recorder"): ``aggregate`` (the default) the whole arm per step on ``/arm/joint_states`` and the
+run's few other topics, ``all`` also every segment's sensor, state and command.
+
+Gaps on ``/arm/joint_states`` come from its step stamps (:meth:`GapCounter.on_step`): message k
+is stamped t_k = k dt, one per step, so a jump from step k to k + m means m - 1 steps never
+arrived, and the run's final step (``finished at step K``) says how many should have followed
+the last one received (:meth:`GapCounter.expect_last`). On the other topics:
 
 rclpy hands a subscription callback that takes two arguments the message info of each sample,
 whose ``publication_sequence_number`` is the writer's RTPS sequence number: 1, 2, 3, ... for
@@ -16,7 +25,38 @@ by design; what was skipped there is counted as ``superseded``, not as lost.
 
 from __future__ import annotations
 
-__all__ = ["GapCounter"]
+from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MARKER_TOPIC, NAMESPACE, ROSTER_TOPIC,
+                       RUN_STATE_TOPIC, command_topic, sensor_topic, state_topic)
+
+__all__ = ["GapCounter", "RECORD_CHOICES", "recorded_topics", "STEP_TOPIC"]
+
+#: The recorder's ``record`` choices (spawner flag ``--record``).
+RECORD_CHOICES = ("aggregate", "all")
+#: The topic whose gaps are counted from its step stamps.
+STEP_TOPIC = f"{NAMESPACE}/{JOINT_STATES_TOPIC}"
+
+
+def recorded_topics(n: int, record: str = "aggregate") -> list:
+    """The topics recorded for ``record``, as ``(topic, type name, qos kind, stamped)``.
+
+    ``qos kind`` names the writers' profile (``joint_states``, ``clock``, ``marker``,
+    ``diagnostics``, ``run_state``, ``roster``, ``step``); ``stamped``: the CDR starts with a
+    Time (header stamp or the clock value), which is the message's log time.
+    """
+    if record not in RECORD_CHOICES:
+        raise ValueError(f"record={record!r}: must be one of {', '.join(RECORD_CHOICES)}")
+    js = "sensor_msgs/msg/JointState"
+    topics = [(STEP_TOPIC, js, "joint_states", True),
+              ("/clock", "rosgraph_msgs/msg/Clock", "clock", True),
+              (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker", "marker", True),
+              (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", False),
+              (f"{NAMESPACE}/{RUN_STATE_TOPIC}", "std_msgs/msg/String", "run_state", False),
+              (f"{NAMESPACE}/{ROSTER_TOPIC}", "std_msgs/msg/String", "roster", False)]
+    if record == "all":
+        topics.append((f"{NAMESPACE}/{APPLIED_TOPIC}", js, "marker", True))
+        for i in range(1, n + 1):
+            topics += [(f"{NAMESPACE}/{t(i, n)}", js, "step", True) for t in (sensor_topic, state_topic, command_topic)]
+    return topics
 
 
 class GapCounter:
@@ -64,6 +104,25 @@ class GapCounter:
             self.superseded[topic] = self.superseded.get(topic, 0) + lost
             return 0
         if lost:
+            self.gaps[topic] = self.gaps.get(topic, 0) + lost
+        return lost
+
+    def on_step(self, topic: str, step: int) -> int:
+        """Record one sample of a topic with one message per step, by its step index (k = stamp //
+        dt); returns the steps lost just before it. Step k is the (k + 1)-th sample."""
+        return self.on_sample(topic, int(step) + 1)
+
+    def expect_last(self, topic: str, step: int) -> int:
+        """The run ended at ``step``: the steps after the last one received up to it are lost (none
+        if nothing at all was received and counting is not from the start). Returns them."""
+        last = self._last.get(topic)
+        if last is None:
+            counts = topic in self.from_start if isinstance(self.from_start, (set, frozenset)) else self.from_start
+            lost = int(step) + 1 if counts else 0
+        else:
+            lost = max(0, int(step) + 1 - last)
+        if lost:
+            self._last[topic] = int(step) + 1
             self.gaps[topic] = self.gaps.get(topic, 0) + lost
         return lost
 

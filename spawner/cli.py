@@ -134,6 +134,10 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{DEFAULT_FOXGLOVE}; port 0 takes a free port and prints it; loopback unless HOST says "
                         "otherwise, and its services are open to any client that reaches the port)")
     p.add_argument("--no-bag", action="store_true", help="do not record the bag")
+    p.add_argument("--record", choices=("aggregate", "all"), default="aggregate",
+                   help="what the bag holds: aggregate (default: /arm/joint_states, the whole arm every step, and "
+                        "the run's few topics) or all (also every segment's sensor, state and command; the "
+                        "recorder then runs at nice +10, below the loop)")
     # Benchmark only: the simulator writes the bag itself (the layout before the recorder node).
     p.add_argument("--bag-in-simulator", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--no-plot", action="store_true", help="do not write response.png")

@@ -115,6 +115,7 @@ class Graph:
             # The bag is the recorder's (its own process): the simulator subscribes to no state topic.
             "record_bag": bool(args.bag_in_simulator and not args.no_bag),
             "expect_recorder": not (args.no_bag or args.bag_in_simulator), "executor": args.executor,
+            "recorder_records": getattr(args, "record", "aggregate"),
             "on_rogue": getattr(args, "on_rogue", "fault"),
             **({"progress_file": str((out / "progress.json").resolve())} if getattr(args, "progress", False) else {}),
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
@@ -133,8 +134,9 @@ class Graph:
         seg_common = {"u_max": float(args.u_max), "neighbour_timeout_s": float(nb_to), "mode": args.mode,
                       "reconfigure": not args.no_reconfigure, "recover_steps": int(args.recover_steps),
                       "on_rogue": getattr(args, "on_rogue", "fault")}
-        if not (args.no_bag or args.bag_in_simulator):
-            seg_common["expect_recorder"] = True
+        record_all = getattr(args, "record", "aggregate") == "all"
+        if record_all and not (args.no_bag or args.bag_in_simulator):
+            seg_common["expect_recorder"] = True     # the recorder reads their state and command too
         if plan is not None:
             seg_common.update(gain_digest=getattr(args, "gain_digest", ""),
                               host_lost_timeout_s=float(plan.host_lost_timeout),
@@ -147,12 +149,15 @@ class Graph:
         if records_here and not (args.no_bag or args.bag_in_simulator):
             rec = {"n_segments": n, "out_dir": str(out.resolve()),
                    # zstd costs a few ms per 1 MB chunk; lz4 several times less (real time).
-                   "compression": "zstd" if args.mode == "lockstep" else "lz4", "count_from_start": True}
+                   "compression": "zstd" if args.mode == "lockstep" else "lz4", "count_from_start": True,
+                   "record": "all" if record_all else "aggregate", "control_rate_hz": float(gains.rate_hz)}
             if plan is not None:
                 rec.update(host_lost_timeout_s=float(plan.host_lost_timeout),
                            run_start_timeout_s=float(args.start_timeout))
             self.recorder = Proc("recorder", [py, "-m", "soft_arm.recorder", "--ros-args"] + _params(rec),
                                  env, out / "logs")
+            if record_all:
+                self.recorder.sched = ("nice", 10)   # 3N + 7 readers: below the loop
         self.segments = []
         mine = self.my_segments
         if not mine:

@@ -179,7 +179,7 @@ INJECT = textwrap.dedent("""
     t_end = time.monotonic() + 60
     while (now["k"] is None or now["k"] < 100) and time.monotonic() < t_end:
         rclpy.spin_once(node, timeout_sec=0.05)
-    while st.get_subscription_count() < 3 and time.monotonic() < t_end:   # 02, 04 and the bag
+    while st.get_subscription_count() < 2 and time.monotonic() < t_end:   # 02 and 04
         rclpy.spin_once(node, timeout_sec=0.05)
     def msg(name, pos, vel, eff, stamp_ns):
         m = JointState(); m.name = name; m.position = pos; m.velocity = vel; m.effort = eff
@@ -278,10 +278,9 @@ def test_ctrl_c_leaves_a_complete_bag_and_services_act_exactly(tmp_path):
         for c, _, _ in rd.messages():
             counts[c.topic] = counts.get(c.topic, 0) + 1
     assert sum(counts.values()) == total
-    for i in range(1, N + 1):
-        assert counts[f"/arm/segment_{i:02d}/sensor"] in (steps, steps + 1)
-        assert counts[f"/arm/segment_{i:02d}/state"] >= steps - 1
-        assert counts[f"/arm/segment_{i:02d}/command"] >= steps
+    # The default bag: the whole arm at every step 0..steps, the last one included.
+    assert counts["/arm/joint_states"] in (steps, steps + 1), (counts, steps)
+    assert not any("/segment_" in t for t in counts), sorted(counts)
     # No orphans: every process of the graph is gone.
     for pid in arm.spawn_state()["pids"].values():
         assert not os.path.exists(f"/proc/{pid}") or open(f"/proc/{pid}/stat").read().split()[2] == "Z"

@@ -43,49 +43,79 @@ def test_lockstep_matches_offline_loop_n10_20s(tmp_path):
     assert s["tip_settling_s"] == pytest.approx(ref.settling_time(), abs=1e-12)
     assert "summary: N=10 lockstep" in out
 
-    # The bag: readable by rosbags, every sensor, state and command of every step.
+    # The bag (default: the aggregate), readable by rosbags: /arm/joint_states holds the whole arm at
+    # every step k = 0..K, so the bag alone is the run: x_k and the u_k-1 applied before it.
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
     counts = {}
-    w3 = {}
-    applied = {}
+    joints = {}
     with Reader(arm.out_dir / "bag") as r:
         for c, t, raw in r.messages():
             counts[c.topic] = counts.get(c.topic, 0) + 1
-            if c.topic in ("/arm/segment_03/state", "/arm/applied_commands"):
+            if c.topic == "/arm/joint_states":
                 m = ts.deserialize_cdr(raw, c.msgtype)
-                k = (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 10_000_000
-                if c.topic == "/arm/applied_commands":
-                    applied[k] = m
-                else:
-                    w3[k] = m.position[0]
-    # The recorder (its own process) accounts for every sample: what is not in the bag is counted
-    # as a gap from the publication sequence numbers. Zero gaps is the aim, not yet met on a loaded
-    # machine (BENCHMARKS.md "Recorder"): the invariant is checked, the gaps are reported.
+                k, rem = divmod(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, 10_000_000)
+                assert rem == 0 and t == k * 10_000_000, (k, rem, t)
+                joints[k] = m
+    assert not any("/segment_" in topic for topic in counts), sorted(counts)
+    assert set(counts) == {"/arm/joint_states", "/clock", "/arm/beam_marker", "/diagnostics", "/arm/run_state",
+                           "/arm/roster"}, sorted(counts)
     rec = __import__("json").loads((arm.out_dir / "recorder.json").read_text())
-    gaps = rec["gaps"]
-    for i in range(1, 11):
-        for kind in ("sensor", "state"):
-            t = f"/arm/segment_{i:02d}/{kind}"
-            assert counts[t] + gaps.get(t, 0) == 2000, (t, counts[t], gaps.get(t))
-        t = f"/arm/segment_{i:02d}/command"
-        assert counts[t] + gaps.get(t, 0) >= 2000, (t, counts[t], gaps.get(t))   # + the start handshake
+    assert rec["record"] == "aggregate"
+    # The recorder accounts for every step: what is not in the bag is counted as a gap (from the
+    # step stamps). Zero gaps is the aim; the invariant is checked, the gaps are reported.
+    assert len(joints) + rec["gaps"].get("/arm/joint_states", 0) == 2001, (len(joints), rec["gaps"])
+    assert len(joints) == counts["/arm/joint_states"]    # one message per step, none twice
     assert counts["/clock"] + rec["superseded"].get("/clock", 0) == 2000
     assert s["recorder_gaps"] == rec["total_gaps"] and rec["total_gaps"] <= 0.01 * rec["messages"], rec["gaps"]
-    for k, w in w3.items():
-        assert w == z["x"][k, 2]
-    # With each marker (every 10 steps) the simulator names what it applied over the step before.
-    # Steps 0, 10, .., 1990; keep-last 1: a sample can only be missing if the recorder counted it superseded.
-    assert set(applied) <= set(range(0, 2000, 10)), sorted(applied)[:5]
-    assert len(applied) + rec["superseded"].get("/arm/applied_commands", 0) == 200
-    for k, m in applied.items():
-        assert list(m.name) == [f"segment_{i:02d}" for i in range(1, 11)]
+    for k, m in joints.items():
+        assert list(m.name) == [f"segment_{i:02d}" for i in range(1, 11)] and m.header.frame_id == "arm_base"
         assert np.array_equal(m.position, z["x"][k, :10]) and np.array_equal(m.velocity, z["x"][k, 10:])
         if k == 0:
             assert np.all(np.isnan(m.effort))
         else:
             assert np.array_equal(m.effort, z["u"][k - 1]), k
+    # From the one topic: the offline loop (states and commands), when every step is in.
+    if len(joints) == 2001:
+        X = np.array([np.concatenate([joints[k].position, joints[k].velocity]) for k in range(2001)])
+        U = np.array([joints[k].effort for k in range(1, 2001)])
+        scale = np.max(np.abs(ref.x))
+        assert np.max(np.abs(X - ref.x)) <= 1e-9 * scale
+        np.testing.assert_allclose(U, ref.u[:-1], rtol=0, atol=1e-9 * np.abs(ref.u).max())
+
+
+def test_record_all_keeps_every_segment_topic(tmp_path):
+    """``--record all``: the per-segment sensor, state and command of every step too, each counted
+    from its sequence numbers, and the aggregate beside them."""
+    n, steps = 6, 200
+    with spawned_arm(n=n, duration=2.0, gains_dir=None, out_dir=tmp_path / "run",
+                     extra_args=("--record", "all", "--no-plot")) as arm:
+        rc = arm.wait(200)
+    assert rc == 0, arm.output()[1]
+    z = np.load(arm.out_dir / "run.npz")
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    counts, w3 = {}, {}
+    with Reader(arm.out_dir / "bag") as r:
+        for c, t, raw in r.messages():
+            counts[c.topic] = counts.get(c.topic, 0) + 1
+            if c.topic == "/arm/segment_03/state":
+                m = ts.deserialize_cdr(raw, c.msgtype)
+                w3[(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 10_000_000] = m.position[0]
+    rec = __import__("json").loads((arm.out_dir / "recorder.json").read_text())
+    assert rec["record"] == "all"
+    gaps = rec["gaps"]
+    for i in range(1, n + 1):
+        for kind in ("sensor", "state"):
+            t = f"/arm/segment_{i:02d}/{kind}"
+            assert counts[t] + gaps.get(t, 0) == steps, (t, counts[t], gaps.get(t))
+        t = f"/arm/segment_{i:02d}/command"
+        assert counts[t] + gaps.get(t, 0) >= steps, (t, counts[t], gaps.get(t))   # + the start handshake
+    assert counts["/arm/joint_states"] + gaps.get("/arm/joint_states", 0) == steps + 1
+    assert "/arm/applied_commands" in counts
+    assert w3 and all(w == z["x"][k, 2] for k, w in w3.items())
 
 
 @pytest.mark.quick

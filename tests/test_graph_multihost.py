@@ -119,7 +119,8 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
     assert json.loads((out / "a" / "host_summary.json").read_text())["run_end"] == [f"run finished at step {STEPS}"]
     assert (out / "sim" / "bag" / "metadata.yaml").exists()
     rec = json.loads((out / "sim" / "recorder.json").read_text())
-    assert rec["total_gaps"] == 0 and rec["received"]["/arm/segment_07/state"] == STEPS, rec["gaps"]
+    assert rec["total_gaps"] == 0 and rec["received"]["/arm/joint_states"] == STEPS + 1, rec["gaps"]
+    assert rec["received"]["/diagnostics"] > 0           # the statuses of the segments on hosts a and b
     assert s["recorder_gaps"] == 0
     assert (out / "a" / "logs" / "segment_01.log").exists() and not (out / "a" / "logs" / "beam_simulator.log").exists()
     # The simulator host's summary has the results of all 10 segments: those of hosts a and b from

@@ -58,10 +58,10 @@ def test_a_segments_host_link_goes_down_and_comes_back(tmp_path):
     for o in s["segment_outages"]:
         assert o["back_at_s"] is not None and o["back_at_s"] > o["lost_at_s"] > 0, o
     assert s["segments_lost"] == list(range(6, 11)) and s["settling_status"] in ("settled", "not settled", "unstable")
-    # The recorder lost nothing of the hosts that stayed: the simulator's and host a's topics.
+    # The recorder (on the simulator host) lost nothing: what it records by default comes from the
+    # simulator, but for /diagnostics (counted only).
     rec = json.loads((out / "sim" / "recorder.json").read_text())
-    kept = [t for t in rec["gaps"] if t.endswith("/sensor") or any(f"segment_{i:02d}/" in t for i in range(1, 6))]
-    assert kept == [], rec["gaps"]
+    assert rec["total_gaps"] == 0 and rec["received"]["/arm/joint_states"] == s["steps"] + 1, rec["gaps"]
     # Segment 5 (host a) used its fallback row while 6 was gone, and its nominal row again after.
     st5 = json.loads((out / "a" / "stats" / "segment_05.json").read_text())
     assert st5["switches"] >= 2 and st5["mode_steps"].get("right_lost", 0) > 0 and st5["mode"] == "nominal", st5

@@ -280,8 +280,8 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
     s = json.loads((out / "sim" / "summary.json").read_text())
     assert s["status"] == "completed" and s["missing_commands"] == 0 and s["mode_switches"] == 0, s
     rec = json.loads((out / "sim" / "recorder.json").read_text())
-    # Gaps on the control stranger's command topic only (its writer's samples the recorder missed).
-    assert set(rec["gaps"]) <= {"/arm/segment_03/command"} and rec["received"]["/arm/segment_07/state"] == 1000, rec
+    # The default bag records no command topic: the control stranger's samples are not in it.
+    assert rec["total_gaps"] == 0 and rec["received"]["/arm/joint_states"] == 1001, rec
     # Every process had its own TLS profile and OpenSSL config, on its port by role.
     prof = (out / "b" / "tls" / "segment_06.xml").read_text()
     assert "<port>27300</port>" in prof and "udpv4" not in prof.lower()

@@ -18,6 +18,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -158,7 +159,8 @@ def test_handshake_advertises_every_arm_topic_with_ros2msg_schemas(arm):
     c = run(go())
     assert c.info["op"] == "serverInfo"
     assert {"services", "time"} <= set(c.info["capabilities"])
-    expected = {"/clock": "rosgraph_msgs/msg/Clock", "/arm/beam_marker": "visualization_msgs/msg/Marker",
+    expected = {"/arm/joint_states": "sensor_msgs/msg/JointState",
+                "/clock": "rosgraph_msgs/msg/Clock", "/arm/beam_marker": "visualization_msgs/msg/Marker",
                 "/arm/applied_commands": "sensor_msgs/msg/JointState",
                 "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
     for i in range(1, N + 1):
@@ -211,7 +213,8 @@ def test_no_ros_subscription_while_nobody_watches_then_on_demand(arm):
 
 def test_state_payload_decodes_with_rosbags_and_client_reconnects(arm):
     """Subscribed state messages decode with rosbags; after a disconnect a new client gets data again."""
-    topics = sorted(t for t in ["/clock", "/arm/beam_marker", "/diagnostics", "/arm/scene", "/arm/status"]
+    topics = sorted(t for t in ["/arm/joint_states", "/clock", "/arm/beam_marker", "/diagnostics", "/arm/scene",
+                                "/arm/status"]
                     + [f"/arm/segment_{i:02d}/{k}" for i in range(1, N + 1) for k in ("sensor", "state", "command")])
 
     async def session(seconds):
@@ -228,7 +231,11 @@ def test_state_payload_decodes_with_rosbags_and_client_reconnects(arm):
         assert len(state) >= 5, f"session {attempt}: {sorted(got)}"
         m = ts.deserialize_cdr(state[-1], "sensor_msgs/msg/JointState")
         assert list(m.name) == ["segment_02"] and len(m.position) == 1 and len(m.velocity) == 1
-        for k in ("/arm/segment_02/state", "/arm/segment_04/command", "/clock"):
+        joints = got.get("/arm/joint_states", [])
+        assert len(joints) >= 5, f"session {attempt}: {sorted(got)}"
+        js = ts.deserialize_cdr(joints[-1], "sensor_msgs/msg/JointState")
+        assert list(js.name) == [f"segment_{i:02d}" for i in range(1, N + 1)] and len(js.effort) == N
+        for k in ("/arm/joint_states", "/arm/segment_02/state", "/arm/segment_04/command", "/clock"):
             RECEIVED.setdefault(k, []).extend(got.get(k, []))
         assert c.times, "no server time (sim time from /clock)"
         status = json.loads(got["/arm/status"][-1])
@@ -449,56 +456,66 @@ def test_run_stays_exact_and_the_bag_holds_what_the_client_received(arm):
     with Reader(arm.out_dir / "bag") as r:
         for conn in r.connections:
             schemas[conn.topic] = conn.msgtype
-        want = [c for c in r.connections if c.topic in RECEIVED]
+        assert "/arm/segment_02/state" not in schemas     # the default bag: the aggregate, not the segments
+        want = [c for c in r.connections if c.topic == "/arm/joint_states"]
         for conn, t, raw in r.messages(connections=want):
-            bag.setdefault(conn.topic, {})[bytes(raw)] = t
-    # The step topics (reliable, writer history STEP_DEPTH) must match sample by sample. /clock
-    # keeps only its newest sample in the writer, so a recorder that falls behind may miss one
-    # the client saw: it is not compared sample by sample.
-    for topic in ("/arm/segment_02/state", "/arm/segment_04/command"):
-        got = RECEIVED.get(topic, [])
-        assert got, topic
-        typ = schemas[topic]
-        bag_msgs = {}
-        for raw in bag[topic]:
-            m = ts.deserialize_cdr(raw, typ)
-            stamp = m.clock if typ.endswith("Clock") else m.header.stamp
-            bag_msgs[(stamp.sec, stamp.nanosec)] = raw
-        last = max(bag_msgs)
-        after_last = 0
-        missing = 0
-        # The recorder counts what it lost (publication sequence gaps; /clock keeps only its newest
-        # sample, so a busy recorder can miss one): a sample may be absent only as one it counted.
-        rec_file = arm.out_dir / "recorder.json"
-        rec = json.loads(rec_file.read_text()) if rec_file.exists() else {}
-        gaps = int((rec.get("gaps") or {}).get(topic, 0))
-        for raw in got:
-            m = ts.deserialize_cdr(raw, typ)
-            stamp = m.clock if typ.endswith("Clock") else m.header.stamp
-            key = (stamp.sec, stamp.nanosec)
-            if typ.endswith("JointState") and not (len(m.position) or len(m.effort)):
-                continue    # the start handshake, which the bag does not keep
-            if key > last:
-                # Sent while the graph stopped (the recorder's own stop races the last step):
-                # at most the final step may be missing from the bag, nothing before it.
-                after_last += 1
-                assert after_last <= 1, (topic, key, last)
-                continue
-            if key not in bag_msgs:
-                missing += 1
-                assert missing <= gaps, (topic, key, gaps)
-                continue
-            b = ts.deserialize_cdr(bag_msgs[key], typ)
-            if typ.endswith("JointState"):
-                assert (list(m.position), list(m.velocity), list(m.effort)) == (
-                    list(b.position), list(b.velocity), list(b.effort)), topic
+            m = ts.deserialize_cdr(raw, conn.msgtype)
+            bag[(m.header.stamp.sec, m.header.stamp.nanosec)] = m
+    assert bag
+    last = max(bag)
+    # The recorder counts what it lost (step gaps of /arm/joint_states): a step may be absent from
+    # the bag only as one it counted.
+    rec_file = arm.out_dir / "recorder.json"
+    rec = json.loads(rec_file.read_text()) if rec_file.exists() else {}
+    gaps = int((rec.get("gaps") or {}).get("/arm/joint_states", 0))
+    ns = sorted(sec * 1_000_000_000 + nsec for sec, nsec in bag)
+    dt_ns = min(b - a for a, b in zip(ns, ns[1:]))     # stamps are k dt_ns, one per step
+    missing = 0
+
+    def in_bag(key):
+        nonlocal missing
+        if key > last:
+            return None   # sent while the graph stopped: after the bag's last step
+        if key not in bag:
+            missing += 1
+            assert missing <= gaps, (key, gaps)
+            return None
+        return bag[key]
+    # The whole arm per step, as the client received it, equals the bag's, sample by sample.
+    got = RECEIVED.get("/arm/joint_states", [])
+    assert got
+    for raw in got:
+        m = ts.deserialize_cdr(raw, "sensor_msgs/msg/JointState")
+        b = in_bag((m.header.stamp.sec, m.header.stamp.nanosec))
+        if b is not None:
+            assert np.array_equal(m.position, b.position) and np.array_equal(m.velocity, b.velocity)
+            assert np.array_equal(m.effort, b.effort, equal_nan=True)
+    # The bridge's per-segment channels agree with the aggregate in the bag: segment 2's state at
+    # t_k is w_2, w_dot_2 of step k; segment 4's command stamped t_k is the u_4 applied over
+    # [t_k, t_k+1), i.e. the effort of step k + 1.
+    compared = 0
+    for raw in RECEIVED.get("/arm/segment_02/state", []):
+        m = ts.deserialize_cdr(raw, "sensor_msgs/msg/JointState")
+        b = in_bag((m.header.stamp.sec, m.header.stamp.nanosec))
+        if b is not None:
+            assert (m.position[0], m.velocity[0]) == (b.position[1], b.velocity[1])
+            compared += 1
+    for raw in RECEIVED.get("/arm/segment_04/command", []):
+        m = ts.deserialize_cdr(raw, "sensor_msgs/msg/JointState")
+        if not len(m.effort):
+            continue    # the start handshake
+        b = in_bag(divmod((m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) + dt_ns, 1_000_000_000))
+        if b is not None:
+            assert m.effort[0] == b.effort[3]
+            compared += 1
+    assert compared >= 10, compared
     for topic in RECEIVED.get("layout_topics", []):
         if topic not in ("/arm/scene", "/arm/status"):
             assert topic in schemas, f"the layout's {topic} is not in the bag"
     ch_schema = {}
     from mcap.reader import make_reader
     with open(arm.out_dir / "bag" / "bag_0.mcap", "rb") as f:
-        for sch, ch, _ in make_reader(f).iter_messages(topics=["/arm/segment_01/state"]):
+        for sch, ch, _ in make_reader(f).iter_messages(topics=["/arm/joint_states"]):
             ch_schema = sch.data.decode()
             break
     from rosio.interfaces import complete_definition

@@ -105,11 +105,10 @@ def check_bag(bag: Path, *, reindexed: bool, dt_ns: int, n: int, steps: int | No
     if [c[1] for c in clock] != want or [c[0] for c in clock] != want:
         problems.append("/clock stamps are not 0, dt, 2 dt, ... without a gap")
     nc = len(clock)
-    width = max(2, len(str(n)))
-    for i in range(1, n + 1):
-        ns = counts.get(f"/arm/segment_{i:0{width}d}/sensor", 0)
-        if (ns not in (nc - 1, nc)) if reindexed else (ns != nc):
-            problems.append(f"segment {i}: {ns} sensor messages for {nc} /clock messages")
+    # /arm/joint_states: one per step, the run's final state too (which has no /clock).
+    nj = counts.get("/arm/joint_states", 0)
+    if nj not in ((nc - 1, nc, nc + 1) if reindexed else (nc, nc + 1)):
+        problems.append(f"{nj} /arm/joint_states messages for {nc} /clock messages")
     if steps is not None and nc not in (steps, steps + 1):
         problems.append(f"{nc} /clock messages for {steps} steps in run.npz")
     if sim_count is not None and sim_count != total:

@@ -2,7 +2,8 @@
 
 Integrates the arm's plant (``plant``: the semi-discrete beam with the exact zero-order hold, or
 the Cosserat rod of ``sim.rod``; ``sim.plant.make_plant``) at the control period of the gains,
-publishes every segment's ``segment_NN/sensor`` and ``/clock``,
+publishes every segment's ``segment_NN/sensor`` and ``/clock``, and every step the whole arm on
+``/arm/joint_states`` (the run's record: w, w_dot at t_k and the u applied over [t_k-1, t_k)),
 collects the N ``segment_NN/command`` topics, and publishes the beam shape as a
 visualization_msgs/Marker line strip. Refuses gains whose model hash differs from its own model.
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from array import array
 import signal
 import sys
 import time
@@ -42,8 +44,8 @@ from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
 from arm.simulator import SimulatorCore
-from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE, RESET_SERVICE,
-                       ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
+from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
+                       RESET_SERVICE, ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
                        segment_label, sensor_topic, state_topic)
 from arm.rogue import POLL_S
 from sim.beam import node_positions
@@ -54,8 +56,8 @@ from sim.environment import Environment
 from sim.plant import make_plant
 from synthesis.gains import read_gain_dir
 
-from soft_arm.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS, STATUS_READER_QOS,
-                          step_qos)
+from soft_arm.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, JOINT_STATES_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS,
+                          STATUS_READER_QOS, step_qos)
 from soft_arm.rogue_graph import GraphLook, own_gid
 from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns, write_json_atomic
 
@@ -132,6 +134,12 @@ class BeamSimulator(Node):
         # viewer colours the beam without subscribing to N command topics at the full rate.
         self.pub_applied = self.create_publisher(JointState, APPLIED_TOPIC, MARKER_QOS)
         self.pub_run_state = self.create_publisher(String, RUN_STATE_TOPIC, RUN_STATE_QOS)
+        # The run's record: the whole arm every step (docs/GRAPH.md "The joint states"), one
+        # message built once and refilled.
+        self.pub_joints = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATES_QOS)
+        self._joints = JointState()
+        self._joints.header.frame_id = "arm_base"
+        self._joints.name = self._labels
         # Who may publish (docs/GRAPH.md): the own sensor writers first in the roster.
         self.core.set_own_publishers({pb.topic_name: own_gid(self, pb.topic_name) for pb in self.pub_sensor})
         self.pub_roster = self.create_publisher(String, ROSTER_TOPIC, ROSTER_QOS)
@@ -212,6 +220,8 @@ class BeamSimulator(Node):
         for i in range(1, n + 1):
             for t in (sensor_topic(i, n), state_topic(i, n), command_topic(i, n)):
                 self.bag.add_topic(f"{NAMESPACE}/{t}", "sensor_msgs/msg/JointState", q)
+        self.bag.add_topic(f"{NAMESPACE}/{JOINT_STATES_TOPIC}", "sensor_msgs/msg/JointState",
+                           qos_profiles_yaml(JOINT_STATES_QOS))
         self.bag.add_topic("/clock", "rosgraph_msgs/msg/Clock", qos_profiles_yaml(CLOCK_QOS))
         self.bag.add_topic(f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker",
                            qos_profiles_yaml(MARKER_QOS))
@@ -322,11 +332,13 @@ class BeamSimulator(Node):
 
     # -- stepping ---------------------------------------------------------------------------
     def all_matched(self) -> bool:
-        # With the recorder in its own process, each sensor has two readers (segment, recorder)
-        # and /clock one: matched before step 0, so the bag holds every step.
-        want = 2 if self.p["expect_recorder"] else 1
+        # With the recorder in its own process, /arm/joint_states and /clock have its reader (and
+        # with recorder_records = all each sensor two: segment, recorder): matched before step 0,
+        # so the bag holds every step.
+        rec = self.p["expect_recorder"]
+        want = 2 if rec and self.p["recorder_records"] == "all" else 1
         ok = all(pb.get_subscription_count() >= want for pb in self.pub_sensor)
-        if self.p["expect_recorder"] and self.pub_clock.get_subscription_count() < 1:
+        if rec and (self.pub_clock.get_subscription_count() < 1 or self.pub_joints.get_subscription_count() < 1):
             return False
         return ok and all(s.get_publisher_count() >= 1 for s in self.state_subs)
 
@@ -352,6 +364,7 @@ class BeamSimulator(Node):
             sensors.append(data)
         self.core.begin(time.monotonic())
         self.rec_pub_wall.append(time.monotonic())
+        self.publish_joint_states()      # after the sensors: on no segment's path
         every = self.marker_every
         mk = self._marker(sec, nsec, x[:n]) if every > 0 and k % every == 0 else None
         applied = None
@@ -368,6 +381,23 @@ class BeamSimulator(Node):
             if mk is not None:
                 self.bag.write(f"{NAMESPACE}/{MARKER_TOPIC}", serialize_message(mk), t_ns)
                 self.bag.write(f"{NAMESPACE}/{APPLIED_TOPIC}", serialize_message(applied), t_ns)
+
+    def publish_joint_states(self) -> None:
+        """``/arm/joint_states`` of the current step k: w, w_dot at t_k and the u applied over
+        [t_k-1, t_k) (nan where none came in; all nan at k = 0)."""
+        m, n = self._joints, self.n
+        m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(self.k, self.dt_ns)
+        x = self.beam.x
+        # array('d', bytes): the message's setters take an array.array of doubles as it is.
+        m.position = array("d", x[:n].tobytes())
+        m.velocity = array("d", x[n:].tobytes())
+        m.effort = array("d", self.core.applied())
+        if self.bag is None:
+            self.pub_joints.publish(m)
+        else:
+            data = serialize_message(m)
+            self.pub_joints.publish(data)
+            self.bag.write(f"{NAMESPACE}/{JOINT_STATES_TOPIC}", data, self.k * self.dt_ns)
 
     def watch_graph(self, now: float) -> None:
         """Every ``POLL_S``: the command topics' writers to the rogue watch; the roster when it changed."""
@@ -402,7 +432,7 @@ class BeamSimulator(Node):
         try:
             from rclpy.duration import Duration
             # The last sensors too: the recorder must get them before these writers go away.
-            for pub in [self.pub_run_state, self.pub_clock] + self.pub_sensor:
+            for pub in [self.pub_run_state, self.pub_clock, self.pub_joints] + self.pub_sensor:
                 pub.wait_for_all_acked(Duration(seconds=2.0))
         except Exception:  # noqa: BLE001  (the context may be shutting down: best effort)
             pass
@@ -466,11 +496,16 @@ class BeamSimulator(Node):
         """Apply the resolved commands of step k and move to k+1 (the core decides); real time: then
         ``overruns`` steps past their ticks with the held commands, and one sensor publication."""
         a = self.core.advance(now, self.gone(now) if self.mode == "realtime" else ())
-        self._check(a)
-        for _ in range(overruns):
-            # Recorded first: the overrun that ends the run must still have its entry.
-            self.rec_pub_wall.append(float("nan"))   # no sensors for an overrun step
-            self._check(self.core.overrun(now))
+        try:
+            self._check(a)
+            for _ in range(overruns):
+                # Recorded first: the overrun that ends the run must still have its entry.
+                self.rec_pub_wall.append(float("nan"))   # no sensors for an overrun step
+                self.publish_joint_states()              # but its state is recorded
+                self._check(self.core.overrun(now))
+        except (_Stop, _Diverged):
+            self.publish_joint_states()                  # the run's last state
+            raise
         self.publish_step()
 
     def _check(self, a):

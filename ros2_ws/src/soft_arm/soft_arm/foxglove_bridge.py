@@ -35,8 +35,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from arm.live import (SCENE_SCHEMA, SCENE_SCHEMA_NAME, STATUS_SCHEMA, STATUS_SCHEMA_NAME,
                       StatusBoard, scene_update)
 from arm.messages import dt_ns_of_rate
-from arm.names import (APPLIED_TOPIC, BRIDGE_NODE, DIAGNOSTICS_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
-                       RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
+from arm.names import (APPLIED_TOPIC, BRIDGE_NODE, DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, KICK_SERVICE, MARKER_TOPIC,
+                       NAMESPACE, RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
 from arm.node_params import BRIDGE_PARAMS
 from rosio.cdr import cdr_size
 from common.errors import ParameterError
@@ -111,7 +111,9 @@ class FoxgloveBridge(Node):
         self.watchers = {}            # channel id -> set of client ids
         self.subs = {}                # ros topic -> subscription
         self.warned = set()           # topics with a "no publisher" status out
-        fixed = [(CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"),
+        # The whole arm per step first (what the bag holds), then the per-segment topics.
+        fixed = [(f"{NAMESPACE}/{JOINT_STATES_TOPIC}", "sensor_msgs/msg/JointState"),
+                 (CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"),
                  (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker"),
                  (f"{NAMESPACE}/{APPLIED_TOPIC}", "sensor_msgs/msg/JointState"),
                  (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray")]

@@ -10,6 +10,11 @@
   only the newest sample matters; a node that fell behind takes the newest state instead of working
   through a backlog. Still RELIABLE, so every reader that matches the lockstep writers matches.
   :func:`step_qos` picks the profile of a mode.
+* /arm/joint_states: RELIABLE + VOLATILE, KEEP_LAST 1000 (``JOINT_STATES_QOS``) in both modes -- the
+  record of every step: a reliable reader (the recorder) gets every sample, a deep writer history
+  covers a recorder starved for a while, and no segment reads it, so a slow reader never holds up
+  the loop (a keep-last writer overwrites, it does not block). A live viewer that only wants the
+  newest sample reads it best effort.
 * /clock: RELIABLE + VOLATILE, KEEP_LAST 1 -- only the newest time matters; reliable writers also
   serve rclpy's best-effort /clock subscription (use_sim_time).
 * beam marker and applied commands: RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 1 -- RViz or Foxglove
@@ -32,7 +37,7 @@ STEP_DEPTH = 1000
 
 __all__ = ["STEP_DEPTH", "STEP_QOS", "STEP_QOS_REALTIME", "step_qos", "RECORDER_STEP_QOS",
            "CLOCK_QOS", "MARKER_QOS", "DIAGNOSTICS_QOS", "RUN_STATE_QOS",
-           "STATUS_READER_QOS", "ROSTER_QOS"]
+           "STATUS_READER_QOS", "ROSTER_QOS", "JOINT_STATES_QOS", "JOINT_STATES_DEPTH"]
 
 STEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -63,3 +68,8 @@ STATUS_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reli
                                durability=DurabilityPolicy.VOLATILE)
 #: /arm/roster: like the run state, a segment that starts (or restarts) later still gets the current one.
 ROSTER_QOS = RUN_STATE_QOS
+#: /arm/joint_states, lockstep and real time alike (docs/GRAPH.md, QoS table).
+#: About 10 s of steps at 100 Hz; memory only (~0.5 MB at N = 40).
+JOINT_STATES_DEPTH = 1000
+JOINT_STATES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=JOINT_STATES_DEPTH,
+                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)

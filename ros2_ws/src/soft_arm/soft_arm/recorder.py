@@ -1,13 +1,16 @@
 """Recorder node ``/arm/recorder``: the arm's own ``ros2 bag record`` (rosbag2/MCAP).
 
-    python -m soft_arm.recorder --n 10 --out DIR [--from-start] [--compression lz4] [--ros-args ...]
+    python -m soft_arm.recorder --n 10 --out DIR [--record aggregate|all] [--from-start] [--compression lz4]
+        [--ros-args ...]
 
-Subscribes (raw CDR, undeserialised) to every segment's sensor, state and command, ``/clock``,
-the beam marker and the applied commands, ``/diagnostics`` and ``/arm/run_state``, and writes them with
-``rosio.writer.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp of a stamped
-message (read from its CDR bytes), the newest ``/clock`` for the others. Counts every topic's
-gaps from the publication sequence numbers of rclpy's message info (``arm.recorder``) and
-writes them to ``DIR/recorder.json`` at exit. Ends (bag closed) when the run state says finished
+Subscribes (raw CDR, undeserialised) to the topics of ``record`` (``arm.recorder.recorded_topics``:
+by default ``/arm/joint_states``, ``/clock``, ``/diagnostics``, the run state, the roster and the
+beam marker; ``all`` adds every segment's sensor, state and command and the applied commands) and
+writes them with ``rosio.writer.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp
+of a stamped message (read from its CDR bytes), the newest ``/clock`` for the others. Counts the
+gaps of ``/arm/joint_states`` from its step stamps, of the other topics from the publication
+sequence numbers of rclpy's message info (``arm.recorder``), and writes them to
+``DIR/recorder.json`` at exit. Ends (bag closed) when the run state says finished
 (exit 0) or aborted (exit 4), when the simulator host is lost (exit 5), or on SIGINT/SIGTERM (0).
 Started by the spawner on the plan's recorder host (one-host runs too); standalone on any
 machine of the graph.
@@ -16,6 +19,7 @@ machine of the graph.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import struct
 import sys
@@ -23,22 +27,18 @@ import time
 from pathlib import Path
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from visualization_msgs.msg import Marker
 
-from arm.messages import parse_run_state
-from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, MARKER_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC,
-                       command_topic, sensor_topic, state_topic)
+from arm.messages import dt_ns_of_rate, parse_run_state
+from arm.names import DIAGNOSTICS_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC
 from arm.node_params import RECORDER_PARAMS
-from arm.recorder import GapCounter
+from arm.recorder import STEP_TOPIC, GapCounter, recorded_topics
 from common.errors import SoftArmError
 
-from soft_arm.qos import CLOCK_QOS, DIAGNOSTICS_QOS, MARKER_QOS, RUN_STATE_QOS, STEP_QOS
+from soft_arm.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, JOINT_STATES_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS,
+                          STEP_QOS)
 from soft_arm.runtime import declare_from_schema, run_node, spin_once, write_json_atomic
 
 __all__ = ["Recorder", "main"]
@@ -46,6 +46,9 @@ __all__ = ["Recorder", "main"]
 #: Reader history of every recorded topic (a few seconds of steps at 100 Hz).
 RECORDER_DEPTH = 1000
 _STAMP = struct.Struct("<iI")     # builtin_interfaces/Time right after the 4-byte CDR header
+#: The writers' profile of each kind of recorded topic (``arm.recorder.recorded_topics``).
+_QOS = {"joint_states": JOINT_STATES_QOS, "clock": CLOCK_QOS, "marker": MARKER_QOS, "diagnostics": DIAGNOSTICS_QOS,
+        "run_state": RUN_STATE_QOS, "roster": ROSTER_QOS, "step": STEP_QOS}
 
 
 def _stamp_ns(data: bytes):
@@ -73,21 +76,19 @@ class Recorder(Node):
         from rosio.writer import BagWriter
         self.bag = BagWriter(self.out / "bag", compression=p["compression"] if p["compression"] != "none" else "none",
                              custom_data={"recorder": f"{NAMESPACE}/{RECORDER_NODE}", "n": str(n)})
-        stamped = []
-        topics = []
-        for i in range(1, n + 1):
-            for t in (sensor_topic(i, n), state_topic(i, n), command_topic(i, n)):
-                topics.append((f"{NAMESPACE}/{t}", JointState, "sensor_msgs/msg/JointState", STEP_QOS, True))
-        topics += [("/clock", Clock, "rosgraph_msgs/msg/Clock", CLOCK_QOS, True),
-                   (f"{NAMESPACE}/{MARKER_TOPIC}", Marker, "visualization_msgs/msg/Marker", MARKER_QOS, True),
-                   (f"{NAMESPACE}/{APPLIED_TOPIC}", JointState, "sensor_msgs/msg/JointState", MARKER_QOS, True),
-                   (DIAGNOSTICS_TOPIC, DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS, False),
-                   (f"{NAMESPACE}/{RUN_STATE_TOPIC}", String, "std_msgs/msg/String", RUN_STATE_QOS, False)]
+        from rosio.interfaces import get_interface
+        self.record = str(p["record"])
+        rate = float(p["control_rate_hz"])
+        self.dt_ns = dt_ns_of_rate(rate) if rate > 0 else None     # None: from the stamps (gcd)
+        topics = [(name, get_interface(type_name), type_name, _QOS[kind], stamped)
+                  for name, type_name, kind, stamped in recorded_topics(n, self.record)]
+        self.n_topics = len(topics)
         from rclpy.qos import DurabilityPolicy
         volatile = {t for t, _, _, q, _ in topics if q.durability == DurabilityPolicy.VOLATILE}
         self.gaps = GapCounter(from_start=volatile if p["count_from_start"] else False,
-                               single_writer={t for t, *_ in topics if t != DIAGNOSTICS_TOPIC},
+                               single_writer={t for t, *_ in topics if t not in (DIAGNOSTICS_TOPIC, STEP_TOPIC)},
                                latest_only={t for t, _, _, q, _ in topics if q.depth == 1})
+        self.step_stamps = []        # stamps of /arm/joint_states, ns: its gaps are counted at close
         self.clock_ns = 0
         self.cpu_at_start = None     # process CPU time at the first /clock (step 0), s
         self.run_end = None          # (exit status, line)
@@ -98,8 +99,6 @@ class Recorder(Node):
         self._takers = []
         for name, typ, type_name, qos, has_stamp in topics:
             self.bag.add_topic(name, type_name, qos_profiles_yaml(qos))
-            if has_stamp:
-                stamped.append(name)
             # The writers' QoS, with a deep reader history: a burst the recorder has not taken yet
             # waits in its queue instead of being overwritten (depth is not part of QoS matching).
             deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDER_DEPTH, reliability=qos.reliability,
@@ -117,6 +116,11 @@ class Recorder(Node):
                 self.cpu_at_start = time.process_time()
             self.clock_ns = max(self.clock_ns, t)
             self._alive_at = time.monotonic()
+        if topic == STEP_TOPIC:
+            if t is not None:
+                self.step_stamps.append(t)
+            self.bag.write(topic, data, self.clock_ns if t is None else t)
+            return
         lost = self.gaps.on_sample(topic, info.get("publication_sequence_number") if isinstance(info, dict) else None)
         if lost:
             self.get_logger().warning(f"{topic}: {lost} sample(s) lost before sequence number "
@@ -171,11 +175,35 @@ class Recorder(Node):
                                    f"{float(self.p['host_lost_timeout_s']):g} s")
         return self.run_end
 
+    def count_step_gaps(self) -> None:
+        """The gaps of ``/arm/joint_states`` from its step stamps (in arrival order), and the steps
+        missing after the last one received when the run finished at a known step."""
+        stamps = self.step_stamps
+        dt = self.dt_ns
+        if dt is None and stamps:
+            # Stamps are k dt_ns: the gcd of the differences is dt_ns once two consecutive steps are in.
+            dt = 0
+            for a, b in zip(stamps, stamps[1:]):
+                dt = math.gcd(dt, abs(b - a))
+            dt = dt or None
+        lost = 0
+        for t in stamps:
+            k = t // dt if dt else 0
+            lost += self.gaps.on_step(STEP_TOPIC, k)
+        self.step_stamps = []
+        end = self.run_end[1] if self.run_end else ""
+        if self.run_end is not None and self.run_end[0] == 0 and end.startswith("run finished at step "):
+            lost += self.gaps.expect_last(STEP_TOPIC, int(end.rsplit(" ", 1)[1]))
+        if lost:
+            self.get_logger().warning(f"{STEP_TOPIC}: {lost} step(s) not received")
+
     def close(self, status: int):
         if not self.bag.closed:
             self.bag.close()
+        self.count_step_gaps()
         write_json_atomic(self.out / "recorder.json", {
-            **self.gaps.report(), "status": status, "run_end": self.run_end[1] if self.run_end else "",
+            **self.gaps.report(), "record": self.record, "status": status,
+            "run_end": self.run_end[1] if self.run_end else "",
             "bag": str(self.out / "bag"), "bag_messages": self.bag.message_count,
             # CPU of the whole process from step 0 on, from its own clock (summary: per step).
             "cpu_s": None if self.cpu_at_start is None else time.process_time() - self.cpu_at_start})
@@ -184,7 +212,7 @@ class Recorder(Node):
 def _spin(run) -> int:
     node, ex = run.node, run.ex
     log = node.get_logger()
-    log.info(f"recording {3 * node.n + 4} topics to {node.out / 'bag'}")
+    log.info(f"recording {node.n_topics} topics ({node.record}) to {node.out / 'bag'}")
     while spin_once(ex, 0.05, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
         while node.sweep():
             pass
@@ -220,12 +248,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="soft_arm.recorder", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=None, help="number of segments (parameter n_segments)")
     ap.add_argument("--out", default=None, help="directory: DIR/bag, DIR/recorder.json (parameter out_dir)")
+    ap.add_argument("--record", choices=("aggregate", "all"), default=None,
+                    help="aggregate (default): /arm/joint_states and the run's few topics; all: also every "
+                         "segment's sensor, state and command (parameter record)")
+    ap.add_argument("--rate", type=float, default=None,
+                    help="control rate, Hz, for the step gaps (default: from the stamps; parameter control_rate_hz)")
     ap.add_argument("--from-start", action="store_true", help="count samples before the first received as gaps")
     ap.add_argument("--compression", choices=("zstd", "lz4", "none"), default=None)
     ap.add_argument("--no-stop", action="store_true", help="keep recording after the run has ended")
     a = ap.parse_args(remove_ros_args(argv)[1:])
     extra = []
-    for flag, name, v in (("--n", "n_segments", a.n), ("--out", "out_dir", a.out), ("", "compression", a.compression)):
+    for flag, name, v in (("--n", "n_segments", a.n), ("--out", "out_dir", a.out), ("", "compression", a.compression),
+                          ("", "record", a.record), ("", "control_rate_hz", a.rate)):
         if v is not None:
             extra += ["-p", f"{name}:={v}"]
     if a.from_start:
