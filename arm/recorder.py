@@ -89,7 +89,10 @@ class GapCounter:
         self.received[topic] = self.received.get(topic, 0) + 1
         if seq is None or (self.single_writer is not None and topic not in self.single_writer):
             return 0
-        seq = int(seq)
+        return self._numbered(topic, int(seq))
+
+    def _numbered(self, topic: str, seq: int) -> int:
+        """The loss before sample number ``seq`` of ``topic`` (1, 2, 3, ... from its writer)."""
         last = self._last.get(topic)
         lost = 0
         if last is None:
@@ -109,8 +112,10 @@ class GapCounter:
 
     def on_step(self, topic: str, step: int) -> int:
         """Record one sample of a topic with one message per step, by its step index (k = stamp //
-        dt); returns the steps lost just before it. Step k is the (k + 1)-th sample."""
-        return self.on_sample(topic, int(step) + 1)
+        dt); returns the steps lost just before it. Step k is the (k + 1)-th sample. One writer
+        by construction (the stamps number the steps), whatever ``single_writer`` says."""
+        self.received[topic] = self.received.get(topic, 0) + 1
+        return self._numbered(topic, int(step) + 1)
 
     def expect_last(self, topic: str, step: int) -> int:
         """The run ended at ``step``: the steps after the last one received up to it are lost (none

@@ -51,6 +51,11 @@ def test_step_gaps_come_from_the_step_index_and_step_0_is_the_first_sample():
     late = GapCounter(from_start=True)
     assert late.on_step(STEP_TOPIC, 3) == 3            # steps 0, 1, 2 never came
     assert GapCounter().on_step(STEP_TOPIC, 3) == 0    # a recorder started later counts from its first
+    # The step topic is numbered by its stamps, also where only other topics are sequence-checked.
+    g = GapCounter(from_start=True, single_writer={"/clock"})
+    for k in (0, 1, 4):
+        g.on_step(STEP_TOPIC, k)
+    assert g.gaps == {STEP_TOPIC: 2} and g.expect_last(STEP_TOPIC, 4) == 0
 
 
 def test_the_run_s_final_step_counts_the_missing_tail_once():

@@ -1,5 +1,6 @@
 """The demo path (make demo at N = 10 for 2 s) and the refusals of bad input (exit status 2)."""
 
+import json
 import shutil
 import subprocess
 
@@ -27,7 +28,12 @@ def test_demo_path_n10_2s(tmp_path, domain_id):
     for f in ("bag/metadata.yaml", "bag/bag_0.mcap", "response.png", "summary.json", "run.npz", "fastdds.xml"):
         assert (out / f).is_file(), f
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    assert meta["storage_identifier"] == "mcap" and meta["message_count"] > 3 * 10 * 200
+    assert meta["storage_identifier"] == "mcap"
+    # The default bag: the whole arm at every step 0..200 on one topic, no per-segment topic.
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    rec = json.loads((out / "recorder.json").read_text())
+    assert counts["/arm/joint_states"] + rec["gaps"].get("/arm/joint_states", 0) == 201, (counts, rec["gaps"])
+    assert not any("/segment_" in t for t in counts) and meta["message_count"] == sum(counts.values())
     assert (out / "response.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The same --out is refused: nothing is overwritten.
     r2 = _spawn("--n", 10, "--duration", 2, "--out", out, "--gains", synthesized_gains(10), "--domain-id", domain_id)

@@ -209,16 +209,33 @@ class Recorder(Node):
             "cpu_s": None if self.cpu_at_start is None else time.process_time() - self.cpu_at_start})
 
 
+#: Period of the recorder's batched takes, s: each sweep takes all that queued meanwhile.
+POLL_S = 0.01
+#: Period of the executor turns that serve the node's own services (parameters), s.
+SERVICE_S = 0.1
+
+
 def _spin(run) -> int:
+    """Batched takes: a sweep of every reader every ``POLL_S`` (the readers' histories hold what
+    arrives meanwhile) instead of a wake-up per sample; the SingleThreadedExecutor rebuilds its
+    wait set at every turn, which cost more than the samples themselves (BENCHMARKS.md, "What
+    the bag costs a lockstep run"). An executor turn every ``SERVICE_S`` serves the parameter
+    services."""
     node, ex = run.node, run.ex
     log = node.get_logger()
     log.info(f"recording {node.n_topics} topics ({node.record}) to {node.out / 'bag'}")
-    while spin_once(ex, 0.05, rclpy.ok, lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)):
-        while node.sweep():
-            pass
-        end = node.check_host(time.monotonic())
+    on_error = lambda e: log.error(f"executor: {e}", throttle_duration_sec=5.0)   # noqa: E731
+    t_service = 0.0
+    while rclpy.ok():
+        took = node.sweep()
+        now = time.monotonic()
+        if now - t_service >= SERVICE_S:
+            t_service = now
+            if not spin_once(ex, 0.0, rclpy.ok, on_error):
+                break
+        end = node.check_host(now)
         if end is not None:
-            # Take the backlog and what is still in flight (the last step's commands, and
+            # Take the backlog and what is still in flight (the last step's messages, and
             # repairs of lost samples, which wait for the writers' next heartbeat): until
             # nothing has come for 2 s (at most 60 s).
             t_cap = time.monotonic() + 60.0
@@ -227,10 +244,12 @@ def _spin(run) -> int:
                 if node.sweep():
                     t_idle = time.monotonic()
                 else:
-                    spin_once(ex, 0.05, rclpy.ok)
+                    spin_once(ex, POLL_S, rclpy.ok)
             run.rc = end[0]
             (log.error if run.rc else log.info)(end[1])
             break
+        if not took:
+            time.sleep(POLL_S)
     return run.rc
 
 
