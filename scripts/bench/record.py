@@ -15,7 +15,9 @@ trees x bag on/off) go in an order that alternates run by run (ABCD, DCBA, ...),
 rises or falls favours none. Both trees run with this interpreter (same rclpy); each tree's
 spawner puts its own sources first on the nodes' PYTHONPATH. Recorded per run: the load average
 just after it, and from ``summary.json`` steps/s, the recorder's gaps, the bag's message count and
-the CPU per step per process. The report gives medians and the ratio bag on / bag off per tree.
+the CPU per step per process. The report gives medians, the ratio of the medians bag on / bag off
+per tree, and the median of the per-repeat ratios (each bag-on run over the bag-off run of the same
+repeat).
 """
 
 from __future__ import annotations
@@ -68,8 +70,9 @@ def report(path: Path) -> str:
     rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     rows = [r for r in rows if r.get("steps_per_s")]
     lines = ["| tree | N | runs (bag on / off) | steps/s bag on: median (runs) | steps/s `--no-bag`: median (runs) "
-             "| bag on / off | recorder CPU per step (ms, median) | recorder gaps (max) | load (1 min, median) |",
-             "|" + "---|" * 9]
+             "| bag on / off (of the medians) | bag on / off, per repeat (median) | recorder CPU per step (ms, median) "
+             "| recorder gaps (max) | load (1 min, median) |",
+             "|" + "---|" * 10]
     for tree in dict.fromkeys(r["tree"] for r in rows):
         for n in sorted({r["n"] for r in rows if r["tree"] == tree}):
             on = [r for r in rows if r["tree"] == tree and r["n"] == n and r["bag"]]
@@ -82,12 +85,16 @@ def report(path: Path) -> str:
             cpu = [c for c in cpu if c is not None]
             gaps = [r["recorder_gaps"] for r in on if r.get("recorder_gaps") is not None]
             cpu_txt = f"{np.median(cpu):.2f}" if cpu else "n/a"
+            # The i-th run with the bag and the i-th without are of the same repeat (minutes apart at
+            # most): their ratio is the least disturbed by a load that drifts over the benchmark.
+            paired = [a["steps_per_s"] / b["steps_per_s"] for a, b in zip(on, off)]
+            pair_txt = f"{np.median(paired):.2f} ({', '.join(f'{x:.2f}' for x in paired)})"
             sps_on = ", ".join(f"{r['steps_per_s']:.1f}" for r in on)
             sps_off = ", ".join(f"{r['steps_per_s']:.1f}" for r in off)
             load = np.median([r["loadavg_after"][0] for r in on + off])
-            lines.append(f"| {Path(tree).name} | {n} | {len(on)} / {len(off)} | {m_on:.1f} ({sps_on}) | {m_off:.1f} "
-                         f"({sps_off}) | {m_on / m_off:.2f} | {cpu_txt} | {max(gaps) if gaps else 'n/a'} | "
-                         f"{load:.1f} |")
+            lines.append(f"| {Path(tree).name} | {n} | {len(on)} / {len(off)} | {m_on:.1f} ({sps_on}) | "
+                         f"{m_off:.1f} ({sps_off}) | {m_on / m_off:.2f} | {pair_txt} | {cpu_txt} | "
+                         f"{max(gaps) if gaps else 'n/a'} | {load:.1f} |")
     return "\n".join(lines)
 
 
