@@ -128,6 +128,7 @@ class Graph:
             "kick_amplitude": float(s.kick_amplitude), "out_dir": str(out.resolve()),
             # The bag is the recorder's (its own process): the simulator subscribes to no state topic.
             "expect_recorder": s.bag, "executor": s.executor, "on_rogue": s.on_rogue,
+            "recorder_records": s.record,
             **({"progress_file": str((out / "progress.json").resolve())} if s.progress else {}),
             **{f.name: float(getattr(spec.params, f.name)) for f in dataclasses.fields(spec.params)},
             **({"w_max": float(s.w_max)} if s.w_max is not None else {}),
@@ -141,20 +142,24 @@ class Graph:
         s, out = self.settings, self.out
         rec = {"n_segments": self.n, "out_dir": str(out.resolve()),
                # zstd costs a few ms per 1 MB chunk; lz4 several times less (real time).
-               "compression": "zstd" if s.mode == "lockstep" else "lz4", "count_from_start": True}
+               "compression": "zstd" if s.mode == "lockstep" else "lz4", "count_from_start": True,
+               "record": s.record, "control_rate_hz": float(self.gains.rate_hz)}
         if self.plan is not None:
             rec.update(host_lost_timeout_s=float(self.plan.host_lost_timeout),
                        run_start_timeout_s=float(s.start_timeout))
-        return Proc("recorder", [sys.executable, "-m", "soft_arm.recorder", "--ros-args"] + _params(rec),
+        proc = Proc("recorder", [sys.executable, "-m", "soft_arm.recorder", "--ros-args"] + _params(rec),
                     self.env, out / "logs")
+        if s.record == "all":
+            proc.sched = ("nice", 10)      # 3N + 7 readers: below the loop
+        return proc
 
     def _segment_params(self) -> dict:
         """The parameters every segment node of this host gets (besides its gain file)."""
         s = self.settings
         p = {"u_max": float(s.u_max), "neighbour_timeout_s": float(s.neighbour_timeout), "mode": s.mode,
              "reconfigure": s.reconfigure, "recover_steps": int(s.recover_steps), "on_rogue": s.on_rogue}
-        if s.bag:
-            p["expect_recorder"] = True
+        if s.bag and s.record == "all":
+            p["expect_recorder"] = True     # the recorder reads their state and command too
         if self.plan is not None:
             p.update(gain_digest=self.gain_digest, host_lost_timeout_s=float(self.plan.host_lost_timeout),
                      run_start_timeout_s=float(s.start_timeout))

@@ -70,6 +70,7 @@ class Settings:
     use_sim_time: bool
     foxglove: str | None           #: ``[HOST:]PORT`` of the bridge (the flag or this host's in the plan)
     bag: bool                      #: not ``--no-bag``
+    record: str                    #: ``--record``: aggregate (default) or all
     plot: bool                     #: not ``--no-plot``
     plant: dict                    #: the simulator's plant parameters (``SIMULATOR_PARAMS``)
     start_timeout: float
@@ -157,6 +158,10 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{DEFAULT_FOXGLOVE}; port 0 takes a free port and prints it; loopback unless HOST says "
                         "otherwise, and its services are open to any client that reaches the port)")
     p.add_argument("--no-bag", action="store_true", help="do not record the bag")
+    p.add_argument("--record", choices=("aggregate", "all"), default="aggregate",
+                   help="what the bag holds: aggregate (default: /arm/joint_states, the whole arm every step, and "
+                        "the run's few topics) or all (also every segment's sensor, state and command; the "
+                        "recorder then runs at nice +10, below the loop)")
     p.add_argument("--no-plot", action="store_true", help="do not write response.png")
     add_plant_arguments(p)
     p.add_argument("--kick-segment", type=int, default=0, help="segment of the kick service (default 0: the tip)")
@@ -193,6 +198,7 @@ def read_settings(argv, *, tty: bool | None = None):
         kick_at=tuple(args.kick_at), kick_segment=args.kick_segment, kick_amplitude=args.kick_amplitude,
         reconfigure=not args.no_reconfigure, recover_steps=args.recover_steps, on_rogue=args.on_rogue,
         executor=args.executor, use_sim_time=args.use_sim_time, foxglove=args.foxglove, bag=not args.no_bag,
+        record=args.record,
         plot=not args.no_plot, plant=_plant_params(args), start_timeout=args.start_timeout,
         wall_timeout=args.wall_timeout, respawn=args.respawn, quiet=args.quiet,
         progress=bool(not args.quiet and tty)), spec
