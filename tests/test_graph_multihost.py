@@ -9,6 +9,7 @@ namespaces cannot be made (not root, no ``ip netns``).
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 import subprocess
 import sys
 import time
@@ -92,8 +93,11 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
 
     def during(hosts, procs):
         assert _wait_started(out), "the simulator host never started stepping"
-        for name in ("sim", "a", "b"):
-            seen[name] = _node_list(hosts, name, out, want)
+        # The three listings at once: one after another they outlasted the run on a loaded machine.
+        with ThreadPoolExecutor(3) as pool:
+            for name, names in zip(("sim", "a", "b"), pool.map(lambda h: _node_list(hosts, h, out, want),
+                                                              ("sim", "a", "b"))):
+                seen[name] = names
     r = run_plan(plan, out, order=["a", "b", "sim"], spawn_args=NO_PROBE, on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
@@ -149,8 +153,8 @@ def test_three_hosts_discovery_server_mode(tmp_path):
 
     def during(hosts, procs):
         assert _wait_started(out)
-        seen["a"] = _node_list(hosts, "a", out, want)
-        seen["b"] = _node_list(hosts, "b", out, want)
+        with ThreadPoolExecutor(2) as pool:
+            seen["a"], seen["b"] = pool.map(lambda h: _node_list(hosts, h, out, want), ("a", "b"))
     r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=SPAWN_ARGS, on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert "fast-discovery-server" in " ".join(json.loads((out / "sim" / "spawn.json").read_text())["pids"]) or \
