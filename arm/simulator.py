@@ -294,8 +294,12 @@ class SimulatorCore:
                                             f"{self.beam.max_abs_w():.3g} m exceeds w_max = {self.beam.w_max:g} m; "
                                             "stopping"))
         finished = self.total_steps is not None and self.k >= self.total_steps
-        for i in self.pending_revive:
-            self.command_steps.revive(i)
+        for i in sorted(self.pending_revive):
+            # A revive decided on a late command is announced here, when it takes effect: the
+            # command itself was dropped, so no "back" notice came with it.
+            if i in self.command_steps.dead:
+                self.command_steps.revive(i)
+                notes.append(Notice("revived", f"segment {i} is back from step {self.k} on"))
         self.pending_revive.clear()
         return Advance(events, tuple(notes), finished, diverged)
 

@@ -84,8 +84,9 @@ def test_a_silent_segment_gets_zero_after_the_timeout_and_is_revived():
     assert core.due(1.1)                      # a dead segment is not waited for again
     notes = _cmd(core, 3, 0, 2.0, 1.2)        # caught up to within one step: waited for again
     assert [nt.kind for nt in notes] == ["order"]
-    core.advance(1.2)
+    a = core.advance(1.2)
     assert core.beam.rec_u[-1][2] == 0.0       # step 1 still ran without it (zero, counted missing)
+    assert [nt.text for nt in a.notes if nt.kind == "revived"] == ["segment 3 is back from step 2 on"]
     core.begin(1.2)
     assert 3 not in core.command_steps.dead and not core.due(1.3)
     assert [nt.kind for nt in _cmd(core, 3, 2, 2.0, 1.3)] == []
