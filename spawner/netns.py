@@ -30,7 +30,7 @@ from pathlib import Path
 from spawner import ROOT
 from spawner.plan import read_plan
 
-__all__ = ["NetnsHosts", "available", "cleanup_prefix", "random_prefix", "run_plan"]
+__all__ = ["NetnsHosts", "available", "cleanup_prefix", "random_prefix", "run_plan", "sigterm_as_interrupt"]
 
 
 def _ip(*args, check=True):
@@ -163,6 +163,16 @@ class NetnsHosts:
         return bool(_ip("-n", self.ns(host), "route", "show", "default", check=False).stdout.strip())
 
 
+def _raise_interrupt(*_):
+    raise KeyboardInterrupt()
+
+
+def sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt from now on, as SIGINT does, so that the namespaces'
+    context managers still remove them; returns the previous handler."""
+    return signal.signal(signal.SIGTERM, _raise_interrupt)
+
+
 def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=600.0, on_running=None,
              stagger_s=1.0, extra_hosts=(), on_created=None, on_finished=None) -> dict:
     """Run a plan across namespaces; returns ``{"status": {host: rc}, "bytes": {host: {...}}, ...}``.
@@ -183,9 +193,7 @@ def run_plan(plan_path, out, *, order=None, spawn_args=(), prefix=None, timeout=
     with NetnsHosts([(h.name, h.address) for h in plan.hosts] + list(extra_hosts), prefix=prefix) as hosts:
         if on_created is not None:
             on_created(hosts)
-        def on_term(*_):
-            raise KeyboardInterrupt()
-        old = signal.signal(signal.SIGTERM, on_term)   # SIGINT raises KeyboardInterrupt already
+        old = sigterm_as_interrupt()
         try:
             for i, name in enumerate(order):
                 if i:

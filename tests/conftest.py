@@ -113,7 +113,7 @@ def pytest_runtest_protocol(item, nextitem):
             _module_share = _share.ModuleShare(os.environ.get("PYTEST_XDIST_TESTRUNUID", "run"))
         _module_share.enter(item)
     yield
-    if _module_share is not None and (nextitem is None or nextitem.nodeid.split("::", 1)[0]
-                                      != item.nodeid.split("::", 1)[0]):
+    if _module_share is not None and (nextitem is None or _share.module_of(nextitem.nodeid)
+                                      != _share.module_of(item.nodeid)):
         _module_share.leave()
 

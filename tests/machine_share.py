@@ -22,7 +22,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["parallel", "scope_of", "check_netns_name", "module_scheduler", "order", "ModuleShare"]
+__all__ = ["parallel", "module_of", "scope_of", "check_netns_name", "module_scheduler", "order", "ModuleShare"]
 
 
 def parallel() -> bool:
@@ -43,9 +43,14 @@ def _rank(item) -> int:
 NETNS_MODULES = "test_graph_multihost"      # file-name prefix of the modules marked netns
 
 
+def module_of(nodeid: str) -> str:
+    """The module file of test ``nodeid``."""
+    return nodeid.split("::", 1)[0]
+
+
 def scope_of(nodeid: str) -> str:
     """The unit of work of test ``nodeid``: its module, or ``netns`` for the namespace modules."""
-    module = nodeid.split("::", 1)[0]
+    module = module_of(nodeid)
     return "netns" if os.path.basename(module).startswith(NETNS_MODULES) else module
 
 
@@ -84,7 +89,7 @@ class ModuleShare:
         self.module = None
 
     def enter(self, item) -> None:
-        module = item.nodeid.split("::", 1)[0]
+        module = module_of(item.nodeid)
         if module == self.module:
             return
         self.leave()

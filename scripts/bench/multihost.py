@@ -73,11 +73,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--cases", default="one,multi", help="one, multi or both (comma-separated)")
     args = ap.parse_args(argv)
-    import signal
-
-    def on_term(*_):
-        raise KeyboardInterrupt()       # the namespaces' context managers remove them
-    signal.signal(signal.SIGTERM, on_term)
+    from spawner.netns import sigterm_as_interrupt
+    sigterm_as_interrupt()
     res = []
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

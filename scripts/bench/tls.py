@@ -93,11 +93,8 @@ def main(argv=None) -> int:
                     help="control rate of the real-time runs, Hz (20: what three hosts on 2 cores hold; "
                          "BENCHMARKS.md, 'Real time at N = 10 across three hosts')")
     args = ap.parse_args(argv)
-    import signal
-
-    def on_term(*_):
-        raise KeyboardInterrupt()
-    signal.signal(signal.SIGTERM, on_term)
+    from spawner.netns import sigterm_as_interrupt
+    sigterm_as_interrupt()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     rows = []

@@ -129,11 +129,8 @@ def main(argv=None) -> int:
                          "equal ports on two hosts, opened by the lower address")
     ap.add_argument("--keep", default=None, help="keep the run directories under this directory")
     args = ap.parse_args(argv)
-    import signal
-
-    def on_term(*_):
-        raise KeyboardInterrupt()
-    signal.signal(signal.SIGTERM, on_term)
+    from spawner.netns import sigterm_as_interrupt
+    sigterm_as_interrupt()
     from spawner.harness import gains_for
     from spawner.plan import read_plan
     from spawner.tls import make_certs
