@@ -41,9 +41,10 @@ ADDR = {"sim": "10.213.76.1", "a": "10.213.76.2", "b": "10.213.76.3"}
 STRANGER_ADDR = "10.213.76.9"
 #: At most this long (wall s); the strangers stop when the run has ended (a stop file).
 STRANGER_S = 150.0
-#: Steps of the run (100 Hz gains: 10 s of simulated time), enough for the strangers to meet the
-#: running arm after the listing (measured: the shared run took 59-63 s at load average ~10).
-STEPS = 1000
+#: Steps of the run (100 Hz gains: 16 s of simulated time), enough for the strangers to meet the
+#: running arm after the listing (1000 steps ran out before them once beside the other worker of
+#: make test: no stranger met the arm and the listing lacked the recorder).
+STEPS = 1600
 #: ros2 node list's spin time on a TLS host, s (8 s found 7 of 12 nodes at load average 36);
 #: how long the control stranger may take to join, s.
 LIST_S = 12.0
