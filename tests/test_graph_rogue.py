@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from arm.rogue import POLL_S
 from graph_fixtures import PY, ROOT, node_env, spawned_arm
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
@@ -73,6 +74,12 @@ def _stranger(env, topic, label, secs):
     gid = out.strip().splitlines()[0] if out.strip() else ""
     assert gid, err[-2000:]
     return gid
+
+
+def _all_seen_leaving(logs: Path, gids: dict) -> bool:
+    """Every stranger's GID has a "has left" line in some node's log (simulator or segment)."""
+    text = "".join(f.read_text(errors="replace") for f in logs.glob("*.log"))
+    return all(f"(gid {g}) has left" in text for g in gids.values())
 
 
 def _wait_for(pred, timeout, what):
@@ -129,7 +136,11 @@ def _run(domain, on_rogue, strangers, respawn=False, mode="lockstep"):
                 _wait_for(lambda: "segment 6 announced new publishers" in log.read_text(), 60, "no new handshake")
                 time.sleep(3.0)
             gids = {topic: _stranger(tools_env, topic, label, secs) for topic, label, secs in strangers}
-            time.sleep(1.5)           # the last one has left and been seen leaving
+            # The strangers have exited; each watcher logs "has left" at its next look at the graph
+            # (every arm.rogue.POLL_S) once discovery drops the stranger's writer: wait for those
+            # lines, not for a fixed time.
+            _wait_for(lambda: _all_seen_leaving(arm.out_dir / "logs", gids), 30 + 10 * POLL_S,
+                      f"not every stranger was seen leaving: {gids}")
             assert arm.stop() == 0, arm.output()[1][-3000:]
         finally:
             if again is not None and again.poll() is None:

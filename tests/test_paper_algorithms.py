@@ -89,6 +89,8 @@ def test_alg3_trust_region_bounds_every_step(plant):
 
 def test_sdp_pstep_option_runs_and_agrees(plant):
     K0 = -np.hstack([np.eye(N), np.eye(N)])
+    # CLARABEL by name: the SDP P-step is compared with the bounded-real P-step, so the solver is
+    # one known interior-point method, not whichever the chain reaches (synthesis.sdp.solve_sdp).
     r = paper.design(plant, "alg1", start_K=K0, max_iter=1, pstep="sdp", solver="CLARABEL")
     check_gain(r.K, N)
     assert r.options["pstep"] == "sdp"

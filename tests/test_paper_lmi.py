@@ -16,6 +16,14 @@ from synthesis.plant import paper_plant
 from synthesis.structure import structure_mask
 
 
+# The cvxpy path of these tests runs on CLARABEL by name, not down the solver chain
+# (synthesis.sdp.solve_sdp): each test compares two formulations or two P-steps, so both sides
+# must be solved by one known interior-point solver (CLARABEL, installed with cvxpy on every
+# platform), not by whichever solver the chain reaches; the memory and iteration-limit tests are about
+# CLARABEL's own estimate and status. A failure names the solver and its status (SolverError).
+SDP_SOLVER = "CLARABEL"
+
+
 def _plant(n, **kw):
     return paper_plant(ModelSpec(n=n, **kw))
 
@@ -58,7 +66,7 @@ def test_pstep_riccati_equals_sdp(n, k):
     assert g == pytest.approx(closed_loop_norm(pl, K), rel=1e-9)
     assert g <= info["gamma_lmi"] <= info["gamma_p"] * (1 + 1e-9)
     assert np.linalg.eigvalsh(P).min() > 0
-    Ps, gs, si = pstep_sdp(pl, K, solver="CLARABEL")
+    Ps, gs, si = pstep_sdp(pl, K, solver=SDP_SOLVER)
     assert si["status"] in ("optimal", "optimal_inaccurate")
     assert gs == pytest.approx(g, rel=2e-4)
     # the SDP's P certifies its own gamma exactly as well
@@ -85,7 +93,7 @@ def test_pstep_unstable_loop_is_infeasible():
         pstep_bounded_real(pl, np.zeros((5, 10)))
 
 
-def _literal_kstep(pl, P, mask, solver="CLARABEL"):
+def _literal_kstep(pl, P, mask, solver=SDP_SOLVER):
     """The K-step with every free entry of the mask a variable (no elimination)."""
     import cvxpy as cp
     n, m = pl.A.shape[0], pl.B2.shape[1]
@@ -112,7 +120,7 @@ def test_kstep_elimination_matches_literal_sdp(rows):
     pl = _plant(6)
     P, _, _ = pstep_bounded_real(pl, _diag_K(6, 2.0), delta=0.05, interior=0.5)
     mask = row_masks(rows, 6)
-    K, g, info = kstep(pl, P, mask, solver="CLARABEL")
+    K, g, info = kstep(pl, P, mask, solver=SDP_SOLVER)
     assert info["free_rows"] == 6 - len(rows)
     assert not K[~mask].any()
     g_lit = _literal_kstep(pl, P, mask)
@@ -184,7 +192,7 @@ def test_controllability_p0_satisfies_lmi11(kw):
 
 def test_controllability_p0_sdp():
     pl = _plant(5)
-    P0, info = controllability_p0(pl, method="sdp", solver="CLARABEL")
+    P0, info = controllability_p0(pl, method="sdp", solver=SDP_SOLVER)
     assert info["lmi11_max_eig"] < 0 and info["p0_min_eig"] > 0
     assert np.trace(P0) == pytest.approx(10, rel=1e-6)
 
