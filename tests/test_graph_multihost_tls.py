@@ -41,17 +41,24 @@ ADDR = {"sim": "10.213.76.1", "a": "10.213.76.2", "b": "10.213.76.3"}
 STRANGER_ADDR = "10.213.76.9"
 #: At most this long (wall s); the strangers stop when the run has ended (a stop file).
 STRANGER_S = 150.0
-#: Steps of the run (100 Hz gains: 16 s of simulated time), enough for the strangers to meet the
-#: running arm after the listing (1000 steps ran out before them once beside the other worker of
-#: make test: no stranger met the arm and the listing lacked the recorder).
-STEPS = 1600
-#: ros2 node list's spin time on a TLS host, s (8 s found 7 of 12 nodes at load average 36);
-#: how long the control stranger may take to join, s.
+#: The run goes on until the test has done its part (plan duration 0) and then stops it, so that
+#: what the test waits for never races the end of a fixed-length run (1000 and 1600 steps each ran
+#: out before the listing or the strangers once beside the other worker of make test under load).
+#: At least this many steps must have been taken by then.
+MIN_STEPS = 200
+#: ros2 node list's spin time on a TLS host, s (8 s found 7 of 12 nodes at load average 36), and the
+#: bound on listing again until every node is in it; how long the control stranger may take to join.
 LIST_S = 12.0
+LIST_BOUND_S = 90.0
 JOIN_S = 30.0
+#: How long the three strangers that must fail are left against the running arm, wall s: a
+#: stranger whose handshake fails pauses 5 s (Fast DDS 2.14.5), so each tries every arm port it
+#: reaches several times.
+EXPOSE_S = 20.0
 #: Bytes of the arm's traffic that plain RTPS carries in clear: topic and node names.
 MARKERS = [b"segment_07", b"rt/arm/", b"beam_simulator"]
 CONTROL_MARK = b"softarm-capture-control segment_07"
+ARM_NODES = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
 
 CAPTURE = r'''
 import json, signal, socket, struct, sys
@@ -150,7 +157,7 @@ def _plan(tmp_path, gains, certs, digest):
     d = {"n": 10, "hosts": {"sim": {"address": ADDR["sim"], "simulator": True, "recorder": True},
                             "a": {"address": ADDR["a"], "segments": "1-5"},
                             "b": {"address": ADDR["b"], "segments": "6-10", "tls_port": 27300}},
-         "domain_id": DOMAIN, "gains": str(gains), "duration": STEPS / 100,
+         "domain_id": DOMAIN, "gains": str(gains), "duration": 0,
          "start_timeout": 90.0, "host_lost_timeout": 30.0,
          "security": "tls",
          "certs": str(certs),
@@ -271,16 +278,24 @@ def tls_run(tmp_path_factory):
         # started with the arm, they delayed its first step to 24 s and once kept it from starting.
         start_stranger(hosts, "stranger_ok")
         env = node_env(json.loads((out / "a" / "spawn.json").read_text())["env"])
-        r = subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list", "--no-daemon",
-                                                 "--spin-time", str(LIST_S)]), env=env, capture_output=True,
-                           text=True, timeout=120, cwd=ROOT)
-        res["node_list"] = sorted(x.strip() for x in r.stdout.splitlines() if x.strip().startswith("/arm/"))
+        t_list = time.monotonic() + LIST_BOUND_S
+        while True:     # a fresh listing each time, until every node of the arm is in one
+            r = subprocess.run(hosts.exec_argv("a", [PY, "-m", "ros2lite", "node", "list", "--no-daemon",
+                                                     "--spin-time", str(LIST_S)]), env=env, capture_output=True,
+                               text=True, timeout=120, cwd=ROOT)
+            res["node_list"] = sorted(x.strip() for x in r.stdout.splitlines() if x.strip().startswith("/arm/"))
+            res["node_lists"] = res.get("node_lists", 0) + 1
+            if set(ARM_NODES) <= set(res["node_list"]) or time.monotonic() > t_list:
+                break
         res["control_joined"] = _wait_line(strangers["stranger_ok"], "joined", JOIN_S)
         for name in ("stranger_foreign", "stranger_nocert", "stranger_udp"):
             start_stranger(hosts, name)
         # They must meet the running arm: its run has not ended (the simulator writes its summary at the end).
         res["rogues_while_running"] = not (out / "sim" / "summary.json").exists()
         threading.Thread(target=_stop_strangers_at_the_end, args=(out, tmp / "strangers_stop"), daemon=True).start()
+        time.sleep(EXPOSE_S)
+        res["rogues_while_running"] &= not (out / "sim" / "summary.json").exists()
+        procs["sim"].send_signal(signal.SIGINT)      # the end of the run: the segment hosts follow
 
     def on_finished(hosts):
         (tmp / "strangers_stop").touch()          # the run has ended: the strangers report
@@ -292,11 +307,13 @@ def tls_run(tmp_path_factory):
             p.wait(timeout=30)
 
     try:
-        # Lockstep waits generous enough for a loaded machine (measured: a neighbour's state 1 s late at
-        # step 8 with the captures and strangers running, which switched three segments to fallback rows).
+        # Lockstep waits generous enough for a loaded machine: a lockstep run only slows down while
+        # a link stalls, and the subject here is who may join, not timing (measured: a neighbour's
+        # state 1 s late at step 8 with the captures and strangers running; beside a CPU hog and
+        # other work a 5 s neighbour timeout switched rows and the run left the offline loop).
         r = run_plan(plan_file, out, order=["a", "b", "sim"],
-                     spawn_args=["--skip-check", "--no-plot", "--on-rogue", "log", "--neighbour-timeout", "5",
-                                 "--command-timeout", "10"],
+                     spawn_args=["--skip-check", "--no-plot", "--on-rogue", "log", "--neighbour-timeout", "20",
+                                 "--command-timeout", "40"],
                      extra_hosts=[("x", STRANGER_ADDR)], on_created=on_created, on_running=during,
                      on_finished=on_finished)
     finally:
@@ -324,13 +341,14 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
     z = np.load(out / "sim" / "run.npz")
     K = read_gain_dir(gains, n=10).K
     ref = simulate(ModelSpec(n=10), K, dt=float(z["dt"]), T=z["u"].shape[0] * float(z["dt"]))
-    assert z["u"].shape[0] == STEPS
+    steps = z["u"].shape[0]
+    assert steps >= MIN_STEPS, steps
     assert float(np.max(np.abs(z["x"] - ref.x))) <= 1e-9 * float(np.max(np.abs(ref.x)))
     s = json.loads((out / "sim" / "summary.json").read_text())
     assert s["status"] == "completed" and s["missing_commands"] == 0 and s["mode_switches"] == 0, s
     rec = json.loads((out / "sim" / "recorder.json").read_text())
     # The default bag records no command topic: the control stranger's samples are not in it.
-    assert rec["total_gaps"] == 0 and rec["received"]["/arm/joint_states"] == STEPS + 1, rec
+    assert rec["total_gaps"] == 0 and rec["received"]["/arm/joint_states"] == steps + 1, rec
     # Every process had its own TLS profile and OpenSSL config, on its port by role.
     prof = (out / "b" / "tls" / "segment_06.xml").read_text()
     assert "<port>27300</port>" in prof and "udpv4" not in prof.lower()
@@ -343,8 +361,7 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
 
 def test_ros2_on_a_tls_host_sees_the_arm(tls_run):
     _, _, _, res = tls_run
-    want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
-    assert [x for x in res["node_list"] if x in want] == want, res["node_list"]
+    assert [x for x in res["node_list"] if x in ARM_NODES] == ARM_NODES, (res["node_lists"], res["node_list"])
 
 
 def test_only_a_certificate_of_the_plans_ca_joins(tls_run):

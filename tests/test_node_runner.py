@@ -109,6 +109,53 @@ def test_a_stop_signal_shuts_the_context_down_and_is_a_clean_stop():
     assert out == ["finish ['a'] rc=0 ok=False", "destroyed a"]
 
 
+def test_a_graceful_node_ends_its_loop_with_the_context_up_then_it_goes_down():
+    """``graceful_s``: the first stop signal only asks the loop to end (``stop_requested``), so that
+    ``finish`` still has a live context (the simulator's final run state); the context goes down
+    ``graceful_s`` later by itself."""
+    rc, out, err = _run('''
+        from soft_arm.runtime import stop_requested
+        def spin(run):
+            os.kill(os.getpid(), signal.SIGINT)
+            t_end = time.monotonic() + 10.0
+            while not stop_requested() and time.monotonic() < t_end:
+                time.sleep(0.01)
+            print(f"loop ended: stop={stop_requested()} ok={rclpy.ok()}", flush=True)
+            return 0
+        def slow_finish(run):
+            finish(run)
+            t_end = time.monotonic() + 10.0
+            while rclpy.ok() and time.monotonic() < t_end:
+                time.sleep(0.01)
+            print(f"context down: {not rclpy.ok()}", flush=True)
+        sys.exit(run_node(lambda: Fake("a"), spin, args=["x"], executor="single", finish=slow_finish,
+                          stop_signals=(signal.SIGINT,), graceful_s=0.5))
+    ''')
+    assert rc == 0, err
+    assert out == ["loop ended: stop=True ok=True", "finish ['a'] rc=0 ok=True", "context down: True", "destroyed a"]
+
+
+def test_a_second_stop_signal_shuts_a_graceful_node_down_at_once():
+    rc, out, err = _run('''
+        from soft_arm.runtime import stop_requested
+        def spin(run):
+            os.kill(os.getpid(), signal.SIGINT)
+            t_end = time.monotonic() + 10.0
+            while not stop_requested() and time.monotonic() < t_end:
+                time.sleep(0.01)
+            t0 = time.monotonic()
+            os.kill(os.getpid(), signal.SIGINT)
+            while rclpy.ok() and time.monotonic() < t_end:
+                time.sleep(0.01)
+            print(f"down after the second signal: {not rclpy.ok() and time.monotonic() - t0 < 5.0}", flush=True)
+            return 0
+        sys.exit(run_node(lambda: Fake("a"), spin, args=["x"], executor="single", finish=finish,
+                          stop_signals=(signal.SIGINT,), graceful_s=30.0))
+    ''')
+    assert rc == 0, err
+    assert out == ["down after the second signal: True", "finish ['a'] rc=0 ok=False", "destroyed a"]
+
+
 def test_an_interrupt_keeps_the_status_set_so_far():
     rc, out, err = _run('''
         def spin(run):

@@ -61,12 +61,16 @@ from synthesis.gains import read_gain_dir
 from soft_arm.qos import (CLOCK_QOS, JOINT_STATES_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS,
                           STATUS_READER_QOS, step_qos)
 from soft_arm.rogue_graph import GraphLook, own_gid
-from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns, write_json_atomic
+from soft_arm.runtime import (declare_from_schema, drain, run_node, spin_once, stamp_ns, stop_requested,
+                              write_json_atomic)
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 
 #: name -> (default, description), from the schema ``arm.node_params.SIMULATOR_PARAMS``.
 PARAMS = {p.name: (p.default, p.description) for p in SIMULATOR_PARAMS}
+#: After a stop signal, s: time for the final run state to be acknowledged (2 s at most) and the
+#: segments' final statuses (``final_status_timeout_s``, 5 s) before the context goes down.
+GRACE_S = 8.0
 
 
 class _Stop(Exception):
@@ -342,7 +346,9 @@ class BeamSimulator(Node):
     def end_run_state(self, rc: int):
         """The final run state, delivered (acknowledged) before the process goes on to exit."""
         st = self.run_status(rc)
-        if st == "completed":
+        if st == "completed" or (stop_requested() and st.startswith("interrupted")):
+            # Stopped by a signal: the run ends here, as at its duration (docs/GRAPH.md, "Run
+            # state"); simulator.json and the summary still say "interrupted at step k".
             text = run_state_text("finished", self.k)
         elif rc == 2 and self.core.refused:
             text = run_state_text("aborted", reason=self.refusal_text())
@@ -445,8 +451,10 @@ class BeamSimulator(Node):
         return self._gone
 
     def _spin(self, ex, timeout):
+        """One spin; False once the run is to end (context shut down, or a stop signal came)."""
         return spin_once(ex, timeout, rclpy.ok,
-                         lambda e: self.get_logger().error(f"executor: {e}", throttle_duration_sec=5.0))
+                         lambda e: self.get_logger().error(f"executor: {e}", throttle_duration_sec=5.0)
+                         ) and not stop_requested()
 
     def run(self, ex) -> int:
         """Handshake, then step until the duration is reached. Returns the exit status."""
@@ -484,7 +492,7 @@ class BeamSimulator(Node):
         try:
             if self.mode == "lockstep":
                 core = self.core
-                while rclpy.ok():
+                while rclpy.ok() and not stop_requested():
                     if core.command_steps.complete():
                         self.advance(time.monotonic())
                         continue
@@ -504,7 +512,7 @@ class BeamSimulator(Node):
                 t0 = self.rec_pub_wall[0]
                 dt = self.dt
                 count = lambda: self.callbacks    # noqa: E731
-                while rclpy.ok():
+                while rclpy.ok() and not stop_requested():
                     tick = t0 + (self.k + 1) * dt
                     now = time.monotonic()
                     if now - self._run_state_at >= self.run_state_period:
@@ -578,9 +586,12 @@ def main(argv=None) -> int:
     parameters, 3 segments never ready."""
     # SIGINT and SIGTERM shut the context down instead of raising: the run loop then ends at a
     # step boundary (a KeyboardInterrupt could surface in the middle of a step).
+    # A stop signal ends the loop at a step boundary with the context still up, so that the final
+    # run state still goes out (segments on other hosts end on it, not on "simulator host lost");
+    # the context goes down GRACE_S later or at a second signal (the spawner's SIGTERM).
     return run_node(BeamSimulator, lambda run: run.node.run(run.ex), args=sys.argv if argv is None else argv,
                     executor=lambda node: node.p["executor"], finish=_finish,
-                    stop_signals=(signal.SIGINT, signal.SIGTERM))
+                    stop_signals=(signal.SIGINT, signal.SIGTERM), graceful_s=GRACE_S)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import time
 from common.atomic import write_json_atomic  # noqa: F401  (the nodes' results files)
 
 __all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon",
-           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "install_stop_signals",
+           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "install_stop_signals", "stop_requested",
            "NodeRun", "run_node"]
 
 
@@ -192,6 +192,28 @@ def _shutdown_context():
         pass
 
 
+#: Set by the first stop signal of a node that stops gracefully (``install_stop_signals(...,
+#: graceful_s=...)``): its loop ends at its next check, with the context still up, so that it can
+#: still say so on the graph; the context is shut down ``graceful_s`` later or at a second signal.
+_STOP = threading.Event()
+_GRACE = {"s": None}
+
+
+def stop_requested() -> bool:
+    """A stop signal has come (a graceful node's loop ends at its next check)."""
+    return _STOP.is_set()
+
+
+def _on_stop():
+    if _GRACE["s"] is None or _STOP.is_set():
+        threading.Thread(target=_shutdown_context, name="stop-signal", daemon=True).start()
+        return
+    _STOP.set()
+    timer = threading.Timer(_GRACE["s"], _shutdown_context)
+    timer.daemon = True
+    timer.start()
+
+
 def on_stop_signal(*_):
     """Handler for SIGINT/SIGTERM that shuts the rclpy context down instead of raising.
 
@@ -204,11 +226,15 @@ def on_stop_signal(*_):
     lock (inside ``Context.ok()``), and ``try_shutdown`` takes the same lock, so calling it here
     deadlocked the process (seen once). The thread waits for the lock until the main thread has
     let it go.
+
+    A graceful node (:func:`install_stop_signals` with ``graceful_s``): the watcher alone counts
+    the signals (one byte each on the wakeup fd; this handler would see the same ones again).
     """
-    threading.Thread(target=_shutdown_context, name="stop-signal", daemon=True).start()
+    if _GRACE["s"] is None:
+        _on_stop()
 
 
-def install_stop_signals(signals) -> None:
+def install_stop_signals(signals, graceful_s: float | None = None) -> None:
     """Make ``signals`` stop the node: :func:`on_stop_signal` as their handler, and a watcher.
 
     The Python handler alone is not enough: with the main thread in rclpy's calls back to back
@@ -216,10 +242,16 @@ def install_stop_signals(signals) -> None:
     two busy processes; the interpreter never ran the pending handler, with or without rclpy's own
     signal handling). The C-level handler still writes the signal's number to Python's wakeup fd,
     so a daemon thread blocked on that pipe starts the same shutdown. Main thread only.
+
+    ``graceful_s`` (s, optional): the first signal asks the node's loop to end
+    (:func:`stop_requested`) and shuts the context down only that long after, or at a second
+    signal; the loop's owner can still publish its last word (the simulator's final run state,
+    which the segments on other hosts wait for).
     """
     wanted = {int(s) for s in signals}
     if not wanted:
         return
+    _GRACE["s"] = None if graceful_s is None else float(graceful_s)
     r, w = os.pipe()
     os.set_blocking(w, False)
     signal.set_wakeup_fd(w, warn_on_full_buffer=False)
@@ -231,8 +263,9 @@ def install_stop_signals(signals) -> None:
             data = os.read(r, 64)
             if not data:
                 return
-            if wanted & set(data):
-                _shutdown_context()
+            for sig in data:
+                if sig in wanted:
+                    _on_stop()
     threading.Thread(target=watch, name="stop-signal-watch", daemon=True).start()
 
 
@@ -253,7 +286,8 @@ class NodeRun:
         return self.nodes[0]
 
 
-def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_signals=(), name=None) -> int:
+def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_signals=(), name=None,
+             graceful_s: float | None = None) -> int:
     """The life of a node process: init, construct, spin, write results, tear down.
 
     Parameters
@@ -276,6 +310,9 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
         Signals whose handler becomes :func:`on_stop_signal` (after ``rclpy.init``).
     name : str, optional
         Prefix of the refusal line (``error: NAME: reason``).
+    graceful_s : float, optional
+        A first stop signal only asks ``spin`` to end (:func:`stop_requested`); the context is shut
+        down that many seconds later, or at a second signal (:func:`install_stop_signals`).
 
     Returns
     -------
@@ -296,7 +333,7 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
     # stop, so a hang in teardown leaves a trace of where it was.
     faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True, chain=False)
     rclpy.init(args=args)
-    install_stop_signals(stop_signals)
+    install_stop_signals(stop_signals, graceful_s)
     run = NodeRun()
     try:
         try:
