@@ -16,18 +16,9 @@ from common.errors import ParameterError
 from sim.params import ModelSpec
 from sim.plant import LinearPlant, closed_loop, initial_state, make_plant
 from sim.rod import elastica_tip_load
-from sim.rod_check import plant_frequencies
+from sim.rod_check import plant_frequencies, timoshenko_factor
 
 pytestmark = pytest.mark.timeout(300)
-
-
-def _timoshenko(spec, k, G=None):
-    """First-order shear and rotary-inertia factor of the k-th cantilever frequency (alpha = 27/28)."""
-    from sim.modes import cantilever_roots
-    p = spec.params
-    G = p.E / 3 if G is None else G
-    beta = cantilever_roots(k)[k - 1] / p.L
-    return 1.0 - 0.5 * beta ** 2 * p.I / p.A_c * (1.0 + p.E / (27 / 28 * G))
 
 
 @pytest.mark.parametrize("n", [20, 40])
@@ -43,21 +34,32 @@ def test_small_amplitude_frequencies_match_the_exact_cantilever(rod_compiled, n)
     # (D/L = 0.05, G = E/3): shear and rotary inertia, which Euler-Bernoulli leaves out, not
     # discretisation (the result does not change with the resolution, docs/NONLINEAR.md).
     assert -0.015 <= w2 / e2 - 1 <= -0.005, w2 / e2 - 1
-    # The first-order Timoshenko factor (-0.71 % for mode 2) accounts for it to within 0.5 %.
-    assert abs(w2 / (e2 * _timoshenko(spec, 2)) - 1) <= 0.005
+    # Rayleigh's quotient on the cantilever's own modes with rotary inertia and shear predicts
+    # -0.150 % and -1.044 %: the rod is within 0.03 % of it (measured -0.026 % at 80 elements,
+    # +0.003 % at 160; the sinusoidal-mode textbook factor, -0.71 % for mode 2, is 0.35 % off).
+    for k, (w, e) in f.items():
+        assert abs(w / (e * timoshenko_factor(spec.params, k)) - 1) <= 0.002, (k, w / e - 1)
     assert rod.out_of_plane() == 0.0
 
 
-def test_a_stiffer_shear_rod_moves_towards_euler_bernoulli_as_timoshenko_says(rod_compiled):
+def test_a_shear_stiff_rod_is_euler_bernoulli_but_for_its_rotary_inertia(rod_compiled):
+    # G = 50 E at the default resolution (80 elements at N = 20; 240 internal steps per 0.1 s).
     spec = ModelSpec(n=20, bc="clamped")
-    G = 10 * spec.params.E
+    p = spec.params
+    G = 50 * p.E
     rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3,
                      rod={"shear_modulus": G})
-    # Mode 2 only (where shear matters: the Timoshenko factor is -0.03 % for mode 1 at G = 10 E),
-    # fitted over 25 s (2.3 periods).
-    f = plant_frequencies(rod, spec, 25.0, modes=(2,))
-    assert abs(f[2][0] / f[2][1] - 1) <= 0.006, f[2]
-    assert abs(f[2][0] / (f[2][1] * _timoshenko(spec, 2, G)) - 1) <= 0.004, f[2]
+    f = plant_frequencies(rod, spec, 70.0)
+    for k, (w, e) in f.items():
+        # within 1 % of the exact Euler-Bernoulli cantilever (measured -0.040 % and -0.287 %) ...
+        assert abs(w / e - 1) <= 0.01, (k, w / e - 1)
+        # ... and what is left is the rotary inertia: Rayleigh's factor (rotary -0.036 % / -0.254 %,
+        # shear at G = 50 E -0.001 % / -0.005 %) accounts for it to 0.03 % (measured -0.003 % /
+        # -0.028 %); without it mode 2 is 0.29 % low, outside the tolerance.
+        rot = timoshenko_factor(p, k, G)
+        assert abs(w / (e * rot) - 1) <= 0.001, (k, w / (e * rot) - 1)
+    # at G = E/3 the shear softening is 3 x the rotary inertia for mode 2 (-0.79 % against -0.25 %)
+    assert timoshenko_factor(p, 2) < timoshenko_factor(p, 2, G) - 0.007
 
 
 def test_closed_loop_on_the_rod_follows_the_linear_loop_at_small_amplitude(rod_compiled):
@@ -73,6 +75,33 @@ def test_closed_loop_on_the_rod_follows_the_linear_loop_at_small_amplitude(rod_c
     peak = np.max(np.abs(X["linear"][:, :n]))
     assert abs(np.max(np.abs(X["cosserat"][:, :n])) / peak - 1) <= 0.05
     assert np.max(np.abs(X["cosserat"][:, :n] - X["linear"][:, :n])) <= 0.05 * peak
+
+
+def test_closed_loop_with_the_synthesized_clamped_gains_follows_the_linear_loop(rod_compiled):
+    # The N = 20 design on the clamped-free stencil (tests/data/gains_n20_clamped, made by
+    # `python -m synthesis --n 20 --bc clamped --no-figures --out tests/data/gains_n20_clamped`;
+    # settling 0.72 s on its model), from a 1 mm tip load, 5 s. Its gains act hard near the tip,
+    # where the rod's resolution shows: the largest difference (at the tip, t ~ 0.8 s) is 8.9 % of
+    # the peak at 2 elements per segment, 6.0 % at the default 4, 4.3 % at 8 (docs/NONLINEAR.md):
+    # the test runs at 8.
+    from synthesis.gains import read_gain_dir
+    n = 20
+    spec = ModelSpec(n=n, bc="clamped")
+    gs = read_gain_dir(os.path.join(os.path.dirname(__file__), "data", "gains_n20_clamped"))
+    assert gs.model_hash == spec.hash
+    X = {}
+    for kind, rod in (("linear", None), ("cosserat", {"elements_per_segment": 8})):
+        X[kind], U, status = closed_loop(make_plant(kind, spec, 0.01, initial_condition="tip-load", amplitude=1e-3,
+                                                    rod=rod), gs.K, 500)
+        assert status == "completed"
+    t = 0.01 * np.arange(501)
+    late = t >= 0.5                      # max |w| from t = 0 is the initial load on both
+    lin_late = np.max(np.abs(X["linear"][late, :n]))
+    assert lin_late < 0.3e-3             # the loop has acted: the deflection is down to < 30 %
+    # measured -3.3 % (default resolution -4.6 %)
+    assert abs(np.max(np.abs(X["cosserat"][late, :n])) / lin_late - 1) <= 0.05
+    peak = np.max(np.abs(X["linear"][:, :n]))
+    assert np.max(np.abs(X["cosserat"][:, :n] - X["linear"][:, :n])) <= 0.05 * peak     # measured 4.3 %
 
 
 def test_static_large_deflection_matches_the_elastica(rod_compiled):

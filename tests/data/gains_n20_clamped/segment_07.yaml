@@ -1,0 +1,19 @@
+/arm/segment_07:
+  ros__parameters:
+    format_version: 2
+    segment_index: 7
+    n_segments: 20
+    k_w: [-10.0, -10.0, -10.0]
+    k_v: [0.44119229876650085, -7.692163764710278, -1.6470839557965753]
+    k_w_left_lost: [0.0, -10.0, -10.0]
+    k_v_left_lost: [0.0, -7.692163764710278, -1.6470839557965753]
+    k_w_right_lost: [-10.0, -10.0, 0.0]
+    k_v_right_lost: [0.44119229876650085, -7.692163764710278, 0.0]
+    k_w_both_lost: [0.0, -10.0, 0.0]
+    k_v_both_lost: [0.0, -10.0, 0.0]
+    control_rate_hz: 100.0
+    bc: clamped
+    method: fault_tolerant
+    gamma_objective: 0.5808733750265999
+    gamma_paper_plant: 8.41667631010234
+    model_hash: sha256:334e875038f7eb51c57b92f669bc4a93fa82adff1c1f5d1145a3b163b0ceafdc

@@ -1,0 +1,19 @@
+/arm/segment_09:
+  ros__parameters:
+    format_version: 2
+    segment_index: 9
+    n_segments: 20
+    k_w: [-10.0, -10.0, -10.0]
+    k_v: [-2.7601694043105294, -9.982638305847006, 5.736327595528704]
+    k_w_left_lost: [0.0, -10.0, -10.0]
+    k_v_left_lost: [0.0, -9.982638305847006, 5.736327595528704]
+    k_w_right_lost: [-10.0, -10.0, 0.0]
+    k_v_right_lost: [-2.7601694043105294, -9.982638305847006, 0.0]
+    k_w_both_lost: [0.0, -10.0, 0.0]
+    k_v_both_lost: [0.0, -10.0, 0.0]
+    control_rate_hz: 100.0
+    bc: clamped
+    method: fault_tolerant
+    gamma_objective: 0.5808733750265999
+    gamma_paper_plant: 8.41667631010234
+    model_hash: sha256:334e875038f7eb51c57b92f669bc4a93fa82adff1c1f5d1145a3b163b0ceafdc
