@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from common.errors import ParameterError
+from sim.environment import Environment
 from sim.params import ModelSpec
 from sim.plant import LinearPlant, closed_loop, initial_state, make_plant
 from sim.rod import elastica_tip_load
@@ -210,3 +211,141 @@ def test_warm_cache_command_reports_the_cache_and_its_kernels(rod_compiled, caps
     assert "numba cache of the Cosserat rod" in out and "rod kernels ready in" in out
     assert cache_files() > 0 and f"{cache_files()} kernels cached (0 new)" in out     # warm: nothing recompiled
     assert str(os.environ.get("NUMBA_CACHE_DIR") or numba_cache_dir()) in out
+
+
+# -- the environment (docs/NONLINEAR.md "Environment") ------------------------------------------
+
+@pytest.mark.parametrize("rho_f, c_a, zeta, T", [(1000.0, 0.0, 1.0, 100.0), (1050.0, 1.0, 0.72, 150.0)])
+def test_buoyant_net_weight_sags_the_rod_as_the_static_cantilever(rod_compiled, rho_f, c_a, zeta, T):
+    # Net weight q = (rho - rho_f) A g per length, g = 1e-3 m/s^2 so that the sag is small (1.6 cm
+    # and 0.8 cm: linear statics hold); modal damping near critical (zeta 0.72 with the added mass
+    # C_a = 1, which must add no weight) brings the rod to rest by T.
+    spec = ModelSpec(n=20, bc="clamped", damping=zeta, damping_model="modal")
+    p = spec.params
+    g = -1e-3
+    rod = make_plant("cosserat", spec, 0.1, initial_condition="zero",
+                     environment=Environment(gravity=(0.0, g), fluid_density=rho_f, added_mass=c_a))
+    for _ in range(int(round(T / 0.1))):
+        x = rod.step(np.zeros(spec.n))
+    q = (p.rho - rho_f) * p.A_c * g
+    xs = spec.h * np.arange(1, spec.n + 1)
+    static = q * xs ** 2 * (6 * p.L ** 2 - 4 * p.L * xs + xs ** 2) / (24 * p.E * p.I)    # q L^4 / 8EI at the tip
+    # measured: tip +0.08 % / +0.12 %, shape within 0.11 % / 0.14 % of the tip sag
+    assert abs(x[spec.n - 1] / static[-1] - 1) <= 0.01, x[spec.n - 1] / static[-1]
+    assert np.max(np.abs(x[:spec.n] - static)) <= 0.01 * abs(static[-1])
+    assert np.max(np.abs(x[spec.n:])) <= 1e-3 * abs(static[-1])          # at rest
+
+
+def test_added_mass_lowers_the_frequency_by_the_mass_ratio(rod_compiled):
+    # omega_1 in a fluid of density rho_f with added mass C_a rho_f A: sqrt(rho / (rho + C_a rho_f))
+    # times omega_1 in vacuum (no gravity, no drag; each fitted over one period).
+    spec = ModelSpec(n=20, bc="clamped")
+    p = spec.params
+    vac = plant_frequencies(make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3),
+                            spec, 70.0, modes=(1,))[1][0]
+    rho_f, c_a = 1000.0, 1.0
+    factor = math.sqrt(p.rho / (p.rho + c_a * rho_f))                     # 0.724
+    rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3,
+                     environment=Environment(fluid_density=rho_f, added_mass=c_a))
+    w = plant_frequencies(rod, spec, 70.0 / factor, modes=(1,), expect=factor)[1][0]
+    assert abs(w / (factor * vac) - 1) <= 0.01, w / (factor * vac) - 1       # measured < 1e-6
+
+
+def _energy(rod):
+    r = rod.rod
+    r.compute_internal_forces_and_torques(0.0)          # strains of the current state
+    return float(r.compute_translational_energy() + r.compute_rotational_energy() + r.compute_bending_energy()
+                 + r.compute_shear_energy())
+
+
+def test_drag_takes_energy_out_of_the_rod_and_none_is_lost_without_it(rod_compiled):
+    # Density-matched fluid with added mass (no net weight), 10 cm tip load, 30 s; energy of the
+    # rod with its added mass (kinetic, rotational, bending, shear) every second.
+    spec = ModelSpec(n=20, bc="clamped")
+    E = {}
+    for cd in (0.0, 1.2):
+        rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=0.1,
+                         environment=Environment(fluid_density=1100.0, added_mass=1.0, drag=cd))
+        e = [_energy(rod)]
+        for k in range(300):
+            rod.step(np.zeros(spec.n))
+            if (k + 1) % 10 == 0:
+                e.append(_energy(rod))
+        E[cd] = np.array(e) / e[0]
+    assert np.max(np.abs(E[0.0] - 1)) <= 1e-3                 # conserved (measured 7e-5)
+    assert E[1.2][-1] <= 0.6                                   # measured 0.43
+    assert np.all(np.diff(E[1.2]) <= 1e-4)                    # never gains (to the integrator's 7e-5)
+
+
+def test_morison_drag_force_on_a_known_velocity_field(rod_compiled):
+    # A bent rod (0.3 L tip load) with a prescribed velocity field; the drag forcing's nodal force
+    # is -1/2 rho_f C_d D |v_n| v_n times the node's length, v_n normal to the mean tangent of the
+    # node's two elements (recomputed here from the positions).
+    from sim.rod import _forcing_classes
+    spec = ModelSpec(n=10, bc="clamped")
+    p = spec.params
+    env = Environment(fluid_density=1000.0, added_mass=1.0, drag=1.2)
+    plant = make_plant("cosserat", spec, 0.01, initial_condition="tip-load", amplitude=0.3, environment=env)
+    r = plant.rod
+    r.compute_internal_forces_and_torques(0.0)
+    pos = r.position_collection
+    s = plant.s_nodes
+    v = np.zeros_like(pos)
+    v[0] = 0.02 * np.cos(3 * s)
+    v[1] = 0.05 * np.sin(2 * s + 0.3) - 0.01
+    r.velocity_collection[...] = v
+    forcing = _forcing_classes()[1](plant, gravity=np.zeros(3))
+    r.external_forces[...] = 0.0
+    forcing.apply_forces(r)
+    t = np.diff(pos, axis=1)
+    t /= np.linalg.norm(t, axis=0)
+    tn = np.zeros_like(pos)
+    tn[:, :-1] += t
+    tn[:, 1:] += t
+    tn /= np.linalg.norm(tn, axis=0)
+    vn = v - np.sum(v * tn, axis=0) * tn
+    length = np.full(pos.shape[1], plant.dl)
+    length[[0, -1]] = plant.dl / 2
+    expected = -0.5 * env.fluid_density * env.drag * p.D * np.linalg.norm(vn, axis=0) * vn * length
+    np.testing.assert_allclose(r.external_forces, expected, rtol=1e-9, atol=1e-15)
+    assert np.max(np.abs(expected[1])) > 1e-5                 # the field is not trivially zero
+
+
+def test_kelvin_voigt_damping_on_the_rod_equals_the_linear_model_s(rod_compiled):
+    # Small amplitude (the rod's clamped part of eq. (14), 1 mm: modes 2-4), tau = 0.05 s, 10 s,
+    # N = 20; the linear clamped model starts from the rod's own N-point state. Damping rate of
+    # mode k: tau omega_k^2 / 2 (mode 2: 0.0086 /s, mode 3: 0.064 /s).
+    import scipy.optimize
+    from sim.rod_check import modal_coordinates
+    tau, T, dt = 0.05, 10.0, 0.1
+    spec = ModelSpec(n=20, bc="clamped", damping=tau, damping_model="kelvin_voigt")
+    n = spec.n
+    rod = make_plant("cosserat", spec, dt, initial_condition="paper", amplitude=1e-3)
+    lin = LinearPlant(spec, dt, rod.x0)
+    lin0 = LinearPlant(ModelSpec(n=n, bc="clamped"), dt, rod.x0)        # the same, undamped
+    W = {"rod": [rod.x[:n]], "lin": [lin.x[:n]], "lin0": [lin0.x[:n]]}
+    for _ in range(int(round(T / dt))):
+        for name, pl in (("rod", rod), ("lin", lin), ("lin0", lin0)):
+            W[name].append(pl.step(np.zeros(n))[:n].copy())
+    W = {k: np.array(v) for k, v in W.items()}
+    peak = np.max(np.abs(W["lin"]))
+    # The damping matters (21 % of the peak by 10 s) and the rod follows the damped linear model
+    # to 1.1 % of the peak (measured; undamped the two plants differ by 1.6 %: their own
+    # frequencies), so a rod without (or with twice) the damping would fail here.
+    assert np.max(np.abs(W["lin"] - W["lin0"])) >= 0.15 * peak
+    assert np.max(np.abs(W["rod"] - W["lin"])) <= 0.03 * peak
+    t = dt * np.arange(W["rod"].shape[0])
+
+    def rate(Wx, k):
+        q = modal_coordinates(Wx, spec)[:, k - 1]
+
+        def res(c):
+            return np.exp(-c[0] * t) * (c[2] * np.cos(c[1] * t) + c[3] * np.sin(c[1] * t)) + c[4] - q
+        return scipy.optimize.least_squares(res, [1e-3, rod_w[k - 1], q[0], 0.0, 0.0]).x[0]
+    from sim.modes import cantilever_frequencies
+    rod_w = cantilever_frequencies(spec.params, 3)
+    for k in (2, 3):
+        # The fitted decay rates agree to 5 %: measured rod / linear 0.966 (mode 2), 0.963 (mode 3);
+        # the fit itself is biased by up to 4.4 % of the rate (an apparent decay fitted to the
+        # undamped linear model's mode 2, whose modes are not exactly the cantilever's).
+        assert abs(rate(W["rod"], k) / rate(W["lin"], k) - 1) <= 0.05, k
