@@ -204,6 +204,7 @@ SIMULATOR_PARAMS = (
     _f("added_mass", 1.0, "added-mass coefficient C_a (rod only)", lo=0.0, hi=10.0),
     _f("drag", 0.0, "Morison drag coefficient C_d (rod only)", lo=0.0, hi=100.0),
     _i("elements_per_segment", 0, "rod elements per segment (0: the default resolution)", lo=0, hi=1000),
+    _f("shear_modulus", 0.0, "the rod's shear modulus G, Pa (0: E/3, incompressible)", lo=0.0, hi=1e15),
     Param("x0", "float_array", [0.0], "initial state [w (m); w_dot (m/s)], 2N values; [0.0] for initial_condition"),
     _i("kick_segment", 0, "segment the kick service pushes (0: the tip, N)", lo=0, hi=10000),
     _f("kick_amplitude", 0.1, "velocity the kick service adds, m/s", lo=-100.0, hi=100.0),

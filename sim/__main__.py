@@ -6,7 +6,7 @@ Verbs
     The validation report (:mod:`sim.validation`): Fig. 2 for both stencils against
     the exact cantilever, eq. (15) against the paper's matrix, the natural-frequency
     table with observed orders; prints the table.
-``simulate --out FILE.npz [--K K.npz] [--dt] [--T] [--plant linear|cosserat] [--initial-condition ...]``
+``simulate --out FILE.npz [--K K.npz] [--dt] [--T] [--u-max] [--plant linear|cosserat] [--initial-condition ...]``
     Offline open-loop (no ``--K``) or closed-loop ``u_k = K x_k`` simulation of the linear beam
     (exact zero-order hold) or the Cosserat rod (:mod:`sim.rod`), from eq. (14) or a tip-load
     shape, in an environment (gravity, fluid, drag: the rod); writes ``FILE.npz`` (t, x, u, model,
@@ -73,6 +73,8 @@ def build_parser() -> ArgumentParser:
     s.add_argument("--T", type=float, default=None, help="horizon, s (default 20)")
     s.add_argument("--w-max", type=float, default=None,
                    help="divergence bound on every |w_i|, m: the run stops there and exits 1 (default 10)")
+    s.add_argument("--u-max", type=float, default=None,
+                   help="actuator limit, m/s^2: commands saturated at +-u_max, as the segments do (default none)")
     add_model_arguments(s)
     add_plant_arguments(s)
     return p
@@ -157,12 +159,15 @@ def _simulate(args):
     check_file_target(csv_path, is_trajectory_csv, "python -m sim simulate", option="--csv", overwrite=args.overwrite)
     from sim.params import W_MAX
     w_max = W_MAX if args.w_max is None else _positive("w-max", args.w_max)
+    u_max = math.inf if args.u_max is None else args.u_max
+    if math.isnan(u_max) or u_max <= 0:
+        raise ParameterError("u-max", args.u_max, "actuator limit must be > 0 (m/s^2; inf for none)")
     kind, ic, amplitude, env, rod = plant_from_args(args)
     import json
 
     from sim.plant import closed_loop, initial_state, make_plant
     from sim.simulate import Trajectory
-    if kind == "linear":
+    if kind == "linear" and math.isinf(u_max):
         make_plant("linear", spec, dt, initial_condition=ic, amplitude=amplitude, environment=env, rod=rod)
         x0 = None if (ic == "paper" and amplitude is None) else initial_state(spec, ic, amplitude)
         with np.errstate(over="ignore", invalid="ignore"):
@@ -177,12 +182,15 @@ def _simulate(args):
             traj = Trajectory(t=traj.t[:k + 1], x=traj.x[:k + 1], u=traj.u[:k + 1], spec=spec)
             status = f"diverged at step {k}"
     else:
-        plant = make_plant("cosserat", spec, dt, initial_condition=ic, amplitude=amplitude, environment=env,
-                           rod=rod)
+        # a saturating loop (either plant) or the rod: step the plant's protocol
+        plant = make_plant(kind, spec, dt, initial_condition=ic, amplitude=amplitude, environment=env, rod=rod)
         steps = int(round(T / dt))
-        X, U, status = closed_loop(plant, K, steps, w_max)
+        X, U, status = closed_loop(plant, K, steps, w_max, u_max=u_max)
         traj = Trajectory(t=dt * np.arange(X.shape[0]), x=X, u=U, spec=spec)
         record = plant.record()
+        if kind == "linear":
+            record.update(initial_condition=ic, amplitude=amplitude)
+    record["u_max"] = None if math.isinf(u_max) else u_max
     record["status"] = status
     traj.extra = {"plant": np.array(json.dumps(record, sort_keys=True)), "status": np.array(status)}
     # both files are written under temporary names first, then renamed into place
@@ -212,7 +220,8 @@ def _simulate(args):
     unstable = (kind == "linear" and rho is not None and rho >= 1.0) or w_peak is None or diverged
     st = settling(traj.t, traj.w_tip, unstable=unstable)
     u_peak = None if unstable else finite_max_abs(traj.u)
-    loop = "open loop" if K is None else f"closed loop (K from {args.K})"
+    loop = "open loop" if K is None else (f"closed loop (K from {args.K}"
+                                          + ("" if math.isinf(u_max) else f", |u| <= {u_max:g} m/s^2") + ")")
     rho_text = "" if rho is None else f", spectral radius of the linear ZOH loop {rho:.6f}"
     what = "linear beam" if kind == "linear" else (f"Cosserat rod ({record['elements']} elements, "
                                                     f"{record['substeps']} steps of {record['dt_internal'] * 1e3:.3g} "

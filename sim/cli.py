@@ -65,6 +65,8 @@ def add_plant_arguments(p: argparse.ArgumentParser, *, initial_choices=None) -> 
                    "cylinder)")
     g.add_argument("--elements-per-segment", type=int, default=None,
                    help="rod elements per segment (default 4, at least 80 elements in all)")
+    g.add_argument("--shear-modulus", type=float, default=None, metavar="G",
+                   help="the rod's shear modulus G, Pa (default E/3, incompressible)")
 
 
 def plant_from_args(args):
@@ -92,4 +94,6 @@ def plant_from_args(args):
     rod = {}
     if args.elements_per_segment is not None:
         rod["elements_per_segment"] = args.elements_per_segment
+    if getattr(args, "shear_modulus", None) is not None:
+        rod["shear_modulus"] = args.shear_modulus
     return args.plant, args.initial_condition, args.amplitude, Environment(**env), rod

@@ -149,7 +149,8 @@ def check_plant_options(kind: str, spec: ModelSpec, initial_condition: str, ampl
             raise ParameterError("plant", kind, "gravity and a fluid act on the Cosserat rod only (the linear "
                                  "model is the paper's weightless arm): use --plant cosserat")
         if rod:
-            raise ParameterError("plant", kind, "rod options (elements per segment) need --plant cosserat")
+            raise ParameterError("plant", kind, "rod options (elements per segment, shear modulus) need --plant "
+                                 "cosserat")
         return
     if initial_condition == "paper":
         from sim.rod import paper_rod_angles
@@ -160,6 +161,9 @@ def check_plant_options(kind: str, spec: ModelSpec, initial_condition: str, ampl
     m = (rod or {}).get("elements_per_segment")
     if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
         raise ParameterError("elements-per-segment", m, "must be an integer >= 1")
+    G = (rod or {}).get("shear_modulus")
+    if G is not None and (isinstance(G, bool) or not isinstance(G, (int, float)) or not (math.isfinite(G) and G > 0)):
+        raise ParameterError("shear-modulus", G, "the rod's shear modulus must be a finite number > 0 (Pa)")
 
 
 def make_plant(kind: str, spec: ModelSpec, dt: float, *, initial_condition: str = "paper",
@@ -211,7 +215,8 @@ def plant_from_record(record, spec: ModelSpec, dt: float, x0=None):
                                             "margin": r["margin"], "shear_modulus": r["shear_modulus"]})
 
 
-def closed_loop(plant, K=None, steps: int = 1, w_max: float | None = None, rows_gain=None):
+def closed_loop(plant, K=None, steps: int = 1, w_max: float | None = None, rows_gain=None,
+                u_max: float = math.inf):
     """Run ``plant`` under the sampled feedback u_k = K x_k (open loop if K is None).
 
     Parameters
@@ -225,6 +230,9 @@ def closed_loop(plant, K=None, steps: int = 1, w_max: float | None = None, rows_
         at which some |w_i| exceeds it (or is not finite).
     rows_gain : callable, optional
         k -> the gain of step k (overrides K; the offline replay of a run with fallback rows).
+    u_max : float
+        Actuator limit, m/s^2: u_k = clip(K x_k, -u_max, u_max), as the segments saturate (default inf:
+        none).
 
     Returns
     -------
@@ -244,7 +252,7 @@ def closed_loop(plant, K=None, steps: int = 1, w_max: float | None = None, rows_
     status = "completed"
     for k in range(steps):
         G = K if rows_gain is None else rows_gain(k)
-        u = G @ X[-1]
+        u = np.clip(G @ X[-1], -u_max, u_max)
         U.append(u)
         X.append(np.array(plant.step(u), dtype=float))
         if not np.all(np.abs(X[-1][:n]) <= w_max):
@@ -253,5 +261,5 @@ def closed_loop(plant, K=None, steps: int = 1, w_max: float | None = None, rows_
     X = np.array(X)
     G = K if rows_gain is None else rows_gain(min(len(U), steps - 1))
     with np.errstate(over="ignore", invalid="ignore"):
-        U.append(G @ X[-1])
+        U.append(np.clip(G @ X[-1], -u_max, u_max))
     return X, np.array(U), status

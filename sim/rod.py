@@ -71,6 +71,22 @@ def _cache_is_warm() -> bool:
     return d.is_dir() and any(d.rglob("*.nbi"))
 
 
+_ANNOUNCED = []
+
+
+def _announce_compile() -> None:
+    """One line on stderr, once per process and before numba loads anything, when the kernel cache
+    is cold: the plant's build and first step then compile for up to ~80 s, and a start must not
+    look hung."""
+    if _ANNOUNCED:
+        return
+    _ANNOUNCED.append(True)
+    if not _cache_is_warm():
+        d = os.environ.get("NUMBA_CACHE_DIR") or numba_cache_dir()
+        print(f"compiling the Cosserat rod's numba kernels (first start: up to ~80 s on two loaded cores for the "
+              f"build and the first step; cached in {d} for every later run)", file=sys.stderr, flush=True)
+
+
 def elastica_tip_load(L: float, EI: float, tip: float, n: int = 2001):
     """The exact inextensible elastica of a cantilever under a transverse tip force.
 
@@ -223,9 +239,9 @@ class CosseratPlant:
         self.substeps = max(1, math.ceil(self.dt / (self.margin * self.dt_bound)))
         self.dt_internal = self.dt / self.substeps
 
+        _announce_compile()
         ea = _import_elastica()
         BufferForce, EnvForce = _forcing_classes()
-        warm = _cache_is_warm()
         rho_eff = p.rho + self.env.added_mass * self.env.fluid_density
         radius = math.sqrt(p.A_c / math.pi)
 
@@ -285,7 +301,6 @@ class CosseratPlant:
         #: A lab-frame y force on the tip node, N, held with the inputs (static checks; 0 in use).
         self.tip_force = 0.0
         self.first_step_s = None
-        self._announce = not warm
         self._set_shape()
         self._saved = [np.array(a, copy=True) for a in self._state_arrays()]
         self.x0 = self._readout()
@@ -360,9 +375,6 @@ class CosseratPlant:
         u = np.asarray(u, dtype=float)
         s = check_switch(switch, self.n, self.dt)
         if self.first_step_s is None:
-            if self._announce:
-                print(f"compiling the Cosserat rod's numba kernels (first start; up to ~80 s on two loaded cores, "
-                      f"cached in {os.environ.get('NUMBA_CACHE_DIR')})", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
         if s is None:
             self._advance(u, self.dt)

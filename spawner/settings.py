@@ -222,7 +222,8 @@ def _plant_params(args) -> dict:
     return {"plant": kind, "initial_condition": ic, "amplitude": 0.0 if amplitude is None else float(amplitude),
             "gravity": [float(v) for v in env.gravity], "fluid_density": env.fluid_density,
             "added_mass": env.added_mass, "drag": env.drag,
-            "elements_per_segment": int(rod.get("elements_per_segment", 0))}
+            "elements_per_segment": int(rod.get("elements_per_segment", 0)),
+            "shear_modulus": float(rod.get("shear_modulus", 0.0))}
 
 
 def validate_flags(args, spec) -> tuple:

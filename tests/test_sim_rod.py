@@ -349,3 +349,88 @@ def test_kelvin_voigt_damping_on_the_rod_equals_the_linear_model_s(rod_compiled)
         # the fit itself is biased by up to 4.4 % of the rate (an apparent decay fitted to the
         # undamped linear model's mode 2, whose modes are not exactly the cantilever's).
         assert abs(rate(W["rod"], k) / rate(W["lin"], k) - 1) <= 0.05, k
+
+
+def test_a_cold_cache_is_announced_before_the_first_compile(monkeypatch, capsys):
+    # The notice comes when the plant is built, before PyElastica (and so numba) is touched: the
+    # build and the first step then compile for up to ~80 s, and a start must not look hung.
+    import sim.rod as rodmod
+
+    class Touched(Exception):
+        pass
+
+    seen = []
+
+    def first_touch():
+        seen.append(capsys.readouterr().err)
+        raise Touched
+    monkeypatch.setattr(rodmod, "_ANNOUNCED", [])
+    monkeypatch.setattr(rodmod, "_cache_is_warm", lambda: False)
+    monkeypatch.setattr(rodmod, "_import_elastica", first_touch)
+    with pytest.raises(Touched):
+        rodmod.CosseratPlant(ModelSpec(n=10), 0.01)
+    assert "compiling the Cosserat rod's numba kernels" in seen[0] and len(seen[0].strip().splitlines()) == 1
+    with pytest.raises(Touched):
+        rodmod.CosseratPlant(ModelSpec(n=10), 0.01)
+    assert seen[1] == ""                                           # once per process
+    monkeypatch.setattr(rodmod, "_ANNOUNCED", [])
+    monkeypatch.setattr(rodmod, "_cache_is_warm", lambda: True)
+    with pytest.raises(Touched):
+        rodmod.CosseratPlant(ModelSpec(n=10), 0.01)
+    assert seen[2] == ""                                           # a warm cache: silent
+
+
+def _simulate(tmp_path, *args, name="r.npz"):
+    out = tmp_path / name
+    r = subprocess.run([sys.executable, "-m", "sim", "simulate", "--out", str(out), *args], capture_output=True,
+                       text=True, timeout=200)
+    return r, out
+
+
+def test_shear_modulus_flag_reaches_the_rod_and_its_record(tmp_path, rod_compiled):
+    r, out = _simulate(tmp_path, "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load", "--T", "0.05",
+                       "--shear-modulus", "2500")
+    assert r.returncode == 0, r.stderr
+    rec = json.loads(str(np.load(out)["plant"]))
+    assert rec["shear_modulus"] == 2500.0
+    r, out = _simulate(tmp_path, "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load", "--T", "0.05",
+                       name="d.npz")
+    assert json.loads(str(np.load(out)["plant"]))["shear_modulus"] == pytest.approx(5000.0 / 3)    # E/3
+    for bad in ("0", "-5", "nan", "inf"):
+        r, out = _simulate(tmp_path, "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load",
+                           "--shear-modulus", bad, name="bad.npz")
+        err = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(err) == 1 and "shear-modulus" in err[0], (bad, r.stderr)
+        assert not out.exists()
+    r, out = _simulate(tmp_path, "--n", "10", "--shear-modulus", "2500", name="lin.npz")       # linear plant
+    assert r.returncode == 2 and "cosserat" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("plant", ["linear", "cosserat"])
+def test_u_max_saturates_the_commands_of_sim_simulate(tmp_path, rod_compiled, plant):
+    # 1 cm tip load under the hand-made tridiagonal gain: |K x| reaches 0.1 m/s^2 at the start;
+    # u_max = 0.03 clips it, and the saturated run is the closed loop with clipped commands.
+    n = 10
+    K = np.hstack([-10.0 * np.eye(n) - np.eye(n, k=1) - np.eye(n, k=-1),
+                   -10.0 * np.eye(n) - 0.5 * (np.eye(n, k=1) + np.eye(n, k=-1))])
+    np.savez(tmp_path / "K.npz", K=K)
+    flags = ["--n", str(n), "--bc", "clamped", "--K", str(tmp_path / "K.npz"), "--plant", plant,
+             "--initial-condition", "tip-load", "--amplitude", "0.01", "--T", "0.5"]
+    r, free = _simulate(tmp_path, *flags, name="free.npz")
+    assert r.returncode == 0, r.stderr
+    r, sat = _simulate(tmp_path, *flags, "--u-max", "0.03", name="sat.npz")
+    assert r.returncode == 0, r.stderr
+    assert "|u| <= 0.03 m/s^2" in r.stdout
+    zf, zs = np.load(free), np.load(sat)
+    assert np.max(np.abs(zf["u"])) > 0.05
+    assert np.max(np.abs(zs["u"])) == pytest.approx(0.03)
+    assert json.loads(str(zs["plant"]))["u_max"] == 0.03 and json.loads(str(zf["plant"]))["u_max"] is None
+    X, U, _ = closed_loop(make_plant(plant, ModelSpec(n=n, bc="clamped"), 0.01, initial_condition="tip-load",
+                                     amplitude=0.01), K, 50, u_max=0.03)
+    np.testing.assert_allclose(zs["x"], X, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(zs["u"], U, rtol=0, atol=1e-12)
+    assert not np.allclose(zs["x"], zf["x"], rtol=0, atol=1e-9)
+    for bad in ("0", "-1", "nan"):
+        r, out = _simulate(tmp_path, *flags, "--u-max", bad, name="bad.npz")
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "u-max" in r.stderr, r.stderr
+        assert not out.exists()

@@ -70,3 +70,24 @@ def test_the_settings_are_checked_once_and_frozen(tmp_path):
     assert (rt.command_timeout, rt.neighbour_timeout) == (0.5, 0.4) and rt.records_here and not rt.progress
     with pytest.raises(ParameterError, match="--kill"):
         read_settings(["--n", "10", "--kill", "3@1", "--layout", "one-process"])
+
+
+def test_the_rod_s_shear_modulus_becomes_a_simulator_parameter(tmp_path):
+    import pytest
+    from arm.node_params import SIMULATOR_PARAMS, validate
+    from common.errors import ParameterError
+    from spawner.settings import read_settings
+    base = ["--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load", "--no-bag", "--out",
+            str(tmp_path / "r")]
+    s, _ = read_settings([*base, "--shear-modulus", "2500"])
+    assert s.plant["shear_modulus"] == 2500.0 and validate(SIMULATOR_PARAMS, "shear_modulus", 2500.0) == 2500.0
+    s, _ = read_settings(base)
+    assert s.plant["shear_modulus"] == 0.0                  # the node's default: E/3
+    for bad in ("0", "-1", "nan"):
+        with pytest.raises(ParameterError, match="shear-modulus"):
+            read_settings([*base, "--shear-modulus", bad])
+    r = subprocess.run([sys.executable, str(SPAWN), *base, "--shear-modulus", "-1"], capture_output=True, text=True,
+                       timeout=120, cwd=ROOT)
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(err) == 1 and "shear-modulus" in err[0], r.stderr
+    assert not (tmp_path / "r").exists()

@@ -179,6 +179,8 @@ class BeamSimulator(Node):
         env = Environment(gravity=tuple(p["gravity"]), fluid_density=float(p["fluid_density"]),
                           added_mass=float(p["added_mass"]), drag=float(p["drag"]))
         rod = {"elements_per_segment": int(p["elements_per_segment"])} if int(p["elements_per_segment"]) else {}
+        if float(p["shear_modulus"]) > 0:
+            rod["shear_modulus"] = float(p["shear_modulus"])
         x = None
         if x0 != [0.0]:
             x = np.asarray(x0, dtype=float)
