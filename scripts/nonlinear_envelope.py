@@ -109,6 +109,8 @@ def plot(paths, png):
     T = max(r["T"] for r in rows)
     colors = {10.0: "tab:red", 30.0: "tab:blue", 100.0: "tab:green"}
     styles = {0.5: ":", 1.0: "-", 2.0: "--"}
+    dodge = {10.0: 10 ** -0.05, 30.0: 1.0, 100.0: 10 ** 0.05}
+    markers = {10.0: "v", 30.0: "o", 100.0: "^"}
     for i, d in enumerate(designs):
         for j, env in enumerate(envs):
             ax = axes[i][j]
@@ -123,25 +125,33 @@ def plot(paths, png):
                                    else np.nan for r in cs], dtype=float)
                     lab = ("" if ic == "tip-load" else "paper shape, ") + f"u_max {umax:g}, E x{ef:g}"
                     col = colors.get(umax, "k") if ic == "tip-load" else "k"
+                    if ic == "tip-load":
+                        # the three limits side by side (they coincide wherever the limit is not reached)
+                        a = a * dodge.get(umax, 1.0)
+                        mk = markers.get(umax, "o")
                     ax.semilogx(a, ts, marker=mk, ls=styles.get(ef, "-"), color=col, ms=4 if ic == "tip-load" else 8,
                                 label=lab)
                     bad = np.isnan(ts)
                     if bad.any():
-                        ax.semilogx(a[bad], np.full(bad.sum(), T * 1.02), "x", color=col, ms=7)
+                        unst = np.array([r["cosserat"]["settling_status"] == "unstable" for r in cs])
+                        for sel_bad, m2, yy in ((bad & ~unst, "x", 1.02), (bad & unst, "+", 1.07)):
+                            if sel_bad.any():
+                                ax.semilogx(a[sel_bad], np.full(sel_bad.sum(), T * yy), m2, color=col, ms=7)
             ax.set_title(f"{d}, {env}", fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
             if i == len(designs) - 1:
                 ax.set_xlabel("initial tip deflection |w(L)| / L")
             if j == 0:
-                ax.set_ylabel(f"rod tip settling, s (x at {T:g}: not settled)")
+                ax.set_ylabel("rod tip settling, s")
     seen = {}
     for ax in axes.flat:
         for hd, lb in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(lb, hd)
     fig.legend(list(seen.values()), list(seen.keys()), fontsize=6, loc="center right")
-    fig.suptitle(f"Closed loop u = clip(K x, u_max) on the Cosserat rod (5 % band of |w_tip(0)|, T = {T:g} s); "
-                 "colour: u_max (m/s^2), line: E factor; *: the paper's shape (its clamped part)", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 0.85, 0.95))
+    fig.suptitle(f"Closed loop u = clip(K x, u_max) on the Cosserat rod (5 % band of |w_tip(0)|, T = {T:g} s; "
+                 f"x at the top: not settled, +: unstable)\ncolour and marker: u_max (m/s^2; 10 left, 100 right of "
+                 "each load), line: E factor; *: the paper's shape (its clamped part)", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 0.85, 0.93))
     tmp = png + ".tmp.png"
     fig.savefig(tmp, dpi=110)
     os.replace(tmp, png)
