@@ -21,7 +21,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 def test_lockstep_on_the_rod_equals_sim_simulate(tmp_path, rod_compiled):
     n, T = 10, 2.0
     gains = gains_for(n)
-    flags = ["--plant", "cosserat", "--initial-condition", "tip-load", "--amplitude", "0.01"]
+    # a shear modulus that is not the default E/3: the simulator node's parameter, and the record
+    flags = ["--plant", "cosserat", "--initial-condition", "tip-load", "--amplitude", "0.01", "--shear-modulus", "2500"]
     with spawned_arm(n=n, duration=T, gains_dir=gains, out_dir=tmp_path / "run",
                      extra_args=("--skip-check", "--no-bag", *flags)) as arm:
         rc = arm.wait(250)
@@ -33,6 +34,7 @@ def test_lockstep_on_the_rod_equals_sim_simulate(tmp_path, rod_compiled):
     assert r.returncode == 0, r.stderr
     z, off = np.load(arm.out_dir / "run.npz"), np.load(tmp_path / "off.npz")
     assert '"kind": "cosserat"' in str(z["plant"]) and '"kind": "cosserat"' in str(off["plant"])
+    assert json.loads(str(z["plant"]))["shear_modulus"] == json.loads(str(off["plant"]))["shear_modulus"] == 2500.0
     assert z["x"].shape == off["x"].shape == (201, 2 * n)
     rel = np.max(np.abs(z["x"] - off["x"])) / np.max(np.abs(off["x"]))
     assert rel <= 1e-9, rel
