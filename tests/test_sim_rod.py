@@ -381,10 +381,15 @@ def test_a_cold_cache_is_announced_before_the_first_compile(monkeypatch, capsys)
 
 
 def _simulate(tmp_path, *args, name="r.npz"):
+    """``python -m sim simulate --out tmp_path/name ARGS`` in this process: (exit status, stdout, stderr), path."""
+    import contextlib
+    import io
+    from sim.__main__ import main
     out = tmp_path / name
-    r = subprocess.run([sys.executable, "-m", "sim", "simulate", "--out", str(out), *args], capture_output=True,
-                       text=True, timeout=200)
-    return r, out
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = main(["simulate", "--out", str(out), *args])
+    return subprocess.CompletedProcess(args, rc, so.getvalue(), se.getvalue()), out
 
 
 def test_shear_modulus_flag_reaches_the_rod_and_its_record(tmp_path, rod_compiled):
@@ -396,14 +401,19 @@ def test_shear_modulus_flag_reaches_the_rod_and_its_record(tmp_path, rod_compile
     r, out = _simulate(tmp_path, "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load", "--T", "0.05",
                        name="d.npz")
     assert json.loads(str(np.load(out)["plant"]))["shear_modulus"] == pytest.approx(5000.0 / 3)    # E/3
-    for bad in ("0", "-5", "nan", "inf"):
-        r, out = _simulate(tmp_path, "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load",
-                           "--shear-modulus", bad, name="bad.npz")
-        err = r.stderr.strip().splitlines()
-        assert r.returncode == 2 and len(err) == 1 and "shear-modulus" in err[0], (bad, r.stderr)
-        assert not out.exists()
     r, out = _simulate(tmp_path, "--n", "10", "--shear-modulus", "2500", name="lin.npz")       # linear plant
     assert r.returncode == 2 and "cosserat" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    for bad in ("0", "-5", "nan", "inf"):
+        _refused(tmp_path, "shear-modulus", "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load",
+                 "--shear-modulus", bad)
+
+
+def _refused(tmp_path, name, *args):
+    """``python -m sim simulate ARGS`` (in this process) exits 2 with one line naming ``name``, writes nothing."""
+    r, out = _simulate(tmp_path, *args, name="refused.npz")
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and name in lines[0], (args, r.stderr)
+    assert not out.exists() and not out.with_suffix(".csv").exists()
 
 
 @pytest.mark.parametrize("plant", ["linear", "cosserat"])
@@ -431,6 +441,4 @@ def test_u_max_saturates_the_commands_of_sim_simulate(tmp_path, rod_compiled, pl
     np.testing.assert_allclose(zs["u"], U, rtol=0, atol=1e-12)
     assert not np.allclose(zs["x"], zf["x"], rtol=0, atol=1e-9)
     for bad in ("0", "-1", "nan"):
-        r, out = _simulate(tmp_path, *flags, "--u-max", bad, name="bad.npz")
-        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "u-max" in r.stderr, r.stderr
-        assert not out.exists()
+        _refused(tmp_path, "u-max", *flags, "--u-max", bad)
