@@ -51,7 +51,8 @@ def table(path):
     print("Rod, N = 20, released from a 1 mm tip load, omega_k fitted over "
           f"{rows[0]['T']:g} s. Error of omega_k against the exact Euler-Bernoulli cantilever (EB) and "
           "against EB times the Rayleigh rotary-inertia + shear factor (R+S; G = E/3: mode 1 "
-          f"{100 * (rows[0]['rayleigh_factor_1'] - 1):+.3f} %, mode 2 {100 * (rows[0]['rayleigh_factor_2'] - 1):+.3f} %).\n")
+          f"{100 * (rows[0]['rayleigh_factor_1'] - 1):+.3f} %, "
+          f"mode 2 {100 * (rows[0]['rayleigh_factor_2'] - 1):+.3f} %).\n")
     print("| G | elements | internal steps / 0.1 s | R+S factor omega_1 / omega_2 | omega_1 vs EB | omega_1 vs R+S "
           "| omega_2 vs EB | omega_2 vs R+S |")
     print("|---|---|---|---|---|---|---|---|")
