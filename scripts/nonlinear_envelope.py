@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import sys
 import time
@@ -30,13 +29,11 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01, shape="tip-load"):
-    from sim.params import W_MAX
     from sim.environment import ENVIRONMENTS
-    from sim.plant import make_plant
+    from sim.plant import closed_loop, make_plant
     from sim.simulate import finite_max_abs, settling
     n = spec.n
     L = spec.params.L
-    sat = (lambda u: np.clip(u, -u_max, u_max)) if math.isfinite(u_max) else (lambda u: u)
     steps = int(round(T / dt))
     rod_spec = spec.replace(params=dataclasses.replace(spec.params, E=spec.params.E * e_factor))
     out = {"n": n, "bc": spec.bc, "initial_condition": shape, "amplitude_over_L": amplitude, "e_factor": e_factor,
@@ -46,17 +43,8 @@ def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01, shape="t
     for kind, sp, env in (("linear", spec, ENVIRONMENTS["vacuum"]), ("cosserat", rod_spec, ENVIRONMENTS[env_name])):
         t0 = time.perf_counter()
         p = make_plant(kind, sp, dt, initial_condition=shape, amplitude=amplitude * L, environment=env)
-        X = [np.array(p.x)]
-        U = []
-        status = "completed"
-        for k in range(steps):
-            u = sat(K @ X[-1])
-            U.append(u)
-            X.append(np.array(p.step(u)))
-            if not np.all(np.abs(X[-1][:n]) <= W_MAX):
-                status = f"diverged at step {k + 1}"
-                break
-        X = np.array(X)
+        X, U, status = closed_loop(p, K, steps, u_max=u_max)
+        U = U[:-1]                                    # the commands applied (the last row: K x at the end)
         t = dt * np.arange(X.shape[0])
         st = settling(t, X[:, n - 1], unstable=status != "completed")
         res[kind] = X
