@@ -8,7 +8,9 @@ simulator's protocol in ``arm/`` uses without scipy. This module builds plants:
   control period (``Ad x + Bd u``, bit for bit what the simulator did before the protocol); with
   switch times, the period is cut at the sorted distinct switch times and each sub-interval is the
   exact ZOH of its length (matrices cached per length), so the result is exact for the linear
-  plant whatever the times;
+  plant whatever the times; with a switch grid (:meth:`LinearPlant.prepare_switch_grid`, the
+  actuator's sampling period h) switch times on the grid take one gather and one matrix-vector
+  product from a precomputed table instead (exact too);
 * :func:`make_plant`: ``"linear"`` or ``"cosserat"`` (:class:`sim.rod.CosseratPlant`, PyElastica)
   from a :class:`sim.params.ModelSpec`, the control period, the initial state and the
   :class:`sim.environment.Environment`; :func:`plant_from_record` rebuilds the plant of a run (``run.npz``
@@ -32,6 +34,12 @@ from common.errors import ParameterError
 from sim.params import ModelSpec
 from sim.environment import INITIAL_CONDITIONS, PLANTS, Environment
 from sim.stepper import MatrixPlant, check_switch
+
+#: Largest number of switch offsets per period a switch grid may hold (the table is (M+1, N, 2N)
+#: doubles: 10 001 x 40 x 80 x 8 B = 256 MB at N = 40).
+MAX_SWITCH_GRID = 10_000
+#: Tolerance within which a switch time counts as on the grid, s.
+GRID_TOL_S = 1e-12
 
 __all__ = ["LinearPlant", "make_plant", "plant_from_record", "initial_state", "check_plant_options", "closed_loop",
            "linear_tip_load_shape"]
@@ -73,6 +81,68 @@ class LinearPlant(MatrixPlant):
             m = self._sub[key] = zoh(self.A, self.B, length)
         return m
 
+    def prepare_switch_grid(self, h: float) -> None:
+        """Precompute the exact step for switch times on the grid {0, h, 2h, ..., M h} (and dt).
+
+        Segment i holds its previous command ``u_held[i]`` over [0, s_i) and ``u[i]`` over
+        [s_i, dt), so (variation of constants, per input column)::
+
+            x+ = Ad x + Bd u + sum_i G(s_i)[:, i] (u_held[i] - u[i]),
+            G(s) = expm(A (dt - s)) Bd(s),   Bd(s) = int_0^s expm(A sigma) dsigma B,
+
+        G(0) = 0 (all new), G(dt) = Bd (all held). The table holds G(j h) for j = 0..M,
+        M = floor(dt / h) (and G(dt) when dt is not a multiple of h); :meth:`step` uses it when
+        every switch time is within 1e-12 s of a grid point, the cut method otherwise.
+
+        Parameters
+        ----------
+        h : float
+            The actuator's sampling period, s, in (0, dt]; at most ``MAX_SWITCH_GRID`` offsets
+            per period.
+
+        Raises
+        ------
+        ParameterError
+            ``actuator_period_s`` not in (0, dt], or too fine for the table.
+        """
+        given = h
+        h = float(h) if isinstance(h, (int, float)) and not isinstance(h, bool) else math.nan
+        if not (math.isfinite(h) and 0.0 < h <= self.dt):
+            raise ParameterError("actuator_period_s", given, f"must be in (0, dt = {self.dt:g}] s")
+        m = int(math.floor(self.dt / h + 1e-9))
+        if m > MAX_SWITCH_GRID:
+            raise ParameterError("actuator_period_s", h, f"gives {m} switch offsets per period of {self.dt:g} s "
+                                 f"(at most {MAX_SWITCH_GRID}): the table would not fit; use a coarser period")
+        offs = [j * h for j in range(m + 1)]
+        if abs(offs[-1] - self.dt) <= GRID_TOL_S:
+            offs[-1] = self.dt
+        else:
+            offs.append(self.dt)
+        n = self.n
+        G = np.empty((len(offs), n, 2 * n))
+        for j, s in enumerate(offs):
+            if s == 0.0:
+                G[j] = 0.0
+            elif s == self.dt:
+                G[j] = self.Bd.T
+            else:
+                G[j] = (self._zoh(self.dt - s)[0] @ self._zoh(s)[1]).T
+        self.switch_h = h
+        self._grid_s = np.array(offs)
+        self._grid_G = G                  # (L, N, 2N): row i of G[j] is column i of G(s_j)
+        self._cols = np.arange(n)
+
+    def _grid_index(self, s):
+        """Indices into the switch table of the times ``s`` (N,), or None when one is off the grid."""
+        g = getattr(self, "_grid_s", None)
+        if g is None:
+            return None
+        j = np.minimum(np.rint(s / self.switch_h).astype(np.intp), len(g) - 1)
+        j[np.abs(s - self.dt) <= GRID_TOL_S] = len(g) - 1
+        if np.all(np.abs(g[j] - s) <= GRID_TOL_S):
+            return j
+        return None
+
     def step(self, u, switch=None):
         """One control period with ``u`` (N,) held (from ``switch[i]`` on for segment i)."""
         u = np.asarray(u, dtype=float)
@@ -80,20 +150,34 @@ class LinearPlant(MatrixPlant):
         if s is None:
             self.x = self.Ad @ self.x + self.Bd @ u
         else:
-            # Cut the period at the distinct switch times; on each piece the input is constant.
-            cuts = sorted({float(t) for t in s if 0.0 < t < self.dt})
-            x, t0 = self.x, 0.0
-            for t1 in cuts + [self.dt]:
-                cur = np.where(s <= t0, u, self.u_held)
-                Ad, Bd = self._zoh(t1 - t0)
-                x = Ad @ x + Bd @ cur
-                t0 = t1
-            self.x = x
+            j = self._grid_index(s)
+            if j is not None:
+                # The table (prepare_switch_grid): one gather, one matrix-vector product.
+                x = self.Ad @ self.x + self.Bd @ u
+                on = j > 0
+                self.x = x + (self.u_held - u)[on] @ self._grid_G[j[on], self._cols[on]]
+            else:
+                self.x = self._cut(u, s)
         self.u_held = u
         return self.x
 
+    def _cut(self, u, s):
+        """The period cut at the distinct switch times; on each piece the input is constant."""
+        cuts = sorted({float(t) for t in s if 0.0 < t < self.dt})
+        x, t0 = self.x, 0.0
+        for t1 in cuts + [self.dt]:
+            cur = np.where(s <= t0, u, self.u_held)
+            Ad, Bd = self._zoh(t1 - t0)
+            x = Ad @ x + Bd @ cur
+            t0 = t1
+        return x
+
     def record(self) -> dict:
-        return {"kind": "linear", "discretisation": "exact ZOH", "dt": self.dt}
+        r = {"kind": "linear", "discretisation": "exact ZOH", "dt": self.dt}
+        h = getattr(self, "switch_h", None)
+        if h is not None:
+            r["actuator_period_s"] = h
+        return r
 
 
 def linear_tip_load_shape(spec: ModelSpec) -> np.ndarray:
@@ -204,7 +288,10 @@ def plant_from_record(record, spec: ModelSpec, dt: float, x0=None):
     r = json.loads(str(record)) if not isinstance(record, dict) else record
     kind = r.get("kind", "linear")
     if kind == "linear":
-        return LinearPlant(spec, dt, x0)
+        p = LinearPlant(spec, dt, x0)
+        if r.get("actuator_period_s") is not None:
+            p.prepare_switch_grid(float(r["actuator_period_s"]))
+        return p
     env = Environment(**{k: (tuple(v) if k == "gravity" else v) for k, v in r["environment"].items()})
     return make_plant("cosserat", spec, dt, initial_condition=r["initial_condition"], amplitude=r["amplitude"],
                       environment=env, rod={"elements_per_segment": r["elements_per_segment"],
