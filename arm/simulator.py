@@ -24,7 +24,7 @@ from arm.names import NAMESPACE, command_topic, state_topic
 from arm.rogue import Roster, RogueWatch
 from arm.segment import Notice, rogue_notices
 from common.errors import MessageError, ParameterError
-from sim.stepper import BeamStepper
+from sim.stepper import BeamStepper, MatrixPlant
 
 __all__ = ["SimulatorCore", "MODES", "Advance"]
 
@@ -71,11 +71,17 @@ class SimulatorCore:
     on_rogue : {"fault", "log"}
         A rogue publisher on a command topic: ignore that topic while it is there (the segment
         gets zero), or only log it (docs/GRAPH.md "Who may publish").
+    actuator_period : float
+        Real time: the actuators' sampling period h, s, in (0, dt]. A command that arrives
+        ``a`` s after the tick of its step takes over at the first actuator sample after it,
+        ``s = min(dt, (floor(a / h) + 1) h)`` into the period (the previous command is held
+        until then; docs/GRAPH.md "Real time"). The plant's switch table is built for it
+        (``prepare_switch_grid``, the linear plant). Unused in lockstep.
     """
 
     def __init__(self, plant, Bd=None, x0=None, *, dt_ns: int, mode: str, timeout: float, total_steps: int | None,
                  kick_segment: int, kick_amplitude: float, w_max: float, gain_digest: str = "",
-                 on_rogue: str = "fault"):
+                 on_rogue: str = "fault", actuator_period: float = 1e-4):
         if mode not in MODES:
             raise ParameterError("mode", mode, f"must be one of {', '.join(MODES)}")
         if not timeout > 0:
@@ -104,6 +110,25 @@ class SimulatorCore:
         self.fallback_steps = 0          # steps with some segment's command computed with a fallback row
         self.late_ticks = 0              # late periods: ticks with a held command (overruns excluded)
         self.overrun_steps = 0
+        # Real time: each command's arrival after the tick of its step and its switch time.
+        self.t0 = None                   # wall time of the tick of step 0 (its sensors went out), s
+        self._arrival = {}               # i -> arrival offset of the command kept for the current step, s
+        self.rec_switch = []             # per step: (N,) switch times applied, s
+        self.rec_arrival = []            # per step: (N,) raw arrival offsets, s (nan: none taken)
+        self.actuator_period = h = float(actuator_period)
+        # The period the real-time loop ticks at (the plant's, 1 / rate; dt_ns is its stamp grid).
+        pdt = getattr(self.beam.plant, "dt", math.nan)
+        self.dt = dt = float(pdt) if math.isfinite(pdt) else self.dt_ns / 1e9
+        if mode == "realtime":
+            if not (math.isfinite(h) and 0.0 < h <= dt):
+                raise ParameterError("actuator_period_s", actuator_period, f"must be in (0, dt = {dt:g}] s")
+            plant = self.beam.plant
+            if type(plant) is MatrixPlant:
+                raise ParameterError("mode", mode, "real time applies each command from its arrival: the plant "
+                                     "must take switch times (sim.plant.LinearPlant or the rod), not bare ZOH "
+                                     "matrices")
+            if hasattr(plant, "prepare_switch_grid"):
+                plant.prepare_switch_grid(h)
 
     @property
     def k(self) -> int:
@@ -157,6 +182,8 @@ class SimulatorCore:
                 self.pending_revive.add(i)
             return (Notice("order", f"dropped command of segment {i} for step {r.step} (current {steps.step})"),)
         self._mode[i] = code
+        if self.mode == "realtime" and self.t0 is not None:
+            self._arrival[i] = now - (self.t0 + steps.step * self.dt)
         if was_dead:
             return (Notice("revived", f"segment {i} is back at step {r.step}"),)
         return ()
@@ -231,9 +258,25 @@ class SimulatorCore:
         return [i for i in range(1, self.n + 1) if i not in self.command_steps.ready]
 
     def begin(self, now: float) -> None:
-        """The sensors of the current step were published; collect its commands."""
+        """The sensors of the current step were published; collect its commands.
+
+        The first call fixes the tick of step 0 (``t0 = now``): step k's tick is ``t0 + k dt``,
+        the deadlines the real-time loop keeps and the origin of its commands' arrival offsets.
+        """
+        if self.t0 is None:
+            self.t0 = float(now)
         self.command_steps.begin(self.k, now)
         self._mode = {}
+        self._arrival = {}
+
+    def switch_of(self, arrival: float) -> float:
+        """The switch time (s) of a command that arrived ``arrival`` s after its step's tick: the
+        first actuator sample after it, at most dt (a command taken after its period ended acts
+        from the next period on)."""
+        h, dt = self.actuator_period, self.dt
+        # An arrival within 1e-9 h of a sample misses it (the sample reads before the command lands).
+        j = math.floor(max(arrival, 0.0) / h + 1e-9) + 1
+        return dt if j * h >= dt - 1e-12 else j * h
 
     # -- stepping -------------------------------------------------------------------------------
     def due(self, now: float) -> bool:
@@ -285,7 +328,21 @@ class SimulatorCore:
         self.late_ticks += bool(out.late) and not overrun
         if any(0 < c < zero for c in self.rec_rows[-1]):
             self.fallback_steps += 1
-        events = self.beam.step(out.u, len(out.late), len(out.missing), now)
+        switch = None
+        if self.mode == "realtime":
+            # Held (late), zero (missing) and overrun steps have no switch: the whole period
+            # with that value. A command taken for this step acts from its switch time on.
+            arr = [math.nan] * self.n
+            sw = [0.0] * self.n
+            if not overrun:
+                late_or_missing = late | missing
+                for i, a in self._arrival.items():
+                    if i not in late_or_missing:
+                        arr[i - 1], sw[i - 1] = a, self.switch_of(a)
+            self.rec_arrival.append(arr)
+            self.rec_switch.append(sw)
+            switch = sw if any(sw) else None
+        events = self.beam.step(out.u, len(out.late), len(out.missing), now, switch=switch)
         for ev in events:
             notes.append(Notice(f"event_{ev}", f"{ev} applied at step {self.k}"))
         diverged = self.beam.diverged_at is not None
@@ -336,6 +393,18 @@ class SimulatorCore:
         """The row codes of every step taken, shape (K, N) int8 (``arm.degraded.ROW_CODES``)."""
         import numpy as np
         return np.array(self.rec_rows, dtype=np.int8).reshape(len(self.rec_rows), self.n)
+
+    def switches(self):
+        """Real time: the switch time of every segment's command in every step taken, shape (K, N), s
+        (0: that value over the whole period)."""
+        import numpy as np
+        return np.array(self.rec_switch, dtype=float).reshape(len(self.rec_switch), self.n)
+
+    def arrivals(self):
+        """Real time: every command's arrival after the tick of its step, shape (K, N), s (nan where
+        none was taken: held, zero, overrun)."""
+        import numpy as np
+        return np.array(self.rec_arrival, dtype=float).reshape(len(self.rec_arrival), self.n)
 
     def counters(self) -> dict:
         """The run's counters for ``simulator.json``."""

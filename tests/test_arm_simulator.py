@@ -9,17 +9,21 @@ from arm.simulator import SimulatorCore
 from sim.beam import state_space
 from common.errors import ParameterError
 from sim.params import ModelSpec
+from sim.plant import LinearPlant
 from sim.simulate import paper_initial_condition, simulate, zoh
 
 DT = 0.01
 DT_NS = 10_000_000
 
 
-def _core(n=4, mode="lockstep", total_steps=None, w_max=10.0, timeout=1.0):
+def _core(n=4, mode="lockstep", total_steps=None, w_max=10.0, timeout=1.0, **kw):
     spec = ModelSpec(n=n)
     A, B, _, _ = state_space(spec)
-    core = SimulatorCore(*zoh(A, B, DT), paper_initial_condition(spec), dt_ns=DT_NS, mode=mode, timeout=timeout,
-                         total_steps=total_steps, kick_segment=n, kick_amplitude=0.1, w_max=w_max)
+    # Real time applies each command from its arrival: a plant that takes switch times.
+    plant = ((LinearPlant(spec, DT, paper_initial_condition(spec)),) if mode == "realtime"
+             else (*zoh(A, B, DT), paper_initial_condition(spec)))
+    core = SimulatorCore(*plant, dt_ns=DT_NS, mode=mode, timeout=timeout,
+                         total_steps=total_steps, kick_segment=n, kick_amplitude=0.1, w_max=w_max, **kw)
     return spec, core
 
 
@@ -156,3 +160,51 @@ def test_realtime_overrun_steps_hold_the_commands_and_are_not_late_periods():
     assert rows[0].tolist() == [0, 0, 0, 5] and rows[2].tolist() == [5, 5, 5, 5]
     u = np.array(core.beam.rec_u)
     assert np.array_equal(u[2], u[1]) and np.array_equal(u[3], u[1])     # the held commands
+
+
+def test_realtime_commands_act_from_their_arrival_quantised_to_the_actuator_period():
+    """A fake clock: step k's tick is t0 + k dt; a command arriving a s after it switches at the first
+    actuator sample after a; a late one is held over the whole period; one taken after its period
+    ended switches at dt (the held value of the next period)."""
+    n, t0 = 4, 100.0
+    spec, core = _core(n=n, mode="realtime", timeout=0.5, actuator_period=1e-4)
+    _start(core, now=t0)                                   # step 0's sensors out at t0: its tick
+    x0 = core.beam.x.copy()
+    for i, a in ((1, 0.0032), (2, 0.00325), (3, 0.0104)):  # 3: taken by the drain after the tick
+        _cmd(core, i, 0, 0.1 * i, t0 + a)
+    core.advance(t0 + 0.0105)                              # segment 4 late: held (0 before its first)
+    sw, arr = core.switches(), core.arrivals()
+    assert sw.shape == arr.shape == (1, n)
+    assert np.allclose(sw[0], [0.0033, 0.0033, DT, 0.0]) and sw[0, 2] == DT
+    assert np.allclose(arr[0, :3], [0.0032, 0.00325, 0.0104]) and np.isnan(arr[0, 3])
+    assert core.rows()[0].tolist() == [0, 0, 0, 5]
+    # The beam: the previous command (zero before the first) held until the switch, then u.
+    ref = LinearPlant(spec, DT, x0)
+    ref.step(np.array([0.1, 0.2, 0.3, 0.0]), switch=[0.0033, 0.0033, DT, 0.0])
+    assert np.allclose(core.beam.x, ref.x, rtol=0, atol=1e-15 * np.max(np.abs(x0)))
+    assert not np.allclose(core.beam.x, LinearPlant(spec, DT, x0).step(np.array([0.1, 0.2, 0.3, 0.0])))
+    # Step 1 (tick t0 + dt): all on time; the held values are step 0's applied commands.
+    core.begin(t0 + 0.0106)
+    for i in range(1, n + 1):
+        _cmd(core, i, 1, -0.1 * i, t0 + DT + 0.0005 * i)
+    core.advance(t0 + 2 * DT)
+    assert np.allclose(core.switches()[1], [0.0006, 0.0011, 0.0016, 0.0021])
+    ref.step(-0.1 * np.arange(1, n + 1), switch=core.switches()[1])
+    assert np.allclose(core.beam.x, ref.x, rtol=0, atol=1e-15 * np.max(np.abs(x0)))
+    # An overrun step: held commands, no switch, no arrival.
+    core.overrun(t0 + 3.6 * DT)
+    assert core.switches()[2].tolist() == [0.0] * n and np.all(np.isnan(core.arrivals()[2]))
+
+
+def test_realtime_switch_times_need_a_plant_that_takes_them_and_a_valid_actuator_period():
+    spec = ModelSpec(n=4)
+    A, B, _, _ = state_space(spec)
+    with pytest.raises(ParameterError, match="mode"):
+        SimulatorCore(*zoh(A, B, DT), paper_initial_condition(spec), dt_ns=DT_NS, mode="realtime", timeout=1.0,
+                      total_steps=None, kick_segment=4, kick_amplitude=0.1, w_max=10.0)
+    for h in (0.0, -1.0, 0.02, float("nan")):
+        with pytest.raises(ParameterError, match="actuator_period_s"):
+            _core(mode="realtime", actuator_period=h)
+    # Lockstep records no switch times (its steps are the offline loop's, bit for bit).
+    _, core = _core(mode="lockstep")
+    assert core.switches().shape == (0, 4)
