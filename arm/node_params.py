@@ -191,6 +191,9 @@ SIMULATOR_PARAMS = (
        lo=0.0, lo_open=True, hi=3600.0),
     _f("start_timeout_s", 120.0, "wall time to wait for all N segments to be ready, s", lo=0.0, lo_open=True,
        hi=86400.0),
+    _f("actuator_period_s", 1e-4, "real time: the actuators' sampling period h, s; a command takes over from the "
+       "held one at the first sample after its arrival (at most dt, at least dt / 10000)", lo=0.0, lo_open=True,
+       hi=1.0),
     _s("plant", "linear", "the simulated arm: linear (exact-ZOH beam) | cosserat (PyElastica rod, clamped-free)",
        choices=("linear", "cosserat")),
     _s("initial_condition", "paper", "paper (eq. 14; the rod: its clamped part) | tip-load (static shape under a "

@@ -1,6 +1,9 @@
-"""The offline discrete closed loop a run is compared with, over the same steps, events and rows."""
+"""The offline loop a run is compared with, over the same steps, events and rows (and, for a
+real-time run, the same command switch times)."""
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 
@@ -10,8 +13,15 @@ from sim.stepper import EVENT_CODES
 __all__ = ["offline_replay"]
 
 
-def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None, plant=None):
+def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None, plant=None, switch=None,
+                   applied=None, states=None):
     """The offline discrete closed loop over the same steps and events as a run.
+
+    With ``switch`` (a real-time run: each command acted from its arrival) the replay is the
+    run's own plant driven by what the run applied: step k from the run's state x_k with the
+    run's command u_k, the previous applied command u_{k-1} held until ``switch[k]`` (the
+    linear beam: one step from each recorded state; the rod: in sequence from its initial
+    state), events as the simulator applies them. Without it, the zero-latency closed loop.
 
     Parameters
     ----------
@@ -36,6 +46,9 @@ def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None, pla
         The run's ``run.npz`` ``plant`` record: a Cosserat rod run is replayed on the same rod
         (``sim.plant.plant_from_record``), step by step with the gain of each step's rows, so the
         deviation compares the graph with its own plant; None or linear: the linear beam.
+    switch : ndarray, shape (steps, N), optional
+        ``run.npz`` ``switch``, s: with ``applied`` (``u``, (steps, N)) and ``states`` (``x``,
+        (steps+1, 2N)), the replay of the run's plant described above.
 
     Returns
     -------
@@ -43,6 +56,9 @@ def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None, pla
     """
     n = spec.n
     x0 = np.asarray(x0, dtype=float)
+    if switch is not None:
+        return _with_switch(spec, dt, steps, x0, events, plant, np.asarray(switch, dtype=float)[:steps],
+                            np.asarray(applied, dtype=float)[:steps], np.asarray(states, dtype=float))
     if plant is not None:
         import json
         rec = json.loads(str(plant)) if not isinstance(plant, dict) else plant
@@ -117,6 +133,35 @@ def _on_plant(spec, K, dt, steps, events, rows, fallback, record):
             if G is None:
                 G = cache[key] = gain_of_rows(K, rows[k], fallback)
         p.step(G @ X[k])
+        for e in events:
+            if int(e[0]) == k + 1:
+                if int(e[1]) == EVENT_CODES["reset"]:
+                    p.reset()
+                else:
+                    p.kick(int(e[2]), float(e[3]))
+        X[k + 1] = p.x
+    return X
+
+
+def _with_switch(spec, dt, steps, x0, events, record, switch, applied, states):
+    """The run's plant under the run's applied commands and switch times (see offline_replay)."""
+    from sim.plant import LinearPlant, plant_from_record
+    n = spec.n
+    rec = {} if record is None else (json.loads(str(record)) if not isinstance(record, dict) else record)
+    rod = rec.get("kind") == "cosserat"
+    p = plant_from_record(rec, spec, dt) if rod else LinearPlant(spec, dt, x0)
+    if not rod:
+        h = rec.get("actuator_period_s")
+        if h is not None:
+            p.prepare_switch_grid(float(h))
+    X = np.empty((steps + 1, 2 * n))
+    X[0] = p.x if rod else x0
+    held = np.zeros(n)
+    for k in range(steps):
+        if not rod:
+            p.x, p.u_held = states[k].copy(), held      # one step from the run's state
+        p.step(applied[k], switch=switch[k])
+        held = applied[k]
         for e in events:
             if int(e[0]) == k + 1:
                 if int(e[1]) == EVENT_CODES["reset"]:

@@ -13,6 +13,12 @@ from spawner.replay import offline_replay
 __all__ = ["summarise", "outages", "segment_results", "rogue_publishers"]
 
 
+def _rel_dev(x, ref) -> float:
+    """max |x - ref| / max |ref| (nan when ref is zero)."""
+    scale = float(np.max(np.abs(ref)))
+    return float(np.max(np.abs(x - ref))) / scale if scale > 0 else float("nan")
+
+
 def _counts(d):
     return int(sum(d.values())) if d else 0
 
@@ -151,17 +157,25 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
          "dt_s": float(z["dt"]), "gains_dir": str(gains.path), "model_hash": spec.hash}
     if steps:
         reconfigure = settings.reconfigure
-        X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"],
-                               rows=z["rows"] if "rows" in z.files else None,
-                               fallback=gains.fallback if reconfigure else None,
-                               plant=z["plant"] if "plant" in z.files else None)
+        replay = dict(rows=z["rows"] if "rows" in z.files else None, fallback=gains.fallback if reconfigure else None,
+                      plant=z["plant"] if "plant" in z.files else None)
+        X_off = X_ideal = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"], **replay)
+        if "switch" in z.files:
+            # Real time: the run against its plant under the commands it applied, each from its
+            # switch time (X_off), and against the zero-latency loop (X_ideal: what latency changed).
+            X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"], **replay,
+                                   switch=z["switch"], applied=u, states=x)
+            s["rel_dev_ideal"] = _rel_dev(x[: steps + 1], X_ideal)
+            arr = z["arrival"][np.isfinite(z["arrival"])]
+            s["command_latency_ms_median"] = float(np.median(arr) * 1e3) if arr.size else None
+            s["command_latency_ms_p99"] = float(np.percentile(arr, 99) * 1e3) if arr.size else None
         scale = float(np.max(np.abs(X_off)))
         s["max_abs_dev_offline"] = float(np.max(np.abs(x[: steps + 1] - X_off)))
         s["rel_dev_offline"] = s["max_abs_dev_offline"] / scale if scale > 0 else float("nan")
         diverged = str(sim.get("run_status", "")).startswith("diverged")
         st = settling(t[: steps + 1], x[: steps + 1, n - 1], unstable=diverged)
         s.update(st)
-        st_off = settling(t[: steps + 1], X_off[:, n - 1], unstable=diverged or finite_max_abs(X_off) is None)
+        st_off = settling(t[: steps + 1], X_ideal[:, n - 1], unstable=diverged or finite_max_abs(X_ideal) is None)
         s["tip_settling_offline_s"] = st_off["tip_settling_s"]
         s["settling_status_offline"] = st_off["settling_status"]
         s["max_abs_u"] = finite_max_abs(u)
@@ -241,7 +255,7 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
         s["realtime_warning"] = realtime_warning(n=n, layout=settings.layout, rate_hz=gains.rate_hz, steps=steps,
                                                  steps_per_s=s.get("steps_per_s"), late_periods=s["late_periods"])
     if plot and steps:
-        s["png"] = str(plot_response(out / "response.png", t[: steps + 1], x[: steps + 1], u, X_off, spec, s))
+        s["png"] = str(plot_response(out / "response.png", t[: steps + 1], x[: steps + 1], u, X_ideal, spec, s))
 
     def f(key, fmt=".3g", unit=""):
         v = s.get(key)
@@ -260,7 +274,10 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
         f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, "
         f"deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
         f"= {f('rel_dev_offline', '.3g')} x max|x|\n"
-        f"  late periods {s['late_periods']} (late commands {s['late_commands']}), overruns {s['overruns']}, "
+        + (f"  command latency (arrival after the tick) median {f('command_latency_ms_median', '.2f', ' ms')} "
+           f"p99 {f('command_latency_ms_p99', '.2f', ' ms')}; deviation from the zero-latency loop "
+           f"{f('rel_dev_ideal', '.3g')} x max|x|\n" if "rel_dev_ideal" in s else "")
+        + f"  late periods {s['late_periods']} (late commands {s['late_commands']}), overruns {s['overruns']}, "
         f"late neighbour steps {s['late_neighbour_steps']}, missing commands "
         f"{s['missing_commands']}, dead {s['segments_declared_dead']}, dropped: simulator "
         f"{s['dropped_at_simulator']} segments {drops} malformed {mal}, saturated steps {s['saturated_steps']}\n"

@@ -64,6 +64,17 @@ def test_realtime_at_100_hz_keeps_its_clock_and_declares_no_false_death(tmp_path
     assert s["segments_declared_dead"] == [] and s["missing_commands"] == 0 and s["mode_switches"] == 0
     assert s["status"] == "completed" and "summary: N=10 realtime" in out
     assert "overruns" in out and "late neighbour steps" in out
+    # Each command acts from its arrival: the switch times of the commands taken are in (0, dt],
+    # the held and overrun ones have none; the replay of the run's own plant under its commands
+    # and switch times is exact, and differs from the zero-latency loop.
+    sw, arr = z["switch"], z["arrival"]
+    assert sw.shape == arr.shape == (400, N) and np.all(np.isfinite(sw))
+    taken = np.isfinite(arr)
+    assert taken.mean() > 0.5 and np.all((sw[taken] > 0) & (sw[taken] <= DT)) and np.all(sw[~taken] == 0)
+    assert np.all(sw[taken] >= np.minimum(arr[taken], DT))
+    assert s["command_latency_ms_median"] > 0 and s["command_latency_ms_p99"] >= s["command_latency_ms_median"]
+    assert s["rel_dev_offline"] <= 1e-9 and s["rel_dev_ideal"] > s["rel_dev_offline"]
+    assert "command latency (arrival after the tick) median" in out
 
 
 def test_realtime_a_stopped_segment_is_late_and_a_killed_one_is_dead(tmp_path, gains):

@@ -9,7 +9,8 @@ visualization_msgs/Marker line strip. Refuses gains whose model hash differs fro
 
 Modes: ``lockstep`` (default) steps from t_k to t_k+1 only when all N commands stamped t_k are in
 (so the distributed run is the offline discrete closed loop); ``realtime`` steps at wall-clock
-rate and reuses a late command (or applies zero past the timeout). Services (std_srvs/Trigger):
+rate and reuses a late command (or applies zero past the timeout); each command acts from its
+arrival (the previous one held until the first actuator sample after it, ``actuator_period_s``). Services (std_srvs/Trigger):
 ``beam_simulator/reset`` (back to the initial condition; sim time keeps running) and
 ``beam_simulator/kick`` (adds ``kick_amplitude`` m/s to segment ``kick_segment``'s velocity).
 
@@ -115,7 +116,7 @@ class BeamSimulator(Node):
                                   total_steps=int(round(dur / self.dt)) if dur > 0 else None,
                                   kick_segment=kick_segment, kick_amplitude=float(p["kick_amplitude"]),
                                   w_max=float(p["w_max"]), gain_digest=str(p["gain_digest"]),
-                                  on_rogue=str(p["on_rogue"]))
+                                  on_rogue=str(p["on_rogue"]), actuator_period=float(p["actuator_period_s"]))
         self.beam = self.core.beam
         self.positions = node_positions(self.spec)
         self.marker_every = int(p["marker_every"])
@@ -298,8 +299,9 @@ class BeamSimulator(Node):
         for i in range(n):
             data = encode_joint_state(sec, nsec, "", names[i], (x[i],), (x[n + i],), ())
             self.pub_sensor[i].publish(data)
-        self.core.begin(time.monotonic())
-        self.rec_pub_wall.append(time.monotonic())
+        now = time.monotonic()
+        self.core.begin(now)             # real time: step 0's is the tick t0 of the loop's deadlines
+        self.rec_pub_wall.append(now)
         self.publish_joint_states()      # after the sensors: on no segment's path
         every = self.marker_every
         mk = self._marker(sec, nsec, x[:n]) if every > 0 and k % every == 0 else None
@@ -540,6 +542,9 @@ class BeamSimulator(Node):
         arrays = dict(self.beam.arrays(self.dt), rows=self.core.rows(), overrun=self.core.overruns(),
                       pub_wall=np.array(self.rec_pub_wall[:K + 1]),
                       model=np.array(self.spec.canonical()), dt=np.array(self.dt))
+        if self.mode == "realtime":
+            # Each command's switch time and raw arrival after its step's tick (docs/FORMATS.md).
+            arrays.update(switch=self.core.switches()[:K], arrival=self.core.arrivals()[:K])
         atomic_file(self.out / "run.npz", lambda f: np.savez(f, **arrays))
         write_json_atomic(self.out / "simulator.json", {
             "status": status, "run_status": self.run_status(status), "mode": self.mode, "n": n, "dt": self.dt,
