@@ -328,20 +328,7 @@ class SimulatorCore:
         self.late_ticks += bool(out.late) and not overrun
         if any(0 < c < zero for c in self.rec_rows[-1]):
             self.fallback_steps += 1
-        switch = None
-        if self.mode == "realtime":
-            # Held (late), zero (missing) and overrun steps have no switch: the whole period
-            # with that value. A command taken for this step acts from its switch time on.
-            arr = [math.nan] * self.n
-            sw = [0.0] * self.n
-            if not overrun:
-                late_or_missing = late | missing
-                for i, a in self._arrival.items():
-                    if i not in late_or_missing:
-                        arr[i - 1], sw[i - 1] = a, self.switch_of(a)
-            self.rec_arrival.append(arr)
-            self.rec_switch.append(sw)
-            switch = sw if any(sw) else None
+        switch = self._switch_times(late | missing, overrun) if self.mode == "realtime" else None
         events = self.beam.step(out.u, len(out.late), len(out.missing), now, switch=switch)
         for ev in events:
             notes.append(Notice(f"event_{ev}", f"{ev} applied at step {self.k}"))
@@ -359,6 +346,26 @@ class SimulatorCore:
                 notes.append(Notice("revived", f"segment {i} is back from step {self.k} on"))
         self.pending_revive.clear()
         return Advance(events, tuple(notes), finished, diverged)
+
+    def _switch_times(self, not_taken, overrun):
+        """Real time: record the step's arrivals and switch times; the switch times for the plant
+        (None when all are 0). Held (late), zero (missing) and overrun steps have no switch: the
+        whole period with that value; a command taken for this step acts from its switch time on."""
+        import numpy as np
+        arr = np.full(self.n, np.nan)
+        if not overrun:
+            for i, a in self._arrival.items():
+                if i not in not_taken:
+                    arr[i - 1] = a
+        # switch_of for all N at once (nan: none taken, 0).
+        h, dt = self.actuator_period, self.dt
+        with np.errstate(invalid="ignore"):
+            sw = (np.floor(np.maximum(arr, 0.0) / h + 1e-9) + 1.0) * h
+            sw[sw >= dt - 1e-12] = dt
+        sw[np.isnan(arr)] = 0.0
+        self.rec_arrival.append(arr)
+        self.rec_switch.append(sw)
+        return sw if sw.max() > 0 else None
 
     def applied(self) -> list:
         """u_i applied over the last step [t_k-1, t_k), m/s^2, segments 1..N; nan where no command

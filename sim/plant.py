@@ -130,6 +130,8 @@ class LinearPlant(MatrixPlant):
         self.switch_h = h
         self._grid_s = np.array(offs)
         self._grid_G = G                  # (L, N, 2N): row i of G[j] is column i of G(s_j)
+        self._grid_rows = G.reshape(len(offs) * n, 2 * n)   # row j N + i: G[j][i], for one gather
+        self._grid_extra = len(offs) == m + 2                # dt is not a multiple of h: G(dt) last
         self._cols = np.arange(n)
 
     def _grid_index(self, s):
@@ -137,9 +139,11 @@ class LinearPlant(MatrixPlant):
         g = getattr(self, "_grid_s", None)
         if g is None:
             return None
-        j = np.minimum(np.rint(s / self.switch_h).astype(np.intp), len(g) - 1)
-        j[np.abs(s - self.dt) <= GRID_TOL_S] = len(g) - 1
-        if np.all(np.abs(g[j] - s) <= GRID_TOL_S):
+        j = (s * (1.0 / self.switch_h) + 0.5).astype(np.intp)      # s >= 0: the nearest grid index
+        np.minimum(j, len(g) - 1, out=j)
+        if self._grid_extra:
+            j[np.abs(s - self.dt) <= GRID_TOL_S] = len(g) - 1
+        if np.abs(g[j] - s).max() <= GRID_TOL_S:
             return j
         return None
 
@@ -153,9 +157,9 @@ class LinearPlant(MatrixPlant):
             j = self._grid_index(s)
             if j is not None:
                 # The table (prepare_switch_grid): one gather, one matrix-vector product.
-                x = self.Ad @ self.x + self.Bd @ u
-                on = j > 0
-                self.x = x + (self.u_held - u)[on] @ self._grid_G[j[on], self._cols[on]]
+                # (G[0] = 0: a segment switching at 0 adds nothing.)
+                rows = self._grid_rows.take(j * self.n + self._cols, axis=0)
+                self.x = self.Ad @ self.x + self.Bd @ u + (self.u_held - u) @ rows
             else:
                 self.x = self._cut(u, s)
         self.u_held = u

@@ -40,10 +40,12 @@ def check_switch(switch, n: int, dt: float):
     if switch is None:
         return None
     s = np.asarray(switch, dtype=float)
-    if s.shape != (n,) or not np.all(np.isfinite(s)) or np.any(s < 0) or np.any(s > dt):
+    # Two reductions (a nan fails both comparisons): this runs at every real-time step.
+    hi = s.max() if s.shape == (n,) else math.nan
+    if not (hi <= dt and s.min() >= 0.0):
         raise ParameterError("switch", s.shape if s.shape != (n,) else s.tolist(),
                              f"switch times must be N={n} values in [0, dt={dt:g}] s")
-    return s if np.any(s > 0) else None
+    return s if hi > 0 else None
 
 
 class MatrixPlant:

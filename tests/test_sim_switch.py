@@ -98,3 +98,35 @@ def test_a_bad_actuator_period_is_refused_with_one_line(h):
     with pytest.raises(ParameterError, match="actuator_period_s") as e:
         p.prepare_switch_grid(h)
     assert "\n" not in str(e.value) and "actuator_period_s" in str(e.value)
+
+
+def test_the_replay_of_a_run_with_switch_times_is_exact_and_the_zero_latency_loop_differs():
+    """A real-time-like run (commands u = K x_k acting from random grid offsets, a kick on the way)
+    replayed by spawner.replay: the run's plant under its applied commands and switch times."""
+    import json
+    from spawner.replay import offline_replay
+    n, steps = 6, 60
+    spec = ModelSpec(n=n)
+    rng = np.random.default_rng(7)
+    x0 = np.concatenate([np.linspace(0.1, 1.0, n), np.zeros(n)])
+    p = LinearPlant(spec, DT, x0)
+    p.prepare_switch_grid(H)
+    K = -0.5 * rng.random((n, 2 * n))
+    X, U, S = [p.x.copy()], [], []
+    events = np.array([[20, 1, n, 0.1]])
+    for k in range(steps):
+        u, s = K @ X[-1], rng.integers(1, 101, size=n) * H
+        s = np.minimum(s, DT)
+        p.step(u, switch=s)
+        if k + 1 == 20:
+            p.kick(n, 0.1)
+        X.append(p.x.copy())
+        U.append(u)
+        S.append(s)
+    X, U, S = np.array(X), np.array(U), np.array(S)
+    rec = json.dumps(p.record())
+    assert json.loads(rec)["actuator_period_s"] == H
+    X_off = offline_replay(spec, K, DT, steps, x0, events, plant=rec, switch=S, applied=U, states=X)
+    assert np.max(np.abs(X_off - X)) / np.max(np.abs(X)) <= 1e-13
+    X_ideal = offline_replay(spec, K, DT, steps, x0, events, plant=rec)
+    assert np.max(np.abs(X_ideal - X)) / np.max(np.abs(X)) > 1e-6
