@@ -71,7 +71,9 @@ def _gains_path(settings, spec) -> Path:
 
 def _check_verb(settings, spec, path: Path) -> None:
     """``python -m synthesis check`` on the gain directory (its summary and warnings printed)."""
-    cmd = [sys.executable, "-m", "synthesis", "check", str(path), "--n", str(spec.n), "--bc", spec.bc]
+    # --no-latency: the latency margin is a design figure (python -m synthesis check prints it), not
+    # a start check; it would add about a second to every start.
+    cmd = [sys.executable, "-m", "synthesis", "check", str(path), "--n", str(spec.n), "--bc", spec.bc, "--no-latency"]
     r = subprocess.run(cmd + (["--allow-unstable"] if settings.allow_unstable else []), capture_output=True,
                        text=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
                            [str(ROOT)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))))

@@ -141,6 +141,9 @@ def check_parser() -> argparse.ArgumentParser:
     p.add_argument("--full", action="store_true",
                    help="also the loops without reconfiguration, the post-failure responses and every pair of "
                         "non-adjacent dead segments (slower)")
+    p.add_argument("--no-latency", action="store_true",
+                   help="leave out the line of the largest uniform command latency the nominal loop holds "
+                        "(synthesis.latency; about a second at N = 40)")
     return p
 
 
@@ -247,6 +250,9 @@ def _check_main(argv):
           f"gamma_paper_plant {_fmt(m['gamma_paper_plant'])}  at {m['rate_hz']:g} Hz {_radii(m)}  "
           f"settling {settling_text(m)}  ({len(ft['scenarios'])} required scenarios, "
           f"{'fallback rows' if m['fallback_rows'] else 'no fallback rows'}){extra}")
+    if not args.no_latency:
+        from synthesis.latency import design_latency, latency_text
+        print("  " + latency_text(design_latency(args.dir, rate_hz=m["rate_hz"])))
     return 0
 
 

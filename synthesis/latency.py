@@ -23,7 +23,8 @@ import numpy as np
 from common.errors import ParameterError
 from sim.simulate import zoh
 
-__all__ = ["latency_input_matrix", "latency_loop", "latency_radius", "tolerated_latency", "design_latency"]
+__all__ = ["latency_input_matrix", "latency_loop", "latency_radius", "tolerated_latency", "design_latency",
+           "latency_text"]
 
 
 def _check_tau(tau, dt):
@@ -59,7 +60,7 @@ def latency_radius(A, B, K, dt: float, tau: float, Ad=None, Bd=None) -> float:
     return float(np.abs(np.linalg.eigvals(M)).max())
 
 
-def tolerated_latency(A, B, K, dt: float, *, scan: int = 40, tol: float = 1e-7) -> dict:
+def tolerated_latency(A, B, K, dt: float, *, scan: int = 20, tol: float = 1e-6) -> dict:
     """The largest uniform command latency in [0, dt] up to which the loop stays stable.
 
     The radius is scanned at ``scan + 1`` latencies in [0, dt]; the first stable -> unstable step
@@ -95,11 +96,22 @@ def design_latency(path, rate_hz: float | None = None) -> dict:
     """:func:`tolerated_latency` of a gain directory's nominal K on its model, at its rate (or ``rate_hz``)."""
     from sim.beam import state_space
     from synthesis.gains import read_gain_dir
+    from pathlib import Path
     from synthesis.check import _model_of
     gs = read_gain_dir(path)
-    spec = _model_of(__import__("pathlib").Path(path), gs.report, gs)
+    spec = _model_of(Path(path), gs.report, gs)
     rate = float(rate_hz if rate_hz is not None else gs.rate_hz)
     if not (math.isfinite(rate) and rate > 0):
         raise ParameterError("rate_hz", rate_hz, "must be > 0 (Hz)")
     A, B, _, _ = state_space(spec)
     return {"n": spec.n, "rate_hz": rate, **tolerated_latency(A, B, gs.K, 1.0 / rate)}
+
+
+def latency_text(r: dict) -> str:
+    """One labelled line of :func:`design_latency`'s result (``python -m synthesis check``)."""
+    dt_ms = r["dt_s"] * 1e3
+    held = (f"stable over the whole {dt_ms:g} ms period" if r["holds_period"]
+            else f"unstable at any latency" if r["tau_max_s"] == 0.0
+            else f"stable up to {r['tau_max_s'] * 1e3:.2f} ms of the {dt_ms:g} ms period")
+    return (f"nominal loop, uniform command latency: {held} at {r['rate_hz']:g} Hz (spectral radius "
+            f"{r['rho_0']:.4f} at 0, {r['rho_dt']:.4f} at one period)")

@@ -72,8 +72,15 @@ def test_yaml_round_trip_bit_exact(gain_dir):
 
 
 def test_check_ok(gain_dir, capsys):
-    rc, err = _check(gain_dir, capsys, "--n", str(N), "--rate", "100", "--bc", "paper")
+    rc = main(["check", str(gain_dir), "--n", str(N), "--rate", "100", "--bc", "paper"])
+    out, err = capsys.readouterr()
     assert rc == 0, err
+    # The labelled latency line (synthesis.latency), after the OK line.
+    lines = out.strip().splitlines()
+    assert ": OK  N=" in lines[0] and lines[1].startswith("  nominal loop, uniform command latency: ")
+    assert "at 100 Hz (spectral radius" in lines[1]
+    assert main(["check", str(gain_dir), "--no-latency"]) == 0
+    assert len(capsys.readouterr().out.strip().splitlines()) == 1
 
 
 def _edit_yaml(path, fn):
