@@ -111,7 +111,7 @@ def latency_text(r: dict) -> str:
     """One labelled line of :func:`design_latency`'s result (``python -m synthesis check``)."""
     dt_ms = r["dt_s"] * 1e3
     held = (f"stable over the whole {dt_ms:g} ms period" if r["holds_period"]
-            else f"unstable at any latency" if r["tau_max_s"] == 0.0
+            else "unstable at any latency" if r["tau_max_s"] == 0.0
             else f"stable up to {r['tau_max_s'] * 1e3:.2f} ms of the {dt_ms:g} ms period")
     return (f"nominal loop, uniform command latency: {held} at {r['rate_hz']:g} Hz (spectral radius "
             f"{r['rho_0']:.4f} at 0, {r['rho_dt']:.4f} at one period)")

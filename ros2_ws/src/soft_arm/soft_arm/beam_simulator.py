@@ -10,9 +10,9 @@ visualization_msgs/Marker line strip. Refuses gains whose model hash differs fro
 Modes: ``lockstep`` (default) steps from t_k to t_k+1 only when all N commands stamped t_k are in
 (so the distributed run is the offline discrete closed loop); ``realtime`` steps at wall-clock
 rate and reuses a late command (or applies zero past the timeout); each command acts from its
-arrival (the previous one held until the first actuator sample after it, ``actuator_period_s``). Services (std_srvs/Trigger):
-``beam_simulator/reset`` (back to the initial condition; sim time keeps running) and
-``beam_simulator/kick`` (adds ``kick_amplitude`` m/s to segment ``kick_segment``'s velocity).
+arrival (the previous one held until the first actuator sample after it, ``actuator_period_s``).
+Services (std_srvs/Trigger): ``beam_simulator/reset`` (back to the initial condition; sim time
+keeps running) and ``beam_simulator/kick`` (adds ``kick_amplitude`` m/s to segment ``kick_segment``'s velocity).
 
 At exit (end of ``duration``, SIGINT or SIGTERM) it writes ``run.npz`` and ``simulator.json`` to
 ``out_dir``, so an interrupted run still leaves complete files. The bag is the recorder's
