@@ -124,6 +124,7 @@ class Graph:
             "gains_dir": str(self.gains.path.resolve()), "n_segments": self.n, "bc": spec.bc,
             "damping": spec.damping, "damping_model": spec.damping_model, "mode": s.mode,
             "duration": float(s.duration), "command_timeout_s": float(s.command_timeout),
+            "actuator_period_s": float(s.actuator_period),
             "start_timeout_s": float(s.start_timeout), "kick_segment": s.kick_segment,
             "kick_amplitude": float(s.kick_amplitude), "out_dir": str(out.resolve()),
             # The bag is the recorder's (its own process): the simulator subscribes to no state topic.

@@ -22,7 +22,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from common.errors import GainFileError
+from common.errors import GainFileError, ParameterError
 from spawner import CONFIG, ROOT, SPAWN_TOOL, child_pythonpath
 from spawner.plan import gain_digest, profile_kw
 from spawner.supervise import child_setup
@@ -101,6 +101,10 @@ def check_gains(settings, spec):
         if rho >= 1.0:
             raise GainFileError(path, "", f"the closed loop is unstable at {gs.rate_hz:g} Hz (spectral radius "
                                           f"{rho:.6f}); refused (--allow-unstable runs it)")
+    if settings.mode == "realtime" and not settings.actuator_period <= 1.0 / gs.rate_hz:
+        # The simulator would refuse it at its start: said here, before anything is started.
+        raise ParameterError("--actuator-period", settings.actuator_period,
+                             f"must be at most the control period {1.0 / gs.rate_hz:g} s of the gains")
     return gs
 
 

@@ -78,6 +78,7 @@ class Settings:
     respawn: bool
     quiet: bool
     progress: bool                 #: the live progress line (a terminal, not ``--quiet``)
+    actuator_period: float = 1e-4  #: ``--actuator-period``: real time, the actuators' sampling period, s
 
     @property
     def per_segment(self) -> bool:
@@ -129,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep: segment's wait for a neighbour; realtime: silence after which a neighbour is "
                         "lost, s (default 1.0 lockstep, 0.4 realtime; "
                         "must be shorter than --command-timeout)")
+    p.add_argument("--actuator-period", type=float, default=1e-4, metavar="H",
+                   help="real time: the actuators' sampling period, s; a command takes over from the held one at "
+                        "the first sample after its arrival (default 1e-4)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="P",
                    help="run the simulator and the segments SCHED_FIFO at priority P (1-99), the recorder and the "
                         "spawner at nice +10 (real time; needs root or CAP_SYS_NICE: otherwise one warning line)")
@@ -201,7 +205,7 @@ def read_settings(argv, *, tty: bool | None = None):
         record=args.record,
         plot=not args.no_plot, plant=_plant_params(args), start_timeout=args.start_timeout,
         wall_timeout=args.wall_timeout, respawn=args.respawn, quiet=args.quiet,
-        progress=bool(not args.quiet and tty)), spec
+        progress=bool(not args.quiet and tty), actuator_period=float(args.actuator_period)), spec
 
 
 def _timeouts(args) -> tuple:
@@ -245,7 +249,8 @@ def validate_flags(args, spec) -> tuple:
               (SIMULATOR_PARAMS, "kick_segment", "--kick-segment", args.kick_segment),
               (SIMULATOR_PARAMS, "kick_amplitude", "--kick-amplitude", args.kick_amplitude),
               (SEGMENT_PARAMS, "recover_steps", "--recover-steps", args.recover_steps),
-              (SEGMENT_PARAMS, "on_rogue", "--on-rogue", args.on_rogue)]
+              (SEGMENT_PARAMS, "on_rogue", "--on-rogue", args.on_rogue),
+              (SIMULATOR_PARAMS, "actuator_period_s", "--actuator-period", args.actuator_period)]
     if args.w_max is not None:
         checks.append((SIMULATOR_PARAMS, "w_max", "--w-max", args.w_max))
     kind, ic, amplitude, env, rod = plant_from_args(args)

@@ -251,8 +251,10 @@ def _check_main(argv):
           f"settling {settling_text(m)}  ({len(ft['scenarios'])} required scenarios, "
           f"{'fallback rows' if m['fallback_rows'] else 'no fallback rows'}){extra}")
     if not args.no_latency:
+        from synthesis.check import gain_dir_model
         from synthesis.latency import design_latency, latency_text
-        print("  " + latency_text(design_latency(args.dir, rate_hz=m["rate_hz"])))
+        spec, gs = gain_dir_model(args.dir)
+        print("  " + latency_text(design_latency(spec, gs.K, m["rate_hz"])))
     return 0
 
 

@@ -18,7 +18,7 @@ from synthesis.gains import read_gain_dir
 from synthesis.objective import Objective
 from synthesis.scenarios import DEFAULT_E_RANGE, loop_radii, parse_e_range
 
-__all__ = ["GAMMA_RTOL", "check"]
+__all__ = ["GAMMA_RTOL", "check", "gain_dir_model"]
 
 #: Relative agreement required between a recorded and a recomputed gamma.
 GAMMA_RTOL = 1e-6
@@ -175,6 +175,14 @@ def _check_radii(report_path, rep, radii) -> None:
                 or not _same_figure(r.get("rho"), v["rho"])):
             raise GainFileError(report_path, f"radii {k}", f"{r!r} differs from the value recomputed from K.npz "
                                                            f"(rho {v['rho']!r}, '{v['scenario']}')")
+
+
+def gain_dir_model(path):
+    """``(ModelSpec, GainSet)`` of a gain directory: the model its report.json describes, checked
+    against the set's header (the check verb's reading, without the certificates)."""
+    path = Path(path)
+    gain_set = read_gain_dir(path)
+    return _model_of(path, gain_set.report, gain_set), gain_set
 
 
 def _model_of(path, rep, gain_set) -> ModelSpec:

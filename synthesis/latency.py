@@ -92,19 +92,14 @@ def tolerated_latency(A, B, K, dt: float, *, scan: int = 20, tol: float = 1e-6) 
     return {**out, "tau_max_s": lo, "holds_period": False}
 
 
-def design_latency(path, rate_hz: float | None = None) -> dict:
-    """:func:`tolerated_latency` of a gain directory's nominal K on its model, at its rate (or ``rate_hz``)."""
+def design_latency(spec, K, rate_hz: float) -> dict:
+    """:func:`tolerated_latency` of the nominal gain K (N, 2N) on the model ``spec`` at ``rate_hz``."""
     from sim.beam import state_space
-    from synthesis.gains import read_gain_dir
-    from pathlib import Path
-    from synthesis.check import _model_of
-    gs = read_gain_dir(path)
-    spec = _model_of(Path(path), gs.report, gs)
-    rate = float(rate_hz if rate_hz is not None else gs.rate_hz)
+    rate = float(rate_hz)
     if not (math.isfinite(rate) and rate > 0):
         raise ParameterError("rate_hz", rate_hz, "must be > 0 (Hz)")
     A, B, _, _ = state_space(spec)
-    return {"n": spec.n, "rate_hz": rate, **tolerated_latency(A, B, gs.K, 1.0 / rate)}
+    return {"n": spec.n, "rate_hz": rate, **tolerated_latency(A, B, np.asarray(K, dtype=float), 1.0 / rate)}
 
 
 def latency_text(r: dict) -> str:

@@ -46,7 +46,9 @@ BAD_FLAGS = [(("--u-max", 0), "--u-max=0.0"), (("--neighbour-timeout", 5), "--ne
              (("--command-timeout", 0), "--command-timeout=0.0"),
              (("--start-timeout", -1), "--start-timeout=-1.0"), (("--kick-segment", 99), "--kick-segment=99"),
              (("--kick-amplitude", "nan"), "--kick-amplitude=nan"), (("--w-max", 0), "--w-max=0.0"),
-             (("--duration", -2), "--duration=-2.0"), (("--domain-id", 300), "--domain-id=300")]
+             (("--duration", -2), "--duration=-2.0"), (("--domain-id", 300), "--domain-id=300"),
+             (("--actuator-period", 0), "--actuator-period=0.0"),
+             (("--mode", "realtime", "--actuator-period", 0.05), "--actuator-period=0.05")]   # > dt of the gains
 
 
 @pytest.mark.parametrize("flags,needle", BAD_FLAGS)

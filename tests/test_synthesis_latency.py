@@ -56,7 +56,7 @@ def test_the_latency_loop_is_the_plant_with_the_held_command_switching_at_tau():
 def test_the_tolerated_latency_is_where_the_radius_crosses_one():
     spec, A, B, Ad, Bd, K = _loop()
     # A gain this strong is stable without latency and unstable with a whole period of it.
-    r = tolerated_latency(A, B, 4.0 * K, DT)
+    r = tolerated_latency(A, B, 4.0 * K, DT, tol=1e-7)
     assert r["rho_0"] < 1.0 and r["rho_dt"] > 1.0 and not r["holds_period"]
     t = r["tau_max_s"]
     assert 0.0 < t < DT
