@@ -70,7 +70,9 @@ def test_realtime_at_100_hz_keeps_its_clock_and_declares_no_false_death(tmp_path
     sw, arr = z["switch"], z["arrival"]
     assert sw.shape == arr.shape == (400, N) and np.all(np.isfinite(sw))
     taken = np.isfinite(arr)
-    assert taken.mean() > 0.5 and np.all((sw[taken] > 0) & (sw[taken] <= DT)) and np.all(sw[~taken] == 0)
+    # Taken: every command neither held (rows 5, overrun steps too) nor zero (4).
+    assert np.array_equal(taken, ~np.isin(z["rows"], (4, 5))) and taken.any()
+    assert np.all((sw[taken] > 0) & (sw[taken] <= DT)) and np.all(sw[~taken] == 0)
     assert np.all(sw[taken] >= np.minimum(arr[taken], DT))
     assert s["command_latency_ms_median"] > 0 and s["command_latency_ms_p99"] >= s["command_latency_ms_median"]
     assert s["rel_dev_offline"] <= 1e-9 and s["rel_dev_ideal"] > s["rel_dev_offline"]
