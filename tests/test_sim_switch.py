@@ -130,3 +130,29 @@ def test_the_replay_of_a_run_with_switch_times_is_exact_and_the_zero_latency_loo
     assert np.max(np.abs(X_off - X)) / np.max(np.abs(X)) <= 1e-13
     X_ideal = offline_replay(spec, K, DT, steps, x0, events, plant=rec)
     assert np.max(np.abs(X_ideal - X)) / np.max(np.abs(X)) > 1e-6
+
+
+def test_a_rod_run_with_switch_times_is_replayed_on_the_same_rod():
+    """The Cosserat rod cuts its period at the switch times; the replay of such a run (in sequence
+    on the rod of the run's record) is the run, and the switch times change the rod's motion."""
+    import json
+    from sim.plant import make_plant
+    from spawner.replay import offline_replay
+    n, steps = 4, 6
+    spec = ModelSpec(n=n)
+    rod = make_plant("cosserat", spec, DT, initial_condition="tip-load", amplitude=0.01)
+    plain = make_plant("cosserat", spec, DT, initial_condition="tip-load", amplitude=0.01)
+    rng = np.random.default_rng(5)
+    U = rng.uniform(-0.5, 0.5, size=(steps, n))
+    S = np.minimum(rng.integers(1, 101, size=(steps, n)) * H, DT)
+    X = [rod.x.copy()]
+    for k in range(steps):
+        rod.step(U[k], switch=S[k])
+        plain.step(U[k])
+        X.append(rod.x.copy())
+    X = np.array(X)
+    rec = json.dumps(rod.record())
+    X_off = offline_replay(spec, np.zeros((n, 2 * n)), DT, steps, X[0], np.zeros((0, 4)), plant=rec, switch=S,
+                           applied=U, states=X)
+    assert np.array_equal(X_off, X)
+    assert not np.allclose(plain.x, X[-1], rtol=0, atol=1e-12)
