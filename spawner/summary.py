@@ -169,6 +169,9 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
             arr = z["arrival"][np.isfinite(z["arrival"])]
             s["command_latency_ms_median"] = float(np.median(arr) * 1e3) if arr.size else None
             s["command_latency_ms_p99"] = float(np.percentile(arr, 99) * 1e3) if arr.size else None
+            from synthesis.latency import design_latency
+            tol = design_latency(spec, gains.K, 1.0 / float(z["dt"]))
+            s["command_latency_tolerated_ms"] = tol["tau_max_s"] * 1e3
         scale = float(np.max(np.abs(X_off)))
         s["max_abs_dev_offline"] = float(np.max(np.abs(x[: steps + 1] - X_off)))
         s["rel_dev_offline"] = s["max_abs_dev_offline"] / scale if scale > 0 else float("nan")
@@ -275,7 +278,8 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
         f"deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "
         f"= {f('rel_dev_offline', '.3g')} x max|x|\n"
         + (f"  command latency (arrival after the tick) median {f('command_latency_ms_median', '.2f', ' ms')} "
-           f"p99 {f('command_latency_ms_p99', '.2f', ' ms')}; deviation from the zero-latency loop "
+           f"p99 {f('command_latency_ms_p99', '.2f', ' ms')} (the nominal loop holds a uniform latency up to "
+           f"{f('command_latency_tolerated_ms', '.2f', ' ms')}); deviation from the zero-latency loop "
            f"{f('rel_dev_ideal', '.3g')} x max|x|\n" if "rel_dev_ideal" in s else "")
         + f"  late periods {s['late_periods']} (late commands {s['late_commands']}), overruns {s['overruns']}, "
         f"late neighbour steps {s['late_neighbour_steps']}, missing commands "

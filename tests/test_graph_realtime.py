@@ -77,6 +77,7 @@ def test_realtime_at_100_hz_keeps_its_clock_and_declares_no_false_death(tmp_path
     assert s["command_latency_ms_median"] > 0 and s["command_latency_ms_p99"] >= s["command_latency_ms_median"]
     assert s["rel_dev_offline"] <= 1e-9 and s["rel_dev_ideal"] > s["rel_dev_offline"]
     assert "command latency (arrival after the tick) median" in out
+    assert s["command_latency_tolerated_ms"] == pytest.approx(DT * 1e3)       # this design holds the period
 
 
 def test_realtime_a_stopped_segment_is_late_and_a_killed_one_is_dead(tmp_path, gains):
