@@ -29,6 +29,10 @@ class ArgumentParser(argparse.ArgumentParser):
 def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
     """Run ``fn(argv)``; a SoftArmError becomes one line on stderr and exit status 2.
 
+    So does a ``ModuleNotFoundError`` for a module this Python does not have at all (the
+    environment is not set up: :func:`common.envcheck.absent_module`). Any other import error is a
+    crash: it propagates (traceback, exit status 1).
+
     Parameters
     ----------
     fn : callable
@@ -42,8 +46,10 @@ def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
     except SoftArmError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except ImportError as e:
-        from common.envcheck import missing_module_message
+    except ModuleNotFoundError as e:
+        from common.envcheck import absent_module, missing_module_message
+        if absent_module(e) is None:
+            raise       # a module of the project or a name in an installed one: a bug, with its traceback
         mod = fn.__module__
         if mod == "__main__":
             spec = getattr(sys.modules["__main__"], "__spec__", None)

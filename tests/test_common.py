@@ -27,3 +27,44 @@ def test_common_imports_no_other_package_of_the_project():
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+def _body_importing(code):
+    def body(argv):
+        exec(code, {})
+        return 0
+    return body
+
+
+def test_run_main_reports_an_absent_module_as_the_set_up_step(capsys):
+    """A module this Python does not have at all: one line naming it and `make venv`, exit 2."""
+    from common.cli import run_main
+    rc = run_main(_body_importing("import softarm_no_such_module_xyz"), [])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and "needs module 'softarm_no_such_module_xyz'" in err and "make venv" in err
+
+
+@pytest.mark.parametrize("code, kind", [
+    ("from numpy import no_such_name_xyz", ImportError),         # numpy is there; the name is not
+    ("import numpy.no_such_submodule_xyz", ModuleNotFoundError),  # numpy is there; the submodule is not
+    ("import common.no_such_module_xyz", ModuleNotFoundError),    # a module of the project that is not
+])
+def test_run_main_lets_any_other_import_error_crash(capsys, code, kind):
+    """Only a really absent module is the environment's fault; anything else propagates (traceback,
+    exit status 1 from the interpreter), and nothing is printed as if numpy were missing."""
+    from common.cli import run_main
+    with pytest.raises(kind) as info:
+        run_main(_body_importing(code), [])
+    assert "no_such" in str(info.value)
+    assert "needs module" not in capsys.readouterr().err
+
+
+def test_an_import_error_in_a_command_is_a_crash_with_its_traceback(tmp_path):
+    """The same through a real interpreter: exit status 1 and the traceback on stderr."""
+    code = ("import sys\nfrom common.cli import run_main\n"
+            "def body(argv):\n    from numpy import no_such_name_xyz\n"
+            "sys.exit(run_main(body, []))\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "Traceback" in r.stderr and "no_such_name_xyz" in r.stderr, r.stderr
+    assert "needs module" not in r.stderr
