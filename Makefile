@@ -47,10 +47,14 @@ TEST_JOBS ?= 2
 test: $(STAMP)
 	$(BIN)/python -m pytest --durations=25 $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadscope --no-loadscope-reorder) $(PYTEST_ARGS)
 
-# The quick tier for iteration (a few minutes): the tests that start no ROS node and are not
-# slow, the linter and the dependency checks among them, and one small graph over DDS.
+# The quick tier for iteration (under 3 min): the tests that start no ROS node and are not
+# slow, the linter and the dependency checks among them, and one small graph over DDS; on the
+# workers and scheduler of `make test`, the property tests on the hypothesis profile `quick`
+# (fewer examples; tests/conftest.py). TEST_JOBS=0: one process.
 check: $(STAMP)
-	$(BIN)/python -m pytest -q -m "(not ros and not slow) or quick" $(PYTEST_ARGS)
+	SOFTARM_HYPOTHESIS_PROFILE=quick $(BIN)/python -m pytest -q --durations=10 \
+	  $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadscope --no-loadscope-reorder) \
+	  -m "(not ros and not slow) or quick" $(PYTEST_ARGS)
 
 # What the tests run on: processor (family, model), BLAS kernels of numpy, scipy and cvxopt, versions.
 info: $(STAMP)

@@ -26,6 +26,16 @@ import time as _time  # noqa: E402
 from pathlib import Path as _Path  # noqa: E402
 
 import pytest  # noqa: E402
+from hypothesis import settings as _hyp_settings  # noqa: E402
+
+# The property tests' example counts: the full ones under `make test`; `make check` (the quick tier)
+# sets SOFTARM_HYPOTHESIS_PROFILE=quick, which caps every count at its max_examples
+# (tests/fuzz_budget.py: ``examples(n)``, which the tests' ``@settings`` call).
+_hyp_settings.register_profile("quick", max_examples=40)
+_HYPOTHESIS_PROFILE = os.environ.get("SOFTARM_HYPOTHESIS_PROFILE", "default")
+if _HYPOTHESIS_PROFILE not in ("default", "quick"):
+    raise pytest.UsageError(f"SOFTARM_HYPOTHESIS_PROFILE={_HYPOTHESIS_PROFILE!r}: expected 'default' or 'quick'")
+_hyp_settings.load_profile(_HYPOTHESIS_PROFILE)
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -24,6 +24,8 @@ import yaml
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from fuzz_budget import examples
+
 from common.errors import GainFileError, SoftArmError
 from synthesis.__main__ import main
 from synthesis.check import check
@@ -132,7 +134,7 @@ def _apply(p, edits):
 
 # -- segment parameters (no files: many examples) -----------------------------------------------
 
-@settings(max_examples=1500, **FUZZ)
+@settings(max_examples=examples(1500), **FUZZ)
 @given(edits=param_edits())
 @example(edits=[("set", "n_segments", 10**5000)])          # str() of a 5000-digit int: ValueError
 @example(edits=[("band", ("k_w", 1), 10**400)])             # float(int) OverflowError
@@ -211,7 +213,7 @@ def _write(path: Path, data):
     path.write_bytes(data)
 
 
-@settings(max_examples=300, **FUZZ)
+@settings(max_examples=examples(300), **FUZZ)
 @given(data=st.data())
 @example(data=None)
 def test_read_segment_file(base, data):
@@ -351,7 +353,7 @@ def _expect_gain_error(d):
     return gs
 
 
-@settings(max_examples=200, **FUZZ)
+@settings(max_examples=examples(200), **FUZZ)
 @given(data=st.data())
 @example(data=None)
 def test_read_gain_dir_npz(base, data):
@@ -378,7 +380,7 @@ def test_read_gain_dir_npz(base, data):
     assert not SPRUNG, "an object array in K.npz was unpickled"
 
 
-@settings(max_examples=80, **FUZZ)
+@settings(max_examples=examples(80), **FUZZ)
 @given(i=st.integers(0, N - 1), j=st.integers(0, 2 * N - 1), x=st.floats(allow_nan=False, allow_infinity=False))
 @example(i=1, j=1, x=np.nextafter(-10.0, 0.0))     # one ulp: the reader compares bit for bit
 def test_yaml_inconsistent_with_npz(base, i, j, x):
@@ -435,7 +437,7 @@ def report_texts(draw, valid: dict):
 
 
 @pytest.mark.filterwarnings("ignore::common.errors.ModelWarning")    # fuzzed beam parameters
-@settings(max_examples=100, **FUZZ)
+@settings(max_examples=examples(100), **FUZZ)
 @given(data=st.data())
 @example(data=None)
 def test_check_with_corrupt_report(base, data):

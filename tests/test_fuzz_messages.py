@@ -14,6 +14,8 @@ import numpy as np
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from fuzz_budget import examples
+
 from arm.control_law import SegmentLaw
 from arm.lockstep import CommandSteps, SegmentSteps
 from arm.messages import DROP_REASONS, KINDS, Reading, is_ready, parse, step_of
@@ -94,7 +96,7 @@ def _assert_clean(e: MessageError):
 
 # -- parse ----------------------------------------------------------------------------------------
 
-@settings(max_examples=1500, **FUZZ)
+@settings(max_examples=examples(1500), **FUZZ)
 @given(kind=st.sampled_from(KINDS), names=names, position=arrays(), velocity=arrays(), effort=arrays(),
        stamp=stamps, dt=st.sampled_from(DTS), expected=st.one_of(st.none(), st.integers(1, N)))
 @example(kind="state", names=[b"segment_07"], position=[0.0], velocity=[0.0], effort=[], stamp=0, dt=DT,
@@ -163,7 +165,7 @@ def test_non_numbers_and_non_integer_stamps_are_message_errors():
     assert step_of(np.int64(3 * DT), DT) == 3
 
 
-@settings(max_examples=400, **FUZZ)
+@settings(max_examples=examples(400), **FUZZ)
 @given(kind=st.sampled_from(KINDS + ("other",)), frame=st.one_of(st.text(max_size=8), st.just("ready"), junk),
        position=arrays(), velocity=arrays(), effort=arrays())
 @example(kind="command", frame="ready", position=np.zeros(2), velocity=np.zeros(0), effort=np.zeros(0))
@@ -198,7 +200,7 @@ good = st.one_of(
 )
 
 
-@settings(max_examples=400, **FUZZ)
+@settings(max_examples=examples(400), **FUZZ)
 @given(st.lists(st.one_of(events, good, good), max_size=15))
 def test_segment_core_survives_any_traffic(seq):
     """No message makes a segment raise; every drop is counted under a known reason; the buffers stay
@@ -228,7 +230,7 @@ def test_segment_core_survives_any_traffic(seq):
     assert core.stats()["segment"] == 5
 
 
-@settings(max_examples=400, **FUZZ)
+@settings(max_examples=examples(400), **FUZZ)
 @given(st.lists(st.one_of(
     st.tuples(st.just("begin"), st.integers(0, 6), st.floats(0, 100)),
     st.tuples(st.just("cmd"), st.integers(1, 4), st.integers(-2, 8), st.floats(-1e3, 1e3), st.floats(0, 100)),
@@ -256,7 +258,7 @@ def test_command_steps_bookkeeping(seq):
     assert set(steps.drops) <= set(DROP_REASONS)
 
 
-@settings(max_examples=400, **FUZZ)
+@settings(max_examples=examples(400), **FUZZ)
 @given(st.lists(st.one_of(
     st.tuples(st.just("sensor"), st.integers(-2, 8), st.floats(0, 100)),
     st.tuples(st.just("nb"), st.sampled_from([1, 3, 9]), st.integers(-2, 10)),

@@ -10,6 +10,8 @@ import pytest
 import yaml
 from hypothesis import example, given, settings, strategies as st
 
+from fuzz_budget import examples
+
 from common.errors import PlanError
 from spawner.plan import Plan, address_is_local, gain_digest, parse_plan, parse_text, read_plan
 
@@ -199,7 +201,7 @@ def _mutated():
         "domain_id": _values, "duration": _values, "gain_digest": _values})
 
 
-@settings(derandomize=True, max_examples=300, deadline=None)
+@settings(derandomize=True, max_examples=examples(300), deadline=None)
 @given(doc=st.one_of(_mutated(), st.dictionaries(_keys, _values, max_size=5), _values))
 @example(doc={"\n": 0})                                  # a key with a newline: still one line
 @example(doc={"n": 4, "hosts": {"a": {"address": "10.0.0.1", "segments": "1-4", "simulator": True, "x\ty": 1}}})
@@ -214,7 +216,7 @@ def test_fuzz_plan_documents(doc):
         assert sum(h.foxglove is not None for h in p.hosts) <= 1
 
 
-@settings(derandomize=True, max_examples=300, deadline=None)
+@settings(derandomize=True, max_examples=examples(300), deadline=None)
 @given(text=st.one_of(st.text(max_size=200), st.builds(lambda a, b: yaml.safe_dump(BASE)[:a] + b,
                                                         st.integers(0, 200), st.text(max_size=20))))
 def test_fuzz_plan_text(text):
