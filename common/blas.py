@@ -2,8 +2,8 @@
 
 Two cores, up to 41 node processes: competing OpenBLAS threads made small eigenvalue problems
 10-25x slower here (BENCHMARKS.md). A process that starts nodes or tests gives its children
-:func:`one_thread_env`; a node process calls :func:`pin_blas` before numpy loads (the
-``soft_arm`` package does it on import). Standard library only (``threadpoolctl`` is imported
+:func:`one_thread_env`; a node process calls :func:`pin_blas` when it starts
+(``soft_arm.runtime.run_node``). Standard library only (``threadpoolctl`` is imported
 only when numpy is already loaded).
 """
 

@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from common.pythonpath import child_pythonpath
+
 __all__ = ["PROTOCOL_VERSION", "key_parts", "daemon_key", "daemon_dir", "socket_path", "info_path",
            "request", "is_running", "start", "stop", "graph_snapshot", "DaemonError", "main"]
 
@@ -151,8 +153,7 @@ def start(key: str | None = None, timeout: float = START_TIMEOUT_S) -> bool:
             return False
         env = dict(os.environ)
         # the daemon must import this package whatever the caller's working directory was
-        here = str(Path(__file__).resolve().parents[1])
-        env["PYTHONPATH"] = os.pathsep.join([here] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
         log = open(daemon_dir() / f"daemon-{key}.log", "ab")
         subprocess.Popen([sys.executable, "-m", "ros2lite.daemon", "serve", "--key", key], env=env, cwd="/",
                          stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True, close_fds=True)

@@ -15,27 +15,25 @@ from Python).
 
 The ROS package's source (``ros2_ws/src/soft_arm``) goes first on ``sys.path``: the spawner
 must use the same ``soft_arm`` code (DDS profile, domain lock) as the nodes it starts, which
-get that directory on their ``PYTHONPATH``.
+get that directory on their ``PYTHONPATH`` (``common.pythonpath.child_pythonpath``). It is done
+here, on import, and not at the entry points: six spawner modules import ``soft_arm`` (lazily,
+inside functions), and they are reached from ``scripts/spawn.py``, ``python -m spawner``, the
+harness of the tests and benchmarks, and the tests that import ``spawner.plan`` or
+``spawner.settings`` directly; an entry point that forgot the edit would silently run an
+installed ``soft_arm`` that may be older than the source its nodes run. Every one of those
+paths imports this package first, so this is the one place that covers them all.
 """
 
 from __future__ import annotations
 
-import os
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
+from common.pythonpath import PKG_SRC, ROOT
+
 CONFIG = PKG_SRC / "config"
 #: The tool named in a run directory's output marker (``common.outputs``).
 SPAWN_TOOL = "scripts/spawn.py"
 if str(PKG_SRC) not in sys.path:
     sys.path.insert(0, str(PKG_SRC))
 
-__all__ = ["ROOT", "PKG_SRC", "CONFIG", "SPAWN_TOOL", "child_pythonpath"]
-
-
-def child_pythonpath(existing: str | None = None) -> str:
-    """The ``PYTHONPATH`` of a process the spawner (or a test) starts: the package source, the
-    project, then ``existing``."""
-    return os.pathsep.join([str(PKG_SRC), str(ROOT)] + ([existing] if existing else []))
+__all__ = ["ROOT", "PKG_SRC", "CONFIG", "SPAWN_TOOL"]

@@ -9,7 +9,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from spawner import child_pythonpath
+from common.pythonpath import child_pythonpath
 from spawner.flags import parse_foxglove
 from spawner.plan import profile_kw
 from spawner.supervise import Proc

@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from common.blas import one_thread_env
-from spawner import PKG_SRC, ROOT, child_pythonpath
+from common.pythonpath import child_pythonpath
+from spawner import PKG_SRC, ROOT
 
 SPAWN = ROOT / "scripts" / "spawn.py"
 PY = sys.executable

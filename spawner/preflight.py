@@ -23,7 +23,8 @@ import sys
 from pathlib import Path
 
 from common.errors import GainFileError
-from spawner import CONFIG, ROOT, SPAWN_TOOL, child_pythonpath
+from common.pythonpath import child_pythonpath
+from spawner import CONFIG, ROOT, SPAWN_TOOL
 from spawner.plan import gain_digest, profile_kw
 from spawner.supervise import child_setup
 
@@ -73,8 +74,7 @@ def _check_verb(settings, spec, path: Path) -> None:
     """``python -m synthesis check`` on the gain directory (its summary and warnings printed)."""
     cmd = [sys.executable, "-m", "synthesis", "check", str(path), "--n", str(spec.n), "--bc", spec.bc]
     r = subprocess.run(cmd + (["--allow-unstable"] if settings.allow_unstable else []), capture_output=True,
-                       text=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
-                           [str(ROOT)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))))
+                       text=True, env=dict(os.environ, PYTHONPATH=child_pythonpath(os.environ.get("PYTHONPATH"))))
     if r.returncode != 0:
         line = (r.stderr.strip().splitlines() or [f"exit status {r.returncode}"])[-1]
         raise GainFileError(path, "", f"synthesis check failed: {line.removeprefix('error: ')}")

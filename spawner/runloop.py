@@ -16,7 +16,8 @@ import subprocess
 import sys
 import time
 
-from spawner import ROOT, child_pythonpath
+from common.pythonpath import child_pythonpath
+from spawner import ROOT
 from spawner.finish import HOST_LOST, RUN_ABORTED, RUN_FINISHED, finish, sim_status
 from spawner.graph import Graph
 from spawner.preflight import prepare_out

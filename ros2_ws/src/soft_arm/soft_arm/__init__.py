@@ -3,11 +3,7 @@
 The logic lives in the ROS-free packages ``arm`` (control law, lockstep, message validation),
 ``synthesis.gains`` (gain format) and ``sim`` (beam model); these nodes only move messages.
 
-Importing the package pins numpy's BLAS to one thread (``common.blas.pin_blas``: 41 processes
-with default threading thrash a 2-core machine). The package runs before any of its modules, so
-every node module gets this with its first line of imports, before numpy loads.
+Importing the package has no side effect: a node process pins numpy's BLAS to one thread when it
+starts (``soft_arm.runtime.run_node`` calls ``common.blas.pin_blas``), and the spawner, which
+imports ``soft_arm.domain`` and ``soft_arm.dds``, is left as it is.
 """
-
-from common.blas import pin_blas as _pin_blas
-
-_pin_blas()

@@ -1,7 +1,7 @@
 """Process plumbing shared by the node executables: executor loop, stack dumps, clean exit.
 
-numpy's BLAS is pinned to one thread by the package (``soft_arm/__init__.py``), which runs before
-this module and every other one.
+:func:`run_node` pins numpy's BLAS to one thread first (``common.blas.pin_blas``; the spawner
+also starts every node with the variables set, so its nodes' BLAS loads with one thread).
 """
 
 from __future__ import annotations
@@ -286,6 +286,9 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
         In practice :func:`teardown` ends the process with it (``os._exit``) before it returns.
     """
     import traceback
+
+    from common.blas import pin_blas
+    pin_blas()      # 41 node processes on 2 cores: one BLAS thread each (common/blas.py)
 
     import rclpy
     import rclpy.executors
