@@ -66,8 +66,8 @@ def test_wrong_model_is_refused(tmp_path, capsys):
     assert r.returncode == 2 and "model_hash" in r.stderr
 
 
-def test_simulator_refuses_gains_of_another_model(tmp_path):
-    env = node_env({"ROS_DOMAIN_ID": "19"})
+def test_simulator_refuses_gains_of_another_model(tmp_path, domain_id):
+    env = node_env({"ROS_DOMAIN_ID": str(domain_id)})
     r = subprocess.run([PY, "-m", "soft_arm.beam_simulator", "--ros-args", "-p", f"gains_dir:={gains_for(10)}",
                         "-p", "n_segments:=10", "-p", "E:=6000.0"], env=env, capture_output=True, text=True,
                        timeout=60)
@@ -81,23 +81,23 @@ def test_simulator_refuses_gains_of_another_model(tmp_path):
     (lambda p: p.update(segment_index=12), "segment_index"),
     (lambda p: p.pop("model_hash"), "model_hash"),
 ])
-def test_segment_node_refuses_bad_parameters(tmp_path, edit, needle):
+def test_segment_node_refuses_bad_parameters(tmp_path, edit, needle, domain_id):
     src = gains_for(10) / "segment_01.yaml"
     doc = yaml.safe_load(src.read_text())
     edit(doc["/arm/segment_01"]["ros__parameters"])
     f = tmp_path / "segment_01.yaml"
     f.write_text(yaml.safe_dump(doc))
     r = subprocess.run([PY, "-m", "soft_arm.segment_node", "--ros-args", "-r", "__node:=segment_01", "-r",
-                        "__ns:=/arm", "--params-file", str(f)], env=node_env({"ROS_DOMAIN_ID": "19"}),
+                        "__ns:=/arm", "--params-file", str(f)], env=node_env({"ROS_DOMAIN_ID": str(domain_id)}),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("error: ")
 
 
-def test_segment_node_refuses_a_name_that_does_not_match_its_index(tmp_path):
+def test_segment_node_refuses_a_name_that_does_not_match_its_index(tmp_path, domain_id):
     r = subprocess.run([PY, "-m", "soft_arm.segment_node", "--ros-args", "-r", "__node:=segment_02", "-r",
                         "__ns:=/arm", "--params-file", str(gains_for(10) / "segment_01.yaml")],
-                       env=node_env({"ROS_DOMAIN_ID": "19"}), capture_output=True, text=True, timeout=60)
+                       env=node_env({"ROS_DOMAIN_ID": str(domain_id)}), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert "segment_index" in r.stderr or "missing" in r.stderr

@@ -35,6 +35,8 @@ NO_PROBE = ["--probe-timeout", "0"]
 DURATION_S, STEPS = 20.0, 2000
 
 
+# The 10.213.X.0/24 subnet is this module's own (fixed namespace names, one netns module at a time);
+# X is not the DDS domain, which is leased (the domain_id fixture) and written into the plan.
 def _plan(tmp_path, domain, gains, **extra):
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.71.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.71.2", "segments": "1-5"},
@@ -79,13 +81,13 @@ def _ns_gone(prefix: str) -> bool:
                    subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout.splitlines())
 
 
-def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_path):
+def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_path, domain_id):
     from spawner.netns import run_plan
     from sim.params import ModelSpec
     from sim.simulate import simulate
     from synthesis.gains import read_gain_dir
     gains = synthesized_gains(10)
-    plan = _plan(tmp_path, 71, gains, duration=DURATION_S)
+    plan = _plan(tmp_path, domain_id, gains, duration=DURATION_S)
     out = tmp_path / "run"
     seen = {}
 
@@ -142,11 +144,11 @@ def test_three_hosts_lockstep_equals_offline_and_every_host_sees_the_graph(tmp_p
     assert not (out / "sim" / "stats" / "segment_01.json").exists()
 
 
-def test_three_hosts_discovery_server_mode(tmp_path):
+def test_three_hosts_discovery_server_mode(tmp_path, domain_id):
     from spawner.netns import run_plan
     gains = gains_for(10)
     # Long enough for the node lists to finish while the graph is still up.
-    plan = _plan(tmp_path, 72, gains, duration=20.0, discovery={"mode": "server", "server_host": "sim"})
+    plan = _plan(tmp_path, domain_id, gains, duration=20.0, discovery={"mode": "server", "server_host": "sim"})
     out = tmp_path / "run"
     seen = {}
     want = sorted([f"/arm/segment_{i:02d}" for i in range(1, 11)] + ["/arm/beam_simulator", "/arm/recorder"])
@@ -168,10 +170,10 @@ def test_three_hosts_discovery_server_mode(tmp_path):
     assert _ns_gone(r["prefix"])
 
 
-def test_simulator_host_lost(tmp_path):
+def test_simulator_host_lost(tmp_path, domain_id):
     from spawner.netns import run_plan
     gains = gains_for(10)
-    plan = _plan(tmp_path, 73, gains, duration=8.0, host_lost_timeout=3.0)
+    plan = _plan(tmp_path, domain_id, gains, duration=8.0, host_lost_timeout=3.0)
     out = tmp_path / "run"
     when = {}
 

@@ -5,7 +5,7 @@ simulator keeps stepping (those segments' commands zero after the command timeou
 falls back), the recorder on the simulator host loses nothing of the other hosts, and the
 summary names the lost segments and when they left and came back. Five adjacent dead segments
 are beyond any certificate: the run completes, and stability is reported, not promised.
-Skipped with a one-line reason where namespaces cannot be made. Domain 74.
+Skipped with a one-line reason where namespaces cannot be made. A leased domain (``domain_id``).
 """
 
 from __future__ import annotations
@@ -29,13 +29,15 @@ pytestmark = [pytest.mark.ros, pytest.mark.netns, pytest.mark.slow, pytest.mark.
 NO_PROBE = ["--probe-timeout", "0"]
 
 
-def test_a_segments_host_link_goes_down_and_comes_back(tmp_path):
+# The 10.213.X.0/24 subnet is this module's own (fixed namespace names, one netns module at a time);
+# X is not the DDS domain, which is leased (the domain_id fixture) and written into the plan.
+def test_a_segments_host_link_goes_down_and_comes_back(tmp_path, domain_id):
     from spawner.netns import run_plan
     gains = synthesized_gains(10)
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.74.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.74.2", "segments": "1-5"},
                             "b": {"address": "10.213.74.3", "segments": "6-10"}},
-         "domain_id": 74, "gains": str(gains), "duration": 30.0, "host_lost_timeout": 15.0}
+         "domain_id": domain_id, "gains": str(gains), "duration": 30.0, "host_lost_timeout": 15.0}
     plan = tmp_path / "plan.yaml"
     plan.write_text(yaml.safe_dump(d, sort_keys=False))
     out = tmp_path / "run"

@@ -6,7 +6,7 @@ the protocol's own frames) runs inside host a's namespace (``ip netns exec``) an
 advertise of every segment topic of all three hosts and a state message of segment 8, which runs
 on host b: the bridge uses host a's DDS profile (its plan address), not loopback. Real time at
 50 Hz (hand-made gains written for 50 Hz), so the run lasts a known wall time. Skipped with a
-one-line reason where namespaces cannot be made. Domain 81.
+one-line reason where namespaces cannot be made. A leased domain (``domain_id``).
 """
 
 from __future__ import annotations
@@ -67,12 +67,14 @@ def _gains_50hz() -> Path:
     return gains_for(10, out, rate_hz=50.0)
 
 
-def test_the_bridge_on_a_segments_host_sees_every_host(tmp_path):
+# The 10.213.X.0/24 subnet is this module's own (fixed namespace names, one netns module at a time);
+# X is not the DDS domain, which is leased (the domain_id fixture) and written into the plan.
+def test_the_bridge_on_a_segments_host_sees_every_host(tmp_path, domain_id):
     from spawner.netns import run_plan
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.81.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.81.2", "segments": "1-5", "foxglove": "10.213.81.2:0"},
                             "b": {"address": "10.213.81.3", "segments": "6-10"}},
-         "mode": "realtime", "rate": 50.0, "duration": 45.0, "domain_id": 81, "gains": str(_gains_50hz())}
+         "mode": "realtime", "rate": 50.0, "duration": 45.0, "domain_id": domain_id, "gains": str(_gains_50hz())}
     plan = tmp_path / "plan.yaml"
     plan.write_text(yaml.safe_dump(d, sort_keys=False))
     out = tmp_path / "run"

@@ -8,7 +8,7 @@ The gains are designed for that rate (the hand-made stable set of ``graph_fixtur
 its control rate, so the plan's ``rate`` and the gains agree). Pass: every host exits 0 and fewer
 than 1 % of the periods are late (a period with any command not in at its tick). The load average is
 in the failure message: the machine is shared, and a late period is a fact of the machine as much as of the graph.
-Skipped with a one-line reason where namespaces cannot be made. Domain 80.
+Skipped with a one-line reason where namespaces cannot be made. A leased domain (``domain_id``).
 """
 
 from __future__ import annotations
@@ -46,13 +46,15 @@ def _gains_at_rate() -> Path:
     return gains_for(10, out, rate_hz=RATE_HZ)
 
 
-def test_three_hosts_real_time_20hz_under_one_percent_late(tmp_path):
+# The 10.213.X.0/24 subnet is this module's own (fixed namespace names, one netns module at a time);
+# X is not the DDS domain, which is leased (the domain_id fixture) and written into the plan.
+def test_three_hosts_real_time_20hz_under_one_percent_late(tmp_path, domain_id):
     from spawner.netns import run_plan
     gains = _gains_at_rate()
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.80.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.80.2", "segments": "1-5"},
                             "b": {"address": "10.213.80.3", "segments": "6-10"}},
-         "mode": "realtime", "rate": RATE_HZ, "duration": DURATION_S, "domain_id": 80, "gains": str(gains)}
+         "mode": "realtime", "rate": RATE_HZ, "duration": DURATION_S, "domain_id": domain_id, "gains": str(gains)}
     plan = tmp_path / "plan.yaml"
     plan.write_text(yaml.safe_dump(d, sort_keys=False))
     out = tmp_path / "run"

@@ -12,7 +12,7 @@ runs: they must see no arm node or topic, receive nothing, and the rogue watch m
 (Not from the start: a stranger whose handshakes fail holds the listening ports it reaches, which
 delays every later connection to them; availability is not what TLS gives, README "Security
 model".)
-Skipped with a one-line reason where namespaces cannot be made. Domain 76.
+Skipped with a one-line reason where namespaces cannot be made. A leased domain, written into the plan.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 import yaml
 
-from graph_fixtures import PY, node_env, synthesized_gains
+from graph_fixtures import PY, domain_lease, node_env, synthesized_gains
 from spawner.netns import available
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,7 +36,8 @@ _WHY = available()
 pytestmark = [pytest.mark.ros, pytest.mark.netns, pytest.mark.slow, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
-DOMAIN = 76
+# The 10.213.76.0/24 subnet is this module's own (fixed namespace names, one netns module at a
+# time); its 76 is not the DDS domain, which the run leases (tls_run) and writes into the plan.
 ADDR = {"sim": "10.213.76.1", "a": "10.213.76.2", "b": "10.213.76.3"}
 STRANGER_ADDR = "10.213.76.9"
 #: At most this long (wall s); the strangers stop when the run has ended (a stop file).
@@ -146,11 +147,11 @@ rclpy.shutdown()
 '''
 
 
-def _plan(tmp_path, gains, certs, digest):
+def _plan(tmp_path, domain, gains, certs, digest):
     d = {"n": 10, "hosts": {"sim": {"address": ADDR["sim"], "simulator": True, "recorder": True},
                             "a": {"address": ADDR["a"], "segments": "1-5"},
                             "b": {"address": ADDR["b"], "segments": "6-10", "tls_port": 27300}},
-         "domain_id": DOMAIN, "gains": str(gains), "duration": STEPS / 100,
+         "domain_id": domain, "gains": str(gains), "duration": STEPS / 100,
          "start_timeout": 90.0, "host_lost_timeout": 30.0,
          "security": "tls",
          "certs": str(certs),
@@ -174,18 +175,19 @@ def _stranger_envs(tmp_path, plan, certs: Path, foreign: Path) -> dict:
     conf = d / "openssl.cnf"
     conf.write_text(openssl_conf_text())
     peers = all_listeners(plan)
+    domain = plan.domain_id
     envs = {}
     for name, cdir, with_cert in (("stranger_ok", d / "ok", True), ("stranger_foreign", foreign / "a", True),
                                   ("stranger_nocert", certs / "a", False)):
         xml = d / f"{name}.xml"
-        xml.write_text(tls_profile_xml(DOMAIN, address=STRANGER_ADDR, listen_port=None, peers=peers,
+        xml.write_text(tls_profile_xml(domain, address=STRANGER_ADDR, listen_port=None, peers=peers,
                                        cert=(cdir / "cert.pem") if with_cert else None,
                                        key=(cdir / "key.pem") if with_cert else None, ca=cdir / "ca.pem"))
-        envs[name] = strip_env(node_env({**client_env(xml, DOMAIN), "OPENSSL_CONF": str(conf)}))
+        envs[name] = strip_env(node_env({**client_env(xml, domain), "OPENSSL_CONF": str(conf)}))
     # A plain participant as the arm would be without TLS: UDP to every host address.
     xml = d / "stranger_udp.xml"
-    xml.write_text(profile_xml(DOMAIN, 24, address=STRANGER_ADDR, peers=list(ADDR.values()), shared_memory=False))
-    envs["stranger_udp"] = strip_env(node_env(client_env(xml, DOMAIN)))
+    xml.write_text(profile_xml(domain, 24, address=STRANGER_ADDR, peers=list(ADDR.values()), shared_memory=False))
+    envs["stranger_udp"] = strip_env(node_env(client_env(xml, domain)))
     return envs
 
 
@@ -228,15 +230,21 @@ def _wait_started(out: Path, timeout=150.0) -> bool:
 
 @pytest.fixture(scope="module")
 def tls_run(tmp_path_factory):
+    """The shared run, on a domain leased for it (released once the run has ended: the tests read its results)."""
+    with domain_lease() as domain:
+        return _tls_run(tmp_path_factory, domain)
+
+
+def _tls_run(tmp_path_factory, domain):
     from spawner.netns import run_plan
     from spawner.plan import read_plan
     from spawner.tls import make_certs
     tmp = tmp_path_factory.mktemp("tls_hosts")
     gains = synthesized_gains(10)
-    first = _plan(tmp, gains, tmp / "certs", "0" * 64)
+    first = _plan(tmp, domain, gains, tmp / "certs", "0" * 64)
     digest = make_certs(read_plan(first), tmp / "certs")
     make_certs(read_plan(first), tmp / "foreign")
-    plan_file = _plan(tmp, gains, tmp / "certs", digest)
+    plan_file = _plan(tmp, domain, gains, tmp / "certs", digest)
     plan = read_plan(plan_file)
     envs = _stranger_envs(tmp, plan, tmp / "certs", tmp / "foreign")
     out = tmp / "run"

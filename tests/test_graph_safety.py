@@ -63,22 +63,22 @@ def test_a_bad_flag_is_refused_by_the_command_too(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def _node(module, params_file, *params):
+def _node(module, params_file, *params, domain_id):
     argv = [PY, "-m", module, "--ros-args", "-r", "__ns:=/arm"]
     if module.endswith("segment_node"):
         argv += ["-r", "__node:=segment_01", "--params-file", str(params_file)]
     for p in params:
         argv += ["-p", p]
-    return subprocess.run(argv, cwd=ROOT, env=node_env({"ROS_DOMAIN_ID": "21"}), capture_output=True, text=True,
-                          timeout=60)
+    return subprocess.run(argv, cwd=ROOT, env=node_env({"ROS_DOMAIN_ID": str(domain_id)}), capture_output=True,
+                          text=True, timeout=60)
 
 
 @pytest.mark.parametrize("param,needle", [("neighbour_timeout_s:=-1.0", "neighbour_timeout_s=-1.0"),
                                           ("ready_resend_s:=0.0", "ready_resend_s=0.0"),
                                           ("log_throttle_s:=-3.0", "log_throttle_s=-3.0"),
                                           ("u_max:=0.0", "u_max=0.0")])
-def test_segment_node_refuses_a_bad_parameter(param, needle):
-    r = _node("soft_arm.segment_node", gains_for(4) / "segment_01.yaml", param)
+def test_segment_node_refuses_a_bad_parameter(param, needle, domain_id):
+    r = _node("soft_arm.segment_node", gains_for(4) / "segment_01.yaml", param, domain_id=domain_id)
     line = _refused(r)
     assert needle in line and "/arm/segment_01" in line
 
@@ -88,8 +88,9 @@ def test_segment_node_refuses_a_bad_parameter(param, needle):
                                           ("marker_every:=-5", "marker_every=-5"),
                                           ("kick_amplitude:=.nan", "kick_amplitude=nan"),
                                           ("w_max:=0.0", "w_max=0.0")])
-def test_simulator_refuses_a_bad_parameter(param, needle):
-    r = _node("soft_arm.beam_simulator", None, f"gains_dir:={gains_for(4)}", "n_segments:=4", param)
+def test_simulator_refuses_a_bad_parameter(param, needle, domain_id):
+    r = _node("soft_arm.beam_simulator", None, f"gains_dir:={gains_for(4)}", "n_segments:=4", param,
+              domain_id=domain_id)
     line = _refused(r)
     assert needle in line and "/arm/beam_simulator" in line
 

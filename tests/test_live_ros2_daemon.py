@@ -1,8 +1,8 @@
 """The ``ros2`` daemon: keyed by what decides the view, complete, quick, and gone when told.
 
 Every command runs as its own process (``python -m ros2lite``), with the environment the
-spawner hands to clients and a private daemon directory, against one 10-segment arm (domain
-63, ``--respawn``). Each test's daemons are stopped in teardown; no process is left behind.
+spawner hands to clients and a private daemon directory, against one 10-segment arm (on a
+leased domain, ``--respawn``). Each test's daemons are stopped in teardown; no process is left behind.
 """
 
 import json
@@ -35,6 +35,7 @@ def test_key_follows_what_decides_the_view_and_nothing_else(tmp_path):
     a, b = tmp_path / "a.xml", tmp_path / "b.xml"
     a.write_text("<dds/>")
     b.write_text("<dds/>")
+    # daemon_key is a pure function of these values: the domain ids 63 and 64 are data, no DDS runs
     base = {"ROS_DOMAIN_ID": "63", "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
             "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "FASTRTPS_DEFAULT_PROFILES_FILE": str(a)}
     k = daemon_key(base)

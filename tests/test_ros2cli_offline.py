@@ -22,9 +22,21 @@ from sensor_msgs.msg import Imu, JointState
 from visualization_msgs.msg import Marker
 
 ROOT = Path(__file__).resolve().parents[1]
-# no DDS traffic is expected here; a private domain in the CLI range keeps it that way anyway
-ENV = {**os.environ, "ROS_DOMAIN_ID": "45", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-       "ROS2LITE_NO_DELEGATE": "1", "PYTHONPATH": str(ROOT)}
+# no DDS traffic is expected here; a leased domain (_leased_domain) keeps it that way anyway
+ENV = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS2LITE_NO_DELEGATE": "1",
+       "PYTHONPATH": str(ROOT)}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _leased_domain():
+    """A DDS domain id no other test or arm of the machine uses, in ENV for every test of the module."""
+    from graph_fixtures import domain_lease
+    with domain_lease() as d:
+        ENV["ROS_DOMAIN_ID"] = str(d)
+        try:
+            yield d
+        finally:
+            ENV.pop("ROS_DOMAIN_ID", None)
 
 VERBS = {"node": ["list", "info"], "topic": ["list", "info", "type", "echo", "hz", "pub"],
          "param": ["list", "get", "set", "dump"], "service": ["list", "type", "call"],
