@@ -29,6 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from common.atomic import atomic_file
 from common.pythonpath import child_pythonpath
 
 __all__ = ["PROTOCOL_VERSION", "key_parts", "daemon_key", "daemon_dir", "socket_path", "info_path",
@@ -345,9 +346,8 @@ def serve(key: str) -> int:
         return 2
     server = _Server(key)
     info = {"pid": os.getpid(), "key": key, "parts": key_parts(), "started": time.time()}
-    tmp = info_path(key).with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(info, indent=1))
-    os.replace(tmp, info_path(key))
+    text = json.dumps(info, indent=1).encode()
+    atomic_file(info_path(key), lambda f: f.write(text))
     rc = 0
     try:
         rc = server.run()

@@ -9,12 +9,12 @@ from one mapping (:func:`bag_info`), as are the ``offered_qos_profiles`` text of
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import yaml
 from mcap.records import Metadata
+
+from common.atomic import atomic_file
 
 __all__ = ["METADATA_VERSION", "qos_profiles_yaml", "bag_info", "rosbag2_record", "write_metadata_yaml",
            "read_metadata_yaml", "CUSTOM_DATA_RECORD"]
@@ -101,18 +101,9 @@ def rosbag2_record(info: dict) -> Metadata:
 
 def write_metadata_yaml(bag_dir: Path, info: dict) -> None:
     """metadata.yaml, atomically: a reader sees the old file, none, or the whole new one."""
-    text = _yaml({"rosbag2_bagfile_information": info})
-    fd, tmp = tempfile.mkstemp(prefix=".metadata.", suffix=".yaml.tmp", dir=bag_dir)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; the bag's other file is not
-        os.replace(tmp, bag_dir / "metadata.yaml")
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    text = _yaml({"rosbag2_bagfile_information": info}).encode("utf-8")
+    # the mode of the bag's other file (0644), whatever the umask
+    atomic_file(Path(bag_dir) / "metadata.yaml", lambda fh: fh.write(text), mode=0o644, fsync=True)
 
 
 def read_metadata_yaml(bag_dir: Path) -> dict | None:

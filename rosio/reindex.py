@@ -12,13 +12,13 @@ messages.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.records import Channel, Header, Metadata, MetadataIndex, Schema
+
+from common.atomic import atomic_file
 
 from rosio.mcap_records import (CHUNK_HEAD, LE32, LE64, MAGIC, REC_HEAD, chunk_entry, decompress, file_end,
                                 read_record, record_bytes, scan, totals)
@@ -246,15 +246,7 @@ def _info(file_name: str, found: _Found, chunks: list, custom_data: dict) -> dic
 
 def _replace_file(mcap_path: Path, parts: list) -> None:
     """Replace ``mcap_path`` by the concatenation of ``parts``, atomically (temp file, fsync, rename)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{mcap_path.name}.", suffix=".tmp", dir=mcap_path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            for p in parts:
-                fh.write(p)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, mcap_path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    def write(fh):
+        for p in parts:
+            fh.write(p)
+    atomic_file(mcap_path, write, mode=0o644, fsync=True)

@@ -133,9 +133,7 @@ def _validate(args, argv):
 def _simulate(args):
     import numpy as np
 
-    import os
-    import tempfile
-
+    from common.atomic import atomic_paths
     from sim.simulate import DEFAULT_DT, DEFAULT_T, simulate
 
     spec = spec_from_args(args)
@@ -186,19 +184,9 @@ def _simulate(args):
     record["status"] = status
     traj.extra = {"plant": np.array(json.dumps(record, sort_keys=True)), "status": np.array(status)}
     # both files are written under temporary names first, then renamed into place
-    tmps = []
-    try:
-        for pth, save in ((out, traj.save_npz), (csv_path, traj.save_csv)):
-            fd, tmp = tempfile.mkstemp(dir=pth.parent, prefix=f".{pth.name}.", suffix=".tmp")
-            os.close(fd)
-            tmps.append(tmp)
-            save(tmp)
-        os.replace(tmps[0], out)
-        os.replace(tmps[1], csv_path)
-    finally:
-        for tmp in tmps:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+    with atomic_paths(out, csv_path) as (tmp_npz, tmp_csv):
+        traj.save_npz(tmp_npz)
+        traj.save_csv(tmp_csv)
     from sim.simulate import finite_max_abs, settling, settling_text
     rho = None
     if K is not None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +43,7 @@ def plot_response(path, t, x, u, x_off, spec, s):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from common.atomic import atomic_file
     from sim.beam import node_positions
     n = spec.n
     xs = node_positions(spec)
@@ -90,8 +90,8 @@ def plot_response(path, t, x, u, x_off, spec, s):
     for ax in (ax3, ax4):
         _mark_events(ax, events)
     fig.tight_layout()
-    tmp = Path(path).with_name("." + Path(path).name + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        atomic_file(path, lambda f: fig.savefig(f, format=Path(path).suffix.lstrip(".") or "png", dpi=90))
+    finally:
+        plt.close(fig)
     return path

@@ -233,12 +233,9 @@ def prepare_out(out: Path, overwrite: bool) -> None:
 
     Called only after every check has passed, so a refused start leaves the target as it was.
     """
-    import shutil
-    import tempfile
+    from common.atomic import discard_dir
     from common.outputs import write_marker
     if out.exists() and overwrite and any(out.iterdir()):
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
-        os.replace(out, old / "d")
-        shutil.rmtree(old, ignore_errors=True)
+        discard_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     write_marker(out, SPAWN_TOOL, [])

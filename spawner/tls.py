@@ -180,8 +180,7 @@ def make_certs(plan, out, days: float = DEFAULT_DAYS) -> str:
     into a sibling temp directory, then renamed into place, so a failure leaves nothing. Keys are
     mode 0600, directories 0700. The CA key stays in ``out/ca``: copy only ``out/<host>`` to a host.
     """
-    import shutil
-    import tempfile
+    from common.atomic import atomic_dir
     from common.errors import OutputExistsError
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -190,8 +189,7 @@ def make_certs(plan, out, days: float = DEFAULT_DAYS) -> str:
     if not 0 < days <= 36500:
         raise SoftArmError(f"--days={days!r}: must be in (0, 36500]")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
-    try:
+    with atomic_dir(out, mode=0o700) as tmp:        # an empty out (checked above) is replaced
         ca_key, ca_cert = new_ca(10 * days)
         (tmp / "ca").mkdir(mode=0o700)
         (tmp / "ca" / "ca.pem").write_bytes(cert_pem(ca_cert))
@@ -203,12 +201,6 @@ def make_certs(plan, out, days: float = DEFAULT_DAYS) -> str:
             d.mkdir(mode=0o700)
             key, cert = issue(ca_key, ca_cert, h.name, h.address, days)
             write_host_files(d, ca_cert, key, cert)
-        if out.exists():
-            out.rmdir()                  # empty (checked above); rename needs it gone or empty
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return ca_sha256_of(cert_pem(ca_cert))
 
 

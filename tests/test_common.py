@@ -69,3 +69,43 @@ def test_an_import_error_in_a_command_is_a_crash_with_its_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 1 and "Traceback" in r.stderr and "no_such_name_xyz" in r.stderr, r.stderr
     assert "needs module" not in r.stderr
+
+
+def test_atomic_file_mode_and_no_temp_left(tmp_path):
+    from common.atomic import atomic_file
+    f = atomic_file(tmp_path / "key.pem", lambda fh: fh.write(b"secret"), mode=0o600, fsync=True)
+    assert f.read_bytes() == b"secret" and (f.stat().st_mode & 0o777) == 0o600
+    with pytest.raises(RuntimeError):
+        atomic_file(f, lambda fh: (fh.write(b"half"), (_ for _ in ()).throw(RuntimeError("boom"))))
+    assert f.read_bytes() == b"secret" and sorted(p.name for p in tmp_path.iterdir()) == ["key.pem"]
+
+
+def test_atomic_paths_renames_all_or_none(tmp_path):
+    from common.atomic import atomic_paths
+    a, b = tmp_path / "run.npz", tmp_path / "run.csv"
+    a.write_text("old a")
+    with pytest.raises(RuntimeError):
+        with atomic_paths(a, b) as (ta, tb):
+            ta.write_text("new a")
+            raise RuntimeError("the second file failed")
+    assert a.read_text() == "old a" and not b.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]
+    with atomic_paths(a, b) as (ta, tb):
+        ta.write_text("new a")
+        tb.write_text("new b")
+        assert not b.exists()                     # nothing in place before both are written
+    assert a.read_text() == "new a" and b.read_text() == "new b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.npz"]
+
+
+def test_atomic_dir_mode_and_discard_dir(tmp_path):
+    from common.atomic import atomic_dir, discard_dir
+    out = tmp_path / "certs"
+    out.mkdir()
+    with atomic_dir(out, mode=0o700) as d:
+        (d / "x").write_text("1")
+    assert (out.stat().st_mode & 0o777) == 0o700 and (out / "x").read_text() == "1"
+    discard_dir(out)
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(OSError):
+        discard_dir(out)                           # gone: an error, and no temp directory left
+    assert list(tmp_path.iterdir()) == []

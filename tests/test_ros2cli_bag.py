@@ -21,6 +21,7 @@ import pytest
 import yaml
 
 from rosio import interfaces
+from common import atomic as atomic_module
 from rosio import metadata as metadata_module
 from rosio import writer as writer_module
 from rosio.cdr import cdr_size
@@ -435,7 +436,8 @@ def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_pat
 # The writer's functions that change its state or its files, (module file, name); an exception
 # inside any other function (pure helpers, library code) is, for the writer, the same as one at its call.
 _STATEFUL = {(writer_module.__file__, "write"), (writer_module.__file__, "_write_chunk"),
-             (writer_module.__file__, "close"), (metadata_module.__file__, "write_metadata_yaml")}
+             (writer_module.__file__, "close"), (metadata_module.__file__, "write_metadata_yaml"),
+             (atomic_module.__file__, "atomic_file")}     # metadata.yaml's temp file and rename
 
 
 def _traced(fn, n, entered=None):
@@ -490,7 +492,7 @@ def test_an_exception_at_any_bytecode_of_write_or_close_leaves_a_consistent_bag(
     """
     # metadata.yaml's fsync is what makes close() slow on a busy disk; durability is not what
     # this test checks
-    monkeypatch.setattr(metadata_module.os, "fsync", lambda fd: None)
+    monkeypatch.setattr(atomic_module.os, "fsync", lambda fd: None)
     record = 9 + 22 + 60
     outcomes = Counter()
     entered = set()
