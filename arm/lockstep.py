@@ -323,15 +323,13 @@ class CommandSteps:
     def complete(self) -> bool:
         return not self.waiting_for()
 
-    def resolve(self, now: float, timeout: float, *, reuse_last: bool) -> StepOutcome:
-        """Decide the N commands of the current step.
+    def resolve(self) -> StepOutcome:
+        """Lockstep: the N commands of the current step, once it is complete or past its timeout.
 
-        Lockstep (``reuse_last=False``): called when complete, or past the timeout; segments still
-        missing get zero and are declared dead. Real-time (``reuse_last=True``): called at the
-        tick; a missing command is replaced by the last one if that arrived less than ``timeout``
-        s ago (late), otherwise zero (missing; declared dead).
+        Segments still missing get zero and are declared dead (nothing is late in lockstep; real
+        time holds a late command instead: :meth:`hold`).
         """
-        u, late, missing = [0.0] * self.n, [], []
+        u, missing = [0.0] * self.n, []
         for i in range(1, self.n + 1):
             if i in self.blocked:
                 missing.append(i)
@@ -340,15 +338,9 @@ class CommandSteps:
             if i in self.got:
                 u[i - 1] = self.got[i]
                 continue
-            last = self.last.get(i)
-            if reuse_last and last is not None and now - last[1] < timeout:
-                u[i - 1] = last[0]
-                late.append(i)
-                self.late[i] += 1
-                continue
             missing.append(i)
             self.missing[i] += 1
             if i not in self.dead:
                 self.dead.add(i)
                 self.deaths[i] += 1
-        return StepOutcome(u, tuple(late), tuple(missing))
+        return StepOutcome(u, (), tuple(missing))

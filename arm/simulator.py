@@ -258,7 +258,7 @@ class SimulatorCore:
             out = steps.hold(now, self.timeout, gone)
             newly = sorted(set(out.missing) & (steps.dead - dead_before))
         else:
-            out = steps.resolve(now, self.timeout, reuse_last=False)
+            out = steps.resolve()
             newly = list(out.missing)
         return self._step(out, now, newly, overrun=False)
 

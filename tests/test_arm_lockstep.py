@@ -67,7 +67,7 @@ def test_simulator_lockstep_missing_segment_gets_zero_and_is_not_waited_for():
     c.begin(0, now=0.0)
     assert c.on_command(1, 0, 1.0, now=0.0) and c.on_command(3, 0, 3.0, now=0.0)
     assert not c.complete() and c.waiting_for() == (2,)
-    out = c.resolve(now=0.6, timeout=0.5, reuse_last=False)
+    out = c.resolve()
     assert out.u == [1.0, 0.0, 3.0] and out.missing == (2,)
     c.begin(1, now=0.6)
     c.on_command(1, 1, 1.0, now=0.6)
@@ -76,7 +76,7 @@ def test_simulator_lockstep_missing_segment_gets_zero_and_is_not_waited_for():
     assert not c.on_command(1, 0, 1.0, now=0.6)   # stale
     assert not c.on_command(1, 2, 1.0, now=0.6)   # future
     assert not c.on_command(1, 1, 1.0, now=0.6)   # duplicate
-    c.resolve(now=0.6, timeout=0.5, reuse_last=False)
+    c.resolve()
     c.begin(2, now=0.7)
     c.revive(2)
     assert c.waiting_for() == (1, 2, 3)

@@ -234,25 +234,31 @@ def test_segment_core_survives_any_traffic(seq):
 @given(st.lists(st.one_of(
     st.tuples(st.just("begin"), st.integers(0, 6), st.floats(0, 100)),
     st.tuples(st.just("cmd"), st.integers(1, 4), st.integers(-2, 8), st.floats(-1e3, 1e3), st.floats(0, 100)),
-    st.tuples(st.just("resolve"), st.floats(0, 100), st.booleans()),
+    st.tuples(st.just("resolve")),
+    st.tuples(st.just("hold"), st.floats(0, 100), st.frozensets(st.integers(1, 4), max_size=2)),
     st.tuples(st.just("revive"), st.integers(1, 4)),
 ), max_size=30))
 def test_command_steps_bookkeeping(seq):
-    """The simulator's side: any order of commands, steps and timeouts gives N commands per resolve,
-    each segment either got, late or missing, and only known drop reasons."""
+    """The simulator's side: any order of commands, steps and timeouts gives N commands per step
+    (lockstep ``resolve``, real-time ``hold``), each segment either got, late or missing, and only
+    known drop reasons."""
     steps = CommandSteps(4)
     for ev in seq:
         if ev[0] == "begin":
             steps.begin(ev[1], ev[2])
         elif ev[0] == "cmd":
             steps.on_command(*ev[1:])
-        elif ev[0] == "resolve":
-            out = steps.resolve(ev[1], 0.5, reuse_last=ev[2])
+        elif ev[0] in ("resolve", "hold"):
+            out = steps.resolve() if ev[0] == "resolve" else steps.hold(ev[1], 0.5, ev[2])
             assert len(out.u) == 4
             got = set(steps.got)
             assert got.isdisjoint(out.late) and got.isdisjoint(out.missing)
             assert got | set(out.late) | set(out.missing) == {1, 2, 3, 4}
             assert set(out.missing) <= steps.dead
+            assert steps.dead.isdisjoint(out.late)             # late is not dead
+            assert ev[0] == "hold" or out.late == ()            # lockstep holds nothing
+            for i in out.missing:
+                assert out.u[i - 1] == 0.0
         else:
             steps.revive(ev[1])
     assert set(steps.drops) <= set(DROP_REASONS)

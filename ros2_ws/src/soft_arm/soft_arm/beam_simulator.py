@@ -52,7 +52,7 @@ from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, KIC
 from arm.rogue import POLL_S
 from sim.beam import node_positions
 from common.errors import ModelMismatchError, ParameterError
-from common.atomic import atomic_file
+from common.atomic import atomic_file, write_json_atomic
 from sim.params import BeamParams, ModelSpec
 from sim.environment import Environment
 from sim.plant import make_plant
@@ -61,7 +61,7 @@ from synthesis.gains import read_gain_dir
 from soft_arm.qos import (CLOCK_QOS, JOINT_STATES_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS,
                           STATUS_READER_QOS, step_qos)
 from soft_arm.rogue_graph import GraphLook, own_gid
-from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns, write_json_atomic
+from soft_arm.runtime import declare_from_schema, drain, run_node, spin_once, stamp_ns
 
 __all__ = ["BeamSimulator", "main", "PARAMS"]
 

@@ -39,9 +39,10 @@ from arm.names import (APPLIED_TOPIC, BRIDGE_NODE, DIAGNOSTICS_TOPIC, JOINT_STAT
                        NAMESPACE, RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
 from arm.node_params import BRIDGE_PARAMS
 from rosio.cdr import cdr_size
+from common.atomic import write_json_atomic
 from common.errors import ParameterError
 
-from soft_arm.runtime import declare_from_schema, run_node, spin_once, write_json_atomic
+from soft_arm.runtime import declare_from_schema, run_node, spin_once
 
 __all__ = ["FoxgloveBridge", "main"]
 

@@ -35,11 +35,12 @@ from arm.messages import dt_ns_of_rate, parse_run_state
 from arm.names import DIAGNOSTICS_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC
 from arm.node_params import RECORDER_PARAMS
 from arm.recorder import STEP_TOPIC, GapCounter, recorded_topics
+from common.atomic import write_json_atomic
 from common.errors import SoftArmError
 
 from soft_arm.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, JOINT_STATES_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS,
                           STEP_QOS)
-from soft_arm.runtime import declare_from_schema, run_node, spin_once, write_json_atomic
+from soft_arm.runtime import declare_from_schema, run_node, spin_once
 
 __all__ = ["Recorder", "main"]
 

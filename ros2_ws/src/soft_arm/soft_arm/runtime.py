@@ -13,9 +13,7 @@ import sys
 import threading
 import time
 
-from common.atomic import write_json_atomic  # noqa: F401  (the nodes' results files)
-
-__all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon",
+__all__ = ["make_executor", "declare_from_schema", "crash_status", "exit_soon",
            "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "install_stop_signals",
            "NodeRun", "run_node"]
 

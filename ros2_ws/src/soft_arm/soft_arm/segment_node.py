@@ -38,13 +38,13 @@ from arm.wire import decode_joint_state, encode_joint_state
 from arm.names import (DIAGNOSTICS_TOPIC, NAMESPACE, ROSTER_TOPIC, RUN_STATE_TOPIC, command_topic, segment_label,
                        segment_node_fqn, sensor_topic, state_topic)
 from arm.rogue import POLL_S
+from common.atomic import write_json_atomic
 from common.errors import GainFileError
 from synthesis.gains import PARAM_DESCRIPTIONS, segment_from_params
 
 from soft_arm.qos import DIAGNOSTICS_QOS, ROSTER_QOS, RUN_STATE_QOS, step_qos
 from soft_arm.rogue_graph import GraphLook, own_gid
-from soft_arm.runtime import (declare_from_schema, drain, run_node, shutdown_watchdog, spin_once, stamp_ns,
-                              write_json_atomic)
+from soft_arm.runtime import declare_from_schema, drain, run_node, shutdown_watchdog, spin_once, stamp_ns
 
 __all__ = ["SegmentNode", "main"]
 
