@@ -19,9 +19,7 @@ $(STAMP): pyproject.toml $(CONSTRAINTS) Makefile $(PKG_SRC)
 	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 'setuptools>=64,<80' wheel
 	$(BIN)/python -m pip install -q --disable-pip-version-check -c $(CONSTRAINTS) -e '.[test]'
 	@# The ROS package is built from a copy, so setuptools leaves no build/ or egg-info in the tree.
-	@tmp=$$(mktemp -d) && cp -r $(PKG) $$tmp/ && rm -rf $$tmp/$(notdir $(PKG))/build $$tmp/$(notdir $(PKG))/*.egg-info && \
-	  $(BIN)/python -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps \
-	  $$tmp/$(notdir $(PKG)); rc=$$?; rm -rf $$tmp; exit $$rc
+	$(BIN)/python scripts/install_ros_package.py
 	@# The Cosserat rod's numba kernels into their persistent cache (compiled once per machine).
 	$(BIN)/python -m sim warm-cache
 	@touch $@

@@ -1,0 +1,32 @@
+"""The ROS package's install (``make venv``: ``scripts/install_ros_package.py``) builds from a copy.
+
+setuptools would otherwise leave ``build/`` (``lib``, ``bdist.*``) and ``soft_arm.egg-info``
+beside the sources. Only what the script does is asserted: whatever was in the package
+directory before (a build someone ran by hand) is compared, not judged.
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "ros2_ws" / "src" / "soft_arm"
+
+pytestmark = [pytest.mark.timeout(300)]
+
+
+def _leftovers() -> set:
+    return {p.name for p in PKG.iterdir() if p.name == "build" or p.name.endswith(".egg-info")}
+
+
+def test_the_install_leaves_no_build_or_egg_info_in_the_tree(tmp_path):
+    before = _leftovers()
+    site = tmp_path / "site"
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "install_ros_package.py"), "--target", str(site)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (site / "soft_arm" / "segment_node.py").is_file()          # it did install the package
+    assert (site / "soft_arm" / "__init__.py").read_bytes() == (PKG / "soft_arm" / "__init__.py").read_bytes()
+    assert _leftovers() == before, sorted(_leftovers() - before)
