@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 import sys
 
+from common.blas import pin_blas
 from common.errors import SoftArmError
 from common.outputs import check_dir_target
 from spawner import SPAWN_TOOL
@@ -83,6 +84,9 @@ class _PipeSafe:
 
 
 def main(argv=None) -> int:
+    # The spawner replays the run offline (numpy) beside up to 41 node processes on 2 cores: one
+    # BLAS thread, as in the nodes (common/blas.py); said here, not left to importing soft_arm.
+    pin_blas()
     if not isinstance(sys.stdout, _PipeSafe):
         sys.stdout = _PipeSafe(sys.stdout)
     try:
