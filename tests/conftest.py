@@ -32,10 +32,13 @@ from hypothesis import settings as _hyp_settings  # noqa: E402
 # sets SOFTARM_HYPOTHESIS_PROFILE=quick, which caps every count at its max_examples
 # (tests/fuzz_budget.py: ``examples(n)``, which the tests' ``@settings`` call).
 _hyp_settings.register_profile("quick", max_examples=40)
-_HYPOTHESIS_PROFILE = os.environ.get("SOFTARM_HYPOTHESIS_PROFILE", "default")
-if _HYPOTHESIS_PROFILE not in ("default", "quick"):
-    raise pytest.UsageError(f"SOFTARM_HYPOTHESIS_PROFILE={_HYPOTHESIS_PROFILE!r}: expected 'default' or 'quick'")
-_hyp_settings.load_profile(_HYPOTHESIS_PROFILE)
+
+
+def pytest_configure(config):
+    profile = os.environ.get("SOFTARM_HYPOTHESIS_PROFILE", "default")
+    if profile not in ("default", "quick"):
+        raise pytest.UsageError(f"SOFTARM_HYPOTHESIS_PROFILE={profile!r}: expected 'default' or 'quick'")
+    _hyp_settings.load_profile(profile)
 
 
 @pytest.fixture(scope="session", autouse=True)
