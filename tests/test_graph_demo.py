@@ -40,29 +40,32 @@ def test_demo_path_n10_2s(tmp_path, domain_id):
     assert r2.returncode == 2 and "already holds a run" in r2.stderr
 
 
-def test_missing_gains_print_the_synthesis_command(tmp_path, capsys):
-    r = spawn_in_process(capsys, "--n", 11, "--gains", tmp_path / "none", "--out", tmp_path / "o")
+# The refusals below come from the gain checks, which run while the spawner holds its domain's
+# lock: a leased domain keeps them off domain 0, which another module's spawner may hold just then.
+def test_missing_gains_print_the_synthesis_command(tmp_path, capsys, domain_id):
+    r = spawn_in_process(capsys, "--n", 11, "--gains", tmp_path / "none", "--out", tmp_path / "o",
+                         "--domain-id", domain_id)
     assert r.returncode == 2
     assert "python -m synthesis" in r.stderr or "-m synthesis --n 11" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
 
 
-def test_bad_gain_set_is_refused_by_the_check_verb(tmp_path, capsys):
+def test_bad_gain_set_is_refused_by_the_check_verb(tmp_path, capsys, domain_id):
     bad = tmp_path / "g"
     shutil.copytree(synthesized_gains(10), bad)
     f = bad / "segment_04.yaml"
     doc = yaml.safe_load(f.read_text())
     doc["/arm/segment_04"]["ros__parameters"]["k_w"][1] += 1.0
     f.write_text(yaml.safe_dump(doc))
-    r = spawn_in_process(capsys, "--n", 10, "--gains", bad, "--out", tmp_path / "o")
+    r = spawn_in_process(capsys, "--n", 10, "--gains", bad, "--out", tmp_path / "o", "--domain-id", domain_id)
     assert r.returncode == 2
     assert "segment_04.yaml" in r.stderr and "k_w[1]" in r.stderr
 
 
-def test_wrong_model_is_refused(tmp_path, capsys):
+def test_wrong_model_is_refused(tmp_path, capsys, domain_id):
     r = spawn_in_process(capsys, "--n", 10, "--gains", synthesized_gains(10), "--E", 6000.0, "--out", tmp_path / "o",
-                         "--skip-check")
+                         "--skip-check", "--domain-id", domain_id)
     assert r.returncode == 2 and "model_hash" in r.stderr
 
 

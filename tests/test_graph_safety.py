@@ -95,9 +95,11 @@ def test_simulator_refuses_a_bad_parameter(param, needle, domain_id):
     assert needle in line and "/arm/beam_simulator" in line
 
 
-def test_an_unstable_set_is_refused_before_any_process(tmp_path, unstable_gains):
+def test_an_unstable_set_is_refused_before_any_process(tmp_path, unstable_gains, domain_id):
+    # the gain check runs under the domain's lock: a leased domain, not 0 (another module's spawner may hold it)
     for extra in ((), ("--skip-check",)):          # the quick path still runs the stability test
-        line = _refused(_spawn("--n", 4, "--gains", unstable_gains, "--out", tmp_path / "o", *extra, timeout=120))
+        line = _refused(_spawn("--n", 4, "--gains", unstable_gains, "--out", tmp_path / "o", "--domain-id", domain_id,
+                               *extra, timeout=120))
         assert "unstable at 100 Hz" in line and "--allow-unstable" in line
         assert not (tmp_path / "o").exists()
 
