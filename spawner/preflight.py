@@ -23,7 +23,8 @@ import sys
 from pathlib import Path
 
 from common.errors import GainFileError, ParameterError
-from spawner import CONFIG, ROOT, SPAWN_TOOL, child_pythonpath
+from common.pythonpath import child_pythonpath
+from spawner import CONFIG, ROOT, SPAWN_TOOL
 from spawner.plan import gain_digest, profile_kw
 from spawner.supervise import child_setup
 
@@ -75,8 +76,7 @@ def _check_verb(settings, spec, path: Path) -> None:
     # a start check; it would add about a second to every start.
     cmd = [sys.executable, "-m", "synthesis", "check", str(path), "--n", str(spec.n), "--bc", spec.bc, "--no-latency"]
     r = subprocess.run(cmd + (["--allow-unstable"] if settings.allow_unstable else []), capture_output=True,
-                       text=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
-                           [str(ROOT)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))))
+                       text=True, env=dict(os.environ, PYTHONPATH=child_pythonpath(os.environ.get("PYTHONPATH"))))
     if r.returncode != 0:
         line = (r.stderr.strip().splitlines() or [f"exit status {r.returncode}"])[-1]
         raise GainFileError(path, "", f"synthesis check failed: {line.removeprefix('error: ')}")
@@ -239,12 +239,9 @@ def prepare_out(out: Path, overwrite: bool) -> None:
 
     Called only after every check has passed, so a refused start leaves the target as it was.
     """
-    import shutil
-    import tempfile
+    from common.atomic import discard_dir
     from common.outputs import write_marker
     if out.exists() and overwrite and any(out.iterdir()):
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
-        os.replace(out, old / "d")
-        shutil.rmtree(old, ignore_errors=True)
+        discard_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     write_marker(out, SPAWN_TOOL, [])

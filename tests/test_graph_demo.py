@@ -40,34 +40,37 @@ def test_demo_path_n10_2s(tmp_path, domain_id):
     assert r2.returncode == 2 and "already holds a run" in r2.stderr
 
 
-def test_missing_gains_print_the_synthesis_command(tmp_path, capsys):
-    r = spawn_in_process(capsys, "--n", 11, "--gains", tmp_path / "none", "--out", tmp_path / "o")
+# The refusals below come from the gain checks, which run while the spawner holds its domain's
+# lock: a leased domain keeps them off domain 0, which another module's spawner may hold just then.
+def test_missing_gains_print_the_synthesis_command(tmp_path, capsys, domain_id):
+    r = spawn_in_process(capsys, "--n", 11, "--gains", tmp_path / "none", "--out", tmp_path / "o",
+                         "--domain-id", domain_id)
     assert r.returncode == 2
     assert "python -m synthesis" in r.stderr or "-m synthesis --n 11" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
 
 
-def test_bad_gain_set_is_refused_by_the_check_verb(tmp_path, capsys):
+def test_bad_gain_set_is_refused_by_the_check_verb(tmp_path, capsys, domain_id):
     bad = tmp_path / "g"
     shutil.copytree(synthesized_gains(10), bad)
     f = bad / "segment_04.yaml"
     doc = yaml.safe_load(f.read_text())
     doc["/arm/segment_04"]["ros__parameters"]["k_w"][1] += 1.0
     f.write_text(yaml.safe_dump(doc))
-    r = spawn_in_process(capsys, "--n", 10, "--gains", bad, "--out", tmp_path / "o")
+    r = spawn_in_process(capsys, "--n", 10, "--gains", bad, "--out", tmp_path / "o", "--domain-id", domain_id)
     assert r.returncode == 2
     assert "segment_04.yaml" in r.stderr and "k_w[1]" in r.stderr
 
 
-def test_wrong_model_is_refused(tmp_path, capsys):
+def test_wrong_model_is_refused(tmp_path, capsys, domain_id):
     r = spawn_in_process(capsys, "--n", 10, "--gains", synthesized_gains(10), "--E", 6000.0, "--out", tmp_path / "o",
-                         "--skip-check")
+                         "--skip-check", "--domain-id", domain_id)
     assert r.returncode == 2 and "model_hash" in r.stderr
 
 
-def test_simulator_refuses_gains_of_another_model(tmp_path):
-    env = node_env({"ROS_DOMAIN_ID": "19"})
+def test_simulator_refuses_gains_of_another_model(tmp_path, domain_id):
+    env = node_env({"ROS_DOMAIN_ID": str(domain_id)})
     r = subprocess.run([PY, "-m", "soft_arm.beam_simulator", "--ros-args", "-p", f"gains_dir:={gains_for(10)}",
                         "-p", "n_segments:=10", "-p", "E:=6000.0"], env=env, capture_output=True, text=True,
                        timeout=60)
@@ -81,23 +84,23 @@ def test_simulator_refuses_gains_of_another_model(tmp_path):
     (lambda p: p.update(segment_index=12), "segment_index"),
     (lambda p: p.pop("model_hash"), "model_hash"),
 ])
-def test_segment_node_refuses_bad_parameters(tmp_path, edit, needle):
+def test_segment_node_refuses_bad_parameters(tmp_path, edit, needle, domain_id):
     src = gains_for(10) / "segment_01.yaml"
     doc = yaml.safe_load(src.read_text())
     edit(doc["/arm/segment_01"]["ros__parameters"])
     f = tmp_path / "segment_01.yaml"
     f.write_text(yaml.safe_dump(doc))
     r = subprocess.run([PY, "-m", "soft_arm.segment_node", "--ros-args", "-r", "__node:=segment_01", "-r",
-                        "__ns:=/arm", "--params-file", str(f)], env=node_env({"ROS_DOMAIN_ID": "19"}),
+                        "__ns:=/arm", "--params-file", str(f)], env=node_env({"ROS_DOMAIN_ID": str(domain_id)}),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("error: ")
 
 
-def test_segment_node_refuses_a_name_that_does_not_match_its_index(tmp_path):
+def test_segment_node_refuses_a_name_that_does_not_match_its_index(tmp_path, domain_id):
     r = subprocess.run([PY, "-m", "soft_arm.segment_node", "--ros-args", "-r", "__node:=segment_02", "-r",
                         "__ns:=/arm", "--params-file", str(gains_for(10) / "segment_01.yaml")],
-                       env=node_env({"ROS_DOMAIN_ID": "19"}), capture_output=True, text=True, timeout=60)
+                       env=node_env({"ROS_DOMAIN_ID": str(domain_id)}), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert "segment_index" in r.stderr or "missing" in r.stderr

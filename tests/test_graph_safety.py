@@ -65,22 +65,22 @@ def test_a_bad_flag_is_refused_by_the_command_too(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def _node(module, params_file, *params):
+def _node(module, params_file, *params, domain_id):
     argv = [PY, "-m", module, "--ros-args", "-r", "__ns:=/arm"]
     if module.endswith("segment_node"):
         argv += ["-r", "__node:=segment_01", "--params-file", str(params_file)]
     for p in params:
         argv += ["-p", p]
-    return subprocess.run(argv, cwd=ROOT, env=node_env({"ROS_DOMAIN_ID": "21"}), capture_output=True, text=True,
-                          timeout=60)
+    return subprocess.run(argv, cwd=ROOT, env=node_env({"ROS_DOMAIN_ID": str(domain_id)}), capture_output=True,
+                          text=True, timeout=60)
 
 
 @pytest.mark.parametrize("param,needle", [("neighbour_timeout_s:=-1.0", "neighbour_timeout_s=-1.0"),
                                           ("ready_resend_s:=0.0", "ready_resend_s=0.0"),
                                           ("log_throttle_s:=-3.0", "log_throttle_s=-3.0"),
                                           ("u_max:=0.0", "u_max=0.0")])
-def test_segment_node_refuses_a_bad_parameter(param, needle):
-    r = _node("soft_arm.segment_node", gains_for(4) / "segment_01.yaml", param)
+def test_segment_node_refuses_a_bad_parameter(param, needle, domain_id):
+    r = _node("soft_arm.segment_node", gains_for(4) / "segment_01.yaml", param, domain_id=domain_id)
     line = _refused(r)
     assert needle in line and "/arm/segment_01" in line
 
@@ -90,15 +90,18 @@ def test_segment_node_refuses_a_bad_parameter(param, needle):
                                           ("marker_every:=-5", "marker_every=-5"),
                                           ("kick_amplitude:=.nan", "kick_amplitude=nan"),
                                           ("w_max:=0.0", "w_max=0.0")])
-def test_simulator_refuses_a_bad_parameter(param, needle):
-    r = _node("soft_arm.beam_simulator", None, f"gains_dir:={gains_for(4)}", "n_segments:=4", param)
+def test_simulator_refuses_a_bad_parameter(param, needle, domain_id):
+    r = _node("soft_arm.beam_simulator", None, f"gains_dir:={gains_for(4)}", "n_segments:=4", param,
+              domain_id=domain_id)
     line = _refused(r)
     assert needle in line and "/arm/beam_simulator" in line
 
 
-def test_an_unstable_set_is_refused_before_any_process(tmp_path, unstable_gains):
+def test_an_unstable_set_is_refused_before_any_process(tmp_path, unstable_gains, domain_id):
+    # the gain check runs under the domain's lock: a leased domain, not 0 (another module's spawner may hold it)
     for extra in ((), ("--skip-check",)):          # the quick path still runs the stability test
-        line = _refused(_spawn("--n", 4, "--gains", unstable_gains, "--out", tmp_path / "o", *extra, timeout=120))
+        line = _refused(_spawn("--n", 4, "--gains", unstable_gains, "--out", tmp_path / "o", "--domain-id", domain_id,
+                               *extra, timeout=120))
         assert "unstable at 100 Hz" in line and "--allow-unstable" in line
         assert not (tmp_path / "o").exists()
 

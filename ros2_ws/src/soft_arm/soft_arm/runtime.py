@@ -1,7 +1,7 @@
 """Process plumbing shared by the node executables: executor loop, stack dumps, clean exit.
 
-numpy's BLAS is pinned to one thread by the package (``soft_arm/__init__.py``), which runs before
-this module and every other one.
+:func:`run_node` pins numpy's BLAS to one thread first (``common.blas.pin_blas``; the spawner
+also starts every node with the variables set, so its nodes' BLAS loads with one thread).
 """
 
 from __future__ import annotations
@@ -13,10 +13,9 @@ import sys
 import threading
 import time
 
-from common.atomic import write_json_atomic  # noqa: F401  (the nodes' results files)
-
-__all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon",
-           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "install_stop_signals", "stop_requested",
+__all__ = ["make_executor", "declare_from_schema", "crash_status", "exit_soon",
+           "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "install_stop_signals",
+           "stop_requested",
            "NodeRun", "run_node"]
 
 
@@ -323,6 +322,9 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
         In practice :func:`teardown` ends the process with it (``os._exit``) before it returns.
     """
     import traceback
+
+    from common.blas import pin_blas
+    pin_blas()      # 41 node processes on 2 cores: one BLAS thread each (common/blas.py)
 
     import rclpy
     import rclpy.executors
