@@ -188,7 +188,7 @@ def _radii(m) -> str:
     if m.get("radii"):
         return radii_text(m["radii"])
     return (f"spectral radii: nominal {m['spectral_radius_zoh']:.6f}, delay {m['spectral_radius_zoh_delay']:.6f}, "
-            f"one dead without fallback rows {m['spectral_radius_one_dead']:.6f}")
+            f"one dead without fallback rows {m['spectral_radius_one_dead_no_fallback_rows']:.6f}")
 
 
 def _summary(rep, out) -> str:

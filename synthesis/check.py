@@ -153,8 +153,10 @@ def check(path, *, n: int | None = None, bc: str | None = None, rate_hz: float |
     m["fallback_rows"] = gain_set.fallback is not None
     if m["fault_tolerance"] is not None:
         m["radii"] = loop_radii(m["fault_tolerance"]["scenarios"], rho_zoh=m["spectral_radius_zoh"],
-                                rho_delay=m["spectral_radius_zoh_delay"], rho_one_dead=m["spectral_radius_one_dead"],
-                                one_dead_segment=m["one_dead_worst_segment"], fallback_rows=m["fallback_rows"])
+                                rho_delay=m["spectral_radius_zoh_delay"],
+                                rho_one_dead=m["spectral_radius_one_dead_no_fallback_rows"],
+                                one_dead_segment=m["one_dead_no_fallback_rows_worst_segment"],
+                                fallback_rows=m["fallback_rows"])
         _check_radii(report_path, rep, m["radii"])
     return m
 
@@ -235,11 +237,17 @@ def _check_figures(path, rep, seg1, m) -> None:
         want = m["gamma_paper_plant" if key == "gamma_paper_plant" else "gamma_certified"]
         if not _close(rec, want):
             raise GainFileError(f1, key, f"{rec!r} differs from the value recomputed from K.npz ({want!r})")
-    for key in ("gamma_paper_plant", "gamma_certified", "spectral_radius_zoh", "spectral_radius_zoh_delay",
-                "spectral_radius_one_dead", "max_abs_k", "tip_settling_s", "max_abs_u"):
+    keys = ["gamma_paper_plant", "gamma_certified", "spectral_radius_zoh", "spectral_radius_zoh_delay",
+            "spectral_radius_one_dead_no_fallback_rows", "max_abs_k", "tip_settling_s", "max_abs_u"]
+    if "spectral_radius_one_dead" in rep:       # the former name, kept one release; a set written before has it alone
+        keys.append("spectral_radius_one_dead")
+        if "spectral_radius_one_dead_no_fallback_rows" not in rep:
+            keys.remove("spectral_radius_one_dead_no_fallback_rows")
+    for key in keys:
         if key not in rep:
             raise GainFileError(report_path, key, "missing")
         rec = rep[key]
+        mkey = "spectral_radius_one_dead_no_fallback_rows" if key == "spectral_radius_one_dead" else key
         if key in ("tip_settling_s", "max_abs_u") and (rec is None or m[key] is None):
             if rec is not None or m[key] is not None:
                 raise GainFileError(report_path, key,
@@ -247,8 +255,8 @@ def _check_figures(path, rep, seg1, m) -> None:
             continue
         if not isinstance(rec, (int, float)) or isinstance(rec, bool):
             raise GainFileError(report_path, key, f"{rec!r} is not a number")
-        if not _close(float(rec), m[key], 1e-6 if key.startswith("gamma") else 1e-9):
-            raise GainFileError(report_path, key, f"{rec!r} differs from the value recomputed from K.npz ({m[key]!r})")
+        if not _close(float(rec), m[mkey], 1e-6 if key.startswith("gamma") else 1e-9):
+            raise GainFileError(report_path, key, f"{rec!r} differs from the value recomputed from K.npz ({m[mkey]!r})")
     if rep.get("settling_status", m["settling_status"]) != m["settling_status"]:
         raise GainFileError(report_path, "settling_status", f"{rep['settling_status']!r} differs from the value "
                                                    f"recomputed from K.npz ({m['settling_status']!r})")

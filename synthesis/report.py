@@ -13,7 +13,7 @@ __all__ = ["build_report", "figure_files", "REPORT_KEYS"]
 #: Keys every report.json holds (docs/FORMATS.md), besides the extras documented there.
 REPORT_KEYS = ("format_version", "n", "bc", "damping", "damping_model", "method", "weights", "gamma_certified",
                "gamma_paper_plant", "gamma_lower_bound", "gamma_lmi", "k_max", "rate_hz", "spectral_radius_zoh",
-               "spectral_radius_zoh_delay", "spectral_radius_one_dead", "tip_settling_s", "settling_status",
+               "spectral_radius_zoh_delay", "spectral_radius_one_dead_no_fallback_rows", "tip_settling_s", "settling_status",
                "horizon_s", "max_abs_u", "max_abs_k", "wall_time_s", "iterations", "options", "versions", "model_hash")
 
 
@@ -71,8 +71,11 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
         "rate_hz": float(rate_hz),
         "spectral_radius_zoh": metrics["spectral_radius_zoh"],
         "spectral_radius_zoh_delay": metrics["spectral_radius_zoh_delay"],
-        "spectral_radius_one_dead": metrics["spectral_radius_one_dead"],
-        "one_dead_worst_segment": metrics["one_dead_worst_segment"],
+        "spectral_radius_one_dead_no_fallback_rows": metrics["spectral_radius_one_dead_no_fallback_rows"],
+        "one_dead_no_fallback_rows_worst_segment": metrics["one_dead_no_fallback_rows_worst_segment"],
+        # The same two figures under their former names, kept for one release (CHANGELOG.md).
+        "spectral_radius_one_dead": metrics["spectral_radius_one_dead_no_fallback_rows"],
+        "one_dead_worst_segment": metrics["one_dead_no_fallback_rows_worst_segment"],
         "tip_settling_s": metrics["tip_settling_s"],
         "settling_status": metrics["settling_status"],
         "horizon_s": metrics["horizon_s"],
@@ -104,8 +107,8 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
         rep["fault_tolerance"] = summary
         rep["radii"] = loop_radii(ft["scenarios"], rho_zoh=metrics["spectral_radius_zoh"],
                                   rho_delay=metrics["spectral_radius_zoh_delay"],
-                                  rho_one_dead=metrics["spectral_radius_one_dead"],
-                                  one_dead_segment=metrics["one_dead_worst_segment"],
+                                  rho_one_dead=metrics["spectral_radius_one_dead_no_fallback_rows"],
+                                  one_dead_segment=metrics["one_dead_no_fallback_rows_worst_segment"],
                                   fallback_rows=res.fallback is not None)
     return rep
 

@@ -78,7 +78,12 @@ def delay_closed_loop(Ad, Bd, K):
 
 
 def spectral_radius_one_dead(spec, K, dt: float):
-    """Worst spectral radius over one dead segment, and which segment (1-based)."""
+    """Worst spectral radius over one dead segment without fallback rows, and which segment (1-based).
+
+    The dead segment's row and its state's columns are zeroed: the neighbours keep their nominal
+    rows with the lost terms dropped (a format-1 gain set); the loops with the fallback rows in
+    force are :mod:`synthesis.scenarios`'.
+    """
     Ad, Bd = _ad_bd(spec, dt)
     K = np.asarray(K, dtype=float)
     n = K.shape[0]
@@ -95,12 +100,13 @@ def spectral_radius_one_dead(spec, K, dt: float):
 
 
 def spectral_radii(spec, K, dt: float) -> dict:
-    """The three checks of the report: ``spectral_radius_zoh``, ``..._zoh_delay``, ``..._one_dead``."""
+    """The three checks of the report: ``spectral_radius_zoh``, ``..._zoh_delay`` and
+    ``spectral_radius_one_dead_no_fallback_rows`` (with ``one_dead_no_fallback_rows_worst_segment``)."""
     ab = _ad_bd(spec, dt)
     dead, which = spectral_radius_one_dead(ab, K, dt)
     return {"spectral_radius_zoh": spectral_radius_zoh(ab, K, dt),
             "spectral_radius_zoh_delay": spectral_radius_delay(ab, K, dt),
-            "spectral_radius_one_dead": dead, "one_dead_worst_segment": which}
+            "spectral_radius_one_dead_no_fallback_rows": dead, "one_dead_no_fallback_rows_worst_segment": which}
 
 
 def sampled_problem(plant, dt: float, *, mask=None, delay: bool = False, method: str = "slycot",

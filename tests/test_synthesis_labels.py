@@ -113,6 +113,32 @@ def test_check_labels_each_radius_and_catches_a_wrong_one(design, tmp_path, caps
     assert "radii one_dead_fallback_rows" in err and len(err.strip().splitlines()) == 1
 
 
+def test_one_dead_without_fallback_rows_is_named_so(design, tmp_path, capsys):
+    out, rep = design
+    with np.load(out / "K.npz") as z:
+        worst, seg = spectral_radius_one_dead(ModelSpec(n=N), z["K"], 0.01)
+    assert rep["spectral_radius_one_dead_no_fallback_rows"] == worst
+    assert rep["one_dead_no_fallback_rows_worst_segment"] == seg
+    # the former names, kept one release (CHANGELOG.md), hold the same figures
+    assert rep["spectral_radius_one_dead"] == worst and rep["one_dead_worst_segment"] == seg
+    import shutil
+    for key, variant in (("spectral_radius_one_dead_no_fallback_rows", "new"), ("spectral_radius_one_dead", "old"),
+                         (None, "old key alone")):
+        bad = tmp_path / variant.replace(" ", "_")
+        shutil.copytree(out, bad)
+        rep2 = dict(rep)
+        if key is None:          # a set written before the rename: the former key alone is checked
+            del rep2["spectral_radius_one_dead_no_fallback_rows"]
+            rep2["spectral_radius_one_dead"] += 1e-6
+            key = "spectral_radius_one_dead"
+        else:
+            rep2[key] += 1e-6
+        (bad / "report.json").write_text(json.dumps(rep2))
+        assert main(["check", str(bad)]) == 2, variant
+        err = capsys.readouterr().err
+        assert f"{key}: " in err and "differs from the value recomputed" in err, (variant, err)
+
+
 def test_convergence_figure_is_written(design):
     out, _ = design
     assert (out / "convergence.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
