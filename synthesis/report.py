@@ -14,8 +14,8 @@ __all__ = ["build_report", "figure_files", "REPORT_KEYS"]
 REPORT_KEYS = ("format_version", "n", "bc", "damping", "damping_model", "method", "weights", "gamma_certified",
                "gamma_paper_plant", "gamma_lower_bound", "gamma_lmi", "k_max", "rate_hz", "spectral_radius_zoh",
                "spectral_radius_zoh_delay", "spectral_radius_one_dead_no_fallback_rows", "tip_settling_s",
-               "settling_status", "horizon_s", "max_abs_u", "max_abs_k", "wall_time_s", "iterations", "options", "versions",
-               "model_hash")
+               "settling_status", "horizon_s", "max_abs_u", "max_abs_k", "wall_time_s", "iterations", "options",
+               "versions", "model_hash")
 
 
 def _history_fields(res) -> dict:
