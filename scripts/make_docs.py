@@ -6,7 +6,11 @@
     python scripts/make_docs.py --listings # also the `ros2 node list` / `ros2 topic list -t` blocks (N = 40)
 
 Each quoted figure (:data:`QUOTES`) is read from its source file and written into the document
-where its pattern matches; ``tests/test_docs.py`` fails when a document and its source disagree.
+where its pattern matches; each table (:data:`TABLES`: the fault-tolerance and reproduction tables)
+is built from committed data (``docs/data/``, ``docs/fault_tolerant_limits.jsonl``) and written
+between its ``<!-- TAG:start -->`` / ``<!-- TAG:end -->`` markers, its first line naming the data,
+the command that made it and the scenario set; ``tests/test_docs.py`` fails when a document and
+its source disagree.
 With ``--demo`` the console block after "Output of `make demo`" is replaced by the output of a
 fresh run, with the date and the machine it ran on.
 """
@@ -44,6 +48,148 @@ QUOTES = [
      ("runs", "reconfigure", "recovered_after_s"), ".2f",
      r"the\s+tip is back within 5 % of the kick's peak ([0-9.]+) s after the kick"),
 ]
+
+
+def _script(name: str):
+    """A module of ``scripts/`` (the table builders live beside the commands that make their data)."""
+    import importlib.util
+    here = Path(__file__).resolve().parent
+    spec = importlib.util.spec_from_file_location(name, here / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    if str(here.parent) not in sys.path:
+        sys.path.insert(0, str(here.parent))
+    spec.loader.exec_module(mod)
+    return mod
+
+
+FT_DATA = "docs/data/fault_tolerance"
+FT_NS = (4, 6, 10, 20, 40)
+
+
+def _ft_sources() -> list:
+    return [ROOT / FT_DATA / f"n{n}.json" for n in FT_NS]
+
+
+def _ft_caption(srcs) -> str:
+    """Which designs and which scenario set the fault-tolerance figures come from."""
+    reps = [json.loads(p.read_text()) for p in srcs]
+    dates = sorted({r.get("saved", "?") for r in reps})
+    cmd = reps[0].get("command", "?").replace(f"--n {reps[0]['n']}", "--n N").replace(f"n{reps[0]['n']}", "nN")
+    r0 = reps[0]
+    lo, hi = r0.get("e_range", (0.5, 2.0))
+    return (f"Source: `{FT_DATA}/n{{{','.join(str(r['n']) for r in reps)}}}.json`, the report.json of `{cmd}` "
+            f"(the default method; saved {', '.join(dates)} by `scripts/fault_tolerance_table.py --save`); "
+            f"scenario set: the required loops above (nominal, E x{lo:g} and x{hi:g}, delay, every `dead j` at "
+            f"the three E factors) at {r0['rate_hz']:g} Hz, and the pairs `pair j+k` (E x1, reported only).")
+
+
+def table_ft_designs() -> str:
+    srcs = _ft_sources()
+    return _ft_caption(srcs) + "\n\n" + _script("fault_tolerance_table").design_table(srcs)
+
+
+def table_ft_sweep() -> str:
+    src = f"{FT_DATA}/sweep.jsonl"
+    return (f"Source: `{src}`, the output of `OPENBLAS_NUM_THREADS=1 .venv/bin/python "
+            f"scripts/bench/fault_tolerance_study.py sweep 5,7,8,12,16,25,35 > {src}` (the default method at "
+            "100 Hz, E range 0.5-2; the required scenario set above).\n\n"
+            + _script("fault_tolerance_table").sweep_table(ROOT / src))
+
+
+def table_ft_compare() -> str:
+    src = f"{FT_DATA}/compare.jsonl"
+    return (f"Source: `{src}`, the output of `OPENBLAS_NUM_THREADS=1 .venv/bin/python "
+            f"scripts/bench/fault_tolerance_study.py compare 4,6,10,20,40 > {src}` (one robust K, the required "
+            f"scenario set above at 100 Hz, rows without reconfiguration), beside the designs of the first table "
+            f"(`{FT_DATA}/nN.json`, rows in force).\n\n"
+            + _script("fault_tolerance_table").compare_table(ROOT / src, _ft_sources()))
+
+
+def table_ft_limits() -> str:
+    src = "docs/fault_tolerant_limits.jsonl"
+    lines = [json.loads(x) for x in (ROOT / src).read_text().splitlines() if x.strip()]
+    dated = sorted({x["date"] for x in lines if "date" in x})
+    undated = sorted({x["n"] for x in lines if "date" not in x})
+    when = (f"N = {', '.join(str(n) for n in sorted({x['n'] for x in lines if 'date' in x}))} designed on "
+            f"{', '.join(dated)}" if dated else "")
+    if undated:
+        when += ("; " if when else "") + (f"N = {', '.join(map(str, undated))} from an earlier run of the grid "
+                                          "(no date recorded; the code of that time)")
+    return (f"Source: `{src}` (`scripts/bench/fault_tolerant_limits.py`, one line per design: {when}); "
+            "scenario set: the required loops above at each rate and damping.\n\n"
+            + _script("fault_tolerant_limits_table").table(ROOT / src))
+
+
+def table_fault_demo() -> str:
+    src = "docs/data/fault_demo.json"
+    d = json.loads((ROOT / src).read_text())
+    out = [f"Source: `{src}` (`{d['command']}`): N = {d['n']}, its own gains (`{d['gains']}`), segment "
+           f"{d['segment']} killed at {d['kill_at_s']:g} s of sim time, the tip kicked at {d['kick_at_s']:g} s; "
+           "lockstep.", "",
+           "| run | end | tip back within 5 % of the kick's peak | deviation from the offline switched loop |",
+           "|---|---|---|---|"]
+    for key, label in (("reconfigure", "reconfiguration (default)"), ("no_reconfigure", "`--no-reconfigure`")):
+        r = d["runs"][key]
+        end = (f"completed, {d['kick_at_s'] + r['horizon_s']:g} s" if r["status"] == "completed"
+               else r["status"].replace("diverged at step", "diverged, stopped at step"))
+        back = "never" if r["recovered_after_s"] is None else f"{r['recovered_after_s']:.2f} s after the kick"
+        out.append(f"| {label} | {end} | {back} | {r['rel_dev_offline']:.1e} x max abs x |")
+    return "\n".join(out)
+
+
+#: (document, tag, what the table shows, builder): each table is written between
+#: ``<!-- TAG:start -->`` and ``<!-- TAG:end -->`` of its document from committed data.
+TABLES = [
+    ("docs/FAULT_TOLERANCE.md", "ft-designs", "fault-tolerant designs N = 4..40, before / after", table_ft_designs),
+    ("docs/FAULT_TOLERANCE.md", "ft-sweep", "fault-tolerant designs at more N", table_ft_sweep),
+    ("docs/FAULT_TOLERANCE.md", "ft-compare", "one robust K against the fallback rows", table_ft_compare),
+    ("docs/FAULT_TOLERANCE.md", "ft-limits", "where a design exists: rates and damping", table_ft_limits),
+    ("docs/FAULT_TOLERANCE.md", "ft-demo", "the fault demo over the node graph", table_fault_demo),
+    ("docs/REPRODUCTION.md", "table", "Algorithms 1-3 and the other methods at N = 40",
+     lambda: _script("reproduce_paper").table(ROOT / "docs/data/reproduction", 40,
+                                              ["alg1", "alg2", "alg3", "nonsmooth", "sampled", "default"])),
+    ("docs/REPRODUCTION.md", "table-lowrank", "Algorithms 1-3 at N = 40, lowrank K-step",
+     lambda: _script("reproduce_paper").table(ROOT / "docs/data/reproduction_lowrank", 40, ["alg1", "alg2", "alg3"])),
+    ("docs/REPRODUCTION.md", "table-n10", "Algorithms 1-3 at N = 10",
+     lambda: _script("reproduce_paper").table(ROOT / "docs/data/reproduction_n10", 10, ["alg1", "alg2", "alg3"])),
+]
+
+
+def _block(text: str, tag: str):
+    """(start, end) of the text between a document's markers of ``tag``, or None."""
+    a, b = f"<!-- {tag}:start -->\n", f"\n<!-- {tag}:end -->"
+    i = text.find(a)
+    j = text.find(b, i + len(a)) if i >= 0 else -1
+    return None if i < 0 or j < 0 else (i + len(a), j)
+
+
+def table_mismatches() -> list:
+    """(document, tag, what) of every generated table whose document differs from its data (or has no
+    markers for it)."""
+    out = []
+    for doc, tag, what, build in TABLES:
+        text = (ROOT / doc).read_text()
+        span = _block(text, tag)
+        if span is None or text[span[0]:span[1]] != build():
+            out.append((doc, tag, what if span is not None else what + ": no markers"))
+    return out
+
+
+def write_tables() -> list:
+    """Rewrite every generated table from its data; returns the (document, tag) that changed."""
+    changed = []
+    for doc, tag, what, build in TABLES:
+        p = ROOT / doc
+        text = p.read_text()
+        span = _block(text, tag)
+        if span is None:
+            raise SystemExit(f"error: {doc}: no <!-- {tag}:start --> / <!-- {tag}:end --> markers for the table "
+                             f"'{what}'")
+        new = build()
+        if text[span[0]:span[1]] != new:
+            changed.append((doc, tag))
+            p.write_text(text[:span[0]] + new + text[span[1]:])
+    return changed
 
 
 def _get(data, path):
@@ -189,6 +335,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     for doc, label, old, new in write_quotes():
         print(f"{doc}: {label}: {old} -> {new}")
+    for doc, tag in write_tables():
+        print(f"{doc}: table {tag} regenerated from its data")
     if a.demo:
         write_demo()
         print("README.md: the demo's console block regenerated")

@@ -180,16 +180,24 @@ def _fmt(v, f="{:.4f}"):
     return "-" if v is None else (f.format(v) if isinstance(v, (int, float)) and np.isfinite(v) else str(v))
 
 
-def report(args, log):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    spec = ModelSpec(n=args.n)
-    data, figs = Path(args.data), Path(args.figures)
-    figs.mkdir(parents=True, exist_ok=True)
+def _settling(ts) -> str:
+    """The tip settling of the continuous loop: seconds, or "not settled within 20 s" (the time
+    ``tip_settling_time`` returns then is the horizon, not a settling time)."""
+    if ts is None or not np.isfinite(ts):
+        return "-"
+    return f"not settled within {DEFAULT_T:g} s" if ts >= DEFAULT_T else f"{ts:.2f}"
+
+
+TABLE_HEADER = ("| method | paper gamma | certified gamma | LMI bound | max abs k | tip settling (s) | "
+                "max abs u (m/s^2) | spectral radius, 100 Hz ZOH | wall time (s) | iterations |\n"
+                "|---|---|---|---|---|---|---|---|---|---|")
+
+
+def method_rows(data: Path, n: int, methods) -> tuple:
+    """(table rows, {method: result}) of the cached results ``data/<method>_nNN.json``."""
     rows, done = [], {}
-    for method in args.methods:
-        path = data / f"{method}_n{spec.n:02d}.json"
+    for method in methods:
+        path = Path(data) / f"{method}_n{n:02d}.json"
         if not path.exists():
             rows.append(f"| {LABEL[method]} | {PAPER_GAMMA.get(method, '-')} | not run yet | | | | | | | |")
             continue
@@ -199,13 +207,41 @@ def report(args, log):
             continue
         done[method] = r
         rho = r.get("spectral_radius_zoh_100hz")
+        label = LABEL[method] + (f" (`{r['method_reported']}`)" if r.get("method_reported") else "")
         rows.append("| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |".format(
-            LABEL[method], PAPER_GAMMA.get(method, "-"), _fmt(r["gamma_certified"], "{:.5f}"),
-            _fmt(r.get("gamma_lmi"), "{:.5f}"), _fmt(r["max_abs_k"], "{:.1f}"), _fmt(r["tip_settling_s"], "{:.2f}"),
+            label, PAPER_GAMMA.get(method, "-") if n == 40 else "-", _fmt(r["gamma_certified"], "{:.5f}"),
+            _fmt(r.get("gamma_lmi"), "{:.5f}"), _fmt(r["max_abs_k"], "{:.1f}"), _settling(r["tip_settling_s"]),
             _fmt(r["max_abs_u"], "{:.1f}"), _fmt(rho, "{:.4f}") + ("" if rho is None or rho < 1 else " (unstable)"),
             _fmt(r["wall_time_s"], "{:.0f}") + (f" ({r['iteration_wall_time_s']:.0f} iter.)"
                                                 if "iteration_wall_time_s" in r else ""),
             _fmt(r.get("iterations"), "{}")))
+    return rows, done
+
+
+def table(data: Path, n: int, methods) -> str:
+    """The markdown table of the cached results with the line saying where they come from (what
+    ``report`` writes between the doc's markers; ``scripts/make_docs.py`` checks it)."""
+    rows, done = method_rows(data, n, methods)
+    try:
+        rel = Path(data).resolve().relative_to(ROOT)
+    except ValueError:
+        rel = Path(data)
+    solvers = sorted({str(r.get("options", {}).get("solver")) for m, r in done.items() if m.startswith("alg")})
+    caption = (f"Source: `{rel}/<method>_n{n:02d}.json` (cached by `scripts/reproduce_paper.py --n {n}`"
+               + (f", K-step solver {', '.join(solvers)}" if solvers else "") + f"); model: the paper's beam, "
+               f"N = {n}, plant (8); tip settling and max abs u: the continuous loop from (14) over "
+               f"{DEFAULT_T:g} s; spectral radius: the nominal loop at 100 Hz ZOH.")
+    return caption + "\n\n" + TABLE_HEADER + "\n" + "\n".join(rows)
+
+
+def report(args, log):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    spec = ModelSpec(n=args.n)
+    data, figs = Path(args.data), Path(args.figures)
+    figs.mkdir(parents=True, exist_ok=True)
+    rows, done = method_rows(data, spec.n, args.methods)
     for method, r in done.items():
         h = r.get("history") or []
         if h:
@@ -257,17 +293,15 @@ def report(args, log):
     gg = gain_growth(data, figs)
     log("gain growth (N=%d): gamma %s, max|k| %s" % (gg["n"], [round(x, 4) for x in gg["gamma_certified"]],
                                                     [round(x, 2) for x in gg["max_abs_k"]]))
-    table = ("| method | paper gamma | certified gamma | LMI bound | max abs k | tip settling (s) | "
-             "max abs u (m/s^2) | spectral radius, 100 Hz ZOH | wall time (s) | iterations |\n"
-             "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    text_table = table(data, spec.n, args.methods)
     doc = Path(args.doc)
     if doc.exists():
         text = doc.read_text()
         a, b = f"<!-- {args.tag}:start -->", f"<!-- {args.tag}:end -->"
         if a in text and b in text:
-            text = text[:text.index(a) + len(a)] + "\n" + table + "\n" + text[text.index(b):]
+            text = text[:text.index(a) + len(a)] + "\n" + text_table + "\n" + text[text.index(b):]
             atomic_file(doc, lambda f: f.write(text.encode()))
-    print(table)
+    print(text_table)
 
 
 def main(argv=None):

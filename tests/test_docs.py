@@ -131,6 +131,47 @@ def test_a_changed_quote_is_found(tmp_path, monkeypatch):
     assert mod.mismatches() == []
 
 
+def test_generated_tables_equal_their_data():
+    mod = _make_docs()
+    tags = {(doc, tag) for doc, tag, _, _ in mod.TABLES}
+    assert {("docs/FAULT_TOLERANCE.md", "ft-designs"), ("docs/FAULT_TOLERANCE.md", "ft-limits"),
+            ("docs/REPRODUCTION.md", "table"), ("docs/REPRODUCTION.md", "table-n10")} <= tags
+    assert mod.table_mismatches() == []
+    text = (ROOT / "docs" / "FAULT_TOLERANCE.md").read_text()
+    # every table names the data it comes from, and that data is in the repository
+    for doc, tag, _, build in mod.TABLES:
+        first = build().splitlines()[0]
+        assert first.startswith("Source: `"), (doc, tag, first)
+        src = first.split("`")[1].split("/<")[0].split("/n{")[0]
+        assert (ROOT / src).exists(), (doc, tag, src)
+    # the N = 10 design of the table is the one the tool makes today (docs/data, not a hand-copied figure)
+    n10 = json.loads((ROOT / "docs" / "data" / "fault_tolerance" / "n10.json").read_text())
+    assert f"**{n10['fault_tolerance']['worst_required']['rho']:.5f}**" in text
+
+
+def test_a_drifted_table_is_found(tmp_path, monkeypatch):
+    import shutil
+    mod = _make_docs()
+    (tmp_path / "docs" / "data").mkdir(parents=True)
+    shutil.copytree(ROOT / "docs" / "data" / "fault_tolerance", tmp_path / "docs" / "data" / "fault_tolerance")
+    shutil.copy(ROOT / "docs" / "FAULT_TOLERANCE.md", tmp_path / "docs" / "FAULT_TOLERANCE.md")
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    monkeypatch.setattr(mod, "TABLES", [t for t in mod.TABLES if t[1] == "ft-designs"])
+    assert mod.table_mismatches() == []
+    p = tmp_path / "docs" / "data" / "fault_tolerance" / "n10.json"
+    d = json.loads(p.read_text())
+    d["fault_tolerance"]["worst_required"]["rho"] += 2e-5      # a design that moved by one unit of the 5th digit
+    p.write_text(json.dumps(d))
+    assert [m[:2] for m in mod.table_mismatches()] == [("docs/FAULT_TOLERANCE.md", "ft-designs")]
+    assert mod.write_tables() == [("docs/FAULT_TOLERANCE.md", "ft-designs")]
+    assert mod.table_mismatches() == []
+    moved = f"**{d['fault_tolerance']['worst_required']['rho']:.5f}**"
+    assert moved in (tmp_path / "docs" / "FAULT_TOLERANCE.md").read_text()
+    # a document without the markers is named, not skipped
+    (tmp_path / "docs" / "FAULT_TOLERANCE.md").write_text("no table here\n")
+    assert mod.table_mismatches()[0][2].endswith("no markers")
+
+
 def test_listings_are_elided_like_the_readme():
     import importlib.util
     spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")

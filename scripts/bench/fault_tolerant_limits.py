@@ -14,7 +14,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
+
+# The repository first: this directory's synthesis.py (the synthesis benchmark) would shadow the package.
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from threadpoolctl import threadpool_limits
 
@@ -58,6 +63,7 @@ def main():
                     except Exception as e:          # recorded, the grid goes on
                         r = {"n": n, "rate_hz": rate, "damping": tau, "feasible": False, "error": repr(e)}
                     r["axis"] = axis
+                    r["date"] = time.strftime("%Y-%m-%d", time.gmtime())
                     with open(a.out, "a") as f:
                         f.write(json.dumps(r) + "\n")
                     print(json.dumps(r), flush=True)
