@@ -12,18 +12,29 @@ import sys
 
 from common.errors import SoftArmError
 
-__all__ = ["ArgumentParser", "run_main"]
+__all__ = ["ArgumentParser", "run_main", "see_help", "usage_error"]
+
+
+def see_help(prog: str) -> str:
+    """The pointer every CLI of the project ends a usage error with: ``(see PROG --help)``."""
+    return f"(see {prog} --help)"
+
+
+def usage_error(prog: str, message: str) -> str:
+    """The one wording of a command-line usage error (after ``error: ``): ``PROG: MESSAGE (see PROG --help)``."""
+    return f"{prog}: {message} {see_help(prog)}"
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """An ``argparse.ArgumentParser`` whose usage errors are one line on stderr, exit status 2.
+    """An ``argparse.ArgumentParser`` whose usage errors are one line on stderr, exit status 2:
+    ``error: PROG: MESSAGE (see PROG --help)`` (:func:`usage_error`).
 
     (The stock parser prints the whole usage block first.) Sub-parsers made by
     ``add_subparsers`` inherit the class.
     """
 
     def error(self, message):
-        self.exit(2, f"error: {self.prog}: {message}\n")
+        self.exit(2, f"error: {usage_error(self.prog, message)}\n")
 
 
 def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:

@@ -26,12 +26,14 @@ QOS_HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
 class Parser(argparse.ArgumentParser):
     """argparse as ros2cli uses it, with one fix to its errors: a verb argparse does not know is named
     ``command`` (the stock message names it by the help metavar, "argument Call `ros2 param
-    <command> -h` for more detailed usage.: invalid choice: ..."). Usage and exit status 2 as argparse."""
+    <command> -h` for more detailed usage.: invalid choice: ..."), and the message ends as every CLI's of
+    the project does, ``(see PROG --help)`` (``common.cli.see_help``). Usage and exit status 2 as argparse."""
 
     _METAVAR = re.compile(r"argument Call `ros2 [^`]*` for more detailed usage\.: ")
 
     def error(self, message):
-        super().error(self._METAVAR.sub("argument command: ", message))
+        from common.cli import see_help
+        super().error(f"{self._METAVAR.sub('argument command: ', message)} {see_help(self.prog)}")
 
 
 def discovery_timeout() -> float:

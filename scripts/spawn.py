@@ -5,8 +5,10 @@
     python scripts/spawn.py --n 10 --gains DIR --mode realtime --duration 5 --out runs/rt
 
 The implementation is the package :mod:`spawner` (``spawner.cli.main``); ``--help`` lists the flags.
-Exit status: 0 success, 2 bad input or a refused start (one line naming it; nothing written),
-1 the run ended but a node failed or the arm diverged.
+Exit status: 0 the run completed (a kill asked for with ``--kill`` is part of the run); 1 the run
+ended but something failed on its own (a segment that died unrequested, the arm diverged, a node
+that did not stop cleanly); 2 bad input or a refused start (one line naming it; nothing written).
+The README's "Exit status of spawn.py" is the one statement of them.
 """
 
 import sys

@@ -43,7 +43,7 @@ def _positive(name, v):
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m sim", description="Semi-discrete beam model of the segmented soft arm.")
-    sub = p.add_subparsers(dest="verb", required=True, metavar="{validate,simulate,warm-cache}")
+    sub = p.add_subparsers(dest="verb", required=True, metavar="command")
 
     v = sub.add_parser("validate", help="validation report: Fig. 2, frequency table (PNG, JSON, markdown)",
                        description="Fig. 2 of the paper for both stencils (bc=paper and bc=clamped) against the "

@@ -15,7 +15,8 @@ The steps live in their modules: :mod:`spawner.settings` (the flags and their ch
 :mod:`spawner.preflight` (gains, domain lock and probe, run directory), :mod:`spawner.runloop`
 (start, watch, stop), :mod:`spawner.finish` (summary and exit status).
 
-Exit status: 0 success, 2 bad input (one line naming it), 1 the run ended but a node failed.
+Exit status: 0 the run completed (an injected ``--kill`` is part of it), 1 the run ended but
+something failed on its own, 2 bad input (one line naming it); README.md, "Exit status of spawn.py".
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ class GraphRun:
         self.record = RunRecord(t0=time.time())
         self.shm = ShmTracker()
         self.watch_proc = None   # the clock watch (--kill, --kick-at)
-        self.cli_daemon = None   # `ros2 daemon` of a run until stopped (--duration 0)
+        self.cli_daemon = None   # the `ros2 daemon` this run started (settings.cli_daemon), stopped with it
         self.t_running = None    # wall time the graph was complete
         self.bridge_url = None
         self._shm_next = []      # pids still to look at in this round (after the graph is complete)
@@ -195,8 +195,9 @@ class GraphRun:
             self.t_running = time.time()
             g.write_state("running")
             self.say(f"graph complete after {self.t_running - self.record.t0:.1f} s: running")
-            if self.settings.duration == 0:
+            if self.settings.cli_daemon:
                 self.cli_daemon = _cli_daemon(g, "start")
+                self.say("ros2 daemon started for the export lines above (stopped with the run; --no-daemon: none)")
 
     def _inject_kills(self) -> None:
         """``--kill SEG@T``: SIGKILL the segment's process at the instant the clock watch reports."""
@@ -301,10 +302,10 @@ class GraphRun:
 def _cli_daemon(g, verb: str, wait: bool = False):
     """``ros2 daemon start|stop`` in the environment of the printed export lines.
 
-    A run until Ctrl-C (``--duration 0``) is there to be looked at: its daemon is started as soon
-    as the graph is complete, so that it has discovered the graph by the time a second shell asks
-    (a fresh ``ros2`` process must wait for discovery to settle, 3.5 s at least, docs/CLI.md); it
-    is stopped with the run.
+    A run someone watches (``--duration 0``, a terminal, or ``--daemon``:
+    :func:`spawner.settings.daemon_wanted`) gets its daemon as soon as the graph is complete, so
+    that it has discovered the graph by the time a second shell asks (a fresh ``ros2`` process
+    must wait for discovery to settle, 3.5 s at least, docs/CLI.md); it is stopped with the run.
     """
     env = dict(os.environ, **g.tools_env)
     env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))

@@ -78,6 +78,7 @@ class Settings:
     respawn: bool
     quiet: bool
     progress: bool                 #: the live progress line (a terminal, not ``--quiet``)
+    cli_daemon: bool               #: start the ``ros2`` daemon of the export lines (:func:`daemon_wanted`)
 
     @property
     def per_segment(self) -> bool:
@@ -92,7 +93,10 @@ class Settings:
 
 def build_parser() -> argparse.ArgumentParser:
     from common.cli import ArgumentParser
-    p = ArgumentParser(prog="spawn.py", description=DESCRIPTION)
+    p = ArgumentParser(prog="spawn.py", description=DESCRIPTION,
+                       epilog="exit status: 0 the run completed (a kill asked for with --kill is part of it); 1 "
+                              "the run ended but something failed on its own (a segment that died unrequested, "
+                              "the arm diverged, a node that did not stop cleanly); 2 bad input or a refused start")
     add_model_arguments(p, n_default=40)
     p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")
     p.add_argument("--synthesize", action="store_true",
@@ -172,7 +176,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wall-timeout", type=float, default=0.0, help="stop after this wall time, s (default 0: none)")
     p.add_argument("--skip-check", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true", help="summary only")
+    p.add_argument("--daemon", action=argparse.BooleanOptionalAction, default=None,
+                   help="start the ros2 daemon of the printed export lines once the graph is complete (stopped "
+                        "with the run), so that the first `ros2` listing from another shell answers at once "
+                        "instead of waiting for discovery; default: on when someone watches the run "
+                        "(--duration 0, or stdout is a terminal), off otherwise")
     return p
+
+
+def daemon_wanted(flag: bool | None, duration: float, tty: bool) -> bool:
+    """Whether the spawner starts the ``ros2`` daemon: ``--daemon`` / ``--no-daemon`` when given,
+    else when the run is watched: until stopped (``--duration 0``) or on a terminal.
+
+    A person who starts a run where they can see it and looks at it from a second shell should
+    not wait out the discovery rules (docs/CLI.md); a run in a script or a test (stdout not a
+    terminal) starts no extra DDS participant unless asked.
+    """
+    return bool(flag) if flag is not None else (duration == 0 or tty)
 
 
 def read_settings(argv, *, tty: bool | None = None):
@@ -201,7 +221,8 @@ def read_settings(argv, *, tty: bool | None = None):
         record=args.record,
         plot=not args.no_plot, plant=_plant_params(args), start_timeout=args.start_timeout,
         wall_timeout=args.wall_timeout, respawn=args.respawn, quiet=args.quiet,
-        progress=bool(not args.quiet and tty)), spec
+        progress=bool(not args.quiet and tty),
+        cli_daemon=daemon_wanted(args.daemon, float(args.duration), tty)), spec
 
 
 def _timeouts(args) -> tuple:

@@ -12,7 +12,7 @@ import re
 import shlex
 import sys
 
-from common.cli import run_main
+from common.cli import run_main, usage_error
 from common.errors import ParameterError, UsageError
 from sim.cli import add_model_arguments, spec_from_args
 from sim.simulate import settling_text
@@ -26,7 +26,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse that raises ParameterError (one line, exit 2 through run_main) instead of exiting."""
 
     def error(self, message):
-        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+        raise UsageError(usage_error(self.prog, message))
 
 
 #: Without -v and off a terminal, every this many iterations gets a progress line.

@@ -181,3 +181,27 @@ def test_listings_are_elided_like_the_readme():
     assert mod._elide(nodes) == ["/arm/beam_simulator", "/arm/recorder", "/arm/segment_01", "/arm/segment_02",
                                  "...", "/arm/segment_40"]
     assert mod._elide(nodes[:4]) == nodes[:4]
+
+
+def test_readme_listings_carry_their_stamp():
+    """The spawn block and the ros2 listings of the README come from `make docs DEMO=1`: a stamp line
+    with date and machine, and the daemon sentence quoting that run's first call."""
+    mod = _make_docs()
+    text = (ROOT / "README.md").read_text()
+    assert mod.readme_listing_stamps(text) == []
+    m = mod.LISTINGS_STAMP.search(text)
+    assert text[:m.start()].count("```") % 2 == 0            # the stamp is prose, not inside a block
+    # the check can fail: without the stamp line, or with a sentence quoting another time
+    assert mod.readme_listing_stamps(text[:m.start()] + text[m.end():]) != []
+    f = mod.FIRST_CALL.search(text)
+    other = text[:f.start(1)] + "99.9" + text[f.end(1):]
+    assert mod.readme_listing_stamps(other) == ["the daemon sentence and the stamp line disagree"]
+
+
+def test_exit_status_of_spawn_is_stated_once():
+    """The README's exit codes of spawn.py are in one paragraph; the others refer to it."""
+    text = (ROOT / "README.md").read_text()
+    assert text.count("**Exit status of `spawn.py`.**") == 1
+    assert "Exit status 1 means" not in text
+    stopping = text[text.index("**Stopping.**"):text.index("**Looking at a run.**")]
+    assert '"Exit status of `spawn.py`"' in stopping and "status 1" not in stopping

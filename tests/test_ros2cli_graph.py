@@ -210,6 +210,24 @@ def test_a_run_until_stopped_has_its_daemon_warm(arm):
     assert rc == 0 and out.startswith("The daemon is running"), (rc, out, err)
 
 
+def test_a_finite_run_with_daemon_has_it_warm_and_stops_it_at_its_end(tmp_path):
+    """``--daemon``: a run of finite length (``make demo`` on a terminal gets it by default) starts the
+    daemon of its export lines once the graph is complete, says so, and stops it when it ends."""
+    with spawned_arm(n=N, duration=600.0, out_dir=tmp_path / "run",
+                     extra_args=("--daemon", "--no-bag", "--no-plot")) as other:
+        t0 = time.monotonic()
+        while True:
+            rc, out, err = _run(other, "daemon", "status")
+            if rc == 0 or other.proc.poll() is not None or time.monotonic() - t0 > 60:
+                break
+            time.sleep(0.5)
+        assert rc == 0 and out.startswith("The daemon is running"), (rc, out, err, other.proc.poll())
+    stdout, _ = other.output()
+    assert "ros2 daemon started for the export lines above" in stdout, stdout
+    rc, out, err = _run(other, "daemon", "status")
+    assert rc == 1 and "not running" in out, (rc, out, err)
+
+
 def test_a_failed_param_set_exits_non_zero(results):
     rc, out, err = results["param_set_read_only"]
     assert rc == 1 and out == "" and err.startswith("Setting parameter failed"), (rc, out, err)

@@ -70,3 +70,16 @@ def test_the_settings_are_checked_once_and_frozen(tmp_path):
     assert (rt.command_timeout, rt.neighbour_timeout) == (0.5, 0.4) and rt.records_here and not rt.progress
     with pytest.raises(ParameterError, match="--kill"):
         read_settings(["--n", "10", "--kill", "3@1", "--layout", "one-process"])
+
+
+def test_the_ros2_daemon_is_started_when_someone_watches_or_when_asked():
+    from spawner.settings import daemon_wanted, read_settings
+    base = ["--n", "4", "--skip-check"]
+    # a run in a script or a test (stdout not a terminal) starts none unless asked
+    assert read_settings(base + ["--duration", "5"], tty=False)[0].cli_daemon is False
+    assert read_settings(base + ["--duration", "5"], tty=True)[0].cli_daemon is True       # make demo on a terminal
+    assert read_settings(base + ["--duration", "0"], tty=False)[0].cli_daemon is True      # until stopped
+    assert read_settings(base + ["--duration", "5", "--daemon"], tty=False)[0].cli_daemon is True
+    assert read_settings(base + ["--duration", "0", "--no-daemon"], tty=True)[0].cli_daemon is False
+    assert [daemon_wanted(None, d, tty) for d in (0.0, 20.0) for tty in (False, True)] == [True, True, False, True]
+    assert "--no-daemon" in build_parser().format_help()

@@ -1,0 +1,59 @@
+"""Every CLI of the project words a usage error the same way (``common.cli.usage_error``): one line
+``error: PROG: MESSAGE (see PROG --help)``, exit status 2, nothing on stdout; the project's ``ros2``
+keeps ros2cli's usage block before its line, and ends it with the same pointer."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common.cli import ArgumentParser, see_help, usage_error
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*argv):
+    env = dict(os.environ, ROS2LITE_NO_DELEGATE="1")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    return subprocess.run([sys.executable, *argv], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("argv,line", [
+    (["scripts/spawn.py", "--nonsense"], "error: spawn.py: unrecognized arguments: --nonsense (see spawn.py --help)"),
+    (["scripts/spawn.py", "--n", "abc"],
+     "error: spawn.py: argument --n: invalid int value: 'abc' (see spawn.py --help)"),
+    (["-m", "sim", "nonsense"], "error: python -m sim: argument command: invalid choice: 'nonsense' (choose from "
+                                "'validate', 'warm-cache', 'simulate') (see python -m sim --help)"),
+    (["-m", "sim", "simulate", "--n", "x"], "error: python -m sim simulate: argument --n: invalid int value: 'x' "
+                                            "(see python -m sim simulate --help)"),
+    (["-m", "synthesis", "--n", "abc"], "error: python -m synthesis: argument --n: invalid int value: 'abc' "
+                                        "(see python -m synthesis --help)"),
+    (["-m", "synthesis", "check"], "error: python -m synthesis check: the following arguments are required: dir "
+                                   "(see python -m synthesis check --help)"),
+])
+def test_usage_errors_are_one_line_with_the_same_pointer(argv, line):
+    r = _run(*argv)
+    assert (r.returncode, r.stdout, r.stderr) == (2, "", line + "\n")
+
+
+def test_ros2_usage_errors_name_the_command_and_point_to_help():
+    r = _run("-m", "ros2lite", "param", "nonsense")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.startswith("usage: ros2 param ")             # ros2cli's usage block first
+    assert r.stderr.splitlines()[-1] == ("ros2 param: error: argument command: invalid choice: 'nonsense' (choose "
+                                         "from 'list', 'get', 'set', 'describe', 'dump') (see ros2 param --help)")
+    r = _run("-m", "ros2lite", "topic", "echo")
+    assert r.returncode == 2
+    assert r.stderr.splitlines()[-1].endswith("required: topic_name (see ros2 topic echo --help)")
+
+
+def test_the_wording_has_one_home(capsys):
+    assert usage_error("p", "m") == "p: m " + see_help("p") == "p: m (see p --help)"
+    p = ArgumentParser(prog="tool")
+    p.add_argument("--x", type=int)
+    with pytest.raises(SystemExit) as e:
+        p.parse_args(["--x", "y"])
+    assert e.value.code == 2
+    assert capsys.readouterr().err == "error: tool: argument --x: invalid int value: 'y' (see tool --help)\n"
