@@ -278,7 +278,6 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
                     for src in ("stats", "diagnostics", "none"))
         + "\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), "
-        f"png {s.get('png')}, out {out}"
-        + (f"\n{s['realtime_warning']}" if s.get("realtime_warning") else ""))
+        f"png {s.get('png')}, out {out}")      # the real-time warning goes to stderr (spawner.finish)
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})
     return s

@@ -8,7 +8,7 @@ the requirement is max |x_ros - x_offline| <= 1e-9 max |x| over 20 s of sim time
 import numpy as np
 import pytest
 
-from graph_fixtures import gains_for, spawned_arm, synthesized_gains
+from graph_fixtures import PY, ROOT, SPAWN, domain_lease, gains_for, node_env, spawned_arm, synthesized_gains
 from sim.params import ModelSpec
 from sim.simulate import simulate
 from synthesis.gains import read_gain_dir
@@ -130,3 +130,47 @@ def test_lockstep_one_process_layout_matches_offline_loop(tmp_path):
     assert rel <= 1e-9 and z["u"].shape[0] == 500
     assert "one-process" in out
     assert len(list((arm.out_dir / "stats").glob("segment_*.json"))) == 12
+
+
+def _tree(path):
+    """(relative path, size, mtime) of every file under ``path`` but Python's byte-code caches (the
+    nodes import the package from its source): what a run must leave as it found it."""
+    return sorted((str(f.relative_to(path)), f.stat().st_size, f.stat().st_mtime_ns)
+                  for f in path.rglob("*") if f.is_file() and "__pycache__" not in f.parts)
+
+
+def test_synthesize_designs_outside_the_source_tree_and_runs(tmp_path):
+    """``spawn.py --synthesize`` for an N without shipped gains: a real design (into out/gains_nN),
+    a short run on it, and the package's source tree (config included) exactly as before."""
+    import shutil
+    import subprocess
+    from spawner import CONFIG
+    from spawner.preflight import default_gains_dir
+    # The smallest N from 6 on with neither shipped nor designed gains: this test designs them
+    # and removes only what it made.
+    n = next(k for k in range(6, 40) if not default_gains_dir(k).exists() and not (CONFIG / f"gains_n{k}").exists())
+    made = default_gains_dir(n)
+    assert made == ROOT / "out" / f"gains_n{n}"
+    pkg = ROOT / "ros2_ws" / "src" / "soft_arm"
+    before = _tree(pkg)
+    git = shutil.which("git")
+    # git's view of the shipped configuration, ignored files included (a gain set written there
+    # would be installed by the next make)
+    status = ([git, "-C", str(ROOT), "status", "--porcelain", "--ignored", "--", "ros2_ws/src/soft_arm/config"]
+              if git and (ROOT / ".git").exists() else None)
+    st_before = subprocess.run(status, capture_output=True, text=True).stdout if status else None
+    try:
+        with domain_lease() as d:
+            r = subprocess.run([PY, str(SPAWN), "--n", str(n), "--synthesize", "--duration", "0.5", "--domain-id",
+                                str(d), "--probe-timeout", "0", "--out", str(tmp_path / "run"), "--no-bag",
+                                "--no-plot"], cwd=ROOT, env=node_env(), capture_output=True, text=True, timeout=200)
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert (made / "K.npz").exists() and (made / f"segment_{n:02d}.yaml").exists()
+        assert "synthesising gains: " in r.stdout and f"--out {made}" in r.stdout, r.stdout[-2000:]
+        assert f"gains: {made}: OK" in r.stdout and "status completed" in r.stdout, r.stdout[-2000:]
+    finally:
+        if made.exists():
+            shutil.rmtree(made)
+    assert _tree(pkg) == before
+    if status:
+        assert subprocess.run(status, capture_output=True, text=True).stdout == st_before

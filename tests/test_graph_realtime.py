@@ -64,6 +64,14 @@ def test_realtime_at_100_hz_keeps_its_clock_and_declares_no_false_death(tmp_path
     assert s["segments_declared_dead"] == [] and s["missing_commands"] == 0 and s["mode_switches"] == 0
     assert s["status"] == "completed" and "summary: N=10 realtime" in out
     assert "overruns" in out and "late neighbour steps" in out
+    # Whether this machine held 100 Hz is the benchmark's question; what it printed must match: the
+    # warning (when the run was not real time) on stderr, where a person sees it with stdout piped.
+    from spawner.realtime import realtime_warning
+    want = realtime_warning(n=N, layout="process-per-segment", rate_hz=100.0, steps=400,
+                            steps_per_s=s["steps_per_s"], late_periods=s["late_periods"])
+    assert s["realtime_warning"] == want
+    assert "not real time" not in out
+    assert (want is not None and want in err.splitlines()) or (want is None and "not real time" not in err), err
 
 
 def test_realtime_a_stopped_segment_is_late_and_a_killed_one_is_dead(tmp_path, gains):
@@ -84,6 +92,11 @@ def test_realtime_a_stopped_segment_is_late_and_a_killed_one_is_dead(tmp_path, g
     z = np.load(arm.out_dir / "run.npz")
     s = arm.summary()
     _check_clock(z, s, 500, processes=N - 1)                          # the killed one wrote no stats
+    # The stopped segment made >= 10 of the 500 periods late (asserted below): more than the 1 %
+    # a real-time run may have, so the run says it was not real time, on stderr (not in the summary
+    # on stdout), in the words of summary.json.
+    assert s["late_periods"] > 5 and s["realtime_warning"].startswith("warning: not real time: ")
+    assert s["realtime_warning"] in err.splitlines() and "not real time" not in out, (out[-2000:], err[-2000:])
     assert s["segments_declared_dead"] == [KILLED], s["segments_declared_dead"]
     late = z["rows"][:, STOPPED - 1] == 5
     assert late.sum() >= 10                                           # its commands were held while stopped
