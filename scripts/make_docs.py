@@ -355,8 +355,8 @@ def write_listings(n: int = 40, domain: int = 101) -> None:
                 env[m.group(1)] = m.group(2).strip("'")
             if line.startswith("graph complete after"):
                 break
-        try:                       # the spawner's line saying its daemon runs comes right after
-            line = lines.get(timeout=10)
+        try:                       # the spawner's line saying its daemon runs comes once it answers
+            line = lines.get(timeout=30)
             if line and line.startswith("ros2 daemon"):
                 head.append(line.rstrip("\n"))
         except queue.Empty:

@@ -83,6 +83,7 @@ class GraphRun:
         self.shm = ShmTracker()
         self.watch_proc = None   # the clock watch (--kill, --kick-at)
         self.cli_daemon = None   # the `ros2 daemon` this run started (settings.cli_daemon), stopped with it
+        self._daemon_said = False
         self.t_running = None    # wall time the graph was complete
         self.bridge_url = None
         self._shm_next = []      # pids still to look at in this round (after the graph is complete)
@@ -137,6 +138,7 @@ class GraphRun:
         if self.progress is not None and self.t_running is not None:
             self.progress.show(self.g.out / "progress.json")
         self._watch_start()
+        self._watch_cli_daemon()
         self._inject_kills()
         if not self._watch_simulator():
             return False
@@ -197,7 +199,19 @@ class GraphRun:
             self.say(f"graph complete after {self.t_running - self.record.t0:.1f} s: running")
             if self.settings.cli_daemon:
                 self.cli_daemon = _cli_daemon(g, "start")
-                self.say("ros2 daemon started for the export lines above (stopped with the run; --no-daemon: none)")
+
+    def _watch_cli_daemon(self) -> None:
+        """Say once whether the ``ros2 daemon start`` of this run succeeded (when it has returned:
+        the daemon answers by then)."""
+        p = self.cli_daemon
+        if p is None or self._daemon_said or p.poll() is None:
+            return
+        self._daemon_said = True
+        if p.returncode == 0:
+            self.say("ros2 daemon started for the export lines above (stopped with the run; --no-daemon: none)")
+        else:
+            print(f"warning: the ros2 daemon of the export lines did not start (ros2 daemon start: exit status "
+                  f"{p.returncode}); a first ros2 listing waits for discovery", file=sys.stderr, flush=True)
 
     def _inject_kills(self) -> None:
         """``--kill SEG@T``: SIGKILL the segment's process at the instant the clock watch reports."""

@@ -206,8 +206,19 @@ def test_param_describe_prints_the_schema_as_ros2cli(results):
 def test_a_run_until_stopped_has_its_daemon_warm(arm):
     """--duration 0 starts the ros2 daemon of the export lines' environment once the graph is up, so
     the first listing from a second shell is answered from a settled view."""
-    rc, out, err = _run(arm, "daemon", "status")
+    rc, out, err = _daemon_status_when_up(arm)
     assert rc == 0 and out.startswith("The daemon is running"), (rc, out, err)
+
+
+def _daemon_status_when_up(arm, within_s=60.0):
+    """``ros2 daemon status`` until it says running (the spawner starts the daemon once it has seen
+    the graph complete, a moment after the run directory says so), the run ends, or ``within_s``."""
+    t0 = time.monotonic()
+    while True:
+        rc, out, err = _run(arm, "daemon", "status")
+        if rc == 0 or arm.proc.poll() is not None or time.monotonic() - t0 > within_s:
+            return rc, out, err
+        time.sleep(0.5)
 
 
 def test_a_finite_run_with_daemon_has_it_warm_and_stops_it_at_its_end(tmp_path):
@@ -215,12 +226,7 @@ def test_a_finite_run_with_daemon_has_it_warm_and_stops_it_at_its_end(tmp_path):
     daemon of its export lines once the graph is complete, says so, and stops it when it ends."""
     with spawned_arm(n=N, duration=600.0, out_dir=tmp_path / "run",
                      extra_args=("--daemon", "--no-bag", "--no-plot")) as other:
-        t0 = time.monotonic()
-        while True:
-            rc, out, err = _run(other, "daemon", "status")
-            if rc == 0 or other.proc.poll() is not None or time.monotonic() - t0 > 60:
-                break
-            time.sleep(0.5)
+        rc, out, err = _daemon_status_when_up(other)
         assert rc == 0 and out.startswith("The daemon is running"), (rc, out, err, other.proc.poll())
     stdout, _ = other.output()
     assert "ros2 daemon started for the export lines above" in stdout, stdout
