@@ -83,7 +83,8 @@ class GraphRun:
         self.record = RunRecord(t0=time.time())
         self.shm = ShmTracker()
         self.watch_proc = None   # the clock watch (--kill, --kick-at)
-        self.cli_daemon = None   # `ros2 daemon` of a run until stopped (--duration 0)
+        self.cli_daemon = None   # the `ros2 daemon` this run started (settings.cli_daemon), stopped with it
+        self._daemon_said = False
         self.t_running = None    # wall time the graph was complete
         self.bridge_url = None
         self._shm_next = []      # pids still to look at in this round (after the graph is complete)
@@ -138,6 +139,7 @@ class GraphRun:
         if self.progress is not None and self.t_running is not None:
             self.progress.show(self.g.out / "progress.json")
         self._watch_start()
+        self._watch_cli_daemon()
         self._inject_kills()
         if not self._watch_simulator():
             return False
@@ -196,8 +198,21 @@ class GraphRun:
             self.t_running = time.time()
             g.write_state("running")
             self.say(f"graph complete after {self.t_running - self.record.t0:.1f} s: running")
-            if self.settings.duration == 0:
+            if self.settings.cli_daemon:
                 self.cli_daemon = _cli_daemon(g, "start")
+
+    def _watch_cli_daemon(self) -> None:
+        """Say once whether the ``ros2 daemon start`` of this run succeeded (when it has returned:
+        the daemon answers by then)."""
+        p = self.cli_daemon
+        if p is None or self._daemon_said or p.poll() is None:
+            return
+        self._daemon_said = True
+        if p.returncode == 0:
+            self.say("ros2 daemon started for the export lines above (stopped with the run; --no-daemon: none)")
+        else:
+            print(f"warning: the ros2 daemon of the export lines did not start (ros2 daemon start: exit status "
+                  f"{p.returncode}); a first ros2 listing waits for discovery", file=sys.stderr, flush=True)
 
     def _inject_kills(self) -> None:
         """``--kill SEG@T``: SIGKILL the segment's process at the instant the clock watch reports."""
@@ -302,10 +317,10 @@ class GraphRun:
 def _cli_daemon(g, verb: str, wait: bool = False):
     """``ros2 daemon start|stop`` in the environment of the printed export lines.
 
-    A run until Ctrl-C (``--duration 0``) is there to be looked at: its daemon is started as soon
-    as the graph is complete, so that it has discovered the graph by the time a second shell asks
-    (a fresh ``ros2`` process must wait for discovery to settle, 3.5 s at least, docs/CLI.md); it
-    is stopped with the run.
+    A run someone watches (``--duration 0``, a terminal, or ``--daemon``:
+    :func:`spawner.settings.daemon_wanted`) gets its daemon as soon as the graph is complete, so
+    that it has discovered the graph by the time a second shell asks (a fresh ``ros2`` process
+    must wait for discovery to settle, 3.5 s at least, docs/CLI.md); it is stopped with the run.
     """
     env = dict(os.environ, **g.tools_env)
     env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))

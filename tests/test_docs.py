@@ -131,6 +131,47 @@ def test_a_changed_quote_is_found(tmp_path, monkeypatch):
     assert mod.mismatches() == []
 
 
+def test_generated_tables_equal_their_data():
+    mod = _make_docs()
+    tags = {(doc, tag) for doc, tag, _, _ in mod.TABLES}
+    assert {("docs/FAULT_TOLERANCE.md", "ft-designs"), ("docs/FAULT_TOLERANCE.md", "ft-limits"),
+            ("docs/REPRODUCTION.md", "table"), ("docs/REPRODUCTION.md", "table-n10")} <= tags
+    assert mod.table_mismatches() == []
+    text = (ROOT / "docs" / "FAULT_TOLERANCE.md").read_text()
+    # every table names the data it comes from, and that data is in the repository
+    for doc, tag, _, build in mod.TABLES:
+        first = build().splitlines()[0]
+        assert first.startswith("Source: `"), (doc, tag, first)
+        src = first.split("`")[1].split("/<")[0].split("/n{")[0]
+        assert (ROOT / src).exists(), (doc, tag, src)
+    # the N = 10 design of the table is the one the tool makes today (docs/data, not a hand-copied figure)
+    n10 = json.loads((ROOT / "docs" / "data" / "fault_tolerance" / "n10.json").read_text())
+    assert f"**{n10['fault_tolerance']['worst_required']['rho']:.5f}**" in text
+
+
+def test_a_drifted_table_is_found(tmp_path, monkeypatch):
+    import shutil
+    mod = _make_docs()
+    (tmp_path / "docs" / "data").mkdir(parents=True)
+    shutil.copytree(ROOT / "docs" / "data" / "fault_tolerance", tmp_path / "docs" / "data" / "fault_tolerance")
+    shutil.copy(ROOT / "docs" / "FAULT_TOLERANCE.md", tmp_path / "docs" / "FAULT_TOLERANCE.md")
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    monkeypatch.setattr(mod, "TABLES", [t for t in mod.TABLES if t[1] == "ft-designs"])
+    assert mod.table_mismatches() == []
+    p = tmp_path / "docs" / "data" / "fault_tolerance" / "n10.json"
+    d = json.loads(p.read_text())
+    d["fault_tolerance"]["worst_required"]["rho"] += 2e-5      # a design that moved by one unit of the 5th digit
+    p.write_text(json.dumps(d))
+    assert [m[:2] for m in mod.table_mismatches()] == [("docs/FAULT_TOLERANCE.md", "ft-designs")]
+    assert mod.write_tables() == [("docs/FAULT_TOLERANCE.md", "ft-designs")]
+    assert mod.table_mismatches() == []
+    moved = f"**{d['fault_tolerance']['worst_required']['rho']:.5f}**"
+    assert moved in (tmp_path / "docs" / "FAULT_TOLERANCE.md").read_text()
+    # a document without the markers is named, not skipped
+    (tmp_path / "docs" / "FAULT_TOLERANCE.md").write_text("no table here\n")
+    assert mod.table_mismatches()[0][2].endswith("no markers")
+
+
 def test_listings_are_elided_like_the_readme():
     import importlib.util
     spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
@@ -140,3 +181,27 @@ def test_listings_are_elided_like_the_readme():
     assert mod._elide(nodes) == ["/arm/beam_simulator", "/arm/recorder", "/arm/segment_01", "/arm/segment_02",
                                  "...", "/arm/segment_40"]
     assert mod._elide(nodes[:4]) == nodes[:4]
+
+
+def test_readme_listings_carry_their_stamp():
+    """The spawn block and the ros2 listings of the README come from `make docs DEMO=1`: a stamp line
+    with date and machine, and the daemon sentence quoting that run's first call."""
+    mod = _make_docs()
+    text = (ROOT / "README.md").read_text()
+    assert mod.readme_listing_stamps(text) == []
+    m = mod.LISTINGS_STAMP.search(text)
+    assert text[:m.start()].count("```") % 2 == 0            # the stamp is prose, not inside a block
+    # the check can fail: without the stamp line, or with a sentence quoting another time
+    assert mod.readme_listing_stamps(text[:m.start()] + text[m.end():]) != []
+    f = mod.FIRST_CALL.search(text)
+    other = text[:f.start(1)] + "99.9" + text[f.end(1):]
+    assert mod.readme_listing_stamps(other) == ["the daemon sentence and the stamp line disagree"]
+
+
+def test_exit_status_of_spawn_is_stated_once():
+    """The README's exit codes of spawn.py are in one paragraph; the others refer to it."""
+    text = (ROOT / "README.md").read_text()
+    assert text.count("**Exit status of `spawn.py`.**") == 1
+    assert "Exit status 1 means" not in text
+    stopping = text[text.index("**Stopping.**"):text.index("**Looking at a run.**")]
+    assert '"Exit status of `spawn.py`"' in stopping and "status 1" not in stopping
