@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from arm.recorder import RECORD_CHOICES
+from arm.recorder_core import RECORD_CHOICES
 from arm.rogue import ON_ROGUE
 from common.errors import ParameterError
 from sim.params import BC_CHOICES, DAMPING_MODELS, W_MAX, BeamParams

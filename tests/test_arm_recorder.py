@@ -1,9 +1,9 @@
-"""The recorder's topics (arm.recorder.recorded_topics) and its gap counting (GapCounter): from
+"""The recorder's topics (arm.recorder_core.recorded_topics) and its gap counting (GapCounter): from
 publication sequence numbers, and on /arm/joint_states from the step stamps."""
 
 import pytest
 
-from arm.recorder import STEP_TOPIC, GapCounter, recorded_topics
+from arm.recorder_core import STEP_TOPIC, GapCounter, recorded_topics
 
 
 def test_consecutive_numbers_are_no_gap_and_jumps_count_the_missing():

@@ -266,7 +266,7 @@ def _sim_listing(extra=()):
     return lst
 
 
-from arm.simulator import SimulatorCore  # noqa: E402
+from arm.simulator_core import SimulatorCore  # noqa: E402
 
 CMD3_4 = "/arm/segment_03/command"
 

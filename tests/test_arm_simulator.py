@@ -1,11 +1,11 @@
-"""arm.simulator.SimulatorCore: the simulator's protocol without ROS (handshake, commands, timeouts,
+"""arm.simulator_core.SimulatorCore: the simulator's protocol without ROS (handshake, commands, timeouts,
 revival, events, divergence, the end of the run)."""
 
 import numpy as np
 import pytest
 
 from arm.messages import READY_FRAME
-from arm.simulator import SimulatorCore
+from arm.simulator_core import SimulatorCore
 from sim.beam import state_space
 from common.errors import ParameterError
 from sim.params import ModelSpec

@@ -30,14 +30,14 @@ SITECUSTOMIZE = textwrap.dedent('''
                 def boom(self, *args):
                     raise ZeroDivisionError("injected crash in the sensor callback")
                 mod.SegmentCore.on_sensor = boom
-            elif mod.__name__ == "arm.simulator":
+            elif mod.__name__ == "arm.simulator_core":
                 def boom(self, *args):
                     raise ZeroDivisionError("injected crash in the simulator step")
                 mod.SimulatorCore.advance = boom
 
         class _Finder(importlib.abc.MetaPathFinder):
             def find_spec(self, name, path, target=None):
-                if name not in ("arm.segment", "arm.simulator"):
+                if name not in ("arm.segment", "arm.simulator_core"):
                     return None
                 spec = importlib.machinery.PathFinder.find_spec(name, path)
                 loader = spec.loader

@@ -45,7 +45,7 @@ from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
 from arm.wire import decode_joint_state, encode_joint_state
-from arm.simulator import SimulatorCore
+from arm.simulator_core import SimulatorCore
 from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
                        RESET_SERVICE, ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
                        segment_label, sensor_topic)

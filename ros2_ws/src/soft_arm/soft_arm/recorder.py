@@ -3,13 +3,13 @@
     python -m soft_arm.recorder --n 10 --out DIR [--record aggregate|all] [--from-start] [--compression lz4]
         [--ros-args ...]
 
-Subscribes (raw CDR, undeserialised) to the topics of ``record`` (``arm.recorder.recorded_topics``:
+Subscribes (raw CDR, undeserialised) to the topics of ``record`` (``arm.recorder_core.recorded_topics``:
 by default ``/arm/joint_states``, ``/clock``, ``/diagnostics``, the run state, the roster and the
 beam marker; ``all`` adds every segment's sensor, state and command and the applied commands) and
 writes them with ``rosio.writer.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp
 of a stamped message (read from its CDR bytes), the newest ``/clock`` for the others. Counts the
 gaps of ``/arm/joint_states`` from its step stamps, of the other topics from the publication
-sequence numbers of rclpy's message info (``arm.recorder``), and writes them to
+sequence numbers of rclpy's message info (``arm.recorder_core``), and writes them to
 ``DIR/recorder.json`` at exit. Ends (bag closed) when the run state says finished
 (exit 0) or aborted (exit 4), when the simulator host is lost (exit 5), or on SIGINT/SIGTERM (0).
 Started by the spawner on the plan's recorder host (one-host runs too); standalone on any
@@ -34,7 +34,7 @@ from std_msgs.msg import String
 from arm.messages import dt_ns_of_rate, parse_run_state
 from arm.names import DIAGNOSTICS_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC
 from arm.node_params import RECORDER_PARAMS
-from arm.recorder import STEP_TOPIC, GapCounter, recorded_topics
+from arm.recorder_core import STEP_TOPIC, GapCounter, recorded_topics
 from common.errors import SoftArmError
 
 from soft_arm.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, JOINT_STATES_QOS, MARKER_QOS, ROSTER_QOS, RUN_STATE_QOS,
@@ -46,7 +46,7 @@ __all__ = ["Recorder", "main"]
 #: Reader history of every recorded topic (a few seconds of steps at 100 Hz).
 RECORDER_DEPTH = 1000
 _STAMP = struct.Struct("<iI")     # builtin_interfaces/Time right after the 4-byte CDR header
-#: The writers' profile of each kind of recorded topic (``arm.recorder.recorded_topics``).
+#: The writers' profile of each kind of recorded topic (``arm.recorder_core.recorded_topics``).
 _QOS = {"joint_states": JOINT_STATES_QOS, "clock": CLOCK_QOS, "marker": MARKER_QOS, "diagnostics": DIAGNOSTICS_QOS,
         "run_state": RUN_STATE_QOS, "roster": ROSTER_QOS, "step": STEP_QOS}
 
