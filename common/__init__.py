@@ -2,6 +2,6 @@
 
 :mod:`common.errors` (the exceptions and warnings), :mod:`common.atomic` (temp path, then
 rename), :mod:`common.outputs` (what a command may write over), :mod:`common.envcheck` (a command
-run outside the project's environment) and :mod:`common.cli` (one-line usage errors, exit 2).
+run outside the project's environment) and :mod:`common.cli_errors` (one-line usage errors, exit 2).
 ``common`` imports no other package of the project; every other package may import it.
 """

@@ -2,7 +2,7 @@
 
 Every CLI of the project parses with :class:`ArgumentParser` and runs its body through
 :func:`run_main`, so a bad value is one line on stderr with exit status 2 (the beam-model
-arguments shared by several CLIs are in :mod:`sim.cli`). Standard library only.
+arguments shared by several CLIs are in :mod:`sim.model_args`). Standard library only.
 """
 
 from __future__ import annotations

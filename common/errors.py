@@ -4,7 +4,7 @@ Each exception subclasses the builtin a caller would naturally catch
 (``ValueError`` for bad input, ``RuntimeError`` for a failed computation), in
 the manner of python-control's ``ControlArgument``/``ControlDimension``.
 Command-line front ends map :class:`SoftArmError` to a one-line message and
-exit status 2 (:func:`common.cli.run_main`).
+exit status 2 (:func:`common.cli_errors.run_main`).
 """
 
 __all__ = [

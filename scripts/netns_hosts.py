@@ -20,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common.cli import ArgumentParser, run_main  # noqa: E402
+from common.cli_errors import ArgumentParser, run_main  # noqa: E402
 from spawner.netns import available, run_plan  # noqa: E402,F401  (run_plan: also imported from here)
 
 

@@ -28,9 +28,9 @@ import shlex
 import sys
 from pathlib import Path
 
-from common.cli import ArgumentParser, run_main
+from common.cli_errors import ArgumentParser, run_main
 from common.errors import ParameterError
-from sim.cli import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
+from sim.model_args import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
 
 __all__ = ["main", "build_parser"]
 

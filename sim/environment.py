@@ -1,6 +1,6 @@
 """The plants' shared vocabulary: plant kinds, initial shapes, and what surrounds the arm.
 
-Below both plants (:mod:`sim.plant`, :mod:`sim.rod`) and the CLI (:mod:`sim.cli`), so none of
+Below both plants (:mod:`sim.plant`, :mod:`sim.rod`) and the CLI (:mod:`sim.model_args`), so none of
 them imports another for it. Formulas: docs/NONLINEAR.md.
 """
 

@@ -1,7 +1,7 @@
 """Command-line arguments of the beam model, shared by every CLI that takes them.
 
 Every CLI validates beam parameters through :class:`sim.params.ModelSpec`
-and reports a bad value in one line with exit status 2 (:func:`common.cli.run_main`). The
+and reports a bad value in one line with exit status 2 (:func:`common.cli_errors.run_main`). The
 per-field flags are those of ``dataclasses.fields(BeamParams)``.
 """
 

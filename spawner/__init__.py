@@ -1,6 +1,6 @@
 """The spawner of the arm's node graph (``scripts/spawn.py`` is its entry point).
 
-Modules, in the order of a run: :mod:`spawner.cli` (``main``: the steps below in turn),
+Modules, in the order of a run: :mod:`spawner.main` (``main``: the steps below in turn),
 :mod:`spawner.settings` (the flags, their checks, a plan folded in: one frozen ``Settings``),
 :mod:`spawner.preflight` (the gains, the domain lock and probe, the run directory),
 :mod:`spawner.graph` (the processes of one arm and their environment), :mod:`spawner.runloop`

@@ -14,7 +14,7 @@ from __future__ import annotations
 import sys
 
 import spawner  # noqa: F401  (puts the soft_arm sources on sys.path)
-from common.cli import ArgumentParser, run_main
+from common.cli_errors import ArgumentParser, run_main
 
 __all__ = ["main", "build_parser"]
 

@@ -49,13 +49,13 @@ __all__ = ["PY", "ROOT", "SPAWN", "PKG_SRC",
 
 
 def spawn_in_process(capsys, *args):
-    """``spawner.cli.main(args)`` in the test process, as a CompletedProcess (for refusals).
+    """``spawner.main.main(args)`` in the test process, as a CompletedProcess (for refusals).
 
     A refusal happens before any child process starts, so the spawner's own ``main`` in-process
     gives the same status and the same one line on stderr as ``scripts/spawn.py`` (which only
     calls it) at a fraction of a subprocess's start-up.
     """
-    from spawner.cli import main
+    from spawner.main import main
     rc = main([str(a) for a in args])
     out, err = capsys.readouterr()
     return subprocess.CompletedProcess(["scripts/spawn.py", *map(str, args)], rc, out, err)

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from common.errors import ParameterError, PlanError
-from sim.cli import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
+from sim.model_args import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
 from spawner import ROOT
 from spawner.flags import parse_foxglove
 from spawner.plan import Host, Plan, check_host, read_plan
@@ -91,7 +91,7 @@ class Settings:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from common.cli import ArgumentParser
+    from common.cli_errors import ArgumentParser
     p = ArgumentParser(prog="spawn.py", description=DESCRIPTION)
     add_model_arguments(p, n_default=40)
     p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")

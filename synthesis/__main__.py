@@ -12,9 +12,9 @@ import re
 import shlex
 import sys
 
-from common.cli import run_main
+from common.cli_errors import run_main
 from common.errors import ParameterError, UsageError
-from sim.cli import add_model_arguments, spec_from_args
+from sim.model_args import add_model_arguments, spec_from_args
 from sim.simulate import settling_text
 from synthesis.defaults import (DEFAULT_K_MAX, DEFAULT_MAX_SECONDS, DEFAULT_METHOD, DEFAULT_RATE_HZ, DEFAULT_WEIGHTS,
                                 METHODS, PATTERNS)

@@ -20,7 +20,7 @@ def test_the_removed_compatibility_names_are_gone(old):
 
 def test_common_imports_no_other_package_of_the_project():
     code = ("import sys\n"
-            "import common, common.errors, common.atomic, common.outputs, common.envcheck, common.cli\n"
+            "import common, common.errors, common.atomic, common.outputs, common.envcheck, common.cli_errors\n"
             "bad = sorted({m.split('.')[0] for m in sys.modules} & {'sim', 'arm', 'synthesis', 'spawner', "
             "'ros2lite', 'soft_arm', 'rclpy', 'numpy', 'yaml'})\n"
             "print(bad)\n")

@@ -186,9 +186,9 @@ def test_synthesis_pipeline_is_layered_as_the_table_says():
 
 
 #: The spawner's steps of a run, lowest first (docs/ARCHITECTURE.md, code map): each imports only
-#: steps before it; ``spawner.cli`` (``main``) is on top and nothing in the package imports it.
+#: steps before it; ``spawner.main`` (``main``) is on top and nothing in the package imports it.
 SPAWNER_STEPS = ["spawner.settings", "spawner.preflight", "spawner.graph", "spawner.finish", "spawner.runloop",
-                 "spawner.cli"]
+                 "spawner.main"]
 
 
 def test_spawner_steps_import_only_the_steps_before_them():
@@ -199,8 +199,8 @@ def test_spawner_steps_import_only_the_steps_before_them():
             if _resolve(name) in later:
                 bad.append(f"{MODULES[mod].relative_to(ROOT)}:{line}: imports {_resolve(name)}")
     users = [m for m, p in MODULES.items() if m.startswith("spawner.") and m != "spawner.harness"
-             and any(_resolve(n) == "spawner.cli" for n, _, _ in _imports(m, p))]
-    assert not bad and not users, "\n".join(sorted(set(bad))) + f"\nimport spawner.cli: {users}"
+             and any(_resolve(n) == "spawner.main" for n, _, _ in _imports(m, p))]
+    assert not bad and not users, "\n".join(sorted(set(bad))) + f"\nimport spawner.main: {users}"
 
 
 def test_synthesis_gains_and_structure_import_only_numpy_and_yaml():

@@ -7,7 +7,7 @@ import sys
 
 
 from spawner import CONFIG, ROOT
-from spawner.cli import _PipeSafe
+from spawner.main import _PipeSafe
 from spawner.preflight import default_gains_dir
 from spawner.settings import build_parser
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from common.cli import ArgumentParser, run_main  # noqa: E402
+from common.cli_errors import ArgumentParser, run_main  # noqa: E402
 
 
 def sweep(n: int) -> dict:
