@@ -1,7 +1,7 @@
 """The command-line options shared by the verbs, and lazy imports: no rclpy here.
 
 Building the parser must stay cheap, because a listing answered by the daemon
-(``ros2lite.daemon``) never needs rclpy at all; the verbs therefore reach ``ros2lite.graph``
+(``ros2lite.daemon``) never needs rclpy at all; the verbs therefore reach ``ros2lite.discovery``
 (which loads rclpy) through :func:`lazy_module`, on first use.
 """
 
@@ -15,7 +15,7 @@ import re
 __all__ = ["Parser", "add_command", "add_strategy_arguments", "add_qos_arguments", "nonnegative_int", "lazy_module",
            "discovery_timeout", "QOS_PROFILES", "QOS_RELIABILITY", "QOS_DURABILITY", "QOS_HISTORY"]
 
-# The names of ros2cli's --qos-* choices; ros2lite.graph maps them to rclpy's policies.
+# The names of ros2cli's --qos-* choices; ros2lite.discovery maps them to rclpy's policies.
 QOS_PROFILES = ("system_default", "sensor_data", "services_default", "parameters", "parameter_events",
                 "action_status_default", "best_available", "unknown")
 QOS_RELIABILITY = ("system_default", "reliable", "best_effort", "best_available", "unknown")

@@ -205,11 +205,11 @@ class _Server:
     """The daemon's loop: one rclpy node, a settled view of the graph, requests over the socket."""
 
     def __init__(self, key: str):
-        from ros2lite import graph  # imports rclpy: only the daemon process pays for it
-        self.graph = graph
+        from ros2lite import discovery  # imports rclpy: only the daemon process pays for it
+        self.discovery = discovery
         self.key = key
         self.sock_path = socket_path(key)
-        self.cli = graph.CliNode(None, node_name=f"_ros2cli_daemon_{os.getpid()}")
+        self.cli = discovery.CliNode(None, node_name=f"_ros2cli_daemon_{os.getpid()}")
         self.cli.__enter__()
         self.node = self.cli.node
         self.own = self.node.get_fully_qualified_name()
@@ -229,7 +229,7 @@ class _Server:
         self.inode = os.stat(self.sock_path).st_ino
 
     def settled(self, now: float) -> bool:
-        g = self.graph
+        g = self.discovery
         if now - self.t0 < g.LIST_MIN_S or now - self.last_change < g.SETTLE_S:
             return False
         if all(n == self.own for n in self.snap[0]) and now - self.t0 < g.EMPTY_WAIT_S:
@@ -241,7 +241,7 @@ class _Server:
         return True
 
     def answer(self, now: float) -> dict:
-        g, node = self.graph, self.node
+        g, node = self.discovery, self.node
         names = [n for n in g.live_node_names(node, True) if n != self.own]
         hidden = set(g.node_names(node, True)) - set(g.node_names(node, False))
         topics = g.topic_names_and_types(node, True)
@@ -301,7 +301,7 @@ class _Server:
             return False
 
     def run(self) -> int:
-        g = self.graph
+        g = self.discovery
         limit = g.MAX_WAIT_S
         idle = idle_s()
         last_look = -1.0

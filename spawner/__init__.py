@@ -3,7 +3,7 @@
 Modules, in the order of a run: :mod:`spawner.main` (``main``: the steps below in turn),
 :mod:`spawner.settings` (the flags, their checks, a plan folded in: one frozen ``Settings``),
 :mod:`spawner.preflight` (the gains, the domain lock and probe, the run directory),
-:mod:`spawner.graph` (the processes of one arm and their environment), :mod:`spawner.runloop`
+:mod:`spawner.processes` (the processes of one arm and their environment), :mod:`spawner.runloop`
 (start, watch, stop), :mod:`spawner.finish` (the failures, the summary, the exit status).
 Beside them: :mod:`spawner.flags` (flag values a plan reads too), :mod:`spawner.plan` (the
 deployment plan), :mod:`spawner.supervise` (child processes, stop, /dev/shm),

@@ -1,7 +1,7 @@
 """Values of the spawner's flags that more than the command line reads (a plan, the graph).
 
 Pure parsing and validation, no ROS: :mod:`spawner.settings` (the flags), :mod:`spawner.plan` (the
-same values in a deployment plan) and :mod:`spawner.graph` all call it.
+same values in a deployment plan) and :mod:`spawner.processes` all call it.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ import time
 
 from spawner import ROOT, child_pythonpath
 from spawner.finish import HOST_LOST, RUN_ABORTED, RUN_FINISHED, finish, sim_status
-from spawner.graph import Graph
+from spawner.processes import Graph
 from spawner.preflight import prepare_out
 from spawner.supervise import ShmTracker, stop_all
 
@@ -75,7 +75,7 @@ def run_graph(settings, spec, gains, gain_digest: str, say, progress=None) -> in
 
 
 class GraphRun:
-    """One run of a built :class:`~spawner.graph.Graph`: its start, the watch loop's passes, its stop."""
+    """One run of a built :class:`~spawner.processes.Graph`: its start, the watch loop's passes, its stop."""
 
     def __init__(self, settings, graph, say, progress=None):
         self.settings, self.g, self.say, self.progress = settings, graph, say, progress

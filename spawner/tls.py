@@ -7,7 +7,7 @@ hosts: TLS"):
 * :func:`make_certs` - ``python -m spawner certs``: a CA and one certificate per plan host;
 * :func:`preflight` - the checks before anything starts (key <-> certificate, chain to the plan's
   ``ca_sha256``, expiry, key file mode, free ports), :class:`TlsError` naming the host;
-* :func:`apply` - every process of a :class:`spawner.graph.Graph` its own profile (its port, every
+* :func:`apply` - every process of a :class:`spawner.processes.Graph` its own profile (its port, every
   other port as an initial peer), its own ``OPENSSL_CONF`` and an environment stripped of what adds
   unencrypted transports; the tools' client-only profile;
 * :func:`start_listen_check` - after the start, each process listens on its port or the run fails.

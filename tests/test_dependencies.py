@@ -187,7 +187,7 @@ def test_synthesis_pipeline_is_layered_as_the_table_says():
 
 #: The spawner's steps of a run, lowest first (docs/ARCHITECTURE.md, code map): each imports only
 #: steps before it; ``spawner.main`` (``main``) is on top and nothing in the package imports it.
-SPAWNER_STEPS = ["spawner.settings", "spawner.preflight", "spawner.graph", "spawner.finish", "spawner.runloop",
+SPAWNER_STEPS = ["spawner.settings", "spawner.preflight", "spawner.processes", "spawner.finish", "spawner.runloop",
                  "spawner.main"]
 
 

@@ -345,7 +345,7 @@ def test_spawner_refuses_tls_with_shared_memory_in_one_line(tmp_path):
 def test_every_process_of_a_tls_host_gets_its_own_profile_conf_and_a_clean_env(made, tmp_path, monkeypatch):
     """The Graph of host a (127.0.0.1 here), built but not started: what each child would get."""
     from graph_fixtures import gains_for
-    from spawner.graph import Graph
+    from spawner.processes import Graph
     from spawner.settings import read_settings
     from synthesis.gains import read_gain_dir
     tmp, plan = made

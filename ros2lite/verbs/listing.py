@@ -2,14 +2,14 @@
 
 A kind is ``"topic"`` or ``"service"``; its flags (``--count-topics``, ``--include-hidden-services``),
 the daemon's keys (``topics``, ``services_all``) and the graph lookups
-(``ros2lite.graph.topic_names_and_types``) are named after it.
+(``ros2lite.discovery.topic_names_and_types``) are named after it.
 """
 
 from __future__ import annotations
 
 from ros2lite import cliargs, daemon
 
-graph = cliargs.lazy_module("ros2lite.graph")
+discovery = cliargs.lazy_module("ros2lite.discovery")
 
 __all__ = ["add_list_verb", "add_type_verb", "find_types", "list_names", "print_types"]
 
@@ -39,7 +39,7 @@ def add_type_verb(verbs, kind: str, what: str, example: str) -> None:
 
 
 def _names_and_types(cli, kind: str, include_hidden: bool):
-    return getattr(graph, f"{kind}_names_and_types")(cli.node, include_hidden)
+    return getattr(discovery, f"{kind}_names_and_types")(cli.node, include_hidden)
 
 
 def find_types(cli, kind: str, name: str, include_hidden: bool = True):
@@ -50,7 +50,7 @@ def find_types(cli, kind: str, name: str, include_hidden: bool = True):
                 return t
         return None
 
-    graph.wait_for_graph(cli, until=lambda: lookup() is not None)
+    discovery.wait_for_graph(cli, until=lambda: lookup() is not None)
     return lookup()
 
 
@@ -66,8 +66,8 @@ def list_names(args, kind: str) -> int:
     """``ros2 KIND list``: one name a line (``-t``: with its types; ``-c``: only the count)."""
     items = _snapshot_names(args, kind)
     if items is None:
-        with graph.CliNode(args) as cli:
-            graph.wait_for_graph(cli)
+        with discovery.CliNode(args) as cli:
+            discovery.wait_for_graph(cli)
             items = _names_and_types(cli, kind, getattr(args, f"include_hidden_{kind}s"))
     if getattr(args, f"count_{kind}s"):
         print(len(items))
@@ -84,7 +84,7 @@ def print_types(args, kind: str) -> int:
     if items is not None:
         types = dict(items).get(name)
     else:
-        with graph.CliNode(args) as cli:
+        with discovery.CliNode(args) as cli:
             types = find_types(cli, kind, name, getattr(args, f"include_hidden_{kind}s"))
     if types is None:
         return 1

@@ -6,7 +6,7 @@ import sys
 
 from ros2lite import cliargs, daemon
 
-graph = cliargs.lazy_module("ros2lite.graph")
+discovery = cliargs.lazy_module("ros2lite.discovery")
 
 NONUNIQUE = ("WARNING: Be aware that there are nodes in the graph that share an exact name, "
              "which can have unintended side effects.")
@@ -37,9 +37,9 @@ def node_list(args):
     if snap is not None:
         names = snap["nodes_all" if args.all else "nodes"]
     else:
-        with graph.CliNode(args) as cli:
-            graph.wait_for_graph(cli)
-            names = graph.live_node_names(cli.node, include_hidden=args.all)
+        with discovery.CliNode(args) as cli:
+            discovery.wait_for_graph(cli)
+            names = discovery.live_node_names(cli.node, include_hidden=args.all)
             own = cli.node.get_fully_qualified_name()
             names = [n for n in names if n != own]
     if args.count_nodes:
@@ -62,11 +62,11 @@ def _print_names_and_types(items):
 
 def node_info(args):
     target = args.node_name
-    with graph.CliNode(args) as cli:
+    with discovery.CliNode(args) as cli:
         node = cli.node
-        graph.wait_for_graph(cli, until=lambda: target in graph.node_names(node, True))
-        graph.wait_for_graph(cli)  # then let its endpoints arrive too
-        count = graph.node_names(node, True).count(target)
+        discovery.wait_for_graph(cli, until=lambda: target in discovery.node_names(node, True))
+        discovery.wait_for_graph(cli)  # then let its endpoints arrive too
+        count = discovery.node_names(node, True).count(target)
         if count == 0:
             return f"Unable to find node '{target}'"
         if count > 1:
@@ -76,7 +76,7 @@ def node_info(args):
         keep = args.include_hidden
 
         def filt(items):
-            return sorted((n, list(t)) for n, t in items if keep or not graph.is_hidden(n))
+            return sorted((n, list(t)) for n, t in items if keep or not discovery.is_hidden(n))
 
         print(target)
         print("  Subscribers:")

@@ -9,7 +9,7 @@ from rcl_interfaces.msg import ParameterType
 
 from ros2lite import cliargs
 
-graph = cliargs.lazy_module("ros2lite.graph")
+discovery = cliargs.lazy_module("ros2lite.discovery")
 
 _SERVICE_WAIT_S = 5.0
 _LABELS = {
@@ -85,8 +85,8 @@ def register(sub):
 
 
 def _wait_node(cli, name, include_hidden):
-    graph.wait_for_graph(cli, until=lambda: name in graph.node_names(cli.node, include_hidden))
-    return name in graph.node_names(cli.node, include_hidden)
+    discovery.wait_for_graph(cli, until=lambda: name in discovery.node_names(cli.node, include_hidden))
+    return name in discovery.node_names(cli.node, include_hidden)
 
 
 def _client(cli, name):
@@ -120,15 +120,15 @@ def _call(cli, future):
 
 
 def param_list(args):
-    with graph.CliNode(args) as cli:
-        graph.wait_for_graph(cli)
-        names = graph.node_names(cli.node, args.include_hidden_nodes)
-        target = graph.absolute_name(args.node_name) if args.node_name else None
+    with discovery.CliNode(args) as cli:
+        discovery.wait_for_graph(cli)
+        names = discovery.node_names(cli.node, args.include_hidden_nodes)
+        target = discovery.absolute_name(args.node_name) if args.node_name else None
         if target:
             if not _wait_node(cli, target, args.include_hidden_nodes):
                 return "Node not found"
             names = [target]
-        services = {n for n, _ in graph.service_names_and_types(cli.node, True)}
+        services = {n for n, _ in discovery.service_names_and_types(cli.node, True)}
         for name in sorted(set(names)):
             if f"{name}/list_parameters" not in services and not target:
                 continue
@@ -159,8 +159,8 @@ def param_list(args):
 
 
 def param_get(args):
-    target = graph.absolute_name(args.node_name)
-    with graph.CliNode(args) as cli:
+    target = discovery.absolute_name(args.node_name)
+    with discovery.CliNode(args) as cli:
         client, error = _connect(cli, target, args.include_hidden_nodes)
         if error:
             return error
@@ -187,8 +187,8 @@ def param_get(args):
 def param_set(args):
     from rcl_interfaces.msg import Parameter
     from rclpy.parameter import get_parameter_value
-    target = graph.absolute_name(args.node_name)
-    with graph.CliNode(args) as cli:
+    target = discovery.absolute_name(args.node_name)
+    with discovery.CliNode(args) as cli:
         client, error = _connect(cli, target, args.include_hidden_nodes)
         if error:
             return error
@@ -234,8 +234,8 @@ def describe_lines(descriptor, value_type=None) -> list:
 
 
 def param_describe(args):
-    target = graph.absolute_name(args.node_name)
-    with graph.CliNode(args) as cli:
+    target = discovery.absolute_name(args.node_name)
+    with discovery.CliNode(args) as cli:
         client, error = _connect(cli, target, args.include_hidden_nodes)
         if error:
             return error
@@ -258,8 +258,8 @@ def _insert(tree: dict, dotted: str, value):
 
 def param_dump(args):
     from rclpy.parameter import parameter_value_to_python
-    target = graph.absolute_name(args.node_name)
-    with graph.CliNode(args) as cli:
+    target = discovery.absolute_name(args.node_name)
+    with discovery.CliNode(args) as cli:
         client, error = _connect(cli, target, args.include_hidden_nodes)
         if client is None and error != _NO_NODE:
             print(error, file=sys.stderr)  # ros2cli's dump reports this and exits 0

@@ -9,7 +9,7 @@ import yaml
 from ros2lite import cliargs
 from ros2lite.verbs import listing
 
-graph = cliargs.lazy_module("ros2lite.graph")
+discovery = cliargs.lazy_module("ros2lite.discovery")
 convert = cliargs.lazy_module("ros2lite.convert")
 interfaces = cliargs.lazy_module("rosio.interfaces")
 
@@ -52,7 +52,7 @@ def service_call(args):
         convert.set_message_fields(request, values)
     except Exception as exc:
         return f"Failed to populate field: {exc}"
-    with graph.CliNode(args) as cli:
+    with discovery.CliNode(args) as cli:
         client = cli.node.create_client(srv, args.service_name)
         if not client.wait_for_service(timeout_sec=1.0):
             print("waiting for service to become available...")

@@ -11,7 +11,7 @@ import yaml
 from ros2lite import cliargs
 from ros2lite.verbs import listing
 
-graph = cliargs.lazy_module("ros2lite.graph")
+discovery = cliargs.lazy_module("ros2lite.discovery")
 convert = cliargs.lazy_module("ros2lite.convert")
 interfaces = cliargs.lazy_module("rosio.interfaces")
 
@@ -135,14 +135,14 @@ def register(sub):
 # -- info ---------------------------------------------------------------------------------------
 def topic_info(args):
     name = args.topic_name
-    with graph.CliNode(args) as cli:
+    with discovery.CliNode(args) as cli:
         node = cli.node
         types = listing.find_types(cli, "topic", name)
         if types is None:
             return f"Unknown topic '{name}'"
         # a topic first seen through a subscriber usually has a publisher still being discovered
-        graph.wait_for_graph(cli, until=lambda: node.count_publishers(name) > 0)
-        graph.wait_for_graph(cli)  # let the endpoint counts settle
+        discovery.wait_for_graph(cli, until=lambda: node.count_publishers(name) > 0)
+        discovery.wait_for_graph(cli)  # let the endpoint counts settle
         end = "\n\n" if args.verbose else "\n"
         print(f"Type: {', '.join(types)}", end=end)
         pubs = node.get_publishers_info_by_topic(name)
@@ -169,8 +169,8 @@ def _message_class(type_name):
 def choose_qos(node, args):
     """ros2cli's echo/hz QoS: explicit ``--qos-*`` win; else match what the publishers offer."""
     from rclpy.qos import QoSDurabilityPolicy, QoSReliabilityPolicy
-    profile = graph.qos_from_args(args)
-    if graph.qos_overridden(args):
+    profile = discovery.qos_from_args(args)
+    if discovery.qos_overridden(args):
         return profile
     pubs = node.get_publishers_info_by_topic(args.topic_name)
     if not pubs:
@@ -203,7 +203,7 @@ def topic_echo(args):
         if not fields:
             return f"Invalid field value '{args.field}'"
     truncate = None if args.full_length else args.truncate_length
-    with graph.CliNode(args) as cli:
+    with discovery.CliNode(args) as cli:
         node = cli.node
         if args.message_type is None:
             types = listing.find_types(cli, "topic", args.topic_name)
@@ -306,14 +306,14 @@ class RateMeter:
 
 def topic_hz(args):
     from rclpy.clock import Clock, ClockType
-    with graph.CliNode(args) as cli:
+    with discovery.CliNode(args) as cli:
         node = cli.node
         types = listing.find_types(cli, "topic", args.topic_name)
         if not types:
             print(f"WARNING: topic [{args.topic_name}] does not appear to be published yet")
             while not types:
                 cli.spin_once(0.2)
-                types = [t for n, t in graph.topic_names_and_types(node, True)
+                types = [t for n, t in discovery.topic_names_and_types(node, True)
                          if n == args.topic_name]
                 types = types[0] if types else None
         msg_class = _message_class(types[0])
@@ -355,9 +355,9 @@ def topic_pub(args):
     wait_subs = args.wait_matching_subscriptions
     if wait_subs is None:
         wait_subs = 1 if times else 0
-    with graph.CliNode(args, node_name=args.node_name) as cli:
+    with discovery.CliNode(args, node_name=args.node_name) as cli:
         node = cli.node
-        pub = node.create_publisher(msg_class, args.topic_name, graph.qos_from_args(args))
+        pub = node.create_publisher(msg_class, args.topic_name, discovery.qos_from_args(args))
         if wait_subs:
             print(f"Waiting for at least {wait_subs} matching subscription(s)...")
             while pub.get_subscription_count() < wait_subs:

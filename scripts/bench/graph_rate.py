@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Benchmark of the node graph; results go to a JSON file, one entry per run.
 
-    nohup nice -n 5 .venv/bin/python scripts/bench/graph.py --out scripts/bench/results/graph.json > scripts/bench/results/graph.log 2>&1 &
-    .venv/bin/python scripts/bench/graph.py --report scripts/bench/results/graph.json     # the BENCHMARKS.md table
+    nohup nice -n 5 .venv/bin/python scripts/bench/graph_rate.py --out scripts/bench/results/graph.json > scripts/bench/results/graph.log 2>&1 &
+    .venv/bin/python scripts/bench/graph_rate.py --report scripts/bench/results/graph.json     # the BENCHMARKS.md table
 
 Measures, by spawning real graphs with scripts/spawn.py:
 
@@ -111,7 +111,7 @@ def _is_results(path) -> bool:
 def _load(path):
     """Earlier results to resume from; a file that is not one refuses the run (it is not replaced)."""
     from common.outputs import check_file_target
-    check_file_target(path, _is_results, "scripts/bench/graph.py")
+    check_file_target(path, _is_results, "scripts/bench/graph_rate.py")
     try:
         return json.loads(Path(path).read_text())
     except OSError:
