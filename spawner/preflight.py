@@ -152,7 +152,7 @@ def hold_domain(settings):
         lock.release()
 
 
-def _mine(settings) -> list:
+def _nodes_started_here(settings) -> list:
     """The arm nodes this spawner starts (the probe counts only these on a host of a plan)."""
     from arm.names import segment_node_fqn
     h = settings.host
@@ -185,7 +185,7 @@ def probe_start(settings):
                              **profile_kw(plan, settings.host, server_tools=True, lease_s=settings.lease))
         env = dict(os.environ, **client_env(prof, domain))
     env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
-    proc = subprocess.Popen(probe_command(settings.probe_timeout, _mine(settings) if plan else None), env=env,
+    proc = subprocess.Popen(probe_command(settings.probe_timeout, _nodes_started_here(settings) if plan else None), env=env,
                             stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True, start_new_session=True, preexec_fn=child_setup)
     return proc, tmp

@@ -309,7 +309,7 @@ def _check_bindable(host: str, text: str) -> None:
                                                  "this machine?)") from None
 
 
-def _given(argv, flag: str) -> bool:
+def _on_command_line(argv, flag: str) -> bool:
     """True if ``flag`` is on the command line (``--flag V`` or ``--flag=V``)."""
     return any(a == flag or a.startswith(flag + "=") for a in argv)
 
@@ -331,10 +331,10 @@ def apply_plan(args, argv) -> tuple:
         raise PlanError("--plan", "needs --host NAME (this machine's host in the plan)")
     plan = read_plan(args.plan)
     host = check_host(plan, args.host)
-    if _given(argv, "--n") and args.n != plan.n:
+    if _on_command_line(argv, "--n") and args.n != plan.n:
         raise PlanError(f"{plan.path}: n", f"the plan says {plan.n}, --n says {args.n}")
     args.n = plan.n
-    if _given(argv, "--domain-id") and args.domain_id != plan.domain_id:
+    if _on_command_line(argv, "--domain-id") and args.domain_id != plan.domain_id:
         raise PlanError(f"{plan.path}: domain_id", f"the plan says {plan.domain_id}, --domain-id says {args.domain_id}")
     args.domain_id = plan.domain_id
     for flag, key in (("--mode", "mode"), ("--duration", "duration")):
@@ -346,7 +346,7 @@ def apply_plan(args, argv) -> tuple:
             setattr(args, key, getattr(plan, key))
     if args.gains is None and plan.gains is not None:
         args.gains = str((Path(plan.path).parent / plan.gains)) if not Path(plan.gains).is_absolute() else plan.gains
-    if not _given(argv, "--start-timeout"):
+    if not _on_command_line(argv, "--start-timeout"):
         args.start_timeout = plan.start_timeout
     if args.foxglove is None and host.foxglove is not None:
         args.foxglove = host.foxglove      # the bridge of the plan runs on this host

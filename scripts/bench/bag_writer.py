@@ -35,7 +35,7 @@ MSGS_PER_STEP_N40 = 121.1   # N sensors + N states + N commands + /clock + a mar
 
 
 def _js_cdr(k: int) -> bytes:
-    """sensor_msgs/JointState as CDR: name ["segment_01"], position [k] (see tests/test_ros2cli_bag.py)."""
+    """sensor_msgs/JointState as CDR: name ["segment_01"], position [k] (see tests/test_rosio_writer.py)."""
     return (b"\x00\x01\x00\x00" + struct.pack("<iII", 0, 0, 1) + b"\x00\x00\x00\x00"
             + struct.pack("<II", 1, 11) + b"segment_01\x00\x00" + struct.pack("<I", 1)
             + struct.pack("<d", float(k)) + struct.pack("<II", 0, 0))
