@@ -185,8 +185,8 @@ def probe_start(settings):
                              **profile_kw(plan, settings.host, server_tools=True, lease_s=settings.lease))
         env = dict(os.environ, **client_env(prof, domain))
     env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
-    proc = subprocess.Popen(probe_command(settings.probe_timeout, _nodes_started_here(settings) if plan else None), env=env,
-                            stdout=subprocess.PIPE,
+    proc = subprocess.Popen(probe_command(settings.probe_timeout, _nodes_started_here(settings) if plan else None),
+                            env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True, start_new_session=True, preexec_fn=child_setup)
     return proc, tmp
 
