@@ -1,6 +1,6 @@
-"""Markdown table of docs/fault_tolerant_limits.jsonl (docs/FAULT_TOLERANCE.md).
+"""Markdown table of scripts/bench/results/fault_tolerant_limits.jsonl (docs/FAULT_TOLERANCE.md).
 
-    python3 scripts/fault_tolerant_limits_table.py docs/fault_tolerant_limits.jsonl
+    python3 scripts/fault_tolerant_limits_table.py scripts/bench/results/fault_tolerant_limits.jsonl
 """
 import json
 import sys

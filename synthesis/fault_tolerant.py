@@ -521,8 +521,9 @@ def design_fault_tolerant(spec, dt: float, *, k_max: float, K0, e_range=DEFAULT_
 #: unless named), k_max 10, E range 0.5..2: N -> {"rate": (smallest rate on the grid 100 / 200 /
 #: 400 / 800 Hz at damping 0, its worst required spectral radius), "damping": (smallest
 #: Kelvin-Voigt damping on the grid 1e-4 / 1e-3 / 1e-2 s at 100 Hz, its worst)}; None where the
-#: grid has none. Measured by ``scripts/bench/fault_tolerant_limits.py`` (``docs/fault_tolerant_limits.jsonl``,
-#: ``docs/FAULT_TOLERANCE.md``); at 100 Hz without damping N = 4 .. 40 need neither.
+#: grid has none. Measured by ``scripts/bench/fault_tolerant_limits.py``
+#: (``scripts/bench/results/fault_tolerant_limits.jsonl``, ``docs/FAULT_TOLERANCE.md``); at 100 Hz
+#: without damping N = 4 .. 40 need neither.
 LIMITS = {
     60: {"rate": (200.0, 0.996224), "damping": (1e-4, 0.982933)},
     80: {"rate": (400.0, 0.996864), "damping": (1e-4, 0.994078)},

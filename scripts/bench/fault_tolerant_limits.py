@@ -7,7 +7,7 @@ at spectral radius <= 0.999), and at 100 Hz for the Kelvin-Voigt damping 0, 1e-4
 design is appended to the output as it finishes.
 
     OPENBLAS_NUM_THREADS=1 nohup .venv/bin/python scripts/bench/fault_tolerant_limits.py \
-        --out docs/fault_tolerant_limits.jsonl &
+        --out scripts/bench/results/fault_tolerant_limits.jsonl &
 """
 
 from __future__ import annotations

@@ -10,12 +10,12 @@ For N = 40 (paper model) and k_max in {1, 3, 10, 30, 100}, under the same box bo
 
 Patterns are nested (diagonal in S in full), so each larger pattern also starts from the
 smaller pattern's result: its value can only be better or equal. Results are appended to
-``docs/neighbours_data.json`` after every design (a rerun resumes), and ``docs/NEIGHBOURS.md``
+``scripts/bench/results/neighbours_data.json`` after every design (a rerun resumes), and ``docs/NEIGHBOURS.md``
 and ``docs/neighbours.png`` are rewritten each time.
 
 Usage (from the repository root; long, run in the background)::
 
-    OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/neighbour_table.py &
+    OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/bench/neighbour_table.py &
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import time
 import warnings
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
@@ -46,12 +46,12 @@ from common.atomic import atomic_file  # noqa: E402
 
 K_MAXES = (1.0, 3.0, 10.0, 30.0, 100.0)
 PATTERNS = ("diagonal", "tridiagonal", "full")
-DATA = ROOT / "docs" / "neighbours_data.json"
+DATA = ROOT / "scripts" / "bench" / "results" / "neighbours_data.json"
 MD = ROOT / "docs" / "NEIGHBOURS.md"
 PNG = ROOT / "docs" / "neighbours.png"
-COMMAND = "OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/neighbour_table.py &"
+COMMAND = "OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/bench/neighbour_table.py &"
 # (the first two H-inf rows, diagonal and S at k_max = 1, were made with --hinf-random 2; the
-# number of starts of every row is in docs/neighbours_data.json)
+# number of starts of every row is in scripts/bench/results/neighbours_data.json)
 
 
 def _mask(pattern, n):
@@ -109,7 +109,7 @@ def render(rows, n):
              "closed-loop H-infinity norm of the paper's plant (8) recomputed from the final K "
              "(`synthesis.hinf`, BBBS); settling is `sim.simulate.tip_settling_time` of the ZOH loop "
              "at 100 Hz from eq. (14).", "",
-             f"Made by `{COMMAND}` (results in `docs/neighbours_data.json`, figure `docs/neighbours.png`).", "",
+             f"Made by `{COMMAND}` (results in `scripts/bench/results/neighbours_data.json`, figure `docs/neighbours.png`).", "",
              "## Best certified gamma of the paper's plant (8) (structured nonsmooth method)", "",
              "| k_max | diagonal | K in S | full K | S: settling (s) | S: rho at 100 Hz |",
              "|---:|---:|---:|---:|---:|---:|"]
@@ -133,7 +133,7 @@ def render(rows, n):
         r = get("settle", "tridiagonal", k)
         extra = [f"{r['max_abs_u']:.1f}", f"{r['gamma_paper_plant']:.4f}"] if r else ["...", "..."]
         lines.append(f"| {k:g} | " + " | ".join(cells + extra) + " |")
-    lines += ["", "Wall times (s) and iterations of each entry are in `docs/neighbours_data.json`.", ""]
+    lines += ["", "Wall times (s) and iterations of each entry are in `scripts/bench/results/neighbours_data.json`.", ""]
     _atomic_write(MD, "\n".join(lines).encode())
     try:
         import matplotlib
