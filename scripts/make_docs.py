@@ -189,6 +189,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     for doc, label, old, new in write_quotes():
         print(f"{doc}: {label}: {old} -> {new}")
+    from synthesis.fault_tables import LIMITS_DOC, write_limits_table   # numpy and scipy: main() only
+    if write_limits_table(ROOT):
+        print(f"{LIMITS_DOC}: the table of fault-tolerant design limits regenerated from its data")
     if a.demo:
         write_demo()
         print("README.md: the demo's console block regenerated")

@@ -10,6 +10,10 @@ added, and the recorded search history converted to the named fields: the old ``
 of a settle entry held J / J(start), now ``settling_cost_ratio`` (the absolute J was not recorded).
 ``converged`` follows from the recorded iterations: a start that ran to ``maxiter`` stopped at the
 limit. The report keeps its design ``command`` and gains ``refreshed_by``.
+
+Kept (not a one-off): it is the command that made the shipped N = 40 report and figures
+(``ros2_ws/src/soft_arm/config/README_gains.md`` names it; the report's ``refreshed_by`` records
+it), and the way to bring them to a new report format again.
 """
 
 from __future__ import annotations

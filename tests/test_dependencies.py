@@ -308,15 +308,45 @@ def test_package_dependencies_point_one_way():
     assert not cycles, cycles
 
 
+#: Ways a file reaches another by path: a ``sys.path`` edit, or loading a file as a module.
+_REACH = ("sys.path", "spec_from_file_location", "SourceFileLoader", "run_path", "import_module")
+#: test module -> the script it loads by path, and why that script is not package code.
+SCRIPT_LOADS = {
+    "tests/test_docs.py": "scripts/make_docs.py: the test checks the `make docs` command itself (its quote list, "
+                          "its listing elision); what another tool could reuse lives in synthesis.fault_tables",
+}
+
+
+def _reaches_into(path: Path, other: str) -> list:
+    """Line numbers of ``path`` that reach into the directory ``other`` by path (:data:`_REACH`)."""
+    marks = (f'"{other}"', f"'{other}'", f'"{other}/', f"'{other}/")
+    return [no for no, line in enumerate(path.read_text().splitlines(), 1)
+            if any(r in line for r in _REACH) and any(m in line for m in marks)]
+
+
 def test_tests_and_scripts_share_code_only_through_the_packages():
-    """No ``sys.path`` edit reaches into tests/ from scripts/, or into scripts/ from tests/."""
+    """No ``sys.path`` edit or load by path reaches into tests/ from scripts/ (bench/ included), or
+    into scripts/ from tests/, except the loads :data:`SCRIPT_LOADS` names with their reason."""
     bad = []
     for d, other in (("scripts", "tests"), ("tests", "scripts")):
-        for path in sorted((ROOT / d).glob("*.py")):
-            for no, line in enumerate(path.read_text().splitlines(), 1):
-                if "sys.path" in line and (f'"{other}"' in line or f"'{other}'" in line):
-                    bad.append(f"{path.relative_to(ROOT)}:{no}")
+        for path in sorted((ROOT / d).rglob("*.py")):
+            rel = str(path.relative_to(ROOT))
+            if rel in SCRIPT_LOADS and other == "scripts":
+                continue
+            bad += [f"{rel}:{no}" for no in _reaches_into(path, other)]
     assert not bad, bad
+    for test, why in SCRIPT_LOADS.items():
+        script = why.split(":")[0]
+        assert (ROOT / script).is_file() and _reaches_into(ROOT / test, "scripts"), (test, script)
+
+
+def test_the_reach_check_sees_a_script_loaded_by_path(tmp_path):
+    src = tmp_path / "t.py"
+    q = '"'     # the quotes are put together here, so that this file does not match itself
+    src.write_text('import importlib.util\n'
+                   f'spec = importlib.util.spec_from_file_location("m", ROOT / {q}scripts{q} / "bench" / "x.py")\n'
+                   f'sys.path.insert(0, {q}tests/")\n')
+    assert _reaches_into(src, "scripts") == [2] and _reaches_into(src, "tests") == [3]
 
 
 def test_the_checker_sees_a_cycle_and_a_function_local_import(tmp_path):

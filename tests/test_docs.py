@@ -105,6 +105,9 @@ def test_the_flag_check_can_fail():
 
 
 def _make_docs():
+    """scripts/make_docs.py, loaded from its file: what is tested here is the ``make docs`` command
+    itself (its list of quotes, its elision of listings), which lives in the script; the reusable
+    part (the limits table) is in :mod:`synthesis.fault_tables`."""
     import importlib.util
     spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
     mod = importlib.util.module_from_spec(spec)
@@ -132,11 +135,36 @@ def test_a_changed_quote_is_found(tmp_path, monkeypatch):
 
 
 def test_listings_are_elided_like_the_readme():
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _make_docs()
     nodes = ["/arm/beam_simulator", "/arm/recorder"] + [f"/arm/segment_{i:02d}" for i in range(1, 41)]
     assert mod._elide(nodes) == ["/arm/beam_simulator", "/arm/recorder", "/arm/segment_01", "/arm/segment_02",
                                  "...", "/arm/segment_40"]
     assert mod._elide(nodes[:4]) == nodes[:4]
+
+
+def test_the_limits_table_shows_its_data():
+    from synthesis.fault_tables import LIMITS_DATA, LIMITS_DOC, limits_block, limits_table, read_limits
+    rows = read_limits(ROOT / LIMITS_DATA)
+    m = limits_block((ROOT / LIMITS_DOC).read_text())
+    assert m is not None, f"{LIMITS_DOC}: no limits table"
+    assert m.group(0).splitlines() == limits_table(rows)
+    assert len(rows) >= 10 and len(m.group(0).splitlines()) == 2 + len({r["n"] for r in rows})
+
+
+def test_a_changed_limit_is_written_into_the_table(tmp_path):
+    from synthesis.fault_tables import LIMITS_DATA, LIMITS_DOC, limits_block, write_limits_table
+    (tmp_path / Path(LIMITS_DATA).parent).mkdir(parents=True)
+    (tmp_path / "docs").mkdir()
+    doc = (ROOT / LIMITS_DOC).read_text()
+    (tmp_path / LIMITS_DOC).write_text(doc)
+    rows = [json.loads(line) for line in (ROOT / LIMITS_DATA).read_text().splitlines() if line.strip()]
+    first = next(r for r in rows if r["n"] == 4 and not r["damping"] and r["rate_hz"] == 100.0 and "error" not in r)
+    first["worst_rho"] = 0.5
+    (tmp_path / LIMITS_DATA).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert write_limits_table(tmp_path) is True
+    new = (tmp_path / LIMITS_DOC).read_text()
+    row4 = next(line for line in limits_block(new).group(0).splitlines() if line.startswith("| 4 |"))
+    assert row4.split("|")[2].strip().startswith("**0.50000**")
+    assert new.replace(row4, "") == doc.replace(next(line for line in doc.splitlines() if line.startswith("| 4 | **")
+                                                      and "no damping needed" in line), "")
+    assert write_limits_table(tmp_path) is False

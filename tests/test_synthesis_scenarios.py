@@ -1,9 +1,7 @@
 """Post-failure settling of the fault scenarios in the project's three states (settled, not settled
 within the horizon, unstable), in the scenario table, its worst rows and the printed table."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,12 +9,12 @@ import pytest
 from sim.params import ModelSpec
 from sim.simulate import paper_initial_condition, tip_settling_time
 from synthesis.evaluation import fault_tolerance
+from synthesis.fault_tables import scenario_row
 from synthesis.scenarios import (SCENARIO_HORIZON_S, ScenarioModels, scenario_set, scenario_table, settling_order,
                                  worst_settling)
 
 N = 4
 DT = 0.01
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -99,13 +97,6 @@ def test_fault_tolerance_reports_the_worst_settling_in_three_states():
                                         "horizon_s": SCENARIO_HORIZON_S}
 
 
-def _table_script():
-    spec = importlib.util.spec_from_file_location("fault_tolerance_table", ROOT / "scripts/fault_tolerance_table.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_the_printed_table_says_not_settled_and_unstable_instead_of_a_number(tmp_path):
     def scn(name, kind, status, ts, status0, ts0, rho0):
         return {"name": name, "kind": kind, "e_factor": 1.0, "rho_no_reconfig": rho0, "settling_status": status,
@@ -123,7 +114,7 @@ def test_the_printed_table_says_not_settled_and_unstable_instead_of_a_number(tmp
                                "worst_tip_settling": worst_settling(sc),
                                "worst_tip_settling_no_reconfig": worst_settling(sc, "_no_reconfig")}}
     (tmp_path / "report.json").write_text(json.dumps(rep))
-    cells = [c.strip() for c in _table_script().row(tmp_path).split("|")]
+    cells = [c.strip() for c in scenario_row(tmp_path).split("|")]
     assert cells[7] == "0.40 / 0.40"
     assert cells[8] == "unstable (1)"                         # before: dead 1 unstable, nothing else > 5 s
     assert cells[9] == "not settled within 20 s (2)"          # after: dead 1 not settled, dead 2 at 6 s
