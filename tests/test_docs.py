@@ -168,3 +168,20 @@ def test_a_changed_limit_is_written_into_the_table(tmp_path):
     assert new.replace(row4, "") == doc.replace(next(line for line in doc.splitlines() if line.startswith("| 4 | **")
                                                       and "no damping needed" in line), "")
     assert write_limits_table(tmp_path) is False
+
+
+#: docs/ARCHITECTURE.md is a map: short lines, a file read in one sitting (details live in the docs it points to).
+ARCHITECTURE_MAX_LINE, ARCHITECTURE_MAX_LINES = 200, 210
+
+
+def _too_long(text: str, max_line: int) -> list:
+    return [(no, len(line)) for no, line in enumerate(text.splitlines(), 1) if len(line) > max_line]
+
+
+def test_the_architecture_map_stays_a_map():
+    text = (ROOT / "docs" / "ARCHITECTURE.md").read_text()
+    assert len(text.splitlines()) <= ARCHITECTURE_MAX_LINES, (
+        f"docs/ARCHITECTURE.md has {len(text.splitlines())} lines (at most {ARCHITECTURE_MAX_LINES}): "
+        "move detail to docs/GRAPH.md, docs/FORMATS.md or BENCHMARKS.md")
+    assert _too_long(text, ARCHITECTURE_MAX_LINE) == [], "lines longer than 200 characters (line, length)"
+    assert _too_long("a\n" + "b" * 201 + "\n", ARCHITECTURE_MAX_LINE) == [(2, 201)]
