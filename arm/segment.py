@@ -17,6 +17,7 @@ from collections import Counter
 from typing import NamedTuple
 
 from arm.control_law import SegmentLaw
+from arm.degraded import mode_kind, row_band_in_force
 from arm.lockstep import SegmentSteps
 from arm.messages import parse
 from arm.names import NAMESPACE, sensor_topic, state_topic
@@ -310,7 +311,6 @@ class SegmentCore:
     def _law(self, kind: str) -> SegmentLaw:
         law = self._laws.get(kind)
         if law is None:
-            from arm.degraded import row_band_in_force
             bands = self.bands if self.reconfigure else {"nominal": self.bands["nominal"]}
             k_w, k_v = row_band_in_force(bands, kind not in ("left_lost", "both_lost"),
                                          kind not in ("right_lost", "both_lost"))
@@ -318,7 +318,6 @@ class SegmentCore:
         return law
 
     def _set_mode(self, why: str) -> tuple:
-        from arm.degraded import mode_kind
         i = self.index
         kind = mode_kind(not self.lost.get(i - 1, False), not self.lost.get(i + 1, False))
         if kind == self.mode:

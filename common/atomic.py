@@ -15,6 +15,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from common.outputs import write_marker
+
 __all__ = ["atomic_file", "atomic_dir", "write_json_atomic"]
 
 
@@ -75,7 +77,6 @@ def atomic_dir(out, tool: str | None = None):
         os.chmod(tmp, 0o777 & ~_umask())
         yield tmp
         if tool is not None:
-            from common.outputs import write_marker
             write_marker(tmp, tool)
         if out.exists():
             old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.", suffix=".old"))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from common.envcheck import missing_module_message
 from common.errors import SoftArmError
 
 __all__ = ["ArgumentParser", "run_main"]
@@ -43,7 +44,6 @@ def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except ImportError as e:
-        from common.envcheck import missing_module_message
         mod = fn.__module__
         if mod == "__main__":
             spec = getattr(sys.modules["__main__"], "__spec__", None)

@@ -30,7 +30,7 @@ MARKER = ".softarm.json"
 
 def version() -> str:
     """The installed project version (``"unknown"`` when run from a bare checkout)."""
-    from importlib import metadata
+    from importlib import metadata   # ~70 ms of imports (email, zipfile): only version() needs it
     try:
         return metadata.version("softarm")
     except metadata.PackageNotFoundError:
