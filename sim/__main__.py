@@ -23,14 +23,22 @@ Bad input: one line on stderr naming the value, exit status 2, nothing written.
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import shlex
 import sys
+import tempfile
 from pathlib import Path
 
 from common.cli_errors import ArgumentParser, run_main
 from common.errors import ParameterError
+from common.outputs import check_file_target
+from sim.beam import state_space
 from sim.model_args import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
+from sim.params import W_MAX
+from sim.plant import closed_loop, initial_state, make_plant
+from sim.rod import cache_files, numba_cache_dir, warm_up
 
 __all__ = ["main", "build_parser"]
 
@@ -103,7 +111,7 @@ def _load_gain(path, n):
 
 
 def _validate(args, argv):
-    from sim import validation
+    from sim import validation  # scipy: only the verbs that compute load it
 
     spec = spec_from_args(args)
     _positive("T", args.T)
@@ -133,10 +141,8 @@ def _validate(args, argv):
 def _simulate(args):
     import numpy as np
 
-    import os
-    import tempfile
 
-    from sim.simulate import DEFAULT_DT, DEFAULT_T, simulate
+    from sim.simulate import DEFAULT_DT, DEFAULT_T, simulate  # scipy: only the verbs that compute load it
 
     spec = spec_from_args(args)
     dt = DEFAULT_DT if args.dt is None else _positive("dt", args.dt)
@@ -151,17 +157,13 @@ def _simulate(args):
             raise ParameterError(name, str(pth), "is a directory")
     if out.resolve() == csv_path.resolve():
         raise ParameterError("csv", str(csv_path), "must differ from --out")
-    from common.outputs import check_file_target
-    from sim.simulate import is_trajectory_csv, is_trajectory_npz
+    from sim.simulate import is_trajectory_csv, is_trajectory_npz  # scipy: only the verbs that compute load it
     check_file_target(out, is_trajectory_npz, "python -m sim simulate", overwrite=args.overwrite)
     check_file_target(csv_path, is_trajectory_csv, "python -m sim simulate", option="--csv", overwrite=args.overwrite)
-    from sim.params import W_MAX
     w_max = W_MAX if args.w_max is None else _positive("w-max", args.w_max)
     kind, ic, amplitude, env, rod = plant_from_args(args)
-    import json
 
-    from sim.plant import closed_loop, initial_state, make_plant
-    from sim.simulate import Trajectory
+    from sim.simulate import Trajectory  # scipy: only the verbs that compute load it
     if kind == "linear":
         make_plant("linear", spec, dt, initial_condition=ic, amplitude=amplitude, environment=env, rod=rod)
         x0 = None if (ic == "paper" and amplitude is None) else initial_state(spec, ic, amplitude)
@@ -199,11 +201,10 @@ def _simulate(args):
         for tmp in tmps:
             if os.path.exists(tmp):
                 os.unlink(tmp)
-    from sim.simulate import finite_max_abs, settling, settling_text
+    from sim.simulate import finite_max_abs, settling, settling_text  # scipy: only the verbs that compute load it
     rho = None
     if K is not None:
-        from sim.beam import state_space
-        from sim.simulate import zoh
+        from sim.simulate import zoh  # scipy: only the verbs that compute load it
         A, B, _, _ = state_space(spec)
         Ad, Bd = zoh(A, B, dt)
         rho = float(np.abs(np.linalg.eigvals(Ad + Bd @ K)).max())
@@ -227,8 +228,6 @@ def _simulate(args):
 
 
 def _warm_cache():
-    import os
-    from sim.rod import cache_files, numba_cache_dir, warm_up
     d = os.environ.get("NUMBA_CACHE_DIR") or str(numba_cache_dir())
     before = cache_files()
     print(f"numba cache of the Cosserat rod: {d} ({'warm' if before else 'cold'}, {before} kernels cached); "

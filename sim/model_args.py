@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 
+from common.errors import ParameterError
+from sim.environment import ENVIRONMENTS, Environment, INITIAL_CONDITIONS, PLANTS, parse_gravity
 from sim.params import BC_CHOICES, DAMPING_MODELS, BeamParams, ModelSpec
 
 __all__ = ["add_model_arguments", "spec_from_args"]
@@ -43,7 +46,6 @@ def spec_from_args(args) -> ModelSpec:
 
 def add_plant_arguments(p: argparse.ArgumentParser, *, initial_choices=None) -> None:
     """Add the plant, initial-shape and environment flags (``sim.plant``; docs/NONLINEAR.md)."""
-    from sim.environment import ENVIRONMENTS, INITIAL_CONDITIONS, PLANTS
     g = p.add_argument_group("plant and environment (not part of the gains' model hash)")
     g.add_argument("--plant", default="linear", help=f"{' | '.join(PLANTS)}: the linear exact-ZOH beam, or the "
                    "Cosserat rod (PyElastica; always clamped-free, --bc names the gains' design model) "
@@ -69,10 +71,7 @@ def add_plant_arguments(p: argparse.ArgumentParser, *, initial_choices=None) -> 
 
 def plant_from_args(args):
     """``(kind, initial_condition, amplitude, Environment, rod options)`` of parsed plant flags."""
-    import math
 
-    from common.errors import ParameterError
-    from sim.environment import ENVIRONMENTS, INITIAL_CONDITIONS, PLANTS, Environment, parse_gravity
     if args.plant not in PLANTS:
         raise ParameterError("plant", args.plant, f"must be one of {', '.join(PLANTS)}")
     if args.initial_condition not in INITIAL_CONDITIONS:

@@ -29,8 +29,11 @@ import math
 import numpy as np
 
 from common.errors import ParameterError
+from sim.beam import state_space
 from sim.params import ModelSpec
 from sim.environment import INITIAL_CONDITIONS, PLANTS, Environment
+from sim.params import W_MAX
+from sim.rod import CosseratPlant, paper_rod_angles
 from sim.stepper import MatrixPlant, check_switch
 
 __all__ = ["LinearPlant", "make_plant", "plant_from_record", "initial_state", "check_plant_options", "closed_loop",
@@ -54,8 +57,7 @@ class LinearPlant(MatrixPlant):
     kind = "linear"
 
     def __init__(self, spec: ModelSpec, dt: float, x0):
-        from sim.beam import state_space
-        from sim.simulate import zoh
+        from sim.simulate import zoh  # sim.simulate imports scipy: sim.plant stays numpy-only
         self.spec = spec
         n = spec.n
         x0 = np.array(x0, dtype=float)
@@ -69,7 +71,7 @@ class LinearPlant(MatrixPlant):
         key = round(length * 1e12)
         m = self._sub.get(key)
         if m is None:
-            from sim.simulate import zoh
+            from sim.simulate import zoh  # sim.simulate imports scipy: sim.plant stays numpy-only
             m = self._sub[key] = zoh(self.A, self.B, length)
         return m
 
@@ -103,7 +105,6 @@ def linear_tip_load_shape(spec: ModelSpec) -> np.ndarray:
     for the model's own stencil; for ``bc=clamped`` this is the cubic x^2 (3L - x) / (2 L^3) at
     the nodes (the exact static cantilever, to round-off).
     """
-    from sim.beam import state_space
     A, _, _, _ = state_space(spec)
     n = spec.n
     stiff = -A[n:, :n]
@@ -120,7 +121,7 @@ def initial_state(spec: ModelSpec, kind: str = "paper", amplitude: float | None 
     ``tip-load``: the static shape under a tip force with tip deflection ``amplitude`` m (default
     1 mm); ``zero``: at rest.
     """
-    from sim.simulate import paper_initial_condition
+    from sim.simulate import paper_initial_condition  # sim.simulate imports scipy: sim.plant stays numpy-only
     if kind not in INITIAL_CONDITIONS:
         raise ParameterError("initial-condition", kind, f"must be one of {', '.join(INITIAL_CONDITIONS)}")
     if amplitude is not None and (not math.isfinite(amplitude)):
@@ -152,7 +153,6 @@ def check_plant_options(kind: str, spec: ModelSpec, initial_condition: str, ampl
             raise ParameterError("plant", kind, "rod options (elements per segment) need --plant cosserat")
         return
     if initial_condition == "paper":
-        from sim.rod import paper_rod_angles
         paper_rod_angles(spec.params.L, amplitude)
     elif initial_condition == "tip-load" and amplitude is not None and not abs(amplitude) < spec.params.L:
         raise ParameterError("amplitude", amplitude,
@@ -191,7 +191,6 @@ def make_plant(kind: str, spec: ModelSpec, dt: float, *, initial_condition: str 
         if x0 is None:
             x0 = initial_state(spec, initial_condition, amplitude)
         return LinearPlant(spec, dt, x0)
-    from sim.rod import CosseratPlant
     if x0 is not None:
         raise ParameterError("x0", "given", "the rod starts from a named shape (--initial-condition), not a "
                              "state vector")
@@ -235,7 +234,6 @@ def closed_loop(plant, K=None, steps: int = 1, w_max: float | None = None, rows_
     status : str
         ``completed`` or ``diverged at step k``.
     """
-    from sim.params import W_MAX
     n = plant.n
     w_max = W_MAX if w_max is None else float(w_max)
     K = np.zeros((n, 2 * n)) if K is None else np.asarray(K, dtype=float)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -131,7 +132,7 @@ def paper_rod_angles(L: float, amplitude: float | None):
     s, theta : ndarray
         Arc-length grid (m) and tangent angle (rad).
     """
-    from sim.modes import cantilever_mode, cantilever_roots
+    from sim.modes import cantilever_mode, cantilever_roots  # sim.modes imports scipy: sim.rod stays numpy-only
     amp = 1.0 if amplitude is None else float(amplitude)
     xs = np.linspace(0.0, L, 8001)
     phi = cantilever_mode(cantilever_roots(4), xs, L)      # (4, len) exact cantilever modes
@@ -254,7 +255,7 @@ class CosseratPlant:
         if self._weight or self._kv or self._drag:
             sim.add_forcing_to(rod).using(EnvForce, plant=self, gravity=g)
         if spec.damping > 0 and spec.damping_model == "modal":
-            from sim.modes import cantilever_frequencies
+            from sim.modes import cantilever_frequencies  # sim.modes imports scipy: sim.rod stays numpy-only
             w1 = float(cantilever_frequencies(p, 1)[0])
             sim.dampen(rod).using(ea.AnalyticalLinearDamper, uniform_damping_constant=2.0 * spec.damping * w1,
                                   time_step=self.dt_internal)
@@ -356,7 +357,6 @@ class CosseratPlant:
 
     def step(self, u, switch=None):
         """One control period with ``u`` (N,) held (from ``switch[i]`` on for segment i)."""
-        import time
         u = np.asarray(u, dtype=float)
         s = check_switch(switch, self.n, self.dt)
         if self.first_step_s is None:
@@ -404,7 +404,7 @@ class CosseratPlant:
 
 def _version() -> str:
     try:
-        from importlib.metadata import version
+        from importlib.metadata import version   # ~70 ms of imports: only the record's version field needs it
         return version("pyelastica")
     except Exception:  # noqa: BLE001
         return "unknown"
@@ -478,11 +478,9 @@ def warm_up() -> float:
     size, environment or damping uses is in the persistent cache afterwards (numba's cache is keyed
     by the argument types, not the array sizes).
     """
-    import time
-    from sim.params import ModelSpec as _M
     t0 = time.perf_counter()
-    CosseratPlant(_M(n=4), 0.01, initial_condition="zero", elements_per_segment=5).step(np.zeros(4))
-    CosseratPlant(_M(n=4, damping=0.1, damping_model="modal"), 0.01, initial_condition="tip-load",
+    CosseratPlant(ModelSpec(n=4), 0.01, initial_condition="zero", elements_per_segment=5).step(np.zeros(4))
+    CosseratPlant(ModelSpec(n=4, damping=0.1, damping_model="modal"), 0.01, initial_condition="tip-load",
                   environment=ENVIRONMENTS["water"], elements_per_segment=5).step(np.zeros(4))
     return time.perf_counter() - t0
 

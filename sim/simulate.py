@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 
+import io
 import math
 
 import numpy as np
@@ -117,7 +118,6 @@ class Trajectory:
                   + [f"u_{j}" for j in range(1, n + 1)])
 
         def write(f):
-            import io
             s = io.StringIO()
             wr = csv.writer(s)
             wr.writerow(header)

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.outputs import check_dir_target
 from sim.beam import natural_frequencies, node_positions
 from common.atomic import atomic_dir
 from common.errors import ParameterError
@@ -357,7 +358,6 @@ REPORT_TOOL = "python -m sim validate"
 
 
 def _atomic_dir(out, overwrite=False):
-    from common.outputs import check_dir_target
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError("out", str(out), "exists and is not a directory")
@@ -383,7 +383,6 @@ def write_report(out, spec: ModelSpec, T: float = DEFAULT_T, dt: float = DEFAULT
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParameterError("out", str(out), "exists and is not a directory")
-    from common.outputs import check_dir_target
     check_dir_target(out, REPORT_TOOL, overwrite=overwrite)
     summary, arrays = validation_summary(spec, T, dt, n_modes, ns)
     if command:
