@@ -18,6 +18,7 @@ from sim.model_args import add_model_arguments, spec_from_args
 from sim.simulate import settling_text
 from synthesis.defaults import (DEFAULT_K_MAX, DEFAULT_MAX_SECONDS, DEFAULT_METHOD, DEFAULT_RATE_HZ, DEFAULT_WEIGHTS,
                                 METHODS, PATTERNS)
+from synthesis.scenarios import parse_e_range, radii_text
 
 __all__ = ["main", "design_parser", "check_parser"]
 
@@ -151,8 +152,7 @@ def _design_main(argv):
             raise ParameterError(f"--{name}", v, "must be a positive integer")
     spec = spec_from_args(args)
     # imported here: the design modules add about 0.3 s, which --help and a usage error do not pay
-    from synthesis.run import run
-    from synthesis.scenarios import parse_e_range
+    from synthesis.run import run  # 0.3 s of design modules: not for --help or a usage error
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError("--time-limit", args.time_limit, "must be > 0 (s)")
     prog = Progress(sys.stderr, verbose=args.verbose)
@@ -184,7 +184,6 @@ def _effort(u) -> str:
 def _radii(m) -> str:
     """The labelled spectral radii (``synthesis.scenarios.radii_text``), or the three plain loops of a
     report without a scenario table."""
-    from synthesis.scenarios import radii_text
     if m.get("radii"):
         return radii_text(m["radii"])
     return (f"spectral radii: nominal {m['spectral_radius_zoh']:.6f}, delay {m['spectral_radius_zoh_delay']:.6f}, "
@@ -224,7 +223,7 @@ def _check_main(argv):
     if args.n is not None and args.n < 4:
         raise ParameterError("--n", args.n, "number of segments must be an integer >= 4")
     # imported here: the evaluation modules add about 0.3 s, which --help and a usage error do not pay
-    from synthesis.check import check
+    from synthesis.check import check  # 0.3 s of evaluation modules: not for --help or a usage error
     m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate, full=args.full, allow_unstable=args.allow_unstable)
     if m.get("warning"):
         print(m["warning"], file=sys.stderr)

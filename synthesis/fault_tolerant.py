@@ -39,7 +39,10 @@ import numpy as np
 import scipy.optimize
 
 from arm.degraded import dropped_terms_rows, row_kind
+from sim.params import ModelSpec
 from synthesis.nonsmooth import eigen_excess
+from synthesis.nonsmooth import GainMap
+from synthesis.sampled import SettlingObjective
 from synthesis.scenarios import (DEFAULT_E_RANGE, TARGET_RHO, Scenario, ScenarioModels, scenario_set)
 from synthesis.structure import free_index
 
@@ -284,8 +287,6 @@ def robust_single_k(spec, dt: float, *, k_max: float, K0, e_range=DEFAULT_E_RANG
     info : dict
         ``worst_required`` (rho, name), ``wall_time_s``, ``rounds``.
     """
-    from synthesis.nonsmooth import GainMap
-    from synthesis.sampled import SettlingObjective
     t0 = time.perf_counter()
     n = spec.n
     K = np.array(K0, dtype=float)
@@ -400,8 +401,6 @@ def _repair_groups(d: _Design) -> list:
 def _joint_step(d: _Design, active: list, label: str) -> float:
     """Step 3: K (and the fallback entries) on the settle cost plus the active scenarios' excess;
     returns the worst nominal/delay/E radius after it."""
-    from synthesis.nonsmooth import GainMap
-    from synthesis.sampled import SettlingObjective
     obj = SettlingObjective(d.spec, d.dt, GainMap(d.n))
     obj.set_scale(GainMap(d.n).theta(d.K0))
     d.K, nit = _joint(d.models, active, d.K, d.fallback, d.target - 2e-4, d.k_max, obj, d.maxiter, d.progress)
@@ -444,8 +443,6 @@ def _rows_and_rounds(d: _Design) -> list:
 
 def _post_failure_settling(d: _Design, bad: list, settle_goal: float) -> None:
     """Step 2b: a dead segment's fallback rows tuned for settling where it exceeds the goal."""
-    from synthesis.nonsmooth import GainMap
-    from synthesis.sampled import SettlingObjective
     costs = {}
     slow = []
     for j, g in d.groups.items():
@@ -539,7 +536,6 @@ def limit_hint(spec, rate_hz: float, k_max: float, e_range=DEFAULT_E_RANGE):
     -------
     str or None
     """
-    from sim.params import ModelSpec
     if (spec.hash != ModelSpec(n=spec.n).hash or rate_hz != 100.0 or k_max != 10.0
             or tuple(e_range) != tuple(DEFAULT_E_RANGE)):
         return None

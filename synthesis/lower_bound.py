@@ -29,6 +29,7 @@ import scipy.linalg
 
 from common.errors import ParameterError, SolverError, UnstableLoopWarning
 from synthesis.hinf import hinf_norm
+from synthesis.sampled import zoh_plant
 from synthesis.sdp import choose_solver, solve_sdp
 
 __all__ = ["LowerBound", "riccati_bound", "lmi_lower_bound", "lower_bound"]
@@ -199,5 +200,4 @@ def lower_bound(plant, *, dt=None, gamma_hi=None) -> LowerBound:
         return LowerBound(gamma=float(np.linalg.norm(plant.D11, 2)), method="feedthrough")
     if dt is None:
         return riccati_bound(plant.A, plant.B1, plant.B2, plant.C1, plant.D11, plant.D12, gamma_hi=gamma_hi)
-    from synthesis.sampled import zoh_plant
     return riccati_bound(*zoh_plant(plant, dt), dt=dt, gamma_hi=gamma_hi)

@@ -53,6 +53,7 @@ seed                0          recorded only: Algorithms 1-3 are deterministic
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 import warnings
 
@@ -61,6 +62,7 @@ import numpy as np
 from common.errors import InfeasibleError, ParameterError, SolverError, UnstableLoopWarning
 from synthesis.bmi import DEFAULT_MARGIN, lmi_gamma
 from synthesis.controllability import controllability_p0
+from synthesis.hinf import closed_loop_norm
 from synthesis.kstep import kstep, row_masks
 from synthesis.pstep import pstep_bounded_real, pstep_sdp
 from synthesis.sdp import SOLVERS
@@ -107,14 +109,12 @@ class InitResult:
 
     def save(self, path):
         """Write to an .npz file (K, P, gamma, history, options as JSON)."""
-        import json
         np.savez(path, K=self.K, P=self.P, gamma=self.gamma, wall_time_s=self.wall_time_s,
                  history=json.dumps([h.to_dict() for h in self.history]),
                  options=json.dumps(self.options, default=str))
 
     @classmethod
     def load(cls, path) -> "InitResult":
-        import json
         d = np.load(path, allow_pickle=False)
         return cls(K=d["K"], P=d["P"], gamma=float(d["gamma"]),
                    history=[HistoryEntry(**h) for h in json.loads(str(d["history"]))],
@@ -158,7 +158,6 @@ class _Recorder:
         self.kmax = []          # max |K_ij| of every half-step: the gain growth
 
     def norm(self, K):
-        from synthesis.hinf import closed_loop_norm
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UnstableLoopWarning)
             return closed_loop_norm(self.plant, K)

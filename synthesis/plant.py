@@ -21,9 +21,11 @@ this plant from below by 1.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
+from common.errors import ParameterError
 from sim.beam import state_space
 from sim.params import ModelSpec
 
@@ -107,16 +109,13 @@ class Weights:
     feedthrough: bool = False
 
     def __post_init__(self):
-        import math
-        from common.errors import ParameterError
         for f in ("wx", "wv", "wu"):
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ParameterError(f"weights.{f}", v, "must be a finite number >= 0")
             object.__setattr__(self, f, float(v))
         if self.wx == 0 and self.wv == 0:
-            from common.errors import ParameterError as PE
-            raise PE("weights", self.spec_string(), "wx and wv cannot both be 0 (nothing is regulated)")
+            raise ParameterError("weights", self.spec_string(), "wx and wv cannot both be 0 (nothing is regulated)")
 
     def spec_string(self) -> str:
         """The ``--weights`` syntax, e.g. ``x=1,v=1,u=1`` (``,D`` with the feedthrough)."""
@@ -129,7 +128,6 @@ class Weights:
     @classmethod
     def parse(cls, text: str) -> "Weights":
         """Parse ``x=1,v=0.5,u=0.1[,D]`` (missing keys keep their defaults)."""
-        from common.errors import ParameterError
         kw = {}
         for part in [p.strip() for p in str(text).split(",") if p.strip()]:
             if part in ("D", "feedthrough"):

@@ -6,6 +6,9 @@ import io
 import math
 
 import numpy as np
+from synthesis.plant import paper_plant
+from synthesis.result import HISTORY_QUANTITIES
+from synthesis.scenarios import loop_radii, settling_reference
 
 
 __all__ = ["build_report", "figure_files", "REPORT_KEYS"]
@@ -19,7 +22,6 @@ REPORT_KEYS = ("format_version", "n", "bc", "damping", "damping_model", "method"
 
 def _history_fields(res) -> dict:
     """What each content field of ``history`` holds, for the fields this method's entries carry."""
-    from synthesis.result import HISTORY_QUANTITIES
     present = {k for h in res.history for k in h.to_dict()}
     out = {k: v for k, v in HISTORY_QUANTITIES.items() if k in present}
     if res.method == "fault_tolerant" and out:
@@ -45,7 +47,6 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
     segments, spectral radii, or None where not computed) and ``fault_tolerance`` (the worst
     rows, ``required_ok``, the nominal settling against the reference).
     """
-    from synthesis.scenarios import loop_radii, settling_reference
     ft = metrics.get("fault_tolerance")
     rep = {
         "format_version": 2 if res.fallback is not None else 1,
@@ -126,8 +127,8 @@ def _convergence(ax, spec, res, K, objective, rate_hz):
     if any("settling_cost" in e for e in h):
         key, ylabel = "settling_cost", "settling cost J of the iterate (ZOH loop, eq. (14))"
         what = "settle design's search: time-weighted settling cost J (not a gamma)"
-        from synthesis.nonsmooth import GainMap
-        from synthesis.sampled import SettlingObjective
+        from synthesis.nonsmooth import GainMap  # scipy: importing synthesis.report stays numpy-only
+        from synthesis.sampled import SettlingObjective  # scipy: importing synthesis.report stays numpy-only
         final = SettlingObjective(spec, 1.0 / rate_hz, GainMap(spec.n)).certify(GainMap(spec.n).theta(K))
         final_label = f"J of the final K = {final:.4g}"
         ax.set_yscale("log")
@@ -174,10 +175,9 @@ def figure_files(spec, res, K, objective, rate_hz) -> dict:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from sim.simulate import zoh
-    from synthesis.hinf import sigma_max_curve
-    from synthesis.plant import paper_plant
-    from synthesis.sampled import zoh_plant
+    from sim.simulate import zoh  # scipy: importing synthesis.report stays numpy-only
+    from synthesis.hinf import sigma_max_curve  # scipy: importing synthesis.report stays numpy-only
+    from synthesis.sampled import zoh_plant  # scipy: importing synthesis.report stays numpy-only
     files = {}
     # convergence: what the search minimised, per start on one scale, with the final design marked
     fig, ax = plt.subplots(figsize=(6.5, 3.8))

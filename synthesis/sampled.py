@@ -21,8 +21,11 @@ import math
 import numpy as np
 import scipy.linalg
 
+from sim.beam import state_space
 from sim.simulate import zoh
+from sim.simulate import paper_initial_condition
 from synthesis.nonsmooth import GainMap, HinfObjective, delay_augment
+from synthesis.nonsmooth import PENALTY
 from synthesis.structure import check_gain
 
 __all__ = ["zoh_plant", "spectral_radius_zoh", "spectral_radius_delay", "spectral_radius_one_dead",
@@ -53,7 +56,6 @@ def _rho(M) -> float:
 def _ad_bd(spec_or_ab, dt):
     if isinstance(spec_or_ab, tuple):
         return spec_or_ab
-    from sim.beam import state_space
     A, B, _, _ = state_space(spec_or_ab)
     return zoh(A, B, dt)
 
@@ -128,8 +130,6 @@ class SettlingObjective:
     """
 
     def __init__(self, spec, dt: float, gmap: GainMap, *, q_tip=1.0, q_w=1.0, q_v=0.01, r=1e-4, eps=1e-3):
-        from sim.beam import state_space
-        from sim.simulate import paper_initial_condition
         A, B, _, _ = state_space(spec)
         Ad, Bd = zoh(A, B, dt)
         n = spec.n
@@ -162,7 +162,6 @@ class SettlingObjective:
     def history_fields(self, value: float) -> dict:
         """J of the iterate (one scale for every start) and J / J(start); inf where the iterate was
         penalised as unstable."""
-        from synthesis.nonsmooth import PENALTY
         if value >= PENALTY:
             return {"settling_cost": math.inf, "settling_cost_ratio": math.inf}
         return {"settling_cost": value * self.scale, "settling_cost_ratio": value}
@@ -200,12 +199,10 @@ class SettlingObjective:
         self.evaluations += 1
         Acl = self.closed_loop(theta)[0]
         if self.margin(Acl) >= -1e-9:
-            from synthesis.nonsmooth import PENALTY
             m, g = self.margin_grad(theta)
             return PENALTY * (1.0 + max(m, 0.0)), PENALTY * g
         J, g = self._cost(theta)
         if not math.isfinite(J) or J < 0:
-            from synthesis.nonsmooth import PENALTY
             m, g = self.margin_grad(theta)
             return PENALTY * (1.0 + max(m, 0.0)), PENALTY * g
         return J / self.scale, g / self.scale

@@ -24,6 +24,8 @@ import numpy as np
 
 from arm.degraded import rows_in_force
 from common.errors import ParameterError
+from sim.beam import state_space
+from sim.params import ModelSpec, W_MAX
 
 __all__ = ["DEFAULT_E_RANGE", "TARGET_RHO", "SETTLING_REFERENCE_S", "SETTLING_REFERENCE_FACTOR", "settling_reference",
            "Scenario", "scenario_set", "pair_scenarios", "ScenarioModels",
@@ -74,7 +76,6 @@ class Scenario:
 
 def settling_reference(spec, rate_hz: float):
     """The frozen reference settling (s) for this model and rate, or None where there is none."""
-    from sim.params import ModelSpec
     if rate_hz != 100.0 or spec.n not in SETTLING_REFERENCE_S:
         return None
     default = ModelSpec(n=spec.n)
@@ -149,8 +150,7 @@ class ScenarioModels:
     def ab(self, e_factor: float = 1.0):
         """``(Ad, Bd)``, shapes (2N, 2N) and (2N, N), of the model at ``e_factor``."""
         if e_factor not in self._ab:
-            from sim.beam import state_space
-            from sim.simulate import zoh
+            from sim.simulate import zoh  # scipy: importing synthesis.scenarios stays numpy-only
             A, B, _, _ = state_space(self.spec_at(e_factor))
             self._ab[e_factor] = zoh(A, B, self.dt)
         return self._ab[e_factor]
@@ -165,8 +165,8 @@ class ScenarioModels:
         Ad, Bd = self.ab(scn.e_factor)
         Ks = self.gain(scn, K, fallback)
         if scn.delay:
-            from synthesis.nonsmooth import delay_augment
-            from synthesis.sampled import split_self_neighbours
+            from synthesis.nonsmooth import delay_augment  # scipy: importing synthesis.scenarios stays numpy-only
+            from synthesis.sampled import split_self_neighbours  # scipy: importing synthesis.scenarios stays numpy-only
             A2, B2 = delay_augment(Ad, Bd)
             Ka = np.hstack(split_self_neighbours(Ks))
             return A2 + B2 @ Ka, B2, Ka
@@ -198,8 +198,7 @@ class ScenarioModels:
             ``max_abs_u`` (None when unstable: rho >= 1 or the deflection leaves
             ``sim.params.W_MAX``).
         """
-        from sim.params import W_MAX
-        from sim.simulate import finite_max_abs, paper_initial_condition, settling
+        from sim.simulate import finite_max_abs, paper_initial_condition, settling  # scipy: the import stays numpy-only
         n = self.spec.n
         Acl, _, Ka = self.closed_loop(scn, K, fallback)
         if rho is None:
