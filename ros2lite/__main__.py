@@ -15,6 +15,8 @@ import signal
 import sys
 from pathlib import Path
 
+from ros2lite.cliargs import Parser
+
 __all__ = ["main", "find_real_ros2", "build_parser"]
 
 # Set in the environment of a delegated ros2 so that two environments can never bounce a
@@ -66,8 +68,7 @@ def find_real_ros2(path_env: str | None = None) -> str | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ros2lite.verbs import daemon, interface, node, param, service, topic
-    from ros2lite.cliargs import Parser
+    from ros2lite.verbs import daemon, interface, node, param, service, topic  # rcl_interfaces: with the parser only
     parser = Parser(
         prog="ros2", description="ros2 is an extensible command-line tool for ROS 2.",
         formatter_class=argparse.RawDescriptionHelpFormatter)

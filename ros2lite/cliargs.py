@@ -75,7 +75,6 @@ def add_strategy_arguments(parser):
 
 def nonnegative_int(text):
     """argparse type: an integer >= 0 (ros2cli's message for anything else)."""
-    import argparse
     try:
         value = int(text)
     except ValueError:

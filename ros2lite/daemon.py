@@ -19,6 +19,8 @@ rclpy. Contracts (key, socket path, protocol): docs/GRAPH.md, "The ros2 daemon".
 
 from __future__ import annotations
 
+import argparse
+import fcntl
 import hashlib
 import json
 import os
@@ -28,6 +30,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from ros2lite.cliargs import discovery_timeout
 
 __all__ = ["PROTOCOL_VERSION", "key_parts", "daemon_key", "daemon_dir", "socket_path", "info_path",
            "request", "is_running", "start", "stop", "graph_snapshot", "DaemonError", "main"]
@@ -143,7 +147,6 @@ def start(key: str | None = None, timeout: float = START_TIMEOUT_S) -> bool:
 
     A lock file keeps two commands that start at once from starting two daemons.
     """
-    import fcntl
     key = key or daemon_key()
     with open(daemon_dir() / f"daemon-{key}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -186,7 +189,6 @@ def graph_snapshot(args=None) -> dict | None:
     """
     if getattr(args, "no_daemon", False) or os.environ.get("ROS2LITE_NO_DAEMON") == "1":
         return None
-    from ros2lite.cliargs import discovery_timeout
     key = daemon_key()
     wait = discovery_timeout() + 5.0
     try:
@@ -367,7 +369,6 @@ def serve(key: str) -> int:
 
 
 def main(argv=None) -> int:
-    import argparse
     ap = argparse.ArgumentParser(prog="python -m ros2lite.daemon", description="the ros2lite daemon process")
     sub = ap.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("serve")
