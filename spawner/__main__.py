@@ -15,6 +15,8 @@ import sys
 
 import spawner  # noqa: F401  (puts the soft_arm sources on sys.path)
 from common.cli_errors import ArgumentParser, run_main
+from spawner.plan import read_plan
+from spawner.tls import make_certs
 
 __all__ = ["main", "build_parser"]
 
@@ -31,8 +33,6 @@ def build_parser() -> ArgumentParser:
 
 
 def _certs(args) -> int:
-    from spawner.plan import read_plan
-    from spawner.tls import make_certs
     plan = read_plan(args.plan)
     digest = make_certs(plan, args.out, days=args.days)
     print(f"certificates of {len(plan.hosts)} host(s) in {args.out} "

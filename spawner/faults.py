@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from sim.stepper import EVENT_CODES
 
 __all__ = ["worst_dead_segment", "recovery_after_kick", "kick_recovery", "run_events", "RECOVERY_FRACTION"]
 
@@ -125,7 +126,6 @@ def run_events(sim_events, dt: float, t, w_tip, *, injected=(), respawned=(), ou
         (1-based, None for a reset) and per kind: kill ``requested``, ``planned_s``; kick
         ``amplitude_m_s``, ``step`` and :func:`kick_recovery`'s keys; respawn ``t_basis``.
     """
-    from sim.stepper import EVENT_CODES
     code_kind = {v: k for k, v in EVENT_CODES.items()}
     ev = np.asarray(sim_events, dtype=float).reshape(-1, 4)
     recs = []
@@ -162,7 +162,7 @@ def run_events(sim_events, dt: float, t, w_tip, *, injected=(), respawned=(), ou
 
 def event_text(e: dict) -> str:
     """One line of the summary for one :func:`run_events` record."""
-    from sim.simulate import settling_text
+    from sim.simulate import settling_text  # scipy: loaded only where used
     at = "?" if e["t_s"] is None else f"{e['t_s']:.2f} s"
     if e["kind"] == "kill":
         how = "requested, --kill" if e.get("requested") else "unrequested"

@@ -6,6 +6,7 @@ same values in a deployment plan) and :mod:`spawner.processes` all call it.
 
 from __future__ import annotations
 
+from arm.node_params import BRIDGE_PARAMS, validate
 from common.errors import ParameterError
 
 __all__ = ["parse_foxglove"]
@@ -16,7 +17,6 @@ def parse_foxglove(text: str) -> tuple:
 
     A bare port binds 127.0.0.1. Raises ParameterError naming ``--foxglove``.
     """
-    from arm.node_params import BRIDGE_PARAMS, validate
     host, sep, port_text = str(text).rpartition(":")
     host = host.strip("[]") if sep else "127.0.0.1"
     try:

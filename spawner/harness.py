@@ -37,7 +37,11 @@ from pathlib import Path
 import numpy as np
 
 from common.blas import one_thread_env
+from sim.params import ModelSpec
 from spawner import PKG_SRC, ROOT, child_pythonpath
+from spawner.main import main
+from synthesis.defaults import DEFAULT_METHOD
+from synthesis.gains import FORMAT_VERSION, write_gain_dir
 
 SPAWN = ROOT / "scripts" / "spawn.py"
 PY = sys.executable
@@ -55,7 +59,6 @@ def spawn_in_process(capsys, *args):
     gives the same status and the same one line on stderr as ``scripts/spawn.py`` (which only
     calls it) at a fraction of a subprocess's start-up.
     """
-    from spawner.main import main
     rc = main([str(a) for a in args])
     out, err = capsys.readouterr()
     return subprocess.CompletedProcess(["scripts/spawn.py", *map(str, args)], rc, out, err)
@@ -64,7 +67,7 @@ def spawn_in_process(capsys, *args):
 @contextlib.contextmanager
 def domain_lease():
     """A DDS domain id no other test run or arm of this machine uses, held for the ``with`` block."""
-    from soft_arm.domain import lease_domain
+    from soft_arm.domain import lease_domain  # soft_arm pins BLAS on import: loaded only where used
     lease = lease_domain(owner={"by": "tests", "pid": os.getpid()})
     try:
         yield lease.domain_id
@@ -98,8 +101,6 @@ def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) ->
     report.json holds what the check verb cannot recompute for these hand-made gains only
     minimally; spawn with ``--skip-check`` (the spawner then validates with read_gain_dir).
     """
-    from sim.params import ModelSpec
-    from synthesis.gains import write_gain_dir
     spec = spec or ModelSpec(n=n)
     out = Path(out) if out else _GAIN_CACHE / f"handmade_n{n}_{spec.hash[7:19]}"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -113,11 +114,8 @@ def gains_for(n: int, out=None, *, spec=None, rate_hz: float = 100.0, K=None) ->
 
 def synthesized_gains(n: int) -> Path:
     """Gains designed by ``python -m synthesis`` for N (cached per user)."""
-    from sim.params import ModelSpec
     # Keyed by the model hash, the default method and the format, so a changed model or default
     # never meets stale cached gains.
-    from synthesis.defaults import DEFAULT_METHOD
-    from synthesis.gains import FORMAT_VERSION
     out = _GAIN_CACHE / f"synth_n{n}_{DEFAULT_METHOD}_f{FORMAT_VERSION}_{ModelSpec(n=n).hash[7:19]}"
     if not (out / "K.npz").exists():
         out.parent.mkdir(parents=True, exist_ok=True)

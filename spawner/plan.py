@@ -31,7 +31,11 @@ import re
 import socket
 from pathlib import Path
 
+from arm.names import parse_segment_list
+from arm.node_params import MODES
 from common.errors import PlanError, SoftArmError
+from spawner.flags import parse_foxglove
+from spawner.tls import host_ports
 
 __all__ = ["Plan", "Host", "Discovery", "read_plan", "parse_plan", "check_host", "gain_digest", "profile_kw",
            "DEFAULT_SERVER_PORT", "DISCOVERY_MODES", "TOP_KEYS", "HOST_KEYS", "SECURITY_MODES", "DEFAULT_TLS_PORT"]
@@ -176,7 +180,6 @@ def _foxglove(where, v, address):
 
     HOST, when given, must be one the host can bind: its plan ``address``, 127.0.0.1 or 0.0.0.0.
     """
-    from spawner.flags import parse_foxglove
     if isinstance(v, bool) or not isinstance(v, (str, int)):
         raise PlanError(where, f"{str(v)[:40]!r}: must be [HOST:]PORT, e.g. \"{address}:8765\" or 8765")
     text = str(v)
@@ -203,9 +206,7 @@ def parse_plan(doc, path: str = "plan") -> Plan:
     PlanError
         One line naming ``path``, the key and what is wrong.
     """
-    from arm.names import parse_segment_list
-    from arm.node_params import MODES
-    from soft_arm.domain import MAX_DOMAIN_ID
+    from soft_arm.domain import MAX_DOMAIN_ID  # soft_arm pins BLAS on import: loaded only where used
     if not isinstance(doc, dict):
         raise PlanError(path, "a plan is a mapping with keys n and hosts")
     for k in doc:
@@ -316,7 +317,6 @@ def parse_plan(doc, path: str = "plan") -> Plan:
     _security(doc, path, kw)
     plan = Plan(path=path, n=n, hosts=tuple(hosts), **kw)
     if plan.security == "tls":
-        from spawner.tls import host_ports
         for h in plan.hosts:
             ports = host_ports(plan, h.name)
             if max(ports.values()) > 65535:

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from sim.beam import node_positions
 
 __all__ = ["plot_response"]
 
@@ -44,7 +45,6 @@ def plot_response(path, t, x, u, x_off, spec, s):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from sim.beam import node_positions
     n = spec.n
     xs = node_positions(spec)
     fig = plt.figure(figsize=(11, 7.5))
@@ -69,7 +69,7 @@ def plot_response(path, t, x, u, x_off, spec, s):
     ax3.axhspan(-band, band, color="0.85", label="5 % band")
     ax3.set_xlabel("t (s)")
     ax3.set_ylabel("tip w_N (m)")
-    from sim.simulate import settling_text
+    from sim.simulate import settling_text  # scipy: loaded only where used
     kicks = [e for e in s.get("events") or [] if e["kind"] == "kick"]
     rec = "".join(f"; kick at {e['t_s']:.2f} s: "
                   + (f"back in {e['recovery_s']:.2f} s" if e.get("recovery_s") is not None

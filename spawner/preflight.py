@@ -15,17 +15,25 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
+from arm.names import segment_node_fqn
 from common.errors import GainFileError
+from common.outputs import write_marker
+from sim.params import BeamParams
 from spawner import CONFIG, ROOT, SPAWN_TOOL, child_pythonpath
 from spawner.plan import gain_digest, profile_kw
 from spawner.supervise import child_setup
+from spawner.tls import client_files, strip_env
+from synthesis.gains import read_gain_dir
 
 __all__ = ["default_gains_dir", "synthesis_command", "check_gains", "check_plan_gains", "checked_gains",
            "hold_domain", "run_id", "busy_error", "probe_start", "probe_finish", "prepare_out"]
@@ -44,7 +52,6 @@ def synthesis_command(spec, out) -> list:
     cmd = [sys.executable, "-m", "synthesis", "--n", str(spec.n), "--bc", spec.bc, "--out", str(out)]
     if spec.damping:
         cmd += ["--damping", repr(spec.damping), "--damping-model", spec.damping_model]
-    from sim.params import BeamParams
     base = BeamParams()
     for f in (f.name for f in dataclasses.fields(BeamParams)):
         if getattr(spec.params, f) != getattr(base, f):
@@ -87,14 +94,13 @@ def _check_verb(settings, spec, path: Path) -> None:
 
 def check_gains(settings, spec):
     """Run the synthesis check verb on the gain directory; returns the GainSet (exit-2 errors raised)."""
-    from synthesis.gains import read_gain_dir
     path = _gains_path(settings, spec)
     if not settings.skip_check:
         _check_verb(settings, spec, path)
     gs = read_gain_dir(path, n=spec.n, model_hash=spec.hash)
     if settings.skip_check and not settings.allow_unstable:
         # The quick path (tests) skips the full certificate, never the stability test.
-        from synthesis.sampled import spectral_radius_zoh
+        from synthesis.sampled import spectral_radius_zoh  # scipy: loaded only where used
         rho = spectral_radius_zoh(spec, gs.K, 1.0 / gs.rate_hz)
         if rho >= 1.0:
             raise GainFileError(path, "", f"the closed loop is unstable at {gs.rate_hz:g} Hz (spectral radius "
@@ -121,13 +127,12 @@ def run_id(settings) -> str:
     """The run id every host of one plan shares (sha256 of the plan file), '' without a plan."""
     if settings.plan is None:
         return ""
-    import hashlib
     return hashlib.sha256(Path(settings.plan_path).read_bytes()).hexdigest()[:16]
 
 
 def busy_error(domain, why):
     """The refusal of a domain in use, naming the lowest free one."""
-    from soft_arm.domain import DomainBusyError, lowest_free_domain
+    from soft_arm.domain import DomainBusyError, lowest_free_domain  # soft_arm pins BLAS on import
     free = lowest_free_domain(exclude={domain})
     alt = f"the lowest free domain is {free} (--domain-id {free})" if free is not None else "no domain is free"
     return DomainBusyError(f"ROS_DOMAIN_ID {domain} is in use by {why}; {alt}; nothing started")
@@ -137,7 +142,7 @@ def busy_error(domain, why):
 def hold_domain(settings):
     """This machine's lock on the run's domain, held for the ``with`` block (DomainBusyError if
     another arm holds it; two hosts of one plan in one network namespace are one run)."""
-    from soft_arm.domain import DomainLock
+    from soft_arm.domain import DomainLock  # soft_arm pins BLAS on import
     rid = run_id(settings)
     host = settings.host.name if settings.plan is not None else None
     lock = DomainLock(settings.domain_id, {"out": str(settings.out.resolve()), "run_id": rid, "host": host})
@@ -154,7 +159,6 @@ def hold_domain(settings):
 
 def _nodes_started_here(settings) -> list:
     """The arm nodes this spawner starts (the probe counts only these on a host of a plan)."""
-    from arm.names import segment_node_fqn
     h = settings.host
     out = [segment_node_fqn(i, settings.n) for i in h.segments]
     return (out + (["/arm/beam_simulator"] if h.simulator else [])
@@ -163,22 +167,20 @@ def _nodes_started_here(settings) -> list:
 
 def _participants(settings) -> int:
     """Participant ids to list per peer address: the busiest host's processes plus spares."""
-    from soft_arm.dds import participants_for
+    from soft_arm.dds import participants_for  # soft_arm pins BLAS on import
     plan = settings.plan
     return participants_for(max(plan.processes_on(h.name, settings.per_segment) for h in plan.hosts) + 1)
 
 
 def probe_start(settings):
     """Start the graph probe with a throw-away DDS profile (nothing is written under --out)."""
-    import tempfile
-    from soft_arm.dds import client_env, write_profile
-    from soft_arm.domain import probe_command
+    from soft_arm.dds import client_env, write_profile  # soft_arm pins BLAS on import
+    from soft_arm.domain import probe_command  # soft_arm pins BLAS on import
     if settings.probe_timeout <= 0:
         return None
     plan, domain = settings.plan, settings.domain_id
     tmp = tempfile.TemporaryDirectory(prefix="softarm-probe-")
     if plan is not None and plan.security == "tls":
-        from spawner.tls import client_files, strip_env
         env = strip_env(dict(os.environ, **client_files(plan, settings.host.name, Path(tmp.name), domain)))
     else:
         prof = write_profile(Path(tmp.name) / "fastdds.xml", domain, 16 if plan is None else _participants(settings),
@@ -233,9 +235,6 @@ def prepare_out(out: Path, overwrite: bool) -> None:
 
     Called only after every check has passed, so a refused start leaves the target as it was.
     """
-    import shutil
-    import tempfile
-    from common.outputs import write_marker
     if out.exists() and overwrite and any(out.iterdir()):
         old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".old"))
         os.replace(out, old / "d")

@@ -9,10 +9,13 @@ import shlex
 import sys
 from pathlib import Path
 
+from arm.names import gain_file_name, segment_label
+from common.atomic import write_json_atomic
 from spawner import child_pythonpath
 from spawner.flags import parse_foxglove
 from spawner.plan import profile_kw
 from spawner.supervise import Proc
+from spawner.tls import apply
 
 __all__ = ["Graph", "ClockWatchProc"]
 
@@ -77,12 +80,11 @@ class Graph:
         self.segments = self._segments()
         self.bridge = self._bridge() if settings.foxglove else None
         if self.plan is not None and self.plan.security == "tls":
-            from spawner.tls import apply
             apply(self)            # every process its own TLS listening profile (spawner.tls)
 
     def _environment(self):
         """The DDS profiles and the environments of the children (``env``) and of a tool (``tools_env``)."""
-        from soft_arm.dds import client_env, participants_for, write_profile
+        from soft_arm.dds import client_env, participants_for, write_profile  # soft_arm pins BLAS on import
         s, plan, out = self.settings, self.plan, self.out
         if plan is None:
             nproc = 1 + (self.n if s.per_segment else 1) + (1 if s.foxglove else 0)
@@ -169,7 +171,6 @@ class Graph:
 
     def _segments(self) -> list:
         """One process per segment of this host, or one process of all of them (``--layout one-process``)."""
-        from arm.names import gain_file_name, segment_label
         s, n, out, mine = self.settings, self.n, self.out, self.my_segments
         if not mine:
             return []
@@ -243,7 +244,6 @@ class Graph:
                          if k.startswith(("ROS_", "RMW_", "FASTRTPS_", "FASTDDS_", "OPENSSL_CONF")))
 
     def write_state(self, state: str):
-        from common.atomic import write_json_atomic
         write_json_atomic(self.out / "spawn.json", {
             "state": state, "spawner_pid": os.getpid(), "n": self.n, "mode": self.settings.mode,
             "layout": self.settings.layout, "domain_id": self.settings.domain_id, "env": self.tools_env,

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from arm.degraded import ROW_CODES, gain_of_rows
+from sim.beam import state_space
+from sim.plant import plant_from_record
 from sim.stepper import EVENT_CODES
 
 __all__ = ["offline_replay"]
@@ -44,13 +48,12 @@ def offline_replay(spec, K, dt, steps, x0, events, rows=None, fallback=None, pla
     n = spec.n
     x0 = np.asarray(x0, dtype=float)
     if plant is not None:
-        import json
         rec = json.loads(str(plant)) if not isinstance(plant, dict) else plant
         if rec.get("kind") == "cosserat":
             return _on_plant(spec, K, dt, steps, events, rows, fallback, rec)
     if rows is not None and np.any(np.asarray(rows)[:steps] != ROW_CODES["nominal"]):
         return _switched(spec, K, dt, steps, x0, events, np.asarray(rows)[:steps], fallback)
-    from sim.simulate import simulate
+    from sim.simulate import simulate  # scipy: loaded only where used
     X = np.empty((steps + 1, 2 * n))
     X[0] = x0
     bounds = sorted({int(e[0]) for e in events if 0 < int(e[0]) <= steps})
@@ -79,8 +82,7 @@ def _apply_events(x, events, k, x0, n):
 
 def _switched(spec, K, dt, steps, x0, events, rows, fallback):
     """Step by step with the gain of each step's rows (the same ZOH as the simulator node)."""
-    from sim.beam import state_space
-    from sim.simulate import zoh
+    from sim.simulate import zoh  # scipy: loaded only where used
     n = spec.n
     A, B, _, _ = state_space(spec)
     Ad, Bd = zoh(A, B, dt)
@@ -101,7 +103,6 @@ def _switched(spec, K, dt, steps, x0, events, rows, fallback):
 
 def _on_plant(spec, K, dt, steps, events, rows, fallback, record):
     """The closed loop on the run's own (nonlinear) plant, events applied as the simulator does."""
-    from sim.plant import plant_from_record
     n = spec.n
     p = plant_from_record(record, spec, dt)
     rows = None if rows is None else np.asarray(rows)[:steps]

@@ -21,6 +21,8 @@ from spawner.finish import HOST_LOST, RUN_ABORTED, RUN_FINISHED, finish, sim_sta
 from spawner.processes import Graph
 from spawner.preflight import prepare_out
 from spawner.supervise import ShmTracker, stop_all
+from spawner.supervise import check_rt_priority
+from spawner.tls import start_listen_check
 
 __all__ = ["run_graph", "GraphRun", "RunRecord", "SHM_LOOK_S"]
 
@@ -110,12 +112,10 @@ class GraphRun:
         for p in g.segments:
             p.start()
         self.watch_proc = g.start_clock_watch()
-        from spawner.tls import start_listen_check
         start_listen_check(g, self.record.failed, self.say)
         g.write_state("starting")
 
     def _real_time_priority(self) -> None:
-        from spawner.supervise import check_rt_priority
         g, prio = self.g, self.settings.rt_priority
         why = check_rt_priority(prio)
         if why:

@@ -12,15 +12,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import socket
 import sys
 import time
 from pathlib import Path
 
+from arm.node_params import SEGMENT_PARAMS, SIMULATOR_PARAMS, validate
+from common.cli_errors import ArgumentParser
 from common.errors import ParameterError, PlanError
 from sim.model_args import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
+from sim.plant import check_plant_options
 from spawner import ROOT
 from spawner.flags import parse_foxglove
 from spawner.plan import Host, Plan, check_host, read_plan
+from spawner.tls import preflight
 
 __all__ = ["Settings", "read_settings", "build_parser", "apply_plan", "validate_flags", "PROBE_S",
            "DEFAULT_FOXGLOVE"]
@@ -91,7 +96,6 @@ class Settings:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from common.cli_errors import ArgumentParser
     p = ArgumentParser(prog="spawn.py", description=DESCRIPTION)
     add_model_arguments(p, n_default=40)
     p.add_argument("--gains", default=None, help="gain directory (default ros2_ws/src/soft_arm/config/gains_nN)")
@@ -231,9 +235,7 @@ def validate_flags(args, spec) -> tuple:
     Runs before anything is started or written; raises ParameterError naming the flag. Returns
     the ``--kill`` plan: ``((sim time, segment), ...)``.
     """
-    from arm.node_params import SEGMENT_PARAMS, SIMULATOR_PARAMS, validate
-    from sim.plant import check_plant_options
-    from soft_arm.domain import MAX_DOMAIN_ID
+    from soft_arm.domain import MAX_DOMAIN_ID  # soft_arm pins BLAS on import: loaded only where used
     if not 0 <= args.domain_id <= MAX_DOMAIN_ID:
         raise ParameterError("--domain-id", args.domain_id, f"must be in 0..{MAX_DOMAIN_ID}")
     cmd_to, nb_to = _timeouts(args)
@@ -299,7 +301,6 @@ def _kill_plan(items, n: int) -> tuple:
 def _check_bindable(host: str, text: str) -> None:
     """The bridge's address must be one of this machine's (checked by binding a free port on it), so
     that a wrong one is refused before anything starts."""
-    import socket
     try:
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         with socket.socket(family, socket.SOCK_STREAM) as sk:
@@ -351,6 +352,5 @@ def apply_plan(args, argv) -> tuple:
     if args.foxglove is None and host.foxglove is not None:
         args.foxglove = host.foxglove      # the bridge of the plan runs on this host
     if plan.security == "tls":
-        from spawner.tls import preflight
         preflight(plan, host.name)         # exit 2 naming the host: Fast DDS would fail silently
     return plan, host

@@ -7,7 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from arm.degraded import ROW_CODES
+from arm.segment import RESULT_KEYS, result_of_stats, result_of_status
+from common.atomic import write_json_atomic
+from spawner.faults import event_text, run_events
 from spawner.plot import plot_response
+from spawner.realtime import realtime_warning
 from spawner.replay import offline_replay
 
 __all__ = ["summarise", "outages", "segment_results", "rogue_publishers"]
@@ -35,7 +40,6 @@ def outages(rows, dt: float, min_steps: int = 2) -> list:
         ``segment`` (1-based), ``lost_at_s`` (sim time of the first zeroed step), ``back_at_s``
         (of the first step with its command again; None if it never came back), ``steps``.
     """
-    from arm.degraded import ROW_CODES
     zero = np.asarray(rows) == ROW_CODES["zero"]
     found = []
     for j in range(zero.shape[1]):
@@ -71,7 +75,6 @@ def segment_results(n: int, seg_stats, statuses, plan=None) -> dict:
         (a status: the one sent at the segment's end; null otherwise), ``host`` (with a plan) and
         the counters of ``arm.segment.RESULT_KEYS`` (null when not known).
     """
-    from arm.segment import RESULT_KEYS, result_of_stats, result_of_status
     by_seg = {int(st["segment"]): st for st in seg_stats if isinstance(st.get("segment"), int)}
     host_of = {i: h.name for h in plan.hosts for i in h.segments} if plan is not None else {}
     out = {}
@@ -129,8 +132,7 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
 
     ``settings``: the run's :class:`spawner.settings.Settings` (mode, layout, reconfiguration, plan, bag).
     """
-    from sim.simulate import finite_max_abs, settling, settling_text
-    from common.atomic import write_json_atomic
+    from sim.simulate import finite_max_abs, settling, settling_text  # scipy: loaded only where used
     out = Path(out)
     z = np.load(out / "run.npz")
     t, x, u = z["t"], z["x"], z["u"]
@@ -209,7 +211,6 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
     s["cpu_ms_per_step"] = cpu_per_step(steps, sim, seg_stats, out)
     s["rogue_publishers"] = rogue_publishers(sim, seg_stats)
     s["rogue_count"] = len(s["rogue_publishers"])
-    from spawner.faults import event_text, run_events
     s["events"] = (run_events(z["events"], float(z["dt"]), t[: steps + 1], x[: steps + 1, n - 1], injected=injected,
                               respawned=respawned, outages=s["segment_outages"],
                               diverged=str(sim.get("run_status", "")).startswith("diverged"))
@@ -237,7 +238,6 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
     s["shm_files_removed"] = len(shm_removed)
     s["failed"] = list(failed)
     if settings.mode == "realtime":
-        from spawner.realtime import realtime_warning
         s["realtime_warning"] = realtime_warning(n=n, layout=settings.layout, rate_hz=gains.rate_hz, steps=steps,
                                                  steps_per_s=s.get("steps_per_s"), late_periods=s["late_periods"])
     if plot and steps:

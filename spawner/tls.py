@@ -20,14 +20,20 @@ from __future__ import annotations
 
 import datetime
 import hashlib
+import ipaddress
 import os
+import shutil
 import signal
 import socket
+import tempfile
 import threading
 import time
 from pathlib import Path
 
+from arm.names import segment_label
+from common.atomic import atomic_file
 from common.errors import PlanError, SoftArmError
+from common.errors import OutputExistsError
 
 __all__ = ["TlsError", "host_ports", "all_listeners", "peers_of", "make_certs", "ca_sha256_of", "preflight", "apply",
            "client_files", "strip_env", "openssl_conf_text", "start_listen_check", "listening_ports",
@@ -57,7 +63,6 @@ def host_ports(plan, name: str) -> dict:
     follows ``--kill`` / ``--kick-at``, which any host may give). By role, not by start order, so
     every host knows every other host's ports from the plan alone.
     """
-    from arm.names import segment_label
     h = plan.host(name)
     roles = (["beam_simulator"] if h.simulator else []) + (["recorder"] if plan.records_on(name) else []) + [
         segment_label(i, plan.n) for i in h.segments] + ([BRIDGE] if h.foxglove else []) + [CLOCK_WATCH]
@@ -112,7 +117,6 @@ def issue(ca_key, ca_cert, cn: str, address: str | None, days: float, *, not_bef
     Returns (key, certificate) as cryptography objects. ``not_before`` (UTC datetime) defaults to
     now minus 5 minutes (clocks of hosts differ a little).
     """
-    import ipaddress
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes
     from cryptography.hazmat.primitives.asymmetric import ec
@@ -180,9 +184,6 @@ def make_certs(plan, out, days: float = DEFAULT_DAYS) -> str:
     into a sibling temp directory, then renamed into place, so a failure leaves nothing. Keys are
     mode 0600, directories 0700. The CA key stays in ``out/ca``: copy only ``out/<host>`` to a host.
     """
-    import shutil
-    import tempfile
-    from common.errors import OutputExistsError
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise OutputExistsError(f"{out}: exists and is not an empty directory; certificates are never "
@@ -324,7 +325,6 @@ def strip_env(env: dict) -> dict:
 
 
 def _write(path: Path, text: str) -> Path:
-    from common.atomic import atomic_file
     return atomic_file(path, lambda f: f.write(text.encode()))
 
 
@@ -334,7 +334,7 @@ def client_files(plan, name: str, directory: Path, domain_id: int, label: str = 
     Client-only: no listening port; it connects to every arm process of the plan. For ``ros2``
     and other tools on the host (the export lines, ``spawn.json``), and the graph probe.
     """
-    from soft_arm.dds import client_env, tls_profile_xml
+    from soft_arm.dds import client_env, tls_profile_xml  # soft_arm pins BLAS on import: loaded only where used
     files = host_files(plan, name)
     h = plan.host(name)
     xml = _write(directory / f"{label}.xml", tls_profile_xml(
@@ -353,7 +353,7 @@ def apply(graph) -> None:
     (``graph.client_env`` / ``tools_env``, so the export lines and ``spawn.json`` carry it), and
     ``OUT/fastdds.xml`` as the client profile too (no UDP profile is left in a TLS run directory).
     """
-    from soft_arm.dds import client_env, tls_profile_xml
+    from soft_arm.dds import client_env, tls_profile_xml  # soft_arm pins BLAS on import: loaded only where used
     plan, host, out = graph.plan, graph.host, graph.out
     d = out / "tls"
     d.mkdir(exist_ok=True)
@@ -386,7 +386,6 @@ def apply(graph) -> None:
 
 
 def _first_segment_label(graph) -> str:
-    from arm.names import segment_label
     return segment_label(graph.my_segments[0], graph.n)
 
 
