@@ -13,8 +13,11 @@ Pure string work, no ROS import.
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
+from common.atomic import atomic_file
 from common.blas import one_thread_env
 
 __all__ = ["DEFAULT_LEASE_S", "profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
@@ -166,7 +169,6 @@ TLS_RETRY_PAUSE_S = 5.0
 
 def profile_uses_tls(env=None) -> bool:
     """True if the Fast DDS profile file named in ``env`` (default ``os.environ``) has a ``<tls>`` transport."""
-    import os
     path = (os.environ if env is None else env).get("FASTRTPS_DEFAULT_PROFILES_FILE")
     if not path:
         return False
@@ -185,7 +187,7 @@ _WRITER_PROFILE = """    <data_writer profile_name="soft_arm_writer" is_default_
 
 
 def _xml_text(v) -> str:
-    from xml.sax.saxutils import escape
+    from xml.sax.saxutils import escape   # pulls in urllib.request: only TLS profiles need it
     return escape(str(v))
 
 
@@ -260,7 +262,6 @@ def write_profile(path, domain_id: int, n_participants: int, **kw) -> Path:
     """Write the profile atomically (temp file + rename); returns the path (``kw``: :func:`profile_xml`)."""
     path = Path(path)
     text = profile_xml(domain_id, n_participants, **kw)
-    from common.atomic import atomic_file
     return atomic_file(path, lambda f: f.write(text.encode()))
 
 
@@ -280,7 +281,6 @@ def client_env(profile_path, domain_id: int) -> dict:
 
 
 def _cli():  # pragma: no cover - convenience for users: python -m soft_arm.dds DOMAIN N > profile.xml
-    import sys
     d = int(sys.argv[1]) if len(sys.argv) > 1 else 0
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 60
     sys.stdout.write(profile_xml(d, n))

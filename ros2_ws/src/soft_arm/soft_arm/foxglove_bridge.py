@@ -38,9 +38,11 @@ from arm.messages import dt_ns_of_rate
 from arm.names import (APPLIED_TOPIC, BRIDGE_NODE, DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, KICK_SERVICE, MARKER_TOPIC,
                        NAMESPACE, RESET_SERVICE, SCENE_TOPIC, STATUS_TOPIC, command_topic, sensor_topic, state_topic)
 from arm.node_params import BRIDGE_PARAMS
+from rosio import interfaces
 from rosio.cdr import cdr_size
 from common.errors import ParameterError
 
+from rosio.interfaces import message_fields
 from soft_arm.runtime import declare_from_schema, run_node, spin_once, write_json_atomic
 
 __all__ = ["FoxgloveBridge", "main"]
@@ -60,7 +62,6 @@ _STAMP = {0: struct.Struct(">iI").unpack_from, 1: struct.Struct("<iI").unpack_fr
 
 def _stamp_first(type_name: str) -> bool:
     """Whether the type's first field is a Header or a Time, so its CDR starts with the stamp."""
-    from rosio.interfaces import message_fields
     try:
         fields = message_fields(type_name)
     except (LookupError, ValueError):
@@ -96,7 +97,6 @@ class FoxgloveBridge(Node):
         import foxglove
         from foxglove import Channel, MessageSchema, Schema, Service, ServiceSchema
         from foxglove.websocket import Capability
-        from rosio import interfaces
         self._fx, self._interfaces = foxglove, interfaces
         self._Channel, self._Schema = Channel, Schema
         p = declare_from_schema(self, BRIDGE_PARAMS)

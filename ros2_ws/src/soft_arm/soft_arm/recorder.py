@@ -29,6 +29,9 @@ from pathlib import Path
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
+from rosio.interfaces import get_interface
+from rosio.metadata import qos_profiles_yaml
+from rosio.writer import BagWriter
 from std_msgs.msg import String
 
 from arm.messages import dt_ns_of_rate, parse_run_state
@@ -72,11 +75,8 @@ class Recorder(Node):
             raise SoftArmError(f"{self.get_fully_qualified_name()}: out_dir='': the recorder needs a directory")
         self.out = Path(p["out_dir"])
         self.out.mkdir(parents=True, exist_ok=True)
-        from rosio.metadata import qos_profiles_yaml
-        from rosio.writer import BagWriter
         self.bag = BagWriter(self.out / "bag", compression=p["compression"] if p["compression"] != "none" else "none",
                              custom_data={"recorder": f"{NAMESPACE}/{RECORDER_NODE}", "n": str(n)})
-        from rosio.interfaces import get_interface
         self.record = str(p["record"])
         rate = float(p["control_rate_hz"])
         self.dt_ns = dt_ns_of_rate(rate) if rate > 0 else None     # None: from the stamps (gcd)

@@ -12,8 +12,12 @@ import signal
 import sys
 import threading
 import time
+import traceback
 
+from arm.node_params import validate_all
 from common.atomic import write_json_atomic  # noqa: F401  (the nodes' results files)
+from common.errors import SoftArmError
+from soft_arm.dds import TLS_RETRY_PAUSE_S, profile_uses_tls
 
 __all__ = ["make_executor", "declare_from_schema", "crash_status", "write_json_atomic", "exit_soon",
            "shutdown_watchdog", "teardown", "stamp_ns", "spin_once", "drain", "on_stop_signal", "install_stop_signals",
@@ -45,7 +49,6 @@ def declare_from_schema(node, schema) -> dict:
     ``common.errors.ParameterError`` naming the node and the first bad parameter.
     """
     from rcl_interfaces.msg import ParameterDescriptor
-    from arm.node_params import validate_all
     values = {}
     for p in schema:
         d = ParameterDescriptor(description=p.description, read_only=True, dynamic_typing=True,
@@ -60,7 +63,6 @@ def crash_status(ok) -> int:
     log, unless the context was already shut down (``ok()`` False): a stop signal that lands while
     a publish or a spin is under way makes rclpy raise ("context is invalid"), and that is a
     clean stop (0)."""
-    import traceback
     if not ok():
         print(f"stopped during an rclpy call: {sys.exc_info()[1]}", file=sys.stderr)
         return 0
@@ -107,7 +109,6 @@ def teardown(nodes, code: int, grace_s: float = 3.0) -> None:
     # transport's pause after a failed handshake (soft_arm.dds.TLS_RETRY_PAUSE_S): measured, 2 of
     # 14 three-host TLS runs ended a segment with status 1 here ("Handshake failed: Connection
     # reset by peer" in its log, then this watchdog at 5 s), after a complete run.
-    from soft_arm.dds import TLS_RETRY_PAUSE_S, profile_uses_tls
     faulthandler.dump_traceback_later(grace_s + 2.0 + (TLS_RETRY_PAUSE_S + 1.0 if profile_uses_tls() else 0.0),
                                       exit=True, file=sys.stderr)
     import rclpy
@@ -285,12 +286,10 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
         (:func:`crash_status`: the traceback in the log); else what ``spin`` or ``finish`` set.
         In practice :func:`teardown` ends the process with it (``os._exit``) before it returns.
     """
-    import traceback
 
     import rclpy
     import rclpy.executors
 
-    from common.errors import SoftArmError
     # SIGUSR1 dumps every thread's Python stack to stderr (the node's log) from a C handler that
     # does not need the GIL: the spawner asks for it before it SIGKILLs a process that did not
     # stop, so a hang in teardown leaves a trace of where it was.

@@ -22,6 +22,7 @@ import sys
 import time
 
 import rclpy
+from arm.names import parse_segment_list
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -363,7 +364,6 @@ def parse_segments(text: str) -> list:
 
     Raises ``argparse.ArgumentTypeError`` (argparse prints it as one line, exit 2).
     """
-    from arm.names import parse_segment_list
     try:
         return parse_segment_list(text)
     except ValueError as e:
