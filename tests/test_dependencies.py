@@ -7,7 +7,7 @@ cycle cannot hide inside a function. Two kinds of checks:
 - no import cycle between the project's modules (a module-level graph over all packages).
 
 A function-local import is allowed (for a heavy optional dependency, or to keep ``import X``
-light), but it counts like any other import here.
+light), but it counts like any other import here, and one of a project module says why on its line.
 """
 
 from __future__ import annotations
@@ -347,6 +347,38 @@ def test_the_reach_check_sees_a_script_loaded_by_path(tmp_path):
                    f'spec = importlib.util.spec_from_file_location("m", ROOT / {q}scripts{q} / "bench" / "x.py")\n'
                    f'sys.path.insert(0, {q}tests/")\n')
     assert _reaches_into(src, "scripts") == [2] and _reaches_into(src, "tests") == [3]
+
+
+def _uncommented_local_imports(mod: str, path: Path) -> list:
+    """Line numbers of the function-local imports of project modules in ``path`` without a comment."""
+    src = path.read_text()
+    lines = src.splitlines()
+    out = []
+    for fn in ast.walk(ast.parse(src, filename=str(path))):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for n in ast.walk(fn):
+            if not isinstance(n, (ast.Import, ast.ImportFrom)):
+                continue
+            names = [a.name for a in n.names] if isinstance(n, ast.Import) else [n.module or ""]
+            if (getattr(n, "level", 0) or any(_resolve(x) for x in names)) \
+                    and "#" not in "\n".join(lines[n.lineno - 1:n.end_lineno]):
+                out.append(n.lineno)
+    return sorted(set(out))
+
+
+def test_a_function_local_import_of_a_project_module_says_why():
+    """Project modules are imported at module level; one imported inside a function says why on its
+    line (the heavy dependency it keeps out of ``import X``: scipy, rclpy, ...; or the cost it saves)."""
+    bad = [f"{p.relative_to(ROOT)}:{line}" for m, p in MODULES.items() for line in _uncommented_local_imports(m, p)]
+    assert not bad, "function-local imports without a comment saying why:\n" + "\n".join(bad)
+
+
+def test_the_comment_check_sees_an_uncommented_local_import(tmp_path):
+    src = tmp_path / "m.py"
+    src.write_text("import os\n\ndef f():\n    from sim import params\n    import json\n\n"
+                   "def g():\n    from sim import beam  # scipy: kept out of import m\n")
+    assert _uncommented_local_imports("pkg.m", src) == [4]
 
 
 def test_the_checker_sees_a_cycle_and_a_function_local_import(tmp_path):
