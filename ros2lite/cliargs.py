@@ -1,7 +1,7 @@
 """The command-line options shared by the verbs, and lazy imports: no rclpy here.
 
 Building the parser must stay cheap, because a listing answered by the daemon
-(``ros2lite.daemon``) never needs rclpy at all; the verbs therefore reach ``ros2lite.graph``
+(``ros2lite.daemon``) never needs rclpy at all; the verbs therefore reach ``ros2lite.discovery``
 (which loads rclpy) through :func:`lazy_module`, on first use.
 """
 
@@ -15,7 +15,7 @@ import re
 __all__ = ["Parser", "add_command", "add_strategy_arguments", "add_qos_arguments", "nonnegative_int", "lazy_module",
            "discovery_timeout", "QOS_PROFILES", "QOS_RELIABILITY", "QOS_DURABILITY", "QOS_HISTORY"]
 
-# The names of ros2cli's --qos-* choices; ros2lite.graph maps them to rclpy's policies.
+# The names of ros2cli's --qos-* choices; ros2lite.discovery maps them to rclpy's policies.
 QOS_PROFILES = ("system_default", "sensor_data", "services_default", "parameters", "parameter_events",
                 "action_status_default", "best_available", "unknown")
 QOS_RELIABILITY = ("system_default", "reliable", "best_effort", "best_available", "unknown")
@@ -27,12 +27,12 @@ class Parser(argparse.ArgumentParser):
     """argparse as ros2cli uses it, with one fix to its errors: a verb argparse does not know is named
     ``command`` (the stock message names it by the help metavar, "argument Call `ros2 param
     <command> -h` for more detailed usage.: invalid choice: ..."), and the message ends as every CLI's of
-    the project does, ``(see PROG --help)`` (``common.cli.see_help``). Usage and exit status 2 as argparse."""
+    the project does, ``(see PROG --help)`` (``common.cli_errors.see_help``). Usage and exit status 2 as argparse."""
 
     _METAVAR = re.compile(r"argument Call `ros2 [^`]*` for more detailed usage\.: ")
 
     def error(self, message):
-        from common.cli import see_help
+        from common.cli_errors import see_help
         super().error(f"{self._METAVAR.sub('argument command: ', message)} {see_help(self.prog)}")
 
 
@@ -77,7 +77,6 @@ def add_strategy_arguments(parser):
 
 def nonnegative_int(text):
     """argparse type: an integer >= 0 (ros2cli's message for anything else)."""
-    import argparse
     try:
         value = int(text)
     except ValueError:

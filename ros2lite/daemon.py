@@ -19,6 +19,8 @@ rclpy. Contracts (key, socket path, protocol): docs/GRAPH.md, "The ros2 daemon".
 
 from __future__ import annotations
 
+import argparse
+import fcntl
 import hashlib
 import json
 import os
@@ -31,6 +33,7 @@ from pathlib import Path
 
 from common.atomic import atomic_file
 from common.pythonpath import child_pythonpath
+from ros2lite.cliargs import discovery_timeout
 
 __all__ = ["PROTOCOL_VERSION", "key_parts", "daemon_key", "daemon_dir", "socket_path", "info_path",
            "request", "is_running", "start", "stop", "graph_snapshot", "DaemonError", "main"]
@@ -146,7 +149,6 @@ def start(key: str | None = None, timeout: float = START_TIMEOUT_S) -> bool:
 
     A lock file keeps two commands that start at once from starting two daemons.
     """
-    import fcntl
     key = key or daemon_key()
     with open(daemon_dir() / f"daemon-{key}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -188,7 +190,6 @@ def graph_snapshot(args=None) -> dict | None:
     """
     if getattr(args, "no_daemon", False) or os.environ.get("ROS2LITE_NO_DAEMON") == "1":
         return None
-    from ros2lite.cliargs import discovery_timeout
     key = daemon_key()
     wait = discovery_timeout() + 5.0
     try:
@@ -207,11 +208,11 @@ class _Server:
     """The daemon's loop: one rclpy node, a settled view of the graph, requests over the socket."""
 
     def __init__(self, key: str):
-        from ros2lite import graph  # imports rclpy: only the daemon process pays for it
-        self.graph = graph
+        from ros2lite import discovery  # imports rclpy: only the daemon process pays for it
+        self.discovery = discovery
         self.key = key
         self.sock_path = socket_path(key)
-        self.cli = graph.CliNode(None, node_name=f"_ros2cli_daemon_{os.getpid()}")
+        self.cli = discovery.CliNode(None, node_name=f"_ros2cli_daemon_{os.getpid()}")
         self.cli.__enter__()
         self.node = self.cli.node
         self.own = self.node.get_fully_qualified_name()
@@ -231,7 +232,7 @@ class _Server:
         self.inode = os.stat(self.sock_path).st_ino
 
     def settled(self, now: float) -> bool:
-        g = self.graph
+        g = self.discovery
         if now - self.t0 < g.LIST_MIN_S or now - self.last_change < g.SETTLE_S:
             return False
         if all(n == self.own for n in self.snap[0]) and now - self.t0 < g.EMPTY_WAIT_S:
@@ -243,7 +244,7 @@ class _Server:
         return True
 
     def answer(self, now: float) -> dict:
-        g, node = self.graph, self.node
+        g, node = self.discovery, self.node
         names = [n for n in g.live_node_names(node, True) if n != self.own]
         hidden = set(g.node_names(node, True)) - set(g.node_names(node, False))
         topics = g.topic_names_and_types(node, True)
@@ -303,7 +304,7 @@ class _Server:
             return False
 
     def run(self) -> int:
-        g = self.graph
+        g = self.discovery
         limit = g.MAX_WAIT_S
         idle = idle_s()
         last_look = -1.0
@@ -368,7 +369,6 @@ def serve(key: str) -> int:
 
 
 def main(argv=None) -> int:
-    import argparse
     ap = argparse.ArgumentParser(prog="python -m ros2lite.daemon", description="the ros2lite daemon process")
     sub = ap.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("serve")

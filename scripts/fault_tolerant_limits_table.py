@@ -1,7 +1,7 @@
-"""Markdown table of docs/fault_tolerant_limits.jsonl (docs/FAULT_TOLERANCE.md; ``scripts/make_docs.py``
+"""Markdown table of scripts/bench/results/fault_tolerant_limits.jsonl (docs/FAULT_TOLERANCE.md; ``scripts/make_docs.py``
 writes it there and ``tests/test_docs.py`` compares it).
 
-    python3 scripts/fault_tolerant_limits_table.py docs/fault_tolerant_limits.jsonl
+    python3 scripts/fault_tolerant_limits_table.py scripts/bench/results/fault_tolerant_limits.jsonl
 """
 import collections
 import json

@@ -7,7 +7,7 @@
 
 Each quoted figure (:data:`QUOTES`) is read from its source file and written into the document
 where its pattern matches; each table (:data:`TABLES`: the fault-tolerance and reproduction tables)
-is built from committed data (``docs/data/``, ``docs/fault_tolerant_limits.jsonl``) and written
+is built from committed data (``docs/data/``, ``scripts/bench/results/fault_tolerant_limits.jsonl``) and written
 between its ``<!-- TAG:start -->`` / ``<!-- TAG:end -->`` markers, its first line naming the data,
 the command that made it and the scenario set; ``tests/test_docs.py`` fails when a document and
 its source disagree.
@@ -112,7 +112,7 @@ def table_ft_compare() -> str:
 
 
 def table_ft_limits() -> str:
-    src = "docs/fault_tolerant_limits.jsonl"
+    src = "scripts/bench/results/fault_tolerant_limits.jsonl"
     lines = [json.loads(x) for x in (ROOT / src).read_text().splitlines() if x.strip()]
     dated = sorted({x["date"] for x in lines if "date" in x})
     undated = sorted({x["n"] for x in lines if "date" not in x})

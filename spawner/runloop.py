@@ -19,9 +19,11 @@ import time
 from common.pythonpath import child_pythonpath
 from spawner import ROOT
 from spawner.finish import HOST_LOST, RUN_ABORTED, RUN_FINISHED, finish, sim_status
-from spawner.graph import Graph
+from spawner.processes import Graph
 from spawner.preflight import prepare_out
 from spawner.supervise import ShmTracker, stop_all
+from spawner.supervise import check_rt_priority
+from spawner.tls import start_listen_check
 
 __all__ = ["run_graph", "GraphRun", "RunRecord", "SHM_LOOK_S"]
 
@@ -76,7 +78,7 @@ def run_graph(settings, spec, gains, gain_digest: str, say, progress=None) -> in
 
 
 class GraphRun:
-    """One run of a built :class:`~spawner.graph.Graph`: its start, the watch loop's passes, its stop."""
+    """One run of a built :class:`~spawner.processes.Graph`: its start, the watch loop's passes, its stop."""
 
     def __init__(self, settings, graph, say, progress=None):
         self.settings, self.g, self.say, self.progress = settings, graph, say, progress
@@ -112,12 +114,10 @@ class GraphRun:
         for p in g.segments:
             p.start()
         self.watch_proc = g.start_clock_watch()
-        from spawner.tls import start_listen_check
         start_listen_check(g, self.record.failed, self.say)
         g.write_state("starting")
 
     def _real_time_priority(self) -> None:
-        from spawner.supervise import check_rt_priority
         g, prio = self.g, self.settings.rt_priority
         why = check_rt_priority(prio)
         if why:

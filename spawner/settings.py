@@ -12,15 +12,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import socket
 import sys
 import time
 from pathlib import Path
 
+from arm.node_params import SEGMENT_PARAMS, SIMULATOR_PARAMS, validate
+from common.cli_errors import ArgumentParser
 from common.errors import ParameterError, PlanError
-from sim.cli import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
+from sim.model_args import add_model_arguments, add_plant_arguments, plant_from_args, spec_from_args
+from sim.plant import check_plant_options
 from spawner import ROOT
 from spawner.flags import parse_foxglove
 from spawner.plan import Host, Plan, check_host, read_plan
+from spawner.tls import preflight
 
 __all__ = ["Settings", "read_settings", "build_parser", "apply_plan", "validate_flags", "PROBE_S",
            "DEFAULT_FOXGLOVE"]
@@ -93,7 +98,6 @@ class Settings:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from common.cli import ArgumentParser
     p = ArgumentParser(prog="spawn.py", description=DESCRIPTION,
                        epilog="exit status: 0 the run completed (a kill asked for with --kill is part of it); 1 "
                               "the run ended but something failed on its own (a segment that died unrequested, "
@@ -258,9 +262,7 @@ def validate_flags(args, spec) -> tuple:
     Runs before anything is started or written; raises ParameterError naming the flag. Returns
     the ``--kill`` plan: ``((sim time, segment), ...)``.
     """
-    from arm.node_params import SEGMENT_PARAMS, SIMULATOR_PARAMS, validate
-    from sim.plant import check_plant_options
-    from soft_arm.domain import MAX_DOMAIN_ID
+    from soft_arm.domain import MAX_DOMAIN_ID  # soft_arm pins BLAS on import: loaded only where used
     if not 0 <= args.domain_id <= MAX_DOMAIN_ID:
         raise ParameterError("--domain-id", args.domain_id, f"must be in 0..{MAX_DOMAIN_ID}")
     cmd_to, nb_to = _timeouts(args)
@@ -327,7 +329,6 @@ def _kill_plan(items, n: int) -> tuple:
 def _check_bindable(host: str, text: str) -> None:
     """The bridge's address must be one of this machine's (checked by binding a free port on it), so
     that a wrong one is refused before anything starts."""
-    import socket
     try:
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         with socket.socket(family, socket.SOCK_STREAM) as sk:
@@ -337,7 +338,7 @@ def _check_bindable(host: str, text: str) -> None:
                                                  "this machine?)") from None
 
 
-def _given(argv, flag: str) -> bool:
+def _on_command_line(argv, flag: str) -> bool:
     """True if ``flag`` is on the command line (``--flag V`` or ``--flag=V``)."""
     return any(a == flag or a.startswith(flag + "=") for a in argv)
 
@@ -359,10 +360,10 @@ def apply_plan(args, argv) -> tuple:
         raise PlanError("--plan", "needs --host NAME (this machine's host in the plan)")
     plan = read_plan(args.plan)
     host = check_host(plan, args.host)
-    if _given(argv, "--n") and args.n != plan.n:
+    if _on_command_line(argv, "--n") and args.n != plan.n:
         raise PlanError(f"{plan.path}: n", f"the plan says {plan.n}, --n says {args.n}")
     args.n = plan.n
-    if _given(argv, "--domain-id") and args.domain_id != plan.domain_id:
+    if _on_command_line(argv, "--domain-id") and args.domain_id != plan.domain_id:
         raise PlanError(f"{plan.path}: domain_id", f"the plan says {plan.domain_id}, --domain-id says {args.domain_id}")
     args.domain_id = plan.domain_id
     for flag, key in (("--mode", "mode"), ("--duration", "duration")):
@@ -374,11 +375,10 @@ def apply_plan(args, argv) -> tuple:
             setattr(args, key, getattr(plan, key))
     if args.gains is None and plan.gains is not None:
         args.gains = str((Path(plan.path).parent / plan.gains)) if not Path(plan.gains).is_absolute() else plan.gains
-    if not _given(argv, "--start-timeout"):
+    if not _on_command_line(argv, "--start-timeout"):
         args.start_timeout = plan.start_timeout
     if args.foxglove is None and host.foxglove is not None:
         args.foxglove = host.foxglove      # the bridge of the plan runs on this host
     if plan.security == "tls":
-        from spawner.tls import preflight
         preflight(plan, host.name)         # exit 2 naming the host: Fast DDS would fail silently
     return plan, host

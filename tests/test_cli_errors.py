@@ -1,4 +1,4 @@
-"""Every CLI of the project words a usage error the same way (``common.cli.usage_error``): one line
+"""Every CLI of the project words a usage error the same way (``common.cli_errors.usage_error``): one line
 ``error: PROG: MESSAGE (see PROG --help)``, exit status 2, nothing on stdout; the project's ``ros2``
 keeps ros2cli's usage block before its line, and ends it with the same pointer."""
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from common.cli import ArgumentParser, see_help, usage_error
+from common.cli_errors import ArgumentParser, see_help, usage_error
 
 ROOT = Path(__file__).resolve().parents[1]
 

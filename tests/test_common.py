@@ -20,7 +20,7 @@ def test_the_removed_compatibility_names_are_gone(old):
 
 def test_common_imports_no_other_package_of_the_project():
     code = ("import sys\n"
-            "import common, common.errors, common.atomic, common.outputs, common.envcheck, common.cli\n"
+            "import common, common.errors, common.atomic, common.outputs, common.envcheck, common.cli_errors\n"
             "import common.blas, common.pythonpath\n"
             "bad = sorted({m.split('.')[0] for m in sys.modules} & {'sim', 'arm', 'synthesis', 'spawner', "
             "'ros2lite', 'soft_arm', 'rclpy', 'numpy', 'yaml'})\n"
@@ -39,7 +39,7 @@ def _body_importing(code):
 
 def test_run_main_reports_an_absent_module_as_the_set_up_step(capsys):
     """A module this Python does not have at all: one line naming it and `make venv`, exit 2."""
-    from common.cli import run_main
+    from common.cli_errors import run_main
     rc = run_main(_body_importing("import softarm_no_such_module_xyz"), [])
     err = capsys.readouterr().err
     assert rc == 2
@@ -54,7 +54,7 @@ def test_run_main_reports_an_absent_module_as_the_set_up_step(capsys):
 def test_run_main_lets_any_other_import_error_crash(capsys, code, kind):
     """Only a really absent module is the environment's fault; anything else propagates (traceback,
     exit status 1 from the interpreter), and nothing is printed as if numpy were missing."""
-    from common.cli import run_main
+    from common.cli_errors import run_main
     with pytest.raises(kind) as info:
         run_main(_body_importing(code), [])
     assert "no_such" in str(info.value)
@@ -63,7 +63,7 @@ def test_run_main_lets_any_other_import_error_crash(capsys, code, kind):
 
 def test_an_import_error_in_a_command_is_a_crash_with_its_traceback(tmp_path):
     """The same through a real interpreter: exit status 1 and the traceback on stderr."""
-    code = ("import sys\nfrom common.cli import run_main\n"
+    code = ("import sys\nfrom common.cli_errors import run_main\n"
             "def body(argv):\n    from numpy import no_such_name_xyz\n"
             "sys.exit(run_main(body, []))\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)

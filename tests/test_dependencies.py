@@ -7,7 +7,7 @@ cycle cannot hide inside a function. Two kinds of checks:
 - no import cycle between the project's modules (a module-level graph over all packages).
 
 A function-local import is allowed (for a heavy optional dependency, or to keep ``import X``
-light), but it counts like any other import here.
+light), but it counts like any other import here, and one of a project module says why on its line.
 """
 
 from __future__ import annotations
@@ -186,9 +186,9 @@ def test_synthesis_pipeline_is_layered_as_the_table_says():
 
 
 #: The spawner's steps of a run, lowest first (docs/ARCHITECTURE.md, code map): each imports only
-#: steps before it; ``spawner.cli`` (``main``) is on top and nothing in the package imports it.
-SPAWNER_STEPS = ["spawner.settings", "spawner.preflight", "spawner.graph", "spawner.finish", "spawner.runloop",
-                 "spawner.cli"]
+#: steps before it; ``spawner.main`` (``main``) is on top and nothing in the package imports it.
+SPAWNER_STEPS = ["spawner.settings", "spawner.preflight", "spawner.processes", "spawner.finish", "spawner.runloop",
+                 "spawner.main"]
 
 
 def test_spawner_steps_import_only_the_steps_before_them():
@@ -199,8 +199,8 @@ def test_spawner_steps_import_only_the_steps_before_them():
             if _resolve(name) in later:
                 bad.append(f"{MODULES[mod].relative_to(ROOT)}:{line}: imports {_resolve(name)}")
     users = [m for m, p in MODULES.items() if m.startswith("spawner.") and m != "spawner.harness"
-             and any(_resolve(n) == "spawner.cli" for n, _, _ in _imports(m, p))]
-    assert not bad and not users, "\n".join(sorted(set(bad))) + f"\nimport spawner.cli: {users}"
+             and any(_resolve(n) == "spawner.main" for n, _, _ in _imports(m, p))]
+    assert not bad and not users, "\n".join(sorted(set(bad))) + f"\nimport spawner.main: {users}"
 
 
 def test_synthesis_gains_and_structure_import_only_numpy_and_yaml():
@@ -308,15 +308,79 @@ def test_package_dependencies_point_one_way():
     assert not cycles, cycles
 
 
+#: Ways a file reaches another by path: a ``sys.path`` edit, or loading a file as a module.
+_REACH = ("sys.path", "spec_from_file_location", "SourceFileLoader", "run_path", "import_module")
+#: test module -> the script it loads by path, and why that script is not package code.
+SCRIPT_LOADS = {
+    "tests/test_docs.py": "scripts/make_docs.py: the test checks the `make docs` command itself (its quote list, "
+                          "its listing elision, the tables it writes)",
+    "tests/test_synthesis_scenarios.py": "scripts/fault_tolerance_table.py: the test checks the table command's own "
+                                         "wording (three-state settling in its rows)",
+}
+
+
+def _reaches_into(path: Path, other: str) -> list:
+    """Line numbers of ``path`` that reach into the directory ``other`` by path (:data:`_REACH`)."""
+    marks = (f'"{other}"', f"'{other}'", f'"{other}/', f"'{other}/")
+    return [no for no, line in enumerate(path.read_text().splitlines(), 1)
+            if any(r in line for r in _REACH) and any(m in line for m in marks)]
+
+
 def test_tests_and_scripts_share_code_only_through_the_packages():
-    """No ``sys.path`` edit reaches into tests/ from scripts/, or into scripts/ from tests/."""
+    """No ``sys.path`` edit or load by path reaches into tests/ from scripts/ (bench/ included), or
+    into scripts/ from tests/, except the loads :data:`SCRIPT_LOADS` names with their reason."""
     bad = []
     for d, other in (("scripts", "tests"), ("tests", "scripts")):
-        for path in sorted((ROOT / d).glob("*.py")):
-            for no, line in enumerate(path.read_text().splitlines(), 1):
-                if "sys.path" in line and (f'"{other}"' in line or f"'{other}'" in line):
-                    bad.append(f"{path.relative_to(ROOT)}:{no}")
+        for path in sorted((ROOT / d).rglob("*.py")):
+            rel = str(path.relative_to(ROOT))
+            if rel in SCRIPT_LOADS and other == "scripts":
+                continue
+            bad += [f"{rel}:{no}" for no in _reaches_into(path, other)]
     assert not bad, bad
+    for test, why in SCRIPT_LOADS.items():
+        script = why.split(":")[0]
+        assert (ROOT / script).is_file() and _reaches_into(ROOT / test, "scripts"), (test, script)
+
+
+def test_the_reach_check_sees_a_script_loaded_by_path(tmp_path):
+    src = tmp_path / "t.py"
+    q = '"'     # the quotes are put together here, so that this file does not match itself
+    src.write_text('import importlib.util\n'
+                   f'spec = importlib.util.spec_from_file_location("m", ROOT / {q}scripts{q} / "bench" / "x.py")\n'
+                   f'sys.path.insert(0, {q}tests/")\n')
+    assert _reaches_into(src, "scripts") == [2] and _reaches_into(src, "tests") == [3]
+
+
+def _uncommented_local_imports(mod: str, path: Path) -> list:
+    """Line numbers of the function-local imports of project modules in ``path`` without a comment."""
+    src = path.read_text()
+    lines = src.splitlines()
+    out = []
+    for fn in ast.walk(ast.parse(src, filename=str(path))):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for n in ast.walk(fn):
+            if not isinstance(n, (ast.Import, ast.ImportFrom)):
+                continue
+            names = [a.name for a in n.names] if isinstance(n, ast.Import) else [n.module or ""]
+            if (getattr(n, "level", 0) or any(_resolve(x) for x in names)) \
+                    and "#" not in "\n".join(lines[n.lineno - 1:n.end_lineno]):
+                out.append(n.lineno)
+    return sorted(set(out))
+
+
+def test_a_function_local_import_of_a_project_module_says_why():
+    """Project modules are imported at module level; one imported inside a function says why on its
+    line (the heavy dependency it keeps out of ``import X``: scipy, rclpy, ...; or the cost it saves)."""
+    bad = [f"{p.relative_to(ROOT)}:{line}" for m, p in MODULES.items() for line in _uncommented_local_imports(m, p)]
+    assert not bad, "function-local imports without a comment saying why:\n" + "\n".join(bad)
+
+
+def test_the_comment_check_sees_an_uncommented_local_import(tmp_path):
+    src = tmp_path / "m.py"
+    src.write_text("import os\n\ndef f():\n    from sim import params\n    import json\n\n"
+                   "def g():\n    from sim import beam  # scipy: kept out of import m\n")
+    assert _uncommented_local_imports("pkg.m", src) == [4]
 
 
 def test_the_checker_sees_a_cycle_and_a_function_local_import(tmp_path):

@@ -105,6 +105,9 @@ def test_the_flag_check_can_fail():
 
 
 def _make_docs():
+    """scripts/make_docs.py, loaded from its file: what is tested here is the ``make docs`` command
+    itself (its list of quotes, its elision of listings, the tables it writes), which lives in the
+    script."""
     import importlib.util
     spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
     mod = importlib.util.module_from_spec(spec)
@@ -173,10 +176,7 @@ def test_a_drifted_table_is_found(tmp_path, monkeypatch):
 
 
 def test_listings_are_elided_like_the_readme():
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("make_docs", ROOT / "scripts" / "make_docs.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _make_docs()
     nodes = ["/arm/beam_simulator", "/arm/recorder"] + [f"/arm/segment_{i:02d}" for i in range(1, 41)]
     assert mod._elide(nodes) == ["/arm/beam_simulator", "/arm/recorder", "/arm/segment_01", "/arm/segment_02",
                                  "...", "/arm/segment_40"]

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np  # noqa: E402
 
-from arm.simulator import SimulatorCore  # noqa: E402
+from arm.simulator_core import SimulatorCore  # noqa: E402
 from sim.params import ModelSpec  # noqa: E402
 from sim.plant import LinearPlant  # noqa: E402
 

@@ -3,13 +3,13 @@
     python -m soft_arm.recorder --n 10 --out DIR [--record aggregate|all] [--from-start] [--compression lz4]
         [--ros-args ...]
 
-Subscribes (raw CDR, undeserialised) to the topics of ``record`` (``arm.recorder.recorded_topics``:
+Subscribes (raw CDR, undeserialised) to the topics of ``record`` (``arm.recorder_core.recorded_topics``:
 by default ``/arm/joint_states``, ``/clock``, ``/diagnostics``, the run state, the roster and the
 beam marker; ``all`` adds every segment's sensor, state and command and the applied commands) and
 writes them with ``rosio.writer.BagWriter`` to ``DIR/bag``. Log time = sim time: the header stamp
 of a stamped message (read from its CDR bytes), the newest ``/clock`` for the others. Counts the
 gaps of ``/arm/joint_states`` from its step stamps, of the other topics from the publication
-sequence numbers of rclpy's message info (``arm.recorder``), and writes them to
+sequence numbers of rclpy's message info (``arm.recorder_core``), and writes them to
 ``DIR/recorder.json`` at exit. Ends (bag closed) when the run state says finished
 (exit 0) or aborted (exit 4), when the simulator host is lost (exit 5), or on SIGINT/SIGTERM (0).
 Started by the spawner on the plan's recorder host (one-host runs too); standalone on any
@@ -29,12 +29,15 @@ from pathlib import Path
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
+from rosio.interfaces import get_interface
+from rosio.metadata import qos_profiles_yaml
+from rosio.writer import BagWriter
 from std_msgs.msg import String
 
 from arm.messages import dt_ns_of_rate, parse_run_state
 from arm.names import DIAGNOSTICS_TOPIC, NAMESPACE, RECORDER_NODE, RUN_STATE_TOPIC
 from arm.node_params import RECORDER_PARAMS
-from arm.recorder import STEP_TOPIC, GapCounter, recorded_topics
+from arm.recorder_core import STEP_TOPIC, GapCounter, recorded_topics
 from common.atomic import write_json_atomic
 from common.errors import SoftArmError
 
@@ -47,7 +50,7 @@ __all__ = ["Recorder", "main"]
 #: Reader history of every recorded topic (a few seconds of steps at 100 Hz).
 RECORDER_DEPTH = 1000
 _STAMP = struct.Struct("<iI")     # builtin_interfaces/Time right after the 4-byte CDR header
-#: The writers' profile of each kind of recorded topic (``arm.recorder.recorded_topics``).
+#: The writers' profile of each kind of recorded topic (``arm.recorder_core.recorded_topics``).
 _QOS = {"joint_states": JOINT_STATES_QOS, "clock": CLOCK_QOS, "marker": MARKER_QOS, "diagnostics": DIAGNOSTICS_QOS,
         "run_state": RUN_STATE_QOS, "roster": ROSTER_QOS, "step": STEP_QOS}
 
@@ -73,11 +76,8 @@ class Recorder(Node):
             raise SoftArmError(f"{self.get_fully_qualified_name()}: out_dir='': the recorder needs a directory")
         self.out = Path(p["out_dir"])
         self.out.mkdir(parents=True, exist_ok=True)
-        from rosio.metadata import qos_profiles_yaml
-        from rosio.writer import BagWriter
         self.bag = BagWriter(self.out / "bag", compression=p["compression"] if p["compression"] != "none" else "none",
                              custom_data={"recorder": f"{NAMESPACE}/{RECORDER_NODE}", "n": str(n)})
-        from rosio.interfaces import get_interface
         self.record = str(p["record"])
         rate = float(p["control_rate_hz"])
         self.dt_ns = dt_ns_of_rate(rate) if rate > 0 else None     # None: from the stamps (gcd)
