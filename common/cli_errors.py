@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from common.envcheck import missing_module_message
+from common.envcheck import absent_module, missing_module_message
 from common.errors import SoftArmError
 
 __all__ = ["ArgumentParser", "run_main", "see_help", "usage_error"]
@@ -59,7 +59,6 @@ def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as e:
-        from common.envcheck import absent_module, missing_module_message
         if absent_module(e) is None:
             raise       # a module of the project or a name in an installed one: a bug, with its traceback
         mod = fn.__module__

@@ -12,6 +12,8 @@ import importlib
 import os
 import re
 
+from common.cli_errors import see_help
+
 __all__ = ["Parser", "add_command", "add_strategy_arguments", "add_qos_arguments", "nonnegative_int", "lazy_module",
            "discovery_timeout", "QOS_PROFILES", "QOS_RELIABILITY", "QOS_DURABILITY", "QOS_HISTORY"]
 
@@ -32,7 +34,6 @@ class Parser(argparse.ArgumentParser):
     _METAVAR = re.compile(r"argument Call `ros2 [^`]*` for more detailed usage\.: ")
 
     def error(self, message):
-        from common.cli_errors import see_help
         super().error(f"{self._METAVAR.sub('argument command: ', message)} {see_help(self.prog)}")
 
 

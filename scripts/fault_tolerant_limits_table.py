@@ -1,5 +1,5 @@
-"""Markdown table of scripts/bench/results/fault_tolerant_limits.jsonl (docs/FAULT_TOLERANCE.md; ``scripts/make_docs.py``
-writes it there and ``tests/test_docs.py`` compares it).
+"""Markdown table of scripts/bench/results/fault_tolerant_limits.jsonl (docs/FAULT_TOLERANCE.md;
+``scripts/make_docs.py`` writes it there and ``tests/test_docs.py`` compares it).
 
     python3 scripts/fault_tolerant_limits_table.py scripts/bench/results/fault_tolerant_limits.jsonl
 """

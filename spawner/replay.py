@@ -9,7 +9,7 @@ import numpy as np
 
 from arm.degraded import ROW_CODES, gain_of_rows
 from sim.beam import state_space
-from sim.plant import plant_from_record
+from sim.plant import LinearPlant, plant_from_record
 from sim.stepper import EVENT_CODES
 
 __all__ = ["offline_replay"]
@@ -144,7 +144,6 @@ def _on_plant(spec, K, dt, steps, events, rows, fallback, record):
 
 def _with_switch(spec, dt, steps, x0, events, record, switch, applied, states):
     """The run's plant under the run's applied commands and switch times (see offline_replay)."""
-    from sim.plant import LinearPlant, plant_from_record
     n = spec.n
     rec = {} if record is None else (json.loads(str(record)) if not isinstance(record, dict) else record)
     rod = rec.get("kind") == "cosserat"

@@ -171,7 +171,7 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
             arr = z["arrival"][np.isfinite(z["arrival"])]
             s["command_latency_ms_median"] = float(np.median(arr) * 1e3) if arr.size else None
             s["command_latency_ms_p99"] = float(np.percentile(arr, 99) * 1e3) if arr.size else None
-            from synthesis.latency import design_latency
+            from synthesis.latency import design_latency  # scipy (expm): real-time runs only
             tol = design_latency(spec, gains.K, 1.0 / float(z["dt"]))
             s["command_latency_tolerated_ms"] = tol["tau_max_s"] * 1e3
         scale = float(np.max(np.abs(X_off)))

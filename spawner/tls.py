@@ -22,10 +22,8 @@ import datetime
 import hashlib
 import ipaddress
 import os
-import shutil
 import signal
 import socket
-import tempfile
 import threading
 import time
 from pathlib import Path

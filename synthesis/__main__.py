@@ -250,8 +250,8 @@ def _check_main(argv):
           f"settling {settling_text(m)}  ({len(ft['scenarios'])} required scenarios, "
           f"{'fallback rows' if m['fallback_rows'] else 'no fallback rows'}){extra}")
     if not args.no_latency:
-        from synthesis.check import gain_dir_model
-        from synthesis.latency import design_latency, latency_text
+        from synthesis.check import gain_dir_model  # the check verb only: --help and design need not load it
+        from synthesis.latency import design_latency, latency_text  # scipy (expm): the check verb only
         spec, gs = gain_dir_model(args.dir)
         print("  " + latency_text(design_latency(spec, gs.K, m["rate_hz"])))
     return 0

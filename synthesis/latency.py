@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from common.errors import ParameterError
+from sim.beam import state_space
 from sim.simulate import zoh
 
 __all__ = ["latency_input_matrix", "latency_loop", "latency_radius", "tolerated_latency", "design_latency",
@@ -94,7 +95,6 @@ def tolerated_latency(A, B, K, dt: float, *, scan: int = 20, tol: float = 1e-6) 
 
 def design_latency(spec, K, rate_hz: float) -> dict:
     """:func:`tolerated_latency` of the nominal gain K (N, 2N) on the model ``spec`` at ``rate_hz``."""
-    from sim.beam import state_space
     rate = float(rate_hz)
     if not (math.isfinite(rate) and rate > 0):
         raise ParameterError("rate_hz", rate_hz, "must be > 0 (Hz)")

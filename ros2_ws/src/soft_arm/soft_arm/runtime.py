@@ -15,6 +15,7 @@ import time
 import traceback
 
 from arm.node_params import validate_all
+from common.blas import pin_blas
 from common.errors import SoftArmError
 from soft_arm.dds import TLS_RETRY_PAUSE_S, profile_uses_tls
 
@@ -324,7 +325,6 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
         In practice :func:`teardown` ends the process with it (``os._exit``) before it returns.
     """
 
-    from common.blas import pin_blas
     pin_blas()      # 41 node processes on 2 cores: one BLAS thread each (common/blas.py)
 
     import rclpy
