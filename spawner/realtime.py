@@ -10,9 +10,10 @@ LATE_FRACTION_LIMIT = 0.01
 #: resolution of the wall-clock measurement over a short run).
 RATE_FRACTION = 0.99
 #: (N, layout) -> (highest rate in Hz with < 1 % late periods over 60 s, where it was measured):
-#: the real-time table of BENCHMARKS.md, "Node graph" (2-core machine, process per segment).
+#: BENCHMARKS.md (2-core machine, process per segment, bag on).
 BENCHMARK_RATES = {
-    (10, "process-per-segment"): (75.0, "BENCHMARKS.md 'Node graph' (100 Hz: 2.7 % late)"),
+    (10, "process-per-segment"): (100.0, "BENCHMARKS.md 'Real time at the design rate', quiet machine "
+                                         "2026-12-22: 100 Hz, at most 0.03 % late in 3 x 60 s"),
     (40, "process-per-segment"): (10.0, "BENCHMARKS.md 'Node graph' (20 Hz: 2.75 % late)"),
 }
 

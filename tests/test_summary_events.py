@@ -69,7 +69,7 @@ def test_realtime_warning_names_both_rates_and_the_benchmark():
     w = realtime_warning(n=10, layout="process-per-segment", rate_hz=100.0, steps=1000, steps_per_s=72.4,
                          late_periods=52)
     assert w.startswith("warning: not real time: 72.4 steps/s against the design rate 100 Hz")
-    assert "late periods 52 of 1000 (5.2 %" in w and "highest rate for N=10 process-per-segment is 75 Hz" in w
+    assert "late periods 52 of 1000 (5.2 %" in w and "highest rate for N=10 process-per-segment is 100 Hz" in w
     # on rate but late: warned too; an N the benchmark has not measured says so
     w = realtime_warning(n=7, layout="one-process", rate_hz=20.0, steps=1000, steps_per_s=20.0, late_periods=11)
     assert "1.1 %" in w and "no real-time rate for N=7 one-process" in w
