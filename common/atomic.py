@@ -115,12 +115,7 @@ def atomic_dir(out, tool: str | None = None, *, mode: int | None = None):
         if tool is not None:
             write_marker(tmp, tool)
         if out.exists():
-            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.", suffix=".old"))
-            try:
-                os.replace(out, old / "d")
-            except OSError:
-                old.rmdir()
-                raise
+            old = _set_aside(out)
             os.replace(tmp, out)
             shutil.rmtree(old, ignore_errors=True)
         else:
@@ -136,7 +131,11 @@ def discard_dir(path) -> None:
     A reader (or a process that starts next in its place) sees the old directory whole or not at
     all, never one half-removed, and ``path`` is free as soon as this returns.
     """
-    path = Path(path)
+    shutil.rmtree(_set_aside(Path(path)), ignore_errors=True)
+
+
+def _set_aside(path: Path) -> Path:
+    """Rename ``path`` into a new hidden sibling directory (returned), so that ``path`` is free."""
     parent = path.parent if str(path.parent) else Path(".")
     old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}.", suffix=".old"))
     try:
@@ -144,4 +143,4 @@ def discard_dir(path) -> None:
     except OSError:
         old.rmdir()
         raise
-    shutil.rmtree(old, ignore_errors=True)
+    return old

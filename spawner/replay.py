@@ -132,14 +132,19 @@ def _on_plant(spec, K, dt, steps, events, rows, fallback, record):
             if G is None:
                 G = cache[key] = gain_of_rows(K, rows[k], fallback)
         p.step(G @ X[k])
-        for e in events:
-            if int(e[0]) == k + 1:
-                if int(e[1]) == EVENT_CODES["reset"]:
-                    p.reset()
-                else:
-                    p.kick(int(e[2]), float(e[3]))
+        _plant_events(p, events, k + 1)
         X[k + 1] = p.x
     return X
+
+
+def _plant_events(p, events, k):
+    """The run's events after step k, applied to plant ``p`` (reset, or a kick)."""
+    for e in events:
+        if int(e[0]) == k:
+            if int(e[1]) == EVENT_CODES["reset"]:
+                p.reset()
+            else:
+                p.kick(int(e[2]), float(e[3]))
 
 
 def _with_switch(spec, dt, steps, x0, events, record, switch, applied, states):
@@ -160,11 +165,6 @@ def _with_switch(spec, dt, steps, x0, events, record, switch, applied, states):
             p.x, p.u_held = states[k].copy(), held      # one step from the run's state
         p.step(applied[k], switch=switch[k])
         held = applied[k]
-        for e in events:
-            if int(e[0]) == k + 1:
-                if int(e[1]) == EVENT_CODES["reset"]:
-                    p.reset()
-                else:
-                    p.kick(int(e[2]), float(e[3]))
+        _plant_events(p, events, k + 1)
         X[k + 1] = p.x
     return X
