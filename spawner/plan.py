@@ -201,12 +201,28 @@ def _key(k) -> str:
 def parse_plan(doc, path: str = "plan") -> Plan:
     """Validate a parsed plan (a mapping) and return the :class:`Plan`.
 
+    The checks run in a fixed order (top-level keys, each host, the hosts together, the run keys,
+    discovery, security, the TLS ports), so a plan with several faults always names the same one.
+
     Raises
     ------
     PlanError
         One line naming ``path``, the key and what is wrong.
     """
-    from soft_arm.domain import MAX_DOMAIN_ID  # soft_arm pins BLAS on import: loaded only where used
+    n, hosts_doc = _top_level(doc, path)
+    hosts = _hosts(hosts_doc, n, path)
+    _check_roles(hosts, n, path)
+    kw = _run_keys(doc, path)
+    if "discovery" in doc:
+        kw["discovery"] = _discovery(doc["discovery"], path, hosts, hosts_doc)
+    _security(doc, path, kw)
+    plan = Plan(path=path, n=n, hosts=tuple(hosts), **kw)
+    _check_tls_ports(plan)
+    return plan
+
+
+def _top_level(doc, path):
+    """``doc`` a mapping of known keys with ``n`` and ``hosts``: ``(n, hosts mapping)``."""
     if not isinstance(doc, dict):
         raise PlanError(path, "a plan is a mapping with keys n and hosts")
     for k in doc:
@@ -218,44 +234,67 @@ def parse_plan(doc, path: str = "plan") -> Plan:
     hosts_doc = doc["hosts"]
     if not isinstance(hosts_doc, dict) or not hosts_doc:
         raise PlanError(f"{path}: hosts", "must map host names to {address: ..., ...}")
+    return n, hosts_doc
+
+
+def _hosts(hosts_doc, n: int, path) -> list:
+    """Every host of ``hosts``, in the plan's order: addresses distinct, each segment on one host at most."""
     hosts, owner, seen_addr = [], {}, {}
     for name, h in hosts_doc.items():
-        if not isinstance(name, str) or not _NAME.match(name):
-            raise PlanError(f"{path}: hosts", f"{str(name)[:40]!r}: a host name is a letter then up to 31 "
-                            "letters, digits, '_' or '-'")
-        w = f"{path}: hosts.{name}"
-        if not isinstance(h, dict):
-            raise PlanError(w, "must be a mapping {address: ..., simulator: ..., recorder: ..., segments: ...}")
-        for k in h:
-            if k not in HOST_KEYS:
-                raise PlanError(f"{w}.{_key(k)}", f"unknown key (keys: {', '.join(HOST_KEYS)})")
-        if "address" not in h:
-            raise PlanError(w, "missing key address")
-        addr = _address(f"{w}.address", h["address"])
-        if addr in seen_addr:
-            raise PlanError(f"{w}.address", f"{addr} is also the address of host {seen_addr[addr]}")
-        seen_addr[addr] = name
-        sim = _bool(f"{w}.simulator", h.get("simulator", False))
-        rec = _bool(f"{w}.recorder", h.get("recorder", False))
-        segs = ()
-        if h.get("segments") is not None:
-            try:
-                segs = tuple(parse_segment_list(h["segments"]))
-            except ValueError as e:
-                raise PlanError(f"{w}.segments", str(e)) from None
-            if segs[-1] > n:
-                raise PlanError(f"{w}.segments", f"segment {segs[-1]} is beyond n = {n}")
-            for s in segs:
-                if s in owner:
-                    raise PlanError(f"{w}.segments", f"segment {s} is also on host {owner[s]}")
-                owner[s] = name
-        fox = _foxglove(f"{w}.foxglove", h["foxglove"], addr) if h.get("foxglove") is not None else None
-        if not (sim or rec or segs):
-            # The bridge alone would not end with the run (it does not follow the run state).
-            raise PlanError(w, "runs nothing (give it segments, simulator: true or recorder: true)")
-        tls_port = _number(f"{w}.tls_port", h.get("tls_port", DEFAULT_TLS_PORT), 1024, 65535, integer=True)
-        hosts.append(Host(name, addr, sim, rec, segs, fox, tls_port))
-    missing = [s for s in range(1, n + 1) if s not in owner]
+        hosts.append(_host(name, h, n, path, owner, seen_addr))
+    return hosts
+
+
+def _host(name, h, n: int, path, owner: dict, seen_addr: dict) -> Host:
+    """One entry of ``hosts``; ``owner`` (segment -> host name) and ``seen_addr`` (address -> host
+    name) hold the hosts before it and get this one added."""
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise PlanError(f"{path}: hosts", f"{str(name)[:40]!r}: a host name is a letter then up to 31 "
+                        "letters, digits, '_' or '-'")
+    w = f"{path}: hosts.{name}"
+    if not isinstance(h, dict):
+        raise PlanError(w, "must be a mapping {address: ..., simulator: ..., recorder: ..., segments: ...}")
+    for k in h:
+        if k not in HOST_KEYS:
+            raise PlanError(f"{w}.{_key(k)}", f"unknown key (keys: {', '.join(HOST_KEYS)})")
+    if "address" not in h:
+        raise PlanError(w, "missing key address")
+    addr = _address(f"{w}.address", h["address"])
+    if addr in seen_addr:
+        raise PlanError(f"{w}.address", f"{addr} is also the address of host {seen_addr[addr]}")
+    seen_addr[addr] = name
+    sim = _bool(f"{w}.simulator", h.get("simulator", False))
+    rec = _bool(f"{w}.recorder", h.get("recorder", False))
+    segs = _host_segments(w, h.get("segments"), n, name, owner)
+    fox = _foxglove(f"{w}.foxglove", h["foxglove"], addr) if h.get("foxglove") is not None else None
+    if not (sim or rec or segs):
+        # The bridge alone would not end with the run (it does not follow the run state).
+        raise PlanError(w, "runs nothing (give it segments, simulator: true or recorder: true)")
+    tls_port = _number(f"{w}.tls_port", h.get("tls_port", DEFAULT_TLS_PORT), 1024, 65535, integer=True)
+    return Host(name, addr, sim, rec, segs, fox, tls_port)
+
+
+def _host_segments(w, v, n: int, name, owner: dict) -> tuple:
+    """A host's ``segments`` (None: none) as a sorted tuple, each in 1..n and on no other host."""
+    if v is None:
+        return ()
+    try:
+        segs = tuple(parse_segment_list(v))
+    except ValueError as e:
+        raise PlanError(f"{w}.segments", str(e)) from None
+    if segs[-1] > n:
+        raise PlanError(f"{w}.segments", f"segment {segs[-1]} is beyond n = {n}")
+    for s in segs:
+        if s in owner:
+            raise PlanError(f"{w}.segments", f"segment {s} is also on host {owner[s]}")
+        owner[s] = name
+    return segs
+
+
+def _check_roles(hosts, n: int, path) -> None:
+    """The hosts together: every segment on a host, one simulator, at most one recorder and one bridge."""
+    owned = {s for h in hosts for s in h.segments}
+    missing = [s for s in range(1, n + 1) if s not in owned]
     if missing:
         raise PlanError(f"{path}: hosts", f"segment {missing[0]} is on no host ({len(missing)} missing)")
     sims = [h.name for h in hosts if h.simulator]
@@ -267,6 +306,11 @@ def parse_plan(doc, path: str = "plan") -> Plan:
     foxes = [h.name for h in hosts if h.foxglove]
     if len(foxes) > 1:
         raise PlanError(f"{path}: hosts", f"at most one host has foxglove (found {', '.join(foxes)})")
+
+
+def _run_keys(doc, path) -> dict:
+    """The optional keys of how the run goes (mode, duration, rate, ..., gain_digest) as Plan keywords."""
+    from soft_arm.domain import MAX_DOMAIN_ID  # soft_arm pins BLAS on import: loaded only where used
     kw = {}
     if "mode" in doc:
         if doc["mode"] not in MODES:
@@ -294,35 +338,40 @@ def parse_plan(doc, path: str = "plan") -> Plan:
             raise PlanError(f"{path}: gain_digest", f"{str(doc['gain_digest'])[:80]!r}: must be sha256:<64 hex "
                             "digits> (the sha256 of K.npz)")
         kw["gain_digest"] = doc["gain_digest"]
-    if "discovery" in doc:
-        d = doc["discovery"]
-        if not isinstance(d, dict):
-            raise PlanError(f"{path}: discovery", "must be a mapping {mode: peers | server, server_host, port}")
-        for k in d:
-            if k not in ("mode", "server_host", "port"):
-                raise PlanError(f"{path}: discovery.{_key(k)}", "unknown key (keys: mode, server_host, port)")
-        mode = d.get("mode", "peers")
-        if mode not in DISCOVERY_MODES:
-            raise PlanError(f"{path}: discovery.mode", f"{mode!r}: must be one of {', '.join(DISCOVERY_MODES)}")
-        port = _number(f"{path}: discovery.port", d.get("port", DEFAULT_SERVER_PORT), 1024, 65535, integer=True)
-        server = d.get("server_host")
-        if mode == "server":
-            if server is None:
-                server = sims[0]
-            if not isinstance(server, str) or server not in hosts_doc:
-                raise PlanError(f"{path}: discovery.server_host", f"{str(server)[:40]!r}: must be a host of the plan")
-        elif server is not None:
-            raise PlanError(f"{path}: discovery.server_host", "only with mode: server")
-        kw["discovery"] = Discovery(mode, server, port)
-    _security(doc, path, kw)
-    plan = Plan(path=path, n=n, hosts=tuple(hosts), **kw)
-    if plan.security == "tls":
-        for h in plan.hosts:
-            ports = host_ports(plan, h.name)
-            if max(ports.values()) > 65535:
-                raise PlanError(f"{path}: hosts.{h.name}.tls_port", f"{h.tls_port}: the host's {len(ports)} "
-                                f"listening ports {h.tls_port}..{h.tls_port + len(ports) - 1} pass 65535")
-    return plan
+    return kw
+
+
+def _discovery(d, path, hosts, hosts_doc) -> Discovery:
+    """The ``discovery`` key; the server host defaults to the simulator's host."""
+    if not isinstance(d, dict):
+        raise PlanError(f"{path}: discovery", "must be a mapping {mode: peers | server, server_host, port}")
+    for k in d:
+        if k not in ("mode", "server_host", "port"):
+            raise PlanError(f"{path}: discovery.{_key(k)}", "unknown key (keys: mode, server_host, port)")
+    mode = d.get("mode", "peers")
+    if mode not in DISCOVERY_MODES:
+        raise PlanError(f"{path}: discovery.mode", f"{mode!r}: must be one of {', '.join(DISCOVERY_MODES)}")
+    port = _number(f"{path}: discovery.port", d.get("port", DEFAULT_SERVER_PORT), 1024, 65535, integer=True)
+    server = d.get("server_host")
+    if mode == "server":
+        if server is None:
+            server = next(h.name for h in hosts if h.simulator)
+        if not isinstance(server, str) or server not in hosts_doc:
+            raise PlanError(f"{path}: discovery.server_host", f"{str(server)[:40]!r}: must be a host of the plan")
+    elif server is not None:
+        raise PlanError(f"{path}: discovery.server_host", "only with mode: server")
+    return Discovery(mode, server, port)
+
+
+def _check_tls_ports(plan: Plan) -> None:
+    """With ``security: tls``: every host's listening ports (``spawner.tls.host_ports``) fit below 65536."""
+    if plan.security != "tls":
+        return
+    for h in plan.hosts:
+        ports = host_ports(plan, h.name)
+        if max(ports.values()) > 65535:
+            raise PlanError(f"{plan.path}: hosts.{h.name}.tls_port", f"{h.tls_port}: the host's {len(ports)} "
+                            f"listening ports {h.tls_port}..{h.tls_port + len(ports) - 1} pass 65535")
 
 
 def _security(doc, path, kw) -> None:
