@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -132,18 +133,42 @@ def cpu_per_step(steps: int, sim: dict, seg_stats, out) -> dict:
             "segments_max": max(segs) if segs else None, "segment_processes": len(pids), "recorder": per(rec)}
 
 
-def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
-              injected=(), respawned=()) -> dict:
-    """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png.
+@dataclasses.dataclass(frozen=True)
+class _Run:
+    """What the graph left in the run directory ``out``: run.npz, simulator.json, the stats files."""
 
-    ``settings``: the run's :class:`spawner.settings.Settings` (mode, layout, reconfiguration, plan, bag).
-    """
-    from sim.simulate import finite_max_abs, settling, settling_text  # scipy: loaded only where used
-    out = Path(out)
+    out: Path
+    #: ``run.npz`` (lazy: a key is read where it is used).
+    z: object
+    #: Sim time (s), states ``[w, w_dot]`` (m, m/s) and commands (m/s^2) of ``run.npz``.
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    #: ``simulator.json``.
+    sim: dict
+    #: The segments' stats files present on this host (``SegmentCore.stats``), those that parse.
+    seg_stats: list
+
+    @property
+    def steps(self) -> int:
+        return self.u.shape[0]
+
+    @property
+    def dt(self) -> float:
+        return float(self.z["dt"])
+
+    @property
+    def diverged(self) -> bool:
+        return str(self.sim.get("run_status", "")).startswith("diverged")
+
+    def npz(self, key):
+        """``run.npz[key]``, None when the run did not write it."""
+        return self.z[key] if key in self.z.files else None
+
+
+def _read_run(out: Path) -> _Run:
+    """Read run.npz, simulator.json and the stats files (one that does not parse is skipped)."""
     z = np.load(out / "run.npz")
-    t, x, u = z["t"], z["x"], z["u"]
-    steps = u.shape[0]
-    n = spec.n
     sim = json.loads((out / "simulator.json").read_text())
     seg_stats = []
     for f in sorted((out / "stats").glob("*.json")):
@@ -151,46 +176,83 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
             seg_stats.append(json.loads(f.read_text()))
         except (OSError, ValueError):
             pass
-    run_status = sim.get("run_status", "completed")
-    s = {"status": "failed" if failed and run_status == "completed" else run_status,
-         "reason": "" if not failed or failed[0] == f"beam_simulator: {run_status}" else failed[0],
-         "n": n, "mode": settings.mode, "layout": settings.layout, "steps": int(steps),
-         "sim_time_s": float(steps * z["dt"]),
-         "dt_s": float(z["dt"]), "gains_dir": str(gains.path), "model_hash": spec.hash}
-    if steps:
-        reconfigure = settings.reconfigure
-        replay = dict(rows=z["rows"] if "rows" in z.files else None, fallback=gains.fallback if reconfigure else None,
-                      plant=z["plant"] if "plant" in z.files else None)
-        X_off = X_ideal = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"], **replay)
-        if "switch" in z.files:
-            # Real time: the run against its plant under the commands it applied, each from its
-            # switch time (X_off), and against the zero-latency loop (X_ideal: what latency changed).
-            X_off = offline_replay(spec, gains.K, float(z["dt"]), steps, z["x0"], z["events"], **replay,
-                                   switch=z["switch"], applied=u, states=x)
-            s["rel_dev_ideal"] = _rel_dev(x[: steps + 1], X_ideal)
-            arr = z["arrival"][np.isfinite(z["arrival"])]
-            s["command_latency_ms_median"] = float(np.median(arr) * 1e3) if arr.size else None
-            s["command_latency_ms_p99"] = float(np.percentile(arr, 99) * 1e3) if arr.size else None
-            from synthesis.latency import design_latency  # scipy (expm): real-time runs only
-            tol = design_latency(spec, gains.K, 1.0 / float(z["dt"]))
-            s["command_latency_tolerated_ms"] = tol["tau_max_s"] * 1e3
-        scale = float(np.max(np.abs(X_off)))
-        s["max_abs_dev_offline"] = float(np.max(np.abs(x[: steps + 1] - X_off)))
-        s["rel_dev_offline"] = s["max_abs_dev_offline"] / scale if scale > 0 else float("nan")
-        diverged = str(sim.get("run_status", "")).startswith("diverged")
-        st = settling(t[: steps + 1], x[: steps + 1, n - 1], unstable=diverged)
-        s.update(st)
-        st_off = settling(t[: steps + 1], X_ideal[:, n - 1], unstable=diverged or finite_max_abs(X_ideal) is None)
-        s["tip_settling_offline_s"] = st_off["tip_settling_s"]
-        s["settling_status_offline"] = st_off["settling_status"]
-        s["max_abs_u"] = finite_max_abs(u)
-        pub, res = z["pub_wall"], z["res_wall"]
-        lat = res[:steps] - pub[:steps]     # nan for real-time overrun steps (no sensors published)
-        lat = lat[np.isfinite(lat)]
-        s["step_latency_ms_median"] = float(np.median(lat) * 1e3) if lat.size else None
-        s["step_latency_ms_p99"] = float(np.percentile(lat, 99) * 1e3) if lat.size else None
-        span = res[steps - 1] - pub[0]
-        s["steps_per_s"] = float(steps / span) if span > 0 else float("nan")
+    return _Run(out, z, z["t"], z["x"], z["u"], sim, seg_stats)
+
+
+def _header(run: _Run, spec, gains, settings, failed) -> dict:
+    """How the run ended and what it was (N, mode, layout, length, gains, model)."""
+    run_status = run.sim.get("run_status", "completed")
+    return {"status": "failed" if failed and run_status == "completed" else run_status,
+            "reason": "" if not failed or failed[0] == f"beam_simulator: {run_status}" else failed[0],
+            "n": spec.n, "mode": settings.mode, "layout": settings.layout, "steps": int(run.steps),
+            "sim_time_s": float(run.steps * run.z["dt"]),
+            "dt_s": run.dt, "gains_dir": str(gains.path), "model_hash": spec.hash}
+
+
+def _replays(run: _Run, spec, gains, reconfigure: bool):
+    """The offline loops of the run: ``(X_off, X_ideal)``, each of shape (steps + 1, 2N).
+
+    ``X_ideal`` is the zero-latency loop from the run's initial condition, events, rows and plant.
+    In lockstep ``X_off`` is the same loop; in real time it is the run against its plant under the
+    commands it applied, each from its switch time (what latency changed is ``X_ideal`` - run).
+    """
+    z, steps = run.z, run.steps
+    replay = dict(rows=run.npz("rows"), fallback=gains.fallback if reconfigure else None, plant=run.npz("plant"))
+    X_off = X_ideal = offline_replay(spec, gains.K, run.dt, steps, z["x0"], z["events"], **replay)
+    if "switch" in z.files:
+        X_off = offline_replay(spec, gains.K, run.dt, steps, z["x0"], z["events"], **replay,
+                               switch=z["switch"], applied=run.u, states=run.x)
+    return X_off, X_ideal
+
+
+def _command_latency(run: _Run, spec, gains, X_ideal) -> dict:
+    """Real time: the commands' arrival after the tick, the latency the nominal loop tolerates and the
+    deviation from the zero-latency loop."""
+    from synthesis.latency import design_latency  # scipy (expm): real-time runs only
+    s = {"rel_dev_ideal": _rel_dev(run.x[: run.steps + 1], X_ideal)}
+    arr = run.z["arrival"][np.isfinite(run.z["arrival"])]
+    s["command_latency_ms_median"] = float(np.median(arr) * 1e3) if arr.size else None
+    s["command_latency_ms_p99"] = float(np.percentile(arr, 99) * 1e3) if arr.size else None
+    tol = design_latency(spec, gains.K, 1.0 / run.dt)
+    s["command_latency_tolerated_ms"] = tol["tau_max_s"] * 1e3
+    return s
+
+
+def _deviation_offline(run: _Run, X_off) -> dict:
+    """max |x - X_off| (m) and the same over max |X_off|."""
+    scale = float(np.max(np.abs(X_off)))
+    dev = float(np.max(np.abs(run.x[: run.steps + 1] - X_off)))
+    return {"max_abs_dev_offline": dev, "rel_dev_offline": dev / scale if scale > 0 else float("nan")}
+
+
+def _settling(run: _Run, X_ideal, n: int) -> dict:
+    """The tip's settling in the run and in the offline loop, and max |u| (m/s^2)."""
+    from sim.simulate import finite_max_abs, settling  # scipy: loaded only where used
+    t, steps, diverged = run.t[: run.steps + 1], run.steps, run.diverged
+    s = dict(settling(t, run.x[: steps + 1, n - 1], unstable=diverged))
+    st_off = settling(t, X_ideal[:, n - 1], unstable=diverged or finite_max_abs(X_ideal) is None)
+    s["tip_settling_offline_s"] = st_off["tip_settling_s"]
+    s["settling_status_offline"] = st_off["settling_status"]
+    s["max_abs_u"] = finite_max_abs(run.u)
+    return s
+
+
+def _step_rates(run: _Run) -> dict:
+    """The wall time from the sensors' publication to the step's result (ms) and the steps per second."""
+    steps = run.steps
+    pub, res = run.z["pub_wall"], run.z["res_wall"]
+    lat = res[:steps] - pub[:steps]     # nan for real-time overrun steps (no sensors published)
+    lat = lat[np.isfinite(lat)]
+    span = res[steps - 1] - pub[0]
+    return {"step_latency_ms_median": float(np.median(lat) * 1e3) if lat.size else None,
+            "step_latency_ms_p99": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+            "steps_per_s": float(steps / span) if span > 0 else float("nan")}
+
+
+def _counters(run: _Run, t_spawn: float) -> dict:
+    """The simulator's and the segments' counters: start time, late and missing, deaths, outages, drops."""
+    sim, seg_stats = run.sim, run.seg_stats
+    s = {}
     if sim.get("t_first_step_wall"):
         s["time_to_first_step_s"] = float(sim["t_first_step_wall"] - t_spawn)
     s["late_periods"] = sim.get("late_periods", 0)
@@ -198,10 +260,10 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
     s["late_commands"] = _counts(sim.get("late", {}))
     s["missing_commands"] = _counts(sim.get("missing", {}))
     s["overruns"] = int(sim.get("overruns", 0))
-    s["late_neighbour_steps"] = None   # set from the stats files below
+    s["late_neighbour_steps"] = int(sum(st.get("late_neighbour_steps", 0) for st in seg_stats))
     s["segments_declared_dead"] = sorted(int(k) for k in sim.get("deaths", {}))
-    run_rows = z["rows"] if "rows" in z.files else None
-    s["segment_outages"] = outages(run_rows, float(z["dt"])) if run_rows is not None and steps else []
+    run_rows = run.npz("rows")
+    s["segment_outages"] = outages(run_rows, run.dt) if run_rows is not None and run.steps else []
     s["segments_lost"] = sorted({o["segment"] for o in s["segment_outages"]})
     s["dropped_at_simulator"] = {**sim.get("dropped", {}),
                                  **{f"malformed_{k}": v for k, v in sim.get("malformed", {}).items()}}
@@ -213,8 +275,15 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
             mal[k] = mal.get(k, 0) + v
     s["dropped_at_segments"] = drops
     s["malformed_at_segments"] = mal
+    return s
+
+
+def _segments(run: _Run, n: int, gains, settings, injected) -> dict:
+    """Every segment's results and their totals (saturation, modes), CPU per step and the rogues."""
+    seg_stats = run.seg_stats
     # Every segment, also those of other hosts (their last /diagnostics status).
-    res = s["segment_results"] = segment_results(n, seg_stats, sim.get("segment_status", {}), settings.plan)
+    res = segment_results(n, seg_stats, run.sim.get("segment_status", {}), settings.plan)
+    s = {"segment_results": res}
     s["saturated_steps"] = int(sum(r["saturated"] or 0 for r in res.values()))
     s["reconfigure"] = settings.reconfigure and gains.fallback is not None
     s["fallback_rows"] = gains.fallback is not None
@@ -224,16 +293,25 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
     s["segments_without_results"] = sorted(int(i) for i, r in res.items() if r["source"] == "none")
     s["steps_with_dropped_neighbour_terms"] = int(sum(st.get("steps_with_dropped_terms", 0) for st in seg_stats))
     s["segment_stats_files"] = len(seg_stats)
-    s["late_neighbour_steps"] = int(sum(st.get("late_neighbour_steps", 0) for st in seg_stats))
-    s["cpu_ms_per_step"] = cpu_per_step(steps, sim, seg_stats, out)
-    s["rogue_publishers"] = rogue_publishers(sim, seg_stats)
+    s["cpu_ms_per_step"] = cpu_per_step(run.steps, run.sim, seg_stats, run.out)
+    s["rogue_publishers"] = rogue_publishers(run.sim, seg_stats)
     s["rogue_count"] = len(s["rogue_publishers"])
-    s["events"] = (run_events(z["events"], float(z["dt"]), t[: steps + 1], x[: steps + 1, n - 1], injected=injected,
-                              respawned=respawned, outages=s["segment_outages"],
-                              diverged=str(sim.get("run_status", "")).startswith("diverged"))
-                   if steps else [])
-    s["bag"] = str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None
-    s["bag_messages"] = 0          # the recorder's count (recorder.json) when this host has it
+    return s
+
+
+def _events(run: _Run, n: int, injected, respawned, segment_outages) -> list:
+    """The run's events (kicks, kills, respawns, outages, divergence; ``spawner.faults.run_events``)."""
+    if not run.steps:
+        return []
+    steps = run.steps
+    return run_events(run.z["events"], run.dt, run.t[: steps + 1], run.x[: steps + 1, n - 1], injected=injected,
+                      respawned=respawned, outages=segment_outages, diverged=run.diverged)
+
+
+def _bag_and_hosts(out: Path, settings) -> dict:
+    """Where the bag is and the recorder's counts; with a plan, its path and hosts."""
+    s = {"bag": str(out / "bag") if (out / "bag" / "metadata.yaml").exists() else None,
+         "bag_messages": 0}          # the recorder's count (recorder.json) when this host has it
     try:
         rec = json.loads((out / "recorder.json").read_text())
     except (OSError, ValueError):
@@ -251,24 +329,23 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
         s["plan"] = str(settings.plan_path)
         s["hosts"] = {h.name: {"address": h.address, "segments": list(h.segments), "simulator": h.simulator,
                                "recorder": h.recorder} for h in plan.hosts}
-    s["hung_at_stop"] = list(hung)
-    s["shm_files_removed"] = len(shm_removed)
-    s["failed"] = list(failed)
-    if settings.mode == "realtime":
-        s["realtime_warning"] = realtime_warning(n=n, layout=settings.layout, rate_hz=gains.rate_hz, steps=steps,
-                                                 steps_per_s=s.get("steps_per_s"), late_periods=s["late_periods"])
-    if plot and steps:
-        s["png"] = str(plot_response(out / "response.png", t[: steps + 1], x[: steps + 1], u, X_ideal, spec, s))
+    return s
+
+
+def _text(s: dict, settings, out: Path) -> str:
+    """The lines the spawner prints at the end of a run (the real-time warning goes to stderr)."""
+    from sim.simulate import settling_text  # scipy: loaded only where used
 
     def f(key, fmt=".3g", unit=""):
         v = s.get(key)
         return "n/a" if v is None else (format(v, fmt) + unit)
+    steps, res = s["steps"], s["segment_results"]
     offline = {"settling_status": s.get("settling_status_offline"), "tip_settling_s": s.get("tip_settling_offline_s"),
                "horizon_s": s.get("horizon_s")}
     rows = ("fallback rows, reconfiguration on" if s["reconfigure"]
             else "fallback rows, reconfiguration off" if s["fallback_rows"] else "no fallback rows")
-    s["text"] = (
-        f"summary: N={n} {settings.mode} {settings.layout}: {steps} steps ({f('sim_time_s', '.2f', ' s')} sim), "
+    return (
+        f"summary: N={s['n']} {settings.mode} {settings.layout}: {steps} steps ({f('sim_time_s', '.2f', ' s')} sim), "
         f"{f('steps_per_s', '.1f')} steps/s, step latency median {f('step_latency_ms_median', '.2f', ' ms')} "
         f"p99 {f('step_latency_ms_p99', '.2f', ' ms')}, first step after {f('time_to_first_step_s', '.1f', ' s')}\n"
         f"  status {s['status']}{': ' + s['reason'] if s['reason'] else ''}\n"
@@ -284,7 +361,8 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
         + f"  late periods {s['late_periods']} (late commands {s['late_commands']}), overruns {s['overruns']}, "
         f"late neighbour steps {s['late_neighbour_steps']}, missing commands "
         f"{s['missing_commands']}, dead {s['segments_declared_dead']}, dropped: simulator "
-        f"{s['dropped_at_simulator']} segments {drops} malformed {mal}, saturated steps {s['saturated_steps']}\n"
+        f"{s['dropped_at_simulator']} segments {s['dropped_at_segments']} malformed {s['malformed_at_segments']}, "
+        f"saturated steps {s['saturated_steps']}\n"
         + ("".join(f"  segment {o['segment']} lost at {o['lost_at_s']:.2f} s, "
                    + ("back at " + format(o["back_at_s"], ".2f") + " s" if o["back_at_s"] is not None else "not back")
                    + "\n"
@@ -299,6 +377,40 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
                     for src in ("stats", "diagnostics", "none"))
         + "\n"
         f"  bag {s['bag']} ({s['bag_messages']} messages, {s.get('recorder_gaps', 'n/a')} gaps), "
-        f"png {s.get('png')}, out {out}")      # the real-time warning goes to stderr (spawner.finish)
+        f"png {s.get('png')}, out {out}")
+
+
+def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
+              injected=(), respawned=()) -> dict:
+    """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png.
+
+    ``settings``: the run's :class:`spawner.settings.Settings` (mode, layout, reconfiguration, plan, bag).
+    Returns the summary with its printed lines under ``text`` (not written to summary.json).
+    """
+    out = Path(out)
+    run = _read_run(out)
+    n, steps = spec.n, run.steps
+    s = _header(run, spec, gains, settings, failed)
+    if steps:
+        X_off, X_ideal = _replays(run, spec, gains, settings.reconfigure)
+        if "switch" in run.z.files:
+            s.update(_command_latency(run, spec, gains, X_ideal))
+        s.update(_deviation_offline(run, X_off))
+        s.update(_settling(run, X_ideal, n))
+        s.update(_step_rates(run))
+    s.update(_counters(run, t_spawn))
+    s.update(_segments(run, n, gains, settings, injected))
+    s["events"] = _events(run, n, injected, respawned, s["segment_outages"])
+    s.update(_bag_and_hosts(out, settings))
+    s["hung_at_stop"] = list(hung)
+    s["shm_files_removed"] = len(shm_removed)
+    s["failed"] = list(failed)
+    if settings.mode == "realtime":
+        s["realtime_warning"] = realtime_warning(n=n, layout=settings.layout, rate_hz=gains.rate_hz, steps=steps,
+                                                 steps_per_s=s.get("steps_per_s"), late_periods=s["late_periods"])
+    if plot and steps:
+        s["png"] = str(plot_response(out / "response.png", run.t[: steps + 1], run.x[: steps + 1], run.u, X_ideal,
+                                     spec, s))
+    s["text"] = _text(s, settings, out)
     write_json_atomic(out / "summary.json", {k: v for k, v in s.items() if k != "text"})
     return s
