@@ -46,8 +46,9 @@ def finish(settings, spec, gains, g, rec, say, *, gain_digest: str = "") -> int:
         summary = summarise(out, spec, gains, settings, t_spawn=rec.t0, hung=rec.hung, shm_removed=rec.removed,
                             failed=failed, plot=settings.plot, injected=rec.injected, respawned=rec.respawned)
         print(summary["text"], flush=True)
-        if summary.get("realtime_warning"):      # on stderr: seen also when stdout goes to a pipe or a file
-            print(summary["realtime_warning"], file=sys.stderr, flush=True)
+        for key in ("realtime_warning", "latency_warning"):
+            if summary.get(key):      # on stderr: seen also when stdout goes to a pipe or a file
+                print(summary[key], file=sys.stderr, flush=True)
     else:
         reason = "the simulator wrote no run.npz (see logs)"
         write_json_atomic(out / "summary.json", {"status": "failed", "reason": failed[0] if failed else reason,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["BENCHMARK_RATES", "LATE_FRACTION_LIMIT", "realtime_warning"]
+__all__ = ["BENCHMARK_RATES", "LATE_FRACTION_LIMIT", "latency_warning", "realtime_warning"]
 
 #: A real-time run whose late periods exceed this share of its steps is not real time.
 LATE_FRACTION_LIMIT = 0.01
@@ -49,3 +49,32 @@ def realtime_warning(*, n: int, layout: str, rate_hz: float, steps: int, steps_p
     return (f"warning: not real time: {achieved} steps/s against the design rate {rate_hz:g} Hz, late periods "
             f"{late_periods} of {steps} ({100 * late:.1f} %, limit {100 * LATE_FRACTION_LIMIT:g} %); {where}; "
             "the rate is the gains' control_rate_hz (python -m synthesis --rate R designs gains for another)")
+
+
+def latency_warning(*, median_ms, p99_ms, tolerated_ms, rate_hz: float):
+    """The warning line of a real-time run whose commands arrived later than its design holds, or None.
+
+    ``tolerated_ms`` is the largest uniform command latency with which the nominal loop of the run's
+    K at its period is still stable (``synthesis.latency.design_latency``); a run whose median
+    arrival after the tick (``median_ms``) exceeds it ran a loop that is not the one certified (a
+    uniform latency that large makes it unstable). None when a figure is missing.
+
+    Parameters
+    ----------
+    median_ms, p99_ms : float or None
+        Command latency (arrival after the tick), median and 99th percentile, ms.
+    tolerated_ms : float or None
+        Largest uniform command latency the nominal loop holds, ms.
+    rate_hz : float
+        The gains' control rate, Hz.
+
+    Returns
+    -------
+    str or None
+    """
+    if median_ms is None or tolerated_ms is None or not median_ms > tolerated_ms:
+        return None
+    p99 = "n/a" if p99_ms is None else f"{p99_ms:.2f}"
+    return (f"warning: commands arrived later than this design holds: median {median_ms:.2f} ms (p99 {p99} ms) "
+            f"after the tick, where the nominal loop at {rate_hz:g} Hz is stable only up to a uniform "
+            f"{tolerated_ms:.2f} ms (synthesis.latency); the loop that ran is not the one certified")

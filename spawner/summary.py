@@ -13,7 +13,7 @@ from arm.segment import RESULT_KEYS, result_of_stats, result_of_status
 from common.atomic import write_json_atomic
 from spawner.faults import event_text, run_events
 from spawner.plot import plot_response
-from spawner.realtime import realtime_warning
+from spawner.realtime import latency_warning, realtime_warning
 from spawner.replay import offline_replay
 
 __all__ = ["summarise", "outages", "segment_results", "rogue_publishers"]
@@ -408,6 +408,10 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
     if settings.mode == "realtime":
         s["realtime_warning"] = realtime_warning(n=n, layout=settings.layout, rate_hz=gains.rate_hz, steps=steps,
                                                  steps_per_s=s.get("steps_per_s"), late_periods=s["late_periods"])
+        s["latency_warning"] = latency_warning(median_ms=s.get("command_latency_ms_median"),
+                                               p99_ms=s.get("command_latency_ms_p99"),
+                                               tolerated_ms=s.get("command_latency_tolerated_ms"),
+                                               rate_hz=gains.rate_hz)
     if plot and steps:
         s["png"] = str(plot_response(out / "response.png", run.t[: steps + 1], run.x[: steps + 1], run.u, X_ideal,
                                      spec, s))

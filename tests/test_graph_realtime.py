@@ -84,6 +84,8 @@ def test_realtime_at_100_hz_keeps_its_clock_and_declares_no_false_death(tmp_path
     want = realtime_warning(n=N, layout="process-per-segment", rate_hz=100.0, steps=400,
                             steps_per_s=s["steps_per_s"], late_periods=s["late_periods"])
     assert s["realtime_warning"] == want
+    # This design holds a whole period of command latency: no latency warning, on either stream.
+    assert s["latency_warning"] is None and "commands arrived later" not in out + err
     assert "not real time" not in out
     assert (want is not None and want in err.splitlines()) or (want is None and "not real time" not in err), err
 

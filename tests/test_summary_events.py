@@ -75,6 +75,18 @@ def test_realtime_warning_names_both_rates_and_the_benchmark():
     assert "1.1 %" in w and "no real-time rate for N=7 one-process" in w
 
 
+def test_latency_warning_only_when_the_commands_came_later_than_the_design_holds():
+    from spawner.realtime import latency_warning
+    assert latency_warning(median_ms=3.1, p99_ms=10.6, tolerated_ms=10.0, rate_hz=100.0) is None
+    assert latency_warning(median_ms=None, p99_ms=None, tolerated_ms=4.0, rate_hz=100.0) is None
+    assert latency_warning(median_ms=20.0, p99_ms=40.0, tolerated_ms=None, rate_hz=100.0) is None
+    w = latency_warning(median_ms=19.6, p99_ms=40.2, tolerated_ms=4.0, rate_hz=100.0)
+    assert w.startswith("warning: commands arrived later than this design holds: median 19.60 ms (p99 40.20 ms)")
+    assert "stable only up to a uniform 4.00 ms" in w and "at 100 Hz" in w
+    # the boundary: equal is held
+    assert latency_warning(median_ms=4.0, p99_ms=5.0, tolerated_ms=4.0, rate_hz=100.0) is None
+
+
 def test_response_figure_with_events(tmp_path):
     from sim.params import ModelSpec
     from spawner.plot import plot_response
