@@ -169,15 +169,42 @@ def start(key: str | None = None, timeout: float = START_TIMEOUT_S) -> bool:
     raise DaemonError(f"the daemon did not start within {timeout} s (log: {daemon_dir() / f'daemon-{key}.log'})")
 
 
+def _daemon_pid(key: str) -> int | None:
+    """The pid the daemon of ``key`` wrote into its info file, or None."""
+    try:
+        return int(json.loads(info_path(key).read_text())["pid"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def stop(key: str | None = None) -> bool:
-    """Stop this environment's daemon; False if none was running."""
+    """Stop this environment's daemon; False if none was running.
+
+    Returns once the daemon's process has exited (its DDS teardown included: with TLS, Fast DDS
+    may pause 5 s in it), at most 20 s after the request: whoever stops it (the spawner, at the end
+    of a run) leaves no process of it behind.
+    """
     key = key or daemon_key()
+    pid = _daemon_pid(key)
     try:
         request("stop", key, timeout=5.0)
     except DaemonError:
         return False
-    t_end = time.monotonic() + 10.0
-    while time.monotonic() < t_end and socket_path(key).exists():
+    t_end = time.monotonic() + 20.0
+    while time.monotonic() < t_end and (socket_path(key).exists() or (pid is not None and _alive(pid))):
         time.sleep(0.02)
     return True
 

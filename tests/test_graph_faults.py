@@ -179,7 +179,8 @@ INJECT = textwrap.dedent("""
     t_end = time.monotonic() + 60
     while (now["k"] is None or now["k"] < 100) and time.monotonic() < t_end:
         rclpy.spin_once(node, timeout_sec=0.05)
-    while st.get_subscription_count() < 2 and time.monotonic() < t_end:   # 02 and 04
+    # matched before the first round: 02 and 04 read the state, the simulator the command
+    while (st.get_subscription_count() < 2 or cmd.get_subscription_count() < 1) and time.monotonic() < t_end:
         rclpy.spin_once(node, timeout_sec=0.05)
     def msg(name, pos, vel, eff, stamp_ns):
         m = JointState(); m.name = name; m.position = pos; m.velocity = vel; m.effort = eff

@@ -77,9 +77,14 @@ def _stranger(env, topic, label, secs):
 
 
 def _all_seen_leaving(logs: Path, gids: dict) -> bool:
-    """Every stranger's GID has a "has left" line in some node's log (simulator or segment)."""
-    text = "".join(f.read_text(errors="replace") for f in logs.glob("*.log"))
-    return all(f"(gid {g}) has left" in text for g in gids.values())
+    """Every node that logged a stranger (simulator or segment) has logged its leaving too, and
+    every stranger was logged by some node."""
+    texts = [f.read_text(errors="replace") for f in logs.glob("*.log")]
+    for g in gids.values():
+        seen = [t for t in texts if f": gid {g}, node" in t]
+        if not seen or not all(f"(gid {g}) has left" in t for t in seen):
+            return False
+    return True
 
 
 def _wait_for(pred, timeout, what):
