@@ -319,9 +319,11 @@ def _tls_run(tmp_path_factory, domain):
         # a link stalls, and the subject here is who may join, not timing (measured: a neighbour's
         # state 1 s late at step 8 with the captures and strangers running; beside a CPU hog and
         # other work a 5 s neighbour timeout switched rows and the run left the offline loop).
+        # No ros2 daemon on the hosts (a run until stopped starts one): one more TLS client on every
+        # port while the arm starts; with them the arm once never started stepping.
         r = run_plan(plan_file, out, order=["a", "b", "sim"],
-                     spawn_args=["--skip-check", "--no-plot", "--on-rogue", "log", "--neighbour-timeout", "20",
-                                 "--command-timeout", "40"],
+                     spawn_args=["--skip-check", "--no-plot", "--no-daemon", "--on-rogue", "log",
+                                 "--neighbour-timeout", "20", "--command-timeout", "40"],
                      extra_hosts=[("x", STRANGER_ADDR)], on_created=on_created, on_running=during,
                      on_finished=on_finished)
     finally:
