@@ -338,11 +338,13 @@ def test_hand_built_cdr_is_a_joint_state():
 
 
 _INTERRUPTED_WRITER = _JS_CDR + textwrap.dedent("""
-    import json, mmap, signal, sys
+    import json, os, signal, sys
     from rosio.writer import BagWriter
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(143))   # SIGTERM as an exception, like SIGINT
-    with open(sys.argv[1], "r+b") as fh:      # the accepted count, readable even after a SIGKILL
-        accepted = mmap.mmap(fh.fileno(), 8)
+    # The accepted count, readable even after a SIGKILL: one pwrite after each write() returned (a
+    # system call, so the file holds it the moment it returns; a counter in an mmap of this file
+    # once read 0 after a SIGKILL beside a bag of 2942 messages).
+    accepted = os.open(sys.argv[1], os.O_WRONLY)
     for spec in json.loads(sys.argv[2]):
         sys.stdin.readline()   # the go-ahead: the test has checked the previous bag
         w = BagWriter(spec["path"], chunk_size=spec["chunk_size"], compression=spec["compression"])
@@ -352,7 +354,7 @@ _INTERRUPTED_WRITER = _JS_CDR + textwrap.dedent("""
             while True:        # busy, so that the signal lands inside write() most of the time
                 w.write("/arm/segment_01/state", js_cdr(k), 1000 * (k + 1))
                 k += 1
-                struct.pack_into("<Q", accepted, 0, k)
+                os.pwrite(accepted, struct.pack("<Q", k), 0)
                 if k == 1:
                     print("ready", flush=True)
         except (KeyboardInterrupt, SystemExit):
@@ -393,6 +395,7 @@ def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_pat
                 proc.stdin.write("go\n")
                 proc.stdin.flush()
                 assert proc.stdout.readline().strip() == "ready"
+                assert struct.unpack("<Q", counter.read_bytes())[0] >= 1, "the writer's count is not in its file"
                 time.sleep(rng.uniform(0.0, 0.08))
                 bag = Path(spec["path"])
                 mcap_file = bag / f"{bag.name}_0.mcap"
