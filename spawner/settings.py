@@ -25,7 +25,7 @@ from sim.plant import check_plant_options
 from spawner import ROOT
 from spawner.flags import parse_foxglove
 from spawner.plan import Host, Plan, check_host, read_plan
-from spawner.tls import preflight
+from spawner.tls import preflight, socket_buffer_warning
 
 __all__ = ["Settings", "read_settings", "build_parser", "apply_plan", "validate_flags", "PROBE_S",
            "DEFAULT_FOXGLOVE"]
@@ -381,4 +381,7 @@ def apply_plan(args, argv) -> tuple:
         args.foxglove = host.foxglove      # the bridge of the plan runs on this host
     if plan.security == "tls":
         preflight(plan, host.name)         # exit 2 naming the host: Fast DDS would fail silently
+        note = socket_buffer_warning(host.name)
+        if note:
+            print(note, file=sys.stderr)
     return plan, host

@@ -32,7 +32,7 @@ from arm.names import segment_label
 from common.atomic import atomic_dir, atomic_file
 from common.errors import OutputExistsError, PlanError, SoftArmError
 
-__all__ = ["TlsError", "host_ports", "all_listeners", "peers_of", "make_certs", "ca_sha256_of", "preflight", "apply",
+__all__ = ["TlsError", "host_ports", "all_listeners", "peers_of", "make_certs", "ca_sha256_of", "preflight", "socket_buffer_warning", "apply",
            "client_files", "strip_env", "openssl_conf_text", "start_listen_check", "listening_ports",
            "UNENCRYPTED_ENV", "CLOCK_WATCH", "BRIDGE"]
 
@@ -209,6 +209,30 @@ def host_files(plan, name: str) -> dict:
     """``{"ca": path, "cert": path, "key": path}`` of host ``name`` in the plan's certificate directory."""
     d = plan.certs_dir / name
     return {"ca": d / "ca.pem", "cert": d / "cert.pem", "key": d / "key.pem"}
+
+
+def socket_buffer_warning(name: str, proc_sys: Path = Path("/proc/sys/net/core")) -> str | None:
+    """One warning line when this host caps TLS socket buffers below what the profiles ask, else None.
+
+    The kernel gives at most ``wmem_max`` / ``rmem_max`` (doubled) for SO_SNDBUF / SO_RCVBUF, so a
+    host at the common default (212992 B) gives the TLS links a tenth of
+    ``soft_arm.dds.TLS_SOCKET_BUFFER_BYTES``, and a start's discovery burst is more likely to stall a
+    process's TCP I/O thread (docs/GRAPH.md "Links between hosts: TLS").
+    """
+    from soft_arm.dds import TLS_SOCKET_BUFFER_BYTES  # soft_arm pins BLAS on import: loaded only where used
+    low = []
+    for key in ("wmem_max", "rmem_max"):
+        try:
+            v = int((proc_sys / key).read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue
+        if v < TLS_SOCKET_BUFFER_BYTES:
+            low.append(f"net.core.{key} = {v}")
+    if not low:
+        return None
+    fix = " ".join(f"{k.split(' = ')[0]}={TLS_SOCKET_BUFFER_BYTES}" for k in low)
+    return (f"warning: host {name}: {', '.join(low)} B, below the {TLS_SOCKET_BUFFER_BYTES} B the TLS links ask "
+            f"for: smaller socket buffers, a start more likely to stall (sysctl -w {fix})")
 
 
 def preflight(plan, name: str, *, now=None, ports: bool = True) -> dict:

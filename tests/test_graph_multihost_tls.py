@@ -279,6 +279,12 @@ def _tls_run(tmp_path_factory, domain):
                                              "socket.SOCK_DGRAM).sendto(sys.argv[1].encode(), (sys.argv[2], 9))",
                                              CONTROL_MARK.decode(), ADDR["b"]]), check=True)
         res["started"] = _wait_started(out)
+        # The arm's own TCP links as the kernel sized them, before any stranger or tool connects.
+        res["ss"] = {h: subprocess.run(hosts.exec_argv(h, ["ss", "-tmnH", "state", "established"]), capture_output=True,
+                                       text=True, timeout=30).stdout for h in ADDR}
+        if not res["started"]:        # nothing to meet: fail now, not after the strangers' bounds
+            res.update(node_list=[], node_lists=0, control_joined=False, rogues_while_running=False)
+            return
         # Once the arm is up: the control stranger and ros2 on a TLS host (both need the arm's
         # listening ports), then, once the control has joined, the other strangers. A stranger
         # whose handshakes fail holds the listening ports it reaches (no handshake timeout in Fast
@@ -367,6 +373,34 @@ def test_three_tls_hosts_lockstep_equals_offline(tls_run):
     env = json.loads((out / "a" / "spawn.json").read_text())["env"]
     assert env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("/tls/client.xml") and env["OPENSSL_CONF"].endswith(".cnf")
     assert "<listening_ports>" not in (out / "a" / "fastdds.xml").read_text()
+
+
+def _socket_buffers(ss_text: str) -> list:
+    """(local, peer, rb, tb) of each connection in ``ss -tmnH`` output (skmem's receive and send buffer, bytes)."""
+    import re
+    out, cur = [], None
+    for line in ss_text.splitlines():
+        m = re.search(r"skmem:\(([^)]*)\)", line)
+        if m and cur is not None:
+            f = dict(re.findall(r"([a-z]+)(\d+)", m.group(1)))
+            out.append((*cur, int(f["rb"]), int(f["tb"])))
+            cur = None
+        elif line.split() and not m:
+            parts = line.split()
+            cur = (parts[-2], parts[-1])
+    return out
+
+
+def test_every_tls_link_has_the_socket_buffers_its_profile_asks(tls_run):
+    """Fast DDS 2.14.5 fixes its TCP buffers at 128 KiB unless the profile asks (soft_arm.dds.TLS_SOCKET_BUFFER_BYTES):
+    with those a start's discovery burst once stalled the simulator's I/O thread for good."""
+    from soft_arm.dds import TLS_SOCKET_BUFFER_BYTES
+    _, _, _, res = tls_run
+    for h, text in res["ss"].items():
+        links = [b for b in _socket_buffers(text) if b[0].rsplit(":", 1)[0] in ADDR.values()]
+        assert len(links) >= 3, (h, text[:2000])
+        small = [b for b in links if min(b[2], b[3]) < TLS_SOCKET_BUFFER_BYTES]
+        assert not small, (h, small)
 
 
 def test_ros2_on_a_tls_host_sees_the_arm(tls_run):

@@ -276,6 +276,10 @@ def test_profiles_are_tls_tcp_only_and_the_env_adds_no_transport(made):
     assert root.find(".//d:tls/d:verify_file", ns).text == "/c/ca.pem"
     assert "udpv4" not in xml.lower() and "SHM" not in xml and "handshake_role" not in xml
     assert [x.text for x in root.iterfind(".//d:initialPeersList//d:physical_port", ns)] == ["27100"]
+    # Socket buffers asked for explicitly (Fast DDS would fix them at 64 KiB: soft_arm.dds.TLS_SOCKET_BUFFER_BYTES).
+    from soft_arm.dds import TLS_SOCKET_BUFFER_BYTES
+    for tag in ("sendBufferSize", "receiveBufferSize"):
+        assert int(root.find(f".//d:transport_descriptor/d:{tag}", ns).text) == TLS_SOCKET_BUFFER_BYTES >= 1 << 22
     # The highest listener connects to no one: no (empty, refused) initialPeersList at all.
     last = tls_profile_xml(3, address="10.213.0.2", listen_port=27100, peers=[], cert="c", key="k", ca="a")
     assert "initialPeersList" not in last and "<builtin>" not in last
@@ -289,6 +293,21 @@ def test_profiles_are_tls_tcp_only_and_the_env_adds_no_transport(made):
     assert not set(UNENCRYPTED_ENV) & set(env)
     conf = openssl_conf_text()
     assert "VerifyMode = Peer,Require" in conf and "MinProtocol = TLSv1.2" in conf
+
+
+def test_a_host_that_caps_socket_buffers_below_the_profiles_is_warned_in_one_line(tmp_path):
+    from soft_arm.dds import TLS_SOCKET_BUFFER_BYTES
+    from spawner.tls import socket_buffer_warning
+    for key in ("wmem_max", "rmem_max"):
+        (tmp_path / key).write_text(f"{TLS_SOCKET_BUFFER_BYTES}\n")
+    assert socket_buffer_warning("a", tmp_path) is None
+    (tmp_path / "wmem_max").write_text("212992\n")
+    w = socket_buffer_warning("a", tmp_path)
+    assert "\n" not in w and w.startswith("warning: host a: net.core.wmem_max = 212992 B")
+    assert f"sysctl -w net.core.wmem_max={TLS_SOCKET_BUFFER_BYTES}" in w and "rmem_max" not in w
+    (tmp_path / "rmem_max").write_text(f"{TLS_SOCKET_BUFFER_BYTES - 1}\n")
+    assert "net.core.rmem_max" in socket_buffer_warning("a", tmp_path)
+    assert socket_buffer_warning("a", tmp_path / "absent") is None      # no /proc/sys: nothing to say
 
 
 def test_a_tls_process_is_told_from_its_profile_for_its_teardown_allowance(tmp_path):

@@ -478,7 +478,11 @@ class BeamSimulator(Node):
                 last_log = now
                 self.get_logger().info(f"waiting for segments: {self.n - len(self.core.not_ready())} of {self.n} ready")
             if now - t_wait > start_timeout:
-                self.get_logger().error(f"segments {self.core.not_ready()} not ready after {start_timeout} s")
+                late = self.core.not_ready()
+                seen = ", ".join(f"{i}: {self.pub_sensor[i - 1].get_subscription_count()}/"
+                                 f"{self.subs[i - 1].get_publisher_count()}" for i in late)
+                self.get_logger().error(f"segments {late} not ready after {start_timeout} s (their sensor readers/"
+                                        f"command writers matched here: {seen})")
                 return 3
         else:
             return 0

@@ -22,7 +22,7 @@ from common.blas import one_thread_env
 
 __all__ = ["DEFAULT_LEASE_S", "profile_xml", "write_profile", "client_env", "discovery_port", "MAX_PARTICIPANT_ID",
            "participants_for", "SERVER_PREFIX", "tls_profile_xml", "TLS_OPTIONS", "TLS_RETRY_PAUSE_S",
-           "profile_uses_tls"]
+           "TLS_SOCKET_BUFFER_BYTES", "profile_uses_tls"]
 
 #: Participant ids whose ports stay inside the domain's 250-port block: 10 + 2 * 119 + 1 < 250.
 MAX_PARTICIPANT_ID = 119
@@ -165,6 +165,16 @@ TLS_OPTIONS = ("DEFAULT_WORKAROUNDS", "NO_COMPRESSION", "NO_SSLV2", "NO_SSLV3", 
 #: down when this process reconnects to it fails the handshake, so a TLS process's teardown may
 #: take this much longer: ``soft_arm.runtime.teardown`` allows it.
 TLS_RETRY_PAUSE_S = 5.0
+#: SO_SNDBUF and SO_RCVBUF asked for on every TLS connection, bytes (the kernel doubles them and
+#: caps them at net.core.wmem_max / rmem_max). Fast DDS 2.14.5 otherwise fixes both at its
+#: maxMessageSize (64 KiB asked, 128 KiB given, no autotuning), and its TLS send is a blocking
+#: write on the process's one TCP I/O thread, the thread every read of the process also waits
+#: for: a write that waits for room stops all reading, the receive buffers fill, and a peer whose
+#: receive buffer is full drops the segments that carry the acknowledgements its write waits for.
+#: Measured: a simulator's send to one segment waited 187 s (no acknowledgement taken in, TCP
+#: retransmission backoff 9, 114 KB unread on each of its links) after a start's discovery burst
+#: of ~190 KB each way on one link; the arm never started (docs/GRAPH.md "Links between hosts: TLS").
+TLS_SOCKET_BUFFER_BYTES = 4 * 1024 * 1024
 
 
 def profile_uses_tls(env=None) -> bool:
@@ -213,7 +223,8 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
     step's small messages waited for the peer's delayed acknowledgement (lockstep step latency
     median 49 ms against 8 ms over UDP, BENCHMARKS.md "TLS links"). ``verify_mode`` VERIFY_PEER applies to
     the connecting side; the accepting side's demand for a certificate comes from the process's
-    ``OPENSSL_CONF`` (``spawner.tls.openssl_conf_text``).
+    ``OPENSSL_CONF`` (``spawner.tls.openssl_conf_text``). Socket buffers of
+    :data:`TLS_SOCKET_BUFFER_BYTES` each way (why: there).
     """
     if not 0 <= int(domain_id) <= 232:
         raise ValueError(f"domain_id={domain_id!r}: must be in 0..232")
@@ -240,6 +251,8 @@ def tls_profile_xml(domain_id: int, *, address: str, listen_port, peers, cert, k
         <type>TCPv4</type>
         <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
         <enable_tcp_nodelay>true</enable_tcp_nodelay>
+        <sendBufferSize>{TLS_SOCKET_BUFFER_BYTES}</sendBufferSize>
+        <receiveBufferSize>{TLS_SOCKET_BUFFER_BYTES}</receiveBufferSize>
 {listen}        <tls>
 {own}          <verify_file>{_xml_text(ca)}</verify_file>
           <verify_mode><verify>VERIFY_PEER</verify><verify>VERIFY_FAIL_IF_NO_PEER_CERT</verify></verify_mode>

@@ -51,6 +51,8 @@ __all__ = ["SegmentNode", "main"]
 
 #: Wall time the final /diagnostics status may take to be acknowledged, for all nodes of a process, s.
 FINAL_ACK_S = 2.0
+#: Before the handshake, how often a segment whose endpoints are not all matched says which are not, s.
+WAIT_LOG_S = 10.0
 
 
 class SegmentNode(Node):
@@ -111,6 +113,7 @@ class SegmentNode(Node):
         self.host_lost_timeout = float(p["host_lost_timeout_s"])
         self.run_start_timeout = float(p["run_start_timeout_s"])
         self._t_created = time.monotonic()
+        self._wait_logged_at = self._t_created
         self._alive_at = None        # last sensor or run state (the simulator host's signs of life)
         self.run_phase = None
         self.run_end = None          # (exit status, line) once the run has ended for this node
@@ -145,6 +148,15 @@ class SegmentNode(Node):
                 and all(s.get_publisher_count() >= 1 for s in self.sub_nb.values())
                 and self.pub_state.get_subscription_count() >= len(self.sub_nb) + rec
                 and self.pub_cmd.get_subscription_count() >= 1 + rec)
+
+    def unmatched(self) -> str:
+        """What :meth:`matched` still waits for, one line ("" once matched): for a start that hangs."""
+        rec = 1 if self.expect_recorder else 0
+        want = [("sensor writers", self.sub_sensor.get_publisher_count(), 1)]
+        want += [(f"segment {j} state writers", s.get_publisher_count(), 1) for j, s in self.sub_nb.items()]
+        want += [("state readers", self.pub_state.get_subscription_count(), len(self.sub_nb) + rec),
+                 ("command readers", self.pub_cmd.get_subscription_count(), 1 + rec)]
+        return ", ".join(f"{what} {have} of {need}" for what, have, need in want if have < need)
 
     def timeout_due(self, now: float) -> bool:
         """A neighbour timeout (lockstep) or the neighbour deadline (real time) would fire now, before
@@ -184,6 +196,9 @@ class SegmentNode(Node):
                 if self._ready_sent_at is None:
                     self.get_logger().info("ready: subscriptions and publications matched")
                 self._ready_sent_at = now
+            elif self._ready_sent_at is None and now - self._wait_logged_at >= WAIT_LOG_S:
+                self._wait_logged_at = now
+                self.get_logger().info(f"waiting for matches: {self.unmatched() or 'none missing now'}")
             return
         if self._ready_sent_at is None and self.pub_cmd.get_subscription_count() >= 1:
             # Not needed to rejoin (the simulator waits for a segment again once it has caught
