@@ -32,9 +32,9 @@ from arm.names import segment_label
 from common.atomic import atomic_dir, atomic_file
 from common.errors import OutputExistsError, PlanError, SoftArmError
 
-__all__ = ["TlsError", "host_ports", "all_listeners", "peers_of", "make_certs", "ca_sha256_of", "preflight", "socket_buffer_warning", "apply",
-           "client_files", "strip_env", "openssl_conf_text", "start_listen_check", "listening_ports",
-           "UNENCRYPTED_ENV", "CLOCK_WATCH", "BRIDGE"]
+__all__ = ["TlsError", "host_ports", "all_listeners", "peers_of", "make_certs", "ca_sha256_of", "preflight",
+           "socket_buffer_warning", "apply", "client_files", "strip_env", "openssl_conf_text", "start_listen_check",
+           "listening_ports", "UNENCRYPTED_ENV", "CLOCK_WATCH", "BRIDGE"]
 
 #: Environment variables that make rmw_fastrtps add UDP or shared-memory transports beside the
 #: profile's TLS one (measured: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` did), or point a

@@ -5,9 +5,11 @@ memory off (every message between hosts crosses a veth link). 20 Hz is the rate 
 sustains on a 2-core machine that runs all three hosts (BENCHMARKS.md, "Real time at N = 10 across
 three hosts": 0 of 400 periods late at 20 Hz, 1.6 % at 25 Hz, 17 % at 50 Hz on the quiet machine).
 The gains are designed for that rate (the hand-made stable set of ``graph_fixtures`` written with
-its control rate, so the plan's ``rate`` and the gains agree). Pass: every host exits 0 and fewer
-than 1 % of the periods are late (a period with any command not in at its tick). The load average is
-in the failure message: the machine is shared, and a late period is a fact of the machine as much as of the graph.
+its control rate, so the plan's ``rate`` and the gains agree). Pass: every host exits 0, the clock
+holds, nobody is declared dead, nothing is missing, and most periods get every command (a loop
+whose links broke would hold them all). How few are late is the benchmark's question (a late
+period is a fact of the machine as much as of the graph: the 1 % above is
+``scripts/bench/multihost_realtime.py`` on a quiet machine); the load average is printed.
 Skipped with a one-line reason where namespaces cannot be made. A leased domain (``domain_id``).
 """
 
@@ -35,7 +37,8 @@ SPAWN_ARGS = ["--skip-check", "--no-plot", "--probe-timeout", "0"]
 
 RATE_HZ = 20.0
 DURATION_S = 20.0
-MAX_LATE_FRACTION = 0.01
+#: Late periods at most this fraction: a sanity bound that holds beside a CPU hog, not a rate.
+MAX_LATE_FRACTION = 0.5
 
 
 def _gains_at_rate() -> Path:
@@ -48,7 +51,7 @@ def _gains_at_rate() -> Path:
 
 # The 10.213.X.0/24 subnet is this module's own (fixed namespace names, one netns module at a time);
 # X is not the DDS domain, which is leased (the domain_id fixture) and written into the plan.
-def test_three_hosts_real_time_20hz_under_one_percent_late(tmp_path, domain_id):
+def test_three_hosts_real_time_20hz_keeps_its_clock_and_its_commands(tmp_path, domain_id):
     from spawner.netns import run_plan
     gains = _gains_at_rate()
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.80.1", "simulator": True, "recorder": True},
