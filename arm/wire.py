@@ -9,6 +9,7 @@ subscriptions, ``publish(bytes)``) and convert them here with :mod:`struct`:
 * :func:`encode_joint_state` writes the plain little-endian CDR (XCDR1, encapsulation
   ``CDR_LE``) that rclpy's ``serialize_message`` writes for the same fields, byte for byte up to
   the stray bytes after the message that rclpy's buffer may carry (``rosio.cdr.cdr_size``);
+* :func:`encode_clock` does the same for the simulator's ``/clock`` (``rosgraph_msgs/Clock``);
 * :func:`decode_joint_state` reads it back; for anything it does not read exactly (big-endian
   encapsulation, a truncated buffer, text that is not UTF-8 or holds a NUL) it returns None, and the node falls
   back to rclpy's ``deserialize_message``, so an odd payload is judged exactly as before.
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import struct
 
-__all__ = ["encode_joint_state", "decode_joint_state", "JointStateFields", "CDR_LE_HEADER"]
+__all__ = ["encode_joint_state", "decode_joint_state", "encode_clock", "JointStateFields", "CDR_LE_HEADER"]
 
 #: Encapsulation header of a plain little-endian CDR payload (representation id 0x0001, options 0).
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
@@ -139,15 +140,102 @@ def encode_joint_state(sec: int, nanosec: int, frame_id: str, names, position, v
     return st.pack(*args)
 
 
+_STAMP = struct.Struct("<iI")
+#: payload length -> {length of the first constant run: {its bytes: template}} of the layouts decoded
+#: so far (frame_id, names and array lengths); a template is ``(checks, arrays, frame_id, names)``,
+#: ``checks`` the (offset, bytes) of the other constant runs, ``arrays`` per array (offset, Struct)
+#: or None when empty. The first run (at offset 12, from frame_id's length to the first doubles)
+#: holds the names, so one dict look-up tells the layouts of one length apart.
+_TEMPLATES: dict = {}
+_TEMPLATE_LENGTHS = 256                  # payload lengths with templates
+_TEMPLATES_PER_LENGTH = 64
+
+
+def _template(frame_id: str, names: tuple, counts: tuple):
+    """``(size, first run, template)`` of a layout (:func:`_layout`): the bytes a payload of it has
+    at every offset but the stamp's and the doubles', with the zero padding
+    :func:`encode_joint_state` writes."""
+    st, blobs = _layout(frame_id, names, counts)
+    runs, arrays = [], []
+    p = 12
+    for blob, n in zip(blobs, counts):
+        if blob is None:
+            arrays.append(None)
+            continue
+        runs.append((p, blob))
+        p += len(blob)
+        arrays.append((p, _doubles(n)))
+        p += 8 * n
+    runs.append((p, blobs[3]))
+    return st.size, runs[0][1], (tuple(runs[1:]), tuple(arrays), frame_id, names)
+
+
+def _learn(f: JointStateFields, size: int) -> None:
+    counts = (len(f[4]), len(f[5]), len(f[6]))
+    if max(counts) > 64 or (len(_TEMPLATES) >= _TEMPLATE_LENGTHS and size not in _TEMPLATES):
+        return
+    tsize, first, tpl = _template(f[2], tuple(f[3]), counts)
+    if tsize != size:                    # stray bytes after the message: always the full reading
+        return
+    by_first = _TEMPLATES.setdefault(size, {}).setdefault(len(first), {})
+    if len(by_first) < _TEMPLATES_PER_LENGTH:
+        by_first.setdefault(first, tpl)
+
+
+_CLOCK = struct.Struct("<4siI")
+
+
+def encode_clock(sec: int, nanosec: int) -> bytes:
+    """The CDR payload of a ``rosgraph_msgs/Clock`` (one ``builtin_interfaces/Time``: int32 sec,
+    uint32 nanosec), the simulator's ``/clock`` of every step; byte for byte rclpy's.
+
+    Raises
+    ------
+    struct.error
+        A stamp outside int32 / uint32.
+    """
+    return _CLOCK.pack(CDR_LE_HEADER, sec, nanosec)
+
+
 def decode_joint_state(data):
     """The fields of a JointState payload (:class:`JointStateFields`), or None when this reader does
     not decode it exactly (then rclpy's ``deserialize_message`` is the judge).
+
+    A payload whose every byte outside the encapsulation options, the stamp and the doubles equals
+    that of a layout read before (same frame_id, names and array lengths, zero padding: what
+    :func:`encode_joint_state` writes) is read from that layout's template: the offsets are known,
+    and the same fields come out as from the full reading. Anything else gets the full reading,
+    which learns the layout.
 
     Parameters
     ----------
     data : bytes
         The serialized message, encapsulation header included (a raw subscription's sample).
     """
+    known = _TEMPLATES.get(len(data))
+    if known is not None and data[0] == 0 and data[1] == 1:
+        for size, by_first in known.items():
+            tpl = by_first.get(data[12:12 + size])
+            if tpl is None:
+                continue
+            for off, blob in tpl[0]:
+                if not data.startswith(blob, off):
+                    break
+            else:
+                sec, nsec = _STAMP.unpack_from(data, 4)
+                a0, a1, a2 = tpl[1]
+                return JointStateFields((sec, nsec, tpl[2], list(tpl[3]),
+                                         () if a0 is None else a0[1].unpack_from(data, a0[0]),
+                                         () if a1 is None else a1[1].unpack_from(data, a1[0]),
+                                         () if a2 is None else a2[1].unpack_from(data, a2[0])))
+    f = _decode_full(data)
+    if f is not None:
+        _learn(f, len(data))
+    return f
+
+
+def _decode_full(data):
+    """:func:`decode_joint_state` field by field (every length and alignment read from the buffer)."""
     end = len(data)
     if end < 16 or data[0] != 0 or data[1] != 1:
         return None

@@ -125,3 +125,88 @@ def test_a_truncated_step_message_is_left_to_rclpy():
 def test_an_entry_that_is_not_a_number_is_refused():
     with pytest.raises(struct.error):
         encode_joint_state(0, 0, "", ("segment_01",), ("x",), (0.0,), ())
+
+
+def _same(a, b):
+    """Two decodings are the same: both None, or equal fields with bit-identical doubles."""
+    if a is None or b is None:
+        return a is None and b is None
+    return tuple(a[:4]) == tuple(b[:4]) and all(_bits(x) == _bits(y) for x, y in zip(a[4:], b[4:]))
+
+
+STEP_LAYOUTS = [("", ("segment_05",), (0.1,), (-2.5,), ()),       # sensor / state
+                ("", ("segment_04",), (0.3,), (0.0,), ()),        # a neighbour's: same length
+                ("nominal", ("segment_05",), (), (), (3.25,)),     # command
+                ("fallback_left", ("segment_05",), (), (), (-1.0,)),
+                ("arm_base", tuple(f"segment_{i:02d}" for i in range(1, 41)),    # /arm/joint_states
+                 tuple(0.01 * i for i in range(40)), tuple(-0.02 * i for i in range(40)),
+                 (math.nan,) * 3 + tuple(float(i) for i in range(37)))]
+
+
+def test_a_learned_layout_is_read_from_its_template(monkeypatch):
+    """Once a layout has been read in full, a payload of it is read without the full reading, and
+    gives what rclpy's deserializer gives."""
+    import arm.wire as wire
+    for frame, names, pos, vel, eff in STEP_LAYOUTS:
+        assert decode_joint_state(encode_joint_state(1, 2, frame, names, pos, vel, eff)) is not None
+    full = wire._decode_full
+
+    def no_full_reading(data):
+        raise AssertionError("full reading of a learned layout")
+    monkeypatch.setattr(wire, "_decode_full", no_full_reading)
+    rng = random.Random(3)
+    for _ in range(200):
+        frame, names, pos, vel, eff = rng.choice(STEP_LAYOUTS)
+        vals = [tuple(rng.choice([rng.uniform(-9, 9), math.nan, -math.inf, -0.0]) for _ in a) for a in (pos, vel, eff)]
+        sec, nsec = rng.randint(-2**31, 2**31 - 1), rng.randint(0, 2**32 - 1)
+        data = encode_joint_state(sec, nsec, frame, names, *vals)
+        d = decode_joint_state(data)
+        ref = serialization.deserialize_message(data, JointState)
+        assert _same(d, _fields(ref)) and _same(d, full(data))
+        assert d.stamp_ns == sec * 1_000_000_000 + nsec
+
+
+def test_every_corrupted_step_payload_reads_as_the_full_reading_and_rclpy():
+    """A template only matches a payload whose every byte outside the stamp and the doubles is the
+    layout's: any other byte at any offset (the names, a length, the padding, the header) gets the
+    full reading, and what the reader returns is what rclpy reads (None: rclpy is the judge)."""
+    import arm.wire as wire
+    for frame, names, pos, vel, eff in STEP_LAYOUTS[:4]:
+        good = encode_joint_state(7, 10_000_000, frame, names, pos, vel, eff)
+        assert decode_joint_state(good) is not None        # learned
+        for off in range(len(good)):
+            for value in {0x00, 0x01, 0x30, 0xFF, good[off] ^ 0x20} - {good[off]}:
+                bad = bytearray(good)
+                bad[off] = value
+                bad = bytes(bad)
+                d = decode_joint_state(bad)
+                assert _same(d, wire._decode_full(bad)), (off, value)
+                if d is not None:
+                    assert _same(d, _fields(serialization.deserialize_message(bad, JointState))), (off, value)
+        for extra in (b"\x00", b"\x00" * 8):                # stray bytes after the message: full reading
+            assert _same(decode_joint_state(good + extra), wire._decode_full(good + extra))
+
+
+def test_rclpy_payloads_with_their_own_padding_read_the_same():
+    """rclpy's serializer leaves the padding uninitialised: such a payload misses the template and
+    is read in full, with the same result."""
+    rng = random.Random(11)
+    for _ in range(300):
+        m = _random_message(rng)
+        data = serialization.serialize_message(m)
+        assert _same(decode_joint_state(data), _fields(m))
+        assert _same(decode_joint_state(data), _fields(m))      # again: from a template if it matched
+
+
+def test_the_clock_is_byte_identical_to_rclpy():
+    from arm.wire import encode_clock
+    Clock = pytest.importorskip("rosgraph_msgs.msg").Clock
+    for sec, nsec in ((0, 0), (12, 340_000_000), (2**31 - 1, 2**32 - 1), (-5, 7)):
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = sec, nsec
+        ref = serialization.serialize_message(c)
+        assert encode_clock(sec, nsec) == ref[:cdr_size("rosgraph_msgs/msg/Clock", ref)]
+        back = serialization.deserialize_message(encode_clock(sec, nsec), Clock)
+        assert (back.clock.sec, back.clock.nanosec) == (sec, nsec)
+    with pytest.raises(struct.error):
+        encode_clock(2**31, 0)

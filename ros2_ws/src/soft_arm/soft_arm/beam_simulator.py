@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from array import array
 import signal
 import sys
 import time
@@ -45,7 +44,7 @@ from visualization_msgs.msg import Marker
 from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
 from arm.segment import Throttle
-from arm.wire import decode_joint_state, encode_joint_state
+from arm.wire import decode_joint_state, encode_clock, encode_joint_state
 from arm.simulator_core import SimulatorCore
 from arm.names import (APPLIED_TOPIC, DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, KICK_SERVICE, MARKER_TOPIC, NAMESPACE,
                        RESET_SERVICE, ROSTER_TOPIC, RUN_STATE_TOPIC, SIMULATOR_NODE, command_topic, parse_segment_label,
@@ -143,9 +142,6 @@ class BeamSimulator(Node):
         # The run's record: the whole arm every step (docs/GRAPH.md "The joint states"), one
         # message built once and refilled.
         self.pub_joints = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATES_QOS)
-        self._joints = JointState()
-        self._joints.header.frame_id = "arm_base"
-        self._joints.name = self._labels
         # Who may publish (docs/GRAPH.md): the own sensor writers first in the roster.
         self.core.set_own_publishers({pb.topic_name: own_gid(self, pb.topic_name) for pb in self.pub_sensor})
         self.pub_roster = self.create_publisher(String, ROSTER_TOPIC, ROSTER_QOS)
@@ -170,6 +166,7 @@ class BeamSimulator(Node):
         self.t_first_step_wall = None
         self.t_start_wall = time.time()
         self._label_tuples = [(label,) for label in self._labels]
+        self._all_labels = tuple(self._labels)
 
         self.out = Path(p["out_dir"]) if p["out_dir"] else None
         if self.out is not None:
@@ -294,37 +291,36 @@ class BeamSimulator(Node):
         """/clock, the N sensors and (every few steps) the marker for the current step k."""
         k, n = self.k, self.n
         sec, nsec = stamp_of_step(k, self.dt_ns)
-        c = Clock()
-        c.clock.sec, c.clock.nanosec = sec, nsec
-        self.pub_clock.publish(c)
+        # CDR bytes written directly (arm.wire), as rclpy's serializer would write them.
+        self.pub_clock.publish(encode_clock(sec, nsec))
         x = self.beam.x.tolist()
         names = self._label_tuples
         # The sensors go out first: every segment waits for its own, everything else can follow.
-        # CDR bytes written directly (arm.wire), as rclpy's serializer would write them.
-        for i in range(n):
-            data = encode_joint_state(sec, nsec, "", names[i], (x[i],), (x[n + i],), ())
-            self.pub_sensor[i].publish(data)
+        for i, pub in enumerate(self.pub_sensor):
+            pub.publish(encode_joint_state(sec, nsec, "", names[i], (x[i],), (x[n + i],), ()))
         now = time.monotonic()
         self.core.begin(now)             # real time: step 0's is the tick t0 of the loop's deadlines
         self.rec_pub_wall.append(now)
-        self.publish_joint_states()      # after the sensors: on no segment's path
+        self.publish_joint_states(sec, nsec, x)      # after the sensors: on no segment's path
         every = self.marker_every
         mk = self._marker(sec, nsec, x[:n]) if every > 0 and k % every == 0 else None
         if mk is not None:
             self.pub_marker.publish(mk)
             self.pub_applied.publish(self._applied(sec, nsec, x))
 
-    def publish_joint_states(self) -> None:
+    def publish_joint_states(self, sec=None, nsec=None, x=None) -> None:
         """``/arm/joint_states`` of the current step k: w, w_dot at t_k and the u applied over
-        [t_k-1, t_k) (nan where none came in; all nan at k = 0)."""
-        m, n = self._joints, self.n
-        m.header.stamp.sec, m.header.stamp.nanosec = stamp_of_step(self.k, self.dt_ns)
-        x = self.beam.x
-        # array('d', bytes): the message's setters take an array.array of doubles as it is.
-        m.position = array("d", x[:n].tobytes())
-        m.velocity = array("d", x[n:].tobytes())
-        m.effort = array("d", self.core.applied())
-        self.pub_joints.publish(m)
+        [t_k-1, t_k) (nan where none came in; all nan at k = 0), frame ``arm_base``.
+
+        ``sec, nsec`` (the stamp of step k) and ``x`` (the state as a list) when the caller has them.
+        """
+        n = self.n
+        if sec is None:
+            sec, nsec = stamp_of_step(self.k, self.dt_ns)
+        if x is None:
+            x = self.beam.x.tolist()
+        self.pub_joints.publish(encode_joint_state(sec, nsec, "arm_base", self._all_labels, x[:n], x[n:],
+                                                   self.core.applied()))
 
     def watch_graph(self, now: float) -> None:
         """Every ``POLL_S``: the command topics' writers to the rogue watch; the roster when it changed."""
@@ -502,9 +498,12 @@ class BeamSimulator(Node):
                     if not self._spin(ex, 0.01):
                         break
                     now = time.monotonic()
-                    self.publish_run_state(now=now)
+                    # About N + 1 spins per step: the periodic work is due only now and then.
+                    if now - self._run_state_at >= self.run_state_period:
+                        self.publish_run_state(now=now)
                     self.watch_graph(now)
-                    self.progress(now)
+                    if now - self._progress_at >= 1.0:
+                        self.progress(now)
                     if core.timed_out(now):
                         drain(ex, 3 * self.n + 8, rclpy.ok, lambda: self.callbacks)   # what is queued first
                         now = time.monotonic()

@@ -136,6 +136,7 @@ class SegmentNode(Node):
             self.sub_nb[j] = self.create_subscription(
                 JointState, state_topic(j, self.n), lambda m, j=j: self._on_neighbour(j, m), STEP_QOS, raw=True)
         self._names = (self.label,)
+        self._where = {j: f"segment {j} state" for j in self.sub_nb}
 
     # -- handshake ------------------------------------------------------------------------
     def matched(self) -> bool:
@@ -303,7 +304,7 @@ class SegmentNode(Node):
 
     def _on_neighbour(self, j: int, data: bytes) -> None:
         self.callbacks += 1
-        f = self._fields(data, f"segment {j} state")
+        f = self._fields(data, self._where[j])
         if f is None:
             return
         notes = self.core.on_neighbour(j, *f, time.monotonic())
