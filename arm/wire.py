@@ -131,20 +131,26 @@ def encode_joint_state(sec: int, nanosec: int, frame_id: str, names, position, v
         if len(_LAYOUTS) < 1024:
             _LAYOUTS[key] = lay
     st, blobs = lay
+    b0, b1, b2, b3 = blobs
+    # The two layouts of every step (a reading: position and velocity; a command: effort) packed
+    # in one call each; any other in general.
+    if b2 is None and b0 is not None and b1 is not None and counts[0] == 1 and counts[1] == 1:
+        return st.pack(CDR_LE_HEADER, sec, nanosec, b0, position[0], b1, velocity[0], b3)
+    if b0 is None and b1 is None and b2 is not None and counts[2] == 1:
+        return st.pack(CDR_LE_HEADER, sec, nanosec, b2, effort[0], b3)
     args = [CDR_LE_HEADER, sec, nanosec]
     for blob, arr in zip(blobs, (position, velocity, effort)):
         if blob is not None:
             args.append(blob)
             args.extend(arr)
-    args.append(blobs[3])
+    args.append(b3)
     return st.pack(*args)
 
 
-_STAMP = struct.Struct("<iI")
 #: payload length -> {length of the first constant run: {its bytes: template}} of the layouts decoded
-#: so far (frame_id, names and array lengths); a template is ``(checks, arrays, frame_id, names)``,
-#: ``checks`` the (offset, bytes) of the other constant runs, ``arrays`` per array (offset, Struct)
-#: or None when empty. The first run (at offset 12, from frame_id's length to the first doubles)
+#: so far (frame_id, names and array lengths); a template is ``(checks, values, slices, frame_id,
+#: names)``: ``checks`` the (offset, bytes) of the other constant runs, ``values`` the Struct that
+#: reads (sec, nanosec, doubles...) skipping the constant runs, ``slices`` the three arrays in them. The first run (at offset 12, from frame_id's length to the first doubles)
 #: holds the names, so one dict look-up tells the layouts of one length apart.
 _TEMPLATES: dict = {}
 _TEMPLATE_LENGTHS = 256                  # payload lengths with templates
@@ -156,18 +162,22 @@ def _template(frame_id: str, names: tuple, counts: tuple):
     at every offset but the stamp's and the doubles', with the zero padding
     :func:`encode_joint_state` writes."""
     st, blobs = _layout(frame_id, names, counts)
-    runs, arrays = [], []
-    p = 12
+    runs, fmt, slices = [], ["<4xiI"], []
+    p, v = 12, 2                         # payload offset; index in the values (sec, nsec, doubles)
     for blob, n in zip(blobs, counts):
         if blob is None:
-            arrays.append(None)
+            slices.append(slice(0, 0))
             continue
         runs.append((p, blob))
-        p += len(blob)
-        arrays.append((p, _doubles(n)))
-        p += 8 * n
+        fmt.append(f"{len(blob)}x{n}d")
+        p += len(blob) + 8 * n
+        slices.append(slice(v, v + n))
+        v += n
     runs.append((p, blobs[3]))
-    return st.size, runs[0][1], (tuple(runs[1:]), tuple(arrays), frame_id, names)
+    fmt.append(f"{len(blobs[3])}x")
+    values = struct.Struct("".join(fmt))
+    assert values.size == st.size
+    return st.size, runs[0][1], (tuple(runs[1:]), values, tuple(slices), frame_id, names)
 
 
 def _learn(f: JointStateFields, size: int) -> None:
@@ -222,12 +232,9 @@ def decode_joint_state(data):
                 if not data.startswith(blob, off):
                     break
             else:
-                sec, nsec = _STAMP.unpack_from(data, 4)
-                a0, a1, a2 = tpl[1]
-                return JointStateFields((sec, nsec, tpl[2], list(tpl[3]),
-                                         () if a0 is None else a0[1].unpack_from(data, a0[0]),
-                                         () if a1 is None else a1[1].unpack_from(data, a1[0]),
-                                         () if a2 is None else a2[1].unpack_from(data, a2[0])))
+                v = tpl[1].unpack(data)
+                s0, s1, s2 = tpl[2]
+                return JointStateFields((v[0], v[1], tpl[3], list(tpl[4]), v[s0], v[s1], v[s2]))
     f = _decode_full(data)
     if f is not None:
         _learn(f, len(data))
