@@ -150,8 +150,9 @@ def encode_joint_state(sec: int, nanosec: int, frame_id: str, names, position, v
 #: payload length -> {length of the first constant run: {its bytes: template}} of the layouts decoded
 #: so far (frame_id, names and array lengths); a template is ``(checks, values, slices, frame_id,
 #: names)``: ``checks`` the (offset, bytes) of the other constant runs, ``values`` the Struct that
-#: reads (sec, nanosec, doubles...) skipping the constant runs, ``slices`` the three arrays in them. The first run (at offset 12, from frame_id's length to the first doubles)
-#: holds the names, so one dict look-up tells the layouts of one length apart.
+#: reads (sec, nanosec, doubles...) skipping the constant runs, ``slices`` the three arrays in them.
+#: The first run (at offset 12, from frame_id's length to the first doubles) holds the names, so
+#: one dict look-up tells the layouts of one length apart.
 _TEMPLATES: dict = {}
 _TEMPLATE_LENGTHS = 256                  # payload lengths with templates
 _TEMPLATES_PER_LENGTH = 64
