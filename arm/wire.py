@@ -181,11 +181,21 @@ def _template(frame_id: str, names: tuple, counts: tuple):
     return st.size, runs[0][1], (tuple(runs[1:]), values, tuple(slices), frame_id, names)
 
 
+_LOOKED_AT: set = set()                 # (size, frame_id, names, counts) of the payloads _learn has seen
+_LOOKED_AT_MAX = 4096
+
+
 def _learn(f: JointStateFields, size: int) -> None:
+    """Make the template of a payload read in full; once per (size, layout): a payload that misses
+    its template (rclpy's padding bytes, stray bytes after the message) is not looked at again."""
     counts = (len(f[4]), len(f[5]), len(f[6]))
-    if max(counts) > 64 or (len(_TEMPLATES) >= _TEMPLATE_LENGTHS and size not in _TEMPLATES):
+    key = (size, f[2], tuple(f[3]), counts)
+    if key in _LOOKED_AT or len(_LOOKED_AT) >= _LOOKED_AT_MAX or max(counts) > 64:
         return
-    tsize, first, tpl = _template(f[2], tuple(f[3]), counts)
+    _LOOKED_AT.add(key)
+    if len(_TEMPLATES) >= _TEMPLATE_LENGTHS and size not in _TEMPLATES:
+        return
+    tsize, first, tpl = _template(f[2], key[2], counts)
     if tsize != size:                    # stray bytes after the message: always the full reading
         return
     by_first = _TEMPLATES.setdefault(size, {}).setdefault(len(first), {})

@@ -210,3 +210,20 @@ def test_the_clock_is_byte_identical_to_rclpy():
         assert (back.clock.sec, back.clock.nanosec) == (sec, nsec)
     with pytest.raises(struct.error):
         encode_clock(2**31, 0)
+
+
+def test_a_payload_that_misses_its_template_is_learned_from_once(monkeypatch):
+    """rclpy's own payloads (uninitialised padding, stray bytes after the message) miss the
+    template: they are read in full each time, but the layout is built at most once."""
+    import arm.wire as wire
+    built = []
+    real = wire._template
+    monkeypatch.setattr(wire, "_template", lambda *a: built.append(a) or real(*a))
+    m = JointState()
+    m.header.frame_id = "a frame only this test uses"
+    m.name = ["segment_03"]
+    m.position, m.velocity = [0.5], [0.25]
+    data = serialization.serialize_message(m) + b"\x07" * 3      # stray bytes: never a template
+    for _ in range(5):
+        assert _same(decode_joint_state(data), _fields(m))
+    assert len(built) <= 1
