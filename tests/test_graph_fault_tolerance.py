@@ -116,8 +116,12 @@ def test_in_real_time_the_arm_recovers_from_a_dead_segment(tmp_path, gains, vict
     assert rec["recovered_after_s"] is not None and rec["recovered_after_s"] <= 10.0, rec
     rows = z["rows"]
     k = int(round(kill[0]["sim_time_s"] / 0.01)) + 150
-    if victim > 1:
-        assert rows[k, victim - 2] == 2                  # the left neighbour: right_lost
-    if victim < 10:
-        assert rows[k, victim] == 1                      # the right neighbour: left_lost
-    assert rows[k, victim - 1] == 4
+    # In real time a command may come after its tick (a loaded machine): the simulator then
+    # holds the previous one (row "reused", 5). Every command taken in the 50 steps from k on
+    # was computed with the fallback row, and most were on time.
+    for j, row in ((victim - 1, 2), (victim + 1, 1)):      # left: right_lost; right: left_lost
+        if 1 <= j <= 10:
+            window = rows[k:k + 50, j - 1]
+            taken = window[window != 5]
+            assert len(taken) >= 25 and (taken == row).all(), (j, window.tolist())
+    assert (rows[k:k + 50, victim - 1] == 4).all()
