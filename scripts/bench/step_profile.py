@@ -173,11 +173,50 @@ def table(prof: dict) -> str:
     return "\n".join(lines)
 
 
+def side_by_side(rows: list, labels: dict) -> str:
+    """Per (N, mode, role): the median over runs of each piece, us per step, tree by tree."""
+    import statistics
+    groups = {}
+    for r in rows:
+        for role, prof in r.items():
+            if isinstance(prof, dict) and "pieces" in prof:
+                key = (r["n"], r["mode"], "segment" if role.startswith("segment") else role)
+                groups.setdefault(key, {}).setdefault(r["tree"], []).append((prof, r))
+    out = []
+    for (n, mode, role), trees in groups.items():
+        names = list(trees)
+        head = [labels.get(t, Path(t).name) for t in names]
+        out.append(f"\n{role}, N = {n}, {mode} (median of {', '.join(str(len(trees[t])) for t in names)} runs; "
+                   f"us per step of the main thread's CPU)\n")
+        out.append("| piece | " + " | ".join(head) + (" | ratio |" if len(names) == 2 else " |"))
+        out.append("|---|" + "---|" * (len(names) + (1 if len(names) == 2 else 0)))
+
+        def med(t, piece):
+            vals = []
+            for prof, _ in trees[t]:
+                st = prof["steps"]
+                vals.append(prof["main_thread_ns"] / st / 1e3 if piece is None
+                            else prof["pieces"].get(piece, [0, 0])[0] / st / 1e3)
+            return statistics.median(vals)
+        pieces = sorted({k for t in names for prof, _ in trees[t] for k in prof["pieces"]},
+                        key=lambda k: -med(names[-1], k))
+        for piece in [None] + pieces:
+            vals = [med(t, piece) for t in names]
+            if max(vals) < 1.0:
+                continue
+            ratio = f" {vals[0] / vals[1]:.2f} |" if len(names) == 2 and vals[1] > 0 else ""
+            out.append(f"| {piece or '**main thread, total**'} | " + " | ".join(f"{v:.0f}" for v in vals) + " |"
+                       + ratio)
+        loads = [f"{r['loadavg_before'][0]:.1f}" for t in names for _, r in trees[t]]
+        out.append(f"\n1-minute load before each run: {', '.join(loads)}")
+    return "\n".join(out)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tree", type=Path, default=ROOT)
     ap.add_argument("--n", type=int, default=10)
-    ap.add_argument("--gains", type=Path, required=False)
+    ap.add_argument("--gains", type=Path, default=None, help="gain directory (required for a run)")
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     ap.add_argument("--segment", default="segment_05")
@@ -186,7 +225,13 @@ def main() -> int:
     ap.add_argument("--spawn-args", default="")
     ap.add_argument("--json", type=Path, default=None, help="append the result as one JSON line")
     ap.add_argument("--report", type=Path, default=None, help="print the tables of a results file")
+    ap.add_argument("--compare", type=Path, default=None, help="print the medians of a results file side by side")
+    ap.add_argument("--label", action="append", default=[], metavar="PATH=NAME", help="--compare: tree PATH as NAME")
     a = ap.parse_args()
+    if a.compare:
+        rows = [json.loads(line) for line in a.compare.read_text().splitlines() if line.strip()]
+        print(side_by_side(rows, dict(x.split("=", 1) for x in a.label)))
+        return 0
     if a.report:
         for line in a.report.read_text().splitlines():
             r = json.loads(line)
@@ -196,6 +241,8 @@ def main() -> int:
                 if isinstance(r[k], dict) and "pieces" in r[k]:
                     print(table(r[k]))
         return 0
+    if a.gains is None:
+        ap.error("--gains is required for a run")
     r = run(a.tree.resolve(), a.n, a.duration, a.gains.resolve(), a.mode, a.segment, a.domain_id, not a.no_bag,
             a.spawn_args.split())
     for k in sorted(r):

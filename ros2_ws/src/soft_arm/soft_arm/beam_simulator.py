@@ -139,8 +139,8 @@ class BeamSimulator(Node):
         # viewer colours the beam without subscribing to N command topics at the full rate.
         self.pub_applied = self.create_publisher(JointState, APPLIED_TOPIC, MARKER_QOS)
         self.pub_run_state = self.create_publisher(String, RUN_STATE_TOPIC, RUN_STATE_QOS)
-        # The run's record: the whole arm every step (docs/GRAPH.md "The joint states"), one
-        # message built once and refilled.
+        # The run's record: the whole arm every step (docs/GRAPH.md "The joint states"), as CDR
+        # bytes (arm.wire): rclpy's conversion of 3 x N doubles and N names cost more.
         self.pub_joints = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATES_QOS)
         # Who may publish (docs/GRAPH.md): the own sensor writers first in the roster.
         self.core.set_own_publishers({pb.topic_name: own_gid(self, pb.topic_name) for pb in self.pub_sensor})
