@@ -12,7 +12,9 @@ subscriptions, ``publish(bytes)``) and convert them here with :mod:`struct`:
 * :func:`encode_clock` does the same for the simulator's ``/clock`` (``rosgraph_msgs/Clock``);
 * :func:`decode_joint_state` reads it back; for anything it does not read exactly (big-endian
   encapsulation, a truncated buffer, text that is not UTF-8 or holds a NUL) it returns None, and the node falls
-  back to rclpy's ``deserialize_message``, so an odd payload is judged exactly as before.
+  back to rclpy's ``deserialize_message``, so an odd payload is judged exactly as before. A
+  payload of a layout read before (every byte but the stamp's and the doubles' the same) is read
+  from that layout's template: a dict look-up and one ``unpack`` instead of the walk.
 
 Alignment follows XCDR1: offsets count from the end of the 4-byte encapsulation header, a
 length is 4-aligned, the doubles of a non-empty sequence 8-aligned (an empty one adds no
