@@ -9,9 +9,12 @@ subscriptions, ``publish(bytes)``) and convert them here with :mod:`struct`:
 * :func:`encode_joint_state` writes the plain little-endian CDR (XCDR1, encapsulation
   ``CDR_LE``) that rclpy's ``serialize_message`` writes for the same fields, byte for byte up to
   the stray bytes after the message that rclpy's buffer may carry (``rosio.cdr.cdr_size``);
+* :func:`encode_clock` does the same for the simulator's ``/clock`` (``rosgraph_msgs/Clock``);
 * :func:`decode_joint_state` reads it back; for anything it does not read exactly (big-endian
   encapsulation, a truncated buffer, text that is not UTF-8 or holds a NUL) it returns None, and the node falls
-  back to rclpy's ``deserialize_message``, so an odd payload is judged exactly as before.
+  back to rclpy's ``deserialize_message``, so an odd payload is judged exactly as before. A
+  payload of a layout read before (every byte but the stamp's and the doubles' the same) is read
+  from that layout's template: a dict look-up and one ``unpack`` instead of the walk.
 
 Alignment follows XCDR1: offsets count from the end of the 4-byte encapsulation header, a
 length is 4-aligned, the doubles of a non-empty sequence 8-aligned (an empty one adds no
@@ -22,7 +25,7 @@ from __future__ import annotations
 
 import struct
 
-__all__ = ["encode_joint_state", "decode_joint_state", "JointStateFields", "CDR_LE_HEADER"]
+__all__ = ["encode_joint_state", "decode_joint_state", "encode_clock", "JointStateFields", "CDR_LE_HEADER"]
 
 #: Encapsulation header of a plain little-endian CDR payload (representation id 0x0001, options 0).
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
@@ -130,24 +133,129 @@ def encode_joint_state(sec: int, nanosec: int, frame_id: str, names, position, v
         if len(_LAYOUTS) < 1024:
             _LAYOUTS[key] = lay
     st, blobs = lay
+    b0, b1, b2, b3 = blobs
+    # The two layouts of every step (a reading: position and velocity; a command: effort) packed
+    # in one call each; any other in general.
+    if b2 is None and b0 is not None and b1 is not None and counts[0] == 1 and counts[1] == 1:
+        return st.pack(CDR_LE_HEADER, sec, nanosec, b0, position[0], b1, velocity[0], b3)
+    if b0 is None and b1 is None and b2 is not None and counts[2] == 1:
+        return st.pack(CDR_LE_HEADER, sec, nanosec, b2, effort[0], b3)
     args = [CDR_LE_HEADER, sec, nanosec]
     for blob, arr in zip(blobs, (position, velocity, effort)):
         if blob is not None:
             args.append(blob)
             args.extend(arr)
-    args.append(blobs[3])
+    args.append(b3)
     return st.pack(*args)
+
+
+#: payload length -> {length of the first constant run: {its bytes: template}} of the layouts decoded
+#: so far (frame_id, names and array lengths); a template is ``(checks, values, slices, frame_id,
+#: names)``: ``checks`` the (offset, bytes) of the other constant runs, ``values`` the Struct that
+#: reads (sec, nanosec, doubles...) skipping the constant runs, ``slices`` the three arrays in them.
+#: The first run (at offset 12, from frame_id's length to the first doubles) holds the names, so
+#: one dict look-up tells the layouts of one length apart.
+_TEMPLATES: dict = {}
+_TEMPLATE_LENGTHS = 256                  # payload lengths with templates
+_TEMPLATES_PER_LENGTH = 64
+
+
+def _template(frame_id: str, names: tuple, counts: tuple):
+    """``(size, first run, template)`` of a layout (:func:`_layout`): the bytes a payload of it has
+    at every offset but the stamp's and the doubles', with the zero padding
+    :func:`encode_joint_state` writes."""
+    st, blobs = _layout(frame_id, names, counts)
+    runs, fmt, slices = [], ["<4xiI"], []
+    p, v = 12, 2                         # payload offset; index in the values (sec, nsec, doubles)
+    for blob, n in zip(blobs, counts):
+        if blob is None:
+            slices.append(slice(0, 0))
+            continue
+        runs.append((p, blob))
+        fmt.append(f"{len(blob)}x{n}d")
+        p += len(blob) + 8 * n
+        slices.append(slice(v, v + n))
+        v += n
+    runs.append((p, blobs[3]))
+    fmt.append(f"{len(blobs[3])}x")
+    values = struct.Struct("".join(fmt))
+    assert values.size == st.size
+    return st.size, runs[0][1], (tuple(runs[1:]), values, tuple(slices), frame_id, names)
+
+
+_LOOKED_AT: set = set()                 # (size, frame_id, names, counts) of the payloads _learn has seen
+_LOOKED_AT_MAX = 4096
+
+
+def _learn(f: JointStateFields, size: int) -> None:
+    """Make the template of a payload read in full; once per (size, layout): a payload that misses
+    its template (rclpy's padding bytes, stray bytes after the message) is not looked at again."""
+    counts = (len(f[4]), len(f[5]), len(f[6]))
+    key = (size, f[2], tuple(f[3]), counts)
+    if key in _LOOKED_AT or len(_LOOKED_AT) >= _LOOKED_AT_MAX or max(counts) > 64:
+        return
+    _LOOKED_AT.add(key)
+    if len(_TEMPLATES) >= _TEMPLATE_LENGTHS and size not in _TEMPLATES:
+        return
+    tsize, first, tpl = _template(f[2], key[2], counts)
+    if tsize != size:                    # stray bytes after the message: always the full reading
+        return
+    by_first = _TEMPLATES.setdefault(size, {}).setdefault(len(first), {})
+    if len(by_first) < _TEMPLATES_PER_LENGTH:
+        by_first.setdefault(first, tpl)
+
+
+_CLOCK = struct.Struct("<4siI")
+
+
+def encode_clock(sec: int, nanosec: int) -> bytes:
+    """The CDR payload of a ``rosgraph_msgs/Clock`` (one ``builtin_interfaces/Time``: int32 sec,
+    uint32 nanosec), the simulator's ``/clock`` of every step; byte for byte rclpy's.
+
+    Raises
+    ------
+    struct.error
+        A stamp outside int32 / uint32.
+    """
+    return _CLOCK.pack(CDR_LE_HEADER, sec, nanosec)
 
 
 def decode_joint_state(data):
     """The fields of a JointState payload (:class:`JointStateFields`), or None when this reader does
     not decode it exactly (then rclpy's ``deserialize_message`` is the judge).
 
+    A payload whose every byte outside the encapsulation options, the stamp and the doubles equals
+    that of a layout read before (same frame_id, names and array lengths, zero padding: what
+    :func:`encode_joint_state` writes) is read from that layout's template: the offsets are known,
+    and the same fields come out as from the full reading. Anything else gets the full reading,
+    which learns the layout.
+
     Parameters
     ----------
     data : bytes
         The serialized message, encapsulation header included (a raw subscription's sample).
     """
+    known = _TEMPLATES.get(len(data))
+    if known is not None and data[0] == 0 and data[1] == 1:
+        for size, by_first in known.items():
+            tpl = by_first.get(data[12:12 + size])
+            if tpl is None:
+                continue
+            for off, blob in tpl[0]:
+                if not data.startswith(blob, off):
+                    break
+            else:
+                v = tpl[1].unpack(data)
+                s0, s1, s2 = tpl[2]
+                return JointStateFields((v[0], v[1], tpl[3], list(tpl[4]), v[s0], v[s1], v[s2]))
+    f = _decode_full(data)
+    if f is not None:
+        _learn(f, len(data))
+    return f
+
+
+def _decode_full(data):
+    """:func:`decode_joint_state` field by field (every length and alignment read from the buffer)."""
     end = len(data)
     if end < 16 or data[0] != 0 or data[1] != 1:
         return None
