@@ -413,7 +413,9 @@ def test_only_a_certificate_of_the_plans_ca_joins(tls_run):
     st = {}
     for name, (rc, o, e) in res["strangers"].items():
         assert rc == 0, (name, e)
-        st[name] = json.loads(o.strip().splitlines()[-1])
+        # Its report line; Fast DDS logs to the same stdout, also after it (a failed handshake
+        # at the stranger's shutdown: "[RTCP_TLS Error] Handshake failed: ...").
+        st[name] = json.loads(next(x for x in reversed(o.splitlines()) if x.startswith('{"name": ')))
     ok = st["stranger_ok"]
     assert res["control_joined"] and res["rogues_while_running"], res
     # The control: a certificate of the plan's CA sees the arm and receives its state ...
