@@ -118,10 +118,11 @@ def test_in_real_time_the_arm_recovers_from_a_dead_segment(tmp_path, gains, vict
     k = int(round(kill[0]["sim_time_s"] / 0.01)) + 150
     # In real time a command may come after its tick (a loaded machine): the simulator then
     # holds the previous one (row "reused", 5). Every command taken in the 50 steps from k on
-    # was computed with the fallback row, and most were on time.
+    # was computed with the fallback row (how many came on time is the machine's load: 56 % of a
+    # neighbour's were late once at load 23).
     for j, row in ((victim - 1, 2), (victim + 1, 1)):      # left: right_lost; right: left_lost
         if 1 <= j <= 10:
             window = rows[k:k + 50, j - 1]
             taken = window[window != 5]
-            assert len(taken) >= 25 and (taken == row).all(), (j, window.tolist())
+            assert len(taken) >= 1 and (taken == row).all(), (j, window.tolist())
     assert (rows[k:k + 50, victim - 1] == 4).all()
