@@ -150,3 +150,27 @@ def test_the_spawner_never_replaces_a_run_or_a_users_directory(tmp_path, capsys)
     (user / "notes.txt").write_text("keep")
     line = _refused(spawn_in_process(capsys, "--n", 4, "--gains", gains_for(4), "--skip-check", "--out", user))
     assert "notes.txt" in line and sorted(p.name for p in user.iterdir()) == ["notes.txt"]
+
+
+def test_a_segment_that_waits_for_its_peers_says_which_it_still_waits_for(domain_id):
+    """A segment alone on its domain: after WAIT_LOG_S it names every endpoint not matched (a start that hangs)."""
+    import select
+    import signal
+    from soft_arm.segment_node import WAIT_LOG_S
+    argv = [PY, "-m", "soft_arm.segment_node", "--ros-args", "-r", "__ns:=/arm", "-r", "__node:=segment_02",
+            "--params-file", str(gains_for(4) / "segment_02.yaml")]
+    p = subprocess.Popen(argv, cwd=ROOT, env=node_env({"ROS_DOMAIN_ID": str(domain_id)}), stderr=subprocess.PIPE,
+                         stdout=subprocess.DEVNULL, text=True)
+    line, t_end = "", time.monotonic() + WAIT_LOG_S + 30.0
+    try:
+        while time.monotonic() < t_end and "waiting for matches" not in line:
+            if select.select([p.stderr], [], [], 1.0)[0]:
+                line = p.stderr.readline() or line
+    finally:
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=30)
+    assert "waiting for matches: " in line, line
+    missing = line.split("waiting for matches: ", 1)[1]
+    for what in ("sensor writers 0 of 1", "segment 1 state writers 0 of 1", "segment 3 state writers 0 of 1",
+                 "state readers 0 of ", "command readers 0 of "):
+        assert what in missing, line
