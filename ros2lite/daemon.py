@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 from common.atomic import atomic_file
+from common.procs import process_alive
 from common.pythonpath import child_pythonpath
 from ros2lite.cliargs import discovery_timeout
 
@@ -177,19 +178,6 @@ def _daemon_pid(key: str) -> int | None:
         return None
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def stop(key: str | None = None) -> bool:
     """Stop this environment's daemon; False if none was running.
 
@@ -204,7 +192,7 @@ def stop(key: str | None = None) -> bool:
     except DaemonError:
         return False
     t_end = time.monotonic() + 20.0
-    while time.monotonic() < t_end and (socket_path(key).exists() or (pid is not None and _alive(pid))):
+    while time.monotonic() < t_end and (socket_path(key).exists() or (pid is not None and process_alive(pid))):
         time.sleep(0.02)
     return True
 

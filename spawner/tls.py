@@ -220,18 +220,19 @@ def socket_buffer_warning(name: str, proc_sys: Path = Path("/proc/sys/net/core")
     process's TCP I/O thread (docs/GRAPH.md "Links between hosts: TLS").
     """
     from soft_arm.dds import TLS_SOCKET_BUFFER_BYTES  # soft_arm pins BLAS on import: loaded only where used
-    low = []
+    low = {}
     for key in ("wmem_max", "rmem_max"):
         try:
             v = int((proc_sys / key).read_text().split()[0])
         except (OSError, ValueError, IndexError):
             continue
         if v < TLS_SOCKET_BUFFER_BYTES:
-            low.append(f"net.core.{key} = {v}")
+            low[f"net.core.{key}"] = v
     if not low:
         return None
-    fix = " ".join(f"{k.split(' = ')[0]}={TLS_SOCKET_BUFFER_BYTES}" for k in low)
-    return (f"warning: host {name}: {', '.join(low)} B, below the {TLS_SOCKET_BUFFER_BYTES} B the TLS links ask "
+    fix = " ".join(f"{k}={TLS_SOCKET_BUFFER_BYTES}" for k in low)
+    have = ", ".join(f"{k} = {v}" for k, v in low.items())
+    return (f"warning: host {name}: {have} B, below the {TLS_SOCKET_BUFFER_BYTES} B the TLS links ask "
             f"for: smaller socket buffers, a start more likely to stall (sysctl -w {fix})")
 
 

@@ -20,6 +20,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common.procs import process_alive  # noqa: E402
 from graph_fixtures import domain_lease, node_env, spawned_arm  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
@@ -70,7 +71,7 @@ def ddir():
         if sock.exists():
             sock.unlink()               # a daemon ends when its socket file is removed
         for _ in range(100):
-            if not _alive(pid):
+            if not process_alive(pid):
                 break
             time.sleep(0.05)
         else:
@@ -79,15 +80,6 @@ def ddir():
     shutil.rmtree(d, ignore_errors=True)
 
 
-def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:   # a zombie (exited, not reaped by its detached parent) counts as gone
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _env(arm, ddir, **extra):

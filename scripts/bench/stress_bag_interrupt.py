@@ -55,17 +55,10 @@ PY = sys.executable
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
 
+from common.procs import process_alive  # noqa: E402
+
 KINDS = ("sigint", "sigterm", "kill_spawner", "kill_simulator")
 WEIGHTS = (0.35, 0.35, 0.15, 0.15)
-
-
-def _alive(pid: int) -> bool:
-    """Whether ``pid`` is a live process (a zombie counts as gone)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _pids(run: Path) -> dict:
@@ -166,7 +159,7 @@ def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
             sp.kill()
         else:
             sim = pids.get("beam_simulator")
-            if sim and _alive(sim):
+            if sim and process_alive(sim):
                 os.kill(sim, signal.SIGKILL)
             else:
                 rec["outcome"] = "no_simulator_yet"
@@ -182,9 +175,9 @@ def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
     # Every child must be gone (after a spawner SIGKILL they stop on their PDEATHSIG SIGTERM).
     pids = _pids(run)
     t_wait = time.monotonic() + 20
-    while any(_alive(p) for p in pids.values()) and time.monotonic() < t_wait:
+    while any(process_alive(p) for p in pids.values()) and time.monotonic() < t_wait:
         time.sleep(0.1)
-    left = [name for name, p in pids.items() if _alive(p)]
+    left = [name for name, p in pids.items() if process_alive(p)]
     if left:
         rec["problems"].append(f"processes outlived the run: {left}")
         for name in left:

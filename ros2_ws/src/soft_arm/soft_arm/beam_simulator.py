@@ -70,6 +70,8 @@ PARAMS = {p.name: (p.default, p.description) for p in SIMULATOR_PARAMS}
 #: After a stop signal, s: time for the final run state to be acknowledged (2 s at most) and the
 #: segments' final statuses (``final_status_timeout_s``, 5 s) before the context goes down.
 GRACE_S = 8.0
+#: How often the run's progress file is rewritten, s (a display: docs/GRAPH.md "Progress on a terminal").
+PROGRESS_PERIOD_S = 1.0
 
 
 class _Stop(Exception):
@@ -402,7 +404,7 @@ class BeamSimulator(Node):
     def progress(self, now) -> None:
         """Once a second, the run's progress to ``progress_file`` (temp file, rename; no fsync: it
         is a display, rewritten a second later)."""
-        if not self._progress or now - self._progress_at < 1.0:
+        if not self._progress or now - self._progress_at < PROGRESS_PERIOD_S:
             return
         self._progress_at = now
         c = self.core
@@ -506,7 +508,7 @@ class BeamSimulator(Node):
                     if now - self._run_state_at >= self.run_state_period:
                         self.publish_run_state(now=now)
                     self.watch_graph(now)
-                    if now - self._progress_at >= 1.0:
+                    if now - self._progress_at >= PROGRESS_PERIOD_S:
                         self.progress(now)
                     if core.timed_out(now):
                         drain(ex, 3 * self.n + 8, rclpy.ok, lambda: self.callbacks)   # what is queued first

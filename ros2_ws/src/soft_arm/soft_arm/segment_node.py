@@ -142,22 +142,22 @@ class SegmentNode(Node):
         self._where = {j: f"segment {j} state" for j in self.sub_nb}
 
     # -- handshake ------------------------------------------------------------------------
+    def _matches(self):
+        """(what, matched count, count needed) of each endpoint the handshake waits for, lazily."""
+        rec = 1 if self.expect_recorder else 0     # the recorder reads state and command too
+        yield "sensor writers", self.sub_sensor.get_publisher_count(), 1
+        for j, s in self.sub_nb.items():
+            yield f"segment {j} state writers", s.get_publisher_count(), 1
+        yield "state readers", self.pub_state.get_subscription_count(), len(self.sub_nb) + rec
+        yield "command readers", self.pub_cmd.get_subscription_count(), 1 + rec
+
     def matched(self) -> bool:
         """Own subscriptions see their publishers and own publishers see their readers."""
-        rec = 1 if self.expect_recorder else 0     # the recorder reads state and command too
-        return (self.sub_sensor.get_publisher_count() >= 1
-                and all(s.get_publisher_count() >= 1 for s in self.sub_nb.values())
-                and self.pub_state.get_subscription_count() >= len(self.sub_nb) + rec
-                and self.pub_cmd.get_subscription_count() >= 1 + rec)
+        return all(have >= need for _, have, need in self._matches())
 
     def unmatched(self) -> str:
         """What :meth:`matched` still waits for, one line ("" once matched): for a start that hangs."""
-        rec = 1 if self.expect_recorder else 0
-        want = [("sensor writers", self.sub_sensor.get_publisher_count(), 1)]
-        want += [(f"segment {j} state writers", s.get_publisher_count(), 1) for j, s in self.sub_nb.items()]
-        want += [("state readers", self.pub_state.get_subscription_count(), len(self.sub_nb) + rec),
-                 ("command readers", self.pub_cmd.get_subscription_count(), 1 + rec)]
-        return ", ".join(f"{what} {have} of {need}" for what, have, need in want if have < need)
+        return ", ".join(f"{what} {have} of {need}" for what, have, need in self._matches() if have < need)
 
     def timeout_due(self, now: float) -> bool:
         """A neighbour timeout (lockstep) or the neighbour deadline (real time) would fire now, before
