@@ -201,15 +201,33 @@ class CosseratPlant:
         self.spec = spec
         self.n = n = spec.n
         self.dt = float(dt)
+        m, G = self._checked(dt, initial_condition, elements_per_segment, margin, shear_modulus)
+        self.env = environment or Environment()
+        self.m, self.margin, self.G, self.clamp_offset = int(m), float(margin), G, float(clamp_offset)
+        self.initial_condition, self.amplitude = initial_condition, amplitude
+        self._discretise()
+        self._build_system()
+        self._map_segments()
+        self.u_held = np.zeros(n)
+        #: A lab-frame y force on the tip node, N, held with the inputs (static checks; 0 in use).
+        self.tip_force = 0.0
+        self.first_step_s = None
+        self._set_shape()
+        self._saved = [np.array(a, copy=True) for a in self._state_arrays()]
+        self.x0 = self._readout()
+        self.x = self.x0.copy()
+
+    # -- construction ------------------------------------------------------------------------
+    def _checked(self, dt, initial_condition, elements_per_segment, margin, shear_modulus):
+        """The arguments validated; returns ``(elements per segment, G in Pa)``."""
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ParameterError("dt", dt, "control period must be > 0 (s)")
         if initial_condition not in INITIAL_CONDITIONS:
             raise ParameterError("initial-condition", initial_condition,
                                  f"must be one of {', '.join(INITIAL_CONDITIONS)}")
-        self.env = environment or Environment()
-        p = spec.params
+        p = self.spec.params
         if elements_per_segment is None:
-            elements_per_segment = max(DEFAULT_ELEMENTS_PER_SEGMENT, math.ceil(MIN_ELEMENTS / n))
+            elements_per_segment = max(DEFAULT_ELEMENTS_PER_SEGMENT, math.ceil(MIN_ELEMENTS / self.n))
         m = elements_per_segment
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
             raise ParameterError("elements-per-segment", m, "must be an integer >= 1")
@@ -218,13 +236,15 @@ class CosseratPlant:
         G = p.E / 3.0 if shear_modulus is None else float(shear_modulus)
         if not (math.isfinite(G) and G > 0):
             raise ParameterError("shear-modulus", shear_modulus, "must be > 0 (Pa)")
-        self.m, self.margin, self.G, self.clamp_offset = int(m), float(margin), G, float(clamp_offset)
-        self.initial_condition, self.amplitude = initial_condition, amplitude
+        return m, G
+
+    def _discretise(self):
+        """The element grid (``s_nodes`` (n_elem + 1,), ``s_points`` (N,), m) and the internal step, s."""
+        spec, p, G, n = self.spec, self.spec.params, self.G, self.n
         h = spec.h
         # m N elements of length dl, from s = -clamp_offset dl (behind the clamp point) to s = L.
         self.n_elem = self.m * n
         self.dl = dl = p.L / (self.n_elem - self.clamp_offset)
-        length = self.n_elem * dl
         s0 = -self.clamp_offset * dl
         self.s_nodes = s0 + dl * np.arange(self.n_elem + 1)       # reference arc length of each node
         self.s_points = h * np.arange(1, n + 1)
@@ -240,6 +260,9 @@ class CosseratPlant:
         self.substeps = max(1, math.ceil(self.dt / (self.margin * self.dt_bound)))
         self.dt_internal = self.dt / self.substeps
 
+    def _build_system(self):
+        """The PyElastica rod, clamped, with its input buffer, loads and damping; sets ``sim``, ``rod``."""
+        spec, p = self.spec, self.spec.params
         _announce_compile()
         ea = _import_elastica()
         BufferForce, EnvForce = _forcing_classes()
@@ -250,9 +273,10 @@ class CosseratPlant:
             pass
 
         sim = _Sim()
+        s0, length = -self.clamp_offset * self.dl, self.n_elem * self.dl
         rod = ea.CosseratRod.straight_rod(
             self.n_elem, np.array([s0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]),
-            length, radius, rho_eff, youngs_modulus=p.E, shear_modulus=G)
+            length, radius, rho_eff, youngs_modulus=p.E, shear_modulus=self.G)
         # Table I's I (the printed value) instead of the circle's A^2 / (4 pi).
         i_circle = radius ** 4 * math.pi / 4
         rod.bend_matrix[0, 0, :] *= p.I / i_circle
@@ -279,6 +303,10 @@ class CosseratPlant:
         self.sim, self.rod = sim, rod
         self.stepper = ea.PositionVerlet()
         self.t = 0.0
+
+    def _map_segments(self):
+        """Which nodes carry each segment's input (``_input_map`` (N, n_elem + 1)) and where its point is read."""
+        n, h, p, dl = self.n, self.spec.h, self.spec.params, self.dl
         # Which segment's share each node belongs to (0: none, near the root), and the interpolation.
         share = np.floor(self.s_nodes / h + 0.5).astype(int)
         share[self.s_nodes <= 0.5 * h + 1e-12 * h] = 0
@@ -298,14 +326,6 @@ class CosseratPlant:
         j = np.clip(j, 0, self.n_elem - 1)
         self._ij = j
         self._fr = (self.s_points - self.s_nodes[j]) / dl
-        self.u_held = np.zeros(n)
-        #: A lab-frame y force on the tip node, N, held with the inputs (static checks; 0 in use).
-        self.tip_force = 0.0
-        self.first_step_s = None
-        self._set_shape()
-        self._saved = [np.array(a, copy=True) for a in self._state_arrays()]
-        self.x0 = self._readout()
-        self.x = self.x0.copy()
 
     # -- the initial shape -------------------------------------------------------------------
     def _set_shape(self):
