@@ -188,6 +188,28 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
     """
     if not isinstance(p, dict):
         raise _err(source, "ros__parameters", "is not a mapping")
+    fv, fb_keys = _check_keys(p, source)
+    nn, i = _check_place(p, source, n, index)
+    bands = {key: _band(p, key, source, i, nn) for key in ("k_w", "k_v") + (tuple(fb_keys) if fv >= 2 else ())}
+    fallback = _fallback_rows(bands, source, i, nn) if fv >= 2 else None
+    rate = _float(p, "control_rate_hz", source, positive=True)
+    bc = p["bc"]
+    if bc not in BC_CHOICES:
+        raise _err(source, "bc", f"{_show(bc)} is not one of {', '.join(BC_CHOICES)}")
+    method = p["method"]
+    if not isinstance(method, str) or not method:
+        raise _err(source, "method", f"{_show(method)} is not a non-empty string")
+    g_obj = _float(p, "gamma_objective", source, allow_inf=True)
+    g_pap = _float(p, "gamma_paper_plant", source, allow_inf=True)
+    h = p["model_hash"]
+    if not (isinstance(h, str) and h.startswith("sha256:") and len(h) == 71
+            and all(c in "0123456789abcdef" for c in h[7:])):
+        raise _err(source, "model_hash", f"{_show(h)} is not 'sha256:' followed by 64 lowercase hex digits")
+    return SegmentGains(i, nn, bands["k_w"], bands["k_v"], rate, bc, method, g_obj, g_pap, h, fv, fallback)
+
+
+def _check_keys(p, source):
+    """The format version and the key set it asks for; returns ``(format_version, fallback keys)``."""
     if "format_version" not in p:
         raise _err(source, "format_version", "missing")
     fv = _int(p, "format_version", source)
@@ -203,6 +225,11 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
     if unknown:
         raise _err(source, _entry(unknown[0]), "unknown parameter" if unknown[0] not in fb_keys
                    else f"a fallback row needs format_version 2 (this file: {_show(fv)})")
+    return fv, fb_keys
+
+
+def _check_place(p, source, n, index):
+    """``(n_segments, segment_index)``, checked against each other and the expected N and index."""
     nn = _int(p, "n_segments", source)
     if nn < 4:
         raise _err(source, "n_segments", f"{_show(nn)} must be >= 4")
@@ -213,57 +240,49 @@ def segment_from_params(p: dict, source: str = "<parameters>", *, n: int | None 
         raise _err(source, "segment_index", f"{_show(i)} is outside [1, {_show(nn)}]")
     if index is not None and i != index:
         raise _err(source, "segment_index", f"{i} does not match the expected segment {index}")
-    bands = {}
-    for key in ("k_w", "k_v") + (tuple(fb_keys) if fv >= 2 else ()):
-        v = p[key]
-        if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != 3:
-            raise _err(source, key, f"{_show(v)} must be a list of 3 numbers [left, self, right]")
-        vals = []
-        for s, x in enumerate(v):
-            if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
-                raise _err(source, f"{key}[{s}]", f"{_show(x)} is not a number")
-            x = _to_float(x, f"{key}[{s}]", source)
-            if not math.isfinite(x):
-                raise _err(source, f"{key}[{s}]", f"{x!r} is not finite")
-            vals.append(x)
-        if i == 1 and vals[0] != 0.0:
-            raise _err(source, f"{key}[0]", f"{vals[0]!r}: segment 1 has no left neighbour, must be 0.0")
-        if i == nn and vals[2] != 0.0:
-            raise _err(source, f"{key}[2]", f"{vals[2]!r}: segment {nn} has no right neighbour, must be 0.0")
-        if key.endswith(("_left_lost", "_both_lost")) and i > 1 and vals[0] != 0.0:
-            raise _err(source, f"{key}[0]", f"{vals[0]!r}: the entry for the lost left neighbour must be 0.0")
-        if key.endswith(("_right_lost", "_both_lost")) and i < nn and vals[2] != 0.0:
-            raise _err(source, f"{key}[2]", f"{vals[2]!r}: the entry for the lost right neighbour must be 0.0")
-        bands[key] = tuple(vals)
-    fallback = None
-    if fv >= 2:
-        fallback = {kind: (bands[f"k_w_{kind}"], bands[f"k_v_{kind}"])
-                    for kind in ("left_lost", "right_lost", "both_lost")}
-        ends = []
-        if i == 1:
-            ends += [("left_lost", (bands["k_w"], bands["k_v"]), "k_w/k_v (segment 1 has no left neighbour)"),
-                     ("both_lost", fallback["right_lost"], "the right_lost row")]
-        if i == nn:
-            ends += [("right_lost", (bands["k_w"], bands["k_v"]), f"k_w/k_v (segment {nn} has no right neighbour)"),
-                     ("both_lost", fallback["left_lost"], "the left_lost row")]
-        for kind, want, what in ends:
-            if fallback[kind] != want:
-                raise _err(source, f"k_w_{kind}", f"{list(fallback[kind][0])!r}, {list(fallback[kind][1])!r} "
-                                                  f"must equal {what}")
-    rate = _float(p, "control_rate_hz", source, positive=True)
-    bc = p["bc"]
-    if bc not in BC_CHOICES:
-        raise _err(source, "bc", f"{_show(bc)} is not one of {', '.join(BC_CHOICES)}")
-    method = p["method"]
-    if not isinstance(method, str) or not method:
-        raise _err(source, "method", f"{_show(method)} is not a non-empty string")
-    g_obj = _float(p, "gamma_objective", source, allow_inf=True)
-    g_pap = _float(p, "gamma_paper_plant", source, allow_inf=True)
-    h = p["model_hash"]
-    if not (isinstance(h, str) and h.startswith("sha256:") and len(h) == 71
-            and all(c in "0123456789abcdef" for c in h[7:])):
-        raise _err(source, "model_hash", f"{_show(h)} is not 'sha256:' followed by 64 lowercase hex digits")
-    return SegmentGains(i, nn, bands["k_w"], bands["k_v"], rate, bc, method, g_obj, g_pap, h, fv, fallback)
+    return nn, i
+
+
+def _band(p, key, source, i, nn):
+    """One gain row ``(left, self, right)`` of segment i of nn: three finite numbers, zero where no neighbour is."""
+    v = p[key]
+    if not isinstance(v, (list, tuple, np.ndarray)) or len(v) != 3:
+        raise _err(source, key, f"{_show(v)} must be a list of 3 numbers [left, self, right]")
+    vals = []
+    for s, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
+            raise _err(source, f"{key}[{s}]", f"{_show(x)} is not a number")
+        x = _to_float(x, f"{key}[{s}]", source)
+        if not math.isfinite(x):
+            raise _err(source, f"{key}[{s}]", f"{x!r} is not finite")
+        vals.append(x)
+    if i == 1 and vals[0] != 0.0:
+        raise _err(source, f"{key}[0]", f"{vals[0]!r}: segment 1 has no left neighbour, must be 0.0")
+    if i == nn and vals[2] != 0.0:
+        raise _err(source, f"{key}[2]", f"{vals[2]!r}: segment {nn} has no right neighbour, must be 0.0")
+    if key.endswith(("_left_lost", "_both_lost")) and i > 1 and vals[0] != 0.0:
+        raise _err(source, f"{key}[0]", f"{vals[0]!r}: the entry for the lost left neighbour must be 0.0")
+    if key.endswith(("_right_lost", "_both_lost")) and i < nn and vals[2] != 0.0:
+        raise _err(source, f"{key}[2]", f"{vals[2]!r}: the entry for the lost right neighbour must be 0.0")
+    return tuple(vals)
+
+
+def _fallback_rows(bands, source, i, nn):
+    """The fallback rows by kind; at an end of the arm a lost missing neighbour changes nothing, so must equal."""
+    fallback = {kind: (bands[f"k_w_{kind}"], bands[f"k_v_{kind}"])
+                for kind in ("left_lost", "right_lost", "both_lost")}
+    ends = []
+    if i == 1:
+        ends += [("left_lost", (bands["k_w"], bands["k_v"]), "k_w/k_v (segment 1 has no left neighbour)"),
+                 ("both_lost", fallback["right_lost"], "the right_lost row")]
+    if i == nn:
+        ends += [("right_lost", (bands["k_w"], bands["k_v"]), f"k_w/k_v (segment {nn} has no right neighbour)"),
+                 ("both_lost", fallback["left_lost"], "the left_lost row")]
+    for kind, want, what in ends:
+        if fallback[kind] != want:
+            raise _err(source, f"k_w_{kind}", f"{list(fallback[kind][0])!r}, {list(fallback[kind][1])!r} "
+                                              f"must equal {what}")
+    return fallback
 
 
 def segment_yaml(seg: SegmentGains) -> str:
@@ -478,6 +497,52 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
     if not path.is_dir():
         raise _err(path, "", "is not a directory (a gain directory holds K.npz and segment_NN.yaml)")
     kfile = path / "K.npz"
+    K, fallback = _read_npz(kfile, n)
+    N = K.shape[0]
+    try:
+        report = json.loads((path / "report.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as e:
+        # ValueError covers malformed JSON and bytes that are not UTF-8; RecursionError deep nesting.
+        reason = "nested too deeply" if isinstance(e, RecursionError) else (str(e).splitlines() or [""])[0]
+        raise _err(path / "report.json", "", f"cannot read: {reason}") from None
+    if fallback:
+        k_max = report.get("k_max") if isinstance(report, dict) else None
+        k_max = float(k_max) if isinstance(k_max, (int, float)) and not isinstance(k_max, bool) else None
+        try:
+            fallback = check_fallback(K, fallback, k_max)
+        except StructureError as e:
+            raise _err(kfile, str(e).split("[")[0].split(" ")[0], str(e)) from None
+    else:
+        fallback = None
+    expected = {gain_file_name(i, N) for i in range(1, N + 1)}
+    present = {p.name for p in path.glob("segment_*.yaml")}
+    for extra in sorted(present - expected):
+        raise _err(path / extra, "", f"unexpected gain file for N={N}")
+    segs = []
+    for i in range(1, N + 1):
+        f = path / gain_file_name(i, N)
+        if not f.exists():
+            raise _err(f, "", "missing")
+        seg = read_segment_file(f, n=N, index=i)
+        _check_against_npz(f, seg, K, fallback, i)
+        if model_hash is not None and seg.model_hash != model_hash:
+            raise _err(f, "model_hash", f"{seg.model_hash} differs from the model's {model_hash}")
+        if rate_hz is not None and seg.control_rate_hz != float(rate_hz):
+            raise _err(f, "control_rate_hz", f"{seg.control_rate_hz!r} differs from {float(rate_hz)!r}")
+        if bc is not None and seg.bc != bc:
+            raise _err(f, "bc", f"{seg.bc!r} differs from {bc!r}")
+        if segs:
+            first = segs[0]
+            for key in ("model_hash", "control_rate_hz", "bc", "method", "gamma_objective", "gamma_paper_plant"):
+                if getattr(seg, key) != getattr(first, key):
+                    raise _err(f, key, f"{_show(getattr(seg, key))} differs from segment 1's "
+                                       f"{_show(getattr(first, key))}")
+        segs.append(seg)
+    return GainSet(path=path, K=K, segments=segs, report=report, fallback=fallback)
+
+
+def _read_npz(kfile, n):
+    """``K.npz`` read and checked: ``K`` (N, 2N) tridiagonal blocks, and the fallback arrays by name (unchecked)."""
     try:
         # allow_pickle=False: an object array must not run code from the file when loaded.
         z = np.load(kfile, allow_pickle=False)
@@ -504,59 +569,24 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
         K = check_gain(np.array(K, dtype=float), n)
     except StructureError as e:
         raise _err(kfile, "K", str(e)) from None
-    N = K.shape[0]
-    if N < 4:
-        raise _err(kfile, "K", f"N={N}: a gain file is for N >= 4 segments")
-    try:
-        report = json.loads((path / "report.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError) as e:
-        # ValueError covers malformed JSON and bytes that are not UTF-8; RecursionError deep nesting.
-        reason = "nested too deeply" if isinstance(e, RecursionError) else (str(e).splitlines() or [""])[0]
-        raise _err(path / "report.json", "", f"cannot read: {reason}") from None
-    if fallback:
-        k_max = report.get("k_max") if isinstance(report, dict) else None
-        k_max = float(k_max) if isinstance(k_max, (int, float)) and not isinstance(k_max, bool) else None
-        try:
-            fallback = check_fallback(K, fallback, k_max)
-        except StructureError as e:
-            raise _err(kfile, str(e).split("[")[0].split(" ")[0], str(e)) from None
-    else:
-        fallback = None
-    expected = {gain_file_name(i, N) for i in range(1, N + 1)}
-    present = {p.name for p in path.glob("segment_*.yaml")}
-    for extra in sorted(present - expected):
-        raise _err(path / extra, "", f"unexpected gain file for N={N}")
-    segs = []
-    for i in range(1, N + 1):
-        f = path / gain_file_name(i, N)
-        if not f.exists():
-            raise _err(f, "", "missing")
-        seg = read_segment_file(f, n=N, index=i)
-        if (seg.fallback is None) != (fallback is None):
-            raise _err(f, "format_version", f"{seg.format_version}, but K.npz "
-                                            f"{'holds' if fallback is not None else 'holds no'} fallback rows")
-        k_w, k_v = row_band(K, i)
-        pairs = [("k_w", k_w, seg.k_w), ("k_v", k_v, seg.k_v)]
-        for key, (pw, pv) in FALLBACK_PARAMS.items():
-            if fallback is not None:
-                fw, fvv = row_band(fallback[key], i)
-                kind = pw[len("k_w_"):]
-                pairs += [(pw, fw, seg.fallback[kind][0]), (pv, fvv, seg.fallback[kind][1])]
-        for key, want, got in pairs:
-            for s in range(3):
-                if float(want[s]) != float(got[s]):
-                    raise _err(f, f"{key}[{s}]", f"{got[s]!r} differs from K.npz ({float(want[s])!r})")
-        if model_hash is not None and seg.model_hash != model_hash:
-            raise _err(f, "model_hash", f"{seg.model_hash} differs from the model's {model_hash}")
-        if rate_hz is not None and seg.control_rate_hz != float(rate_hz):
-            raise _err(f, "control_rate_hz", f"{seg.control_rate_hz!r} differs from {float(rate_hz)!r}")
-        if bc is not None and seg.bc != bc:
-            raise _err(f, "bc", f"{seg.bc!r} differs from {bc!r}")
-        if segs:
-            first = segs[0]
-            for key in ("model_hash", "control_rate_hz", "bc", "method", "gamma_objective", "gamma_paper_plant"):
-                if getattr(seg, key) != getattr(first, key):
-                    raise _err(f, key, f"{_show(getattr(seg, key))} differs from segment 1's "
-                                       f"{_show(getattr(first, key))}")
-        segs.append(seg)
-    return GainSet(path=path, K=K, segments=segs, report=report, fallback=fallback)
+    if K.shape[0] < 4:
+        raise _err(kfile, "K", f"N={K.shape[0]}: a gain file is for N >= 4 segments")
+    return K, fallback
+
+
+def _check_against_npz(f, seg, K, fallback, i):
+    """Segment i's YAML rows equal row i of ``K`` (N, 2N) and of each fallback gain, bit for bit."""
+    if (seg.fallback is None) != (fallback is None):
+        raise _err(f, "format_version", f"{seg.format_version}, but K.npz "
+                                        f"{'holds' if fallback is not None else 'holds no'} fallback rows")
+    k_w, k_v = row_band(K, i)
+    pairs = [("k_w", k_w, seg.k_w), ("k_v", k_v, seg.k_v)]
+    for key, (pw, pv) in FALLBACK_PARAMS.items():
+        if fallback is not None:
+            fw, fvv = row_band(fallback[key], i)
+            kind = pw[len("k_w_"):]
+            pairs += [(pw, fw, seg.fallback[kind][0]), (pv, fvv, seg.fallback[kind][1])]
+    for key, want, got in pairs:
+        for s in range(3):
+            if float(want[s]) != float(got[s]):
+                raise _err(f, f"{key}[{s}]", f"{got[s]!r} differs from K.npz ({float(want[s])!r})")
