@@ -51,6 +51,14 @@ def participants_for(n_processes: int, spare: int = 16) -> int:
 SERVER_PREFIX = "44.53.00.5f.45.50.52.4f.53.49.4d.41"
 
 
+_WRITER_PROFILE = """    <data_writer profile_name="soft_arm_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
+"""
+
+
 def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.1", peers=None,
                 shared_memory: bool = True, server=None, super_client: bool = False,
                 lease_s: float = DEFAULT_LEASE_S) -> str:
@@ -84,12 +92,54 @@ def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.
         raise ValueError(f"domain_id={domain_id!r}: must be in 0..232")
     n_participants = max(1, min(int(n_participants), MAX_PARTICIPANT_ID + 1))
     peers = [address] if peers is None else list(peers)
-    peer_lines = "\n".join(
-        f"            <locator><udpv4><address>{a}</address><port>{discovery_port(domain_id, p)}"
-        f"</port></udpv4></locator>" for a in peers for p in range(n_participants))
     shm_desc = ("      <transport_descriptor>\n        <transport_id>soft_arm_shm</transport_id>\n"
                 "        <type>SHM</type>\n      </transport_descriptor>\n") if shared_memory else ""
     shm_use = "          <transport_id>soft_arm_shm</transport_id>\n" if shared_memory else ""
+    discovery, what = _discovery_xml(domain_id, n_participants, peers, server, super_client, lease)
+    shm_note = ' plus shared memory' if shared_memory else ''
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- soft_arm: UDPv4 on {address} only{shm_note} (domain {int(domain_id)}, {what}). -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>soft_arm_udp_loopback</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
+      </transport_descriptor>
+{shm_desc}    </transport_descriptors>
+    <!-- Reliable writers announce what they hold every 100 ms (Fast DDS default: 3 s), so a sample
+         lost in transport (a socket or shared-memory buffer full while its reader was not
+         scheduled) is asked for again within a fraction of a second, long before the writer's
+         history (1000 samples of a step topic) drops it; with the default, fast runs lost samples
+         for good (BENCHMARKS.md, "Measurements behind the code"). -->
+{_WRITER_PROFILE}    <participant profile_name="soft_arm_loopback" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>soft_arm_udp_loopback</transport_id>
+{shm_use}        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+{discovery}
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>{address}</address></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+        </builtin>
+        <defaultUnicastLocatorList>
+          <locator><udpv4><address>{address}</address></udpv4></locator>
+        </defaultUnicastLocatorList>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+
+def _discovery_xml(domain_id, n_participants, peers, server, super_client, lease):
+    """The ``<builtin>`` discovery part: initial peers, or a discovery server's client; and its one-line summary."""
+    peer_lines = "\n".join(
+        f"            <locator><udpv4><address>{a}</address><port>{discovery_port(domain_id, p)}"
+        f"</port></udpv4></locator>" for a in peers for p in range(n_participants))
     if server is None:
         discovery = f"""          <discovery_config>
 {lease}
@@ -112,48 +162,7 @@ def profile_xml(domain_id: int, n_participants: int, *, address: str = "127.0.0.
 {lease}
           </discovery_config>"""
         what = f"discovery server {s_addr}:{int(s_port)}"
-    shm_note = ' plus shared memory' if shared_memory else ''
-    return f"""<?xml version="1.0" encoding="UTF-8" ?>
-<!-- soft_arm: UDPv4 on {address} only{shm_note} (domain {int(domain_id)}, {what}). -->
-<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <profiles>
-    <transport_descriptors>
-      <transport_descriptor>
-        <transport_id>soft_arm_udp_loopback</transport_id>
-        <type>UDPv4</type>
-        <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
-      </transport_descriptor>
-{shm_desc}    </transport_descriptors>
-    <!-- Reliable writers announce what they hold every 100 ms (Fast DDS default: 3 s), so a sample
-         lost in transport (a socket or shared-memory buffer full while its reader was not
-         scheduled) is asked for again within a fraction of a second, long before the writer's
-         history (1000 samples of a step topic) drops it; with the default, fast runs lost samples
-         for good (BENCHMARKS.md, "Measurements behind the code"). -->
-    <data_writer profile_name="soft_arm_writer" is_default_profile="true">
-      <times>
-        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
-      </times>
-    </data_writer>
-    <participant profile_name="soft_arm_loopback" is_default_profile="true">
-      <rtps>
-        <userTransports>
-          <transport_id>soft_arm_udp_loopback</transport_id>
-{shm_use}        </userTransports>
-        <useBuiltinTransports>false</useBuiltinTransports>
-        <builtin>
-{discovery}
-          <metatrafficUnicastLocatorList>
-            <locator><udpv4><address>{address}</address></udpv4></locator>
-          </metatrafficUnicastLocatorList>
-        </builtin>
-        <defaultUnicastLocatorList>
-          <locator><udpv4><address>{address}</address></udpv4></locator>
-        </defaultUnicastLocatorList>
-      </rtps>
-    </participant>
-  </profiles>
-</dds>
-"""
+    return discovery, what
 
 
 #: OpenSSL options of every TLS context: TLS 1.2 or newer, no compression (CRIME).
@@ -186,14 +195,6 @@ def profile_uses_tls(env=None) -> bool:
         return "<tls>" in Path(path).read_text(errors="replace")
     except OSError:
         return False
-
-
-_WRITER_PROFILE = """    <data_writer profile_name="soft_arm_writer" is_default_profile="true">
-      <times>
-        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
-      </times>
-    </data_writer>
-"""
 
 
 def _xml_text(v) -> str:
