@@ -143,13 +143,36 @@ def _validate(args, argv):
 def _simulate(args):
     import numpy as np
 
-
-    from sim.simulate import DEFAULT_DT, DEFAULT_T, simulate  # scipy: only the verbs that compute load it
+    from sim.simulate import DEFAULT_DT, DEFAULT_T  # scipy: only the verbs that compute load it
 
     spec = spec_from_args(args)
     dt = DEFAULT_DT if args.dt is None else _positive("dt", args.dt)
     T = DEFAULT_T if args.T is None else _positive("T", args.T)
     K = None if args.K is None else _load_gain(args.K, spec.n)
+    out, csv_path = _simulate_targets(args)
+    w_max = W_MAX if args.w_max is None else _positive("w-max", args.w_max)
+    u_max = math.inf if args.u_max is None else args.u_max
+    if math.isnan(u_max) or u_max <= 0:
+        raise ParameterError("u-max", args.u_max, "actuator limit must be > 0 (m/s^2; inf for none)")
+    kind, ic, amplitude, env, rod = plant_from_args(args)
+    traj, record, status = _run_loop(spec, K, dt, T, w_max, u_max, kind, ic, amplitude, env, rod)
+    record["u_max"] = None if math.isinf(u_max) else u_max
+    record["status"] = status
+    traj.extra = {"plant": np.array(json.dumps(record, sort_keys=True)), "status": np.array(status)}
+    # both files are written under temporary names first, then renamed into place
+    with atomic_paths(out, csv_path) as (tmp_npz, tmp_csv):
+        traj.save_npz(tmp_npz)
+        traj.save_csv(tmp_csv)
+    _print_summary(args, spec, K, dt, T, u_max, kind, traj, record, status)
+    diverged = status != "completed"
+    if diverged:
+        print(f"{status}: max |w_i| exceeded w_max = {w_max:g} m; the run stops there", file=sys.stderr)
+    print(f"wrote {out} and {csv_path}")
+    return 1 if diverged else 0
+
+
+def _simulate_targets(args):
+    """``--out`` and ``--csv`` checked (parent exists, not a directory, not another tool's file); their paths."""
     out = Path(args.out)
     csv_path = Path(args.csv) if args.csv else out.with_suffix(".csv")
     for name, pth in (("out", out), ("csv", csv_path)):
@@ -162,13 +185,18 @@ def _simulate(args):
     from sim.simulate import is_trajectory_csv, is_trajectory_npz  # scipy: only the verbs that compute load it
     check_file_target(out, is_trajectory_npz, "python -m sim simulate", overwrite=args.overwrite)
     check_file_target(csv_path, is_trajectory_csv, "python -m sim simulate", option="--csv", overwrite=args.overwrite)
-    w_max = W_MAX if args.w_max is None else _positive("w-max", args.w_max)
-    u_max = math.inf if args.u_max is None else args.u_max
-    if math.isnan(u_max) or u_max <= 0:
-        raise ParameterError("u-max", args.u_max, "actuator limit must be > 0 (m/s^2; inf for none)")
-    kind, ic, amplitude, env, rod = plant_from_args(args)
+    return out, csv_path
 
-    from sim.simulate import Trajectory  # scipy: only the verbs that compute load it
+
+def _run_loop(spec, K, dt, T, w_max, u_max, kind, ic, amplitude, env, rod):
+    """The run: ``(Trajectory, plant record, status)``, cut at the first step where some ``|w_i| > w_max``.
+
+    The unsaturated linear loop is simulated exactly (ZOH, all steps at once); a saturating loop or
+    the rod steps the plant's protocol.
+    """
+    import numpy as np
+
+    from sim.simulate import Trajectory, simulate  # scipy: only the verbs that compute load it
     if kind == "linear" and math.isinf(u_max):
         make_plant("linear", spec, dt, initial_condition=ic, amplitude=amplitude, environment=env, rod=rod)
         x0 = None if (ic == "paper" and amplitude is None) else initial_state(spec, ic, amplitude)
@@ -192,13 +220,13 @@ def _simulate(args):
         record = plant.record()
         if kind == "linear":
             record.update(initial_condition=ic, amplitude=amplitude)
-    record["u_max"] = None if math.isinf(u_max) else u_max
-    record["status"] = status
-    traj.extra = {"plant": np.array(json.dumps(record, sort_keys=True)), "status": np.array(status)}
-    # both files are written under temporary names first, then renamed into place
-    with atomic_paths(out, csv_path) as (tmp_npz, tmp_csv):
-        traj.save_npz(tmp_npz)
-        traj.save_csv(tmp_csv)
+    return traj, record, status
+
+
+def _print_summary(args, spec, K, dt, T, u_max, kind, traj, record, status):
+    """The run's one line: plant, loop, spectral radius of the linear ZOH loop, tip settling, max |u|, status."""
+    import numpy as np
+
     from sim.simulate import finite_max_abs, settling, settling_text  # scipy: only the verbs that compute load it
     rho = None
     if K is not None:
@@ -220,10 +248,6 @@ def _simulate(args):
     print(f"N={spec.n} bc={spec.bc} plant: {what}, {loop}, dt={dt:g} s, T={T:g} s{rho_text}: tip settling "
           f"{settling_text(st)} (last t with |w_tip| >= 5% of |w_tip(0)|), max |u| "
           f"{'n/a (unstable)' if u_peak is None else format(u_peak, '.3g') + ' m/s^2'}; {status}")
-    if diverged:
-        print(f"{status}: max |w_i| exceeded w_max = {w_max:g} m; the run stops there", file=sys.stderr)
-    print(f"wrote {out} and {csv_path}")
-    return 1 if diverged else 0
 
 
 def _warm_cache():
