@@ -95,6 +95,21 @@ class BeamSimulator(Node):
         super().__init__(SIMULATOR_NODE, namespace=NAMESPACE, context=context)
         p = declare_from_schema(self, SIMULATOR_PARAMS)
         self.p = p
+        self._configure(p)
+        self._create_endpoints(p)
+        self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
+        self.t_ready_wall = None
+        self.t_first_step_wall = None
+        self.t_start_wall = time.time()
+        self._label_tuples = [(label,) for label in self._labels]
+        self._all_labels = tuple(self._labels)
+
+        self.out = Path(p["out_dir"]) if p["out_dir"] else None
+        if self.out is not None:
+            self.out.mkdir(parents=True, exist_ok=True)
+
+    def _configure(self, p):
+        """The model, the gains it must match, the rate and the simulator core, from the parameters ``p``."""
         beam = BeamParams(**{f.name: p[f.name] for f in dataclasses.fields(BeamParams)})
         self.spec = ModelSpec(params=beam, n=int(p["n_segments"]), bc=p["bc"], damping=float(p["damping"]),
                               damping_model=p["damping_model"])
@@ -127,6 +142,9 @@ class BeamSimulator(Node):
         self._labels = [segment_label(i, n) for i in range(1, n + 1)]
         self.throttle = Throttle(5.0)
 
+    def _create_endpoints(self, p):
+        """Publishers, subscriptions and services, with the state their callbacks keep."""
+        n = self.n
         STEP_QOS = self.step_qos = step_qos(self.mode)
         self.callbacks = 0           # callbacks run (drain stops at the first spin that ran none)
         self.cpu_at_start = None     # process CPU time at step 0, s
@@ -162,17 +180,6 @@ class BeamSimulator(Node):
         self._ex = None
         self.status_sub = self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_status,
                                                    STATUS_READER_QOS, raw=True)
-
-        self.rec_pub_wall = []       # wall time the sensors of each step went out (x, u: self.beam)
-        self.t_ready_wall = None
-        self.t_first_step_wall = None
-        self.t_start_wall = time.time()
-        self._label_tuples = [(label,) for label in self._labels]
-        self._all_labels = tuple(self._labels)
-
-        self.out = Path(p["out_dir"]) if p["out_dir"] else None
-        if self.out is not None:
-            self.out.mkdir(parents=True, exist_ok=True)
 
     def _make_plant(self, p):
         """The plant of parameter ``plant`` (``sim.plant.make_plant``) with its initial shape and environment."""
@@ -460,6 +467,23 @@ class BeamSimulator(Node):
     def run(self, ex) -> int:
         """Handshake, then step until the duration is reached. Returns the exit status."""
         self._ex = ex
+        status = self._wait_for_segments(ex)
+        if status is not None:
+            return status
+        self._start_run()
+        try:
+            if self.mode == "lockstep":
+                self._loop_lockstep(ex)
+            else:
+                self._loop_realtime(ex)
+        except _Stop:
+            pass
+        except _Diverged:
+            return 1
+        return 0
+
+    def _wait_for_segments(self, ex):
+        """The handshake: None once every segment is ready and matched, else the exit status (0: shut down)."""
         t_wait = time.monotonic()
         last_log = t_wait
         start_timeout = float(self.p["start_timeout_s"])
@@ -484,6 +508,10 @@ class BeamSimulator(Node):
                 return 3
         else:
             return 0
+        return None
+
+    def _start_run(self):
+        """Every segment ready: start the watch, say so, publish the first step."""
         self.t_ready_wall = time.time()
         self.get_logger().info(f"all {self.n} segments ready: starting ({self.mode}, dt = {self.dt} s)")
         self.core.start_watch()
@@ -494,58 +522,55 @@ class BeamSimulator(Node):
         self.cpu_at_start = time.process_time()
         self.publish_step()
         self.t_first_step_wall = time.time()
-        try:
-            if self.mode == "lockstep":
-                core = self.core
-                while rclpy.ok() and not stop_requested():
-                    if core.command_steps.complete():
-                        self.advance(time.monotonic())
-                        continue
-                    if not self._spin(ex, 0.01):
-                        break
+
+    def _loop_lockstep(self, ex):
+        """Step as soon as every command of the step is in (or its wait timed out)."""
+        core = self.core
+        while rclpy.ok() and not stop_requested():
+            if core.command_steps.complete():
+                self.advance(time.monotonic())
+                continue
+            if not self._spin(ex, 0.01):
+                break
+            now = time.monotonic()
+            # About N + 1 spins per step: the periodic work is due only now and then.
+            if now - self._run_state_at >= self.run_state_period:
+                self.publish_run_state(now=now)
+            self.watch_graph(now)
+            if now - self._progress_at >= PROGRESS_PERIOD_S:
+                self.progress(now)
+            if core.timed_out(now):
+                drain(ex, 3 * self.n + 8, rclpy.ok, lambda: self.callbacks)   # what is queued first
+                now = time.monotonic()
+            if core.due(now):
+                self.advance(now)
+
+    def _loop_realtime(self, ex):
+        """Step on the clock: ticks on absolute deadlines t0 + j dt (docs/GRAPH.md, "Real time")."""
+        t0 = self.rec_pub_wall[0]
+        dt = self.dt
+        count = lambda: self.callbacks    # noqa: E731
+        while rclpy.ok() and not stop_requested():
+            tick = t0 + (self.k + 1) * dt
+            now = time.monotonic()
+            if now - self._run_state_at >= self.run_state_period:
+                self.publish_run_state(now=now)
+                self.progress(now)
+            # The graph look in the slack before a tick when there is one; a simulator that
+            # is behind (no slack) still looks, once per two poll periods.
+            if tick - now > 0.003 or now - self._graph_at >= 2 * POLL_S:
+                self.watch_graph(now)
+                now = time.monotonic()
+            if now >= tick:
+                if not self.core.command_steps.complete():
+                    drain(ex, 3 * self.n + 8, rclpy.ok, count)   # take what is already queued
                     now = time.monotonic()
-                    # About N + 1 spins per step: the periodic work is due only now and then.
-                    if now - self._run_state_at >= self.run_state_period:
-                        self.publish_run_state(now=now)
-                    self.watch_graph(now)
-                    if now - self._progress_at >= PROGRESS_PERIOD_S:
-                        self.progress(now)
-                    if core.timed_out(now):
-                        drain(ex, 3 * self.n + 8, rclpy.ok, lambda: self.callbacks)   # what is queued first
-                        now = time.monotonic()
-                    if core.due(now):
-                        self.advance(now)
-            else:
-                # Ticks on absolute deadlines t0 + j dt (docs/GRAPH.md, "Real time").
-                t0 = self.rec_pub_wall[0]
-                dt = self.dt
-                count = lambda: self.callbacks    # noqa: E731
-                while rclpy.ok() and not stop_requested():
-                    tick = t0 + (self.k + 1) * dt
-                    now = time.monotonic()
-                    if now - self._run_state_at >= self.run_state_period:
-                        self.publish_run_state(now=now)
-                        self.progress(now)
-                    # The graph look in the slack before a tick when there is one; a simulator that
-                    # is behind (no slack) still looks, once per two poll periods.
-                    if tick - now > 0.003 or now - self._graph_at >= 2 * POLL_S:
-                        self.watch_graph(now)
-                        now = time.monotonic()
-                    if now >= tick:
-                        if not self.core.command_steps.complete():
-                            drain(ex, 3 * self.n + 8, rclpy.ok, count)   # take what is already queued
-                            now = time.monotonic()
-                        # More than half a period late: the ticks already past are overruns.
-                        reached = int(round((now - t0) / dt))
-                        self.advance(now, max(0, reached - self.k - 1) if now - tick > 0.5 * dt else 0)
-                        continue
-                    if not self._spin(ex, tick - now):
-                        break
-        except _Stop:
-            pass
-        except _Diverged:
-            return 1
-        return 0
+                # More than half a period late: the ticks already past are overruns.
+                reached = int(round((now - t0) / dt))
+                self.advance(now, max(0, reached - self.k - 1) if now - tick > 0.5 * dt else 0)
+                continue
+            if not self._spin(ex, tick - now):
+                break
 
     # -- results ----------------------------------------------------------------------------
     def write_results(self, status: int):

@@ -84,6 +84,22 @@ class _Listener(ServerListener):
         self.q.put(("unsub", client.id, channel.id))
 
 
+def _fixed_topics(n):
+    """``(topic, ros type)`` of the channels that exist from the start.
+
+    The whole arm per step first (what the bag holds), then the per-segment topics.
+    """
+    fixed = [(f"{NAMESPACE}/{JOINT_STATES_TOPIC}", "sensor_msgs/msg/JointState"),
+             (CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"),
+             (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker"),
+             (f"{NAMESPACE}/{APPLIED_TOPIC}", "sensor_msgs/msg/JointState"),
+             (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray")]
+    for i in range(1, n + 1):
+        fixed += [(f"{NAMESPACE}/{t(i, n)}", "sensor_msgs/msg/JointState")
+                  for t in (sensor_topic, state_topic, command_topic)]
+    return fixed
+
+
 class FoxgloveBridge(Node):
     """The bridge: a Foxglove WebSocket server whose channels are the arm's topics.
 
@@ -96,7 +112,7 @@ class FoxgloveBridge(Node):
     def __init__(self, *, context=None):
         super().__init__(BRIDGE_NODE, namespace=NAMESPACE, context=context)
         import foxglove
-        from foxglove import Channel, MessageSchema, Schema, Service, ServiceSchema
+        from foxglove import Channel, Schema
         from foxglove.websocket import Capability
         self._fx, self._interfaces = foxglove, interfaces
         self._Channel, self._Schema = Channel, Schema
@@ -112,43 +128,16 @@ class FoxgloveBridge(Node):
         self.watchers = {}            # channel id -> set of client ids
         self.subs = {}                # ros topic -> subscription
         self.warned = set()           # topics with a "no publisher" status out
-        # The whole arm per step first (what the bag holds), then the per-segment topics.
-        fixed = [(f"{NAMESPACE}/{JOINT_STATES_TOPIC}", "sensor_msgs/msg/JointState"),
-                 (CLOCK_TOPIC, "rosgraph_msgs/msg/Clock"),
-                 (f"{NAMESPACE}/{MARKER_TOPIC}", "visualization_msgs/msg/Marker"),
-                 (f"{NAMESPACE}/{APPLIED_TOPIC}", "sensor_msgs/msg/JointState"),
-                 (DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray")]
-        for i in range(1, n + 1):
-            fixed += [(f"{NAMESPACE}/{t(i, n)}", "sensor_msgs/msg/JointState")
-                      for t in (sensor_topic, state_topic, command_topic)]
         self.marker_topic = f"{NAMESPACE}/{MARKER_TOPIC}"
         self.applied_topic = f"{NAMESPACE}/{APPLIED_TOPIC}"
-        self.scene = Channel(SCENE_TOPIC, message_encoding="json", context=self.ctx,
-                             schema=Schema(name=SCENE_SCHEMA_NAME, encoding="jsonschema",
-                                           data=json.dumps(SCENE_SCHEMA).encode()))
-        self.status_ch = Channel(STATUS_TOPIC, message_encoding="json", context=self.ctx,
-                                 schema=Schema(name=STATUS_SCHEMA_NAME, encoding="jsonschema",
-                                               data=json.dumps(STATUS_SCHEMA).encode()))
-        self.scene_id, self.status_id = self.scene.id(), self.status_ch.id()
-        self.channels[self.scene_id] = SCENE_TOPIC
-        self.channels[self.status_id] = STATUS_TOPIC
-        for topic, type_name in fixed:
-            self._advertise(topic, type_name, fixed=True)
+        self._open_channels(_fixed_topics(n))
         self._last_marker = None      # (points, thickness, t_ns)
         self._applied_ns = None       # sim time of the newest applied commands
         self._scene_ns = None         # sim time of the newest scene sent
         self._last_status = 0.0
         self._last_poll = 0.0
         self.svc_clients = {}         # service name -> rclpy client
-        req_def, resp_def = interfaces.service_definitions(TRIGGER)
-        services = []
-        for rel in (KICK_SERVICE, RESET_SERVICE):
-            services.append(Service(f"{NAMESPACE}/{rel}", handler=self._on_service_call, schema=ServiceSchema(
-                TRIGGER,
-                request=MessageSchema(encoding="cdr", schema=Schema(name=f"{TRIGGER}_Request", encoding="ros2msg",
-                                                                    data=req_def.encode())),
-                response=MessageSchema(encoding="cdr", schema=Schema(name=f"{TRIGGER}_Response", encoding="ros2msg",
-                                                                     data=resp_def.encode())))))
+        services = self._services()
         try:
             self.server = foxglove.start_server(
                 name="softarm", host=p["host"], port=int(p["port"]), context=self.ctx,
@@ -163,6 +152,36 @@ class FoxgloveBridge(Node):
                                                "pid": os.getpid()})
         self.get_logger().info(f"listening on {self.url} (subprotocol foxglove.sdk.v1), "
                                f"{len(self.by_topic)} ROS channels")
+
+    def _open_channels(self, fixed):
+        """The scene and status channels, then one channel per ``(topic, ros type)`` of ``fixed``."""
+        Channel, Schema = self._Channel, self._Schema
+        self.scene = Channel(SCENE_TOPIC, message_encoding="json", context=self.ctx,
+                             schema=Schema(name=SCENE_SCHEMA_NAME, encoding="jsonschema",
+                                           data=json.dumps(SCENE_SCHEMA).encode()))
+        self.status_ch = Channel(STATUS_TOPIC, message_encoding="json", context=self.ctx,
+                                 schema=Schema(name=STATUS_SCHEMA_NAME, encoding="jsonschema",
+                                               data=json.dumps(STATUS_SCHEMA).encode()))
+        self.scene_id, self.status_id = self.scene.id(), self.status_ch.id()
+        self.channels[self.scene_id] = SCENE_TOPIC
+        self.channels[self.status_id] = STATUS_TOPIC
+        for topic, type_name in fixed:
+            self._advertise(topic, type_name, fixed=True)
+
+    def _services(self):
+        """The kick and reset services, each a ``std_srvs/srv/Trigger`` called over the WebSocket."""
+        from foxglove import MessageSchema, Service, ServiceSchema
+        Schema = self._Schema
+        req_def, resp_def = interfaces.service_definitions(TRIGGER)
+        services = []
+        for rel in (KICK_SERVICE, RESET_SERVICE):
+            services.append(Service(f"{NAMESPACE}/{rel}", handler=self._on_service_call, schema=ServiceSchema(
+                TRIGGER,
+                request=MessageSchema(encoding="cdr", schema=Schema(name=f"{TRIGGER}_Request", encoding="ros2msg",
+                                                                    data=req_def.encode())),
+                response=MessageSchema(encoding="cdr", schema=Schema(name=f"{TRIGGER}_Response", encoding="ros2msg",
+                                                                     data=resp_def.encode())))))
+        return services
 
     # -- channels ---------------------------------------------------------------------------
     def _advertise(self, topic, type_name, fixed):

@@ -69,19 +69,7 @@ class SegmentNode(Node):
 
     def __init__(self, name: str | None = None, *, context=None):
         super().__init__(name or "segment", namespace=NAMESPACE, context=context)
-        fqn = self.get_fully_qualified_name()
-        ro = {k: ParameterDescriptor(description=d, read_only=True, dynamic_typing=True)
-              for k, d in PARAM_DESCRIPTIONS.items()}
-        values = {}
-        for k in PARAM_DESCRIPTIONS:
-            v = self.declare_parameter(k, None, ro[k]).value
-            if v is not None:
-                values[k] = list(v) if not isinstance(v, (str, int, float, bool)) else v
-        self.gains = segment_from_params(values, fqn)
-        want = segment_node_fqn(self.gains.segment_index, self.gains.n_segments)
-        if fqn != want:
-            raise GainFileError(fqn, "segment_index",
-                                f"{self.gains.segment_index} belongs to node {want!r}, not {fqn!r}")
+        self.gains = self._read_gains()
         p = declare_from_schema(self, SEGMENT_PARAMS)
         g = self.gains
         self.index, self.n = g.segment_index, g.n_segments
@@ -117,7 +105,27 @@ class SegmentNode(Node):
         self._alive_at = None        # last sensor or run state (the simulator host's signs of life)
         self.run_phase = None
         self.run_end = None          # (exit status, line) once the run has ended for this node
+        self._create_endpoints(p)
 
+    def _read_gains(self):
+        """The gain row from the read-only parameters, checked to be this node's (``synthesis.gains``)."""
+        fqn = self.get_fully_qualified_name()
+        ro = {k: ParameterDescriptor(description=d, read_only=True, dynamic_typing=True)
+              for k, d in PARAM_DESCRIPTIONS.items()}
+        values = {}
+        for k in PARAM_DESCRIPTIONS:
+            v = self.declare_parameter(k, None, ro[k]).value
+            if v is not None:
+                values[k] = list(v) if not isinstance(v, (str, int, float, bool)) else v
+        gains = segment_from_params(values, fqn)
+        want = segment_node_fqn(gains.segment_index, gains.n_segments)
+        if fqn != want:
+            raise GainFileError(fqn, "segment_index",
+                                f"{gains.segment_index} belongs to node {want!r}, not {fqn!r}")
+        return gains
+
+    def _create_endpoints(self, p):
+        """Step topics, diagnostics, run state and roster, each neighbour's state."""
         STEP_QOS = step_qos(p["mode"])
         self.pub_state = self.create_publisher(JointState, state_topic(self.index, self.n), STEP_QOS)
         self.pub_cmd = self.create_publisher(JointState, command_topic(self.index, self.n), STEP_QOS)
