@@ -245,13 +245,25 @@ def preflight(plan, name: str, *, now=None, ports: bool = True) -> dict:
     valid now (not before its start, not after its end); the key is the certificate's; and (with
     ``ports``) every listening port of :func:`host_ports` free on the host's address.
     """
-    from cryptography import x509
-    from cryptography.hazmat.primitives import serialization
     where = f"host {name}"
     if plan.ca_sha256 is None:
         raise PlanError(f"{plan.path}: ca_sha256", "missing: security: tls needs the CA's ca_sha256 (printed by "
                         "python -m spawner certs)")
     files = host_files(plan, name)
+    raw, ca, cert, key = _read_pems(where, files)
+    _check_chain(where, files, plan, raw["ca"], ca, cert, key, now)
+    if ports:
+        _check_ports(where, plan, name)
+    return files
+
+
+def _read_pems(where, files):
+    """Parse the host's CA, certificate and key (the key readable by its owner only).
+
+    Returns ``(raw PEM bytes by file name, ca, cert, key)``.
+    """
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
     raw = {}
     for k, p in files.items():
         try:
@@ -274,7 +286,14 @@ def preflight(plan, name: str, *, now=None, ports: bool = True) -> dict:
         key = serialization.load_pem_private_key(raw["key"], password=None)
     except (ValueError, TypeError) as e:
         raise TlsError(f"{where}: {files['key']}: not an unencrypted PEM private key ({str(e)[:60]})") from None
-    got = ca_sha256_of(raw["ca"])
+    return raw, ca, cert, key
+
+
+def _check_chain(where, files, plan, ca_pem, ca, cert, key, now):
+    """The CA is the plan's, the certificate a host's, signed by it and valid ``now``, the key its key."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+    got = ca_sha256_of(ca_pem)
     if got != plan.ca_sha256:
         raise TlsError(f"{where}: {files['ca']}: SHA-256 {got[:16]}... is not the plan's ca_sha256 "
                        f"{plan.ca_sha256[:16]}... (a foreign CA)")
@@ -301,19 +320,21 @@ def preflight(plan, name: str, *, now=None, ports: bool = True) -> dict:
     if (key.public_key().public_bytes(serialization.Encoding.DER, pub)
             != cert.public_key().public_bytes(serialization.Encoding.DER, pub)):
         raise TlsError(f"{where}: {files['key']}: is not the key of {files['cert']}")
-    if ports:
-        addr = plan.host(name).address
-        for proc, port in host_ports(plan, name).items():
-            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            # As asio's acceptor does: a port in TIME_WAIT from an earlier run is free.
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                s.bind((addr, port))
-            except OSError as e:
-                raise TlsError(f"{where}: port {addr}:{port} (of {proc}) is not free: {e.strerror}") from None
-            finally:
-                s.close()
-    return files
+
+
+def _check_ports(where, plan, name):
+    """Every listening port of the host free on its address (as its TLS transport will bind them)."""
+    addr = plan.host(name).address
+    for proc, port in host_ports(plan, name).items():
+        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        # As asio's acceptor does: a port in TIME_WAIT from an earlier run is free.
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((addr, port))
+        except OSError as e:
+            raise TlsError(f"{where}: port {addr}:{port} (of {proc}) is not free: {e.strerror}") from None
+        finally:
+            s.close()
 
 
 # --- profiles and environments -----------------------------------------------------------------------------
