@@ -4,7 +4,7 @@ Each free gain entry moves the K-step's LMI by a rank-2 matrix; :func:`lowrank_s
 interior-point method's Schur complement from that structure instead of from dense constraint
 matrices (``docs/PAPER_ALGORITHMS.md``). The K-step (:func:`synthesis.kstep.kstep`) tries it first.
 
-cvxopt is imported inside :func:`lowrank_sdp`: only a K-step with constrained rows needs it.
+cvxopt is imported inside the functions that call it: only a K-step with constrained rows needs it.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def lowrank_sdp(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, max_
     info : dict
     """
     import cvxopt       # imported here: only a K-step with constrained rows needs it
-    from cvxopt import misc, solvers
+    from cvxopt import solvers
 
     # Constants
     n_lmi = A0.shape[0]
@@ -52,6 +52,38 @@ def lowrank_sdp(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, max_
     dims = {"l": n_lin, "q": [], "s": [n_lmi]}
     h = cvxopt.matrix(np.concatenate([hl, h_s.ravel(order="F")]))
     c = cvxopt.matrix(np.concatenate([np.zeros(n_theta), [1.0]]))    # Objective: min gamma
+    G = _constraint_operator(Ub, Vb, rows, cols, Gg, Gl)
+    kktsolver = _kkt_solver(Ub, Vb, rows, cols, Gg, Gl, G)
+
+    # Constraints: G x + s = h, s in the cones; solved, status checked
+    t0 = time.perf_counter()
+    opts = {"show_progress": False, "maxiters": int(max_iters)}
+    try:
+        sol = solvers.conelp(c, G, h, dims, kktsolver=kktsolver, options=opts)
+    except (ValueError, ArithmeticError) as e:
+        raise SolverError(f"K-step SDP: lowrank failed: {e}") from None
+    status = sol["status"]
+    if status == "primal infeasible":
+        raise InfeasibleError("K-step SDP: lowrank reports the LMI infeasible (primal infeasible)")
+    if sol["x"] is None or status not in ("optimal", "unknown"):
+        raise SolverError(f"K-step SDP: lowrank returned status {status!r}")
+    x = np.asarray(sol["x"]).ravel()
+    # "unknown" (stalled near the optimum) is accepted for the same reason as in synthesis.sdp:
+    # the caller recomputes the LMI bound of the returned K exactly and rejects an infinite one.
+    info = {"solver": "lowrank", "status": "optimal" if status == "optimal" else "optimal_inaccurate",
+            "solve_time_s": time.perf_counter() - t0, "solver_iterations": sol.get("iterations"),
+            "gap": sol.get("gap"), "relative_gap": sol.get("relative gap"), "memory_estimate_bytes": None}
+    return x[:n_theta], float(x[n_theta]), info
+
+
+def _constraint_operator(Ub, Vb, rows, cols, Gg, Gl):
+    """CVXOPT's ``G(x, y, alpha, beta, trans)``: ``x = [theta; gamma]`` to ``[Gl x; vec(LMI(x))]`` and back.
+
+    Ub : (n_lmi, p), Vb : (n_lmi, q), rows, cols : (n_theta,) ints, Gg : (n_lmi, n_lmi), Gl : (n_lin, n_theta + 1).
+    The LMI part is column-major ``vec`` of ``sum_i theta_i G_i + gamma Gg``, its adjoint reads the lower triangle.
+    """
+    import cvxopt
+    n_theta, n_lin, n_lmi = rows.size, Gl.shape[0], Gg.shape[0]
 
     def lmi_of(x):
         Kt = np.zeros((Ub.shape[1], Vb.shape[1]))
@@ -73,23 +105,39 @@ def lowrank_sdp(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, max_
             out = Gl.T @ zv[:n_lin] + lmi_adjoint(zv[n_lin:].reshape(n_lmi, n_lmi, order="F"))
         yv = np.asarray(y).ravel()
         y[:] = cvxopt.matrix(alpha * out + beta * yv)
+    return G
+
+
+def _schur_complement(W, Ub, Vb, rows, cols, Gg, Gl):
+    """``H = G' W^-1 W^-T G`` from the low-rank products, shape (n_theta + 1, n_theta + 1) (module text)."""
+    n_theta, n_lin = rows.size, Gl.shape[0]
+    n_x = n_theta + 1
+    rti = np.asarray(W["rti"][0])
+    S = rti @ rti.T
+    SU, SV = S @ Ub, S @ Vb
+    SUU, SVV, SVU = Ub.T @ SU, Vb.T @ SV, Vb.T @ SU
+    H = np.empty((n_x, n_x))
+    H[:n_theta, :n_theta] = 2.0 * (SVU[np.ix_(cols, rows)] * SVU[np.ix_(cols, rows)].T
+                       + SVV[np.ix_(cols, cols)] * SUU[np.ix_(rows, rows)])
+    Q = S @ Gg @ S
+    hg = 2.0 * (Ub.T @ Q @ Vb)[rows, cols]
+    H[:n_theta, n_theta] = hg
+    H[n_theta, :n_theta] = hg
+    H[n_theta, n_theta] = np.sum(Gg * Q)
+    if n_lin:
+        di = np.asarray(W["di"]).ravel()
+        H += Gl.T @ ((di ** 2)[:, None] * Gl)
+    return H
+
+
+def _kkt_solver(Ub, Vb, rows, cols, Gg, Gl, G):
+    """CVXOPT's ``kktsolver(W)``: factor the Schur complement once per iteration, return its solve ``f(x, y, z)``."""
+    import cvxopt
+    from cvxopt import misc
+    n_x, n_lin, n_lmi = rows.size + 1, Gl.shape[0], Gg.shape[0]
 
     def kktsolver(W):
-        rti = np.asarray(W["rti"][0])
-        S = rti @ rti.T
-        SU, SV = S @ Ub, S @ Vb
-        SUU, SVV, SVU = Ub.T @ SU, Vb.T @ SV, Vb.T @ SU
-        H = np.empty((n_x, n_x))
-        H[:n_theta, :n_theta] = 2.0 * (SVU[np.ix_(cols, rows)] * SVU[np.ix_(cols, rows)].T
-                           + SVV[np.ix_(cols, cols)] * SUU[np.ix_(rows, rows)])
-        Q = S @ Gg @ S
-        hg = 2.0 * (Ub.T @ Q @ Vb)[rows, cols]
-        H[:n_theta, n_theta] = hg
-        H[n_theta, :n_theta] = hg
-        H[n_theta, n_theta] = np.sum(Gg * Q)
-        if n_lin:
-            di = np.asarray(W["di"]).ravel()
-            H += Gl.T @ ((di ** 2)[:, None] * Gl)
+        H = _schur_complement(W, Ub, Vb, rows, cols, Gg, Gl)
         try:
             cf = scipy.linalg.cho_factor(sym(H))
             solve = lambda b: scipy.linalg.cho_solve(cf, b)  # noqa: E731
@@ -112,24 +160,4 @@ def lowrank_sdp(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, max_
             misc.scale(r, W, trans="T", inverse="I")
             z[:] = r
         return f
-
-    # Constraints: G x + s = h, s in the cones; solved, status checked
-    t0 = time.perf_counter()
-    opts = {"show_progress": False, "maxiters": int(max_iters)}
-    try:
-        sol = solvers.conelp(c, G, h, dims, kktsolver=kktsolver, options=opts)
-    except (ValueError, ArithmeticError) as e:
-        raise SolverError(f"K-step SDP: lowrank failed: {e}") from None
-    status = sol["status"]
-    if status == "primal infeasible":
-        raise InfeasibleError("K-step SDP: lowrank reports the LMI infeasible (primal infeasible)")
-    if sol["x"] is None or status not in ("optimal", "unknown"):
-        raise SolverError(f"K-step SDP: lowrank returned status {status!r}")
-    x = np.asarray(sol["x"]).ravel()
-    # "unknown" (stalled near the optimum) is accepted for the same reason as in synthesis.sdp:
-    # the caller recomputes the LMI bound of the returned K exactly and rejects an infinite one.
-    info = {"solver": "lowrank", "status": "optimal" if status == "optimal" else "optimal_inaccurate",
-            "solve_time_s": time.perf_counter() - t0, "solver_iterations": sol.get("iterations"),
-            "gap": sol.get("gap"), "relative_gap": sol.get("relative gap"), "memory_estimate_bytes": None}
-    return x[:n_theta], float(x[n_theta]), info
-
+    return kktsolver
