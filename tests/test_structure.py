@@ -14,12 +14,10 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("arm", "common", "ros2lite", "rosio", "sim", "spawner", "synthesis", "ros2_ws/src/soft_arm/soft_arm")
 LIMIT = 60
 
-# Pure declarations, read entry by entry rather than held in mind as a whole: a command line's
-# options one add_argument after another, a verb's subcommands one add_parser after another.
-# Keep it short; everything else is split at its seams.
+# Pure declarations, read entry by entry rather than held in mind as a whole (a command line's
+# options, one add_argument after another). Keep it short: everything else is split at its seams.
 DECLARATIONS = {
     "spawner/settings.py:build_parser",
-    "ros2lite/verbs/topic.py:register",
 }
 
 

@@ -45,7 +45,15 @@ def register(sub):
     verbs = cliargs.add_command(sub, "topic", "Various topic related sub-commands")
 
     listing.add_list_verb(verbs, "topic")
+    _add_info(verbs)
+    listing.add_type_verb(verbs, "topic", "Print a topic's type", "/chatter")
+    _add_echo(verbs)
+    _add_hz(verbs)
+    _add_pub(verbs)
 
+
+def _add_info(verbs):
+    """``ros2 topic info``."""
     v = verbs.add_parser("info", help="Print information about a topic",
                          description="Print information about a topic")
     cliargs.add_strategy_arguments(v)
@@ -56,8 +64,9 @@ def register(sub):
                         "and subscribers to this topic")
     v.set_defaults(func=topic_info)
 
-    listing.add_type_verb(verbs, "topic", "Print a topic's type", "/chatter")
 
+def _add_echo(verbs):
+    """``ros2 topic echo``."""
     v = verbs.add_parser("echo", help="Output messages from a topic",
                          description="Output messages from a topic")
     cliargs.add_strategy_arguments(v)
@@ -86,6 +95,9 @@ def register(sub):
                    help="Set a timeout in seconds for waiting")
     v.set_defaults(func=topic_echo)
 
+
+def _add_hz(verbs):
+    """``ros2 topic hz``."""
     v = verbs.add_parser(
         "hz", help="Print the average receiving rate to screen",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -104,6 +116,9 @@ def register(sub):
                         "published during simulation")
     v.set_defaults(func=topic_hz)
 
+
+def _add_pub(verbs):
+    """``ros2 topic pub``."""
     v = verbs.add_parser("pub", help="Publish a message to a topic",
                          description="Publish a message to a topic")
     cliargs.add_strategy_arguments(v)
