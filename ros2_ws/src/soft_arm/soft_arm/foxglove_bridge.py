@@ -137,7 +137,7 @@ class FoxgloveBridge(Node):
         self._last_status = 0.0
         self._last_poll = 0.0
         self.svc_clients = {}         # service name -> rclpy client
-        services = self._services()
+        services = self._trigger_services()
         try:
             self.server = foxglove.start_server(
                 name="softarm", host=p["host"], port=int(p["port"]), context=self.ctx,
@@ -168,7 +168,7 @@ class FoxgloveBridge(Node):
         for topic, type_name in fixed:
             self._advertise(topic, type_name, fixed=True)
 
-    def _services(self):
+    def _trigger_services(self):
         """The kick and reset services, each a ``std_srvs/srv/Trigger`` called over the WebSocket."""
         from foxglove import MessageSchema, Service, ServiceSchema
         Schema = self._Schema
