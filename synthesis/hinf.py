@@ -194,42 +194,8 @@ def _bbbs(A, B, C, D, tol, max_iter=60, hints=(), eig=None):
     lower bound, so a wrong one costs time, never accuracy. ``eig``: ``(lam, V)`` of A if known.
     """
     lam, V = np.linalg.eig(A) if eig is None else eig
-    # Modal form makes each frequency evaluation O(p n m) instead of O(n^3); it is used only
-    # when the eigenvector basis is well conditioned, else every evaluation solves with A.
-    modal = None
-    if np.linalg.cond(V) < 1e8:
-        modal = (C @ V, np.linalg.solve(V, B.astype(complex)))
-
-    def smax(w):
-        if np.isinf(w):
-            return float(np.linalg.norm(D, 2)) if D.size else 0.0
-        if modal is None:
-            G = freq_response(A, B, C, D, 1j * w)
-        else:
-            G = (modal[0] / (1j * w - lam)[None, :]) @ modal[1] + D
-        if G.shape[0] >= G.shape[1]:
-            return float(np.sqrt(max(np.linalg.eigvalsh(G.conj().T @ G)[-1], 0.0)))
-        return float(np.sqrt(max(np.linalg.eigvalsh(G @ G.conj().T)[-1], 0.0)))
-
-    # Starting frequencies: infinity, zero, and the pole frequencies most likely to carry the
-    # peak (lightly damped poles first), as in Bruinsma & Steinbuch (1990).
-    cands = [math.inf, 0.0]
-    absl = np.abs(lam)
-    ratio = np.where(absl > 0, np.abs(lam.imag) / np.maximum(absl, 1e-300) / np.maximum(-lam.real, 1e-300), 0)
-    order = np.argsort(-ratio)
-    for k in order[:8]:
-        if lam[k].imag > 0 or (lam[k].imag == 0 and absl[k] > 0):
-            cands.append(float(absl[k]))
-    lower, wpeak = -1.0, math.inf
-    for w in cands:
-        s = smax(w)
-        if s > lower:
-            lower, wpeak = s, w
-    for w in hints:
-        if math.isfinite(w) and w > 0.0:
-            w, s = _refine(smax, float(w), smax(float(w)))
-            if s > lower:
-                lower, wpeak = s, w
+    smax = _sigma_max(A, B, C, D, lam, V)
+    lower, wpeak = _first_peak(smax, lam, hints)
     if lower <= 0.0:
         return 0.0, math.inf, 0.0, 0
     hnorm = None
@@ -259,6 +225,54 @@ def _bbbs(A, B, C, D, tol, max_iter=60, hints=(), eig=None):
             return lower, wpeak, gamma, it
         lower, wpeak = best, wbest
     raise SolverError(f"H-infinity bisection did not converge in {max_iter} iterations (lower bound {lower!r})")
+
+
+def _sigma_max(A, B, C, D, lam, V):
+    """``smax(w)``: the largest singular value of ``G(jw) = C (jwI - A)^-1 B + D`` (w in rad/s, inf allowed).
+
+    A : (n, n) with eigenvalues ``lam`` (n,) and eigenvectors ``V`` (n, n); B : (n, m), C : (p, n), D : (p, m).
+    """
+    # Modal form makes each frequency evaluation O(p n m) instead of O(n^3); it is used only
+    # when the eigenvector basis is well conditioned, else every evaluation solves with A.
+    modal = None
+    if np.linalg.cond(V) < 1e8:
+        modal = (C @ V, np.linalg.solve(V, B.astype(complex)))
+
+    def smax(w):
+        if np.isinf(w):
+            return float(np.linalg.norm(D, 2)) if D.size else 0.0
+        if modal is None:
+            G = freq_response(A, B, C, D, 1j * w)
+        else:
+            G = (modal[0] / (1j * w - lam)[None, :]) @ modal[1] + D
+        if G.shape[0] >= G.shape[1]:
+            return float(np.sqrt(max(np.linalg.eigvalsh(G.conj().T @ G)[-1], 0.0)))
+        return float(np.sqrt(max(np.linalg.eigvalsh(G @ G.conj().T)[-1], 0.0)))
+    return smax
+
+
+def _first_peak(smax, lam, hints):
+    """``(lower bound, its frequency)`` from the start frequencies and the refined hints, rad/s."""
+    # Starting frequencies: infinity, zero, and the pole frequencies most likely to carry the
+    # peak (lightly damped poles first), as in Bruinsma & Steinbuch (1990).
+    cands = [math.inf, 0.0]
+    absl = np.abs(lam)
+    ratio = np.where(absl > 0, np.abs(lam.imag) / np.maximum(absl, 1e-300) / np.maximum(-lam.real, 1e-300), 0)
+    order = np.argsort(-ratio)
+    for k in order[:8]:
+        if lam[k].imag > 0 or (lam[k].imag == 0 and absl[k] > 0):
+            cands.append(float(absl[k]))
+    lower, wpeak = -1.0, math.inf
+    for w in cands:
+        s = smax(w)
+        if s > lower:
+            lower, wpeak = s, w
+    for w in hints:
+        if math.isfinite(w) and w > 0.0:
+            w, s = _refine(smax, float(w), smax(float(w)))
+            if s > lower:
+                lower, wpeak = s, w
+    return lower, wpeak
 
 
 def _peak_vectors(A, B, C, D, point):

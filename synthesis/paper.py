@@ -293,14 +293,7 @@ def design(plant, method: str, **options) -> DesignResult:
     o = _resolve(method, options)
     t0 = time.perf_counter()
     n = plant.B2.shape[1]
-    init = o["init"]
-    init_reused = init is not None
-    if init is None and o["start_K"] is not None:
-        init = start_from(plant, o["start_K"], **{k: v for k, v in options.items() if k != "start_K"})
-    elif init is None:
-        init = initialise(plant, **{k: v for k, v in options.items() if k != "init"})
-    elif not isinstance(init, InitResult):
-        raise ParameterError("init", type(init).__name__, "must be an InitResult")
+    init, init_reused = _starting_point(plant, o, options)
     K = check_gain(init.K, n).copy()
     P = np.array(init.P, dtype=float)
     t_it = time.perf_counter()
@@ -312,28 +305,8 @@ def design(plant, method: str, **options) -> DesignResult:
     converged, message, it = False, "", 0
     rejected = 0
     for it in range(1, o["max_iter"] + 1):
-        # K-step
-        g_cur = lmi_gamma(plant, P, K)
-        if method == "alg3":
-            Kn, _, _ = _kstep(plant, P, S, o, K_ref=K, trust=o["eps1"])
-        else:
-            Kn, _, _ = _kstep(plant, P, S, o)
-        g_new = lmi_gamma(plant, P, Kn)
-        if o["safeguard"] and g_new > g_cur:
-            rejected += 1
-            Kn = K
-        if method == "alg2":
-            Kn = K + o["alpha"] * (Kn - K)
-        K = check_gain(Kn, n)
-        rec.add(it, "K", P, K)
-        # P-step
-        if method == "alg3":
-            tr = o["eps2"] * float(np.abs(P).max())
-            P, gamma_k, gc = _pstep(plant, K, o, P_ref=P, trust=tr)
-        else:
-            Pn, gamma_k, gc = _pstep(plant, K, o)
-            P = P + o["alpha"] * (Pn - P) if method == "alg2" else Pn
-        rec.add(it, "P", P, K, gamma_cert=gc)
+        P, K, gamma_k, kept = _iteration(plant, method, P, K, S, o, rec, it)
+        rejected += kept
         if abs(gamma_k - gamma_prev) < o["eps"]:
             converged, message = True, f"|gamma_k - gamma_k-1| = {abs(gamma_k - gamma_prev):.3g} < eps"
             break
@@ -358,3 +331,49 @@ def design(plant, method: str, **options) -> DesignResult:
                         iterations=it, history=rec.entries,
                         wall_time_s=time.perf_counter() - t0 + (init.wall_time_s if init_reused else 0.0),
                         options=rec_opts, converged=converged, message=message)
+
+
+def _starting_point(plant, o, options):
+    """``(InitResult, reused)``: the one given, a start from ``start_K``, or the initialisation IV-A."""
+    init = o["init"]
+    init_reused = init is not None
+    if init is None and o["start_K"] is not None:
+        init = start_from(plant, o["start_K"], **{k: v for k, v in options.items() if k != "start_K"})
+    elif init is None:
+        init = initialise(plant, **{k: v for k, v in options.items() if k != "init"})
+    elif not isinstance(init, InitResult):
+        raise ParameterError("init", type(init).__name__, "must be an InitResult")
+    return init, init_reused
+
+
+def _iteration(plant, method, P, K, S, o, rec, it):
+    """Iteration ``it`` of Algorithm 1, 2 or 3: the K-step, then the P-step, each recorded.
+
+    P : (2N, 2N) and K : (N, 2N) in; returns ``(P, K, gamma_k, kept)``, ``kept`` 1 when the
+    safeguard refused the K-step's gain (it would have raised the LMI bound), else 0.
+    """
+    n = K.shape[0]
+    kept = 0
+    # K-step
+    g_cur = lmi_gamma(plant, P, K)
+    if method == "alg3":
+        Kn, _, _ = _kstep(plant, P, S, o, K_ref=K, trust=o["eps1"])
+    else:
+        Kn, _, _ = _kstep(plant, P, S, o)
+    g_new = lmi_gamma(plant, P, Kn)
+    if o["safeguard"] and g_new > g_cur:
+        kept = 1
+        Kn = K
+    if method == "alg2":
+        Kn = K + o["alpha"] * (Kn - K)
+    K = check_gain(Kn, n)
+    rec.add(it, "K", P, K)
+    # P-step
+    if method == "alg3":
+        tr = o["eps2"] * float(np.abs(P).max())
+        P, gamma_k, gc = _pstep(plant, K, o, P_ref=P, trust=tr)
+    else:
+        Pn, gamma_k, gc = _pstep(plant, K, o)
+        P = P + o["alpha"] * (Pn - P) if method == "alg2" else Pn
+    rec.add(it, "P", P, K, gamma_cert=gc)
+    return P, K, gamma_k, kept

@@ -97,21 +97,27 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
         "command": command,
     }
     if ft is not None:
-        ref = settling_reference(spec, rate_hz)
-        rep["e_range"] = ft["e_range"]
-        rep["scenarios"] = ft["scenarios"]
-        rep["pairs"] = ft.get("pairs")
-        summary = {k: v for k, v in ft.items() if k not in ("scenarios", "pairs")}
-        summary["fallback_rows"] = res.fallback is not None
-        summary["tip_settling_reference_s"] = ref
-        ts = metrics["tip_settling_s"]
-        summary["tip_settling_vs_reference"] = (None if ref is None or ts is None else ts / ref)
-        rep["fault_tolerance"] = summary
-        rep["radii"] = loop_radii(ft["scenarios"], rho_zoh=metrics["spectral_radius_zoh"],
-                                  rho_delay=metrics["spectral_radius_zoh_delay"],
-                                  rho_one_dead=metrics["spectral_radius_one_dead_no_fallback_rows"],
-                                  one_dead_segment=metrics["one_dead_no_fallback_rows_worst_segment"],
-                                  fallback_rows=res.fallback is not None)
+        rep.update(_fault_tolerance_entries(spec, res, metrics, ft, rate_hz))
+    return rep
+
+
+def _fault_tolerance_entries(spec, res, metrics, ft, rate_hz) -> dict:
+    """The report's ``e_range``, ``scenarios``, ``pairs``, ``fault_tolerance`` summary and ``radii``."""
+    ref = settling_reference(spec, rate_hz)
+    rep = {"e_range": ft["e_range"]}
+    rep["scenarios"] = ft["scenarios"]
+    rep["pairs"] = ft.get("pairs")
+    summary = {k: v for k, v in ft.items() if k not in ("scenarios", "pairs")}
+    summary["fallback_rows"] = res.fallback is not None
+    summary["tip_settling_reference_s"] = ref
+    ts = metrics["tip_settling_s"]
+    summary["tip_settling_vs_reference"] = (None if ref is None or ts is None else ts / ref)
+    rep["fault_tolerance"] = summary
+    rep["radii"] = loop_radii(ft["scenarios"], rho_zoh=metrics["spectral_radius_zoh"],
+                              rho_delay=metrics["spectral_radius_zoh_delay"],
+                              rho_one_dead=metrics["spectral_radius_one_dead_no_fallback_rows"],
+                              one_dead_segment=metrics["one_dead_no_fallback_rows_worst_segment"],
+                              fallback_rows=res.fallback is not None)
     return rep
 
 
