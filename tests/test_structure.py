@@ -75,7 +75,8 @@ def _all_lengths():
 def test_no_function_is_longer_than_a_screen():
     long = [f"{q}:{n}" for q, n in sorted(_all_lengths().items(), key=lambda kv: -kv[1])
             if n > LIMIT and q not in DECLARATIONS]
-    assert not long, f"functions over {LIMIT} lines without their docstring (split them at their seams): " + ", ".join(long)
+    assert not long, (f"functions over {LIMIT} lines without their docstring (split them at their seams): "
+                      + ", ".join(long))
 
 
 def test_every_exemption_is_still_needed():
