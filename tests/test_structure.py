@@ -8,6 +8,7 @@ function counts inside its parent, and on its own.
 """
 
 import ast
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,6 +57,8 @@ def function_lengths(source):
 
 
 def test_the_scan_sees_the_package_code():
+    installed = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
+    assert {name.rstrip("*") for name in installed["include"]} <= set(PACKAGES)
     modules = list(_modules())
     assert len(modules) > 50 and Path("synthesis/gains.py") in modules
     assert not any(m.parts[0] in ("tests", "scripts") for m in modules)
