@@ -35,7 +35,7 @@ from sim.beam import state_space
 from sim.params import ModelSpec
 from sim.environment import INITIAL_CONDITIONS, PLANTS, Environment
 from sim.params import W_MAX
-from sim.rod import CosseratPlant, paper_rod_angles
+from sim.rod import CosseratPlant, elastica_max_tip, elastica_tip_load, paper_rod_angles
 from sim.stepper import MatrixPlant, check_switch
 
 #: Largest number of switch offsets per period a switch grid may hold (the table is (M+1, N, 2N)
@@ -243,9 +243,9 @@ def check_plant_options(kind: str, spec: ModelSpec, initial_condition: str, ampl
         return
     if initial_condition == "paper":
         paper_rod_angles(spec.params.L, amplitude)
-    elif initial_condition == "tip-load" and amplitude is not None and not abs(amplitude) < spec.params.L:
-        raise ParameterError("amplitude", amplitude,
-                             f"a clamped inextensible rod's tip deflection is < L = {spec.params.L:g} m")
+    elif (initial_condition == "tip-load" and amplitude is not None
+          and not abs(amplitude) < elastica_max_tip(spec.params.L)):
+        elastica_tip_load(spec.params.L, 1.0, amplitude, n=2)      # raises the ParameterError that says why
     m = (rod or {}).get("elements_per_segment")
     if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
         raise ParameterError("elements-per-segment", m, "must be an integer >= 1")

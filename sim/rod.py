@@ -41,7 +41,7 @@ from sim.environment import ENVIRONMENTS, INITIAL_CONDITIONS, Environment
 from sim.stepper import check_switch
 
 __all__ = ["CosseratPlant", "numba_cache_dir", "DEFAULT_ELEMENTS_PER_SEGMENT", "DEFAULT_MARGIN",
-           "elastica_tip_load", "warm_up", "cache_files"]
+           "elastica_tip_load", "elastica_max_tip", "warm_up", "cache_files"]
 
 #: Elements per segment (the resolution study of docs/NONLINEAR.md), capped below by MIN_ELEMENTS.
 DEFAULT_ELEMENTS_PER_SEGMENT = 4
@@ -88,12 +88,65 @@ def _announce_compile() -> None:
               f"build and the first step; cached in {d} for every later run)", file=sys.stderr, flush=True)
 
 
+#: The tip angle's closest approach to pi/2 in :func:`elastica_tip_load` (rad): the tip force grows
+#: without bound as |w(L)| -> L; this gap keeps the elliptic parameter representable in double
+#: precision and bounds the tip deflection computed at ``elastica_max_tip`` (0.961 L).
+ELASTICA_TIP_ANGLE_GAP = 1e-6
+
+
+def _elastica_parts(th_l: float):
+    """1 - m and phi_1 of the tip-force elastica with tip angle th_l (m = (1 + sin th_l) / 2)."""
+    sin = math.sin(th_l)
+    return math.cos(th_l) ** 2 / (2.0 * (1.0 + sin)), math.asin(min(1.0, 1.0 / math.sqrt(1.0 + sin)))
+
+
+def _elastica_quad(kind: str, phi1: float, m1: float) -> float:
+    """int_phi1^(pi/2) of 1 / sqrt(1 - m sin^2) (``"F"``) or (2 m sin^2 - 1) / sqrt(1 - m sin^2) (``"Y"``).
+
+    Written with cos^2 + (1 - m) sin^2 for 1 - m sin^2, so that m near 1 loses nothing; by
+    quadrature rather than as differences of elliptic integrals, which cancel at small deflection."""
+    import warnings
+
+    import scipy.integrate
+
+    def f(p):
+        c2, s2 = math.cos(p) ** 2, math.sin(p) ** 2
+        r = math.sqrt(c2 + m1 * s2)
+        return 1.0 / r if kind == "F" else (s2 - c2 - 2.0 * m1 * s2) / r        # 2 m sin^2 - 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scipy.integrate.IntegrationWarning)   # round-off at 1e-12 near the gap
+        return scipy.integrate.quad(f, phi1, 0.5 * math.pi, epsabs=0.0, epsrel=1e-12, limit=400)[0]
+
+
+def _elastica_tip_ratio(th_l: float) -> float:
+    """|w(L)| / L of the tip-force elastica with tip angle th_l (increasing in th_l)."""
+    m1, phi1 = _elastica_parts(th_l)
+    return _elastica_quad("Y", phi1, m1) / _elastica_quad("F", phi1, m1)
+
+
+_MAX_TIP = []
+
+
+def elastica_max_tip(L: float) -> float:
+    """The largest tip deflection, m, :func:`elastica_tip_load` computes (0.961 L; see ``ELASTICA_TIP_ANGLE_GAP``)."""
+    if not _MAX_TIP:
+        _MAX_TIP.append(_elastica_tip_ratio(0.5 * math.pi - ELASTICA_TIP_ANGLE_GAP))
+    return _MAX_TIP[0] * L
+
+
 def elastica_tip_load(L: float, EI: float, tip: float, n: int = 2001):
     """The exact inextensible elastica of a cantilever under a transverse tip force.
 
     theta'' = -(F / EI) cos(theta), theta(0) = 0, theta'(L) = 0 (a force F along +y at the tip,
     the rod along +x at the root; the force keeps its direction); F is found so that the tip
-    deflection y(L) = ``tip``. Shooting on theta'(0), then on F (y(L) grows with F, stays < L).
+    deflection y(L) = ``tip``. In closed form (the first integral theta'^2 = 2 (F / EI)
+    (sin theta_L - sin theta), 1 + sin theta = 2 m sin^2 phi, m = (1 + sin theta_L) / 2,
+    sin phi_1 = 1 / sqrt(2 m)): sqrt(F / EI) L = int_phi1^(pi/2) dphi / sqrt(1 - m sin^2 phi),
+    y(L) / L = int (2 m sin^2 phi - 1) / sqrt(1 - m sin^2 phi) dphi / (sqrt(F / EI) L), solved for
+    the tip angle theta_L (y(L) grows with it); along the rod, with u = F(phi_1 | m) + sqrt(F / EI) s,
+    theta = arcsin(2 m sn^2(u) - 1), x = 2 sqrt(m) (cos phi_1 - cn(u)) / sqrt(F / EI),
+    y = (u - F(phi_1) - 2 (E(am u) - E(phi_1))) / sqrt(F / EI). Every tip deflection up to
+    :func:`elastica_max_tip` (0.961 L) is computed; more is refused (ParameterError).
 
     Returns
     -------
@@ -102,38 +155,33 @@ def elastica_tip_load(L: float, EI: float, tip: float, n: int = 2001):
     F : float
         Tip force, N.
     """
-    import scipy.integrate
     import scipy.optimize
+    import scipy.special
 
     if not abs(tip) < L:
         raise ParameterError("amplitude", tip, f"a clamped inextensible rod's tip deflection is < L = {L:g} m")
+    if not abs(tip) < elastica_max_tip(L):
+        top = math.floor(elastica_max_tip(L) / L * 1e3) / 1e3
+        raise ParameterError("amplitude", tip, f"the tip-load elastica is computed up to |w(L)| = {top:.3f} L "
+                             f"= {top * L:g} m (the tip force grows without bound as |w(L)| -> L)")
     sgn = 1.0 if tip >= 0 else -1.0
     a = abs(tip)
     s = np.linspace(0.0, L, n)
     if a == 0:
         return s, s.copy(), np.zeros(n), np.zeros(n), 0.0
-    opts = dict(rtol=1e-11, atol=1e-14, method="DOP853")
-
-    def shoot(F, t_eval=None):
-        def rhs(_s, y):
-            return [y[1], -(F / EI) * math.cos(y[0]), math.cos(y[0]), math.sin(y[0])]
-
-        def end_moment(k0):
-            return scipy.integrate.solve_ivp(rhs, (0.0, L), [0.0, k0, 0.0, 0.0], **opts).y[1, -1]
-        k0 = scipy.optimize.brentq(end_moment, 0.0, F * L / EI * (1 + 1e-9), xtol=1e-16, rtol=1e-14)
-        return scipy.integrate.solve_ivp(rhs, (0.0, L), [0.0, k0, 0.0, 0.0], t_eval=t_eval, **opts)
-
-    def miss(F):
-        return shoot(F).y[3, -1] - a
-    lo = hi = 3.0 * EI * a / L ** 3            # the linear estimate: the elastica needs more
-    while miss(hi) < 0:
-        lo, hi = hi, 2.0 * hi
-    if miss(lo) > 0:
-        lo = 0.0
-    F = lo if lo > 0 and miss(lo) == 0 else scipy.optimize.brentq(miss, lo, hi, xtol=1e-18, rtol=1e-13)
-    sol = shoot(F, t_eval=s)
-    th, x, y = sol.y[0], sol.y[2], sol.y[3]
-    return s, x, sgn * y, sgn * th, sgn * F
+    # y(L) <= L sin(theta_L) < L theta_L: the tip angle lies above a / L
+    th_l = scipy.optimize.brentq(lambda t: _elastica_tip_ratio(t) - a / L, a / L,
+                                 0.5 * math.pi - ELASTICA_TIP_ANGLE_GAP, xtol=1e-15, rtol=1e-15, maxiter=500)
+    m1, phi1 = _elastica_parts(th_l)
+    m = 1.0 - m1
+    ra = _elastica_quad("F", phi1, m1) / L                 # sqrt(F / EI), 1/m
+    u1 = scipy.special.ellipkinc(phi1, m)
+    u = u1 + ra * s
+    sn, cn, _dn, ph = scipy.special.ellipj(u, m)
+    th = np.arcsin(np.clip(2.0 * m * sn ** 2 - 1.0, -1.0, 1.0))
+    x = (2.0 * math.sqrt(m) / ra) * (math.cos(phi1) - cn)
+    y = ((u - u1) - 2.0 * (scipy.special.ellipeinc(ph, m) - scipy.special.ellipeinc(phi1, m))) / ra
+    return s, x, sgn * y, sgn * th, sgn * EI * ra ** 2
 
 
 def paper_rod_angles(L: float, amplitude: float | None):

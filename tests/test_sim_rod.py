@@ -130,6 +130,37 @@ def test_elastica_reference_against_the_classical_table():
         elastica_tip_load(1.0, EI, 1.0)
 
 
+@pytest.mark.parametrize("tip", [1e-3, 0.3, 0.8, 0.9, -0.95])
+def test_elastica_closed_form_solves_the_shooting_problem(tip):
+    # The closed form against the boundary-value problem it solves, integrated from the root with
+    # the root moment F x(L) (the force's lever arm): theta'(L) = 0 and the same tip. Large loads
+    # (0.9 L: F L^2 / EI = 34) used to fail in the shooting of an earlier version.
+    import scipy.integrate
+    EI, L = 5000 * 3.07e-7, 1.0
+    s, x, y, th, F = elastica_tip_load(L, EI, tip)
+    assert y[-1] == pytest.approx(tip, abs=1e-12 * L)
+    sol = scipy.integrate.solve_ivp(lambda _s, v: [v[1], -(F / EI) * math.cos(v[0]), math.cos(v[0]), math.sin(v[0])],
+                                    (0.0, L), [0.0, F * x[-1] / EI, 0.0, 0.0], rtol=1e-12, atol=1e-14,
+                                    method="DOP853", t_eval=s)
+    k0 = F * x[-1] / EI
+    assert abs(sol.y[1, -1]) <= 1e-6 * abs(k0)                     # no moment at the free end
+    np.testing.assert_allclose(sol.y[0], th, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(sol.y[3], y, rtol=0, atol=1e-8 * L)
+    np.testing.assert_allclose(sol.y[2], x, rtol=0, atol=1e-8 * L)
+
+
+def test_tip_loads_beyond_the_computed_elastica_are_refused_in_one_line(tmp_path):
+    from sim.rod import elastica_max_tip
+    top = elastica_max_tip(1.0)
+    assert 0.95 < top < 1.0
+    with pytest.raises(ParameterError, match="computed up to"):
+        make_plant("cosserat", ModelSpec(n=10), 0.01, initial_condition="tip-load", amplitude=0.97)
+    _refused(tmp_path, "amplitude", "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load",
+             "--amplitude", "0.97")
+    _refused(tmp_path, "amplitude", "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load",
+             "--amplitude", "-1.0")
+
+
 def test_reset_kick_and_switch_times_on_the_rod(rod_compiled):
     spec = ModelSpec(n=10)
     rod = make_plant("cosserat", spec, 0.01, initial_condition="tip-load", amplitude=1e-2)
