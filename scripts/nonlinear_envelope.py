@@ -68,6 +68,11 @@ def _cell(c):
     return "unstable" if c["settling_status"] == "unstable" else "n.s."
 
 
+def _lin(r):
+    """The linear prediction's tip settling of a case (the linear loop saturates too, at large loads)."""
+    return "" if r is None else _cell(r["linear"])
+
+
 def _design(r):
     return f"N={r['n']} bc={r['bc']}"
 
@@ -82,6 +87,13 @@ def _load(paths):
 
 
 ENV_ORDER = ("vacuum", "matched-water", "water")
+#: What the figure's panels say (the tables keep the short names).
+ENV_NAMES = {"vacuum": "vacuum: weightless, no fluid (the paper's arm)",
+             "matched-water": "matched-water: density-matched fluid (neutrally\nbuoyant), "
+                              "added mass C_a 1, drag C_d 1.2",
+             "water": "water: fresh water, gravity (net weight 10 %),\nadded mass C_a 1, drag C_d 1.2"}
+DESIGN_NAMES = {"bc=paper": "shipped gains_n40 (designed on bc=paper)",
+                "bc=clamped": "gains_n40_clamped (designed on bc=clamped)"}
 
 
 def plot(paths, png):
@@ -92,11 +104,11 @@ def plot(paths, png):
     rows = _load(paths)
     designs = sorted({_design(r) for r in rows}, key=lambda d: ("clamped" in d, d))   # the shipped design first
     envs = [e for e in ENV_ORDER if any(r["environment"] == e for r in rows)]
-    fig, axes = plt.subplots(len(designs), len(envs), figsize=(4.2 * len(envs), 3.3 * len(designs)),
+    fig, axes = plt.subplots(len(designs), len(envs), figsize=(4.2 * len(envs) + 3.6, 3.5 * len(designs)),
                              squeeze=False, sharex=True, sharey=True)
     T = max(r["T"] for r in rows)
     colors = {10.0: "tab:red", 30.0: "tab:blue", 100.0: "tab:green"}
-    styles = {0.5: ":", 1.0: "-", 2.0: "--"}
+    styles = {0.5: ":", 1.0: "-", 2.0: (0, (5, 2))}
     dodge = {10.0: 10 ** -0.05, 30.0: 1.0, 100.0: 10 ** 0.05}
     markers = {10.0: "v", 30.0: "o", 100.0: "^"}
     for i, d in enumerate(designs):
@@ -117,37 +129,56 @@ def plot(paths, png):
                         # the three limits side by side (they coincide wherever the limit is not reached)
                         a = a * dodge.get(umax, 1.0)
                         mk = markers.get(umax, "o")
-                    ax.semilogx(a, ts, marker=mk, ls=styles.get(ef, "-"), color=col, ms=4 if ic == "tip-load" else 8,
-                                label=lab)
+                    ax.loglog(a, ts, marker=mk, ls=styles.get(ef, "-"), color=col, ms=4 if ic == "tip-load" else 8,
+                              label=lab)
                     bad = np.isnan(ts)
                     if bad.any():
                         unst = np.array([r["cosserat"]["settling_status"] == "unstable" for r in cs])
-                        for sel_bad, m2, yy in ((bad & ~unst, "x", 1.02), (bad & unst, "+", 1.07)):
+                        for sel_bad, m2, yy in ((bad & ~unst, "x", 1.12), (bad & unst, "+", 1.3)):
                             if sel_bad.any():
-                                ax.semilogx(a[sel_bad], np.full(sel_bad.sum(), T * yy), m2, color=col, ms=7)
-            ax.set_title(f"{d}, {env}", fontsize=9)
+                                ax.loglog(a[sel_bad], np.full(sel_bad.sum(), T * yy), m2, color=col, ms=7)
+            lin = sorted({r["linear"]["tip_settling_s"] for r in sel if r["initial_condition"] == "tip-load"
+                          and r["linear"]["settling_status"] == "settled"})
+            if lin:
+                # the linear prediction (design model, vacuum, E x1) from the same loads and limits
+                ax.axhspan(lin[0] * 0.98, lin[-1] * 1.02, color="0.55", alpha=0.6, lw=0,
+                           label="linear prediction (design model, vacuum, E x1)")
+                span = f"{lin[0]:.2f}" + ("" if lin[0] == lin[-1] else f"-{lin[-1]:.2f}")
+                ax.text(1.5e-3, lin[-1] * 0.72, f"linear: {span} s", fontsize=7, color="0.3")
+            if env == "water":
+                ax.text(0.02, 0.62, "0.6 L 'settles' only because the sag\nis inside 5 % of that initial deflection",
+                        transform=ax.transAxes, fontsize=7)
+            ax.set_title(f"{DESIGN_NAMES.get(d.split()[1], d)}\n{ENV_NAMES.get(env, env)}", fontsize=8)
             ax.grid(True, which="both", alpha=0.3)
+            ax.set_ylim(0.3, 1.5 * T)
             if i == len(designs) - 1:
                 ax.set_xlabel("initial tip deflection |w(L)| / L")
             if j == 0:
-                ax.set_ylabel("rod tip settling, s")
+                ax.set_ylabel("rod tip settling time, s")
     seen = {}
     for ax in axes.flat:
         for hd, lb in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(lb, hd)
-    fig.legend(list(seen.values()), list(seen.keys()), fontsize=6, loc="center right")
-    fig.suptitle(f"Closed loop u = clip(K x, u_max) on the Cosserat rod (5 % band of |w_tip(0)|, T = {T:g} s; "
-                 f"x at the top: not settled, +: unstable)\ncolour and marker: u_max (m/s^2; 10 left, 100 right of "
-                 "each load), line: E factor; *: the paper's shape (its clamped part)", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 0.85, 0.93))
+    from matplotlib.lines import Line2D
+    seen[f"not settled within T = {T:g} s (drawn at the top)"] = Line2D([], [], ls="", marker="x", color="k", ms=7)
+    seen["unstable: diverged (drawn above)"] = Line2D([], [], ls="", marker="+", color="k", ms=7)
+    fig.legend(list(seen.values()), list(seen.keys()), fontsize=7, loc="center right", handlelength=3.5,
+               title="on the rod: u_max in m/s^2; E: the rod's\nYoung's modulus / the design's", title_fontsize=7)
+    fig.suptitle(f"Closed loop u = clip(K x, +-u_max) of two N = 40 designs on the Cosserat rod: tip settling time "
+                 f"(5 % band of |w_tip(0)|, T = {T:g} s) against the initial tip load\ncolour and marker: u_max "
+                 "(10 left, 100 right of each load), line: E factor; black *: the paper's shape (its clamped part, "
+                 "u_max 30, E x1); grey band: the linear prediction", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1.0 - 3.6 / (4.2 * len(envs) + 3.6), 0.92))
     tmp = png + ".tmp.png"
     fig.savefig(tmp, dpi=110)
     os.replace(tmp, png)
     amps = sorted({r["amplitude_over_L"] for r in rows if r["initial_condition"] == "tip-load"})
     print("Tip load. Rod tip settling time, s, per initial |w(L)|/L (n.s.: not settled within T; unstable: "
-          "diverged); max |u| (m/s^2) and deviation from the linear prediction at the largest and smallest load.\n")
+          "diverged); max |u| (m/s^2) at the largest load; deviation from the linear prediction and the "
+          "linear prediction's settling at the smallest and the largest load.\n")
     print("| design | environment | E | u_max | " + " | ".join(f"{a:g}" for a in amps)
-          + f" | max \\|u\\| at {amps[-1]:g} | deviation at {amps[0]:g} / {amps[-1]:g} | linear settling, s |")
+          + f" | max \\|u\\| at {amps[-1]:g} | deviation at {amps[0]:g} / {amps[-1]:g} "
+          f"| linear settling at {amps[0]:g} / {amps[-1]:g}, s |")
     print("|" + "---|" * (7 + len(amps)))
     def key(r):
         return _design(r), ENV_ORDER.index(r["environment"]), r["e_factor"], r["u_max"]
@@ -162,7 +193,7 @@ def plot(paths, png):
         dev_b = f"{big['deviation_from_linear']:.3g}" if big else ""
         u_b = _fmt(big["cosserat"]["max_abs_u"]) if big else ""
         print(f"| {k[0]} | {any_r['environment']} | x{k[2]:g} | {k[3]:g} | " + " | ".join(cells)
-              + f" | {u_b} | {dev_s} / {dev_b} | {_fmt(any_r['linear']['tip_settling_s'])} |")
+              + f" | {u_b} | {dev_s} / {dev_b} | {_lin(small)} / {_lin(big)} |")
     pap = [r for r in rows if r["initial_condition"] == "paper"]
     if pap:
         print("\nThe paper's shape (eq. 14; on the rod its clamped part). Rod tip settling, s / max |u| / deviation "
