@@ -186,7 +186,9 @@ def _header(run: _Run, spec, gains, settings, failed) -> dict:
             "reason": "" if not failed or failed[0] == f"beam_simulator: {run_status}" else failed[0],
             "n": spec.n, "mode": settings.mode, "layout": settings.layout, "steps": int(run.steps),
             "sim_time_s": float(run.steps * run.z["dt"]),
-            "dt_s": run.dt, "gains_dir": str(gains.path), "model_hash": spec.hash}
+            "dt_s": run.dt, "gains_dir": str(gains.path), "model_hash": spec.hash,
+            # the arm the run simulated (simulator.json), and the model the gains were designed on
+            "plant": run.sim.get("plant"), "gains_bc": spec.bc}
 
 
 def _replays(run: _Run, spec, gains, reconfigure: bool):
@@ -332,6 +334,21 @@ def _bag_and_hosts(out: Path, settings) -> dict:
     return s
 
 
+def _plant_text(s: dict) -> str:
+    """The summary's line for a run on the Cosserat rod (none on the linear plant the gains were designed on)."""
+    p = s.get("plant") or {}
+    if p.get("kind") != "cosserat":
+        return ""
+    env = p.get("environment") or {}
+    where = ("vacuum" if not any(env.get("gravity") or ()) and not env.get("fluid_density") else
+             f"gravity {tuple(env.get('gravity'))} m/s^2, fluid {env.get('fluid_density'):g} kg/m^3, "
+             f"C_a {env.get('added_mass'):g}, C_d {env.get('drag'):g}")
+    return (f"  plant: Cosserat rod, clamped-free ({p.get('elements')} elements, G {p.get('shear_modulus'):.4g} Pa, "
+            f"{where}; from {p.get('initial_condition')}"
+            + ("" if p.get("amplitude") is None else f" {p.get('amplitude'):g} m")
+            + f"); gains designed on the linear model bc={s.get('gains_bc')}\n")
+
+
 def _text(s: dict, settings, out: Path) -> str:
     """The lines the spawner prints at the end of a run (the real-time warning goes to stderr)."""
     from sim.simulate import settling_text  # scipy: loaded only where used
@@ -349,7 +366,8 @@ def _text(s: dict, settings, out: Path) -> str:
         f"{f('steps_per_s', '.1f')} steps/s, step latency median {f('step_latency_ms_median', '.2f', ' ms')} "
         f"p99 {f('step_latency_ms_p99', '.2f', ' ms')}, first step after {f('time_to_first_step_s', '.1f', ' s')}\n"
         f"  status {s['status']}{': ' + s['reason'] if s['reason'] else ''}\n"
-        f"  tip settling from the initial condition {settling_text(s) if steps else 'n/a'} (offline "
+        + _plant_text(s)
+        + f"  tip settling from the initial condition {settling_text(s) if steps else 'n/a'} (offline "
         f"{settling_text(offline) if steps else 'n/a'}), "
         f"max|u| {f('max_abs_u', '.4g', ' m/s^2')}, "
         f"deviation from offline max|dx| {f('max_abs_dev_offline', '.3g', ' m')} "

@@ -6,9 +6,10 @@ lockstep run and the command with the same gains, initial shape and horizon agre
 mid-run on the rod: the fallback rows still settle it.
 """
 
+import contextlib
+import io
 import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -28,10 +29,14 @@ def test_lockstep_on_the_rod_equals_sim_simulate(tmp_path, rod_compiled):
         rc = arm.wait(250)
     out, err = arm.output()
     assert rc == 0, err
-    r = subprocess.run([sys.executable, "-m", "sim", "simulate", "--n", str(n), "--K", str(gains), "--T", str(T),
-                        "--out", str(tmp_path / "off.npz"), *flags], cwd=ROOT, env=node_env(), capture_output=True,
-                       text=True, timeout=200)
-    assert r.returncode == 0, r.stderr
+    # the command's entry point in this process (its numba kernels already loaded: ~2-5 s less than a
+    # fresh interpreter; the command itself as a subprocess: tests/test_sim_rod.py)
+    from sim.__main__ import main
+    err_off = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err_off):
+        rc_off = main(["simulate", "--n", str(n), "--K", str(gains), "--T", str(T), "--out", str(tmp_path / "off.npz"),
+                       *flags])
+    assert rc_off == 0, err_off.getvalue()
     z, off = np.load(arm.out_dir / "run.npz"), np.load(tmp_path / "off.npz")
     assert '"kind": "cosserat"' in str(z["plant"]) and '"kind": "cosserat"' in str(off["plant"])
     assert json.loads(str(z["plant"]))["shear_modulus"] == json.loads(str(off["plant"]))["shear_modulus"] == 2500.0
@@ -41,6 +46,10 @@ def test_lockstep_on_the_rod_equals_sim_simulate(tmp_path, rod_compiled):
     assert np.abs(z["u"]).max() > 0.05            # the loop was closed by the segments
     s = arm.summary()
     assert s["status"] == "completed" and s["rel_dev_offline"] <= 1e-9
+    # the run says what it simulated: the rod, and the model the gains were designed on
+    assert s["plant"]["kind"] == "cosserat" and s["plant"]["shear_modulus"] == 2500.0 and s["gains_bc"] == "paper"
+    assert "plant: Cosserat rod, clamped-free (80 elements, G 2500 Pa, vacuum; from tip-load 0.01 m); gains " \
+           "designed on the linear model bc=paper" in out
 
 
 def test_a_segment_killed_on_the_rod_falls_back_and_the_rod_settles(tmp_path, rod_compiled, domain_id):

@@ -22,12 +22,24 @@ from sim.rod_check import plant_frequencies, timoshenko_factor
 pytestmark = pytest.mark.timeout(300)
 
 
+_VACUUM = {}
+
+
+def _vacuum_frequencies(n):
+    """The default rod at N = n released from a 1 mm tip load in vacuum: omega_k fitted over 70 s
+    (``plant_frequencies``) and its largest |z|; run once per module (the added-mass test reuses N = 20)."""
+    if n not in _VACUUM:
+        spec = ModelSpec(n=n, bc="clamped")
+        rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3)
+        _VACUUM[n] = plant_frequencies(rod, spec, 70.0), rod.out_of_plane()
+    return _VACUUM[n]
+
+
 @pytest.mark.parametrize("n", [20, 40])
 def test_small_amplitude_frequencies_match_the_exact_cantilever(rod_compiled, n):
     # Released from a 1 mm tip load; omega_k fitted to the modal coordinates over 70 s.
     spec = ModelSpec(n=n, bc="clamped")
-    rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3)
-    f = plant_frequencies(rod, spec, 70.0)
+    f, out_of_plane = _vacuum_frequencies(n)
     (w1, e1), (w2, e2) = f[1], f[2]
     assert abs(w1 / e1 - 1) <= 0.01, w1 / e1 - 1
     # omega_2 is NOT within 1 % of the exact Euler-Bernoulli cantilever: it is 1.04-1.07 % below
@@ -40,19 +52,21 @@ def test_small_amplitude_frequencies_match_the_exact_cantilever(rod_compiled, n)
     # +0.003 % at 160; the sinusoidal-mode textbook factor, -0.71 % for mode 2, is 0.35 % off).
     for k, (w, e) in f.items():
         assert abs(w / (e * timoshenko_factor(spec.params, k)) - 1) <= 0.002, (k, w / e - 1)
-    assert rod.out_of_plane() == 0.0
+    assert out_of_plane == 0.0
 
 
 def test_a_shear_stiff_rod_is_euler_bernoulli_but_for_its_rotary_inertia(rod_compiled):
-    # G = 50 E at the default resolution (80 elements at N = 20; 240 internal steps per 0.1 s).
+    # G = 50 E at the default resolution (80 elements at N = 20; 240 internal steps per 0.1 s), fitted
+    # over 35 s (half of the 70 s of the other fits: the run costs ~4.5 s less; against Rayleigh's
+    # factor mode 1 / mode 2 measured -0.003 % / -0.021 % over 35 s, -0.003 % / -0.028 % over 70 s).
     spec = ModelSpec(n=20, bc="clamped")
     p = spec.params
     G = 50 * p.E
     rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3,
                      rod={"shear_modulus": G})
-    f = plant_frequencies(rod, spec, 70.0)
+    f = plant_frequencies(rod, spec, 35.0)
     for k, (w, e) in f.items():
-        # within 1 % of the exact Euler-Bernoulli cantilever (measured -0.040 % and -0.287 %) ...
+        # within 1 % of the exact Euler-Bernoulli cantilever (measured -0.040 % and -0.280 %) ...
         assert abs(w / e - 1) <= 0.01, (k, w / e - 1)
         # ... and what is left is the rotary inertia: Rayleigh's factor (rotary -0.036 % / -0.254 %,
         # shear at G = 50 E -0.001 % / -0.005 %) accounts for it to 0.03 % (measured -0.003 % /
@@ -272,8 +286,7 @@ def test_added_mass_lowers_the_frequency_by_the_mass_ratio(rod_compiled):
     # times omega_1 in vacuum (no gravity, no drag; each fitted over one period).
     spec = ModelSpec(n=20, bc="clamped")
     p = spec.params
-    vac = plant_frequencies(make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3),
-                            spec, 70.0, modes=(1,))[1][0]
+    vac = _vacuum_frequencies(spec.n)[0][1][0]                              # the same rod in vacuum
     rho_f, c_a = 1000.0, 1.0
     factor = math.sqrt(p.rho / (p.rho + c_a * rho_f))                     # 0.724
     rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3,
