@@ -19,7 +19,9 @@ Mapping to the segmented arm (so both plants see the same thing at small amplitu
   the rod ~dl/2 shorter in effect (omega_1 about +0.9 dl / L); the rod therefore starts
   ``clamp_offset`` elements behind s = 0 (default 1/2), measured in the resolution study;
 * the internal step: the period is cut into the fewest equal steps below ``margin`` x the
-  stability bound dl / c (c = sqrt(E / rho), the axial wave speed; measured bound ~0.7-1 dl / c).
+  stability bound: the fastest axial/shear wave over one element dl / sqrt(max(E, G) / rho), the
+  shear-rotation oscillation of an element 2 / sqrt(alpha G A / (rho I)), and with Kelvin-Voigt
+  damping the explicit internal-damping couple's dl^2 rho / (2 tau E) (recorded in ``record()``).
 
 numba compiles PyElastica's kernels at the first start (~80 s cold on two loaded cores); they are cached in
 ``$SOFTARM_NUMBA_CACHE`` (default ``~/.cache/softarm/numba``, shared by every run).

@@ -6,10 +6,9 @@ lockstep run and the command with the same gains, initial shape and horizon agre
 mid-run on the rod: the fallback rows still settle it.
 """
 
-import contextlib
-import io
 import json
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -29,14 +28,10 @@ def test_lockstep_on_the_rod_equals_sim_simulate(tmp_path, rod_compiled):
         rc = arm.wait(250)
     out, err = arm.output()
     assert rc == 0, err
-    # the command's entry point in this process (its numba kernels already loaded: ~2-5 s less than a
-    # fresh interpreter; the command itself as a subprocess: tests/test_sim_rod.py)
-    from sim.__main__ import main
-    err_off = io.StringIO()
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err_off):
-        rc_off = main(["simulate", "--n", str(n), "--K", str(gains), "--T", str(T), "--out", str(tmp_path / "off.npz"),
-                       *flags])
-    assert rc_off == 0, err_off.getvalue()
+    r = subprocess.run([sys.executable, "-m", "sim", "simulate", "--n", str(n), "--K", str(gains), "--T", str(T),
+                        "--out", str(tmp_path / "off.npz"), *flags], cwd=ROOT, env=node_env(), capture_output=True,
+                       text=True, timeout=200)
+    assert r.returncode == 0, r.stderr
     z, off = np.load(arm.out_dir / "run.npz"), np.load(tmp_path / "off.npz")
     assert '"kind": "cosserat"' in str(z["plant"]) and '"kind": "cosserat"' in str(off["plant"])
     assert json.loads(str(z["plant"]))["shear_modulus"] == json.loads(str(off["plant"]))["shear_modulus"] == 2500.0

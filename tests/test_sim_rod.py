@@ -147,8 +147,9 @@ def test_elastica_reference_against_the_classical_table():
 @pytest.mark.parametrize("tip", [1e-3, 0.3, 0.8, 0.9, -0.95])
 def test_elastica_closed_form_solves_the_shooting_problem(tip):
     # The closed form against the boundary-value problem it solves, integrated from the root with
-    # the root moment F x(L) (the force's lever arm): theta'(L) = 0 and the same tip. Large loads
-    # (0.9 L: F L^2 / EI = 34) used to fail in the shooting of an earlier version.
+    # the root moment F x(L) (the force's lever arm): theta'(L) = 0 and the same tip, up to large
+    # loads (0.9 L: F L^2 / EI = 34, where a shooting bracket from theta'(0) = 0 meets the swinging
+    # pendulum solutions and fails).
     import scipy.integrate
     EI, L = 5000 * 3.07e-7, 1.0
     s, x, y, th, F = elastica_tip_load(L, EI, tip)
