@@ -33,6 +33,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -107,9 +108,7 @@ def _elastica_quad(kind: str, phi1: float, m1: float) -> float:
 
     Written with cos^2 + (1 - m) sin^2 for 1 - m sin^2, so that m near 1 loses nothing; by
     quadrature rather than as differences of elliptic integrals, which cancel at small deflection."""
-    import warnings
-
-    import scipy.integrate
+    import scipy.integrate  # scipy: sim.rod stays numpy-only at import
 
     def f(p):
         c2, s2 = math.cos(p) ** 2, math.sin(p) ** 2
@@ -157,7 +156,7 @@ def elastica_tip_load(L: float, EI: float, tip: float, n: int = 2001):
     F : float
         Tip force, N.
     """
-    import scipy.optimize
+    import scipy.optimize  # scipy: sim.rod stays numpy-only at import
     import scipy.special
 
     if not abs(tip) < L:
