@@ -105,8 +105,9 @@ def test_closed_loop_with_the_synthesized_clamped_gains_follows_the_linear_loop(
     gs = read_gain_dir(os.path.join(os.path.dirname(__file__), "data", "gains_n20_clamped"))
     assert gs.model_hash == spec.hash
     X = {}
-    for kind, rod in (("linear", None), ("cosserat", {"elements_per_segment": 8})):
-        X[kind], U, status = closed_loop(make_plant(kind, spec, 0.01, initial_condition="tip-load", amplitude=1e-3,
+    for name, kind, rod in (("linear", "linear", None), ("cosserat", "cosserat", {"elements_per_segment": 8}),
+                            ("default rod", "cosserat", None)):
+        X[name], U, status = closed_loop(make_plant(kind, spec, 0.01, initial_condition="tip-load", amplitude=1e-3,
                                                     rod=rod), gs.K, 500)
         assert status == "completed"
     t = 0.01 * np.arange(501)
@@ -117,6 +118,10 @@ def test_closed_loop_with_the_synthesized_clamped_gains_follows_the_linear_loop(
     assert abs(np.max(np.abs(X["cosserat"][late, :n])) / lin_late - 1) <= 0.05
     peak = np.max(np.abs(X["linear"][:, :n]))
     assert np.max(np.abs(X["cosserat"][:, :n] - X["linear"][:, :n])) <= 0.05 * peak     # measured 4.3 %
+    # The rod at its default resolution (4 elements per segment) meets the 5 % on max |w| too
+    # (measured -4.6 %); its trajectory differs by 6.0 % of the peak (the resolution near the tip).
+    assert abs(np.max(np.abs(X["default rod"][late, :n])) / lin_late - 1) <= 0.05
+    assert np.max(np.abs(X["default rod"][:, :n] - X["linear"][:, :n])) <= 0.07 * peak
 
 
 def test_static_large_deflection_matches_the_elastica(rod_compiled):
