@@ -11,7 +11,7 @@ and prints the markdown table from OUT.
         [--amplitudes 0.001,0.01,0.1,0.3,0.6] [--e-factors 1] [--environments vacuum,matched-water,water] \
         [--u-max 30] [--T 20] &
     .venv/bin/python scripts/nonlinear_envelope.py --plot FILE.jsonl [FILE2.jsonl ...] \
-        [--png docs/figures/nonlinear_envelope.png]
+        [--png docs/figures/nonlinear_envelope.png] [--tables-only]
 """
 
 from __future__ import annotations
@@ -172,6 +172,11 @@ def plot(paths, png):
     tmp = png + ".tmp.png"
     fig.savefig(tmp, dpi=110)
     os.replace(tmp, png)
+    tables(rows)
+
+
+def tables(rows):
+    """Print the markdown tables of docs/NONLINEAR.md "Validity envelope" from the cases ``rows``."""
     amps = sorted({r["amplitude_over_L"] for r in rows if r["initial_condition"] == "tip-load"})
     print("Tip load. Rod tip settling time, s, per initial |w(L)|/L (n.s.: not settled within T; unstable: "
           "diverged); max |u| (m/s^2) at the largest load; deviation from the linear prediction and the "
@@ -216,6 +221,7 @@ def main(argv=None):
     ap.add_argument("--plot", default=None, nargs="+", metavar="FILE.jsonl",
                     help="draw the figure and print the tables from these data files (one per design)")
     ap.add_argument("--png", default="docs/figures/nonlinear_envelope.png")
+    ap.add_argument("--tables-only", action="store_true", help="with --plot: print the tables, draw no figure")
     ap.add_argument("--amplitudes", default="0.001,0.01,0.1,0.3,0.6")
     ap.add_argument("--e-factors", default="1")
     ap.add_argument("--environments", default="vacuum,matched-water,water")
@@ -225,7 +231,7 @@ def main(argv=None):
                     help="tip-load (default) | paper (its clamped part on the rod; amplitudes up to 0.229 L)")
     args = ap.parse_args(argv)
     if args.plot:
-        return plot(args.plot, args.png)
+        return tables(_load(args.plot)) if args.tables_only else plot(args.plot, args.png)
     from synthesis.gains import read_gain_dir
     from sim.params import ModelSpec
     gs = read_gain_dir(args.gains)
