@@ -214,7 +214,7 @@ def _simulate(args):
     loop = "open loop" if K is None else (f"closed loop (K from {args.K}"
                                           + ("" if math.isinf(u_max) else f", |u| <= {u_max:g} m/s^2") + ")")
     rho_text = "" if rho is None else f", spectral radius of the linear ZOH loop {rho:.6f}"
-    what = "linear beam" if kind == "linear" else (f"Cosserat rod ({record['elements']} elements, "
+    what = "linear beam" if kind == "linear" else (f"Cosserat rod (clamped-free, {record['elements']} elements, "
                                                     f"{record['substeps']} steps of {record['dt_internal'] * 1e3:.3g} "
                                                     "ms per period)")
     print(f"N={spec.n} bc={spec.bc} plant: {what}, {loop}, dt={dt:g} s, T={T:g} s{rho_text}: tip settling "
