@@ -41,6 +41,10 @@ def test_lockstep_on_the_rod_equals_sim_simulate(tmp_path, rod_compiled):
     assert np.abs(z["u"]).max() > 0.05            # the loop was closed by the segments
     s = arm.summary()
     assert s["status"] == "completed" and s["rel_dev_offline"] <= 1e-9
+    # the run says what it simulated: the rod, and the model the gains were designed on
+    assert s["plant"]["kind"] == "cosserat" and s["plant"]["shear_modulus"] == 2500.0 and s["gains_bc"] == "paper"
+    assert "plant: Cosserat rod, clamped-free (80 elements, G 2500 Pa, vacuum; from tip-load 0.01 m); gains " \
+           "designed on the linear model bc=paper" in out
 
 
 def test_a_segment_killed_on_the_rod_falls_back_and_the_rod_settles(tmp_path, rod_compiled, domain_id):

@@ -22,12 +22,24 @@ from sim.rod_check import plant_frequencies, timoshenko_factor
 pytestmark = pytest.mark.timeout(300)
 
 
+_VACUUM = {}
+
+
+def _vacuum_frequencies(n):
+    """The default rod at N = n released from a 1 mm tip load in vacuum: omega_k fitted over 70 s
+    (``plant_frequencies``) and its largest |z|; run once per module (the added-mass test reuses N = 20)."""
+    if n not in _VACUUM:
+        spec = ModelSpec(n=n, bc="clamped")
+        rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3)
+        _VACUUM[n] = plant_frequencies(rod, spec, 70.0), rod.out_of_plane()
+    return _VACUUM[n]
+
+
 @pytest.mark.parametrize("n", [20, 40])
 def test_small_amplitude_frequencies_match_the_exact_cantilever(rod_compiled, n):
     # Released from a 1 mm tip load; omega_k fitted to the modal coordinates over 70 s.
     spec = ModelSpec(n=n, bc="clamped")
-    rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3)
-    f = plant_frequencies(rod, spec, 70.0)
+    f, out_of_plane = _vacuum_frequencies(n)
     (w1, e1), (w2, e2) = f[1], f[2]
     assert abs(w1 / e1 - 1) <= 0.01, w1 / e1 - 1
     # omega_2 is NOT within 1 % of the exact Euler-Bernoulli cantilever: it is 1.04-1.07 % below
@@ -40,19 +52,21 @@ def test_small_amplitude_frequencies_match_the_exact_cantilever(rod_compiled, n)
     # +0.003 % at 160; the sinusoidal-mode textbook factor, -0.71 % for mode 2, is 0.35 % off).
     for k, (w, e) in f.items():
         assert abs(w / (e * timoshenko_factor(spec.params, k)) - 1) <= 0.002, (k, w / e - 1)
-    assert rod.out_of_plane() == 0.0
+    assert out_of_plane == 0.0
 
 
 def test_a_shear_stiff_rod_is_euler_bernoulli_but_for_its_rotary_inertia(rod_compiled):
-    # G = 50 E at the default resolution (80 elements at N = 20; 240 internal steps per 0.1 s).
+    # G = 50 E at the default resolution (80 elements at N = 20; 240 internal steps per 0.1 s), fitted
+    # over 35 s (half of the 70 s of the other fits: the run costs ~4.5 s less; against Rayleigh's
+    # factor mode 1 / mode 2 measured -0.003 % / -0.021 % over 35 s, -0.003 % / -0.028 % over 70 s).
     spec = ModelSpec(n=20, bc="clamped")
     p = spec.params
     G = 50 * p.E
     rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3,
                      rod={"shear_modulus": G})
-    f = plant_frequencies(rod, spec, 70.0)
+    f = plant_frequencies(rod, spec, 35.0)
     for k, (w, e) in f.items():
-        # within 1 % of the exact Euler-Bernoulli cantilever (measured -0.040 % and -0.287 %) ...
+        # within 1 % of the exact Euler-Bernoulli cantilever (measured -0.040 % and -0.280 %) ...
         assert abs(w / e - 1) <= 0.01, (k, w / e - 1)
         # ... and what is left is the rotary inertia: Rayleigh's factor (rotary -0.036 % / -0.254 %,
         # shear at G = 50 E -0.001 % / -0.005 %) accounts for it to 0.03 % (measured -0.003 % /
@@ -91,8 +105,9 @@ def test_closed_loop_with_the_synthesized_clamped_gains_follows_the_linear_loop(
     gs = read_gain_dir(os.path.join(os.path.dirname(__file__), "data", "gains_n20_clamped"))
     assert gs.model_hash == spec.hash
     X = {}
-    for kind, rod in (("linear", None), ("cosserat", {"elements_per_segment": 8})):
-        X[kind], U, status = closed_loop(make_plant(kind, spec, 0.01, initial_condition="tip-load", amplitude=1e-3,
+    for name, kind, rod in (("linear", "linear", None), ("cosserat", "cosserat", {"elements_per_segment": 8}),
+                            ("default rod", "cosserat", None)):
+        X[name], U, status = closed_loop(make_plant(kind, spec, 0.01, initial_condition="tip-load", amplitude=1e-3,
                                                     rod=rod), gs.K, 500)
         assert status == "completed"
     t = 0.01 * np.arange(501)
@@ -103,6 +118,10 @@ def test_closed_loop_with_the_synthesized_clamped_gains_follows_the_linear_loop(
     assert abs(np.max(np.abs(X["cosserat"][late, :n])) / lin_late - 1) <= 0.05
     peak = np.max(np.abs(X["linear"][:, :n]))
     assert np.max(np.abs(X["cosserat"][:, :n] - X["linear"][:, :n])) <= 0.05 * peak     # measured 4.3 %
+    # The rod at its default resolution (4 elements per segment) meets the 5 % on max |w| too
+    # (measured -4.6 %); its trajectory differs by 6.0 % of the peak (the resolution near the tip).
+    assert abs(np.max(np.abs(X["default rod"][late, :n])) / lin_late - 1) <= 0.05
+    assert np.max(np.abs(X["default rod"][:, :n] - X["linear"][:, :n])) <= 0.07 * peak
 
 
 def test_static_large_deflection_matches_the_elastica(rod_compiled):
@@ -128,6 +147,38 @@ def test_elastica_reference_against_the_classical_table():
     assert lo == pytest.approx(1.0, rel=2e-3)
     with pytest.raises(ParameterError, match="amplitude"):
         elastica_tip_load(1.0, EI, 1.0)
+
+
+@pytest.mark.parametrize("tip", [1e-3, 0.3, 0.8, 0.9, -0.95])
+def test_elastica_closed_form_solves_the_shooting_problem(tip):
+    # The closed form against the boundary-value problem it solves, integrated from the root with
+    # the root moment F x(L) (the force's lever arm): theta'(L) = 0 and the same tip, up to large
+    # loads (0.9 L: F L^2 / EI = 34, where a shooting bracket from theta'(0) = 0 meets the swinging
+    # pendulum solutions and fails).
+    import scipy.integrate
+    EI, L = 5000 * 3.07e-7, 1.0
+    s, x, y, th, F = elastica_tip_load(L, EI, tip)
+    assert y[-1] == pytest.approx(tip, abs=1e-12 * L)
+    sol = scipy.integrate.solve_ivp(lambda _s, v: [v[1], -(F / EI) * math.cos(v[0]), math.cos(v[0]), math.sin(v[0])],
+                                    (0.0, L), [0.0, F * x[-1] / EI, 0.0, 0.0], rtol=1e-12, atol=1e-14,
+                                    method="DOP853", t_eval=s)
+    k0 = F * x[-1] / EI
+    assert abs(sol.y[1, -1]) <= 1e-6 * abs(k0)                     # no moment at the free end
+    np.testing.assert_allclose(sol.y[0], th, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(sol.y[3], y, rtol=0, atol=1e-8 * L)
+    np.testing.assert_allclose(sol.y[2], x, rtol=0, atol=1e-8 * L)
+
+
+def test_tip_loads_beyond_the_computed_elastica_are_refused_in_one_line(tmp_path):
+    from sim.rod import elastica_max_tip
+    top = elastica_max_tip(1.0)
+    assert 0.95 < top < 1.0
+    with pytest.raises(ParameterError, match="computed up to"):
+        make_plant("cosserat", ModelSpec(n=10), 0.01, initial_condition="tip-load", amplitude=0.97)
+    _refused(tmp_path, "amplitude", "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load",
+             "--amplitude", "0.97")
+    _refused(tmp_path, "amplitude", "--n", "10", "--plant", "cosserat", "--initial-condition", "tip-load",
+             "--amplitude", "-1.0")
 
 
 def test_reset_kick_and_switch_times_on_the_rod(rod_compiled):
@@ -241,8 +292,7 @@ def test_added_mass_lowers_the_frequency_by_the_mass_ratio(rod_compiled):
     # times omega_1 in vacuum (no gravity, no drag; each fitted over one period).
     spec = ModelSpec(n=20, bc="clamped")
     p = spec.params
-    vac = plant_frequencies(make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3),
-                            spec, 70.0, modes=(1,))[1][0]
+    vac = _vacuum_frequencies(spec.n)[0][1][0]                              # the same rod in vacuum
     rho_f, c_a = 1000.0, 1.0
     factor = math.sqrt(p.rho / (p.rho + c_a * rho_f))                     # 0.724
     rod = make_plant("cosserat", spec, 0.1, initial_condition="tip-load", amplitude=1e-3,
