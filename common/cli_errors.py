@@ -1,4 +1,5 @@
-"""Generic command-line helpers: one-line usage errors and the error-to-exit-status mapping.
+"""Generic command-line helpers: one-line usage errors, the error-to-exit-status mapping and a
+stdout that survives its reader leaving.
 
 Every CLI of the project parses with :class:`ArgumentParser` and runs its body through
 :func:`run_main`, so a bad value is one line on stderr with exit status 2 (the beam-model
@@ -8,12 +9,13 @@ arguments shared by several CLIs are in :mod:`sim.model_args`). Standard library
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from common.envcheck import absent_module, missing_module_message
 from common.errors import SoftArmError
 
-__all__ = ["ArgumentParser", "run_main", "see_help", "usage_error"]
+__all__ = ["ArgumentParser", "PipeSafe", "pipe_safe_stdout", "run_main", "see_help", "usage_error"]
 
 
 def see_help(prog: str) -> str:
@@ -38,6 +40,46 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"error: {usage_error(self.prog, message)}\n")
 
 
+class PipeSafe:
+    """A text stream that survives its reader going away (``COMMAND ... | head``).
+
+    After a broken pipe the rest of the output is dropped, and the command goes on to write its
+    files and to its normal exit status: what it computed is not lost because nobody reads the
+    rest of its lines. The stream's descriptor is pointed at ``/dev/null`` so the interpreter's own
+    flush at exit cannot fail either.
+    """
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._drop()
+            return len(text)
+
+    def flush(self):
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._drop()
+
+    def _drop(self):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, self._stream.fileno())
+        os.close(devnull)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def pipe_safe_stdout() -> None:
+    """Make ``sys.stdout`` a :class:`PipeSafe` stream (once; a second call changes nothing)."""
+    if not isinstance(sys.stdout, PipeSafe) and sys.stdout is not None:
+        sys.stdout = PipeSafe(sys.stdout)
+
+
 def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
     """Run ``fn(argv)``; a SoftArmError becomes one line on stderr and exit status 2.
 
@@ -52,7 +94,12 @@ def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
     argv : list of str, optional
     interrupted : str
         The line printed on Ctrl-C (exit status 130).
+
+    Notes
+    -----
+    stdout becomes a :class:`PipeSafe` stream: ``fn`` runs to its end when its reader has gone.
     """
+    pipe_safe_stdout()
     try:
         return int(fn(argv) or 0)
     except SoftArmError as e:

@@ -21,10 +21,10 @@ something failed on its own, 2 bad input (one line naming it); README.md, "Exit 
 
 from __future__ import annotations
 
-import os
 import sys
 
 from common.blas import pin_blas
+from common.cli_errors import pipe_safe_stdout
 from common.errors import SoftArmError
 from common.outputs import check_dir_target
 from spawner import SPAWN_TOOL
@@ -55,41 +55,11 @@ def run(argv=None) -> int:
         return run_graph(settings, spec, gains, digest, say, progress)
 
 
-class _PipeSafe:
-    """stdout that survives its reader going away (``spawn.py ... | head``): after a broken pipe the
-    rest of the output is dropped, and the run goes on to its summary.json and its normal stop."""
-
-    def __init__(self, stream):
-        self._stream = stream
-
-    def write(self, text):
-        try:
-            return self._stream.write(text)
-        except BrokenPipeError:
-            self._drop()
-            return len(text)
-
-    def flush(self):
-        try:
-            self._stream.flush()
-        except BrokenPipeError:
-            self._drop()
-
-    def _drop(self):
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, self._stream.fileno())     # the interpreter's own flush at exit must not fail
-        os.close(devnull)
-
-    def __getattr__(self, name):
-        return getattr(self._stream, name)
-
-
 def main(argv=None) -> int:
     # The spawner replays the run offline (numpy) beside up to 41 node processes on 2 cores: one
     # BLAS thread, as in the nodes (common/blas.py); said here, not left to importing soft_arm.
     pin_blas()
-    if not isinstance(sys.stdout, _PipeSafe):
-        sys.stdout = _PipeSafe(sys.stdout)
+    pipe_safe_stdout()
     try:
         return run(argv)
     except SoftArmError as e:

@@ -57,3 +57,21 @@ def test_the_wording_has_one_home(capsys):
         p.parse_args(["--x", "y"])
     assert e.value.code == 2
     assert capsys.readouterr().err == "error: tool: argument --x: invalid int value: 'y' (see tool --help)\n"
+
+
+@pytest.mark.parametrize("verb", [
+    ["-m", "sim", "simulate", "--n", "4", "--T", "0.2", "--out", "{out}/run.npz"],
+    ["-m", "synthesis", "--n", "4", "--out", "{out}/gains", "--quiet"],
+])
+def test_a_command_whose_reader_left_finishes_its_files_quietly(tmp_path, verb):
+    # `COMMAND | head -0`: the reader is gone before the first line; the command still writes its
+    # outputs, says nothing about the pipe and exits as it would have
+    argv = [a.format(out=tmp_path) for a in verb]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, *argv], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    p.stdout.close()
+    err = p.stderr.read()
+    assert p.wait(timeout=120) == 0, err
+    assert "pipe" not in err.lower() and "error" not in err.lower(), err
+    assert (tmp_path / "run.npz").exists() or (tmp_path / "gains" / "K.npz").exists()

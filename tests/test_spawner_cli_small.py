@@ -7,7 +7,7 @@ import sys
 
 
 from spawner import CONFIG, ROOT
-from spawner.main import _PipeSafe
+from common.cli_errors import PipeSafe
 from spawner.preflight import default_gains_dir
 from spawner.settings import build_parser
 
@@ -44,7 +44,7 @@ def test_stdout_survives_a_closed_pipe():
     r, w = os.pipe()
     os.close(r)
     stream = io.TextIOWrapper(io.FileIO(w, "w"), line_buffering=True)
-    safe = _PipeSafe(stream)
+    safe = PipeSafe(stream)
     safe.write("first line\n")            # the reader is gone: dropped, no BrokenPipeError
     safe.write("summary\n")
     safe.flush()
