@@ -18,6 +18,10 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
 
 
-def child_pythonpath(existing: str | None = None) -> str:
-    """The package source, the project, then ``existing`` (the caller's ``PYTHONPATH``, if any)."""
-    return os.pathsep.join([str(PKG_SRC), str(ROOT)] + ([existing] if existing else []))
+def child_pythonpath(existing: str | None = None, *, root: Path | str | None = None) -> str:
+    """The package source, the project, then ``existing`` (the caller's ``PYTHONPATH``, if any).
+
+    ``root``: another checkout of the project (a benchmark that runs an older tree), default this one.
+    """
+    root = ROOT if root is None else Path(root)
+    return os.pathsep.join([str(root / PKG_SRC.relative_to(ROOT)), str(root)] + ([existing] if existing else []))

@@ -112,10 +112,8 @@ def _figure(out, result, path):
                  f"{result['rho_one_dead_no_reconfig']:.4f} without)", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("." + path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
+    atomic_file(path, lambda f: fig.savefig(f, format="png", dpi=90))
     plt.close(fig)
-    tmp.replace(path)
     print(f"wrote {path}")
 
 

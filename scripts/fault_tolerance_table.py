@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from common.atomic import atomic_file  # noqa: E402
 from sim.simulate import settling_text  # noqa: E402
 
 #: report.json's top-level fields a saved source keeps (besides the cut scenario rows and options).
@@ -152,9 +153,8 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         for s in a.src:
             d = slim(load(s), str(s))
-            tmp = out / f".n{d['n']}.json.tmp"
-            tmp.write_text(json.dumps(d, indent=1) + "\n")
-            tmp.replace(out / f"n{d['n']}.json")
+            text = (json.dumps(d, indent=1) + "\n").encode()
+            atomic_file(out / f"n{d['n']}.json", lambda f: f.write(text))
     print(design_table(a.src))
     return 0
 

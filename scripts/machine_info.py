@@ -25,6 +25,8 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+from common.blas import BLAS_THREAD_VARS
+
 ROOT = Path(__file__).resolve().parents[1]
 CONSTRAINTS = ROOT / "constraints.txt"
 #: the distributions whose versions decide the numbers (printed one per line)
@@ -88,7 +90,7 @@ def main() -> int:
     cpu = processor()
     print(f"processor: {cpu.get('vendor', '?')} family {cpu.get('family', '?')} model {cpu.get('model', '?')} "
           f"({cpu.get('model name', '?')}), {os.cpu_count()} logical CPUs, {platform.machine()}")
-    for var in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    for var in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", *BLAS_THREAD_VARS):
         if os.environ.get(var):
             print(f"  {var}={os.environ[var]}")
     print(f"python: {platform.python_version()} ({sys.executable})")

@@ -27,6 +27,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from common.atomic import atomic_file  # noqa: E402
+
 
 def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01, shape="tip-load"):
     from sim.environment import ENVIRONMENTS
@@ -140,9 +142,7 @@ def plot(paths, png):
                  f"x at the top: not settled, +: unstable)\ncolour and marker: u_max (m/s^2; 10 left, 100 right of "
                  "each load), line: E factor; *: the paper's shape (its clamped part)", fontsize=9)
     fig.tight_layout(rect=(0, 0, 0.85, 0.93))
-    tmp = png + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, png)
+    atomic_file(png, lambda f: fig.savefig(f, format="png", dpi=110))
     amps = sorted({r["amplitude_over_L"] for r in rows if r["initial_condition"] == "tip-load"})
     print("Tip load. Rod tip settling time, s, per initial |w(L)|/L (n.s.: not settled within T; unstable: "
           "diverged); max |u| (m/s^2) and deviation from the linear prediction at the largest and smallest load.\n")

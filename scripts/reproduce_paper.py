@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -85,10 +84,7 @@ def run_paper_method(method, spec, plant, data: Path, log, max_time_s=None, solv
     else:
         log("init IV-A: running")
         init = paper.initialise(plant, solver=solver, progress=lambda text: log("  init " + text))
-        fd, tmp = tempfile.mkstemp(dir=data, suffix=".npz")
-        os.close(fd)
-        init.save(tmp)
-        os.replace(tmp, init_path)
+        atomic_file(init_path, init.save)
         log(f"init: {init.wall_time_s:.0f} s, gamma {init.gamma:.6f}")
     res = paper.design(plant, method, init=init, max_time_s=max_time_s, solver=solver,
                        progress=lambda text: log(f"  {method} " + text))

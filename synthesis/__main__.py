@@ -12,6 +12,7 @@ import re
 import shlex
 import sys
 
+from common.blas import blas_threads
 from common.cli_errors import run_main, usage_error
 from common.errors import ParameterError, UsageError
 from sim.model_args import add_model_arguments, spec_from_args
@@ -261,8 +262,7 @@ def _main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     # One BLAS thread: the problems are small (<= 320 x 320), and on a shared 2-core machine a
     # second OpenBLAS thread makes them slower (docs/SYNTHESIS.md, "Threads").
-    from threadpoolctl import threadpool_limits
-    with threadpool_limits(limits=1):
+    with blas_threads(1):
         if argv and argv[0] == "check":
             return _check_main(argv[1:])
         return _design_main(argv)

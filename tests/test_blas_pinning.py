@@ -18,12 +18,16 @@ PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
 VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _run(code: str, status: int = 0) -> dict:
+def _run_lines(code: str, status: int = 0) -> list:
     env = {k: v for k, v in os.environ.items() if k not in VARS}
     env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)])
     r = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == status, r.stderr
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    return r.stdout.strip().splitlines()
+
+
+def _run(code: str, status: int = 0) -> dict:
+    return json.loads(_run_lines(code, status)[-1])
 
 
 REPORT = ("import json, os, sys\n"
@@ -37,6 +41,26 @@ REPORT = ("import json, os, sys\n"
 def test_importing_soft_arm_leaves_blas_alone():
     out = _run("import soft_arm, soft_arm.domain, soft_arm.dds\n" + REPORT)
     assert out["env"] == [None, None, None], out
+
+
+def test_importing_the_spawner_pins_nothing_and_registers_no_handler():
+    """The spawner's modules (every one, the harness and the node package's domain lock included)
+    have no import side effect: no BLAS variable or limit, no faulthandler, no SIGUSR1 handler.
+    Those happen where a node starts (``soft_arm.runtime.run_node``)."""
+    mods = sorted(p.stem for p in (ROOT / "spawner").glob("*.py") if p.stem not in ("__init__", "__main__"))
+    assert {"main", "settings", "preflight", "runloop", "harness"} <= set(mods)
+    code = ("import faulthandler, json, signal, numpy\n"
+            "from threadpoolctl import threadpool_info\n"
+            "before = [i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas']\n"
+            + "".join(f"import spawner.{m}\n" for m in mods) +
+            "import soft_arm.domain\n"
+            "print(json.dumps({'faulthandler': faulthandler.is_enabled(),\n"
+            "                  'sigusr1': signal.getsignal(signal.SIGUSR1) == signal.SIG_DFL,\n"
+            "                  'before': before}))\n" + REPORT)
+    lines = _run_lines(code)
+    first, out = json.loads(lines[-2]), json.loads(lines[-1])
+    assert first["faulthandler"] is False and first["sigusr1"] is True, first
+    assert out["env"] == [None, None, None] and out["blas"] == first["before"], (first, out)
 
 
 def test_pinning_first_sets_the_variables_before_numpy_loads():

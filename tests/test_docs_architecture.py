@@ -30,11 +30,13 @@ def _size_problems(text: str) -> list:
 
 def _defines(path: Path, name: str) -> bool:
     src = path.read_text()
-    return re.search(rf"^\s*(async def|def|class)\s+{re.escape(name)}\b|^{re.escape(name)}\s*(:|=)", src, re.M) is not None
+    n = re.escape(name)
+    return re.search(rf"^\s*(async def|def|class)\s+{n}\b|^{n}\s*(:|=)", src, re.M) is not None
 
 
 def _dangling(text: str, root: Path = ROOT) -> list:
-    """The quoted paths (``x/y.py``, ``X.md``; not a run's outputs such as ``summary.json``) and dotted names (``pkg.mod.attr``) that do not exist."""
+    """The quoted paths (``x/y.py``, ``X.md``; not a run's outputs such as ``summary.json``) and dotted
+    names (``pkg.mod.attr``) that do not exist."""
     dirs = {k: root / v.relative_to(ROOT) for k, v in PACKAGE_DIRS.items()}
     out = []
     for tok in sorted(set(re.findall(r"`([^`\s]+)`", text))):
@@ -66,8 +68,10 @@ def test_every_file_and_name_on_the_map_exists():
 def test_the_checks_can_fail():
     short = "\n".join(SECTIONS) + "\n"
     assert _size_problems(short) == []
-    assert _size_problems(short + "x" * (MAX_WIDTH + 1) + "\n") == [f"line {len(SECTIONS) + 1}: {MAX_WIDTH + 1} characters"]
-    assert _size_problems(short + "x\n" * MAX_LINES) == [f"{len(SECTIONS) + MAX_LINES} lines (a map has at most {MAX_LINES})"]
+    long_line = short + "x" * (MAX_WIDTH + 1) + "\n"
+    assert _size_problems(long_line) == [f"line {len(SECTIONS) + 1}: {MAX_WIDTH + 1} characters"]
+    too_long = short + "x\n" * MAX_LINES
+    assert _size_problems(too_long) == [f"{len(SECTIONS) + MAX_LINES} lines (a map has at most {MAX_LINES})"]
     assert _size_problems(short.replace("## Invariants\n", "## Rules\n")) == ["no section '## Invariants'"]
     assert _dangling("`synthesis/fault_tables.py`, `sim.plant.no_such_function`, `arm.gone.X`, `summary.json`, "
                      "`sim.plant.make_plant`, `soft_arm.runtime.run_node`, `common/atomic.py`, `spawn.py`") == \

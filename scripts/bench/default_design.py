@@ -26,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 from common.atomic import atomic_file
+from common.blas import one_thread_env
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "scripts" / "bench" / "results" / "default_design.json"
@@ -39,7 +40,7 @@ def one(n):
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
         p = subprocess.run([sys.executable, "-m", "synthesis", "--n", str(n), "--out", str(out), "--quiet"],
-                           cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+                           cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, **one_thread_env()))
         wall = time.perf_counter() - t
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)

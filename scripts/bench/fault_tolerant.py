@@ -18,7 +18,7 @@ import json
 import os
 import time
 
-from threadpoolctl import threadpool_limits
+from common.blas import blas_threads
 
 
 def one(n, rate, tau):
@@ -52,7 +52,7 @@ def main():
     a = ap.parse_args()
     cases = [(int(n), a.rate, a.damping) for n in a.n.split(",") if n]
     cases += [(int(c.split(":")[0]), float(c.split(":")[1]), float(c.split(":")[2])) for c in a.case]
-    with threadpool_limits(limits=1):
+    with blas_threads(1):
         for n, rate, tau in cases:
             r = one(n, rate, tau)
             with open(a.out, "a") as f:

@@ -21,7 +21,7 @@ from pathlib import Path
 # The repository first: this directory's synthesis.py (the synthesis benchmark) would shadow the package.
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from threadpoolctl import threadpool_limits
+from common.blas import blas_threads
 
 RATES = (100.0, 200.0, 400.0, 800.0)
 DAMPINGS = (0.0, 1e-4, 1e-3, 1e-2)
@@ -52,7 +52,7 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--n", default=",".join(map(str, NS)))
     a = ap.parse_args()
-    with threadpool_limits(limits=1):
+    with blas_threads(1):
         for n in (int(v) for v in a.n.split(",")):
             budget = 300.0 if n >= 120 else None
             for axis, values in (("rate", RATES), ("damping", DAMPINGS[1:])):

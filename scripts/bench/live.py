@@ -34,6 +34,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
+from common.pythonpath import child_pythonpath  # noqa: E402
 from spawner.harness import node_env, spawned_arm  # noqa: E402
 
 _CLIENT = textwrap.dedent("""
@@ -180,7 +181,7 @@ def bench_daemon(args):
     with tempfile.TemporaryDirectory(prefix="ros2lite-daemon-bench-") as ddir, \
             spawned_arm(n=n, domain_id=args.domain_id, mode="lockstep", duration=0, extra_args=("--no-plot",)) as arm:
         env = {**node_env(), **arm.env, "ROS2LITE_NO_DELEGATE": "1", "ROS2LITE_DAEMON_DIR": ddir}
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+        env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
         try:
             first, names = _listing(env)
             complete = [names == want]

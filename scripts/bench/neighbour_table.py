@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
-from threadpoolctl import threadpool_limits  # noqa: E402
+from common.blas import blas_threads  # noqa: E402
 
 from common.errors import UnstableLoopWarning  # noqa: E402
 from sim.params import ModelSpec  # noqa: E402
@@ -181,7 +181,7 @@ def main(argv=None):
                     prev = done[0]["K"]
                     continue
                 t = time.perf_counter()
-                with threadpool_limits(1):
+                with blas_threads(1):
                     r = run_one(spec, kind, p, k, prev, args.seed, args.maxiter, args.hinf_random)
                 r["n"] = args.n
                 rows.append(r)

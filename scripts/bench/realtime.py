@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from common.pythonpath import child_pythonpath
+
 ROOT = Path(__file__).resolve().parents[2]
 LOCK = "/tmp/softarm-ros.lock"
 #: Wall time after the graph is complete before the thread sample starts, and before the run's end it stops, s.
@@ -102,7 +104,7 @@ def run_one(tree: Path, n: int, duration: float, g: Path, work: Path, domain: in
             lock: bool = True, mode: str = "realtime", extra=()) -> dict:
     out = work / f"run_{tree.name}_{time.time_ns()}"
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PYTHONPATH"] = os.pathsep.join([str(tree / "ros2_ws/src/soft_arm"), str(tree)])
+    env["PYTHONPATH"] = child_pythonpath(root=tree)
     argv = (["flock", LOCK] if lock else []) + [
         sys.executable, str(tree / "scripts/spawn.py"), "--n", str(n), "--gains", str(g),
         "--mode", mode, "--duration", str(duration), "--domain-id", str(domain), "--out", str(out),

@@ -33,6 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from common.blas import one_thread_env
+from common.pythonpath import child_pythonpath
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 LOCK = "/tmp/softarm-ros.lock"
@@ -44,8 +47,8 @@ def run_one(tree: Path, n: int, duration: float, gains: Path, work: Path, domain
             lock: bool = True) -> dict:
     out = work / f"run_{tree.name}_{n}_{'bag' if bag else 'nobag'}_{time.time_ns()}"
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PYTHONPATH"] = os.pathsep.join([str(tree / "ros2_ws/src/soft_arm"), str(tree)])
-    env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    env["PYTHONPATH"] = child_pythonpath(root=tree)
+    env.update(one_thread_env())
     argv = (["flock", LOCK] if lock else []) + [
         sys.executable, str(tree / "scripts/spawn.py"), "--n", str(n), "--gains", str(gains), "--skip-check",
         "--mode", "lockstep", "--layout", "process-per-segment", "--duration", str(duration),

@@ -32,6 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
 sys.path.insert(0, str(PKG_SRC))
+from common.pythonpath import child_pythonpath  # noqa: E402
 from soft_arm.dds import client_env, write_profile  # noqa: E402
 
 _PUBLISHER = textwrap.dedent("""
@@ -93,7 +94,7 @@ def main(argv=None) -> int:
     profile = write_profile(Path(tmp.name) / "fastdds.xml", args.domain_id, 8)
     # ROS2LITE_NO_DAEMON: this benchmark times a command's own discovery (the daemon: bench/live.py)
     env = {**os.environ, **client_env(profile, args.domain_id), "ROS2LITE_NO_DELEGATE": "1",
-           "ROS2LITE_NO_DAEMON": "1", "PYTHONPATH": str(ROOT)}
+           "ROS2LITE_NO_DAEMON": "1", "PYTHONPATH": child_pythonpath()}
     pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, str(args.rate)], env=env,
                            stdout=subprocess.PIPE, text=True)
     assert pub.stdout.readline().strip() == "ready"

@@ -17,6 +17,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from common.pythonpath import child_pythonpath
+
 ROOT = Path(__file__).resolve().parents[2]
 CODE = r'''
 import math, time
@@ -38,7 +40,7 @@ print((time.process_time() - t0) / N * 1e6)
 
 
 def once(tree: Path) -> float:
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = dict(os.environ, PYTHONPATH=child_pythonpath(root=tree))
     # cwd = the tree: ``-c`` puts the working directory first on sys.path, before PYTHONPATH (run
     # from another checkout, both "trees" would otherwise import the same code).
     return float(subprocess.run([sys.executable, "-c", CODE], env=env, capture_output=True, text=True,

@@ -27,6 +27,8 @@ import textwrap
 import time
 from pathlib import Path
 
+from common.pythonpath import child_pythonpath
+
 ROOT = Path(__file__).resolve().parents[2]
 
 SITE = textwrap.dedent('''
@@ -140,7 +142,7 @@ def run(tree: Path, n: int, duration: float, gains: Path, mode: str, segment: st
     prof = work / "prof"
     prof.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PYTHONPATH"] = os.pathsep.join([str(tree / "ros2_ws/src/soft_arm"), str(tree), str(site)])
+    env["PYTHONPATH"] = child_pythonpath(str(site), root=tree)
     env["STEP_PROFILE_OUT"] = str(prof)
     env["STEP_PROFILE_SEGMENT"] = segment
     out = work / "run"

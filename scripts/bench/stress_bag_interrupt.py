@@ -55,7 +55,9 @@ PY = sys.executable
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
 
+from common.atomic import atomic_file  # noqa: E402
 from common.procs import process_alive  # noqa: E402
+from common.pythonpath import child_pythonpath  # noqa: E402
 
 KINDS = ("sigint", "sigterm", "kill_spawner", "kill_simulator")
 WEIGHTS = (0.35, 0.35, 0.15, 0.15)
@@ -205,7 +207,7 @@ def _interrupt_and_check(rec, sp, run, args, phase, delay, kind, t0, shm_before)
         rec["problems"].append("no metadata.yaml although the simulator was not SIGKILLed")
     if reindexed:
         r = subprocess.run([PY, "-m", "rosio.bag", "reindex", str(bag)], capture_output=True, text=True,
-                           cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                           cwd=ROOT, env=dict(os.environ, PYTHONPATH=child_pythonpath()))
         rec["reindex"] = r.stdout.strip() or r.stderr.strip()
         if r.returncode != 0:
             rec["problems"].append(f"reindex exited {r.returncode}: {r.stderr.strip()}")
@@ -311,9 +313,8 @@ def main(argv=None) -> int:
         results["bags_checked"] = sum(1 for r in runs if r["bag"] in ("closed", "reindexed"))
         results["max_stop_s"] = {k: max([r["stop_s"] for r in runs if r["kind"] == k], default=None) for k in KINDS}
         results["updated"] = time.strftime("%Y-%m-%d %H:%M:%S")
-        tmp = Path(args.results).with_suffix(".tmp")
-        tmp.write_text(json.dumps(results, indent=1))
-        os.replace(tmp, args.results)
+        text = json.dumps(results, indent=1).encode()
+        atomic_file(Path(args.results), lambda f: f.write(text))
         print(f"run {i}: {rec['kind']} ({rec['phase']}) after {rec['delay_s']} s: {rec['outcome']}, bag {rec['bag']}, "
               f"{rec.get('messages', '-')} messages, stop {rec['stop_s']} s"
               + (f"  PROBLEMS {rec['problems']}" if rec["problems"] else ""), flush=True)

@@ -32,6 +32,8 @@ import tempfile
 import time
 from pathlib import Path
 from common.atomic import atomic_file
+from common.blas import blas_threads, threads_env
+from common.pythonpath import child_pythonpath
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
@@ -51,7 +53,6 @@ COMMANDS = ("nice -n 10 .venv/bin/python scripts/bench/synthesis.py "
 
 
 def worker(case: str, n: int, threads: int) -> dict:
-    from threadpoolctl import threadpool_limits
     import numpy as np
     from sim.params import ModelSpec
     from synthesis import paper
@@ -63,7 +64,7 @@ def worker(case: str, n: int, threads: int) -> dict:
     plant = paper_plant(spec)
     K0 = -np.hstack([np.eye(n), np.eye(n)])
     out = {}
-    with threadpool_limits(limits=threads):
+    with blas_threads(threads):
         if case in ("kstep", "kstep_lowrank"):
             P, _, _ = pstep_bounded_real(plant, K0, delta=1e-2, interior=0.9)
         t0 = time.perf_counter()
@@ -110,8 +111,7 @@ def worker(case: str, n: int, threads: int) -> dict:
 
 
 def run_case(case, n, threads, budget):
-    env = dict(os.environ, OPENBLAS_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads),
-               MKL_NUM_THREADS=str(threads), PYTHONPATH=str(ROOT))
+    env = dict(os.environ, **threads_env(threads), PYTHONPATH=child_pythonpath())
     try:
         p = subprocess.run([sys.executable, __file__, "--worker", case, str(n), str(threads)], cwd=ROOT, env=env,
                            capture_output=True, text=True, timeout=budget)

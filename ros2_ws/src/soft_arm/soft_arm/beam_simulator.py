@@ -402,7 +402,7 @@ class BeamSimulator(Node):
         return mk
 
     def progress(self, now) -> None:
-        """Once a second, the run's progress to ``progress_file`` (temp file, rename; no fsync: it
+        """Once a second, the run's progress to ``progress_file`` (``common.atomic``; no fsync: it
         is a display, rewritten a second later)."""
         if not self._progress or now - self._progress_at < PROGRESS_PERIOD_S:
             return
@@ -412,10 +412,7 @@ class BeamSimulator(Node):
                 f'"late_periods": {c.late_ticks}, "overruns": {c.overrun_steps}, '
                 f'"fallback_steps": {c.fallback_steps}, "wall": {time.time():.3f}}}')
         try:
-            tmp = self._progress + ".tmp"
-            with open(tmp, "w") as f:
-                f.write(text)
-            os.replace(tmp, self._progress)
+            atomic_file(self._progress, lambda f: f.write(text.encode()))
         except OSError:
             self._progress = ""      # a display only: never a reason to stop
 
