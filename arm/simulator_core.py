@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from collections import Counter
 
+import numpy as np
+
 from arm.degraded import MODE_FRAMES, ROW_CODES
 from arm.lockstep import CommandSteps
 from arm.messages import is_ready, parse, parse_ready
@@ -351,7 +353,6 @@ class SimulatorCore:
         """Real time: record the step's arrivals and switch times; the switch times for the plant
         (None when all are 0). Held (late), zero (missing) and overrun steps have no switch: the
         whole period with that value; a command taken for this step acts from its switch time on."""
-        import numpy as np
         arr = np.full(self.n, np.nan)
         if not overrun:
             for i, a in self._arrival.items():
@@ -393,24 +394,20 @@ class SimulatorCore:
 
     def overruns(self):
         """Per step taken: stepped by the overrun policy, shape (K,) bool."""
-        import numpy as np
         return np.array(self.rec_overrun, dtype=bool)
 
     def rows(self):
         """The row codes of every step taken, shape (K, N) int8 (``arm.degraded.ROW_CODES``)."""
-        import numpy as np
         return np.array(self.rec_rows, dtype=np.int8).reshape(len(self.rec_rows), self.n)
 
     def switches(self):
         """Real time: the switch time of every segment's command in every step taken, shape (K, N), s
         (0: that value over the whole period)."""
-        import numpy as np
         return np.array(self.rec_switch, dtype=float).reshape(len(self.rec_switch), self.n)
 
     def arrivals(self):
         """Real time: every command's arrival after the tick of its step, shape (K, N), s (nan where
         none was taken: held, zero, overrun)."""
-        import numpy as np
         return np.array(self.rec_arrival, dtype=float).reshape(len(self.rec_arrival), self.n)
 
     def counters(self) -> dict:

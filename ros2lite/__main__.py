@@ -113,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         return _quiet_exit(0)
     except Exception as exc:
+        # rclpy: only after an error (ros2lite/__main__ loads no ROS)
         from rclpy.executors import ExternalShutdownException
         if isinstance(exc, ExternalShutdownException):  # SIGINT seen first by rclpy
             return _quiet_exit(int(signal.SIGINT))

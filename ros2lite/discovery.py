@@ -207,7 +207,7 @@ def _own_host_bytes(node):
     """Host bytes of this process's GUID prefix (from a publisher it makes once, on a hidden topic)."""
     if "b" not in _HOST:
         try:
-            from std_msgs.msg import Empty
+            from std_msgs.msg import Empty  # std_msgs: once per process, for the host probe
             pub = node.create_publisher(Empty, "/_ros2cli_host_probe", 1)
             for info in node.get_publishers_info_by_topic("/_ros2cli_host_probe"):
                 if info.node_name == node.get_name():

@@ -103,6 +103,7 @@ def share_dirs() -> list[Path]:
 
 def _package_share(pkg: str) -> Path | None:
     try:
+        # ament_index_python: only where the package's share directory is not found beside it
         from ament_index_python.packages import get_package_share_directory
         return Path(get_package_share_directory(pkg))
     except Exception:  # not indexed (or no ament index at all): fall back to a plain scan

@@ -42,10 +42,10 @@ def record_bytes(rec) -> bytes:
 def compress(kind: str, body: bytes) -> bytes:
     """``body`` compressed as a Chunk record's ``compression`` (``"zstd"``, ``"lz4"``; else as is)."""
     if kind == "zstd":
-        import zstandard
+        import zstandard  # zstandard: only for a zstd chunk
         return zstandard.compress(body)
     if kind == "lz4":
-        import lz4.frame
+        import lz4.frame  # lz4: only for an lz4 chunk
         return lz4.frame.compress(body)
     return body
 
@@ -53,10 +53,10 @@ def compress(kind: str, body: bytes) -> bytes:
 def decompress(kind: str, data, size: int) -> bytes:
     """The ``size`` uncompressed bytes of a chunk's ``data`` (``ValueError`` for an unknown kind)."""
     if kind == "zstd":
-        import zstandard
+        import zstandard  # zstandard: only for a zstd chunk
         return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
     if kind == "lz4":
-        import lz4.frame
+        import lz4.frame  # lz4: only for an lz4 chunk
         return lz4.frame.decompress(bytes(data))
     if kind == "":
         return bytes(data)

@@ -249,6 +249,7 @@ class BagWriter:
         if isinstance(msg_or_bytes, (bytes, bytearray, memoryview)):
             data = msg_or_bytes
         else:
+            # rclpy: only for a message object; rosio imports no rclpy at module level
             from rclpy.serialization import serialize_message
             data = serialize_message(msg_or_bytes)
         if tp.exact:

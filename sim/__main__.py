@@ -30,6 +30,8 @@ import shlex
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from common.atomic import atomic_paths
 from common.cli_errors import ArgumentParser, run_main
 from common.errors import ParameterError
@@ -89,7 +91,6 @@ def build_parser() -> ArgumentParser:
 
 
 def _load_gain(path, n):
-    import numpy as np
 
     path = Path(path)
     if path.is_dir():
@@ -141,7 +142,6 @@ def _validate(args, argv):
 
 
 def _simulate(args):
-    import numpy as np
 
 
     from sim.simulate import DEFAULT_DT, DEFAULT_T, simulate  # scipy: only the verbs that compute load it

@@ -117,7 +117,7 @@ class BeamParams:
     @classmethod
     def from_yaml(cls, path) -> "BeamParams":
         """Load from a YAML file holding a mapping of SI values (missing keys: Table I)."""
-        import yaml
+        import yaml  # yaml: only for a model file (arm's nodes import sim.params)
         text = Path(path).read_text()
         try:
             d = yaml.safe_load(text) or {}

@@ -63,7 +63,7 @@ def _import_elastica():
     if "numba" not in sys.modules:
         os.environ.setdefault("NUMBA_CACHE_DIR", str(numba_cache_dir()))
     os.makedirs(os.environ.get("NUMBA_CACHE_DIR", str(numba_cache_dir())), exist_ok=True)
-    import elastica
+    import elastica  # elastica: numba and its compile cache, loaded for a rod run only
     return elastica
 
 
@@ -102,7 +102,7 @@ def elastica_tip_load(L: float, EI: float, tip: float, n: int = 2001):
     F : float
         Tip force, N.
     """
-    import scipy.integrate
+    import scipy.integrate  # scipy.integrate, scipy.optimize: the exact elastica only (not a rod run's start)
     import scipy.optimize
 
     if not abs(tip) < L:
@@ -326,7 +326,7 @@ class CosseratPlant:
     def _lay(self, sg, theta):
         """Lay the rod at rest along the tangent angle theta(s) (on the grid sg, s >= 0); the clamped
         first element stays straight, so the part behind s = 0 is the straight root."""
-        import scipy.integrate
+        import scipy.integrate  # scipy.integrate: the rod's initial shape only
         xg = scipy.integrate.cumulative_trapezoid(np.cos(theta), sg, initial=0.0)
         yg = scipy.integrate.cumulative_trapezoid(np.sin(theta), sg, initial=0.0)
         sn = self.s_nodes

@@ -203,7 +203,7 @@ def simulate_ivp(spec: ModelSpec, K: np.ndarray | None = None, dt: float = DEFAU
     -------
     Trajectory
     """
-    import scipy.integrate
+    import scipy.integrate  # scipy.integrate: the solve_ivp cross-check only (import sim.simulate stays fast)
 
     K, x, dt, steps = _prepare(spec, K, dt, T, x0)
     n = spec.n

@@ -304,9 +304,9 @@ def _field_image(ax, t, x, Z, title, vlim, cmap="RdBu_r"):
 
 
 def _plot_fig2(d, title, path):
-    import matplotlib
+    import matplotlib  # matplotlib: loaded only to draw the figures
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: after the backend is chosen
 
     fig, axs = plt.subplots(2, 2, figsize=(10, 6.5))
     fig.subplots_adjust(left=0.07, right=0.97, bottom=0.08, top=0.9, wspace=0.25, hspace=0.35)
@@ -332,9 +332,9 @@ def _plot_fig2(d, title, path):
 
 
 def _plot_frequencies(table, path):
-    import matplotlib
+    import matplotlib  # matplotlib: loaded only to draw the figures
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: after the backend is chosen
 
     ns = np.array(table["ns"])
     fig, axs = plt.subplots(1, 2, figsize=(10, 4), sharey=True)

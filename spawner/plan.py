@@ -31,6 +31,8 @@ import re
 import socket
 from pathlib import Path
 
+import yaml
+
 from arm.names import parse_segment_list
 from arm.node_params import MODES
 from common.errors import PlanError, SoftArmError
@@ -419,7 +421,6 @@ def read_plan(path) -> Plan:
 
 def parse_text(text: str, path: str = "plan") -> Plan:
     """Parse YAML text as a plan (the fuzzed entry point of :func:`read_plan`)."""
-    import yaml
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as e:

@@ -43,9 +43,9 @@ def _mark_events(ax, events) -> None:
 
 def plot_response(path, t, x, u, x_off, spec, s):
     """Closed-loop response in the style of the paper's Figs. 3b-5b: w(x_j, t), tip, commands."""
-    import matplotlib
+    import matplotlib  # matplotlib: loaded only to draw the run's figure
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: after the backend is chosen
     n = spec.n
     xs = node_positions(spec)
     fig = plt.figure(figsize=(11, 7.5))

@@ -9,6 +9,8 @@ import shlex
 import sys
 from pathlib import Path
 
+import yaml
+
 from arm.names import gain_file_name, segment_label
 from common.atomic import write_json_atomic
 from common.pythonpath import child_pythonpath
@@ -196,7 +198,6 @@ class Graph:
         # One stats file per node: rclpy applies a '-p' to every node of the process, so the
         # per-node file name comes from a params file.
         extra = out / "segment_params.yaml"
-        import yaml
         doc = {f"/arm/{segment_label(i, n)}": {"ros__parameters": dict(common, stats_file=stats(i))} for i in mine}
         extra.write_text(yaml.safe_dump(doc, sort_keys=False))
         argv += ["--params-file", str(extra.resolve())]

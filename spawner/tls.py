@@ -96,13 +96,13 @@ def peers_of(plan, address: str, port) -> list:
 
 def ca_sha256_of(pem: bytes) -> str:
     """SHA-256 (64 lower-case hex digits) of the DER form of a PEM certificate."""
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives.serialization import Encoding
     return hashlib.sha256(x509.load_pem_x509_certificate(pem).public_bytes(Encoding.DER)).hexdigest()
 
 
 def _name(cn: str):
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.x509.oid import NameOID
     return x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "soft_arm"),
                       x509.NameAttribute(NameOID.COMMON_NAME, cn)])
@@ -114,7 +114,7 @@ def issue(ca_key, ca_cert, cn: str, address: str | None, days: float, *, not_bef
     Returns (key, certificate) as cryptography objects. ``not_before`` (UTC datetime) defaults to
     now minus 5 minutes (clocks of hosts differ a little).
     """
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import hashes
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID
@@ -138,7 +138,7 @@ def issue(ca_key, ca_cert, cn: str, address: str | None, days: float, *, not_bef
 
 def new_ca(days: float, cn: str = "soft_arm CA"):
     """A self-signed P-256 CA: (key, certificate)."""
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import hashes
     from cryptography.hazmat.primitives.asymmetric import ec
     key = ec.generate_private_key(ec.SECP256R1())
@@ -155,12 +155,14 @@ def new_ca(days: float, cn: str = "soft_arm CA"):
 
 
 def key_pem(key) -> bytes:
+    # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import serialization
     return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                              serialization.NoEncryption())
 
 
 def cert_pem(cert) -> bytes:
+    # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives.serialization import Encoding
     return cert.public_bytes(Encoding.PEM)
 
@@ -245,7 +247,7 @@ def preflight(plan, name: str, *, now=None, ports: bool = True) -> dict:
     valid now (not before its start, not after its end); the key is the certificate's; and (with
     ``ports``) every listening port of :func:`host_ports` free on the host's address.
     """
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import serialization
     where = f"host {name}"
     if plan.ca_sha256 is None:

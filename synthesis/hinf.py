@@ -332,7 +332,7 @@ def hinf_norm_with_peak(A, B, C, D, *, method: str = "bbbs", tol: float = 1e-9,
 
 
 def _slycot(A, B, C, D, tol, dt):
-    import slycot
+    import slycot  # slycot: optional (the second H-inf method); loaded when asked for
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     try:
         g, f = slycot.ab13dd("C" if dt is None else "D", "I", "N", "D", n, m, p,

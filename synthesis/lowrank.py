@@ -38,7 +38,7 @@ def lowrank_sdp(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, max_
     info : dict
     """
     import cvxopt       # imported here: only a K-step with constrained rows needs it
-    from cvxopt import misc, solvers
+    from cvxopt import misc, solvers  # cvxopt: loaded by the low-rank K-step only
 
     # Constants
     n_lmi = A0.shape[0]

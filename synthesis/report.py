@@ -118,7 +118,7 @@ def build_report(spec, res, objective, metrics, *, lb, lb_paper, k_max, rate_hz,
 def _png(fig) -> bytes:
     b = io.BytesIO()
     fig.savefig(b, format="png", dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: loaded only to draw the report's figures
     plt.close(fig)
     return b.getvalue()
 
@@ -176,7 +176,7 @@ def _convergence(ax, spec, res, K, objective, rate_hz):
 
 def figure_files(spec, res, K, objective, rate_hz) -> dict:
     """PNG bytes: ``convergence.png``, ``sigma.png`` (sigma_max over frequency), ``poles.png``."""
-    import matplotlib
+    import matplotlib  # matplotlib: loaded only to draw the report's figures
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from sim.simulate import zoh  # scipy: importing synthesis.report stays numpy-only

@@ -94,7 +94,7 @@ def choose_solver(solver: str, n_lmi: int, n_vars: int, n_lin: int = 0) -> list:
 
 
 def _check_installed(solver: str):
-    import cvxpy as cp
+    import cvxpy as cp  # cvxpy: heavy (~1 s); loaded by the first SDP only
     if solver not in cp.installed_solvers():
         raise ParameterError("solver", solver, f"not installed (installed: {', '.join(cp.installed_solvers())})")
 
@@ -144,7 +144,7 @@ def _raw_status(raw) -> str | None:
 def _cvxpy_solve(prob, solver: str, what: str, opts: dict) -> None:
     """``prob.solve(solver=solver, **opts)`` in its three public steps, so that a solver error
     names the solver's own status (cvxpy maps every failing one to 'solver_error')."""
-    import cvxpy as cp
+    import cvxpy as cp  # cvxpy: heavy (~1 s); loaded by the first SDP only
     data, chain, inverse = prob.get_problem_data(solver, solver_opts=opts)
     try:
         raw = chain.solve_via_data(prob, data, False, False, opts)
@@ -160,7 +160,7 @@ def _cvxpy_solve(prob, solver: str, what: str, opts: dict) -> None:
 
 def _solve_one(prob, solver: str, what: str, n_lmi: int, n_vars: int, n_lin: int,
                budget: float, solver_options: dict | None) -> dict:
-    import cvxpy as cp
+    import cvxpy as cp  # cvxpy: heavy (~1 s); loaded by the first SDP only
     _check_installed(solver)
     est = estimate_memory(solver, n_lmi, n_vars, n_lin)
     if est > budget:

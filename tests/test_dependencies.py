@@ -13,6 +13,7 @@ light), but it counts like any other import here, and one of a project module sa
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -122,6 +123,62 @@ def test_no_package_imports_what_the_table_forbids(pkg):
             if top in FORBIDDEN[pkg] or top in TEST_ONLY:
                 bad.append(f"{path.relative_to(ROOT)}:{line}: imports {name}")
     assert not bad, "\n".join(sorted(set(bad)))
+
+
+def _may_import() -> dict:
+    """Row of the table (``common``, ``sim``, ..., ``soft_arm``, ``soft_arm.foxglove_bridge``) -> the
+    project names its "may import" column allows, read from docs/ARCHITECTURE.md itself; None for
+    "everything"."""
+    text = (ROOT / "docs" / "ARCHITECTURE.md").read_text()
+    table = text[text.index("## Dependencies point one way"):].split("\n\n")[1]
+    out = {}
+    for row in table.splitlines()[2:]:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        key = cells[0].split("`")[1].rstrip("/")
+        key = {"ros2_ws/src/soft_arm": "soft_arm"}.get(key, key)
+        allowed = cells[1]
+        out[key] = None if allowed.startswith("everything") else set(re.findall(
+            r"(?<![\w.])(?:common|sim|arm|synthesis|rosio|ros2lite|spawner|soft_arm)(?:\.\w+)*", allowed))
+    return out
+
+
+def _row_of(mod: str, rows: dict) -> str:
+    """The table row that governs ``mod``: its own (``soft_arm.foxglove_bridge``) or its package's."""
+    return mod if mod in rows else mod.split(".")[0]
+
+
+def _outside_the_table(mod: str, target: str, rows: dict) -> bool:
+    allowed = rows[_row_of(mod, rows)]
+    if allowed is None or target.split(".")[0] == mod.split(".")[0]:
+        return False
+    # a name the row allows, a module inside one, or the package that holds one (``from rosio import interfaces``)
+    return not any(target == a or target.startswith(a + ".") or a.startswith(target + ".") for a in allowed)
+
+
+def test_every_import_between_packages_is_one_the_table_allows():
+    """The "may import" column of docs/ARCHITECTURE.md, read from the document: an import of another
+    project package (function-local ones included) that the row of its package does not name fails."""
+    rows = _may_import()
+    assert set(PACKAGES) <= set(rows) and "soft_arm.foxglove_bridge" in rows, sorted(rows)
+    assert rows["arm"] == {"common.errors", "sim.params", "sim.stepper"}, rows["arm"]
+    bad = []
+    for mod, path in MODULES.items():
+        for name, line, _ in _imports(mod, path):
+            t = _resolve(name)
+            if t is not None and _outside_the_table(mod, t, rows):
+                bad.append(f"{path.relative_to(ROOT)}:{line}: imports {t} (row {_row_of(mod, rows)})")
+    assert not bad, "\n".join(sorted(set(bad)))
+
+
+def test_the_table_check_can_fail():
+    rows = {"arm": {"common.errors", "sim.params"}, "soft_arm": {"arm", "rosio.writer"},
+            "soft_arm.foxglove_bridge": {"arm", "rosio.cdr"}, "spawner": None}
+    assert _outside_the_table("arm.segment", "sim.beam", rows)
+    assert not _outside_the_table("arm.segment", "sim.params", rows) and not _outside_the_table("arm.a", "arm.b", rows)
+    assert _outside_the_table("soft_arm.foxglove_bridge", "rosio.writer", rows)
+    assert not _outside_the_table("soft_arm.recorder", "rosio.writer", rows)
+    assert not _outside_the_table("soft_arm.recorder", "rosio", rows)       # the package that holds it
+    assert not _outside_the_table("spawner.main", "synthesis.api", rows)
 
 
 def test_rosio_imports_rclpy_only_inside_functions():
@@ -352,26 +409,35 @@ def test_the_reach_check_sees_a_script_loaded_by_path(tmp_path):
 
 
 def _uncommented_local_imports(mod: str, path: Path) -> list:
-    """Line numbers of the function-local imports of project modules in ``path`` without a comment."""
+    """Line numbers of the function-local imports in ``path`` that do not say why they are local.
+
+    An import says why with a comment on its line, or one comment for a run of imports on
+    consecutive lines (on one of them, or on the line just above the run).
+    """
     src = path.read_text()
     lines = src.splitlines()
     out = []
     for fn in ast.walk(ast.parse(src, filename=str(path))):
         if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
             continue
-        for n in ast.walk(fn):
-            if not isinstance(n, (ast.Import, ast.ImportFrom)):
-                continue
-            names = [a.name for a in n.names] if isinstance(n, ast.Import) else [n.module or ""]
-            if (getattr(n, "level", 0) or any(_resolve(x) for x in names)) \
-                    and "#" not in "\n".join(lines[n.lineno - 1:n.end_lineno]):
-                out.append(n.lineno)
+        runs = []
+        for n in sorted((n for n in ast.walk(fn) if isinstance(n, (ast.Import, ast.ImportFrom))),
+                        key=lambda n: n.lineno):
+            if runs and n.lineno == runs[-1][-1].end_lineno + 1:
+                runs[-1].append(n)
+            else:
+                runs.append([n])
+        for run in runs:
+            first, last = run[0].lineno, run[-1].end_lineno
+            above = lines[first - 2].strip() if first >= 2 else ""
+            if "#" not in "\n".join(lines[first - 1:last]) and not above.startswith("#"):
+                out += [n.lineno for n in run]
     return sorted(set(out))
 
 
-def test_a_function_local_import_of_a_project_module_says_why():
-    """Project modules are imported at module level; one imported inside a function says why on its
-    line (the heavy dependency it keeps out of ``import X``: scipy, rclpy, ...; or the cost it saves)."""
+def test_a_function_local_import_says_why():
+    """Imports are at module level; one inside a function says why on its line (the heavy or
+    optional dependency it keeps out of ``import X``: cvxpy, matplotlib, rclpy, cryptography, ...)."""
     bad = [f"{p.relative_to(ROOT)}:{line}" for m, p in MODULES.items() for line in _uncommented_local_imports(m, p)]
     assert not bad, "function-local imports without a comment saying why:\n" + "\n".join(bad)
 
@@ -379,8 +445,10 @@ def test_a_function_local_import_of_a_project_module_says_why():
 def test_the_comment_check_sees_an_uncommented_local_import(tmp_path):
     src = tmp_path / "m.py"
     src.write_text("import os\n\ndef f():\n    from sim import params\n    import json\n\n"
-                   "def g():\n    from sim import beam  # scipy: kept out of import m\n")
-    assert _uncommented_local_imports("pkg.m", src) == [4]
+                   "def g():\n    from sim import beam  # scipy: kept out of import m\n    import scipy.linalg\n\n"
+                   "def h():\n    # matplotlib: only to draw\n    import matplotlib\n    import matplotlib.pyplot\n"
+                   "    x = 1\n    import yaml\n")
+    assert _uncommented_local_imports("pkg.m", src) == [4, 5, 16]
 
 
 def test_the_checker_sees_a_cycle_and_a_function_local_import(tmp_path):

@@ -97,6 +97,7 @@ def node_info(args):
 
 def _actions(node, name, ns):
     try:
+        # rclpy: loaded when the verb runs (`ros2 --help` loads no ROS; ros2lite/cliargs.py)
         from rclpy.action import (get_action_client_names_and_types_by_node,
                                   get_action_server_names_and_types_by_node)
         return (get_action_server_names_and_types_by_node(node, name, ns),

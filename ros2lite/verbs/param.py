@@ -90,6 +90,7 @@ def _wait_node(cli, name, include_hidden):
 
 
 def _client(cli, name):
+    # rclpy: loaded when the verb runs (`ros2 --help` loads no ROS; ros2lite/cliargs.py)
     from rclpy.parameter_client import AsyncParameterClient
     client = AsyncParameterClient(cli.node, name)
     if not client.wait_for_services(timeout_sec=_SERVICE_WAIT_S):
@@ -185,6 +186,7 @@ def param_get(args):
 
 
 def param_set(args):
+    # rclpy: loaded when the verb runs (`ros2 --help` loads no ROS; ros2lite/cliargs.py)
     from rcl_interfaces.msg import Parameter
     from rclpy.parameter import get_parameter_value
     target = discovery.absolute_name(args.node_name)
@@ -257,6 +259,7 @@ def _insert(tree: dict, dotted: str, value):
 
 
 def param_dump(args):
+    # rclpy: loaded when the verb runs (`ros2 --help` loads no ROS; ros2lite/cliargs.py)
     from rclpy.parameter import parameter_value_to_python
     target = discovery.absolute_name(args.node_name)
     with discovery.CliNode(args) as cli:

@@ -168,6 +168,7 @@ def _message_class(type_name):
 
 def choose_qos(node, args):
     """ros2cli's echo/hz QoS: explicit ``--qos-*`` win; else match what the publishers offer."""
+    # rclpy: loaded when the verb runs (`ros2 --help` loads no ROS; ros2lite/cliargs.py)
     from rclpy.qos import QoSDurabilityPolicy, QoSReliabilityPolicy
     profile = discovery.qos_from_args(args)
     if discovery.qos_overridden(args):
@@ -305,6 +306,7 @@ class RateMeter:
 
 
 def topic_hz(args):
+    # rclpy: loaded when the verb runs (`ros2 --help` loads no ROS; ros2lite/cliargs.py)
     from rclpy.clock import Clock, ClockType
     with discovery.CliNode(args) as cli:
         node = cli.node
@@ -381,6 +383,7 @@ def topic_pub(args):
             pub.publish(msg)
             next_t += period
         # reliable subscribers: wait (bounded) until they have acknowledged every message
+        # rclpy: loaded when the verb runs (`ros2 --help` loads no ROS; ros2lite/cliargs.py)
         from rclpy.duration import Duration
         pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S))
         _spin_for(cli, args.keep_alive)

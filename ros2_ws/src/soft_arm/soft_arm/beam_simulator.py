@@ -40,6 +40,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
+from rclpy.duration import Duration
 
 from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
@@ -357,7 +358,6 @@ class BeamSimulator(Node):
             text = run_state_text("aborted", reason=st)
         self.publish_run_state(text)
         try:
-            from rclpy.duration import Duration
             # The last sensors too: the recorder must get them before these writers go away.
             for pub in [self.pub_run_state, self.pub_clock, self.pub_joints] + self.pub_sensor:
                 pub.wait_for_all_acked(Duration(seconds=2.0))

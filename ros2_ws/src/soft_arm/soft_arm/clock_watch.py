@@ -17,6 +17,7 @@ import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
+from rclpy.utilities import remove_ros_args
 
 from arm.names import KICK_SERVICE, NAMESPACE
 from soft_arm.qos import CLOCK_QOS
@@ -60,7 +61,6 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="clock_watch", description=__doc__.splitlines()[0])
     ap.add_argument("--at", type=float, nargs="*", default=[], help="sim times to report, s")
     ap.add_argument("--kick-at", type=float, nargs="*", default=[], help="sim times to kick the arm, s")
-    from rclpy.utilities import remove_ros_args
     argv = sys.argv if argv is None else argv
     args = ap.parse_args(remove_ros_args(argv)[1:])
     if any(not t >= 0 for t in args.at + args.kick_at):

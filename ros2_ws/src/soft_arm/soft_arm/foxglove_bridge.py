@@ -26,11 +26,17 @@ import sys
 import threading
 import time
 
+import foxglove
 import rclpy
-from foxglove.websocket import ServerListener
+from diagnostic_msgs.msg import DiagnosticArray
+from foxglove import Channel, MessageSchema, Schema, Service, ServiceSchema, StatusLevel
+from foxglove.websocket import Capability, ServerListener
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
 
 from arm.live import (SCENE_SCHEMA, SCENE_SCHEMA_NAME, STATUS_SCHEMA, STATUS_SCHEMA_NAME,
                       StatusBoard, scene_update)
@@ -95,9 +101,6 @@ class FoxgloveBridge(Node):
 
     def __init__(self, *, context=None):
         super().__init__(BRIDGE_NODE, namespace=NAMESPACE, context=context)
-        import foxglove
-        from foxglove import Channel, MessageSchema, Schema, Service, ServiceSchema
-        from foxglove.websocket import Capability
         self._fx, self._interfaces = foxglove, interfaces
         self._Channel, self._Schema = Channel, Schema
         p = declare_from_schema(self, BRIDGE_PARAMS)
@@ -221,7 +224,6 @@ class FoxgloveBridge(Node):
                 self._no_publisher(topic)
 
     def _no_publisher(self, topic):
-        from foxglove import StatusLevel
         self.warned.add(topic)
         self.server.publish_status(f"{topic}: no publisher on the graph; subscribed, data will flow when one "
                                    "appears", StatusLevel.Warning, id=f"no-publisher:{topic}")
@@ -265,12 +267,10 @@ class FoxgloveBridge(Node):
             self.board.on_clock(t_ns)
             self.server.broadcast_time(t_ns)
         elif topic == self.marker_topic:
-            from visualization_msgs.msg import Marker
             mk = deserialize_message(data, Marker)
             self._last_marker = ([(p.x, p.y, p.z) for p in mk.points], float(mk.scale.x) or 0.01, t_ns or 0)
             self.publish_scene()
         elif topic == self.applied_topic:
-            from sensor_msgs.msg import JointState
             now = time.monotonic()
             for i, u in enumerate(deserialize_message(data, JointState).effort[:self.n], start=1):
                 if math.isfinite(u):    # nan: no command came in for that step (zero applied)
@@ -278,7 +278,6 @@ class FoxgloveBridge(Node):
             self._applied_ns = t_ns
             self.publish_scene()
         elif topic == DIAGNOSTICS_TOPIC:
-            from diagnostic_msgs.msg import DiagnosticArray
             arr = deserialize_message(data, DiagnosticArray)
             self.board.on_diagnostics([(s.name, s.level, s.message, s.hardware_id,
                                         {kv.key: kv.value for kv in s.values})
@@ -315,7 +314,6 @@ class FoxgloveBridge(Node):
         An exception here becomes the protocol's ``serviceCallFailure`` with its text. (The SDK
         itself refuses a call whose encoding is not the request schema's, ``cdr``.)
         """
-        from std_srvs.srv import Trigger
         enc, payload = request.encoding, bytes(request.payload)
         if enc == "cdr":
             if len(payload) < 4 or payload[0] != 0 or payload[1] not in (0, 1):
@@ -338,7 +336,6 @@ class FoxgloveBridge(Node):
 
     def _call(self, name, done, box) -> None:
         """Main thread: forward one queued call to the simulator's ROS service."""
-        from std_srvs.srv import Trigger
         cl = self.svc_clients.get(name)
         if cl is None:
             cl = self.svc_clients[name] = self.create_client(Trigger, name)

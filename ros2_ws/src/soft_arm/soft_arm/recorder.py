@@ -28,7 +28,9 @@ from pathlib import Path
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
+from rclpy.serialization import deserialize_message
+from rclpy.utilities import remove_ros_args
 from rosio.interfaces import get_interface
 from rosio.metadata import qos_profiles_yaml
 from rosio.writer import BagWriter
@@ -84,7 +86,6 @@ class Recorder(Node):
         topics = [(name, get_interface(type_name), type_name, _QOS[kind], stamped)
                   for name, type_name, kind, stamped in recorded_topics(n, self.record)]
         self.n_topics = len(topics)
-        from rclpy.qos import DurabilityPolicy
         volatile = {t for t, _, _, q, _ in topics if q.durability == DurabilityPolicy.VOLATILE}
         self.gaps = GapCounter(from_start=volatile if p["count_from_start"] else False,
                                single_writer={t for t, *_ in topics if t not in (DIAGNOSTICS_TOPIC, STEP_TOPIC)},
@@ -130,7 +131,6 @@ class Recorder(Node):
         if topic == self._run_state_topic:
             # Parsed from the recorded bytes: one reader per topic (a second reader on the run
             # state was seen never to match in discovery-server mode).
-            from rclpy.serialization import deserialize_message
             try:
                 self._on_run_state(deserialize_message(data, String))
             except Exception:  # noqa: BLE001  (a malformed run state is recorded, not fatal)
@@ -264,7 +264,6 @@ def _finish(run) -> None:
 def main(argv=None) -> int:
     """Entry point: 0 finished or stopped, 4 run aborted, 5 simulator host lost, 2 refused, 1 crash."""
     argv = sys.argv if argv is None else argv
-    from rclpy.utilities import remove_ros_args
     ap = argparse.ArgumentParser(prog="soft_arm.recorder", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=None, help="number of segments (parameter n_segments)")
     ap.add_argument("--out", default=None, help="directory: DIR/bag, DIR/recorder.json (parameter out_dir)")

@@ -33,9 +33,11 @@ def make_executor(kind: str, context=None):
     SingleThreadedExecutor.
     """
     if kind == "events":
+        # rclpy: loaded when a node process starts (importing the runner loads no ROS)
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
     if kind == "single":
+        # rclpy: loaded when a node process starts (importing the runner loads no ROS)
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor(context=context)
     raise ValueError(f"executor={kind!r}: expected 'events' or 'single'")
@@ -49,6 +51,7 @@ def declare_from_schema(node, schema) -> dict:
     descriptor (``ros2 param describe``). Returns name -> validated value; raises
     ``common.errors.ParameterError`` naming the node and the first bad parameter.
     """
+    # rclpy: loaded when a node process starts (importing the runner loads no ROS)
     from rcl_interfaces.msg import ParameterDescriptor
     values = {}
     for p in schema:
@@ -112,7 +115,7 @@ def teardown(nodes, code: int, grace_s: float = 3.0) -> None:
     # reset by peer" in its log, then this watchdog at 5 s), after a complete run.
     faulthandler.dump_traceback_later(grace_s + 2.0 + (TLS_RETRY_PAUSE_S + 1.0 if profile_uses_tls() else 0.0),
                                       exit=True, file=sys.stderr)
-    import rclpy
+    import rclpy  # rclpy: loaded when a node process starts (importing the runner loads no ROS)
     for node in nodes:
         try:
             node.destroy_node()
@@ -187,7 +190,7 @@ def drain(ex, max_events: int, ok, count=None) -> None:
 
 
 def _shutdown_context():
-    import rclpy
+    import rclpy  # rclpy: loaded when a node process starts (importing the runner loads no ROS)
     try:
         rclpy.try_shutdown()
     except Exception:  # noqa: BLE001  (already shut down by the other stop signal a moment earlier)
@@ -327,7 +330,7 @@ def run_node(factory, spin, *, args=None, executor="events", finish=None, stop_s
 
     pin_blas()      # 41 node processes on 2 cores: one BLAS thread each (common/blas.py)
 
-    import rclpy
+    import rclpy  # rclpy: loaded when a node process starts (importing the runner loads no ROS)
     import rclpy.executors
 
     # SIGUSR1 dumps every thread's Python stack to stderr (the node's log) from a C handler that

@@ -24,8 +24,10 @@ import time
 import rclpy
 from arm.names import parse_segment_list
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
+from rclpy.utilities import remove_ros_args
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -369,7 +371,6 @@ class SegmentNode(Node):
                     cls._final_ack_until = time.monotonic() + FINAL_ACK_S
                 left = cls._final_ack_until - time.monotonic()
                 if left > 0:
-                    from rclpy.duration import Duration
                     self.pub_diag.wait_for_all_acked(Duration(seconds=left))
         except (Exception, KeyboardInterrupt):  # noqa: BLE001  (a stop under way: the stats file counts)
             pass
@@ -436,7 +437,6 @@ def _spin(run) -> int:
                 if run.rc != 5:
                     # The recorder must still get the last samples: a writer that exits
                     # before its readers acknowledged takes the unrepaired ones with it.
-                    from rclpy.duration import Duration
                     for node in nodes:
                         for pub in (node.pub_state, node.pub_cmd):
                             try:
@@ -451,7 +451,6 @@ def main(argv=None) -> int:
     """Entry point of ``segment_node``: 0 clean stop (SIGINT included) or run finished, 2 refused start,
     1 crash, 4 run aborted, 5 simulator host lost (``/arm/run_state``)."""
     argv = sys.argv if argv is None else argv
-    from rclpy.utilities import remove_ros_args
     ap = argparse.ArgumentParser(prog="segment_node", description=__doc__.splitlines()[0])
     ap.add_argument("--segments", default=None, type=parse_segments,
                     help="host these segments in one process: N, A-B or a comma list (e.g. 1,3,6-8); node "
