@@ -451,6 +451,52 @@ def test_the_comment_check_sees_an_uncommented_local_import(tmp_path):
     assert _uncommented_local_imports("pkg.m", src) == [4, 5, 16]
 
 
+def _misnamed(test: Path) -> str | None:
+    """Why ``tests/test_<pkg>_<name>...py`` is not named after what it tests, or None.
+
+    It imports nothing of the package ``<pkg>`` its name starts with, or ``<pkg>.<name>`` is a
+    module that it does not import (function-local imports count; ``import_module`` strings too).
+    """
+    words = test.stem.split("_")[1:]
+    if not words or words[0] not in PACKAGES:
+        return None
+    pkg = words[0]
+    tree = ast.parse(test.read_text())
+    names = set()
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Import):
+            names |= {a.name for a in n.names}
+        elif isinstance(n, ast.ImportFrom) and n.module and not n.level:
+            names |= {n.module} | {f"{n.module}.{a.name}" for a in n.names}
+        elif isinstance(n, ast.Constant) and isinstance(n.value, str) and re.fullmatch(r"[\w.]+", n.value):
+            names.add(n.value)
+    if not any(x == pkg or x.startswith(pkg + ".") for x in names):
+        return f"imports nothing of {pkg}"
+    for k in range(len(words), 1, -1):      # the longest module the name spells: test_sim_rod_check -> sim.rod_check
+        mod = f"{pkg}.{'_'.join(words[1:k])}"
+        if mod in MODULES:
+            return None if any(x == mod or x.startswith(mod + ".") for x in names) else f"does not import {mod}"
+    return None
+
+
+def test_a_test_named_after_a_package_tests_it():
+    bad = {p.name: why for p in sorted((ROOT / "tests").glob("test_*.py")) if (why := _misnamed(p))}
+    assert not bad, bad
+
+
+def test_the_name_check_can_fail(tmp_path):
+    cases = {"test_arm_stepper.py": "from sim.stepper import BeamStepper\n",
+             "test_rosio_bag.py": "def t():\n    from rosio.writer import BagWriter\n",
+             "test_rosio_writer_x.py": "def t():\n    from rosio.writer import BagWriter\n",
+             "test_sim_cli.py": "from sim.__main__ import main\n",
+             "test_graph_x.py": "import os\n"}
+    for name, src in cases.items():
+        (tmp_path / name).write_text(src)
+    assert {n: _misnamed(tmp_path / n) for n in cases} == {
+        "test_arm_stepper.py": "imports nothing of arm", "test_rosio_bag.py": "does not import rosio.bag",
+        "test_rosio_writer_x.py": None, "test_sim_cli.py": None, "test_graph_x.py": None}
+
+
 def test_the_checker_sees_a_cycle_and_a_function_local_import(tmp_path):
     """The checks can fail: a cycle closed by an import inside a function is found."""
     g = {"a": {"b"}, "b": {"a"}, "c": set()}

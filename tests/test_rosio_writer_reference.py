@@ -5,7 +5,7 @@
 messages with :mod:`rosio.writer` and with ``rosbags.rosbag2.Writer`` and reads all of them with rosbags.
 To write the reference again (only for an intended format change)::
 
-    .venv/bin/python tests/test_rosio_bag.py --old-writer-from 2b06ad3 tests/data/bag_reference/ref
+    .venv/bin/python tests/test_rosio_writer_reference.py --old-writer-from 2b06ad3 tests/data/bag_reference/ref
 """
 
 from __future__ import annotations
