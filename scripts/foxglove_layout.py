@@ -23,9 +23,14 @@ sys.path.insert(0, str(ROOT))
 from arm.foxglove_layout import layout  # noqa: E402
 from common.atomic import atomic_file  # noqa: E402
 
-__all__ = ["DEFAULT_OUT", "main"]
+__all__ = ["DEFAULT_OUT", "layout_text", "main"]
 
 DEFAULT_OUT = ROOT / "docs" / "foxglove_layout.json"
+
+
+def layout_text(n: int) -> str:
+    """The layout file's text for ``n`` segments."""
+    return json.dumps(layout(n), indent=2) + "\n"
 
 
 def main(argv=None) -> int:
@@ -36,7 +41,7 @@ def main(argv=None) -> int:
     if args.n < 3:
         print(f"error: --n={args.n}: must be >= 3", file=sys.stderr)
         return 2
-    text = (json.dumps(layout(args.n), indent=2) + "\n").encode()
+    text = layout_text(args.n).encode()
     atomic_file(Path(args.out), lambda f: f.write(text))
     print(args.out)
     return 0

@@ -9,8 +9,8 @@ Each quoted figure (:data:`QUOTES`) is read from its source file and written int
 where its pattern matches; each table (:data:`TABLES`: the fault-tolerance and reproduction tables)
 is built from committed data (``docs/data/``, ``scripts/bench/results/fault_tolerant_limits.jsonl``) and written
 between its ``<!-- TAG:start -->`` / ``<!-- TAG:end -->`` markers, its first line naming the data,
-the command that made it and the scenario set; ``tests/test_docs.py`` fails when a document and
-its source disagree.
+the command that made it and the scenario set; ``docs/foxglove_layout.json`` is written by
+``scripts/foxglove_layout.py``; ``tests/test_docs.py`` fails when a document and its source disagree.
 With ``--demo`` the console block after "Output of `make demo`" is replaced by the output of a
 fresh run, with the date and the machine it ran on.
 """
@@ -409,6 +409,19 @@ def write_listings(n: int = 40, domain: int = 101) -> None:
     readme.write_text(text)
 
 
+def layout_mismatch() -> bool:
+    """Whether ``docs/foxglove_layout.json`` differs from what ``scripts/foxglove_layout.py`` writes."""
+    fl = _script("foxglove_layout")
+    return not fl.DEFAULT_OUT.is_file() or fl.DEFAULT_OUT.read_text() != fl.layout_text(40)
+
+
+def write_layout() -> bool:
+    """Write ``docs/foxglove_layout.json`` (N = 40) when it differs; True if it was written."""
+    if not layout_mismatch():
+        return False
+    return _script("foxglove_layout").main([]) == 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--demo", action="store_true", help="also run the demo and regenerate its console block")
@@ -419,6 +432,8 @@ def main(argv=None) -> int:
         print(f"{doc}: {label}: {old} -> {new}")
     for doc, tag in write_tables():
         print(f"{doc}: table {tag} regenerated from its data")
+    if write_layout():
+        print("docs/foxglove_layout.json: regenerated (scripts/foxglove_layout.py)")
     if a.demo:
         write_demo()
         print("README.md: the demo's console block regenerated")

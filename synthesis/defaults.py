@@ -20,5 +20,5 @@ DEFAULT_WEIGHTS = "x=1,v=0.3,u=0.1"
 DEFAULT_RATE_HZ = 100.0
 #: Wall-time budget of the search (s) of the CLI. None: the search ends by its iteration
 #: limits only, so the same command gives the same gains whatever the machine's load
-#: (design times: ``docs/BENCH_DEFAULT_DESIGN.md``).
+#: (design times: BENCHMARKS.md, "Default design").
 DEFAULT_MAX_SECONDS = None

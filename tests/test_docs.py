@@ -175,6 +175,18 @@ def test_a_drifted_table_is_found(tmp_path, monkeypatch):
     assert mod.table_mismatches()[0][2].endswith("no markers")
 
 
+def test_the_foxglove_layout_is_what_make_docs_writes(tmp_path, monkeypatch):
+    mod = _make_docs()
+    assert mod.layout_mismatch() is False
+    fl = mod._script("foxglove_layout")
+    out = tmp_path / "foxglove_layout.json"
+    out.write_text(fl.layout_text(40).replace("/arm/beam_marker", "/arm/old_marker"))
+    monkeypatch.setattr(mod, "_script", lambda name: fl)
+    monkeypatch.setattr(fl, "DEFAULT_OUT", out)
+    assert mod.layout_mismatch() is True
+    assert mod.write_layout() is True and mod.layout_mismatch() is False and not mod.write_layout()
+
+
 def test_listings_are_elided_like_the_readme():
     mod = _make_docs()
     nodes = ["/arm/beam_simulator", "/arm/recorder"] + [f"/arm/segment_{i:02d}" for i in range(1, 41)]

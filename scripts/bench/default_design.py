@@ -5,7 +5,7 @@ Target: within 2 minutes, stable at 100 Hz. Each N is run as the user runs
 it (a fresh process, defaults only); wall time and CPU time (user + system of the child) are
 recorded, median of ``--repeats`` runs, with the design's spectral radius and settling time.
 Results are appended to ``scripts/bench/results/default_design.json`` after every run (a rerun resumes)
-and ``docs/BENCH_DEFAULT_DESIGN.md`` is rewritten.
+and the table of BENCHMARKS.md, "Default design", is rewritten between its ``default-design`` markers.
 
 Usage (from the repository root)::
 
@@ -30,7 +30,8 @@ from common.blas import one_thread_env
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "scripts" / "bench" / "results" / "default_design.json"
-MD = ROOT / "docs" / "BENCH_DEFAULT_DESIGN.md"
+MD = ROOT / "BENCHMARKS.md"
+MARKERS = ("<!-- default-design:start -->\n", "<!-- default-design:end -->")
 COMMAND = "OPENBLAS_NUM_THREADS=1 nohup nice -n 10 .venv/bin/python scripts/bench/default_design.py &"
 
 
@@ -54,8 +55,7 @@ def one(n):
 
 
 def render(rows):
-    lines = ["# Benchmark: the default design", "",
-             "`python -m synthesis --n N --out DIR` with defaults (method `settle`, k_max 10, 100 Hz), "
+    lines = ["`python -m synthesis --n N --out DIR` with defaults (method `settle`, k_max 10, 100 Hz), "
              "each run a fresh process. Target: < 120 s wall time and stable at 100 Hz for 4 <= N <= 80. "
              "Wall time depends on what else runs on the machine (2 cores, shared); CPU time less so.", "",
              f"Command: `{COMMAND}`; machine: {platform.machine()}, {os.cpu_count()} cores, "
@@ -72,8 +72,10 @@ def render(rows):
         lines.append(f"| {n} | {len(rs)} | {statistics.median(r['wall_s'] for r in rs):.1f} | "
                      f"{statistics.median(r['cpu_s'] for r in rs):.1f} | {last['exit']} | {rho} | {st} | {mu} | "
                      f"{last.get('stopped_by_time_limit')} |")
-    lines.append("")
-    atomic_file(MD, lambda f: f.write("\n".join(lines).encode()))
+    text = MD.read_text()
+    start, end = text.index(MARKERS[0]) + len(MARKERS[0]), text.index(MARKERS[1])
+    text = text[:start] + "\n".join(lines) + "\n" + text[end:]
+    atomic_file(MD, lambda f: f.write(text.encode()))
 
 
 def main(argv=None):

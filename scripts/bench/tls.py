@@ -7,7 +7,7 @@ Hosts ``sim`` (simulator, recorder), ``a`` (segments 1-5), ``b`` (segments 6-10)
 namespaces (``scripts/netns_hosts.py``). Per repeat, interleaved: lockstep without and with TLS
 (steps/s, wall time to the first step), then real time at the gains' 100 Hz without and with TLS
 (late fraction, ``--realtime-rate``, default 20 Hz). Gains: the tests' hand-made stabilising N = 10 sets
-(``graph_fixtures.gains_for``). Each row is appended to ``--out`` as it comes, with
+(``spawner.harness.gains_for``). Each row is appended to ``--out`` as it comes, with
 ``/proc/loadavg`` before the run; the summary prints medians and with/without ratios.
 """
 
