@@ -7,6 +7,8 @@ STAMP := $(VENV)/.installed
 PKG := ros2_ws/src/soft_arm
 PKG_SRC := $(shell find $(PKG) -type f \( -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.npz' -o -name '*.json' \) -not -path '*/build/*' 2>/dev/null) $(wildcard $(PKG)/resource/*)
 PYTEST_ARGS ?=
+# What setuptools leaves at the top of the tree after `pip install -e .`.
+EGG_INFO := softarm.egg-info
 # The exact versions the suite passed with (pyproject.toml keeps the ranges); `make lock` renews it.
 CONSTRAINTS := constraints.txt
 FREEZE := $(BIN)/python -m pip freeze --disable-pip-version-check --exclude-editable --exclude soft_arm
@@ -18,6 +20,9 @@ $(STAMP): pyproject.toml $(CONSTRAINTS) Makefile $(PKG_SRC)
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 'setuptools>=64,<80' wheel
 	$(BIN)/python -m pip install -q --disable-pip-version-check -c $(CONSTRAINTS) -e '.[test]'
+	@# The editable install runs from the sources (its finder is in .venv); the egg-info setuptools
+	@# leaves at the top of the tree (a list of every file) is not needed.
+	rm -rf $(EGG_INFO)
 	@# The ROS package is built from a copy, so setuptools leaves no build/ or egg-info in the tree.
 	$(BIN)/python scripts/install_ros_package.py
 	@# The Cosserat rod's numba kernels into their persistent cache (compiled once per machine).
@@ -70,4 +75,4 @@ lock:
 	@touch $(STAMP)
 
 clean:
-	rm -rf out build ros2_ws/build ros2_ws/install ros2_ws/log $(PKG)/build $(PKG)/*.egg-info
+	rm -rf out build $(EGG_INFO) ros2_ws/build ros2_ws/install ros2_ws/log $(PKG)/build $(PKG)/*.egg-info

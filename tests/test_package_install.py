@@ -30,3 +30,22 @@ def test_the_install_leaves_no_build_or_egg_info_in_the_tree(tmp_path):
     assert (site / "soft_arm" / "segment_node.py").is_file()          # it did install the package
     assert (site / "soft_arm" / "__init__.py").read_bytes() == (PKG / "soft_arm" / "__init__.py").read_bytes()
     assert _leftovers() == before, sorted(_leftovers() - before)
+
+
+def _recipe(*target) -> str:
+    r = subprocess.run(["make", "-n", "-B", *target], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return r.stdout
+
+
+def test_make_venv_and_make_clean_leave_no_build_or_egg_info():
+    """``make venv`` removes the egg-info the editable install leaves at the top of the tree, and
+    ``make clean`` everything a build leaves (a dry run: what the recipes would do)."""
+    venv = _recipe(".venv/.installed").splitlines()
+    install = next(i for i, line in enumerate(venv) if "pip install" in line and " -e " in line)
+    assert any(line.startswith("rm -rf softarm.egg-info") for line in venv[install + 1:]), venv
+    words = _recipe("clean").split()
+    assert words[:2] == ["rm", "-rf"], words
+    for left in ("build", "softarm.egg-info", "ros2_ws/build", "ros2_ws/src/soft_arm/build",
+                 "ros2_ws/src/soft_arm/*.egg-info"):
+        assert left in words, (left, words)
