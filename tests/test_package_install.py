@@ -5,6 +5,7 @@ beside the sources. Only what the script does is asserted: whatever was in the p
 directory before (a build someone ran by hand) is compared, not judged.
 """
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -33,7 +34,10 @@ def test_the_install_leaves_no_build_or_egg_info_in_the_tree(tmp_path):
 
 
 def _recipe(*target) -> str:
-    r = subprocess.run(["make", "-n", "-B", *target], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    # not as a sub-make of `make test` (its "Entering directory" lines and flags stay out)
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS", "MAKEOVERRIDES")}
+    r = subprocess.run(["make", "--no-print-directory", "-n", "-B", *target], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     return r.stdout
 
