@@ -43,6 +43,7 @@ from spawner import PKG_SRC, ROOT
 from spawner.main import main
 from synthesis.defaults import DEFAULT_METHOD
 from synthesis.gains import FORMAT_VERSION, write_gain_dir
+from soft_arm.domain import lease_domain
 
 SPAWN = ROOT / "scripts" / "spawn.py"
 PY = sys.executable
@@ -68,7 +69,6 @@ def spawn_in_process(capsys, *args):
 @contextlib.contextmanager
 def domain_lease():
     """A DDS domain id no other test run or arm of this machine uses, held for the ``with`` block."""
-    from soft_arm.domain import lease_domain  # soft_arm pins BLAS on import: loaded only where used
     lease = lease_domain(owner={"by": "tests", "pid": os.getpid()})
     try:
         yield lease.domain_id

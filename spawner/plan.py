@@ -38,6 +38,7 @@ from arm.node_params import MODES
 from common.errors import PlanError, SoftArmError
 from spawner.flags import parse_foxglove
 from spawner.tls import host_ports
+from soft_arm.domain import MAX_DOMAIN_ID
 
 __all__ = ["Plan", "Host", "Discovery", "read_plan", "parse_plan", "check_host", "gain_digest", "profile_kw",
            "DEFAULT_SERVER_PORT", "DISCOVERY_MODES", "TOP_KEYS", "HOST_KEYS", "SECURITY_MODES", "DEFAULT_TLS_PORT"]
@@ -312,7 +313,6 @@ def _check_roles(hosts, n: int, path) -> None:
 
 def _run_keys(doc, path) -> dict:
     """The optional keys of how the run goes (mode, duration, rate, ..., gain_digest) as Plan keywords."""
-    from soft_arm.domain import MAX_DOMAIN_ID  # soft_arm pins BLAS on import: loaded only where used
     kw = {}
     if "mode" in doc:
         if doc["mode"] not in MODES:

@@ -35,6 +35,8 @@ from spawner.plan import gain_digest, profile_kw
 from spawner.supervise import child_setup
 from spawner.tls import client_files, strip_env
 from synthesis.gains import read_gain_dir
+from soft_arm.dds import client_env, participants_for, write_profile
+from soft_arm.domain import DomainBusyError, DomainLock, lowest_free_domain, probe_command
 
 __all__ = ["default_gains_dir", "synthesis_command", "check_gains", "check_plan_gains", "checked_gains",
            "hold_domain", "run_id", "busy_error", "probe_start", "probe_finish", "prepare_out"]
@@ -138,7 +140,6 @@ def run_id(settings) -> str:
 
 def busy_error(domain, why):
     """The refusal of a domain in use, naming the lowest free one."""
-    from soft_arm.domain import DomainBusyError, lowest_free_domain  # soft_arm pins BLAS on import
     free = lowest_free_domain(exclude={domain})
     alt = f"the lowest free domain is {free} (--domain-id {free})" if free is not None else "no domain is free"
     return DomainBusyError(f"ROS_DOMAIN_ID {domain} is in use by {why}; {alt}; nothing started")
@@ -148,7 +149,6 @@ def busy_error(domain, why):
 def hold_domain(settings):
     """This machine's lock on the run's domain, held for the ``with`` block (DomainBusyError if
     another arm holds it; two hosts of one plan in one network namespace are one run)."""
-    from soft_arm.domain import DomainLock  # soft_arm pins BLAS on import
     rid = run_id(settings)
     host = settings.host.name if settings.plan is not None else None
     lock = DomainLock(settings.domain_id, {"out": str(settings.out.resolve()), "run_id": rid, "host": host})
@@ -173,15 +173,12 @@ def _nodes_started_here(settings) -> list:
 
 def _participants(settings) -> int:
     """Participant ids to list per peer address: the busiest host's processes plus spares."""
-    from soft_arm.dds import participants_for  # soft_arm pins BLAS on import
     plan = settings.plan
     return participants_for(max(plan.processes_on(h.name, settings.per_segment) for h in plan.hosts) + 1)
 
 
 def probe_start(settings):
     """Start the graph probe with a throw-away DDS profile (nothing is written under --out)."""
-    from soft_arm.dds import client_env, write_profile  # soft_arm pins BLAS on import
-    from soft_arm.domain import probe_command  # soft_arm pins BLAS on import
     if settings.probe_timeout <= 0:
         return None
     plan, domain = settings.plan, settings.domain_id

@@ -18,6 +18,7 @@ from spawner.flags import parse_foxglove
 from spawner.plan import profile_kw
 from spawner.supervise import Proc
 from spawner.tls import apply
+from soft_arm.dds import client_env, participants_for, write_profile
 
 __all__ = ["Graph", "ClockWatchProc"]
 
@@ -86,7 +87,6 @@ class Graph:
 
     def _environment(self):
         """The DDS profiles and the environments of the children (``env``) and of a tool (``tools_env``)."""
-        from soft_arm.dds import client_env, participants_for, write_profile  # soft_arm pins BLAS on import
         s, plan, out = self.settings, self.plan, self.out
         if plan is None:
             nproc = 1 + (self.n if s.per_segment else 1) + (1 if s.foxglove else 0)

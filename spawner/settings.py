@@ -26,6 +26,7 @@ from spawner import ROOT
 from spawner.flags import parse_foxglove
 from spawner.plan import Host, Plan, check_host, read_plan
 from spawner.tls import preflight, socket_buffer_warning
+from soft_arm.domain import MAX_DOMAIN_ID
 
 __all__ = ["Settings", "read_settings", "build_parser", "apply_plan", "validate_flags", "PROBE_S",
            "DEFAULT_FOXGLOVE"]
@@ -262,7 +263,6 @@ def validate_flags(args, spec) -> tuple:
     Runs before anything is started or written; raises ParameterError naming the flag. Returns
     the ``--kill`` plan: ``((sim time, segment), ...)``.
     """
-    from soft_arm.domain import MAX_DOMAIN_ID  # soft_arm pins BLAS on import: loaded only where used
     if not 0 <= args.domain_id <= MAX_DOMAIN_ID:
         raise ParameterError("--domain-id", args.domain_id, f"must be in 0..{MAX_DOMAIN_ID}")
     cmd_to, nb_to = _timeouts(args)

@@ -31,6 +31,7 @@ from pathlib import Path
 from arm.names import segment_label
 from common.atomic import atomic_dir, atomic_file
 from common.errors import OutputExistsError, PlanError, SoftArmError
+from soft_arm.dds import client_env, tls_profile_xml, TLS_SOCKET_BUFFER_BYTES
 
 __all__ = ["TlsError", "host_ports", "all_listeners", "peers_of", "make_certs", "ca_sha256_of", "preflight",
            "socket_buffer_warning", "apply", "client_files", "strip_env", "openssl_conf_text", "start_listen_check",
@@ -221,7 +222,6 @@ def socket_buffer_warning(name: str, proc_sys: Path = Path("/proc/sys/net/core")
     ``soft_arm.dds.TLS_SOCKET_BUFFER_BYTES``, and a start's discovery burst is more likely to stall a
     process's TCP I/O thread (docs/GRAPH.md "Links between hosts: TLS").
     """
-    from soft_arm.dds import TLS_SOCKET_BUFFER_BYTES  # soft_arm pins BLAS on import: loaded only where used
     low = {}
     for key in ("wmem_max", "rmem_max"):
         try:
@@ -351,7 +351,6 @@ def client_files(plan, name: str, directory: Path, domain_id: int, label: str = 
     Client-only: no listening port; it connects to every arm process of the plan. For ``ros2``
     and other tools on the host (the export lines, ``spawn.json``), and the graph probe.
     """
-    from soft_arm.dds import client_env, tls_profile_xml  # soft_arm pins BLAS on import: loaded only where used
     files = host_files(plan, name)
     h = plan.host(name)
     xml = _write(directory / f"{label}.xml", tls_profile_xml(
@@ -370,7 +369,6 @@ def apply(graph) -> None:
     (``graph.client_env`` / ``tools_env``, so the export lines and ``spawn.json`` carry it), and
     ``OUT/fastdds.xml`` as the client profile too (no UDP profile is left in a TLS run directory).
     """
-    from soft_arm.dds import client_env, tls_profile_xml  # soft_arm pins BLAS on import: loaded only where used
     plan, host, out = graph.plan, graph.host, graph.out
     d = out / "tls"
     d.mkdir(exist_ok=True)

@@ -163,10 +163,12 @@ def test_spawner_refuses_before_anything_starts(tmp_path):
         assert not out.exists()
 
 
-def test_plan_gain_digest_mismatch_is_refused(tmp_path):
+def test_plan_gain_digest_mismatch_is_refused(tmp_path, domain_id):
+    """The gains are checked under the domain lock: the plan's domain is leased (on domain 0, another
+    arm of this machine, e.g. `make demo`, would make this a "domain in use" refusal)."""
     from graph_fixtures import gains_for
     g = gains_for(10)
-    d = _plan(gains=str(g), gain_digest="sha256:" + "0" * 64)
+    d = _plan(gains=str(g), gain_digest="sha256:" + "0" * 64, domain_id=domain_id)
     d["hosts"]["a"]["address"] = "127.0.0.1"
     f = tmp_path / "p.yaml"
     f.write_text(yaml.safe_dump(d))
