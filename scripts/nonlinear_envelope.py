@@ -27,6 +27,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from common.atomic import atomic_file  # noqa: E402
+
 
 def run_case(spec, K, amplitude, e_factor, env_name, u_max, T, dt=0.01, shape="tip-load"):
     from sim.environment import ENVIRONMENTS
@@ -169,9 +171,7 @@ def plot(paths, png):
                  "(10 left, 100 right of each load), line: E factor; black *: the paper's shape (its clamped part, "
                  "u_max 30, E x1); grey band: the linear prediction", fontsize=9)
     fig.tight_layout(rect=(0, 0, 1.0 - 3.6 / (4.2 * len(envs) + 3.6), 0.92))
-    tmp = png + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, png)
+    atomic_file(png, lambda f: fig.savefig(f, format="png", dpi=110))
     tables(rows)
 
 

@@ -30,6 +30,8 @@ import shlex
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from common.atomic import atomic_paths
 from common.cli_errors import ArgumentParser, run_main
 from common.errors import ParameterError
@@ -89,7 +91,6 @@ def build_parser() -> ArgumentParser:
 
 
 def _load_gain(path, n):
-    import numpy as np
 
     path = Path(path)
     if path.is_dir():
@@ -141,7 +142,6 @@ def _validate(args, argv):
 
 
 def _simulate(args):
-    import numpy as np
 
     from sim.simulate import DEFAULT_DT, DEFAULT_T  # scipy: only the verbs that compute load it
 
@@ -194,7 +194,6 @@ def _run_loop(spec, K, dt, T, w_max, u_max, kind, ic, amplitude, env, rod):
     The unsaturated linear loop is simulated exactly (ZOH, all steps at once); a saturating loop or
     the rod steps the plant's protocol.
     """
-    import numpy as np
 
     from sim.simulate import Trajectory, simulate  # scipy: only the verbs that compute load it
     if kind == "linear" and math.isinf(u_max):
@@ -225,7 +224,6 @@ def _run_loop(spec, K, dt, T, w_max, u_max, kind, ic, amplitude, env, rod):
 
 def _print_summary(args, spec, K, dt, T, u_max, kind, traj, record, status):
     """The run's one line: plant, loop, spectral radius of the linear ZOH loop, tip settling, max |u|, status."""
-    import numpy as np
 
     from sim.simulate import finite_max_abs, settling, settling_text  # scipy: only the verbs that compute load it
     rho = None

@@ -9,6 +9,8 @@ import shlex
 import sys
 from pathlib import Path
 
+import yaml
+
 from arm.names import gain_file_name, segment_label
 from common.atomic import write_json_atomic
 from common.pythonpath import child_pythonpath
@@ -16,6 +18,7 @@ from spawner.flags import parse_foxglove
 from spawner.plan import profile_kw
 from spawner.supervise import Proc
 from spawner.tls import apply
+from soft_arm.dds import client_env, participants_for, write_profile
 
 __all__ = ["Graph", "ClockWatchProc"]
 
@@ -84,7 +87,6 @@ class Graph:
 
     def _environment(self):
         """The DDS profiles and the environments of the children (``env``) and of a tool (``tools_env``)."""
-        from soft_arm.dds import client_env, participants_for, write_profile  # soft_arm pins BLAS on import
         s, plan, out = self.settings, self.plan, self.out
         if plan is None:
             nproc = 1 + (self.n if s.per_segment else 1) + (1 if s.foxglove else 0)
@@ -196,7 +198,6 @@ class Graph:
         # One stats file per node: rclpy applies a '-p' to every node of the process, so the
         # per-node file name comes from a params file.
         extra = out / "segment_params.yaml"
-        import yaml
         doc = {f"/arm/{segment_label(i, n)}": {"ros__parameters": dict(common, stats_file=stats(i))} for i in mine}
         extra.write_text(yaml.safe_dump(doc, sort_keys=False))
         argv += ["--params-file", str(extra.resolve())]

@@ -31,6 +31,7 @@ from pathlib import Path
 from arm.names import segment_label
 from common.atomic import atomic_dir, atomic_file
 from common.errors import OutputExistsError, PlanError, SoftArmError
+from soft_arm.dds import client_env, tls_profile_xml, TLS_SOCKET_BUFFER_BYTES
 
 __all__ = ["TlsError", "host_ports", "all_listeners", "peers_of", "make_certs", "ca_sha256_of", "preflight",
            "socket_buffer_warning", "apply", "client_files", "strip_env", "openssl_conf_text", "start_listen_check",
@@ -96,13 +97,13 @@ def peers_of(plan, address: str, port) -> list:
 
 def ca_sha256_of(pem: bytes) -> str:
     """SHA-256 (64 lower-case hex digits) of the DER form of a PEM certificate."""
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives.serialization import Encoding
     return hashlib.sha256(x509.load_pem_x509_certificate(pem).public_bytes(Encoding.DER)).hexdigest()
 
 
 def _name(cn: str):
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.x509.oid import NameOID
     return x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "soft_arm"),
                       x509.NameAttribute(NameOID.COMMON_NAME, cn)])
@@ -114,7 +115,7 @@ def issue(ca_key, ca_cert, cn: str, address: str | None, days: float, *, not_bef
     Returns (key, certificate) as cryptography objects. ``not_before`` (UTC datetime) defaults to
     now minus 5 minutes (clocks of hosts differ a little).
     """
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import hashes
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID
@@ -138,7 +139,7 @@ def issue(ca_key, ca_cert, cn: str, address: str | None, days: float, *, not_bef
 
 def new_ca(days: float, cn: str = "soft_arm CA"):
     """A self-signed P-256 CA: (key, certificate)."""
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import hashes
     from cryptography.hazmat.primitives.asymmetric import ec
     key = ec.generate_private_key(ec.SECP256R1())
@@ -155,12 +156,14 @@ def new_ca(days: float, cn: str = "soft_arm CA"):
 
 
 def key_pem(key) -> bytes:
+    # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import serialization
     return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                              serialization.NoEncryption())
 
 
 def cert_pem(cert) -> bytes:
+    # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives.serialization import Encoding
     return cert.public_bytes(Encoding.PEM)
 
@@ -219,7 +222,6 @@ def socket_buffer_warning(name: str, proc_sys: Path = Path("/proc/sys/net/core")
     ``soft_arm.dds.TLS_SOCKET_BUFFER_BYTES``, and a start's discovery burst is more likely to stall a
     process's TCP I/O thread (docs/GRAPH.md "Links between hosts: TLS").
     """
-    from soft_arm.dds import TLS_SOCKET_BUFFER_BYTES  # soft_arm pins BLAS on import: loaded only where used
     low = {}
     for key in ("wmem_max", "rmem_max"):
         try:
@@ -262,7 +264,7 @@ def _read_pems(where, files):
 
     Returns ``(raw PEM bytes by file name, ca, cert, key)``.
     """
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import serialization
     raw = {}
     for k, p in files.items():
@@ -291,7 +293,7 @@ def _read_pems(where, files):
 
 def _check_chain(where, files, plan, ca_pem, ca, cert, key, now):
     """The CA is the plan's, the certificate a host's, signed by it and valid ``now``, the key its key."""
-    from cryptography import x509
+    from cryptography import x509  # cryptography: loaded only to make or read certificates (a UDP run never needs it)
     from cryptography.hazmat.primitives import serialization
     got = ca_sha256_of(ca_pem)
     if got != plan.ca_sha256:
@@ -370,7 +372,6 @@ def client_files(plan, name: str, directory: Path, domain_id: int, label: str = 
     Client-only: no listening port; it connects to every arm process of the plan. For ``ros2``
     and other tools on the host (the export lines, ``spawn.json``), and the graph probe.
     """
-    from soft_arm.dds import client_env, tls_profile_xml  # soft_arm pins BLAS on import: loaded only where used
     files = host_files(plan, name)
     h = plan.host(name)
     xml = _write(directory / f"{label}.xml", tls_profile_xml(
@@ -389,7 +390,6 @@ def apply(graph) -> None:
     (``graph.client_env`` / ``tools_env``, so the export lines and ``spawn.json`` carry it), and
     ``OUT/fastdds.xml`` as the client profile too (no UDP profile is left in a TLS run directory).
     """
-    from soft_arm.dds import client_env, tls_profile_xml  # soft_arm pins BLAS on import: loaded only where used
     plan, host, out = graph.plan, graph.host, graph.out
     d = out / "tls"
     d.mkdir(exist_ok=True)

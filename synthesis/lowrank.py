@@ -38,7 +38,7 @@ def lowrank_sdp(A0, B0, Ub, Vb, rows, cols, margin, G_lin=None, h_lin=None, max_
     info : dict
     """
     import cvxopt       # imported here: only a K-step with constrained rows needs it
-    from cvxopt import solvers
+    from cvxopt import solvers  # cvxopt: loaded by the low-rank K-step only
 
     # Constants
     n_lmi = A0.shape[0]
@@ -82,7 +82,7 @@ def _constraint_operator(Ub, Vb, rows, cols, Gg, Gl):
     Ub : (n_lmi, p), Vb : (n_lmi, q), rows, cols : (n_theta,) ints, Gg : (n_lmi, n_lmi), Gl : (n_lin, n_theta + 1).
     The LMI part is column-major ``vec`` of ``sum_i theta_i G_i + gamma Gg``, its adjoint reads the lower triangle.
     """
-    import cvxopt
+    import cvxopt  # cvxopt: loaded by the low-rank K-step only
     n_theta, n_lin, n_lmi = rows.size, Gl.shape[0], Gg.shape[0]
 
     def lmi_of(x):
@@ -132,8 +132,8 @@ def _schur_complement(W, Ub, Vb, rows, cols, Gg, Gl):
 
 def _kkt_solver(Ub, Vb, rows, cols, Gg, Gl, G):
     """CVXOPT's ``kktsolver(W)``: factor the Schur complement once per iteration, return its solve ``f(x, y, z)``."""
-    import cvxopt
-    from cvxopt import misc
+    import cvxopt  # cvxopt: loaded by the low-rank K-step only
+    from cvxopt import misc  # cvxopt: loaded by the low-rank K-step only
     n_x, n_lin, n_lmi = rows.size + 1, Gl.shape[0], Gg.shape[0]
 
     def kktsolver(W):

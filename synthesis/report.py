@@ -124,7 +124,7 @@ def _fault_tolerance_entries(spec, res, metrics, ft, rate_hz) -> dict:
 def _png(fig) -> bytes:
     b = io.BytesIO()
     fig.savefig(b, format="png", dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: loaded only to draw the report's figures
     plt.close(fig)
     return b.getvalue()
 
@@ -182,7 +182,7 @@ def _convergence(ax, spec, res, K, objective, rate_hz):
 
 def figure_files(spec, res, K, objective, rate_hz) -> dict:
     """PNG bytes: ``convergence.png``, ``sigma.png`` (sigma_max over frequency), ``poles.png``."""
-    import matplotlib
+    import matplotlib  # matplotlib: loaded only to draw the report's figures
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from sim.simulate import zoh  # scipy: importing synthesis.report stays numpy-only

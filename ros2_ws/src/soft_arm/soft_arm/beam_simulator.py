@@ -40,6 +40,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
+from rclpy.duration import Duration
 
 from arm.node_params import SIMULATOR_PARAMS
 from arm.messages import dt_ns_of_rate, run_state_text, stamp_of_step
@@ -364,7 +365,6 @@ class BeamSimulator(Node):
             text = run_state_text("aborted", reason=st)
         self.publish_run_state(text)
         try:
-            from rclpy.duration import Duration
             # The last sensors too: the recorder must get them before these writers go away.
             for pub in [self.pub_run_state, self.pub_clock, self.pub_joints] + self.pub_sensor:
                 pub.wait_for_all_acked(Duration(seconds=2.0))
@@ -409,7 +409,7 @@ class BeamSimulator(Node):
         return mk
 
     def progress(self, now) -> None:
-        """Once a second, the run's progress to ``progress_file`` (temp file, rename; no fsync: it
+        """Once a second, the run's progress to ``progress_file`` (``common.atomic``; no fsync: it
         is a display, rewritten a second later)."""
         if not self._progress or now - self._progress_at < PROGRESS_PERIOD_S:
             return
@@ -419,10 +419,7 @@ class BeamSimulator(Node):
                 f'"late_periods": {c.late_ticks}, "overruns": {c.overrun_steps}, '
                 f'"fallback_steps": {c.fallback_steps}, "wall": {time.time():.3f}}}')
         try:
-            tmp = self._progress + ".tmp"
-            with open(tmp, "w") as f:
-                f.write(text)
-            os.replace(tmp, self._progress)
+            atomic_file(self._progress, lambda f: f.write(text.encode()))
         except OSError:
             self._progress = ""      # a display only: never a reason to stop
 
