@@ -28,7 +28,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: (document, label, source JSON, key path, format, regex whose group 1 is the quoted figure).
+#: (document, label, source JSON, key path, format (a format spec, or a function of the value), regex
+#: whose group 1 is the quoted figure).
 QUOTES = [
     ("README.md", "segment 9 dead, fallback rows: spectral radius", "docs/data/fault_demo.json", ("rho_one_dead",),
      ".4f", r"has spectral radius ([0-9.]+) at 100 Hz with its\s+neighbours on their fallback rows"),
@@ -50,6 +51,11 @@ QUOTES = [
     ("docs/FAULT_TOLERANCE.md", "design N=40 of the table: worst required spectral radius",
      "docs/data/fault_tolerance/n40.json", ("fault_tolerance", "worst_required", "rho"), ".5f",
      r"against this row's ([0-9.]+);"),
+    ("README.md", "fault demo, --no-reconfigure: the step the simulator stopped at", "docs/data/fault_demo.json",
+     ("runs", "no_reconfigure", "status"), lambda status: status.removeprefix("diverged at step "),
+     r"the simulator stops it\s+at step ([0-9]+) \(\|w\| > 10 m\)"),
+    ("README.md", "fault demo: deviation from the offline switched loop", "docs/data/fault_demo.json",
+     ("runs", "reconfigure", "rel_dev_offline"), ".0e", r"the run equals the offline\s+switched loop to ([0-9.e+-]+) x"),
     ("README.md", "fault demo: recovery after the kick", "docs/data/fault_demo.json",
      ("runs", "reconfigure", "recovered_after_s"), ".2f",
      r"the\s+tip is back within 5 % of the kick's peak ([0-9.]+) s after the kick"),
@@ -130,13 +136,15 @@ def table_fault_demo() -> str:
     src = "docs/data/fault_demo.json"
     d = json.loads((ROOT / src).read_text())
     out = [f"Source: `{src}` (`{d['command']}`): N = {d['n']}, its own gains (`{d['gains']}`), segment "
-           f"{d['segment']} killed at {d['kill_at_s']:g} s of sim time, the tip kicked at {d['kick_at_s']:g} s; "
-           "lockstep.", "",
+           f"{d['segment']} killed at {d['kill_at_s']:g} s of sim time, the tip kicked at {d['kick_at_s']:g} s"
+           + (f" (applied at the step of {d['runs']['reconfigure']['kick_applied_s']:g} s; the recovery is counted "
+              "from there, as the run's summary prints it)" if "kick_applied_s" in d["runs"]["reconfigure"] else "")
+           + "; lockstep.", "",
            "| run | end | tip back within 5 % of the kick's peak | deviation from the offline switched loop |",
            "|---|---|---|---|"]
     for key, label in (("reconfigure", "reconfiguration (default)"), ("no_reconfigure", "`--no-reconfigure`")):
         r = d["runs"][key]
-        end = (f"completed, {d['kick_at_s'] + r['horizon_s']:g} s" if r["status"] == "completed"
+        end = (f"completed, {r.get('kick_applied_s', d['kick_at_s']) + r['horizon_s']:.2f} s" if r["status"] == "completed"
                else r["status"].replace("diverged at step", "diverged, stopped at step"))
         back = "never" if r["recovered_after_s"] is None else f"{r['recovered_after_s']:.2f} s after the kick"
         out.append(f"| {label} | {end} | {back} | {r['rel_dev_offline']:.1e} x max abs x |")
@@ -204,12 +212,16 @@ def _get(data, path):
     return data
 
 
+def _format(value, fmt) -> str:
+    return fmt(value) if callable(fmt) else format(value, fmt)
+
+
 def quoted_values() -> dict:
     """document -> [(label, the figure as it must appear)]."""
     out = {}
     for doc, label, src, path, fmt, _ in QUOTES:
         value = _get(json.loads((ROOT / src).read_text()), path)
-        out.setdefault(doc, []).append((label, format(value, fmt)))
+        out.setdefault(doc, []).append((label, _format(value, fmt)))
     return out
 
 
@@ -218,7 +230,7 @@ def mismatches() -> list:
     (quoted None: the pattern is not found)."""
     out = []
     for doc, label, src, path, fmt, pattern in QUOTES:
-        want = format(_get(json.loads((ROOT / src).read_text()), path), fmt)
+        want = _format(_get(json.loads((ROOT / src).read_text()), path), fmt)
         m = re.search(pattern, (ROOT / doc).read_text())
         if m is None or m.group(1) != want:
             out.append((doc, label, None if m is None else m.group(1), want))
@@ -231,7 +243,7 @@ def write_quotes() -> list:
     for doc, label, src, path, fmt, pattern in QUOTES:
         p = ROOT / doc
         text = p.read_text()
-        new = format(_get(json.loads((ROOT / src).read_text()), path), fmt)
+        new = _format(_get(json.loads((ROOT / src).read_text()), path), fmt)
         m = re.search(pattern, text)
         if m is None:
             raise SystemExit(f"error: {doc}: the quote '{label}' is not where its pattern expects it: {pattern}")

@@ -205,3 +205,25 @@ def test_exit_status_of_spawn_is_stated_once():
     assert "Exit status 1 means" not in text
     stopping = text[text.index("**Stopping.**"):text.index("**Looking at a run.**")]
     assert '"Exit status of `spawn.py`"' in stopping and "status 1" not in stopping
+
+
+def test_the_fault_demo_ran_the_design_of_the_n10_table_row():
+    """The fault demo's radii (README, docs/FAULT_TOLERANCE.md) and the N = 10 row of the design table
+    are one design: the segment the demo killed is the worst one dead without fallback rows of that
+    design, and its two radii are that design's scenario `dead j` (else `scripts/fault_demo.py` is
+    to be run again; its command is in docs/data/fault_demo.json)."""
+    import shutil
+    import tempfile
+    from spawner.faults import worst_dead_segment
+    demo = json.loads((ROOT / "docs" / "data" / "fault_demo.json").read_text())
+    row = ROOT / "docs" / "data" / "fault_tolerance" / f"n{demo['n']}.json"
+    scen = {s["name"]: s for s in json.loads(row.read_text())["scenarios"]}[f"dead {demo['segment']}"]
+    got = (demo["rho_one_dead"], demo["rho_one_dead_no_reconfig"])
+    want = (scen["rho"], scen["rho_no_reconfig"])
+    assert all(abs(a - b) <= 1e-6 for a, b in zip(got, want)), (got, want, demo["command"])
+    with tempfile.TemporaryDirectory() as d:
+        shutil.copy(row, Path(d) / "report.json")
+        assert worst_dead_segment(d)[0] == demo["segment"]
+    # the recovery the docs quote is the one the run's summary printed (from the kick's own step)
+    rec = demo["runs"]["reconfigure"]
+    assert rec["recovery_status"] == "recovered" and rec["kick_applied_s"] >= demo["kick_at_s"]
