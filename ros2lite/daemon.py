@@ -37,7 +37,7 @@ from common.pythonpath import child_pythonpath
 from ros2lite.cliargs import discovery_timeout
 
 __all__ = ["PROTOCOL_VERSION", "key_parts", "daemon_key", "daemon_dir", "socket_path", "info_path",
-           "request", "is_running", "start", "stop", "graph_snapshot", "DaemonError", "main"]
+           "request", "is_running", "start", "ready", "stop", "graph_snapshot", "DaemonError", "main"]
 
 PROTOCOL_VERSION = 1
 _ENV_KEYS = ("ROS_DOMAIN_ID", "RMW_IMPLEMENTATION", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
@@ -383,12 +383,31 @@ def serve(key: str) -> int:
     return rc
 
 
+def ready(key: str | None = None) -> bool:
+    """Start this environment's daemon unless one runs, and return once it answers a listing at once.
+
+    The daemon answers a graph request only when its view has settled (the discovery rules of a
+    direct listing: :data:`ros2lite.discovery.LIST_MIN_S` after its start at least), so a caller
+    that has waited here knows that the next listing will not wait. False if it did not start or
+    did not answer within the discovery bound.
+    """
+    key = key or daemon_key()
+    try:
+        start(key)
+        return bool(request("graph", key, timeout=discovery_timeout() + 5.0).get("ok"))
+    except DaemonError:
+        return False
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ros2lite.daemon", description="the ros2lite daemon process")
     sub = ap.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("serve")
     s.add_argument("--key", required=True)
+    sub.add_parser("ready", help="start the daemon if need be; exit 0 once it has a settled view of the graph")
     args = ap.parse_args(argv)
+    if args.cmd == "ready":
+        return 0 if ready() else 1
     return serve(args.key)
 
 

@@ -202,8 +202,8 @@ class GraphRun:
                 self.cli_daemon = _cli_daemon(g, "start")
 
     def _watch_cli_daemon(self) -> None:
-        """Say once whether the ``ros2 daemon start`` of this run succeeded (when it has returned:
-        the daemon answers by then)."""
+        """Say once whether the daemon of this run is ready (when ``python -m ros2lite.daemon ready``
+        has returned: the daemon's view of the graph has settled, so a listing answers at once)."""
         p = self.cli_daemon
         if p is None or self._daemon_said or p.poll() is None:
             return
@@ -211,8 +211,9 @@ class GraphRun:
         if p.returncode == 0:
             self.say("ros2 daemon started for the export lines above (stopped with the run; --no-daemon: none)")
         else:
-            print(f"warning: the ros2 daemon of the export lines did not start (ros2 daemon start: exit status "
-                  f"{p.returncode}); a first ros2 listing waits for discovery", file=sys.stderr, flush=True)
+            print(f"warning: the ros2 daemon of the export lines did not start or did not settle (python -m "
+                  f"ros2lite.daemon ready: exit status {p.returncode}); a first ros2 listing waits for discovery",
+                  file=sys.stderr, flush=True)
 
     def _inject_kills(self) -> None:
         """``--kill SEG@T``: SIGKILL the segment's process at the instant the clock watch reports."""
@@ -315,16 +316,19 @@ class GraphRun:
 
 
 def _cli_daemon(g, verb: str, wait: bool = False):
-    """``ros2 daemon start|stop`` in the environment of the printed export lines.
+    """Start (``verb`` "start") or stop the ``ros2`` daemon of the printed export lines' environment.
 
     A run someone watches (``--duration 0``, a terminal, or ``--daemon``:
     :func:`spawner.settings.daemon_wanted`) gets its daemon as soon as the graph is complete, so
     that it has discovered the graph by the time a second shell asks (a fresh ``ros2`` process
     must wait for discovery to settle, 3.5 s at least, docs/CLI.md); it is stopped with the run.
+    The start is ``python -m ros2lite.daemon ready``: it returns once the daemon's view has settled,
+    and only then does the spawner say that the daemon runs.
     """
     env = dict(os.environ, **g.tools_env)
     env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
-    p = subprocess.Popen([sys.executable, "-m", "ros2lite", "daemon", verb], cwd=ROOT, env=env,
+    cmd = ["ros2lite.daemon", "ready"] if verb == "start" else ["ros2lite", "daemon", verb]
+    p = subprocess.Popen([sys.executable, "-m", *cmd], cwd=ROOT, env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     if wait:
         try:

@@ -66,6 +66,8 @@ QUERIES = {
     "param_list": ("param", "list", "/arm/segment_02"),
     "param_describe": ("param", "describe", "/arm/segment_02", "k_w", "neighbour_timeout_s"),
     "param_set_read_only": ("param", "set", "/arm/segment_02", "neighbour_timeout_s", "0.5"),
+    "param_set_undeclared": ("param", "set", "/arm/segment_02", "no_such_gain", "1.0"),
+    "param_describe_undeclared": ("param", "describe", "/arm/segment_02", "k_w", "no_such_gain"),
 }
 
 
@@ -223,13 +225,25 @@ def _daemon_status_when_up(arm, within_s=60.0):
 
 def test_a_finite_run_with_daemon_has_it_warm_and_stops_it_at_its_end(tmp_path):
     """``--daemon``: a run of finite length (``make demo`` on a terminal gets it by default) starts the
-    daemon of its export lines once the graph is complete, says so, and stops it when it ends."""
+    daemon of its export lines once the graph is complete, says so once the daemon's view has settled
+    (so that the next listing does not wait), and stops it when it ends."""
+    from ros2lite import daemon
+    from ros2lite.discovery import LIST_MIN_S
     with spawned_arm(n=N, duration=600.0, out_dir=tmp_path / "run",
                      extra_args=("--daemon", "--no-bag", "--no-plot")) as other:
+        seen = []
+        for line in other.proc.stdout:
+            seen.append(line)
+            if line.startswith("ros2 daemon"):
+                break
+        assert "ros2 daemon started for the export lines above" in "".join(seen), seen
+        # said only once the daemon answers listings: it has been up for the discovery minimum at least
+        st = daemon.request("status", daemon.daemon_key(_env(other)), timeout=10.0)
+        assert st["ok"] and st["age_s"] >= LIST_MIN_S, st
         rc, out, err = _daemon_status_when_up(other)
         assert rc == 0 and out.startswith("The daemon is running"), (rc, out, err, other.proc.poll())
-    stdout, _ = other.output()
-    assert "ros2 daemon started for the export lines above" in stdout, stdout
+        rc, out, err = _run(other, "node", "list")
+        assert rc == 0 and set(out.split()) >= {f"/arm/{s}" for s in SEGMENTS}, (rc, out, err)
     rc, out, err = _run(other, "daemon", "status")
     assert rc == 1 and "not running" in out, (rc, out, err)
 
@@ -237,6 +251,21 @@ def test_a_finite_run_with_daemon_has_it_warm_and_stops_it_at_its_end(tmp_path):
 def test_a_failed_param_set_exits_non_zero(results):
     rc, out, err = results["param_set_read_only"]
     assert rc == 1 and out == "" and err.startswith("Setting parameter failed"), (rc, out, err)
+
+
+def test_a_set_of_an_undeclared_parameter_names_it_and_exits_non_zero(results):
+    rc, out, err = results["param_set_undeclared"]
+    assert rc == 1 and out == "" and err.startswith("Setting parameter failed"), (rc, out, err)
+    assert "'no_such_gain'" in err and "[]" not in err, err
+
+
+def test_describe_shows_the_declared_and_names_the_undeclared(results):
+    """rclpy's service answers nothing when one name is undeclared (ros2cli prints nothing, exit 0):
+    the declared parameter is still described, the other named on stderr, exit 1."""
+    rc, out, err = results["param_describe_undeclared"]
+    assert rc == 1 and out.splitlines()[0] == "Parameter name: k_w", (rc, out, err)
+    assert "no_such_gain" not in out
+    assert err.strip() == "Parameter not declared on /arm/segment_02: no_such_gain", err
 
 
 def test_hz_reports_a_rate_and_ctrl_c_ends_it(arm):

@@ -201,7 +201,11 @@ def param_set(args):
         print(msg + (": " + result.reason if result.reason else ""))
     else:
         # ros2cli prints this and exits 0; a failed set exits 1 here, so that a script notices.
-        return "Setting parameter failed" + (": " + result.reason if result.reason else "")
+        reason = result.reason
+        if reason.endswith("undeclared parameter(s): []"):
+            # rclpy's service names no parameter in this reason: name the one asked for
+            reason = reason[:-2] + repr([args.parameter_name])
+        return "Setting parameter failed" + (": " + reason if reason else "")
     return 0
 
 
@@ -240,11 +244,19 @@ def param_describe(args):
         if error:
             return error
         descriptors = _call(cli, client.describe_parameters(args.parameter_names)).descriptors
+        if len(descriptors) != len(args.parameter_names):
+            # rclpy's service answers nothing at all when one name is not declared (ros2cli then
+            # prints nothing and exits 0): ask name by name, to show the declared ones and name the rest.
+            descriptors = [d for name in args.parameter_names
+                           for d in _call(cli, client.describe_parameters([name])).descriptors]
         untyped = [d.name for d in descriptors if d.type == ParameterType.PARAMETER_NOT_SET]
         values = _call(cli, client.get_parameters(untyped)).values if untyped else []
     types = {name: v.type for name, v in zip(untyped, values)}
     for d in descriptors:
         print("\n".join(describe_lines(d, types.get(d.name))))
+    undeclared = [name for name in args.parameter_names if name not in {d.name for d in descriptors}]
+    if undeclared:
+        return f"Parameter not declared on {target}: {', '.join(undeclared)}"
     return 0
 
 
