@@ -14,6 +14,9 @@ RATE_FRACTION = 0.99
 BENCHMARK_RATES = {
     (10, "process-per-segment"): (100.0, "BENCHMARKS.md 'Real time at the design rate', quiet machine "
                                          "2026-12-22: 100 Hz, at most 0.03 % late in 3 x 60 s"),
+    (20, "process-per-segment"): (100.0, "with --rt-priority 50 only: BENCHMARKS.md 'Real time at the design "
+                                         "rate', quiet machine 2026-12-22: 0.20-0.37 % late; at normal priority "
+                                         "1.0-4.6 % late; lower rates not measured"),
     (40, "process-per-segment"): (10.0, "BENCHMARKS.md 'Node graph' (20 Hz: 2.75 % late)"),
 }
 

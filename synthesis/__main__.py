@@ -15,6 +15,7 @@ import sys
 from common.cli_errors import run_main, usage_error
 from common.errors import ParameterError, UsageError
 from sim.model_args import add_model_arguments, spec_from_args
+from sim.params import BC_CHOICES
 from sim.simulate import settling_text
 from synthesis.defaults import (DEFAULT_K_MAX, DEFAULT_MAX_SECONDS, DEFAULT_METHOD, DEFAULT_RATE_HZ, DEFAULT_WEIGHTS,
                                 METHODS, PATTERNS)
@@ -195,13 +196,13 @@ def _radii(m) -> str:
 
 def _summary(rep, out) -> str:
     conv = "converged" if rep.get("converged") else f"not converged ({rep.get('message', '')})"
-    return (f"{out}: {rep['method']} N={rep['n']} bc={rep['bc']}  gamma {_fmt(rep['gamma_certified'])} "
+    return (f"{out}: {rep['method']} N={rep['n']} bc={rep['bc']}  gamma_objective {_fmt(rep['gamma_certified'])} "
             f"(centralised lower bound {_fmt(rep['gamma_lower_bound'])}, {rep['gamma_lower_bound_method']})  "
             f"paper-plant gamma {_fmt(rep['gamma_paper_plant'])} "
             f"(lower bound {_fmt(rep['gamma_paper_plant_lower_bound'])})  "
             f"at {rep['rate_hz']:g} Hz {_radii(rep)}  "
             f"settling {settling_text(rep)}  max|u| {_effort(rep['max_abs_u'])}  max|k| {rep['max_abs_k']:.3g}  "
-            + _ft_summary(rep) + f"search {conv}  {rep['wall_time_s']:.1f} s")
+            + _ft_summary(rep) + f"search {conv}  design wall time {rep['wall_time_s']:.1f} s")
 
 
 def _ft_summary(rep) -> str:
@@ -225,6 +226,8 @@ def _check_main(argv):
     args = check_parser().parse_args(argv)
     if args.n is not None and args.n < 4:
         raise ParameterError("--n", args.n, "number of segments must be an integer >= 4")
+    if args.bc is not None and args.bc not in BC_CHOICES:
+        raise ParameterError("--bc", args.bc, f"must be one of {' | '.join(BC_CHOICES)}")
     # imported here: the evaluation modules add about 0.3 s, which --help and a usage error do not pay
     from synthesis.check import check  # 0.3 s of evaluation modules: not for --help or a usage error
     m = check(args.dir, n=args.n, bc=args.bc, rate_hz=args.rate, full=args.full, allow_unstable=args.allow_unstable)

@@ -478,6 +478,8 @@ def read_gain_dir(path, *, n: int | None = None, model_hash: str | None = None,
     if not path.is_dir():
         raise _err(path, "", "is not a directory (a gain directory holds K.npz and segment_NN.yaml)")
     kfile = path / "K.npz"
+    if not kfile.exists() and not any(path.glob("segment_*.yaml")):
+        raise _err(path, "", "is not a gain directory (no K.npz, no segment_NN.yaml)")
     try:
         # allow_pickle=False: an object array must not run code from the file when loaded.
         z = np.load(kfile, allow_pickle=False)

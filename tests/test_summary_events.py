@@ -73,6 +73,10 @@ def test_realtime_warning_names_both_rates_and_the_benchmark():
     # on rate but late: warned too; an N the benchmark has not measured says so
     w = realtime_warning(n=7, layout="one-process", rate_hz=20.0, steps=1000, steps_per_s=20.0, late_periods=11)
     assert "1.1 %" in w and "no real-time rate for N=7 one-process" in w
+    # N = 20 holds 100 Hz only with the loop's processes at SCHED_FIFO: the warning says so
+    w = realtime_warning(n=20, layout="process-per-segment", rate_hz=100.0, steps=600, steps_per_s=99.9,
+                         late_periods=145)
+    assert "highest rate for N=20 process-per-segment is 100 Hz (with --rt-priority 50 only" in w
 
 
 def test_latency_warning_only_when_the_commands_came_later_than_the_design_holds():

@@ -195,11 +195,19 @@ def test_console_entry_point_exit_code(tmp_path):
     p = subprocess.run([sys.executable, "-m", "synthesis", "check", str(tmp_path / "file")],
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
     assert p.returncode == 2 and "file: is not a directory" in p.stderr
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("")
+    p = subprocess.run([sys.executable, "-m", "synthesis", "check", str(tmp_path / "other")],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert p.returncode == 2 and p.stderr.strip().endswith(
+        "other: is not a gain directory (no K.npz, no segment_NN.yaml)"), p.stderr
 
 
 def test_check_n_out_of_range_and_argparse_errors(gain_dir, capsys):
     rc, err = _check(gain_dir, capsys, "--n", "-3")
     assert rc == 2 and "--n=-3: number of segments must be an integer >= 4" in err and "rows" not in err
+    rc, err = _check(gain_dir, capsys, "--bc", "foo")       # a range error, not "differs from 'foo'"
+    assert rc == 2 and "--bc='foo': must be one of paper | clamped" in err and "differs" not in err
     rc = main(["--n", "abc", "--out", "x"])
     err = capsys.readouterr().err
     assert rc == 2 and err.strip() == ("error: python -m synthesis: argument --n: invalid int value: 'abc' "

@@ -170,3 +170,15 @@ def test_design_prints_the_result_last_and_writes_the_log(design, capsys):
     log = (out / "synthesis.log").read_text().splitlines()
     assert sum("iteration" in line for line in log) >= 80              # every iteration of both starts
     assert main(["check", str(out)]) == 0                              # the log is part of the set
+
+
+def test_the_result_line_names_its_gamma_and_its_time(tmp_path, capsys):
+    """The design's result line: the gamma is the objective's (as `check` prints it), the closing time the
+    design's wall time, both by name."""
+    out = tmp_path / "g"
+    assert main(["--n", str(N), "--out", str(out), "--quiet", "--maxiter", "5", "--starts", "0",
+                 "--method", "settle", "--no-figures"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    rep = json.loads((out / "report.json").read_text())
+    assert f"  gamma_objective {rep['gamma_certified']:.6g} " in line and "  gamma " not in line, line
+    assert line.endswith(f"  design wall time {rep['wall_time_s']:.1f} s"), line
