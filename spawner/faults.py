@@ -98,7 +98,8 @@ def kick_recovery(t, w_tip, k: int, *, end: int | None = None, unstable: bool = 
             "horizon_s": horizon}
 
 
-def run_events(sim_events, dt: float, t, w_tip, *, injected=(), respawned=(), outages=(), diverged=False) -> list:
+def run_events(sim_events, dt: float, t, w_tip, *, injected=(), respawned=(), outages=(), diverged=False,
+               deaths=()) -> list:
     """The events of a run as named records, in sim-time order (``summary.json`` ``events``).
 
     Parameters
@@ -118,13 +119,17 @@ def run_events(sim_events, dt: float, t, w_tip, *, injected=(), respawned=(), ou
         :func:`spawner.summary.outages`; a respawn's ``t_s`` is when its command came back.
     diverged : bool
         The run ended diverged (a kick whose window reaches the end is then unstable).
+    deaths : list of dict
+        Segment processes that exited on their own (``segment``, ``exit_status``), in order; a
+        death's ``t_s`` is when its command stopped coming (its outage's ``lost_at_s``).
 
     Returns
     -------
     list of dict
-        ``kind`` (``kill``, ``kick``, ``reset``, ``respawn``), ``t_s`` (sim time, s), ``segment``
-        (1-based, None for a reset) and per kind: kill ``requested``, ``planned_s``; kick
-        ``amplitude_m_s``, ``step`` and :func:`kick_recovery`'s keys; respawn ``t_basis``.
+        ``kind`` (``kill``, ``death``, ``kick``, ``reset``, ``respawn``), ``t_s`` (sim time, s),
+        ``segment`` (1-based, None for a reset) and per kind: kill ``requested``, ``planned_s``;
+        death ``requested`` (False), ``exit_status``, ``t_basis``; kick ``amplitude_m_s``, ``step``
+        and :func:`kick_recovery`'s keys; respawn ``t_basis``.
     """
     code_kind = {v: k for k, v in EVENT_CODES.items()}
     ev = np.asarray(sim_events, dtype=float).reshape(-1, 4)
@@ -147,6 +152,15 @@ def run_events(sim_events, dt: float, t, w_tip, *, injected=(), respawned=(), ou
     for kill in injected:
         recs.append({"kind": "kill", "t_s": float(kill["sim_time_s"]), "segment": int(kill["segment"]),
                      "requested": True, "planned_s": float(kill["planned_s"])})
+    lost = set()
+    for death in deaths:
+        seg = int(death["segment"])
+        gone = [j for j, o in enumerate(outages) if o["segment"] == seg and j not in lost]
+        if gone:
+            lost.add(gone[0])
+        recs.append({"kind": "death", "t_s": outages[gone[0]]["lost_at_s"] if gone else None, "segment": seg,
+                     "requested": False, "exit_status": death["exit_status"],
+                     "t_basis": "first step without its command"})
     used = set()
     for seg in respawned:
         back = [j for j, o in enumerate(outages)
@@ -167,6 +181,9 @@ def event_text(e: dict) -> str:
     if e["kind"] == "kill":
         how = "requested, --kill" if e.get("requested") else "unrequested"
         return f"kill of segment {e['segment']} at {at} ({how})"
+    if e["kind"] == "death":
+        return (f"death of segment {e['segment']} (unrequested, exit status {e['exit_status']}): no command from "
+                f"{at}")
     if e["kind"] == "kick":
         st = e["recovery_status"]
         if st == "recovered":

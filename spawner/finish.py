@@ -44,7 +44,8 @@ def finish(settings, spec, gains, g, rec, say, *, gain_digest: str = "") -> int:
     status = rec.status
     if (out / "run.npz").exists():
         summary = summarise(out, spec, gains, settings, t_spawn=rec.t0, hung=rec.hung, shm_removed=rec.removed,
-                            failed=failed, plot=settings.plot, injected=rec.injected, respawned=rec.respawned)
+                            failed=failed, plot=settings.plot, injected=rec.injected, respawned=rec.respawned,
+                            deaths=rec.deaths)
         print(summary["text"], flush=True)
         for key in ("realtime_warning", "latency_warning"):
             if summary.get(key):      # on stderr: seen also when stdout goes to a pipe or a file

@@ -12,20 +12,20 @@ from sim.beam import node_positions
 __all__ = ["plot_response"]
 
 
-_EVENT_STYLE = {"kill": ("tab:red", "kill"), "kick": ("tab:green", "kick"), "respawn": ("tab:blue", "respawn"),
-                "reset": ("0.4", "reset")}
+_EVENT_STYLE = {"kill": ("tab:red", "kill"), "death": ("darkred", "death"), "kick": ("tab:green", "kick"),
+                "respawn": ("tab:blue", "respawn"), "reset": ("0.4", "reset")}
 
 
 def _affected(events, n: int) -> set:
-    """0-based indices of the segments an event touches: a killed or respawned one and its neighbours,
-    a kicked one."""
+    """0-based indices of the segments an event touches: a killed, dead or respawned one and its
+    neighbours, a kicked one."""
     out = set()
     for e in events:
         j = e.get("segment")
         if j is None:
             continue
         out.add(j - 1)
-        if e["kind"] in ("kill", "respawn"):
+        if e["kind"] in ("kill", "death", "respawn"):
             out.update(i for i in (j - 2, j) if 0 <= i < n)
     return out
 

@@ -40,6 +40,7 @@ class RunRecord:
     failed: list = dataclasses.field(default_factory=list)     #: one line per failure
     injected: list = dataclasses.field(default_factory=list)   #: the kills done (``--kill``)
     respawned: list = dataclasses.field(default_factory=list)  #: segments restarted (``--respawn``)
+    deaths: list = dataclasses.field(default_factory=list)     #: unrequested segment deaths (segment, exit status)
     run_ends: dict = dataclasses.field(default_factory=dict)   #: process -> (status, line): the run ended for it
     hung: list = dataclasses.field(default_factory=list)       #: processes that needed SIGKILL at the stop
     removed: list = dataclasses.field(default_factory=list)    #: own /dev/shm files removed
@@ -266,6 +267,8 @@ class GraphRun:
                 rec.failed.append(f"{p.name} refused to start: {p.log_tail(1)}")
                 rec.stop = "refused"
                 return
+            if self.settings.per_segment:
+                rec.deaths.append({"segment": g.my_segments[g.segments.index(p)], "exit_status": rc})
             if self.settings.respawn:
                 self.say(f"{p.name} exited with status {rc}: respawning")
                 if self.settings.per_segment:

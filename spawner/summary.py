@@ -299,13 +299,13 @@ def _segments(run: _Run, n: int, gains, settings, injected) -> dict:
     return s
 
 
-def _events(run: _Run, n: int, injected, respawned, segment_outages) -> list:
-    """The run's events (kicks, kills, respawns, outages, divergence; ``spawner.faults.run_events``)."""
+def _events(run: _Run, n: int, injected, respawned, segment_outages, deaths=()) -> list:
+    """The run's events (kicks, kills, deaths, respawns, outages, divergence; ``spawner.faults.run_events``)."""
     if not run.steps:
         return []
     steps = run.steps
     return run_events(run.z["events"], run.dt, run.t[: steps + 1], run.x[: steps + 1, n - 1], injected=injected,
-                      respawned=respawned, outages=segment_outages, diverged=run.diverged)
+                      respawned=respawned, outages=segment_outages, diverged=run.diverged, deaths=deaths)
 
 
 def _bag_and_hosts(out: Path, settings) -> dict:
@@ -381,7 +381,7 @@ def _text(s: dict, settings, out: Path) -> str:
 
 
 def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), failed=(), plot=True,
-              injected=(), respawned=()) -> dict:
+              injected=(), respawned=(), deaths=()) -> dict:
     """Read run.npz and the counters, compare with the offline loop, write summary.json and response.png.
 
     ``settings``: the run's :class:`spawner.settings.Settings` (mode, layout, reconfiguration, plan, bag).
@@ -400,7 +400,7 @@ def summarise(out, spec, gains, settings, *, t_spawn, hung=(), shm_removed=(), f
         s.update(_step_rates(run))
     s.update(_counters(run, t_spawn))
     s.update(_segments(run, n, gains, settings, injected))
-    s["events"] = _events(run, n, injected, respawned, s["segment_outages"])
+    s["events"] = _events(run, n, injected, respawned, s["segment_outages"], deaths)
     s.update(_bag_and_hosts(out, settings))
     s["hung_at_stop"] = list(hung)
     s["shm_files_removed"] = len(shm_removed)

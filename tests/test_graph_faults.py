@@ -64,6 +64,11 @@ def test_killed_segment_gets_zero_and_neighbours_drop_its_terms(tmp_path):
     assert z["u"].shape[0] == 800              # the run went on to the end
     s = arm.summary()
     assert s["segments_declared_dead"] == [DEAD]
+    # the death is an event of the run, at the step its command stopped coming, and printed as such
+    deaths = [e for e in s["events"] if e["kind"] == "death"]
+    assert [(e["segment"], e["exit_status"], e["requested"]) for e in deaths] == [(DEAD, -9, False)], s["events"]
+    assert deaths[0]["t_s"] == [o for o in s["segment_outages"] if o["segment"] == DEAD][0]["lost_at_s"]
+    assert f"event: death of segment {DEAD} (unrequested, exit status -9)" in out, out
     k_dead = int(np.argmax(z["missing"] > 0))
     assert 0 < k_dead < 700 and np.all(z["missing"][k_dead:] == 1)
     assert np.all(z["u"][k_dead:, DEAD - 1] == 0.0)
@@ -128,6 +133,8 @@ def test_respawn_brings_a_killed_segment_back(tmp_path):
         rc = arm.wait(170)
     out, err = arm.output()
     assert "respawning" in out, out
+    kinds = [(e["kind"], e["segment"]) for e in arm.summary()["events"]]
+    assert kinds == [("death", DEAD), ("respawn", DEAD)], kinds
     state = arm.spawn_state()
     assert state["starts"][f"segment_{DEAD:02d}"] == 2
     z = np.load(arm.out_dir / "run.npz")

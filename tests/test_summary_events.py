@@ -49,6 +49,23 @@ def test_run_events_are_named_records_in_time_order():
     assert "respawn of segment 9" in event_text(resp)
 
 
+def test_an_unrequested_death_is_an_event_at_its_outage():
+    t, w = _decay(200)
+    outages = [{"segment": 5, "lost_at_s": 2.99, "back_at_s": 4.0, "steps": 101},
+               {"segment": 5, "lost_at_s": 6.0, "back_at_s": None, "steps": 400}]
+    ev = run_events(np.zeros((0, 4)), DT, t, w, respawned=[5], outages=outages,
+                    deaths=[{"segment": 5, "exit_status": -9}, {"segment": 5, "exit_status": 1}])
+    assert [(e["kind"], e["t_s"]) for e in ev] == [("death", 2.99), ("respawn", 4.0), ("death", 6.0)]
+    assert ev[0] == {"kind": "death", "t_s": 2.99, "segment": 5, "requested": False, "exit_status": -9,
+                     "t_basis": "first step without its command"}
+    assert event_text(ev[0]) == "death of segment 5 (unrequested, exit status -9): no command from 2.99 s"
+    # a death the run's rows never show (it came after the last step) has no time, and is still named
+    ev = run_events(np.zeros((0, 4)), DT, t, w, deaths=[{"segment": 3, "exit_status": -11}])
+    assert ev == [{"kind": "death", "t_s": None, "segment": 3, "requested": False, "exit_status": -11,
+                   "t_basis": "first step without its command"}]
+    assert _affected(ev, 10) == {1, 2, 3}
+
+
 def test_diverged_run_makes_the_last_kick_unstable_and_a_reset_is_named():
     t, w = _decay(200)
     ev = run_events(np.array([[100, 0, 0, 0.0], [200, 1, 10, 0.1]]), DT, t, w, diverged=True)
