@@ -227,3 +227,50 @@ def test_the_fault_demo_ran_the_design_of_the_n10_table_row():
     # the recovery the docs quote is the one the run's summary printed (from the kick's own step)
     rec = demo["runs"]["reconfigure"]
     assert rec["recovery_status"] == "recovered" and rec["kick_applied_s"] >= demo["kick_at_s"]
+
+
+_MAKE = re.compile(r"(?:`|^\$? ?)make ([a-z][\w-]*)", re.M)
+_SCRIPT = re.compile(r"\b(scripts/[\w/]+\.py)\b")
+_MODULE = re.compile(r"python(?:3(?:\.\d+)?)? -m ([A-Za-z_][\w.]*)")
+_PACKAGE_ROOTS = (ROOT, ROOT / "ros2_ws" / "src" / "soft_arm")
+
+
+def _make_targets() -> set:
+    return set(re.findall(r"^([a-z][\w-]*):", (ROOT / "Makefile").read_text(), re.M))
+
+
+def _module_exists(name: str) -> bool:
+    parts = name.split(".")
+    for root in _PACKAGE_ROOTS:
+        base = root.joinpath(*parts)
+        if base.with_suffix(".py").is_file() or (base / "__init__.py").is_file():
+            return True
+    return False
+
+
+def _documented_commands(text: str):
+    """(make targets, script paths, project modules) a document names."""
+    own = {p.name for root in _PACKAGE_ROOTS for p in root.iterdir() if (p / "__init__.py").is_file()}
+    modules = {m for m in _MODULE.findall(text) if m.split(".")[0] in own}
+    return set(_MAKE.findall(text)), set(_SCRIPT.findall(text)), modules
+
+
+def test_every_documented_make_target_script_and_module_exists():
+    targets = _make_targets()
+    missing = []
+    for doc in DOCS + [ROOT / "BENCHMARKS.md"]:
+        makes, scripts, modules = _documented_commands(doc.read_text())
+        missing += [(doc.name, f"make {t}") for t in sorted(makes - targets)]
+        missing += [(doc.name, s) for s in sorted(scripts) if not (ROOT / s).is_file()]
+        missing += [(doc.name, f"python -m {m}") for m in sorted(modules) if not _module_exists(m)]
+    assert not missing, missing
+
+
+def test_the_command_check_can_fail():
+    makes, scripts, modules = _documented_commands(
+        "run `make demo` or `make nonsense`, then scripts/spawn.py and scripts/gone.py, "
+        "python -m synthesis check, python -m soft_arm.recorder, python -m synthesis.nothing, python -m pip")
+    assert makes == {"demo", "nonsense"} and "nonsense" not in _make_targets() and "demo" in _make_targets()
+    assert scripts == {"scripts/spawn.py", "scripts/gone.py"} and not (ROOT / "scripts/gone.py").exists()
+    assert modules == {"synthesis", "soft_arm.recorder", "synthesis.nothing"}      # pip is not the project's
+    assert _module_exists("soft_arm.recorder") and _module_exists("synthesis") and not _module_exists("synthesis.nothing")
