@@ -57,3 +57,35 @@ def test_the_wording_has_one_home(capsys):
         p.parse_args(["--x", "y"])
     assert e.value.code == 2
     assert capsys.readouterr().err == "error: tool: argument --x: invalid int value: 'y' (see tool --help)\n"
+
+
+def _undocumented_defaults(parser, name=""):
+    """(command, option) of every option without help, or with a default its help does not state."""
+    import argparse
+    out = []
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for verb, sub in a.choices.items():
+                out += _undocumented_defaults(sub, f"{name} {verb}".strip())
+            continue
+        if a.help == argparse.SUPPRESS or not a.option_strings or a.dest == "help":
+            continue
+        if not a.help:
+            out.append((name, a.option_strings[0], "no help"))
+        elif (a.default not in (None, False, [], argparse.SUPPRESS) and not isinstance(a.default, bool)
+              and "default" not in a.help and "(0:" not in a.help):
+            out.append((name, a.option_strings[0], f"default {a.default!r} not stated"))
+    return out
+
+
+def test_every_option_of_the_offline_tools_has_help_and_states_its_default():
+    """What the spawner's own test asks of its flags (tests/test_spawner_cli_small.py), for synthesis,
+    synthesis check and sim (every verb); the check finds a flag that hides its default."""
+    from sim.__main__ import build_parser as sim_parser
+    from synthesis.__main__ import check_parser, design_parser
+    for prog, parser in (("synthesis", design_parser()), ("synthesis check", check_parser()), ("sim", sim_parser())):
+        assert _undocumented_defaults(parser, prog) == [], prog
+    p = ArgumentParser(prog="tool")
+    p.add_argument("--x", type=int, default=3, help="an x")
+    p.add_argument("--y")
+    assert _undocumented_defaults(p, "tool") == [("tool", "--x", "default 3 not stated"), ("tool", "--y", "no help")]
