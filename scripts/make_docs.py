@@ -55,7 +55,8 @@ QUOTES = [
      ("runs", "no_reconfigure", "status"), lambda status: status.removeprefix("diverged at step "),
      r"the simulator stops it\s+at step ([0-9]+) \(\|w\| > 10 m\)"),
     ("README.md", "fault demo: deviation from the offline switched loop", "docs/data/fault_demo.json",
-     ("runs", "reconfigure", "rel_dev_offline"), ".0e", r"the run equals the offline\s+switched loop to ([0-9.e+-]+) x"),
+     ("runs", "reconfigure", "rel_dev_offline"), ".0e",
+     r"the run equals the offline\s+switched loop to ([0-9.e+-]+) x"),
     ("README.md", "fault demo: recovery after the kick", "docs/data/fault_demo.json",
      ("runs", "reconfigure", "recovered_after_s"), ".2f",
      r"the\s+tip is back within 5 % of the kick's peak ([0-9.]+) s after the kick"),
@@ -144,7 +145,8 @@ def table_fault_demo() -> str:
            "|---|---|---|---|"]
     for key, label in (("reconfigure", "reconfiguration (default)"), ("no_reconfigure", "`--no-reconfigure`")):
         r = d["runs"][key]
-        end = (f"completed, {r.get('kick_applied_s', d['kick_at_s']) + r['horizon_s']:.2f} s" if r["status"] == "completed"
+        t_end = r.get("kick_applied_s", d["kick_at_s"]) + r["horizon_s"]
+        end = (f"completed, {t_end:.2f} s" if r["status"] == "completed"
                else r["status"].replace("diverged at step", "diverged, stopped at step"))
         back = "never" if r["recovered_after_s"] is None else f"{r['recovered_after_s']:.2f} s after the kick"
         out.append(f"| {label} | {end} | {back} | {r['rel_dev_offline']:.1e} x max abs x |")

@@ -273,4 +273,5 @@ def test_the_command_check_can_fail():
     assert makes == {"demo", "nonsense"} and "nonsense" not in _make_targets() and "demo" in _make_targets()
     assert scripts == {"scripts/spawn.py", "scripts/gone.py"} and not (ROOT / "scripts/gone.py").exists()
     assert modules == {"synthesis", "soft_arm.recorder", "synthesis.nothing"}      # pip is not the project's
-    assert _module_exists("soft_arm.recorder") and _module_exists("synthesis") and not _module_exists("synthesis.nothing")
+    assert _module_exists("soft_arm.recorder") and _module_exists("synthesis")
+    assert not _module_exists("synthesis.nothing")
