@@ -12,7 +12,8 @@ between its ``<!-- TAG:start -->`` / ``<!-- TAG:end -->`` markers, its first lin
 the command that made it and the scenario set; ``tests/test_docs.py`` fails when a document and
 its source disagree.
 With ``--demo`` the console block after "Output of `make demo`" is replaced by the output of a
-fresh run, with the date and the machine it ran on.
+fresh run, with the date and the machine it ran on, and ``docs/figures/demo_response.png`` by that
+run's ``response.png``.
 """
 
 from __future__ import annotations
@@ -267,6 +268,9 @@ def write_demo() -> None:
     t0 = time.time()
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall = time.time() - t0
+    png = ROOT / "out" / "demo" / "response.png"
+    if r.returncode == 0 and png.exists():     # the README's figure is that run's response.png
+        (ROOT / "docs" / "figures" / "demo_response.png").write_bytes(png.read_bytes())
     out = r.stdout.replace(str(ROOT), "/path/to/checkout").strip()
     readme = ROOT / "README.md"
     text = readme.read_text()

@@ -65,9 +65,11 @@ def plot_response(path, t, x, u, x_off, spec, s):
     ax2.set_title("displacement w(x_j, t)")
     ax3 = fig.add_subplot(2, 2, 3)
     ax3.plot(t, x[:, n - 1], label="node graph")
-    ax3.plot(t, x_off[:, n - 1], "--", label="offline closed loop")
+    # in real time the reference is the zero-latency loop (summary.json tip_settling_offline_s)
+    ax3.plot(t, x_off[:, n - 1], "--", label="offline closed loop" + (", zero latency" if s.get("mode") == "realtime"
+                                                                       else ""))
     band = 0.05 * abs(x[0, n - 1])
-    ax3.axhspan(-band, band, color="0.85", label="5 % band")
+    ax3.axhspan(-band, band, color="0.85", label="settling band: 5 % of |w_N(0)|")
     ax3.set_xlabel("t (s)")
     ax3.set_ylabel("tip w_N (m)")
     from sim.simulate import settling_text  # scipy: loaded only where used
