@@ -310,6 +310,11 @@ class GraphRun:
         rec.removed = self.shm.clean()
         g.write_state("stopped")
         if self.cli_daemon is not None:
+            if self.cli_daemon.poll() is None:
+                # its start still under way (a short run): ended first, so that it cannot start a
+                # daemon after the stop below
+                self.cli_daemon.kill()
+                self.cli_daemon.wait()
             _cli_daemon(g, "stop", wait=True)
 
     def _pids(self) -> list:
