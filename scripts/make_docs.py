@@ -385,7 +385,8 @@ def write_listings(n: int = 40, domain: int = 101) -> None:
                 head.append(line.rstrip("\n"))
         except queue.Empty:
             pass
-        time.sleep(6.0)          # a person pasting the export lines; the spawner's daemon settles meanwhile
+        # the listings at once after that line (no pause): the first call's time is what a script
+        # that waits for the line gets
         ros2 = str(Path(sys.executable).parent / "ros2")
         outs = {}
         for cmd in (["node", "list"], ["topic", "list", "-t"]):
