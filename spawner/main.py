@@ -56,8 +56,8 @@ def run(argv=None) -> int:
 
 
 class _PipeSafe:
-    """stdout that survives its reader going away (``spawn.py ... | head``): after a broken pipe the
-    rest of the output is dropped, and the run goes on to its summary.json and its normal stop."""
+    """stdout (or stderr) that survives its reader going away (``spawn.py ... | head``): after a broken
+    pipe the rest of the output is dropped, and the run goes on to its summary.json and its normal stop."""
 
     def __init__(self, stream):
         self._stream = stream
@@ -90,6 +90,8 @@ def main(argv=None) -> int:
     pin_blas()
     if not isinstance(sys.stdout, _PipeSafe):
         sys.stdout = _PipeSafe(sys.stdout)
+    if not isinstance(sys.stderr, _PipeSafe):     # `2>&1 | head`: stderr in the same closed pipe
+        sys.stderr = _PipeSafe(sys.stderr)
     try:
         return run(argv)
     except SoftArmError as e:

@@ -22,6 +22,7 @@ import shlex
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 from arm.names import segment_node_fqn
@@ -71,10 +72,33 @@ def _gains_path(settings, spec) -> Path:
                             + " ".join(shlex.quote(c) for c in cmd) + "  (or pass --synthesize)")
     path.parent.mkdir(parents=True, exist_ok=True)
     print(f"synthesising gains: {' '.join(shlex.quote(c) for c in cmd)}", flush=True)
-    r = subprocess.run(cmd)
-    if r.returncode != 0:
-        raise GainFileError(path, "", f"synthesis failed with exit status {r.returncode}")
+    rc = _run_forwarded(cmd)
+    if rc != 0:
+        raise GainFileError(path, "", f"synthesis failed with exit status {rc}")
     return path
+
+
+def _run_forwarded(cmd) -> int:
+    """Run ``cmd`` with its output on this process's stdout and stderr; its exit status.
+
+    On a terminal the child writes there itself (its one updating progress line). Otherwise its
+    lines pass through this process's streams, which survive a reader that goes away
+    (``spawn.py --synthesize ... 2>&1 | head``): a child writing into that closed pipe itself would
+    die of it, and the run with it.
+    """
+    if sys.stdout.isatty() and sys.stderr.isatty():
+        return subprocess.run(cmd).returncode
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
+
+    def pump(src, dst):
+        for line in src:
+            dst.write(line)
+            dst.flush()
+    t = threading.Thread(target=pump, args=(p.stderr, sys.stderr), daemon=True)
+    t.start()
+    pump(p.stdout, sys.stdout)
+    t.join()
+    return p.wait()
 
 
 def _check_verb(settings, spec, path: Path) -> None:
