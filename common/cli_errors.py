@@ -15,7 +15,7 @@ import sys
 from common.envcheck import absent_module, missing_module_message
 from common.errors import SoftArmError
 
-__all__ = ["ArgumentParser", "PipeSafe", "pipe_safe_stdout", "run_main", "see_help", "usage_error"]
+__all__ = ["ArgumentParser", "PipeSafe", "pipe_safe_output", "run_main", "see_help", "usage_error"]
 
 
 def see_help(prog: str) -> str:
@@ -74,10 +74,13 @@ class PipeSafe:
         return getattr(self._stream, name)
 
 
-def pipe_safe_stdout() -> None:
-    """Make ``sys.stdout`` a :class:`PipeSafe` stream (once; a second call changes nothing)."""
+def pipe_safe_output() -> None:
+    """Make ``sys.stdout`` and ``sys.stderr`` :class:`PipeSafe` streams (once; a second call
+    changes nothing): ``COMMAND 2>&1 | head`` puts both in the pipe that closes."""
     if not isinstance(sys.stdout, PipeSafe) and sys.stdout is not None:
         sys.stdout = PipeSafe(sys.stdout)
+    if not isinstance(sys.stderr, PipeSafe) and sys.stderr is not None:
+        sys.stderr = PipeSafe(sys.stderr)
 
 
 def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
@@ -97,9 +100,10 @@ def run_main(fn, argv=None, *, interrupted: str = "interrupted") -> int:
 
     Notes
     -----
-    stdout becomes a :class:`PipeSafe` stream: ``fn`` runs to its end when its reader has gone.
+    stdout and stderr become :class:`PipeSafe` streams: ``fn`` runs to its end when their reader
+    has gone.
     """
-    pipe_safe_stdout()
+    pipe_safe_output()
     try:
         return int(fn(argv) or 0)
     except SoftArmError as e:

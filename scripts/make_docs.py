@@ -12,7 +12,8 @@ between its ``<!-- TAG:start -->`` / ``<!-- TAG:end -->`` markers, its first lin
 the command that made it and the scenario set; ``docs/foxglove_layout.json`` is written by
 ``scripts/foxglove_layout.py``; ``tests/test_docs.py`` fails when a document and its source disagree.
 With ``--demo`` the console block after "Output of `make demo`" is replaced by the output of a
-fresh run, with the date and the machine it ran on.
+fresh run, with the date and the machine it ran on, and ``docs/figures/demo_response.png`` by that
+run's ``response.png``.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: (document, label, source JSON, key path, format, regex whose group 1 is the quoted figure).
+#: (document, label, source JSON, key path, format (a format spec, or a function of the value), regex
+#: whose group 1 is the quoted figure).
 QUOTES = [
     ("README.md", "segment 9 dead, fallback rows: spectral radius", "docs/data/fault_demo.json", ("rho_one_dead",),
      ".4f", r"has spectral radius ([0-9.]+) at 100 Hz with its\s+neighbours on their fallback rows"),
@@ -50,6 +52,12 @@ QUOTES = [
     ("docs/FAULT_TOLERANCE.md", "design N=40 of the table: worst required spectral radius",
      "docs/data/fault_tolerance/n40.json", ("fault_tolerance", "worst_required", "rho"), ".5f",
      r"against this row's ([0-9.]+);"),
+    ("README.md", "fault demo, --no-reconfigure: the step the simulator stopped at", "docs/data/fault_demo.json",
+     ("runs", "no_reconfigure", "status"), lambda status: status.removeprefix("diverged at step "),
+     r"the simulator stops it\s+at step ([0-9]+) \(\|w\| > 10 m\)"),
+    ("README.md", "fault demo: deviation from the offline switched loop", "docs/data/fault_demo.json",
+     ("runs", "reconfigure", "rel_dev_offline"), ".0e",
+     r"the run equals the offline\s+switched loop to ([0-9.e+-]+) x"),
     ("README.md", "fault demo: recovery after the kick", "docs/data/fault_demo.json",
      ("runs", "reconfigure", "recovered_after_s"), ".2f",
      r"the\s+tip is back within 5 % of the kick's peak ([0-9.]+) s after the kick"),
@@ -130,13 +138,16 @@ def table_fault_demo() -> str:
     src = "docs/data/fault_demo.json"
     d = json.loads((ROOT / src).read_text())
     out = [f"Source: `{src}` (`{d['command']}`): N = {d['n']}, its own gains (`{d['gains']}`), segment "
-           f"{d['segment']} killed at {d['kill_at_s']:g} s of sim time, the tip kicked at {d['kick_at_s']:g} s; "
-           "lockstep.", "",
+           f"{d['segment']} killed at {d['kill_at_s']:g} s of sim time, the tip kicked at {d['kick_at_s']:g} s"
+           + (f" (applied at the step of {d['runs']['reconfigure']['kick_applied_s']:g} s; the recovery is counted "
+              "from there, as the run's summary prints it)" if "kick_applied_s" in d["runs"]["reconfigure"] else "")
+           + "; lockstep.", "",
            "| run | end | tip back within 5 % of the kick's peak | deviation from the offline switched loop |",
            "|---|---|---|---|"]
     for key, label in (("reconfigure", "reconfiguration (default)"), ("no_reconfigure", "`--no-reconfigure`")):
         r = d["runs"][key]
-        end = (f"completed, {d['kick_at_s'] + r['horizon_s']:g} s" if r["status"] == "completed"
+        t_end = r.get("kick_applied_s", d["kick_at_s"]) + r["horizon_s"]
+        end = (f"completed, {t_end:.2f} s" if r["status"] == "completed"
                else r["status"].replace("diverged at step", "diverged, stopped at step"))
         back = "never" if r["recovered_after_s"] is None else f"{r['recovered_after_s']:.2f} s after the kick"
         out.append(f"| {label} | {end} | {back} | {r['rel_dev_offline']:.1e} x max abs x |")
@@ -204,12 +215,16 @@ def _get(data, path):
     return data
 
 
+def _format(value, fmt) -> str:
+    return fmt(value) if callable(fmt) else format(value, fmt)
+
+
 def quoted_values() -> dict:
     """document -> [(label, the figure as it must appear)]."""
     out = {}
     for doc, label, src, path, fmt, _ in QUOTES:
         value = _get(json.loads((ROOT / src).read_text()), path)
-        out.setdefault(doc, []).append((label, format(value, fmt)))
+        out.setdefault(doc, []).append((label, _format(value, fmt)))
     return out
 
 
@@ -218,7 +233,7 @@ def mismatches() -> list:
     (quoted None: the pattern is not found)."""
     out = []
     for doc, label, src, path, fmt, pattern in QUOTES:
-        want = format(_get(json.loads((ROOT / src).read_text()), path), fmt)
+        want = _format(_get(json.loads((ROOT / src).read_text()), path), fmt)
         m = re.search(pattern, (ROOT / doc).read_text())
         if m is None or m.group(1) != want:
             out.append((doc, label, None if m is None else m.group(1), want))
@@ -231,7 +246,7 @@ def write_quotes() -> list:
     for doc, label, src, path, fmt, pattern in QUOTES:
         p = ROOT / doc
         text = p.read_text()
-        new = format(_get(json.loads((ROOT / src).read_text()), path), fmt)
+        new = _format(_get(json.loads((ROOT / src).read_text()), path), fmt)
         m = re.search(pattern, text)
         if m is None:
             raise SystemExit(f"error: {doc}: the quote '{label}' is not where its pattern expects it: {pattern}")
@@ -253,6 +268,9 @@ def write_demo() -> None:
     t0 = time.time()
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall = time.time() - t0
+    png = ROOT / "out" / "demo" / "response.png"
+    if r.returncode == 0 and png.exists():     # the README's figure is that run's response.png
+        (ROOT / "docs" / "figures" / "demo_response.png").write_bytes(png.read_bytes())
     out = r.stdout.replace(str(ROOT), "/path/to/checkout").strip()
     readme = ROOT / "README.md"
     text = readme.read_text()
@@ -367,7 +385,8 @@ def write_listings(n: int = 40, domain: int = 101) -> None:
                 head.append(line.rstrip("\n"))
         except queue.Empty:
             pass
-        time.sleep(6.0)          # a person pasting the export lines; the spawner's daemon settles meanwhile
+        # the listings at once after that line (no pause): the first call's time is what a script
+        # that waits for the line gets
         ros2 = str(Path(sys.executable).parent / "ros2")
         outs = {}
         for cmd in (["node", "list"], ["topic", "list", "-t"]):

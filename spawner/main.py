@@ -24,7 +24,7 @@ from __future__ import annotations
 import sys
 
 from common.blas import pin_blas
-from common.cli_errors import pipe_safe_stdout
+from common.cli_errors import pipe_safe_output
 from common.errors import SoftArmError
 from common.outputs import check_dir_target
 from spawner import SPAWN_TOOL
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     # The spawner replays the run offline (numpy) beside up to 41 node processes on 2 cores: one
     # BLAS thread, as in the nodes (common/blas.py); said here, not left to importing soft_arm.
     pin_blas()
-    pipe_safe_stdout()
+    pipe_safe_output()             # stdout and stderr: `2>&1 | head` puts both in the closed pipe
     try:
         return run(argv)
     except SoftArmError as e:

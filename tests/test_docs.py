@@ -217,3 +217,73 @@ def test_exit_status_of_spawn_is_stated_once():
     assert "Exit status 1 means" not in text
     stopping = text[text.index("**Stopping.**"):text.index("**Looking at a run.**")]
     assert '"Exit status of `spawn.py`"' in stopping and "status 1" not in stopping
+
+
+def test_the_fault_demo_ran_the_design_of_the_n10_table_row():
+    """The fault demo's radii (README, docs/FAULT_TOLERANCE.md) and the N = 10 row of the design table
+    are one design: the segment the demo killed is the worst one dead without fallback rows of that
+    design, and its two radii are that design's scenario `dead j` (else `scripts/fault_demo.py` is
+    to be run again; its command is in docs/data/fault_demo.json)."""
+    import shutil
+    import tempfile
+    from spawner.faults import worst_dead_segment
+    demo = json.loads((ROOT / "docs" / "data" / "fault_demo.json").read_text())
+    row = ROOT / "docs" / "data" / "fault_tolerance" / f"n{demo['n']}.json"
+    scen = {s["name"]: s for s in json.loads(row.read_text())["scenarios"]}[f"dead {demo['segment']}"]
+    got = (demo["rho_one_dead"], demo["rho_one_dead_no_reconfig"])
+    want = (scen["rho"], scen["rho_no_reconfig"])
+    assert all(abs(a - b) <= 1e-6 for a, b in zip(got, want)), (got, want, demo["command"])
+    with tempfile.TemporaryDirectory() as d:
+        shutil.copy(row, Path(d) / "report.json")
+        assert worst_dead_segment(d)[0] == demo["segment"]
+    # the recovery the docs quote is the one the run's summary printed (from the kick's own step)
+    rec = demo["runs"]["reconfigure"]
+    assert rec["recovery_status"] == "recovered" and rec["kick_applied_s"] >= demo["kick_at_s"]
+
+
+_MAKE = re.compile(r"(?:`|^\$? ?)make ([a-z][\w-]*)", re.M)
+_SCRIPT = re.compile(r"\b(scripts/[\w/]+\.py)\b")
+_MODULE = re.compile(r"python(?:3(?:\.\d+)?)? -m ([A-Za-z_][\w.]*)")
+_PACKAGE_ROOTS = (ROOT, ROOT / "ros2_ws" / "src" / "soft_arm")
+
+
+def _make_targets() -> set:
+    return set(re.findall(r"^([a-z][\w-]*):", (ROOT / "Makefile").read_text(), re.M))
+
+
+def _module_exists(name: str) -> bool:
+    parts = name.split(".")
+    for root in _PACKAGE_ROOTS:
+        base = root.joinpath(*parts)
+        if base.with_suffix(".py").is_file() or (base / "__init__.py").is_file():
+            return True
+    return False
+
+
+def _documented_commands(text: str):
+    """(make targets, script paths, project modules) a document names."""
+    own = {p.name for root in _PACKAGE_ROOTS for p in root.iterdir() if (p / "__init__.py").is_file()}
+    modules = {m for m in _MODULE.findall(text) if m.split(".")[0] in own}
+    return set(_MAKE.findall(text)), set(_SCRIPT.findall(text)), modules
+
+
+def test_every_documented_make_target_script_and_module_exists():
+    targets = _make_targets()
+    missing = []
+    for doc in DOCS + [ROOT / "BENCHMARKS.md"]:
+        makes, scripts, modules = _documented_commands(doc.read_text())
+        missing += [(doc.name, f"make {t}") for t in sorted(makes - targets)]
+        missing += [(doc.name, s) for s in sorted(scripts) if not (ROOT / s).is_file()]
+        missing += [(doc.name, f"python -m {m}") for m in sorted(modules) if not _module_exists(m)]
+    assert not missing, missing
+
+
+def test_the_command_check_can_fail():
+    makes, scripts, modules = _documented_commands(
+        "run `make demo` or `make nonsense`, then scripts/spawn.py and scripts/gone.py, "
+        "python -m synthesis check, python -m soft_arm.recorder, python -m synthesis.nothing, python -m pip")
+    assert makes == {"demo", "nonsense"} and "nonsense" not in _make_targets() and "demo" in _make_targets()
+    assert scripts == {"scripts/spawn.py", "scripts/gone.py"} and not (ROOT / "scripts/gone.py").exists()
+    assert modules == {"synthesis", "soft_arm.recorder", "synthesis.nothing"}      # pip is not the project's
+    assert _module_exists("soft_arm.recorder") and _module_exists("synthesis")
+    assert not _module_exists("synthesis.nothing")
