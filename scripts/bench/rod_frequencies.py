@@ -7,8 +7,8 @@ cantilever and with it times the first-order rotary-inertia and shear factor of 
 quotient (``sim.rod_check.timoshenko_factor``). One JSON line per case is appended to OUT as it
 finishes (a rerun skips the cases already there); ``--table`` prints the markdown table.
 
-    nohup nice -n 19 .venv/bin/python scripts/rod_frequencies.py --out scripts/bench/results/rod_frequencies.jsonl &
-    .venv/bin/python scripts/rod_frequencies.py --table scripts/bench/results/rod_frequencies.jsonl
+    nohup nice -n 19 .venv/bin/python scripts/bench/rod_frequencies.py --out scripts/bench/results/rod_frequencies.jsonl &
+    .venv/bin/python scripts/bench/rod_frequencies.py --table scripts/bench/results/rod_frequencies.jsonl
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
 
 def run_case(n, m, g_factor, T):
