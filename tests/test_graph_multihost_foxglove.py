@@ -5,14 +5,16 @@ Three test hosts: ``sim`` (simulator, recorder), ``a`` (segments 1-5, and the br
 the protocol's own frames) runs inside host a's namespace (``ip netns exec``) and must get an
 advertise of every segment topic of all three hosts and a state message of segment 8, which runs
 on host b: the bridge uses host a's DDS profile (its plan address), not loopback. Real time at
-50 Hz (hand-made gains written for 50 Hz), so the run lasts a known wall time. Skipped with a
-one-line reason where namespaces cannot be made. A leased domain (``domain_id``).
+50 Hz (hand-made gains written for 50 Hz); the run goes on until the client is done (plan duration
+0) and then the simulator host is stopped, as an operator would (the segment hosts follow). Skipped
+with a one-line reason where namespaces cannot be made. A leased domain (``domain_id``).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -32,8 +34,9 @@ pytest.importorskip("websockets")
 pytestmark = [pytest.mark.ros, pytest.mark.netns, pytest.mark.slow, pytest.mark.timeout(400),
               pytest.mark.skipif(bool(_WHY), reason=f"test hosts need network namespaces: {_WHY}")]
 
-# The graph probe looks for other machines' arms on the domain: not the subject here.
-SPAWN_ARGS = ["--skip-check", "--no-plot", "--probe-timeout", "0"]
+# The graph probe looks for other machines' arms on the domain: not the subject here; nor is the
+# ros2 daemon a run until stopped starts.
+SPAWN_ARGS = ["--skip-check", "--no-plot", "--probe-timeout", "0", "--no-daemon"]
 
 # Inside the namespace: connect, wait for the topics, subscribe to segment 8's state, print one JSON line.
 CLIENT = textwrap.dedent("""
@@ -74,7 +77,7 @@ def test_the_bridge_on_a_segments_host_sees_every_host(tmp_path, domain_id):
     d = {"n": 10, "hosts": {"sim": {"address": "10.213.81.1", "simulator": True, "recorder": True},
                             "a": {"address": "10.213.81.2", "segments": "1-5", "foxglove": "10.213.81.2:0"},
                             "b": {"address": "10.213.81.3", "segments": "6-10"}},
-         "mode": "realtime", "rate": 50.0, "duration": 45.0, "domain_id": domain_id, "gains": str(_gains_50hz())}
+         "mode": "realtime", "rate": 50.0, "duration": 0, "domain_id": domain_id, "gains": str(_gains_50hz())}
     plan = tmp_path / "plan.yaml"
     plan.write_text(yaml.safe_dump(d, sort_keys=False))
     out = tmp_path / "run"
@@ -92,9 +95,13 @@ def test_the_bridge_on_a_segments_host_sees_every_host(tmp_path, domain_id):
                                                  "/arm/segment_08/state"]),
                            env=node_env(), capture_output=True, text=True, timeout=120, cwd=ROOT)
         seen["client"] = r
+        seen["running_while_watched"] = not (out / "sim" / "summary.json").exists()
+        procs["sim"].send_signal(signal.SIGINT)      # the end of the run: the segment hosts follow
     r = run_plan(plan, out, order=["sim", "a", "b"], spawn_args=SPAWN_ARGS, on_running=during)
     assert r["status"] == {"sim": 0, "a": 0, "b": 0}, r
     assert r["left_running"] == {"sim": 0, "a": 0, "b": 0}, r
+    assert seen["running_while_watched"]
+    assert json.loads((out / "sim" / "summary.json").read_text())["status"] == "completed"
     assert seen["port_file"]["host"] == "10.213.81.2", seen["port_file"]
     assert not (out / "sim" / "foxglove.json").exists() and not (out / "b" / "foxglove.json").exists()
     c = seen["client"]
