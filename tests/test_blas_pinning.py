@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from common.pythonpath import child_pythonpath
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG_SRC = ROOT / "ros2_ws" / "src" / "soft_arm"
@@ -20,7 +21,7 @@ VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 def _run_lines(code: str, status: int = 0) -> list:
     env = {k: v for k, v in os.environ.items() if k not in VARS}
-    env["PYTHONPATH"] = os.pathsep.join([str(PKG_SRC), str(ROOT)])
+    env["PYTHONPATH"] = child_pythonpath()
     r = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == status, r.stderr
     return r.stdout.strip().splitlines()

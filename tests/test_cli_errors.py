@@ -10,13 +10,14 @@ from pathlib import Path
 import pytest
 
 from common.cli_errors import ArgumentParser, see_help, usage_error
+from common.pythonpath import child_pythonpath
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(*argv):
     env = dict(os.environ, ROS2LITE_NO_DELEGATE="1")
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
     return subprocess.run([sys.executable, *argv], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
 
 
@@ -67,7 +68,7 @@ def test_a_command_whose_reader_left_finishes_its_files_quietly(tmp_path, verb):
     # `COMMAND | head -0`: the reader is gone before the first line; the command still writes its
     # outputs, says nothing about the pipe and exits as it would have
     argv = [a.format(out=tmp_path) for a in verb]
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=child_pythonpath())
     p = subprocess.Popen([sys.executable, *argv], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     p.stdout.close()

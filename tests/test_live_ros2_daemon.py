@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common.procs import process_alive  # noqa: E402
 from graph_fixtures import domain_lease, node_env, spawned_arm  # noqa: E402
+from common.pythonpath import child_pythonpath  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
@@ -84,7 +85,7 @@ def ddir():
 
 def _env(arm, ddir, **extra):
     env = {**node_env(), **arm.env, "ROS2LITE_NO_DELEGATE": "1", "ROS2LITE_DAEMON_DIR": str(ddir)}
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
     env.update(extra)
     return env
 
@@ -229,7 +230,7 @@ def test_warm_daemon_lists_every_node_of_a_graph_right_after_it_starts(ddir, dom
         out.mkdir()
         prof = write_profile(out / "fastdds.xml", domain, participants_for(1 + n))
         env = {**node_env(), **client_env(prof, domain), "ROS2LITE_NO_DELEGATE": "1", "ROS2LITE_DAEMON_DIR": str(ddir)}
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+        env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
         r, _ = _ros2(env, "node", "list")
         assert r.returncode == 0 and r.stdout.split() == []
         (out / "fastdds.xml").unlink()   # the spawner wants a new or empty run directory

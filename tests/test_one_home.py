@@ -3,7 +3,8 @@
 - "write to a temp path, then rename into place": ``common/atomic.py`` (no ``os.replace``,
   ``os.rename``, ``Path.rename`` or ``shutil.move`` elsewhere);
 - a child's ``PYTHONPATH``: ``common.pythonpath.child_pythonpath`` (every value written into a
-  ``PYTHONPATH`` entry is its call);
+  ``PYTHONPATH`` entry is its call; in tests/ too: a test's child imports the checkout as the
+  spawner's children do);
 - BLAS threads: ``common/blas.py`` (no ``threadpool_limits`` call and no BLAS thread variable
   written elsewhere; reading one is fine).
 
@@ -18,6 +19,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ["common", "sim", "arm", "synthesis", "rosio", "ros2lite", "spawner", "ros2_ws/src/soft_arm/soft_arm",
            "scripts"]
+#: A test's child imports this checkout as the spawner's children do: the PYTHONPATH check reads tests/ too.
+PYTHONPATH_SOURCES = SOURCES + ["tests"]
 BLAS_VARS = {"OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"}
 
 #: file -> why it may rename by hand
@@ -26,6 +29,7 @@ RENAME_EXCEPTIONS = {
 }
 #: file -> why it may write a PYTHONPATH of its own
 PYTHONPATH_EXCEPTIONS = {
+    "tests/test_graph_crash.py": "puts the crash's sitecustomize before the path the spawner hands its children",
     "scripts/bench/bag_graph.py": "puts the benchmark's writer override before the caller's path; the spawner "
                                   "adds the package source and the project to its children",
 }
@@ -33,8 +37,8 @@ PYTHONPATH_EXCEPTIONS = {
 BLAS_EXCEPTIONS = {"common/blas.py": "the home"}
 
 
-def _files():
-    for d in SOURCES:
+def _files(sources=SOURCES):
+    for d in sources:
         for p in sorted((ROOT / d).rglob("*.py")):
             if "build" not in p.relative_to(ROOT).parts:
                 yield str(p.relative_to(ROOT)), ast.parse(p.read_text(), filename=str(p))
@@ -98,8 +102,8 @@ def blas_settings(tree) -> list:
     return sorted(calls + [line for line, _ in _env_writes(tree, BLAS_VARS)])
 
 
-def _found(check, exceptions) -> list:
-    return [f"{f}:{line}" for f, tree in _files() if f not in exceptions for line in check(tree)]
+def _found(check, exceptions, sources=SOURCES) -> list:
+    return [f"{f}:{line}" for f, tree in _files(sources) if f not in exceptions for line in check(tree)]
 
 
 def test_temp_then_rename_only_in_common_atomic():
@@ -107,7 +111,7 @@ def test_temp_then_rename_only_in_common_atomic():
 
 
 def test_every_pythonpath_is_child_pythonpath():
-    assert _found(pythonpath_writes, PYTHONPATH_EXCEPTIONS) == []
+    assert _found(pythonpath_writes, PYTHONPATH_EXCEPTIONS, PYTHONPATH_SOURCES) == []
 
 
 def test_blas_threads_only_in_common_blas():
@@ -115,7 +119,7 @@ def test_blas_threads_only_in_common_blas():
 
 
 def test_the_exceptions_still_need_their_exception():
-    trees = dict(_files())
+    trees = dict(_files(PYTHONPATH_SOURCES))
     for exceptions, check in ((RENAME_EXCEPTIONS, renames), (PYTHONPATH_EXCEPTIONS, pythonpath_writes),
                               (BLAS_EXCEPTIONS, blas_settings)):
         for f in exceptions:

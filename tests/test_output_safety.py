@@ -17,13 +17,14 @@ import pytest
 from common.atomic import atomic_dir, atomic_file
 from common.errors import OutputExistsError
 from common.outputs import MARKER, check_dir_target, check_file_target, target_state, write_marker
+from common.pythonpath import child_pythonpath
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
 
 def _run(*args, cwd=None):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=child_pythonpath())
     return subprocess.run([PY, *args], capture_output=True, text=True, cwd=cwd or ROOT, env=env, timeout=300)
 
 

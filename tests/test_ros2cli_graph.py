@@ -22,6 +22,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from graph_fixtures import spawned_arm  # noqa: E402
+from common.pythonpath import child_pythonpath  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
@@ -32,7 +33,7 @@ SEGMENTS = [f"segment_{i:02d}" for i in range(1, N + 1)]
 
 def _env(arm):
     env = {**os.environ, **arm.env, "ROS2LITE_NO_DELEGATE": "1"}
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["PYTHONPATH"] = child_pythonpath(env.get("PYTHONPATH"))
     return env
 
 

@@ -20,11 +20,12 @@ from ros2lite.convert import message_to_yaml, set_message_fields
 from geometry_msgs.msg import Point, PoseStamped
 from sensor_msgs.msg import Imu, JointState
 from visualization_msgs.msg import Marker
+from common.pythonpath import child_pythonpath
 
 ROOT = Path(__file__).resolve().parents[1]
 # no DDS traffic is expected here; a leased domain (_leased_domain) keeps it that way anyway
 ENV = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS2LITE_NO_DELEGATE": "1",
-       "PYTHONPATH": str(ROOT)}
+       "PYTHONPATH": child_pythonpath()}
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -38,6 +38,7 @@ from visualization_msgs.msg import Marker  # noqa: E402
 from geometry_msgs.msg import Point  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
+from common.pythonpath import child_pythonpath
 
 ROOT = Path(__file__).resolve().parents[1]
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -207,7 +208,7 @@ _WRITER_LOOP = textwrap.dedent("""
 @pytest.mark.parametrize("mode", ["with", "atexit"])
 def test_interrupted_run_leaves_a_readable_bag(tmp_path, mode):
     bag = tmp_path / "interrupted"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=child_pythonpath())
     proc = subprocess.Popen([sys.executable, "-c", _WRITER_LOOP, str(bag), mode],
                             stdout=subprocess.PIPE, text=True, env=env)
     try:
@@ -278,7 +279,7 @@ def test_raw_subscription_bytes_make_a_readable_bag(tmp_path, domain_id):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "soft_arm"))
     from soft_arm.dds import client_env, write_profile
     profile = write_profile(tmp_path / "fastdds.xml", domain_id, 8)
-    env = {**os.environ, **client_env(profile, domain_id), "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, **client_env(profile, domain_id), "PYTHONPATH": child_pythonpath()}
     pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER], env=env)
     try:
         rec = subprocess.run([sys.executable, "-c", _RECORDER, str(tmp_path / "wire")], env=env,
@@ -380,7 +381,7 @@ def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_pat
     import random
     from rosio.reindex import reindex
     rng = random.Random(20261215)
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=child_pythonpath())
     record = 9 + 22 + 60      # bytes of one message record in a chunk
     graceful = killed = 0
     for proc_no in range(8):
@@ -599,7 +600,7 @@ def test_reindex_command_on_a_killed_and_on_a_complete_bag(tmp_path):
     w = _bag_with_chunks(tmp_path / "live", n=300)
     shutil.copytree(tmp_path / "live", tmp_path / "killed")    # what the OS holds at a SIGKILL
     w.close()
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=child_pythonpath())
     cmd = [sys.executable, "-m", "rosio.bag", "reindex"]
     r = subprocess.run(cmd + [str(tmp_path / "killed")], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr

@@ -13,6 +13,7 @@ from sim.__main__ import main
 from sim.params import ModelSpec
 from sim.simulate import tip_settling_time
 from sim.validation import _atomic_dir, format_frequency_table, frequency_table, observed_orders
+from common.pythonpath import child_pythonpath
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -121,7 +122,7 @@ def test_validate_refuses_damping(tmp_path, capsys):
 
 
 def test_real_process_exit_status(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=child_pythonpath())
     p = subprocess.run([sys.executable, "-m", "sim", "validate", "--out", str(tmp_path / "o"), "--n", "2"],
                        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=60)
     assert p.returncode == 2 and p.stderr.strip().count("\n") == 0 and "n=2" in p.stderr

@@ -14,6 +14,7 @@ import yaml
 from synthesis.__main__ import main
 from synthesis.gains import read_gain_dir
 from synthesis.report import REPORT_KEYS
+from common.pythonpath import child_pythonpath
 
 ROOT = Path(__file__).resolve().parents[1]
 N = 6
@@ -187,7 +188,7 @@ def test_refuses_unstable_at_rate_unless_forced(tmp_path, capsys):
 
 
 def test_console_entry_point_exit_code(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=child_pythonpath())
     p = subprocess.run([sys.executable, "-m", "synthesis", "check", str(tmp_path / "nothing")],
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
     assert p.returncode == 2 and "nothing: no such directory" in p.stderr
