@@ -2,8 +2,9 @@
 """``make docs``: regenerate what the README and the docs quote from a design or a run.
 
     python scripts/make_docs.py            # the figures quoted from designs' data (quick)
-    python scripts/make_docs.py --demo     # also the `make demo` console block (runs the demo, ~4 min)
-    python scripts/make_docs.py --listings # also the `ros2 node list` / `ros2 topic list -t` blocks (N = 40)
+    python scripts/make_docs.py --demo     # also the `make demo` console block (runs the demo, ~1 min)
+    python scripts/make_docs.py --listings # also the README's `ros2` blocks against a running N = 40 arm
+                                           # (node / topic list, echo, hz, param, the kick) and its rate
 
 Each quoted figure (:data:`QUOTES`) is read from its source file and written into the document
 where its pattern matches; each table (:data:`TABLES`: the fault-tolerance and reproduction tables)
@@ -345,6 +346,71 @@ def readme_listing_stamps(text: str) -> list:
     return missing
 
 
+#: The README's other commands against the running arm, after the listings, in its order: the
+#: command as the README shows it and how many lines of its output it shows (None: all).
+ARM_COMMANDS = [
+    ("topic echo /arm/segment_07/state --once", None),
+    ("param get /arm/segment_07 k_w", None),
+    ("param get /arm/segment_07 k_v", None),
+    ("param dump /arm/segment_07", 4),
+    ("service call /arm/beam_simulator/kick std_srvs/srv/Trigger", None),
+    ("topic echo /arm/segment_40/state --field velocity --once", None),
+]
+#: The README sentence quoting the achieved rate (``ros2 topic hz``) and the run's own summary.
+RATE_SENTENCE = re.compile(r"about [0-9.]+ steps/s in the output above\n\(the spawner's summary of that run: "
+                           r"[0-9.]+ steps/s on average, deviation from the offline simulation\n[0-9.e+-]+ m:")
+HZ_S = 8.0      # how long `ros2 topic hz` runs before its Ctrl-C
+
+
+def replace_output(text: str, cmd: str, out: list) -> str:
+    """``text`` with the output lines after the README's ``$ ros2 CMD`` line (up to the next ``$ ``
+    line or the end of its block) replaced by ``out``."""
+    m = re.search(rf"^\$ ros2 {re.escape(cmd)}(?:  +#[^\n]*)?\n", text, re.M)
+    if m is None:
+        raise SystemExit(f"error: README.md: no block for `ros2 {cmd}`")
+    end = re.compile(r"^(\$ |```)", re.M).search(text, m.end()).start()
+    return text[:m.end()] + "".join(line + "\n" for line in out) + text[end:]
+
+
+def hz_shown(lines: list) -> list:
+    """`ros2 topic hz` as the README shows it: its first report, an ellipsis, its last, the Ctrl-C."""
+    starts = [i for i, line in enumerate(lines) if line.startswith("average rate:")]
+    if len(starts) < 2:
+        raise SystemExit(f"error: ros2 topic hz reported {len(starts)} times in {HZ_S:g} s")
+    first = lines[starts[0]:starts[1]]
+    last = [line for line in lines[starts[-1]:] if line.strip()]
+    return first + ["..."] + last + ["^C"]
+
+
+def _arm_commands(ros2: str, env: dict) -> tuple:
+    """Run the README's commands against the arm: ({cmd: shown lines}, the hz block)."""
+    import signal
+    shown = {}
+    hz = subprocess.Popen([ros2, "topic", "hz", "/arm/segment_07/state"], env=env, stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True)
+    time.sleep(HZ_S)
+    hz.send_signal(signal.SIGINT)
+    hz_lines = hz.communicate(timeout=60)[0].splitlines()
+    for cmd, keep in ARM_COMMANDS:
+        r = subprocess.run([ros2, *cmd.split()], env=env, capture_output=True, text=True, timeout=120)
+        if r.returncode != 0:
+            raise SystemExit(f"error: ros2 {cmd}: exit status {r.returncode}: {r.stderr.strip()[-300:]}")
+        out = r.stdout.splitlines()
+        shown[cmd] = out if keep is None else out[:keep] + ["    ..."]
+    return shown, hz_shown(hz_lines)
+
+
+def rate_sentence(hz_block: list, summary: str) -> str:
+    """The README's sentence on the achieved rate, from the hz block and the run's summary lines."""
+    rate = float([line for line in hz_block if line.startswith("average rate:")][-1].split(":")[1])
+    steps = re.search(r"([0-9.]+) steps/s", summary)
+    dev = re.search(r"max\|dx\| ([0-9.e+-]+) m", summary)
+    if steps is None or dev is None:
+        raise SystemExit(f"error: the run's summary does not say its rate and deviation: {summary!r}")
+    return (f"about {rate:.0f} steps/s in the output above\n(the spawner's summary of that run: {steps.group(1)} "
+            f"steps/s on average, deviation from the offline simulation\n{dev.group(1)} m:")
+
+
 def write_listings(n: int = 40, domain: int = 101) -> None:
     """Start the arm as the README's block does, run the README's `ros2` listings against it, and put
     the spawner's console output (up to "graph complete" and the daemon's line), the listings, the
@@ -393,9 +459,14 @@ def write_listings(n: int = 40, domain: int = 101) -> None:
             t0 = time.monotonic()
             r = subprocess.run([ros2, *cmd], env=env, capture_output=True, text=True, timeout=120)
             outs[" ".join(cmd)] = (r.stdout.splitlines(), time.monotonic() - t0)
+        shown_cmds, hz_block = _arm_commands(ros2, env)
     finally:
         os.killpg(spawn.pid, signal.SIGINT)
         spawn.wait(timeout=60)
+    tail = []
+    while (line := lines.get(timeout=60)) is not None:
+        tail.append(line)
+    summary = "".join(tail[next((i for i, line in enumerate(tail) if line.startswith("summary:")), len(tail)):])
     readme = ROOT / "README.md"
     text = readme.read_text()
     shown = [h.replace(str(run_dir), "/path/to/checkout/runs/inspect40").replace(str(ROOT), "/path/to/checkout")
@@ -411,6 +482,12 @@ def write_listings(n: int = 40, domain: int = 101) -> None:
             raise SystemExit(f"error: README.md: no block for `ros2 {cmd}`")
         text = text[:m.start(1)] + "\n".join(_elide(out)) + "\n" + text[m.end(1):]
         print(f"ros2 {cmd}: {len(out)} lines, {wall:.1f} s (first call against the running arm)")
+    for cmd, out in shown_cmds.items():
+        text = replace_output(text, cmd, out)
+    text = replace_output(text, "topic hz /arm/segment_07/state", hz_block)
+    if RATE_SENTENCE.search(text) is None:
+        raise SystemExit("error: README.md: the sentence quoting the achieved rate is not where make_docs expects it")
+    text = RATE_SENTENCE.sub(lambda _: rate_sentence(hz_block, summary), text, count=1)
     date = time.strftime("%Y-%m-%d", time.gmtime())
     first = outs["node list"][1]
     stamp = listings_stamp(date, first)

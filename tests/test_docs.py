@@ -210,6 +210,31 @@ def test_readme_listings_carry_their_stamp():
     assert mod.readme_listing_stamps(other) == ["the daemon sentence and the stamp line disagree"]
 
 
+def test_every_command_against_the_running_arm_has_the_block_make_docs_writes():
+    """`make docs DEMO=1` also runs the README's other commands against the arm (echo, hz, param,
+    the kick) and writes their output and the rate sentence: each has its place in the README, and
+    a replacement touches only its own command's output."""
+    mod = _make_docs()
+    text = (ROOT / "README.md").read_text()
+    assert mod.RATE_SENTENCE.search(text) is not None
+    for cmd, _ in mod.ARM_COMMANDS + [("topic hz /arm/segment_07/state", None)]:
+        new = mod.replace_output(text, cmd, ["<out>"])
+        start = text.index("\n", text.index(f"$ ros2 {cmd}")) + 1          # after the command's line
+        end = re.compile(r"^(\$ |```)", re.M).search(text, start).start()   # the next command or the block's end
+        assert new == text[:start] + "<out>\n" + text[end:], cmd
+    with pytest.raises(SystemExit, match="no block for `ros2 topic hz /x`"):
+        mod.replace_output(text, "topic hz /x", [])
+    hz = ["average rate: 31.8", "\tmin: 0.009s", "average rate: 35.0", "\tmin: 0.009s", "average rate: 37.3",
+          "\tmin: 0.009s window: 190", ""]
+    assert mod.hz_shown(hz) == hz[:2] + ["..."] + hz[4:6] + ["^C"]
+    with pytest.raises(SystemExit, match="reported 1 times"):
+        mod.hz_shown(hz[:2])
+    summary = ("summary: N=40 lockstep: 10 steps, 22.6 steps/s, ...\n  tip settling 0.4 s, deviation from "
+               "offline max|dx| 1.37e-13 m = 4e-14 x max|x|\n")
+    sentence = mod.rate_sentence(hz, summary)
+    assert mod.RATE_SENTENCE.fullmatch(sentence) and "about 37 steps/s" in sentence and "22.6" in sentence
+
+
 def test_exit_status_of_spawn_is_stated_once():
     """The README's exit codes of spawn.py are in one paragraph; the others refer to it."""
     text = (ROOT / "README.md").read_text()
