@@ -39,15 +39,27 @@ def record_bytes(rec) -> bytes:
     return rb.end()
 
 
-def compress(kind: str, body: bytes) -> bytes:
-    """``body`` compressed as a Chunk record's ``compression`` (``"zstd"``, ``"lz4"``; else as is)."""
+def compression_module(kind: str):
+    """The library of a Chunk record's ``compression``, imported (``None`` for ``""``).
+
+    A writer loads it when it starts, so that its first chunk runs no import: a stop signal that
+    lands while a module's code runs surfaces wrapped by the import machinery (a ``RuntimeError``
+    from ``__set_name__``, seen with ``platform`` under ``zstandard``), not as the interrupt the
+    writer's caller handles by closing the bag.
+    """
     if kind == "zstd":
         import zstandard  # zstandard: only for a zstd chunk
-        return zstandard.compress(body)
+        return zstandard
     if kind == "lz4":
         import lz4.frame  # lz4: only for an lz4 chunk
-        return lz4.frame.compress(body)
-    return body
+        return lz4.frame
+    return None
+
+
+def compress(kind: str, body: bytes) -> bytes:
+    """``body`` compressed as a Chunk record's ``compression`` (``"zstd"``, ``"lz4"``; else as is)."""
+    lib = compression_module(kind)
+    return body if lib is None else lib.compress(body)
 
 
 def decompress(kind: str, data, size: int) -> bytes:

@@ -51,8 +51,8 @@ from mcap_ros2 import __version__ as _MCAP_ROS2_VERSION
 
 from rosio import interfaces
 from rosio.cdr import cdr_size, exact_size_known
-from rosio.mcap_records import (COMPRESSION, MAGIC, MSG_HEAD, Chunk, chunk_entry, chunk_record, file_end,
-                                record_bytes, scan, totals)
+from rosio.mcap_records import (COMPRESSION, MAGIC, MSG_HEAD, Chunk, chunk_entry, chunk_record, compression_module,
+                                file_end, record_bytes, scan, totals)
 from rosio.metadata import CUSTOM_DATA_RECORD, bag_info, rosbag2_record, write_metadata_yaml
 
 __all__ = ["BagWriter"]
@@ -140,6 +140,7 @@ class BagWriter:
         self.file_name = f"{self.path.name}_0.mcap"
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self._compression = COMPRESSION[compression]
+        compression_module(self._compression)     # now, not inside the first chunk's write (its docstring)
         self._chunk_size = int(chunk_size)
         self._schemas: dict[str, Schema] = {}
         self._channels: dict[int, Channel] = {}

@@ -366,6 +366,19 @@ _INTERRUPTED_WRITER = _JS_CDR + textwrap.dedent("""
 """)
 
 
+@pytest.mark.parametrize("compression,module", [("zstd", "zstandard"), ("lz4", "lz4.frame")])
+def test_a_writer_loads_its_compression_when_it_starts(tmp_path, compression, module):
+    """No import inside a write: a stop signal landing in a module's code while it is imported
+    surfaced as a RuntimeError of the import machinery, not as the interrupt that closes the bag
+    (the interrupted-writer test below met it once in a zstd bag's first chunk)."""
+    code = (f"import sys\nfrom rosio.writer import BagWriter\nassert {module!r} not in sys.modules\n"
+            f"w = BagWriter({str(tmp_path / 'b')!r}, compression={compression!r})\n"
+            f"print({module!r} in sys.modules)\nw.close()\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT,
+                       env=dict(os.environ, PYTHONPATH=child_pythonpath()))
+    assert (r.returncode, r.stdout.strip()) == (0, "True"), r.stderr
+
+
 @pytest.mark.timeout(120)
 def test_writer_interrupted_48_times_keeps_exactly_the_accepted_messages(tmp_path):
     """48 interrupts of busy writers in 8 subprocesses: 40 SIGINT or SIGTERM, 8 SIGKILL.
